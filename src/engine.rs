@@ -1,0 +1,252 @@
+//! One sample of the whole fleet, in the order of MODEL.md §5, for both runtimes.
+//!
+//! The physics side is a [`Plant`]: it owns every follower's (η, ν), evaluates the leader's
+//! path, publishes [`StateSample`]s, holds the latest thrust command of each follower and
+//! integrates. The control side is one [`Follower`] per follower. [`Engine`] wires the two
+//! together in one process (`muv sim`); the multi-process runtime calls the very same
+//! [`Plant`] and [`Follower`] methods from separate processes, so both give the same bits.
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
+use crate::disturbance::Disturbance;
+use crate::math::{Vector6, Vector8};
+use crate::model::{ModelError, kinematics_inverse, pose_rate};
+use crate::topology::Scenario;
+use crate::trajectory::Trajectory;
+
+/// What happens to a dead follower's thrusters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeathPolicy {
+    /// All thrusters off: the vehicle drifts under disturbance and restoring forces.
+    #[default]
+    Zero,
+    /// The last command is kept.
+    Hold,
+}
+
+/// A vehicle's state at t_k as the physics publishes it (and logs it, with the true
+/// disturbance that only the physics knows).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StateSample {
+    /// Sample index k (t = k·dt).
+    pub step: u64,
+    /// Vehicle id (0 = leader).
+    pub id: u32,
+    /// False once the follower's process is known dead.
+    pub alive: bool,
+    /// η, NED, [m m m rad rad rad].
+    pub eta: [f64; 6],
+    /// ν, body, [m/s m/s m/s rad/s rad/s rad/s].
+    pub nu: [f64; 6],
+    /// η̇ = J(η)ν (the leader's: the path's derivative), NED.
+    pub eta_dot: [f64; 6],
+    /// The true disturbance f(t_k), body frame, [N … N·m] (0 for the leader).
+    pub disturbance: [f64; 6],
+}
+
+impl StateSample {
+    /// What a follower reads of this vehicle.
+    pub fn as_neighbour(&self) -> NeighbourState {
+        NeighbourState { eta: self.eta.into(), eta_dot: self.eta_dot.into(), alive: self.alive }
+    }
+}
+
+/// Everything fixed for a run.
+#[derive(Debug, Clone)]
+pub struct FleetParams {
+    /// What the followers run.
+    pub control: ControlParams,
+    /// f(t) applied by the physics.
+    pub disturbance: Disturbance,
+    /// The leader's path.
+    pub leader: Trajectory,
+    /// Number of samples.
+    pub steps: u64,
+    /// Thrusters of a dead follower.
+    pub death: DeathPolicy,
+}
+
+impl FleetParams {
+    /// The parameters of `scenario` run with `kind`.
+    pub fn new(scenario: &Scenario, kind: ControllerKind) -> Self {
+        FleetParams {
+            control: scenario.control_params(kind),
+            disturbance: scenario.disturbance(),
+            leader: scenario.file.leader.clone(),
+            steps: scenario.steps(),
+            death: DeathPolicy::Zero,
+        }
+    }
+
+    /// t_k = k·dt, computed (never accumulated) so that every process agrees on it.
+    #[inline]
+    pub fn time(&self, step: u64) -> f64 {
+        step as f64 * self.control.dt
+    }
+}
+
+/// The physics side: the followers' true states and their thrusters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plant {
+    /// Follower ids, in scenario order; index i below is the i-th follower.
+    pub ids: Vec<u32>,
+    /// η of each follower, NED.
+    pub eta: Vec<Vector6>,
+    /// ν of each follower, body.
+    pub nu: Vec<Vector6>,
+    /// Whether each follower's controller is alive.
+    pub alive: Vec<bool>,
+    /// The thruster command T of each follower, held from its last event, N (before clamp).
+    pub commands: Vec<Vector8>,
+}
+
+impl Plant {
+    /// Followers at their initial states, thrusters off until their first command.
+    pub fn new(scenario: &Scenario) -> Self {
+        let f = &scenario.file.followers;
+        Plant {
+            ids: f.iter().map(|s| s.id).collect(),
+            eta: f.iter().map(|s| Vector6::from(s.eta0)).collect(),
+            nu: f.iter().map(|s| Vector6::from(s.nu0)).collect(),
+            alive: vec![true; f.len()],
+            commands: vec![Vector8::zeros(); f.len()],
+        }
+    }
+
+    /// The states of sample `step`: `out[0]` is the leader, `out[1 + i]` follower i.
+    pub fn states(&self, p: &FleetParams, step: u64, out: &mut Vec<StateSample>) -> Result<(), ModelError> {
+        let t = p.time(step);
+        out.clear();
+        let (eta0, eta0_dot) = p.leader.at(t);
+        out.push(StateSample {
+            step,
+            id: 0,
+            alive: true,
+            eta: eta0.into(),
+            nu: (kinematics_inverse(&eta0) * eta0_dot).into(),
+            eta_dot: eta0_dot.into(),
+            disturbance: [0.0; 6],
+        });
+        let f: [f64; 6] = p.disturbance.at(t).into();
+        for i in 0..self.ids.len() {
+            out.push(StateSample {
+                step,
+                id: self.ids[i],
+                alive: self.alive[i],
+                eta: self.eta[i].into(),
+                nu: self.nu[i].into(),
+                eta_dot: pose_rate(&self.eta[i], &self.nu[i])?.into(),
+                disturbance: f,
+            });
+        }
+        Ok(())
+    }
+
+    /// A new thrust command of follower i (an event), held until the next one.
+    pub fn command(&mut self, index: usize, thrust: &[f64; 8]) {
+        self.commands[index] = Vector8::from(*thrust);
+    }
+
+    /// Marks follower i dead (its thrusters follow `policy`) or alive again.
+    pub fn set_alive(&mut self, index: usize, alive: bool, policy: DeathPolicy) {
+        self.alive[index] = alive;
+        if !alive && policy == DeathPolicy::Zero {
+            self.commands[index] = Vector8::zeros();
+        }
+    }
+
+    /// Integrates every follower from t_k to t_{k+1} under E·clamp(T) and f(t).
+    pub fn advance(&mut self, p: &FleetParams, step: u64) -> Result<(), ModelError> {
+        let t = p.time(step);
+        let dt = p.control.dt;
+        let disturbance = |s: f64| p.disturbance.at(s);
+        for i in 0..self.ids.len() {
+            let tau = p.control.allocation.applied(&self.commands[i]);
+            p.control.vehicle.advance(&mut self.eta[i], &mut self.nu[i], &tau, disturbance, t, dt)?;
+        }
+        Ok(())
+    }
+}
+
+/// Where each follower's neighbours stand in the state list of [`Plant::states`].
+pub fn neighbour_slots(scenario: &Scenario) -> Vec<Vec<usize>> {
+    let ids = scenario.follower_ids();
+    let slot = |id: u32| if id == 0 { 0 } else { 1 + ids.iter().position(|x| *x == id).unwrap_or(0) };
+    scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| slot(n.id)).collect()).collect()
+}
+
+/// Receives what a run produces, sample by sample.
+pub trait Recorder {
+    /// The states of one sample (leader first).
+    fn states(&mut self, states: &[StateSample]);
+    /// What follower `index` computed at one sample.
+    fn follower(&mut self, index: usize, sample: &FollowerSample);
+}
+
+/// The whole fleet in one process: the reference for the multi-process runtime.
+#[derive(Debug, Clone)]
+pub struct Engine {
+    /// Fixed parameters.
+    pub params: FleetParams,
+    /// The physics side.
+    pub plant: Plant,
+    /// The control side, one per follower, in scenario order.
+    pub followers: Vec<Follower>,
+    slots: Vec<Vec<usize>>,
+    states: Vec<StateSample>,
+    neighbours: Vec<NeighbourState>,
+}
+
+impl Engine {
+    /// A fleet at t = 0.
+    pub fn new(scenario: &Scenario, kind: ControllerKind) -> Self {
+        let params = FleetParams::new(scenario, kind);
+        let followers = scenario
+            .file
+            .followers
+            .iter()
+            .map(|f| Follower::new(f.id, scenario.edges(f), &params.control, &Vector6::from(f.nu0)))
+            .collect();
+        Engine {
+            plant: Plant::new(scenario),
+            followers,
+            slots: neighbour_slots(scenario),
+            states: Vec::with_capacity(scenario.file.followers.len() + 1),
+            neighbours: Vec::new(),
+            params,
+        }
+    }
+
+    /// Sample `step`: publish the states of t_k, run every follower on them, apply the events'
+    /// commands, integrate to t_{k+1}.
+    pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), ModelError> {
+        self.plant.states(&self.params, step, &mut self.states)?;
+        recorder.states(&self.states);
+        for (i, follower) in self.followers.iter_mut().enumerate() {
+            if !self.plant.alive[i] {
+                continue;
+            }
+            self.neighbours.clear();
+            self.neighbours.extend(self.slots[i].iter().map(|s| self.states[*s].as_neighbour()));
+            let own = &self.states[1 + i];
+            let sample =
+                follower.step(&self.params.control, step, &own.eta.into(), &own.nu.into(), &self.neighbours)?;
+            if sample.event {
+                self.plant.command(i, &sample.thrust);
+            }
+            recorder.follower(i, &sample);
+        }
+        self.plant.advance(&self.params, step)
+    }
+
+    /// Every sample of the run; `progress` is told each finished sample.
+    pub fn run(&mut self, recorder: &mut impl Recorder, mut progress: impl FnMut(u64)) -> Result<(), ModelError> {
+        for step in 0..self.params.steps {
+            self.step(step, recorder)?;
+            progress(step);
+        }
+        Ok(())
+    }
+}

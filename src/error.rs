@@ -1,0 +1,58 @@
+//! The errors a command can end with, and the exit code of each (decided here, once).
+
+use crate::model::ModelError;
+use crate::record::RecordError;
+use crate::topology::ScenarioError;
+
+/// Exit code for input the user can fix (a bad scenario, flag or directory).
+pub const EXIT_USAGE: u8 = 2;
+/// Exit code for a run that started and failed.
+pub const EXIT_FAILURE: u8 = 1;
+
+/// Why a command failed.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The scenario (or an override) is invalid; nothing was run or written.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// A flag or an argument is wrong.
+    #[error("{0}")]
+    Usage(String),
+    /// The model left its domain during the run (e.g. the pitch singularity).
+    #[error("the simulation stopped at t = {t_s} s: {source}")]
+    Model {
+        /// Simulated time, s.
+        t_s: f64,
+        /// What happened.
+        source: ModelError,
+    },
+    /// Writing or reading a run's files failed.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// Shared memory or a process of the runtime failed.
+    #[error("{0}")]
+    Runtime(String),
+    /// Other I/O.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+impl Error {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
+            _ => EXIT_FAILURE,
+        }
+    }
+
+    /// An I/O error on `path`.
+    pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+        move |source| Error::Io { path: path.display().to_string(), source }
+    }
+}

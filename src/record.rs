@@ -1,0 +1,288 @@
+//! What a run leaves behind: the bincode recordings (the primary record, written through a
+//! buffer) and the CSV files derived from them (SYSTEM.md §5).
+//!
+//! `muv sim` and the multi-process runtime write and read these through the same functions, so
+//! that their CSV files can be compared byte for byte.
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use crate::control::FollowerSample;
+use crate::engine::{Recorder, StateSample};
+
+/// One transmission of a thrust command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct EventRow {
+    /// Sample index of the event.
+    pub step: u64,
+    /// The follower that sent it.
+    pub follower: u32,
+    /// Its sequence number (1 for the first command).
+    pub seq: u64,
+}
+
+/// Everything a run recorded, in memory.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunRecord {
+    /// Every vehicle's state at every sample, sample-major, leader first.
+    pub states: Vec<StateSample>,
+    /// Per follower (scenario order): its id and what it computed at every sample it ran.
+    pub followers: Vec<(u32, Vec<FollowerSample>)>,
+    /// Every transmission, sorted by (step, follower).
+    pub events: Vec<EventRow>,
+}
+
+impl RunRecord {
+    /// An empty record for these follower ids, with room for `steps` samples.
+    pub fn new(ids: &[u32], steps: u64) -> Self {
+        let n = steps as usize;
+        RunRecord {
+            states: Vec::with_capacity(n * (ids.len() + 1)),
+            followers: ids.iter().map(|id| (*id, Vec::with_capacity(n))).collect(),
+            events: Vec::new(),
+        }
+    }
+
+    /// Fills `events` from the followers' event flags (what `muv sim` transmits).
+    pub fn derive_events(&mut self) {
+        self.events = self
+            .followers
+            .iter()
+            .flat_map(|(id, samples)| {
+                samples.iter().filter(|s| s.event).map(|s| EventRow { step: s.step, follower: *id, seq: s.seq })
+            })
+            .collect();
+        self.events.sort();
+    }
+}
+
+impl Recorder for RunRecord {
+    fn states(&mut self, states: &[StateSample]) {
+        self.states.extend_from_slice(states);
+    }
+    fn follower(&mut self, index: usize, sample: &FollowerSample) {
+        self.followers[index].1.push(*sample);
+    }
+}
+
+/// A failure to write or read a run's files.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file system said no.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A recording could not be encoded or decoded.
+    #[error("{path}: {reason}")]
+    Format {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {
+    move |source| RecordError::Io { path: path.display().to_string(), source }
+}
+
+const BINCODE: bincode::config::Configuration = bincode::config::standard();
+
+/// Appends records to a bincode file through a buffer, one record after another.
+pub struct BinWriter<T> {
+    out: BufWriter<File>,
+    path: std::path::PathBuf,
+    _kind: std::marker::PhantomData<T>,
+}
+
+impl<T: Serialize> BinWriter<T> {
+    /// Creates (truncates) the file.
+    pub fn create(path: &Path) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(io_err(path))?;
+        Ok(BinWriter { out: BufWriter::with_capacity(1 << 16, file), path: path.into(), _kind: Default::default() })
+    }
+
+    /// Appends one record.
+    pub fn push(&mut self, item: &T) -> Result<(), RecordError> {
+        bincode::serde::encode_into_std_write(item, &mut self.out, BINCODE)
+            .map(|_| ())
+            .map_err(|e| RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() })
+    }
+
+    /// Writes what is buffered to the file.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.flush().map_err(io_err(&self.path))
+    }
+}
+
+/// Writes all `items` to a bincode file.
+pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordError> {
+    let mut w = BinWriter::create(path)?;
+    items.iter().try_for_each(|x| w.push(x))?;
+    w.flush()
+}
+
+/// Reads every record of a bincode file. A truncated last record (a process killed while
+/// writing) is dropped: everything before it is kept.
+pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let mut rest = &bytes[..];
+    let mut out = Vec::new();
+    while !rest.is_empty() {
+        match bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
+            Ok((item, used)) => {
+                out.push(item);
+                rest = &rest[used..];
+            }
+            Err(bincode::error::DecodeError::UnexpectedEnd { .. }) => break,
+            Err(e) => return Err(RecordError::Format { path: path.display().to_string(), reason: e.to_string() }),
+        }
+    }
+    Ok(out)
+}
+
+/// A CSV line builder with shortest round-trip float formatting.
+struct Line {
+    buf: Vec<u8>,
+    ryu: ryu::Buffer,
+}
+
+impl Line {
+    fn new() -> Self {
+        Line { buf: Vec::with_capacity(1 << 20), ryu: ryu::Buffer::new() }
+    }
+    fn f(&mut self, x: f64) {
+        self.buf.extend_from_slice(self.ryu.format(x).as_bytes());
+        self.buf.push(b',');
+    }
+    fn fs(&mut self, xs: &[f64]) {
+        xs.iter().for_each(|x| self.f(*x));
+    }
+    fn u(&mut self, x: u64) {
+        self.buf.extend_from_slice(x.to_string().as_bytes());
+        self.buf.push(b',');
+    }
+    fn end(&mut self) {
+        if self.buf.last() == Some(&b',') {
+            self.buf.pop();
+        }
+        self.buf.push(b'\n');
+    }
+    fn flush_to(&mut self, out: &mut impl Write, path: &Path) -> Result<(), RecordError> {
+        out.write_all(&self.buf).map_err(io_err(path))?;
+        self.buf.clear();
+        Ok(())
+    }
+}
+
+fn write_csv(path: &Path, header: &str, mut rows: impl FnMut(&mut Line) -> bool) -> Result<(), RecordError> {
+    let mut out = BufWriter::new(File::create(path).map_err(io_err(path))?);
+    let mut line = Line::new();
+    line.buf.extend_from_slice(header.as_bytes());
+    line.buf.push(b'\n');
+    while rows(&mut line) {
+        if line.buf.len() > 1 << 19 {
+            line.flush_to(&mut out, path)?;
+        }
+    }
+    line.flush_to(&mut out, path)?;
+    out.flush().map_err(io_err(path))
+}
+
+/// `states.csv`: t, vehicle, alive, η, ν and the true disturbance f.
+pub fn write_states_csv(path: &Path, dt: f64, states: &[StateSample]) -> Result<(), RecordError> {
+    let header = "t,vehicle,alive,x,y,z,phi,theta,psi,u,v,w,p,q,r,f_u,f_v,f_w,f_p,f_q,f_r";
+    let mut it = states.iter();
+    write_csv(path, header, |l| match it.next() {
+        Some(s) => {
+            l.f(s.step as f64 * dt);
+            l.u(s.id as u64);
+            l.u(s.alive as u64);
+            l.fs(&s.eta);
+            l.fs(&s.nu);
+            l.fs(&s.disturbance);
+            l.end();
+            true
+        }
+        None => false,
+    })
+}
+
+/// `follower-<i>.csv`: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number.
+pub fn write_follower_csv(path: &Path, dt: f64, samples: &[FollowerSample]) -> Result<(), RecordError> {
+    let header = "t,eta_tilde_x,eta_tilde_y,eta_tilde_z,eta_tilde_phi,eta_tilde_theta,eta_tilde_psi,\
+nu_tilde_u,nu_tilde_v,nu_tilde_w,nu_tilde_p,nu_tilde_q,nu_tilde_r,\
+f_hat_u,f_hat_v,f_hat_w,f_hat_p,f_hat_q,f_hat_r,gamma_hat,\
+tau_bar_x,tau_bar_y,tau_bar_z,tau_bar_k,tau_bar_m,tau_bar_n,tau_x,tau_y,tau_z,tau_k,tau_m,tau_n,\
+thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,seq";
+    let mut it = samples.iter();
+    write_csv(path, header, |l| match it.next() {
+        Some(s) => {
+            l.f(s.step as f64 * dt);
+            l.fs(&s.eta_tilde);
+            l.fs(&s.nu_tilde);
+            l.fs(&s.f_hat);
+            l.f(s.gamma_hat);
+            l.fs(&s.tau_bar);
+            l.fs(&s.tau);
+            l.fs(&s.thrust);
+            l.u(s.event as u64);
+            l.u(s.seq);
+            l.end();
+            true
+        }
+        None => false,
+    })
+}
+
+/// Inter-event intervals of one follower's events, s (between consecutive events).
+pub fn intervals(dt: f64, steps: impl IntoIterator<Item = u64>) -> Vec<f64> {
+    let steps: Vec<u64> = steps.into_iter().collect();
+    steps.windows(2).map(|w| (w[1] - w[0]) as f64 * dt).collect()
+}
+
+/// `events.csv`: t, follower, seq, interval since the follower's previous event (empty for
+/// its first).
+pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(), RecordError> {
+    let mut last = std::collections::BTreeMap::new();
+    let mut it = events.iter();
+    write_csv(path, "t,follower,seq,interval", |l| match it.next() {
+        Some(e) => {
+            l.f(e.step as f64 * dt);
+            l.u(e.follower as u64);
+            l.u(e.seq);
+            match last.insert(e.follower, e.step) {
+                Some(prev) => l.f((e.step - prev) as f64 * dt),
+                None => l.buf.push(b','),
+            }
+            l.end();
+            true
+        }
+        None => false,
+    })
+}
+
+/// Writes the derived CSV views of a record into `dir`.
+pub fn write_csvs(dir: &Path, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
+    write_states_csv(&dir.join("states.csv"), dt, &record.states)?;
+    for (id, samples) in &record.followers {
+        write_follower_csv(&dir.join(format!("follower-{id}.csv")), dt, samples)?;
+    }
+    write_events_csv(&dir.join("events.csv"), dt, &record.events)
+}
+
+/// Writes the bincode recordings of a record into `dir`: `states.bin`, `follower-<i>.bin`,
+/// `events.bin` (the files the multi-process runtime's processes write themselves).
+pub fn write_recordings(dir: &Path, record: &RunRecord) -> Result<(), RecordError> {
+    write_bin(&dir.join("states.bin"), &record.states)?;
+    for (id, samples) in &record.followers {
+        write_bin(&dir.join(format!("follower-{id}.bin")), samples)?;
+    }
+    write_bin(&dir.join("events.bin"), &record.events)
+}

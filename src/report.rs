@@ -1,0 +1,222 @@
+//! `report.json` (schema `muv-report/1`, SYSTEM.md §5): the metrics of a run, computed from its
+//! record by the same function in every mode.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+use crate::control::FollowerSample;
+use crate::math::Vector6;
+use crate::record::{RunRecord, intervals};
+
+/// The version of the report format; scripts check it.
+pub const SCHEMA: &str = "muv-report/1";
+/// ‖η̃_i‖ below which a follower counts as settled.
+pub const SETTLING_THRESHOLD: f64 = 0.1;
+/// The settling and RMS metrics skip the transient before this time, s.
+pub const RMS_FROM_S: f64 = 20.0;
+
+/// Minimum, mean and maximum of the intervals between consecutive events, s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IntervalStats {
+    /// Shortest interval, s.
+    pub min: Option<f64>,
+    /// Mean interval, s.
+    pub mean: Option<f64>,
+    /// Longest interval, s.
+    pub max: Option<f64>,
+}
+
+/// Per follower.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FollowerReport {
+    /// Vehicle id.
+    pub id: u32,
+    /// Transmissions, the one at t = 0 included.
+    pub events: u64,
+    /// 100·(1 − events/steps) over the samples the follower ran, %.
+    pub savings_pct: f64,
+    /// Between consecutive events.
+    pub inter_event_s: IntervalStats,
+    /// sqrt(mean ‖η̃_i‖²) over the samples with t ≥ 20 s.
+    pub rms_formation_error_after_20s: Option<f64>,
+    /// ‖η̃_i‖ at the last sample.
+    pub final_formation_error: Option<f64>,
+    /// First t after which ‖η̃_i‖ < 0.1 to the end, s; null if it never settles.
+    pub settling_time_s: Option<f64>,
+    /// Largest thruster force actually produced (after the clamp), N.
+    pub max_thrust_n: f64,
+    /// Samples where at least one thruster command exceeded its limit.
+    pub saturated_steps: u64,
+    /// Whether its process was alive at the end.
+    pub alive_at_end: bool,
+    /// When it was found dead, s.
+    pub died_at_s: Option<f64>,
+    /// When a new process took it back, s.
+    pub restarted_at_s: Option<f64>,
+    /// Thrust messages that crossed shared memory (from the monitor; in `muv sim`, what would
+    /// have been sent).
+    pub messages_sent: u64,
+    /// Their payload bytes.
+    pub bytes_sent: u64,
+}
+
+/// Messages and bytes of one service.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MessageCount {
+    /// Samples sent.
+    pub count: u64,
+    /// Payload bytes.
+    pub bytes: u64,
+}
+
+/// One injected or detected fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// `kill`, `restart`, `death` (found dead without a planned kill).
+    pub kind: String,
+    /// The follower.
+    pub follower: u32,
+    /// Simulated time of the action, s.
+    pub at_s: f64,
+    /// Simulated time at which the physics saw it, s.
+    pub detected_at_s: Option<f64>,
+    /// Thruster policy for the dead vehicle.
+    pub policy: Option<String>,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Always [`SCHEMA`].
+    pub schema: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// `afxdo-et`, `afxdo-tt` or `ndo-dsc`.
+    pub controller: String,
+    /// `sim`, `lockstep` or `realtime`.
+    pub mode: String,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Samples run.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Wall-clock time of the run, s.
+    pub wall_s: f64,
+    /// duration_s / wall_s.
+    pub realtime_factor: f64,
+    /// Per follower, in scenario order.
+    pub followers: Vec<FollowerReport>,
+    /// Per service (`vehicle/<id>/thrust`, …).
+    pub messages: BTreeMap<String, MessageCount>,
+    /// Faults, in time order.
+    pub faults: Vec<Fault>,
+    /// The run was stopped (Ctrl-C) before its end.
+    pub interrupted: bool,
+    /// Real time only: samples whose commands were not all in by the deadline.
+    pub deadline_misses: u64,
+}
+
+/// The run-level facts a report needs besides the record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller name.
+    pub controller: String,
+    /// `sim`, `lockstep` or `realtime`.
+    pub mode: String,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Samples run.
+    pub steps: u64,
+    /// Thruster limit, N.
+    pub thrust_limit: f64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+    /// Per follower id: (messages, bytes) that crossed shared memory.
+    pub sent: BTreeMap<u32, MessageCount>,
+    /// Per service.
+    pub messages: BTreeMap<String, MessageCount>,
+    /// Faults.
+    pub faults: Vec<Fault>,
+    /// Stopped early.
+    pub interrupted: bool,
+    /// Real-time deadline misses.
+    pub deadline_misses: u64,
+}
+
+/// ‖η̃‖ of a sample.
+pub fn formation_error(s: &FollowerSample) -> f64 {
+    Vector6::from(s.eta_tilde).norm()
+}
+
+/// Computes the report of a run.
+pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
+    let followers = record.followers.iter().map(|(id, samples)| follower_report(info, *id, samples)).collect();
+    let duration_s = info.steps as f64 * info.dt;
+    Report {
+        schema: SCHEMA.into(),
+        scenario: info.scenario.clone(),
+        controller: info.controller.clone(),
+        mode: info.mode.clone(),
+        dt: info.dt,
+        steps: info.steps,
+        duration_s,
+        wall_s: info.wall_s,
+        realtime_factor: if info.wall_s > 0.0 { duration_s / info.wall_s } else { f64::INFINITY },
+        followers,
+        messages: info.messages.clone(),
+        faults: info.faults.clone(),
+        interrupted: info.interrupted,
+        deadline_misses: info.deadline_misses,
+    }
+}
+
+fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> FollowerReport {
+    let dt = info.dt;
+    let events = samples.iter().filter(|s| s.event).count() as u64;
+    let ran = samples.len() as u64;
+    let gaps = intervals(dt, samples.iter().filter(|s| s.event).map(|s| s.step));
+    let inter = IntervalStats {
+        min: gaps.iter().copied().reduce(f64::min),
+        mean: (!gaps.is_empty()).then(|| gaps.iter().sum::<f64>() / gaps.len() as f64),
+        max: gaps.iter().copied().reduce(f64::max),
+    };
+    let late: Vec<f64> =
+        samples.iter().filter(|s| s.step as f64 * dt >= RMS_FROM_S).map(|s| formation_error(s).powi(2)).collect();
+    let rms = (!late.is_empty()).then(|| (late.iter().sum::<f64>() / late.len() as f64).sqrt());
+    let settling_time_s = match samples.iter().rposition(|s| formation_error(s) >= SETTLING_THRESHOLD) {
+        None if !samples.is_empty() => Some(samples[0].step as f64 * dt),
+        None => None,
+        Some(i) if i + 1 < samples.len() => Some(samples[i + 1].step as f64 * dt),
+        Some(_) => None,
+    };
+    let limit = info.thrust_limit;
+    let max_thrust = samples.iter().flat_map(|s| s.thrust).fold(0.0f64, |m, f| m.max(f.abs().min(limit)));
+    let saturated = samples.iter().filter(|s| s.thrust.iter().any(|f| f.abs() > limit)).count() as u64;
+    let sent = info.sent.get(&id).copied().unwrap_or_default();
+    let died =
+        info.faults.iter().filter(|f| f.follower == id && f.kind != "restart").filter_map(|f| f.detected_at_s).next_back();
+    let restarted = info.faults.iter().filter(|f| f.follower == id && f.kind == "restart").map(|f| f.at_s).next_back();
+    FollowerReport {
+        id,
+        events,
+        savings_pct: if ran > 0 { 100.0 * (1.0 - events as f64 / ran as f64) } else { 0.0 },
+        inter_event_s: inter,
+        rms_formation_error_after_20s: rms,
+        final_formation_error: samples.last().map(formation_error),
+        settling_time_s,
+        max_thrust_n: max_thrust,
+        saturated_steps: saturated,
+        alive_at_end: match (died, restarted) {
+            (Some(d), Some(r)) => r > d,
+            (Some(_), None) => false,
+            _ => true,
+        },
+        died_at_s: died,
+        restarted_at_s: restarted,
+        messages_sent: sent.count,
+        bytes_sent: sent.bytes,
+    }
+}

@@ -1,0 +1,96 @@
+//! `muv sim`: the whole fleet in one process, the reference of every other mode.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use crate::control::ControllerKind;
+use crate::engine::Engine;
+use crate::error::Error;
+use crate::ipc::ThrustMsg;
+use crate::output;
+use crate::record::{self, RunRecord};
+use crate::report::{MessageCount, Report, RunInfo};
+use crate::topology::{Override, Scenario};
+
+/// A validated `muv sim` request.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// `--set` overrides.
+    pub overrides: Vec<Override>,
+    /// The law.
+    pub controller: ControllerKind,
+    /// The run directory (default `runs/<scenario>-<controller>-<time>`).
+    pub out: Option<PathBuf>,
+    /// No progress bar, no table.
+    pub quiet: bool,
+}
+
+/// What a finished run leaves: its directory and its report.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// `report.json`, parsed.
+    pub report: Report,
+}
+
+/// The thrust messages a record's events amount to, per follower and per service (what
+/// `muv sim` would have sent; in `muv run` the monitor counts the real ones).
+pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTreeMap<String, MessageCount>) {
+    let mut per_follower: BTreeMap<u32, MessageCount> =
+        record.followers.iter().map(|(id, _)| (*id, MessageCount::default())).collect();
+    for e in &record.events {
+        let c = per_follower.entry(e.follower).or_default();
+        c.count += 1;
+        c.bytes += ThrustMsg::SIZE as u64;
+    }
+    let services = per_follower.iter().map(|(id, c)| (format!("vehicle/{id}/thrust"), *c)).collect();
+    (per_follower, services)
+}
+
+/// Runs a scenario in one process and writes its run directory.
+pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
+    let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+    let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
+    output::prepare(&dir, &scenario)?;
+    let steps = scenario.steps();
+    let mut engine = Engine::new(&scenario, cfg.controller);
+    let mut rec = RunRecord::new(&scenario.follower_ids(), steps);
+    let bar = crate::progress::bar(steps, cfg.quiet);
+    let start = Instant::now();
+    let result = engine.run(&mut rec, |k| {
+        if k % 256 == 0 {
+            bar.set_position(k);
+        }
+    });
+    let wall_s = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
+    rec.derive_events();
+    record::write_recordings(&dir, &rec)?;
+    let (sent, messages) = logical_messages(&rec);
+    let info = RunInfo {
+        scenario: scenario.file.scenario.name.clone(),
+        controller: cfg.controller.name().into(),
+        mode: "sim".into(),
+        dt: scenario.dt(),
+        steps: steps_run,
+        thrust_limit: scenario.vehicle.thrusters.limit,
+        wall_s,
+        sent,
+        messages,
+        faults: Vec::new(),
+        interrupted: false,
+        deadline_misses: 0,
+    };
+    let report = output::finish(&dir, &rec, &info)?;
+    result.map_err(|source| Error::Model { t_s: steps_run as f64 * scenario.dt(), source })?;
+    if !cfg.quiet {
+        eprint!("{}", output::summary_table(&report));
+        eprintln!("run directory: {}", dir.display());
+    }
+    Ok(RunOutcome { dir, report })
+}
