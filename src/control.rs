@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::allocation::Allocation;
-use crate::math::{Gain, Vector6, sig6};
+use crate::math::{Gain, Vector6, sig_pair6};
 use crate::model::{ModelError, Vehicle, kinematics, kinematics_inverse};
 use crate::observer::{Afxdo, AfxdoParams, Ndo};
 
@@ -155,14 +155,16 @@ pub fn trigger_fires(tau_bar: &Vector6, tau: &Vector6, nu_tilde: &Vector6, mu1: 
 pub fn virtual_control(p: &ControllerParams, eta: &Vector6, c: &Consensus) -> Vector6 {
     let a = 2.0 * p.alpha1 - 1.0;
     let b = 2.0 * p.beta1 - 1.0;
-    let inner = c.rate_sum - p.k11.apply(&sig6(&c.eta_tilde, a)) - p.k21.apply(&sig6(&c.eta_tilde, b));
+    let (sa, sb) = sig_pair6(&c.eta_tilde, a, b);
+    let inner = c.rate_sum - p.k11.apply(&sa) - p.k21.apply(&sb);
     kinematics_inverse(eta) * inner / c.h
 }
 
 /// χ̇_d of the nonlinear filter (28): κ χ̇_d = −sig^(2α1−1)(χ_d − χ_c) − sig^(2β1−1)(χ_d − χ_c).
 pub fn filter_rate(p: &ControllerParams, chi_d: &Vector6, chi_c: &Vector6) -> Vector6 {
     let d = chi_d - chi_c;
-    -(sig6(&d, 2.0 * p.alpha1 - 1.0) + sig6(&d, 2.0 * p.beta1 - 1.0)) / p.kappa
+    let (sa, sb) = sig_pair6(&d, 2.0 * p.alpha1 - 1.0, 2.0 * p.beta1 - 1.0);
+    -(sa + sb) / p.kappa
 }
 
 /// τ̄ of (31): n(η,ν) − f̂ + M χ̇_d − K12 sig^(2α1−1)(ν̃) − K22 sig^(2β1−1)(ν̃)
@@ -177,9 +179,10 @@ pub fn control_law(
 ) -> Vector6 {
     let a = 2.0 * p.alpha1 - 1.0;
     let b = 2.0 * p.beta1 - 1.0;
+    let (sa, sb) = sig_pair6(nu_tilde, a, b);
     n - f_hat + vehicle.mass_matrix * chi_d_dot
-        - p.k12.apply(&sig6(nu_tilde, a))
-        - p.k22.apply(&sig6(nu_tilde, b))
+        - p.k12.apply(&sa)
+        - p.k22.apply(&sb)
         - nu_tilde.map(|x| (x / p.rho).tanh()) * p.mu2
         - nu_tilde * (0.5 * nu_tilde.norm_squared())
 }

@@ -8,10 +8,12 @@
 //! call the same functions, so they agree bit for bit.
 
 pub mod allocation;
+pub mod bounds;
 pub mod control;
 pub mod disturbance;
 pub mod engine;
 pub mod error;
+pub mod r#gen;
 pub mod ipc;
 pub mod math;
 pub mod model;

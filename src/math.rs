@@ -40,6 +40,26 @@ pub fn sig6(x: &Vector6, a: f64) -> Vector6 {
     x.map(|xi| sig(xi, a))
 }
 
+/// `(sig^a(x), sig^b(x))` element-wise, the pair every fixed-time term of the paper uses.
+///
+/// Computed as `exp(a·ln|x|)` and `exp(b·ln|x|)` from one logarithm: the same numbers as
+/// [`sig`] to within an ulp or two, at a third of the cost of two `powf` (the pair is the
+/// hottest code of a fleet step).
+#[inline]
+pub fn sig_pair6(x: &Vector6, a: f64, b: f64) -> (Vector6, Vector6) {
+    let mut pa = Vector6::zeros();
+    let mut pb = Vector6::zeros();
+    for i in 0..6 {
+        let xi = x[i];
+        if xi != 0.0 {
+            let l = xi.abs().ln();
+            pa[i] = (a * l).exp().copysign(xi);
+            pb[i] = (b * l).exp().copysign(xi);
+        }
+    }
+    (pa, pb)
+}
+
 /// The cross-product (skew-symmetric) matrix: `skew(a) * b == a × b`.
 #[inline]
 pub fn skew(a: &Vector3) -> Matrix3 {

@@ -12,7 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{Matrix3, Matrix6, Vector3, Vector6, angular, linear, skew};
+use crate::math::{Matrix3, Matrix6, Vector3, Vector6, angular, join, linear, skew};
 
 /// Below this `|cos θ|` the Euler-angle kinematics are singular (θ = ±π/2): a fault, not a NaN.
 pub const PITCH_SINGULARITY_COS: f64 = 1e-6;
@@ -90,6 +90,8 @@ pub struct Vehicle {
     pub mass_matrix: Matrix6,
     /// M⁻¹, computed once.
     pub mass_inverse: Matrix6,
+    /// The diagonal of M⁻¹ (M is diagonal for a body frame at the CG with symmetric added mass).
+    pub mass_inverse_diagonal: Vector6,
     /// −[X_u … N_r] (positive), the linear part of D.
     pub linear_damping: Vector6,
     /// −[X_u|u| … N_r|r|] (positive), the quadratic part of D.
@@ -111,7 +113,8 @@ impl Vehicle {
         let rigid = Vector6::new(m, m, m, inertia.x, inertia.y, inertia.z);
         let mass_diag = rigid - added;
         let mass_matrix = Matrix6::from_diagonal(&mass_diag);
-        let mass_inverse = Matrix6::from_diagonal(&mass_diag.map(|d| 1.0 / d));
+        let mass_inverse_diagonal = mass_diag.map(|d| 1.0 / d);
+        let mass_inverse = Matrix6::from_diagonal(&mass_inverse_diagonal);
         Vehicle {
             mass: m,
             inertia,
@@ -119,6 +122,7 @@ impl Vehicle {
             added_angular: -angular(&added),
             mass_matrix,
             mass_inverse,
+            mass_inverse_diagonal,
             linear_damping: -Vector6::from_column_slice(&params.linear_damping),
             quadratic_damping: -Vector6::from_column_slice(&params.quadratic_damping),
             weight: params.weight,
@@ -154,8 +158,11 @@ impl Vehicle {
 
     /// g(η), Fossen's restoring forces and moments (eq. 4.6) with r_G = 0, in the body frame.
     pub fn restoring(&self, eta: &Vector6) -> Vector6 {
-        let (sphi, cphi) = eta[3].sin_cos();
-        let (sth, cth) = eta[4].sin_cos();
+        self.restoring_of(&Attitude::of(eta))
+    }
+
+    fn restoring_of(&self, a: &Attitude) -> Vector6 {
+        let Attitude { sphi, cphi, sth, cth, .. } = *a;
         let w = self.weight;
         let b = self.buoyancy;
         let rb = &self.centre_of_buoyancy;
@@ -175,13 +182,21 @@ impl Vehicle {
     /// The observer, the controller and the plant all call this one function.
     #[inline]
     pub fn n(&self, eta: &Vector6, nu: &Vector6) -> Vector6 {
-        self.coriolis(nu) * nu + self.damping_diagonal(nu).component_mul(nu) + self.restoring(eta)
+        self.n_of(&Attitude::of(eta), nu)
+    }
+
+    fn n_of(&self, a: &Attitude, nu: &Vector6) -> Vector6 {
+        self.coriolis(nu) * nu + self.damping_diagonal(nu).component_mul(nu) + self.restoring_of(a)
     }
 
     /// ν̇ = M⁻¹ (τ + f − C(ν)ν − D(ν)ν − g(η)).
     #[inline]
     pub fn acceleration(&self, eta: &Vector6, nu: &Vector6, tau: &Vector6, f: &Vector6) -> Vector6 {
-        self.mass_inverse * (tau + f - self.n(eta, nu))
+        self.acceleration_of(&Attitude::of(eta), nu, tau, f)
+    }
+
+    fn acceleration_of(&self, a: &Attitude, nu: &Vector6, tau: &Vector6, f: &Vector6) -> Vector6 {
+        self.mass_inverse_diagonal.component_mul(&(tau + f - self.n_of(a, nu)))
     }
 
     /// Advances (η, ν) by one sample `dt` with classic RK4, the thrust `tau` held over the
@@ -199,7 +214,8 @@ impl Vehicle {
         let fh = disturbance(t + 0.5 * dt);
         let f1 = disturbance(t + dt);
         let deriv = |e: &Vector6, v: &Vector6, f: &Vector6| -> Result<(Vector6, Vector6), ModelError> {
-            Ok((pose_rate(e, v)?, self.acceleration(e, v, tau, f)))
+            let a = Attitude::of(e);
+            Ok((pose_rate_of(&a, e[4], v)?, self.acceleration_of(&a, v, tau, f)))
         };
         let (ke1, kv1) = deriv(eta, nu, &f0)?;
         let (ke2, kv2) = deriv(&(*eta + ke1 * (0.5 * dt)), &(*nu + kv1 * (0.5 * dt)), &fh)?;
@@ -211,11 +227,36 @@ impl Vehicle {
     }
 }
 
+/// The sines and cosines of the Euler angles of a pose, computed once for all the matrices of
+/// one evaluation (they are a fifth of the cost of a fleet step otherwise).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Attitude {
+    sphi: f64,
+    cphi: f64,
+    sth: f64,
+    cth: f64,
+    spsi: f64,
+    cpsi: f64,
+}
+
+impl Attitude {
+    /// Of the angles [φ θ ψ] = η[3..6].
+    #[inline]
+    pub fn of(eta: &Vector6) -> Self {
+        let (sphi, cphi) = eta[3].sin_cos();
+        let (sth, cth) = eta[4].sin_cos();
+        let (spsi, cpsi) = eta[5].sin_cos();
+        Attitude { sphi, cphi, sth, cth, spsi, cpsi }
+    }
+}
+
 /// R_zyx(φ, θ, ψ): body-frame linear velocity to NED (Fossen 2011, eq. 2.18). Orthonormal.
 pub fn rotation(eta: &Vector6) -> Matrix3 {
-    let (sphi, cphi) = eta[3].sin_cos();
-    let (sth, cth) = eta[4].sin_cos();
-    let (spsi, cpsi) = eta[5].sin_cos();
+    rotation_of(&Attitude::of(eta))
+}
+
+fn rotation_of(a: &Attitude) -> Matrix3 {
+    let Attitude { sphi, cphi, sth, cth, spsi, cpsi } = *a;
     Matrix3::new(
         cpsi * cth,
         -spsi * cphi + cpsi * sth * sphi,
@@ -231,10 +272,13 @@ pub fn rotation(eta: &Vector6) -> Matrix3 {
 
 /// T_zyx(φ, θ): body angular velocity to Euler-angle rates (Fossen 2011, eq. 2.29).
 pub fn euler_rate_transform(eta: &Vector6) -> Result<Matrix3, ModelError> {
-    let (sphi, cphi) = eta[3].sin_cos();
-    let (sth, cth) = eta[4].sin_cos();
+    euler_rate_transform_of(&Attitude::of(eta), eta[4])
+}
+
+fn euler_rate_transform_of(a: &Attitude, theta: f64) -> Result<Matrix3, ModelError> {
+    let Attitude { sphi, cphi, sth, cth, .. } = *a;
     if cth.abs() < PITCH_SINGULARITY_COS {
-        return Err(ModelError::PitchSingular { theta: eta[4] });
+        return Err(ModelError::PitchSingular { theta });
     }
     let tth = sth / cth;
     Ok(Matrix3::new(1.0, sphi * tth, cphi * tth, 0.0, cphi, -sphi, 0.0, sphi / cth, cphi / cth))
@@ -242,25 +286,32 @@ pub fn euler_rate_transform(eta: &Vector6) -> Result<Matrix3, ModelError> {
 
 /// J(η) = blockdiag(R_zyx, T_zyx), so that η̇ = J(η) ν.
 pub fn kinematics(eta: &Vector6) -> Result<Matrix6, ModelError> {
+    let a = Attitude::of(eta);
     let mut j = Matrix6::zeros();
-    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation(eta));
-    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&euler_rate_transform(eta)?);
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation_of(&a));
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&euler_rate_transform_of(&a, eta[4])?);
     Ok(j)
 }
 
 /// J⁻¹(η) = blockdiag(Rᵀ, T⁻¹), in closed form (T⁻¹ has no division, but is only meaningful
 /// where T is regular; [`kinematics`] reports the singularity).
 pub fn kinematics_inverse(eta: &Vector6) -> Matrix6 {
-    let (sphi, cphi) = eta[3].sin_cos();
-    let (sth, cth) = eta[4].sin_cos();
+    let a = Attitude::of(eta);
+    let Attitude { sphi, cphi, sth, cth, .. } = a;
     let t_inv = Matrix3::new(1.0, 0.0, -sth, 0.0, cphi, cth * sphi, 0.0, -sphi, cth * cphi);
     let mut j = Matrix6::zeros();
-    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation(eta).transpose());
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation_of(&a).transpose());
     j.fixed_view_mut::<3, 3>(3, 3).copy_from(&t_inv);
     j
 }
 
 /// η̇ = J(η) ν, the pose rate that a follower reads of its neighbours.
 pub fn pose_rate(eta: &Vector6, nu: &Vector6) -> Result<Vector6, ModelError> {
-    Ok(kinematics(eta)? * nu)
+    pose_rate_of(&Attitude::of(eta), eta[4], nu)
+}
+
+fn pose_rate_of(a: &Attitude, theta: f64, nu: &Vector6) -> Result<Vector6, ModelError> {
+    let lin = rotation_of(a) * linear(nu);
+    let ang = euler_rate_transform_of(a, theta)? * angular(nu);
+    Ok(join(&lin, &ang))
 }

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::math::{Gain, Vector6, sig6};
+use crate::math::{Gain, Vector6, sig_pair6};
 use crate::model::Vehicle;
 
 /// Below this ‖e‖ the unit vector e/‖e‖ of the sliding term is taken as 0.
@@ -65,9 +65,8 @@ impl Afxdo {
         let e = vehicle.mass_matrix * nu - self.xi;
         let norm = e.norm();
         let unit = if norm < UNIT_VECTOR_EPS { Vector6::zeros() } else { e / (norm + p.boundary_layer) };
-        let f_hat = p.k10.apply(&sig6(&e, 2.0 * p.alpha0 - 1.0))
-            + p.k20.apply(&sig6(&e, 2.0 * p.beta0 - 1.0))
-            + unit * self.gamma_hat;
+        let (sa, sb) = sig_pair6(&e, 2.0 * p.alpha0 - 1.0, 2.0 * p.beta0 - 1.0);
+        let f_hat = p.k10.apply(&sa) + p.k20.apply(&sb) + unit * self.gamma_hat;
         Estimate { f_hat, e }
     }
 
