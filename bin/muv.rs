@@ -7,8 +7,9 @@ use std::process::ExitCode;
 
 use muv::control::ControllerKind;
 use muv::error::Error;
+use muv::r#gen::{GenRequest, GraphKind};
 use muv::sim::SimConfig;
-use muv::topology::Override;
+use muv::topology::{Override, Scenario};
 
 /// Event-triggered fixed-time formation control of underwater vehicles (An et al., JMSE 2023),
 /// one process per vehicle on iceoryx2 shared memory.
@@ -25,13 +26,58 @@ struct Cli {
 enum Command {
     /// Run a scenario in one process (the reference; fast, deterministic).
     Sim(RunArgs),
+    /// Write a generated fleet scenario (N followers on a graph) to standard output.
+    Gen(GenArgs),
+    /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
+    Bounds(BoundsArgs),
+}
+
+/// `muv gen`.
+#[derive(Args, Debug, Clone)]
+struct GenArgs {
+    /// Number of followers.
+    #[arg(long)]
+    followers: usize,
+    /// Shape of the graph: each follower reads its predecessor (chain), its parent in a binary
+    /// tree (tree), or 1–3 random earlier vehicles (random-dag).
+    #[arg(long, value_enum, default_value_t = GraphKind::Chain)]
+    graph: GraphKind,
+    /// Seed of the initial perturbations and of the random graph.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Distance between neighbouring formation slots, m.
+    #[arg(long, default_value_t = muv::r#gen::DEFAULT_SPACING)]
+    spacing: f64,
+    /// The scenario whose leader, gains, dt and duration the fleet takes [default: the helix].
+    #[arg(long)]
+    base: Option<PathBuf>,
+    /// The vehicle file to name in the output [default: the base's, as an absolute path].
+    #[arg(long)]
+    vehicle: Option<PathBuf>,
+}
+
+/// `muv bounds`.
+#[derive(Args, Debug, Clone)]
+struct BoundsArgs {
+    /// The scenario file.
+    scenario: PathBuf,
+    /// ω ∈ (0, 1] of Lemma 2 (ω = 1 gives the settling time without a residual set).
+    #[arg(long, default_value_t = 0.5)]
+    omega: f64,
+    /// Override a scenario field (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<Override>,
 }
 
 /// What every run takes.
 #[derive(Args, Debug, Clone)]
 struct RunArgs {
-    /// The scenario file (TOML), e.g. topology/helix.toml.
-    scenario: PathBuf,
+    /// The scenario file (TOML), e.g. topology/helix.toml; with --followers, the base whose
+    /// leader and gains the generated fleet takes.
+    scenario: Option<PathBuf>,
+    /// Fly a generated fleet of N followers (a chain, see `muv gen`) instead of the file's.
+    #[arg(long, value_name = "N")]
+    followers: Option<usize>,
     /// The law every follower runs.
     #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
     controller: ControllerKind,
@@ -48,14 +94,31 @@ struct RunArgs {
 }
 
 impl RunArgs {
-    fn sim_config(&self) -> SimConfig {
-        SimConfig {
-            scenario: self.scenario.clone(),
+    /// The scenario file to run: the given one, or a generated fleet written next to the run.
+    fn scenario_path(&self) -> Result<PathBuf, Error> {
+        match (self.followers, &self.scenario) {
+            (Some(n), base) => {
+                let mut req = GenRequest::new(n, GraphKind::Chain);
+                req.base = base.clone();
+                let dir = std::env::temp_dir().join(format!("muv-fleet-{}", std::process::id()));
+                std::fs::create_dir_all(&dir).map_err(Error::io(&dir))?;
+                let path = dir.join(format!("fleet-{n}.toml"));
+                muv::r#gen::write_fleet(&req, &path)?;
+                Ok(path)
+            }
+            (None, Some(path)) => Ok(path.clone()),
+            (None, None) => Err(Error::Usage("give a scenario file or --followers N".into())),
+        }
+    }
+
+    fn sim_config(&self) -> Result<SimConfig, Error> {
+        Ok(SimConfig {
+            scenario: self.scenario_path()?,
             overrides: self.overrides.clone(),
             controller: self.controller,
             out: self.out.clone(),
             quiet: self.quiet,
-        }
+        })
     }
 }
 
@@ -65,18 +128,49 @@ fn default_scenario() -> PathBuf {
     if local.exists() { local } else { PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/topology/helix.toml")) }
 }
 
+/// Writes to standard output; a closed pipe (`muv gen … | head`) is not an error.
+fn emit(text: &str) -> Result<(), Error> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(Error::Io { path: "stdout".into(), source: e }),
+        _ => Ok(()),
+    }
+}
+
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
-        Some(Command::Sim(args)) => muv::sim::run(&args.sim_config()).map(drop),
+        Some(Command::Sim(args)) => muv::sim::run(&args.sim_config()?).map(drop),
+        Some(Command::Gen(args)) => {
+            let req = GenRequest {
+                followers: args.followers,
+                graph: args.graph,
+                seed: args.seed,
+                spacing: args.spacing,
+                base: args.base,
+                vehicle: args.vehicle,
+            };
+            let file = muv::r#gen::generate(&req)?;
+            emit(&muv::r#gen::to_toml(&file, &req)?)
+        }
+        Some(Command::Bounds(args)) => {
+            if !(args.omega > 0.0 && args.omega <= 1.0) {
+                return Err(Error::Usage(format!("--omega {}: must lie in (0, 1]", args.omega)));
+            }
+            let scenario = Scenario::load(&args.scenario, &args.overrides)?;
+            let bounds = muv::bounds::fixed_time_bounds(&scenario, args.omega, None);
+            let json = serde_json::to_string_pretty(&bounds).map_err(|e| Error::Runtime(e.to_string()))?;
+            emit(&(json + "\n"))
+        }
         None => {
             let args = RunArgs {
-                scenario: default_scenario(),
+                scenario: Some(default_scenario()),
+                followers: None,
                 controller: ControllerKind::AfxdoEt,
                 out: None,
                 overrides: Vec::new(),
                 quiet: false,
             };
-            muv::sim::run(&args.sim_config()).map(drop)
+            muv::sim::run(&args.sim_config()?).map(drop)
         }
     }
 }

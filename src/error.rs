@@ -32,6 +32,9 @@ pub enum Error {
     /// Shared memory or a process of the runtime failed.
     #[error("{0}")]
     Runtime(String),
+    /// A fleet could not be generated.
+    #[error(transparent)]
+    Gen(#[from] crate::r#gen::GenError),
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -47,6 +50,7 @@ impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
+            Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             _ => EXIT_FAILURE,
         }
     }

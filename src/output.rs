@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::bounds;
 use crate::control::ControllerKind;
 use crate::error::Error;
 use crate::record::{self, RunRecord};
@@ -37,10 +38,15 @@ pub fn prepare(dir: &Path, scenario: &Scenario) -> Result<(), Error> {
     Ok(())
 }
 
+/// ω of Lemma 2 for the bounds in the report (any value in (0, 1) gives a residual set).
+pub const REPORT_OMEGA: f64 = 0.5;
+
 /// Writes the CSV views and `report.json` of a finished (or interrupted) run.
-pub fn finish(dir: &Path, record: &RunRecord, info: &RunInfo) -> Result<Report, Error> {
+pub fn finish(dir: &Path, scenario: &Scenario, record: &RunRecord, info: &RunInfo) -> Result<Report, Error> {
     record::write_csvs(dir, info.dt, record)?;
-    let report = report::build(info, record);
+    let mut report = report::build(info, record);
+    let constants = bounds::proof_constants_from_record(scenario, record, report::RMS_FROM_S);
+    report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants));
     write_report(dir, &report)?;
     Ok(report)
 }

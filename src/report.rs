@@ -115,6 +115,9 @@ pub struct Report {
     pub interrupted: bool,
     /// Real time only: samples whose commands were not all in by the deadline.
     pub deadline_misses: u64,
+    /// The fixed-time bounds of Theorems 1–2 for this scenario's gains, with the proof
+    /// constants measured on this run (see [`crate::bounds`]).
+    pub bounds: Option<crate::bounds::FixedTimeBounds>,
 }
 
 /// The run-level facts a report needs besides the record.
@@ -170,6 +173,7 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         faults: info.faults.clone(),
         interrupted: info.interrupted,
         deadline_misses: info.deadline_misses,
+        bounds: None,
     }
 }
 
@@ -196,8 +200,12 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
     let max_thrust = samples.iter().flat_map(|s| s.thrust).fold(0.0f64, |m, f| m.max(f.abs().min(limit)));
     let saturated = samples.iter().filter(|s| s.thrust.iter().any(|f| f.abs() > limit)).count() as u64;
     let sent = info.sent.get(&id).copied().unwrap_or_default();
-    let died =
-        info.faults.iter().filter(|f| f.follower == id && f.kind != "restart").filter_map(|f| f.detected_at_s).next_back();
+    let died = info
+        .faults
+        .iter()
+        .filter(|f| f.follower == id && f.kind != "restart")
+        .filter_map(|f| f.detected_at_s)
+        .next_back();
     let restarted = info.faults.iter().filter(|f| f.follower == id && f.kind == "restart").map(|f| f.at_s).next_back();
     FollowerReport {
         id,

@@ -86,7 +86,7 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
         interrupted: false,
         deadline_misses: 0,
     };
-    let report = output::finish(&dir, &rec, &info)?;
+    let report = output::finish(&dir, &scenario, &rec, &info)?;
     result.map_err(|source| Error::Model { t_s: steps_run as f64 * scenario.dt(), source })?;
     if !cfg.quiet {
         eprint!("{}", output::summary_table(&report));

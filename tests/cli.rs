@@ -216,3 +216,49 @@ fn report_has_the_contract_keys() {
         assert!(out.join(file).exists(), "{file} missing");
     }
 }
+
+#[test]
+fn gen_writes_a_scenario_that_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out =
+        Command::new(MUV).args(["gen", "--followers", "7", "--graph", "random-dag", "--seed", "3"]).output().unwrap();
+    assert!(out.status.success());
+    let path = dir.path().join("fleet.toml");
+    std::fs::write(&path, &out.stdout).unwrap();
+    let run = dir.path().join("run");
+    let status = Command::new(MUV)
+        .arg("sim")
+        .arg(&path)
+        .args(["--quiet", "--set", "scenario.duration=1", "--out"])
+        .arg(&run)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r["followers"].as_array().unwrap().len(), 7);
+}
+
+#[test]
+fn gen_rejects_bad_requests() {
+    let out = Command::new(MUV).args(["gen", "--followers", "0"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least one follower"));
+    let out = Command::new(MUV).args(["gen", "--followers", "4", "--graph", "ring"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ring") && err.contains("chain"), "{err}");
+}
+
+#[test]
+fn followers_shortcut_runs_a_generated_fleet() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let status = Command::new(MUV)
+        .args(["sim", "--followers", "5", "--quiet", "--set", "scenario.duration=1", "--out"])
+        .arg(&run)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert!(run.join("follower-5.csv").exists());
+}
