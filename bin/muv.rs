@@ -8,13 +8,15 @@ use std::process::ExitCode;
 use muv::control::ControllerKind;
 use muv::error::Error;
 use muv::r#gen::{GenRequest, GraphKind};
+use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;
 use muv::topology::{Override, Scenario};
 
 /// Event-triggered fixed-time formation control of underwater vehicles (An et al., JMSE 2023),
 /// one process per vehicle on iceoryx2 shared memory.
 ///
-/// With no command, runs the helix scenario (topology/helix.toml).
+/// With no command, runs the helix scenario (topology/helix.toml) as separate processes:
+/// `muv run topology/helix.toml`.
 #[derive(Parser, Debug)]
 #[command(name = "muv", version, about, long_about)]
 struct Cli {
@@ -24,12 +26,43 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run a scenario as separate processes on shared memory: physics, monitor, one per follower.
+    Run(MultiArgs),
     /// Run a scenario in one process (the reference; fast, deterministic).
     Sim(RunArgs),
     /// Write a generated fleet scenario (N followers on a graph) to standard output.
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
     Bounds(BoundsArgs),
+}
+
+/// `muv run`.
+#[derive(Args, Debug, Clone)]
+struct MultiArgs {
+    #[command(flatten)]
+    common: RunArgs,
+    /// Real time: pace the samples at dt/FACTOR of wall time (FACTOR 1 = real time) instead
+    /// of lockstep; late commands and deadline misses are counted.
+    #[arg(long, value_name = "FACTOR", num_args = 0..=1, default_missing_value = "1")]
+    realtime: Option<f64>,
+    /// Lockstep: a follower silent this long is checked for liveness, ms.
+    #[arg(long, default_value_t = 500, value_name = "MS")]
+    deadline_ms: u64,
+}
+
+impl MultiArgs {
+    fn config(&self) -> Result<RunConfig, Error> {
+        let sim = self.common.sim_config()?;
+        Ok(RunConfig {
+            scenario: sim.scenario,
+            overrides: sim.overrides,
+            controller: sim.controller,
+            out: sim.out,
+            quiet: sim.quiet,
+            realtime: self.realtime,
+            deadline_ms: self.deadline_ms,
+        })
+    }
 }
 
 /// `muv gen`.
@@ -140,6 +173,7 @@ fn emit(text: &str) -> Result<(), Error> {
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Some(Command::Sim(args)) => muv::sim::run(&args.sim_config()?).map(drop),
+        Some(Command::Run(args)) => muv::runtime::launch::run(&args.config()?).map(drop),
         Some(Command::Gen(args)) => {
             let req = GenRequest {
                 followers: args.followers,
@@ -162,7 +196,7 @@ fn run(cli: Cli) -> Result<(), Error> {
             emit(&(json + "\n"))
         }
         None => {
-            let args = RunArgs {
+            let common = RunArgs {
                 scenario: Some(default_scenario()),
                 followers: None,
                 controller: ControllerKind::AfxdoEt,
@@ -170,7 +204,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 overrides: Vec::new(),
                 quiet: false,
             };
-            muv::sim::run(&args.sim_config()?).map(drop)
+            let args = MultiArgs { common, realtime: None, deadline_ms: 500 };
+            muv::runtime::launch::run(&args.config()?).map(drop)
         }
     }
 }

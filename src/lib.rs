@@ -22,6 +22,7 @@ pub mod output;
 pub mod progress;
 pub mod record;
 pub mod report;
+pub mod runtime;
 pub mod sim;
 pub mod topology;
 pub mod trajectory;

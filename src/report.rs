@@ -118,6 +118,25 @@ pub struct Report {
     /// The fixed-time bounds of Theorems 1–2 for this scenario's gains, with the proof
     /// constants measured on this run (see [`crate::bounds`]).
     pub bounds: Option<crate::bounds::FixedTimeBounds>,
+    /// Multi-process runs only: what the transport did.
+    pub runtime: Option<RuntimeStats>,
+}
+
+/// What the shared-memory transport did in a `muv run`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RuntimeStats {
+    /// Per sample, from publishing the states to the last step-done, µs: p50, p99, max.
+    pub round_trip_us: [f64; 3],
+    /// Real time: lateness of each sample's start against the wall-clock schedule, µs: p50, p99, max.
+    pub jitter_us: [f64; 3],
+    /// Real time: commands applied after the sample they were computed for.
+    pub late_commands: u64,
+    /// Command sequence numbers the monitor never saw.
+    pub sequence_gaps: u64,
+    /// The monitor stopped early; its counts end there.
+    pub monitor_incomplete: bool,
+    /// Wall time of the whole `muv run`, start-up and gathering included, s.
+    pub launcher_wall_s: f64,
 }
 
 /// The run-level facts a report needs besides the record.
@@ -174,6 +193,7 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         interrupted: info.interrupted,
         deadline_misses: info.deadline_misses,
         bounds: None,
+        runtime: None,
     }
 }
 

@@ -1,0 +1,148 @@
+//! `muv-follower --id <i>`: one follower's controller in its own process. It reads only its own
+//! and its neighbours' state services, runs [`Follower::step`] (observer, controller, trigger)
+//! and publishes a thrust command only on an event.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use crate::control::{ControllerKind, Follower, FollowerSample, NeighbourState};
+use crate::error::Error;
+use crate::ipc::{self, ControlKind, ControlMsg, FollowerLockstep, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg};
+use crate::math::Vector6;
+use crate::record::BinWriter;
+use crate::runtime::{self, ipc_err};
+
+/// A validated `muv-follower` request.
+#[derive(Debug, Clone)]
+pub struct FollowerConfig {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// Which follower.
+    pub id: u32,
+    /// The law.
+    pub controller: ControllerKind,
+}
+
+/// Why a follower's loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// The physics said the run is over.
+    Stopped,
+    /// The physics process is gone.
+    PhysicsGone,
+}
+
+fn drain(sub: &Sub<StateMsg>, latest: &mut Option<StateMsg>) -> Result<(), Error> {
+    while let Some(sample) = sub.receive().map_err(|e| Error::Runtime(format!("receive state: {e:?}")))? {
+        *latest = Some(*sample);
+    }
+    Ok(())
+}
+
+/// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events.
+pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
+    // Ctrl-C in a terminal reaches every process of the group; the physics decides when the run
+    // stops and tells the followers, so that no log is cut short.
+    let _ignored = runtime::stop_flag()?;
+    let scenario = runtime::load_run_scenario(&cfg.dir)?;
+    let spec = scenario
+        .follower(cfg.id)
+        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?
+        .clone();
+    let params = scenario.control_params(cfg.controller);
+    let n = scenario.file.followers.len();
+    let run = runtime::run_from_env()?;
+    let icfg = run.config().map_err(ipc_err)?;
+    let node = ipc::create_node(&icfg, Role::Follower(cfg.id)).map_err(ipc_err)?;
+    let hash = runtime::config_hash(&cfg.dir)?;
+
+    // Own state first, then the neighbours in edge order: nothing else is read.
+    let mut services = Vec::new();
+    let mut subs = Vec::new();
+    for id in std::iter::once(cfg.id).chain(spec.neighbours.iter().map(|nb| nb.id)) {
+        let service = ipc::open_state(&node, id, n).map_err(ipc_err)?;
+        subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT).map_err(ipc_err)?);
+        services.push(service);
+    }
+    let thrust_service = ipc::open_thrust(&node, cfg.id, n).map_err(ipc_err)?;
+    let thrust = ipc::create_publisher(&node, &thrust_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
+    let control_service = ipc::open_control(&node, n).map_err(ipc_err)?;
+    let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
+    let lockstep = FollowerLockstep::new(&node, cfg.id, n).map_err(ipc_err)?;
+
+    let mut latest: Vec<Option<StateMsg>> = vec![None; subs.len()];
+    let mut follower: Option<Follower> = None;
+    let mut log = BinWriter::<FollowerSample>::create(&cfg.dir.join(format!("follower-{}.bin", cfg.id)))?;
+    let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(spec.neighbours.len());
+    let mut next_step: Option<u64> = None;
+    let mut last_heard = Instant::now();
+    let ending = loop {
+        // Until the first state arrives, keep saying hello: a hello sent before the physics
+        // subscribed is lost, the next one is not.
+        if follower.is_none() {
+            lockstep.hello(0).map_err(ipc_err)?;
+        }
+        let wait = if follower.is_none() { ipc::HELLO_RESEND } else { runtime::PHYSICS_SILENCE };
+        let wake = lockstep.wait_ready(wait).map_err(ipc_err)?;
+        // The stop comes with the physics' notifier going away: read it before concluding.
+        if let Some(msg) = ipc::receive_latest::<ControlMsg>(&control).map_err(ipc_err)? {
+            if msg.config_hash != hash {
+                return Err(Error::Runtime(format!("follower {}: the physics runs another scenario", cfg.id)));
+            }
+            if msg.kind() == Some(ControlKind::Stop) {
+                break Ending::Stopped;
+            }
+        }
+        if wake.physics_gone {
+            break Ending::PhysicsGone;
+        }
+        for (sub, l) in subs.iter().zip(latest.iter_mut()) {
+            drain(sub, l)?;
+        }
+        let Some(own) = latest[0] else {
+            if last_heard.elapsed() > runtime::STARTUP_TIMEOUT && physics_gone(&icfg)? {
+                break Ending::PhysicsGone;
+            }
+            continue;
+        };
+        let step = own.step;
+        if next_step.is_some_and(|k| step < k) || latest.iter().any(|l| l.is_none_or(|s| s.step != step)) {
+            // Nothing new, or the neighbours' states of this sample are not all out yet.
+            if last_heard.elapsed() > runtime::PHYSICS_SILENCE && physics_gone(&icfg)? {
+                break Ending::PhysicsGone;
+            }
+            continue;
+        }
+        last_heard = Instant::now();
+        let f = follower
+            .get_or_insert_with(|| Follower::new(cfg.id, scenario.edges(&spec), &params, &Vector6::from(own.nu)));
+        neighbours.clear();
+        neighbours.extend(latest[1..].iter().flatten().map(|s| NeighbourState {
+            eta: s.eta.into(),
+            eta_dot: s.eta_dot.into(),
+            alive: s.alive != 0,
+        }));
+        let sample = f
+            .step(&params, step, &own.eta.into(), &own.nu.into(), &neighbours)
+            .map_err(|source| Error::Model { t_s: own.t, source })?;
+        if sample.event {
+            ipc::publish(&thrust, ThrustMsg::new(step, own.t, cfg.id, sample.seq, sample.tau, sample.thrust))
+                .map_err(ipc_err)?;
+        }
+        log.push(&sample)?;
+        lockstep.done(step, sample.seq as u32).map_err(ipc_err)?;
+        next_step = Some(step + 1);
+    };
+    log.flush()?;
+    let events = follower.as_ref().map_or(0, Follower::events);
+    drop((subs, services, thrust, thrust_service, control, control_service, lockstep));
+    Ok((ending, events))
+}
+
+/// Whether the physics node of the run is dead or gone.
+fn physics_gone(icfg: &iceoryx2::config::Config) -> Result<bool, Error> {
+    Ok(!matches!(ipc::node_alive(icfg, &Role::Physics.node_name()).map_err(ipc_err)?, Some(true)))
+}
+
+/// How long a follower waits, in the worst case, to learn that the physics is gone.
+pub const PHYSICS_GONE_LATENCY: Duration = runtime::PHYSICS_SILENCE;

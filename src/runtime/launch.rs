@@ -1,0 +1,233 @@
+//! `muv run`: validates the scenario, spawns the physics, the monitor and one follower process
+//! per follower (real OS processes, visible in `ps`), waits, gathers the run directory and
+//! removes every file the run put in shared memory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use crate::control::{ControllerKind, FollowerSample};
+use crate::engine::StateSample;
+use crate::error::Error;
+use crate::ipc::{self, RUN_ENV, RunId};
+use crate::output;
+use crate::record::{EventRow, RunRecord, read_bin};
+use crate::report::RunInfo;
+use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err};
+use crate::sim::RunOutcome;
+use crate::topology::{Override, Scenario};
+
+/// How long the followers and the monitor get to finish after the physics.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
+
+/// A validated `muv run` request.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// `--set` overrides.
+    pub overrides: Vec<Override>,
+    /// The law of every follower.
+    pub controller: ControllerKind,
+    /// The run directory.
+    pub out: Option<PathBuf>,
+    /// No progress bar, no table.
+    pub quiet: bool,
+    /// `None`: lockstep; `Some(factor)`: real time at `factor` simulated seconds per second.
+    pub realtime: Option<f64>,
+    /// Lockstep: a follower silent this long is checked for liveness, ms.
+    pub deadline_ms: u64,
+}
+
+/// The children of a run.
+struct Children {
+    physics: Child,
+    monitor: Child,
+    followers: Vec<(u32, Child)>,
+}
+
+impl Children {
+    fn all_mut(&mut self) -> impl Iterator<Item = &mut Child> {
+        std::iter::once(&mut self.physics)
+            .chain(std::iter::once(&mut self.monitor))
+            .chain(self.followers.iter_mut().map(|(_, c)| c))
+    }
+
+    /// Waits up to `grace` for every child, then kills what is left. Nothing outlives the run.
+    fn reap(&mut self, grace: Duration) {
+        let until = Instant::now() + grace;
+        for child in self.all_mut() {
+            loop {
+                match child.try_wait() {
+                    Ok(Some(_)) | Err(_) => break,
+                    Ok(None) if Instant::now() >= until => {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        break;
+                    }
+                    Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+                }
+            }
+        }
+    }
+}
+
+/// The directory of the `muv` executable, where its sibling programs are.
+fn sibling(name: &str) -> Result<PathBuf, Error> {
+    let exe = std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv: {e}")))?;
+    let path = exe.parent().unwrap_or(Path::new(".")).join(name);
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(Error::Runtime(format!("{} not found next to {} (build all binaries: cargo build)", name, exe.display())))
+    }
+}
+
+fn spawn(program: &Path, run: &RunId, args: &[String]) -> Result<Child, Error> {
+    Command::new(program)
+        .args(args)
+        .env(RUN_ENV, run.prefix())
+        .stdin(Stdio::null())
+        .spawn()
+        .map_err(|e| Error::Runtime(format!("cannot start {}: {e}", program.display())))
+}
+
+/// Sends SIGINT to a child (the physics stops the run at the next sample and tells the others).
+fn interrupt(child: &Child) {
+    if let Ok(pid) = i32::try_from(child.id()) {
+        // SAFETY: kill(2) on a pid we spawned and have not reaped yet; no memory is touched.
+        unsafe {
+            libc::kill(pid, libc::SIGINT);
+        }
+    }
+}
+
+/// Runs a scenario as separate processes and writes its run directory.
+pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
+    // Bad input stops here, before any process or file exists.
+    let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+    if let Some(f) = cfg.realtime
+        && !(f.is_finite() && f > 0.0)
+    {
+        return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
+    }
+    let programs = [sibling("muv-physics")?, sibling("muv-monitor")?, sibling("muv-follower")?];
+    let stop = runtime::stop_flag()?;
+    let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
+    output::prepare(&dir, &scenario)?;
+    let run = RunId::generate();
+    let d = dir.display().to_string();
+    let mut physics_args = vec!["--dir".to_string(), d.clone(), "--deadline-ms".into(), cfg.deadline_ms.to_string()];
+    if let Some(f) = cfg.realtime {
+        physics_args.extend(["--realtime".into(), f.to_string()]);
+    }
+    if cfg.quiet {
+        physics_args.push("--quiet".into());
+    }
+    let started = Instant::now();
+    let physics = spawn(&programs[0], &run, &physics_args)?;
+    let mut children =
+        Children { physics, monitor: spawn(&programs[1], &run, &["--dir".into(), d.clone()])?, followers: vec![] };
+    for id in scenario.follower_ids() {
+        let args = [
+            "--dir".into(),
+            d.clone(),
+            "--id".into(),
+            id.to_string(),
+            "--controller".into(),
+            cfg.controller.name().into(),
+        ];
+        match spawn(&programs[2], &run, &args) {
+            Ok(c) => children.followers.push((id, c)),
+            Err(e) => {
+                interrupt(&children.physics);
+                children.reap(SHUTDOWN_GRACE);
+                let _ = ipc::remove_run_files(run.prefix());
+                return Err(e);
+            }
+        }
+    }
+
+    // Wait for the physics; forward Ctrl-C to it so that it ends the run cleanly.
+    let mut interrupted = false;
+    let physics_status = loop {
+        if stop.load(Ordering::SeqCst) && !interrupted {
+            interrupted = true;
+            interrupt(&children.physics);
+        }
+        match children.physics.try_wait() {
+            Ok(Some(status)) => break Some(status),
+            Ok(None) => std::thread::sleep(Duration::from_millis(10)),
+            Err(_) => break None,
+        }
+    };
+    children.reap(SHUTDOWN_GRACE);
+    let wall_s = started.elapsed().as_secs_f64();
+    // Every process of the run is gone: remove what iceoryx2 left (dead nodes' files included).
+    let _ = ipc::cleanup_dead_nodes(&run.config().map_err(ipc_err)?);
+    let leftovers = ipc::remove_run_files(run.prefix());
+
+    let outcome = gather(&dir, &scenario, cfg, wall_s, interrupted);
+    leftovers.map_err(ipc_err)?;
+    let report = outcome?;
+    if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
+        let why = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(&dir))
+            .ok()
+            .and_then(|s| s.error)
+            .unwrap_or_else(|| "the physics process died".into());
+        return Err(Error::Runtime(format!("{why} (what was recorded is in {})", dir.display())));
+    }
+    if !cfg.quiet {
+        eprint!("{}", output::summary_table(&report));
+        eprintln!("run directory: {}", dir.display());
+    }
+    Ok(RunOutcome { dir, report })
+}
+
+/// Reads every process's recording and writes the CSV files and report.json, as `muv sim` does.
+fn gather(
+    dir: &Path,
+    scenario: &Scenario,
+    cfg: &RunConfig,
+    wall_s: f64,
+    interrupted: bool,
+) -> Result<crate::report::Report, Error> {
+    let physics: PhysicsSummary = runtime::read_json(&runtime::physics_summary_path(dir)).unwrap_or_default();
+    let monitor: MonitorSummary = runtime::read_json(&runtime::monitor_summary_path(dir))
+        .unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
+    let mut record = RunRecord {
+        states: read_bin::<StateSample>(&dir.join("states.bin")).unwrap_or_default(),
+        followers: Vec::new(),
+        events: read_bin::<EventRow>(&dir.join("events.bin")).unwrap_or_default(),
+    };
+    for id in scenario.follower_ids() {
+        let samples = read_bin::<FollowerSample>(&dir.join(format!("follower-{id}.bin"))).unwrap_or_default();
+        record.followers.push((id, samples));
+    }
+    let info = RunInfo {
+        scenario: scenario.file.scenario.name.clone(),
+        controller: cfg.controller.name().into(),
+        mode: if cfg.realtime.is_some() { "realtime".into() } else { "lockstep".into() },
+        dt: scenario.dt(),
+        steps: physics.steps,
+        thrust_limit: scenario.vehicle.thrusters.limit,
+        wall_s: if physics.wall_s > 0.0 { physics.wall_s } else { wall_s },
+        sent: monitor.followers.clone(),
+        messages: monitor.services.clone(),
+        faults: physics.faults.clone(),
+        interrupted: interrupted || physics.interrupted,
+        deadline_misses: physics.deadline_misses,
+    };
+    let mut report = output::finish(dir, scenario, &record, &info)?;
+    report.runtime = Some(crate::report::RuntimeStats {
+        round_trip_us: physics.round_trip_us,
+        jitter_us: physics.jitter_us,
+        late_commands: physics.late_commands,
+        sequence_gaps: monitor.sequence_gaps,
+        monitor_incomplete: monitor.incomplete,
+        launcher_wall_s: wall_s,
+    });
+    output::write_report(dir, &report)?;
+    Ok(report)
+}

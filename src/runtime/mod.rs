@@ -1,0 +1,136 @@
+//! The multi-process runtime (SYSTEM.md §2–3): `muv-physics`, one `muv-follower` per follower
+//! and `muv-monitor`, started and gathered by `muv run`.
+//!
+//! Every process reads the same resolved `scenario.toml` of the run directory and calls the
+//! same engine functions as `muv sim` ([`crate::engine::Plant`], [`crate::control::Follower`]);
+//! only the transport differs. Each process writes its own recording into the run directory
+//! through a buffer, and the launcher derives the CSV files and the report from them with the
+//! functions `muv sim` uses, so that a lockstep run and `muv sim` agree byte for byte.
+
+pub mod follower;
+pub mod launch;
+pub mod monitor;
+pub mod physics;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::Error;
+use crate::ipc::{IpcError, RunId};
+use crate::output::SCENARIO_FILE;
+use crate::report::{Fault, MessageCount};
+use crate::topology::Scenario;
+
+/// How long a follower or the monitor waits for the physics before asking whether it is alive.
+pub const PHYSICS_SILENCE: Duration = Duration::from_millis(500);
+/// How long the physics waits for every follower's hello at start-up.
+pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// What the physics leaves for the launcher besides `states.bin`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PhysicsSummary {
+    /// Samples integrated.
+    pub steps: u64,
+    /// Wall-clock time of the stepping loop, s.
+    pub wall_s: f64,
+    /// Stopped by a signal before the end.
+    pub interrupted: bool,
+    /// Real time: samples whose step-dones were not all in by the deadline.
+    pub deadline_misses: u64,
+    /// Real time: commands applied one or more samples after the step they were computed for.
+    pub late_commands: u64,
+    /// Per-sample round trip (publish states → last step-done), µs: p50, p99, max.
+    pub round_trip_us: [f64; 3],
+    /// Real time: lateness of each sample's start against its schedule, µs: p50, p99, max.
+    pub jitter_us: [f64; 3],
+    /// Faults seen.
+    pub faults: Vec<Fault>,
+    /// Why the run ended early, if it did.
+    pub error: Option<String>,
+}
+
+/// What the monitor leaves for the launcher besides `events.bin`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MonitorSummary {
+    /// Per thrust service (`vehicle/<id>/thrust`).
+    pub services: std::collections::BTreeMap<String, MessageCount>,
+    /// Per follower id.
+    pub followers: std::collections::BTreeMap<u32, MessageCount>,
+    /// Missing sequence numbers, summed over followers.
+    pub sequence_gaps: u64,
+    /// The monitor stopped before the run ended: its counts end there.
+    pub incomplete: bool,
+}
+
+/// Reads the resolved scenario of a run directory.
+pub fn load_run_scenario(dir: &Path) -> Result<Scenario, Error> {
+    Ok(Scenario::load(&dir.join(SCENARIO_FILE), &[])?)
+}
+
+/// The run of a child process: from `MUV_RUN` set by the launcher.
+pub fn run_from_env() -> Result<RunId, Error> {
+    RunId::from_env()
+        .map_err(ipc_err)?
+        .ok_or_else(|| Error::Usage(format!("{} is not set: start this through `muv run`", crate::ipc::RUN_ENV)))
+}
+
+/// Maps an iceoryx2 layer error to a runtime error.
+pub fn ipc_err(e: IpcError) -> Error {
+    Error::Runtime(e.to_string())
+}
+
+/// Starts a process of the runtime: iceoryx2 logs only errors (unless `IOX2_LOG_LEVEL` says
+/// otherwise), and SIGINT/SIGTERM (ctrlc) raise the returned flag, checked between samples.
+pub fn stop_flag() -> Result<Arc<AtomicBool>, Error> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
+        .map_err(|e| Error::Runtime(format!("cannot install the signal handler: {e}")))?;
+    Ok(flag)
+}
+
+/// Writes a JSON summary file.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Runtime(e.to_string()))?;
+    std::fs::write(path, text).map_err(Error::io(path))
+}
+
+/// Reads a JSON summary file.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, Error> {
+    let text = std::fs::read_to_string(path).map_err(Error::io(path))?;
+    serde_json::from_str(&text).map_err(|e| Error::Runtime(format!("{}: {e}", path.display())))
+}
+
+/// p50, p99 and max of a list of µs values (sorted in place).
+pub fn percentiles(values: &mut [f64]) -> [f64; 3] {
+    if values.is_empty() {
+        return [0.0; 3];
+    }
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    [at(0.5), at(0.99), values[values.len() - 1]]
+}
+
+/// Files of the run directory.
+pub fn physics_summary_path(dir: &Path) -> PathBuf {
+    dir.join("physics.json")
+}
+
+/// Files of the run directory.
+pub fn monitor_summary_path(dir: &Path) -> PathBuf {
+    dir.join("monitor.json")
+}
+
+/// A stable hash of the resolved scenario, so that a process started with another file refuses
+/// to join the run.
+pub fn config_hash(dir: &Path) -> Result<u64, Error> {
+    let path = dir.join(SCENARIO_FILE);
+    let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
+    // FNV-1a: stable across Rust versions, unlike DefaultHasher.
+    Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)))
+}
