@@ -149,6 +149,15 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
         }
     }
 
+    // Which OS process is which, for `ps`, for a user who wants to `kill -9` one, and for tests.
+    let pids = serde_json::json!({
+        "launcher": std::process::id(),
+        "physics": children.physics.id(),
+        "monitor": children.monitor.id(),
+        "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
+    });
+    runtime::write_json(&dir.join("processes.json"), &pids)?;
+
     // Wait for the physics; forward Ctrl-C to it so that it ends the run cleanly.
     let mut interrupted = false;
     let physics_status = loop {

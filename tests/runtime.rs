@@ -1,0 +1,190 @@
+//! The multi-process runtime: real processes on iceoryx2, checked against `muv sim`.
+//!
+//! The tests of this file share the machine's two cores, so they run one at a time (a lock);
+//! the test of two simultaneous runs starts its two runs itself.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{name}.toml"))
+}
+
+fn muv(args: &[&str], out: &Path) -> Output {
+    let out = Command::new(MUV).args(args).arg("--quiet").arg("--out").arg(out).output().unwrap();
+    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+/// Files of muv runs in shared memory and under /tmp/iceoryx2.
+fn shm_files() -> Vec<String> {
+    let mut out = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            out.extend(
+                entries
+                    .flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with("muv")),
+            );
+        }
+    }
+    out.sort();
+    out
+}
+
+fn pids(dir: &Path) -> Vec<u32> {
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
+    let mut v = vec![p["physics"].as_u64().unwrap() as u32, p["monitor"].as_u64().unwrap() as u32];
+    v.extend(p["followers"].as_object().unwrap().values().map(|x| x.as_u64().unwrap() as u32));
+    v
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie is gone for our purpose: it runs nothing and holds no shared memory.
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
+}
+
+/// The per-follower numbers of a report, without what only the transport knows.
+fn follower_numbers(r: &serde_json::Value) -> serde_json::Value {
+    r["followers"].clone()
+}
+
+fn assert_same_as_sim(name: &str, controller: &str, duration: Option<&str>) {
+    let tmp = tempfile::tempdir().unwrap();
+    let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
+    let scen = scenario(name);
+    let mut args = vec![scen.to_str().unwrap(), "--controller", controller];
+    if let Some(d) = duration {
+        args.extend(["--set", d]);
+    }
+    let before = shm_files();
+    muv(&[&["run"], &args[..]].concat(), &run);
+    muv(&[&["sim"], &args[..]].concat(), &sim);
+    for file in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
+        let (a, b) = (std::fs::read(run.join(file)).unwrap(), std::fs::read(sim.join(file)).unwrap());
+        assert!(a == b, "{name} {controller}: {file} differs between muv run and muv sim");
+    }
+    let (rr, rs) = (report(&run), report(&sim));
+    assert_eq!(follower_numbers(&rr), follower_numbers(&rs), "{name} {controller}: per-follower report numbers");
+    assert_eq!(rr["mode"], "lockstep");
+    assert_eq!(rr["runtime"]["sequence_gaps"], 0);
+    // The monitor counted real messages: one per event of events.csv, as the follower itself says.
+    let events = std::fs::read_to_string(run.join("events.csv")).unwrap();
+    for f in rr["followers"].as_array().unwrap() {
+        let id = f["id"].as_u64().unwrap();
+        let in_csv = events.lines().skip(1).filter(|l| l.split(',').nth(1) == Some(&id.to_string())).count() as u64;
+        assert_eq!(f["messages_sent"].as_u64().unwrap(), in_csv, "follower {id}: monitor vs events.csv");
+        assert_eq!(f["events"].as_u64().unwrap(), in_csv, "follower {id}: own count vs events.csv");
+        let own = std::fs::read_to_string(run.join(format!("follower-{id}.csv"))).unwrap();
+        let last_seq: u64 = own.lines().last().unwrap().rsplit(',').next().unwrap().parse().unwrap();
+        assert_eq!(last_seq, in_csv, "follower {id}: its last sequence number");
+        assert_eq!(f["bytes_sent"].as_u64().unwrap(), in_csv * 144);
+    }
+    assert_eq!(shm_files(), before, "the run left files in /dev/shm or /tmp/iceoryx2");
+    for pid in pids(&run) {
+        assert!(!alive(pid), "process {pid} outlived muv run");
+    }
+}
+
+#[test]
+fn lockstep_equals_sim_helix_afxdo_et() {
+    let _s = serial();
+    assert_same_as_sim("helix", "afxdo-et", None);
+}
+
+#[test]
+fn lockstep_equals_sim_helix_ndo_dsc() {
+    let _s = serial();
+    assert_same_as_sim("helix", "ndo-dsc", None);
+}
+
+#[test]
+fn lockstep_equals_sim_dubins_afxdo_et() {
+    let _s = serial();
+    assert_same_as_sim("dubins", "afxdo-et", None);
+}
+
+#[test]
+fn lockstep_equals_sim_dubins_ndo_dsc() {
+    let _s = serial();
+    assert_same_as_sim("dubins", "ndo-dsc", None);
+}
+
+#[test]
+fn two_simultaneous_runs_both_equal_sim() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let scen = scenario("helix");
+    let args = |out: &Path| {
+        let mut c = Command::new(MUV);
+        c.arg("run").arg(&scen).args(["--quiet", "--set", "scenario.duration=20", "--out"]).arg(out);
+        c
+    };
+    let (a, b, sim) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("sim"));
+    let mut ca = args(&a).spawn().unwrap();
+    let mut cb = args(&b).spawn().unwrap();
+    assert!(ca.wait().unwrap().success());
+    assert!(cb.wait().unwrap().success());
+    muv(&["sim", scen.to_str().unwrap(), "--set", "scenario.duration=20"], &sim);
+    for dir in [&a, &b] {
+        for file in ["states.csv", "events.csv", "follower-2.csv"] {
+            assert!(std::fs::read(dir.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file}");
+        }
+    }
+}
+
+#[test]
+fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let scen = scenario("helix");
+    // 5 s at real time, 4 follower processes: no sample misses its 10 ms.
+    let rt = tmp.path().join("rt");
+    muv(&["run", scen.to_str().unwrap(), "--realtime", "1", "--set", "scenario.duration=5"], &rt);
+    let r = report(&rt);
+    assert_eq!(r["mode"], "realtime");
+    assert_eq!(r["steps"], 500);
+    assert_eq!(r["deadline_misses"], 0, "{}", r["runtime"]);
+    assert!(r["realtime_factor"].as_f64().unwrap() < 1.2, "real time is paced: {}", r["realtime_factor"]);
+
+    // Ctrl-C (SIGINT to muv run) in the middle of a real-time run.
+    let before = shm_files();
+    let out = tmp.path().join("int");
+    let mut child =
+        Command::new(MUV).arg("run").arg(&scen).args(["--realtime", "--quiet", "--out"]).arg(&out).spawn().unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    while !out.join("processes.json").exists() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    let children = pids(&out);
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let sent = Instant::now();
+    let status = child.wait().unwrap();
+    let took = sent.elapsed();
+    assert!(status.success(), "an interrupted run still exits cleanly");
+    assert!(took < Duration::from_secs(3), "muv run took {took:?} to stop");
+    for pid in children {
+        assert!(!alive(pid), "process {pid} still running after Ctrl-C");
+    }
+    let r = report(&out);
+    assert_eq!(r["interrupted"], true);
+    assert!(r["steps"].as_u64().unwrap() > 10 && r["steps"].as_u64().unwrap() < 15_000);
+    assert!(std::fs::read_to_string(out.join("states.csv")).unwrap().lines().count() > 10);
+    assert_eq!(shm_files(), before, "the interrupted run left files in /dev/shm or /tmp/iceoryx2");
+}
