@@ -22,11 +22,20 @@ struct Cli {
     /// The law.
     #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
     controller: ControllerKind,
+    /// A new process for a follower that died: append to its log and start the observer and
+    /// the filter from the current state.
+    #[arg(long)]
+    restart: bool,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match muv::runtime::follower::run(&FollowerConfig { dir: cli.dir, id: cli.id, controller: cli.controller }) {
+    match muv::runtime::follower::run(&FollowerConfig {
+        dir: cli.dir,
+        id: cli.id,
+        controller: cli.controller,
+        restart: cli.restart,
+    }) {
         Ok((Ending::Stopped, _)) => ExitCode::SUCCESS,
         Ok((Ending::PhysicsGone, _)) => {
             eprintln!("muv-follower {}: the physics process is gone; stopping (log kept)", cli.id);

@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use muv::runtime::physics::{Pacing, PhysicsConfig};
+use muv::control::ControllerKind;
+use muv::engine::DeathPolicy;
+use muv::runtime::physics::{FaultAt, FaultPlan, Pacing, PhysicsConfig};
 
 /// Owns every vehicle state of a run, publishes them each sample, applies the followers' held
 /// thrust commands and integrates. Started by `muv run`, which sets MUV_RUN.
@@ -24,6 +26,18 @@ struct Cli {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// SIGKILL a follower's process at a simulated time, e.g. 2@40 (repeatable).
+    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
+    kills: Vec<FaultAt>,
+    /// Start a new process for a follower at a simulated time, e.g. 2@60 (repeatable).
+    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
+    restarts: Vec<FaultAt>,
+    /// Thrusters of a dead follower: off (zero) or the last command (hold).
+    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
+    on_death: DeathPolicy,
+    /// The law a restarted follower runs.
+    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    controller: ControllerKind,
 }
 
 fn main() -> ExitCode {
@@ -32,7 +46,9 @@ fn main() -> ExitCode {
         Some(factor) => Pacing::Realtime { factor },
         None => Pacing::Lockstep { deadline: Duration::from_millis(cli.deadline_ms) },
     };
-    match muv::runtime::physics::run(&PhysicsConfig { dir: cli.dir, pacing, quiet: cli.quiet }) {
+    let faults =
+        FaultPlan { kills: cli.kills, restarts: cli.restarts, on_death: cli.on_death, controller: cli.controller };
+    match muv::runtime::physics::run(&PhysicsConfig { dir: cli.dir, pacing, quiet: cli.quiet, faults }) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("muv-physics: {e}");

@@ -6,9 +6,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use muv::control::ControllerKind;
+use muv::engine::DeathPolicy;
 use muv::error::Error;
 use muv::r#gen::{GenRequest, GraphKind};
 use muv::runtime::launch::RunConfig;
+use muv::runtime::physics::{FaultAt, FaultPlan};
 use muv::sim::SimConfig;
 use muv::topology::{Override, Scenario};
 
@@ -46,8 +48,17 @@ struct MultiArgs {
     #[arg(long, value_name = "FACTOR", num_args = 0..=1, default_missing_value = "1")]
     realtime: Option<f64>,
     /// Lockstep: a follower silent this long is checked for liveness, ms.
-    #[arg(long, default_value_t = 500, value_name = "MS")]
+    #[arg(long, default_value_t = 200, value_name = "MS")]
     deadline_ms: u64,
+    /// SIGKILL a follower's process at a simulated time, e.g. --kill 2@40 (repeatable).
+    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
+    kills: Vec<FaultAt>,
+    /// Start a new process for a killed follower at a simulated time, e.g. --restart 2@70.
+    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
+    restarts: Vec<FaultAt>,
+    /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
+    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
+    on_death: DeathPolicy,
 }
 
 impl MultiArgs {
@@ -61,6 +72,12 @@ impl MultiArgs {
             quiet: sim.quiet,
             realtime: self.realtime,
             deadline_ms: self.deadline_ms,
+            faults: FaultPlan {
+                kills: self.kills.clone(),
+                restarts: self.restarts.clone(),
+                on_death: self.on_death,
+                controller: sim.controller,
+            },
         })
     }
 }
@@ -204,7 +221,14 @@ fn run(cli: Cli) -> Result<(), Error> {
                 overrides: Vec::new(),
                 quiet: false,
             };
-            let args = MultiArgs { common, realtime: None, deadline_ms: 500 };
+            let args = MultiArgs {
+                common,
+                realtime: None,
+                deadline_ms: 200,
+                kills: vec![],
+                restarts: vec![],
+                on_death: DeathPolicy::Zero,
+            };
             muv::runtime::launch::run(&args.config()?).map(drop)
         }
     }

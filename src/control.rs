@@ -13,10 +13,11 @@ use crate::model::{ModelError, Vehicle, kinematics, kinematics_inverse};
 use crate::observer::{Afxdo, AfxdoParams, Ndo};
 
 /// Which law a follower runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// The paper's AFxDO + fixed-time backstepping, event-triggered (eq. 32).
+    #[default]
     AfxdoEt,
     /// The same law, time-triggered: a transmission every sample (the paper's Fig. 10b).
     AfxdoTt,

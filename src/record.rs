@@ -121,6 +121,26 @@ impl<T: Serialize> BinWriter<T> {
     }
 }
 
+impl<T: Serialize + DeserializeOwned> BinWriter<T> {
+    /// Opens the file for appending (a restarted process goes on with its predecessor's log).
+    /// A record the predecessor left half written is cut off first, so the file stays readable.
+    pub fn append(path: &Path) -> Result<Self, RecordError> {
+        let bytes = std::fs::read(path).unwrap_or_default();
+        let mut rest = &bytes[..];
+        let mut good = 0;
+        while let Ok((_, used)) = bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
+            good += used;
+            rest = &rest[used..];
+            if rest.is_empty() {
+                break;
+            }
+        }
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(io_err(path))?;
+        file.set_len(good as u64).map_err(io_err(path))?;
+        Ok(BinWriter { out: BufWriter::with_capacity(1 << 16, file), path: path.into(), _kind: Default::default() })
+    }
+}
+
 /// Writes all `items` to a bincode file.
 pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordError> {
     let mut w = BinWriter::create(path)?;

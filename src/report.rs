@@ -137,6 +137,8 @@ pub struct RuntimeStats {
     pub monitor_incomplete: bool,
     /// Wall time of the whole `muv run`, start-up and gathering included, s.
     pub launcher_wall_s: f64,
+    /// Wall time from each planned kill to its detection by the physics, ms.
+    pub detection_ms: Vec<f64>,
 }
 
 /// The run-level facts a report needs besides the record.

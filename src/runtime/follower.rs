@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use crate::control::{ControllerKind, Follower, FollowerSample, NeighbourState};
+use crate::control::{ControllerKind, Follower, NeighbourState};
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, FollowerLockstep, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg};
 use crate::math::Vector6;
@@ -21,6 +21,8 @@ pub struct FollowerConfig {
     pub id: u32,
     /// The law.
     pub controller: ControllerKind,
+    /// A restarted process: appends to the log of its predecessor.
+    pub restart: bool,
 }
 
 /// Why a follower's loop ended.
@@ -72,7 +74,8 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
 
     let mut latest: Vec<Option<StateMsg>> = vec![None; subs.len()];
     let mut follower: Option<Follower> = None;
-    let mut log = BinWriter::<FollowerSample>::create(&cfg.dir.join(format!("follower-{}.bin", cfg.id)))?;
+    let log_path = cfg.dir.join(format!("follower-{}.bin", cfg.id));
+    let mut log = if cfg.restart { BinWriter::append(&log_path)? } else { BinWriter::create(&log_path)? };
     let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(spec.neighbours.len());
     let mut next_step: Option<u64> = None;
     let mut last_heard = Instant::now();
@@ -130,6 +133,10 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
                 .map_err(ipc_err)?;
         }
         log.push(&sample)?;
+        if step % 100 == 99 {
+            // A killed follower loses at most this much of its own log.
+            log.flush()?;
+        }
         lockstep.done(step, sample.seq as u32).map_err(ipc_err)?;
         next_step = Some(step + 1);
     };

@@ -14,6 +14,7 @@ use crate::ipc::{self, RUN_ENV, RunId};
 use crate::output;
 use crate::record::{EventRow, RunRecord, read_bin};
 use crate::report::RunInfo;
+use crate::runtime::physics::FaultPlan;
 use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err};
 use crate::sim::RunOutcome;
 use crate::topology::{Override, Scenario};
@@ -38,6 +39,8 @@ pub struct RunConfig {
     pub realtime: Option<f64>,
     /// Lockstep: a follower silent this long is checked for liveness, ms.
     pub deadline_ms: u64,
+    /// Kills and restarts to inject.
+    pub faults: FaultPlan,
 }
 
 /// The children of a run.
@@ -112,6 +115,15 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     {
         return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
     }
+    let duration = scenario.file.scenario.duration;
+    for f in cfg.faults.kills.iter().chain(&cfg.faults.restarts) {
+        if scenario.follower(f.id).is_none() {
+            return Err(Error::Usage(format!("--kill/--restart {f}: the scenario has no follower {}", f.id)));
+        }
+        if f.t > duration {
+            return Err(Error::Usage(format!("--kill/--restart {f}: after the end of the run ({duration} s)")));
+        }
+    }
     let programs = [sibling("muv-physics")?, sibling("muv-monitor")?, sibling("muv-follower")?];
     let stop = runtime::stop_flag()?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
@@ -125,8 +137,20 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     if cfg.quiet {
         physics_args.push("--quiet".into());
     }
+    for f in &cfg.faults.kills {
+        physics_args.extend(["--kill".into(), f.to_string()]);
+    }
+    for f in &cfg.faults.restarts {
+        physics_args.extend(["--restart".into(), f.to_string()]);
+    }
+    let policy = match cfg.faults.on_death {
+        crate::engine::DeathPolicy::Zero => "zero",
+        crate::engine::DeathPolicy::Hold => "hold",
+    };
+    physics_args.extend(["--on-death".into(), policy.into(), "--controller".into(), cfg.controller.name().into()]);
     let started = Instant::now();
     let physics = spawn(&programs[0], &run, &physics_args)?;
+    let children_pid_physics = physics.id();
     let mut children =
         Children { physics, monitor: spawn(&programs[1], &run, &["--dir".into(), d.clone()])?, followers: vec![] };
     for id in scenario.follower_ids() {
@@ -181,10 +205,15 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     leftovers.map_err(ipc_err)?;
     let report = outcome?;
     if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
+        use std::os::unix::process::ExitStatusExt;
+        let signal = physics_status.and_then(|s| s.signal());
         let why = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(&dir))
             .ok()
             .and_then(|s| s.error)
-            .unwrap_or_else(|| "the physics process died".into());
+            .unwrap_or_else(|| match signal {
+                Some(sig) => format!("the physics process (pid {}) was killed by signal {sig}", children_pid_physics),
+                None => "the physics process died".into(),
+            });
         return Err(Error::Runtime(format!("{why} (what was recorded is in {})", dir.display())));
     }
     if !cfg.quiet {
@@ -236,6 +265,7 @@ fn gather(
         sequence_gaps: monitor.sequence_gaps,
         monitor_incomplete: monitor.incomplete,
         launcher_wall_s: wall_s,
+        detection_ms: physics.detection_ms.clone(),
     });
     output::write_report(dir, &report)?;
     Ok(report)

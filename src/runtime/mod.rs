@@ -49,6 +49,8 @@ pub struct PhysicsSummary {
     pub jitter_us: [f64; 3],
     /// Faults seen.
     pub faults: Vec<Fault>,
+    /// Wall time from each planned kill to its detection, ms.
+    pub detection_ms: Vec<f64>,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
 }

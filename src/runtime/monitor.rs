@@ -33,6 +33,10 @@ impl Counter {
             c.bytes += ThrustMsg::SIZE as u64;
         }
         let last = self.last_seq.entry(msg.id).or_insert(0);
+        // A restarted follower numbers its commands from 1 again.
+        if msg.seq == 1 {
+            *last = 0;
+        }
         if msg.seq > *last + 1 {
             self.summary.sequence_gaps += msg.seq - *last - 1;
         }

@@ -9,12 +9,14 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 
 use crate::control::ControllerKind;
-use crate::engine::{FleetParams, Plant, StateSample};
+use crate::engine::{DeathPolicy, FleetParams, Plant, StateSample};
 use crate::error::Error;
 use crate::ipc::{
-    self, ControlKind, ControlMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg,
+    self, ControlKind, ControlMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
+    ThrustMsg,
 };
 use crate::record::BinWriter;
+use crate::report::Fault;
 use crate::runtime::{self, PhysicsSummary, ipc_err};
 
 /// How the physics paces the samples.
@@ -32,6 +34,55 @@ pub enum Pacing {
     },
 }
 
+/// Faults to inject, at simulated times (SYSTEM.md §4).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FaultPlan {
+    /// SIGKILL follower `id` at simulated time `t` s (before the states of that sample go out).
+    pub kills: Vec<FaultAt>,
+    /// Start a new process for follower `id` at simulated time `t` s.
+    pub restarts: Vec<FaultAt>,
+    /// Thrusters of a dead follower.
+    pub on_death: DeathPolicy,
+    /// The law a restarted follower runs.
+    pub controller: ControllerKind,
+}
+
+/// `<follower>@<sim-seconds>` of `--kill` and `--restart`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultAt {
+    /// The follower.
+    pub id: u32,
+    /// Simulated time, s.
+    pub t: f64,
+}
+
+impl FaultAt {
+    /// The sample at which it happens.
+    pub fn step(&self, dt: f64) -> u64 {
+        (self.t / dt).round() as u64
+    }
+}
+
+impl std::str::FromStr for FaultAt {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (id, t) =
+            s.split_once('@').ok_or_else(|| format!("`{s}`: expected <follower>@<sim-seconds>, e.g. 2@40"))?;
+        let id = id.trim().parse().map_err(|_| format!("`{s}`: `{id}` is not a follower id"))?;
+        let t: f64 = t.trim().parse().map_err(|_| format!("`{s}`: `{t}` is not a time in seconds"))?;
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(format!("`{s}`: the time must be ≥ 0 s"));
+        }
+        Ok(FaultAt { id, t })
+    }
+}
+
+impl std::fmt::Display for FaultAt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}@{}", self.id, self.t)
+    }
+}
+
 /// A validated `muv-physics` request.
 #[derive(Debug, Clone)]
 pub struct PhysicsConfig {
@@ -41,6 +92,40 @@ pub struct PhysicsConfig {
     pub pacing: Pacing,
     /// No progress bar.
     pub quiet: bool,
+    /// Faults to inject.
+    pub faults: FaultPlan,
+}
+
+/// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
+/// run with an error instead of a hang.
+pub const HANG_LIMIT: Duration = Duration::from_secs(30);
+/// The physics writes its recording out at least this often, so that a killed physics loses
+/// little.
+pub const FLUSH_EVERY: u64 = 100;
+
+/// The pid of follower `id` from the launcher's `processes.json`.
+fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
+    let v: serde_json::Value = runtime::read_json(&dir.join("processes.json")).ok()?;
+    v["followers"][id.to_string()].as_i64().and_then(|p| i32::try_from(p).ok())
+}
+
+/// What the physics tracks of the faults of a run.
+struct Faults {
+    plan: FaultPlan,
+    log: Vec<Fault>,
+    killed_at: std::collections::BTreeMap<u32, Instant>,
+    restarted: Vec<(u32, std::process::Child)>,
+    awaiting_return: Vec<u32>,
+    detection_ms: Vec<f64>,
+}
+
+impl Faults {
+    fn policy(&self) -> Option<String> {
+        Some(match self.plan.on_death {
+            DeathPolicy::Zero => "zero".into(),
+            DeathPolicy::Hold => "hold".into(),
+        })
+    }
 }
 
 /// Converts a published state to its message.
@@ -119,6 +204,14 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
     ipc::publish(&ports.control, ControlMsg::new(ControlKind::Start, 0, hash)).map_err(ipc_err)?;
 
     let mut plant = Plant::new(&scenario);
+    let mut faults = Faults {
+        plan: cfg.faults.clone(),
+        log: Vec::new(),
+        killed_at: Default::default(),
+        restarted: Vec::new(),
+        awaiting_return: Vec::new(),
+        detection_ms: Vec::new(),
+    };
     let mut log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"))?;
     let mut summary = PhysicsSummary::default();
     let mut round_trips = Vec::with_capacity(params.steps as usize);
@@ -144,6 +237,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                 }
                 Pacing::Lockstep { .. } => Instant::now(),
             };
+            inject(&cfg.dir, &run, k, dt, &ids, &mut faults)?;
             plant.states(&params, k, &mut snapshot).map_err(|source| Error::Model { t_s: params.time(k), source })?;
             for (publisher, s) in ports.states.iter().zip(&snapshot) {
                 ipc::publish(publisher, state_msg(s, dt)).map_err(ipc_err)?;
@@ -156,15 +250,58 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                 Pacing::Lockstep { deadline } => sample_start + deadline,
                 Pacing::Realtime { factor } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
             };
-            let all_in = ports.lockstep.wait_step_done(k, &mut waiting, deadline, |_| {}).map_err(ipc_err)?;
-            round_trips.push(sample_start.elapsed().as_secs_f64() * 1e6);
-            if !all_in {
+            let mut returned = Vec::new();
+            let awaiting = faults.awaiting_return.clone();
+            let mut note = |m: &StepDoneMsg| {
+                if !m.is_hello() && awaiting.contains(&m.id) {
+                    returned.push(m.id);
+                }
+            };
+            let mut all_in = ports.lockstep.wait_step_done(k, &mut waiting, deadline, &mut note).map_err(ipc_err)?;
+            if !all_in && matches!(cfg.pacing, Pacing::Realtime { .. }) {
+                summary.deadline_misses += 1;
+            }
+            // A follower that missed its deadline is asked about through node liveness; a dead
+            // one is dropped from the run, a live one waited for (up to HANG_LIMIT in lockstep).
+            while !all_in {
+                let dead: Vec<u32> = waiting
+                    .iter()
+                    .copied()
+                    .filter(|id| !matches!(ipc::node_alive(&icfg, &Role::Follower(*id).node_name()), Ok(Some(true))))
+                    .collect();
+                for id in &dead {
+                    let i = ids.iter().position(|x| x == id).unwrap_or(0);
+                    plant.set_alive(i, false, faults.plan.on_death);
+                    record_death(&mut faults, *id, params.time(k));
+                }
+                if !dead.is_empty() {
+                    let _ = ipc::cleanup_dead_nodes(&icfg);
+                }
+                waiting.retain(|id| !dead.contains(id));
                 match cfg.pacing {
-                    Pacing::Realtime { .. } => summary.deadline_misses += 1,
+                    Pacing::Realtime { .. } => break,
                     Pacing::Lockstep { deadline } => {
-                        return Err(Error::Runtime(format!(
-                            "followers {waiting:?} sent no step-done for sample {k} within {deadline:?}"
-                        )));
+                        if waiting.is_empty() {
+                            break;
+                        }
+                        if sample_start.elapsed() > HANG_LIMIT {
+                            return Err(Error::Runtime(format!(
+                                "followers {waiting:?} are alive but sent no step-done for sample {k} in {HANG_LIMIT:?} (hung?)"
+                            )));
+                        }
+                        let until = Instant::now() + deadline;
+                        all_in = ports.lockstep.wait_step_done(k, &mut waiting, until, &mut note).map_err(ipc_err)?;
+                    }
+                }
+            }
+            round_trips.push(sample_start.elapsed().as_secs_f64() * 1e6);
+            // A restarted follower is taken back on its first step-done.
+            for id in returned {
+                if let Some(i) = ids.iter().position(|x| *x == id) {
+                    plant.set_alive(i, true, faults.plan.on_death);
+                    faults.awaiting_return.retain(|x| *x != id);
+                    if let Some(f) = faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == "restart") {
+                        f.detected_at_s = Some(params.time(k));
                     }
                 }
             }
@@ -178,6 +315,9 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             }
             plant.advance(&params, k).map_err(|source| Error::Model { t_s: params.time(k), source })?;
             summary.steps = k + 1;
+            if k % FLUSH_EVERY == FLUSH_EVERY - 1 {
+                log.flush()?;
+            }
             if k % 256 == 0 {
                 bar.set_position(k);
             }
@@ -191,10 +331,87 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
     if let Err(e) = &result {
         summary.error = Some(e.to_string());
     }
+    summary.faults = faults.log.clone();
+    summary.detection_ms = faults.detection_ms.clone();
     // Whatever happened, tell everyone the run is over and keep what was recorded.
     let _ = ipc::publish(&ports.control, ControlMsg::new(ControlKind::Stop, summary.steps, hash));
     let _ = ports.lockstep.announce_control();
+    for (_, child) in &mut faults.restarted {
+        let until = Instant::now() + Duration::from_secs(2);
+        while matches!(child.try_wait(), Ok(None)) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
     log.flush()?;
     runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
     result.map(|()| summary)
+}
+
+/// Kills and restarts planned for sample `k`.
+fn inject(
+    dir: &std::path::Path,
+    run: &ipc::RunId,
+    k: u64,
+    dt: f64,
+    ids: &[u32],
+    faults: &mut Faults,
+) -> Result<(), Error> {
+    let kills: Vec<u32> = faults.plan.kills.iter().filter(|f| f.step(dt) == k).map(|f| f.id).collect();
+    for id in kills {
+        // A restarted process is the physics' own child; the first one is the launcher's.
+        let pid = match faults.restarted.iter().rev().find(|(i, _)| *i == id) {
+            Some((_, child)) => i32::try_from(child.id()).ok(),
+            None => follower_pid(dir, id),
+        };
+        let Some(pid) = pid else {
+            return Err(Error::Runtime(format!("--kill {id}: no process known for follower {id}")));
+        };
+        // SAFETY: kill(2) with a pid of this run's follower; no memory is touched.
+        unsafe {
+            libc::kill(pid, libc::SIGKILL);
+        }
+        faults.killed_at.insert(id, Instant::now());
+        let policy = faults.policy();
+        faults.log.push(Fault { kind: "kill".into(), follower: id, at_s: k as f64 * dt, detected_at_s: None, policy });
+    }
+    let restarts: Vec<u32> = faults.plan.restarts.iter().filter(|f| f.step(dt) == k).map(|f| f.id).collect();
+    for id in restarts {
+        if !ids.contains(&id) {
+            continue;
+        }
+        let exe = std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv-physics: {e}")))?;
+        let program = exe.parent().unwrap_or(std::path::Path::new(".")).join("muv-follower");
+        let child = std::process::Command::new(&program)
+            .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
+            .args(["--controller", faults.plan.controller.name(), "--restart"])
+            .env(ipc::RUN_ENV, run.prefix())
+            .stdin(std::process::Stdio::null())
+            .spawn()
+            .map_err(|e| Error::Runtime(format!("cannot restart follower {id}: {e}")))?;
+        faults.restarted.push((id, child));
+        faults.awaiting_return.push(id);
+        faults.log.push(Fault {
+            kind: "restart".into(),
+            follower: id,
+            at_s: k as f64 * dt,
+            detected_at_s: None,
+            policy: None,
+        });
+    }
+    Ok(())
+}
+
+/// A follower found dead at `t`: the detection of a planned kill, or a death from outside.
+fn record_death(faults: &mut Faults, id: u32, t: f64) {
+    if let Some(at) = faults.killed_at.remove(&id) {
+        faults.detection_ms.push(at.elapsed().as_secs_f64() * 1e3);
+        if let Some(f) = faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == "kill") {
+            f.detected_at_s = Some(t);
+            return;
+        }
+    }
+    let policy = faults.policy();
+    faults.log.push(Fault { kind: "death".into(), follower: id, at_s: t, detected_at_s: Some(t), policy });
 }
