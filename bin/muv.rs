@@ -32,6 +32,8 @@ enum Command {
     Run(MultiArgs),
     /// Run a scenario in one process (the reference; fast, deterministic).
     Sim(RunArgs),
+    /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
+    Plot(PlotArgs),
     /// Write a generated fleet scenario (N followers on a graph) to standard output.
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
@@ -106,6 +108,16 @@ struct GenArgs {
     vehicle: Option<PathBuf>,
 }
 
+/// `muv plot`.
+#[derive(Args, Debug, Clone)]
+struct PlotArgs {
+    /// The run directory.
+    dir: PathBuf,
+    /// A second run (another controller on the same scenario) for the comparison figure.
+    #[arg(long)]
+    compare: Option<PathBuf>,
+}
+
 /// `muv bounds`.
 #[derive(Args, Debug, Clone)]
 struct BoundsArgs {
@@ -141,6 +153,9 @@ struct RunArgs {
     /// No progress bar and no summary table.
     #[arg(long)]
     quiet: bool,
+    /// Do not draw the figures after the run.
+    #[arg(long)]
+    no_plot: bool,
 }
 
 impl RunArgs {
@@ -178,6 +193,18 @@ fn default_scenario() -> PathBuf {
     if local.exists() { local } else { PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/topology/helix.toml")) }
 }
 
+/// The figures of a finished run, unless `--no-plot`.
+fn figures(args: &RunArgs, dir: &std::path::Path) -> Result<(), Error> {
+    if args.no_plot {
+        return Ok(());
+    }
+    let files = muv::plot::plot_run(dir, None)?;
+    if !args.quiet {
+        eprintln!("figures: {} files in {}", files.len(), dir.join(muv::plot::FIGURES_DIR).display());
+    }
+    Ok(())
+}
+
 /// Writes to standard output; a closed pipe (`muv gen … | head`) is not an error.
 fn emit(text: &str) -> Result<(), Error> {
     use std::io::Write;
@@ -189,8 +216,19 @@ fn emit(text: &str) -> Result<(), Error> {
 
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
-        Some(Command::Sim(args)) => muv::sim::run(&args.sim_config()?).map(drop),
-        Some(Command::Run(args)) => muv::runtime::launch::run(&args.config()?).map(drop),
+        Some(Command::Sim(args)) => {
+            let outcome = muv::sim::run(&args.sim_config()?)?;
+            figures(&args, &outcome.dir)
+        }
+        Some(Command::Run(args)) => {
+            let outcome = muv::runtime::launch::run(&args.config()?)?;
+            figures(&args.common, &outcome.dir)
+        }
+        Some(Command::Plot(args)) => {
+            let files = muv::plot::plot_run(&args.dir, args.compare.as_deref())?;
+            eprintln!("{} files in {}", files.len(), args.dir.join(muv::plot::FIGURES_DIR).display());
+            Ok(())
+        }
         Some(Command::Gen(args)) => {
             let req = GenRequest {
                 followers: args.followers,
@@ -220,16 +258,18 @@ fn run(cli: Cli) -> Result<(), Error> {
                 out: None,
                 overrides: Vec::new(),
                 quiet: false,
+                no_plot: false,
             };
             let args = MultiArgs {
-                common,
+                common: common.clone(),
                 realtime: None,
                 deadline_ms: 200,
                 kills: vec![],
                 restarts: vec![],
                 on_death: DeathPolicy::Zero,
             };
-            muv::runtime::launch::run(&args.config()?).map(drop)
+            let outcome = muv::runtime::launch::run(&args.config()?)?;
+            figures(&common, &outcome.dir)
         }
     }
 }

@@ -35,6 +35,9 @@ pub enum Error {
     /// A fleet could not be generated.
     #[error(transparent)]
     Gen(#[from] crate::r#gen::GenError),
+    /// Figures could not be drawn (or the directory is not a run).
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -51,6 +54,7 @@ impl Error {
         match self {
             Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
+            Error::Plot(crate::plot::PlotError::NotARun { .. }) => EXIT_USAGE,
             _ => EXIT_FAILURE,
         }
     }

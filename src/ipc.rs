@@ -21,6 +21,13 @@
 //! until a deadline, never spins, and returns on the deadline whatever happened (a SIGSTOPped
 //! process stays `Alive` forever, so liveness alone must never end a wait).
 //!
+//! `examples/ipc_roundtrip.rs` measured the alternatives on the 2-core machine (4 followers):
+//! a WaitSet on either side, one wake-up service per follower, waits without timeout, and only
+//! the last follower waking the physics all land within ±5 µs of this design (p50 ≈ 50–60 µs
+//! on a quiet machine, 60–70 µs beside a compiler), well inside the run-to-run noise: the cost
+//! is the n+1 process wake-ups per step (Unix-socket event, context switch, and on an idle vCPU
+//! a VM exit), not the waiting API. So the simplest one is kept.
+//!
 //! Start-up cannot hang on a lost hello: a follower announces itself with a [`StepDoneMsg`]
 //! whose step is [`HELLO_STEP`] and repeats it every [`HELLO_RESEND`] until it sees the first
 //! state; the physics waits for the hellos of all followers with [`HELLO_STEP`] as the step.
@@ -308,9 +315,9 @@ pub const SHM_DIR: &str = "/dev/shm";
 /// The environment variable a launcher uses to hand the run prefix to its children.
 pub const RUN_ENV: &str = "MUV_RUN";
 
-/// Longest accepted prefix: root + prefix + prefix + a 39-digit port id + ".event" must stay
-/// below the 107 bytes of a socket path.
-pub const MAX_PREFIX_LEN: usize = 24;
+/// Longest accepted prefix: an event socket is `/tmp/iceoryx2/<prefix>/<prefix><port id>.event`
+/// with a port id of up to 39 digits, i.e. 2·len + 60 bytes, and `sun_path` holds 107.
+pub const MAX_PREFIX_LEN: usize = 22;
 
 /// The identity of one run: its iceoryx2 prefix. Every file of the run starts with it and lives
 /// under [`RunId::root_dir`], and service names embed it.
@@ -346,7 +353,7 @@ impl RunId {
             return Err(bad("shorter than 4 characters"));
         }
         if prefix.len() > MAX_PREFIX_LEN {
-            return Err(bad("longer than 24 characters (socket paths are limited)"));
+            return Err(bad("longer than 22 characters (socket paths are limited)"));
         }
         if !prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-') {
             return Err(bad("only ASCII letters, digits, '_' and '-' are allowed"));
@@ -622,6 +629,10 @@ pub fn open_control(node: &IpcNode, n: usize) -> Result<PubSubService<ControlMsg
 /// up for a control message); listeners n followers, the monitor and one restart. When the
 /// physics' notifier is dropped or found dead every listener gets [`wake::PHYSICS_GONE`], so
 /// followers stop waiting at once after a clean physics exit.
+///
+/// Every listener costs one more process wake-up per step (~9 µs of round trip on the 2-core
+/// machine, `examples/ipc_roundtrip.rs --monitor listen` vs `poll`): a process that does not
+/// take part in the step, like the monitor, should rather look every few milliseconds.
 pub fn open_step_ready_event(node: &IpcNode, n: usize) -> Result<EventService> {
     let run = RunId::of_config(node.config())?;
     let name = step_ready_service(&run);
@@ -793,6 +804,13 @@ pub struct Wake {
 }
 
 impl Wake {
+    /// Notes one activation seen on `step-ready`; ids of no meaning here are ignored.
+    pub fn record(&mut self, id: EventId) {
+        self.step |= id == wake::STEP;
+        self.control |= id == wake::CONTROL;
+        self.physics_gone |= id == wake::PHYSICS_GONE;
+    }
+
     /// Nothing arrived before the timeout.
     pub fn timed_out(&self) -> bool {
         !(self.step || self.control || self.physics_gone)
@@ -920,34 +938,22 @@ impl FollowerLockstep {
     /// start-up the caller repeats its [`hello`](Self::hello); in the run, it checks whether
     /// the physics is still alive.
     pub fn wait_ready(&self, timeout: Duration) -> Result<Wake> {
-        let mut wake = Wake::default();
-        let record = |w: &mut Wake, id: EventId| {
-            if id == wake::STEP {
-                w.step = true;
-            } else if id == wake::CONTROL {
-                w.control = true;
-            } else if id == wake::PHYSICS_GONE {
-                w.physics_gone = true;
-            }
-        };
-        self.ready.timed_wait(|a| record(&mut wake, a.id), timeout).map_err(map_wait)?;
-        Ok(wake)
+        let mut got = Wake::default();
+        self.ready.timed_wait(|a| got.record(a.id), timeout).map_err(map_wait)?;
+        Ok(got)
     }
 
     /// Like [`wait_ready`](Self::wait_ready) but without blocking: collects what is pending.
     pub fn poll_ready(&self) -> Result<Wake> {
-        let mut wake = Wake::default();
-        self.ready
-            .try_wait(|a| {
-                wake.step |= a.id == wake::STEP;
-                wake.control |= a.id == wake::CONTROL;
-                wake.physics_gone |= a.id == wake::PHYSICS_GONE;
-            })
-            .map_err(map_wait)?;
-        Ok(wake)
+        let mut got = Wake::default();
+        self.ready.try_wait(|a| got.record(a.id)).map_err(map_wait)?;
+        Ok(got)
     }
 
-    /// Reports `step` done, with the number of thrust events sent so far.
+    /// Reports `step` done, with the number of thrust events sent so far. Publish the step's
+    /// thrust command *before* calling this: the physics reads the thrust services once it has
+    /// every step-done, and the publish-then-publish order of one process is what guarantees
+    /// that it then sees the command.
     pub fn done(&self, step: u64, events: u32) -> Result<()> {
         publish(&self.done, StepDoneMsg { step, id: self.id, events })?;
         self.done_notifier.notify().map_err(ice("notify step-done"))?;

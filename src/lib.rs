@@ -19,6 +19,7 @@ pub mod math;
 pub mod model;
 pub mod observer;
 pub mod output;
+pub mod plot;
 pub mod progress;
 pub mod record;
 pub mod report;

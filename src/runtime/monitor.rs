@@ -11,6 +11,9 @@ use crate::record::{EventRow, write_bin};
 use crate::report::MessageCount;
 use crate::runtime::{self, MonitorSummary, ipc_err};
 
+/// How often the monitor drains the thrust queues.
+pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
+
 /// A validated `muv-monitor` request.
 #[derive(Debug, Clone)]
 pub struct MonitorConfig {
@@ -110,6 +113,6 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
     counter.events.sort();
     write_bin(&cfg.dir.join("events.bin"), &counter.events)?;
     runtime::write_json(&runtime::monitor_summary_path(&cfg.dir), &counter.summary)?;
-    drop((subs, services, control, control_service, ready, ready_service));
+    drop((subs, services, control, control_service));
     Ok(counter.summary)
 }
