@@ -136,7 +136,7 @@ fn override_changes_the_run() {
     let status = Command::new(MUV)
         .arg("sim")
         .arg(topology().join("helix.toml"))
-        .args(["--quiet", "--set", "scenario.duration=1", "--set", "observer.boundary_layer=0.2", "--out"])
+        .args(["--quiet", "--no-plot", "--set", "scenario.duration=1", "--set", "observer.boundary_layer=0.2", "--out"])
         .arg(&out)
         .status()
         .unwrap();
@@ -167,7 +167,7 @@ fn report_has_the_contract_keys() {
     let status = Command::new(MUV)
         .arg("sim")
         .arg(topology().join("helix.toml"))
-        .args(["--quiet", "--set", "scenario.duration=2", "--out"])
+        .args(["--quiet", "--no-plot", "--set", "scenario.duration=2", "--out"])
         .arg(&out)
         .status()
         .unwrap();
@@ -229,7 +229,7 @@ fn gen_writes_a_scenario_that_runs() {
     let status = Command::new(MUV)
         .arg("sim")
         .arg(&path)
-        .args(["--quiet", "--set", "scenario.duration=1", "--out"])
+        .args(["--quiet", "--no-plot", "--set", "scenario.duration=1", "--out"])
         .arg(&run)
         .status()
         .unwrap();
@@ -255,7 +255,7 @@ fn followers_shortcut_runs_a_generated_fleet() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     let status = Command::new(MUV)
-        .args(["sim", "--followers", "5", "--quiet", "--set", "scenario.duration=1", "--out"])
+        .args(["sim", "--followers", "5", "--quiet", "--no-plot", "--set", "scenario.duration=1", "--out"])
         .arg(&run)
         .status()
         .unwrap();

@@ -20,7 +20,7 @@ fn scenario(name: &str) -> PathBuf {
 }
 
 fn muv(args: &[&str], out: &Path) -> Output {
-    let out = Command::new(MUV).args(args).arg("--quiet").arg("--out").arg(out).output().unwrap();
+    let out = Command::new(MUV).args(args).args(["--quiet", "--no-plot"]).arg("--out").arg(out).output().unwrap();
     assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
     out
 }
@@ -132,7 +132,7 @@ fn two_simultaneous_runs_both_equal_sim() {
     let scen = scenario("helix");
     let args = |out: &Path| {
         let mut c = Command::new(MUV);
-        c.arg("run").arg(&scen).args(["--quiet", "--set", "scenario.duration=20", "--out"]).arg(out);
+        c.arg("run").arg(&scen).args(["--quiet", "--no-plot", "--set", "scenario.duration=20", "--out"]).arg(out);
         c
     };
     let (a, b, sim) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("sim"));
@@ -165,8 +165,13 @@ fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
     // Ctrl-C (SIGINT to muv run) in the middle of a real-time run.
     let before = shm_files();
     let out = tmp.path().join("int");
-    let mut child =
-        Command::new(MUV).arg("run").arg(&scen).args(["--realtime", "--quiet", "--out"]).arg(&out).spawn().unwrap();
+    let mut child = Command::new(MUV)
+        .arg("run")
+        .arg(&scen)
+        .args(["--realtime", "--quiet", "--no-plot", "--out"])
+        .arg(&out)
+        .spawn()
+        .unwrap();
     let until = Instant::now() + Duration::from_secs(20);
     while !out.join("processes.json").exists() && Instant::now() < until {
         std::thread::sleep(Duration::from_millis(20));
