@@ -193,3 +193,19 @@ fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
     assert!(std::fs::read_to_string(out.join("states.csv")).unwrap().lines().count() > 10);
     assert_eq!(shm_files(), before, "the interrupted run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+#[test]
+fn sixteen_follower_processes_equal_sim() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
+    let before = shm_files();
+    muv(&["run", "--followers", "16", "--set", "scenario.duration=10"], &run);
+    muv(&["sim", "--followers", "16", "--set", "scenario.duration=10"], &sim);
+    assert_eq!(pids(&run).len(), 18, "physics, monitor and 16 follower processes");
+    for file in ["states.csv", "events.csv", "follower-1.csv", "follower-16.csv"] {
+        assert!(std::fs::read(run.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file} differs");
+    }
+    assert_eq!(follower_numbers(&report(&run)), follower_numbers(&report(&sim)));
+    assert_eq!(shm_files(), before);
+}

@@ -86,7 +86,11 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
             lockstep.hello(0).map_err(ipc_err)?;
         }
         let wait = if follower.is_none() { ipc::HELLO_RESEND } else { runtime::PHYSICS_SILENCE };
-        let wake = lockstep.wait_ready(wait).map_err(ipc_err)?;
+        let wake = match lockstep.wait_ready(wait) {
+            // Ctrl-C reaches every process of a terminal's group: the physics decides.
+            Err(ipc::IpcError::Interrupted) => continue,
+            other => other.map_err(ipc_err)?,
+        };
         // The stop comes with the physics' notifier going away: read it before concluding.
         if let Some(msg) = ipc::receive_latest::<ControlMsg>(&control).map_err(ipc_err)? {
             if msg.config_hash != hash {

@@ -199,7 +199,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             )));
         }
         let wait = (Instant::now() + Duration::from_millis(20)).min(start_deadline);
-        ports.lockstep.wait_step_done(HELLO_STEP, &mut pending, wait, |_| {}).map_err(ipc_err)?;
+        wait_done(&ports.lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
     }
     ipc::publish(&ports.control, ControlMsg::new(ControlKind::Start, 0, hash)).map_err(ipc_err)?;
 
@@ -257,7 +257,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                     returned.push(m.id);
                 }
             };
-            let mut all_in = ports.lockstep.wait_step_done(k, &mut waiting, deadline, &mut note).map_err(ipc_err)?;
+            let mut all_in = wait_done(&ports.lockstep, k, &mut waiting, deadline, &mut note)?;
             if !all_in && matches!(cfg.pacing, Pacing::Realtime { .. }) {
                 summary.deadline_misses += 1;
             }
@@ -290,7 +290,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                             )));
                         }
                         let until = Instant::now() + deadline;
-                        all_in = ports.lockstep.wait_step_done(k, &mut waiting, until, &mut note).map_err(ipc_err)?;
+                        all_in = wait_done(&ports.lockstep, k, &mut waiting, until, &mut note)?;
                     }
                 }
             }
@@ -414,4 +414,21 @@ fn record_death(faults: &mut Faults, id: u32, t: f64) {
     }
     let policy = faults.policy();
     faults.log.push(Fault { kind: "death".into(), follower: id, at_s: t, detected_at_s: Some(t), policy });
+}
+
+/// Waits for the step-dones of `step`; a signal interrupting the wait is not an error (the stop
+/// flag ends the run at the next sample), so the wait goes on to its deadline.
+fn wait_done(
+    lockstep: &PhysicsLockstep,
+    step: u64,
+    waiting: &mut Vec<u32>,
+    deadline: Instant,
+    note: &mut dyn FnMut(&StepDoneMsg),
+) -> Result<bool, Error> {
+    loop {
+        match lockstep.wait_step_done(step, waiting, deadline, &mut *note) {
+            Err(ipc::IpcError::Interrupted) => continue,
+            other => return other.map_err(ipc_err),
+        }
+    }
 }
