@@ -15,11 +15,14 @@ struct Cli {
     /// The run directory (with the resolved scenario.toml).
     #[arg(long)]
     dir: PathBuf,
+    /// Print a live table of the counts about once a second.
+    #[arg(long)]
+    live: bool,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match muv::runtime::monitor::run(&MonitorConfig { dir: cli.dir }) {
+    match muv::runtime::monitor::run(&MonitorConfig { dir: cli.dir, live: cli.live }) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("muv-monitor: {e}");

@@ -34,6 +34,9 @@ enum Command {
     Sim(RunArgs),
     /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
     Plot(PlotArgs),
+    /// Print the communication load of runs (savings against time-triggered, per follower and
+    /// per service, from the monitor's counts) as a Markdown table.
+    Report(ReportArgs),
     /// Write a generated fleet scenario (N followers on a graph) to standard output.
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
@@ -116,6 +119,14 @@ struct PlotArgs {
     /// A second run (another controller on the same scenario) for the comparison figure.
     #[arg(long)]
     compare: Option<PathBuf>,
+}
+
+/// `muv report`.
+#[derive(Args, Debug, Clone)]
+struct ReportArgs {
+    /// Run directories.
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
 }
 
 /// `muv bounds`.
@@ -223,6 +234,18 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Run(args)) => {
             let outcome = muv::runtime::launch::run(&args.config()?)?;
             figures(&args.common, &outcome.dir)
+        }
+        Some(Command::Report(args)) => {
+            let mut reports = Vec::new();
+            for dir in &args.dirs {
+                let path = dir.join("report.json");
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
+                let report: muv::report::Report = serde_json::from_str(&text)
+                    .map_err(|e| Error::Usage(format!("{}: not a muv-report/1 file: {e}", path.display())))?;
+                reports.push(report);
+            }
+            emit(&muv::comm::table(&reports))
         }
         Some(Command::Plot(args)) => {
             let files = muv::plot::plot_run(&args.dir, args.compare.as_deref())?;

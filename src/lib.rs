@@ -9,6 +9,7 @@
 
 pub mod allocation;
 pub mod bounds;
+pub mod comm;
 pub mod control;
 pub mod disturbance;
 pub mod engine;

@@ -26,6 +26,32 @@ pub struct IntervalStats {
     pub max: Option<f64>,
 }
 
+/// Inter-event intervals in bins of `bin_s`: `counts[i]` intervals lie in
+/// [i·bin_s, (i+1)·bin_s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Histogram {
+    /// Bin width, s.
+    pub bin_s: f64,
+    /// Intervals per bin.
+    pub counts: Vec<u64>,
+}
+
+/// Width of the inter-event histogram's bins, s (five samples of the paper's dt).
+pub const HISTOGRAM_BIN_S: f64 = 0.05;
+
+/// One edge j → i of the graph: follower i reads vehicle j's state every sample it runs.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EdgeLoad {
+    /// The reading follower i.
+    pub reader: u32,
+    /// The vehicle read, j (0 = leader).
+    pub source: u32,
+    /// State samples i read of j (one per sample i ran).
+    pub samples_read: u64,
+    /// Their payload bytes.
+    pub bytes_read: u64,
+}
+
 /// Per follower.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FollowerReport {
@@ -33,10 +59,14 @@ pub struct FollowerReport {
     pub id: u32,
     /// Transmissions, the one at t = 0 included.
     pub events: u64,
+    /// Samples the follower ran (what a time-triggered scheme would transmit).
+    pub steps_run: u64,
     /// 100·(1 − events/steps) over the samples the follower ran, %.
     pub savings_pct: f64,
     /// Between consecutive events.
     pub inter_event_s: IntervalStats,
+    /// Their distribution.
+    pub inter_event_histogram: Histogram,
     /// sqrt(mean ‖η̃_i‖²) over the samples with t ≥ 20 s.
     pub rms_formation_error_after_20s: Option<f64>,
     /// ‖η̃_i‖ at the last sample.
@@ -109,6 +139,8 @@ pub struct Report {
     pub followers: Vec<FollowerReport>,
     /// Per service (`vehicle/<id>/thrust`, …).
     pub messages: BTreeMap<String, MessageCount>,
+    /// Per edge of the graph: the state samples each follower read of each neighbour.
+    pub edges: Vec<EdgeLoad>,
     /// Faults, in time order.
     pub faults: Vec<Fault>,
     /// The run was stopped (Ctrl-C) before its end.
@@ -162,6 +194,8 @@ pub struct RunInfo {
     pub sent: BTreeMap<u32, MessageCount>,
     /// Per service.
     pub messages: BTreeMap<String, MessageCount>,
+    /// Per edge (see [`edge_loads`]).
+    pub edges: Vec<EdgeLoad>,
     /// Faults.
     pub faults: Vec<Fault>,
     /// Stopped early.
@@ -191,6 +225,7 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         realtime_factor: if info.wall_s > 0.0 { duration_s / info.wall_s } else { f64::INFINITY },
         followers,
         messages: info.messages.clone(),
+        edges: info.edges.clone(),
         faults: info.faults.clone(),
         interrupted: info.interrupted,
         deadline_misses: info.deadline_misses,
@@ -204,6 +239,15 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
     let events = samples.iter().filter(|s| s.event).count() as u64;
     let ran = samples.len() as u64;
     let gaps = intervals(dt, samples.iter().filter(|s| s.event).map(|s| s.step));
+    let mut counts = Vec::new();
+    for g in &gaps {
+        let bin = (g / HISTOGRAM_BIN_S + 1e-9).floor() as usize;
+        if counts.len() <= bin {
+            counts.resize(bin + 1, 0);
+        }
+        counts[bin] += 1;
+    }
+    let histogram = Histogram { bin_s: HISTOGRAM_BIN_S, counts };
     let inter = IntervalStats {
         min: gaps.iter().copied().reduce(f64::min),
         mean: (!gaps.is_empty()).then(|| gaps.iter().sum::<f64>() / gaps.len() as f64),
@@ -232,8 +276,10 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
     FollowerReport {
         id,
         events,
+        steps_run: ran,
         savings_pct: if ran > 0 { 100.0 * (1.0 - events as f64 / ran as f64) } else { 0.0 },
         inter_event_s: inter,
+        inter_event_histogram: histogram,
         rms_formation_error_after_20s: rms,
         final_formation_error: samples.last().map(formation_error),
         settling_time_s,
@@ -249,4 +295,30 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
         messages_sent: sent.count,
         bytes_sent: sent.bytes,
     }
+}
+
+/// The state reads of every edge of `scenario`'s graph, from the samples each follower ran.
+pub fn edge_loads(scenario: &crate::topology::Scenario, record: &RunRecord, state_bytes: u64) -> Vec<EdgeLoad> {
+    let mut out = Vec::new();
+    for (id, samples) in &record.followers {
+        if let Some(spec) = scenario.follower(*id) {
+            for n in &spec.neighbours {
+                let reads = samples.len() as u64;
+                out.push(EdgeLoad { reader: *id, source: n.id, samples_read: reads, bytes_read: reads * state_bytes });
+            }
+        }
+    }
+    out
+}
+
+/// The state services' load: one sample per vehicle per step.
+pub fn state_messages(
+    scenario: &crate::topology::Scenario,
+    steps: u64,
+    state_bytes: u64,
+) -> BTreeMap<String, MessageCount> {
+    std::iter::once(0)
+        .chain(scenario.follower_ids())
+        .map(|id| (format!("vehicle/{id}/state"), MessageCount { count: steps, bytes: steps * state_bytes }))
+        .collect()
 }

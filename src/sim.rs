@@ -71,7 +71,9 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
     rec.derive_events();
     record::write_recordings(&dir, &rec)?;
-    let (sent, messages) = logical_messages(&rec);
+    let (sent, mut messages) = logical_messages(&rec);
+    let state_bytes = crate::ipc::StateMsg::SIZE as u64;
+    messages.extend(crate::report::state_messages(&scenario, steps_run, state_bytes));
     let info = RunInfo {
         scenario: scenario.file.scenario.name.clone(),
         controller: cfg.controller.name().into(),
@@ -82,6 +84,7 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
         wall_s,
         sent,
         messages,
+        edges: crate::report::edge_loads(&scenario, &rec, state_bytes),
         faults: Vec::new(),
         interrupted: false,
         deadline_misses: 0,

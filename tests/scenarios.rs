@@ -27,6 +27,7 @@ fn run(name: &str, kind: ControllerKind) -> Report {
         wall_s: 1.0,
         sent,
         messages,
+        edges: vec![],
         faults: vec![],
         interrupted: false,
         deadline_misses: 0,

@@ -134,7 +134,9 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     if let Some(f) = cfg.realtime {
         physics_args.extend(["--realtime".into(), f.to_string()]);
     }
-    if cfg.quiet {
+    // In real time on a terminal the monitor's live table replaces the progress bar.
+    let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if cfg.quiet || live {
         physics_args.push("--quiet".into());
     }
     for f in &cfg.faults.kills {
@@ -151,8 +153,11 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     let started = Instant::now();
     let physics = spawn(&programs[0], &run, &physics_args)?;
     let children_pid_physics = physics.id();
-    let mut children =
-        Children { physics, monitor: spawn(&programs[1], &run, &["--dir".into(), d.clone()])?, followers: vec![] };
+    let mut monitor_args = vec!["--dir".to_string(), d.clone()];
+    if live {
+        monitor_args.push("--live".into());
+    }
+    let mut children = Children { physics, monitor: spawn(&programs[1], &run, &monitor_args)?, followers: vec![] };
     for id in scenario.follower_ids() {
         let args = [
             "--dir".into(),
@@ -252,7 +257,13 @@ fn gather(
         thrust_limit: scenario.vehicle.thrusters.limit,
         wall_s: if physics.wall_s > 0.0 { physics.wall_s } else { wall_s },
         sent: monitor.followers.clone(),
-        messages: monitor.services.clone(),
+        messages: {
+            // Thrust: what the monitor counted; states: what the physics published.
+            let mut m = monitor.services.clone();
+            m.extend(crate::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
+            m
+        },
+        edges: crate::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
         faults: physics.faults.clone(),
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,

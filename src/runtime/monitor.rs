@@ -19,6 +19,24 @@ pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
 pub struct MonitorConfig {
     /// The run directory (receives events.bin and monitor.json).
     pub dir: PathBuf,
+    /// Print a live table of the counts about once a second (real-time runs on a terminal).
+    pub live: bool,
+}
+
+/// How often the live table is redrawn.
+pub const LIVE_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The live table: per follower, messages so far, their rate over the last refresh, and the
+/// savings against one message per sample so far.
+fn live_table(counter: &Counter, previous: &BTreeMap<u32, u64>, step: u64, dt: f64, elapsed_s: f64) -> String {
+    let mut s = format!("muv-monitor  t = {:7.2} s  sample {step}\n", step as f64 * dt);
+    s += "follower  messages   msg/s  savings %  seq gaps\n";
+    for (id, c) in &counter.summary.followers {
+        let rate = (c.count - previous.get(id).copied().unwrap_or(0)) as f64 / elapsed_s.max(1e-9);
+        let savings = if step > 0 { 100.0 * (1.0 - c.count as f64 / (step + 1) as f64) } else { 0.0 };
+        s += &format!("{id:>8}  {:>8}  {rate:>6.1}  {savings:>9.2}  {:>8}\n", c.count, counter.summary.sequence_gaps);
+    }
+    s
 }
 
 struct Counter {
@@ -77,35 +95,45 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
     }
     let control_service = ipc::open_control(&node, n).map_err(ipc_err)?;
     let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
-    let ready_service = ipc::open_step_ready_event(&node, n).map_err(ipc_err)?;
-    let ready = ipc::create_listener(&node, &ready_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
+    // The leader's state tells the live table which sample the run is at.
+    let clock_service = ipc::open_state(&node, 0, n).map_err(ipc_err)?;
+    let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
+    let (mut step, mut drawn_lines, mut last_draw) = (0u64, 0usize, std::time::Instant::now());
+    let mut previous: BTreeMap<u32, u64> = BTreeMap::new();
+    // The monitor is not part of the lockstep: it drains its queues (1024 commands deep) every
+    // POLL, which costs the run nothing, where waking it on every sample cost ~9 µs a sample.
     let mut started = false;
+    let mut last_check = std::time::Instant::now();
     loop {
-        let (mut gone, mut woke) = (false, false);
-        ready
-            .timed_wait(
-                |a| {
-                    woke = true;
-                    gone |= a.id == ipc::wake::PHYSICS_GONE;
-                },
-                runtime::PHYSICS_SILENCE,
-            )
-            .map_err(|e| Error::Runtime(format!("monitor wait: {e:?}")))?;
+        std::thread::sleep(POLL);
         counter.drain(&subs)?;
         match ipc::receive_latest::<ControlMsg>(&control).map_err(ipc_err)? {
             Some(msg) if msg.kind() == Some(ControlKind::Stop) => break,
             Some(_) => started = true,
             None => {}
         }
-        if gone {
-            break;
+        if cfg.live && last_draw.elapsed() >= LIVE_EVERY {
+            if let Some(state) = ipc::receive_latest::<ipc::StateMsg>(&clock).map_err(ipc_err)? {
+                step = state.step;
+            }
+            let table = live_table(&counter, &previous, step, scenario.dt(), last_draw.elapsed().as_secs_f64());
+            // Redraw in place: move up over the previous table.
+            if drawn_lines > 0 {
+                eprint!("\x1b[{drawn_lines}A");
+            }
+            eprint!("{table}");
+            drawn_lines = table.lines().count();
+            previous = counter.summary.followers.iter().map(|(id, c)| (*id, c.count)).collect();
+            last_draw = std::time::Instant::now();
         }
-        // Asking for liveness lists the run's nodes: only when the physics has been silent.
-        if !woke
-            && started
-            && !matches!(ipc::node_alive(&icfg, &Role::Physics.node_name()).map_err(ipc_err)?, Some(true))
-        {
-            break;
+        // Asking for liveness lists the run's nodes: only now and then.
+        if last_check.elapsed() > runtime::PHYSICS_SILENCE {
+            last_check = std::time::Instant::now();
+            let alive = matches!(ipc::node_alive(&icfg, &Role::Physics.node_name()).map_err(ipc_err)?, Some(true));
+            if started && !alive {
+                counter.summary.incomplete = false;
+                break;
+            }
         }
     }
     // Commands sent just before the stop are still queued.
@@ -113,6 +141,6 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
     counter.events.sort();
     write_bin(&cfg.dir.join("events.bin"), &counter.events)?;
     runtime::write_json(&runtime::monitor_summary_path(&cfg.dir), &counter.summary)?;
-    drop((subs, services, control, control_service));
+    drop((subs, services, control, control_service, clock, clock_service));
     Ok(counter.summary)
 }

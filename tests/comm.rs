@@ -1,0 +1,52 @@
+//! The communication table of `muv report` (the monitor's counts of real messages) against the
+//! numbers computed from the run's own files.
+
+use std::path::Path;
+use std::process::Command;
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+#[test]
+fn savings_table_equals_events_csv() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/dubins.toml");
+    let status = Command::new(MUV)
+        .arg("run")
+        .arg(&scenario)
+        .args(["--set", "scenario.duration=15", "--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    assert!(out.status.success());
+    let table = String::from_utf8(out.stdout).unwrap();
+    let events = std::fs::read_to_string(dir.join("events.csv")).unwrap();
+    let mut seen = 0;
+    for line in table.lines().filter(|l| l.starts_with("| dubins | afxdo-et | lockstep | F")) {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let id: u32 = cells[4].trim_start_matches('F').parse().unwrap();
+        let messages: u64 = cells[5].parse().unwrap();
+        let time_triggered: u64 = cells[6].parse().unwrap();
+        let savings: f64 = cells[7].parse().unwrap();
+        let in_csv = events.lines().skip(1).filter(|l| l.split(',').nth(1) == Some(id.to_string().as_str())).count();
+        let samples =
+            std::fs::read_to_string(dir.join(format!("follower-{id}.csv"))).unwrap().lines().count() as u64 - 1;
+        assert_eq!(messages, in_csv as u64, "follower {id}: monitor count vs events.csv");
+        assert_eq!(time_triggered, samples, "follower {id}: samples run");
+        let expected = 100.0 * (1.0 - in_csv as f64 / samples as f64);
+        assert!((savings - expected).abs() < 0.005 + 1e-9, "follower {id}: {savings} vs {expected}");
+        seen += 1;
+    }
+    assert_eq!(seen, 4, "{table}");
+    assert!(table.contains("vehicle/3/thrust"));
+}
+
+#[test]
+fn report_of_a_directory_that_is_not_a_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = Command::new(MUV).arg("report").arg(tmp.path()).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a run directory"));
+}
