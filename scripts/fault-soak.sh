@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Fault soak: N runs of the helix (20 s simulated, lockstep, real processes), each killing a
+# random follower at a random time and restarting it in every third run. Prints per run whether
+# it finished, the detection latency, the sequence gaps and the files it left in /dev/shm, then
+# a final count. Usage: scripts/fault-soak.sh N   (default 10). Ends by itself: every run has a
+# 120 s timeout.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+n=${1:-10}
+cargo build --release --quiet
+out=$(mktemp -d)
+trap 'rm -rf "$out"' EXIT
+finished=0; hangs=0; gaps_total=0; leftovers_total=0
+printf '%-4s %-14s %-9s %-14s %-5s %-9s\n' run fault finished detection_ms gaps leftovers
+for i in $(seq 1 "$n"); do
+  id=$(( RANDOM % 4 + 1 ))
+  at=$(( RANDOM % 18 + 1 )).$(( RANDOM % 10 ))
+  args=(--kill "$id@$at")
+  fault="kill $id@$at"
+  if (( i % 3 == 0 )); then
+    back=$(awk -v t="$at" 'BEGIN { print t + 1 }')
+    args+=(--restart "$id@$back")
+    fault="$fault+r"
+  fi
+  before=$(ls /dev/shm | grep -c '^muv' || true)
+  dir="$out/run-$i"
+  status=ok
+  timeout 120 target/release/muv run topology/helix.toml --set scenario.duration=20 "${args[@]}" \
+    --out "$dir" --quiet --no-plot >/dev/null 2>"$dir.err" || status=$?
+  after=$(ls /dev/shm | grep -c '^muv' || true)
+  left=$(( after - before ))
+  if [ "$status" = ok ] && [ -f "$dir/report.json" ]; then
+    finished=$(( finished + 1 ))
+    read -r detection gaps < <(python3 -c "
+import json, sys
+r = json.load(open('$dir/report.json'))
+d = r['runtime']['detection_ms']
+print(round(d[0], 1) if d else '-', r['runtime']['sequence_gaps'])")
+  else
+    [ "$status" = 124 ] && hangs=$(( hangs + 1 ))
+    detection=-; gaps=-
+  fi
+  [ "$gaps" != - ] && gaps_total=$(( gaps_total + gaps ))
+  leftovers_total=$(( leftovers_total + left ))
+  printf '%-4s %-14s %-9s %-14s %-5s %-9s\n' "$i" "$fault" "$status" "$detection" "$gaps" "$left"
+done
+echo "finished $finished/$n, hangs $hangs, sequence gaps $gaps_total, files left in /dev/shm $leftovers_total"
+[ "$finished" = "$n" ] && [ "$gaps_total" = 0 ] && [ "$leftovers_total" = 0 ]
