@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::allocation::Allocation;
 use crate::math::{Gain, Vector6, sig_pair6};
-use crate::model::{ModelError, Vehicle, kinematics, kinematics_inverse};
+use crate::model::{Attitude, ModelError, Vehicle, kinematics, kinematics_inverse_of};
 use crate::observer::{Afxdo, AfxdoParams, Ndo};
 
 /// Which law a follower runs.
@@ -153,12 +153,12 @@ pub fn trigger_fires(tau_bar: &Vector6, tau: &Vector6, nu_tilde: &Vector6, mu1: 
 }
 
 /// χ_c of (27): (1/h) J⁻¹(η) [Σ η̇_j − K11 sig^(2α1−1)(η̃) − K21 sig^(2β1−1)(η̃)].
-pub fn virtual_control(p: &ControllerParams, eta: &Vector6, c: &Consensus) -> Vector6 {
+pub fn virtual_control(p: &ControllerParams, attitude: &Attitude, c: &Consensus) -> Vector6 {
     let a = 2.0 * p.alpha1 - 1.0;
     let b = 2.0 * p.beta1 - 1.0;
     let (sa, sb) = sig_pair6(&c.eta_tilde, a, b);
     let inner = c.rate_sum - p.k11.apply(&sa) - p.k21.apply(&sb);
-    kinematics_inverse(eta) * inner / c.h
+    kinematics_inverse_of(attitude) * inner / c.h
 }
 
 /// χ̇_d of the nonlinear filter (28): κ χ̇_d = −sig^(2α1−1)(χ_d − χ_c) − sig^(2β1−1)(χ_d − χ_c).
@@ -274,7 +274,9 @@ impl Follower {
         neighbours: &[NeighbourState],
     ) -> Result<FollowerSample, ModelError> {
         let vehicle = &p.vehicle;
-        let n = vehicle.n(eta, nu);
+        // One evaluation of the attitude's sines and cosines serves n(η, ν) and J⁻¹(η).
+        let attitude = Attitude::of(eta);
+        let n = vehicle.n_of(&attitude, nu);
         // With no live neighbour left, the follower holds the position it had at that moment.
         let c = match consensus(eta, &self.edges, neighbours) {
             Some(c) => {
@@ -290,7 +292,7 @@ impl Follower {
         let (est, chi_c, chi_d, chi_d_dot, tau_bar, event) = match &self.law {
             Law::Afxdo(observer) => {
                 let est = observer.estimate(&p.observer, vehicle, nu);
-                let chi_c = virtual_control(&p.controller, eta, &c);
+                let chi_c = virtual_control(&p.controller, &attitude, &c);
                 let chi_d = *self.chi_d.get_or_insert(chi_c);
                 let chi_d_dot = filter_rate(&p.controller, &chi_d, &chi_c);
                 let tau_bar = control_law(&p.controller, vehicle, &n, &est.f_hat, &chi_d_dot, &(nu - chi_d));
@@ -305,7 +307,7 @@ impl Follower {
             Law::NdoDsc(observer) => {
                 let g = &p.ndo_dsc;
                 let est = observer.estimate(&g.k0, vehicle, nu);
-                let alpha = kinematics_inverse(eta) * (c.rate_sum - g.k1.apply(&c.eta_tilde)) / c.h;
+                let alpha = kinematics_inverse_of(&attitude) * (c.rate_sum - g.k1.apply(&c.eta_tilde)) / c.h;
                 let chi_d = *self.chi_d.get_or_insert(alpha);
                 let chi_d_dot = (alpha - chi_d) / g.tf;
                 let tau = vehicle.mass_matrix * chi_d_dot + n

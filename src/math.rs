@@ -49,12 +49,15 @@ pub fn sig6(x: &Vector6, a: f64) -> Vector6 {
 pub fn sig_pair6(x: &Vector6, a: f64, b: f64) -> (Vector6, Vector6) {
     let mut pa = Vector6::zeros();
     let mut pb = Vector6::zeros();
+    // With a + b = 2 (α + β = 1 + 1, as in the paper's gains) |x|^b = x²/|x|^a: one exp less.
+    let complementary = (a + b - 2.0).abs() < 1e-15;
     for i in 0..6 {
         let xi = x[i];
         if xi != 0.0 {
             let l = xi.abs().ln();
-            pa[i] = (a * l).exp().copysign(xi);
-            pb[i] = (b * l).exp().copysign(xi);
+            let ea = (a * l).exp();
+            pa[i] = ea.copysign(xi);
+            pb[i] = if complementary { xi * xi / ea } else { (b * l).exp() }.copysign(xi);
         }
     }
     (pa, pb)

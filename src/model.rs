@@ -185,7 +185,8 @@ impl Vehicle {
         self.n_of(&Attitude::of(eta), nu)
     }
 
-    fn n_of(&self, a: &Attitude, nu: &Vector6) -> Vector6 {
+    /// [`Vehicle::n`] with the attitude's trigonometry already computed.
+    pub fn n_of(&self, a: &Attitude, nu: &Vector6) -> Vector6 {
         self.coriolis(nu) * nu + self.damping_diagonal(nu).component_mul(nu) + self.restoring_of(a)
     }
 
@@ -296,11 +297,15 @@ pub fn kinematics(eta: &Vector6) -> Result<Matrix6, ModelError> {
 /// J⁻¹(η) = blockdiag(Rᵀ, T⁻¹), in closed form (T⁻¹ has no division, but is only meaningful
 /// where T is regular; [`kinematics`] reports the singularity).
 pub fn kinematics_inverse(eta: &Vector6) -> Matrix6 {
-    let a = Attitude::of(eta);
-    let Attitude { sphi, cphi, sth, cth, .. } = a;
+    kinematics_inverse_of(&Attitude::of(eta))
+}
+
+/// [`kinematics_inverse`] with the attitude's trigonometry already computed.
+pub fn kinematics_inverse_of(a: &Attitude) -> Matrix6 {
+    let Attitude { sphi, cphi, sth, cth, .. } = *a;
     let t_inv = Matrix3::new(1.0, 0.0, -sth, 0.0, cphi, cth * sphi, 0.0, -sphi, cth * cphi);
     let mut j = Matrix6::zeros();
-    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation_of(&a).transpose());
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rotation_of(a).transpose());
     j.fixed_view_mut::<3, 3>(3, 3).copy_from(&t_inv);
     j
 }

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use muv::allocation::Allocation;
 use muv::control::{ControllerKind, Follower, NeighbourState, trigger_fires};
-use muv::math::{Matrix3, Matrix6, Vector6, sig};
+use muv::math::{Matrix3, Matrix6, Vector6, sig, sig_pair6};
 use muv::model::{Vehicle, kinematics, kinematics_inverse, rotation};
 use muv::topology::Scenario;
 use muv::trajectory::Trajectory;
@@ -66,6 +66,18 @@ proptest! {
     fn sig_is_odd(x in -1e3..1e3f64, a in 0.1..3.0f64) {
         prop_assert_eq!(sig(-x, a), -sig(x, a));
         prop_assert!(sig(x, a) * x >= 0.0);
+    }
+
+    #[test]
+    fn sig_pair_matches_sig(x in vec6(1e3), a in 0.1..1.0f64, b in 1.0..3.0f64) {
+        for (a, b) in [(a, b), (0.8, 1.2), (a, 2.0 - a)] {
+            let (pa, pb) = sig_pair6(&x, a, b);
+            for i in 0..6 {
+                for (got, want) in [(pa[i], sig(x[i], a)), (pb[i], sig(x[i], b))] {
+                    prop_assert!((got - want).abs() <= 1e-13 * (1.0 + want.abs()), "x = {}, {got} vs {want}", x[i]);
+                }
+            }
+        }
     }
 
     #[test]
