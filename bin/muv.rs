@@ -34,6 +34,9 @@ enum Command {
     Sim(RunArgs),
     /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
     Plot(PlotArgs),
+    /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
+    /// error, settling time) and a trade-off figure (savings vs RMS error).
+    Sweep(SweepArgs),
     /// Print the communication load of runs (savings against time-triggered, per follower and
     /// per service, from the monitor's counts) as a Markdown table.
     Report(ReportArgs),
@@ -119,6 +122,31 @@ struct PlotArgs {
     /// A second run (another controller on the same scenario) for the comparison figure.
     #[arg(long)]
     compare: Option<PathBuf>,
+}
+
+/// `muv sweep`.
+#[derive(Args, Debug, Clone)]
+struct SweepArgs {
+    /// The scenario file.
+    scenario: PathBuf,
+    /// A grid axis, e.g. --grid controller.mu1=5,10,20,40 (repeatable; the grid is their product).
+    #[arg(long = "grid", value_name = "KEY=V1,V2,…", required = true)]
+    grid: Vec<muv::sweep::GridAxis>,
+    /// A fixed override for every point (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<Override>,
+    /// The law.
+    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    controller: ControllerKind,
+    /// The sweep directory [default: runs/sweep-<scenario>-<UTC time>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Points run at once (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    jobs: usize,
+    /// No progress bar and no summary table.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// `muv report`.
@@ -234,6 +262,25 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Run(args)) => {
             let outcome = muv::runtime::launch::run(&args.config()?)?;
             figures(&args.common, &outcome.dir)
+        }
+        Some(Command::Sweep(args)) => {
+            let cfg = muv::sweep::SweepConfig {
+                out: args.out.unwrap_or_else(|| muv::sweep::default_out(&args.scenario)),
+                scenario: args.scenario,
+                grid: args.grid,
+                overrides: args.overrides,
+                controller: args.controller,
+                jobs: args.jobs,
+                quiet: args.quiet,
+            };
+            let outcome = muv::sweep::run(&cfg)?;
+            if !cfg.quiet {
+                eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());
+            }
+            match outcome.points.iter().find_map(|p| p.error.as_ref()) {
+                Some(e) => Err(Error::Runtime(format!("a point of the sweep failed: {e}"))),
+                None => Ok(()),
+            }
         }
         Some(Command::Report(args)) => {
             let mut reports = Vec::new();

@@ -26,5 +26,6 @@ pub mod record;
 pub mod report;
 pub mod runtime;
 pub mod sim;
+pub mod sweep;
 pub mod topology;
 pub mod trajectory;

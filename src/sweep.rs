@@ -1,0 +1,700 @@
+//! `muv sweep`: a grid of single-process runs of one scenario, in parallel, summarised as a CSV
+//! of (parameters, events, savings, RMS error, settling time) and a trade-off figure (mean
+//! transmission savings against mean formation error).
+//!
+//! Every grid point is the scenario with the fixed `--set` overrides and then the point's values
+//! applied (so a grid key wins over a `--set` of the same key). Every point is validated before
+//! anything runs; a bad key or value stops the sweep with [`Error::Scenario`] (exit code 2).
+//! Each point runs its own [`Engine`] in memory, exactly as `muv sim` does, so its numbers are
+//! the ones `muv sim --set …` reports and do not depend on the number of threads or on the
+//! order in which points are run. At most `jobs` points are in memory at once, and a point
+//! keeps only its followers' samples (no states), about 23 MB for a 150 s run of four
+//! followers, until its report is built.
+//!
+//! The sweep directory holds `sweep.csv` and `tradeoff.png` / `tradeoff.svg`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use plotters::coord::Shift;
+use plotters::drawing::DrawingAreaErrorKind;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::{FontStyle, register_font};
+
+use crate::control::{ControllerKind, FollowerSample};
+use crate::engine::{Engine, Recorder, StateSample};
+use crate::error::Error;
+use crate::plot::PlotError;
+use crate::record::RunRecord;
+use crate::report::{self, FollowerReport, RunInfo};
+use crate::sim::logical_messages;
+use crate::topology::{Override, Scenario};
+
+/// Name of the CSV file in a sweep directory.
+pub const CSV_FILE: &str = "sweep.csv";
+/// Stem of the trade-off figure in a sweep directory (`.png` and `.svg`).
+pub const FIGURE_STEM: &str = "tradeoff";
+/// Size of the trade-off figure, pixels.
+const FIGURE_SIZE: (u32, u32) = (1400, 1000);
+
+/// One axis of the grid: a dotted scenario key and the values it takes, `--grid key=v1,v2,…`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridAxis {
+    /// Dotted key of the scenario file, as for `--set` (e.g. `controller.mu1`).
+    pub key: String,
+    /// The values, parsed as TOML like `--set` values (numbers, booleans, bare words as strings).
+    pub values: Vec<toml::Value>,
+}
+
+impl FromStr for GridAxis {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        const EXPECTED: &str = "expected key=v1,v2,…";
+        let (key, raw) = s.split_once('=').ok_or_else(|| format!("`{s}`: {EXPECTED}"))?;
+        let key = key.trim();
+        if key.is_empty() {
+            return Err(format!("`{s}`: empty key ({EXPECTED})"));
+        }
+        if raw.contains(['[', ']', '{', '}']) {
+            return Err(format!(
+                "`{s}`: a --grid value cannot be a list or a table ({EXPECTED}); set a fixed list with --set"
+            ));
+        }
+        let mut values = Vec::new();
+        for part in raw.split(',') {
+            let part = part.trim();
+            if part.is_empty() {
+                return Err(format!("`{s}`: empty value in the list ({EXPECTED})"));
+            }
+            // The same parsing as `--set key=value`.
+            let o: Override = format!("{key}={part}").parse()?;
+            values.push(o.value);
+        }
+        Ok(GridAxis { key: key.to_string(), values })
+    }
+}
+
+impl std::fmt::Display for GridAxis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let values: Vec<String> = self.values.iter().map(value_text).collect();
+        write!(f, "{}={}", self.key, values.join(","))
+    }
+}
+
+/// A validated `muv sweep` request.
+#[derive(Debug, Clone)]
+pub struct SweepConfig {
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// The grid: every combination of the axes' values is one point (the first axis varies
+    /// slowest).
+    pub grid: Vec<GridAxis>,
+    /// Fixed `--set` overrides, applied to every point before the point's values.
+    pub overrides: Vec<Override>,
+    /// The law of every follower.
+    pub controller: ControllerKind,
+    /// The sweep directory (created; `sweep.csv` and the figure are overwritten).
+    pub out: PathBuf,
+    /// Points run at once; 0 = one per core.
+    pub jobs: usize,
+    /// No progress bar, no table.
+    pub quiet: bool,
+}
+
+/// One grid point's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepPoint {
+    /// Index of the point, 0-based, in grid order (the CSV's `point` column).
+    pub index: usize,
+    /// The point's value of every grid axis, in axis order.
+    pub params: Vec<(String, toml::Value)>,
+    /// Per follower, in scenario order: the metrics `muv sim` reports for this point.
+    pub followers: Vec<FollowerReport>,
+    /// Samples run.
+    pub steps: u64,
+    /// Wall-clock time of the point's run, s.
+    pub wall_s: f64,
+    /// Why the run stopped before its end (e.g. the model left its domain); the metrics are then
+    /// those of the samples run.
+    pub error: Option<String>,
+}
+
+impl SweepPoint {
+    /// The overrides that reproduce this point with `muv sim --set …`: the fixed ones, then the
+    /// point's values.
+    pub fn overrides(&self, fixed: &[Override]) -> Vec<Override> {
+        let mut all = fixed.to_vec();
+        all.extend(self.params.iter().map(|(key, value)| Override { key: key.clone(), value: value.clone() }));
+        all
+    }
+
+    /// `key=value` of every axis, comma-separated.
+    pub fn label(&self) -> String {
+        self.params.iter().map(|(k, v)| format!("{k}={}", value_text(v))).collect::<Vec<_>>().join(", ")
+    }
+
+    /// The follower with this id.
+    pub fn follower(&self, id: u32) -> Option<&FollowerReport> {
+        self.followers.iter().find(|f| f.id == id)
+    }
+
+    /// Mean number of events (transmissions) over the followers; `None` without followers.
+    pub fn events_mean(&self) -> Option<f64> {
+        mean(self.followers.iter().map(|f| Some(f.events as f64)))
+    }
+
+    /// Mean transmission savings over the followers, %.
+    pub fn savings_pct_mean(&self) -> Option<f64> {
+        mean(self.followers.iter().map(|f| Some(f.savings_pct)))
+    }
+
+    /// Mean over the followers of the RMS ‖η̃_i‖ after 20 s (m and rad mixed, as η̃ is); `None`
+    /// if any follower has none (a run of at most 20 s).
+    pub fn rms_mean(&self) -> Option<f64> {
+        mean(self.followers.iter().map(|f| f.rms_formation_error_after_20s))
+    }
+
+    /// Mean settling time over the followers, s; `None` if any follower never settles.
+    pub fn settling_mean(&self) -> Option<f64> {
+        mean(self.followers.iter().map(|f| f.settling_time_s))
+    }
+}
+
+/// What a finished sweep leaves.
+#[derive(Debug, Clone)]
+pub struct SweepOutcome {
+    /// The sweep directory.
+    pub dir: PathBuf,
+    /// `<dir>/sweep.csv`.
+    pub csv: PathBuf,
+    /// `<dir>/tradeoff.png`.
+    pub png: PathBuf,
+    /// `<dir>/tradeoff.svg`.
+    pub svg: PathBuf,
+    /// The follower ids of the CSV's per-follower columns, in order.
+    pub follower_ids: Vec<u32>,
+    /// Every point, in grid order.
+    pub points: Vec<SweepPoint>,
+    /// Wall-clock time of the whole sweep (validation, runs, CSV and figure), s.
+    pub wall_s: f64,
+}
+
+/// `runs/sweep-<scenario file stem>-<UTC date>-<time>`, the default sweep directory.
+pub fn default_out(scenario: &Path) -> PathBuf {
+    let stem = scenario.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned());
+    let stamp = humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string();
+    let stamp: String = stamp.chars().filter(|c| c.is_ascii_digit()).collect();
+    let (date, time) = stamp.split_at(8.min(stamp.len()));
+    PathBuf::from("runs").join(format!("sweep-{stem}-{date}-{time}"))
+}
+
+/// Every point of the grid, in order (the first axis varies slowest): each a list of
+/// (key, value), one per axis. An empty grid has one point with no values.
+pub fn grid_points(grid: &[GridAxis]) -> Vec<Vec<(String, toml::Value)>> {
+    let mut points: Vec<Vec<(String, toml::Value)>> = vec![Vec::new()];
+    for axis in grid {
+        points = points
+            .iter()
+            .flat_map(|p| {
+                axis.values.iter().map(move |v| {
+                    let mut q = p.clone();
+                    q.push((axis.key.clone(), v.clone()));
+                    q
+                })
+            })
+            .collect();
+    }
+    points
+}
+
+/// Runs the sweep: validates every point, runs them on `jobs` threads, writes `sweep.csv` and
+/// the trade-off figure into `cfg.out`.
+pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
+    let start = Instant::now();
+    check_grid(&cfg.grid)?;
+    let params = grid_points(&cfg.grid);
+    // Validate everything before anything runs or is written.
+    let scenarios = params
+        .iter()
+        .map(|p| {
+            let mut all = cfg.overrides.clone();
+            all.extend(p.iter().map(|(key, value)| Override { key: key.clone(), value: value.clone() }));
+            Scenario::load(&cfg.scenario, &all).map_err(|mut e| {
+                if e.file == "--set" && p.iter().any(|(k, _)| *k == e.field) {
+                    e.file = "--grid".into();
+                }
+                if !p.is_empty() {
+                    let label: Vec<String> = p.iter().map(|(k, v)| format!("{k}={}", value_text(v))).collect();
+                    e.reason = format!("{} (grid point {})", e.reason, label.join(", "));
+                }
+                Error::Scenario(e)
+            })
+        })
+        .collect::<Result<Vec<Scenario>, Error>>()?;
+    let mut follower_ids: Vec<u32> = Vec::new();
+    for id in scenarios.iter().flat_map(|s| s.follower_ids()) {
+        if !follower_ids.contains(&id) {
+            follower_ids.push(id);
+        }
+    }
+    std::fs::create_dir_all(&cfg.out).map_err(Error::io(&cfg.out))?;
+
+    let points = run_points(&scenarios, &params, cfg.controller, cfg.jobs, cfg.quiet);
+
+    let csv = cfg.out.join(CSV_FILE);
+    let keys: Vec<String> = cfg.grid.iter().map(|a| a.key.clone()).collect();
+    std::fs::write(&csv, csv_text(&keys, cfg.controller, &follower_ids, &points)).map_err(Error::io(&csv))?;
+    let png = cfg.out.join(format!("{FIGURE_STEM}.png"));
+    let svg = cfg.out.join(format!("{FIGURE_STEM}.svg"));
+    let title = format!(
+        "{} / {}: transmission savings vs formation error",
+        scenarios.first().map_or("scenario", |s| s.file.scenario.name.as_str()),
+        cfg.controller.name()
+    );
+    draw_tradeoff(&title, &cfg.grid, &points, &png, &svg)?;
+    let outcome = SweepOutcome {
+        dir: cfg.out.clone(),
+        csv,
+        png,
+        svg,
+        follower_ids,
+        points,
+        wall_s: start.elapsed().as_secs_f64(),
+    };
+    if !cfg.quiet {
+        eprint!("{}", summary_table(&outcome));
+        eprintln!("sweep directory: {}", outcome.dir.display());
+    }
+    Ok(outcome)
+}
+
+/// The short table printed after a sweep: one line per point with the fleet means.
+pub fn summary_table(outcome: &SweepOutcome) -> String {
+    let opt = |x: Option<f64>, prec: usize| x.map_or("-".to_string(), |v| format!("{v:.prec$}"));
+    let mut s = format!("{} points in {:.2} s wall\n", outcome.points.len(), outcome.wall_s);
+    s += "point  events  savings%  RMS err >20s  settling s  parameters\n";
+    for p in &outcome.points {
+        let _ = writeln!(
+            s,
+            "{:>5}  {:>6}  {:>8}  {:>12}  {:>10}  {}{}",
+            p.index,
+            opt(p.events_mean(), 0),
+            opt(p.savings_pct_mean(), 2),
+            opt(p.rms_mean(), 4),
+            opt(p.settling_mean(), 2),
+            p.label(),
+            p.error.as_ref().map_or(String::new(), |e| format!("  (stopped: {e})")),
+        );
+    }
+    s
+}
+
+fn check_grid(grid: &[GridAxis]) -> Result<(), Error> {
+    for (i, axis) in grid.iter().enumerate() {
+        if axis.key.trim().is_empty() {
+            return Err(Error::Usage("--grid: empty key (expected key=v1,v2,…)".into()));
+        }
+        if axis.values.is_empty() {
+            return Err(Error::Usage(format!("--grid {}: no values (expected key=v1,v2,…)", axis.key)));
+        }
+        if grid[..i].iter().any(|a| a.key == axis.key) {
+            return Err(Error::Usage(format!("--grid {}: the key is given twice", axis.key)));
+        }
+    }
+    Ok(())
+}
+
+/// A recorder that keeps the followers' samples only: the report needs nothing else, and a
+/// point then holds about 60 % of a full record.
+struct FollowersOnly(RunRecord);
+
+impl Recorder for FollowersOnly {
+    fn states(&mut self, _states: &[StateSample]) {}
+    fn follower(&mut self, index: usize, sample: &FollowerSample) {
+        self.0.follower(index, sample);
+    }
+}
+
+/// Runs one point the way `muv sim` does, in memory, and keeps its report's follower metrics.
+fn run_point(index: usize, scenario: &Scenario, params: &[(String, toml::Value)], kind: ControllerKind) -> SweepPoint {
+    let steps = scenario.steps();
+    let mut engine = Engine::new(scenario, kind);
+    let ids = scenario.follower_ids();
+    let mut rec = FollowersOnly(RunRecord {
+        states: Vec::new(),
+        followers: ids.iter().map(|id| (*id, Vec::with_capacity(steps as usize))).collect(),
+        events: Vec::new(),
+    });
+    let start = Instant::now();
+    let result = engine.run(&mut rec, |_| {});
+    let wall_s = start.elapsed().as_secs_f64();
+    let mut rec = rec.0;
+    let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
+    rec.derive_events();
+    let (sent, messages) = logical_messages(&rec);
+    let info = RunInfo {
+        scenario: scenario.file.scenario.name.clone(),
+        controller: kind.name().into(),
+        mode: "sim".into(),
+        dt: scenario.dt(),
+        steps: steps_run,
+        thrust_limit: scenario.vehicle.thrusters.limit,
+        wall_s,
+        sent,
+        messages,
+        edges: Vec::new(),
+        faults: Vec::new(),
+        interrupted: false,
+        deadline_misses: 0,
+    };
+    let report = report::build(&info, &rec);
+    let error =
+        result.err().map(|e| format!("the simulation stopped at t = {} s: {e}", steps_run as f64 * scenario.dt()));
+    SweepPoint { index, params: params.to_vec(), followers: report.followers, steps: steps_run, wall_s, error }
+}
+
+/// Runs every point on `jobs` threads (0 = one per core), each taking the next point when it
+/// is done with one; returns the points in grid order.
+fn run_points(
+    scenarios: &[Scenario],
+    params: &[Vec<(String, toml::Value)>],
+    kind: ControllerKind,
+    jobs: usize,
+    quiet: bool,
+) -> Vec<SweepPoint> {
+    let n = scenarios.len();
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let threads = if jobs == 0 { cores } else { jobs }.clamp(1, n.max(1));
+    let bar = crate::progress::bar(n as u64, quiet);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} points ({eta})")
+    {
+        bar.set_style(style);
+    }
+    let results: Vec<OnceLock<SweepPoint>> = (0..n).map(|_| OnceLock::new()).collect();
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(scenario) = scenarios.get(i) else { break };
+                    let point = run_point(i, scenario, &params[i], kind);
+                    let _ = results[i].set(point);
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let points: Vec<SweepPoint> = results.into_iter().filter_map(OnceLock::into_inner).collect();
+    if !quiet {
+        for p in &points {
+            if let Some(e) = &p.error {
+                eprintln!("warning: point {} ({}): {e}", p.index, p.label());
+            }
+        }
+    }
+    points
+}
+
+fn mean(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for v in values {
+        sum += v?;
+        n += 1;
+    }
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// A TOML value as written in a CSV cell or a label: strings bare, everything else as TOML.
+fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// A CSV cell, quoted if it must be.
+fn cell(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+fn num(x: Option<f64>) -> String {
+    x.map_or(String::new(), |v| v.to_string())
+}
+
+/// The CSV: one column per grid key, `point`, `controller`, per follower `events_<id>`,
+/// `savings_pct_<id>`, `rms_after_20s_<id>`, `settling_s_<id>`, the fleet means and `error`.
+fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepPoint]) -> String {
+    let mut header: Vec<String> = keys.iter().map(|k| cell(k)).collect();
+    header.extend(["point".into(), "controller".into()]);
+    for id in ids {
+        header.extend([
+            format!("events_{id}"),
+            format!("savings_pct_{id}"),
+            format!("rms_after_20s_{id}"),
+            format!("settling_s_{id}"),
+        ]);
+    }
+    header.extend(["events_mean", "savings_pct_mean", "rms_mean", "settling_mean", "error"].map(String::from));
+    let mut out = header.join(",") + "\n";
+    for p in points {
+        let mut row: Vec<String> = p.params.iter().map(|(_, v)| cell(&value_text(v))).collect();
+        row.extend([p.index.to_string(), kind.name().to_string()]);
+        for id in ids {
+            match p.follower(*id) {
+                Some(f) => row.extend([
+                    f.events.to_string(),
+                    f.savings_pct.to_string(),
+                    num(f.rms_formation_error_after_20s),
+                    num(f.settling_time_s),
+                ]),
+                None => row.extend(std::iter::repeat_n(String::new(), 4)),
+            }
+        }
+        row.extend([num(p.events_mean()), num(p.savings_pct_mean()), num(p.rms_mean()), num(p.settling_mean())]);
+        row.push(cell(p.error.as_deref().unwrap_or("")));
+        out += &row.join(",");
+        out.push('\n');
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// The trade-off figure
+
+/// The bundled font (DejaVu Sans), registered the way `plot.rs` registers it.
+static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+/// The family the bundled font is registered under (the same as `plot.rs`).
+const FAMILY: &str = "sans-serif";
+
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+fn init_font(path: &Path) -> Result<(), Error> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    if *DONE.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT_TTF).is_ok()) {
+        Ok(())
+    } else {
+        Err(Error::Plot(PlotError::Draw { path: path.into(), reason: "the bundled font could not be loaded".into() }))
+    }
+}
+
+fn font(size: u32) -> TextStyle<'static> {
+    (FAMILY, size).into_font().color(&BLACK)
+}
+
+/// A drawn point: x = mean savings %, y = mean RMS error, and its label.
+type Dot = (f64, f64, String);
+
+/// The figure's content: points grouped into curves along the last grid axis.
+struct Figure {
+    title: String,
+    /// Per curve: its legend (the other axes' values; empty with one axis) and its points
+    /// (x = mean savings %, y = mean RMS error, label = the last axis's value).
+    curves: Vec<(String, Vec<Dot>)>,
+    /// Points without both numbers (e.g. runs of at most 20 s), not drawn.
+    missing: usize,
+}
+
+/// Short names of the keys: the last dotted segment, unless two axes share it.
+fn short_keys(grid: &[GridAxis]) -> Vec<String> {
+    let last: Vec<&str> = grid.iter().map(|a| a.key.rsplit('.').next().unwrap_or(&a.key)).collect();
+    grid.iter()
+        .zip(&last)
+        .map(|(a, l)| if last.iter().filter(|m| *m == l).count() > 1 { a.key.clone() } else { l.to_string() })
+        .collect()
+}
+
+fn figure(title: &str, grid: &[GridAxis], points: &[SweepPoint]) -> Figure {
+    let names = short_keys(grid);
+    let label = |p: &SweepPoint, range: std::ops::Range<usize>| -> String {
+        p.params[range.clone()]
+            .iter()
+            .zip(&names[range])
+            .map(|((_, v), k)| format!("{k}={}", value_text(v)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let axes = grid.len();
+    let mut curves: Vec<(String, Vec<Dot>)> = Vec::new();
+    let mut missing = 0;
+    for p in points {
+        let group = if axes > 1 { label(p, 0..axes - 1) } else { String::new() };
+        let text = if axes > 0 { label(p, axes - 1..axes) } else { format!("point {}", p.index) };
+        let (Some(x), Some(y)) = (p.savings_pct_mean(), p.rms_mean()) else {
+            missing += 1;
+            continue;
+        };
+        if !(x.is_finite() && y.is_finite()) {
+            missing += 1;
+            continue;
+        }
+        match curves.iter_mut().find(|(g, _)| *g == group) {
+            Some((_, pts)) => pts.push((x, y, text)),
+            None => curves.push((group, vec![(x, y, text)])),
+        }
+    }
+    Figure { title: title.into(), curves, missing }
+}
+
+fn padded(lo: f64, hi: f64, below: f64, above: f64) -> (f64, f64) {
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    let span = if hi > lo { hi - lo } else { lo.abs().max(1e-3) * 0.2 };
+    (lo - below * span, hi + above * span)
+}
+
+fn draw_tradeoff(title: &str, grid: &[GridAxis], points: &[SweepPoint], png: &Path, svg: &Path) -> Result<(), Error> {
+    init_font(png)?;
+    let fig = figure(title, grid, points);
+    let draw_err = |path: &Path, e: &dyn std::fmt::Display| {
+        Error::Plot(PlotError::Draw { path: path.into(), reason: e.to_string() })
+    };
+    {
+        let root = BitMapBackend::new(png, FIGURE_SIZE).into_drawing_area();
+        render(&fig, &root, true).map_err(|e| draw_err(png, &e))?;
+        root.present().map_err(|e| draw_err(png, &e))?;
+    }
+    let root = SVGBackend::new(svg, FIGURE_SIZE).into_drawing_area();
+    render(&fig, &root, false).map_err(|e| draw_err(svg, &e))?;
+    root.present().map_err(|e| draw_err(svg, &e))
+}
+
+type DResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+/// Draws the figure; `bitmap`: plotters' bitmap text ignores glyph bearings, so the combining
+/// tilde of η̃ goes before its base letter there (it is then drawn over it), after it in SVG.
+fn render<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>, bitmap: bool) -> DResult<DB> {
+    root.fill(&WHITE)?;
+    let all = || fig.curves.iter().flat_map(|(_, pts)| pts.iter());
+    let (x_lo, x_hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
+    let (y_lo, y_hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+    // Room on the right and above for the labels.
+    let (x_lo, x_hi) = padded(x_lo, x_hi, 0.08, 0.2);
+    let (y_lo, y_hi) = padded(y_lo, y_hi, 0.08, 0.12);
+    let eta_tilde = if bitmap { "\u{303}η" } else { "η\u{303}" };
+    let y_desc = format!("mean RMS ‖{eta_tilde}‖ after 20 s (m, rad)");
+    let mut chart = ChartBuilder::on(root)
+        .caption(&fig.title, font(28))
+        .margin(20)
+        .margin_right(40)
+        .x_label_area_size(70)
+        .y_label_area_size(110)
+        .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
+    chart
+        .configure_mesh()
+        .x_desc("mean transmission savings over the followers (%)")
+        .y_desc(y_desc)
+        .axis_desc_style(font(22))
+        .label_style(font(18))
+        .light_line_style(RGBColor(238, 238, 238))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .x_labels(10)
+        .y_labels(8)
+        .draw()?;
+    for (i, (group, pts)) in fig.curves.iter().enumerate() {
+        let c = PALETTE[i % PALETTE.len()];
+        // Labels above the points of even curves and below those of odd ones, so that
+        // neighbouring curves do not write over each other.
+        let offset = if i % 2 == 0 { -24 } else { 8 };
+        if pts.len() > 1 {
+            chart.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), c.stroke_width(2)))?;
+        }
+        let series = chart.draw_series(pts.iter().map(|(x, y, label)| {
+            EmptyElement::at((*x, *y))
+                + Circle::new((0, 0), 7, c.filled())
+                + Text::new(label.clone(), (10, offset), font(17).color(&c))
+        }))?;
+        if !group.is_empty() {
+            series.label(group.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 7, c.filled()));
+        }
+    }
+    if fig.curves.iter().any(|(g, _)| !g.is_empty()) {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(font(19))
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(160, 160, 160))
+            .margin(12)
+            .draw()?;
+    }
+    if fig.missing > 0 {
+        let (w, h) = root.dim_in_pixel();
+        let note = if fig.curves.is_empty() {
+            format!("no point has both numbers ({} points; the RMS error needs a run longer than 20 s)", fig.missing)
+        } else {
+            format!("{} points without an RMS error after 20 s are not drawn", fig.missing)
+        };
+        let style = font(20).pos(Pos::new(HPos::Center, VPos::Center));
+        root.draw(&Text::new(note, (w as i32 / 2, h as i32 / 2), style))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_axis_parses_numbers_and_words() {
+        let a: GridAxis = "controller.mu1 = 5, 10,20.5".parse().unwrap();
+        assert_eq!(a.key, "controller.mu1");
+        assert_eq!(a.values, vec![toml::Value::Integer(5), toml::Value::Integer(10), toml::Value::Float(20.5)]);
+        let b: GridAxis = "scenario.name=a,b".parse().unwrap();
+        assert_eq!(b.values, vec![toml::Value::String("a".into()), toml::Value::String("b".into())]);
+        assert_eq!(b.to_string(), "scenario.name=a,b");
+    }
+
+    #[test]
+    fn grid_axis_errors() {
+        for bad in ["x", "=1,2", "k=1,,2", "k=", "k=[1,2]"] {
+            let e = bad.parse::<GridAxis>().unwrap_err();
+            assert!(e.contains("expected key=v1,v2,…"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn grid_is_row_major() {
+        let g: Vec<GridAxis> = vec!["a.x=1,2".parse().unwrap(), "a.y=3,4,5".parse().unwrap()];
+        let p = grid_points(&g);
+        assert_eq!(p.len(), 6);
+        assert_eq!(p[1], vec![("a.x".into(), toml::Value::Integer(1)), ("a.y".into(), toml::Value::Integer(4))]);
+        assert_eq!(p[3][0].1, toml::Value::Integer(2));
+        assert_eq!(grid_points(&[]).len(), 1);
+    }
+
+    #[test]
+    fn duplicate_keys_are_usage_errors() {
+        let g: Vec<GridAxis> = vec!["a.x=1".parse().unwrap(), "a.x=2".parse().unwrap()];
+        let e = check_grid(&g).unwrap_err();
+        assert_eq!(e.exit_code(), crate::error::EXIT_USAGE);
+        assert!(e.to_string().contains("a.x"));
+    }
+
+    #[test]
+    fn csv_cells_are_quoted_when_needed() {
+        assert_eq!(cell("a,b"), "\"a,b\"");
+        assert_eq!(cell("x\"y"), "\"x\"\"y\"");
+        assert_eq!(cell("0.2"), "0.2");
+    }
+}
