@@ -63,7 +63,7 @@ use std::collections::BTreeMap;
 
 use crate::control::FollowerSample;
 use crate::math::{Gain, Vector6};
-use crate::model::{Vehicle, kinematics};
+use crate::model::Vehicle;
 use crate::record::RunRecord;
 use crate::topology::Scenario;
 
@@ -261,8 +261,10 @@ pub fn lemma2_residual(a: f64, b: f64, p: f64, q: f64, big_omega: f64, omega: f6
 /// singularity. Always ≥ 1 (the R block).
 pub fn jacobian_norm(phi: f64, theta: f64) -> f64 {
     let eta = Vector6::new(0.0, 0.0, 0.0, phi, theta, 0.0);
-    match kinematics(&eta) {
-        Ok(j) => j.singular_values().max(),
+    // J = blockdiag(R, T) with R orthonormal: ‖J‖ = max(1, ‖T‖), and ‖T‖² is the largest
+    // eigenvalue of the 3×3 TᵀT (a run asks this for every state sample: no 6×6 SVD).
+    match crate::model::euler_rate_transform(&eta) {
+        Ok(t) => (t.transpose() * t).symmetric_eigenvalues().max().sqrt().max(1.0),
         Err(_) => f64::INFINITY,
     }
 }

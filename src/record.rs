@@ -290,11 +290,23 @@ pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(),
 
 /// Writes the derived CSV views of a record into `dir`.
 pub fn write_csvs(dir: &Path, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
-    write_states_csv(&dir.join("states.csv"), dt, &record.states)?;
-    for (id, samples) in &record.followers {
-        write_follower_csv(&dir.join(format!("follower-{id}.csv")), dt, samples)?;
-    }
-    write_events_csv(&dir.join("events.csv"), dt, &record.events)
+    // Formatting text dominates: the states (half of the bytes) go on a second thread.
+    std::thread::scope(|scope| {
+        let states = scope.spawn(|| write_states_csv(&dir.join("states.csv"), dt, &record.states));
+        let others = (|| {
+            for (id, samples) in &record.followers {
+                write_follower_csv(&dir.join(format!("follower-{id}.csv")), dt, samples)?;
+            }
+            write_events_csv(&dir.join("events.csv"), dt, &record.events)
+        })();
+        let states = states.join().unwrap_or_else(|_| {
+            Err(RecordError::Format {
+                path: dir.join("states.csv").display().to_string(),
+                reason: "writer panicked".into(),
+            })
+        });
+        states.and(others)
+    })
 }
 
 /// Writes the bincode recordings of a record into `dir`: `states.bin`, `follower-<i>.bin`,
