@@ -25,6 +25,15 @@ fn report(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
 
+/// Files of `dir`'s run that appeared since `before` (its iceoryx2 prefix is in processes.json):
+/// other programs' runs on the machine do not count.
+fn leftovers(before: &[String], dir: &Path) -> Vec<String> {
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
+    let prefix = p["prefix"].as_str().unwrap().to_string();
+    shm_files().into_iter().filter(|f| !before.contains(f) && f.starts_with(&prefix)).collect()
+}
+
 fn shm_files() -> Vec<String> {
     let mut out = Vec::new();
     for dir in ["/dev/shm", "/tmp/iceoryx2"] {
@@ -105,7 +114,7 @@ fn dubins_kill_follower_1_at_40s() {
         assert!(worst < 5.0, "follower {id}: formation error up to {worst} after the kill");
         assert!(e.last().unwrap().1 < 0.01, "follower {id}: final error {}", e.last().unwrap().1);
     }
-    assert_eq!(shm_files(), before);
+    assert_eq!(leftovers(&before, &faulty), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
 #[test]
@@ -132,7 +141,7 @@ fn helix_kill_and_restart_follower_2() {
     // settles in ~37 s (the issue asked for 30 s; see the README's faults section).
     assert!(last_high - back < 45.0, "settled {} s after the restart", last_high - back);
     assert!(e.last().unwrap().1 < 0.01);
-    assert_eq!(shm_files(), before);
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
 #[test]
@@ -161,7 +170,7 @@ fn follower_killed_from_outside_and_physics_killed() {
     for pid in all_pids(&p) {
         assert!(!alive(pid), "pid {pid} outlived the run");
     }
-    assert_eq!(shm_files(), before);
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 
     // The physics killed: everyone notices, `muv run` fails naming it, nothing is left.
     let dir = tmp.path().join("physics");
@@ -186,7 +195,7 @@ fn follower_killed_from_outside_and_physics_killed() {
         assert!(!alive(pid), "pid {pid} outlived the physics");
     }
     assert!(dir.join("states.csv").exists(), "what was recorded is kept");
-    assert_eq!(shm_files(), before);
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
 #[test]
@@ -220,6 +229,60 @@ fn soak_ten_random_kills() {
         assert_eq!(r["steps"], 500, "run {run}");
         assert_eq!(r["runtime"]["sequence_gaps"], 0, "run {run}");
         assert!(r["faults"][0]["detected_at_s"].is_number(), "run {run}: kill {kill} not detected");
-        assert_eq!(shm_files(), before, "run {run} left files");
+        assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "run {run} left files");
     }
+}
+
+#[test]
+fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the_run() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let before = shm_files();
+    // Dubins: F2 and F4 read only F1 and F3. Killing both leaves them with no live neighbour.
+    let dir = tmp.path().join("alone");
+    let s = scenario("dubins");
+    let out =
+        muv(&["run", s.to_str().unwrap(), "--set", "scenario.duration=40", "--kill", "1@20", "--kill", "3@20"], &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let states = std::fs::read_to_string(dir.join("states.csv")).unwrap();
+    for id in ["2", "4"] {
+        let pos = |t: f64| -> [f64; 3] {
+            let line = states
+                .lines()
+                .skip(1)
+                .find(|l| {
+                    let mut c = l.split(',');
+                    (c.next().unwrap().parse::<f64>().unwrap() - t).abs() < 1e-6 && c.next() == Some(id)
+                })
+                .unwrap();
+            let v: Vec<f64> = line.split(',').skip(3).take(3).map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        };
+        // The leader moves 0.6 m/s; a holding follower stays within a metre of where it was.
+        let (a, b) = (pos(21.0), pos(39.99));
+        let moved = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        assert!(moved < 1.0, "follower {id} moved {moved} m while holding");
+    }
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+
+    // The monitor killed in the middle: the simulation goes on; the report says its counts end.
+    let dir = tmp.path().join("monitor");
+    let child = Command::new(MUV)
+        .arg("run")
+        .arg(scenario("helix"))
+        .args(["--realtime", "4", "--set", "scenario.duration=6", "--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .spawn()
+        .unwrap();
+    let p = processes(&dir);
+    std::thread::sleep(Duration::from_millis(400));
+    unsafe { libc::kill(p["monitor"].as_i64().unwrap() as i32, libc::SIGKILL) };
+    assert!(child.wait_with_output().unwrap().status.success());
+    let r = report(&dir);
+    assert_eq!(r["steps"], 600, "the run went on to its end");
+    assert_eq!(r["runtime"]["monitor_incomplete"], true);
+    for pid in all_pids(&p) {
+        assert!(!alive(pid));
+    }
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }

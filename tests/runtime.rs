@@ -30,6 +30,15 @@ fn report(dir: &Path) -> serde_json::Value {
 }
 
 /// Files of muv runs in shared memory and under /tmp/iceoryx2.
+/// Files of `dir`'s run that appeared since `before` (its iceoryx2 prefix is in processes.json):
+/// other programs' runs on the machine do not count.
+fn leftovers(before: &[String], dir: &Path) -> Vec<String> {
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
+    let prefix = p["prefix"].as_str().unwrap().to_string();
+    shm_files().into_iter().filter(|f| !before.contains(f) && f.starts_with(&prefix)).collect()
+}
+
 fn shm_files() -> Vec<String> {
     let mut out = Vec::new();
     for dir in ["/dev/shm", "/tmp/iceoryx2"] {
@@ -95,7 +104,7 @@ fn assert_same_as_sim(name: &str, controller: &str, duration: Option<&str>) {
         assert_eq!(last_seq, in_csv, "follower {id}: its last sequence number");
         assert_eq!(f["bytes_sent"].as_u64().unwrap(), in_csv * 144);
     }
-    assert_eq!(shm_files(), before, "the run left files in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
     for pid in pids(&run) {
         assert!(!alive(pid), "process {pid} outlived muv run");
     }
@@ -191,7 +200,7 @@ fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
     assert_eq!(r["interrupted"], true);
     assert!(r["steps"].as_u64().unwrap() > 10 && r["steps"].as_u64().unwrap() < 15_000);
     assert!(std::fs::read_to_string(out.join("states.csv")).unwrap().lines().count() > 10);
-    assert_eq!(shm_files(), before, "the interrupted run left files in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(leftovers(&before, &out), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
 #[test]
@@ -207,5 +216,5 @@ fn sixteen_follower_processes_equal_sim() {
         assert!(std::fs::read(run.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file} differs");
     }
     assert_eq!(follower_numbers(&report(&run)), follower_numbers(&report(&sim)));
-    assert_eq!(shm_files(), before);
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }

@@ -181,6 +181,7 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     // Which OS process is which, for `ps`, for a user who wants to `kill -9` one, and for tests.
     let pids = serde_json::json!({
         "launcher": std::process::id(),
+        "prefix": run.prefix(),
         "physics": children.physics.id(),
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
