@@ -33,7 +33,7 @@ use crate::report::{Fault, Report, formation_error};
 /// The bundled font (DejaVu Sans, Bitstream Vera licence: `assets/DejaVuSans-LICENSE.txt`).
 static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 /// The family name the bundled font is registered under.
-const FAMILY: &str = "sans-serif";
+pub const FAMILY: &str = "sans-serif";
 /// Thruster limit when the vehicle file does not give one, N (the paper's ±150 N).
 pub const DEFAULT_THRUST_LIMIT: f64 = 150.0;
 /// Name of the figure directory inside a run directory.
@@ -362,7 +362,9 @@ pub fn plot_run(dir: &Path, compare: Option<&Path>) -> Result<Vec<PathBuf>, Plot
     Ok(written)
 }
 
-fn init_font() -> Result<(), PlotError> {
+/// Registers the bundled font (once per process) under [`FAMILY`]; every figure of muv draws
+/// with it, so that a fresh machine without system fonts draws the same pictures.
+pub fn init_font() -> Result<(), PlotError> {
     static DONE: OnceLock<bool> = OnceLock::new();
     let ok = *DONE.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT_TTF).is_ok());
     if ok {
@@ -425,7 +427,8 @@ const FS_TICK: u32 = 18;
 const FS_LEGEND: u32 = 21;
 const LINE_W: u32 = 2;
 
-const PALETTE: [RGBColor; 10] = [
+/// The colours of followers 1, 2, … in every figure.
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),

@@ -51,6 +51,29 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
     (per_follower, services)
 }
 
+/// The run-level facts of a single-process run of `record` (whose events are derived).
+pub fn run_info(scenario: &Scenario, kind: ControllerKind, record: &RunRecord, wall_s: f64) -> RunInfo {
+    let steps_run = record.followers.first().map_or(0, |(_, s)| s.len() as u64);
+    let (sent, mut messages) = logical_messages(record);
+    let state_bytes = crate::ipc::StateMsg::SIZE as u64;
+    messages.extend(crate::report::state_messages(scenario, steps_run, state_bytes));
+    RunInfo {
+        scenario: scenario.file.scenario.name.clone(),
+        controller: kind.name().into(),
+        mode: "sim".into(),
+        dt: scenario.dt(),
+        steps: steps_run,
+        thrust_limit: scenario.vehicle.thrusters.limit,
+        wall_s,
+        sent,
+        messages,
+        edges: crate::report::edge_loads(scenario, record, state_bytes),
+        faults: Vec::new(),
+        interrupted: false,
+        deadline_misses: 0,
+    }
+}
+
 /// Runs a scenario in one process and writes its run directory.
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
@@ -71,24 +94,7 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
     rec.derive_events();
     record::write_recordings(&dir, &rec)?;
-    let (sent, mut messages) = logical_messages(&rec);
-    let state_bytes = crate::ipc::StateMsg::SIZE as u64;
-    messages.extend(crate::report::state_messages(&scenario, steps_run, state_bytes));
-    let info = RunInfo {
-        scenario: scenario.file.scenario.name.clone(),
-        controller: cfg.controller.name().into(),
-        mode: "sim".into(),
-        dt: scenario.dt(),
-        steps: steps_run,
-        thrust_limit: scenario.vehicle.thrusters.limit,
-        wall_s,
-        sent,
-        messages,
-        edges: crate::report::edge_loads(&scenario, &rec, state_bytes),
-        faults: Vec::new(),
-        interrupted: false,
-        deadline_misses: 0,
-    };
+    let info = run_info(&scenario, cfg.controller, &rec, wall_s);
     let report = output::finish(&dir, &scenario, &rec, &info)?;
     result.map_err(|source| Error::Model { t_s: steps_run as f64 * scenario.dt(), source })?;
     if !cfg.quiet {

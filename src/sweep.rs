@@ -24,15 +24,13 @@ use plotters::coord::Shift;
 use plotters::drawing::DrawingAreaErrorKind;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use plotters::style::{FontStyle, register_font};
 
 use crate::control::{ControllerKind, FollowerSample};
 use crate::engine::{Engine, Recorder, StateSample};
 use crate::error::Error;
 use crate::plot::PlotError;
 use crate::record::RunRecord;
-use crate::report::{self, FollowerReport, RunInfo};
-use crate::sim::logical_messages;
+use crate::report::{self, FollowerReport};
 use crate::topology::{Override, Scenario};
 
 /// Name of the CSV file in a sweep directory.
@@ -336,22 +334,7 @@ fn run_point(index: usize, scenario: &Scenario, params: &[(String, toml::Value)]
     let mut rec = rec.0;
     let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
     rec.derive_events();
-    let (sent, messages) = logical_messages(&rec);
-    let info = RunInfo {
-        scenario: scenario.file.scenario.name.clone(),
-        controller: kind.name().into(),
-        mode: "sim".into(),
-        dt: scenario.dt(),
-        steps: steps_run,
-        thrust_limit: scenario.vehicle.thrusters.limit,
-        wall_s,
-        sent,
-        messages,
-        edges: Vec::new(),
-        faults: Vec::new(),
-        interrupted: false,
-        deadline_misses: 0,
-    };
+    let info = crate::sim::run_info(scenario, kind, &rec, wall_s);
     let report = report::build(&info, &rec);
     let error =
         result.err().map(|e| format!("the simulation stopped at t = {} s: {e}", steps_run as f64 * scenario.dt()));
@@ -470,31 +453,12 @@ fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepP
 // ---------------------------------------------------------------------------------------------
 // The trade-off figure
 
-/// The bundled font (DejaVu Sans), registered the way `plot.rs` registers it.
-static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-/// The family the bundled font is registered under (the same as `plot.rs`).
-const FAMILY: &str = "sans-serif";
-
-const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+use crate::plot::{FAMILY, PALETTE};
 
 fn init_font(path: &Path) -> Result<(), Error> {
-    static DONE: OnceLock<bool> = OnceLock::new();
-    if *DONE.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT_TTF).is_ok()) {
-        Ok(())
-    } else {
-        Err(Error::Plot(PlotError::Draw { path: path.into(), reason: "the bundled font could not be loaded".into() }))
-    }
+    crate::plot::init_font().map_err(|_| {
+        Error::Plot(PlotError::Draw { path: path.into(), reason: "the bundled font could not be loaded".into() })
+    })
 }
 
 fn font(size: u32) -> TextStyle<'static> {

@@ -1,53 +1,16 @@
 //! Faults: follower processes killed (on schedule and from outside), restarted, and the physics
 //! killed. Real processes; one test at a time (they share two cores).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{leftovers, report, scenario, serial, shm_files};
+
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn scenario(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{name}.toml"))
-}
-
 fn muv(args: &[&str], out: &Path) -> Output {
     Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
-}
-
-fn report(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
-}
-
-/// Files of `dir`'s run that appeared since `before` (its iceoryx2 prefix is in processes.json):
-/// other programs' runs on the machine do not count.
-fn leftovers(before: &[String], dir: &Path) -> Vec<String> {
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
-    let prefix = p["prefix"].as_str().unwrap().to_string();
-    shm_files().into_iter().filter(|f| !before.contains(f) && f.starts_with(&prefix)).collect()
-}
-
-fn shm_files() -> Vec<String> {
-    let mut out = Vec::new();
-    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
-        if let Ok(entries) = std::fs::read_dir(dir) {
-            out.extend(
-                entries
-                    .flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| n.starts_with("muv")),
-            );
-        }
-    }
-    out.sort();
-    out
 }
 
 fn processes(dir: &Path) -> serde_json::Value {

@@ -5,8 +5,7 @@ use std::path::Path;
 use muv::control::ControllerKind;
 use muv::engine::Engine;
 use muv::record::RunRecord;
-use muv::report::{self, Report, RunInfo};
-use muv::sim::logical_messages;
+use muv::report::{self, Report};
 use muv::topology::Scenario;
 
 fn run(name: &str, kind: ControllerKind) -> Report {
@@ -16,22 +15,7 @@ fn run(name: &str, kind: ControllerKind) -> Report {
     let mut rec = RunRecord::new(&scenario.follower_ids(), scenario.steps());
     engine.run(&mut rec, |_| {}).unwrap();
     rec.derive_events();
-    let (sent, messages) = logical_messages(&rec);
-    let info = RunInfo {
-        scenario: name.into(),
-        controller: kind.name().into(),
-        mode: "sim".into(),
-        dt: scenario.dt(),
-        steps: scenario.steps(),
-        thrust_limit: 150.0,
-        wall_s: 1.0,
-        sent,
-        messages,
-        edges: vec![],
-        faults: vec![],
-        interrupted: false,
-        deadline_misses: 0,
-    };
+    let info = muv::sim::run_info(&scenario, kind, &rec, 1.0);
     report::build(&info, &rec)
 }
 

@@ -1,0 +1,44 @@
+//! Helpers shared by the tests that start real processes.
+#![allow(dead_code, reason = "each test binary uses its own subset")]
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+pub static SERIAL: Mutex<()> = Mutex::new(());
+
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{name}.toml"))
+}
+
+pub fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+/// Files of `dir`'s run that appeared since `before` (its iceoryx2 prefix is in processes.json):
+/// other programs' runs on the machine do not count.
+pub fn leftovers(before: &[String], dir: &Path) -> Vec<String> {
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
+    let prefix = p["prefix"].as_str().unwrap().to_string();
+    shm_files().into_iter().filter(|f| !before.contains(f) && f.starts_with(&prefix)).collect()
+}
+
+pub fn shm_files() -> Vec<String> {
+    let mut out = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            out.extend(
+                entries
+                    .flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with("muv")),
+            );
+        }
+    }
+    out.sort();
+    out
+}
