@@ -70,23 +70,26 @@ struct MultiArgs {
 }
 
 impl MultiArgs {
-    fn config(&self) -> Result<RunConfig, Error> {
-        let sim = self.common.sim_config()?;
-        Ok(RunConfig {
-            scenario: sim.scenario,
-            overrides: sim.overrides,
-            controller: sim.controller,
-            out: sim.out,
-            quiet: sim.quiet,
-            realtime: self.realtime,
-            deadline_ms: self.deadline_ms,
-            faults: FaultPlan {
-                kills: self.kills.clone(),
-                restarts: self.restarts.clone(),
-                on_death: self.on_death,
+    fn config(&self) -> Result<(RunConfig, Option<tempfile::TempDir>), Error> {
+        let (sim, guard) = self.common.sim_config()?;
+        Ok((
+            RunConfig {
+                scenario: sim.scenario,
+                overrides: sim.overrides,
                 controller: sim.controller,
+                out: sim.out,
+                quiet: sim.quiet,
+                realtime: self.realtime,
+                deadline_ms: self.deadline_ms,
+                faults: FaultPlan {
+                    kills: self.kills.clone(),
+                    restarts: self.restarts.clone(),
+                    on_death: self.on_death,
+                    controller: sim.controller,
+                },
             },
-        })
+            guard,
+        ))
     }
 }
 
@@ -198,31 +201,38 @@ struct RunArgs {
 }
 
 impl RunArgs {
-    /// The scenario file to run: the given one, or a generated fleet written next to the run.
-    fn scenario_path(&self) -> Result<PathBuf, Error> {
+    /// The scenario file to run: the given one, or a generated fleet in a temporary directory
+    /// (removed when the returned guard drops; the run directory keeps the resolved copy).
+    fn scenario_path(&self) -> Result<(PathBuf, Option<tempfile::TempDir>), Error> {
         match (self.followers, &self.scenario) {
             (Some(n), base) => {
                 let mut req = GenRequest::new(n, GraphKind::Chain);
                 req.base = base.clone();
-                let dir = std::env::temp_dir().join(format!("muv-fleet-{}", std::process::id()));
-                std::fs::create_dir_all(&dir).map_err(Error::io(&dir))?;
-                let path = dir.join(format!("fleet-{n}.toml"));
+                let dir = tempfile::Builder::new()
+                    .prefix("muv-fleet-")
+                    .tempdir()
+                    .map_err(|e| Error::Io { path: std::env::temp_dir().display().to_string(), source: e })?;
+                let path = dir.path().join(format!("fleet-{n}.toml"));
                 muv::r#gen::write_fleet(&req, &path)?;
-                Ok(path)
+                Ok((path, Some(dir)))
             }
-            (None, Some(path)) => Ok(path.clone()),
+            (None, Some(path)) => Ok((path.clone(), None)),
             (None, None) => Err(Error::Usage("give a scenario file or --followers N".into())),
         }
     }
 
-    fn sim_config(&self) -> Result<SimConfig, Error> {
-        Ok(SimConfig {
-            scenario: self.scenario_path()?,
-            overrides: self.overrides.clone(),
-            controller: self.controller,
-            out: self.out.clone(),
-            quiet: self.quiet,
-        })
+    fn sim_config(&self) -> Result<(SimConfig, Option<tempfile::TempDir>), Error> {
+        let (scenario, guard) = self.scenario_path()?;
+        Ok((
+            SimConfig {
+                scenario,
+                overrides: self.overrides.clone(),
+                controller: self.controller,
+                out: self.out.clone(),
+                quiet: self.quiet,
+            },
+            guard,
+        ))
     }
 }
 
@@ -256,11 +266,13 @@ fn emit(text: &str) -> Result<(), Error> {
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Some(Command::Sim(args)) => {
-            let outcome = muv::sim::run(&args.sim_config()?)?;
+            let (cfg, _fleet) = args.sim_config()?;
+            let outcome = muv::sim::run(&cfg)?;
             figures(&args, &outcome.dir)
         }
         Some(Command::Run(args)) => {
-            let outcome = muv::runtime::launch::run(&args.config()?)?;
+            let (cfg, _fleet) = args.config()?;
+            let outcome = muv::runtime::launch::run(&cfg)?;
             figures(&args.common, &outcome.dir)
         }
         Some(Command::Sweep(args)) => {
@@ -338,7 +350,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 restarts: vec![],
                 on_death: DeathPolicy::Zero,
             };
-            let outcome = muv::runtime::launch::run(&args.config()?)?;
+            let (cfg, _fleet) = args.config()?;
+            let outcome = muv::runtime::launch::run(&cfg)?;
             figures(&common, &outcome.dir)
         }
     }

@@ -217,6 +217,13 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
     let mut round_trips = Vec::with_capacity(params.steps as usize);
     let mut jitter = Vec::new();
     let mut snapshot = Vec::with_capacity(n + 1);
+    if matches!(cfg.pacing, Pacing::Realtime { .. }) {
+        // The default 50 µs timer slack of a normal thread is added to every paced sleep.
+        // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
+        unsafe {
+            libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+        }
+    }
     let bar = crate::progress::bar(params.steps, cfg.quiet);
     let started = Instant::now();
     let result = (|| -> Result<(), Error> {
