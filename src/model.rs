@@ -146,6 +146,17 @@ impl Vehicle {
         c
     }
 
+    /// C(ν)ν without forming C: [−p₁ × ν₂; −p₁ × ν₁ − p₂ × ν₂] with p₁ = (m + A11) ν₁ and
+    /// p₂ = (I_b + A22) ν₂, the momenta of [`Vehicle::coriolis`]'s blocks (the hot path of RK4).
+    #[inline]
+    pub fn coriolis_times(&self, nu: &Vector6) -> Vector6 {
+        let nu1 = linear(nu);
+        let nu2 = angular(nu);
+        let p1 = nu1 * self.mass + self.added_linear.component_mul(&nu1);
+        let p2 = self.inertia.component_mul(&nu2) + self.added_angular.component_mul(&nu2);
+        join(&-p1.cross(&nu2), &(-p1.cross(&nu1) - p2.cross(&nu2)))
+    }
+
     /// D(ν) = −diag(X_u…N_r) − diag(X_u|u| |u|, …, N_r|r| |r|): positive diagonal, so
     /// dissipative (νᵀD(ν)ν ≥ 0).
     pub fn damping(&self, nu: &Vector6) -> Matrix6 {
@@ -187,7 +198,7 @@ impl Vehicle {
 
     /// [`Vehicle::n`] with the attitude's trigonometry already computed.
     pub fn n_of(&self, a: &Attitude, nu: &Vector6) -> Vector6 {
-        self.coriolis(nu) * nu + self.damping_diagonal(nu).component_mul(nu) + self.restoring_of(a)
+        self.coriolis_times(nu) + self.damping_diagonal(nu).component_mul(nu) + self.restoring_of(a)
     }
 
     /// ν̇ = M⁻¹ (τ + f − C(ν)ν − D(ν)ν − g(η)).

@@ -43,6 +43,13 @@ proptest! {
     }
 
     #[test]
+    fn coriolis_times_is_the_matrix_product(nu in vec6(5.0)) {
+        let v = Vehicle::new(&helix().vehicle);
+        let err = (v.coriolis(&nu) * nu - v.coriolis_times(&nu)).abs().max();
+        prop_assert!(err <= 1e-12 * (1.0 + nu.norm_squared() * 200.0), "{err}");
+    }
+
+    #[test]
     fn damping_is_dissipative(nu in vec6(5.0)) {
         let v = Vehicle::new(&helix().vehicle);
         prop_assert!((nu.transpose() * v.damping(&nu) * nu)[0] >= 0.0);
