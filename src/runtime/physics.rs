@@ -99,6 +99,8 @@ pub struct PhysicsConfig {
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
 /// run with an error instead of a hang.
 pub const HANG_LIMIT: Duration = Duration::from_secs(30);
+/// In real time, a follower silent this long (missing samples) is checked for liveness.
+pub const REALTIME_SILENCE: Duration = Duration::from_millis(100);
 /// The physics writes its recording out at least this often, so that a killed physics loses
 /// little.
 pub const FLUSH_EVERY: u64 = 100;
@@ -204,6 +206,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
     ipc::publish(&ports.control, ControlMsg::new(ControlKind::Start, 0, hash)).map_err(ipc_err)?;
 
     let mut plant = Plant::new(&scenario);
+    let last_heard: Vec<std::cell::Cell<Instant>> = ids.iter().map(|_| std::cell::Cell::new(Instant::now())).collect();
     let mut faults = Faults {
         plan: cfg.faults.clone(),
         log: Vec::new(),
@@ -260,6 +263,9 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             let mut returned = Vec::new();
             let awaiting = faults.awaiting_return.clone();
             let mut note = |m: &StepDoneMsg| {
+                if let Some(i) = ids.iter().position(|x| *x == m.id) {
+                    last_heard[i].set(Instant::now());
+                }
                 if !m.is_hello() && awaiting.contains(&m.id) {
                     returned.push(m.id);
                 }
@@ -271,11 +277,25 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             // A follower that missed its deadline is asked about through node liveness; a dead
             // one is dropped from the run, a live one waited for (up to HANG_LIMIT in lockstep).
             while !all_in {
-                let dead: Vec<u32> = waiting
+                // Only a follower silent for `silence` is a suspect, and one listing of the run's
+                // nodes answers for all of them: a late sample in real time is just a miss.
+                let silence = match cfg.pacing {
+                    Pacing::Lockstep { deadline } => deadline,
+                    Pacing::Realtime { .. } => REALTIME_SILENCE,
+                };
+                let suspects: Vec<u32> = waiting
                     .iter()
                     .copied()
-                    .filter(|id| !matches!(ipc::node_alive(&icfg, &Role::Follower(*id).node_name()), Ok(Some(true))))
+                    .filter(|id| {
+                        ids.iter().position(|x| x == id).is_some_and(|i| last_heard[i].get().elapsed() >= silence)
+                    })
                     .collect();
+                let dead: Vec<u32> = if suspects.is_empty() {
+                    Vec::new()
+                } else {
+                    let alive = ipc::live_nodes(&icfg).map_err(ipc_err)?;
+                    suspects.into_iter().filter(|id| !alive.contains(&Role::Follower(*id).node_name())).collect()
+                };
                 for id in &dead {
                     let i = ids.iter().position(|x| x == id).unwrap_or(0);
                     plant.set_alive(i, false, faults.plan.on_death);
