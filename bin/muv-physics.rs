@@ -6,8 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use muv::control::ControllerKind;
-use muv::engine::DeathPolicy;
-use muv::runtime::physics::{FaultAt, FaultPlan, Pacing, PhysicsConfig};
+use muv::runtime::physics::{FaultArgs, Pacing, PhysicsConfig};
 
 /// Owns every vehicle state of a run, publishes them each sample, applies the followers' held
 /// thrust commands and integrates. Started by `muv run`, which sets MUV_RUN.
@@ -21,20 +20,13 @@ struct Cli {
     #[arg(long, value_name = "FACTOR")]
     realtime: Option<f64>,
     /// Lockstep: a follower silent this long is checked for liveness, ms.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 200)]
     deadline_ms: u64,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// SIGKILL a follower's process at a simulated time, e.g. 2@40 (repeatable).
-    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
-    kills: Vec<FaultAt>,
-    /// Start a new process for a follower at a simulated time, e.g. 2@60 (repeatable).
-    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
-    restarts: Vec<FaultAt>,
-    /// Thrusters of a dead follower: off (zero) or the last command (hold).
-    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
-    on_death: DeathPolicy,
+    #[command(flatten)]
+    faults: FaultArgs,
     /// The law a restarted follower runs.
     #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
     controller: ControllerKind,
@@ -46,8 +38,7 @@ fn main() -> ExitCode {
         Some(factor) => Pacing::Realtime { factor },
         None => Pacing::Lockstep { deadline: Duration::from_millis(cli.deadline_ms) },
     };
-    let faults =
-        FaultPlan { kills: cli.kills, restarts: cli.restarts, on_death: cli.on_death, controller: cli.controller };
+    let faults = cli.faults.plan(cli.controller);
     match muv::runtime::physics::run(&PhysicsConfig { dir: cli.dir, pacing, quiet: cli.quiet, faults }) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {

@@ -6,11 +6,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use muv::control::ControllerKind;
-use muv::engine::DeathPolicy;
 use muv::error::Error;
 use muv::r#gen::{GenRequest, GraphKind};
 use muv::runtime::launch::RunConfig;
-use muv::runtime::physics::{FaultAt, FaultPlan};
+use muv::runtime::physics::FaultArgs;
 use muv::sim::SimConfig;
 use muv::topology::{Override, Scenario};
 
@@ -58,15 +57,8 @@ struct MultiArgs {
     /// Lockstep: a follower silent this long is checked for liveness, ms.
     #[arg(long, default_value_t = 200, value_name = "MS")]
     deadline_ms: u64,
-    /// SIGKILL a follower's process at a simulated time, e.g. --kill 2@40 (repeatable).
-    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
-    kills: Vec<FaultAt>,
-    /// Start a new process for a killed follower at a simulated time, e.g. --restart 2@70.
-    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
-    restarts: Vec<FaultAt>,
-    /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
-    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
-    on_death: DeathPolicy,
+    #[command(flatten)]
+    faults: FaultArgs,
 }
 
 impl MultiArgs {
@@ -81,12 +73,7 @@ impl MultiArgs {
                 quiet: sim.quiet,
                 realtime: self.realtime,
                 deadline_ms: self.deadline_ms,
-                faults: FaultPlan {
-                    kills: self.kills.clone(),
-                    restarts: self.restarts.clone(),
-                    on_death: self.on_death,
-                    controller: sim.controller,
-                },
+                faults: self.faults.plan(sim.controller),
             },
             guard,
         ))
@@ -342,14 +329,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 quiet: false,
                 no_plot: false,
             };
-            let args = MultiArgs {
-                common: common.clone(),
-                realtime: None,
-                deadline_ms: 200,
-                kills: vec![],
-                restarts: vec![],
-                on_death: DeathPolicy::Zero,
-            };
+            let args =
+                MultiArgs { common: common.clone(), realtime: None, deadline_ms: 200, faults: FaultArgs::default() };
             let (cfg, _fleet) = args.config()?;
             let outcome = muv::runtime::launch::run(&cfg)?;
             figures(&common, &outcome.dir)

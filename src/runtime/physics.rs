@@ -83,6 +83,27 @@ impl std::fmt::Display for FaultAt {
     }
 }
 
+/// The fault flags of `muv run` and `muv-physics` (one definition for both).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct FaultArgs {
+    /// SIGKILL a follower's process at a simulated time, e.g. --kill 2@40 (repeatable).
+    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
+    pub kills: Vec<FaultAt>,
+    /// Start a new process for a killed follower at a simulated time, e.g. --restart 2@70.
+    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
+    pub restarts: Vec<FaultAt>,
+    /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
+    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
+    pub on_death: DeathPolicy,
+}
+
+impl FaultArgs {
+    /// The plan, with the law a restarted follower runs.
+    pub fn plan(&self, controller: ControllerKind) -> FaultPlan {
+        FaultPlan { kills: self.kills.clone(), restarts: self.restarts.clone(), on_death: self.on_death, controller }
+    }
+}
+
 /// A validated `muv-physics` request.
 #[derive(Debug, Clone)]
 pub struct PhysicsConfig {
