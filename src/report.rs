@@ -311,6 +311,12 @@ pub fn edge_loads(scenario: &crate::topology::Scenario, record: &RunRecord, stat
     out
 }
 
+/// The thrust services' load (`vehicle/<id>/thrust`) from each follower's count: one service
+/// per follower, so the per-service table is derived, never counted twice.
+pub fn thrust_messages(per_follower: &BTreeMap<u32, MessageCount>) -> BTreeMap<String, MessageCount> {
+    per_follower.iter().map(|(id, c)| (format!("vehicle/{id}/thrust"), *c)).collect()
+}
+
 /// The state services' load: one sample per vehicle per step.
 pub fn state_messages(
     scenario: &crate::topology::Scenario,

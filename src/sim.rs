@@ -47,7 +47,7 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
         c.count += 1;
         c.bytes += ThrustMsg::SIZE as u64;
     }
-    let services = per_follower.iter().map(|(id, c)| (format!("vehicle/{id}/thrust"), *c)).collect();
+    let services = crate::report::thrust_messages(&per_follower);
     (per_follower, services)
 }
 

@@ -3,7 +3,7 @@
 //! and publishes a thrust command only on an event.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::control::{ControllerKind, Follower, NeighbourState};
 use crate::error::Error;
@@ -154,6 +154,3 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
 fn physics_gone(icfg: &iceoryx2::config::Config) -> Result<bool, Error> {
     Ok(!matches!(ipc::node_alive(icfg, &Role::Physics.node_name()).map_err(ipc_err)?, Some(true)))
 }
-
-/// How long a follower waits, in the worst case, to learn that the physics is gone.
-pub const PHYSICS_GONE_LATENCY: Duration = runtime::PHYSICS_SILENCE;

@@ -260,7 +260,7 @@ fn gather(
         sent: monitor.followers.clone(),
         messages: {
             // Thrust: what the monitor counted; states: what the physics published.
-            let mut m = monitor.services.clone();
+            let mut m = crate::report::thrust_messages(&monitor.followers);
             m.extend(crate::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
             m
         },

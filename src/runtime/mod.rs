@@ -58,9 +58,7 @@ pub struct PhysicsSummary {
 /// What the monitor leaves for the launcher besides `events.bin`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MonitorSummary {
-    /// Per thrust service (`vehicle/<id>/thrust`).
-    pub services: std::collections::BTreeMap<String, MessageCount>,
-    /// Per follower id.
+    /// Per follower id (each follower has one thrust service, `vehicle/<id>/thrust`).
     pub followers: std::collections::BTreeMap<u32, MessageCount>,
     /// Missing sequence numbers, summed over followers.
     pub sequence_gaps: u64,

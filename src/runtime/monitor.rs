@@ -47,12 +47,9 @@ struct Counter {
 
 impl Counter {
     fn count(&mut self, msg: &ThrustMsg) {
-        let service = format!("vehicle/{}/thrust", msg.id);
-        for c in [self.summary.services.entry(service).or_default(), self.summary.followers.entry(msg.id).or_default()]
-        {
-            c.count += 1;
-            c.bytes += ThrustMsg::SIZE as u64;
-        }
+        let c = self.summary.followers.entry(msg.id).or_default();
+        c.count += 1;
+        c.bytes += ThrustMsg::SIZE as u64;
         let last = self.last_seq.entry(msg.id).or_insert(0);
         // A restarted follower numbers its commands from 1 again.
         if msg.seq == 1 {
@@ -90,7 +87,6 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
         let service = ipc::open_thrust(&node, id, n).map_err(ipc_err)?;
         subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT).map_err(ipc_err)?);
         services.push(service);
-        counter.summary.services.insert(format!("vehicle/{id}/thrust"), MessageCount::default());
         counter.summary.followers.insert(id, MessageCount::default());
     }
     let control_service = ipc::open_control(&node, n).map_err(ipc_err)?;

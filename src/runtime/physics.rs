@@ -241,6 +241,8 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
     let mut round_trips = Vec::with_capacity(params.steps as usize);
     let mut jitter = Vec::new();
     let mut snapshot = Vec::with_capacity(n + 1);
+    // Reused every sample: the per-sample loop allocates nothing.
+    let mut waiting: Vec<u32> = Vec::with_capacity(n);
     if matches!(cfg.pacing, Pacing::Realtime { .. }) {
         // The default 50 µs timer slack of a normal thread is added to every paced sleep.
         // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
@@ -276,7 +278,8 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             ports.lockstep.announce().map_err(ipc_err)?;
             snapshot.iter().try_for_each(|s| log.push(s))?;
 
-            let mut waiting: Vec<u32> = ids.iter().zip(&plant.alive).filter(|(_, a)| **a).map(|(id, _)| *id).collect();
+            waiting.clear();
+            waiting.extend(ids.iter().zip(&plant.alive).filter(|(_, a)| **a).map(|(id, _)| *id));
             let deadline = match cfg.pacing {
                 Pacing::Lockstep { deadline } => sample_start + deadline,
                 Pacing::Realtime { factor } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
