@@ -22,10 +22,11 @@ struct Cli {
     /// The law.
     #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
     controller: ControllerKind,
-    /// A new process for a follower that died: append to its log and start the observer and
-    /// the filter from the current state.
-    #[arg(long)]
-    restart: bool,
+    /// A new process for a follower that died, started by the physics at sample STEP: append
+    /// to its log, and start the observer and the filter from the state of its first sample
+    /// (STEP or later).
+    #[arg(long, value_name = "STEP")]
+    restart_at: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -34,7 +35,7 @@ fn main() -> ExitCode {
         dir: cli.dir,
         id: cli.id,
         controller: cli.controller,
-        restart: cli.restart,
+        restart_at: cli.restart_at,
     }) {
         Ok((Ending::Stopped, _)) => ExitCode::SUCCESS,
         Ok((Ending::PhysicsGone, _)) => {

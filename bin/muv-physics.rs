@@ -6,7 +6,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use muv::control::ControllerKind;
-use muv::runtime::physics::{FaultArgs, Pacing, PhysicsConfig};
+use muv::fault::FaultArgs;
+use muv::runtime::physics::{Pacing, PhysicsConfig};
 
 /// Owns every vehicle state of a run, publishes them each sample, applies the followers' held
 /// thrust commands and integrates. Started by `muv run`, which sets MUV_RUN.
@@ -38,8 +39,14 @@ fn main() -> ExitCode {
         Some(factor) => Pacing::Realtime { factor },
         None => Pacing::Lockstep { deadline: Duration::from_millis(cli.deadline_ms) },
     };
-    let faults = cli.faults.plan(cli.controller);
-    match muv::runtime::physics::run(&PhysicsConfig { dir: cli.dir, pacing, quiet: cli.quiet, faults }) {
+    let faults = cli.faults.plan();
+    match muv::runtime::physics::run(&PhysicsConfig {
+        dir: cli.dir,
+        pacing,
+        quiet: cli.quiet,
+        faults,
+        controller: cli.controller,
+    }) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("muv-physics: {e}");

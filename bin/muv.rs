@@ -7,9 +7,9 @@ use std::process::ExitCode;
 
 use muv::control::ControllerKind;
 use muv::error::Error;
+use muv::fault::FaultArgs;
 use muv::r#gen::{GenRequest, GraphKind};
 use muv::runtime::launch::RunConfig;
-use muv::runtime::physics::FaultArgs;
 use muv::sim::SimConfig;
 use muv::topology::{Override, Scenario};
 
@@ -30,7 +30,7 @@ enum Command {
     /// Run a scenario as separate processes on shared memory: physics, monitor, one per follower.
     Run(MultiArgs),
     /// Run a scenario in one process (the reference; fast, deterministic).
-    Sim(RunArgs),
+    Sim(SimArgs),
     /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
     Plot(PlotArgs),
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
@@ -73,11 +73,20 @@ impl MultiArgs {
                 quiet: sim.quiet,
                 realtime: self.realtime,
                 deadline_ms: self.deadline_ms,
-                faults: self.faults.plan(sim.controller),
+                faults: self.faults.plan(),
             },
             guard,
         ))
     }
+}
+
+/// `muv sim`.
+#[derive(Args, Debug, Clone)]
+struct SimArgs {
+    #[command(flatten)]
+    common: RunArgs,
+    #[command(flatten)]
+    faults: FaultArgs,
 }
 
 /// `muv gen`.
@@ -137,6 +146,8 @@ struct SweepArgs {
     /// No progress bar and no summary table.
     #[arg(long)]
     quiet: bool,
+    #[command(flatten)]
+    faults: FaultArgs,
 }
 
 /// `muv report`.
@@ -217,6 +228,7 @@ impl RunArgs {
                 controller: self.controller,
                 out: self.out.clone(),
                 quiet: self.quiet,
+                faults: muv::fault::FaultPlan::default(),
             },
             guard,
         ))
@@ -253,9 +265,10 @@ fn emit(text: &str) -> Result<(), Error> {
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Some(Command::Sim(args)) => {
-            let (cfg, _fleet) = args.sim_config()?;
+            let (mut cfg, _fleet) = args.common.sim_config()?;
+            cfg.faults = args.faults.plan();
             let outcome = muv::sim::run(&cfg)?;
-            figures(&args, &outcome.dir)
+            figures(&args.common, &outcome.dir)
         }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
@@ -271,6 +284,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 controller: args.controller,
                 jobs: args.jobs,
                 quiet: args.quiet,
+                faults: args.faults.plan(),
             };
             let outcome = muv::sweep::run(&cfg)?;
             if !cfg.quiet {

@@ -256,12 +256,6 @@ impl Follower {
         self.seq
     }
 
-    /// Sets the sequence number the next event continues from (a restarted process goes on
-    /// with its predecessor's numbering, so the monitor can prove it missed nothing).
-    pub fn continue_sequence(&mut self, seq: u64) {
-        self.seq = seq;
-    }
-
     /// One sample k of MODEL.md §5: reads its own (η, ν) and its neighbours' states at t_k
     /// (`neighbours[m]` for `edges[m]`), updates observer and filter, and returns what it
     /// computed; `sample.event` says whether the command changed and must be sent.

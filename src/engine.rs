@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
 use crate::disturbance::Disturbance;
+use crate::fault::FaultPlan;
 use crate::math::{Vector6, Vector8};
 use crate::model::{ModelError, kinematics_inverse, pose_rate};
 use crate::topology::Scenario;
@@ -194,6 +195,9 @@ pub struct Engine {
     pub plant: Plant,
     /// The control side, one per follower, in scenario order.
     pub followers: Vec<Follower>,
+    /// Kills and restarts, applied at exactly their samples (the plan's `on_death` is
+    /// `params.death`).
+    pub faults: FaultPlan,
     slots: Vec<Vec<usize>>,
     states: Vec<StateSample>,
     neighbours: Vec<NeighbourState>,
@@ -215,8 +219,19 @@ impl Engine {
             slots: neighbour_slots(scenario),
             states: Vec::with_capacity(scenario.file.followers.len() + 1),
             neighbours: Vec::new(),
+            faults: FaultPlan::default(),
             params,
         }
+    }
+
+    /// The same fleet with faults: at a kill's sample the follower no longer runs (its
+    /// neighbours still see it alive in that sample's states, as a physics process would,
+    /// and its thrusters follow `on_death` from then on); at a restart's sample a new
+    /// controller starts from that sample's state and its command is applied at once.
+    pub fn with_faults(mut self, plan: FaultPlan) -> Self {
+        self.params.death = plan.on_death;
+        self.faults = plan;
+        self
     }
 
     /// Sample `step`: publish the states of t_k, run every follower on them, apply the events'
@@ -224,13 +239,25 @@ impl Engine {
     pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), ModelError> {
         self.plant.states(&self.params, step, &mut self.states)?;
         recorder.states(&self.states);
+        let dt = self.params.control.dt;
+        let faulty = !self.faults.is_empty();
         for (i, follower) in self.followers.iter_mut().enumerate() {
+            let id = follower.id;
+            let own = &self.states[1 + i];
+            if faulty && self.faults.kills_at(id, step, dt) {
+                // Killed before this sample: it never answers it.
+                self.plant.set_alive(i, false, self.params.death);
+                continue;
+            }
+            if faulty && self.faults.restarts_at(id, step, dt) {
+                *follower = Follower::new(id, follower.edges.clone(), &self.params.control, &own.nu.into());
+                self.plant.set_alive(i, true, self.params.death);
+            }
             if !self.plant.alive[i] {
                 continue;
             }
             self.neighbours.clear();
             self.neighbours.extend(self.slots[i].iter().map(|s| self.states[*s].as_neighbour()));
-            let own = &self.states[1 + i];
             let sample =
                 follower.step(&self.params.control, step, &own.eta.into(), &own.nu.into(), &self.neighbours)?;
             if sample.event {

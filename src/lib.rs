@@ -14,6 +14,7 @@ pub mod control;
 pub mod disturbance;
 pub mod engine;
 pub mod error;
+pub mod fault;
 pub mod r#gen;
 pub mod ipc;
 pub mod math;

@@ -1338,24 +1338,21 @@ fn intervals<DB: DrawingBackend>(run: &Run, root: &DrawingArea<DB, Shift>, st: &
     let dt = run.dt();
     let ids = run.ids();
     let x = run.t_range();
-    // The events of each follower and their intervals (not across a fault of that follower).
-    let mut per: Vec<Vec<(f64, f64)>> = Vec::new();
-    for id in &ids {
-        let steps: Vec<u64> = run.events.iter().filter(|e| e.follower == *id).map(|e| e.step).collect();
-        let cut: Vec<f64> = run.report.faults.iter().filter(|f| f.follower == *id).map(|f| f.at_s).collect();
-        let pts = steps
-            .windows(2)
-            .filter(|w| !cut.iter().any(|c| *c > w[0] as f64 * dt && *c <= w[1] as f64 * dt))
-            .map(|w| (w[1] as f64 * dt, (w[1] - w[0]) as f64 * dt))
-            .collect();
-        per.push(pts);
-    }
+    // The events of each follower and their intervals (not across a restart).
+    let per: Vec<Vec<(f64, f64)>> = ids
+        .iter()
+        .map(|id| {
+            let events = run.events.iter().filter(|e| e.follower == *id).map(|e| (e.step, e.seq));
+            crate::record::intervals(dt, events).into_iter().map(|(k, i)| (k as f64 * dt, i)).collect()
+        })
+        .collect();
     let ymax = per.iter().flatten().map(|p| p.1).fold(dt, f64::max) * 1.12;
     for (k, area) in body.split_evenly((ids.len().max(1), 1)).iter().enumerate() {
         let Some(id) = ids.get(k) else { break };
         let pts = &per[k];
         let max = pts.iter().map(|p| p.1).fold(0.0, f64::max);
-        let caption = format!("follower F{id}: {} events, max interval {max:.2} s", pts.len() + 1);
+        let events = run.events.iter().filter(|e| e.follower == *id).count();
+        let caption = format!("follower F{id}: {events} events, max interval {max:.2} s");
         let mut chart = ChartBuilder::on(area)
             .caption(caption, font(FS_PANEL - 2))
             .margin(6)

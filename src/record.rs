@@ -94,65 +94,155 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {
 
 const BINCODE: bincode::config::Configuration = bincode::config::standard();
 
-/// Appends records to a bincode file through a buffer, one record after another.
+/// Every recording starts with these 8 bytes, then the number of record bytes that follow
+/// (u64, little endian), then the bincode records back to back.
+pub const MAGIC: &[u8; 8] = b"MUVREC1\0";
+/// Bytes before the first record.
+pub const HEADER: usize = 16;
+
+fn header(len: usize) -> [u8; HEADER] {
+    let mut h = [0u8; HEADER];
+    h[..8].copy_from_slice(MAGIC);
+    h[8..].copy_from_slice(&(len as u64).to_le_bytes());
+    h
+}
+
+/// The record bytes of a recording file: those its header counts (a file without the header,
+/// from before it existed, is records only).
+fn payload(bytes: &[u8]) -> &[u8] {
+    match bytes.split_first_chunk::<HEADER>() {
+        Some((h, rest)) if h[..8] == MAGIC[..] => {
+            let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default()) as usize;
+            &rest[..len.min(rest.len())]
+        }
+        _ => bytes,
+    }
+}
+
+/// Appends records to a recording file that is mapped into memory: a record is in the file
+/// (the kernel's page cache) as soon as `push` returns, without a system call, so a process
+/// killed with SIGKILL at any moment loses nothing it pushed. The header's count is written
+/// after the record's bytes, so a kill in the middle of a record leaves the file readable.
+///
+/// The file grows by doubling; [`BinWriter::finish`] (or dropping the writer) cuts it to its
+/// records, and [`trim`] does it for the file of a killed process.
 pub struct BinWriter<T> {
-    out: BufWriter<File>,
+    file: File,
+    map: memmap2::MmapMut,
+    len: usize,
     path: std::path::PathBuf,
     _kind: std::marker::PhantomData<T>,
 }
 
 impl<T: Serialize> BinWriter<T> {
-    /// Creates (truncates) the file.
-    pub fn create(path: &Path) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(io_err(path))?;
-        Ok(BinWriter { out: BufWriter::with_capacity(1 << 16, file), path: path.into(), _kind: Default::default() })
+    /// Creates (truncates) the file, with room for `capacity` bytes of records before it first
+    /// grows.
+    pub fn create(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        let mut w = Self::map(file, path, 0, capacity)?;
+        w.map[..HEADER].copy_from_slice(&header(0));
+        Ok(w)
+    }
+
+    /// Opens a recording to go on after its last complete record (a restarted process goes on
+    /// with its predecessor's log); a missing or empty file is created.
+    pub fn append(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let existing = std::fs::read(path).unwrap_or_default();
+        if existing.len() < HEADER || existing[..8] != MAGIC[..] {
+            return Self::create(path, capacity);
+        }
+        let len = payload(&existing).len();
+        let file = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(io_err(path))?;
+        Self::map(file, path, len, capacity)
+    }
+
+    fn map(file: File, path: &Path, len: usize, capacity: usize) -> Result<Self, RecordError> {
+        let size = (HEADER + len + capacity.max(1 << 12)) as u64;
+        if file.metadata().map_err(io_err(path))?.len() < size {
+            file.set_len(size).map_err(io_err(path))?;
+        }
+        // SAFETY: the file is this writer's own (a run directory's log, written by one process
+        // at a time); it is never shrunk while mapped.
+        let map = unsafe { memmap2::MmapMut::map_mut(&file) }.map_err(io_err(path))?;
+        Ok(BinWriter { file, map, len, path: path.into(), _kind: Default::default() })
     }
 
     /// Appends one record.
     pub fn push(&mut self, item: &T) -> Result<(), RecordError> {
-        bincode::serde::encode_into_std_write(item, &mut self.out, BINCODE)
-            .map(|_| ())
-            .map_err(|e| RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() })
-    }
-
-    /// Writes what is buffered to the file.
-    pub fn flush(&mut self) -> Result<(), RecordError> {
-        self.out.flush().map_err(io_err(&self.path))
-    }
-}
-
-impl<T: Serialize + DeserializeOwned> BinWriter<T> {
-    /// Opens the file for appending (a restarted process goes on with its predecessor's log).
-    /// A record the predecessor left half written is cut off first, so the file stays readable.
-    pub fn append(path: &Path) -> Result<Self, RecordError> {
-        let bytes = std::fs::read(path).unwrap_or_default();
-        let mut rest = &bytes[..];
-        let mut good = 0;
-        while let Ok((_, used)) = bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
-            good += used;
-            rest = &rest[used..];
-            if rest.is_empty() {
-                break;
+        loop {
+            match bincode::serde::encode_into_slice(item, &mut self.map[HEADER + self.len..], BINCODE) {
+                Ok(used) => {
+                    self.len += used;
+                    // The count must not reach the page before the bytes it counts.
+                    std::sync::atomic::compiler_fence(std::sync::atomic::Ordering::SeqCst);
+                    self.map[8..HEADER].copy_from_slice(&(self.len as u64).to_le_bytes());
+                    return Ok(());
+                }
+                Err(bincode::error::EncodeError::UnexpectedEnd) => self.grow()?,
+                Err(e) => {
+                    return Err(RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() });
+                }
             }
         }
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(io_err(path))?;
-        file.set_len(good as u64).map_err(io_err(path))?;
-        Ok(BinWriter { out: BufWriter::with_capacity(1 << 16, file), path: path.into(), _kind: Default::default() })
+    }
+
+    fn grow(&mut self) -> Result<(), RecordError> {
+        let size = 2 * self.map.len() as u64;
+        self.file.set_len(size).map_err(io_err(&self.path))?;
+        // SAFETY: as in `map`; the old mapping is replaced before anything else touches it.
+        self.map = unsafe { memmap2::MmapMut::map_mut(&self.file) }.map_err(io_err(&self.path))?;
+        Ok(())
+    }
+
+    /// Cuts the file to its records (the mapped tail is only room to grow).
+    pub fn finish(self) -> Result<(), RecordError> {
+        // Shrinking a mapped file is allowed; nothing touches the mapping afterwards.
+        self.file.set_len((HEADER + self.len) as u64).map_err(io_err(&self.path))
     }
 }
 
-/// Writes all `items` to a bincode file.
-pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordError> {
-    let mut w = BinWriter::create(path)?;
-    items.iter().try_for_each(|x| w.push(x))?;
-    w.flush()
+impl<T> Drop for BinWriter<T> {
+    fn drop(&mut self) {
+        // Best effort (`finish` reports the error).
+        let _ = self.file.set_len((HEADER + self.len) as u64);
+    }
 }
 
-/// Reads every record of a bincode file. A truncated last record (a process killed while
-/// writing) is dropped: everything before it is kept.
+/// Cuts a recording left by a killed process to its header and records.
+pub fn trim(path: &Path) -> Result<(), RecordError> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    if bytes.len() >= HEADER && bytes[..8] == MAGIC[..] {
+        let len = payload(&bytes).len();
+        let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io_err(path))?;
+        file.set_len((HEADER + len) as u64).map_err(io_err(path))?;
+    }
+    Ok(())
+}
+
+/// Writes all `items` to a recording file (the same bytes a [`BinWriter`] leaves).
+pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordError> {
+    let mut records = Vec::new();
+    for x in items {
+        bincode::serde::encode_into_std_write(x, &mut records, BINCODE)
+            .map_err(|e| RecordError::Format { path: path.display().to_string(), reason: e.to_string() })?;
+    }
+    let mut out = BufWriter::new(File::create(path).map_err(io_err(path))?);
+    out.write_all(&header(records.len())).map_err(io_err(path))?;
+    out.write_all(&records).map_err(io_err(path))?;
+    out.flush().map_err(io_err(path))
+}
+
+/// Reads every record of a recording file. A truncated last record (from a file without the
+/// header, cut by a killed writer) is dropped: everything before it is kept.
 pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError> {
     let bytes = std::fs::read(path).map_err(io_err(path))?;
-    let mut rest = &bytes[..];
+    let mut rest = payload(&bytes);
     let mut out = Vec::new();
     while !rest.is_empty() {
         match bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
@@ -261,14 +351,32 @@ thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,se
     })
 }
 
-/// Inter-event intervals of one follower's events, s (between consecutive events).
-pub fn intervals(dt: f64, steps: impl IntoIterator<Item = u64>) -> Vec<f64> {
-    let steps: Vec<u64> = steps.into_iter().collect();
-    steps.windows(2).map(|w| (w[1] - w[0]) as f64 * dt).collect()
+/// Inter-event intervals of one follower's events, given in time order as (step, seq): for
+/// every event but the first of a process, (its step, the time since the previous event, s).
+/// A restarted process numbers its commands from 1 again, so the dead time before it is not
+/// taken for an interval of the trigger.
+///
+/// ```
+/// let events = [(0, 1), (3, 2), (10, 3), (400, 1), (402, 2)];
+/// let i: Vec<(u64, f64)> = muv::record::intervals(0.5, events);
+/// assert_eq!(i, vec![(3, 1.5), (10, 3.5), (402, 1.0)]);
+/// ```
+pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(u64, f64)> {
+    let mut out = Vec::new();
+    let mut prev: Option<u64> = None;
+    for (step, seq) in events {
+        if let Some(p) = prev
+            && seq != 1
+        {
+            out.push((step, (step - p) as f64 * dt));
+        }
+        prev = Some(step);
+    }
+    out
 }
 
 /// `events.csv`: t, follower, seq, interval since the follower's previous event (empty for
-/// its first).
+/// the first command of a process, seq 1: see [`intervals`]).
 pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(), RecordError> {
     let mut last = std::collections::BTreeMap::new();
     let mut it = events.iter();
@@ -278,8 +386,8 @@ pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(),
             l.u(e.follower as u64);
             l.u(e.seq);
             match last.insert(e.follower, e.step) {
-                Some(prev) => l.f((e.step - prev) as f64 * dt),
-                None => l.buf.push(b','),
+                Some(prev) if e.seq != 1 => l.f((e.step - prev) as f64 * dt),
+                _ => l.buf.push(b','),
             }
             l.end();
             true

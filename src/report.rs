@@ -238,7 +238,8 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
     let dt = info.dt;
     let events = samples.iter().filter(|s| s.event).count() as u64;
     let ran = samples.len() as u64;
-    let gaps = intervals(dt, samples.iter().filter(|s| s.event).map(|s| s.step));
+    let gaps: Vec<f64> =
+        intervals(dt, samples.iter().filter(|s| s.event).map(|s| (s.step, s.seq))).into_iter().map(|p| p.1).collect();
     let mut counts = Vec::new();
     for g in &gaps {
         let bin = (g / HISTOGRAM_BIN_S + 1e-9).floor() as usize;

@@ -7,10 +7,11 @@ use std::time::Instant;
 use crate::control::ControllerKind;
 use crate::engine::Engine;
 use crate::error::Error;
+use crate::fault::{FaultAt, FaultPlan};
 use crate::ipc::ThrustMsg;
 use crate::output;
 use crate::record::{self, RunRecord};
-use crate::report::{MessageCount, Report, RunInfo};
+use crate::report::{Fault, MessageCount, Report, RunInfo};
 use crate::topology::{Override, Scenario};
 
 /// A validated `muv sim` request.
@@ -26,6 +27,8 @@ pub struct SimConfig {
     pub out: Option<PathBuf>,
     /// No progress bar, no table.
     pub quiet: bool,
+    /// Kills and restarts of followers' controllers (no start-up delay in one process).
+    pub faults: FaultPlan,
 }
 
 /// What a finished run leaves: its directory and its report.
@@ -51,9 +54,9 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
     (per_follower, services)
 }
 
-/// The run-level facts of a single-process run of `record` (whose events are derived).
-pub fn run_info(scenario: &Scenario, kind: ControllerKind, record: &RunRecord, wall_s: f64) -> RunInfo {
-    let steps_run = record.followers.first().map_or(0, |(_, s)| s.len() as u64);
+/// The run-level facts of a single-process run of `record` (whose events are derived) that
+/// completed `steps_run` samples (a follower's own count is less once it has been killed).
+pub fn run_info(scenario: &Scenario, kind: ControllerKind, record: &RunRecord, steps_run: u64, wall_s: f64) -> RunInfo {
     let (sent, mut messages) = logical_messages(record);
     let state_bytes = crate::ipc::StateMsg::SIZE as u64;
     messages.extend(crate::report::state_messages(scenario, steps_run, state_bytes));
@@ -74,27 +77,56 @@ pub fn run_info(scenario: &Scenario, kind: ControllerKind, record: &RunRecord, w
     }
 }
 
+/// The report's `faults` of a one-process run: every kill and restart happens, and is seen, at
+/// exactly its sample.
+pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
+    let at = |f: &FaultAt| f.step(dt) as f64 * dt;
+    let mut log: Vec<Fault> = plan
+        .kills
+        .iter()
+        .map(|f| Fault {
+            kind: "kill".into(),
+            follower: f.id,
+            at_s: at(f),
+            detected_at_s: Some(at(f)),
+            policy: Some(plan.policy_name().into()),
+        })
+        .chain(plan.restarts.iter().map(|f| Fault {
+            kind: "restart".into(),
+            follower: f.id,
+            at_s: at(f),
+            detected_at_s: Some(at(f)),
+            policy: None,
+        }))
+        .collect();
+    log.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
+    log
+}
+
 /// Runs a scenario in one process and writes its run directory.
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+    cfg.faults.validate(&scenario).map_err(Error::Usage)?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
     output::prepare(&dir, &scenario)?;
     let steps = scenario.steps();
-    let mut engine = Engine::new(&scenario, cfg.controller);
+    let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     let mut rec = RunRecord::new(&scenario.follower_ids(), steps);
     let bar = crate::progress::bar(steps, cfg.quiet);
     let start = Instant::now();
+    let mut steps_run = 0;
     let result = engine.run(&mut rec, |k| {
+        steps_run = k + 1;
         if k % 256 == 0 {
             bar.set_position(k);
         }
     });
     let wall_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
     rec.derive_events();
     record::write_recordings(&dir, &rec)?;
-    let info = run_info(&scenario, cfg.controller, &rec, wall_s);
+    let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, wall_s);
+    info.faults = fault_log(&cfg.faults, scenario.dt());
     let report = output::finish(&dir, &scenario, &rec, &info)?;
     result.map_err(|source| Error::Model { t_s: steps_run as f64 * scenario.dt(), source })?;
     if !cfg.quiet {

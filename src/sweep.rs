@@ -28,6 +28,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use crate::control::{ControllerKind, FollowerSample};
 use crate::engine::{Engine, Recorder, StateSample};
 use crate::error::Error;
+use crate::fault::FaultPlan;
 use crate::plot::PlotError;
 use crate::record::RunRecord;
 use crate::report::{self, FollowerReport};
@@ -102,6 +103,8 @@ pub struct SweepConfig {
     pub jobs: usize,
     /// No progress bar, no table.
     pub quiet: bool,
+    /// Kills and restarts, the same at every point (as `muv sim` applies them).
+    pub faults: FaultPlan,
 }
 
 /// One grid point's result.
@@ -234,6 +237,9 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
             })
         })
         .collect::<Result<Vec<Scenario>, Error>>()?;
+    for s in &scenarios {
+        cfg.faults.validate(s).map_err(Error::Usage)?;
+    }
     let mut follower_ids: Vec<u32> = Vec::new();
     for id in scenarios.iter().flat_map(|s| s.follower_ids()) {
         if !follower_ids.contains(&id) {
@@ -242,7 +248,7 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
     }
     std::fs::create_dir_all(&cfg.out).map_err(Error::io(&cfg.out))?;
 
-    let points = run_points(&scenarios, &params, cfg.controller, cfg.jobs, cfg.quiet);
+    let points = run_points(&scenarios, &params, cfg.controller, &cfg.faults, cfg.jobs, cfg.quiet);
 
     let csv = cfg.out.join(CSV_FILE);
     let keys: Vec<String> = cfg.grid.iter().map(|a| a.key.clone()).collect();
@@ -319,9 +325,15 @@ impl Recorder for FollowersOnly {
 }
 
 /// Runs one point the way `muv sim` does, in memory, and keeps its report's follower metrics.
-fn run_point(index: usize, scenario: &Scenario, params: &[(String, toml::Value)], kind: ControllerKind) -> SweepPoint {
+fn run_point(
+    index: usize,
+    scenario: &Scenario,
+    params: &[(String, toml::Value)],
+    kind: ControllerKind,
+    faults: &FaultPlan,
+) -> SweepPoint {
     let steps = scenario.steps();
-    let mut engine = Engine::new(scenario, kind);
+    let mut engine = Engine::new(scenario, kind).with_faults(faults.clone());
     let ids = scenario.follower_ids();
     let mut rec = FollowersOnly(RunRecord {
         states: Vec::new(),
@@ -329,12 +341,13 @@ fn run_point(index: usize, scenario: &Scenario, params: &[(String, toml::Value)]
         events: Vec::new(),
     });
     let start = Instant::now();
-    let result = engine.run(&mut rec, |_| {});
+    let mut steps_run = 0;
+    let result = engine.run(&mut rec, |k| steps_run = k + 1);
     let wall_s = start.elapsed().as_secs_f64();
     let mut rec = rec.0;
-    let steps_run = rec.followers.first().map_or(0, |(_, s)| s.len() as u64);
     rec.derive_events();
-    let info = crate::sim::run_info(scenario, kind, &rec, wall_s);
+    let mut info = crate::sim::run_info(scenario, kind, &rec, steps_run, wall_s);
+    info.faults = crate::sim::fault_log(faults, scenario.dt());
     let report = report::build(&info, &rec);
     let error =
         result.err().map(|e| format!("the simulation stopped at t = {} s: {e}", steps_run as f64 * scenario.dt()));
@@ -347,6 +360,7 @@ fn run_points(
     scenarios: &[Scenario],
     params: &[Vec<(String, toml::Value)>],
     kind: ControllerKind,
+    faults: &FaultPlan,
     jobs: usize,
     quiet: bool,
 ) -> Vec<SweepPoint> {
@@ -367,7 +381,7 @@ fn run_points(
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(scenario) = scenarios.get(i) else { break };
-                    let point = run_point(i, scenario, &params[i], kind);
+                    let point = run_point(i, scenario, &params[i], kind, faults);
                     let _ = results[i].set(point);
                     bar.inc(1);
                 }

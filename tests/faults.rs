@@ -45,16 +45,30 @@ fn errors(dir: &Path, id: u32) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// Every recording and CSV file of two run directories, compared byte for byte.
+fn assert_same_files(a: &Path, b: &Path, ids: &[u32]) {
+    let mut names: Vec<String> =
+        ["states", "events"].iter().flat_map(|n| [format!("{n}.csv"), format!("{n}.bin")]).collect();
+    names.extend(ids.iter().flat_map(|i| [format!("follower-{i}.csv"), format!("follower-{i}.bin")]));
+    for name in names {
+        let (x, y) = (std::fs::read(a.join(&name)).unwrap(), std::fs::read(b.join(&name)).unwrap());
+        assert!(x == y, "{name} differs between {} and {}", a.display(), b.display());
+    }
+}
+
 #[test]
 fn dubins_kill_follower_1_at_40s() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
-    let (faulty, clean) = (tmp.path().join("kill"), tmp.path().join("clean"));
+    let (faulty, clean, single) = (tmp.path().join("kill"), tmp.path().join("clean"), tmp.path().join("single"));
     let before = shm_files();
     let s = scenario("dubins");
     let out = muv(&["run", s.to_str().unwrap(), "--kill", "1@40"], &faulty);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(muv(&["sim", s.to_str().unwrap()], &clean).status.success());
+    assert!(muv(&["sim", s.to_str().unwrap(), "--kill", "1@40"], &single).status.success());
+    // The fault run of real processes is the one-process fault run, every file byte for byte.
+    assert_same_files(&faulty, &single, &[1, 2, 3, 4]);
     let r = report(&faulty);
     let fault = &r["faults"][0];
     assert_eq!(fault["kind"], "kill");
@@ -84,9 +98,11 @@ fn dubins_kill_follower_1_at_40s() {
 fn helix_kill_and_restart_follower_2() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("restart");
+    let (dir, single) = (tmp.path().join("restart"), tmp.path().join("single"));
     let before = shm_files();
-    let out = muv(&["run", scenario("helix").to_str().unwrap(), "--kill", "2@30", "--restart", "2@60"], &dir);
+    let helix = scenario("helix");
+    let flags = ["--kill", "2@30", "--restart", "2@60"];
+    let out = muv(&[&["run", helix.to_str().unwrap()][..], &flags].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
     let f2 = &r["followers"][1];
@@ -94,16 +110,39 @@ fn helix_kill_and_restart_follower_2() {
     assert_eq!(f2["died_at_s"], 30.0);
     assert_eq!(f2["restarted_at_s"], 60.0);
     assert_eq!(r["runtime"]["sequence_gaps"], 0);
-    let back = r["faults"][1]["detected_at_s"].as_f64().unwrap();
-    assert!((60.0..65.0).contains(&back), "taken back at {back} s");
+    // Lockstep waits for the new process: it is back at exactly its restart sample, and the
+    // whole run is the one-process run with the same faults, byte for byte.
+    assert_eq!(r["faults"][1]["detected_at_s"], 60.0);
+    assert!(muv(&[&["sim", helix.to_str().unwrap()][..], &flags].concat(), &single).status.success());
+    assert_same_files(&dir, &single, &[1, 2, 3, 4]);
     let e = errors(&dir, 2);
-    // The log has the gap of the dead time, and the error after the restart falls under 0.1.
-    assert!(!e.iter().any(|(t, _)| *t > 30.05 && *t < 59.99), "samples while dead");
-    let last_high = e.iter().filter(|(t, e)| *t >= back && *e >= 0.1).map(|(t, _)| *t).fold(back, f64::max);
-    // The drifting vehicle is ~20 m off its slot when it comes back; with the paper's gains it
-    // settles in ~37 s (the issue asked for 30 s; see the README's faults section).
-    assert!(last_high - back < 45.0, "settled {} s after the restart", last_high - back);
+    // The log has the gap of the dead time and goes on from the restart.
+    assert!(!e.iter().any(|(t, _)| *t > 29.995 && *t < 59.995), "samples while dead");
+    assert!(e.iter().any(|(t, _)| (*t - 60.0).abs() < 1e-9), "no sample at the restart");
+    let last_high = e.iter().filter(|(t, e)| *t >= 60.0 && *e >= 0.1).map(|(t, _)| *t).fold(60.0, f64::max);
+    // Dead for 30 s, F2 comes back ≈ 10 m off its slot; with the paper's velocity gains it
+    // settles in ≈ 36.5 s, not the 30 s the issue asked for (tests/fault.rs says why, and
+    // shows that K12 = K22 = 15 gets under 30 s); the next test runs that as processes.
+    assert!((33.0..40.0).contains(&(last_high - 60.0)), "settled {} s after the restart", last_high - 60.0);
     assert!(e.last().unwrap().1 < 0.01);
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
+
+#[test]
+fn a_restarted_process_with_stiffer_velocity_gains_settles_within_30s() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("stiff");
+    let before = shm_files();
+    let helix = scenario("helix");
+    let args = ["run", helix.to_str().unwrap(), "--kill", "2@30", "--restart", "2@60"];
+    let gains = ["--set", "controller.k12=15", "--set", "controller.k22=15"];
+    let out = muv(&[&args[..], &gains].concat(), &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let e = errors(&dir, 2);
+    let last_high = e.iter().filter(|(t, e)| *t >= 60.0 && *e >= 0.1).map(|(t, _)| *t).fold(60.0, f64::max);
+    assert!(last_high - 60.0 < 30.0, "settled {} s after the restart", last_high - 60.0);
+    assert_eq!(report(&dir)["runtime"]["sequence_gaps"], 0);
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
@@ -157,7 +196,10 @@ fn follower_killed_from_outside_and_physics_killed() {
     for pid in all_pids(&p) {
         assert!(!alive(pid), "pid {pid} outlived the physics");
     }
-    assert!(dir.join("states.csv").exists(), "what was recorded is kept");
+    // What was recorded is kept: every sample the physics published until it died.
+    let rows = std::fs::read_to_string(dir.join("states.csv")).unwrap().lines().count() - 1;
+    assert!(rows >= 5 * 50, "only {rows} state rows kept");
+    assert_eq!(rows % 5, 0, "a sample's states are kept whole");
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
@@ -193,6 +235,12 @@ fn soak_ten_random_kills() {
         assert_eq!(r["runtime"]["sequence_gaps"], 0, "run {run}");
         assert!(r["faults"][0]["detected_at_s"].is_number(), "run {run}: kill {kill} not detected");
         assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "run {run} left files");
+        // Nothing lost, whatever the moment of the kill: every file is the one-process run's.
+        args[0] = "sim".into();
+        let single = tmp.path().join(format!("soak-{run}-sim"));
+        let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert!(muv(&argv, &single).status.success(), "run {run}: muv sim");
+        assert_same_files(&dir, &single, &[1, 2, 3, 4]);
     }
 }
 

@@ -23,6 +23,7 @@ fn config(out: &Path, grid: &[&str], jobs: usize) -> SweepConfig {
         out: out.to_path_buf(),
         jobs,
         quiet: true,
+        faults: Default::default(),
     }
 }
 
@@ -54,6 +55,7 @@ fn four_points_match_single_sim_runs() {
             controller: cfg.controller,
             out: Some(sim_dir.clone()),
             quiet: true,
+            faults: Default::default(),
         };
         let single = muv::sim::run(&sim).unwrap();
         // report.json: integers exactly (its floats go through decimal text).

@@ -21,8 +21,10 @@ pub struct FollowerConfig {
     pub id: u32,
     /// The law.
     pub controller: ControllerKind,
-    /// A restarted process: appends to the log of its predecessor.
-    pub restart: bool,
+    /// A restarted process, started at this sample: it appends to the log of its predecessor
+    /// and runs no sample before this one (a state left over from before, the history of the
+    /// state services, is not its to answer).
+    pub restart_at: Option<u64>,
 }
 
 /// Why a follower's loop ended.
@@ -75,9 +77,15 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
     let mut latest: Vec<Option<StateMsg>> = vec![None; subs.len()];
     let mut follower: Option<Follower> = None;
     let log_path = cfg.dir.join(format!("follower-{}.bin", cfg.id));
-    let mut log = if cfg.restart { BinWriter::append(&log_path)? } else { BinWriter::create(&log_path)? };
+    // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
+    let log_bytes = scenario.steps() as usize * 400;
+    let mut log = if cfg.restart_at.is_some() {
+        BinWriter::append(&log_path, log_bytes)?
+    } else {
+        BinWriter::create(&log_path, log_bytes)?
+    };
     let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(spec.neighbours.len());
-    let mut next_step: Option<u64> = None;
+    let mut next_step: Option<u64> = cfg.restart_at;
     let mut last_heard = Instant::now();
     let ending = loop {
         // Until the first state arrives, keep saying hello: a hello sent before the physics
@@ -136,15 +144,12 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
             ipc::publish(&thrust, ThrustMsg::new(step, own.t, cfg.id, sample.seq, sample.tau, sample.thrust))
                 .map_err(ipc_err)?;
         }
+        // In the mapped file before the step-done: a SIGKILL, at a later sample, loses nothing.
         log.push(&sample)?;
-        if step % 100 == 99 {
-            // A killed follower loses at most this much of its own log.
-            log.flush()?;
-        }
         lockstep.done(step, sample.seq as u32).map_err(ipc_err)?;
         next_step = Some(step + 1);
     };
-    log.flush()?;
+    log.finish()?;
     let events = follower.as_ref().map_or(0, Follower::events);
     drop((subs, services, thrust, thrust_service, control, control_service, lockstep));
     Ok((ending, events))

@@ -10,11 +10,11 @@ use std::time::{Duration, Instant};
 use crate::control::{ControllerKind, FollowerSample};
 use crate::engine::StateSample;
 use crate::error::Error;
+use crate::fault::FaultPlan;
 use crate::ipc::{self, RUN_ENV, RunId};
 use crate::output;
 use crate::record::{EventRow, RunRecord, read_bin};
 use crate::report::RunInfo;
-use crate::runtime::physics::FaultPlan;
 use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err};
 use crate::sim::RunOutcome;
 use crate::topology::{Override, Scenario};
@@ -115,15 +115,7 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     {
         return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
     }
-    let duration = scenario.file.scenario.duration;
-    for f in cfg.faults.kills.iter().chain(&cfg.faults.restarts) {
-        if scenario.follower(f.id).is_none() {
-            return Err(Error::Usage(format!("--kill/--restart {f}: the scenario has no follower {}", f.id)));
-        }
-        if f.t > duration {
-            return Err(Error::Usage(format!("--kill/--restart {f}: after the end of the run ({duration} s)")));
-        }
-    }
+    cfg.faults.validate(&scenario).map_err(Error::Usage)?;
     let programs = [sibling("muv-physics")?, sibling("muv-monitor")?, sibling("muv-follower")?];
     let stop = runtime::stop_flag()?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
@@ -145,11 +137,12 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     for f in &cfg.faults.restarts {
         physics_args.extend(["--restart".into(), f.to_string()]);
     }
-    let policy = match cfg.faults.on_death {
-        crate::engine::DeathPolicy::Zero => "zero",
-        crate::engine::DeathPolicy::Hold => "hold",
-    };
-    physics_args.extend(["--on-death".into(), policy.into(), "--controller".into(), cfg.controller.name().into()]);
+    physics_args.extend([
+        "--on-death".into(),
+        cfg.faults.policy_name().into(),
+        "--controller".into(),
+        cfg.controller.name().into(),
+    ]);
     let started = Instant::now();
     let physics = spawn(&programs[0], &run, &physics_args)?;
     let children_pid_physics = physics.id();
@@ -237,6 +230,12 @@ fn gather(
     wall_s: f64,
     interrupted: bool,
 ) -> Result<crate::report::Report, Error> {
+    // A killed process leaves its mapped recording at the size it had room for: cut it.
+    let logs = std::iter::once("states.bin".to_string())
+        .chain(scenario.follower_ids().into_iter().map(|id| format!("follower-{id}.bin")));
+    for path in logs.map(|name| dir.join(name)).filter(|p| p.exists()) {
+        crate::record::trim(&path)?;
+    }
     let physics: PhysicsSummary = runtime::read_json(&runtime::physics_summary_path(dir)).unwrap_or_default();
     let monitor: MonitorSummary = runtime::read_json(&runtime::monitor_summary_path(dir))
         .unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
@@ -245,6 +244,9 @@ fn gather(
         followers: Vec::new(),
         events: read_bin::<EventRow>(&dir.join("events.bin")).unwrap_or_default(),
     };
+    // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
+    let per_sample = scenario.file.followers.len() + 1;
+    record.states.truncate(record.states.len() - record.states.len() % per_sample);
     for id in scenario.follower_ids() {
         let samples = read_bin::<FollowerSample>(&dir.join(format!("follower-{id}.bin"))).unwrap_or_default();
         record.followers.push((id, samples));

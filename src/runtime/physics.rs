@@ -9,8 +9,9 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 
 use crate::control::ControllerKind;
-use crate::engine::{DeathPolicy, FleetParams, Plant, StateSample};
+use crate::engine::{FleetParams, Plant, StateSample};
 use crate::error::Error;
+use crate::fault::FaultPlan;
 use crate::ipc::{
     self, ControlKind, ControlMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
     ThrustMsg,
@@ -34,76 +35,6 @@ pub enum Pacing {
     },
 }
 
-/// Faults to inject, at simulated times (SYSTEM.md §4).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct FaultPlan {
-    /// SIGKILL follower `id` at simulated time `t` s (before the states of that sample go out).
-    pub kills: Vec<FaultAt>,
-    /// Start a new process for follower `id` at simulated time `t` s.
-    pub restarts: Vec<FaultAt>,
-    /// Thrusters of a dead follower.
-    pub on_death: DeathPolicy,
-    /// The law a restarted follower runs.
-    pub controller: ControllerKind,
-}
-
-/// `<follower>@<sim-seconds>` of `--kill` and `--restart`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FaultAt {
-    /// The follower.
-    pub id: u32,
-    /// Simulated time, s.
-    pub t: f64,
-}
-
-impl FaultAt {
-    /// The sample at which it happens.
-    pub fn step(&self, dt: f64) -> u64 {
-        (self.t / dt).round() as u64
-    }
-}
-
-impl std::str::FromStr for FaultAt {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let (id, t) =
-            s.split_once('@').ok_or_else(|| format!("`{s}`: expected <follower>@<sim-seconds>, e.g. 2@40"))?;
-        let id = id.trim().parse().map_err(|_| format!("`{s}`: `{id}` is not a follower id"))?;
-        let t: f64 = t.trim().parse().map_err(|_| format!("`{s}`: `{t}` is not a time in seconds"))?;
-        if !(t.is_finite() && t >= 0.0) {
-            return Err(format!("`{s}`: the time must be ≥ 0 s"));
-        }
-        Ok(FaultAt { id, t })
-    }
-}
-
-impl std::fmt::Display for FaultAt {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}@{}", self.id, self.t)
-    }
-}
-
-/// The fault flags of `muv run` and `muv-physics` (one definition for both).
-#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
-pub struct FaultArgs {
-    /// SIGKILL a follower's process at a simulated time, e.g. --kill 2@40 (repeatable).
-    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
-    pub kills: Vec<FaultAt>,
-    /// Start a new process for a killed follower at a simulated time, e.g. --restart 2@70.
-    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
-    pub restarts: Vec<FaultAt>,
-    /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
-    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
-    pub on_death: DeathPolicy,
-}
-
-impl FaultArgs {
-    /// The plan, with the law a restarted follower runs.
-    pub fn plan(&self, controller: ControllerKind) -> FaultPlan {
-        FaultPlan { kills: self.kills.clone(), restarts: self.restarts.clone(), on_death: self.on_death, controller }
-    }
-}
-
 /// A validated `muv-physics` request.
 #[derive(Debug, Clone)]
 pub struct PhysicsConfig {
@@ -115,6 +46,8 @@ pub struct PhysicsConfig {
     pub quiet: bool,
     /// Faults to inject.
     pub faults: FaultPlan,
+    /// The law a restarted follower runs.
+    pub controller: ControllerKind,
 }
 
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
@@ -122,9 +55,6 @@ pub struct PhysicsConfig {
 pub const HANG_LIMIT: Duration = Duration::from_secs(30);
 /// In real time, a follower silent this long (missing samples) is checked for liveness.
 pub const REALTIME_SILENCE: Duration = Duration::from_millis(100);
-/// The physics writes its recording out at least this often, so that a killed physics loses
-/// little.
-pub const FLUSH_EVERY: u64 = 100;
 
 /// The pid of follower `id` from the launcher's `processes.json`.
 fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
@@ -144,10 +74,7 @@ struct Faults {
 
 impl Faults {
     fn policy(&self) -> Option<String> {
-        Some(match self.plan.on_death {
-            DeathPolicy::Zero => "zero".into(),
-            DeathPolicy::Hold => "hold".into(),
-        })
+        Some(self.plan.policy_name().into())
     }
 }
 
@@ -236,7 +163,9 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
         awaiting_return: Vec::new(),
         detection_ms: Vec::new(),
     };
-    let mut log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"))?;
+    // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
+    let log_bytes = params.steps as usize * (n + 1) * 180;
+    let mut log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"), log_bytes)?;
     let mut summary = PhysicsSummary::default();
     let mut round_trips = Vec::with_capacity(params.steps as usize);
     let mut jitter = Vec::new();
@@ -270,7 +199,27 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                 }
                 Pacing::Lockstep { .. } => Instant::now(),
             };
-            inject(&cfg.dir, &run, k, dt, &ids, &mut faults)?;
+            let restarted = inject(&cfg.dir, &run, k, dt, &ids, cfg.controller, &mut faults)?;
+            if matches!(cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
+                // Lockstep does not let simulated time run while a new process starts: it joins
+                // at exactly its restart sample, as in `muv sim` (real time cannot wait).
+                let mut pending = restarted.clone();
+                let until = Instant::now() + runtime::STARTUP_TIMEOUT;
+                while !pending.is_empty() {
+                    if stop.load(Ordering::SeqCst) {
+                        summary.interrupted = true;
+                        return Ok(());
+                    }
+                    if Instant::now() >= until {
+                        return Err(Error::Runtime(format!(
+                            "restarted followers {pending:?} sent no hello in {:?}",
+                            runtime::STARTUP_TIMEOUT
+                        )));
+                    }
+                    let wait = (Instant::now() + Duration::from_millis(20)).min(until);
+                    wait_done(&ports.lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
+                }
+            }
             plant.states(&params, k, &mut snapshot).map_err(|source| Error::Model { t_s: params.time(k), source })?;
             for (publisher, s) in ports.states.iter().zip(&snapshot) {
                 ipc::publish(publisher, state_msg(s, dt)).map_err(ipc_err)?;
@@ -280,6 +229,9 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
 
             waiting.clear();
             waiting.extend(ids.iter().zip(&plant.alive).filter(|(_, a)| **a).map(|(id, _)| *id));
+            if matches!(cfg.pacing, Pacing::Lockstep { .. }) {
+                waiting.extend(&restarted);
+            }
             let deadline = match cfg.pacing {
                 Pacing::Lockstep { deadline } => sample_start + deadline,
                 Pacing::Realtime { factor } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
@@ -366,9 +318,6 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             }
             plant.advance(&params, k).map_err(|source| Error::Model { t_s: params.time(k), source })?;
             summary.steps = k + 1;
-            if k % FLUSH_EVERY == FLUSH_EVERY - 1 {
-                log.flush()?;
-            }
             if k % 256 == 0 {
                 bar.set_position(k);
             }
@@ -395,21 +344,22 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
         let _ = child.kill();
         let _ = child.wait();
     }
-    log.flush()?;
+    log.finish()?;
     runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
     result.map(|()| summary)
 }
 
-/// Kills and restarts planned for sample `k`.
+/// Kills and restarts planned for sample `k`; returns the followers restarted.
 fn inject(
     dir: &std::path::Path,
     run: &ipc::RunId,
     k: u64,
     dt: f64,
     ids: &[u32],
+    controller: ControllerKind,
     faults: &mut Faults,
-) -> Result<(), Error> {
-    let kills: Vec<u32> = faults.plan.kills.iter().filter(|f| f.step(dt) == k).map(|f| f.id).collect();
+) -> Result<Vec<u32>, Error> {
+    let kills: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.kills_at(*id, k, dt)).collect();
     for id in kills {
         // A restarted process is the physics' own child; the first one is the launcher's.
         let pid = match faults.restarted.iter().rev().find(|(i, _)| *i == id) {
@@ -427,16 +377,13 @@ fn inject(
         let policy = faults.policy();
         faults.log.push(Fault { kind: "kill".into(), follower: id, at_s: k as f64 * dt, detected_at_s: None, policy });
     }
-    let restarts: Vec<u32> = faults.plan.restarts.iter().filter(|f| f.step(dt) == k).map(|f| f.id).collect();
-    for id in restarts {
-        if !ids.contains(&id) {
-            continue;
-        }
+    let restarts: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.restarts_at(*id, k, dt)).collect();
+    for &id in &restarts {
         let exe = std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv-physics: {e}")))?;
         let program = exe.parent().unwrap_or(std::path::Path::new(".")).join("muv-follower");
         let child = std::process::Command::new(&program)
             .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
-            .args(["--controller", faults.plan.controller.name(), "--restart"])
+            .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
             .env(ipc::RUN_ENV, run.prefix())
             .stdin(std::process::Stdio::null())
             .spawn()
@@ -451,7 +398,7 @@ fn inject(
             policy: None,
         });
     }
-    Ok(())
+    Ok(restarts)
 }
 
 /// A follower found dead at `t`: the detection of a planned kill, or a death from outside.
