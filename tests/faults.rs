@@ -297,3 +297,25 @@ fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the
     }
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+#[test]
+fn a_restart_in_real_time_joins_when_its_process_is_up() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("realtime-restart");
+    let before = shm_files();
+    let helix = scenario("helix");
+    let args = ["run", helix.to_str().unwrap(), "--realtime", "4", "--set", "scenario.duration=6"];
+    let out = muv(&[&args[..], &["--kill", "2@1", "--restart", "2@3"]].concat(), &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r = report(&dir);
+    // Real time cannot wait for a process to start: it is back a few samples after 3 s.
+    let back = r["faults"][1]["detected_at_s"].as_f64().unwrap();
+    assert!((3.0..4.0).contains(&back), "taken back at {back} s");
+    assert_eq!(r["followers"][1]["alive_at_end"], true);
+    assert_eq!(r["runtime"]["sequence_gaps"], 0);
+    let e = errors(&dir, 2);
+    assert!(e.iter().all(|(t, _)| *t < 1.0 || *t >= 3.0), "samples while dead");
+    assert!(e.iter().any(|(t, _)| *t >= back), "no samples after the restart");
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}

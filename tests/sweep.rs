@@ -151,3 +151,29 @@ fn bad_grid_key_is_a_usage_error_naming_the_key() {
     let e = "x".parse::<GridAxis>().unwrap_err();
     assert!(e.contains("expected key=v1,v2,…"), "{e}");
 }
+
+#[test]
+fn faults_apply_to_every_point_as_in_muv_sim() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&dir.path().join("sweep"), &["controller.k12=10,20"], 0);
+    cfg.faults = muv::fault::FaultPlan {
+        kills: vec!["2@3".parse().unwrap()],
+        restarts: vec!["2@6".parse().unwrap()],
+        on_death: muv::engine::DeathPolicy::Hold,
+    };
+    let outcome = sweep::run(&cfg).unwrap();
+    for p in &outcome.points {
+        let sim = SimConfig {
+            scenario: helix(),
+            overrides: p.overrides(&cfg.overrides),
+            controller: cfg.controller,
+            out: Some(dir.path().join(format!("sim-{}", p.index))),
+            quiet: true,
+            faults: cfg.faults.clone(),
+        };
+        let single = muv::sim::run(&sim).unwrap();
+        assert_eq!(single.report.followers, p.followers, "point {}", p.label());
+        let f2 = &p.followers[1];
+        assert_eq!((f2.died_at_s, f2.restarted_at_s, f2.steps_run), (Some(3.0), Some(6.0), 700));
+    }
+}
