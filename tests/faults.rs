@@ -45,6 +45,11 @@ fn errors(dir: &Path, id: u32) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// Seconds after `from` until ‖η̃‖ stays under 0.1 (the report's settling rule), from `errors`.
+fn settles_after(e: &[(f64, f64)], from: f64) -> f64 {
+    e.iter().filter(|(t, e)| *t >= from && *e >= 0.1).map(|(t, _)| *t).fold(from, f64::max) - from
+}
+
 /// Every recording and CSV file of two run directories, compared byte for byte.
 fn assert_same_files(a: &Path, b: &Path, ids: &[u32]) {
     let mut names: Vec<String> =
@@ -119,11 +124,11 @@ fn helix_kill_and_restart_follower_2() {
     // The log has the gap of the dead time and goes on from the restart.
     assert!(!e.iter().any(|(t, _)| *t > 29.995 && *t < 59.995), "samples while dead");
     assert!(e.iter().any(|(t, _)| (*t - 60.0).abs() < 1e-9), "no sample at the restart");
-    let last_high = e.iter().filter(|(t, e)| *t >= 60.0 && *e >= 0.1).map(|(t, _)| *t).fold(60.0, f64::max);
+    let after = settles_after(&e, 60.0);
     // Dead for 30 s, F2 comes back ≈ 10 m off its slot; with the paper's velocity gains it
     // settles in ≈ 36.5 s, not the 30 s the issue asked for (tests/fault.rs says why, and
     // shows that K12 = K22 = 15 gets under 30 s); the next test runs that as processes.
-    assert!((33.0..40.0).contains(&(last_high - 60.0)), "settled {} s after the restart", last_high - 60.0);
+    assert!((33.0..40.0).contains(&after), "settled {after} s after the restart");
     assert!(e.last().unwrap().1 < 0.01);
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
@@ -140,8 +145,8 @@ fn a_restarted_process_with_stiffer_velocity_gains_settles_within_30s() {
     let out = muv(&[&args[..], &gains].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let e = errors(&dir, 2);
-    let last_high = e.iter().filter(|(t, e)| *t >= 60.0 && *e >= 0.1).map(|(t, _)| *t).fold(60.0, f64::max);
-    assert!(last_high - 60.0 < 30.0, "settled {} s after the restart", last_high - 60.0);
+    let after = settles_after(&e, 60.0);
+    assert!(after < 30.0, "settled {after} s after the restart");
     assert_eq!(report(&dir)["runtime"]["sequence_gaps"], 0);
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }

@@ -136,20 +136,16 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
 
     // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
     // subscribed to every thrust service, before the first state goes out.
-    let start_deadline = Instant::now() + runtime::STARTUP_TIMEOUT;
-    let mut pending = ids.clone();
-    while !pending.is_empty() || !thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2) {
-        if stop.load(Ordering::SeqCst) {
-            return Err(Error::Runtime("interrupted during start-up".into()));
-        }
-        if Instant::now() >= start_deadline {
+    let monitor_ready = || thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2);
+    match await_hellos(&ports.lockstep, ids.clone(), monitor_ready, &stop)? {
+        Hellos::All => {}
+        Hellos::Stopped => return Err(Error::Runtime("interrupted during start-up".into())),
+        Hellos::TimedOut(pending) => {
             return Err(Error::Runtime(format!(
                 "start-up timed out after {:?}: no hello from followers {pending:?} or no monitor",
                 runtime::STARTUP_TIMEOUT
             )));
         }
-        let wait = (Instant::now() + Duration::from_millis(20)).min(start_deadline);
-        wait_done(&ports.lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
     }
     ipc::publish(&ports.control, ControlMsg::new(ControlKind::Start, 0, hash)).map_err(ipc_err)?;
 
@@ -203,21 +199,18 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             if matches!(cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
                 // Lockstep does not let simulated time run while a new process starts: it joins
                 // at exactly its restart sample, as in `muv sim` (real time cannot wait).
-                let mut pending = restarted.clone();
-                let until = Instant::now() + runtime::STARTUP_TIMEOUT;
-                while !pending.is_empty() {
-                    if stop.load(Ordering::SeqCst) {
+                match await_hellos(&ports.lockstep, restarted.clone(), || true, &stop)? {
+                    Hellos::All => {}
+                    Hellos::Stopped => {
                         summary.interrupted = true;
                         return Ok(());
                     }
-                    if Instant::now() >= until {
+                    Hellos::TimedOut(pending) => {
                         return Err(Error::Runtime(format!(
                             "restarted followers {pending:?} sent no hello in {:?}",
                             runtime::STARTUP_TIMEOUT
                         )));
                     }
-                    let wait = (Instant::now() + Duration::from_millis(20)).min(until);
-                    wait_done(&ports.lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
                 }
             }
             plant.states(&params, k, &mut snapshot).map_err(|source| Error::Model { t_s: params.time(k), source })?;
@@ -412,6 +405,38 @@ fn record_death(faults: &mut Faults, id: u32, t: f64) {
     }
     let policy = faults.policy();
     faults.log.push(Fault { kind: "death".into(), follower: id, at_s: t, detected_at_s: Some(t), policy });
+}
+
+/// How a wait for hellos ended.
+enum Hellos {
+    /// Every follower said hello (and the condition held).
+    All,
+    /// The stop flag came first.
+    Stopped,
+    /// [`runtime::STARTUP_TIMEOUT`] passed; these followers were still silent.
+    TimedOut(Vec<u32>),
+}
+
+/// Waits up to [`runtime::STARTUP_TIMEOUT`] for a hello from each of `pending` and for `ready()`
+/// (followers repeat their hellos until their first sample, so a lost one is sent again).
+fn await_hellos(
+    lockstep: &PhysicsLockstep,
+    mut pending: Vec<u32>,
+    ready: impl Fn() -> bool,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Hellos, Error> {
+    let until = Instant::now() + runtime::STARTUP_TIMEOUT;
+    while !pending.is_empty() || !ready() {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(Hellos::Stopped);
+        }
+        if Instant::now() >= until {
+            return Ok(Hellos::TimedOut(pending));
+        }
+        let wait = (Instant::now() + Duration::from_millis(20)).min(until);
+        wait_done(lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
+    }
+    Ok(Hellos::All)
 }
 
 /// Waits for the step-dones of `step`; a signal interrupting the wait is not an error (the stop
