@@ -267,9 +267,23 @@ impl Follower {
         nu: &Vector6,
         neighbours: &[NeighbourState],
     ) -> Result<FollowerSample, ModelError> {
-        let vehicle = &p.vehicle;
         // One evaluation of the attitude's sines and cosines serves n(η, ν) and J⁻¹(η).
-        let attitude = Attitude::of(eta);
+        self.step_with(p, step, eta, &Attitude::of(eta), nu, neighbours)
+    }
+
+    /// [`Follower::step`] with the attitude of `eta` already evaluated (the one-process engine
+    /// shares the physics side's): the same numbers, bit for bit.
+    pub fn step_with(
+        &mut self,
+        p: &ControlParams,
+        step: u64,
+        eta: &Vector6,
+        attitude: &Attitude,
+        nu: &Vector6,
+        neighbours: &[NeighbourState],
+    ) -> Result<FollowerSample, ModelError> {
+        let vehicle = &p.vehicle;
+        let attitude = *attitude;
         let n = vehicle.n_of(&attitude, nu);
         // With no live neighbour left, the follower holds the position it had at that moment.
         let c = match consensus(eta, &self.edges, neighbours) {

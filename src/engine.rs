@@ -12,7 +12,7 @@ use crate::control::{ControlParams, ControllerKind, Follower, FollowerSample, Ne
 use crate::disturbance::Disturbance;
 use crate::fault::FaultPlan;
 use crate::math::{Vector6, Vector8};
-use crate::model::{ModelError, kinematics_inverse, pose_rate};
+use crate::model::{Attitude, ModelError, kinematics_inverse, pose_rate_of};
 use crate::topology::Scenario;
 use crate::trajectory::Trajectory;
 
@@ -101,6 +101,9 @@ pub struct Plant {
     pub alive: Vec<bool>,
     /// The thruster command T of each follower, held from its last event, N (before clamp).
     pub commands: Vec<Vector8>,
+    /// The attitude [`Plant::states`] evaluated for each follower, with the η it belongs to:
+    /// the first RK4 stage of [`Plant::advance`] starts from the same η.
+    attitudes: Vec<Option<(Vector6, Attitude)>>,
 }
 
 impl Plant {
@@ -113,11 +116,12 @@ impl Plant {
             nu: f.iter().map(|s| Vector6::from(s.nu0)).collect(),
             alive: vec![true; f.len()],
             commands: vec![Vector8::zeros(); f.len()],
+            attitudes: vec![None; f.len()],
         }
     }
 
     /// The states of sample `step`: `out[0]` is the leader, `out[1 + i]` follower i.
-    pub fn states(&self, p: &FleetParams, step: u64, out: &mut Vec<StateSample>) -> Result<(), ModelError> {
+    pub fn states(&mut self, p: &FleetParams, step: u64, out: &mut Vec<StateSample>) -> Result<(), ModelError> {
         let t = p.time(step);
         out.clear();
         let (eta0, eta0_dot) = p.leader.at(t);
@@ -132,17 +136,25 @@ impl Plant {
         });
         let f: [f64; 6] = p.disturbance.at(t).into();
         for i in 0..self.ids.len() {
+            let attitude = Attitude::of(&self.eta[i]);
+            self.attitudes[i] = Some((self.eta[i], attitude));
             out.push(StateSample {
                 step,
                 id: self.ids[i],
                 alive: self.alive[i],
                 eta: self.eta[i].into(),
                 nu: self.nu[i].into(),
-                eta_dot: pose_rate(&self.eta[i], &self.nu[i])?.into(),
+                eta_dot: pose_rate_of(&attitude, self.eta[i][4], &self.nu[i])?.into(),
                 disturbance: f,
             });
         }
         Ok(())
+    }
+
+    /// The attitude of follower i's current η, if [`Plant::states`] evaluated it for this η.
+    pub fn attitude(&self, index: usize) -> Option<Attitude> {
+        let same = |a: &Vector6, b: &Vector6| a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
+        self.attitudes[index].filter(|(eta, _)| same(eta, &self.eta[index])).map(|(_, a)| a)
     }
 
     /// A new thrust command of follower i (an event), held until the next one.
@@ -162,10 +174,12 @@ impl Plant {
     pub fn advance(&mut self, p: &FleetParams, step: u64) -> Result<(), ModelError> {
         let t = p.time(step);
         let dt = p.control.dt;
-        let disturbance = |s: f64| p.disturbance.at(s);
+        // f(t) is the same for every follower (MODEL.md §2): evaluated once per stage time.
+        let f = [p.disturbance.at(t), p.disturbance.at(t + 0.5 * dt), p.disturbance.at(t + dt)];
         for i in 0..self.ids.len() {
             let tau = p.control.allocation.applied(&self.commands[i]);
-            p.control.vehicle.advance(&mut self.eta[i], &mut self.nu[i], &tau, disturbance, t, dt)?;
+            let attitude = self.attitude(i).unwrap_or_else(|| Attitude::of(&self.eta[i]));
+            p.control.vehicle.advance_with(&mut self.eta[i], &mut self.nu[i], &tau, &f, &attitude, dt)?;
         }
         Ok(())
     }
@@ -258,8 +272,10 @@ impl Engine {
             }
             self.neighbours.clear();
             self.neighbours.extend(self.slots[i].iter().map(|s| self.states[*s].as_neighbour()));
+            let eta = Vector6::from(own.eta);
+            let attitude = self.plant.attitude(i).unwrap_or_else(|| Attitude::of(&eta));
             let sample =
-                follower.step(&self.params.control, step, &own.eta.into(), &own.nu.into(), &self.neighbours)?;
+                follower.step_with(&self.params.control, step, &eta, &attitude, &own.nu.into(), &self.neighbours)?;
             if sample.event {
                 self.plant.command(i, &sample.thrust);
             }

@@ -142,8 +142,8 @@ pub struct FaultArgs {
     #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
     pub kills: Vec<FaultAt>,
     /// Start a killed follower again at a simulated time, e.g. --restart 2@70 (repeatable): a
-    /// new process in `muv run` (it joins after its start-up), a new controller at exactly
-    /// that sample in `muv sim`.
+    /// new process in `muv run` (lockstep waits for it to join at exactly that sample, real time
+    /// takes it back when it is up), a new controller at exactly that sample in `muv sim`.
     #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
     pub restarts: Vec<FaultAt>,
     /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).

@@ -222,17 +222,31 @@ impl Vehicle {
         t: f64,
         dt: f64,
     ) -> Result<(), ModelError> {
-        let f0 = disturbance(t);
-        let fh = disturbance(t + 0.5 * dt);
-        let f1 = disturbance(t + dt);
-        let deriv = |e: &Vector6, v: &Vector6, f: &Vector6| -> Result<(Vector6, Vector6), ModelError> {
-            let a = Attitude::of(e);
-            Ok((pose_rate_of(&a, e[4], v)?, self.acceleration_of(&a, v, tau, f)))
+        let f = [disturbance(t), disturbance(t + 0.5 * dt), disturbance(t + dt)];
+        let attitude = Attitude::of(eta);
+        self.advance_with(eta, nu, tau, &f, &attitude, dt)
+    }
+
+    /// [`Vehicle::advance`] with the disturbance already evaluated at the three stage times
+    /// (`f` = [f(t), f(t + dt/2), f(t + dt)]) and the attitude of the current `eta`, which a
+    /// fleet shares or already has: the same numbers, bit for bit.
+    pub fn advance_with(
+        &self,
+        eta: &mut Vector6,
+        nu: &mut Vector6,
+        tau: &Vector6,
+        f: &[Vector6; 3],
+        attitude: &Attitude,
+        dt: f64,
+    ) -> Result<(), ModelError> {
+        let deriv = |a: &Attitude, e: &Vector6, v: &Vector6, f: &Vector6| -> Result<(Vector6, Vector6), ModelError> {
+            Ok((pose_rate_of(a, e[4], v)?, self.acceleration_of(a, v, tau, f)))
         };
-        let (ke1, kv1) = deriv(eta, nu, &f0)?;
-        let (ke2, kv2) = deriv(&(*eta + ke1 * (0.5 * dt)), &(*nu + kv1 * (0.5 * dt)), &fh)?;
-        let (ke3, kv3) = deriv(&(*eta + ke2 * (0.5 * dt)), &(*nu + kv2 * (0.5 * dt)), &fh)?;
-        let (ke4, kv4) = deriv(&(*eta + ke3 * dt), &(*nu + kv3 * dt), &f1)?;
+        let stage = |e: &Vector6, v: &Vector6, f: &Vector6| deriv(&Attitude::of(e), e, v, f);
+        let (ke1, kv1) = deriv(attitude, eta, nu, &f[0])?;
+        let (ke2, kv2) = stage(&(*eta + ke1 * (0.5 * dt)), &(*nu + kv1 * (0.5 * dt)), &f[1])?;
+        let (ke3, kv3) = stage(&(*eta + ke2 * (0.5 * dt)), &(*nu + kv2 * (0.5 * dt)), &f[1])?;
+        let (ke4, kv4) = stage(&(*eta + ke3 * dt), &(*nu + kv3 * dt), &f[2])?;
         *eta += (ke1 + ke2 * 2.0 + ke3 * 2.0 + ke4) * (dt / 6.0);
         *nu += (kv1 + kv2 * 2.0 + kv3 * 2.0 + kv4) * (dt / 6.0);
         Ok(())
@@ -326,7 +340,8 @@ pub fn pose_rate(eta: &Vector6, nu: &Vector6) -> Result<Vector6, ModelError> {
     pose_rate_of(&Attitude::of(eta), eta[4], nu)
 }
 
-fn pose_rate_of(a: &Attitude, theta: f64, nu: &Vector6) -> Result<Vector6, ModelError> {
+/// [`pose_rate`] with the attitude of `eta` already evaluated (`theta` = η[4]).
+pub fn pose_rate_of(a: &Attitude, theta: f64, nu: &Vector6) -> Result<Vector6, ModelError> {
     let lin = rotation_of(a) * linear(nu);
     let ang = euler_rate_transform_of(a, theta)? * angular(nu);
     Ok(join(&lin, &ang))
