@@ -324,3 +324,28 @@ fn a_restart_in_real_time_joins_when_its_process_is_up() {
     assert!(e.iter().any(|(t, _)| *t >= back), "no samples after the restart");
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+#[test]
+fn on_death_hold_keeps_the_last_command_as_in_muv_sim() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let (dir, single, zero) = (tmp.path().join("hold"), tmp.path().join("single"), tmp.path().join("zero"));
+    let before = shm_files();
+    let helix = scenario("helix");
+    let flags = ["--set", "scenario.duration=40", "--kill", "2@20.37"];
+    let out = muv(&[&["run", helix.to_str().unwrap(), "--on-death", "hold"][..], &flags].concat(), &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(report(&dir)["faults"][0]["policy"], "hold");
+    let sim = |policy: &str, out: &Path| {
+        assert!(
+            muv(&[&["sim", helix.to_str().unwrap(), "--on-death", policy][..], &flags].concat(), out).status.success()
+        )
+    };
+    sim("hold", &single);
+    sim("zero", &zero);
+    assert_same_files(&dir, &single, &[1, 2, 3, 4]);
+    // The policy reached the physics: the dead vehicle drifts differently with its thrusters off.
+    let states = |d: &Path| std::fs::read(d.join("states.bin")).unwrap();
+    assert_ne!(states(&dir), states(&zero));
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
