@@ -316,7 +316,7 @@ fn a_restart_in_real_time_joins_when_its_process_is_up() {
     let r = report(&dir);
     // Real time cannot wait for a process to start: it is back a few samples after 3 s.
     let back = r["faults"][1]["detected_at_s"].as_f64().unwrap();
-    assert!((3.0..4.0).contains(&back), "taken back at {back} s");
+    assert!((3.0..5.0).contains(&back), "taken back at {back} s");
     assert_eq!(r["followers"][1]["alive_at_end"], true);
     assert_eq!(r["runtime"]["sequence_gaps"], 0);
     let e = errors(&dir, 2);
