@@ -248,7 +248,8 @@ impl Engine {
         self
     }
 
-    /// Sample `step`: publish the states of t_k, run every follower on them, apply the events'
+    /// Sample `step`: publish the states of t_k, run every live follower on them (after the
+    /// kills and restarts of this sample, see [`Engine::with_faults`]), apply the events'
     /// commands, integrate to t_{k+1}.
     pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), ModelError> {
         self.plant.states(&self.params, step, &mut self.states)?;

@@ -152,14 +152,14 @@ where
 pub struct StateMsg {
     /// Step index k (t = k·dt); the follower takes the step from here, not from the wake-up.
     pub step: u64,
-    /// Simulated time t_k [s].
+    /// Simulated time t_k, s.
     pub t: f64,
     /// Vehicle id: 0 = leader, 1..=n followers.
     pub id: u32,
     /// 1 while the vehicle's controller is alive, 0 once the physics marked it dead (its state
     /// keeps being published so neighbours can drop it from their error sum).
     pub alive: u32,
-    /// Pose η = [x, y, z, φ, θ, ψ] in the NED earth frame: position [m], Euler angles [rad].
+    /// Pose η = [x, y, z, φ, θ, ψ] in the NED earth frame: position in m, Euler angles in rad.
     pub eta: [f64; 6],
     /// Velocity ν = [u, v, w, p, q, r] in the body frame: linear [m/s], angular [rad/s].
     pub nu: [f64; 6],
@@ -175,7 +175,7 @@ pub struct StateMsg {
 pub struct ThrustMsg {
     /// Step k at which the event fired; the command is applied from this step on and held.
     pub step: u64,
-    /// Simulated time t_k [s] of the event.
+    /// Simulated time t_k, s of the event.
     pub t: f64,
     /// Follower id (1..=n).
     pub id: u32,
@@ -183,9 +183,9 @@ pub struct ThrustMsg {
     pub _pad: u32,
     /// Event number of this follower, 1 for the first, contiguous: a gap proves a lost message.
     pub seq: u64,
-    /// Generalised force τ = [X, Y, Z, K, M, N] in the body frame: forces [N], moments [N·m].
+    /// Generalised force τ = [X, Y, Z, K, M, N] in the body frame: forces in N, moments in N·m.
     pub tau: [f64; 6],
-    /// Per-thruster forces T = E⁺·τ after clamping [N], thruster order of the vehicle file.
+    /// Per-thruster forces T = E⁺·τ after clamping, N, thruster order of the vehicle file.
     pub thrust: [f64; 8],
 }
 
@@ -244,7 +244,7 @@ impl ControlKind {
 }
 
 impl StateMsg {
-    /// Size on the wire [bytes], for the communication-load report.
+    /// Size on the wire, bytes, for the communication-load report.
     pub const SIZE: usize = std::mem::size_of::<Self>();
 
     /// Whether the vehicle's controller is alive.
@@ -254,7 +254,7 @@ impl StateMsg {
 }
 
 impl ThrustMsg {
-    /// Size on the wire [bytes], for the communication-load report.
+    /// Size on the wire, bytes, for the communication-load report.
     pub const SIZE: usize = std::mem::size_of::<Self>();
 
     /// A command with the padding zeroed.
@@ -264,7 +264,7 @@ impl ThrustMsg {
 }
 
 impl StepDoneMsg {
-    /// Size on the wire [bytes].
+    /// Size on the wire, bytes.
     pub const SIZE: usize = std::mem::size_of::<Self>();
 
     /// Whether this is a start-up hello rather than the end of a step.
@@ -274,7 +274,7 @@ impl StepDoneMsg {
 }
 
 impl ControlMsg {
-    /// Size on the wire [bytes].
+    /// Size on the wire, bytes.
     pub const SIZE: usize = std::mem::size_of::<Self>();
 
     /// A control message with the padding zeroed.

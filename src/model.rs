@@ -340,7 +340,7 @@ pub fn pose_rate(eta: &Vector6, nu: &Vector6) -> Result<Vector6, ModelError> {
     pose_rate_of(&Attitude::of(eta), eta[4], nu)
 }
 
-/// [`pose_rate`] with the attitude of `eta` already evaluated (`theta` = η[4]).
+/// [`pose_rate`] with the attitude of `eta` already evaluated (`theta` is θ = `eta[4]`).
 pub fn pose_rate_of(a: &Attitude, theta: f64, nu: &Vector6) -> Result<Vector6, ModelError> {
     let lin = rotation_of(a) * linear(nu);
     let ang = euler_rate_transform_of(a, theta)? * angular(nu);
