@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use muv::control::ControllerKind;
 use muv::fault::FaultArgs;
-use muv::runtime::physics::{Pacing, PhysicsConfig};
+use muv::runtime::physics::{self, Pacing, PhysicsConfig};
 
 /// Owns every vehicle state of a run, publishes them each sample, applies the followers' held
 /// thrust commands and integrates. Started by `muv run`, which sets MUV_RUN.
@@ -20,9 +20,10 @@ struct Cli {
     /// Pace the samples on the wall clock at this many simulated seconds per second.
     #[arg(long, value_name = "FACTOR")]
     realtime: Option<f64>,
-    /// Lockstep: a follower silent this long is checked for liveness, ms.
-    #[arg(long, default_value_t = 200)]
-    deadline_ms: u64,
+    /// A follower silent this long is checked for liveness, ms [default: 200 in lockstep, 100
+    /// in real time].
+    #[arg(long, value_name = "MS")]
+    deadline_ms: Option<u64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -36,8 +37,13 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let pacing = match cli.realtime {
-        Some(factor) => Pacing::Realtime { factor },
-        None => Pacing::Lockstep { deadline: Duration::from_millis(cli.deadline_ms) },
+        Some(factor) => Pacing::Realtime {
+            factor,
+            silence: cli.deadline_ms.map_or(physics::REALTIME_SILENCE, Duration::from_millis),
+        },
+        None => {
+            Pacing::Lockstep { deadline: cli.deadline_ms.map_or(physics::LOCKSTEP_DEADLINE, Duration::from_millis) }
+        }
     };
     let faults = cli.faults.plan();
     match muv::runtime::physics::run(&PhysicsConfig {

@@ -54,9 +54,10 @@ struct MultiArgs {
     /// of lockstep; late commands and deadline misses are counted.
     #[arg(long, value_name = "FACTOR", num_args = 0..=1, default_missing_value = "1")]
     realtime: Option<f64>,
-    /// Lockstep: a follower silent this long is checked for liveness, ms.
-    #[arg(long, default_value_t = 200, value_name = "MS")]
-    deadline_ms: u64,
+    /// A follower silent this long is checked for liveness (is its process dead?), ms
+    /// [default: 200 in lockstep, 100 in real time].
+    #[arg(long, value_name = "MS")]
+    deadline_ms: Option<u64>,
     #[command(flatten)]
     faults: FaultArgs,
 }
@@ -344,7 +345,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 no_plot: false,
             };
             let args =
-                MultiArgs { common: common.clone(), realtime: None, deadline_ms: 200, faults: FaultArgs::default() };
+                MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
             let (cfg, _fleet) = args.config()?;
             let outcome = muv::runtime::launch::run(&cfg)?;
             figures(&common, &outcome.dir)

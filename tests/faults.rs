@@ -349,3 +349,23 @@ fn on_death_hold_keeps_the_last_command_as_in_muv_sim() {
     assert_ne!(states(&dir), states(&zero));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+#[test]
+fn the_liveness_deadline_applies_in_real_time_too() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("slow-check");
+    let before = shm_files();
+    let helix = scenario("helix");
+    // At factor 1 and a 1 s deadline the death cannot be confirmed before the follower has been
+    // silent for 1 s (since its last step-done, a sample before the kill).
+    let args = ["run", helix.to_str().unwrap(), "--realtime", "1", "--set", "scenario.duration=3"];
+    let out = muv(&[&args[..], &["--kill", "2@0.5", "--deadline-ms", "1000"]].concat(), &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r = report(&dir);
+    let fault = &r["faults"][0];
+    let waited = fault["detected_at_s"].as_f64().unwrap() - fault["at_s"].as_f64().unwrap();
+    assert!(waited >= 0.95, "confirmed after {waited} s");
+    assert!(r["runtime"]["detection_ms"][0].as_f64().unwrap() >= 950.0);
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}

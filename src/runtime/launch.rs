@@ -37,8 +37,9 @@ pub struct RunConfig {
     pub quiet: bool,
     /// `None`: lockstep; `Some(factor)`: real time at `factor` simulated seconds per second.
     pub realtime: Option<f64>,
-    /// Lockstep: a follower silent this long is checked for liveness, ms.
-    pub deadline_ms: u64,
+    /// A follower silent this long is checked for liveness, ms (`None`: 200 in lockstep, 100 in
+    /// real time).
+    pub deadline_ms: Option<u64>,
     /// Kills and restarts to inject.
     pub faults: FaultPlan,
 }
@@ -122,7 +123,10 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
     output::prepare(&dir, &scenario)?;
     let run = RunId::generate();
     let d = dir.display().to_string();
-    let mut physics_args = vec!["--dir".to_string(), d.clone(), "--deadline-ms".into(), cfg.deadline_ms.to_string()];
+    let mut physics_args = vec!["--dir".to_string(), d.clone()];
+    if let Some(ms) = cfg.deadline_ms {
+        physics_args.extend(["--deadline-ms".into(), ms.to_string()]);
+    }
     if let Some(f) = cfg.realtime {
         physics_args.extend(["--realtime".into(), f.to_string()]);
     }

@@ -32,6 +32,9 @@ pub enum Pacing {
     Realtime {
         /// Simulated seconds per wall second.
         factor: f64,
+        /// A follower silent this long (missing samples) is checked for liveness; a late
+        /// sample before that is only a deadline miss.
+        silence: Duration,
     },
 }
 
@@ -53,8 +56,12 @@ pub struct PhysicsConfig {
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
 /// run with an error instead of a hang.
 pub const HANG_LIMIT: Duration = Duration::from_secs(30);
-/// In real time, a follower silent this long (missing samples) is checked for liveness.
+/// In real time, by default, a follower silent this long (missing samples) is checked for
+/// liveness: listing the run's nodes costs up to tens of ms with many followers, too much to do
+/// on every late sample.
 pub const REALTIME_SILENCE: Duration = Duration::from_millis(100);
+/// In lockstep, by default, a follower silent this long is checked for liveness.
+pub const LOCKSTEP_DEADLINE: Duration = Duration::from_millis(200);
 
 /// The pid of follower `id` from the launcher's `processes.json`.
 fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
@@ -184,7 +191,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                 break;
             }
             let sample_start = match cfg.pacing {
-                Pacing::Realtime { factor } => {
+                Pacing::Realtime { factor, .. } => {
                     let due = started + Duration::from_secs_f64(k as f64 * dt / factor);
                     let now = Instant::now();
                     if due > now {
@@ -227,7 +234,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             }
             let deadline = match cfg.pacing {
                 Pacing::Lockstep { deadline } => sample_start + deadline,
-                Pacing::Realtime { factor } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
+                Pacing::Realtime { factor, .. } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
             };
             let mut returned = Vec::new();
             let awaiting = faults.awaiting_return.clone();
@@ -250,7 +257,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
                 // nodes answers for all of them: a late sample in real time is just a miss.
                 let silence = match cfg.pacing {
                     Pacing::Lockstep { deadline } => deadline,
-                    Pacing::Realtime { .. } => REALTIME_SILENCE,
+                    Pacing::Realtime { silence, .. } => silence,
                 };
                 let suspects: Vec<u32> = waiting
                     .iter()
