@@ -5,21 +5,12 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::Path;
 
-use muv::control::{ControllerKind, FollowerSample};
-use muv::engine::{Engine, Recorder, StateSample};
+use muv::control::ControllerKind;
+use muv::engine::Engine;
 use muv::topology::Scenario;
 
-/// Keeps the last values only, so that the bench measures the numerics, not the memory.
-struct Discard(f64);
-
-impl Recorder for Discard {
-    fn states(&mut self, states: &[StateSample]) {
-        self.0 += states[1].eta[0];
-    }
-    fn follower(&mut self, _index: usize, sample: &FollowerSample) {
-        self.0 += sample.tau[0];
-    }
-}
+mod common;
+use common::Discard;
 
 fn bench(c: &mut Criterion) {
     let scenario = Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"), &[]).unwrap();

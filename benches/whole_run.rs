@@ -9,20 +9,12 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
 
-use muv::control::{ControllerKind, FollowerSample};
-use muv::engine::{Engine, Recorder, StateSample};
+use muv::control::ControllerKind;
+use muv::engine::Engine;
 use muv::topology::Scenario;
 
-struct Discard(f64);
-
-impl Recorder for Discard {
-    fn states(&mut self, states: &[StateSample]) {
-        self.0 += states[1].eta[0];
-    }
-    fn follower(&mut self, _index: usize, sample: &FollowerSample) {
-        self.0 += sample.tau[0];
-    }
-}
+mod common;
+use common::Discard;
 
 fn main() {
     // `cargo bench` passes `--bench`; `cargo test --benches` passes nothing: run once then.

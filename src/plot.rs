@@ -1060,10 +1060,29 @@ fn trajectory_2d<DB: DrawingBackend>(
         .max_light_lines(1)
         .bold_line_style(RGBColor(205, 205, 205))
         .draw()?;
-    let area = chart.plotting_area();
-    draw_snapshots(run, project, |pts| polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st))?;
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    draw_tracks(chart.plotting_area(), run, project, finite, st)
+}
+
+/// Draws the graph edges between vehicles at the snapshot times with `draw`.
+/// Every vehicle's path (the points `keep` accepts), the formation's edges at the snapshot
+/// times (dashed) and a marker on each vehicle there (filled at t = 0): the trajectory figures
+/// in 2-D projections and in 3-D.
+fn draw_tracks<DB, CT>(
+    area: &DrawingArea<DB, CT>,
+    run: &Run,
+    project: impl Fn(&StateSample) -> CT::From,
+    keep: impl Fn(&CT::From) -> bool,
+    st: &Style,
+) -> DResult<DB>
+where
+    DB: DrawingBackend,
+    CT: CoordTranslate,
+    CT::From: Clone + 'static,
+{
+    draw_snapshots(run, &project, |pts| polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st))?;
     for t in &run.tracks {
-        let pts: Seg = t.samples.iter().map(project).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+        let pts: Vec<CT::From> = t.samples.iter().map(&project).filter(|p| keep(p)).collect();
         let w = if t.id == 0 { 3 } else { LINE_W + 1 };
         polyline(area, &pts, vehicle_colour(run, t.id), w, None, st)?;
     }
@@ -1080,7 +1099,6 @@ fn trajectory_2d<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Draws the graph edges between vehicles at the snapshot times with `draw`.
 fn draw_snapshots<C, E>(
     run: &Run,
     project: impl Fn(&StateSample) -> C,
@@ -1128,22 +1146,7 @@ fn trajectory_3d<DB: DrawingBackend>(run: &Run, root: &DrawingArea<DB, Shift>, s
         .draw()?;
     let project = |s: &StateSample| (s.eta[0], -s.eta[2], s.eta[1]);
     let area = chart.plotting_area();
-    draw_snapshots(run, project, |pts| polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st))?;
-    for t in &run.tracks {
-        let pts: Vec<(f64, f64, f64)> = t.samples.iter().map(project).collect();
-        let w = if t.id == 0 { 3 } else { LINE_W + 1 };
-        polyline(area, &pts, vehicle_colour(run, t.id), w, None, st)?;
-    }
-    for t in &run.tracks {
-        let c = vehicle_colour(run, t.id);
-        for k in snapshot_steps(run) {
-            if let Some(s) = t.at(k) {
-                let start = k == 0;
-                let style = if start { c.filled() } else { c.stroke_width(2) };
-                area.draw(&Circle::new(project(s), if start { 7 } else { 6 }, style))?;
-            }
-        }
-    }
+    draw_tracks(area, run, project, |_| true, st)?;
     // Axis names beside the axes that carry the tick labels: x along the front edge (at y
     // max), y along the right edge (at x max), z above the vertical edge at (x min, y max).
     let (sx, sy, sz) = (xr.1 - xr.0, yr.1 - yr.0, zr.1 - zr.0);
