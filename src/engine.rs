@@ -65,8 +65,6 @@ pub struct FleetParams {
     pub leader: Trajectory,
     /// Number of samples.
     pub steps: u64,
-    /// Thrusters of a dead follower.
-    pub death: DeathPolicy,
 }
 
 impl FleetParams {
@@ -77,7 +75,6 @@ impl FleetParams {
             disturbance: scenario.disturbance(),
             leader: scenario.file.leader.clone(),
             steps: scenario.steps(),
-            death: DeathPolicy::Zero,
         }
     }
 
@@ -209,8 +206,7 @@ pub struct Engine {
     pub plant: Plant,
     /// The control side, one per follower, in scenario order.
     pub followers: Vec<Follower>,
-    /// Kills and restarts, applied at exactly their samples (the plan's `on_death` is
-    /// `params.death`).
+    /// Kills and restarts, applied at exactly their samples, and a dead follower's thrusters.
     pub faults: FaultPlan,
     slots: Vec<Vec<usize>>,
     states: Vec<StateSample>,
@@ -243,7 +239,6 @@ impl Engine {
     /// and its thrusters follow `on_death` from then on); at a restart's sample a new
     /// controller starts from that sample's state and its command is applied at once.
     pub fn with_faults(mut self, plan: FaultPlan) -> Self {
-        self.params.death = plan.on_death;
         self.faults = plan;
         self
     }
@@ -261,12 +256,12 @@ impl Engine {
             let own = &self.states[1 + i];
             if faulty && self.faults.kills_at(id, step, dt) {
                 // Killed before this sample: it never answers it.
-                self.plant.set_alive(i, false, self.params.death);
+                self.plant.set_alive(i, false, self.faults.on_death);
                 continue;
             }
             if faulty && self.faults.restarts_at(id, step, dt) {
                 *follower = Follower::new(id, follower.edges.clone(), &self.params.control, &own.nu.into());
-                self.plant.set_alive(i, true, self.params.death);
+                self.plant.set_alive(i, true, self.faults.on_death);
             }
             if !self.plant.alive[i] {
                 continue;

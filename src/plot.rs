@@ -499,38 +499,32 @@ fn title(run: &Run, what: &str) -> String {
 
 type Seg = Vec<(f64, f64)>;
 
-/// A follower series split where samples are missing (a dead follower), t in s.
-fn follower_series(run: &Run, id: u32, f: impl Fn(&FollowerSample) -> f64) -> Vec<Seg> {
-    let dt = run.dt();
+/// (step, value) points as (t, value) segments, split where samples are missing (a dead
+/// follower), t in s.
+fn split_series(dt: f64, points: impl Iterator<Item = (u64, f64)>) -> Vec<Seg> {
     let mut segs: Vec<Seg> = Vec::new();
     let mut last: Option<u64> = None;
-    for s in run.samples(id) {
-        if last.is_none_or(|l| s.step != l + 1) {
+    for (step, value) in points {
+        if last.is_none_or(|l| step != l + 1) {
             segs.push(Vec::new());
         }
-        last = Some(s.step);
+        last = Some(step);
         if let Some(seg) = segs.last_mut() {
-            seg.push((s.step as f64 * dt, f(s)));
+            seg.push((step as f64 * dt, value));
         }
     }
     segs
 }
 
+/// A follower's computed series (one value per sample it ran).
+fn follower_series(run: &Run, id: u32, f: impl Fn(&FollowerSample) -> f64) -> Vec<Seg> {
+    split_series(run.dt(), run.samples(id).iter().map(|s| (s.step, f(s))))
+}
+
+/// A vehicle's state series.
 fn state_series(run: &Run, id: u32, f: impl Fn(&StateSample) -> f64) -> Vec<Seg> {
-    let dt = run.dt();
     let Some(track) = run.track(id) else { return Vec::new() };
-    let mut segs: Vec<Seg> = Vec::new();
-    let mut last: Option<u64> = None;
-    for s in &track.samples {
-        if last.is_none_or(|l| s.step != l + 1) {
-            segs.push(Vec::new());
-        }
-        last = Some(s.step);
-        if let Some(seg) = segs.last_mut() {
-            seg.push((s.step as f64 * dt, f(s)));
-        }
-    }
-    segs
+    split_series(run.dt(), track.samples.iter().map(|s| (s.step, f(s))))
 }
 
 /// Min/max decimation of a time series into `columns` buckets over `x`: each bucket keeps its

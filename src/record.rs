@@ -119,6 +119,19 @@ fn payload(bytes: &[u8]) -> &[u8] {
     }
 }
 
+/// The number of record bytes of an open recording file (its header's count, no more than the
+/// file holds); `None` for a file without the header. Reads the 16 header bytes only.
+fn recorded_len(file: &mut File) -> std::io::Result<Option<usize>> {
+    use std::io::Read;
+    let size = file.metadata()?.len() as usize;
+    let mut h = [0u8; HEADER];
+    if size < HEADER || file.read_exact(&mut h).is_err() || h[..8] != MAGIC[..] {
+        return Ok(None);
+    }
+    let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default()) as usize;
+    Ok(Some(len.min(size - HEADER)))
+}
+
 /// Appends records to a recording file that is mapped into memory: a record is in the file
 /// (the kernel's page cache) as soon as `push` returns, without a system call, so a process
 /// killed with SIGKILL at any moment loses nothing it pushed. The header's count is written
@@ -153,13 +166,15 @@ impl<T: Serialize> BinWriter<T> {
     /// Opens a recording to go on after its last complete record (a restarted process goes on
     /// with its predecessor's log); a missing or empty file is created.
     pub fn append(path: &Path, capacity: usize) -> Result<Self, RecordError> {
-        let existing = std::fs::read(path).unwrap_or_default();
-        if existing.len() < HEADER || existing[..8] != MAGIC[..] {
-            return Self::create(path, capacity);
+        let mut file = match std::fs::OpenOptions::new().read(true).write(true).open(path) {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Self::create(path, capacity),
+            Err(e) => return Err(io_err(path)(e)),
+        };
+        match recorded_len(&mut file).map_err(io_err(path))? {
+            Some(len) => Self::map(file, path, len, capacity),
+            None => Self::create(path, capacity),
         }
-        let len = payload(&existing).len();
-        let file = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(io_err(path))?;
-        Self::map(file, path, len, capacity)
     }
 
     fn map(file: File, path: &Path, len: usize, capacity: usize) -> Result<Self, RecordError> {
@@ -216,10 +231,8 @@ impl<T> Drop for BinWriter<T> {
 
 /// Cuts a recording left by a killed process to its header and records.
 pub fn trim(path: &Path) -> Result<(), RecordError> {
-    let bytes = std::fs::read(path).map_err(io_err(path))?;
-    if bytes.len() >= HEADER && bytes[..8] == MAGIC[..] {
-        let len = payload(&bytes).len();
-        let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io_err(path))?;
+    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(io_err(path))?;
+    if let Some(len) = recorded_len(&mut file).map_err(io_err(path))? {
         file.set_len((HEADER + len) as u64).map_err(io_err(path))?;
     }
     Ok(())

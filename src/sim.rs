@@ -55,8 +55,16 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
 }
 
 /// The run-level facts of a single-process run of `record` (whose events are derived) that
-/// completed `steps_run` samples (a follower's own count is less once it has been killed).
-pub fn run_info(scenario: &Scenario, kind: ControllerKind, record: &RunRecord, steps_run: u64, wall_s: f64) -> RunInfo {
+/// completed `steps_run` samples (a follower's own count is less once it has been killed)
+/// with the faults of `faults`.
+pub fn run_info(
+    scenario: &Scenario,
+    kind: ControllerKind,
+    record: &RunRecord,
+    steps_run: u64,
+    faults: &FaultPlan,
+    wall_s: f64,
+) -> RunInfo {
     let (sent, mut messages) = logical_messages(record);
     let state_bytes = crate::ipc::StateMsg::SIZE as u64;
     messages.extend(crate::report::state_messages(scenario, steps_run, state_bytes));
@@ -71,7 +79,7 @@ pub fn run_info(scenario: &Scenario, kind: ControllerKind, record: &RunRecord, s
         sent,
         messages,
         edges: crate::report::edge_loads(scenario, record, state_bytes),
-        faults: Vec::new(),
+        faults: fault_log(faults, scenario.dt()),
         interrupted: false,
         deadline_misses: 0,
     }
@@ -125,8 +133,7 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     bar.finish_and_clear();
     rec.derive_events();
     record::write_recordings(&dir, &rec)?;
-    let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, wall_s);
-    info.faults = fault_log(&cfg.faults, scenario.dt());
+    let info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
     let report = output::finish(&dir, &scenario, &rec, &info)?;
     result.map_err(|source| Error::Model { t_s: steps_run as f64 * scenario.dt(), source })?;
     if !cfg.quiet {

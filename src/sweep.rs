@@ -346,8 +346,7 @@ fn run_point(
     let wall_s = start.elapsed().as_secs_f64();
     let mut rec = rec.0;
     rec.derive_events();
-    let mut info = crate::sim::run_info(scenario, kind, &rec, steps_run, wall_s);
-    info.faults = crate::sim::fault_log(faults, scenario.dt());
+    let info = crate::sim::run_info(scenario, kind, &rec, steps_run, faults, wall_s);
     let report = report::build(&info, &rec);
     let error =
         result.err().map(|e| format!("the simulation stopped at t = {} s: {e}", steps_run as f64 * scenario.dt()));

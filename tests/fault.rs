@@ -107,8 +107,7 @@ fn a_restart_starts_a_fresh_controller_at_exactly_its_sample() {
         assert_eq!(rec.followers[i], clean.followers[i]);
     }
     // The report does not take the dead time for an inter-event interval, and knows the fault.
-    let mut info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &rec, s.steps(), 1.0);
-    info.faults = muv::sim::fault_log(&plan(&["2@30"], &["2@60"]), s.dt());
+    let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &rec, s.steps(), &plan(&["2@30"], &["2@60"]), 1.0);
     let report = muv::report::build(&info, &rec);
     let r2 = &report.followers[1];
     assert!(r2.inter_event_s.max.unwrap() < 2.0, "max interval {:?}", r2.inter_event_s.max);
