@@ -27,7 +27,7 @@ pub enum AllocationError {
 }
 
 impl Allocation {
-    /// The geometrically consistent layout of MODEL.md §1: four horizontal thrusters
+    /// The geometrically consistent layout of docs/model.md §1: four horizontal thrusters
     /// tangential on a ring with alternating directions (arm Lz), four vertical thrusters
     /// pushing −z at the four diagonal corners (arm L).
     pub fn odin(params: &ThrusterParams) -> Result<Self, AllocationError> {

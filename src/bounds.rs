@@ -73,7 +73,7 @@ pub const LEMMA5_IOTA: f64 = 0.2785;
 /// Grid step on which sup‖f(t)‖ and sup‖ḟ(t)‖ are searched, s.
 pub const DISTURBANCE_GRID_S: f64 = 1e-3;
 
-/// The disturbance is searched over at least this long a window, s: f₁ of MODEL.md §2 has the
+/// The disturbance is searched over at least this long a window, s: f₁ of docs/model.md §2 has the
 /// frequencies 0.1, 0.2 and 0.3 rad/s, so it is periodic with 2π/0.1 ≈ 62.8 s and any window
 /// longer than that holds its global supremum.
 pub const DISTURBANCE_WINDOW_S: f64 = 200.0;

@@ -1,8 +1,8 @@
 //! The follower's controllers: the paper's distributed event-triggered fixed-time backstepping
-//! law with its nonlinear filter (eq. 25–32) and the NDO-DSC baseline (MODEL.md §8).
+//! law with its nonlinear filter (eq. 25–32) and the NDO-DSC baseline (docs/model.md §8).
 //!
 //! A [`Follower`] is everything one follower's process runs per sample: observer, virtual
-//! control, filter, control law, trigger and allocation, in the order of MODEL.md §5. The
+//! control, filter, control law, trigger and allocation, in the order of docs/model.md §5. The
 //! single-process engine and the multi-process follower call the same [`Follower::step`].
 
 use serde::{Deserialize, Serialize};
@@ -256,7 +256,7 @@ impl Follower {
         self.seq
     }
 
-    /// One sample k of MODEL.md §5: reads its own (η, ν) and its neighbours' states at t_k
+    /// One sample k of docs/model.md §5: reads its own (η, ν) and its neighbours' states at t_k
     /// (`neighbours[m]` for `edges[m]`), updates observer and filter, and returns what it
     /// computed; `sample.event` says whether the command changed and must be sent.
     pub fn step(
@@ -296,7 +296,7 @@ impl Follower {
                 Consensus { eta_tilde: eta - target, rate_sum: Vector6::zeros(), h: 1.0 }
             }
         };
-        // Steps 2–4 of MODEL.md §5: estimate, virtual control, filter, law, trigger.
+        // Steps 2–4 of docs/model.md §5: estimate, virtual control, filter, law, trigger.
         let (est, chi_c, chi_d, chi_d_dot, tau_bar, event) = match &self.law {
             Law::Afxdo(observer) => {
                 let est = observer.estimate(&p.observer, vehicle, nu);

@@ -4,7 +4,7 @@
 
 use crate::math::Vector6;
 
-/// f(t) = scale · f₁(t), with f₁ the paper's sum of sines (MODEL.md §2; the lost signs taken
+/// f(t) = scale · f₁(t), with f₁ the paper's sum of sines (docs/model.md §2; the lost signs taken
 /// as plus). Scenario 1 uses scale 1, scenario 2 scale 2.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Disturbance {

@@ -1,4 +1,4 @@
-//! One sample of the whole fleet, in the order of MODEL.md §5, for both runtimes.
+//! One sample of the whole fleet, in the order of docs/model.md §5, for both runtimes.
 //!
 //! The physics side is a [`Plant`]: it owns every follower's (η, ν), evaluates the leader's
 //! path, publishes [`StateSample`]s, holds the latest thrust command of each follower and
@@ -171,7 +171,7 @@ impl Plant {
     pub fn advance(&mut self, p: &FleetParams, step: u64) -> Result<(), ModelError> {
         let t = p.time(step);
         let dt = p.control.dt;
-        // f(t) is the same for every follower (MODEL.md §2): evaluated once per stage time.
+        // f(t) is the same for every follower (docs/model.md §2): evaluated once per stage time.
         let f = [p.disturbance.at(t), p.disturbance.at(t + 0.5 * dt), p.disturbance.at(t + dt)];
         for i in 0..self.ids.len() {
             let tau = p.control.allocation.applied(&self.commands[i]);

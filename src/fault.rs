@@ -1,4 +1,4 @@
-//! Faults of a run (SYSTEM.md §4): which follower is killed and restarted when, and what a dead
+//! Faults of a run (docs/runtime.md §4): which follower is killed and restarted when, and what a dead
 //! vehicle's thrusters do.
 //!
 //! The plan is plain data shared by both runtimes: `muv run` turns a kill into a SIGKILL of the

@@ -212,7 +212,7 @@ impl Vehicle {
     }
 
     /// Advances (η, ν) by one sample `dt` with classic RK4, the thrust `tau` held over the
-    /// step and the disturbance evaluated at the stage times t, t + dt/2, t + dt (MODEL.md §5).
+    /// step and the disturbance evaluated at the stage times t, t + dt/2, t + dt (docs/model.md §5).
     pub fn advance(
         &self,
         eta: &mut Vector6,

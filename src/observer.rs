@@ -1,8 +1,8 @@
 //! Disturbance observers: the paper's adaptive fixed-time observer AFxDO (eq. 13–16) and the
-//! nonlinear disturbance observer of the NDO-DSC baseline (MODEL.md §8).
+//! nonlinear disturbance observer of the NDO-DSC baseline (docs/model.md §8).
 //!
 //! Both estimate f(t) of eq. (1) from ν and the force the follower believes its thrusters
-//! produce; neither reads f. Each has an `estimate` (MODEL.md §5 step 2) and an `advance`
+//! produce; neither reads f. Each has an `estimate` (docs/model.md §5 step 2) and an `advance`
 //! (step 6, forward Euler with the values of the same sample).
 
 use serde::{Deserialize, Serialize};
@@ -32,7 +32,7 @@ pub struct AfxdoParams {
     /// λ2: fixed-time leakage of γ̂ (on γ̂^(2β0−1)), N^(2−2β0)/s.
     pub lambda2: f64,
     /// ε ≥ 0, boundary layer of the sliding term γ̂ e/(‖e‖ + ε), kg·m/s. 0 is the paper's
-    /// discontinuous law (MODEL.md §3).
+    /// discontinuous law (docs/model.md §3).
     pub boundary_layer: f64,
 }
 
@@ -55,7 +55,7 @@ pub struct Afxdo {
 }
 
 impl Afxdo {
-    /// Starts with e(0) = 0: ξ(0) = M ν(0), γ̂(0) = 0 (MODEL.md §3).
+    /// Starts with e(0) = 0: ξ(0) = M ν(0), γ̂(0) = 0 (docs/model.md §3).
     pub fn new(vehicle: &Vehicle, nu0: &Vector6) -> Self {
         Afxdo { xi: vehicle.mass_matrix * nu0, gamma_hat: 0.0 }
     }

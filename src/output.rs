@@ -1,4 +1,4 @@
-//! The run directory of SYSTEM.md §5, shared by `muv sim` and `muv run`.
+//! The run directory of docs/runtime.md §5, shared by `muv sim` and `muv run`.
 
 use std::path::{Path, PathBuf};
 

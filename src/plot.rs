@@ -1,4 +1,4 @@
-//! `muv plot`: the figures of a run directory (SYSTEM.md §5), mirroring figures 5–12 and 14–21
+//! `muv plot`: the figures of a run directory (docs/runtime.md §5), mirroring figures 5–12 and 14–21
 //! of An et al. (JMSE 2023), written as PNG and SVG into `<run>/figures/`.
 //!
 //! Everything is read from the run's files: `report.json` (scenario, controller, dt, faults),

@@ -1,5 +1,5 @@
 //! What a run leaves behind: the bincode recordings (the primary record, written through a
-//! buffer) and the CSV files derived from them (SYSTEM.md §5).
+//! buffer) and the CSV files derived from them (docs/runtime.md §5).
 //!
 //! `muv sim` and the multi-process runtime write and read these through the same functions, so
 //! that their CSV files can be compared byte for byte.

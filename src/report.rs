@@ -1,4 +1,4 @@
-//! `report.json` (schema `muv-report/1`, SYSTEM.md §5): the metrics of a run, computed from its
+//! `report.json` (schema `muv-report/1`, docs/runtime.md §5): the metrics of a run, computed from its
 //! record by the same function in every mode.
 
 use serde::{Deserialize, Serialize};

@@ -1,5 +1,5 @@
 //! Scenario files: the fleet, its graph, the gains and the leader's path, loaded and
-//! validated once (SYSTEM.md §1).
+//! validated once (docs/runtime.md §1).
 //!
 //! A scenario is a TOML file with the tables `[scenario]`, `[leader]`, `[disturbance]`,
 //! `[observer]`, `[controller]`, `[ndo_dsc]` and one `[[follower]]` per follower. Every error

@@ -96,7 +96,7 @@ fn dubins(t: f64, seg: f64, v: f64, r: f64, climb: f64) -> (Vector6, Vector6) {
     let depth = if index == 0 { climb * t } else { climb * seg };
     let dz = if index == 0 { climb } else { 0.0 };
     let (s, c) = (w * tau).sin_cos();
-    // (x, y, ψ) and their rates, per segment (MODEL.md §7 with the start moved to 0).
+    // (x, y, ψ) and their rates, per segment (docs/model.md §7 with the start moved to 0).
     let (x, y, psi, dx, dy, dpsi) = match index {
         0 => (v * t, 0.0, 0.0, v, 0.0, 0.0),
         1 => (v * tau + leg, 0.0, 0.0, v, 0.0, 0.0),

@@ -262,3 +262,35 @@ fn followers_shortcut_runs_a_generated_fleet() {
     assert!(status.success());
     assert!(run.join("follower-5.csv").exists());
 }
+
+/// Every Markdown file the source names is part of the repository: a clone has no dead
+/// reference (issue 10).
+#[test]
+fn every_markdown_file_named_in_the_source_exists() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut named = std::collections::BTreeSet::new();
+    let mut stack = vec![root.join("src"), root.join("bin")];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).unwrap();
+            for (at, _) in text.match_indices(".md") {
+                let start =
+                    text[..at].rfind(|c: char| !(c.is_alphanumeric() || "_-./".contains(c))).map_or(0, |i| i + 1);
+                let name = &text[start..at + 3];
+                let after = text[at + 3..].chars().next();
+                if name.len() > 3 && after.is_none_or(|c| !c.is_alphanumeric()) {
+                    named.insert((name.to_string(), path.display().to_string()));
+                }
+            }
+        }
+    }
+    assert!(named.iter().any(|(n, _)| n == "docs/model.md"), "the numerics cite docs/model.md");
+    for (name, file) in &named {
+        assert!(root.join(name).exists(), "{file} names {name}, which is not in the repository");
+    }
+}

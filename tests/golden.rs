@@ -1,5 +1,5 @@
-//! The golden values of `../shared/spec/golden-helix.json` (copied to `tests/data/`), computed
-//! by an independent implementation of MODEL.md: a mismatch means a sign or an ordering differs
+//! The golden values of `tests/data/golden-helix.json`, computed
+//! by an independent implementation of docs/model.md: a mismatch means a sign or an ordering differs
 //! from the spec.
 
 use std::collections::BTreeMap;

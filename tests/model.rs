@@ -140,7 +140,7 @@ fn dubins_leader_is_continuous_at_the_segment_boundaries() {
         let after = leader.at(s).0;
         assert!((before - after).abs().max() < 1e-6, "jump of η₀ at t = {s}: {before:?} → {after:?}");
     }
-    // The paper's numbers at the boundaries (MODEL.md §7).
+    // The paper's numbers at the boundaries (docs/model.md §7).
     let at = |t: f64| leader.at(t).0;
     assert!((at(25.0) - Vector6::new(15.0, 1.0, 19.0, 0.0, 0.0, 0.0)).norm() < 1e-9);
     assert!((at(50.0) - Vector6::new(30.0, 1.0, 19.0, 0.0, 0.0, 0.0)).norm() < 1e-9);

@@ -189,3 +189,56 @@ fn sixteen_follower_processes_equal_sim() {
     assert_eq!(follower_numbers(&report(&run)), follower_numbers(&report(&sim)));
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+/// The `muv` executable alone, copied into an empty directory and started there, runs a whole
+/// fleet of processes (its roles) and gives the bytes of `muv sim`: nothing else needs building
+/// or installing (issue 10).
+#[test]
+fn the_muv_executable_alone_runs_the_fleet() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let exe = tmp.path().join("muv");
+    std::fs::copy(MUV, &exe).unwrap();
+    let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
+    let scen = scenario("helix");
+    let before = shm_files();
+    let child = Command::new(&exe)
+        .current_dir(tmp.path())
+        .args(["run", scen.to_str().unwrap(), "--set", "scenario.duration=40", "--quiet", "--no-plot", "--out"])
+        .arg(&run)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Every process listed is alive during the run, under its role's name.
+    let until = Instant::now() + Duration::from_secs(30);
+    while !run.join("processes.json").exists() {
+        assert!(Instant::now() < until, "no processes.json");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    std::thread::sleep(Duration::from_millis(20));
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let mut roles =
+        vec![(p["physics"].as_u64().unwrap(), "muv-physics"), (p["monitor"].as_u64().unwrap(), "muv-monitor")];
+    roles.extend(p["followers"].as_object().unwrap().values().map(|x| (x.as_u64().unwrap(), "muv-follower")));
+    assert!(roles.len() >= 6, "{} processes", roles.len());
+    for (pid, name) in &roles {
+        let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).unwrap_or_default();
+        assert_eq!(comm.trim(), *name, "pid {pid} is not alive as {name}");
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        assert!(cmdline.starts_with(name.as_bytes()), "argv[0] of pid {pid} is not {name}");
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "muv run from a copy failed: {}", String::from_utf8_lossy(&out.stderr));
+    let sim_out = Command::new(&exe)
+        .current_dir(tmp.path())
+        .args(["sim", scen.to_str().unwrap(), "--set", "scenario.duration=40", "--quiet", "--no-plot", "--out"])
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(sim_out.status.success());
+    for file in ["states.csv", "events.csv"] {
+        assert!(std::fs::read(run.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file} differs");
+    }
+    assert!(leftovers(&before, &run).is_empty());
+}

@@ -45,9 +45,10 @@ fn drain(sub: &Sub<StateMsg>, latest: &mut Option<StateMsg>) -> Result<(), Error
 
 /// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events.
 pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
-    // Ctrl-C in a terminal reaches every process of the group; the physics decides when the run
-    // stops and tells the followers, so that no log is cut short.
-    let _ignored = runtime::stop_flag()?;
+    // A signal (Ctrl-C reaches every process of the terminal's group) does not stop this
+    // process: the physics decides when the run stops and says so, so that no log is cut short.
+    // The binary installs a handler that only records it.
+    runtime::quiet_iceoryx2_logs();
     let scenario = runtime::load_run_scenario(&cfg.dir)?;
     let spec = scenario
         .follower(cfg.id)

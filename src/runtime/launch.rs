@@ -3,18 +3,19 @@
 //! removes every file the run put in shared memory.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::atomic::Ordering;
+use std::process::Child;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::control::{ControllerKind, FollowerSample};
 use crate::engine::StateSample;
 use crate::error::Error;
 use crate::fault::FaultPlan;
-use crate::ipc::{self, RUN_ENV, RunId};
+use crate::ipc::{self, RunId};
 use crate::output;
 use crate::record::{EventRow, RunRecord, read_bin};
 use crate::report::RunInfo;
+use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err};
 use crate::sim::RunOutcome;
 use crate::topology::{Override, Scenario};
@@ -77,24 +78,11 @@ impl Children {
     }
 }
 
-/// The directory of the `muv` executable, where its sibling programs are.
-fn sibling(name: &str) -> Result<PathBuf, Error> {
-    let exe = std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv: {e}")))?;
-    let path = exe.parent().unwrap_or(Path::new(".")).join(name);
-    if path.exists() {
-        Ok(path)
-    } else {
-        Err(Error::Runtime(format!("{} not found next to {} (build all binaries: cargo build)", name, exe.display())))
-    }
-}
-
-fn spawn(program: &Path, run: &RunId, args: &[String]) -> Result<Child, Error> {
-    Command::new(program)
+fn spawn(role: ProcessRole, run: &RunId, args: &[String]) -> Result<Child, Error> {
+    role.command(run)?
         .args(args)
-        .env(RUN_ENV, run.prefix())
-        .stdin(Stdio::null())
         .spawn()
-        .map_err(|e| Error::Runtime(format!("cannot start {}: {e}", program.display())))
+        .map_err(|e| Error::Runtime(format!("cannot start {}: {e}", role.process_name())))
 }
 
 /// Sends SIGINT to a child (the physics stops the run at the next sample and tells the others).
@@ -108,7 +96,10 @@ fn interrupt(child: &Child) {
 }
 
 /// Runs a scenario as separate processes and writes its run directory.
-pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
+///
+/// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
+/// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
+pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     // Bad input stops here, before any process or file exists.
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     if let Some(f) = cfg.realtime
@@ -117,8 +108,6 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
         return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
     }
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
-    let programs = [sibling("muv-physics")?, sibling("muv-monitor")?, sibling("muv-follower")?];
-    let stop = runtime::stop_flag()?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
     output::prepare(&dir, &scenario)?;
     let run = RunId::generate();
@@ -148,13 +137,14 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
         cfg.controller.name().into(),
     ]);
     let started = Instant::now();
-    let physics = spawn(&programs[0], &run, &physics_args)?;
+    let physics = spawn(ProcessRole::Physics, &run, &physics_args)?;
     let children_pid_physics = physics.id();
     let mut monitor_args = vec!["--dir".to_string(), d.clone()];
     if live {
         monitor_args.push("--live".into());
     }
-    let mut children = Children { physics, monitor: spawn(&programs[1], &run, &monitor_args)?, followers: vec![] };
+    let mut children =
+        Children { physics, monitor: spawn(ProcessRole::Monitor, &run, &monitor_args)?, followers: vec![] };
     for id in scenario.follower_ids() {
         let args = [
             "--dir".into(),
@@ -164,7 +154,7 @@ pub fn run(cfg: &RunConfig) -> Result<RunOutcome, Error> {
             "--controller".into(),
             cfg.controller.name().into(),
         ];
-        match spawn(&programs[2], &run, &args) {
+        match spawn(ProcessRole::Follower, &run, &args) {
             Ok(c) => children.followers.push((id, c)),
             Err(e) => {
                 interrupt(&children.physics);

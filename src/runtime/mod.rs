@@ -1,4 +1,4 @@
-//! The multi-process runtime (SYSTEM.md §2–3): `muv-physics`, one `muv-follower` per follower
+//! The multi-process runtime (docs/runtime.md §2–3): `muv-physics`, one `muv-follower` per follower
 //! and `muv-monitor`, started and gathered by `muv run`.
 //!
 //! Every process reads the same resolved `scenario.toml` of the run directory and calls the
@@ -11,10 +11,9 @@ pub mod follower;
 pub mod launch;
 pub mod monitor;
 pub mod physics;
+pub mod process;
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -83,15 +82,9 @@ pub fn ipc_err(e: IpcError) -> Error {
     Error::Runtime(e.to_string())
 }
 
-/// Starts a process of the runtime: iceoryx2 logs only errors (unless `IOX2_LOG_LEVEL` says
-/// otherwise), and SIGINT/SIGTERM (ctrlc) raise the returned flag, checked between samples.
-pub fn stop_flag() -> Result<Arc<AtomicBool>, Error> {
+/// iceoryx2 logs only errors in a process of the runtime, unless `IOX2_LOG_LEVEL` says otherwise.
+pub fn quiet_iceoryx2_logs() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
-        .map_err(|e| Error::Runtime(format!("cannot install the signal handler: {e}")))?;
-    Ok(flag)
 }
 
 /// Writes a JSON summary file.

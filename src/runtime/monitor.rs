@@ -74,7 +74,10 @@ impl Counter {
 
 /// Counts until the run ends, then writes `events.bin` and `monitor.json`.
 pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
-    let _ignored = runtime::stop_flag()?;
+    // A signal (Ctrl-C reaches every process of the terminal's group) does not stop this
+    // process: the physics decides when the run stops and says so, so that no log is cut short.
+    // The binary installs a handler that only records it.
+    runtime::quiet_iceoryx2_logs();
     let scenario = runtime::load_run_scenario(&cfg.dir)?;
     let n = scenario.file.followers.len();
     let run = runtime::run_from_env()?;

@@ -3,7 +3,7 @@
 //! shared memory in place of function calls.
 
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
@@ -18,6 +18,7 @@ use crate::ipc::{
 };
 use crate::record::BinWriter;
 use crate::report::Fault;
+use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, PhysicsSummary, ipc_err};
 
 /// How the physics paces the samples.
@@ -108,8 +109,11 @@ struct Ports {
 }
 
 /// Runs the physics of a run to its end (or to a stop signal).
-pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
-    let stop = runtime::stop_flag()?;
+///
+/// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
+/// cleanly at the next sample and every process is told.
+pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Error> {
+    runtime::quiet_iceoryx2_logs();
     let scenario = runtime::load_run_scenario(&cfg.dir)?;
     let run = runtime::run_from_env()?;
     let icfg = run.config().map_err(ipc_err)?;
@@ -144,7 +148,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
     // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
     // subscribed to every thrust service, before the first state goes out.
     let monitor_ready = || thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2);
-    match await_hellos(&ports.lockstep, ids.clone(), monitor_ready, &stop)? {
+    match await_hellos(&ports.lockstep, ids.clone(), monitor_ready, stop)? {
         Hellos::All => {}
         Hellos::Stopped => return Err(Error::Runtime("interrupted during start-up".into())),
         Hellos::TimedOut(pending) => {
@@ -206,7 +210,7 @@ pub fn run(cfg: &PhysicsConfig) -> Result<PhysicsSummary, Error> {
             if matches!(cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
                 // Lockstep does not let simulated time run while a new process starts: it joins
                 // at exactly its restart sample, as in `muv sim` (real time cannot wait).
-                match await_hellos(&ports.lockstep, restarted.clone(), || true, &stop)? {
+                match await_hellos(&ports.lockstep, restarted.clone(), || true, stop)? {
                     Hellos::All => {}
                     Hellos::Stopped => {
                         summary.interrupted = true;
@@ -379,13 +383,10 @@ fn inject(
     }
     let restarts: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.restarts_at(*id, k, dt)).collect();
     for &id in &restarts {
-        let exe = std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv-physics: {e}")))?;
-        let program = exe.parent().unwrap_or(std::path::Path::new(".")).join("muv-follower");
-        let child = std::process::Command::new(&program)
+        let child = ProcessRole::Follower
+            .command(run)?
             .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
             .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
-            .env(ipc::RUN_ENV, run.prefix())
-            .stdin(std::process::Stdio::null())
             .spawn()
             .map_err(|e| Error::Runtime(format!("cannot restart follower {id}: {e}")))?;
         faults.restarted.push((id, child));
@@ -430,7 +431,7 @@ fn await_hellos(
     lockstep: &PhysicsLockstep,
     mut pending: Vec<u32>,
     ready: impl Fn() -> bool,
-    stop: &std::sync::atomic::AtomicBool,
+    stop: &AtomicBool,
 ) -> Result<Hellos, Error> {
     let until = Instant::now() + runtime::STARTUP_TIMEOUT;
     while !pending.is_empty() || !ready() {

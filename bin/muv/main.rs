@@ -1,9 +1,13 @@
 //! `muv`: the user's entry point. Parses flags into a typed config, calls the library, and maps
 //! an error to an exit code (2 for input the user can fix, 1 for a failed run).
 
+mod roles;
+
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use muv::control::ControllerKind;
 use muv::error::Error;
@@ -43,6 +47,9 @@ enum Command {
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
     Bounds(BoundsArgs),
+    /// The processes `muv run` starts (hidden: physics, follower, monitor).
+    #[command(flatten)]
+    Role(roles::RoleCommand),
 }
 
 /// `muv run`.
@@ -263,8 +270,19 @@ fn emit(text: &str) -> Result<(), Error> {
     }
 }
 
+/// A flag raised by SIGINT, SIGTERM and SIGHUP, for the commands that stop cleanly on one
+/// (`muv run` and the processes it starts); the others keep the default, which ends them.
+fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
+        .map_err(|e| Error::Runtime(format!("cannot install the signal handler: {e}")))?;
+    Ok(flag)
+}
+
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
+        Some(Command::Role(role)) => role.run(&*stop_on_signals()?),
         Some(Command::Sim(args)) => {
             let (mut cfg, _fleet) = args.common.sim_config()?;
             cfg.faults = args.faults.plan();
@@ -273,7 +291,7 @@ fn run(cli: Cli) -> Result<(), Error> {
         }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
-            let outcome = muv::runtime::launch::run(&cfg)?;
+            let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
             figures(&args.common, &outcome.dir)
         }
         Some(Command::Sweep(args)) => {
@@ -347,18 +365,26 @@ fn run(cli: Cli) -> Result<(), Error> {
             let args =
                 MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
             let (cfg, _fleet) = args.config()?;
-            let outcome = muv::runtime::launch::run(&cfg)?;
+            let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
             figures(&common, &outcome.dir)
         }
     }
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // Started under a role's name (`muv-physics --dir …`, as `muv run` starts its processes):
+    // that role's hidden subcommand.
+    let mut args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    let role = args.first().and_then(|a0| muv::runtime::process::ProcessRole::from_argv0(a0));
+    if let Some(role) = role {
+        args.insert(1, role.subcommand().into());
+    }
+    let name = role.map_or("muv", |r| r.process_name());
+    let cli = Cli::parse_from(args);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("muv: {e}");
+            eprintln!("{name}: {e}");
             ExitCode::from(e.exit_code())
         }
     }

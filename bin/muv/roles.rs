@@ -1,0 +1,137 @@
+//! The processes of a `muv run` besides the launcher: hidden subcommands of `muv`, which the
+//! launcher starts as the same executable under the role's name (`muv-physics --dir …`; see
+//! `muv::runtime::process`). `main` turns such an argv[0] into the subcommand.
+
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use muv::control::ControllerKind;
+use muv::error::Error;
+use muv::fault::FaultArgs;
+use muv::runtime::follower::{Ending, FollowerConfig};
+use muv::runtime::monitor::MonitorConfig;
+use muv::runtime::physics::{self, Pacing, PhysicsConfig};
+use muv::runtime::process::{ProcessRole, name_this_process};
+
+/// A role process, started by `muv run` (which sets MUV_RUN).
+#[derive(Subcommand, Debug)]
+pub enum RoleCommand {
+    /// Owns every vehicle state of a run, publishes them each sample, applies the followers'
+    /// held thrust commands and integrates.
+    #[command(hide = true)]
+    Physics(PhysicsArgs),
+    /// Runs one follower's observer, controller and event trigger on its neighbours' states,
+    /// and publishes a thrust command only when the trigger fires.
+    #[command(hide = true)]
+    Follower(FollowerArgs),
+    /// Subscribes to every thrust service of a run and counts the messages and bytes that
+    /// really crossed shared memory, per service and per follower, checking sequence numbers.
+    #[command(hide = true)]
+    Monitor(MonitorArgs),
+}
+
+/// `muv-physics`.
+#[derive(Args, Debug)]
+pub struct PhysicsArgs {
+    /// The run directory (with the resolved scenario.toml).
+    #[arg(long)]
+    dir: PathBuf,
+    /// Pace the samples on the wall clock at this many simulated seconds per second.
+    #[arg(long, value_name = "FACTOR")]
+    realtime: Option<f64>,
+    /// A follower silent this long is checked for liveness, ms [default: 200 in lockstep, 100
+    /// in real time].
+    #[arg(long, value_name = "MS")]
+    deadline_ms: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    #[command(flatten)]
+    faults: FaultArgs,
+    /// The law a restarted follower runs.
+    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    controller: ControllerKind,
+}
+
+/// `muv-follower`.
+#[derive(Args, Debug)]
+pub struct FollowerArgs {
+    /// The run directory (with the resolved scenario.toml).
+    #[arg(long)]
+    dir: PathBuf,
+    /// The follower's id in the scenario.
+    #[arg(long)]
+    id: u32,
+    /// The law.
+    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    controller: ControllerKind,
+    /// A new process for a follower that died, started by the physics at sample STEP: append
+    /// to its log, and start the observer and the filter from the state of its first sample
+    /// (STEP or later).
+    #[arg(long, value_name = "STEP")]
+    restart_at: Option<u64>,
+}
+
+/// `muv-monitor`.
+#[derive(Args, Debug)]
+pub struct MonitorArgs {
+    /// The run directory (with the resolved scenario.toml).
+    #[arg(long)]
+    dir: PathBuf,
+    /// Print a live table of the counts about once a second.
+    #[arg(long)]
+    live: bool,
+}
+
+impl RoleCommand {
+    /// The role this command runs.
+    pub fn role(&self) -> ProcessRole {
+        match self {
+            RoleCommand::Physics(_) => ProcessRole::Physics,
+            RoleCommand::Follower(_) => ProcessRole::Follower,
+            RoleCommand::Monitor(_) => ProcessRole::Monitor,
+        }
+    }
+
+    /// Runs the role until its run ends. `stop` is raised by SIGINT, SIGTERM or SIGHUP; only the
+    /// physics acts on it (it ends the run and tells the others).
+    pub fn run(self, stop: &AtomicBool) -> Result<(), Error> {
+        name_this_process(self.role());
+        match self {
+            RoleCommand::Physics(a) => {
+                let pacing = match a.realtime {
+                    Some(factor) => Pacing::Realtime {
+                        factor,
+                        silence: a.deadline_ms.map_or(physics::REALTIME_SILENCE, Duration::from_millis),
+                    },
+                    None => Pacing::Lockstep {
+                        deadline: a.deadline_ms.map_or(physics::LOCKSTEP_DEADLINE, Duration::from_millis),
+                    },
+                };
+                let cfg = PhysicsConfig {
+                    dir: a.dir,
+                    pacing,
+                    quiet: a.quiet,
+                    faults: a.faults.plan(),
+                    controller: a.controller,
+                };
+                physics::run(&cfg, stop).map(drop)
+            }
+            RoleCommand::Follower(a) => {
+                let cfg = FollowerConfig { dir: a.dir, id: a.id, controller: a.controller, restart_at: a.restart_at };
+                match muv::runtime::follower::run(&cfg)? {
+                    (Ending::Stopped, _) => Ok(()),
+                    (Ending::PhysicsGone, _) => Err(Error::Runtime(format!(
+                        "follower {}: the physics process is gone; stopping (log kept)",
+                        cfg.id
+                    ))),
+                }
+            }
+            RoleCommand::Monitor(a) => {
+                muv::runtime::monitor::run(&MonitorConfig { dir: a.dir, live: a.live }).map(drop)
+            }
+        }
+    }
+}

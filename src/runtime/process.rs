@@ -1,0 +1,111 @@
+//! The processes of a run and how they are started: every role is the one `muv` executable,
+//! re-executed under the role's name.
+//!
+//! `cargo run` builds one binary, `cargo install` installs one, and a copied `muv` carries
+//! every role with it: there is no sibling program that could be missing. Each process is still
+//! named by its role — argv[0] is `muv-physics`, `muv-follower` or `muv-monitor`, and
+//! [`name_this_process`] sets the kernel's name (`/proc/<pid>/comm`) to the same — so `ps`,
+//! `pgrep muv-follower` and `pkill -9 -f 'muv-follower --dir … --id 2'` find the process of
+//! one vehicle.
+
+use std::ffi::OsStr;
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use crate::error::Error;
+use crate::ipc::{RUN_ENV, RunId};
+
+/// A process of a run besides the launcher.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProcessRole {
+    /// Owns the vehicles' states and integrates them (one per run).
+    Physics,
+    /// One follower's observer, controller and trigger (one per follower).
+    Follower,
+    /// Counts the messages that cross shared memory (one per run).
+    Monitor,
+}
+
+impl ProcessRole {
+    /// Every role.
+    pub const ALL: [ProcessRole; 3] = [ProcessRole::Physics, ProcessRole::Follower, ProcessRole::Monitor];
+
+    /// The process name (argv[0] and `/proc/<pid>/comm`, at most 15 bytes).
+    pub fn process_name(self) -> &'static str {
+        match self {
+            ProcessRole::Physics => "muv-physics",
+            ProcessRole::Follower => "muv-follower",
+            ProcessRole::Monitor => "muv-monitor",
+        }
+    }
+
+    /// The hidden subcommand of `muv` that runs this role.
+    pub fn subcommand(self) -> &'static str {
+        match self {
+            ProcessRole::Physics => "physics",
+            ProcessRole::Follower => "follower",
+            ProcessRole::Monitor => "monitor",
+        }
+    }
+
+    /// The role whose process name is the file name of `argv0` (`…/muv-physics` → physics).
+    pub fn from_argv0(argv0: &OsStr) -> Option<ProcessRole> {
+        let name = Path::new(argv0).file_name()?;
+        ProcessRole::ALL.into_iter().find(|r| name == r.process_name())
+    }
+
+    /// A command that starts this role for `run`: the running executable under the role's
+    /// name, with the run's prefix in the environment, no standard input, and the parent's
+    /// death delivered as SIGTERM (so that no process of a run outlives whoever started it).
+    pub fn command(self, run: &RunId) -> Result<Command, Error> {
+        let exe =
+            std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate the muv executable: {e}")))?;
+        let mut cmd = Command::new(exe);
+        cmd.arg0(self.process_name()).env(RUN_ENV, run.prefix()).stdin(Stdio::null());
+        let parent = std::process::id();
+        // SAFETY: the closure runs in the child between fork and exec and calls only
+        // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
+                // The parent may have died before prctl: then nobody would ever be told.
+                if libc::getppid() as u32 != parent {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+        Ok(cmd)
+    }
+}
+
+/// Names the calling process after its role in the kernel (`/proc/self/comm`, what `ps -o comm`
+/// and `pgrep` match), which otherwise keeps the executable's file name.
+pub fn name_this_process(role: ProcessRole) {
+    let mut name = [0u8; 16];
+    let bytes = role.process_name().as_bytes();
+    name[..bytes.len()].copy_from_slice(bytes);
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string of at most 16 bytes from `name`, which
+    // lives across the call.
+    unsafe {
+        libc::prctl(libc::PR_SET_NAME, name.as_ptr() as libc::c_ulong);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn argv0_names_a_role() {
+        for role in ProcessRole::ALL {
+            assert!(role.process_name().len() <= 15);
+            assert_eq!(ProcessRole::from_argv0(OsStr::new(role.process_name())), Some(role));
+            let path = format!("/some/dir/{}", role.process_name());
+            assert_eq!(ProcessRole::from_argv0(OsStr::new(&path)), Some(role));
+        }
+        assert_eq!(ProcessRole::from_argv0(OsStr::new("muv")), None);
+        assert_eq!(ProcessRole::from_argv0(OsStr::new("target/release/muv")), None);
+    }
+}
