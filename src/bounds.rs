@@ -73,7 +73,7 @@ pub const LEMMA5_IOTA: f64 = 0.2785;
 /// Grid step on which sup‖f(t)‖ and sup‖ḟ(t)‖ are searched, s.
 pub const DISTURBANCE_GRID_S: f64 = 1e-3;
 
-/// The disturbance is searched over at least this long a window, s: f₁ of docs/model.md §2 has the
+/// The disturbance is searched over this window, s, whatever the run's duration: f₁ of docs/model.md §2 has the
 /// frequencies 0.1, 0.2 and 0.3 rad/s, so it is periodic with 2π/0.1 ≈ 62.8 s and any window
 /// longer than that holds its global supremum.
 pub const DISTURBANCE_WINDOW_S: f64 = 200.0;
@@ -363,7 +363,9 @@ pub fn fixed_time_bounds(scenario: &Scenario, omega: f64, tau_bar_rate_bound: Op
 fn disturbance_bounds(scenario: &Scenario) -> (f64, f64) {
     let d = scenario.disturbance();
     let h = DISTURBANCE_GRID_S;
-    let window = scenario.file.scenario.duration.max(DISTURBANCE_WINDOW_S);
+    // A window longer than f's period finds nothing new: past DISTURBANCE_WINDOW_S the search
+    // would only cost time (a duration of 1e12 s is a loop of 1e15 points).
+    let window = DISTURBANCE_WINDOW_S;
     let n = (window / h).ceil() as u64;
     let mut f_max: f64 = 0.0;
     let mut rate_max: f64 = 0.0;
@@ -425,7 +427,7 @@ pub fn fixed_time_bounds_with(scenario: &Scenario, omega: f64, constants: &Proof
          on a {DISTURBANCE_GRID_S} s grid over [0, {:.0}] s, plus sup‖ḟ‖·h/2 so that it bounds every t; \
          f is 62.8 s periodic, so this is the global supremum. sup‖ḟ‖ = {f_rate:.6} N/s is the grid's \
          largest finite difference (it does not enter A0, B0, Ω0).",
-        scenario.file.scenario.duration.max(DISTURBANCE_WINDOW_S)
+        DISTURBANCE_WINDOW_S
     ));
     notes.push(
         "Theorem 1, eq. 20 (Lemma 3) needs γ ≥ γ̃ ≥ 0, i.e. 0 ≤ γ̂ ≤ γ; when γ̂ overshoots γ the step does \

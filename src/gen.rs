@@ -47,9 +47,8 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 
 use crate::topology::{FollowerSpec, NeighbourSpec, Scenario, ScenarioError, ScenarioFile};
 
-/// The most followers `generate` accepts: past this the scenario is a stress test, not a
-/// formation, and the engine's per-follower neighbour lookup grows quadratically.
-pub const MAX_FOLLOWERS: usize = 1024;
+/// The most followers `generate` accepts: the most any scenario may have.
+pub use crate::topology::MAX_FOLLOWERS;
 
 /// The default distance between neighbouring grid slots, m.
 pub const DEFAULT_SPACING: f64 = 2.0;
@@ -203,6 +202,9 @@ pub enum GenError {
     /// The scenario could not be written as TOML.
     #[error("cannot write the scenario as TOML: {0}")]
     Serialise(String),
+    /// The request gives a fleet that muv would refuse (slots out of any range, say).
+    #[error("the fleet asked for is not a valid scenario: {0}")]
+    Refused(ScenarioError),
     /// The generated file does not load back (a bug of this module).
     #[error("the generated scenario does not validate: {0}")]
     Generated(ScenarioError),
@@ -226,6 +228,7 @@ impl GenError {
                 | GenError::BadSpacing(_)
                 | GenError::UnknownGraph(_)
                 | GenError::Base(_)
+                | GenError::Refused(_)
         )
     }
 
@@ -325,7 +328,10 @@ pub fn graph(kind: GraphKind, n: usize, seed: u64) -> Vec<Vec<u32>> {
 pub fn generate(req: &GenRequest) -> Result<ScenarioFile, GenError> {
     req.check()?;
     let base = load_base(req)?;
-    Ok(build(req, base.file, req.vehicle.clone().unwrap_or(base.vehicle_path)))
+    let file = build(req, base.file, req.vehicle.clone().unwrap_or(base.vehicle_path));
+    // What muv would refuse to run is not written (a spacing of 1e308 puts slots at infinity).
+    Scenario::check_file(Path::new("muv gen"), &file).map_err(GenError::Refused)?;
+    Ok(file)
 }
 
 fn build(req: &GenRequest, mut file: ScenarioFile, vehicle: PathBuf) -> ScenarioFile {
@@ -395,16 +401,21 @@ pub fn to_toml(file: &ScenarioFile, req: &GenRequest) -> Result<String, GenError
         out,
         "# η_i(0) = leader η0 + slot_i + uniform noise (±{POSITION_JITTER} m, ±{ATTITUDE_JITTER} rad), ν_i(0) = 0."
     );
-    let sections: [(&str, String); 6] = [
-        ("scenario", toml::to_string(&file.scenario).map_err(ser)?),
-        ("leader", toml::to_string(&file.leader).map_err(ser)?),
-        ("disturbance", toml::to_string(&file.disturbance).map_err(ser)?),
-        ("observer", toml::to_string(&file.observer).map_err(ser)?),
-        ("controller", toml::to_string(&file.controller).map_err(ser)?),
-        ("ndo_dsc", toml::to_string(&file.ndo_dsc).map_err(ser)?),
+    // Each table under its own name, so that a table's own lists of tables (the disturbance's
+    // waves) are written under it.
+    fn section<T: serde::Serialize>(name: &str, value: &T) -> Result<String, toml::ser::Error> {
+        toml::to_string(&std::collections::BTreeMap::from([(name, value)]))
+    }
+    let sections = [
+        section("scenario", &file.scenario).map_err(ser)?,
+        section("leader", &file.leader).map_err(ser)?,
+        section("disturbance", &file.disturbance).map_err(ser)?,
+        section("observer", &file.observer).map_err(ser)?,
+        section("controller", &file.controller).map_err(ser)?,
+        section("ndo_dsc", &file.ndo_dsc).map_err(ser)?,
     ];
-    for (name, body) in sections {
-        let _ = write!(out, "\n[{name}]\n{body}");
+    for body in sections {
+        let _ = write!(out, "\n{body}");
     }
     let list = |v: &[f64; 6]| toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect()).to_string();
     for f in &file.followers {
@@ -432,6 +443,7 @@ pub fn write_fleet(req: &GenRequest, path: &Path) -> Result<Scenario, GenError> 
     req.check()?;
     let base = load_base(req)?;
     let file = build(req, base.file, PathBuf::from(FLEET_VEHICLE_FILE));
+    Scenario::check_file(path, &file).map_err(GenError::Refused)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     if !dir.as_os_str().is_empty() {
         std::fs::create_dir_all(dir).map_err(GenError::io(dir))?;

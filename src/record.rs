@@ -107,15 +107,21 @@ fn header(len: usize) -> [u8; HEADER] {
     h
 }
 
-/// The record bytes of a recording file: those its header counts (a file without the header,
-/// from before it existed, is records only).
-fn payload(bytes: &[u8]) -> &[u8] {
-    match bytes.split_first_chunk::<HEADER>() {
-        Some((h, rest)) if h[..8] == MAGIC[..] => {
-            let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default()) as usize;
-            &rest[..len.min(rest.len())]
-        }
-        _ => bytes,
+/// The record bytes of a recording file: those its header counts. A file without the header,
+/// or with fewer bytes than its header counts, is not a recording (or a truncated one).
+fn payload<'b>(path: &Path, bytes: &'b [u8]) -> Result<&'b [u8], RecordError> {
+    let bad = |reason: String| RecordError::Format { path: path.display().to_string(), reason };
+    let Some((h, rest)) = bytes.split_first_chunk::<HEADER>() else {
+        return Err(bad(format!("{} bytes: not a muv recording (no {HEADER}-byte header)", bytes.len())));
+    };
+    if h[..8] != MAGIC[..] {
+        return Err(bad("not a muv recording (its first bytes are not MUVREC1)".into()));
+    }
+    let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default());
+    // The tail past the counted bytes is a writer's room to grow, never records.
+    match usize::try_from(len).ok().and_then(|len| rest.get(..len)) {
+        Some(records) => Ok(records),
+        None => Err(bad(format!("truncated: the header counts {len} record bytes, the file holds {}", rest.len()))),
     }
 }
 
@@ -251,11 +257,13 @@ pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordErr
     out.flush().map_err(io_err(path))
 }
 
-/// Reads every record of a recording file. A truncated last record (from a file without the
-/// header, cut by a killed writer) is dropped: everything before it is kept.
+/// Reads every record of a recording file, its magic and length checked: a file that is not a
+/// recording, or whose records are cut short or do not decode, is an error naming the file and
+/// the record. (A writer writes the header's count after the record, so even a writer killed
+/// mid-record leaves a file that reads whole.)
 pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError> {
     let bytes = std::fs::read(path).map_err(io_err(path))?;
-    let mut rest = payload(&bytes);
+    let mut rest = payload(path, &bytes)?;
     let mut out = Vec::new();
     while !rest.is_empty() {
         match bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
@@ -263,8 +271,14 @@ pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError>
                 out.push(item);
                 rest = &rest[used..];
             }
-            Err(bincode::error::DecodeError::UnexpectedEnd { .. }) => break,
-            Err(e) => return Err(RecordError::Format { path: path.display().to_string(), reason: e.to_string() }),
+            Err(e) => {
+                let what = match e {
+                    bincode::error::DecodeError::UnexpectedEnd { .. } => "is cut short".to_string(),
+                    e => format!("does not decode ({e})"),
+                };
+                let reason = format!("record {} (after {} good ones) {what}", out.len() + 1, out.len());
+                return Err(RecordError::Format { path: path.display().to_string(), reason });
+            }
         }
     }
     Ok(out)

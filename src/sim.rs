@@ -27,6 +27,8 @@ pub struct SimConfig {
     pub out: Option<PathBuf>,
     /// No progress bar, no table.
     pub quiet: bool,
+    /// Replace what a run directory given as `out` holds.
+    pub force: bool,
     /// Kills and restarts of followers' controllers (no start-up delay in one process).
     pub faults: FaultPlan,
 }
@@ -116,7 +118,7 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    output::prepare(&dir, &scenario)?;
+    output::prepare(&dir, &scenario, cfg.force)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     let mut rec = RunRecord::new(&scenario.follower_ids(), steps);

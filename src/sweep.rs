@@ -237,8 +237,10 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
             })
         })
         .collect::<Result<Vec<Scenario>, Error>>()?;
+    let threads = threads(cfg.jobs, scenarios.len()) as u64;
     for s in &scenarios {
         cfg.faults.validate(s).map_err(Error::Usage)?;
+        crate::output::check_room(None, s, threads)?;
     }
     let mut follower_ids: Vec<u32> = Vec::new();
     for id in scenarios.iter().flat_map(|s| s.follower_ids()) {
@@ -353,6 +355,12 @@ fn run_point(
     SweepPoint { index, params: params.to_vec(), followers: report.followers, steps: steps_run, wall_s, error }
 }
 
+/// The threads a sweep of `points` points runs on: `jobs`, or one per core for 0.
+fn threads(jobs: usize, points: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    if jobs == 0 { cores } else { jobs }.clamp(1, points.max(1))
+}
+
 /// Runs every point on `jobs` threads (0 = one per core), each taking the next point when it
 /// is done with one; returns the points in grid order.
 fn run_points(
@@ -364,8 +372,7 @@ fn run_points(
     quiet: bool,
 ) -> Vec<SweepPoint> {
     let n = scenarios.len();
-    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-    let threads = if jobs == 0 { cores } else { jobs }.clamp(1, n.max(1));
+    let threads = threads(jobs, n);
     let bar = crate::progress::bar(n as u64, quiet);
     if let Ok(style) =
         indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} points ({eta})")

@@ -19,6 +19,15 @@ use crate::model::{PITCH_SINGULARITY_COS, Vehicle, VehicleParams};
 use crate::observer::AfxdoParams;
 use crate::trajectory::Trajectory;
 
+/// The shortest sample period a scenario may ask for, s: below it the number of samples of any
+/// useful duration exceeds [`MAX_SAMPLES`] and rounding of t = k·dt stops meaning anything.
+pub const MIN_DT: f64 = 1e-6;
+/// The most samples a run may have (10⁸: 150 s at 1.5 µs); the recordings' size is checked
+/// against the output's free space separately.
+pub const MAX_SAMPLES: u64 = 100_000_000;
+/// The most followers a scenario may have: what one machine's processes and memory afford.
+pub const MAX_FOLLOWERS: usize = 1024;
+
 /// A scenario file that cannot be used: which file, which field, and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{file}: {field}: {reason}")]
@@ -49,14 +58,6 @@ pub struct ScenarioSection {
     pub duration: f64,
     /// The vehicle file, relative to the scenario file.
     pub vehicle: PathBuf,
-}
-
-/// The `[disturbance]` table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DisturbanceSection {
-    /// Factor on the paper's f(t), dimensionless (scenario 1: 1, scenario 2: 2).
-    pub scale: f64,
 }
 
 /// One `[[follower]]`.
@@ -92,7 +93,7 @@ pub struct ScenarioFile {
     /// `[leader]`: the trajectory and its shape.
     pub leader: Trajectory,
     /// `[disturbance]`.
-    pub disturbance: DisturbanceSection,
+    pub disturbance: Disturbance,
     /// `[observer]`: the AFxDO.
     pub observer: AfxdoParams,
     /// `[controller]`: the fixed-time backstepping law and its trigger.
@@ -149,18 +150,39 @@ impl Scenario {
     /// Reads, overrides and validates a scenario file and its vehicle file.
     pub fn load(path: &Path, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
         let mut table = read_table(path)?;
+        let mut overridden = Vec::with_capacity(overrides.len());
         for o in overrides {
-            apply_override(&mut table, o)?;
+            overridden.push(apply_override(&mut table, o)?);
         }
-        check_finite(path, "", &toml::Value::Table(table.clone()))?;
-        let file: ScenarioFile = deserialize(path, table)?;
+        // An error in a field that an override wrote is the override's, not the file's.
+        let blame = |mut e: ScenarioError| {
+            if let Some((_, o)) = overridden.iter().rev().find(|(field, _)| covers(field, &e.field)) {
+                e.file = "--set".into();
+                if o.key != e.field {
+                    e.reason = format!("{} (--set {})", e.reason, o.key);
+                }
+            }
+            e
+        };
+        check_fleet_size(path, &table).map_err(blame)?;
+        check_finite(path, "", &toml::Value::Table(table.clone())).map_err(blame)?;
+        let file: ScenarioFile = deserialize(path, table).map_err(blame)?;
         let vehicle_path = path.parent().unwrap_or(Path::new(".")).join(&file.scenario.vehicle);
         let vehicle_table = read_table(&vehicle_path)?;
         check_finite(&vehicle_path, "", &toml::Value::Table(vehicle_table.clone()))?;
         let vehicle: VehicleParams = deserialize(&vehicle_path, vehicle_table)?;
         let allocation = validate_vehicle(&vehicle_path, &vehicle)?;
-        validate(path, &file)?;
+        validate(path, &file).map_err(blame)?;
         Ok(Scenario { path: path.to_path_buf(), file, vehicle, allocation })
+    }
+
+    /// Checks a scenario built in memory (a generated fleet) as [`Scenario::load`] checks a
+    /// file's tables (the vehicle file aside); `name` stands for the file in errors.
+    pub fn check_file(name: &Path, file: &ScenarioFile) -> Result<(), ScenarioError> {
+        let table = toml::Table::try_from(file).map_err(|e| ScenarioError::new(name, "(file)", e.to_string()))?;
+        check_fleet_size(name, &table)?;
+        check_finite(name, "", &toml::Value::Table(table))?;
+        validate(name, file)
     }
 
     /// Number of samples, round(duration/dt).
@@ -203,7 +225,7 @@ impl Scenario {
 
     /// The disturbance f(t) the physics applies.
     pub fn disturbance(&self) -> Disturbance {
-        Disturbance { scale: self.file.disturbance.scale }
+        self.file.disturbance.clone()
     }
 
     /// The resolved scenario as TOML, with the vehicle file named `vehicle` (a run directory
@@ -243,14 +265,25 @@ fn deserialize<T: serde::de::DeserializeOwned>(path: &Path, table: toml::Table) 
     })
 }
 
-fn apply_override(table: &mut toml::Table, o: &Override) -> Result<(), ScenarioError> {
+/// Whether an error at `field` (`follower[1].eta0[4]`) lies within the overridden `path`.
+fn covers(path: &str, field: &str) -> bool {
+    field.strip_prefix(path).is_some_and(|rest| rest.is_empty() || rest.starts_with(['.', '[']))
+}
+
+/// Applies one override; returns the field it wrote, in the form errors name fields
+/// (`follower[1].eta0` for `follower.2.eta0`), with the override.
+fn apply_override<'o>(table: &mut toml::Table, o: &'o Override) -> Result<(String, &'o Override), ScenarioError> {
     let err = |reason: String| ScenarioError { file: "--set".into(), field: o.key.clone(), reason };
     let parts: Vec<&str> = o.key.split('.').collect();
     let mut cur: &mut toml::Value =
         table.get_mut(parts[0]).ok_or_else(|| err(format!("the scenario has no table or field `{}`", parts[0])))?;
+    let mut field = parts[0].to_string();
     for (n, part) in parts.iter().enumerate().skip(1) {
         cur = match cur {
-            toml::Value::Table(t) => t.get_mut(*part).ok_or_else(|| err(format!("no field `{part}` here")))?,
+            toml::Value::Table(t) => {
+                field = join_key(&field, part);
+                t.get_mut(*part).ok_or_else(|| err(format!("no field `{part}` here")))?
+            }
             toml::Value::Array(items) => {
                 let len = items.len();
                 let i: usize = if parts[n - 1] == "follower" {
@@ -262,6 +295,7 @@ fn apply_override(table: &mut toml::Table, o: &Override) -> Result<(), ScenarioE
                 } else {
                     part.parse().map_err(|_| err(format!("`{part}` is not an index")))?
                 };
+                field = format!("{field}[{i}]");
                 items.get_mut(i).ok_or_else(|| err(format!("index {i} is past the {len} elements")))?
             }
             _ => return Err(err(format!("`{}` is a value, not a table", parts[..n].join(".")))),
@@ -273,7 +307,18 @@ fn apply_override(table: &mut toml::Table, o: &Override) -> Result<(), ScenarioE
         _ => o.value.clone(),
     };
     *cur = value;
-    Ok(())
+    Ok((field, o))
+}
+
+/// More followers than any run affords is refused before the file is deserialised, so that
+/// a huge fleet costs no more than reading it.
+fn check_fleet_size(path: &Path, table: &toml::Table) -> Result<(), ScenarioError> {
+    match table.get("follower") {
+        Some(toml::Value::Array(a)) if a.len() > MAX_FOLLOWERS => {
+            Err(ScenarioError::new(path, "follower", format!("{} followers: at most {MAX_FOLLOWERS}", a.len())))
+        }
+        _ => Ok(()),
+    }
 }
 
 fn check_finite(path: &Path, at: &str, v: &toml::Value) -> Result<(), ScenarioError> {
@@ -321,14 +366,31 @@ fn validate_vehicle(path: &Path, v: &VehicleParams) -> Result<Allocation, Scenar
 fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     let bad = |field: String, reason: String| Err(ScenarioError::new(path, field, reason));
     let s = &f.scenario;
+    if s.name.is_empty() || s.name.starts_with('.') || !s.name.chars().all(|c| c.is_alphanumeric() || "-_.".contains(c))
+    {
+        return bad(
+            "scenario.name".into(),
+            format!("{:?}: it names the run directory, so only letters, digits, '-', '_' and '.' (not first)", s.name),
+        );
+    }
     if s.dt <= 0.0 {
         return bad("scenario.dt".into(), format!("{} s: the sample period must be > 0", s.dt));
+    }
+    if s.dt < MIN_DT {
+        return bad("scenario.dt".into(), format!("{:?} s: the sample period must be at least {MIN_DT:?} s", s.dt));
     }
     if s.duration <= 0.0 {
         return bad("scenario.duration".into(), format!("{} s: must be > 0", s.duration));
     }
-    if (s.duration / s.dt).round() < 1.0 {
+    let samples = (s.duration / s.dt).round();
+    if samples < 1.0 {
         return bad("scenario.duration".into(), "shorter than one sample".into());
+    }
+    if samples > MAX_SAMPLES as f64 {
+        return bad(
+            "scenario.duration".into(),
+            format!("{:?} s at dt = {:?} s is {samples:.3e} samples: at most {MAX_SAMPLES:.0e}", s.duration, s.dt),
+        );
     }
     positive(path, "observer", &[("alpha0", f.observer.alpha0), ("beta0", f.observer.beta0)])?;
     exponent_pair(path, "observer", "alpha0", f.observer.alpha0, "beta0", f.observer.beta0)?;
@@ -438,13 +500,20 @@ fn validate_graph(path: &Path, followers: &[FollowerSpec]) -> Result<(), Scenari
             }
         }
     }
-    // Every follower must be reached from the leader along the edges j → i.
+    // Every follower must be reached from the leader along the edges j → i (a breadth-first
+    // search over the readers of each vehicle: linear in the edges).
+    let mut readers: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
+    for f in followers {
+        for n in &f.neighbours {
+            readers.entry(n.id).or_default().push(f.id);
+        }
+    }
     let mut reached = BTreeSet::from([0u32]);
     let mut queue = VecDeque::from([0u32]);
     while let Some(j) = queue.pop_front() {
-        for f in followers.iter().filter(|f| f.neighbours.iter().any(|n| n.id == j)) {
-            if reached.insert(f.id) {
-                queue.push_back(f.id);
+        for &i in readers.get(&j).map_or(&[][..], Vec::as_slice) {
+            if reached.insert(i) {
+                queue.push_back(i);
             }
         }
     }

@@ -294,3 +294,318 @@ fn every_markdown_file_named_in_the_source_exists() {
         assert!(root.join(name).exists(), "{file} names {name}, which is not in the repository");
     }
 }
+
+/// Runs `muv ARGS`, asserts exit code 2, each of `expect` in stderr, no panic, and that
+/// `forbidden` (a run directory it was given) was not created.
+fn refuses(args: &[&str], expect: &[&str], forbidden: Option<&Path>) {
+    let out = Command::new(MUV).args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "muv {args:?}: {stderr}");
+    for e in expect {
+        assert!(stderr.contains(e), "muv {args:?}: expected `{e}` in: {stderr}");
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    if let Some(dir) = forbidden {
+        assert!(!dir.exists(), "muv {args:?} left {}", dir.display());
+    }
+}
+
+/// Issue 11, items 3, 4 and 6: sizes no machine affords are refused before anything starts,
+/// by the same validation in every command (no panic, no abort, no partial run directory).
+#[test]
+fn sizes_beyond_any_run_are_refused_before_anything_starts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let helix = topology().join("helix.toml");
+    let h = helix.to_str().unwrap();
+    let o = out.to_str().unwrap();
+    for cmd in ["sim", "run"] {
+        refuses(
+            &[cmd, h, "--set", "scenario.dt=1e-300", "--out", o],
+            &["--set", "scenario.dt", "at least"],
+            Some(&out),
+        );
+        refuses(
+            &[cmd, h, "--set", "scenario.duration=1e12", "--out", o],
+            &["--set", "scenario.duration", "samples: at most"],
+            Some(&out),
+        );
+        // 10⁸ samples pass the sample count but not the disk or the memory of this machine.
+        refuses(
+            &[cmd, h, "--set", "scenario.duration=1e6", "--out", o],
+            &["samples of 5 vehicles need about"],
+            Some(&out),
+        );
+    }
+    refuses(&["bounds", h, "--set", "scenario.duration=1e12"], &["scenario.duration"], None);
+    let sweep_out = tmp.path().join("sweep");
+    refuses(
+        &["sweep", h, "--grid", "scenario.dt=0.01,1e-300", "--out", sweep_out.to_str().unwrap()],
+        &["--grid", "scenario.dt"],
+        Some(&sweep_out),
+    );
+    refuses(
+        &[
+            "sweep",
+            h,
+            "--grid",
+            "controller.mu1=10,20",
+            "--set",
+            "scenario.duration=1e6",
+            "--out",
+            sweep_out.to_str().unwrap(),
+        ],
+        &["need about"],
+        Some(&sweep_out),
+    );
+}
+
+/// `muv bounds` on a long run returns at once: the disturbance is searched over one window,
+/// whatever the duration (it used to loop over duration / 1 ms).
+#[test]
+fn bounds_of_a_long_run_are_those_of_a_short_one() {
+    let helix = topology().join("helix.toml");
+    let bounds = |duration: &str| {
+        let out = Command::new(MUV)
+            .args(["bounds", helix.to_str().unwrap(), "--set", &format!("scenario.duration={duration}")])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["gamma"].clone()
+    };
+    assert_eq!(bounds("150"), bounds("900000"));
+}
+
+/// A fleet larger than any run is refused before it is deserialised, and a large valid one
+/// validates in linear time (the graph search used to be quadratic).
+#[test]
+fn fleet_size_is_bounded_and_validation_is_linear() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::copy(topology().join("odin.toml"), tmp.path().join("odin.toml")).unwrap();
+    let base = std::fs::read_to_string(topology().join("helix.toml")).unwrap();
+    let head = &base[..base.find("[[follower]]").unwrap()];
+    let fleet = |n: usize| {
+        let mut text = head.to_string();
+        for i in 1..=n {
+            text += &format!(
+                "[[follower]]\nid = {i}\neta0 = [{i}.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nnu0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n\
+                 neighbours = [{{ id = {}, offset = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0] }}]\n",
+                i - 1
+            );
+        }
+        let path = tmp.path().join(format!("fleet-{n}.toml"));
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let big = fleet(20_000);
+    refuses(&["bounds", big.to_str().unwrap()], &["follower", "20000 followers: at most 1024"], None);
+    // The largest fleet allowed, as a chain (the deepest graph search), validates.
+    let most = fleet(1024);
+    let out = Command::new(MUV).args(["bounds", most.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Issue 11, item 10: a bad run directory is the user's to fix (exit 2, nothing written); a
+/// directory holding files is refused, `--force` replaces a run directory and only that.
+#[test]
+fn run_directory_problems_are_usage_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let helix = topology().join("helix.toml");
+    let h = helix.to_str().unwrap();
+    let args = |out: &Path| {
+        vec![
+            "sim".to_string(),
+            h.to_string(),
+            "--set".into(),
+            "scenario.duration=0.5".into(),
+            "--quiet".into(),
+            "--no-plot".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ]
+    };
+    let run = |args: &[String]| Command::new(MUV).args(args).output().unwrap();
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let a = args(&file);
+    refuses(&a.iter().map(String::as_str).collect::<Vec<_>>(), &["a-file", "not a directory"], None);
+    let proc_dir = Path::new("/proc/muv-cannot-be-here");
+    let a = args(proc_dir);
+    refuses(&a.iter().map(String::as_str).collect::<Vec<_>>(), &["cannot be created"], Some(proc_dir));
+    // A directory with someone's files is never touched, --force or not.
+    let theirs = tmp.path().join("theirs");
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("notes.txt"), "mine").unwrap();
+    for force in [false, true] {
+        let mut a = args(&theirs);
+        if force {
+            a.push("--force".into());
+        }
+        let expect = if force { "replaces only a run directory" } else { "holds 1 files already" };
+        refuses(&a.iter().map(String::as_str).collect::<Vec<_>>(), &[expect], None);
+        assert_eq!(std::fs::read_to_string(theirs.join("notes.txt")).unwrap(), "mine");
+    }
+    // A run directory: refused without --force, replaced with it (no file of the old run kept).
+    let dir = tmp.path().join("run");
+    assert!(run(&args(&dir)).status.success());
+    std::fs::write(dir.join("follower-5.csv"), "stale").unwrap();
+    let a = args(&dir);
+    refuses(&a.iter().map(String::as_str).collect::<Vec<_>>(), &["--force"], None);
+    let mut a = args(&dir);
+    a.push("--force".into());
+    let out = run(&a);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!dir.join("follower-5.csv").exists(), "a replaced run keeps nothing of the old one");
+    assert!(dir.join("report.json").exists());
+}
+
+/// Issue 11, item 10: an override's error names `--set`, a run name cannot leave `runs/`, and
+/// `muv gen` refuses a fleet muv would refuse.
+#[test]
+fn override_errors_name_the_override_and_names_stay_in_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let helix = topology().join("helix.toml");
+    let (h, o) = (helix.to_str().unwrap(), out.to_str().unwrap());
+    refuses(&["sim", h, "--set", "scenario.dt=-1", "--out", o], &["--set: scenario.dt: -1 s"], Some(&out));
+    refuses(
+        &["sim", h, "--set", "follower.2.eta0=[1,2,3]", "--out", o],
+        &["--set: follower[1].eta0", "invalid length 3", "(--set follower.2.eta0)"],
+        Some(&out),
+    );
+    refuses(&["sim", h, "--set", "controller.mu1=fast", "--out", o], &["--set: controller.mu1"], Some(&out));
+    for name in ["../../x", "a/b", ".hidden", ""] {
+        let set = format!("scenario.name=\"{name}\"");
+        let out =
+            Command::new(MUV).current_dir(tmp.path()).args(["sim", h, "--set", &set, "--quiet"]).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "name {name:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("scenario.name"));
+    }
+    assert!(!tmp.path().join("runs").exists() && !tmp.path().parent().unwrap().join("x").exists());
+    refuses(&["gen", "--followers", "4", "--spacing", "1e308"], &["not a valid scenario", "not a finite number"], None);
+}
+
+/// Issue 11: a bounded mutation test. A few hundred seeded mutations of the helix scenario
+/// (values out of range, of the wrong type or length, missing and unknown keys, renumbered
+/// ids), each run for 0.5 s: never a panic or a hang; exit 0 only with finite numbers; exit 2
+/// with a message and no run directory; exit 3 (diverged) with the divergence in the report.
+#[test]
+#[ignore = "until divergence is detected (the next commit): a diverged run still exits 0 here"]
+fn mutated_scenarios_never_panic_hang_or_lie() {
+    use rand_chacha::ChaCha8Rng;
+    use rand_chacha::rand_core::{Rng, SeedableRng};
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::copy(topology().join("odin.toml"), tmp.path().join("odin.toml")).unwrap();
+    let mut base: toml::Table = std::fs::read_to_string(topology().join("helix.toml")).unwrap().parse().unwrap();
+    base["scenario"]["duration"] = toml::Value::Float(0.5);
+    // Every leaf of the file, as a path of keys and indices.
+    fn leaves(v: &toml::Value, at: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
+        match v {
+            toml::Value::Table(t) => t.iter().for_each(|(k, v)| {
+                at.push(k.clone());
+                leaves(v, at, out);
+                at.pop();
+            }),
+            toml::Value::Array(a) => a.iter().enumerate().for_each(|(i, v)| {
+                at.push(i.to_string());
+                leaves(v, at, out);
+                at.pop();
+            }),
+            _ => out.push(at.clone()),
+        }
+    }
+    fn at<'v>(v: &'v mut toml::Value, path: &[String]) -> &'v mut toml::Value {
+        path.iter().fold(v, |v, p| match v {
+            toml::Value::Table(t) => t.get_mut(p).unwrap(),
+            toml::Value::Array(a) => &mut a[p.parse::<usize>().unwrap()],
+            _ => unreachable!(),
+        })
+    }
+    let mut paths = Vec::new();
+    leaves(&toml::Value::Table(base.clone()), &mut Vec::new(), &mut paths);
+    let values = [0.0, -1.0, 1e308, -1e308, 1e-300, 1e9, 0.5, 2.0, f64::NAN, f64::INFINITY, 1e-7, 0.999];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut pick = |n: usize| (rng.next_u64() % n as u64) as usize;
+    let (mut ok, mut refused, mut diverged) = (0, 0, 0);
+    for m in 0..300 {
+        let mut doc = toml::Value::Table(base.clone());
+        let path = paths[pick(paths.len())].clone();
+        let kind = pick(6);
+        match kind {
+            0 | 1 => *at(&mut doc, &path) = toml::Value::Float(values[pick(values.len())]),
+            2 => *at(&mut doc, &path) = [toml::Value::String("x".into()), toml::Value::Boolean(true)][pick(2)].clone(),
+            3 => {
+                let (last, parent) = path.split_last().unwrap();
+                match at(&mut doc, parent) {
+                    toml::Value::Table(t) => drop(t.remove(last)),
+                    toml::Value::Array(a) => drop(a.remove(last.parse::<usize>().unwrap())),
+                    _ => unreachable!(),
+                }
+            }
+            4 => {
+                let parent = &path[..path.len() - 1];
+                if let toml::Value::Table(t) = at(&mut doc, parent) {
+                    t.insert("surprise".into(), toml::Value::Integer(1));
+                } else if let toml::Value::Array(a) = at(&mut doc, parent) {
+                    a.push(toml::Value::Float(1.0));
+                }
+            }
+            _ => {
+                let id = pick(7) as i64;
+                let f = pick(4);
+                let n = pick(2);
+                let len = doc["follower"][f]["neighbours"].as_array().unwrap().len();
+                doc["follower"][f]["neighbours"][n.min(len - 1)]["id"] = toml::Value::Integer(id);
+            }
+        }
+        let file = tmp.path().join(format!("m{m}.toml"));
+        std::fs::write(&file, toml::to_string(&doc).unwrap()).unwrap();
+        let out_dir = tmp.path().join(format!("run{m}"));
+        let mut child = Command::new(MUV)
+            .args(["sim", file.to_str().unwrap(), "--quiet", "--no-plot", "--out", out_dir.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if std::time::Instant::now() > until {
+                let _ = child.kill();
+                panic!("mutation {m} ({path:?}, kind {kind}) hangs");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        let what = format!("mutation {m} ({path:?}, kind {kind}): exit {:?}: {stderr}", status.code());
+        assert!(!stderr.contains("panicked"), "{what}");
+        match status.code() {
+            Some(0) => {
+                ok += 1;
+                let states = std::fs::read_to_string(out_dir.join("states.csv")).unwrap();
+                assert!(!states.contains("NaN") && !states.contains("inf"), "{what}: non-finite states");
+                let report = std::fs::read_to_string(out_dir.join("report.json")).unwrap();
+                assert!(!report.contains("NaN") && !report.contains("\"diverged\": {"), "{what}");
+            }
+            Some(2) => {
+                refused += 1;
+                assert!(stderr.starts_with("muv: ") && stderr.contains(": "), "{what}");
+                assert!(!out_dir.exists(), "{what}: a refused scenario left a run directory");
+            }
+            Some(3) => {
+                diverged += 1;
+                let r: serde_json::Value =
+                    serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
+                assert!(r["diverged"]["at_s"].is_number(), "{what}");
+            }
+            _ => panic!("{what}"),
+        }
+        let _ = std::fs::remove_dir_all(&out_dir);
+    }
+    // The mutations reach every outcome, or the test tests less than it says.
+    assert!(ok > 20 && refused > 100, "ok {ok}, refused {refused}, diverged {diverged}");
+}

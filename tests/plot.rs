@@ -33,6 +33,7 @@ fn sim(dir: &Path, controller: ControllerKind) {
         controller,
         out: Some(dir.to_path_buf()),
         quiet: true,
+        force: false,
         faults: Default::default(),
     })
     .expect("simulation");

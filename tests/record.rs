@@ -69,3 +69,32 @@ proptest! {
         prop_assert_eq!(read_bin::<EventRow>(&a).unwrap(), items);
     }
 }
+
+/// Issue 11, item 10: a recording is read with its magic and its length checked; an empty,
+/// foreign, truncated or corrupt one is an error naming the file and the record.
+#[test]
+fn bad_recordings_are_errors_naming_file_and_record() {
+    use muv::record::{EventRow, read_bin, write_bin};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("events.bin");
+    let rows: Vec<EventRow> = (0..10).map(|k| EventRow { step: k * 7, follower: 1 + (k % 4) as u32, seq: k }).collect();
+    write_bin(&path, &rows).unwrap();
+    assert_eq!(read_bin::<EventRow>(&path).unwrap(), rows);
+    let good = std::fs::read(&path).unwrap();
+    let err = |bytes: &[u8]| {
+        std::fs::write(&path, bytes).unwrap();
+        read_bin::<EventRow>(&path).unwrap_err().to_string()
+    };
+    let e = err(&[]);
+    assert!(e.contains("events.bin") && e.contains("not a muv recording"), "{e}");
+    let e = err(b"P6 not a recording at all");
+    assert!(e.contains("not a muv recording"), "{e}");
+    let e = err(&good[..good.len() - 5]);
+    assert!(e.contains("events.bin") && e.contains("truncated"), "{e}");
+    // The header says fewer bytes than a whole number of records: the last one is cut short.
+    let mut cut = good.clone();
+    let len = u64::from_le_bytes(cut[8..16].try_into().unwrap()) - 1;
+    cut[8..16].copy_from_slice(&len.to_le_bytes());
+    let e = err(&cut);
+    assert!(e.contains("record 10 (after 9 good ones) is cut short"), "{e}");
+}

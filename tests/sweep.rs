@@ -55,6 +55,7 @@ fn four_points_match_single_sim_runs() {
             controller: cfg.controller,
             out: Some(sim_dir.clone()),
             quiet: true,
+            force: false,
             faults: Default::default(),
         };
         let single = muv::sim::run(&sim).unwrap();
@@ -169,6 +170,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
             controller: cfg.controller,
             out: Some(dir.path().join(format!("sim-{}", p.index))),
             quiet: true,
+            force: false,
             faults: cfg.faults.clone(),
         };
         let single = muv::sim::run(&sim).unwrap();

@@ -79,6 +79,7 @@ impl MultiArgs {
                 controller: sim.controller,
                 out: sim.out,
                 quiet: sim.quiet,
+                force: sim.force,
                 realtime: self.realtime,
                 deadline_ms: self.deadline_ms,
                 faults: self.faults.plan(),
@@ -201,6 +202,10 @@ struct RunArgs {
     /// No progress bar and no summary table.
     #[arg(long)]
     quiet: bool,
+    /// Replace the run directory --out names if it holds a run already (without it, a
+    /// directory that holds anything is refused).
+    #[arg(long)]
+    force: bool,
     /// Do not draw the figures after the run.
     #[arg(long)]
     no_plot: bool,
@@ -236,6 +241,7 @@ impl RunArgs {
                 controller: self.controller,
                 out: self.out.clone(),
                 quiet: self.quiet,
+                force: self.force,
                 faults: muv::fault::FaultPlan::default(),
             },
             guard,
@@ -360,6 +366,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 out: None,
                 overrides: Vec::new(),
                 quiet: false,
+                force: false,
                 no_plot: false,
             };
             let args =

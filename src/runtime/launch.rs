@@ -36,6 +36,8 @@ pub struct RunConfig {
     pub out: Option<PathBuf>,
     /// No progress bar, no table.
     pub quiet: bool,
+    /// Replace what a run directory given as `out` holds.
+    pub force: bool,
     /// `None`: lockstep; `Some(factor)`: real time at `factor` simulated seconds per second.
     pub realtime: Option<f64>,
     /// A follower silent this long is checked for liveness, ms (`None`: 200 in lockstep, 100 in
@@ -109,7 +111,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     }
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    output::prepare(&dir, &scenario)?;
+    output::prepare(&dir, &scenario, cfg.force)?;
     let run = RunId::generate();
     let d = dir.display().to_string();
     let mut physics_args = vec!["--dir".to_string(), d.clone()];

@@ -59,9 +59,14 @@ impl ProcessRole {
     /// name, with the run's prefix in the environment, no standard input, and the parent's
     /// death delivered as SIGTERM (so that no process of a run outlives whoever started it).
     pub fn command(self, run: &RunId) -> Result<Command, Error> {
-        let exe =
-            std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate the muv executable: {e}")))?;
-        let mut cmd = Command::new(exe);
+        // /proc/self/exe is the very file this process runs, even after a rebuild replaced or
+        // removed it on disk: every process of a run is the same program.
+        let exe = Path::new("/proc/self/exe");
+        let mut cmd = if exe.exists() {
+            Command::new(exe)
+        } else {
+            Command::new(std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv: {e}")))?)
+        };
         cmd.arg0(self.process_name()).env(RUN_ENV, run.prefix()).stdin(Stdio::null());
         let parent = std::process::id();
         // SAFETY: the closure runs in the child between fork and exec and calls only
