@@ -655,7 +655,7 @@ fn peer_uds(id: u32, _n: usize, total: u64, path: &str) -> Result<(u64, u64)> {
             bail!("peer {id}: expected step {k}, got step {} of vehicle {}", own.step, own.id);
         }
         let cmd = command(k, id, &own, &other);
-        let done = StepDoneMsg { step: k, id, events: (k + 1) as u32 };
+        let done = StepDoneMsg::new(k, id, (k + 1) as u32);
         reply[..ThrustMsg::SIZE].copy_from_slice(bytes_of(&cmd));
         reply[ThrustMsg::SIZE..].copy_from_slice(bytes_of(&done));
         s.write_all(&reply).with_context(|| format!("peer {id}: write step {k}"))?;

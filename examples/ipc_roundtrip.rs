@@ -775,7 +775,7 @@ impl FollowerWake for AttachedFollower<'_> {
 
     fn done(&self, step: u64, events: u32) -> Result<()> {
         let m = self.m;
-        ipc::publish(&m.done, StepDoneMsg { step, id: m.id, events })?;
+        ipc::publish(&m.done, StepDoneMsg::new(step, m.id, events))?;
         let Some(peers) = &m.peers else {
             m.done_notifier.notify()?;
             return Ok(());

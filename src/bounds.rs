@@ -152,10 +152,11 @@ pub struct FixedTimeBounds {
     /// Ω0 = λ1 γ²/(2λ0) + λ2 (2β0−1) γ^(2β0)/(2β0 λ0) + λ1 (1−α0) α0^(α0/(1−α0)) (eq. 23),
     /// unit(V0)/s.
     pub omega0: f64,
-    /// T_max of Theorem 1 with ω0 = 1 (eq. 24): 1/(A0(1−α0)) + 1/(B0(β0−1)), s.
-    pub t_max_observer_s: f64,
+    /// T_max of Theorem 1 with ω0 = 1 (eq. 24): 1/(A0(1−α0)) + 1/(B0(β0−1)), s; None when A0
+    /// or B0 is not positive (λ1 = 0 or λ2 = 0): the proof then gives no bound.
+    pub t_max_observer_s: Option<f64>,
     /// T_max of Theorem 1 with the chosen ω (eq. 24): 1/(ω A0(1−α0)) + 1/(ω B0(β0−1)), s.
-    pub t_max_observer_omega_s: f64,
+    pub t_max_observer_omega_s: Option<f64>,
     /// Residual set of Theorem 1 for the chosen ω < 1:
     /// V0 ≤ min{(Ω0/(A0(1−ω)))^(1/α0), (Ω0/(B0(1−ω)))^(1/β0)}, unit(V0); None for ω = 1.
     pub residual_v0: Option<f64>,
@@ -217,6 +218,54 @@ pub struct FixedTimeBounds {
     /// How every constant that the paper leaves open was obtained, and where the paper's proof
     /// is unclear.
     pub notes: Vec<String>,
+}
+
+impl FixedTimeBounds {
+    /// Whether every number is finite: gains at the edge of f64 (a K of 1e308, a λ0 of 0) can
+    /// make a constant of the proofs ∞ or NaN, which JSON cannot hold.
+    pub fn is_finite(&self) -> bool {
+        let plain = [
+            self.omega,
+            self.observer_p,
+            self.observer_q,
+            self.gamma,
+            self.disturbance_rate_bound,
+            self.a0,
+            self.b0,
+            self.omega0,
+            self.controller_p,
+            self.controller_q,
+            self.j_bar,
+            self.mass_max_eigenvalue,
+            self.a1,
+            self.b1,
+            self.omega1_known_part,
+            self.sample_period_s,
+        ];
+        let optional = [
+            self.t_max_observer_s,
+            self.t_max_observer_omega_s,
+            self.residual_v0,
+            self.residual_observer_error,
+            self.delta_a_priori,
+            self.varsigma,
+            self.delta,
+            self.omega1,
+            self.t_max_controller_s,
+            self.t_max_controller_omega_s,
+            self.t_max_total_s,
+            self.t_max_total_omega_s,
+            self.epsilon,
+            self.min_inter_event_bound_s,
+        ];
+        let followers = self.followers.iter().all(|c| {
+            let mut v = vec![c.in_degree, c.a1_bar, c.a1, c.b1_bar, c.b1, c.b1_tight];
+            v.extend(c.a1_bar_terms.iter().chain(&c.b1_bar_terms));
+            v.extend([c.t_max_s, c.t_max_omega_s, c.residual_v1, c.residual_formation_error].into_iter().flatten());
+            v.iter().all(|x| x.is_finite())
+        });
+        plain.iter().chain(&self.gain_minima).chain(optional.iter().flatten()).all(|x| x.is_finite()) && followers
+    }
 }
 
 /// The proof constants that a caller can supply (typically measured on a run with
@@ -335,11 +384,14 @@ pub fn proof_constants_from_record(scenario: &Scenario, record: &RunRecord, from
             }
         }
     }
+    // A rate or a norm of huge (finite) recorded numbers can overflow: such a constant is not
+    // measured, and the bounds say so instead of carrying ∞.
+    let measured = |x: f64| Some(x).filter(|x| x.is_finite());
     ProofConstants {
-        j_bar: Some(j_bar),
-        varsigma: Some(varsigma),
-        delta: Some(delta),
-        epsilon: Some(epsilon),
+        j_bar: measured(j_bar),
+        varsigma: measured(varsigma),
+        delta: measured(delta),
+        epsilon: measured(epsilon),
         origin: format!(
             "measured on a run record of {} samples (ς and δ over t ≥ {from_s} s)",
             record.followers.iter().map(|(_, f)| f.len()).max().unwrap_or(0)
@@ -409,9 +461,8 @@ pub fn fixed_time_bounds_with(scenario: &Scenario, omega: f64, constants: &Proof
     let omega0 = l1 * gamma * gamma / (2.0 * l0)
         + l2 * (2.0 * b0_ - 1.0) * gamma.powf(2.0 * b0_) / (2.0 * b0_ * l0)
         + l1 * (1.0 - a0_) * a0_.powf(a0_ / (1.0 - a0_));
-    let nan = f64::NAN;
-    let t_obs = lemma2_settling_time(a0, b0, a0_, b0_, 1.0).unwrap_or(nan);
-    let t_obs_w = lemma2_settling_time(a0, b0, a0_, b0_, omega).unwrap_or(nan);
+    let t_obs = lemma2_settling_time(a0, b0, a0_, b0_, 1.0);
+    let t_obs_w = lemma2_settling_time(a0, b0, a0_, b0_, omega);
     let residual_v0 = lemma2_residual(a0, b0, a0_, b0_, omega0, omega);
     let delta_a_priori = residual_v0.map(|v| (2.0 * l0 * v).sqrt());
 
@@ -632,8 +683,8 @@ pub fn fixed_time_bounds_with(scenario: &Scenario, omega: f64, constants: &Proof
         t_max_controller_s: t_ctl,
         t_max_controller_omega_s: t_ctl_w,
         followers_without_bound: without,
-        t_max_total_s: t_ctl.map(|t| t + t_obs),
-        t_max_total_omega_s: t_ctl_w.map(|t| t + t_obs_w),
+        t_max_total_s: t_ctl.zip(t_obs).map(|(c, o)| c + o),
+        t_max_total_omega_s: t_ctl_w.zip(t_obs_w).map(|(c, o)| c + o),
         followers,
         epsilon,
         min_inter_event_bound_s: min_inter_event,

@@ -5,14 +5,21 @@
 //! integrates. The control side is one [`Follower`] per follower. [`Engine`] wires the two
 //! together in one process (`muv sim`); the multi-process runtime calls the very same
 //! [`Plant`] and [`Follower`] methods from separate processes, so both give the same bits.
+//!
+//! Every sample is checked for divergence on the way ([`divergence`]): a run that leaves the
+//! model's domain stops there with a [`Divergence`], in both runtimes at the same sample.
+
+pub mod divergence;
 
 use serde::{Deserialize, Serialize};
+
+pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
 
 use crate::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
 use crate::disturbance::Disturbance;
 use crate::fault::FaultPlan;
 use crate::math::{Vector6, Vector8};
-use crate::model::{Attitude, ModelError, kinematics_inverse, pose_rate_of};
+use crate::model::{Attitude, kinematics_inverse, pose_rate_of};
 use crate::topology::Scenario;
 use crate::trajectory::Trajectory;
 
@@ -65,6 +72,8 @@ pub struct FleetParams {
     pub leader: Trajectory,
     /// Number of samples.
     pub steps: u64,
+    /// The physical envelope of the followers (`scenario.max_distance_m`, `max_speed_mps`).
+    pub envelope: Envelope,
 }
 
 impl FleetParams {
@@ -75,6 +84,10 @@ impl FleetParams {
             disturbance: scenario.disturbance(),
             leader: scenario.file.leader.clone(),
             steps: scenario.steps(),
+            envelope: Envelope {
+                max_distance_m: scenario.file.scenario.max_distance_m,
+                max_speed_mps: scenario.file.scenario.max_speed_mps,
+            },
         }
     }
 
@@ -101,6 +114,9 @@ pub struct Plant {
     /// The attitude [`Plant::states`] evaluated for each follower, with the η it belongs to:
     /// the first RK4 stage of [`Plant::advance`] starts from the same η.
     attitudes: Vec<Option<(Vector6, Attitude)>>,
+    /// θ of each follower at the last published sample: a pitch through ±π/2 between two
+    /// samples is a divergence (docs/model.md §5).
+    pitch: Vec<Option<f64>>,
 }
 
 impl Plant {
@@ -114,15 +130,21 @@ impl Plant {
             alive: vec![true; f.len()],
             commands: vec![Vector8::zeros(); f.len()],
             attitudes: vec![None; f.len()],
+            pitch: vec![None; f.len()],
         }
     }
 
     /// The states of sample `step`: `out[0]` is the leader, `out[1 + i]` follower i.
-    pub fn states(&mut self, p: &FleetParams, step: u64, out: &mut Vec<StateSample>) -> Result<(), ModelError> {
+    ///
+    /// Every state is checked before it is published ([`divergence::check_pose`],
+    /// [`divergence::check_state`]); the first that fails is the run's [`Divergence`] at this
+    /// sample, and nothing of the sample may be published or recorded then.
+    pub fn states(&mut self, p: &FleetParams, step: u64, out: &mut Vec<StateSample>) -> Result<(), Divergence> {
         let t = p.time(step);
+        let diverged = |follower: u32, what: Departure| Divergence { step, at_s: t, follower, what };
         out.clear();
         let (eta0, eta0_dot) = p.leader.at(t);
-        out.push(StateSample {
+        let leader = StateSample {
             step,
             id: 0,
             alive: true,
@@ -130,20 +152,36 @@ impl Plant {
             nu: (kinematics_inverse(&eta0) * eta0_dot).into(),
             eta_dot: eta0_dot.into(),
             disturbance: [0.0; 6],
-        });
+        };
+        if let Some(what) = divergence::check_state(&leader) {
+            return Err(diverged(0, what));
+        }
+        out.push(leader);
         let f: [f64; 6] = p.disturbance.at(t).into();
         for i in 0..self.ids.len() {
+            let (eta, nu) = (self.eta[i].into(), self.nu[i].into());
+            // Before J(η) is evaluated: a NaN or a pitch at ±π/2 never reaches it.
+            if let Some(what) = divergence::check_pose(&p.envelope, self.pitch[i], &eta, &nu) {
+                return Err(diverged(self.ids[i], what));
+            }
             let attitude = Attitude::of(&self.eta[i]);
             self.attitudes[i] = Some((self.eta[i], attitude));
-            out.push(StateSample {
+            let eta_dot = pose_rate_of(&attitude, self.eta[i][4], &self.nu[i])
+                .map_err(|e| Divergence::of_model(step, t, self.ids[i], e))?;
+            let sample = StateSample {
                 step,
                 id: self.ids[i],
                 alive: self.alive[i],
-                eta: self.eta[i].into(),
-                nu: self.nu[i].into(),
-                eta_dot: pose_rate_of(&attitude, self.eta[i][4], &self.nu[i])?.into(),
+                eta,
+                nu,
+                eta_dot: eta_dot.into(),
                 disturbance: f,
-            });
+            };
+            if let Some(what) = divergence::check_state(&sample) {
+                return Err(diverged(self.ids[i], what));
+            }
+            self.pitch[i] = Some(eta[4]);
+            out.push(sample);
         }
         Ok(())
     }
@@ -167,16 +205,25 @@ impl Plant {
         }
     }
 
-    /// Integrates every follower from t_k to t_{k+1} under E·clamp(T) and f(t).
-    pub fn advance(&mut self, p: &FleetParams, step: u64) -> Result<(), ModelError> {
+    /// Integrates every follower from t_k to t_{k+1} under E·clamp(T) and f(t). A command that
+    /// is not finite, or an RK4 stage at the pitch singularity, is a [`Divergence`] at t_k.
+    pub fn advance(&mut self, p: &FleetParams, step: u64) -> Result<(), Divergence> {
         let t = p.time(step);
         let dt = p.control.dt;
         // f(t) is the same for every follower (docs/model.md §2): evaluated once per stage time.
         let f = [p.disturbance.at(t), p.disturbance.at(t + 0.5 * dt), p.disturbance.at(t + dt)];
         for i in 0..self.ids.len() {
+            // The clamp passes a NaN through: the thrusters would apply it.
+            if !self.commands[i].iter().all(|x| x.is_finite()) {
+                let what = Departure::NotFinite(Quantity::Command);
+                return Err(Divergence { step, at_s: t, follower: self.ids[i], what });
+            }
             let tau = p.control.allocation.applied(&self.commands[i]);
             let attitude = self.attitude(i).unwrap_or_else(|| Attitude::of(&self.eta[i]));
-            p.control.vehicle.advance_with(&mut self.eta[i], &mut self.nu[i], &tau, &f, &attitude, dt)?;
+            p.control
+                .vehicle
+                .advance_with(&mut self.eta[i], &mut self.nu[i], &tau, &f, &attitude, dt)
+                .map_err(|e| Divergence::of_model(step, t, self.ids[i], e))?;
         }
         Ok(())
     }
@@ -246,9 +293,15 @@ impl Engine {
     /// Sample `step`: publish the states of t_k, run every live follower on them (after the
     /// kills and restarts of this sample, see [`Engine::with_faults`]), apply the events'
     /// commands, integrate to t_{k+1}.
-    pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), ModelError> {
+    ///
+    /// A [`Divergence`] ends the sample where `muv run` ends it: a state before anything of the
+    /// sample is recorded; a follower's sample once every live follower has run and been
+    /// recorded (the first in scenario order is the one reported); a command before the step.
+    pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), Divergence> {
         self.plant.states(&self.params, step, &mut self.states)?;
         recorder.states(&self.states);
+        let t = self.params.time(step);
+        let mut diverged = None;
         let dt = self.params.control.dt;
         let faulty = !self.faults.is_empty();
         for (i, follower) in self.followers.iter_mut().enumerate() {
@@ -270,18 +323,27 @@ impl Engine {
             self.neighbours.extend(self.slots[i].iter().map(|s| self.states[*s].as_neighbour()));
             let eta = Vector6::from(own.eta);
             let attitude = self.plant.attitude(i).unwrap_or_else(|| Attitude::of(&eta));
-            let sample =
-                follower.step_with(&self.params.control, step, &eta, &attitude, &own.nu.into(), &self.neighbours)?;
+            let sample = follower
+                .step_with(&self.params.control, step, &eta, &attitude, &own.nu.into(), &self.neighbours)
+                .map_err(|e| Divergence::of_model(step, t, id, e))?;
             if sample.event {
                 self.plant.command(i, &sample.thrust);
             }
             recorder.follower(i, &sample);
+            if diverged.is_none()
+                && let Some(q) = check_sample(&sample)
+            {
+                diverged = Some(Divergence { step, at_s: t, follower: id, what: Departure::NotFinite(q) });
+            }
+        }
+        if let Some(d) = diverged {
+            return Err(d);
         }
         self.plant.advance(&self.params, step)
     }
 
     /// Every sample of the run; `progress` is told each finished sample.
-    pub fn run(&mut self, recorder: &mut impl Recorder, mut progress: impl FnMut(u64)) -> Result<(), ModelError> {
+    pub fn run(&mut self, recorder: &mut impl Recorder, mut progress: impl FnMut(u64)) -> Result<(), Divergence> {
         for step in 0..self.params.steps {
             self.step(step, recorder)?;
             progress(step);

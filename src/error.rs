@@ -1,4 +1,8 @@
 //! The errors a command can end with, and the exit code of each (decided here, once).
+//!
+//! Exit codes of `muv`: 0 the command finished, 1 a failure ([`EXIT_FAILURE`]), 2 input the
+//! user can fix ([`EXIT_USAGE`]), 3 the run diverged ([`EXIT_DIVERGED`]: its report and figures
+//! are written), 130 interrupted (SIGINT, SIGTERM, SIGHUP).
 
 use crate::model::ModelError;
 use crate::record::RecordError;
@@ -8,6 +12,9 @@ use crate::topology::ScenarioError;
 pub const EXIT_USAGE: u8 = 2;
 /// Exit code for a run that started and failed.
 pub const EXIT_FAILURE: u8 = 1;
+/// Exit code for a run that diverged (docs/model.md §5): its report and figures are written and
+/// say where; this is a result, not a failure of muv.
+pub const EXIT_DIVERGED: u8 = 3;
 
 /// Why a command failed.
 #[derive(Debug, thiserror::Error)]
@@ -26,6 +33,10 @@ pub enum Error {
         /// What happened.
         source: ModelError,
     },
+    /// The run diverged (a number not finite, the physical envelope left, the pitch through
+    /// ±π/2) and stopped there; its report covers the samples before.
+    #[error("{0}")]
+    Diverged(crate::report::Diverged),
     /// Writing or reading a run's files failed.
     #[error(transparent)]
     Record(#[from] RecordError),
@@ -55,6 +66,7 @@ impl Error {
             Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::Plot(crate::plot::PlotError::NotARun { .. }) => EXIT_USAGE,
+            Error::Diverged(_) => EXIT_DIVERGED,
             _ => EXIT_FAILURE,
         }
     }
@@ -62,5 +74,11 @@ impl Error {
     /// An I/O error on `path`.
     pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
         move |source| Error::Io { path: path.display().to_string(), source }
+    }
+}
+
+impl From<crate::engine::Divergence> for Error {
+    fn from(d: crate::engine::Divergence) -> Self {
+        Error::Diverged(d.into())
     }
 }

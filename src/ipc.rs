@@ -193,7 +193,7 @@ pub struct ThrustMsg {
 /// [`HELLO_STEP`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("muv::StepDone/v1")]
+#[type_name("muv::StepDone/v2")]
 pub struct StepDoneMsg {
     /// Step k the follower has finished, or [`HELLO_STEP`] before its first step.
     pub step: u64,
@@ -201,6 +201,12 @@ pub struct StepDoneMsg {
     pub id: u32,
     /// Thrust events (the last `seq`) the follower has sent so far, for cross-checking.
     pub events: u32,
+    /// 0, or the [`Quantity::code`](crate::engine::Quantity::code) of the first number of the
+    /// follower's sample of `step` that is not finite: the physics ends the run there as
+    /// diverged, as `muv sim` does (docs/model.md §5).
+    pub diverged: u32,
+    /// Explicit padding so the layout has no hidden bytes; always 0.
+    pub _pad: u32,
 }
 
 /// Run control from the launcher or the physics to all processes.
@@ -267,6 +273,11 @@ impl StepDoneMsg {
     /// Size on the wire, bytes.
     pub const SIZE: usize = std::mem::size_of::<Self>();
 
+    /// A step-done of a follower whose sample is finite, the padding zeroed.
+    pub fn new(step: u64, id: u32, events: u32) -> Self {
+        Self { step, id, events, diverged: 0, _pad: 0 }
+    }
+
     /// Whether this is a start-up hello rather than the end of a step.
     pub fn is_hello(&self) -> bool {
         self.step == HELLO_STEP
@@ -291,7 +302,7 @@ impl ControlMsg {
 // The layouts are part of the `/v1` type names: changing one must change the name.
 const _: () = assert!(StateMsg::SIZE == 168);
 const _: () = assert!(ThrustMsg::SIZE == 144);
-const _: () = assert!(StepDoneMsg::SIZE == 16);
+const _: () = assert!(StepDoneMsg::SIZE == 24);
 const _: () = assert!(ControlMsg::SIZE == 24);
 
 /// The `step` of a start-up hello: larger than any real step, so it is never mistaken for one.
@@ -955,7 +966,14 @@ impl FollowerLockstep {
     /// every step-done, and the publish-then-publish order of one process is what guarantees
     /// that it then sees the command.
     pub fn done(&self, step: u64, events: u32) -> Result<()> {
-        publish(&self.done, StepDoneMsg { step, id: self.id, events })?;
+        self.done_diverged(step, events, 0)
+    }
+
+    /// [`done`](Self::done), saying that the sample of `step` diverged: `diverged` is the
+    /// [`Quantity::code`](crate::engine::Quantity::code) of its first number that is not finite
+    /// (0 for none).
+    pub fn done_diverged(&self, step: u64, events: u32, diverged: u32) -> Result<()> {
+        publish(&self.done, StepDoneMsg { diverged, ..StepDoneMsg::new(step, self.id, events) })?;
         self.done_notifier.notify().map_err(ice("notify step-done"))?;
         Ok(())
     }

@@ -45,8 +45,13 @@ pub const REPORT_OMEGA: f64 = 0.5;
 pub fn finish(dir: &Path, scenario: &Scenario, record: &RunRecord, info: &RunInfo) -> Result<Report, Error> {
     record::write_csvs(dir, info.dt, record)?;
     let mut report = report::build(info, record);
-    let constants = bounds::proof_constants_from_record(scenario, record, report::RMS_FROM_S);
-    report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants));
+    // The proofs' constants measured on a diverged run: over the samples before, as the metrics.
+    let before = info.diverged.as_ref().map(|d| record.before(d.step));
+    let constants =
+        bounds::proof_constants_from_record(scenario, before.as_ref().unwrap_or(record), report::RMS_FROM_S);
+    // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
+    // are left out rather than written as nulls that would read as "no bound".
+    report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
     write_report(dir, &report)?;
     Ok(report)
 }
@@ -64,6 +69,9 @@ pub fn summary_table(report: &Report) -> String {
         "{} / {} / {}: {} samples in {:.3} s wall ({:.0}x real time)\n",
         report.scenario, report.controller, report.mode, report.steps, report.wall_s, report.realtime_factor
     );
+    if let Some(d) = &report.diverged {
+        s += &format!("diverged: {d}; the numbers below cover the samples before\n");
+    }
     s += "follower  events  savings%  max interval s  RMS err >20s  settling s  final err\n";
     let opt = |x: Option<f64>, prec: usize| x.map_or("-".to_string(), |v| format!("{v:.prec$}"));
     for f in &report.followers {

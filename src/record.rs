@@ -45,6 +45,20 @@ impl RunRecord {
         }
     }
 
+    /// The samples before `step` (states, follower samples and events): what a diverged run's
+    /// metrics are computed from.
+    pub fn before(&self, step: u64) -> RunRecord {
+        RunRecord {
+            states: self.states.iter().filter(|s| s.step < step).copied().collect(),
+            followers: self
+                .followers
+                .iter()
+                .map(|(id, samples)| (*id, samples.iter().filter(|s| s.step < step).copied().collect()))
+                .collect(),
+            events: self.events.iter().filter(|e| e.step < step).copied().collect(),
+        }
+    }
+
     /// Fills `events` from the followers' event flags (what `muv sim` transmits).
     pub fn derive_events(&mut self) {
         self.events = self

@@ -152,6 +152,10 @@ pub struct Report {
     pub bounds: Option<crate::bounds::FixedTimeBounds>,
     /// Multi-process runs only: what the transport did.
     pub runtime: Option<RuntimeStats>,
+    /// Where the run diverged (absent when it did not): it stopped at that sample, and every
+    /// metric above covers only the samples before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diverged: Option<Diverged>,
 }
 
 /// What the shared-memory transport did in a `muv run`.
@@ -202,6 +206,8 @@ pub struct RunInfo {
     pub interrupted: bool,
     /// Real-time deadline misses.
     pub deadline_misses: u64,
+    /// Where the run diverged, if it did: the metrics then cover the samples before.
+    pub diverged: Option<Diverged>,
 }
 
 /// ‖η̃‖ of a sample.
@@ -211,7 +217,14 @@ pub fn formation_error(s: &FollowerSample) -> f64 {
 
 /// Computes the report of a run.
 pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
-    let followers = record.followers.iter().map(|(id, samples)| follower_report(info, *id, samples)).collect();
+    // A diverged run's metrics cover the samples before the divergence: the sample where a
+    // follower's numbers stopped being numbers is recorded, but is no result.
+    let end = info.diverged.as_ref().map_or(u64::MAX, |d| d.step);
+    let followers = record
+        .followers
+        .iter()
+        .map(|(id, samples)| follower_report(info, *id, &samples[..samples.partition_point(|s| s.step < end)]))
+        .collect();
     let duration_s = info.steps as f64 * info.dt;
     Report {
         schema: SCHEMA.into(),
@@ -222,7 +235,8 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         steps: info.steps,
         duration_s,
         wall_s: info.wall_s,
-        realtime_factor: if info.wall_s > 0.0 { duration_s / info.wall_s } else { f64::INFINITY },
+        // 0 when the wall time is too short to measure: JSON has no ∞.
+        realtime_factor: if info.wall_s > 0.0 { duration_s / info.wall_s } else { 0.0 },
         followers,
         messages: info.messages.clone(),
         edges: info.edges.clone(),
@@ -231,6 +245,7 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         deadline_misses: info.deadline_misses,
         bounds: None,
         runtime: None,
+        diverged: info.diverged.clone(),
     }
 }
 
@@ -281,8 +296,10 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
         savings_pct: if ran > 0 { 100.0 * (1.0 - events as f64 / ran as f64) } else { 0.0 },
         inter_event_s: inter,
         inter_event_histogram: histogram,
-        rms_formation_error_after_20s: rms,
-        final_formation_error: samples.last().map(formation_error),
+        // The samples are finite (a run stops at the first that is not), but a square can
+        // still overflow: JSON would write ∞ as null, which means "none" here.
+        rms_formation_error_after_20s: rms.filter(|x| x.is_finite()),
+        final_formation_error: samples.last().map(formation_error).filter(|x| x.is_finite()),
         settling_time_s,
         max_thrust_n: max_thrust,
         saturated_steps: saturated,
@@ -328,4 +345,31 @@ pub fn state_messages(
         .chain(scenario.follower_ids())
         .map(|id| (format!("vehicle/{id}/state"), MessageCount { count: steps, bytes: steps * state_bytes }))
         .collect()
+}
+
+/// Where and why a run left the model's domain (docs/model.md §5, "Divergence"), as the report,
+/// `muv report`, the figures and the sweep state it: `follower 2: ν not finite at t = 4.81 s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Diverged {
+    /// t_k of the sample where a check failed, s.
+    pub at_s: f64,
+    /// That sample, k: the metrics cover the samples before it.
+    pub step: u64,
+    /// The vehicle (0 = the leader).
+    pub follower: u32,
+    /// What failed, e.g. `ν not finite` or `speed 738 m/s, beyond scenario.max_speed_mps = 100 m/s`.
+    pub what: String,
+}
+
+impl std::fmt::Display for Diverged {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::engine::divergence::{short_time, vehicle_name};
+        write!(f, "{}: {} at t = {} s", vehicle_name(self.follower), self.what, short_time(self.at_s))
+    }
+}
+
+impl From<crate::engine::Divergence> for Diverged {
+    fn from(d: crate::engine::Divergence) -> Self {
+        Diverged { at_s: d.at_s, step: d.step, follower: d.follower, what: d.what.to_string() }
+    }
 }

@@ -40,6 +40,14 @@ pub struct RunOutcome {
     pub report: Report,
 }
 
+impl RunOutcome {
+    /// What the command ends with once the run directory is complete (figures included): a
+    /// diverged run is [`Error::Diverged`] (exit code 3), naming where and when.
+    pub fn verdict(&self) -> Result<(), Error> {
+        self.report.diverged.clone().map_or(Ok(()), |d| Err(Error::Diverged(d)))
+    }
+}
+
 /// The thrust messages a record's events amount to, per follower and per service (what
 /// `muv sim` would have sent; in `muv run` the monitor counts the real ones).
 pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTreeMap<String, MessageCount>) {
@@ -82,6 +90,7 @@ pub fn run_info(
         faults: fault_log(faults, scenario.dt()),
         interrupted: false,
         deadline_misses: 0,
+        diverged: None,
     }
 }
 
@@ -133,9 +142,10 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     bar.finish_and_clear();
     rec.derive_events();
     record::write_recordings(&dir, &rec)?;
-    let info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
+    let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
+    // A divergence is the run's result: stated in the report, the exit code is the caller's.
+    info.diverged = result.err().map(Into::into);
     let report = output::finish(&dir, &scenario, &rec, &info)?;
-    result.map_err(|source| Error::Model { t_s: steps_run as f64 * scenario.dt(), source })?;
     if !cfg.quiet {
         eprint!("{}", output::summary_table(&report));
         eprintln!("run directory: {}", dir.display());

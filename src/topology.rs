@@ -49,6 +49,30 @@ pub struct ScenarioSection {
     pub duration: f64,
     /// The vehicle file, relative to the scenario file.
     pub vehicle: PathBuf,
+    /// The physical envelope, position: a follower farther than this from the origin of the
+    /// NED frame ends the run as diverged (docs/model.md §5), m (default
+    /// [`DEFAULT_MAX_DISTANCE_M`], beyond any ocean; the paper's vehicles stay within 60 m).
+    #[serde(default = "default_max_distance_m")]
+    pub max_distance_m: f64,
+    /// The physical envelope, velocity: a follower whose linear speed ‖ν₁‖ exceeds this ends the
+    /// run as diverged, m/s (default [`DEFAULT_MAX_SPEED_MPS`]; ODIN flies below 3 m/s).
+    #[serde(default = "default_max_speed_mps")]
+    pub max_speed_mps: f64,
+}
+
+/// Default of `scenario.max_distance_m`, m: 1000 km, far beyond any valid run, so that only a
+/// diverging one reaches it.
+pub const DEFAULT_MAX_DISTANCE_M: f64 = 1e6;
+/// Default of `scenario.max_speed_mps`, m/s: the fastest underwater vehicles (supercavitating
+/// torpedoes) reach about 100 m/s; the paper's runs stay below 3 m/s.
+pub const DEFAULT_MAX_SPEED_MPS: f64 = 100.0;
+
+fn default_max_distance_m() -> f64 {
+    DEFAULT_MAX_DISTANCE_M
+}
+
+fn default_max_speed_mps() -> f64 {
+    DEFAULT_MAX_SPEED_MPS
 }
 
 /// The `[disturbance]` table.
@@ -330,6 +354,7 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     if (s.duration / s.dt).round() < 1.0 {
         return bad("scenario.duration".into(), "shorter than one sample".into());
     }
+    positive(path, "scenario", &[("max_distance_m", s.max_distance_m), ("max_speed_mps", s.max_speed_mps)])?;
     positive(path, "observer", &[("alpha0", f.observer.alpha0), ("beta0", f.observer.beta0)])?;
     exponent_pair(path, "observer", "alpha0", f.observer.alpha0, "beta0", f.observer.beta0)?;
     gains(path, "observer", &[("k10", &f.observer.k10), ("k20", &f.observer.k20)])?;

@@ -43,8 +43,8 @@ fn check_paper_numbers(b: &FixedTimeBounds) {
         ("a0", b.a0),
         ("b0", b.b0),
         ("omega0", b.omega0),
-        ("t_max_observer_s", b.t_max_observer_s),
-        ("t_max_observer_omega_s", b.t_max_observer_omega_s),
+        ("t_max_observer_s", b.t_max_observer_s.unwrap()),
+        ("t_max_observer_omega_s", b.t_max_observer_omega_s.unwrap()),
         ("residual_v0", b.residual_v0.unwrap()),
         ("residual_observer_error", b.residual_observer_error.unwrap()),
         ("delta_a_priori", b.delta_a_priori.unwrap()),
@@ -112,7 +112,7 @@ fn observer_t_max_matches_a_hand_calculation() {
     close("B0", b.b0, 0.1556666, 1e-6);
     //   T_max (Lemma 2, ω = 1) = 1/(A0 (1 − α0)) + 1/(B0 (β0 − 1))
     //      = 1/(0.1 · 0.1) + 1/(0.1556666 · 0.1) = 100 + 64.2399 = 164.2399 s
-    close("T_max observer", b.t_max_observer_s, 164.2399, 1e-6);
+    close("T_max observer", b.t_max_observer_s.unwrap(), 164.2399, 1e-6);
     close("lemma 2", lemma2_settling_time(0.1, 0.1556666, 0.9, 1.1, 1.0).unwrap(), 164.2399, 1e-6);
     // ω = 1 leaves no residual set.
     assert!(b.residual_v0.is_none() && b.delta_a_priori.is_none());
@@ -153,12 +153,12 @@ fn t_max_decreases_as_omega_tends_to_one() {
     let omegas = [0.1, 0.3, 0.5, 0.7, 0.9, 0.99, 1.0];
     let all: Vec<FixedTimeBounds> = omegas.iter().map(|w| fixed_time_bounds(&s, *w, None)).collect();
     for w in all.windows(2) {
-        assert!(w[1].t_max_observer_omega_s < w[0].t_max_observer_omega_s);
+        assert!(w[1].t_max_observer_omega_s.unwrap() < w[0].t_max_observer_omega_s.unwrap());
         let f1 = |b: &FixedTimeBounds| b.followers[0].t_max_omega_s.unwrap();
         assert!(f1(&w[1]) < f1(&w[0]));
     }
     // T_max(ω) = T_max(1)/ω.
-    close("T(0.5)", all[2].t_max_observer_omega_s, 2.0 * all[6].t_max_observer_s, 1e-12);
+    close("T(0.5)", all[2].t_max_observer_omega_s.unwrap(), 2.0 * all[6].t_max_observer_s.unwrap(), 1e-12);
     assert_eq!(all[6].t_max_observer_omega_s, all[6].t_max_observer_s);
     // …while the residual set grows as ω → 1.
     assert!(all[5].residual_v0.unwrap() > all[0].residual_v0.unwrap());

@@ -1,5 +1,6 @@
 //! `muv`: the user's entry point. Parses flags into a typed config, calls the library, and maps
-//! an error to an exit code (2 for input the user can fix, 1 for a failed run).
+//! an error to an exit code (2 for input the user can fix, 1 for a failed run, 3 for a run that
+//! diverged: `muv::error`).
 
 mod roles;
 
@@ -287,12 +288,14 @@ fn run(cli: Cli) -> Result<(), Error> {
             let (mut cfg, _fleet) = args.common.sim_config()?;
             cfg.faults = args.faults.plan();
             let outcome = muv::sim::run(&cfg)?;
-            figures(&args.common, &outcome.dir)
+            figures(&args.common, &outcome.dir)?;
+            outcome.verdict()
         }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
             let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
-            figures(&args.common, &outcome.dir)
+            figures(&args.common, &outcome.dir)?;
+            outcome.verdict()
         }
         Some(Command::Sweep(args)) => {
             let cfg = muv::sweep::SweepConfig {
@@ -366,7 +369,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
             let (cfg, _fleet) = args.config()?;
             let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
-            figures(&common, &outcome.dir)
+            figures(&common, &outcome.dir)?;
+            outcome.verdict()
         }
     }
 }

@@ -147,7 +147,9 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
         }
         // In the mapped file before the step-done: a SIGKILL, at a later sample, loses nothing.
         log.push(&sample)?;
-        lockstep.done(step, sample.seq as u32).map_err(ipc_err)?;
+        // The check `muv sim` makes of this sample; the physics ends the run on it.
+        let diverged = crate::engine::check_sample(&sample).map_or(0, crate::engine::Quantity::code);
+        lockstep.done_diverged(step, sample.seq as u32, diverged).map_err(ipc_err)?;
         next_step = Some(step + 1);
     };
     log.finish()?;

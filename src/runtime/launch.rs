@@ -264,6 +264,7 @@ fn gather(
         faults: physics.faults.clone(),
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,
+        diverged: physics.diverged.clone(),
     };
     let mut report = output::finish(dir, scenario, &record, &info)?;
     report.runtime = Some(crate::report::RuntimeStats {

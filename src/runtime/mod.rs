@@ -52,6 +52,9 @@ pub struct PhysicsSummary {
     pub detection_ms: Vec<f64>,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
+    /// Where the run diverged, if it did (docs/model.md §5): it ended there, cleanly.
+    #[serde(default)]
+    pub diverged: Option<crate::report::Diverged>,
 }
 
 /// What the monitor leaves for the launcher besides `events.bin`.

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 
 use crate::control::ControllerKind;
-use crate::engine::{FleetParams, Plant, StateSample};
+use crate::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample};
 use crate::error::Error;
 use crate::fault::FaultPlan;
 use crate::ipc::{
@@ -224,7 +224,7 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
                     }
                 }
             }
-            plant.states(&params, k, &mut snapshot).map_err(|source| Error::Model { t_s: params.time(k), source })?;
+            plant.states(&params, k, &mut snapshot)?;
             for (publisher, s) in ports.states.iter().zip(&snapshot) {
                 ipc::publish(publisher, state_msg(s, dt)).map_err(ipc_err)?;
             }
@@ -241,10 +241,15 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
                 Pacing::Realtime { factor, .. } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
             };
             let mut returned = Vec::new();
+            // (step, position in scenario order, code) of every follower whose sample diverged.
+            let mut diverged: Vec<(u64, usize, u32)> = Vec::new();
             let awaiting = faults.awaiting_return.clone();
             let mut note = |m: &StepDoneMsg| {
                 if let Some(i) = ids.iter().position(|x| *x == m.id) {
                     last_heard[i].set(Instant::now());
+                    if m.diverged != 0 && !m.is_hello() {
+                        diverged.push((m.step, i, m.diverged));
+                    }
                 }
                 if !m.is_hello() && awaiting.contains(&m.id) {
                     returned.push(m.id);
@@ -320,7 +325,17 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
                     plant.command(i, &sample.thrust);
                 }
             }
-            plant.advance(&params, k).map_err(|source| Error::Model { t_s: params.time(k), source })?;
+            // A follower's sample that is not finite (it ran `muv sim`'s check and said so): the
+            // earliest, then the first in scenario order, is the run's divergence, as in `muv sim`.
+            diverged.sort_unstable();
+            let first = diverged.iter().find_map(|&(step, i, code)| {
+                let what = Departure::NotFinite(Quantity::from_code(code)?);
+                Some(Divergence { step, at_s: params.time(step), follower: ids[i], what })
+            });
+            if let Some(d) = first {
+                return Err(d.into());
+            }
+            plant.advance(&params, k)?;
             summary.steps = k + 1;
             if k % 256 == 0 {
                 bar.set_position(k);
@@ -328,6 +343,15 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
         }
         Ok(())
     })();
+    // A divergence is the run's result, not the physics' failure: the run ends cleanly (everyone
+    // is told below) and the launcher states it.
+    let result = match result {
+        Err(Error::Diverged(d)) => {
+            summary.diverged = Some(d);
+            Ok(())
+        }
+        other => other,
+    };
     summary.wall_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     summary.round_trip_us = runtime::percentiles(&mut round_trips);
