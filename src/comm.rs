@@ -48,7 +48,8 @@ pub fn rows(report: &Report) -> Vec<CommRow> {
         .collect()
 }
 
-/// A Markdown table of the savings of several runs, plus their per-service totals.
+/// A Markdown table of the savings of several runs, plus their per-service totals; a run that
+/// diverged is named under the table, with where and what.
 pub fn table(reports: &[Report]) -> String {
     let mut s = String::new();
     s += "| scenario | controller | mode | follower | messages | time-triggered | savings % | interval min / mean / max s | bytes |\n";
@@ -70,6 +71,17 @@ pub fn table(reports: &[Report]) -> String {
                 opt(row.intervals_s[1]),
                 opt(row.intervals_s[2]),
                 row.bytes
+            );
+        }
+    }
+    // A diverged run's counts end where it stopped: said under the table, never left to be read
+    // as a result comparable with the others.
+    for r in reports.iter() {
+        if let Some(d) = &r.diverged {
+            let _ = writeln!(
+                s,
+                "\n**Diverged:** {} {} ({}): {d}; its numbers cover the samples before.",
+                r.scenario, r.controller, r.mode
             );
         }
     }

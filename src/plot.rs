@@ -6,7 +6,12 @@
 //! thruster limit and the communication graph). Long series are decimated per pixel column
 //! (first, minimum, maximum and last sample of each column), so that no peak is lost and a
 //! 150 s run draws in a fraction of a second. Text uses a bundled DejaVu Sans (no system font
-//! needed). Faults of `report.json` are dashed vertical lines on every time axis.
+//! needed). Faults of `report.json` are dashed vertical lines on every time axis, and so is the
+//! sample where a run diverged (docs/model.md §5), which every title also names.
+//!
+//! Whatever the values, a figure costs memory bounded by its pixels: numbers that are not
+//! finite are skipped, magnitudes beyond [`PLOT_LIMIT`] are drawn at it, and every line is cut
+//! to its drawing area before it is rasterised into a mask of that area's size.
 //!
 //! Units everywhere: time s, positions m, angles rad, linear velocities m/s, angular velocities
 //! rad/s, forces N, moments N·m. Positions are NED: z points down, and every axis showing z is
@@ -26,6 +31,7 @@ use plotters::style::{FontStyle, register_font};
 
 use crate::control::FollowerSample;
 use crate::engine::StateSample;
+use crate::engine::divergence::short_time;
 use crate::output::{SCENARIO_FILE, VEHICLE_FILE};
 use crate::record::{EventRow, RecordError, read_bin};
 use crate::report::{Fault, Report, formation_error};
@@ -38,6 +44,9 @@ pub const FAMILY: &str = "sans-serif";
 pub const DEFAULT_THRUST_LIMIT: f64 = 150.0;
 /// Name of the figure directory inside a run directory.
 pub const FIGURES_DIR: &str = "figures";
+/// Values are drawn within ±this: an axis over a wider range would overflow f64 when padded
+/// or rounded to decades (a diverging run reaches 1e308).
+pub const PLOT_LIMIT: f64 = 1e300;
 
 /// A failure to read a run directory or to write its figures. Every variant names the path.
 #[derive(Debug, thiserror::Error)]
@@ -491,7 +500,9 @@ fn subscript(n: u32) -> String {
 }
 
 fn title(run: &Run, what: &str) -> String {
-    format!("{} · {} — {}", run.report.scenario, run.report.controller, what)
+    let diverged =
+        run.report.diverged.as_ref().map_or(String::new(), |d| format!(" · DIVERGED at t = {} s", short_time(d.at_s)));
+    format!("{} · {}{diverged} — {}", run.report.scenario, run.report.controller, what)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -510,7 +521,8 @@ fn split_series(dt: f64, points: impl Iterator<Item = (u64, f64)>) -> Vec<Seg> {
         }
         last = Some(step);
         if let Some(seg) = segs.last_mut() {
-            seg.push((step as f64 * dt, value));
+            // NaN stays NaN (skipped when drawn); ±∞ and huge values are drawn at the limit.
+            seg.push((step as f64 * dt, at_limit(value)));
         }
     }
     segs
@@ -567,8 +579,14 @@ fn decimate(seg: &[(f64, f64)], x: (f64, f64), columns: usize) -> Seg {
     out
 }
 
+/// A value as drawn: within ±[`PLOT_LIMIT`], inside every axis fitted to the data (plotters
+/// maps a point far outside an axis with an overflowing integer addition); NaN stays NaN.
+fn at_limit(v: f64) -> f64 {
+    v.clamp(-PLOT_LIMIT, PLOT_LIMIT)
+}
+
 fn finite_range<'a>(values: impl IntoIterator<Item = &'a f64>) -> Option<(f64, f64)> {
-    values.into_iter().filter(|v| v.is_finite()).fold(None, |acc, &v| match acc {
+    values.into_iter().filter(|v| v.is_finite()).map(|v| at_limit(*v)).fold(None, |acc, v| match acc {
         None => Some((v, v)),
         Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
     })
@@ -687,7 +705,21 @@ fn fault_marks(faults: &[&Fault]) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
 }
 
 fn run_faults(run: &Run) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
-    fault_marks(&run.report.faults.iter().collect::<Vec<_>>())
+    let (mut marks, mut entries) = fault_marks(&run.report.faults.iter().collect::<Vec<_>>());
+    divergence_mark(&run.report, &mut marks, &mut entries);
+    (marks, entries)
+}
+
+/// The colour of the line where a run diverged.
+const DIVERGED: RGBColor = RGBColor(170, 0, 60);
+
+/// Where `report`'s run diverged, if it did: a mark on every time axis and a legend entry that
+/// says what (the numbers after it were never computed).
+fn divergence_mark(report: &Report, marks: &mut Vec<(f64, RGBColor)>, entries: &mut Vec<Entry>) {
+    if let Some(d) = report.diverged.as_ref().filter(|d| d.at_s.is_finite()) {
+        marks.push((d.at_s, DIVERGED));
+        entries.push(entry(format!("diverged: {d}"), DIVERGED, Mark::Dashed));
+    }
 }
 
 /// Fills the figure, draws its title and legend strip and returns the area left for panels.
@@ -773,15 +805,23 @@ where
     let mut pix: Vec<(i32, i32)> = Vec::with_capacity(pts.len().min(1 << 16));
     for p in pts {
         let q = area.map_coordinate(p);
-        let q = (q.0 - base.0, q.1 - base.1);
+        let q = (q.0.saturating_sub(base.0), q.1.saturating_sub(base.1));
         if pix.last() != Some(&q) {
             pix.push(q);
         }
     }
-    let pieces = match dash {
-        None => vec![pix],
-        Some((on, off)) => dashes(&pix, on, off),
-    };
+    // The area and a margin for the pen: a point far outside (a coordinate maps to up to ±2³¹
+    // px) is cut away here, so that what is drawn is bounded by the area, whatever the values.
+    let (w, h) = area.dim_in_pixel();
+    let m = 2 * width as i32 + 2;
+    let rect = Rect { x0: -m, y0: -m, x1: w as i32 + m, y1: h as i32 + m };
+    let pieces: Vec<Vec<(i32, i32)>> = clip(&pix, &rect)
+        .into_iter()
+        .flat_map(|piece| match dash {
+            None => vec![piece],
+            Some((on, off)) => dashes(&piece, on, off),
+        })
+        .collect();
     for piece in pieces.into_iter().filter(|p| !p.is_empty()) {
         if st.bitmap {
             for q in rasterize(&piece, width) {
@@ -794,9 +834,83 @@ where
     Ok(())
 }
 
-/// The pixels of a pixel polyline drawn with a round pen `width` px wide (Bresenham), each
-/// once. plotters' own thick lines are mitred polygons that grow spikes at the sharp turns of
-/// dense data, and its thin lines drop pixels on short segments.
+/// A rectangle of pixels, bounds included.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rect {
+    x0: i32,
+    y0: i32,
+    x1: i32,
+    y1: i32,
+}
+
+impl Rect {
+    fn contains(&self, p: (i32, i32)) -> bool {
+        (self.x0..=self.x1).contains(&p.0) && (self.y0..=self.y1).contains(&p.1)
+    }
+}
+
+/// The part of the segment a–b inside `r` (Liang–Barsky), None if there is none.
+fn clip_segment(a: (i32, i32), b: (i32, i32), r: &Rect) -> Option<((i32, i32), (i32, i32))> {
+    let (x0, y0) = (f64::from(a.0), f64::from(a.1));
+    let (dx, dy) = (f64::from(b.0) - x0, f64::from(b.1) - y0);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, x0 - f64::from(r.x0)),
+        (dx, f64::from(r.x1) - x0),
+        (-dy, y0 - f64::from(r.y0)),
+        (dy, f64::from(r.y1) - y0),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else if p < 0.0 {
+            t0 = t0.max(q / p);
+        } else {
+            t1 = t1.min(q / p);
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let at = |t: f64| ((x0 + t * dx).round() as i32, (y0 + t * dy).round() as i32);
+    Some((if t0 > 0.0 { at(t0) } else { a }, if t1 < 1.0 { at(t1) } else { b }))
+}
+
+/// A pixel polyline cut to `r`: the pieces inside it, in order (a polyline inside stays one
+/// piece, unchanged).
+fn clip(pix: &[(i32, i32)], r: &Rect) -> Vec<Vec<(i32, i32)>> {
+    if let [only] = pix {
+        return if r.contains(*only) { vec![vec![*only]] } else { Vec::new() };
+    }
+    let mut out: Vec<Vec<(i32, i32)>> = Vec::new();
+    let mut current: Vec<(i32, i32)> = Vec::new();
+    for w in pix.windows(2) {
+        match clip_segment(w[0], w[1], r) {
+            None => out.extend((!current.is_empty()).then(|| std::mem::take(&mut current))),
+            Some((a, b)) => {
+                if current.last() != Some(&a) {
+                    out.extend((!current.is_empty()).then(|| std::mem::take(&mut current)));
+                    current.push(a);
+                }
+                if current.last() != Some(&b) {
+                    current.push(b);
+                }
+                if b != w[1] {
+                    out.push(std::mem::take(&mut current));
+                }
+            }
+        }
+    }
+    out.extend((!current.is_empty()).then_some(current));
+    out
+}
+
+/// The pixels of a pixel polyline (cut to its area by [`clip`]) drawn with a round pen `width`
+/// px wide (Bresenham), each once, in (x, y) order. plotters' own thick lines are mitred
+/// polygons that grow spikes at the sharp turns of dense data, and its thin lines drop pixels
+/// on short segments. The pen is stamped into a mask of the line's bounding box, so memory is
+/// bounded by those pixels however often a dense line passes over them.
 fn rasterize(pix: &[(i32, i32)], width: u32) -> Vec<(i32, i32)> {
     let w = width.max(1) as i32;
     let lo = -(w - 1) / 2;
@@ -806,8 +920,25 @@ fn rasterize(pix: &[(i32, i32)], width: u32) -> Vec<(i32, i32)> {
         .flat_map(|dx| (lo..lo + w).map(move |dy| (dx, dy)))
         .filter(|(dx, dy)| w < 3 || (*dx as f64 - c).powi(2) + (*dy as f64 - c).powi(2) <= r2)
         .collect();
-    let mut out: Vec<(i32, i32)> = Vec::with_capacity(pix.len() * pen.len() * 2);
-    let mut stamp = |x: i32, y: i32| out.extend(pen.iter().map(|(dx, dy)| (x + dx, y + dy)));
+    let Some(first) = pix.first() else { return Vec::new() };
+    let bbox = pix.iter().fold(Rect { x0: first.0, y0: first.1, x1: first.0, y1: first.1 }, |r, p| Rect {
+        x0: r.x0.min(p.0),
+        y0: r.y0.min(p.1),
+        x1: r.x1.max(p.0),
+        y1: r.y1.max(p.1),
+    });
+    let mask = Rect { x0: bbox.x0 - w, y0: bbox.y0 - w, x1: bbox.x1 + w, y1: bbox.y1 + w };
+    let (cols, rows) = ((mask.x1 - mask.x0 + 1).max(0) as usize, (mask.y1 - mask.y0 + 1).max(0) as usize);
+    // Column-major, so that reading it gives the (x, y) order of a sort.
+    let mut set = vec![false; cols * rows];
+    let mut stamp = |x: i32, y: i32| {
+        for (dx, dy) in &pen {
+            let (px, py) = (x + dx, y + dy);
+            if mask.contains((px, py)) {
+                set[(px - mask.x0) as usize * rows + (py - mask.y0) as usize] = true;
+            }
+        }
+    };
     if let [only] = pix {
         stamp(only.0, only.1);
     }
@@ -832,9 +963,11 @@ fn rasterize(pix: &[(i32, i32)], width: u32) -> Vec<(i32, i32)> {
             }
         }
     }
-    out.sort_unstable();
-    out.dedup();
-    out
+    set.iter()
+        .enumerate()
+        .filter(|(_, on)| **on)
+        .map(|(i, _)| (mask.x0 + (i / rows) as i32, mask.y0 + (i % rows) as i32))
+        .collect()
 }
 
 /// Cuts a pixel polyline into dashes `on` px long, `off` px apart.
@@ -898,7 +1031,11 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel, st: 
         let (lo, hi) = if lo.is_finite() && hi > lo { (lo, hi) } else { (1e-6, 1.0) };
         // Down to 1e-6 of the largest value at most: below it is numerical noise.
         let lo = lo.max(hi * 1e-7);
-        let (lo, hi) = (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil()));
+        // Whole decades within 1e±300: 10^309 is ∞, and plotters' decades of an infinite axis
+        // exhaust memory.
+        let exponent = |x: f64| x.log10().clamp(-300.0, 300.0);
+        let (lo, hi) = (10f64.powf(exponent(lo).floor()), 10f64.powf(exponent(hi).ceil()));
+        let hi = if hi > lo { hi } else { lo * 10.0 };
         let mut chart = builder.build_cartesian_2d(p.x.0..p.x.1, (lo..hi).log_scale())?;
         mesh(&mut chart, p, &log_fmt)?;
         panel_content(&mut chart, p, (lo, hi), st)
@@ -1024,7 +1161,7 @@ fn trajectory_2d<DB: DrawingBackend>(
         Plane::Yz => (1, 2, "y-z plane", "d", "y (m, east)", "z (m, NED: depth, down)"),
     };
     let sign = if v == 2 { -1.0 } else { 1.0 };
-    let project = |s: &StateSample| (s.eta[h], sign * s.eta[v]);
+    let project = |s: &StateSample| (at_limit(s.eta[h]), at_limit(sign * s.eta[v]));
     let body = frame(
         root,
         &title(run, &format!("formation trajectory, {name} (paper Fig. 5{fig}/14{fig})")),
@@ -1074,7 +1211,9 @@ where
     CT: CoordTranslate,
     CT::From: Clone + 'static,
 {
-    draw_snapshots(run, &project, |pts| polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st))?;
+    draw_snapshots(run, &project, |pts| {
+        if pts.iter().all(&keep) { polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st) } else { Ok(()) }
+    })?;
     for t in &run.tracks {
         let pts: Vec<CT::From> = t.samples.iter().map(&project).filter(|p| keep(p)).collect();
         let w = if t.id == 0 { 3 } else { LINE_W + 1 };
@@ -1083,7 +1222,7 @@ where
     for t in &run.tracks {
         let c = vehicle_colour(run, t.id);
         for k in snapshot_steps(run) {
-            if let Some(s) = t.at(k) {
+            if let Some(s) = t.at(k).filter(|s| keep(&project(s))) {
                 let start = k == 0;
                 let style = if start { c.filled() } else { c.stroke_width(2) };
                 area.draw(&Circle::new(project(s), if start { 7 } else { 6 }, style))?;
@@ -1138,9 +1277,10 @@ fn trajectory_3d<DB: DrawingBackend>(run: &Run, root: &DrawingArea<DB, Shift>, s
         .y_formatter(&neg)
         .z_formatter(&lin_fmt)
         .draw()?;
-    let project = |s: &StateSample| (s.eta[0], -s.eta[2], s.eta[1]);
+    let project = |s: &StateSample| (at_limit(s.eta[0]), at_limit(-s.eta[2]), at_limit(s.eta[1]));
     let area = chart.plotting_area();
-    draw_tracks(area, run, project, |_| true, st)?;
+    let finite = |p: &(f64, f64, f64)| p.0.is_finite() && p.1.is_finite() && p.2.is_finite();
+    draw_tracks(area, run, project, finite, st)?;
     // Axis names beside the axes that carry the tick labels: x along the front edge (at y
     // max), y along the right edge (at x max), z above the vertical edge at (x min, y max).
     let (sx, sy, sz) = (xr.1 - xr.0, yr.1 - yr.0, zr.1 - zr.0);
@@ -1288,7 +1428,9 @@ fn compare<DB: DrawingBackend>(
 ) -> DResult<DB> {
     let mut all: Vec<&Fault> = run.report.faults.iter().collect();
     all.extend(other.report.faults.iter().filter(|f| !run.report.faults.contains(f)));
-    let (faults, fault_legend) = fault_marks(&all);
+    let (mut faults, mut fault_legend) = fault_marks(&all);
+    divergence_mark(&run.report, &mut faults, &mut fault_legend);
+    divergence_mark(&other.report, &mut faults, &mut fault_legend);
     let name = |r: &Run| {
         if run.report.controller == other.report.controller {
             let dir = r.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -1512,6 +1654,25 @@ mod tests {
         assert!(hi > lo);
         let (lo, hi) = padded(None, 0.05);
         assert!(hi > lo);
+    }
+
+    #[test]
+    fn far_points_cost_only_the_pixels_of_the_area() {
+        // A value near the edge of f64 maps to ±2³¹ px: the line to it is cut at the area.
+        let r = Rect { x0: -6, y0: -6, x1: 106, y1: 56 };
+        let pieces = clip(&[(10, 10), (i32::MAX, i32::MAX), (20, 20), (i32::MIN, 30)], &r);
+        assert!(!pieces.is_empty());
+        assert!(pieces.iter().flatten().all(|p| r.contains(*p)), "{pieces:?}");
+        let drawn: usize = pieces.iter().map(|p| rasterize(p, 3).len()).sum();
+        assert!(drawn < 3 * 113 * 63, "{drawn} pixels");
+        // A polyline inside stays one piece, unchanged.
+        let inside = vec![(0, 0), (50, 20), (100, 50)];
+        assert_eq!(clip(&inside, &r), vec![inside.clone()]);
+        // A dense line over the same pixels again and again: each pixel once.
+        let zigzag: Vec<(i32, i32)> = (0..10_000).map(|i| (i % 100, if i % 2 == 0 { 0 } else { 50 })).collect();
+        let px = rasterize(&zigzag, 2);
+        assert!(px.len() <= 103 * 53, "{}", px.len());
+        assert!(px.windows(2).all(|w| w[0] < w[1]), "sorted, each pixel once");
     }
 
     #[test]

@@ -11,6 +11,10 @@
 //! keeps only its followers' samples (no states), about 23 MB for a 150 s run of four
 //! followers, until its report is built.
 //!
+//! A point that diverged (docs/model.md §5) is marked (`diverged` in the CSV and the table) and
+//! never ranked: its fleet means are empty and the trade-off figure leaves it out, since its
+//! numbers cover only the samples before it stopped.
+//!
 //! The sweep directory holds `sweep.csv` and `tradeoff.png` / `tradeoff.svg`.
 
 use std::fmt::Write as _;
@@ -120,9 +124,12 @@ pub struct SweepPoint {
     pub steps: u64,
     /// Wall-clock time of the point's run, s.
     pub wall_s: f64,
-    /// Why the run stopped before its end (e.g. the model left its domain); the metrics are then
-    /// those of the samples run.
+    /// Why the run stopped before its end, when it failed; the metrics are then those of the
+    /// samples run.
     pub error: Option<String>,
+    /// Where the run diverged, if it did: it stopped there, its follower metrics cover the
+    /// samples before, and it has no fleet means (it is never ranked).
+    pub diverged: Option<crate::report::Diverged>,
 }
 
 impl SweepPoint {
@@ -144,25 +151,33 @@ impl SweepPoint {
         self.followers.iter().find(|f| f.id == id)
     }
 
-    /// Mean number of events (transmissions) over the followers; `None` without followers.
-    pub fn events_mean(&self) -> Option<f64> {
-        mean(self.followers.iter().map(|f| Some(f.events as f64)))
+    /// The followers whose means rank the point: none for a diverged point (a run cut short
+    /// would rank as saving nearly every transmission).
+    fn ranked(&self) -> &[FollowerReport] {
+        if self.diverged.is_some() { &[] } else { &self.followers }
     }
 
-    /// Mean transmission savings over the followers, %.
+    /// Mean number of events (transmissions) over the followers; `None` without followers or
+    /// for a diverged point.
+    pub fn events_mean(&self) -> Option<f64> {
+        mean(self.ranked().iter().map(|f| Some(f.events as f64)))
+    }
+
+    /// Mean transmission savings over the followers, %; `None` for a diverged point.
     pub fn savings_pct_mean(&self) -> Option<f64> {
-        mean(self.followers.iter().map(|f| Some(f.savings_pct)))
+        mean(self.ranked().iter().map(|f| Some(f.savings_pct)))
     }
 
     /// Mean over the followers of the RMS ‖η̃_i‖ after 20 s (m and rad mixed, as η̃ is); `None`
-    /// if any follower has none (a run of at most 20 s).
+    /// if any follower has none (a run of at most 20 s) and for a diverged point.
     pub fn rms_mean(&self) -> Option<f64> {
-        mean(self.followers.iter().map(|f| f.rms_formation_error_after_20s))
+        mean(self.ranked().iter().map(|f| f.rms_formation_error_after_20s))
     }
 
-    /// Mean settling time over the followers, s; `None` if any follower never settles.
+    /// Mean settling time over the followers, s; `None` if any follower never settles and for
+    /// a diverged point.
     pub fn settling_mean(&self) -> Option<f64> {
-        mean(self.followers.iter().map(|f| f.settling_time_s))
+        mean(self.ranked().iter().map(|f| f.settling_time_s))
     }
 }
 
@@ -281,18 +296,20 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
 pub fn summary_table(outcome: &SweepOutcome) -> String {
     let opt = |x: Option<f64>, prec: usize| x.map_or("-".to_string(), |v| format!("{v:.prec$}"));
     let mut s = format!("{} points in {:.2} s wall\n", outcome.points.len(), outcome.wall_s);
-    s += "point  events  savings%  RMS err >20s  settling s  parameters\n";
+    s += "point  events  savings%  RMS err >20s  settling s  diverged  parameters\n";
     for p in &outcome.points {
         let _ = writeln!(
             s,
-            "{:>5}  {:>6}  {:>8}  {:>12}  {:>10}  {}{}",
+            "{:>5}  {:>6}  {:>8}  {:>12}  {:>10}  {:>8}  {}{}{}",
             p.index,
             opt(p.events_mean(), 0),
             opt(p.savings_pct_mean(), 2),
             opt(p.rms_mean(), 4),
             opt(p.settling_mean(), 2),
+            if p.diverged.is_some() { "yes" } else { "-" },
             p.label(),
             p.error.as_ref().map_or(String::new(), |e| format!("  (stopped: {e})")),
+            p.diverged.as_ref().map_or(String::new(), |d| format!("  (diverged: {d})")),
         );
     }
     s
@@ -346,11 +363,19 @@ fn run_point(
     let wall_s = start.elapsed().as_secs_f64();
     let mut rec = rec.0;
     rec.derive_events();
-    let info = crate::sim::run_info(scenario, kind, &rec, steps_run, faults, wall_s);
+    let mut info = crate::sim::run_info(scenario, kind, &rec, steps_run, faults, wall_s);
+    // As in `muv sim`: the metrics of a diverged point cover the samples before.
+    info.diverged = result.err().map(Into::into);
     let report = report::build(&info, &rec);
-    let error =
-        result.err().map(|e| format!("the simulation stopped at t = {} s: {e}", steps_run as f64 * scenario.dt()));
-    SweepPoint { index, params: params.to_vec(), followers: report.followers, steps: steps_run, wall_s, error }
+    SweepPoint {
+        index,
+        params: params.to_vec(),
+        followers: report.followers,
+        steps: steps_run,
+        wall_s,
+        error: None,
+        diverged: info.diverged,
+    }
 }
 
 /// Runs every point on `jobs` threads (0 = one per core), each taking the next point when it
@@ -394,6 +419,9 @@ fn run_points(
             if let Some(e) = &p.error {
                 eprintln!("warning: point {} ({}): {e}", p.index, p.label());
             }
+            if let Some(d) = &p.diverged {
+                eprintln!("warning: point {} ({}) diverged: {d}; it is not ranked", p.index, p.label());
+            }
         }
     }
     points
@@ -427,7 +455,9 @@ fn num(x: Option<f64>) -> String {
 }
 
 /// The CSV: one column per grid key, `point`, `controller`, per follower `events_<id>`,
-/// `savings_pct_<id>`, `rms_after_20s_<id>`, `settling_s_<id>`, the fleet means and `error`.
+/// `savings_pct_<id>`, `rms_after_20s_<id>`, `settling_s_<id>`, the fleet means, `error` and
+/// `diverged` (where and what, e.g. `follower 2: ν not finite at t = 4.81 s`; empty when the run
+/// did not diverge, and then the means are empty).
 fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepPoint]) -> String {
     let mut header: Vec<String> = keys.iter().map(|k| cell(k)).collect();
     header.extend(["point".into(), "controller".into()]);
@@ -439,7 +469,9 @@ fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepP
             format!("settling_s_{id}"),
         ]);
     }
-    header.extend(["events_mean", "savings_pct_mean", "rms_mean", "settling_mean", "error"].map(String::from));
+    header.extend(
+        ["events_mean", "savings_pct_mean", "rms_mean", "settling_mean", "error", "diverged"].map(String::from),
+    );
     let mut out = header.join(",") + "\n";
     for p in points {
         let mut row: Vec<String> = p.params.iter().map(|(_, v)| cell(&value_text(v))).collect();
@@ -457,6 +489,7 @@ fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepP
         }
         row.extend([num(p.events_mean()), num(p.savings_pct_mean()), num(p.rms_mean()), num(p.settling_mean())]);
         row.push(cell(p.error.as_deref().unwrap_or("")));
+        row.push(cell(&p.diverged.as_ref().map_or(String::new(), ToString::to_string)));
         out += &row.join(",");
         out.push('\n');
     }
@@ -489,6 +522,8 @@ struct Figure {
     curves: Vec<(String, Vec<Dot>)>,
     /// Points without both numbers (e.g. runs of at most 20 s), not drawn.
     missing: usize,
+    /// Points that diverged, not drawn (never ranked).
+    diverged: usize,
 }
 
 /// Short names of the keys: the last dotted segment, unless two axes share it.
@@ -513,7 +548,12 @@ fn figure(title: &str, grid: &[GridAxis], points: &[SweepPoint]) -> Figure {
     let axes = grid.len();
     let mut curves: Vec<(String, Vec<Dot>)> = Vec::new();
     let mut missing = 0;
+    let mut diverged = 0;
     for p in points {
+        if p.diverged.is_some() {
+            diverged += 1;
+            continue;
+        }
         let group = if axes > 1 { label(p, 0..axes - 1) } else { String::new() };
         let text = if axes > 0 { label(p, axes - 1..axes) } else { format!("point {}", p.index) };
         let (Some(x), Some(y)) = (p.savings_pct_mean(), p.rms_mean()) else {
@@ -529,7 +569,7 @@ fn figure(title: &str, grid: &[GridAxis], points: &[SweepPoint]) -> Figure {
             None => curves.push((group, vec![(x, y, text)])),
         }
     }
-    Figure { title: title.into(), curves, missing }
+    Figure { title: title.into(), curves, missing, diverged }
 }
 
 fn padded(lo: f64, hi: f64, below: f64, above: f64) -> (f64, f64) {
@@ -624,6 +664,13 @@ fn render<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>, bitma
         };
         let style = font(20).pos(Pos::new(HPos::Center, VPos::Center));
         root.draw(&Text::new(note, (w as i32 / 2, h as i32 / 2), style))?;
+    }
+    if fig.diverged > 0 {
+        // Below the caption, in the colour of a fault: where a ranking would look first.
+        let (w, _) = root.dim_in_pixel();
+        let note = format!("{} diverged points (sweep.csv, column diverged) are not drawn", fig.diverged);
+        let style = font(20).color(&RGBColor(200, 0, 0)).pos(Pos::new(HPos::Center, VPos::Top));
+        root.draw(&Text::new(note, (w as i32 / 2, 62), style))?;
     }
     Ok(())
 }

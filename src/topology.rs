@@ -173,6 +173,7 @@ impl Scenario {
     /// Reads, overrides and validates a scenario file and its vehicle file.
     pub fn load(path: &Path, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
         let mut table = read_table(path)?;
+        fill_defaults(&mut table);
         for o in overrides {
             apply_override(&mut table, o)?;
         }
@@ -241,6 +242,15 @@ impl Scenario {
     /// The vehicle file as TOML.
     pub fn vehicle_toml(&self) -> String {
         toml::to_string(&self.vehicle).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+}
+
+/// Writes the fields that have a default into a file's table when it does not name them, before
+/// the overrides: `--set scenario.max_speed_mps=…` then works on any scenario file.
+fn fill_defaults(table: &mut toml::Table) {
+    if let Some(toml::Value::Table(s)) = table.get_mut("scenario") {
+        s.entry("max_distance_m").or_insert(toml::Value::Float(DEFAULT_MAX_DISTANCE_M));
+        s.entry("max_speed_mps").or_insert(toml::Value::Float(DEFAULT_MAX_SPEED_MPS));
     }
 }
 

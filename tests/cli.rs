@@ -294,3 +294,144 @@ fn every_markdown_file_named_in_the_source_exists() {
         assert!(root.join(name).exists(), "{file} names {name}, which is not in the repository");
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Divergence is a result, stated (issue 11): each reproducer of the issue stops where it
+// diverges, says so, writes a report of the samples before, and exits with code 3.
+
+/// Runs `muv sim` on the helix with `args` (no figures) and checks what a diverged run must
+/// leave: exit code 3, `message` on stderr, `"diverged"` in report.json with the vehicle and the
+/// time of the message, metrics of the samples before only, and no NaN, ∞ or null standing in
+/// for one. Returns the report.
+fn diverges(args: &[&str], message: &str, follower: u64, at_s: f64) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("run");
+    let out = Command::new(MUV)
+        .arg("sim")
+        .arg(topology().join("helix.toml"))
+        .args(args)
+        .args(["--no-plot", "--quiet", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{args:?}: stderr: {stderr}");
+    assert!(stderr.contains(message), "{args:?}: expected `{message}` in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let text = std::fs::read_to_string(out_dir.join("report.json")).unwrap();
+    for bad in ["NaN", "nan", "Infinity", "inf"] {
+        assert!(!text.contains(bad), "{args:?}: report.json holds `{bad}`");
+    }
+    let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let d = &r["diverged"];
+    assert_eq!(d["follower"], follower, "{args:?}: {d}");
+    let dt = r["dt"].as_f64().unwrap();
+    assert!((d["at_s"].as_f64().unwrap() - at_s).abs() < 1e-9, "{args:?}: {d}");
+    assert!(!d["what"].as_str().unwrap().is_empty());
+    // The report covers the samples before the divergence, and none after.
+    let step = d["step"].as_u64().unwrap();
+    assert_eq!(r["steps"], step, "{args:?}");
+    assert!((step as f64 * dt - at_s).abs() < 1e-9);
+    for f in r["followers"].as_array().unwrap() {
+        let ran = f["steps_run"].as_u64().unwrap();
+        assert!(ran <= step, "{args:?}: follower {} ran {ran} samples of {step}", f["id"]);
+        assert!(f["savings_pct"].as_f64().unwrap().is_finite());
+        if ran > 0 {
+            // A number, not the null a NaN used to become.
+            assert!(f["final_formation_error"].as_f64().is_some_and(f64::is_finite), "{args:?}: {f}");
+        }
+        // Settled before the end of what ran, or never: not where the NaN started.
+        if let Some(t) = f["settling_time_s"].as_f64() {
+            assert!(t < at_s, "{args:?}: settling at {t} s of a run that diverged at {at_s} s");
+        }
+        assert!(f["rms_formation_error_after_20s"].is_null() || f["rms_formation_error_after_20s"].is_f64());
+    }
+    r
+}
+
+#[test]
+fn a_coarse_sample_period_diverges() {
+    diverges(&["--set", "scenario.dt=0.1"], "follower 4: f̂ not finite at t = 4.7 s", 4, 4.7);
+    diverges(&["--set", "scenario.dt=0.05"], "follower 4: f̂ not finite at t = 11.7 s", 4, 11.7);
+}
+
+#[test]
+fn extreme_gains_diverge() {
+    diverges(&["--set", "observer.lambda0=1e9"], "follower 1: f̂ not finite at t = 0.23 s", 1, 0.23);
+    diverges(&["--set", "observer.beta0=50"], "follower 4: f̂ not finite at t = 0.51 s", 4, 0.51);
+    diverges(&["--set", "controller.kappa=1e-9"], "follower 1: τ̄ not finite at t = 0.09 s", 1, 0.09);
+    diverges(&["--set", "controller.k11=1e308"], "follower 1: τ̄ not finite at t = 0 s", 1, 0.0);
+    diverges(
+        &["--controller", "ndo-dsc", "--set", "ndo_dsc.tf=1e-9"],
+        "follower 1: τ̄ not finite at t = 0.44 s",
+        1,
+        0.44,
+    );
+}
+
+#[test]
+fn a_huge_disturbance_diverges() {
+    diverges(&["--set", "disturbance.scale=1e6"], "follower 1: pitch θ crossed ±π/2", 1, 0.01);
+}
+
+#[test]
+fn leaving_the_envelope_diverges() {
+    // 738 m/s at t = 0: beyond scenario.max_speed_mps (100 m/s by default), before any NaN.
+    let r = diverges(
+        &["--set", "follower.1.nu0=[738,0,0,0,0,0]"],
+        "follower 1: speed 738 m/s, beyond scenario.max_speed_mps = 100 m/s at t = 0 s",
+        1,
+        0.0,
+    );
+    assert_eq!(r["steps"], 0);
+    // The bound is a field of the scenario: a tighter one stops a normal run where it is crossed
+    // (F4, the deepest, passes 20 m from the origin as the helix descends).
+    diverges(
+        &["--set", "scenario.max_distance_m=20"],
+        "follower 4: position 20.0007 m from the origin, beyond scenario.max_distance_m = 20 m at t = 33.02 s",
+        4,
+        33.02,
+    );
+}
+
+/// Issue 11, item 7: the pitch through ±π/2 between two samples was never seen (the check was
+/// |cos θ| < 1e-6 at the samples only, and NaN passed it).
+#[test]
+fn pitch_through_the_singularity_diverges() {
+    diverges(
+        &["--set", "follower.1.eta0=[1,6,4,0.1,1.5,0.1]", "--set", "follower.1.nu0=[0,0,0,0,20,0]"],
+        "follower 1: pitch θ crossed ±π/2 (from 1.5 to 1.671 rad) at t = 0.01 s",
+        1,
+        0.01,
+    );
+}
+
+/// `muv report` names a diverged run under its table, and a normal run's report has no
+/// `diverged` key at all.
+#[test]
+fn report_says_a_run_diverged() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bad, good) = (dir.path().join("bad"), dir.path().join("good"));
+    for (out, set) in [(&bad, "scenario.dt=0.1"), (&good, "scenario.duration=2")] {
+        Command::new(MUV)
+            .arg("sim")
+            .arg(topology().join("helix.toml"))
+            .args(["--set", set, "--no-plot", "--quiet", "--out"])
+            .arg(out)
+            .status()
+            .unwrap();
+    }
+    let out = Command::new(MUV).arg("report").arg(&bad).arg(&good).output().unwrap();
+    assert!(out.status.success());
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert!(table.contains("**Diverged:** helix afxdo-et (sim): follower 4: f̂ not finite at t = 4.7 s"), "{table}");
+    assert_eq!(table.matches("Diverged").count(), 1, "{table}");
+    let text = std::fs::read_to_string(good.join("report.json")).unwrap();
+    assert!(!text.contains("diverged"), "a run that did not diverge says nothing of it");
+}
+
+#[test]
+fn envelope_bounds_must_be_positive() {
+    rejects(|s| s + "\n", &["--set", "scenario.max_speed_mps=0"], &["scenario.max_speed_mps", "must be > 0"]);
+    rejects(|s| s + "\n", &["--set", "scenario.max_distance_m=-1"], &["scenario.max_distance_m", "must be > 0"]);
+}

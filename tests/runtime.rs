@@ -96,6 +96,57 @@ fn lockstep_equals_sim_dubins_ndo_dsc() {
     assert_same_as_sim("dubins", "ndo-dsc", None);
 }
 
+/// A run that diverges ends in `muv run` at the sample where `muv sim` ends it, with the same
+/// bytes, the same report and exit code 3, cleanly (every process gone, nothing left in shared
+/// memory): a follower's own numbers (the physics learns of them from its step-done) and a
+/// vehicle's state (the physics' own check).
+#[test]
+fn lockstep_equals_sim_when_the_run_diverges() {
+    let _s = serial();
+    let scen = scenario("helix");
+    let cases: [(&[&str], &str); 2] = [
+        (&["--set", "scenario.dt=0.1"], "follower 4: f̂ not finite at t = 4.7 s"),
+        (
+            &["--set", "follower.1.eta0=[1,6,4,0.1,1.5,0.1]", "--set", "follower.1.nu0=[0,0,0,0,20,0]"],
+            "follower 1: pitch θ crossed ±π/2 (from 1.5 to 1.671 rad) at t = 0.01 s",
+        ),
+    ];
+    for (set, message) in cases {
+        let tmp = tempfile::tempdir().unwrap();
+        let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
+        let before = shm_files();
+        let go = |mode: &str, out: &Path| {
+            let o = Command::new(MUV)
+                .arg(mode)
+                .arg(&scen)
+                .args(set)
+                .args(["--quiet", "--no-plot", "--out"])
+                .arg(out)
+                .output()
+                .unwrap();
+            let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+            assert_eq!(o.status.code(), Some(3), "muv {mode} {set:?}: {stderr}");
+            assert!(stderr.contains(message), "muv {mode} {set:?}: expected `{message}` in {stderr}");
+        };
+        go("run", &run);
+        go("sim", &sim);
+        for file in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"]
+        {
+            let (a, b) = (std::fs::read(run.join(file)).unwrap(), std::fs::read(sim.join(file)).unwrap());
+            assert!(a == b, "{set:?}: {file} differs between muv run and muv sim");
+        }
+        let (rr, rs) = (report(&run), report(&sim));
+        assert_eq!(rr["mode"], "lockstep");
+        assert_eq!(rr["diverged"], rs["diverged"], "{set:?}");
+        assert_eq!(rr["steps"], rs["steps"], "{set:?}");
+        assert_eq!(follower_numbers(&rr), follower_numbers(&rs), "{set:?}: per-follower report numbers");
+        assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+        for pid in pids(&run) {
+            assert!(!alive(pid), "process {pid} outlived a diverged muv run");
+        }
+    }
+}
+
 #[test]
 fn two_simultaneous_runs_both_equal_sim() {
     let _s = serial();

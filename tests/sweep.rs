@@ -177,3 +177,45 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
         assert_eq!((f2.died_at_s, f2.restarted_at_s, f2.steps_run), (Some(3.0), Some(6.0), 700));
     }
 }
+
+/// Issue 11: `--grid controller.k11=1.5,1e308` ranked the NaN point best (it "saved" 99.9 % of
+/// the transmissions). A diverged point is marked in the CSV and the table, has no fleet means
+/// and is left out of the trade-off figure.
+#[test]
+fn a_diverged_point_is_marked_and_never_ranked() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&dir.path().join("sweep"), &["controller.k11=1.5,1e308"], 0);
+    cfg.overrides = vec!["scenario.duration=25".parse().unwrap()];
+    let outcome = sweep::run(&cfg).unwrap();
+    let (good, bad) = (&outcome.points[0], &outcome.points[1]);
+    assert!(good.diverged.is_none(), "{:?}", good.diverged);
+    assert!(good.savings_pct_mean().is_some() && good.rms_mean().is_some());
+    let d = bad.diverged.as_ref().expect("the point with K11 = 1e308 diverges");
+    assert_eq!(d.to_string(), "follower 1: τ̄ not finite at t = 0 s");
+    assert_eq!(bad.error, None, "a divergence is a result, not a failure");
+    for mean in [bad.events_mean(), bad.savings_pct_mean(), bad.rms_mean(), bad.settling_mean()] {
+        assert_eq!(mean, None, "a diverged point has no fleet means: it cannot be ranked");
+    }
+
+    let text = std::fs::read_to_string(&outcome.csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let cell = |row: usize, name: &str| {
+        let i = header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+        lines[row].split(',').nth(i).unwrap_or("").to_string()
+    };
+    assert_eq!(cell(1, "diverged"), "");
+    assert_eq!(cell(2, "diverged"), d.to_string());
+    assert_ne!(cell(1, "savings_pct_mean"), "");
+    assert_eq!(cell(2, "savings_pct_mean"), "");
+
+    let table = sweep::summary_table(&outcome);
+    let row = |i: usize| table.lines().find(|l| l.trim_start().starts_with(&format!("{i} "))).unwrap().to_string();
+    assert!(row(1).contains("yes") && row(1).contains("(diverged: follower 1: τ̄ not finite at t = 0 s)"), "{table}");
+    assert!(!row(0).contains("diverged"), "{table}");
+
+    let svg = std::fs::read_to_string(&outcome.svg).unwrap();
+    assert!(svg.contains("k11=1.5"), "the point that did not diverge is drawn");
+    assert!(!svg.contains("k11=1000"), "the diverged point is drawn");
+    assert!(svg.contains("1 diverged points"), "the figure does not say a point is left out");
+}
