@@ -58,6 +58,30 @@ pub struct ScenarioSection {
     pub duration: f64,
     /// The vehicle file, relative to the scenario file.
     pub vehicle: PathBuf,
+    /// The physical envelope, position: a follower farther than this from the origin of the
+    /// NED frame ends the run as diverged (docs/model.md §5), m (default
+    /// [`DEFAULT_MAX_DISTANCE_M`], beyond any ocean; the paper's vehicles stay within 60 m).
+    #[serde(default = "default_max_distance_m")]
+    pub max_distance_m: f64,
+    /// The physical envelope, velocity: a follower whose linear speed ‖ν₁‖ exceeds this ends the
+    /// run as diverged, m/s (default [`DEFAULT_MAX_SPEED_MPS`]; ODIN flies below 3 m/s).
+    #[serde(default = "default_max_speed_mps")]
+    pub max_speed_mps: f64,
+}
+
+/// Default of `scenario.max_distance_m`, m: 1000 km, far beyond any valid run, so that only a
+/// diverging one reaches it.
+pub const DEFAULT_MAX_DISTANCE_M: f64 = 1e6;
+/// Default of `scenario.max_speed_mps`, m/s: the fastest underwater vehicles (supercavitating
+/// torpedoes) reach about 100 m/s; the paper's runs stay below 3 m/s.
+pub const DEFAULT_MAX_SPEED_MPS: f64 = 100.0;
+
+fn default_max_distance_m() -> f64 {
+    DEFAULT_MAX_DISTANCE_M
+}
+
+fn default_max_speed_mps() -> f64 {
+    DEFAULT_MAX_SPEED_MPS
 }
 
 /// One `[[follower]]`.
@@ -150,6 +174,7 @@ impl Scenario {
     /// Reads, overrides and validates a scenario file and its vehicle file.
     pub fn load(path: &Path, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
         let mut table = read_table(path)?;
+        fill_defaults(&mut table);
         let mut overridden = Vec::with_capacity(overrides.len());
         for o in overrides {
             overridden.push(apply_override(&mut table, o)?);
@@ -239,6 +264,15 @@ impl Scenario {
     /// The vehicle file as TOML.
     pub fn vehicle_toml(&self) -> String {
         toml::to_string(&self.vehicle).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+}
+
+/// Writes the fields that have a default into a file's table when it does not name them, before
+/// the overrides: `--set scenario.max_speed_mps=…` then works on any scenario file.
+fn fill_defaults(table: &mut toml::Table) {
+    if let Some(toml::Value::Table(s)) = table.get_mut("scenario") {
+        s.entry("max_distance_m").or_insert(toml::Value::Float(DEFAULT_MAX_DISTANCE_M));
+        s.entry("max_speed_mps").or_insert(toml::Value::Float(DEFAULT_MAX_SPEED_MPS));
     }
 }
 
@@ -392,6 +426,7 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
             format!("{:?} s at dt = {:?} s is {samples:.3e} samples: at most {MAX_SAMPLES:.0e}", s.duration, s.dt),
         );
     }
+    positive(path, "scenario", &[("max_distance_m", s.max_distance_m), ("max_speed_mps", s.max_speed_mps)])?;
     positive(path, "observer", &[("alpha0", f.observer.alpha0), ("beta0", f.observer.beta0)])?;
     exponent_pair(path, "observer", "alpha0", f.observer.alpha0, "beta0", f.observer.beta0)?;
     gains(path, "observer", &[("k10", &f.observer.k10), ("k20", &f.observer.k20)])?;
