@@ -256,6 +256,28 @@ impl Follower {
         self.seq
     }
 
+    /// Goes on after samples it did not run (its process was stopped or starved while the
+    /// plant flew on in real time): `nu_before` is the velocity of the last sample it ran,
+    /// `nu_now` that of the sample it runs next.
+    ///
+    /// Stepping on as if one sample had passed winds the observer up: ξ was integrated for one
+    /// dt, so the whole momentum change of the gap, M(ν_now − ν_before), appears as the
+    /// observer's error e = Mν − ξ, and γ̂̇ = λ0‖e‖ − … takes γ̂ from ~12 to hundreds, which no
+    /// later sample undoes (docs/runtime.md §4). Instead the change that nobody observed is
+    /// taken out of the observer (ξ += M Δν for the AFxDO, z −= K0 M Δν for the NDO), so its
+    /// estimate f̂ and γ̂ go on from where they were — the disturbance did not change because a
+    /// process stopped — and the filter restarts at the current virtual control (χ_d = χ_c, as
+    /// at a start), since its state lags a χ_c that moved during the gap. The held command, the
+    /// sequence numbers and a held position are kept: the physics applied that command all along.
+    pub fn resume(&mut self, p: &ControlParams, nu_before: &Vector6, nu_now: &Vector6) {
+        let unobserved = p.vehicle.mass_matrix * (nu_now - nu_before);
+        match &mut self.law {
+            Law::Afxdo(observer) => observer.xi += unobserved,
+            Law::NdoDsc(observer) => observer.z -= p.ndo_dsc.k0.apply(&unobserved),
+        }
+        self.chi_d = None;
+    }
+
     /// One sample k of docs/model.md §5: reads its own (η, ν) and its neighbours' states at t_k
     /// (`neighbours[m]` for `edges[m]`), updates observer and filter, and returns what it
     /// computed; `sample.event` says whether the command changed and must be sent.

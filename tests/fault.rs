@@ -165,3 +165,75 @@ fn bad_fault_flags_are_rejected_before_running() {
         }
     }
 }
+
+/// The helix in one process with follower `id` stalled over samples `from..to` (it runs none of
+/// them; its thrusters hold the last command, as the physics holds it for a stopped process),
+/// then going on at `to` with [`muv::control::Follower::resume`] or, with `resume` false, as
+/// if one sample had passed (what a follower process did before). Returns its samples.
+fn stalled(s: &Scenario, id: u32, from: u64, to: u64, resume: bool) -> Vec<muv::control::FollowerSample> {
+    use muv::math::Vector6;
+    let mut e = Engine::new(s, ControllerKind::AfxdoEt);
+    let slots = muv::engine::neighbour_slots(s);
+    let (mut states, mut out) = (Vec::new(), Vec::new());
+    let mut nu_before = Vector6::zeros();
+    for k in 0..e.params.steps {
+        e.plant.states(&e.params, k, &mut states).unwrap();
+        for (i, f) in e.followers.iter_mut().enumerate() {
+            if f.id == id && (from..to).contains(&k) {
+                continue;
+            }
+            let own = &states[1 + i];
+            let nu = Vector6::from(own.nu);
+            if f.id == id && k == to && resume {
+                f.resume(&e.params.control, &nu_before, &nu);
+            }
+            let neighbours: Vec<_> = slots[i].iter().map(|j| states[*j].as_neighbour()).collect();
+            let sample = f.step(&e.params.control, k, &own.eta.into(), &nu, &neighbours).unwrap();
+            if sample.event {
+                e.plant.command(i, &sample.thrust);
+            }
+            if f.id == id {
+                nu_before = nu;
+                out.push(sample);
+            }
+        }
+        e.plant.advance(&e.params, k).unwrap();
+    }
+    out
+}
+
+fn savings(samples: &[muv::control::FollowerSample]) -> f64 {
+    100.0 * (1.0 - samples.iter().filter(|x| x.event).count() as f64 / samples.len() as f64)
+}
+
+/// Issue 11, item 9: a follower that missed 2 s of samples (its process SIGSTOPped in a real-time
+/// run) went on as if one sample had passed: the whole momentum change of the gap became the
+/// observer's error, γ̂ wound up from ≈ 12 to hundreds and the follower transmitted on almost
+/// every sample to the end. Resumed from the current state, it keeps γ̂ and its savings.
+#[test]
+fn a_follower_that_missed_samples_resumes_without_windup() {
+    let s = helix(&["scenario.duration=30"]);
+    let clean = simulate(&s, FaultPlan::default());
+    let clean_f2 = &clean.followers[1].1;
+    let (from, to) = (800, 1000);
+    let before = clean_f2[..from as usize].iter().map(|x| x.gamma_hat).fold(0.0, f64::max);
+    let wound = stalled(&s, 2, from, to, false);
+    let resumed = stalled(&s, 2, from, to, true);
+    let after =
+        |v: &[muv::control::FollowerSample]| v.iter().filter(|x| x.step >= to).map(|x| x.gamma_hat).fold(0.0, f64::max);
+    eprintln!(
+        "savings: fault-free {:.1} %, stalled {:.1} %, resumed {:.1} %; max γ̂ before {before:.1}, after: stalled {:.1}, resumed {:.1}",
+        savings(clean_f2),
+        savings(&wound),
+        savings(&resumed),
+        after(&wound),
+        after(&resumed)
+    );
+    assert!(after(&wound) > 3.0 * before, "the old way winds up (the reproducer of the issue)");
+    assert!(after(&resumed) < 1.5 * before, "γ̂ after the stall: {} (before: {before})", after(&resumed));
+    assert!((savings(clean_f2) - savings(&resumed)).abs() < 10.0);
+    assert!(savings(clean_f2) - savings(&wound) > 20.0);
+    assert_eq!(resumed.len(), clean_f2.len() - (to - from) as usize);
+    // Its sequence numbers go on (the same process): no new first command.
+    assert!(resumed.iter().filter(|x| x.seq == 1 && x.event).count() == 1);
+}

@@ -87,6 +87,8 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
     };
     let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(spec.neighbours.len());
     let mut next_step: Option<u64> = cfg.restart_at;
+    // ν of the last sample run, for a resume after missed samples.
+    let mut last_nu: Option<[f64; 6]> = None;
     let mut last_heard = Instant::now();
     let ending = loop {
         // Until the first state arrives, keep saying hello: a hello sent before the physics
@@ -130,6 +132,15 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
             continue;
         }
         last_heard = Instant::now();
+        // Samples missed (the process was stopped or starved in a real-time run; lockstep waits
+        // for it, so there it never happens): the step numbers say so, and the controller goes
+        // on from the current state instead of winding up (`Follower::resume`).
+        if let (Some(f), Some(expected), Some(nu_before)) = (follower.as_mut(), next_step, last_nu)
+            && step > expected
+        {
+            f.resume(&params, &Vector6::from(nu_before), &Vector6::from(own.nu));
+        }
+        last_nu = Some(own.nu);
         let f = follower
             .get_or_insert_with(|| Follower::new(cfg.id, scenario.edges(&spec), &params, &Vector6::from(own.nu)));
         neighbours.clear();
