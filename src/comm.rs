@@ -54,11 +54,15 @@ pub fn table(reports: &[Report]) -> String {
     s += "| scenario | controller | mode | follower | messages | time-triggered | savings % | interval min / mean / max s | bytes |\n";
     s += "|---|---|---|---|---|---|---|---|---|\n";
     let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+    let mut caveat = false;
     for r in reports {
+        // A run whose monitor died has the followers' own counts: marked, and said below.
+        let mark = if monitor_died(r) { "*" } else { "" };
+        caveat |= !mark.is_empty();
         for row in rows(r) {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | F{} | {} | {} | {:.2} | {} / {} / {} | {} |",
+                "| {} | {} | {}{mark} | F{} | {} | {} | {:.2} | {} / {} / {} | {} |",
                 row.scenario,
                 row.controller,
                 r.mode,
@@ -73,6 +77,10 @@ pub fn table(reports: &[Report]) -> String {
             );
         }
     }
+    if caveat {
+        s += "\n\\* the monitor process died during this run: its messages are each follower's own count of the \
+              commands it sent (the event flags of follower-<i>.bin), not counts of what crossed shared memory.\n";
+    }
     s += "\n| run | service | messages | bytes |\n|---|---|---|---|\n";
     for r in reports {
         for (name, c) in &r.messages {
@@ -80,4 +88,10 @@ pub fn table(reports: &[Report]) -> String {
         }
     }
     s
+}
+
+/// Whether the monitor of a run died before its end (its counts were not its own).
+pub fn monitor_died(report: &Report) -> bool {
+    report.runtime.as_ref().is_some_and(|r| r.monitor_incomplete)
+        || report.faults.iter().any(|f| f.kind == "monitor-death")
 }

@@ -8,6 +8,9 @@ use crate::topology::ScenarioError;
 pub const EXIT_USAGE: u8 = 2;
 /// Exit code for a run that started and failed.
 pub const EXIT_FAILURE: u8 = 1;
+/// Exit code for a run stopped by SIGINT, SIGTERM or SIGHUP (or its launcher's death): 128 + 2,
+/// what a shell reports for a program that SIGINT ended, so scripts see it was not a success.
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Why a command failed.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +41,15 @@ pub enum Error {
     /// Figures could not be drawn (or the directory is not a run).
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
+    /// The run was stopped by a signal before its end; its report (`interrupted: true`) covers
+    /// the samples run.
+    #[error("interrupted at t = {t_s:.2} s; what ran is in {dir} (report.json says interrupted)")]
+    Interrupted {
+        /// Simulated time reached, s.
+        t_s: f64,
+        /// The run directory.
+        dir: String,
+    },
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -55,6 +67,7 @@ impl Error {
             Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::Plot(crate::plot::PlotError::NotARun { .. }) => EXIT_USAGE,
+            Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,
         }
     }

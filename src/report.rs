@@ -102,16 +102,22 @@ pub struct MessageCount {
 /// One injected or detected fault.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fault {
-    /// `kill`, `restart`, `death` (found dead without a planned kill).
+    /// `kill`, `restart`, `death` (found dead without a planned kill), `stall` (a live follower
+    /// that missed samples), `physics-death`, `monitor-death`, `launcher-death` (a process of
+    /// the run other than a follower died before the end).
     pub kind: String,
-    /// The follower.
+    /// The follower; 0 for the physics, the monitor and the launcher.
     pub follower: u32,
-    /// Simulated time of the action, s.
+    /// Simulated time of the action, s (a stall: its first missed sample; the physics' death:
+    /// the first sample it did not record in whole; the monitor's: when it was found dead).
     pub at_s: f64,
-    /// Simulated time at which the physics saw it, s.
+    /// Simulated time at which it was seen, s (a stall: the sample it resumed at).
     pub detected_at_s: Option<f64>,
-    /// Thruster policy for the dead vehicle.
+    /// Thruster policy for the dead vehicle (`hold` for a stall: its last command stays).
     pub policy: Option<String>,
+    /// A stall: the simulated time it missed, s (missed samples × dt); null otherwise.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
 }
 
 /// The whole report.
@@ -270,7 +276,8 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
     let died = info
         .faults
         .iter()
-        .filter(|f| f.follower == id && f.kind != "restart")
+        // A stall is not a death: the process lives on (and 0 is no follower's id).
+        .filter(|f| f.follower == id && matches!(f.kind.as_str(), "kill" | "death"))
         .filter_map(|f| f.detected_at_s)
         .next_back();
     let restarted = info.faults.iter().filter(|f| f.follower == id && f.kind == "restart").map(|f| f.at_s).next_back();

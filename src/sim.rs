@@ -98,6 +98,7 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
             at_s: at(f),
             detected_at_s: Some(at(f)),
             policy: Some(plan.policy_name().into()),
+            duration_s: None,
         })
         .chain(plan.restarts.iter().map(|f| Fault {
             kind: "restart".into(),
@@ -105,6 +106,7 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
             at_s: at(f),
             detected_at_s: Some(at(f)),
             policy: None,
+            duration_s: None,
         }))
         .collect();
     log.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));

@@ -294,3 +294,19 @@ fn every_markdown_file_named_in_the_source_exists() {
         assert!(root.join(name).exists(), "{file} names {name}, which is not in the repository");
     }
 }
+
+/// `muv clean` says what it removes and when it exits non-zero; a dry run removes nothing.
+#[test]
+fn clean_has_help_and_a_dry_run_removes_nothing() {
+    let help = Command::new(MUV).args(["clean", "--help"]).output().unwrap();
+    assert!(help.status.success());
+    let text = String::from_utf8_lossy(&help.stdout);
+    for needle in ["/dev/shm", "/tmp/iceoryx2", "alive", "Exit codes", "--dry-run"] {
+        assert!(text.contains(needle), "`muv clean --help` lacks `{needle}`: {text}");
+    }
+    let out = Command::new(MUV).args(["clean", "--dry-run"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        assert!(line.starts_with("would remove muv") || line.starts_with("kept muv"), "{line}");
+    }
+}

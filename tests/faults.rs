@@ -28,6 +28,11 @@ fn all_pids(p: &serde_json::Value) -> Vec<i32> {
     v
 }
 
+/// The first fault of `kind` in a report (real-time runs may also list short stalls).
+fn fault<'a>(r: &'a serde_json::Value, kind: &str) -> &'a serde_json::Value {
+    r["faults"].as_array().unwrap().iter().find(|f| f["kind"] == kind).unwrap_or(&serde_json::Value::Null)
+}
+
 fn alive(pid: i32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
 }
@@ -171,8 +176,7 @@ fn follower_killed_from_outside_and_physics_killed() {
     unsafe { libc::kill(p["followers"]["2"].as_i64().unwrap() as i32, libc::SIGKILL) };
     assert!(child.wait().unwrap().success());
     let r = report(&dir);
-    assert_eq!(r["faults"][0]["kind"], "death");
-    assert_eq!(r["faults"][0]["follower"], 2);
+    assert_eq!(fault(&r, "death")["follower"], 2);
     assert_eq!(r["followers"][1]["alive_at_end"], false);
     for pid in all_pids(&p) {
         assert!(!alive(pid), "pid {pid} outlived the run");
@@ -205,6 +209,11 @@ fn follower_killed_from_outside_and_physics_killed() {
     let rows = std::fs::read_to_string(dir.join("states.csv")).unwrap().lines().count() - 1;
     assert!(rows >= 5 * 50, "only {rows} state rows kept");
     assert_eq!(rows % 5, 0, "a sample's states are kept whole");
+    // Issue 11, item 8: the report counts those samples and lists the physics' death.
+    let r = report(&dir);
+    assert_eq!(r["steps"].as_u64().unwrap() as usize, rows / 5);
+    let death = fault(&r, "physics-death");
+    assert_eq!(death["at_s"].as_f64().unwrap(), (rows / 5) as f64 * 0.01);
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
@@ -288,15 +297,35 @@ fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the
         .arg(scenario("helix"))
         .args(["--realtime", "4", "--set", "scenario.duration=6", "--quiet", "--no-plot", "--out"])
         .arg(&dir)
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let p = processes(&dir);
     std::thread::sleep(Duration::from_millis(400));
     unsafe { libc::kill(p["monitor"].as_i64().unwrap() as i32, libc::SIGKILL) };
-    assert!(child.wait_with_output().unwrap().status.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // Issue 11, item 8: not silently: a warning, a fault, and the counts of the followers' logs.
+    assert!(err.contains("warning: the monitor process died"), "{err}");
     let r = report(&dir);
     assert_eq!(r["steps"], 600, "the run went on to its end");
     assert_eq!(r["runtime"]["monitor_incomplete"], true);
+    let death = fault(&r, "monitor-death");
+    assert!((0.0..6.0).contains(&death["at_s"].as_f64().unwrap()), "{death}");
+    let events = std::fs::read_to_string(dir.join("events.csv")).unwrap();
+    for f in r["followers"].as_array().unwrap() {
+        let id = f["id"].to_string();
+        let in_csv = events.lines().skip(1).filter(|l| l.split(',').nth(1) == Some(id.as_str())).count() as u64;
+        assert!(in_csv > 0, "follower {id}: no events");
+        assert_eq!(f["messages_sent"].as_u64().unwrap(), f["events"].as_u64().unwrap(), "follower {id}");
+        assert_eq!(f["messages_sent"].as_u64().unwrap(), in_csv, "follower {id}");
+        assert!(f["savings_pct"].as_f64().unwrap() < 100.0);
+    }
+    let table = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    assert!(table.contains("| helix | afxdo-et | realtime* | F1 |"), "{table}");
+    assert!(table.contains("the monitor process died"), "{table}");
     for pid in all_pids(&p) {
         assert!(!alive(pid));
     }
@@ -315,7 +344,7 @@ fn a_restart_in_real_time_joins_when_its_process_is_up() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
     // Real time cannot wait for a process to start: it is back a few samples after 3 s.
-    let back = r["faults"][1]["detected_at_s"].as_f64().unwrap();
+    let back = fault(&r, "restart")["detected_at_s"].as_f64().unwrap();
     assert!((3.0..5.0).contains(&back), "taken back at {back} s");
     assert_eq!(r["followers"][1]["alive_at_end"], true);
     assert_eq!(r["runtime"]["sequence_gaps"], 0);
@@ -363,9 +392,198 @@ fn the_liveness_deadline_applies_in_real_time_too() {
     let out = muv(&[&args[..], &["--kill", "2@0.5", "--deadline-ms", "1000"]].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
-    let fault = &r["faults"][0];
+    let fault = fault(&r, "kill");
     let waited = fault["detected_at_s"].as_f64().unwrap() - fault["at_s"].as_f64().unwrap();
     assert!(waited >= 0.95, "confirmed after {waited} s");
     assert!(r["runtime"]["detection_ms"][0].as_f64().unwrap() >= 950.0);
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
+
+/// Waits (up to 20 s, for a loaded machine) until none of `pids` runs; true if they all ended.
+fn all_gone(pids: &[i32]) -> bool {
+    let until = Instant::now() + Duration::from_secs(20);
+    while pids.iter().any(|p| alive(*p)) {
+        if Instant::now() > until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    true
+}
+
+/// The files of run `prefix` in /dev/shm and /tmp/iceoryx2.
+fn files_of(prefix: &str) -> Vec<String> {
+    shm_files().into_iter().filter(|f| f.starts_with(prefix)).collect()
+}
+
+fn prefix_of(p: &serde_json::Value) -> String {
+    p["prefix"].as_str().unwrap().to_string()
+}
+
+/// A real-time helix run in the background (150 s unless `extra` says otherwise).
+fn background_run(dir: &Path, extra: &[&str]) -> std::process::Child {
+    Command::new(MUV)
+        .arg("run")
+        .arg(scenario("helix"))
+        .args(["--realtime", "1", "--quiet", "--no-plot"])
+        .args(extra)
+        .arg("--out")
+        .arg(dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Issue 11, item 5: SIGTERM (what `kill`, `timeout` and supervisors send) and SIGHUP to the
+/// launcher are Ctrl-C: a clean stop, the report written (`interrupted: true`), exit 130, no
+/// process and no file of the run left.
+#[test]
+fn sigterm_and_sighup_to_the_launcher_stop_the_run_cleanly() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let before = shm_files();
+    for (name, signal) in [("term", libc::SIGTERM), ("hup", libc::SIGHUP)] {
+        let dir = tmp.path().join(name);
+        let child = background_run(&dir, &[]);
+        let p = processes(&dir);
+        std::thread::sleep(Duration::from_millis(800));
+        unsafe { libc::kill(child.id() as i32, signal) };
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(130), "SIG{name}: {err}");
+        assert!(err.contains("interrupted"), "SIG{name}: {err}");
+        let r = report(&dir);
+        assert_eq!(r["interrupted"], true, "SIG{name}");
+        assert!(r["steps"].as_u64().unwrap() > 0 && r["steps"].as_u64().unwrap() < 15_000, "SIG{name}");
+        assert!(all_gone(&all_pids(&p)), "SIG{name}: a process of the run outlived it");
+        assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "SIG{name}: the run left files");
+    }
+}
+
+/// Issue 11, item 5: `kill -9` of the launcher. Its fleet stops (the physics sees its parent
+/// go, and every child gets SIGTERM), each process finishing its recording; `muv report DIR`
+/// rebuilds the report from them; `muv clean` and the next `muv run` remove what the run left
+/// in /dev/shm and /tmp/iceoryx2 — and nothing of a live run beside it.
+#[test]
+fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let before = shm_files();
+    // A live run beside, for the whole test.
+    let live_dir = tmp.path().join("live");
+    let live = background_run(&live_dir, &[]);
+    let live_p = processes(&live_dir);
+    let live_prefix = prefix_of(&live_p);
+
+    let kill_launcher = |name: &str| {
+        let dir = tmp.path().join(name);
+        let mut child = background_run(&dir, &[]);
+        let p = processes(&dir);
+        std::thread::sleep(Duration::from_millis(800));
+        unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+        child.wait().unwrap();
+        assert!(all_gone(&all_pids(&p)), "{name}: the fleet outlived its launcher");
+        let prefix = prefix_of(&p);
+        assert!(
+            !files_of(&prefix).is_empty(),
+            "{name}: a killed launcher leaves its run's files (else clean proves nothing)"
+        );
+        (dir, prefix)
+    };
+
+    let (dir, prefix) = kill_launcher("killed");
+    assert!(!dir.join("report.json").exists());
+    let out = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("rebuilt"), "{err}");
+    let r = report(&dir);
+    assert_eq!(r["interrupted"], true);
+    assert_eq!(r["mode"], "realtime");
+    let steps = r["steps"].as_u64().unwrap();
+    assert!(steps > 10, "{steps} samples");
+    assert!(r["faults"].as_array().unwrap().iter().any(|f| f["kind"] == "launcher-death"), "{}", r["faults"]);
+    let rows = std::fs::read_to_string(dir.join("states.csv")).unwrap().lines().count() as u64 - 1;
+    assert_eq!(rows, steps * 5);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("| helix | afxdo-et | realtime | F2 |"));
+
+    // `muv clean`: the dead run's files go, the live run's stay.
+    let out = Command::new(MUV).arg("clean").output().unwrap();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(said.contains(&format!("removed {prefix}")), "{said}");
+    assert!(said.contains(&format!("kept {live_prefix}")), "{said}");
+    assert_eq!(files_of(&prefix), Vec::<String>::new(), "muv clean left the dead run's files");
+    assert!(!files_of(&live_prefix).is_empty(), "muv clean removed a live run's files");
+
+    // The next `muv run` does the same before it starts.
+    let (_, prefix) = kill_launcher("killed-again");
+    let out =
+        muv(&["run", scenario("helix").to_str().unwrap(), "--set", "scenario.duration=1"], &tmp.path().join("next"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(files_of(&prefix), Vec::<String>::new(), "the next muv run left the dead run's files");
+    assert!(!files_of(&live_prefix).is_empty(), "the next muv run removed a live run's files");
+
+    // The live run was never disturbed: it stops cleanly and leaves nothing.
+    unsafe { libc::kill(live.id() as i32, libc::SIGINT) };
+    let out = live.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
+    let r = report(&live_dir);
+    assert_eq!(r["interrupted"], true);
+    assert!(all_gone(&all_pids(&live_p)));
+    assert_eq!(leftovers(&before, &live_dir), Vec::<String>::new(), "the live run left files");
+}
+
+/// Issue 11, item 9: a follower SIGSTOPped for 2 s in a real-time run. It knows from the step
+/// numbers that it missed samples and resumes from the current state: no windup of γ̂, and its
+/// savings stay within 10 points of the fault-free run (before: 96 % → 16 % over 150 s). The
+/// report lists the stall with its duration.
+#[test]
+fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let (dir, clean) = (tmp.path().join("stall"), tmp.path().join("clean"));
+    let before = shm_files();
+    let duration = ["--set", "scenario.duration=12"];
+    let child = background_run(&dir, &duration);
+    let p = processes(&dir);
+    let f2 = p["followers"]["2"].as_i64().unwrap() as i32;
+    std::thread::sleep(Duration::from_millis(3000));
+    unsafe { libc::kill(f2, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(2000));
+    unsafe { libc::kill(f2, libc::SIGCONT) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("follower 2 stalled"), "{err}");
+    let r = report(&dir);
+    let stalls: Vec<&serde_json::Value> =
+        r["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "stall" && f["follower"] == 2).collect();
+    assert_eq!(stalls.len(), 1, "{}", r["faults"]);
+    let d = stalls[0]["duration_s"].as_f64().unwrap();
+    assert!((1.5..4.0).contains(&d), "a 2 s stall reported as {d} s");
+    let (at, back) = (stalls[0]["at_s"].as_f64().unwrap(), stalls[0]["detected_at_s"].as_f64().unwrap());
+    assert!((back - at - d).abs() < 1e-6);
+    assert_eq!(r["followers"][1]["alive_at_end"], true, "a stall is not a death");
+    assert!(muv(&["sim", scenario("helix").to_str().unwrap(), duration[0], duration[1]], &clean).status.success());
+    let savings = |d: &Path| report(d)["followers"][1]["savings_pct"].as_f64().unwrap();
+    let (stalled, fault_free) = (savings(&dir), savings(&clean));
+    eprintln!("F2 savings: {stalled:.1} % with a {d:.2} s stall, {fault_free:.1} % without");
+    assert!((fault_free - stalled).abs() < 10.0, "savings {stalled} % after the stall, {fault_free} % without");
+    // No windup: γ̂ after the stall stays at the level it had before it.
+    let gamma: Vec<(f64, f64)> = std::fs::read_to_string(dir.join("follower-2.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[0].parse().unwrap(), v[19].parse().unwrap())
+        })
+        .collect();
+    let max =
+        |from: f64, to: f64| gamma.iter().filter(|(t, _)| (from..to).contains(t)).map(|x| x.1).fold(0.0, f64::max);
+    let (g_before, g_after) = (max(0.0, at), max(back, f64::INFINITY));
+    assert!(g_after < 1.5 * g_before, "γ̂ up to {g_after} after the stall, {g_before} before");
+    assert!(all_gone(&all_pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }

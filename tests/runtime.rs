@@ -162,7 +162,8 @@ fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
     let sent = Instant::now();
     let status = child.wait().unwrap();
     let took = sent.elapsed();
-    assert!(status.success(), "an interrupted run still exits cleanly");
+    // A clean stop, but not a success: 130, as a shell reports a program ended by SIGINT.
+    assert_eq!(status.code(), Some(130), "an interrupted run exits 130");
     assert!(took < Duration::from_secs(3), "muv run took {took:?} to stop");
     for pid in children {
         assert!(!alive(pid), "process {pid} still running after Ctrl-C");

@@ -42,7 +42,21 @@ enum Command {
     Sweep(SweepArgs),
     /// Print the communication load of runs (savings against time-triggered, per follower and
     /// per service, from the monitor's counts) as a Markdown table.
+    ///
+    /// A `muv run` directory without report.json (its launcher was killed) gets its report
+    /// rebuilt first, from its recordings: report.json and the CSV files.
     Report(ReportArgs),
+    /// Remove what runs killed outright (`kill -9` of `muv run`) left in /dev/shm and
+    /// /tmp/iceoryx2, and only that.
+    ///
+    /// A run's files are removed only when its launcher is gone (the lock it holds while it
+    /// lives is free; for a run without one, no process with the pid in its prefix started
+    /// before it) and none of its iceoryx2 nodes is alive; live runs are listed and left
+    /// alone. `muv run` does the same before it starts. Prints one line per run.
+    ///
+    /// Exit codes: 0 when every dead run's files were removed (or there were none), 1 when
+    /// some could not be.
+    Clean(CleanArgs),
     /// Write a generated fleet scenario (N followers on a graph) to standard output.
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
@@ -166,6 +180,14 @@ struct ReportArgs {
     dirs: Vec<PathBuf>,
 }
 
+/// `muv clean`.
+#[derive(Args, Debug, Clone)]
+struct CleanArgs {
+    /// Only say what would be removed.
+    #[arg(long)]
+    dry_run: bool,
+}
+
 /// `muv bounds`.
 #[derive(Args, Debug, Clone)]
 struct BoundsArgs {
@@ -280,6 +302,15 @@ fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
     Ok(flag)
 }
 
+/// The end of a `muv run`: the figures, unless it was interrupted (a user who stopped it wants
+/// it to stop, and `muv plot DIR` draws them later); an interrupted run then exits 130.
+fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome) -> Result<(), Error> {
+    if !outcome.report.interrupted {
+        return figures(args, &outcome.dir);
+    }
+    Err(Error::Interrupted { t_s: outcome.report.duration_s, dir: outcome.dir.display().to_string() })
+}
+
 fn run(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Some(Command::Role(role)) => role.run(&*stop_on_signals()?),
@@ -292,7 +323,7 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
             let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
-            figures(&args.common, &outcome.dir)
+            after_run(&args.common, &outcome)
         }
         Some(Command::Sweep(args)) => {
             let cfg = muv::sweep::SweepConfig {
@@ -318,6 +349,19 @@ fn run(cli: Cli) -> Result<(), Error> {
             let mut reports = Vec::new();
             for dir in &args.dirs {
                 let path = dir.join("report.json");
+                if !path.exists() && dir.join("processes.json").exists() {
+                    // A `muv run` whose launcher died before writing it: rebuilt from the recordings.
+                    let report = muv::runtime::launch::rebuild(dir)?;
+                    eprintln!(
+                        "{}: no report.json (its launcher did not finish); rebuilt it from the recordings",
+                        dir.display()
+                    );
+                    for w in muv::runtime::launch::warnings(&report) {
+                        eprintln!("muv: warning: {w}");
+                    }
+                    reports.push(report);
+                    continue;
+                }
                 let text = std::fs::read_to_string(&path)
                     .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
                 let report: muv::report::Report = serde_json::from_str(&text)
@@ -366,7 +410,32 @@ fn run(cli: Cli) -> Result<(), Error> {
                 MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
             let (cfg, _fleet) = args.config()?;
             let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
-            figures(&common, &outcome.dir)
+            after_run(&common, &outcome)
+        }
+        Some(Command::Clean(args)) => {
+            let mut failed = 0;
+            for c in muv::runtime::stale::clean(args.dry_run) {
+                use muv::runtime::stale::Cleaned;
+                let line = match c {
+                    Cleaned::Removed { prefix, files } if args.dry_run => {
+                        format!("would remove {prefix}: {files} files (its processes are all gone)\n")
+                    }
+                    Cleaned::Removed { prefix, files } => {
+                        format!("removed {prefix}: {files} files (its processes are all gone)\n")
+                    }
+                    Cleaned::Kept { prefix, why } => format!("kept {prefix}: alive ({why})\n"),
+                    Cleaned::Failed { prefix, error } => {
+                        failed += 1;
+                        eprintln!("muv: cannot remove the files of dead run {prefix}: {error}");
+                        continue;
+                    }
+                };
+                emit(&line)?;
+            }
+            match failed {
+                0 => Ok(()),
+                n => Err(Error::Runtime(format!("the files of {n} dead runs could not be removed"))),
+            }
         }
     }
 }

@@ -14,9 +14,9 @@ use crate::fault::FaultPlan;
 use crate::ipc::{self, RunId};
 use crate::output;
 use crate::record::{EventRow, RunRecord, read_bin};
-use crate::report::RunInfo;
+use crate::report::{Fault, Report, RunInfo};
 use crate::runtime::process::ProcessRole;
-use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err};
+use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err, stale};
 use crate::sim::RunOutcome;
 use crate::topology::{Override, Scenario};
 
@@ -110,7 +110,13 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
     let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
     output::prepare(&dir, &scenario)?;
+    // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
+    // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
+    let removed = stale::clean(false);
+    report_cleanup(&removed, cfg.quiet);
     let run = RunId::generate();
+    // Held until the run's files are gone: while it is, no `muv clean` touches them.
+    let _lock = stale::RunLock::acquire(&run)?;
     let d = dir.display().to_string();
     let mut physics_args = vec!["--dir".to_string(), d.clone()];
     if let Some(ms) = cfg.deadline_ms {
@@ -169,6 +175,10 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let pids = serde_json::json!({
         "launcher": std::process::id(),
         "prefix": run.prefix(),
+        // What `muv report DIR` needs to rebuild the report should the launcher die.
+        "controller": cfg.controller.name(),
+        "realtime": cfg.realtime,
+        "deadline_ms": cfg.deadline_ms,
         "physics": children.physics.id(),
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
@@ -177,10 +187,15 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
 
     // Wait for the physics; forward Ctrl-C to it so that it ends the run cleanly.
     let mut interrupted = false;
+    // When the monitor's process ended (simulated time): if it left no summary, it died there.
+    let mut monitor_ended_at: Option<f64> = None;
     let physics_status = loop {
         if stop.load(Ordering::SeqCst) && !interrupted {
             interrupted = true;
             interrupt(&children.physics);
+        }
+        if monitor_ended_at.is_none() && matches!(children.monitor.try_wait(), Ok(Some(_))) {
+            monitor_ended_at = Some(recorded_samples(&dir, &scenario) as f64 * scenario.dt());
         }
         match children.physics.try_wait() {
             Ok(Some(status)) => break Some(status),
@@ -194,9 +209,12 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let _ = ipc::cleanup_dead_nodes(&run.config().map_err(ipc_err)?);
     let leftovers = ipc::remove_run_files(run.prefix());
 
-    let outcome = gather(&dir, &scenario, cfg, wall_s, interrupted);
+    let outcome = gather(&dir, &scenario, cfg, wall_s, interrupted, monitor_ended_at);
     leftovers.map_err(ipc_err)?;
     let report = outcome?;
+    for w in warnings(&report) {
+        eprintln!("muv: warning: {w}");
+    }
     if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
         use std::os::unix::process::ExitStatusExt;
         let signal = physics_status.and_then(|s| s.signal());
@@ -217,12 +235,19 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
 }
 
 /// Reads every process's recording and writes the CSV files and report.json, as `muv sim` does.
+///
+/// What a dead process did not leave is made up from what the others recorded: without the
+/// physics' summary, the samples are those of `states.bin` in whole and the physics' death is
+/// a fault; without the monitor's, the message counts are the followers' own (the event flags
+/// of their logs, which is what each sent) and its death is a fault (`monitor_ended_at`: when
+/// its process was seen gone, if anyone watched). Stalls come from the followers' logs.
 fn gather(
     dir: &Path,
     scenario: &Scenario,
     cfg: &RunConfig,
     wall_s: f64,
     interrupted: bool,
+    monitor_ended_at: Option<f64>,
 ) -> Result<crate::report::Report, Error> {
     // A killed process leaves its mapped recording at the size it had room for: cut it.
     let logs = std::iter::once("states.bin".to_string())
@@ -230,9 +255,12 @@ fn gather(
     for path in logs.map(|name| dir.join(name)).filter(|p| p.exists()) {
         crate::record::trim(&path)?;
     }
-    let physics: PhysicsSummary = runtime::read_json(&runtime::physics_summary_path(dir)).unwrap_or_default();
-    let monitor: MonitorSummary = runtime::read_json(&runtime::monitor_summary_path(dir))
-        .unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
+    let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
+    let physics_died = physics_summary.is_err();
+    let mut physics = physics_summary.unwrap_or_default();
+    let monitor_summary = runtime::read_json::<MonitorSummary>(&runtime::monitor_summary_path(dir));
+    let monitor_died = monitor_summary.is_err();
+    let mut monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
     let mut record = RunRecord {
         states: read_bin::<StateSample>(&dir.join("states.bin")).unwrap_or_default(),
         followers: Vec::new(),
@@ -245,6 +273,28 @@ fn gather(
         let samples = read_bin::<FollowerSample>(&dir.join(format!("follower-{id}.bin"))).unwrap_or_default();
         record.followers.push((id, samples));
     }
+    let dt = scenario.dt();
+    let mut faults = physics.faults.clone();
+    if physics_died {
+        // Killed before it could say how far it got: as far as its recording goes in whole.
+        physics.steps = (record.states.len() / per_sample) as u64;
+        faults.push(process_fault("physics-death", physics.steps as f64 * dt, None));
+    }
+    if monitor_died {
+        // Each follower's log has the event flag of every sample it ran, and it sent a command
+        // on exactly those: the counts, and events.bin, come from there.
+        if record.events.is_empty() {
+            record.derive_events();
+        }
+        monitor.followers = crate::sim::logical_messages(&record).0;
+        let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
+        faults.push(process_fault("monitor-death", at, Some(at)));
+    }
+    if physics.launcher_gone {
+        faults.push(process_fault("launcher-death", physics.steps as f64 * dt, Some(physics.steps as f64 * dt)));
+    }
+    faults.extend(stalls(&record, dt, stall_samples(cfg, dt)));
+    faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     let info = RunInfo {
         scenario: scenario.file.scenario.name.clone(),
         controller: cfg.controller.name().into(),
@@ -261,7 +311,7 @@ fn gather(
             m
         },
         edges: crate::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
-        faults: physics.faults.clone(),
+        faults,
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,
     };
@@ -277,4 +327,168 @@ fn gather(
     });
     output::write_report(dir, &report)?;
     Ok(report)
+}
+
+/// A fault of a process that is not a follower's (`follower` 0).
+fn process_fault(kind: &str, at_s: f64, detected_at_s: Option<f64>) -> Fault {
+    Fault { kind: kind.into(), follower: 0, at_s, detected_at_s, policy: None, duration_s: None }
+}
+
+/// The fewest missed samples that make a stall: as many as span the real-time liveness silence
+/// (`--deadline-ms`, 100 ms by default) of wall time, the silence after which the physics asks
+/// whether a follower is dead. A follower missing fewer was only late (`deadline_misses` counts
+/// those samples; it still resumes from the current state). In lockstep nothing is missed.
+fn stall_samples(cfg: &RunConfig, dt: f64) -> u64 {
+    let silence = cfg.deadline_ms.map_or(runtime::physics::REALTIME_SILENCE, Duration::from_millis);
+    let factor = cfg.realtime.unwrap_or(1.0);
+    ((silence.as_secs_f64() * factor / dt).ceil() as u64).max(1)
+}
+
+/// The stalls of a record: a follower's log jumping over at least `min_missed` samples without
+/// a new process (whose first sample is always an event with sequence number 1) starting
+/// there. In lockstep the physics waits for every live follower, so only real time has them.
+pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
+    let mut out = Vec::new();
+    for (id, samples) in &record.followers {
+        for pair in samples.windows(2) {
+            let (last, next) = (&pair[0], &pair[1]);
+            let restarted = next.event && next.seq == 1;
+            if next.step > last.step + min_missed && !restarted {
+                let missed = next.step - last.step - 1;
+                out.push(Fault {
+                    kind: "stall".into(),
+                    follower: *id,
+                    at_s: (last.step + 1) as f64 * dt,
+                    detected_at_s: Some(next.step as f64 * dt),
+                    policy: Some("hold".into()),
+                    duration_s: Some(missed as f64 * dt),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// What a user must know about a run's numbers, one sentence each: a dead monitor (the message
+/// counts are not its own) and followers that stalled.
+pub fn warnings(report: &Report) -> Vec<String> {
+    let mut out = Vec::new();
+    for f in &report.faults {
+        match f.kind.as_str() {
+            "monitor-death" => out.push(format!(
+                "the monitor process died (found at t = {:.2} s): the message counts are the followers' own \
+                 (the event flags of follower-<i>.bin), not counts of what crossed shared memory",
+                f.at_s
+            )),
+            "stall" => out.push(format!(
+                "follower {} stalled: it missed {:.2} s of samples from t = {:.2} s and resumed at t = {:.2} s \
+                 from the current state (its thrusters held their last command meanwhile)",
+                f.follower,
+                f.duration_s.unwrap_or(0.0),
+                f.at_s,
+                f.detected_at_s.unwrap_or(f.at_s)
+            )),
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The whole samples `states.bin` holds now (the physics may be writing it).
+fn recorded_samples(dir: &Path, scenario: &Scenario) -> usize {
+    let states = read_bin::<StateSample>(&dir.join("states.bin")).unwrap_or_default();
+    states.len() / (scenario.file.followers.len() + 1)
+}
+
+/// Says what the start of a run removed of runs killed earlier (nothing when nothing was).
+fn report_cleanup(cleaned: &[stale::Cleaned], quiet: bool) {
+    for c in cleaned {
+        match c {
+            stale::Cleaned::Removed { prefix, files } if !quiet => {
+                eprintln!("muv: removed {files} shared-memory files left by run {prefix}, whose processes are all gone")
+            }
+            stale::Cleaned::Failed { prefix, error } => {
+                eprintln!("muv: warning: cannot remove what dead run {prefix} left: {error}")
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Rebuilds the report (report.json and the CSV files) of a `muv run` directory whose launcher
+/// died before writing it, from the recordings, by the same [`gather`] the launcher runs.
+/// Refused while a process of the run is still alive (it would read recordings still being
+/// written).
+pub fn rebuild(dir: &Path) -> Result<Report, Error> {
+    let not_a_run = |why: &str| Error::Usage(format!("{}: cannot rebuild its report: {why}", dir.display()));
+    let processes: serde_json::Value =
+        runtime::read_json(&dir.join("processes.json")).map_err(|_| not_a_run("no processes.json (not a muv run)"))?;
+    if let Some((prefix, pid, stamp)) = processes["prefix"].as_str().and_then(stale::parse_prefix)
+        && let stale::Liveness::Alive(why) = stale::liveness(prefix, pid, stamp)?
+    {
+        return Err(not_a_run(&format!("the run is still going ({why}); its launcher writes the report at its end")));
+    }
+    let controller: ControllerKind = serde_json::from_value(processes["controller"].clone())
+        .map_err(|_| not_a_run("processes.json does not name the controller (a run of an older muv)"))?;
+    let scenario = runtime::load_run_scenario(dir)?;
+    let cfg = RunConfig {
+        scenario: dir.join(output::SCENARIO_FILE),
+        overrides: Vec::new(),
+        controller,
+        out: Some(dir.to_path_buf()),
+        quiet: true,
+        realtime: processes["realtime"].as_f64(),
+        deadline_ms: processes["deadline_ms"].as_u64(),
+        faults: FaultPlan::default(),
+    };
+    // The launcher's own wall time is lost with it: from its first file to the last recording.
+    let modified = |name: &str| std::fs::metadata(dir.join(name)).and_then(|m| m.modified()).ok();
+    let wall_s = match (modified("processes.json"), modified("states.bin")) {
+        (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
+        _ => 0.0,
+    };
+    gather(dir, &scenario, &cfg, wall_s, false, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(step: u64, event: bool, seq: u64) -> FollowerSample {
+        FollowerSample {
+            step,
+            eta_tilde: [0.0; 6],
+            nu_tilde: [0.0; 6],
+            f_hat: [0.0; 6],
+            gamma_hat: 0.0,
+            chi_c: [0.0; 6],
+            tau_bar: [0.0; 6],
+            tau: [0.0; 6],
+            thrust: [0.0; 8],
+            event,
+            seq,
+        }
+    }
+
+    #[test]
+    fn a_gap_in_a_log_is_a_stall_unless_a_new_process_starts_there() {
+        let log = vec![
+            sample(0, true, 1),
+            sample(1, false, 1),
+            // 2..=12 missed by the same process (seq goes on): a stall of 11 samples.
+            sample(13, true, 2),
+            sample(14, false, 2),
+            // Killed, and a new process from 40 (its first command is number 1): no stall.
+            sample(40, true, 1),
+            // 2 missed: too short to be a stall at a threshold of 5.
+            sample(43, false, 1),
+        ];
+        let record = RunRecord { followers: vec![(2, log)], ..Default::default() };
+        let s = stalls(&record, 0.01, 5);
+        assert_eq!(s.len(), 1, "{s:?}");
+        assert_eq!((s[0].kind.as_str(), s[0].follower), ("stall", 2));
+        assert_eq!((s[0].at_s, s[0].detected_at_s), (0.02, Some(0.13)));
+        assert!((s[0].duration_s.unwrap() - 0.11).abs() < 1e-12);
+        assert_eq!(stalls(&record, 0.01, 1).len(), 2);
+    }
 }

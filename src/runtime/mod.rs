@@ -12,6 +12,7 @@ pub mod launch;
 pub mod monitor;
 pub mod physics;
 pub mod process;
+pub mod stale;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -52,6 +53,10 @@ pub struct PhysicsSummary {
     pub detection_ms: Vec<f64>,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
+    /// The launcher died during the run (so the physics stopped it, and nobody gathered it:
+    /// `muv report DIR` does).
+    #[serde(default)]
+    pub launcher_gone: bool,
 }
 
 /// What the monitor leaves for the launcher besides `events.bin`.

@@ -190,7 +190,7 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
     let started = Instant::now();
     let result = (|| -> Result<(), Error> {
         for k in 0..params.steps {
-            if stop.load(Ordering::SeqCst) {
+            if stopping(stop) {
                 summary.interrupted = true;
                 break;
             }
@@ -335,6 +335,7 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
     if let Err(e) = &result {
         summary.error = Some(e.to_string());
     }
+    summary.launcher_gone = crate::runtime::process::parent_gone();
     summary.faults = faults.log.clone();
     summary.detection_ms = faults.detection_ms.clone();
     // Whatever happened, tell everyone the run is over and keep what was recorded.
@@ -351,6 +352,13 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
     log.finish()?;
     runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
     result.map(|()| summary)
+}
+
+/// Whether the run must stop now: a signal raised `stop`, or the launcher is dead. Its death
+/// also arrives as SIGTERM (`PR_SET_PDEATHSIG`), but asking the kernel at every sample means
+/// that not even a lost signal can leave the fleet flying with nobody to gather it.
+fn stopping(stop: &AtomicBool) -> bool {
+    stop.load(Ordering::SeqCst) || crate::runtime::process::parent_gone()
 }
 
 /// Kills and restarts planned for sample `k`; returns the followers restarted.
@@ -379,7 +387,14 @@ fn inject(
         }
         faults.killed_at.insert(id, Instant::now());
         let policy = faults.policy();
-        faults.log.push(Fault { kind: "kill".into(), follower: id, at_s: k as f64 * dt, detected_at_s: None, policy });
+        faults.log.push(Fault {
+            kind: "kill".into(),
+            follower: id,
+            at_s: k as f64 * dt,
+            detected_at_s: None,
+            policy,
+            duration_s: None,
+        });
     }
     let restarts: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.restarts_at(*id, k, dt)).collect();
     for &id in &restarts {
@@ -397,6 +412,7 @@ fn inject(
             at_s: k as f64 * dt,
             detected_at_s: None,
             policy: None,
+            duration_s: None,
         });
     }
     Ok(restarts)
@@ -412,7 +428,14 @@ fn record_death(faults: &mut Faults, id: u32, t: f64) {
         }
     }
     let policy = faults.policy();
-    faults.log.push(Fault { kind: "death".into(), follower: id, at_s: t, detected_at_s: Some(t), policy });
+    faults.log.push(Fault {
+        kind: "death".into(),
+        follower: id,
+        at_s: t,
+        detected_at_s: Some(t),
+        policy,
+        duration_s: None,
+    });
 }
 
 /// How a wait for hellos ended.
@@ -435,7 +458,7 @@ fn await_hellos(
 ) -> Result<Hellos, Error> {
     let until = Instant::now() + runtime::STARTUP_TIMEOUT;
     while !pending.is_empty() || !ready() {
-        if stop.load(Ordering::SeqCst) {
+        if stopping(stop) {
             return Ok(Hellos::Stopped);
         }
         if Instant::now() >= until {

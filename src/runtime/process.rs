@@ -62,8 +62,11 @@ impl ProcessRole {
         let exe =
             std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate the muv executable: {e}")))?;
         let mut cmd = Command::new(exe);
-        cmd.arg0(self.process_name()).env(RUN_ENV, run.prefix()).stdin(Stdio::null());
         let parent = std::process::id();
+        cmd.arg0(self.process_name())
+            .env(RUN_ENV, run.prefix())
+            .env(PARENT_ENV, parent.to_string())
+            .stdin(Stdio::null());
         // SAFETY: the closure runs in the child between fork and exec and calls only
         // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
         unsafe {
@@ -78,6 +81,23 @@ impl ProcessRole {
         }
         Ok(cmd)
     }
+}
+
+/// The environment variable that tells a role process the pid of the process that started it
+/// (the launcher, or the physics for a restarted follower), for [`parent_gone`].
+pub const PARENT_ENV: &str = "MUV_PARENT";
+
+/// Whether the process that started this one has died. The kernel reparents an orphan (to init
+/// or a subreaper), so `getppid()` then differs from the pid the parent put in [`PARENT_ENV`];
+/// since the reparenting is done before the death signal of `PR_SET_PDEATHSIG` is sent, this
+/// is true whenever that signal has come, and stays true should the signal be lost (blocked,
+/// or caught while the handler was not yet installed). `false` for a process started without
+/// [`PARENT_ENV`] (by hand, or by a muv from before it).
+pub fn parent_gone() -> bool {
+    static PARENT: std::sync::OnceLock<Option<u32>> = std::sync::OnceLock::new();
+    let parent = *PARENT.get_or_init(|| std::env::var(PARENT_ENV).ok().and_then(|v| v.parse().ok()));
+    // SAFETY: getppid(2) cannot fail and touches no memory.
+    parent.is_some_and(|p| unsafe { libc::getppid() } as u32 != p)
 }
 
 /// Names the calling process after its role in the kernel (`/proc/self/comm`, what `ps -o comm`
