@@ -32,6 +32,12 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run a scenario as separate processes on shared memory: physics, monitor, one per follower.
+    ///
+    /// SIGINT (Ctrl-C), SIGTERM and SIGHUP stop it cleanly at the next sample: the report is
+    /// written (`"interrupted": true`) and it exits 130. Its processes die with it, whatever
+    /// kills it; after a `kill -9`, `muv report DIR` writes the report and `muv clean` (or the
+    /// next `muv run`) removes what it left in shared memory. Exit codes: 0 finished, 1 failed,
+    /// 2 bad input, 130 interrupted.
     Run(MultiArgs),
     /// Run a scenario in one process (the reference; fast, deterministic).
     Sim(SimArgs),
@@ -302,10 +308,10 @@ fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
     Ok(flag)
 }
 
-/// The end of a `muv run`: the figures, unless it was interrupted (a user who stopped it wants
-/// it to stop, and `muv plot DIR` draws them later); an interrupted run then exits 130.
-fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome) -> Result<(), Error> {
-    if !outcome.report.interrupted {
+/// The end of a `muv run`: the figures, unless it was interrupted, or a signal came once it had
+/// ended (who stopped it wants it to stop; `muv plot DIR` draws them later); then it exits 130.
+fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome, stop: &AtomicBool) -> Result<(), Error> {
+    if !outcome.report.interrupted && !stop.load(Ordering::SeqCst) {
         return figures(args, &outcome.dir);
     }
     Err(Error::Interrupted { t_s: outcome.report.duration_s, dir: outcome.dir.display().to_string() })
@@ -322,8 +328,9 @@ fn run(cli: Cli) -> Result<(), Error> {
         }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
-            let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
-            after_run(&args.common, &outcome)
+            let stop = stop_on_signals()?;
+            let outcome = muv::runtime::launch::run(&cfg, &stop)?;
+            after_run(&args.common, &outcome, &stop)
         }
         Some(Command::Sweep(args)) => {
             let cfg = muv::sweep::SweepConfig {
@@ -409,8 +416,9 @@ fn run(cli: Cli) -> Result<(), Error> {
             let args =
                 MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
             let (cfg, _fleet) = args.config()?;
-            let outcome = muv::runtime::launch::run(&cfg, &*stop_on_signals()?)?;
-            after_run(&common, &outcome)
+            let stop = stop_on_signals()?;
+            let outcome = muv::runtime::launch::run(&cfg, &stop)?;
+            after_run(&common, &outcome, &stop)
         }
         Some(Command::Clean(args)) => {
             let mut failed = 0;

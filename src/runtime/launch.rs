@@ -278,7 +278,10 @@ fn gather(
     if physics_died {
         // Killed before it could say how far it got: as far as its recording goes in whole.
         physics.steps = (record.states.len() / per_sample) as u64;
-        faults.push(process_fault("physics-death", physics.steps as f64 * dt, None));
+        // (Stopped by the launcher's stop during start-up, it ends without a summary too.)
+        if !interrupted {
+            faults.push(process_fault("physics-death", physics.steps as f64 * dt, None));
+        }
     }
     if monitor_died {
         // Each follower's log has the event flag of every sample it ran, and it sent a command
@@ -416,7 +419,7 @@ fn report_cleanup(cleaned: &[stale::Cleaned], quiet: bool) {
 }
 
 /// Rebuilds the report (report.json and the CSV files) of a `muv run` directory whose launcher
-/// died before writing it, from the recordings, by the same [`gather`] the launcher runs.
+/// died before writing it, from the recordings, by the same `gather` the launcher runs.
 /// Refused while a process of the run is still alive (it would read recordings still being
 /// written).
 pub fn rebuild(dir: &Path) -> Result<Report, Error> {

@@ -3,7 +3,7 @@
 //!
 //! `cargo run` builds one binary, `cargo install` installs one, and a copied `muv` carries
 //! every role with it: there is no sibling program that could be missing. Each process is still
-//! named by its role — argv[0] is `muv-physics`, `muv-follower` or `muv-monitor`, and
+//! named by its role — `argv[0]` is `muv-physics`, `muv-follower` or `muv-monitor`, and
 //! [`name_this_process`] sets the kernel's name (`/proc/<pid>/comm`) to the same — so `ps`,
 //! `pgrep muv-follower` and `pkill -9 -f 'muv-follower --dir … --id 2'` find the process of
 //! one vehicle.
@@ -31,7 +31,7 @@ impl ProcessRole {
     /// Every role.
     pub const ALL: [ProcessRole; 3] = [ProcessRole::Physics, ProcessRole::Follower, ProcessRole::Monitor];
 
-    /// The process name (argv[0] and `/proc/<pid>/comm`, at most 15 bytes).
+    /// The process name (`argv[0]` and `/proc/<pid>/comm`, at most 15 bytes).
     pub fn process_name(self) -> &'static str {
         match self {
             ProcessRole::Physics => "muv-physics",

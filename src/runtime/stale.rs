@@ -68,13 +68,19 @@ impl RunLock {
             // The mode iceoryx2 gives the directory when it creates it.
             std::fs::DirBuilder::new().recursive(true).mode(0o750).create(root).map_err(Error::io(root))?;
         }
+        // Locked under a temporary name, then renamed into place (the lock goes with the file),
+        // so that no cleaner ever finds the lock file unlocked while its launcher lives.
         let path = lock_path(run.prefix());
-        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&path).map_err(Error::io(&path))?;
+        let staged = path.with_extension("lock-new");
+        let file =
+            std::fs::OpenOptions::new().write(true).create_new(true).open(&staged).map_err(Error::io(&staged))?;
         match try_flock(&file) {
-            Ok(true) => Ok(RunLock { path, _file: file }),
-            Ok(false) => Err(Error::Runtime(format!("{}: locked by another process", path.display()))),
-            Err(e) => Err(Error::io(&path)(e)),
+            Ok(true) => {}
+            Ok(false) => return Err(Error::Runtime(format!("{}: locked by another process", staged.display()))),
+            Err(e) => return Err(Error::io(&staged)(e)),
         }
+        std::fs::rename(&staged, &path).map_err(Error::io(&path))?;
+        Ok(RunLock { path, _file: file })
     }
 }
 
@@ -275,6 +281,19 @@ mod tests {
         for other in ["muv", "muvx", "muv_1_", "muvtest_1_", "muvAB_cd_x", "iox2_abc", "muv-fleet-x"] {
             assert_eq!(parse_prefix(other), None, "{other}");
         }
+    }
+
+    #[test]
+    fn a_held_lock_keeps_a_run_alive_and_goes_with_it() {
+        let run = RunId::generate();
+        let (prefix, pid, stamp) = parse_prefix(run.prefix()).expect("a generated prefix parses");
+        let lock = RunLock::acquire(&run).expect("lock");
+        // flock is per open file: this process's second open of the file cannot take it.
+        assert!(matches!(liveness(prefix, pid, stamp), Ok(Liveness::Alive(why)) if why.contains("lock")));
+        drop(lock);
+        assert!(!lock_path(prefix).exists());
+        // No lock file: the creator's pid (this process) says alive.
+        assert!(matches!(liveness(prefix, pid, stamp), Ok(Liveness::Alive(why)) if why.contains("running")));
     }
 
     #[test]
