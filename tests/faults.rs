@@ -28,6 +28,25 @@ fn all_pids(p: &serde_json::Value) -> Vec<i32> {
     v
 }
 
+/// Waits (up to 30 s) until the physics has recorded at least `samples` samples of the helix
+/// (5 vehicles; a record takes at most 210 bytes): a loaded machine can take a second to start
+/// a fleet, and a fault injected before the run runs tests nothing.
+fn wait_for_samples(dir: &Path, samples: u64) {
+    use std::io::Read;
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let mut header = [0u8; 16];
+        let recorded = std::fs::File::open(dir.join("states.bin"))
+            .and_then(|mut f| f.read_exact(&mut header))
+            .map_or(0, |()| u64::from_le_bytes(header[8..].try_into().unwrap()));
+        if recorded >= samples * 5 * 210 {
+            return;
+        }
+        assert!(Instant::now() < until, "{}: fewer than {samples} samples after 30 s", dir.display());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// The first fault of `kind` in a report (real-time runs may also list short stalls).
 fn fault<'a>(r: &'a serde_json::Value, kind: &str) -> &'a serde_json::Value {
     r["faults"].as_array().unwrap().iter().find(|f| f["kind"] == kind).unwrap_or(&serde_json::Value::Null)
@@ -172,7 +191,7 @@ fn follower_killed_from_outside_and_physics_killed() {
         .spawn()
         .unwrap();
     let p = processes(&dir);
-    std::thread::sleep(Duration::from_millis(500));
+    wait_for_samples(&dir, 50);
     unsafe { libc::kill(p["followers"]["2"].as_i64().unwrap() as i32, libc::SIGKILL) };
     assert!(child.wait().unwrap().success());
     let r = report(&dir);
@@ -194,7 +213,7 @@ fn follower_killed_from_outside_and_physics_killed() {
         .spawn()
         .unwrap();
     let p = processes(&dir);
-    std::thread::sleep(Duration::from_millis(500));
+    wait_for_samples(&dir, 60);
     unsafe { libc::kill(p["physics"].as_i64().unwrap() as i32, libc::SIGKILL) };
     let killed = Instant::now();
     let out = child.wait_with_output().unwrap();
@@ -301,7 +320,7 @@ fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the
         .spawn()
         .unwrap();
     let p = processes(&dir);
-    std::thread::sleep(Duration::from_millis(400));
+    wait_for_samples(&dir, 40);
     unsafe { libc::kill(p["monitor"].as_i64().unwrap() as i32, libc::SIGKILL) };
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -446,7 +465,7 @@ fn sigterm_and_sighup_to_the_launcher_stop_the_run_cleanly() {
         let dir = tmp.path().join(name);
         let child = background_run(&dir, &[]);
         let p = processes(&dir);
-        std::thread::sleep(Duration::from_millis(800));
+        wait_for_samples(&dir, 30);
         unsafe { libc::kill(child.id() as i32, signal) };
         let out = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -479,7 +498,7 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
         let dir = tmp.path().join(name);
         let mut child = background_run(&dir, &[]);
         let p = processes(&dir);
-        std::thread::sleep(Duration::from_millis(800));
+        wait_for_samples(&dir, 30);
         unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
         child.wait().unwrap();
         assert!(all_gone(&all_pids(&p)), "{name}: the fleet outlived its launcher");
@@ -548,7 +567,8 @@ fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported() {
     let child = background_run(&dir, &duration);
     let p = processes(&dir);
     let f2 = p["followers"]["2"].as_i64().unwrap() as i32;
-    std::thread::sleep(Duration::from_millis(3000));
+    wait_for_samples(&dir, 100);
+    std::thread::sleep(Duration::from_millis(1000));
     unsafe { libc::kill(f2, libc::SIGSTOP) };
     std::thread::sleep(Duration::from_millis(2000));
     unsafe { libc::kill(f2, libc::SIGCONT) };
