@@ -15,6 +15,9 @@ pub const EXIT_FAILURE: u8 = 1;
 /// Exit code for a run that diverged (docs/model.md §5): its report and figures are written and
 /// say where; this is a result, not a failure of muv.
 pub const EXIT_DIVERGED: u8 = 3;
+/// Exit code for a run stopped by SIGINT, SIGTERM or SIGHUP (or its launcher's death): 128 + 2,
+/// what a shell reports for a program that SIGINT ended, so scripts see it was not a success.
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Why a command failed.
 #[derive(Debug, thiserror::Error)]
@@ -49,6 +52,15 @@ pub enum Error {
     /// Figures could not be drawn (or the directory is not a run).
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
+    /// The run was stopped by a signal before its end; its report (`interrupted: true`) covers
+    /// the samples run.
+    #[error("interrupted at t = {t_s:.2} s; what ran is in {dir} (report.json says interrupted)")]
+    Interrupted {
+        /// Simulated time reached, s.
+        t_s: f64,
+        /// The run directory.
+        dir: String,
+    },
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -67,6 +79,7 @@ impl Error {
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::Plot(crate::plot::PlotError::NotARun { .. }) => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
+            Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,
         }
     }

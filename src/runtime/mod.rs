@@ -12,6 +12,7 @@ pub mod launch;
 pub mod monitor;
 pub mod physics;
 pub mod process;
+pub mod stale;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -55,6 +56,10 @@ pub struct PhysicsSummary {
     /// Where the run diverged, if it did (docs/model.md §5): it ended there, cleanly.
     #[serde(default)]
     pub diverged: Option<crate::report::Diverged>,
+    /// The launcher died during the run (so the physics stopped it, and nobody gathered it:
+    /// `muv report DIR` does).
+    #[serde(default)]
+    pub launcher_gone: bool,
 }
 
 /// What the monitor leaves for the launcher besides `events.bin`.

@@ -3,7 +3,7 @@
 //!
 //! `cargo run` builds one binary, `cargo install` installs one, and a copied `muv` carries
 //! every role with it: there is no sibling program that could be missing. Each process is still
-//! named by its role — argv[0] is `muv-physics`, `muv-follower` or `muv-monitor`, and
+//! named by its role — `argv[0]` is `muv-physics`, `muv-follower` or `muv-monitor`, and
 //! [`name_this_process`] sets the kernel's name (`/proc/<pid>/comm`) to the same — so `ps`,
 //! `pgrep muv-follower` and `pkill -9 -f 'muv-follower --dir … --id 2'` find the process of
 //! one vehicle.
@@ -31,7 +31,7 @@ impl ProcessRole {
     /// Every role.
     pub const ALL: [ProcessRole; 3] = [ProcessRole::Physics, ProcessRole::Follower, ProcessRole::Monitor];
 
-    /// The process name (argv[0] and `/proc/<pid>/comm`, at most 15 bytes).
+    /// The process name (`argv[0]` and `/proc/<pid>/comm`, at most 15 bytes).
     pub fn process_name(self) -> &'static str {
         match self {
             ProcessRole::Physics => "muv-physics",
@@ -67,8 +67,11 @@ impl ProcessRole {
         } else {
             Command::new(std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv: {e}")))?)
         };
-        cmd.arg0(self.process_name()).env(RUN_ENV, run.prefix()).stdin(Stdio::null());
         let parent = std::process::id();
+        cmd.arg0(self.process_name())
+            .env(RUN_ENV, run.prefix())
+            .env(PARENT_ENV, parent.to_string())
+            .stdin(Stdio::null());
         // SAFETY: the closure runs in the child between fork and exec and calls only
         // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
         unsafe {
@@ -83,6 +86,23 @@ impl ProcessRole {
         }
         Ok(cmd)
     }
+}
+
+/// The environment variable that tells a role process the pid of the process that started it
+/// (the launcher, or the physics for a restarted follower), for [`parent_gone`].
+pub const PARENT_ENV: &str = "MUV_PARENT";
+
+/// Whether the process that started this one has died. The kernel reparents an orphan (to init
+/// or a subreaper), so `getppid()` then differs from the pid the parent put in [`PARENT_ENV`];
+/// since the reparenting is done before the death signal of `PR_SET_PDEATHSIG` is sent, this
+/// is true whenever that signal has come, and stays true should the signal be lost (blocked,
+/// or caught while the handler was not yet installed). `false` for a process started without
+/// [`PARENT_ENV`] (by hand, or by a muv from before it).
+pub fn parent_gone() -> bool {
+    static PARENT: std::sync::OnceLock<Option<u32>> = std::sync::OnceLock::new();
+    let parent = *PARENT.get_or_init(|| std::env::var(PARENT_ENV).ok().and_then(|v| v.parse().ok()));
+    // SAFETY: getppid(2) cannot fail and touches no memory.
+    parent.is_some_and(|p| unsafe { libc::getppid() } as u32 != p)
 }
 
 /// Names the calling process after its role in the kernel (`/proc/self/comm`, what `ps -o comm`
