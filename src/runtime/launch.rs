@@ -285,7 +285,7 @@ fn gather(
     }
     if monitor_died {
         // Each follower's log has the event flag of every sample it ran, and it sent a command
-        // on exactly those: the counts, and events.bin, come from there.
+        // on exactly those: the counts, and events.csv, come from there.
         if record.events.is_empty() {
             record.derive_events();
         }
