@@ -85,6 +85,8 @@ sweep() {
                 line = "|"
                 for (i = 1; i <= nkeys; i++) line = line " " $i " |"
                 note = ($(col["error"]) != "") ? " (stopped early)" : ""
+                # A diverged point has no means: it is marked, never ranked.
+                if (("diverged" in col) && $(col["diverged"]) != "") note = " (diverged)"
                 print line " " cell("events_mean", "%.1f") " | " cell("savings_pct_mean", "%.1f") " | " \
                     cell("rms_mean", "%.4f") " | " cell("settling_mean", "%.2f") note " |"
             }

@@ -181,3 +181,36 @@ fn pitch_singularity_is_an_error_not_a_nan() {
     eta[4] = std::f64::consts::FRAC_PI_2;
     assert!(kinematics(&eta).is_err());
 }
+
+/// A published state at the singularity, through it, or not a number is a divergence of the
+/// run at that sample, named, and nothing of the sample is recorded (issue 11).
+#[test]
+fn the_plant_refuses_a_state_it_cannot_publish() {
+    use muv::engine::{Departure, Engine, Quantity};
+    use muv::record::RunRecord;
+    let s = helix();
+    let start = |edit: &dyn Fn(&mut Engine)| {
+        let mut engine = Engine::new(&s, ControllerKind::AfxdoEt);
+        edit(&mut engine);
+        let mut record = RunRecord::new(&s.follower_ids(), 1);
+        let d = engine.step(0, &mut record).expect_err("the state of sample 0 cannot be published");
+        assert!(record.states.is_empty() && record.followers.iter().all(|(_, f)| f.is_empty()));
+        d
+    };
+    let d = start(&|e| e.plant.eta[1][4] = std::f64::consts::FRAC_PI_2);
+    assert_eq!((d.step, d.follower), (0, 2));
+    assert!(matches!(d.what, Departure::PitchSingular { .. }), "{d}");
+    let d = start(&|e| e.plant.nu[2][1] = f64::NAN);
+    assert_eq!((d.follower, d.what), (3, Departure::NotFinite(Quantity::Nu)));
+    assert_eq!(d.to_string(), "follower 3: ν not finite at t = 0 s");
+    let d = start(&|e| e.plant.eta[3][0] = 2e6);
+    assert!(matches!(d.what, Departure::TooFar { .. }), "{d}");
+    // Through π/2 between two samples, with finite numbers on both sides.
+    let mut engine = Engine::new(&s, ControllerKind::AfxdoEt);
+    let mut record = RunRecord::new(&s.follower_ids(), 2);
+    engine.step(0, &mut record).unwrap();
+    engine.plant.eta[0][4] = 1.7;
+    let d = engine.step(1, &mut record).expect_err("θ went from 0.1 to 1.7");
+    assert_eq!((d.step, d.follower), (1, 1));
+    assert!(matches!(d.what, Departure::PitchCrossed { .. }), "{d}");
+}

@@ -5,8 +5,8 @@
 //! checks, and both runtimes make them at the same points of a sample:
 //!
 //! - [`Plant::states`](super::Plant::states) checks every vehicle's state before it is
-//!   published ([`check_state`]): η, ν, η̇ and f finite, the pitch neither through ±π/2 since the
-//!   previous sample nor at the singularity, the position within
+//!   published ([`check_pose`], [`check_state`]): η, ν, η̇ and f finite, the pitch neither
+//!   through ±π/2 since the previous sample nor at the singularity, the position within
 //!   [`Envelope::max_distance_m`] of the origin and the speed below [`Envelope::max_speed_mps`];
 //! - every follower's sample, once computed, is checked by [`check_sample`] (in `muv sim` by
 //!   [`Engine::step`](super::Engine::step), in `muv run` by the follower process, which says
@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use crate::control::FollowerSample;
-use crate::model::{ModelError, PITCH_SINGULARITY_COS};
+use crate::model::ModelError;
 
 use super::StateSample;
 
@@ -126,7 +126,8 @@ pub enum Departure {
         /// θ now, rad.
         to_rad: f64,
     },
-    /// The pitch is at ±π/2 (|cos θ| below [`PITCH_SINGULARITY_COS`]), where T(η) is singular.
+    /// The pitch is at ±π/2 (|cos θ| below
+    /// [`PITCH_SINGULARITY_COS`](crate::model::PITCH_SINGULARITY_COS)), where T(η) is singular.
     PitchSingular {
         /// θ, rad.
         theta_rad: f64,
@@ -238,8 +239,10 @@ pub fn pitch_kept(from: f64, to: f64) -> bool {
 }
 
 /// The check of one follower's pose and velocity, before anything is computed from them, with
-/// θ of the previous sample (None at the first): finite, the pitch through no ±π/2 and not at
-/// it, within the envelope. The order of the checks is the order of the report's `what`.
+/// θ of the previous sample (None at the first): finite, the pitch through no ±π/2, within the
+/// envelope, in this order. A pitch *at* ±π/2 is the model's own refusal, which J(η) reports
+/// from the sines and cosines it computes anyway ([`Divergence::of_model`]): not computed twice
+/// in the per-sample loop.
 pub fn check_pose(
     envelope: &Envelope,
     previous_theta: Option<f64>,
@@ -257,9 +260,6 @@ pub fn check_pose(
         && !pitch_kept(from, theta)
     {
         return Some(Departure::PitchCrossed { from_rad: from, to_rad: theta });
-    }
-    if theta.cos().abs() < PITCH_SINGULARITY_COS {
-        return Some(Departure::PitchSingular { theta_rad: theta });
     }
     let distance = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
     // η and ν are finite here, but a square can overflow: ∞ fails, and so would a NaN.
@@ -339,8 +339,6 @@ mod tests {
         assert!(matches!(check_pose(&e, None, &eta, &[1.0, 1.0, 0.0, 0.0, 0.0, 0.0]), Some(Departure::TooFast { .. })));
         let nan = [f64::NAN; 6];
         assert_eq!(check_pose(&e, None, &eta, &nan), Some(Departure::NotFinite(Quantity::Nu)));
-        let at = [0.0, 0.0, 0.0, 0.0, FRAC_PI_2, 0.0];
-        assert!(matches!(check_pose(&e, None, &at, &[0.0; 6]), Some(Departure::PitchSingular { .. })));
     }
 
     #[test]
