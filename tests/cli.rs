@@ -418,7 +418,7 @@ fn report_says_a_run_diverged() {
             .arg(topology().join("helix.toml"))
             .args(["--set", set, "--no-plot", "--quiet", "--out"])
             .arg(out)
-            .status()
+            .output()
             .unwrap();
     }
     let out = Command::new(MUV).arg("report").arg(&bad).arg(&good).output().unwrap();

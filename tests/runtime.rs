@@ -133,7 +133,13 @@ fn lockstep_equals_sim_when_the_run_diverges() {
         for file in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"]
         {
             let (a, b) = (std::fs::read(run.join(file)).unwrap(), std::fs::read(sim.join(file)).unwrap());
-            assert!(a == b, "{set:?}: {file} differs between muv run and muv sim");
+            let why = || format!("{}\nvs\n{}", String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+            assert!(
+                a == b,
+                "{set:?}: {file} differs between muv run and muv sim (runtime {}): {}",
+                report(&run)["runtime"],
+                why()
+            );
         }
         let (rr, rs) = (report(&run), report(&sim));
         assert_eq!(rr["mode"], "lockstep");
