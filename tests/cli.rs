@@ -435,3 +435,37 @@ fn envelope_bounds_must_be_positive() {
     rejects(|s| s + "\n", &["--set", "scenario.max_speed_mps=0"], &["scenario.max_speed_mps", "must be > 0"]);
     rejects(|s| s + "\n", &["--set", "scenario.max_distance_m=-1"], &["scenario.max_distance_m", "must be > 0"]);
 }
+
+/// The envelope's defaults are far beyond any valid run: with bounds at 1e300 instead, every
+/// recording of both scenarios and all three laws is the same, byte for byte.
+#[test]
+fn the_default_envelope_changes_no_valid_run() {
+    let dir = tempfile::tempdir().unwrap();
+    for scenario in ["helix", "dubins"] {
+        for controller in ["afxdo-et", "afxdo-tt", "ndo-dsc"] {
+            let run = |name: &str, extra: &[&str]| {
+                let out = dir.path().join(format!("{scenario}-{controller}-{name}"));
+                let o = Command::new(MUV)
+                    .arg("sim")
+                    .arg(topology().join(format!("{scenario}.toml")))
+                    .args(["--controller", controller, "--no-plot", "--quiet", "--out"])
+                    .arg(&out)
+                    .args(extra)
+                    .output()
+                    .unwrap();
+                assert!(o.status.success(), "{scenario} {controller}: {}", String::from_utf8_lossy(&o.stderr));
+                out
+            };
+            let a = run("default", &[]);
+            let b = run("wide", &["--set", "scenario.max_distance_m=1e300", "--set", "scenario.max_speed_mps=1e300"]);
+            for f in
+                ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"]
+            {
+                assert!(
+                    std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+                    "{scenario} {controller}: {f}"
+                );
+            }
+        }
+    }
+}
