@@ -13,7 +13,7 @@ use crate::model::{Attitude, ModelError, Vehicle, kinematics, kinematics_inverse
 use crate::observer::{Afxdo, AfxdoParams, Ndo};
 
 /// Which law a follower runs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// The paper's AFxDO + fixed-time backstepping, event-triggered (eq. 32).
@@ -26,6 +26,9 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
+    /// Every law, in the order of the help text.
+    pub const ALL: [ControllerKind; 3] = [ControllerKind::AfxdoEt, ControllerKind::AfxdoTt, ControllerKind::NdoDsc];
+
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
@@ -33,6 +36,16 @@ impl ControllerKind {
             ControllerKind::AfxdoTt => "afxdo-tt",
             ControllerKind::NdoDsc => "ndo-dsc",
         }
+    }
+}
+
+impl std::str::FromStr for ControllerKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        ControllerKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown controller `{s}`: expected afxdo-et, afxdo-tt or ndo-dsc"))
     }
 }
 

@@ -17,22 +17,11 @@ pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
 
 use crate::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
 use crate::disturbance::Disturbance;
-use crate::fault::FaultPlan;
+use crate::fault::{DeathPolicy, FaultPlan};
 use crate::math::{Vector6, Vector8};
 use crate::model::{Attitude, kinematics_inverse, pose_rate_of};
 use crate::topology::Scenario;
 use crate::trajectory::Trajectory;
-
-/// What happens to a dead follower's thrusters.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum DeathPolicy {
-    /// All thrusters off: the vehicle drifts under disturbance and restoring forces.
-    #[default]
-    Zero,
-    /// The last command is kept.
-    Hold,
-}
 
 /// A vehicle's state at t_k as the physics publishes it (and logs it, with the true
 /// disturbance that only the physics knows).

@@ -6,8 +6,20 @@
 //! follower's controller inside [`crate::engine::Engine`] at exactly those samples, with no
 //! start-up delay. A plan with kills only gives the same numbers in both, byte for byte.
 
-use crate::engine::DeathPolicy;
+use serde::{Deserialize, Serialize};
+
 use crate::topology::Scenario;
+
+/// What happens to a dead follower's thrusters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeathPolicy {
+    /// All thrusters off: the vehicle drifts under disturbance and restoring forces.
+    #[default]
+    Zero,
+    /// The last command is kept.
+    Hold,
+}
 
 /// `<follower>@<sim-seconds>` of `--kill` and `--restart`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -127,33 +139,30 @@ impl FaultPlan {
 
     /// `on_death` as the report writes it.
     pub fn policy_name(&self) -> &'static str {
-        match self.on_death {
+        self.on_death.name()
+    }
+}
+
+impl DeathPolicy {
+    /// Both policies, in the order of the help text.
+    pub const ALL: [DeathPolicy; 2] = [DeathPolicy::Zero, DeathPolicy::Hold];
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
             DeathPolicy::Zero => "zero",
             DeathPolicy::Hold => "hold",
         }
     }
 }
 
-/// The fault flags of `muv run`, `muv sim` and `muv-physics` (one definition for all).
-#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
-pub struct FaultArgs {
-    /// Kill a follower at a simulated time, e.g. --kill 2@40 (repeatable): `muv run` sends
-    /// SIGKILL to its process, `muv sim` stops its controller.
-    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
-    pub kills: Vec<FaultAt>,
-    /// Start a killed follower again at a simulated time, e.g. --restart 2@70 (repeatable): a
-    /// new process in `muv run` (lockstep waits for it to join at exactly that sample, real time
-    /// takes it back when it is up), a new controller at exactly that sample in `muv sim`.
-    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
-    pub restarts: Vec<FaultAt>,
-    /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
-    #[arg(long, value_enum, default_value_t = DeathPolicy::Zero)]
-    pub on_death: DeathPolicy,
-}
-
-impl FaultArgs {
-    /// The plan these flags ask for.
-    pub fn plan(&self) -> FaultPlan {
-        FaultPlan { kills: self.kills.clone(), restarts: self.restarts.clone(), on_death: self.on_death }
+impl std::str::FromStr for DeathPolicy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        DeathPolicy::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown policy `{s}`: expected zero or hold"))
     }
 }
+

@@ -75,7 +75,7 @@ pub const ODIN_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/topology/odin.
 pub const FLEET_VEHICLE_FILE: &str = "vehicle.toml";
 
 /// The shape of the communication graph.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum GraphKind {
     /// Follower i reads follower i − 1; follower 1 reads the leader.
     Chain,

@@ -6,7 +6,8 @@ use std::path::Path;
 use std::process::Command;
 
 use muv::control::ControllerKind;
-use muv::engine::{DeathPolicy, Engine};
+use muv::engine::Engine;
+use muv::fault::DeathPolicy;
 use muv::fault::{FaultAt, FaultPlan};
 use muv::record::RunRecord;
 use muv::topology::{Override, Scenario};

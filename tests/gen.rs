@@ -5,7 +5,6 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use clap::{Parser, ValueEnum};
 use muv::control::ControllerKind;
 use muv::engine::Engine;
 use muv::r#gen::{
@@ -295,8 +294,6 @@ fn bad_requests_are_clear_errors() {
     assert!(err.is_usage());
     for kind in GraphKind::ALL {
         assert_eq!(kind.to_string().parse::<GraphKind>().expect("round trip"), kind);
-        let clap_name = kind.to_possible_value().expect("a value").get_name().to_string();
-        assert_eq!(clap_name, kind.name(), "clap and FromStr agree");
     }
 
     let missing =
@@ -306,17 +303,21 @@ fn bad_requests_are_clear_errors() {
     assert!(err.to_string().starts_with("base scenario: /nonexistent/base.toml"), "{err}");
 }
 
-/// The graph names as clap parses them (what `muv gen --graph` takes).
+/// The graph names as `muv gen --graph` takes them, and as they parse.
 #[test]
-fn clap_takes_the_graph_names() {
-    #[derive(Parser)]
-    struct Cli {
-        #[arg(long, value_enum)]
-        graph: GraphKind,
-    }
-    let cli = Cli::try_parse_from(["muv", "--graph", "random-dag"]).expect("parses");
-    assert_eq!(cli.graph, GraphKind::RandomDag);
-    assert!(Cli::try_parse_from(["muv", "--graph", "star"]).is_err());
+fn the_command_line_takes_the_graph_names() {
+    assert_eq!("random-dag".parse::<GraphKind>().unwrap(), GraphKind::RandomDag);
+    assert!("star".parse::<GraphKind>().is_err());
+    let muv = |graph: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_muv"))
+            .args(["gen", "--followers", "3", "--graph", graph])
+            .output()
+            .unwrap()
+    };
+    assert!(muv("random-dag").status.success());
+    let star = muv("star");
+    assert_eq!(star.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&star.stderr).contains("chain, tree, random-dag"));
 }
 
 /// A generated 7-follower fleet flies: 200 samples of the paper's controller, finite states,

@@ -160,7 +160,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
     cfg.faults = muv::fault::FaultPlan {
         kills: vec!["2@3".parse().unwrap()],
         restarts: vec!["2@6".parse().unwrap()],
-        on_death: muv::engine::DeathPolicy::Hold,
+        on_death: muv::fault::DeathPolicy::Hold,
     };
     let outcome = sweep::run(&cfg).unwrap();
     for p in &outcome.points {

@@ -2,6 +2,7 @@
 //! an error to an exit code (2 for input the user can fix, 1 for a failed run, 3 for a run that
 //! diverged: `muv::error`).
 
+mod choices;
 mod roles;
 
 use clap::{Args, Parser, Subcommand};
@@ -12,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use muv::control::ControllerKind;
 use muv::error::Error;
-use muv::fault::FaultArgs;
+use crate::choices::{FaultArgs, choice};
 use muv::r#gen::{GenRequest, GraphKind};
 use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;
@@ -127,7 +128,7 @@ struct GenArgs {
     followers: usize,
     /// Shape of the graph: each follower reads its predecessor (chain), its parent in a binary
     /// tree (tree), or 1–3 random earlier vehicles (random-dag).
-    #[arg(long, value_enum, default_value_t = GraphKind::Chain)]
+    #[arg(long, value_parser = choice(&GraphKind::ALL, GraphKind::name), default_value = "chain")]
     graph: GraphKind,
     /// Seed of the initial perturbations and of the random graph.
     #[arg(long, default_value_t = 0)]
@@ -165,7 +166,7 @@ struct SweepArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<Override>,
     /// The law.
-    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
     /// The sweep directory [default: runs/sweep-<scenario>-<UTC time>].
     #[arg(long)]
@@ -219,7 +220,7 @@ struct RunArgs {
     #[arg(long, value_name = "N")]
     followers: Option<usize>,
     /// The law every follower runs.
-    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
     /// The run directory [default: runs/<scenario>-<controller>-<UTC time>].
     #[arg(long)]

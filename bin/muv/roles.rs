@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use muv::control::ControllerKind;
 use muv::error::Error;
-use muv::fault::FaultArgs;
+use crate::choices::{FaultArgs, choice};
 use muv::runtime::follower::{Ending, FollowerConfig};
 use muv::runtime::monitor::MonitorConfig;
 use muv::runtime::physics::{self, Pacing, PhysicsConfig};
@@ -51,7 +51,7 @@ pub struct PhysicsArgs {
     #[command(flatten)]
     faults: FaultArgs,
     /// The law a restarted follower runs.
-    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
 }
 
@@ -65,7 +65,7 @@ pub struct FollowerArgs {
     #[arg(long)]
     id: u32,
     /// The law.
-    #[arg(long, value_enum, default_value_t = ControllerKind::AfxdoEt)]
+    #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
     /// A new process for a follower that died, started by the physics at sample STEP: append
     /// to its log, and start the observer and the filter from the state of its first sample

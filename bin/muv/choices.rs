@@ -1,0 +1,43 @@
+//! The command line's words for the library's choices (laws, fault policies, graph shapes) and
+//! the fault flags every running command shares. The library has no command line: its enums
+//! only name themselves (`name`, `ALL`, `FromStr`), and this file makes clap flags of them.
+
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+
+use muv::fault::{DeathPolicy, FaultAt, FaultPlan};
+
+/// A flag's parser for one of `all`, by `name`: the help lists the names, a wrong one is a
+/// usage error naming them.
+pub fn choice<T: Copy + Send + Sync + 'static>(
+    all: &'static [T],
+    name: fn(T) -> &'static str,
+) -> impl TypedValueParser<Value = T> {
+    PossibleValuesParser::new(all.iter().map(|x| name(*x))).map(move |s| {
+        // PossibleValuesParser has checked that `s` is one of the names.
+        all.iter().copied().find(|x| name(*x) == s).unwrap_or(all[0])
+    })
+}
+
+/// The fault flags of `muv run`, `muv sim` and `muv-physics` (one definition for all).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct FaultArgs {
+    /// Kill a follower at a simulated time, e.g. --kill 2@40 (repeatable): `muv run` sends
+    /// SIGKILL to its process, `muv sim` stops its controller.
+    #[arg(long = "kill", value_name = "FOLLOWER@SECONDS")]
+    pub kills: Vec<FaultAt>,
+    /// Start a killed follower again at a simulated time, e.g. --restart 2@70 (repeatable): a
+    /// new process in `muv run` (lockstep waits for it to join at exactly that sample, real time
+    /// takes it back when it is up), a new controller at exactly that sample in `muv sim`.
+    #[arg(long = "restart", value_name = "FOLLOWER@SECONDS")]
+    pub restarts: Vec<FaultAt>,
+    /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
+    #[arg(long, value_parser = choice(&DeathPolicy::ALL, DeathPolicy::name), default_value = "zero")]
+    pub on_death: DeathPolicy,
+}
+
+impl FaultArgs {
+    /// The plan these flags ask for.
+    pub fn plan(&self) -> FaultPlan {
+        FaultPlan { kills: self.kills.clone(), restarts: self.restarts.clone(), on_death: self.on_death }
+    }
+}
