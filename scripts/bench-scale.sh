@@ -11,13 +11,17 @@
 # `--quiet --no-plot --out <tmp>` and records from report.json the wall time of the run
 # (`wall_s`: the simulation loop, start-up and output excluded), µs per sample, µs per sample
 # per follower, the real-time factor and (run) the round trip p50/p99; from /usr/bin/time (or
-# perf stat, if GNU time is missing and cannot be installed) the context switches of the whole
-# process tree (the command and every child it waited for) and its total time. Context switches
-# per sample are given raw (start-up included) and marginal: each (mode, N) also runs once with
-# a 0.1 s scenario, and (cs - cs_0.1s) / (steps - steps_0.1s) is the cost of one more sample.
+# perf stat, if GNU time is missing) the context switches of the whole process tree (the
+# command and every child it waited for) and its total time. Context switches per sample are
+# given raw (start-up included) and marginal: each (mode, N) also runs once with a 0.1 s
+# scenario, and (cs - cs_0.1s) / (steps - steps_0.1s) is the cost of one more sample.
 # Writes CSV (default docs/bench-scale.csv), then draws FIG with examples/plot_scale.rs, which also
 # prints the least-squares fit of cost per sample vs N. Ends by itself: every command runs
 # under `timeout`; the run directories live in a temporary directory removed at the end.
+#
+# Needs, installed beforehand (the script installs nothing): cargo, jq (reads report.json), awk,
+# coreutils `timeout`; for the context-switch columns GNU time at /usr/bin/time (Debian/Ubuntu
+# package `time`) or `perf`, without either they are NA.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -42,10 +46,7 @@ reps_for() { if [[ $1 == sim ]]; then echo "$SIM_REPS"; else echo "$REPS"; fi; }
 echo "== machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), kernel $(uname -r)"
 echo "== load at start: $(cut -d' ' -f1-3 /proc/loadavg)"
 
-if ! command -v jq >/dev/null; then
-    if command -v apt-get >/dev/null && [[ $(id -u) == 0 ]]; then apt-get install -y -qq jq >/dev/null; fi
-    command -v jq >/dev/null || { echo "jq is needed to read report.json" >&2; exit 1; }
-fi
+command -v jq >/dev/null || { echo "jq is needed to read report.json (install it first)" >&2; exit 1; }
 
 echo "== building release once"
 cargo build --release --quiet
@@ -54,9 +55,6 @@ MUV=$ROOT/target/release/muv
 # How to count context switches of a process tree.
 COUNTER=none
 if [[ -x /usr/bin/time ]] && /usr/bin/time -f %c true 2>/dev/null; then
-    COUNTER=time
-elif command -v apt-get >/dev/null && [[ $(id -u) == 0 ]] && apt-get install -y -qq time >/dev/null 2>&1 &&
-    [[ -x /usr/bin/time ]]; then
     COUNTER=time
 elif command -v perf >/dev/null && perf stat -x, -e context-switches true >/dev/null 2>&1; then
     COUNTER=perf
