@@ -165,4 +165,3 @@ impl std::str::FromStr for DeathPolicy {
             .ok_or_else(|| format!("unknown policy `{s}`: expected zero or hold"))
     }
 }
-

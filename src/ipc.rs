@@ -21,9 +21,9 @@
 //! until a deadline, never spins, and returns on the deadline whatever happened (a SIGSTOPped
 //! process stays `Alive` forever, so liveness alone must never end a wait).
 //!
-//! `examples/ipc_roundtrip.rs` measured the alternatives on the 2-core machine (4 followers):
-//! a WaitSet on either side, one wake-up service per follower, waits without timeout, and only
-//! the last follower waking the physics all land within ±5 µs of this design (p50 ≈ 50–60 µs
+//! The wake-up study (`cargo bench --bench transport -- --transport all`, BENCHMARKS.md
+//! §3.1.1) measured the alternatives on the 2-core machine (4 followers): a WaitSet on either
+//! side, one wake-up service per follower, waits without timeout, and only the last follower waking the physics all land within ±5 µs of this design (p50 ≈ 50–60 µs
 //! on a quiet machine, 60–70 µs beside a compiler), well inside the run-to-run noise: the cost
 //! is the n+1 process wake-ups per step (Unix-socket event, context switch, and on an idle vCPU
 //! a VM exit), not the waiting API. So the simplest one is kept.
@@ -642,8 +642,8 @@ pub fn open_control(node: &IpcNode, n: usize) -> Result<PubSubService<ControlMsg
 /// followers stop waiting at once after a clean physics exit.
 ///
 /// Every listener costs one more process wake-up per step (~9 µs of round trip on the 2-core
-/// machine, `examples/ipc_roundtrip.rs --monitor listen` vs `poll`): a process that does not
-/// take part in the step, like the monitor, should rather look every few milliseconds.
+/// machine, `cargo bench --bench transport -- --monitor listen` vs `poll`): a process that does
+/// not take part in the step, like the monitor, should rather look every few milliseconds.
 pub fn open_step_ready_event(node: &IpcNode, n: usize) -> Result<EventService> {
     let run = RunId::of_config(node.config())?;
     let name = step_ready_service(&run);

@@ -11,9 +11,9 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use crate::choices::{FaultArgs, choice};
 use muv::control::ControllerKind;
 use muv::error::Error;
-use crate::choices::{FaultArgs, choice};
 use muv::r#gen::{GenRequest, GraphKind};
 use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;

@@ -7,9 +7,9 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use crate::choices::{FaultArgs, choice};
 use muv::control::ControllerKind;
 use muv::error::Error;
-use crate::choices::{FaultArgs, choice};
 use muv::runtime::follower::{Ending, FollowerConfig};
 use muv::runtime::monitor::MonitorConfig;
 use muv::runtime::physics::{self, Pacing, PhysicsConfig};
