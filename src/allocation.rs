@@ -30,6 +30,7 @@ impl Allocation {
     /// The geometrically consistent layout of docs/model.md §1: four horizontal thrusters
     /// tangential on a ring with alternating directions (arm Lz), four vertical thrusters
     /// pushing −z at the four diagonal corners (arm L).
+    #[doc(alias = "eq44", alias = "eq45")]
     pub fn odin(params: &ThrusterParams) -> Result<Self, AllocationError> {
         let a = std::f64::consts::FRAC_1_SQRT_2;
         let l = params.vertical_arm;
@@ -50,6 +51,7 @@ impl Allocation {
 
     /// T = E⁺ τ, the least-norm thruster forces for τ (before saturation).
     #[inline]
+    #[doc(alias = "eq45")]
     pub fn allocate(&self, tau: &Vector6) -> Vector8 {
         self.e_pinv * tau
     }

@@ -149,6 +149,7 @@ pub struct Consensus {
 
 /// η̃_i, Σ a_ij η̇_j and h_i over the live neighbours; `neighbours[m]` belongs to `edges[m]`.
 /// `None` when no neighbour is alive.
+#[doc(alias = "eq25")]
 pub fn consensus(eta: &Vector6, edges: &[Edge], neighbours: &[NeighbourState]) -> Option<Consensus> {
     let mut c = Consensus { eta_tilde: Vector6::zeros(), rate_sum: Vector6::zeros(), h: 0.0 };
     for (edge, j) in edges.iter().zip(neighbours).filter(|(_, j)| j.alive) {
@@ -161,11 +162,13 @@ pub fn consensus(eta: &Vector6, edges: &[Edge], neighbours: &[NeighbourState]) -
 
 /// The event trigger (32): a new event when ‖τ̄ − τ‖ ≥ μ1 ‖ν̃‖ + μ2.
 #[inline]
+#[doc(alias = "eq32")]
 pub fn trigger_fires(tau_bar: &Vector6, tau: &Vector6, nu_tilde: &Vector6, mu1: f64, mu2: f64) -> bool {
     (tau_bar - tau).norm() >= mu1 * nu_tilde.norm() + mu2
 }
 
 /// χ_c of (27): (1/h) J⁻¹(η) [Σ η̇_j − K11 sig^(2α1−1)(η̃) − K21 sig^(2β1−1)(η̃)].
+#[doc(alias = "eq27")]
 pub fn virtual_control(p: &ControllerParams, attitude: &Attitude, c: &Consensus) -> Vector6 {
     let a = 2.0 * p.alpha1 - 1.0;
     let b = 2.0 * p.beta1 - 1.0;
@@ -175,6 +178,7 @@ pub fn virtual_control(p: &ControllerParams, attitude: &Attitude, c: &Consensus)
 }
 
 /// χ̇_d of the nonlinear filter (28): κ χ̇_d = −sig^(2α1−1)(χ_d − χ_c) − sig^(2β1−1)(χ_d − χ_c).
+#[doc(alias = "eq28")]
 pub fn filter_rate(p: &ControllerParams, chi_d: &Vector6, chi_c: &Vector6) -> Vector6 {
     let d = chi_d - chi_c;
     let (sa, sb) = sig_pair6(&d, 2.0 * p.alpha1 - 1.0, 2.0 * p.beta1 - 1.0);
@@ -183,6 +187,7 @@ pub fn filter_rate(p: &ControllerParams, chi_d: &Vector6, chi_c: &Vector6) -> Ve
 
 /// τ̄ of (31): n(η,ν) − f̂ + M χ̇_d − K12 sig^(2α1−1)(ν̃) − K22 sig^(2β1−1)(ν̃)
 /// − μ2 tanh(ν̃/ϱ) − ½ ν̃ ‖ν̃‖², with n = C(ν)ν + D(ν)ν + g(η).
+#[doc(alias = "eq29", alias = "eq30", alias = "eq31")]
 pub fn control_law(
     p: &ControllerParams,
     vehicle: &Vehicle,

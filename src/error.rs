@@ -77,7 +77,9 @@ impl Error {
         match self {
             Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
-            Error::Plot(crate::plot::PlotError::NotARun { .. }) => EXIT_USAGE,
+            // A run directory the user names whose files do not decode is theirs to fix, as in
+            // `muv report`.
+            Error::Plot(crate::plot::PlotError::NotARun { .. } | crate::plot::PlotError::Format { .. }) => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,

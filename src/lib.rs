@@ -5,7 +5,11 @@
 //!
 //! The numerics ([`model`], [`allocation`], [`disturbance`], [`trajectory`], [`observer`],
 //! [`control`], [`engine`]) know nothing of processes; `muv sim` and the multi-process runtime
-//! call the same functions, so they agree bit for bit.
+//! call the same functions, so they agree bit for bit. The paper's equation numbers are search
+//! aliases of the functions that implement them: search the docs for `eq27`. The equations, as
+//! implemented and with every choice the paper leaves open: `docs/model.md`.
+
+#![warn(missing_docs)]
 
 pub mod allocation;
 pub mod bounds;

@@ -192,6 +192,7 @@ impl Vehicle {
     /// n(η, ν) = C(ν)ν + D(ν)ν + g(η): every term of eq. (1) besides M ν̇ and the inputs.
     /// The observer, the controller and the plant all call this one function.
     #[inline]
+    #[doc(alias = "eq1")]
     pub fn n(&self, eta: &Vector6, nu: &Vector6) -> Vector6 {
         self.n_of(&Attitude::of(eta), nu)
     }
@@ -203,6 +204,7 @@ impl Vehicle {
 
     /// ν̇ = M⁻¹ (τ + f − C(ν)ν − D(ν)ν − g(η)).
     #[inline]
+    #[doc(alias = "eq1")]
     pub fn acceleration(&self, eta: &Vector6, nu: &Vector6, tau: &Vector6, f: &Vector6) -> Vector6 {
         self.acceleration_of(&Attitude::of(eta), nu, tau, f)
     }
@@ -311,6 +313,7 @@ fn euler_rate_transform_of(a: &Attitude, theta: f64) -> Result<Matrix3, ModelErr
 }
 
 /// J(η) = blockdiag(R_zyx, T_zyx), so that η̇ = J(η) ν.
+#[doc(alias = "eq1")]
 pub fn kinematics(eta: &Vector6) -> Result<Matrix6, ModelError> {
     let a = Attitude::of(eta);
     let mut j = Matrix6::zeros();

@@ -61,6 +61,7 @@ impl Afxdo {
     }
 
     /// f̂ = K10 sig^(2α0−1)(e) + K20 sig^(2β0−1)(e) + γ̂ e/(‖e‖ + ε), e = Mν − ξ (eq. 15).
+    #[doc(alias = "eq13", alias = "eq15")]
     pub fn estimate(&self, p: &AfxdoParams, vehicle: &Vehicle, nu: &Vector6) -> Estimate {
         let e = vehicle.mass_matrix * nu - self.xi;
         let norm = e.norm();
@@ -72,6 +73,7 @@ impl Afxdo {
 
     /// ξ̇ = −C(ν)ν − D(ν)ν − g(η) + τ_applied + f̂ and γ̂̇ = λ0‖e‖ − λ1γ̂ − λ2γ̂^(2β0−1),
     /// one Euler step of `dt` (s), γ̂ kept ≥ 0.
+    #[doc(alias = "eq14", alias = "eq16")]
     pub fn advance(&mut self, p: &AfxdoParams, n: &Vector6, tau_applied: &Vector6, estimate: &Estimate, dt: f64) {
         self.xi += (tau_applied + estimate.f_hat - n) * dt;
         let g = self.gamma_hat;

@@ -799,3 +799,30 @@ fn the_default_envelope_changes_no_valid_run() {
         }
     }
 }
+
+/// Issue 11, item 10: a broken run directory is the same error for `muv plot` and `muv report`
+/// (exit 2, naming the file): a truncated report.json, an empty or truncated recording.
+#[test]
+fn broken_run_directories_are_usage_errors_for_plot_and_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let out = Command::new(MUV)
+        .arg("sim")
+        .arg(topology().join("helix.toml"))
+        .args(["--set", "scenario.duration=1", "--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let d = dir.to_str().unwrap();
+    let report = std::fs::read(dir.join("report.json")).unwrap();
+    std::fs::write(dir.join("report.json"), &report[..report.len() / 2]).unwrap();
+    refuses(&["plot", d], &["report.json"], None);
+    refuses(&["report", d], &["report.json"], None);
+    std::fs::write(dir.join("report.json"), &report).unwrap();
+    let states = std::fs::read(dir.join("states.bin")).unwrap();
+    std::fs::write(dir.join("states.bin"), b"").unwrap();
+    refuses(&["plot", d], &["states.bin", "not a muv recording"], None);
+    std::fs::write(dir.join("states.bin"), &states[..states.len() - 100]).unwrap();
+    refuses(&["plot", d], &["states.bin", "truncated"], None);
+}

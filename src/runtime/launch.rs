@@ -264,15 +264,15 @@ fn gather(
     let monitor_died = monitor_summary.is_err();
     let mut monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
     let mut record = RunRecord {
-        states: read_bin::<StateSample>(&dir.join("states.bin")).unwrap_or_default(),
+        states: read_recording::<StateSample>(&dir.join("states.bin"))?,
         followers: Vec::new(),
-        events: read_bin::<EventRow>(&dir.join("events.bin")).unwrap_or_default(),
+        events: read_recording::<EventRow>(&dir.join("events.bin"))?,
     };
     // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
     let per_sample = scenario.file.followers.len() + 1;
     record.states.truncate(record.states.len() - record.states.len() % per_sample);
     for id in scenario.follower_ids() {
-        let samples = read_bin::<FollowerSample>(&dir.join(format!("follower-{id}.bin"))).unwrap_or_default();
+        let samples = read_recording::<FollowerSample>(&dir.join(format!("follower-{id}.bin")))?;
         record.followers.push((id, samples));
     }
     let dt = scenario.dt();
@@ -398,6 +398,17 @@ pub fn warnings(report: &Report) -> Vec<String> {
         }
     }
     out
+}
+
+/// A process's recording: none when the process died before it wrote its file (its death is in
+/// the report), an error when the file is there but does not read (never an empty success).
+fn read_recording<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, Error> {
+    match read_bin::<T>(path) {
+        Err(crate::record::RecordError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+            Ok(Vec::new())
+        }
+        read => Ok(read?),
+    }
 }
 
 /// The whole samples `states.bin` holds now (the physics may be writing it).
