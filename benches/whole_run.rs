@@ -9,9 +9,9 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
 
-use muv::control::ControllerKind;
-use muv::engine::Engine;
-use muv::topology::Scenario;
+use muv::fleet::engine::Engine;
+use muv::fleet::scenario::Scenario;
+use muv::paper::control::ControllerKind;
 
 mod common;
 use common::Discard;

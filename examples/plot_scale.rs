@@ -9,7 +9,7 @@
 //! `us_per_sample`; several rows per (mode, N) (repetitions) are reduced to their median, and
 //! the fit is made on the medians (a run beside a compiler is an outlier, not a trend).
 //! The output format follows the extension (`.png` or `.svg`). Text uses the bundled DejaVu Sans,
-//! registered as `src/plot.rs` does it, so no system font is needed.
+//! registered as `src/output/plot.rs` does it, so no system font is needed.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,7 +21,7 @@ use plotters::style::{FontStyle, register_font};
 
 /// The bundled font (DejaVu Sans, Bitstream Vera licence: `assets/DejaVuSans-LICENSE.txt`).
 static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-/// The family name the bundled font is registered under (the one `src/plot.rs` uses).
+/// The family name the bundled font is registered under (the one `src/output/plot.rs` uses).
 const FAMILY: &str = "sans-serif";
 
 /// Least-squares line y = a + b·x.

@@ -4,9 +4,9 @@
 //! user can fix ([`EXIT_USAGE`]), 3 the run diverged ([`EXIT_DIVERGED`]: its report and figures
 //! are written), 130 interrupted (SIGINT, SIGTERM, SIGHUP).
 
-use crate::model::ModelError;
-use crate::record::RecordError;
-use crate::topology::ScenarioError;
+use crate::fleet::scenario::ScenarioError;
+use crate::output::record::RecordError;
+use crate::paper::model::ModelError;
 
 /// Exit code for input the user can fix (a bad scenario, flag or directory).
 pub const EXIT_USAGE: u8 = 2;
@@ -39,7 +39,7 @@ pub enum Error {
     /// The run diverged (a number not finite, the physical envelope left, the pitch through
     /// ±π/2) and stopped there; its report covers the samples before.
     #[error("{0}")]
-    Diverged(crate::report::Diverged),
+    Diverged(crate::output::report::Diverged),
     /// Writing or reading a run's files failed.
     #[error(transparent)]
     Record(#[from] RecordError),
@@ -48,10 +48,10 @@ pub enum Error {
     Runtime(String),
     /// A fleet could not be generated.
     #[error(transparent)]
-    Gen(#[from] crate::r#gen::GenError),
+    Gen(#[from] crate::fleet::generate::GenError),
     /// Figures could not be drawn (or the directory is not a run).
     #[error(transparent)]
-    Plot(#[from] crate::plot::PlotError),
+    Plot(#[from] crate::output::plot::PlotError),
     /// The run was stopped by a signal before its end; its report (`interrupted: true`) covers
     /// the samples run.
     #[error("interrupted at t = {t_s:.2} s; what ran is in {dir} (report.json says interrupted)")]
@@ -79,7 +79,9 @@ impl Error {
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in
             // `muv report`.
-            Error::Plot(crate::plot::PlotError::NotARun { .. } | crate::plot::PlotError::Format { .. }) => EXIT_USAGE,
+            Error::Plot(
+                crate::output::plot::PlotError::NotARun { .. } | crate::output::plot::PlotError::Format { .. },
+            ) => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,
@@ -92,8 +94,8 @@ impl Error {
     }
 }
 
-impl From<crate::engine::Divergence> for Error {
-    fn from(d: crate::engine::Divergence) -> Self {
+impl From<crate::fleet::engine::Divergence> for Error {
+    fn from(d: crate::fleet::engine::Divergence) -> Self {
         Error::Diverged(d.into())
     }
 }

@@ -3,34 +3,33 @@
 //! of Multiple Underwater Vehicles Based on an Adaptive Fixed-Time Observer", JMSE 2023, 11(8),
 //! 1522, and to run it as one OS process per vehicle on iceoryx2 shared memory.
 //!
-//! The numerics ([`model`], [`allocation`], [`disturbance`], [`trajectory`], [`observer`],
-//! [`control`], [`engine`]) know nothing of processes; `muv sim` and the multi-process runtime
-//! call the same functions, so they agree bit for bit. The paper's equation numbers are search
+//! The modules are the layers, bottom to top; a layer imports only the ones below it (checked
+//! by `tests/numerics/layers.rs`, and for [`paper`] by the compiler: it is a crate of its
+//! own whose manifest has no iceoryx2 and no clap):
+//!
+//! | layer | what | knows of |
+//! | --- | --- | --- |
+//! | [`paper`] | the numerics: vehicle, allocation, f(t), paths, observers, the follower's law | nalgebra |
+//! | [`fleet`] | scenario files, the engine of the whole formation, faults, generated fleets, bounds | `paper` |
+//! | [`output`] | what a run leaves: run directory, recordings, report, figures | `fleet` |
+//! | [`ipc`] | iceoryx2: payloads, services, wake-ups, cleanup | `fleet` |
+//! | [`sim`], [`sweep`], [`runtime`] | `muv sim`, `muv sweep`, the processes of `muv run` | everything below |
+//!
+//! [`error`] gathers every layer's error for the binary, which maps it to an exit code.
+//! `muv sim` and the multi-process runtime call the same functions of [`fleet::engine`] and
+//! [`paper::control`], so they agree bit for bit. The paper's equation numbers are search
 //! aliases of the functions that implement them: search the docs for `eq27`. The equations, as
 //! implemented and with every choice the paper leaves open: `docs/model.md`.
 
 #![warn(missing_docs)]
 
-pub mod allocation;
-pub mod bounds;
-pub mod comm;
-pub mod control;
-pub mod disturbance;
-pub mod engine;
+pub use muv_paper as paper;
+
 pub mod error;
-pub mod fault;
-pub mod r#gen;
+pub mod fleet;
 pub mod ipc;
-pub mod math;
-pub mod model;
-pub mod observer;
 pub mod output;
-pub mod plot;
 pub mod progress;
-pub mod record;
-pub mod report;
 pub mod runtime;
 pub mod sim;
 pub mod sweep;
-pub mod topology;
-pub mod trajectory;

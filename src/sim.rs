@@ -4,15 +4,15 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::control::ControllerKind;
-use crate::engine::Engine;
 use crate::error::Error;
-use crate::fault::{FaultAt, FaultPlan};
+use crate::fleet::engine::Engine;
+use crate::fleet::fault::{FaultAt, FaultPlan};
+use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::ThrustMsg;
-use crate::output;
-use crate::record::{self, RunRecord};
-use crate::report::{Fault, MessageCount, Report, RunInfo};
-use crate::topology::{Override, Scenario};
+use crate::output::record::{self, RunRecord};
+use crate::output::report::{Fault, MessageCount, Report, RunInfo};
+use crate::output::run_dir;
+use crate::paper::control::ControllerKind;
 
 /// A validated `muv sim` request.
 #[derive(Debug, Clone)]
@@ -60,7 +60,7 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
         c.count += 1;
         c.bytes += ThrustMsg::SIZE as u64;
     }
-    let services = crate::report::thrust_messages(&per_follower);
+    let services = crate::output::report::thrust_messages(&per_follower);
     (per_follower, services)
 }
 
@@ -77,7 +77,7 @@ pub fn run_info(
 ) -> RunInfo {
     let (sent, mut messages) = logical_messages(record);
     let state_bytes = crate::ipc::StateMsg::SIZE as u64;
-    messages.extend(crate::report::state_messages(scenario, steps_run, state_bytes));
+    messages.extend(crate::output::report::state_messages(scenario, steps_run, state_bytes));
     RunInfo {
         scenario: scenario.file.scenario.name.clone(),
         controller: kind.name().into(),
@@ -88,7 +88,7 @@ pub fn run_info(
         wall_s,
         sent,
         messages,
-        edges: crate::report::edge_loads(scenario, record, state_bytes),
+        edges: crate::output::report::edge_loads(scenario, record, state_bytes),
         faults: fault_log(faults, scenario.dt()),
         interrupted: false,
         deadline_misses: 0,
@@ -128,8 +128,8 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
-    let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    output::prepare(&dir, &scenario, cfg.force)?;
+    let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
+    run_dir::prepare(&dir, &scenario, cfg.force)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     let mut rec = RunRecord::new(&scenario.follower_ids(), steps);
@@ -149,9 +149,9 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
     // A divergence is the run's result: stated in the report, the exit code is the caller's.
     info.diverged = result.err().map(Into::into);
-    let report = output::finish(&dir, &scenario, &rec, &info)?;
+    let report = run_dir::finish(&dir, &scenario, &rec, &info)?;
     if !cfg.quiet {
-        eprint!("{}", output::summary_table(&report));
+        eprint!("{}", run_dir::summary_table(&report));
         eprintln!("run directory: {}", dir.display());
     }
     Ok(RunOutcome { dir, report })

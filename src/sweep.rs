@@ -29,14 +29,14 @@ use plotters::drawing::DrawingAreaErrorKind;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::control::{ControllerKind, FollowerSample};
-use crate::engine::{Engine, Recorder, StateSample};
 use crate::error::Error;
-use crate::fault::FaultPlan;
-use crate::plot::PlotError;
-use crate::record::RunRecord;
-use crate::report::{self, FollowerReport};
-use crate::topology::{Override, Scenario};
+use crate::fleet::engine::{Engine, Recorder, StateSample};
+use crate::fleet::fault::FaultPlan;
+use crate::fleet::scenario::{Override, Scenario};
+use crate::output::plot::PlotError;
+use crate::output::record::RunRecord;
+use crate::output::report::{self, FollowerReport};
+use crate::paper::control::{ControllerKind, FollowerSample};
 
 /// Name of the CSV file in a sweep directory.
 pub const CSV_FILE: &str = "sweep.csv";
@@ -129,7 +129,7 @@ pub struct SweepPoint {
     pub error: Option<String>,
     /// Where the run diverged, if it did: it stopped there, its follower metrics cover the
     /// samples before, and it has no fleet means (it is never ranked).
-    pub diverged: Option<crate::report::Diverged>,
+    pub diverged: Option<crate::output::report::Diverged>,
 }
 
 impl SweepPoint {
@@ -255,7 +255,7 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
     let threads = threads(cfg.jobs, scenarios.len()) as u64;
     for s in &scenarios {
         cfg.faults.validate(s).map_err(Error::Usage)?;
-        crate::output::check_room(None, s, threads)?;
+        crate::output::run_dir::check_room(None, s, threads)?;
     }
     let mut follower_ids: Vec<u32> = Vec::new();
     for id in scenarios.iter().flat_map(|s| s.follower_ids()) {
@@ -506,10 +506,10 @@ fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepP
 // ---------------------------------------------------------------------------------------------
 // The trade-off figure
 
-use crate::plot::{FAMILY, PALETTE};
+use crate::output::plot::{FAMILY, PALETTE};
 
 fn init_font(path: &Path) -> Result<(), Error> {
-    crate::plot::init_font().map_err(|_| {
+    crate::output::plot::init_font().map_err(|_| {
         Error::Plot(PlotError::Draw { path: path.into(), reason: "the bundled font could not be loaded".into() })
     })
 }

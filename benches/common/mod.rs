@@ -1,7 +1,7 @@
 //! What the benches share.
 
-use muv::control::FollowerSample;
-use muv::engine::{Recorder, StateSample};
+use muv::fleet::engine::{Recorder, StateSample};
+use muv::paper::control::FollowerSample;
 
 /// Keeps a running sum of two values only, so that a bench measures the numerics, not the
 /// memory, and the compiler cannot drop the work.

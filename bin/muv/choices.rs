@@ -4,7 +4,7 @@
 
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 
-use muv::fault::{DeathPolicy, FaultAt, FaultPlan};
+use muv::fleet::fault::{DeathPolicy, FaultAt, FaultPlan};
 
 /// A flag's parser for one of `all`, by `name`: the help lists the names, a wrong one is a
 /// usage error naming them.

@@ -12,12 +12,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::choices::{FaultArgs, choice};
-use muv::control::ControllerKind;
 use muv::error::Error;
-use muv::r#gen::{GenRequest, GraphKind};
+use muv::fleet::generate::{GenRequest, GraphKind};
+use muv::fleet::scenario::{Override, Scenario};
+use muv::paper::control::ControllerKind;
 use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;
-use muv::topology::{Override, Scenario};
 
 /// Event-triggered fixed-time formation control of underwater vehicles (An et al., JMSE 2023),
 /// one process per vehicle on iceoryx2 shared memory.
@@ -134,7 +134,7 @@ struct GenArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Distance between neighbouring formation slots, m.
-    #[arg(long, default_value_t = muv::r#gen::DEFAULT_SPACING)]
+    #[arg(long, default_value_t = muv::fleet::generate::DEFAULT_SPACING)]
     spacing: f64,
     /// The scenario whose leader, gains, dt and duration the fleet takes [default: the helix].
     #[arg(long)]
@@ -254,7 +254,7 @@ impl RunArgs {
                     .tempdir()
                     .map_err(|e| Error::Io { path: std::env::temp_dir().display().to_string(), source: e })?;
                 let path = dir.path().join(format!("fleet-{n}.toml"));
-                muv::r#gen::write_fleet(&req, &path)?;
+                muv::fleet::generate::write_fleet(&req, &path)?;
                 Ok((path, Some(dir)))
             }
             (None, Some(path)) => Ok((path.clone(), None)),
@@ -272,7 +272,7 @@ impl RunArgs {
                 out: self.out.clone(),
                 quiet: self.quiet,
                 force: self.force,
-                faults: muv::fault::FaultPlan::default(),
+                faults: muv::fleet::fault::FaultPlan::default(),
             },
             guard,
         ))
@@ -290,9 +290,9 @@ fn figures(args: &RunArgs, dir: &std::path::Path) -> Result<(), Error> {
     if args.no_plot {
         return Ok(());
     }
-    let files = muv::plot::plot_run(dir, None)?;
+    let files = muv::output::plot::plot_run(dir, None)?;
     if !args.quiet {
-        eprintln!("figures: {} files in {}", files.len(), dir.join(muv::plot::FIGURES_DIR).display());
+        eprintln!("figures: {} files in {}", files.len(), dir.join(muv::output::plot::FIGURES_DIR).display());
     }
     Ok(())
 }
@@ -381,15 +381,15 @@ fn run(cli: Cli) -> Result<(), Error> {
                 }
                 let text = std::fs::read_to_string(&path)
                     .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
-                let report: muv::report::Report = serde_json::from_str(&text)
+                let report: muv::output::report::Report = serde_json::from_str(&text)
                     .map_err(|e| Error::Usage(format!("{}: not a muv-report/1 file: {e}", path.display())))?;
                 reports.push(report);
             }
-            emit(&muv::comm::table(&reports))
+            emit(&muv::output::comm::table(&reports))
         }
         Some(Command::Plot(args)) => {
-            let files = muv::plot::plot_run(&args.dir, args.compare.as_deref())?;
-            eprintln!("{} files in {}", files.len(), args.dir.join(muv::plot::FIGURES_DIR).display());
+            let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;
+            eprintln!("{} files in {}", files.len(), args.dir.join(muv::output::plot::FIGURES_DIR).display());
             Ok(())
         }
         Some(Command::Gen(args)) => {
@@ -401,15 +401,15 @@ fn run(cli: Cli) -> Result<(), Error> {
                 base: args.base,
                 vehicle: args.vehicle,
             };
-            let file = muv::r#gen::generate(&req)?;
-            emit(&muv::r#gen::to_toml(&file, &req)?)
+            let file = muv::fleet::generate::generate(&req)?;
+            emit(&muv::fleet::generate::to_toml(&file, &req)?)
         }
         Some(Command::Bounds(args)) => {
             if !(args.omega > 0.0 && args.omega <= 1.0) {
                 return Err(Error::Usage(format!("--omega {}: must lie in (0, 1]", args.omega)));
             }
             let scenario = Scenario::load(&args.scenario, &args.overrides)?;
-            let bounds = muv::bounds::fixed_time_bounds(&scenario, args.omega, None);
+            let bounds = muv::fleet::bounds::fixed_time_bounds(&scenario, args.omega, None);
             let json = serde_json::to_string_pretty(&bounds).map_err(|e| Error::Runtime(e.to_string()))?;
             emit(&(json + "\n"))
         }

@@ -8,8 +8,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use crate::choices::{FaultArgs, choice};
-use muv::control::ControllerKind;
 use muv::error::Error;
+use muv::paper::control::ControllerKind;
 use muv::runtime::follower::{Ending, FollowerConfig};
 use muv::runtime::monitor::MonitorConfig;
 use muv::runtime::physics::{self, Pacing, PhysicsConfig};

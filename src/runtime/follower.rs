@@ -5,11 +5,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::control::{ControllerKind, Follower, NeighbourState};
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, FollowerLockstep, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg};
-use crate::math::Vector6;
-use crate::record::BinWriter;
+use crate::output::record::BinWriter;
+use crate::paper::control::{ControllerKind, Follower, NeighbourState};
+use crate::paper::math::Vector6;
 use crate::runtime::{self, ipc_err};
 
 /// A validated `muv-follower` request.
@@ -159,7 +159,7 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
         // In the mapped file before the step-done: a SIGKILL, at a later sample, loses nothing.
         log.push(&sample)?;
         // The check `muv sim` makes of this sample; the physics ends the run on it.
-        let diverged = crate::engine::check_sample(&sample).map_or(0, crate::engine::Quantity::code);
+        let diverged = crate::fleet::engine::check_sample(&sample).map_or(0, crate::fleet::engine::Quantity::code);
         lockstep.done_diverged(step, sample.seq as u32, diverged).map_err(ipc_err)?;
         next_step = Some(step + 1);
     };

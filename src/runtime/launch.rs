@@ -7,18 +7,18 @@ use std::process::Child;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::control::{ControllerKind, FollowerSample};
-use crate::engine::StateSample;
 use crate::error::Error;
-use crate::fault::FaultPlan;
+use crate::fleet::engine::StateSample;
+use crate::fleet::fault::FaultPlan;
+use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
-use crate::output;
-use crate::record::{EventRow, RunRecord, read_bin};
-use crate::report::{Fault, Report, RunInfo};
+use crate::output::record::{EventRow, RunRecord, read_bin};
+use crate::output::report::{Fault, Report, RunInfo};
+use crate::output::run_dir;
+use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err, stale};
 use crate::sim::RunOutcome;
-use crate::topology::{Override, Scenario};
 
 /// How long the followers and the monitor get to finish after the physics.
 pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
@@ -110,8 +110,8 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
         return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
     }
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
-    let dir = output::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    output::prepare(&dir, &scenario, cfg.force)?;
+    let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
+    run_dir::prepare(&dir, &scenario, cfg.force)?;
     // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
     // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
     let removed = stale::clean(false);
@@ -230,7 +230,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
         return Err(Error::Runtime(format!("{why} (what was recorded is in {})", dir.display())));
     }
     if !cfg.quiet {
-        eprint!("{}", output::summary_table(&report));
+        eprint!("{}", run_dir::summary_table(&report));
         eprintln!("run directory: {}", dir.display());
     }
     Ok(RunOutcome { dir, report })
@@ -250,12 +250,12 @@ fn gather(
     wall_s: f64,
     interrupted: bool,
     monitor_ended_at: Option<f64>,
-) -> Result<crate::report::Report, Error> {
+) -> Result<crate::output::report::Report, Error> {
     // A killed process leaves its mapped recording at the size it had room for: cut it.
     let logs = std::iter::once("states.bin".to_string())
         .chain(scenario.follower_ids().into_iter().map(|id| format!("follower-{id}.bin")));
     for path in logs.map(|name| dir.join(name)).filter(|p| p.exists()) {
-        crate::record::trim(&path)?;
+        crate::output::record::trim(&path)?;
     }
     let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
     let physics_died = physics_summary.is_err();
@@ -311,18 +311,18 @@ fn gather(
         sent: monitor.followers.clone(),
         messages: {
             // Thrust: what the monitor counted; states: what the physics published.
-            let mut m = crate::report::thrust_messages(&monitor.followers);
-            m.extend(crate::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
+            let mut m = crate::output::report::thrust_messages(&monitor.followers);
+            m.extend(crate::output::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
             m
         },
-        edges: crate::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
+        edges: crate::output::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
         faults,
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,
         diverged: physics.diverged.clone(),
     };
-    let mut report = output::finish(dir, scenario, &record, &info)?;
-    report.runtime = Some(crate::report::RuntimeStats {
+    let mut report = run_dir::finish(dir, scenario, &record, &info)?;
+    report.runtime = Some(crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
         jitter_us: physics.jitter_us,
         late_commands: physics.late_commands,
@@ -331,7 +331,7 @@ fn gather(
         launcher_wall_s: wall_s,
         detection_ms: physics.detection_ms.clone(),
     });
-    output::write_report(dir, &report)?;
+    run_dir::write_report(dir, &report)?;
     Ok(report)
 }
 
@@ -404,7 +404,7 @@ pub fn warnings(report: &Report) -> Vec<String> {
 /// the report), an error when the file is there but does not read (never an empty success).
 fn read_recording<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, Error> {
     match read_bin::<T>(path) {
-        Err(crate::record::RecordError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+        Err(crate::output::record::RecordError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
             Ok(Vec::new())
         }
         read => Ok(read?),
@@ -449,7 +449,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         .map_err(|_| not_a_run("processes.json does not name the controller (a run of an older muv)"))?;
     let scenario = runtime::load_run_scenario(dir)?;
     let cfg = RunConfig {
-        scenario: dir.join(output::SCENARIO_FILE),
+        scenario: dir.join(run_dir::SCENARIO_FILE),
         overrides: Vec::new(),
         controller,
         out: Some(dir.to_path_buf()),

@@ -2,7 +2,7 @@
 //! and `muv-monitor`, started and gathered by `muv run`.
 //!
 //! Every process reads the same resolved `scenario.toml` of the run directory and calls the
-//! same engine functions as `muv sim` ([`crate::engine::Plant`], [`crate::control::Follower`]);
+//! same engine functions as `muv sim` ([`crate::fleet::engine::Plant`], [`crate::paper::control::Follower`]);
 //! only the transport differs. Each process writes its own recording into the run directory
 //! through a buffer, and the launcher derives the CSV files and the report from them with the
 //! functions `muv sim` uses, so that a lockstep run and `muv sim` agree byte for byte.
@@ -20,10 +20,10 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
+use crate::fleet::scenario::Scenario;
 use crate::ipc::{IpcError, RunId};
-use crate::output::SCENARIO_FILE;
-use crate::report::{Fault, MessageCount};
-use crate::topology::Scenario;
+use crate::output::report::{Fault, MessageCount};
+use crate::output::run_dir::SCENARIO_FILE;
 
 /// How long a follower or the monitor waits for the physics before asking whether it is alive.
 pub const PHYSICS_SILENCE: Duration = Duration::from_millis(500);
@@ -55,7 +55,7 @@ pub struct PhysicsSummary {
     pub error: Option<String>,
     /// Where the run diverged, if it did (docs/model.md §5): it ended there, cleanly.
     #[serde(default)]
-    pub diverged: Option<crate::report::Diverged>,
+    pub diverged: Option<crate::output::report::Diverged>,
     /// The launcher died during the run (so the physics stopped it, and nobody gathered it:
     /// `muv report DIR` does).
     #[serde(default)]

@@ -7,8 +7,8 @@ use std::path::PathBuf;
 
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
-use crate::record::{EventRow, write_bin};
-use crate::report::MessageCount;
+use crate::output::record::{EventRow, write_bin};
+use crate::output::report::MessageCount;
 use crate::runtime::{self, MonitorSummary, ipc_err};
 
 /// How often the monitor drains the thrust queues.

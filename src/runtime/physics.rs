@@ -8,16 +8,16 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
 
-use crate::control::ControllerKind;
-use crate::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample};
 use crate::error::Error;
-use crate::fault::FaultPlan;
+use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample};
+use crate::fleet::fault::FaultPlan;
 use crate::ipc::{
     self, ControlKind, ControlMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
     ThrustMsg,
 };
-use crate::record::BinWriter;
-use crate::report::Fault;
+use crate::output::record::BinWriter;
+use crate::output::report::Fault;
+use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, PhysicsSummary, ipc_err};
 

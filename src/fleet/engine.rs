@@ -1,0 +1,342 @@
+//! One sample of the whole fleet, in the order of docs/model.md §5, for both runtimes.
+//!
+//! The physics side is a [`Plant`]: it owns every follower's (η, ν), evaluates the leader's
+//! path, publishes [`StateSample`]s, holds the latest thrust command of each follower and
+//! integrates. The control side is one [`Follower`] per follower. [`Engine`] wires the two
+//! together in one process (`muv sim`); the multi-process runtime calls the very same
+//! [`Plant`] and [`Follower`] methods from separate processes, so both give the same bits.
+//!
+//! Every sample is checked for divergence on the way ([`divergence`]): a run that leaves the
+//! model's domain stops there with a [`Divergence`], in both runtimes at the same sample.
+
+pub mod divergence;
+
+use serde::{Deserialize, Serialize};
+
+pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
+
+use crate::fleet::fault::{DeathPolicy, FaultPlan};
+use crate::fleet::scenario::Scenario;
+use crate::paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
+use crate::paper::disturbance::Disturbance;
+use crate::paper::math::{Vector6, Vector8};
+use crate::paper::model::{Attitude, kinematics_inverse, pose_rate_of};
+use crate::paper::trajectory::Trajectory;
+
+/// A vehicle's state at t_k as the physics publishes it (and logs it, with the true
+/// disturbance that only the physics knows).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StateSample {
+    /// Sample index k (t = k·dt).
+    pub step: u64,
+    /// Vehicle id (0 = leader).
+    pub id: u32,
+    /// False once the follower's process is known dead.
+    pub alive: bool,
+    /// η, NED, [m m m rad rad rad].
+    pub eta: [f64; 6],
+    /// ν, body, [m/s m/s m/s rad/s rad/s rad/s].
+    pub nu: [f64; 6],
+    /// η̇ = J(η)ν (the leader's: the path's derivative), NED.
+    pub eta_dot: [f64; 6],
+    /// The true disturbance f(t_k), body frame, [N … N·m] (0 for the leader).
+    pub disturbance: [f64; 6],
+}
+
+impl StateSample {
+    /// What a follower reads of this vehicle.
+    pub fn as_neighbour(&self) -> NeighbourState {
+        NeighbourState { eta: self.eta.into(), eta_dot: self.eta_dot.into(), alive: self.alive }
+    }
+}
+
+/// Everything fixed for a run.
+#[derive(Debug, Clone)]
+pub struct FleetParams {
+    /// What the followers run.
+    pub control: ControlParams,
+    /// f(t) applied by the physics.
+    pub disturbance: Disturbance,
+    /// The leader's path.
+    pub leader: Trajectory,
+    /// Number of samples.
+    pub steps: u64,
+    /// The physical envelope of the followers (`scenario.max_distance_m`, `max_speed_mps`).
+    pub envelope: Envelope,
+}
+
+impl FleetParams {
+    /// The parameters of `scenario` run with `kind`.
+    pub fn new(scenario: &Scenario, kind: ControllerKind) -> Self {
+        FleetParams {
+            control: scenario.control_params(kind),
+            disturbance: scenario.disturbance(),
+            leader: scenario.file.leader.clone(),
+            steps: scenario.steps(),
+            envelope: Envelope {
+                max_distance_m: scenario.file.scenario.max_distance_m,
+                max_speed_mps: scenario.file.scenario.max_speed_mps,
+            },
+        }
+    }
+
+    /// t_k = k·dt, computed (never accumulated) so that every process agrees on it.
+    #[inline]
+    pub fn time(&self, step: u64) -> f64 {
+        step as f64 * self.control.dt
+    }
+}
+
+/// The physics side: the followers' true states and their thrusters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plant {
+    /// Follower ids, in scenario order; index i below is the i-th follower.
+    pub ids: Vec<u32>,
+    /// η of each follower, NED.
+    pub eta: Vec<Vector6>,
+    /// ν of each follower, body.
+    pub nu: Vec<Vector6>,
+    /// Whether each follower's controller is alive.
+    pub alive: Vec<bool>,
+    /// The thruster command T of each follower, held from its last event, N (before clamp).
+    pub commands: Vec<Vector8>,
+    /// The attitude [`Plant::states`] evaluated for each follower, with the η it belongs to:
+    /// the first RK4 stage of [`Plant::advance`] starts from the same η.
+    attitudes: Vec<Option<(Vector6, Attitude)>>,
+    /// θ of each follower at the last published sample: a pitch through ±π/2 between two
+    /// samples is a divergence (docs/model.md §5).
+    pitch: Vec<Option<f64>>,
+}
+
+impl Plant {
+    /// Followers at their initial states, thrusters off until their first command.
+    pub fn new(scenario: &Scenario) -> Self {
+        let f = &scenario.file.followers;
+        Plant {
+            ids: f.iter().map(|s| s.id).collect(),
+            eta: f.iter().map(|s| Vector6::from(s.eta0)).collect(),
+            nu: f.iter().map(|s| Vector6::from(s.nu0)).collect(),
+            alive: vec![true; f.len()],
+            commands: vec![Vector8::zeros(); f.len()],
+            attitudes: vec![None; f.len()],
+            pitch: vec![None; f.len()],
+        }
+    }
+
+    /// The states of sample `step`: `out[0]` is the leader, `out[1 + i]` follower i.
+    ///
+    /// Every state is checked before it is published ([`divergence::check_pose`],
+    /// [`divergence::check_state`]); the first that fails is the run's [`Divergence`] at this
+    /// sample, and nothing of the sample may be published or recorded then.
+    pub fn states(&mut self, p: &FleetParams, step: u64, out: &mut Vec<StateSample>) -> Result<(), Divergence> {
+        let t = p.time(step);
+        let diverged = |follower: u32, what: Departure| Divergence { step, at_s: t, follower, what };
+        out.clear();
+        let (eta0, eta0_dot) = p.leader.at(t);
+        let leader = StateSample {
+            step,
+            id: 0,
+            alive: true,
+            eta: eta0.into(),
+            nu: (kinematics_inverse(&eta0) * eta0_dot).into(),
+            eta_dot: eta0_dot.into(),
+            disturbance: [0.0; 6],
+        };
+        if let Some(what) = divergence::check_state(&leader) {
+            return Err(diverged(0, what));
+        }
+        out.push(leader);
+        let f: [f64; 6] = p.disturbance.at(t).into();
+        for i in 0..self.ids.len() {
+            let (eta, nu) = (self.eta[i].into(), self.nu[i].into());
+            // Before J(η) is evaluated: a NaN or a pitch at ±π/2 never reaches it.
+            if let Some(what) = divergence::check_pose(&p.envelope, self.pitch[i], &eta, &nu) {
+                return Err(diverged(self.ids[i], what));
+            }
+            let attitude = Attitude::of(&self.eta[i]);
+            self.attitudes[i] = Some((self.eta[i], attitude));
+            let eta_dot = pose_rate_of(&attitude, self.eta[i][4], &self.nu[i])
+                .map_err(|e| Divergence::of_model(step, t, self.ids[i], e))?;
+            let sample = StateSample {
+                step,
+                id: self.ids[i],
+                alive: self.alive[i],
+                eta,
+                nu,
+                eta_dot: eta_dot.into(),
+                disturbance: f,
+            };
+            if let Some(what) = divergence::check_state(&sample) {
+                return Err(diverged(self.ids[i], what));
+            }
+            self.pitch[i] = Some(eta[4]);
+            out.push(sample);
+        }
+        Ok(())
+    }
+
+    /// The attitude of follower i's current η, if [`Plant::states`] evaluated it for this η.
+    pub fn attitude(&self, index: usize) -> Option<Attitude> {
+        let same = |a: &Vector6, b: &Vector6| a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
+        self.attitudes[index].filter(|(eta, _)| same(eta, &self.eta[index])).map(|(_, a)| a)
+    }
+
+    /// A new thrust command of follower i (an event), held until the next one.
+    pub fn command(&mut self, index: usize, thrust: &[f64; 8]) {
+        self.commands[index] = Vector8::from(*thrust);
+    }
+
+    /// Marks follower i dead (its thrusters follow `policy`) or alive again.
+    pub fn set_alive(&mut self, index: usize, alive: bool, policy: DeathPolicy) {
+        self.alive[index] = alive;
+        if !alive && policy == DeathPolicy::Zero {
+            self.commands[index] = Vector8::zeros();
+        }
+    }
+
+    /// Integrates every follower from t_k to t_{k+1} under E·clamp(T) and f(t). A command that
+    /// is not finite, or an RK4 stage at the pitch singularity, is a [`Divergence`] at t_k.
+    pub fn advance(&mut self, p: &FleetParams, step: u64) -> Result<(), Divergence> {
+        let t = p.time(step);
+        let dt = p.control.dt;
+        // f(t) is the same for every follower (docs/model.md §2): evaluated once per stage time.
+        let f = [p.disturbance.at(t), p.disturbance.at(t + 0.5 * dt), p.disturbance.at(t + dt)];
+        for i in 0..self.ids.len() {
+            // The clamp passes a NaN through: the thrusters would apply it.
+            if !self.commands[i].iter().all(|x| x.is_finite()) {
+                let what = Departure::NotFinite(Quantity::Command);
+                return Err(Divergence { step, at_s: t, follower: self.ids[i], what });
+            }
+            let tau = p.control.allocation.applied(&self.commands[i]);
+            let attitude = self.attitude(i).unwrap_or_else(|| Attitude::of(&self.eta[i]));
+            p.control
+                .vehicle
+                .advance_with(&mut self.eta[i], &mut self.nu[i], &tau, &f, &attitude, dt)
+                .map_err(|e| Divergence::of_model(step, t, self.ids[i], e))?;
+        }
+        Ok(())
+    }
+}
+
+/// Where each follower's neighbours stand in the state list of [`Plant::states`].
+pub fn neighbour_slots(scenario: &Scenario) -> Vec<Vec<usize>> {
+    let ids = scenario.follower_ids();
+    let slot = |id: u32| if id == 0 { 0 } else { 1 + ids.iter().position(|x| *x == id).unwrap_or(0) };
+    scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| slot(n.id)).collect()).collect()
+}
+
+/// Receives what a run produces, sample by sample.
+pub trait Recorder {
+    /// The states of one sample (leader first).
+    fn states(&mut self, states: &[StateSample]);
+    /// What follower `index` computed at one sample.
+    fn follower(&mut self, index: usize, sample: &FollowerSample);
+}
+
+/// The whole fleet in one process: the reference for the multi-process runtime.
+#[derive(Debug, Clone)]
+pub struct Engine {
+    /// Fixed parameters.
+    pub params: FleetParams,
+    /// The physics side.
+    pub plant: Plant,
+    /// The control side, one per follower, in scenario order.
+    pub followers: Vec<Follower>,
+    /// Kills and restarts, applied at exactly their samples, and a dead follower's thrusters.
+    pub faults: FaultPlan,
+    slots: Vec<Vec<usize>>,
+    states: Vec<StateSample>,
+    neighbours: Vec<NeighbourState>,
+}
+
+impl Engine {
+    /// A fleet at t = 0.
+    pub fn new(scenario: &Scenario, kind: ControllerKind) -> Self {
+        let params = FleetParams::new(scenario, kind);
+        let followers = scenario
+            .file
+            .followers
+            .iter()
+            .map(|f| Follower::new(f.id, scenario.edges(f), &params.control, &Vector6::from(f.nu0)))
+            .collect();
+        Engine {
+            plant: Plant::new(scenario),
+            followers,
+            slots: neighbour_slots(scenario),
+            states: Vec::with_capacity(scenario.file.followers.len() + 1),
+            neighbours: Vec::new(),
+            faults: FaultPlan::default(),
+            params,
+        }
+    }
+
+    /// The same fleet with faults: at a kill's sample the follower no longer runs (its
+    /// neighbours still see it alive in that sample's states, as a physics process would,
+    /// and its thrusters follow `on_death` from then on); at a restart's sample a new
+    /// controller starts from that sample's state and its command is applied at once.
+    pub fn with_faults(mut self, plan: FaultPlan) -> Self {
+        self.faults = plan;
+        self
+    }
+
+    /// Sample `step`: publish the states of t_k, run every live follower on them (after the
+    /// kills and restarts of this sample, see [`Engine::with_faults`]), apply the events'
+    /// commands, integrate to t_{k+1}.
+    ///
+    /// A [`Divergence`] ends the sample where `muv run` ends it: a state before anything of the
+    /// sample is recorded; a follower's sample once every live follower has run and been
+    /// recorded (the first in scenario order is the one reported); a command before the step.
+    pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), Divergence> {
+        self.plant.states(&self.params, step, &mut self.states)?;
+        recorder.states(&self.states);
+        let t = self.params.time(step);
+        let mut diverged = None;
+        let dt = self.params.control.dt;
+        let faulty = !self.faults.is_empty();
+        for (i, follower) in self.followers.iter_mut().enumerate() {
+            let id = follower.id;
+            let own = &self.states[1 + i];
+            if faulty && self.faults.kills_at(id, step, dt) {
+                // Killed before this sample: it never answers it.
+                self.plant.set_alive(i, false, self.faults.on_death);
+                continue;
+            }
+            if faulty && self.faults.restarts_at(id, step, dt) {
+                *follower = Follower::new(id, follower.edges.clone(), &self.params.control, &own.nu.into());
+                self.plant.set_alive(i, true, self.faults.on_death);
+            }
+            if !self.plant.alive[i] {
+                continue;
+            }
+            self.neighbours.clear();
+            self.neighbours.extend(self.slots[i].iter().map(|s| self.states[*s].as_neighbour()));
+            let eta = Vector6::from(own.eta);
+            let attitude = self.plant.attitude(i).unwrap_or_else(|| Attitude::of(&eta));
+            let sample = follower
+                .step_with(&self.params.control, step, &eta, &attitude, &own.nu.into(), &self.neighbours)
+                .map_err(|e| Divergence::of_model(step, t, id, e))?;
+            if sample.event {
+                self.plant.command(i, &sample.thrust);
+            }
+            recorder.follower(i, &sample);
+            if diverged.is_none()
+                && let Some(q) = check_sample(&sample)
+            {
+                diverged = Some(Divergence { step, at_s: t, follower: id, what: Departure::NotFinite(q) });
+            }
+        }
+        if let Some(d) = diverged {
+            return Err(d);
+        }
+        self.plant.advance(&self.params, step)
+    }
+
+    /// Every sample of the run; `progress` is told each finished sample.
+    pub fn run(&mut self, recorder: &mut impl Recorder, mut progress: impl FnMut(u64)) -> Result<(), Divergence> {
+        for step in 0..self.params.steps {
+            self.step(step, recorder)?;
+            progress(step);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,563 @@
+//! Scenario files: the fleet, its graph, the gains and the leader's path, loaded and
+//! validated once (docs/runtime.md §1).
+//!
+//! A scenario is a TOML file with the tables `[scenario]`, `[leader]`, `[disturbance]`,
+//! `[observer]`, `[controller]`, `[ndo_dsc]` and one `[[follower]]` per follower. Every error
+//! names the file, the field and the reason; nothing runs on a scenario that did not validate.
+//! `--set key=value` overrides are applied to the parsed file before validation, so that a sweep
+//! never edits a file.
+
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::path::{Path, PathBuf};
+
+use crate::paper::allocation::Allocation;
+use crate::paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
+use crate::paper::disturbance::Disturbance;
+use crate::paper::math::{Gain, Vector6};
+use crate::paper::model::{PITCH_SINGULARITY_COS, Vehicle, VehicleParams};
+use crate::paper::observer::AfxdoParams;
+use crate::paper::trajectory::Trajectory;
+
+/// The shortest sample period a scenario may ask for, s: below it the number of samples of any
+/// useful duration exceeds [`MAX_SAMPLES`] and rounding of t = k·dt stops meaning anything.
+pub const MIN_DT: f64 = 1e-6;
+/// The most samples a run may have (10⁸: 150 s at 1.5 µs); the recordings' size is checked
+/// against the output's free space separately.
+pub const MAX_SAMPLES: u64 = 100_000_000;
+/// The most followers a scenario may have: what one machine's processes and memory afford.
+pub const MAX_FOLLOWERS: usize = 1024;
+
+/// A scenario file that cannot be used: which file, which field, and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}: {field}: {reason}")]
+pub struct ScenarioError {
+    /// The file (or `--set` for a command-line override).
+    pub file: String,
+    /// The dotted path of the field, `follower[1].eta0` for the second `[[follower]]`.
+    pub field: String,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl ScenarioError {
+    fn new(file: &Path, field: impl Into<String>, reason: impl Into<String>) -> Self {
+        ScenarioError { file: file.display().to_string(), field: field.into(), reason: reason.into() }
+    }
+}
+
+/// The `[scenario]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioSection {
+    /// Name used for run directories and reports.
+    pub name: String,
+    /// Sample period dt, s (the paper: 0.01).
+    pub dt: f64,
+    /// Simulated time, s (the paper: 150); the run has round(duration/dt) samples.
+    pub duration: f64,
+    /// The vehicle file, relative to the scenario file.
+    pub vehicle: PathBuf,
+    /// The physical envelope, position: a follower farther than this from the origin of the
+    /// NED frame ends the run as diverged (docs/model.md §5), m (default
+    /// [`DEFAULT_MAX_DISTANCE_M`], beyond any ocean; the paper's vehicles stay within 60 m).
+    #[serde(default = "default_max_distance_m")]
+    pub max_distance_m: f64,
+    /// The physical envelope, velocity: a follower whose linear speed ‖ν₁‖ exceeds this ends the
+    /// run as diverged, m/s (default [`DEFAULT_MAX_SPEED_MPS`]; ODIN flies below 3 m/s).
+    #[serde(default = "default_max_speed_mps")]
+    pub max_speed_mps: f64,
+}
+
+/// Default of `scenario.max_distance_m`, m: 1000 km, far beyond any valid run, so that only a
+/// diverging one reaches it.
+pub const DEFAULT_MAX_DISTANCE_M: f64 = 1e6;
+/// Default of `scenario.max_speed_mps`, m/s: the fastest underwater vehicles (supercavitating
+/// torpedoes) reach about 100 m/s; the paper's runs stay below 3 m/s.
+pub const DEFAULT_MAX_SPEED_MPS: f64 = 100.0;
+
+fn default_max_distance_m() -> f64 {
+    DEFAULT_MAX_DISTANCE_M
+}
+
+fn default_max_speed_mps() -> f64 {
+    DEFAULT_MAX_SPEED_MPS
+}
+
+/// One `[[follower]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerSpec {
+    /// Vehicle id, 1…n (0 is the leader).
+    pub id: u32,
+    /// η_i(0) = [x y z φ θ ψ], m and rad (NED).
+    pub eta0: [f64; 6],
+    /// ν_i(0) = [u v w p q r], m/s and rad/s (body).
+    pub nu0: [f64; 6],
+    /// The vehicles this follower reads (a_ij = 1), each with its offset Δη_ij.
+    pub neighbours: Vec<NeighbourSpec>,
+}
+
+/// One neighbour j of a follower i.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NeighbourSpec {
+    /// The neighbour's id (0 = leader).
+    pub id: u32,
+    /// Δη_ij, the desired η_i − η_j, [m m m rad rad rad] (NED).
+    pub offset: [f64; 6],
+}
+
+/// A scenario file as written (and as written back, resolved, into a run directory).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// `[scenario]`.
+    pub scenario: ScenarioSection,
+    /// `[leader]`: the trajectory and its shape.
+    pub leader: Trajectory,
+    /// `[disturbance]`.
+    pub disturbance: Disturbance,
+    /// `[observer]`: the AFxDO.
+    pub observer: AfxdoParams,
+    /// `[controller]`: the fixed-time backstepping law and its trigger.
+    pub controller: ControllerParams,
+    /// `[ndo_dsc]`: the baseline.
+    pub ndo_dsc: NdoDscParams,
+    /// `[[follower]]`, in file order.
+    #[serde(rename = "follower")]
+    pub followers: Vec<FollowerSpec>,
+}
+
+/// A loaded, validated scenario with its vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Where it came from.
+    pub path: PathBuf,
+    /// The file, overrides applied.
+    pub file: ScenarioFile,
+    /// The vehicle file's contents.
+    pub vehicle: VehicleParams,
+    /// The thrust allocation of that vehicle (validated regular).
+    pub allocation: Allocation,
+}
+
+/// A `--set key=value` override: a dotted key of the scenario file and a TOML value.
+/// In `follower.<id>.<field>` the number is the follower's id.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Override {
+    /// Dotted key, e.g. `observer.boundary_layer` or `follower.2.eta0`.
+    pub key: String,
+    /// The value, parsed as TOML (`0.2`, `[1, 2, 3, 0, 0, 0]`, `"name"`).
+    pub value: toml::Value,
+}
+
+impl std::str::FromStr for Override {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (key, raw) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected key=value"))?;
+        let key = key.trim();
+        if key.is_empty() {
+            return Err(format!("`{s}`: empty key"));
+        }
+        let raw = raw.trim();
+        // A bare word that is not TOML (e.g. a name) is taken as a string.
+        let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+        Ok(Override { key: key.to_string(), value })
+    }
+}
+
+impl Scenario {
+    /// Reads, overrides and validates a scenario file and its vehicle file.
+    pub fn load(path: &Path, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
+        let mut table = read_table(path)?;
+        fill_defaults(&mut table);
+        let mut overridden = Vec::with_capacity(overrides.len());
+        for o in overrides {
+            overridden.push(apply_override(&mut table, o)?);
+        }
+        // An error in a field that an override wrote is the override's, not the file's.
+        let blame = |mut e: ScenarioError| {
+            if let Some((_, o)) = overridden.iter().rev().find(|(field, _)| covers(field, &e.field)) {
+                e.file = "--set".into();
+                if o.key != e.field {
+                    e.reason = format!("{} (--set {})", e.reason, o.key);
+                }
+            }
+            e
+        };
+        check_fleet_size(path, &table).map_err(blame)?;
+        check_finite(path, "", &toml::Value::Table(table.clone())).map_err(blame)?;
+        let file: ScenarioFile = deserialize(path, table).map_err(blame)?;
+        let vehicle_path = path.parent().unwrap_or(Path::new(".")).join(&file.scenario.vehicle);
+        let vehicle_table = read_table(&vehicle_path)?;
+        check_finite(&vehicle_path, "", &toml::Value::Table(vehicle_table.clone()))?;
+        let vehicle: VehicleParams = deserialize(&vehicle_path, vehicle_table)?;
+        let allocation = validate_vehicle(&vehicle_path, &vehicle)?;
+        validate(path, &file).map_err(blame)?;
+        Ok(Scenario { path: path.to_path_buf(), file, vehicle, allocation })
+    }
+
+    /// Checks a scenario built in memory (a generated fleet) as [`Scenario::load`] checks a
+    /// file's tables (the vehicle file aside); `name` stands for the file in errors.
+    pub fn check_file(name: &Path, file: &ScenarioFile) -> Result<(), ScenarioError> {
+        let table = toml::Table::try_from(file).map_err(|e| ScenarioError::new(name, "(file)", e.to_string()))?;
+        check_fleet_size(name, &table)?;
+        check_finite(name, "", &toml::Value::Table(table))?;
+        validate(name, file)
+    }
+
+    /// Number of samples, round(duration/dt).
+    pub fn steps(&self) -> u64 {
+        (self.file.scenario.duration / self.file.scenario.dt).round() as u64
+    }
+
+    /// Sample period, s.
+    pub fn dt(&self) -> f64 {
+        self.file.scenario.dt
+    }
+
+    /// The follower ids in file order.
+    pub fn follower_ids(&self) -> Vec<u32> {
+        self.file.followers.iter().map(|f| f.id).collect()
+    }
+
+    /// The edges into a follower (a_ij = 1 with Δη_ij).
+    pub fn edges(&self, spec: &FollowerSpec) -> Vec<Edge> {
+        spec.neighbours.iter().map(|n| Edge { neighbour: n.id, offset: Vector6::from(n.offset) }).collect()
+    }
+
+    /// The follower spec of an id.
+    pub fn follower(&self, id: u32) -> Option<&FollowerSpec> {
+        self.file.followers.iter().find(|f| f.id == id)
+    }
+
+    /// What every follower needs to run `kind`.
+    pub fn control_params(&self, kind: ControllerKind) -> ControlParams {
+        ControlParams {
+            vehicle: Vehicle::new(&self.vehicle),
+            allocation: self.allocation.clone(),
+            kind,
+            observer: self.file.observer.clone(),
+            controller: self.file.controller.clone(),
+            ndo_dsc: self.file.ndo_dsc.clone(),
+            dt: self.file.scenario.dt,
+        }
+    }
+
+    /// The disturbance f(t) the physics applies.
+    pub fn disturbance(&self) -> Disturbance {
+        self.file.disturbance.clone()
+    }
+
+    /// The resolved scenario as TOML, with the vehicle file named `vehicle` (a run directory
+    /// keeps a copy of both, so that it can be run again as it is).
+    pub fn resolved_toml(&self, vehicle: &str) -> String {
+        let mut file = self.file.clone();
+        file.scenario.vehicle = PathBuf::from(vehicle);
+        toml::to_string(&file).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+
+    /// The vehicle file as TOML.
+    pub fn vehicle_toml(&self) -> String {
+        toml::to_string(&self.vehicle).unwrap_or_else(|e| format!("# could not serialise: {e}\n"))
+    }
+}
+
+/// Writes the fields that have a default into a file's table when it does not name them, before
+/// the overrides: `--set scenario.max_speed_mps=…` then works on any scenario file.
+fn fill_defaults(table: &mut toml::Table) {
+    if let Some(toml::Value::Table(s)) = table.get_mut("scenario") {
+        s.entry("max_distance_m").or_insert(toml::Value::Float(DEFAULT_MAX_DISTANCE_M));
+        s.entry("max_speed_mps").or_insert(toml::Value::Float(DEFAULT_MAX_SPEED_MPS));
+    }
+}
+
+fn read_table(path: &Path) -> Result<toml::Table, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::new(path, "(file)", e.to_string()))?;
+    text.parse::<toml::Table>().map_err(|e| {
+        let reason = e.message().to_string();
+        let at = e
+            .span()
+            .map(|s| {
+                let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
+                format!("line {line}")
+            })
+            .unwrap_or_else(|| "(syntax)".into());
+        ScenarioError::new(path, at, reason)
+    })
+}
+
+fn deserialize<T: serde::de::DeserializeOwned>(path: &Path, table: toml::Table) -> Result<T, ScenarioError> {
+    serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+        let field = e.path().to_string();
+        let field = if field == "." { "(top level)".to_string() } else { field };
+        ScenarioError::new(path, field, e.into_inner().message().to_string())
+    })
+}
+
+/// Whether an error at `field` (`follower[1].eta0[4]`) lies within the overridden `path`.
+fn covers(path: &str, field: &str) -> bool {
+    field.strip_prefix(path).is_some_and(|rest| rest.is_empty() || rest.starts_with(['.', '[']))
+}
+
+/// Applies one override; returns the field it wrote, in the form errors name fields
+/// (`follower[1].eta0` for `follower.2.eta0`), with the override.
+fn apply_override<'o>(table: &mut toml::Table, o: &'o Override) -> Result<(String, &'o Override), ScenarioError> {
+    let err = |reason: String| ScenarioError { file: "--set".into(), field: o.key.clone(), reason };
+    let parts: Vec<&str> = o.key.split('.').collect();
+    let mut cur: &mut toml::Value =
+        table.get_mut(parts[0]).ok_or_else(|| err(format!("the scenario has no table or field `{}`", parts[0])))?;
+    let mut field = parts[0].to_string();
+    for (n, part) in parts.iter().enumerate().skip(1) {
+        cur = match cur {
+            toml::Value::Table(t) => {
+                field = join_key(&field, part);
+                t.get_mut(*part).ok_or_else(|| err(format!("no field `{part}` here")))?
+            }
+            toml::Value::Array(items) => {
+                let len = items.len();
+                let i: usize = if parts[n - 1] == "follower" {
+                    let id: i64 = part.parse().map_err(|_| err(format!("`{part}` is not a follower id")))?;
+                    items
+                        .iter()
+                        .position(|f| f.get("id").and_then(toml::Value::as_integer) == Some(id))
+                        .ok_or_else(|| err(format!("there is no follower with id {id}")))?
+                } else {
+                    part.parse().map_err(|_| err(format!("`{part}` is not an index")))?
+                };
+                field = format!("{field}[{i}]");
+                items.get_mut(i).ok_or_else(|| err(format!("index {i} is past the {len} elements")))?
+            }
+            _ => return Err(err(format!("`{}` is a value, not a table", parts[..n].join(".")))),
+        };
+    }
+    // An integer where the file has a float (`--set controller.mu1=20`) is meant as the float.
+    let value = match (&*cur, &o.value) {
+        (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
+        _ => o.value.clone(),
+    };
+    *cur = value;
+    Ok((field, o))
+}
+
+/// More followers than any run affords is refused before the file is deserialised, so that
+/// a huge fleet costs no more than reading it.
+fn check_fleet_size(path: &Path, table: &toml::Table) -> Result<(), ScenarioError> {
+    match table.get("follower") {
+        Some(toml::Value::Array(a)) if a.len() > MAX_FOLLOWERS => {
+            Err(ScenarioError::new(path, "follower", format!("{} followers: at most {MAX_FOLLOWERS}", a.len())))
+        }
+        _ => Ok(()),
+    }
+}
+
+fn check_finite(path: &Path, at: &str, v: &toml::Value) -> Result<(), ScenarioError> {
+    match v {
+        toml::Value::Float(x) if !x.is_finite() => {
+            Err(ScenarioError::new(path, at, format!("{x} is not a finite number")))
+        }
+        toml::Value::Table(t) => t.iter().try_for_each(|(k, v)| check_finite(path, &join_key(at, k), v)),
+        toml::Value::Array(a) => {
+            a.iter().enumerate().try_for_each(|(i, v)| check_finite(path, &format!("{at}[{i}]"), v))
+        }
+        _ => Ok(()),
+    }
+}
+
+fn join_key(at: &str, k: &str) -> String {
+    if at.is_empty() { k.to_string() } else { format!("{at}.{k}") }
+}
+
+fn validate_vehicle(path: &Path, v: &VehicleParams) -> Result<Allocation, ScenarioError> {
+    let bad = |field: &str, reason: &str| Err(ScenarioError::new(path, field, reason));
+    if v.mass <= 0.0 {
+        return bad("mass", "must be > 0 kg");
+    }
+    if v.inertia.iter().any(|i| *i <= 0.0) {
+        return bad("inertia", "every moment of inertia must be > 0 kg·m²");
+    }
+    let rigid = [v.mass, v.mass, v.mass, v.inertia[0], v.inertia[1], v.inertia[2]];
+    if rigid.iter().zip(&v.added_mass).any(|(r, a)| r - a <= 0.0) {
+        return bad("added_mass", "M = M_RB − diag(added_mass) must be positive definite");
+    }
+    if v.linear_damping.iter().chain(&v.quadratic_damping).any(|d| *d > 0.0) {
+        return bad("linear_damping", "damping derivatives must be ≤ 0 (SNAME signs: D(ν) dissipative)");
+    }
+    if v.thrusters.limit <= 0.0 {
+        return bad("thrusters.limit", "must be > 0 N");
+    }
+    if v.thrusters.vertical_arm <= 0.0 || v.thrusters.horizontal_arm <= 0.0 {
+        return bad("thrusters", "vertical_arm and horizontal_arm must be > 0 m");
+    }
+    Allocation::odin(&v.thrusters)
+        .map_err(|_| ScenarioError::new(path, "thrusters", "the thrust configuration has rank < 6"))
+}
+
+fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
+    let bad = |field: String, reason: String| Err(ScenarioError::new(path, field, reason));
+    let s = &f.scenario;
+    if s.name.is_empty() || s.name.starts_with('.') || !s.name.chars().all(|c| c.is_alphanumeric() || "-_.".contains(c))
+    {
+        return bad(
+            "scenario.name".into(),
+            format!("{:?}: it names the run directory, so only letters, digits, '-', '_' and '.' (not first)", s.name),
+        );
+    }
+    if s.dt <= 0.0 {
+        return bad("scenario.dt".into(), format!("{} s: the sample period must be > 0", s.dt));
+    }
+    if s.dt < MIN_DT {
+        return bad("scenario.dt".into(), format!("{:?} s: the sample period must be at least {MIN_DT:?} s", s.dt));
+    }
+    if s.duration <= 0.0 {
+        return bad("scenario.duration".into(), format!("{} s: must be > 0", s.duration));
+    }
+    let samples = (s.duration / s.dt).round();
+    if samples < 1.0 {
+        return bad("scenario.duration".into(), "shorter than one sample".into());
+    }
+    if samples > MAX_SAMPLES as f64 {
+        return bad(
+            "scenario.duration".into(),
+            format!("{:?} s at dt = {:?} s is {samples:.3e} samples: at most {MAX_SAMPLES:.0e}", s.duration, s.dt),
+        );
+    }
+    positive(path, "scenario", &[("max_distance_m", s.max_distance_m), ("max_speed_mps", s.max_speed_mps)])?;
+    positive(path, "observer", &[("alpha0", f.observer.alpha0), ("beta0", f.observer.beta0)])?;
+    exponent_pair(path, "observer", "alpha0", f.observer.alpha0, "beta0", f.observer.beta0)?;
+    gains(path, "observer", &[("k10", &f.observer.k10), ("k20", &f.observer.k20)])?;
+    non_negative(
+        path,
+        "observer",
+        &[
+            ("lambda0", f.observer.lambda0),
+            ("lambda1", f.observer.lambda1),
+            ("lambda2", f.observer.lambda2),
+            ("boundary_layer", f.observer.boundary_layer),
+        ],
+    )?;
+    let c = &f.controller;
+    exponent_pair(path, "controller", "alpha1", c.alpha1, "beta1", c.beta1)?;
+    gains(path, "controller", &[("k11", &c.k11), ("k21", &c.k21), ("k12", &c.k12), ("k22", &c.k22)])?;
+    positive(path, "controller", &[("kappa", c.kappa), ("mu1", c.mu1), ("mu2", c.mu2), ("rho", c.rho)])?;
+    gains(path, "ndo_dsc", &[("k0", &f.ndo_dsc.k0), ("k1", &f.ndo_dsc.k1), ("k2", &f.ndo_dsc.k2)])?;
+    positive(path, "ndo_dsc", &[("tf", f.ndo_dsc.tf)])?;
+    validate_leader(path, &f.leader)?;
+    validate_graph(path, &f.followers)
+}
+
+fn positive(path: &Path, table: &str, fields: &[(&str, f64)]) -> Result<(), ScenarioError> {
+    match fields.iter().find(|(_, v)| *v <= 0.0) {
+        Some((k, v)) => Err(ScenarioError::new(path, format!("{table}.{k}"), format!("{v}: must be > 0"))),
+        None => Ok(()),
+    }
+}
+
+fn non_negative(path: &Path, table: &str, fields: &[(&str, f64)]) -> Result<(), ScenarioError> {
+    match fields.iter().find(|(_, v)| *v < 0.0) {
+        Some((k, v)) => Err(ScenarioError::new(path, format!("{table}.{k}"), format!("{v}: must be ≥ 0"))),
+        None => Ok(()),
+    }
+}
+
+fn gains(path: &Path, table: &str, fields: &[(&str, &Gain)]) -> Result<(), ScenarioError> {
+    match fields.iter().find(|(_, g)| g.0.iter().any(|x| *x <= 0.0)) {
+        Some((k, _)) => {
+            Err(ScenarioError::new(path, format!("{table}.{k}"), "a gain must be positive definite (every entry > 0)"))
+        }
+        None => Ok(()),
+    }
+}
+
+/// The fixed-time laws need 0.5 < α < 1 < β, so that 2α − 1 ∈ (0, 1) and 2β − 1 > 1.
+fn exponent_pair(path: &Path, table: &str, a: &str, alpha: f64, b: &str, beta: f64) -> Result<(), ScenarioError> {
+    if !(alpha > 0.5 && alpha < 1.0) {
+        return Err(ScenarioError::new(path, format!("{table}.{a}"), format!("{alpha}: must lie in (0.5, 1)")));
+    }
+    if beta <= 1.0 {
+        return Err(ScenarioError::new(path, format!("{table}.{b}"), format!("{beta}: must be > 1")));
+    }
+    Ok(())
+}
+
+fn validate_leader(path: &Path, leader: &Trajectory) -> Result<(), ScenarioError> {
+    match *leader {
+        Trajectory::Helix { radius, .. } if radius <= 0.0 => {
+            Err(ScenarioError::new(path, "leader.radius", format!("{radius} m: must be > 0")))
+        }
+        Trajectory::Dubins { segment_s, speed, turn_radius, .. } => {
+            positive(path, "leader", &[("segment_s", segment_s), ("speed", speed), ("turn_radius", turn_radius)])
+        }
+        _ => Ok(()),
+    }
+}
+
+fn validate_graph(path: &Path, followers: &[FollowerSpec]) -> Result<(), ScenarioError> {
+    if followers.is_empty() {
+        return Err(ScenarioError::new(path, "follower", "the scenario has no [[follower]]"));
+    }
+    let mut ids = BTreeMap::new();
+    for (i, f) in followers.iter().enumerate() {
+        let at = format!("follower[{i}].id");
+        if f.id == 0 {
+            return Err(ScenarioError::new(path, at, "id 0 is the leader; followers are numbered from 1"));
+        }
+        if let Some(first) = ids.insert(f.id, i) {
+            return Err(ScenarioError::new(path, at, format!("id {} is used twice (also follower[{first}])", f.id)));
+        }
+        if (f.eta0[4]).cos().abs() < PITCH_SINGULARITY_COS {
+            return Err(ScenarioError::new(path, format!("follower[{i}].eta0"), "θ = ±π/2 is singular"));
+        }
+    }
+    for (i, f) in followers.iter().enumerate() {
+        if f.neighbours.is_empty() {
+            return Err(ScenarioError::new(
+                path,
+                format!("follower[{i}].neighbours"),
+                format!("follower {} reads no one: it needs at least one neighbour", f.id),
+            ));
+        }
+        let mut seen = BTreeSet::new();
+        for (m, n) in f.neighbours.iter().enumerate() {
+            let at = format!("follower[{i}].neighbours[{m}].id");
+            if n.id == f.id {
+                return Err(ScenarioError::new(path, at, format!("follower {} cannot be its own neighbour", f.id)));
+            }
+            if n.id != 0 && !ids.contains_key(&n.id) {
+                return Err(ScenarioError::new(path, at, format!("there is no vehicle with id {}", n.id)));
+            }
+            if !seen.insert(n.id) {
+                return Err(ScenarioError::new(path, at, format!("neighbour {} is listed twice", n.id)));
+            }
+        }
+    }
+    // Every follower must be reached from the leader along the edges j → i (a breadth-first
+    // search over the readers of each vehicle: linear in the edges).
+    let mut readers: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
+    for f in followers {
+        for n in &f.neighbours {
+            readers.entry(n.id).or_default().push(f.id);
+        }
+    }
+    let mut reached = BTreeSet::from([0u32]);
+    let mut queue = VecDeque::from([0u32]);
+    while let Some(j) = queue.pop_front() {
+        for &i in readers.get(&j).map_or(&[][..], Vec::as_slice) {
+            if reached.insert(i) {
+                queue.push_back(i);
+            }
+        }
+    }
+    if let Some((i, f)) = followers.iter().enumerate().find(|(_, f)| !reached.contains(&f.id)) {
+        return Err(ScenarioError::new(
+            path,
+            format!("follower[{i}].neighbours"),
+            format!("follower {} has no path to the leader (id 0) through the graph", f.id),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,16 @@
+//! What a run leaves: its directory and everything in it.
+//!
+//! - [`run_dir`]: the run directory, the one place that names its files.
+//! - [`record`]: the bincode recordings (the record) and the CSV views.
+//! - [`report`]: `report.json` and the metrics it holds.
+//! - [`comm`]: communication tables across runs (`muv comm`).
+//! - [`plot`]: the figures.
+//!
+//! This layer reads the fleet's types and never a process's: both runtimes hand it a
+//! [`record::RunRecord`] and get the same files.
+
+pub mod comm;
+pub mod plot;
+pub mod record;
+pub mod report;
+pub mod run_dir;

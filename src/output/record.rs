@@ -1,0 +1,469 @@
+//! What a run leaves behind: the bincode recordings (the primary record, written through a
+//! buffer) and the CSV files derived from them (docs/runtime.md §5).
+//!
+//! `muv sim` and the multi-process runtime write and read these through the same functions, so
+//! that their CSV files can be compared byte for byte.
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use crate::fleet::engine::{Recorder, StateSample};
+use crate::paper::control::FollowerSample;
+
+/// One transmission of a thrust command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct EventRow {
+    /// Sample index of the event.
+    pub step: u64,
+    /// The follower that sent it.
+    pub follower: u32,
+    /// Its sequence number (1 for the first command).
+    pub seq: u64,
+}
+
+/// Everything a run recorded, in memory.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunRecord {
+    /// Every vehicle's state at every sample, sample-major, leader first.
+    pub states: Vec<StateSample>,
+    /// Per follower (scenario order): its id and what it computed at every sample it ran.
+    pub followers: Vec<(u32, Vec<FollowerSample>)>,
+    /// Every transmission, sorted by (step, follower).
+    pub events: Vec<EventRow>,
+}
+
+impl RunRecord {
+    /// An empty record for these follower ids, with room for `steps` samples.
+    pub fn new(ids: &[u32], steps: u64) -> Self {
+        let n = steps as usize;
+        RunRecord {
+            states: Vec::with_capacity(n * (ids.len() + 1)),
+            followers: ids.iter().map(|id| (*id, Vec::with_capacity(n))).collect(),
+            events: Vec::new(),
+        }
+    }
+
+    /// The samples before `step` (states, follower samples and events): what a diverged run's
+    /// metrics are computed from.
+    pub fn before(&self, step: u64) -> RunRecord {
+        RunRecord {
+            states: self.states.iter().filter(|s| s.step < step).copied().collect(),
+            followers: self
+                .followers
+                .iter()
+                .map(|(id, samples)| (*id, samples.iter().filter(|s| s.step < step).copied().collect()))
+                .collect(),
+            events: self.events.iter().filter(|e| e.step < step).copied().collect(),
+        }
+    }
+
+    /// Fills `events` from the followers' event flags (what `muv sim` transmits).
+    pub fn derive_events(&mut self) {
+        self.events = self
+            .followers
+            .iter()
+            .flat_map(|(id, samples)| {
+                samples.iter().filter(|s| s.event).map(|s| EventRow { step: s.step, follower: *id, seq: s.seq })
+            })
+            .collect();
+        self.events.sort();
+    }
+}
+
+impl Recorder for RunRecord {
+    fn states(&mut self, states: &[StateSample]) {
+        self.states.extend_from_slice(states);
+    }
+    fn follower(&mut self, index: usize, sample: &FollowerSample) {
+        self.followers[index].1.push(*sample);
+    }
+}
+
+/// A failure to write or read a run's files.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file system said no.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A recording could not be encoded or decoded.
+    #[error("{path}: {reason}")]
+    Format {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {
+    move |source| RecordError::Io { path: path.display().to_string(), source }
+}
+
+const BINCODE: bincode::config::Configuration = bincode::config::standard();
+
+/// Every recording starts with these 8 bytes, then the number of record bytes that follow
+/// (u64, little endian), then the bincode records back to back.
+pub const MAGIC: &[u8; 8] = b"MUVREC1\0";
+/// Bytes before the first record.
+pub const HEADER: usize = 16;
+
+fn header(len: usize) -> [u8; HEADER] {
+    let mut h = [0u8; HEADER];
+    h[..8].copy_from_slice(MAGIC);
+    h[8..].copy_from_slice(&(len as u64).to_le_bytes());
+    h
+}
+
+/// The record bytes of a recording file: those its header counts. A file without the header,
+/// or with fewer bytes than its header counts, is not a recording (or a truncated one).
+fn payload<'b>(path: &Path, bytes: &'b [u8]) -> Result<&'b [u8], RecordError> {
+    let bad = |reason: String| RecordError::Format { path: path.display().to_string(), reason };
+    let Some((h, rest)) = bytes.split_first_chunk::<HEADER>() else {
+        return Err(bad(format!("{} bytes: not a muv recording (no {HEADER}-byte header)", bytes.len())));
+    };
+    if h[..8] != MAGIC[..] {
+        return Err(bad("not a muv recording (its first bytes are not MUVREC1)".into()));
+    }
+    let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default());
+    // The tail past the counted bytes is a writer's room to grow, never records.
+    match usize::try_from(len).ok().and_then(|len| rest.get(..len)) {
+        Some(records) => Ok(records),
+        None => Err(bad(format!("truncated: the header counts {len} record bytes, the file holds {}", rest.len()))),
+    }
+}
+
+/// The number of record bytes of an open recording file (its header's count, no more than the
+/// file holds); `None` for a file without the header. Reads the 16 header bytes only.
+fn recorded_len(file: &mut File) -> std::io::Result<Option<usize>> {
+    use std::io::Read;
+    let size = file.metadata()?.len() as usize;
+    let mut h = [0u8; HEADER];
+    if size < HEADER || file.read_exact(&mut h).is_err() || h[..8] != MAGIC[..] {
+        return Ok(None);
+    }
+    let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default()) as usize;
+    Ok(Some(len.min(size - HEADER)))
+}
+
+/// Appends records to a recording file that is mapped into memory: a record is in the file
+/// (the kernel's page cache) as soon as `push` returns, without a system call, so a process
+/// killed with SIGKILL at any moment loses nothing it pushed. The header's count is written
+/// after the record's bytes, so a kill in the middle of a record leaves the file readable.
+///
+/// The file grows by doubling; [`BinWriter::finish`] (or dropping the writer) cuts it to its
+/// records, and [`trim`] does it for the file of a killed process.
+pub struct BinWriter<T> {
+    file: File,
+    map: memmap2::MmapMut,
+    len: usize,
+    path: std::path::PathBuf,
+    _kind: std::marker::PhantomData<T>,
+}
+
+impl<T: Serialize> BinWriter<T> {
+    /// Creates (truncates) the file, with room for `capacity` bytes of records before it first
+    /// grows.
+    pub fn create(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        let mut w = Self::map(file, path, 0, capacity)?;
+        w.map[..HEADER].copy_from_slice(&header(0));
+        Ok(w)
+    }
+
+    /// Opens a recording to go on after its last complete record (a restarted process goes on
+    /// with its predecessor's log); a missing or empty file is created.
+    pub fn append(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let mut file = match std::fs::OpenOptions::new().read(true).write(true).open(path) {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Self::create(path, capacity),
+            Err(e) => return Err(io_err(path)(e)),
+        };
+        match recorded_len(&mut file).map_err(io_err(path))? {
+            Some(len) => Self::map(file, path, len, capacity),
+            None => Self::create(path, capacity),
+        }
+    }
+
+    fn map(file: File, path: &Path, len: usize, capacity: usize) -> Result<Self, RecordError> {
+        let size = (HEADER + len + capacity.max(1 << 12)) as u64;
+        if file.metadata().map_err(io_err(path))?.len() < size {
+            file.set_len(size).map_err(io_err(path))?;
+        }
+        // SAFETY: the file is this writer's own (a run directory's log, written by one process
+        // at a time); it is never shrunk while mapped.
+        let map = unsafe { memmap2::MmapMut::map_mut(&file) }.map_err(io_err(path))?;
+        Ok(BinWriter { file, map, len, path: path.into(), _kind: Default::default() })
+    }
+
+    /// Appends one record.
+    pub fn push(&mut self, item: &T) -> Result<(), RecordError> {
+        loop {
+            match bincode::serde::encode_into_slice(item, &mut self.map[HEADER + self.len..], BINCODE) {
+                Ok(used) => {
+                    self.len += used;
+                    // The count must not reach the page before the bytes it counts.
+                    std::sync::atomic::compiler_fence(std::sync::atomic::Ordering::SeqCst);
+                    self.map[8..HEADER].copy_from_slice(&(self.len as u64).to_le_bytes());
+                    return Ok(());
+                }
+                Err(bincode::error::EncodeError::UnexpectedEnd) => self.grow()?,
+                Err(e) => {
+                    return Err(RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() });
+                }
+            }
+        }
+    }
+
+    fn grow(&mut self) -> Result<(), RecordError> {
+        let size = 2 * self.map.len() as u64;
+        self.file.set_len(size).map_err(io_err(&self.path))?;
+        // SAFETY: as in `map`; the old mapping is replaced before anything else touches it.
+        self.map = unsafe { memmap2::MmapMut::map_mut(&self.file) }.map_err(io_err(&self.path))?;
+        Ok(())
+    }
+
+    /// Cuts the file to its records (the mapped tail is only room to grow).
+    pub fn finish(self) -> Result<(), RecordError> {
+        // Shrinking a mapped file is allowed; nothing touches the mapping afterwards.
+        self.file.set_len((HEADER + self.len) as u64).map_err(io_err(&self.path))
+    }
+}
+
+impl<T> Drop for BinWriter<T> {
+    fn drop(&mut self) {
+        // Best effort (`finish` reports the error).
+        let _ = self.file.set_len((HEADER + self.len) as u64);
+    }
+}
+
+/// Cuts a recording left by a killed process to its header and records.
+pub fn trim(path: &Path) -> Result<(), RecordError> {
+    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(io_err(path))?;
+    if let Some(len) = recorded_len(&mut file).map_err(io_err(path))? {
+        file.set_len((HEADER + len) as u64).map_err(io_err(path))?;
+    }
+    Ok(())
+}
+
+/// Writes all `items` to a recording file (the same bytes a [`BinWriter`] leaves).
+pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordError> {
+    let mut records = Vec::new();
+    for x in items {
+        bincode::serde::encode_into_std_write(x, &mut records, BINCODE)
+            .map_err(|e| RecordError::Format { path: path.display().to_string(), reason: e.to_string() })?;
+    }
+    let mut out = BufWriter::new(File::create(path).map_err(io_err(path))?);
+    out.write_all(&header(records.len())).map_err(io_err(path))?;
+    out.write_all(&records).map_err(io_err(path))?;
+    out.flush().map_err(io_err(path))
+}
+
+/// Reads every record of a recording file, its magic and length checked: a file that is not a
+/// recording, or whose records are cut short or do not decode, is an error naming the file and
+/// the record. (A writer writes the header's count after the record, so even a writer killed
+/// mid-record leaves a file that reads whole.)
+pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let mut rest = payload(path, &bytes)?;
+    let mut out = Vec::new();
+    while !rest.is_empty() {
+        match bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
+            Ok((item, used)) => {
+                out.push(item);
+                rest = &rest[used..];
+            }
+            Err(e) => {
+                let what = match e {
+                    bincode::error::DecodeError::UnexpectedEnd { .. } => "is cut short".to_string(),
+                    e => format!("does not decode ({e})"),
+                };
+                let reason = format!("record {} (after {} good ones) {what}", out.len() + 1, out.len());
+                return Err(RecordError::Format { path: path.display().to_string(), reason });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// A CSV line builder with shortest round-trip float formatting.
+struct Line {
+    buf: Vec<u8>,
+    ryu: ryu::Buffer,
+}
+
+impl Line {
+    fn new() -> Self {
+        Line { buf: Vec::with_capacity(1 << 20), ryu: ryu::Buffer::new() }
+    }
+    fn f(&mut self, x: f64) {
+        self.buf.extend_from_slice(self.ryu.format(x).as_bytes());
+        self.buf.push(b',');
+    }
+    fn fs(&mut self, xs: &[f64]) {
+        xs.iter().for_each(|x| self.f(*x));
+    }
+    fn u(&mut self, x: u64) {
+        self.buf.extend_from_slice(x.to_string().as_bytes());
+        self.buf.push(b',');
+    }
+    fn end(&mut self) {
+        if self.buf.last() == Some(&b',') {
+            self.buf.pop();
+        }
+        self.buf.push(b'\n');
+    }
+    fn flush_to(&mut self, out: &mut impl Write, path: &Path) -> Result<(), RecordError> {
+        out.write_all(&self.buf).map_err(io_err(path))?;
+        self.buf.clear();
+        Ok(())
+    }
+}
+
+fn write_csv(path: &Path, header: &str, mut rows: impl FnMut(&mut Line) -> bool) -> Result<(), RecordError> {
+    let mut out = BufWriter::new(File::create(path).map_err(io_err(path))?);
+    let mut line = Line::new();
+    line.buf.extend_from_slice(header.as_bytes());
+    line.buf.push(b'\n');
+    while rows(&mut line) {
+        if line.buf.len() > 1 << 19 {
+            line.flush_to(&mut out, path)?;
+        }
+    }
+    line.flush_to(&mut out, path)?;
+    out.flush().map_err(io_err(path))
+}
+
+/// `states.csv`: t, vehicle, alive, η, ν and the true disturbance f.
+pub fn write_states_csv(path: &Path, dt: f64, states: &[StateSample]) -> Result<(), RecordError> {
+    let header = "t,vehicle,alive,x,y,z,phi,theta,psi,u,v,w,p,q,r,f_u,f_v,f_w,f_p,f_q,f_r";
+    let mut it = states.iter();
+    write_csv(path, header, |l| match it.next() {
+        Some(s) => {
+            l.f(s.step as f64 * dt);
+            l.u(s.id as u64);
+            l.u(s.alive as u64);
+            l.fs(&s.eta);
+            l.fs(&s.nu);
+            l.fs(&s.disturbance);
+            l.end();
+            true
+        }
+        None => false,
+    })
+}
+
+/// `follower-<i>.csv`: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number.
+pub fn write_follower_csv(path: &Path, dt: f64, samples: &[FollowerSample]) -> Result<(), RecordError> {
+    let header = "t,eta_tilde_x,eta_tilde_y,eta_tilde_z,eta_tilde_phi,eta_tilde_theta,eta_tilde_psi,\
+nu_tilde_u,nu_tilde_v,nu_tilde_w,nu_tilde_p,nu_tilde_q,nu_tilde_r,\
+f_hat_u,f_hat_v,f_hat_w,f_hat_p,f_hat_q,f_hat_r,gamma_hat,\
+tau_bar_x,tau_bar_y,tau_bar_z,tau_bar_k,tau_bar_m,tau_bar_n,tau_x,tau_y,tau_z,tau_k,tau_m,tau_n,\
+thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,seq";
+    let mut it = samples.iter();
+    write_csv(path, header, |l| match it.next() {
+        Some(s) => {
+            l.f(s.step as f64 * dt);
+            l.fs(&s.eta_tilde);
+            l.fs(&s.nu_tilde);
+            l.fs(&s.f_hat);
+            l.f(s.gamma_hat);
+            l.fs(&s.tau_bar);
+            l.fs(&s.tau);
+            l.fs(&s.thrust);
+            l.u(s.event as u64);
+            l.u(s.seq);
+            l.end();
+            true
+        }
+        None => false,
+    })
+}
+
+/// Inter-event intervals of one follower's events, given in time order as (step, seq): for
+/// every event but the first of a process, (its step, the time since the previous event, s).
+/// A restarted process numbers its commands from 1 again, so the dead time before it is not
+/// taken for an interval of the trigger.
+///
+/// ```
+/// let events = [(0, 1), (3, 2), (10, 3), (400, 1), (402, 2)];
+/// let i: Vec<(u64, f64)> = muv::output::record::intervals(0.5, events);
+/// assert_eq!(i, vec![(3, 1.5), (10, 3.5), (402, 1.0)]);
+/// ```
+pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(u64, f64)> {
+    let mut out = Vec::new();
+    let mut prev: Option<u64> = None;
+    for (step, seq) in events {
+        if let Some(p) = prev
+            && seq != 1
+        {
+            out.push((step, (step - p) as f64 * dt));
+        }
+        prev = Some(step);
+    }
+    out
+}
+
+/// `events.csv`: t, follower, seq, interval since the follower's previous event (empty for
+/// the first command of a process, seq 1: see [`intervals`]).
+pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(), RecordError> {
+    let mut last = std::collections::BTreeMap::new();
+    let mut it = events.iter();
+    write_csv(path, "t,follower,seq,interval", |l| match it.next() {
+        Some(e) => {
+            l.f(e.step as f64 * dt);
+            l.u(e.follower as u64);
+            l.u(e.seq);
+            match last.insert(e.follower, e.step) {
+                Some(prev) if e.seq != 1 => l.f((e.step - prev) as f64 * dt),
+                _ => l.buf.push(b','),
+            }
+            l.end();
+            true
+        }
+        None => false,
+    })
+}
+
+/// Writes the derived CSV views of a record into `dir`.
+pub fn write_csvs(dir: &Path, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
+    // Formatting text dominates: the states (half of the bytes) go on a second thread.
+    std::thread::scope(|scope| {
+        let states = scope.spawn(|| write_states_csv(&dir.join("states.csv"), dt, &record.states));
+        let others = (|| {
+            for (id, samples) in &record.followers {
+                write_follower_csv(&dir.join(format!("follower-{id}.csv")), dt, samples)?;
+            }
+            write_events_csv(&dir.join("events.csv"), dt, &record.events)
+        })();
+        let states = states.join().unwrap_or_else(|_| {
+            Err(RecordError::Format {
+                path: dir.join("states.csv").display().to_string(),
+                reason: "writer panicked".into(),
+            })
+        });
+        states.and(others)
+    })
+}
+
+/// Writes the bincode recordings of a record into `dir`: `states.bin`, `follower-<i>.bin`,
+/// `events.bin` (the files the multi-process runtime's processes write themselves).
+pub fn write_recordings(dir: &Path, record: &RunRecord) -> Result<(), RecordError> {
+    write_bin(&dir.join("states.bin"), &record.states)?;
+    for (id, samples) in &record.followers {
+        write_bin(&dir.join(format!("follower-{id}.bin")), samples)?;
+    }
+    write_bin(&dir.join("events.bin"), &record.events)
+}

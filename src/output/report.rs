@@ -1,0 +1,382 @@
+//! `report.json` (schema `muv-report/1`, docs/runtime.md §5): the metrics of a run, computed from its
+//! record by the same function in every mode.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+use crate::output::record::{RunRecord, intervals};
+use crate::paper::control::FollowerSample;
+use crate::paper::math::Vector6;
+
+/// The version of the report format; scripts check it.
+pub const SCHEMA: &str = "muv-report/1";
+/// ‖η̃_i‖ below which a follower counts as settled.
+pub const SETTLING_THRESHOLD: f64 = 0.1;
+/// The settling and RMS metrics skip the transient before this time, s.
+pub const RMS_FROM_S: f64 = 20.0;
+
+/// Minimum, mean and maximum of the intervals between consecutive events, s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IntervalStats {
+    /// Shortest interval, s.
+    pub min: Option<f64>,
+    /// Mean interval, s.
+    pub mean: Option<f64>,
+    /// Longest interval, s.
+    pub max: Option<f64>,
+}
+
+/// Inter-event intervals in bins of `bin_s`: `counts[i]` intervals lie in
+/// [i·bin_s, (i+1)·bin_s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Histogram {
+    /// Bin width, s.
+    pub bin_s: f64,
+    /// Intervals per bin.
+    pub counts: Vec<u64>,
+}
+
+/// Width of the inter-event histogram's bins, s (five samples of the paper's dt).
+pub const HISTOGRAM_BIN_S: f64 = 0.05;
+
+/// One edge j → i of the graph: follower i reads vehicle j's state every sample it runs.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EdgeLoad {
+    /// The reading follower i.
+    pub reader: u32,
+    /// The vehicle read, j (0 = leader).
+    pub source: u32,
+    /// State samples i read of j (one per sample i ran).
+    pub samples_read: u64,
+    /// Their payload bytes.
+    pub bytes_read: u64,
+}
+
+/// Per follower.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FollowerReport {
+    /// Vehicle id.
+    pub id: u32,
+    /// Transmissions, the one at t = 0 included.
+    pub events: u64,
+    /// Samples the follower ran (what a time-triggered scheme would transmit).
+    pub steps_run: u64,
+    /// 100·(1 − events/steps) over the samples the follower ran, %.
+    pub savings_pct: f64,
+    /// Between consecutive events.
+    pub inter_event_s: IntervalStats,
+    /// Their distribution.
+    pub inter_event_histogram: Histogram,
+    /// sqrt(mean ‖η̃_i‖²) over the samples with t ≥ 20 s.
+    pub rms_formation_error_after_20s: Option<f64>,
+    /// ‖η̃_i‖ at the last sample.
+    pub final_formation_error: Option<f64>,
+    /// First t after which ‖η̃_i‖ < 0.1 to the end, s; null if it never settles.
+    pub settling_time_s: Option<f64>,
+    /// Largest thruster force actually produced (after the clamp), N.
+    pub max_thrust_n: f64,
+    /// Samples where at least one thruster command exceeded its limit.
+    pub saturated_steps: u64,
+    /// Whether its process was alive at the end.
+    pub alive_at_end: bool,
+    /// When it was found dead, s.
+    pub died_at_s: Option<f64>,
+    /// When a new process took it back, s.
+    pub restarted_at_s: Option<f64>,
+    /// Thrust messages that crossed shared memory (from the monitor; in `muv sim`, what would
+    /// have been sent).
+    pub messages_sent: u64,
+    /// Their payload bytes.
+    pub bytes_sent: u64,
+}
+
+/// Messages and bytes of one service.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MessageCount {
+    /// Samples sent.
+    pub count: u64,
+    /// Payload bytes.
+    pub bytes: u64,
+}
+
+/// One injected or detected fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// `kill`, `restart`, `death` (found dead without a planned kill), `stall` (a live follower
+    /// that missed samples), `physics-death`, `monitor-death`, `launcher-death` (a process of
+    /// the run other than a follower died before the end).
+    pub kind: String,
+    /// The follower; 0 for the physics, the monitor and the launcher.
+    pub follower: u32,
+    /// Simulated time of the action, s (a stall: its first missed sample; the physics' death:
+    /// the first sample it did not record in whole; the monitor's: when it was found dead).
+    pub at_s: f64,
+    /// Simulated time at which it was seen, s (a stall: the sample it resumed at).
+    pub detected_at_s: Option<f64>,
+    /// Thruster policy for the dead vehicle (`hold` for a stall: its last command stays).
+    pub policy: Option<String>,
+    /// A stall: the simulated time it missed, s (missed samples × dt); null otherwise.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Always [`SCHEMA`].
+    pub schema: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// `afxdo-et`, `afxdo-tt` or `ndo-dsc`.
+    pub controller: String,
+    /// `sim`, `lockstep` or `realtime`.
+    pub mode: String,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Samples run.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Wall-clock time of the run, s.
+    pub wall_s: f64,
+    /// duration_s / wall_s.
+    pub realtime_factor: f64,
+    /// Per follower, in scenario order.
+    pub followers: Vec<FollowerReport>,
+    /// Per service (`vehicle/<id>/thrust`, …).
+    pub messages: BTreeMap<String, MessageCount>,
+    /// Per edge of the graph: the state samples each follower read of each neighbour.
+    pub edges: Vec<EdgeLoad>,
+    /// Faults, in time order.
+    pub faults: Vec<Fault>,
+    /// The run was stopped (Ctrl-C) before its end.
+    pub interrupted: bool,
+    /// Real time only: samples whose commands were not all in by the deadline.
+    pub deadline_misses: u64,
+    /// The fixed-time bounds of Theorems 1–2 for this scenario's gains, with the proof
+    /// constants measured on this run (see [`crate::fleet::bounds`]).
+    pub bounds: Option<crate::fleet::bounds::FixedTimeBounds>,
+    /// Multi-process runs only: what the transport did.
+    pub runtime: Option<RuntimeStats>,
+    /// Where the run diverged (absent when it did not): it stopped at that sample, and every
+    /// metric above covers only the samples before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diverged: Option<Diverged>,
+}
+
+/// What the shared-memory transport did in a `muv run`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RuntimeStats {
+    /// Per sample, from publishing the states to the last step-done, µs: p50, p99, max.
+    pub round_trip_us: [f64; 3],
+    /// Real time: lateness of each sample's start against the wall-clock schedule, µs: p50, p99, max.
+    pub jitter_us: [f64; 3],
+    /// Real time: commands applied after the sample they were computed for.
+    pub late_commands: u64,
+    /// Command sequence numbers the monitor never saw.
+    pub sequence_gaps: u64,
+    /// The monitor stopped early; its counts end there.
+    pub monitor_incomplete: bool,
+    /// Wall time of the whole `muv run`, start-up and gathering included, s.
+    pub launcher_wall_s: f64,
+    /// Wall time from each planned kill to its detection by the physics, ms.
+    pub detection_ms: Vec<f64>,
+}
+
+/// The run-level facts a report needs besides the record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller name.
+    pub controller: String,
+    /// `sim`, `lockstep` or `realtime`.
+    pub mode: String,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Samples run.
+    pub steps: u64,
+    /// Thruster limit, N.
+    pub thrust_limit: f64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+    /// Per follower id: (messages, bytes) that crossed shared memory.
+    pub sent: BTreeMap<u32, MessageCount>,
+    /// Per service.
+    pub messages: BTreeMap<String, MessageCount>,
+    /// Per edge (see [`edge_loads`]).
+    pub edges: Vec<EdgeLoad>,
+    /// Faults.
+    pub faults: Vec<Fault>,
+    /// Stopped early.
+    pub interrupted: bool,
+    /// Real-time deadline misses.
+    pub deadline_misses: u64,
+    /// Where the run diverged, if it did: the metrics then cover the samples before.
+    pub diverged: Option<Diverged>,
+}
+
+/// ‖η̃‖ of a sample.
+pub fn formation_error(s: &FollowerSample) -> f64 {
+    Vector6::from(s.eta_tilde).norm()
+}
+
+/// Computes the report of a run.
+pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
+    // A diverged run's metrics cover the samples before the divergence: the sample where a
+    // follower's numbers stopped being numbers is recorded, but is no result.
+    let end = info.diverged.as_ref().map_or(u64::MAX, |d| d.step);
+    let followers = record
+        .followers
+        .iter()
+        .map(|(id, samples)| follower_report(info, *id, &samples[..samples.partition_point(|s| s.step < end)]))
+        .collect();
+    let duration_s = info.steps as f64 * info.dt;
+    Report {
+        schema: SCHEMA.into(),
+        scenario: info.scenario.clone(),
+        controller: info.controller.clone(),
+        mode: info.mode.clone(),
+        dt: info.dt,
+        steps: info.steps,
+        duration_s,
+        wall_s: info.wall_s,
+        // 0 when the wall time is too short to measure: JSON has no ∞.
+        realtime_factor: if info.wall_s > 0.0 { duration_s / info.wall_s } else { 0.0 },
+        followers,
+        messages: info.messages.clone(),
+        edges: info.edges.clone(),
+        faults: info.faults.clone(),
+        interrupted: info.interrupted,
+        deadline_misses: info.deadline_misses,
+        bounds: None,
+        runtime: None,
+        diverged: info.diverged.clone(),
+    }
+}
+
+fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> FollowerReport {
+    let dt = info.dt;
+    let events = samples.iter().filter(|s| s.event).count() as u64;
+    let ran = samples.len() as u64;
+    let gaps: Vec<f64> =
+        intervals(dt, samples.iter().filter(|s| s.event).map(|s| (s.step, s.seq))).into_iter().map(|p| p.1).collect();
+    let mut counts = Vec::new();
+    for g in &gaps {
+        let bin = (g / HISTOGRAM_BIN_S + 1e-9).floor() as usize;
+        if counts.len() <= bin {
+            counts.resize(bin + 1, 0);
+        }
+        counts[bin] += 1;
+    }
+    let histogram = Histogram { bin_s: HISTOGRAM_BIN_S, counts };
+    let inter = IntervalStats {
+        min: gaps.iter().copied().reduce(f64::min),
+        mean: (!gaps.is_empty()).then(|| gaps.iter().sum::<f64>() / gaps.len() as f64),
+        max: gaps.iter().copied().reduce(f64::max),
+    };
+    let late: Vec<f64> =
+        samples.iter().filter(|s| s.step as f64 * dt >= RMS_FROM_S).map(|s| formation_error(s).powi(2)).collect();
+    let rms = (!late.is_empty()).then(|| (late.iter().sum::<f64>() / late.len() as f64).sqrt());
+    let settling_time_s = match samples.iter().rposition(|s| formation_error(s) >= SETTLING_THRESHOLD) {
+        None if !samples.is_empty() => Some(samples[0].step as f64 * dt),
+        None => None,
+        Some(i) if i + 1 < samples.len() => Some(samples[i + 1].step as f64 * dt),
+        Some(_) => None,
+    };
+    let limit = info.thrust_limit;
+    let max_thrust = samples.iter().flat_map(|s| s.thrust).fold(0.0f64, |m, f| m.max(f.abs().min(limit)));
+    let saturated = samples.iter().filter(|s| s.thrust.iter().any(|f| f.abs() > limit)).count() as u64;
+    let sent = info.sent.get(&id).copied().unwrap_or_default();
+    let died = info
+        .faults
+        .iter()
+        // A stall is not a death: the process lives on (and 0 is no follower's id).
+        .filter(|f| f.follower == id && matches!(f.kind.as_str(), "kill" | "death"))
+        .filter_map(|f| f.detected_at_s)
+        .next_back();
+    let restarted = info.faults.iter().filter(|f| f.follower == id && f.kind == "restart").map(|f| f.at_s).next_back();
+    FollowerReport {
+        id,
+        events,
+        steps_run: ran,
+        savings_pct: if ran > 0 { 100.0 * (1.0 - events as f64 / ran as f64) } else { 0.0 },
+        inter_event_s: inter,
+        inter_event_histogram: histogram,
+        // The samples are finite (a run stops at the first that is not), but a square can
+        // still overflow: JSON would write ∞ as null, which means "none" here.
+        rms_formation_error_after_20s: rms.filter(|x| x.is_finite()),
+        final_formation_error: samples.last().map(formation_error).filter(|x| x.is_finite()),
+        settling_time_s,
+        max_thrust_n: max_thrust,
+        saturated_steps: saturated,
+        alive_at_end: match (died, restarted) {
+            (Some(d), Some(r)) => r > d,
+            (Some(_), None) => false,
+            _ => true,
+        },
+        died_at_s: died,
+        restarted_at_s: restarted,
+        messages_sent: sent.count,
+        bytes_sent: sent.bytes,
+    }
+}
+
+/// The state reads of every edge of `scenario`'s graph, from the samples each follower ran.
+pub fn edge_loads(scenario: &crate::fleet::scenario::Scenario, record: &RunRecord, state_bytes: u64) -> Vec<EdgeLoad> {
+    let mut out = Vec::new();
+    for (id, samples) in &record.followers {
+        if let Some(spec) = scenario.follower(*id) {
+            for n in &spec.neighbours {
+                let reads = samples.len() as u64;
+                out.push(EdgeLoad { reader: *id, source: n.id, samples_read: reads, bytes_read: reads * state_bytes });
+            }
+        }
+    }
+    out
+}
+
+/// The thrust services' load (`vehicle/<id>/thrust`) from each follower's count: one service
+/// per follower, so the per-service table is derived, never counted twice.
+pub fn thrust_messages(per_follower: &BTreeMap<u32, MessageCount>) -> BTreeMap<String, MessageCount> {
+    per_follower.iter().map(|(id, c)| (format!("vehicle/{id}/thrust"), *c)).collect()
+}
+
+/// The state services' load: one sample per vehicle per step.
+pub fn state_messages(
+    scenario: &crate::fleet::scenario::Scenario,
+    steps: u64,
+    state_bytes: u64,
+) -> BTreeMap<String, MessageCount> {
+    std::iter::once(0)
+        .chain(scenario.follower_ids())
+        .map(|id| (format!("vehicle/{id}/state"), MessageCount { count: steps, bytes: steps * state_bytes }))
+        .collect()
+}
+
+/// Where and why a run left the model's domain (docs/model.md §5, "Divergence"), as the report,
+/// `muv report`, the figures and the sweep state it: `follower 2: ν not finite at t = 4.81 s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Diverged {
+    /// t_k of the sample where a check failed, s.
+    pub at_s: f64,
+    /// That sample, k: the metrics cover the samples before it.
+    pub step: u64,
+    /// The vehicle (0 = the leader).
+    pub follower: u32,
+    /// What failed, e.g. `ν not finite` or `speed 738 m/s, beyond scenario.max_speed_mps = 100 m/s`.
+    pub what: String,
+}
+
+impl std::fmt::Display for Diverged {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::fleet::engine::divergence::{short_time, vehicle_name};
+        write!(f, "{}: {} at t = {} s", vehicle_name(self.follower), self.what, short_time(self.at_s))
+    }
+}
+
+impl From<crate::fleet::engine::Divergence> for Diverged {
+    fn from(d: crate::fleet::engine::Divergence) -> Self {
+        Diverged { at_s: d.at_s, step: d.step, follower: d.follower, what: d.what.to_string() }
+    }
+}

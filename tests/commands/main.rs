@@ -1,0 +1,12 @@
+//! Tests of the one-process commands as a user runs them: `muv sim`, `muv sweep`, `muv plot`,
+//! `muv gen`, `muv comm`, `muv report`, the fault plan in the one-process engine, and every
+//! kind of bad input.
+
+mod cli;
+mod comm;
+#[path = "../common/mod.rs"]
+mod common;
+mod fault_plan;
+mod generate;
+mod plot;
+mod sweep;

@@ -1,0 +1,225 @@
+//! `muv::output::plot`: every figure of a run directory is written as a real PNG and SVG, with and
+//! without a comparison run, and a directory that is not a run is refused with its name.
+
+use std::path::{Path, PathBuf};
+
+use muv::output::plot::{PlotError, plot_run};
+use muv::paper::control::ControllerKind;
+use muv::sim::{SimConfig, run};
+
+/// A scratch directory removed when dropped (also when a test fails).
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("muv-plot-test-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create scratch directory");
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn sim(dir: &Path, controller: ControllerKind) {
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    run(&SimConfig {
+        scenario,
+        overrides: vec!["scenario.duration=20".parse().expect("override")],
+        controller,
+        out: Some(dir.to_path_buf()),
+        quiet: true,
+        force: false,
+        faults: Default::default(),
+    })
+    .expect("simulation");
+}
+
+const SINGLE: [&str; 15] = [
+    "trajectory-3d",
+    "trajectory-xy",
+    "trajectory-xz",
+    "trajectory-yz",
+    "position-attitude-errors",
+    "velocity-errors",
+    "disturbance-f1",
+    "gamma-hat",
+    "formation-error",
+    "inter-event-intervals",
+    "trigger-counts",
+    "thrusters-f1",
+    "thrusters-f2",
+    "thrusters-f3",
+    "thrusters-f4",
+];
+const COMPARE: [&str; 2] = ["compare-formation-error", "compare-formation-error-log"];
+
+fn check_figures(dir: &Path, written: &[PathBuf], names: &[&str]) {
+    let figures = dir.join("figures");
+    let mut expected: Vec<PathBuf> =
+        names.iter().flat_map(|n| [figures.join(format!("{n}.png")), figures.join(format!("{n}.svg"))]).collect();
+    let mut got = written.to_vec();
+    expected.sort();
+    got.sort();
+    assert_eq!(got, expected, "plot_run must return exactly the figures it wrote");
+    for name in names {
+        let png = figures.join(format!("{name}.png"));
+        let bytes = std::fs::read(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}: not a PNG", png.display());
+        assert!(bytes.len() > 10_000, "{}: only {} bytes", png.display(), bytes.len());
+        // The IHDR chunk: width and height, big-endian, at bytes 16..24.
+        let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+        assert!(width >= 1200, "{}: {width} px wide", png.display());
+        let svg = figures.join(format!("{name}.svg"));
+        let text = std::fs::read_to_string(&svg).unwrap_or_else(|e| panic!("{}: {e}", svg.display()));
+        let head = text.trim_start();
+        assert!(head.starts_with("<svg") || head.starts_with("<?xml"), "{}: not an SVG", svg.display());
+        assert!(text.len() > 1_000 && text.contains("</svg>"), "{}: empty or truncated SVG", svg.display());
+    }
+}
+
+#[test]
+fn plots_every_figure_of_a_run_and_a_comparison() {
+    let et = Scratch::new("afxdo-et");
+    let ndo = Scratch::new("ndo-dsc");
+    sim(&et.0, ControllerKind::AfxdoEt);
+    sim(&ndo.0, ControllerKind::NdoDsc);
+
+    let written = plot_run(&et.0, Some(&ndo.0)).expect("plot with comparison");
+    let all: Vec<&str> = SINGLE.iter().chain(COMPARE.iter()).copied().collect();
+    check_figures(&et.0, &written, &all);
+
+    let written = plot_run(&ndo.0, None).expect("plot without comparison");
+    check_figures(&ndo.0, &written, &SINGLE);
+    assert!(!ndo.0.join("figures/compare-formation-error.png").exists());
+
+    // A comparison that is not a run is refused by its name.
+    let missing = et.0.join("no-such-run");
+    let err = plot_run(&et.0, Some(&missing)).expect_err("the comparison is not a run");
+    assert!(err.to_string().contains(&missing.display().to_string()), "{err}");
+}
+
+#[test]
+fn a_directory_without_report_json_is_refused_by_name() {
+    let empty = Scratch::new("not-a-run");
+    let err = plot_run(&empty.0, None).expect_err("an empty directory is not a run");
+    assert!(matches!(err, PlotError::NotARun { .. }), "{err:?}");
+    let msg = err.to_string();
+    assert!(msg.contains(&empty.0.display().to_string()), "{msg}");
+    assert!(msg.contains("report.json"), "{msg}");
+    assert!(!empty.0.join("figures").exists(), "nothing is written for a directory that is not a run");
+
+    let missing = empty.0.join("no-such-run");
+    let err = plot_run(&missing, None).expect_err("a missing directory is not a run");
+    assert!(err.to_string().contains(&missing.display().to_string()), "{err}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Memory bounded by the pixels, whatever the values (issue 11): a figure of states near 1e299
+// once grew to 24 GB.
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+/// `muv` with its address space limited to 2 GiB: a figure that needed more fails to allocate
+/// and the command aborts, so finishing is the assertion.
+fn muv_with_bounded_memory(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = std::process::Command::new(MUV);
+    cmd.args(args);
+    // SAFETY: setrlimit(2) between fork and exec touches only the child's own limits.
+    unsafe {
+        cmd.pre_exec(|| {
+            let limit = libc::rlimit { rlim_cur: 2 << 30, rlim_max: 2 << 30 };
+            if libc::setrlimit(libc::RLIMIT_AS, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.output().expect("start muv")
+}
+
+/// A run directory whose recordings hold what a diverging run computes: values growing to
+/// 1e308, ±∞ and NaN, in every state and every follower quantity.
+#[test]
+fn figures_of_huge_and_non_finite_values_use_bounded_memory() {
+    use muv::fleet::engine::StateSample;
+    use muv::output::record::{read_bin, write_bin};
+    use muv::paper::control::FollowerSample;
+    let run = Scratch::new("huge-values");
+    sim(&run.0, ControllerKind::AfxdoEt);
+    // From sample 500 on: growing by a decade a sample to ∞ (as a diverging run does), with
+    // NaN, ±∞ and ±1e308 now and then.
+    let wild = |k: u64, x: f64| match k % 50 {
+        0 => f64::NAN,
+        10 => f64::INFINITY,
+        20 => f64::NEG_INFINITY,
+        30 => 1e308,
+        40 => -1e299 * x.signum(),
+        _ => x * 10f64.powi((k - 500) as i32),
+    };
+    let path = run.0.join("states.bin");
+    let mut states: Vec<StateSample> = read_bin(&path).unwrap();
+    for s in states.iter_mut().filter(|s| s.step > 500) {
+        s.eta
+            .iter_mut()
+            .chain(&mut s.nu)
+            .chain(&mut s.eta_dot)
+            .chain(&mut s.disturbance)
+            .for_each(|x| *x = wild(s.step, *x));
+    }
+    write_bin(&path, &states).unwrap();
+    for id in 1..=4 {
+        let path = run.0.join(format!("follower-{id}.bin"));
+        let mut samples: Vec<FollowerSample> = read_bin(&path).unwrap();
+        for s in samples.iter_mut().filter(|s| s.step > 500) {
+            let k = s.step;
+            s.eta_tilde
+                .iter_mut()
+                .chain(&mut s.nu_tilde)
+                .chain(&mut s.f_hat)
+                .chain(&mut s.tau_bar)
+                .for_each(|x| *x = wild(k, *x));
+            s.thrust.iter_mut().for_each(|x| *x = wild(k + 1, *x));
+            s.gamma_hat = wild(k + 2, s.gamma_hat);
+        }
+        write_bin(&path, &samples).unwrap();
+    }
+    let out = muv_with_bounded_memory(&["plot".as_ref(), run.0.as_os_str()]);
+    assert!(out.status.success(), "muv plot: {:?} {}", out.status, String::from_utf8_lossy(&out.stderr));
+    check_figures(
+        &run.0,
+        &std::fs::read_dir(run.0.join("figures")).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>(),
+        &SINGLE,
+    );
+}
+
+/// The reproducer of the issue (`muv sim … --set scenario.dt=0.5`, which plots by default):
+/// it diverges, says so, draws every figure in bounded memory, and the figures say where.
+#[test]
+fn a_diverged_run_is_plotted_and_its_figures_say_so() {
+    let run = Scratch::new("dt-0.5");
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let args: [&std::ffi::OsStr; 7] = [
+        "sim".as_ref(),
+        scenario.as_os_str(),
+        "--set".as_ref(),
+        "scenario.dt=0.5".as_ref(),
+        "--quiet".as_ref(),
+        "--out".as_ref(),
+        run.0.as_os_str(),
+    ];
+    let out = muv_with_bounded_memory(&args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("follower 1: pitch θ crossed ±π/2"), "{stderr}");
+    let written: Vec<PathBuf> = std::fs::read_dir(run.0.join("figures")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(written.len(), 2 * SINGLE.len(), "every figure is drawn");
+    let svg = std::fs::read_to_string(run.0.join("figures/formation-error.svg")).unwrap();
+    assert!(svg.contains("DIVERGED at t = 2 s"), "the title does not say the run diverged");
+    assert!(svg.contains("diverged: follower 1: pitch θ crossed"), "the legend does not say what diverged");
+}

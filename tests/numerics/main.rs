@@ -1,0 +1,10 @@
+//! Tests of the library without processes: the vehicle model and the paper's numerics, the
+//! bounds of the proofs, the golden reference, the scenario files, the recordings, and the layers
+//! of the source tree.
+
+mod bounds;
+mod golden;
+mod layers;
+mod model;
+mod record;
+mod scenarios;

@@ -1,0 +1,9 @@
+//! Tests that start real processes on iceoryx2: the multi-process runtime (`muv run`), faults of
+//! real processes (kills, restarts, stalls, a killed launcher) and the shared-memory layer.
+//! They take `common::serial()` where they start a fleet: a 2-core machine runs one at a time.
+
+#[path = "../common/mod.rs"]
+mod common;
+mod ipc;
+mod process_faults;
+mod runtime;
