@@ -43,9 +43,95 @@ pub enum Error {
     /// Writing or reading a run's files failed.
     #[error(transparent)]
     Record(#[from] RecordError),
-    /// Shared memory or a process of the runtime failed.
-    #[error("{0}")]
-    Runtime(String),
+    /// Shared memory (iceoryx2) failed: a service, a port, a wait, the cleanup.
+    #[error(transparent)]
+    Ipc(#[from] crate::ipc::IpcError),
+    /// A process of the run could not be started.
+    #[error("cannot start {role}: {source}")]
+    Spawn {
+        /// Which process (`muv-physics`, or the restart of a follower).
+        role: String,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The physics waited [`crate::runtime::STARTUP_TIMEOUT`] for the start of a run.
+    #[error("start-up timed out after {after:?}: no hello from followers {pending:?} or no monitor")]
+    StartupTimeout {
+        /// The followers that never said hello (empty: only the monitor was missing).
+        pending: Vec<u32>,
+        /// How long the physics waited.
+        after: std::time::Duration,
+    },
+    /// Followers the physics restarted (`--restart`) never said hello.
+    #[error("restarted followers {pending:?} sent no hello in {after:?}")]
+    RestartTimeout {
+        /// The silent followers.
+        pending: Vec<u32>,
+        /// How long the physics waited.
+        after: std::time::Duration,
+    },
+    /// Followers alive (their nodes are) but silent past the hang limit in lockstep.
+    #[error("followers {followers:?} are alive but sent no step-done for sample {step} in {after:?} (hung?)")]
+    Hung {
+        /// The silent followers.
+        followers: Vec<u32>,
+        /// The sample they did not answer.
+        step: u64,
+        /// How long the physics waited.
+        after: std::time::Duration,
+    },
+    /// A fault plan names a follower whose process the physics does not know.
+    #[error("--kill {follower}: no process known for follower {follower}")]
+    NoProcess {
+        /// The follower.
+        follower: u32,
+    },
+    /// A follower's scenario is not the physics' (another `scenario.toml` than the run's).
+    #[error("follower {follower}: the physics runs another scenario")]
+    ForeignScenario {
+        /// The follower.
+        follower: u32,
+    },
+    /// A follower saw the physics process go before it said the run was over.
+    #[error("follower {follower}: the physics process is gone; stopping (log kept)")]
+    PhysicsGone {
+        /// The follower.
+        follower: u32,
+    },
+    /// The physics of a `muv run` failed or died; the launcher still gathered the run.
+    #[error("{why} (what was recorded is in {dir})")]
+    PhysicsFailed {
+        /// Its error as it wrote it in physics.json, or how its process ended.
+        why: String,
+        /// The run directory.
+        dir: String,
+    },
+    /// The lock file of a new run is held by another process.
+    #[error("{path}: locked by another process")]
+    Locked {
+        /// The lock file.
+        path: String,
+    },
+    /// A JSON file (a summary, the report) could not be written or read.
+    #[error("{what}: {source}")]
+    Json {
+        /// The file, or what was being encoded.
+        what: String,
+        /// What serde_json said.
+        source: serde_json::Error,
+    },
+    /// The signal handler (SIGINT, SIGTERM, SIGHUP) could not be installed.
+    #[error("cannot install the signal handler: {0}")]
+    SignalHandler(String),
+    /// A point of a sweep failed (its error is in the sweep's table).
+    #[error("a point of the sweep failed: {0}")]
+    SweepPoint(String),
+    /// `muv clean` could not remove what some dead runs left.
+    #[error("the files of {runs} dead runs could not be removed")]
+    Clean {
+        /// How many runs.
+        runs: usize,
+    },
     /// A fleet could not be generated.
     #[error(transparent)]
     Gen(#[from] crate::fleet::generate::GenError),

@@ -311,8 +311,7 @@ fn emit(text: &str) -> Result<(), Error> {
 fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
-    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
-        .map_err(|e| Error::Runtime(format!("cannot install the signal handler: {e}")))?;
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst)).map_err(|e| Error::SignalHandler(e.to_string()))?;
     Ok(flag)
 }
 
@@ -358,7 +357,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());
             }
             match outcome.points.iter().find_map(|p| p.error.as_ref()) {
-                Some(e) => Err(Error::Runtime(format!("a point of the sweep failed: {e}"))),
+                Some(e) => Err(Error::SweepPoint(e.clone())),
                 None => Ok(()),
             }
         }
@@ -410,7 +409,8 @@ fn run(cli: Cli) -> Result<(), Error> {
             }
             let scenario = Scenario::load(&args.scenario, &args.overrides)?;
             let bounds = muv::fleet::bounds::fixed_time_bounds(&scenario, args.omega, None);
-            let json = serde_json::to_string_pretty(&bounds).map_err(|e| Error::Runtime(e.to_string()))?;
+            let json = serde_json::to_string_pretty(&bounds)
+                .map_err(|source| Error::Json { what: "the bounds".into(), source })?;
             emit(&(json + "\n"))
         }
         None => {
@@ -453,7 +453,7 @@ fn run(cli: Cli) -> Result<(), Error> {
             }
             match failed {
                 0 => Ok(()),
-                n => Err(Error::Runtime(format!("the files of {n} dead runs could not be removed"))),
+                runs => Err(Error::Clean { runs }),
             }
         }
     }

@@ -123,10 +123,7 @@ impl RoleCommand {
                 let cfg = FollowerConfig { dir: a.dir, id: a.id, controller: a.controller, restart_at: a.restart_at };
                 match muv::runtime::follower::run(&cfg)? {
                     (Ending::Stopped, _) => Ok(()),
-                    (Ending::PhysicsGone, _) => Err(Error::Runtime(format!(
-                        "follower {}: the physics process is gone; stopping (log kept)",
-                        cfg.id
-                    ))),
+                    (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),
                 }
             }
             RoleCommand::Monitor(a) => {

@@ -152,6 +152,26 @@ fn recorded_len(file: &mut File) -> std::io::Result<Option<usize>> {
     Ok(Some(len.min(size - HEADER)))
 }
 
+/// The record bytes a recording file holds now, from its 16-byte header alone (the file may
+/// be being written); `None` for a file not yet a recording (missing, or its header not yet
+/// written).
+pub fn recorded_bytes(path: &Path) -> Result<Option<usize>, RecordError> {
+    match File::open(path) {
+        Ok(mut file) => recorded_len(&mut file).map_err(io_err(path)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(io_err(path)(e)),
+    }
+}
+
+/// The bytes `item` takes as a record of a recording file (an error only for a value that
+/// does not encode, as [`BinWriter::push`] would refuse it).
+pub fn encoded_len<T: Serialize>(item: &T) -> Result<usize, RecordError> {
+    let mut size = bincode::enc::write::SizeWriter::default();
+    bincode::serde::encode_into_writer(item, &mut size, BINCODE)
+        .map_err(|e| RecordError::Format { path: std::any::type_name::<T>().into(), reason: e.to_string() })?;
+    Ok(size.bytes_written)
+}
+
 /// Appends records to a recording file that is mapped into memory: a record is in the file
 /// (the kernel's page cache) as soon as `push` returns, without a system call, so a process
 /// killed with SIGKILL at any moment loses nothing it pushed. The header's count is written

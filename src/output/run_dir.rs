@@ -186,7 +186,8 @@ pub fn finish(dir: &Path, scenario: &Scenario, record: &RunRecord, info: &RunInf
 /// Writes `report.json`.
 pub fn write_report(dir: &Path, report: &Report) -> Result<(), Error> {
     let path = dir.join("report.json");
-    let json = serde_json::to_string_pretty(report).map_err(|e| Error::Runtime(e.to_string()))?;
+    let json = serde_json::to_string_pretty(report)
+        .map_err(|source| Error::Json { what: path.display().to_string(), source })?;
     std::fs::write(&path, json + "\n").map_err(Error::io(&path))
 }
 

@@ -6,11 +6,13 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::error::Error;
-use crate::ipc::{self, ControlKind, ControlMsg, FollowerLockstep, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg};
+use crate::ipc::{
+    self, ControlKind, ControlMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg,
+};
 use crate::output::record::BinWriter;
-use crate::paper::control::{ControllerKind, Follower, NeighbourState};
+use crate::paper::control::{ControlParams, ControllerKind, Edge, Follower, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
-use crate::runtime::{self, ipc_err};
+use crate::runtime::{self, Flow};
 
 /// A validated `muv-follower` request.
 #[derive(Debug, Clone)]
@@ -37,139 +39,219 @@ pub enum Ending {
 }
 
 fn drain(sub: &Sub<StateMsg>, latest: &mut Option<StateMsg>) -> Result<(), Error> {
-    while let Some(sample) = sub.receive().map_err(|e| Error::Runtime(format!("receive state: {e:?}")))? {
+    while let Some(sample) = sub.receive().map_err(runtime::receive_err("state"))? {
         *latest = Some(*sample);
     }
     Ok(())
 }
 
-/// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events.
-pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
-    // A signal (Ctrl-C reaches every process of the terminal's group) does not stop this
-    // process: the physics decides when the run stops and says so, so that no log is cut short.
-    // The binary installs a handler that only records it.
-    runtime::quiet_iceoryx2_logs();
-    let scenario = runtime::load_run_scenario(&cfg.dir)?;
-    let spec = scenario
-        .follower(cfg.id)
-        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?
-        .clone();
-    let params = scenario.control_params(cfg.controller);
-    let n = scenario.file.followers.len();
-    let run = runtime::run_from_env()?;
-    let icfg = run.config().map_err(ipc_err)?;
-    let node = ipc::create_node(&icfg, Role::Follower(cfg.id)).map_err(ipc_err)?;
-    let hash = runtime::config_hash(&cfg.dir)?;
-
+/// One follower's process: [`FollowerProcess::start`] opens its services and its log,
+/// [`FollowerProcess::step`] is one wake-up (at most one sample), [`FollowerProcess::stop`]
+/// finishes the log.
+///
+/// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
+/// the physics decides when the run stops and says so, so that no log is cut short. The binary
+/// installs a handler that only records it.
+pub struct FollowerProcess {
+    id: u32,
+    params: ControlParams,
+    // Handed to the controller when it is created.
+    edges: Vec<Edge>,
+    hash: u64,
+    icfg: iceoryx2::config::Config,
     // Own state first, then the neighbours in edge order: nothing else is read.
-    let mut services = Vec::new();
-    let mut subs = Vec::new();
-    for id in std::iter::once(cfg.id).chain(spec.neighbours.iter().map(|nb| nb.id)) {
-        let service = ipc::open_state(&node, id, n).map_err(ipc_err)?;
-        subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT).map_err(ipc_err)?);
-        services.push(service);
-    }
-    let thrust_service = ipc::open_thrust(&node, cfg.id, n).map_err(ipc_err)?;
-    let thrust = ipc::create_publisher(&node, &thrust_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
-    let control_service = ipc::open_control(&node, n).map_err(ipc_err)?;
-    let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
-    let lockstep = FollowerLockstep::new(&node, cfg.id, n).map_err(ipc_err)?;
-
-    let mut latest: Vec<Option<StateMsg>> = vec![None; subs.len()];
-    let mut follower: Option<Follower> = None;
-    let log_path = cfg.dir.join(format!("follower-{}.bin", cfg.id));
-    // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
-    let log_bytes = scenario.steps() as usize * 400;
-    let mut log = if cfg.restart_at.is_some() {
-        BinWriter::append(&log_path, log_bytes)?
-    } else {
-        BinWriter::create(&log_path, log_bytes)?
-    };
-    let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(spec.neighbours.len());
-    let mut next_step: Option<u64> = cfg.restart_at;
+    subs: Vec<Sub<StateMsg>>,
+    thrust: Pub<ThrustMsg>,
+    control: Sub<ControlMsg>,
+    lockstep: FollowerLockstep,
+    latest: Vec<Option<StateMsg>>,
+    // Created at the first sample, from its state.
+    follower: Option<Follower>,
+    log: BinWriter<FollowerSample>,
+    neighbours: Vec<NeighbourState>,
+    // The sample expected next (a restarted process: its restart sample).
+    next_step: Option<u64>,
     // ν of the last sample run, for a resume after missed samples.
-    let mut last_nu: Option<[f64; 6]> = None;
-    let mut last_heard = Instant::now();
-    let ending = loop {
+    last_nu: Option<[f64; 6]>,
+    last_heard: Instant,
+    // Kept alive for the run: dropping a port factory closes the service.
+    _services: Vec<Box<dyn std::any::Any>>,
+    // Last: the ports above go before their node.
+    _node: ipc::IpcNode,
+}
+
+impl FollowerProcess {
+    /// Joins the run as follower `cfg.id`: its own and its neighbours' state services, its
+    /// thrust service, the control service, the lockstep, and its log (appended to after a
+    /// restart).
+    pub fn start(cfg: &FollowerConfig) -> Result<Self, Error> {
+        runtime::quiet_iceoryx2_logs();
+        let scenario = runtime::load_run_scenario(&cfg.dir)?;
+        let spec = scenario
+            .follower(cfg.id)
+            .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?
+            .clone();
+        let params = scenario.control_params(cfg.controller);
+        let n = scenario.file.followers.len();
+        let run = runtime::run_from_env()?;
+        let icfg = run.config()?;
+        let node = ipc::create_node(&icfg, Role::Follower(cfg.id))?;
+        let hash = runtime::config_hash(&cfg.dir)?;
+
+        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut subs = Vec::new();
+        for id in std::iter::once(cfg.id).chain(spec.neighbours.iter().map(|nb| nb.id)) {
+            let service = ipc::open_state(&node, id, n)?;
+            subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
+            services.push(Box::new(service));
+        }
+        let thrust_service = ipc::open_thrust(&node, cfg.id, n)?;
+        let thrust = ipc::create_publisher(&node, &thrust_service, RECLAIM_TIMEOUT)?;
+        services.push(Box::new(thrust_service));
+        let control_service = ipc::open_control(&node, n)?;
+        let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
+        services.push(Box::new(control_service));
+        let lockstep = FollowerLockstep::new(&node, cfg.id, n)?;
+
+        let log_path = cfg.dir.join(format!("follower-{}.bin", cfg.id));
+        // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
+        let log_bytes = scenario.steps() as usize * 400;
+        let log = if cfg.restart_at.is_some() {
+            BinWriter::append(&log_path, log_bytes)?
+        } else {
+            BinWriter::create(&log_path, log_bytes)?
+        };
+        Ok(FollowerProcess {
+            id: cfg.id,
+            params,
+            edges: scenario.edges(&spec),
+            hash,
+            icfg,
+            latest: vec![None; subs.len()],
+            subs,
+            thrust,
+            control,
+            lockstep,
+            follower: None,
+            log,
+            neighbours: Vec::with_capacity(spec.neighbours.len()),
+            next_step: cfg.restart_at,
+            last_nu: None,
+            last_heard: Instant::now(),
+            _services: services,
+            _node: node,
+        })
+    }
+
+    /// One wake-up: the hello until the first sample, a wait for the physics, the control
+    /// service read, and the sample run if its states are all in (its number read from the
+    /// own state's message, never inferred from the wake-up). [`Flow::Done`]: the run is over.
+    pub fn step(&mut self) -> Result<Flow<Ending>, Error> {
         // Until the first state arrives, keep saying hello: a hello sent before the physics
         // subscribed is lost, the next one is not.
-        if follower.is_none() {
-            lockstep.hello(0).map_err(ipc_err)?;
+        if self.follower.is_none() {
+            self.lockstep.hello(0)?;
         }
-        let wait = if follower.is_none() { ipc::HELLO_RESEND } else { runtime::PHYSICS_SILENCE };
-        let wake = match lockstep.wait_ready(wait) {
+        let wait = if self.follower.is_none() { ipc::HELLO_RESEND } else { runtime::PHYSICS_SILENCE };
+        let wake = match self.lockstep.wait_ready(wait) {
             // Ctrl-C reaches every process of a terminal's group: the physics decides.
-            Err(ipc::IpcError::Interrupted) => continue,
-            other => other.map_err(ipc_err)?,
+            Err(ipc::IpcError::Interrupted) => return Ok(Flow::Continue),
+            other => other?,
         };
         // The stop comes with the physics' notifier going away: read it before concluding.
-        if let Some(msg) = ipc::receive_latest::<ControlMsg>(&control).map_err(ipc_err)? {
-            if msg.config_hash != hash {
-                return Err(Error::Runtime(format!("follower {}: the physics runs another scenario", cfg.id)));
+        if let Some(msg) = ipc::receive_latest::<ControlMsg>(&self.control)? {
+            if msg.config_hash != self.hash {
+                return Err(Error::ForeignScenario { follower: self.id });
             }
             if msg.kind() == Some(ControlKind::Stop) {
-                break Ending::Stopped;
+                return Ok(Flow::Done(Ending::Stopped));
             }
         }
         if wake.physics_gone {
-            break Ending::PhysicsGone;
+            return Ok(Flow::Done(Ending::PhysicsGone));
         }
-        for (sub, l) in subs.iter().zip(latest.iter_mut()) {
+        for (sub, l) in self.subs.iter().zip(self.latest.iter_mut()) {
             drain(sub, l)?;
         }
-        let Some(own) = latest[0] else {
-            if last_heard.elapsed() > runtime::STARTUP_TIMEOUT && physics_gone(&icfg)? {
-                break Ending::PhysicsGone;
+        let Some(own) = self.latest[0] else {
+            if self.last_heard.elapsed() > runtime::STARTUP_TIMEOUT && physics_gone(&self.icfg)? {
+                return Ok(Flow::Done(Ending::PhysicsGone));
             }
-            continue;
+            return Ok(Flow::Continue);
         };
         let step = own.step;
-        if next_step.is_some_and(|k| step < k) || latest.iter().any(|l| l.is_none_or(|s| s.step != step)) {
+        if self.next_step.is_some_and(|k| step < k) || self.latest.iter().any(|l| l.is_none_or(|s| s.step != step)) {
             // Nothing new, or the neighbours' states of this sample are not all out yet.
-            if last_heard.elapsed() > runtime::PHYSICS_SILENCE && physics_gone(&icfg)? {
-                break Ending::PhysicsGone;
+            if self.last_heard.elapsed() > runtime::PHYSICS_SILENCE && physics_gone(&self.icfg)? {
+                return Ok(Flow::Done(Ending::PhysicsGone));
             }
-            continue;
+            return Ok(Flow::Continue);
         }
-        last_heard = Instant::now();
+        self.last_heard = Instant::now();
+        self.sample(&own)?;
+        Ok(Flow::Continue)
+    }
+
+    /// Runs the sample of `own` (whose neighbours' states are all in): the law, the thrust
+    /// command on an event, the log, the step-done.
+    fn sample(&mut self, own: &StateMsg) -> Result<(), Error> {
+        let step = own.step;
+        let params = &self.params;
         // Samples missed (the process was stopped or starved in a real-time run; lockstep waits
         // for it, so there it never happens): the step numbers say so, and the controller goes
         // on from the current state instead of winding up (`Follower::resume`).
-        if let (Some(f), Some(expected), Some(nu_before)) = (follower.as_mut(), next_step, last_nu)
+        if let (Some(f), Some(expected), Some(nu_before)) = (self.follower.as_mut(), self.next_step, self.last_nu)
             && step > expected
         {
-            f.resume(&params, &Vector6::from(nu_before), &Vector6::from(own.nu));
+            f.resume(params, &Vector6::from(nu_before), &Vector6::from(own.nu));
         }
-        last_nu = Some(own.nu);
-        let f = follower
-            .get_or_insert_with(|| Follower::new(cfg.id, scenario.edges(&spec), &params, &Vector6::from(own.nu)));
-        neighbours.clear();
-        neighbours.extend(latest[1..].iter().flatten().map(|s| NeighbourState {
+        self.last_nu = Some(own.nu);
+        let (id, edges) = (self.id, &mut self.edges);
+        // The edges go to the controller once, at its first sample.
+        let f = self
+            .follower
+            .get_or_insert_with(|| Follower::new(id, std::mem::take(edges), params, &Vector6::from(own.nu)));
+        self.neighbours.clear();
+        self.neighbours.extend(self.latest[1..].iter().flatten().map(|s| NeighbourState {
             eta: s.eta.into(),
             eta_dot: s.eta_dot.into(),
             alive: s.alive != 0,
         }));
         let sample = f
-            .step(&params, step, &own.eta.into(), &own.nu.into(), &neighbours)
+            .step(params, step, &own.eta.into(), &own.nu.into(), &self.neighbours)
             .map_err(|source| Error::Model { t_s: own.t, source })?;
         if sample.event {
-            ipc::publish(&thrust, ThrustMsg::new(step, own.t, cfg.id, sample.seq, sample.tau, sample.thrust))
-                .map_err(ipc_err)?;
+            ipc::publish(&self.thrust, ThrustMsg::new(step, own.t, id, sample.seq, sample.tau, sample.thrust))?;
         }
         // In the mapped file before the step-done: a SIGKILL, at a later sample, loses nothing.
-        log.push(&sample)?;
+        self.log.push(&sample)?;
         // The check `muv sim` makes of this sample; the physics ends the run on it.
         let diverged = crate::fleet::engine::check_sample(&sample).map_or(0, crate::fleet::engine::Quantity::code);
-        lockstep.done_diverged(step, sample.seq as u32, diverged).map_err(ipc_err)?;
-        next_step = Some(step + 1);
+        self.lockstep.done_diverged(step, sample.seq as u32, diverged)?;
+        self.next_step = Some(step + 1);
+        Ok(())
+    }
+
+    /// Finishes the log; returns the follower's number of events.
+    pub fn stop(self) -> Result<u64, Error> {
+        self.log.finish()?;
+        Ok(self.follower.as_ref().map_or(0, Follower::events))
+    }
+}
+
+/// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events:
+/// [`FollowerProcess::start`], [`FollowerProcess::step`] until done, [`FollowerProcess::stop`].
+pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
+    let mut process = FollowerProcess::start(cfg)?;
+    let ending = loop {
+        if let Flow::Done(ending) = process.step()? {
+            break ending;
+        }
     };
-    log.finish()?;
-    let events = follower.as_ref().map_or(0, Follower::events);
-    drop((subs, services, thrust, thrust_service, control, control_service, lockstep));
-    Ok((ending, events))
+    Ok((ending, process.stop()?))
 }
 
 /// Whether the physics node of the run is dead or gone.
 fn physics_gone(icfg: &iceoryx2::config::Config) -> Result<bool, Error> {
-    Ok(!matches!(ipc::node_alive(icfg, &Role::Physics.node_name()).map_err(ipc_err)?, Some(true)))
+    Ok(!matches!(ipc::node_alive(icfg, &Role::Physics.node_name())?, Some(true)))
 }

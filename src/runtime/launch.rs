@@ -3,7 +3,7 @@
 //! removes every file the run put in shared memory.
 
 use std::path::{Path, PathBuf};
-use std::process::Child;
+use std::process::{Child, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -12,12 +12,12 @@ use crate::fleet::engine::StateSample;
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
-use crate::output::record::{EventRow, RunRecord, read_bin};
+use crate::output::record::{self, EventRow, RunRecord, read_bin};
 use crate::output::report::{Fault, Report, RunInfo};
 use crate::output::run_dir;
 use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::runtime::process::ProcessRole;
-use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err, stale};
+use crate::runtime::{self, Flow, MonitorSummary, PhysicsSummary, stale};
 use crate::sim::RunOutcome;
 
 /// How long the followers and the monitor get to finish after the physics.
@@ -81,10 +81,7 @@ impl Children {
 }
 
 fn spawn(role: ProcessRole, run: &RunId, args: &[String]) -> Result<Child, Error> {
-    role.command(run)?
-        .args(args)
-        .spawn()
-        .map_err(|e| Error::Runtime(format!("cannot start {}: {e}", role.process_name())))
+    role.command(run)?.args(args).spawn().map_err(|source| Error::Spawn { role: role.process_name().into(), source })
 }
 
 /// Sends SIGINT to a child (the physics stops the run at the next sample and tells the others).
@@ -97,62 +94,176 @@ fn interrupt(child: &Child) {
     }
 }
 
-/// Runs a scenario as separate processes and writes its run directory.
-///
-/// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
-/// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
-pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
-    // Bad input stops here, before any process or file exists.
-    let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
-    if let Some(f) = cfg.realtime
-        && !(f.is_finite() && f > 0.0)
-    {
-        return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
-    }
-    cfg.faults.validate(&scenario).map_err(Error::Usage)?;
-    let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    run_dir::prepare(&dir, &scenario, cfg.force)?;
-    // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
-    // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
-    let removed = stale::clean(false);
-    report_cleanup(&removed, cfg.quiet);
-    let run = RunId::generate();
-    // Held until the run's files are gone: while it is, no `muv clean` touches them.
-    let _lock = stale::RunLock::acquire(&run)?;
-    let d = dir.display().to_string();
-    let mut physics_args = vec!["--dir".to_string(), d.clone()];
+/// How often the launcher looks at its children.
+pub const POLL: Duration = Duration::from_millis(10);
+
+/// The flags of `muv-physics` for this run.
+fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
+    let mut args = vec!["--dir".to_string(), dir.to_string()];
     if let Some(ms) = cfg.deadline_ms {
-        physics_args.extend(["--deadline-ms".into(), ms.to_string()]);
+        args.extend(["--deadline-ms".into(), ms.to_string()]);
     }
     if let Some(f) = cfg.realtime {
-        physics_args.extend(["--realtime".into(), f.to_string()]);
+        args.extend(["--realtime".into(), f.to_string()]);
     }
-    // In real time on a terminal the monitor's live table replaces the progress bar.
-    let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     if cfg.quiet || live {
-        physics_args.push("--quiet".into());
+        args.push("--quiet".into());
     }
     for f in &cfg.faults.kills {
-        physics_args.extend(["--kill".into(), f.to_string()]);
+        args.extend(["--kill".into(), f.to_string()]);
     }
     for f in &cfg.faults.restarts {
-        physics_args.extend(["--restart".into(), f.to_string()]);
+        args.extend(["--restart".into(), f.to_string()]);
     }
-    physics_args.extend([
+    args.extend([
         "--on-death".into(),
         cfg.faults.policy_name().into(),
         "--controller".into(),
         cfg.controller.name().into(),
     ]);
-    let started = Instant::now();
-    let physics = spawn(ProcessRole::Physics, &run, &physics_args)?;
-    let children_pid_physics = physics.id();
+    args
+}
+
+/// The launcher of a `muv run`: [`Launcher::start`] validates, prepares the run directory and
+/// spawns every process, [`Launcher::step`] is one poll of the children (forwarding a stop to
+/// the physics), [`Launcher::stop`] reaps them, removes the run's shared memory and gathers
+/// the run directory.
+pub struct Launcher<'a> {
+    cfg: &'a RunConfig,
+    stop: &'a AtomicBool,
+    scenario: Scenario,
+    dir: PathBuf,
+    run: RunId,
+    children: Children,
+    started: Instant,
+    // The stop was forwarded to the physics.
+    interrupted: bool,
+    // When the monitor's process ended (simulated time): if it left no summary, it died there.
+    monitor_ended_at: Option<f64>,
+    // Last: held until the run's files are gone; while it is, no `muv clean` touches them.
+    _lock: stale::RunLock,
+}
+
+impl<'a> Launcher<'a> {
+    /// Validates the request (bad input stops here, before any process or file exists),
+    /// prepares the run directory, removes what runs killed earlier left, and starts the
+    /// physics, the monitor and every follower; `processes.json` says which pid is which.
+    ///
+    /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
+    /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
+    pub fn start(cfg: &'a RunConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
+        let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+        if let Some(f) = cfg.realtime
+            && !(f.is_finite() && f > 0.0)
+        {
+            return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
+        }
+        cfg.faults.validate(&scenario).map_err(Error::Usage)?;
+        let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
+        run_dir::prepare(&dir, &scenario, cfg.force)?;
+        // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
+        // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
+        let removed = stale::clean(false);
+        report_cleanup(&removed, cfg.quiet);
+        let run = RunId::generate();
+        let lock = stale::RunLock::acquire(&run)?;
+        let started = Instant::now();
+        let children = spawn_children(cfg, &scenario, &dir, &run)?;
+        write_processes(cfg, &dir, &run, &children)?;
+        Ok(Launcher {
+            cfg,
+            stop,
+            scenario,
+            dir,
+            run,
+            children,
+            started,
+            interrupted: false,
+            monitor_ended_at: None,
+            _lock: lock,
+        })
+    }
+
+    /// One poll of the children: a stop raised is forwarded to the physics (once), the
+    /// monitor's end is noted, and the physics' end ends the run ([`Flow::Done`] with its exit
+    /// status, `None` if it cannot be known).
+    pub fn step(&mut self) -> Result<Flow<Option<ExitStatus>>, Error> {
+        if self.stop.load(Ordering::SeqCst) && !self.interrupted {
+            self.interrupted = true;
+            interrupt(&self.children.physics);
+        }
+        if self.monitor_ended_at.is_none() && matches!(self.children.monitor.try_wait(), Ok(Some(_))) {
+            self.monitor_ended_at = Some(recorded_samples(&self.dir, &self.scenario)? as f64 * self.scenario.dt());
+        }
+        match self.children.physics.try_wait() {
+            Ok(Some(status)) => Ok(Flow::Done(Some(status))),
+            Ok(None) => {
+                std::thread::sleep(POLL);
+                Ok(Flow::Continue)
+            }
+            Err(_) => Ok(Flow::Done(None)),
+        }
+    }
+
+    /// Ends a run that cannot go on (the launcher failed): stops the physics, reaps every
+    /// child and removes the run's shared memory. No report is gathered.
+    pub fn abort(mut self) {
+        interrupt(&self.children.physics);
+        self.children.reap(SHUTDOWN_GRACE);
+        let _ = ipc::remove_run_files(self.run.prefix());
+    }
+
+    /// Ends the run after the physics ended with `physics_status`: reaps the others, removes
+    /// what the run left in shared memory, gathers the run directory (report.json and the CSV
+    /// files) and says how it went. A physics that failed or died is an error
+    /// ([`Error::PhysicsFailed`]) once the run is gathered, unless the run was interrupted.
+    pub fn stop(mut self, physics_status: Option<ExitStatus>) -> Result<RunOutcome, Error> {
+        self.children.reap(SHUTDOWN_GRACE);
+        let wall_s = self.started.elapsed().as_secs_f64();
+        // Every process of the run is gone: remove what iceoryx2 left (dead nodes' files included).
+        let _ = ipc::cleanup_dead_nodes(&self.run.config()?);
+        let leftovers = ipc::remove_run_files(self.run.prefix());
+        let dir = self.dir;
+        let outcome = gather(&dir, &self.scenario, self.cfg, wall_s, self.interrupted, self.monitor_ended_at);
+        leftovers?;
+        let report = outcome?;
+        for w in warnings(&report) {
+            eprintln!("muv: warning: {w}");
+        }
+        if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
+            use std::os::unix::process::ExitStatusExt;
+            let signal = physics_status.and_then(|s| s.signal());
+            let pid = self.children.physics.id();
+            let why = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(&dir))
+                .ok()
+                .and_then(|s| s.error)
+                .unwrap_or_else(|| match signal {
+                    Some(sig) => format!("the physics process (pid {pid}) was killed by signal {sig}"),
+                    None => "the physics process died".into(),
+                });
+            return Err(Error::PhysicsFailed { why, dir: dir.display().to_string() });
+        }
+        if !self.cfg.quiet {
+            eprint!("{}", run_dir::summary_table(&report));
+            eprintln!("run directory: {}", dir.display());
+        }
+        Ok(RunOutcome { dir, report })
+    }
+}
+
+/// Starts the physics, the monitor and one process per follower. Should a follower not
+/// start, the others are stopped and reaped and the run's shared memory removed.
+fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId) -> Result<Children, Error> {
+    let d = dir.display().to_string();
+    // In real time on a terminal the monitor's live table replaces the progress bar.
+    let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let physics = spawn(ProcessRole::Physics, run, &physics_args(cfg, &d, live))?;
     let mut monitor_args = vec!["--dir".to_string(), d.clone()];
     if live {
         monitor_args.push("--live".into());
     }
     let mut children =
-        Children { physics, monitor: spawn(ProcessRole::Monitor, &run, &monitor_args)?, followers: vec![] };
+        Children { physics, monitor: spawn(ProcessRole::Monitor, run, &monitor_args)?, followers: vec![] };
     for id in scenario.follower_ids() {
         let args = [
             "--dir".into(),
@@ -162,7 +273,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
             "--controller".into(),
             cfg.controller.name().into(),
         ];
-        match spawn(ProcessRole::Follower, &run, &args) {
+        match spawn(ProcessRole::Follower, run, &args) {
             Ok(c) => children.followers.push((id, c)),
             Err(e) => {
                 interrupt(&children.physics);
@@ -172,12 +283,15 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
             }
         }
     }
+    Ok(children)
+}
 
-    // Which OS process is which, for `ps`, for a user who wants to `kill -9` one, and for tests.
+/// Which OS process is which, for `ps`, for a user who wants to `kill -9` one, and for tests;
+/// and what `muv report DIR` needs to rebuild the report should the launcher die.
+fn write_processes(cfg: &RunConfig, dir: &Path, run: &RunId, children: &Children) -> Result<(), Error> {
     let pids = serde_json::json!({
         "launcher": std::process::id(),
         "prefix": run.prefix(),
-        // What `muv report DIR` needs to rebuild the report should the launcher die.
         "controller": cfg.controller.name(),
         "realtime": cfg.realtime,
         "deadline_ms": cfg.deadline_ms,
@@ -185,55 +299,27 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
     });
-    runtime::write_json(&dir.join("processes.json"), &pids)?;
+    runtime::write_json(&dir.join("processes.json"), &pids)
+}
 
-    // Wait for the physics; forward Ctrl-C to it so that it ends the run cleanly.
-    let mut interrupted = false;
-    // When the monitor's process ended (simulated time): if it left no summary, it died there.
-    let mut monitor_ended_at: Option<f64> = None;
+/// Runs a scenario as separate processes and writes its run directory: [`Launcher::start`],
+/// [`Launcher::step`] until the physics ends, [`Launcher::stop`].
+///
+/// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
+/// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
+pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
+    let mut launcher = Launcher::start(cfg, stop)?;
     let physics_status = loop {
-        if stop.load(Ordering::SeqCst) && !interrupted {
-            interrupted = true;
-            interrupt(&children.physics);
-        }
-        if monitor_ended_at.is_none() && matches!(children.monitor.try_wait(), Ok(Some(_))) {
-            monitor_ended_at = Some(recorded_samples(&dir, &scenario) as f64 * scenario.dt());
-        }
-        match children.physics.try_wait() {
-            Ok(Some(status)) => break Some(status),
-            Ok(None) => std::thread::sleep(Duration::from_millis(10)),
-            Err(_) => break None,
+        match launcher.step() {
+            Ok(Flow::Continue) => {}
+            Ok(Flow::Done(status)) => break status,
+            Err(e) => {
+                launcher.abort();
+                return Err(e);
+            }
         }
     };
-    children.reap(SHUTDOWN_GRACE);
-    let wall_s = started.elapsed().as_secs_f64();
-    // Every process of the run is gone: remove what iceoryx2 left (dead nodes' files included).
-    let _ = ipc::cleanup_dead_nodes(&run.config().map_err(ipc_err)?);
-    let leftovers = ipc::remove_run_files(run.prefix());
-
-    let outcome = gather(&dir, &scenario, cfg, wall_s, interrupted, monitor_ended_at);
-    leftovers.map_err(ipc_err)?;
-    let report = outcome?;
-    for w in warnings(&report) {
-        eprintln!("muv: warning: {w}");
-    }
-    if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
-        use std::os::unix::process::ExitStatusExt;
-        let signal = physics_status.and_then(|s| s.signal());
-        let why = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(&dir))
-            .ok()
-            .and_then(|s| s.error)
-            .unwrap_or_else(|| match signal {
-                Some(sig) => format!("the physics process (pid {}) was killed by signal {sig}", children_pid_physics),
-                None => "the physics process died".into(),
-            });
-        return Err(Error::Runtime(format!("{why} (what was recorded is in {})", dir.display())));
-    }
-    if !cfg.quiet {
-        eprint!("{}", run_dir::summary_table(&report));
-        eprintln!("run directory: {}", dir.display());
-    }
-    Ok(RunOutcome { dir, report })
+    launcher.stop(physics_status)
 }
 
 /// Reads every process's recording and writes the CSV files and report.json, as `muv sim` does.
@@ -411,10 +497,56 @@ fn read_recording<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>,
     }
 }
 
-/// The whole samples `states.bin` holds now (the physics may be writing it).
-fn recorded_samples(dir: &Path, scenario: &Scenario) -> usize {
-    let states = read_bin::<StateSample>(&dir.join("states.bin")).unwrap_or_default();
-    states.len() / (scenario.file.followers.len() + 1)
+/// The whole samples `states.bin` holds now (the physics may be writing it), from the count
+/// of record bytes in its header: the file itself is not read. None before the physics has
+/// created it.
+fn recorded_samples(dir: &Path, scenario: &Scenario) -> Result<u64, Error> {
+    let Some(bytes) = record::recorded_bytes(&dir.join("states.bin"))? else {
+        return Ok(0);
+    };
+    let vehicles: Vec<u32> = std::iter::once(0).chain(scenario.follower_ids()).collect();
+    Ok(whole_samples(bytes as u64, &vehicles, scenario.steps())?)
+}
+
+/// How many whole samples of at most `steps` fill `bytes` record bytes of `states.bin`, a
+/// sample being one record per vehicle of `vehicles` (ids, the leader's 0 first).
+///
+/// A record's length depends on the sample only through the encoding of its step (a varint:
+/// the same over long runs of steps), so the samples are counted run by run, each run's end
+/// found by bisection.
+fn whole_samples(bytes: u64, vehicles: &[u32], steps: u64) -> Result<u64, crate::output::record::RecordError> {
+    let step_len = |k: u64| record::encoded_len(&k).map(|l| l as u64);
+    let mut rest = 0;
+    for &id in vehicles {
+        let sample = StateSample {
+            step: 0,
+            id,
+            alive: true,
+            eta: [0.0; 6],
+            nu: [0.0; 6],
+            eta_dot: [0.0; 6],
+            disturbance: [0.0; 6],
+        };
+        rest += record::encoded_len(&sample)? as u64 - step_len(0)?;
+    }
+    let (mut k, mut left) = (0, bytes);
+    while k < steps {
+        let len = step_len(k)?;
+        let sample_len = rest + vehicles.len() as u64 * len;
+        // The steps k..end encode their step in `len` bytes.
+        let (mut lo, mut end) = (k, steps);
+        while end - lo > 1 {
+            let mid = lo + (end - lo) / 2;
+            if step_len(mid)? == len { lo = mid } else { end = mid }
+        }
+        let fit = left / sample_len;
+        if fit < end - k {
+            return Ok(k + fit);
+        }
+        left -= (end - k) * sample_len;
+        k = end;
+    }
+    Ok(k)
 }
 
 /// Says what the start of a run removed of runs killed earlier (nothing when nothing was).
@@ -486,6 +618,39 @@ mod tests {
             event,
             seq,
         }
+    }
+
+    #[test]
+    fn the_header_count_says_how_many_whole_samples_a_recording_holds() {
+        // Steps across the varint boundary at 251, ids of one and three bytes.
+        let vehicles = [0u32, 3, 300];
+        let mut lens = Vec::new();
+        for step in 0..300u64 {
+            let len: usize = vehicles
+                .iter()
+                .map(|&id| {
+                    let s = StateSample {
+                        step,
+                        id,
+                        alive: step % 2 == 0,
+                        eta: [1.5; 6],
+                        nu: [-2.0; 6],
+                        eta_dot: [0.25; 6],
+                        disturbance: [3.0; 6],
+                    };
+                    record::encoded_len(&s).unwrap()
+                })
+                .sum();
+            lens.push(len as u64);
+        }
+        let mut total = 0;
+        for (k, len) in lens.iter().enumerate() {
+            assert_eq!(whole_samples(total, &vehicles, 300).unwrap(), k as u64);
+            assert_eq!(whole_samples(total + len - 1, &vehicles, 300).unwrap(), k as u64);
+            total += len;
+        }
+        assert_eq!(whole_samples(total, &vehicles, 300).unwrap(), 300);
+        assert_eq!(whole_samples(total * 2, &vehicles, 300).unwrap(), 300);
     }
 
     #[test]

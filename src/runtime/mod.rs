@@ -80,14 +80,25 @@ pub fn load_run_scenario(dir: &Path) -> Result<Scenario, Error> {
 
 /// The run of a child process: from `MUV_RUN` set by the launcher.
 pub fn run_from_env() -> Result<RunId, Error> {
-    RunId::from_env()
-        .map_err(ipc_err)?
+    RunId::from_env()?
         .ok_or_else(|| Error::Usage(format!("{} is not set: start this through `muv run`", crate::ipc::RUN_ENV)))
 }
 
-/// Maps an iceoryx2 layer error to a runtime error.
-pub fn ipc_err(e: IpcError) -> Error {
-    Error::Runtime(e.to_string())
+/// How one step of a process's loop ended: go on, or the process is done (with why).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow<T = ()> {
+    /// Step again.
+    Continue,
+    /// The loop is over; call `stop`.
+    Done(T),
+}
+
+/// What a subscriber's `receive` failed with, as an [`IpcError`] naming what was received.
+pub fn receive_err<E>(what: &str) -> impl FnOnce(E) -> Error + '_
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    move |source| Error::Ipc(IpcError::Iceoryx { what: format!("receive {what}"), source: Box::new(source) })
 }
 
 /// iceoryx2 logs only errors in a process of the runtime, unless `IOX2_LOG_LEVEL` says otherwise.
@@ -97,14 +108,15 @@ pub fn quiet_iceoryx2_logs() {
 
 /// Writes a JSON summary file.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Runtime(e.to_string()))?;
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|source| Error::Json { what: path.display().to_string(), source })?;
     std::fs::write(path, text).map_err(Error::io(path))
 }
 
 /// Reads a JSON summary file.
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, Error> {
     let text = std::fs::read_to_string(path).map_err(Error::io(path))?;
-    serde_json::from_str(&text).map_err(|e| Error::Runtime(format!("{}: {e}", path.display())))
+    serde_json::from_str(&text).map_err(|source| Error::Json { what: path.display().to_string(), source })
 }
 
 /// p50, p99 and max of a list of µs values (sorted in place).

@@ -4,12 +4,13 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::time::Instant;
 
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
-use crate::runtime::{self, MonitorSummary, ipc_err};
+use crate::runtime::{self, Flow, MonitorSummary};
 
 /// How often the monitor drains the thrust queues.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
@@ -64,7 +65,7 @@ impl Counter {
 
     fn drain(&mut self, subs: &[Sub<ThrustMsg>]) -> Result<(), Error> {
         for sub in subs {
-            while let Some(sample) = sub.receive().map_err(|e| Error::Runtime(format!("receive thrust: {e:?}")))? {
+            while let Some(sample) = sub.receive().map_err(runtime::receive_err("thrust"))? {
                 self.count(&sample);
             }
         }
@@ -72,74 +73,144 @@ impl Counter {
     }
 }
 
-/// Counts until the run ends, then writes `events.bin` and `monitor.json`.
-pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
-    // A signal (Ctrl-C reaches every process of the terminal's group) does not stop this
-    // process: the physics decides when the run stops and says so, so that no log is cut short.
-    // The binary installs a handler that only records it.
-    runtime::quiet_iceoryx2_logs();
-    let scenario = runtime::load_run_scenario(&cfg.dir)?;
-    let n = scenario.file.followers.len();
-    let run = runtime::run_from_env()?;
-    let icfg = run.config().map_err(ipc_err)?;
-    let node = ipc::create_node(&icfg, Role::Monitor).map_err(ipc_err)?;
-    let mut services = Vec::new();
-    let mut subs = Vec::new();
-    let mut counter = Counter { summary: MonitorSummary::default(), last_seq: BTreeMap::new(), events: Vec::new() };
-    for id in scenario.follower_ids() {
-        let service = ipc::open_thrust(&node, id, n).map_err(ipc_err)?;
-        subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT).map_err(ipc_err)?);
-        services.push(service);
-        counter.summary.followers.insert(id, MessageCount::default());
+/// The monitor process of a run: [`MonitorProcess::start`] subscribes to every thrust
+/// service, [`MonitorProcess::step`] is one poll, [`MonitorProcess::stop`] writes `events.bin`
+/// and `monitor.json`.
+///
+/// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
+/// the physics decides when the run stops and says so, so that no log is cut short. The binary
+/// installs a handler that only records it.
+pub struct MonitorProcess {
+    live: bool,
+    dir: PathBuf,
+    dt: f64,
+    icfg: iceoryx2::config::Config,
+    counter: Counter,
+    subs: Vec<Sub<ThrustMsg>>,
+    control: Sub<ControlMsg>,
+    clock: Sub<ipc::StateMsg>,
+    // The live table: the sample shown, the lines drawn, when, and the counts then.
+    step: u64,
+    drawn_lines: usize,
+    last_draw: Instant,
+    previous: BTreeMap<u32, u64>,
+    // The physics has said start: from then on its absence is its death.
+    started: bool,
+    last_check: Instant,
+    // Kept alive for the run: dropping a port factory closes the service.
+    _services: Vec<Box<dyn std::any::Any>>,
+    // Last: the ports above go before their node.
+    _node: ipc::IpcNode,
+}
+
+impl MonitorProcess {
+    /// Joins the run: a subscriber on every follower's thrust service, the control service and
+    /// the leader's state (the live table's clock).
+    pub fn start(cfg: &MonitorConfig) -> Result<Self, Error> {
+        runtime::quiet_iceoryx2_logs();
+        let scenario = runtime::load_run_scenario(&cfg.dir)?;
+        let n = scenario.file.followers.len();
+        let run = runtime::run_from_env()?;
+        let icfg = run.config()?;
+        let node = ipc::create_node(&icfg, Role::Monitor)?;
+        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut subs = Vec::new();
+        let mut counter = Counter { summary: MonitorSummary::default(), last_seq: BTreeMap::new(), events: Vec::new() };
+        for id in scenario.follower_ids() {
+            let service = ipc::open_thrust(&node, id, n)?;
+            subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
+            services.push(Box::new(service));
+            counter.summary.followers.insert(id, MessageCount::default());
+        }
+        let control_service = ipc::open_control(&node, n)?;
+        let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
+        services.push(Box::new(control_service));
+        // The leader's state tells the live table which sample the run is at.
+        let clock_service = ipc::open_state(&node, 0, n)?;
+        let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT)?;
+        services.push(Box::new(clock_service));
+        Ok(MonitorProcess {
+            live: cfg.live,
+            dir: cfg.dir.clone(),
+            dt: scenario.dt(),
+            icfg,
+            counter,
+            subs,
+            control,
+            clock,
+            step: 0,
+            drawn_lines: 0,
+            last_draw: Instant::now(),
+            previous: BTreeMap::new(),
+            started: false,
+            last_check: Instant::now(),
+            _services: services,
+            _node: node,
+        })
     }
-    let control_service = ipc::open_control(&node, n).map_err(ipc_err)?;
-    let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
-    // The leader's state tells the live table which sample the run is at.
-    let clock_service = ipc::open_state(&node, 0, n).map_err(ipc_err)?;
-    let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
-    let (mut step, mut drawn_lines, mut last_draw) = (0u64, 0usize, std::time::Instant::now());
-    let mut previous: BTreeMap<u32, u64> = BTreeMap::new();
-    // The monitor is not part of the lockstep: it drains its queues (1024 commands deep) every
-    // POLL, which costs the run nothing, where waking it on every sample cost ~9 µs a sample.
-    let mut started = false;
-    let mut last_check = std::time::Instant::now();
-    loop {
+
+    /// One poll: sleeps [`POLL`], drains the thrust queues, reads the control service, redraws
+    /// the live table when due and now and then asks whether the physics is alive.
+    /// [`Flow::Done`]: the physics said stop, or is gone.
+    ///
+    /// The monitor is not part of the lockstep: it drains its queues (1024 commands deep) every
+    /// POLL, which costs the run nothing, where waking it on every sample cost ~9 µs a sample.
+    pub fn step(&mut self) -> Result<Flow, Error> {
         std::thread::sleep(POLL);
-        counter.drain(&subs)?;
-        match ipc::receive_latest::<ControlMsg>(&control).map_err(ipc_err)? {
-            Some(msg) if msg.kind() == Some(ControlKind::Stop) => break,
-            Some(_) => started = true,
+        self.counter.drain(&self.subs)?;
+        match ipc::receive_latest::<ControlMsg>(&self.control)? {
+            Some(msg) if msg.kind() == Some(ControlKind::Stop) => return Ok(Flow::Done(())),
+            Some(_) => self.started = true,
             None => {}
         }
-        if cfg.live && last_draw.elapsed() >= LIVE_EVERY {
-            if let Some(state) = ipc::receive_latest::<ipc::StateMsg>(&clock).map_err(ipc_err)? {
-                step = state.step;
-            }
-            let table = live_table(&counter, &previous, step, scenario.dt(), last_draw.elapsed().as_secs_f64());
-            // Redraw in place: move up over the previous table.
-            if drawn_lines > 0 {
-                eprint!("\x1b[{drawn_lines}A");
-            }
-            eprint!("{table}");
-            drawn_lines = table.lines().count();
-            previous = counter.summary.followers.iter().map(|(id, c)| (*id, c.count)).collect();
-            last_draw = std::time::Instant::now();
+        if self.live && self.last_draw.elapsed() >= LIVE_EVERY {
+            self.draw()?;
         }
         // Asking for liveness lists the run's nodes: only now and then.
-        if last_check.elapsed() > runtime::PHYSICS_SILENCE {
-            last_check = std::time::Instant::now();
-            let alive = matches!(ipc::node_alive(&icfg, &Role::Physics.node_name()).map_err(ipc_err)?, Some(true));
-            if started && !alive {
-                counter.summary.incomplete = false;
-                break;
+        if self.last_check.elapsed() > runtime::PHYSICS_SILENCE {
+            self.last_check = Instant::now();
+            let alive = matches!(ipc::node_alive(&self.icfg, &Role::Physics.node_name())?, Some(true));
+            if self.started && !alive {
+                self.counter.summary.incomplete = false;
+                return Ok(Flow::Done(()));
             }
         }
+        Ok(Flow::Continue)
     }
-    // Commands sent just before the stop are still queued.
-    counter.drain(&subs)?;
-    counter.events.sort();
-    write_bin(&cfg.dir.join("events.bin"), &counter.events)?;
-    runtime::write_json(&runtime::monitor_summary_path(&cfg.dir), &counter.summary)?;
-    drop((subs, services, control, control_service, clock, clock_service));
-    Ok(counter.summary)
+
+    /// Redraws the live table in place.
+    fn draw(&mut self) -> Result<(), Error> {
+        if let Some(state) = ipc::receive_latest::<ipc::StateMsg>(&self.clock)? {
+            self.step = state.step;
+        }
+        let table =
+            live_table(&self.counter, &self.previous, self.step, self.dt, self.last_draw.elapsed().as_secs_f64());
+        // Redraw in place: move up over the previous table.
+        if self.drawn_lines > 0 {
+            eprint!("\x1b[{}A", self.drawn_lines);
+        }
+        eprint!("{table}");
+        self.drawn_lines = table.lines().count();
+        self.previous = self.counter.summary.followers.iter().map(|(id, c)| (*id, c.count)).collect();
+        self.last_draw = Instant::now();
+        Ok(())
+    }
+
+    /// Drains what is still queued, then writes `events.bin` and `monitor.json`.
+    pub fn stop(mut self) -> Result<MonitorSummary, Error> {
+        // Commands sent just before the stop are still queued.
+        self.counter.drain(&self.subs)?;
+        self.counter.events.sort();
+        write_bin(&self.dir.join("events.bin"), &self.counter.events)?;
+        runtime::write_json(&runtime::monitor_summary_path(&self.dir), &self.counter.summary)?;
+        Ok(std::mem::take(&mut self.counter.summary))
+    }
+}
+
+/// Counts until the run ends, then writes `events.bin` and `monitor.json`:
+/// [`MonitorProcess::start`], [`MonitorProcess::step`] until done, [`MonitorProcess::stop`].
+pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
+    let mut monitor = MonitorProcess::start(cfg)?;
+    while monitor.step()? == Flow::Continue {}
+    monitor.stop()
 }

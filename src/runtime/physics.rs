@@ -2,6 +2,7 @@
 //! held commands (clamped by the thrusters) and integrates: the [`Plant`] of `muv sim`, with
 //! shared memory in place of function calls.
 
+use std::cell::Cell;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -19,7 +20,7 @@ use crate::output::record::BinWriter;
 use crate::output::report::Fault;
 use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
-use crate::runtime::{self, PhysicsSummary, ipc_err};
+use crate::runtime::{self, Flow, PhysicsSummary};
 
 /// How the physics paces the samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,283 +100,456 @@ pub fn state_msg(s: &StateSample, dt: f64) -> StateMsg {
     }
 }
 
-struct Ports {
+/// The physics' view of the followers: their ids in scenario order, each one's position there
+/// (the index of [`Plant`]), and when each was last heard of. Built once, so that a follower's
+/// position is looked up, never searched for.
+struct Roster {
+    ids: Vec<u32>,
+    position: std::collections::HashMap<u32, usize>,
+    // Cells: the step-done callback notes an arrival while the wait reads who is silent.
+    last_heard: Vec<Cell<Instant>>,
+}
+
+impl Roster {
+    fn new(ids: Vec<u32>) -> Self {
+        let position = ids.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+        let last_heard = ids.iter().map(|_| Cell::new(Instant::now())).collect();
+        Roster { ids, position, last_heard }
+    }
+
+    /// The position of a follower of the run. Every id the physics waits for comes from the
+    /// roster itself (the live followers and the restarted ones), so a miss is a bug, not input.
+    fn index(&self, id: u32) -> usize {
+        self.position[&id]
+    }
+
+    /// Whether follower `id` has been silent for `silence`.
+    fn silent(&self, id: u32, silence: Duration) -> bool {
+        self.last_heard[self.index(id)].get().elapsed() >= silence
+    }
+}
+
+/// What the step-dones of one sample said besides "done".
+#[derive(Default)]
+struct Answers {
+    /// Restarted followers that answered their first sample: taken back.
+    returned: Vec<u32>,
+    /// (step, position in scenario order, code) of every follower whose sample diverged.
+    diverged: Vec<(u64, usize, u32)>,
+    /// Not every step-done was in by the first deadline.
+    missed_deadline: bool,
+}
+
+/// The wait for one sample's step-dones, and the death detection behind it: a follower silent
+/// past its deadline is asked about through node liveness (one listing of the run's nodes
+/// answers for all suspects); a dead one is dropped from the sample, a live one waited for (in
+/// lockstep, up to [`HANG_LIMIT`]).
+struct DoneWait {
+    lockstep: PhysicsLockstep,
+    icfg: iceoryx2::config::Config,
+    pacing: Pacing,
+    roster: Roster,
+    // Reused every sample: the per-sample loop allocates nothing.
+    waiting: Vec<u32>,
+    answers: Answers,
+}
+
+impl DoneWait {
+    /// Who must answer the next sample: every live follower (`alive`, by position) and, in
+    /// lockstep, the followers just `restarted`.
+    fn expect(&mut self, alive: &[bool], restarted: &[u32]) {
+        self.waiting.clear();
+        self.waiting.extend(self.roster.ids.iter().zip(alive).filter(|(_, a)| **a).map(|(id, _)| *id));
+        if matches!(self.pacing, Pacing::Lockstep { .. }) {
+            self.waiting.extend(restarted);
+        }
+    }
+
+    /// Waits until `deadline` for the step-dones of sample `k` from those [`DoneWait::expect`]
+    /// named, then detects the dead among the silent. `on_dead(i, id)` is called at once for
+    /// each follower found dead (position `i`), so that its detection time is measured when it
+    /// is known; `awaiting` are the restarted followers not yet taken back.
+    fn collect(
+        &mut self,
+        k: u64,
+        sample_start: Instant,
+        deadline: Instant,
+        awaiting: &[u32],
+        on_dead: &mut dyn FnMut(usize, u32),
+    ) -> Result<&Answers, Error> {
+        let DoneWait { lockstep, icfg, pacing, roster, waiting, answers } = self;
+        let roster = &*roster;
+        answers.returned.clear();
+        answers.diverged.clear();
+        let mut note = |m: &StepDoneMsg| {
+            // An id that is not a follower of the run is no step-done of ours: ignored.
+            if let Some(&i) = roster.position.get(&m.id) {
+                roster.last_heard[i].set(Instant::now());
+                if m.diverged != 0 && !m.is_hello() {
+                    answers.diverged.push((m.step, i, m.diverged));
+                }
+            }
+            if !m.is_hello() && awaiting.contains(&m.id) {
+                answers.returned.push(m.id);
+            }
+        };
+        let mut all_in = wait_done(lockstep, k, waiting, deadline, &mut note)?;
+        answers.missed_deadline = !all_in;
+        while !all_in {
+            // Only a follower silent for `silence` is a suspect: a late sample in real time is
+            // just a miss.
+            let silence = match *pacing {
+                Pacing::Lockstep { deadline } => deadline,
+                Pacing::Realtime { silence, .. } => silence,
+            };
+            let suspects: Vec<u32> = waiting.iter().copied().filter(|id| roster.silent(*id, silence)).collect();
+            let dead: Vec<u32> = if suspects.is_empty() {
+                Vec::new()
+            } else {
+                let alive = ipc::live_nodes(icfg)?;
+                suspects.into_iter().filter(|id| !alive.contains(&Role::Follower(*id).node_name())).collect()
+            };
+            for id in &dead {
+                on_dead(roster.index(*id), *id);
+            }
+            if !dead.is_empty() {
+                let _ = ipc::cleanup_dead_nodes(icfg);
+            }
+            waiting.retain(|id| !dead.contains(id));
+            match *pacing {
+                Pacing::Realtime { .. } => break,
+                Pacing::Lockstep { deadline } => {
+                    if waiting.is_empty() {
+                        break;
+                    }
+                    if sample_start.elapsed() > HANG_LIMIT {
+                        return Err(Error::Hung { followers: waiting.clone(), step: k, after: HANG_LIMIT });
+                    }
+                    let until = Instant::now() + deadline;
+                    all_in = wait_done(lockstep, k, waiting, until, &mut note)?;
+                }
+            }
+        }
+        Ok(answers)
+    }
+}
+
+/// The physics process of a run: its ports, the plant, the faults it injects, its recording
+/// and its summary. [`PhysicsProcess::start`] joins the run and waits for everyone,
+/// [`PhysicsProcess::step`] runs one sample, [`PhysicsProcess::stop`] ends the run for everyone
+/// and writes what the launcher gathers.
+pub struct PhysicsProcess<'a> {
+    cfg: &'a PhysicsConfig,
+    stop: &'a AtomicBool,
+    run: ipc::RunId,
+    hash: u64,
+    params: FleetParams,
     states: Vec<Pub<StateMsg>>,
     thrust: Vec<Sub<ThrustMsg>>,
     control: Pub<ControlMsg>,
-    lockstep: PhysicsLockstep,
+    done: DoneWait,
+    plant: Plant,
+    faults: Faults,
+    log: BinWriter<StateSample>,
+    summary: PhysicsSummary,
+    round_trips: Vec<f64>,
+    jitter: Vec<f64>,
+    // Reused every sample.
+    snapshot: Vec<StateSample>,
+    bar: indicatif::ProgressBar,
+    started: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
     _services: Vec<Box<dyn std::any::Any>>,
+    // Last: the ports above go before their node.
+    _node: ipc::IpcNode,
 }
 
-/// Runs the physics of a run to its end (or to a stop signal).
+impl<'a> PhysicsProcess<'a> {
+    /// Opens the run's services, waits for every follower's hello and for the monitor, and
+    /// tells everyone to start. A failure here leaves no recording and no summary (the
+    /// launcher counts the physics as dead); `stop` raised meanwhile is [`Error::Interrupted`]
+    /// at t = 0.
+    ///
+    /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
+    /// cleanly at the next sample and every process is told.
+    pub fn start(cfg: &'a PhysicsConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
+        runtime::quiet_iceoryx2_logs();
+        let scenario = runtime::load_run_scenario(&cfg.dir)?;
+        let run = runtime::run_from_env()?;
+        let icfg = run.config()?;
+        let node = ipc::create_node(&icfg, Role::Physics)?;
+        let n = scenario.file.followers.len();
+        let ids = scenario.follower_ids();
+        // The physics needs the vehicle, the thrusters, the leader and f(t); the law is irrelevant.
+        let params = FleetParams::new(&scenario, ControllerKind::AfxdoEt);
+        let hash = runtime::config_hash(&cfg.dir)?;
+
+        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut states = Vec::with_capacity(n + 1);
+        for id in std::iter::once(0).chain(ids.iter().copied()) {
+            let service = ipc::open_state(&node, id, n)?;
+            states.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
+            services.push(Box::new(service));
+        }
+        let mut thrust = Vec::with_capacity(n);
+        let mut thrust_services = Vec::with_capacity(n);
+        for id in &ids {
+            let service = ipc::open_thrust(&node, *id, n)?;
+            thrust.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
+            thrust_services.push(service);
+        }
+        let control_service = ipc::open_control(&node, n)?;
+        let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
+        services.push(Box::new(control_service));
+        let lockstep = PhysicsLockstep::new(&node, n)?;
+
+        // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
+        // subscribed to every thrust service, before the first state goes out.
+        let monitor_ready = || thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2);
+        match await_hellos(&lockstep, ids.clone(), monitor_ready, stop)? {
+            Hellos::All => {}
+            Hellos::Stopped => return Err(Error::Interrupted { t_s: 0.0, dir: cfg.dir.display().to_string() }),
+            Hellos::TimedOut(pending) => {
+                return Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT });
+            }
+        }
+        services.extend(thrust_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
+        ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
+
+        let faults = Faults {
+            plan: cfg.faults.clone(),
+            log: Vec::new(),
+            killed_at: Default::default(),
+            restarted: Vec::new(),
+            awaiting_return: Vec::new(),
+            detection_ms: Vec::new(),
+        };
+        // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
+        let log_bytes = params.steps as usize * (n + 1) * 180;
+        let log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"), log_bytes)?;
+        if matches!(cfg.pacing, Pacing::Realtime { .. }) {
+            // The default 50 µs timer slack of a normal thread is added to every paced sleep.
+            // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
+            unsafe {
+                libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+            }
+        }
+        let done = DoneWait {
+            lockstep,
+            icfg,
+            pacing: cfg.pacing,
+            roster: Roster::new(ids),
+            waiting: Vec::with_capacity(n),
+            answers: Answers::default(),
+        };
+        Ok(PhysicsProcess {
+            cfg,
+            stop,
+            run,
+            hash,
+            plant: Plant::new(&scenario),
+            states,
+            thrust,
+            control,
+            done,
+            faults,
+            log,
+            summary: PhysicsSummary::default(),
+            round_trips: Vec::with_capacity(params.steps as usize),
+            jitter: Vec::new(),
+            snapshot: Vec::with_capacity(n + 1),
+            bar: crate::progress::bar(params.steps, cfg.quiet),
+            started: Instant::now(),
+            params,
+            _services: services,
+            _node: node,
+        })
+    }
+
+    /// The samples of the run.
+    pub fn steps(&self) -> u64 {
+        self.params.steps
+    }
+
+    /// Runs sample `k` (docs/model.md §5): faults, states out, step-dones in (deaths detected),
+    /// commands applied, the plant advanced. [`Flow::Done`]: stopped by a signal or the
+    /// launcher's death; an [`Error::Diverged`] is the run's end, not a failure (see `stop`).
+    pub fn step(&mut self, k: u64) -> Result<Flow, Error> {
+        if stopping(self.stop) {
+            self.summary.interrupted = true;
+            return Ok(Flow::Done(()));
+        }
+        let dt = self.params.control.dt;
+        let sample_start = self.pace(k);
+        let ids = &self.done.roster.ids;
+        let restarted = inject(&self.cfg.dir, &self.run, k, dt, ids, self.cfg.controller, &mut self.faults)?;
+        if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
+            // Lockstep does not let simulated time run while a new process starts: it joins
+            // at exactly its restart sample, as in `muv sim` (real time cannot wait).
+            match await_hellos(&self.done.lockstep, restarted.clone(), || true, self.stop)? {
+                Hellos::All => {}
+                Hellos::Stopped => {
+                    self.summary.interrupted = true;
+                    return Ok(Flow::Done(()));
+                }
+                Hellos::TimedOut(pending) => {
+                    return Err(Error::RestartTimeout { pending, after: runtime::STARTUP_TIMEOUT });
+                }
+            }
+        }
+        self.plant.states(&self.params, k, &mut self.snapshot)?;
+        for (publisher, s) in self.states.iter().zip(&self.snapshot) {
+            ipc::publish(publisher, state_msg(s, dt))?;
+        }
+        self.done.lockstep.announce()?;
+        self.snapshot.iter().try_for_each(|s| self.log.push(s))?;
+
+        let deadline = match self.cfg.pacing {
+            Pacing::Lockstep { deadline } => sample_start + deadline,
+            Pacing::Realtime { factor, .. } => self.started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
+        };
+        self.done.expect(&self.plant.alive, &restarted);
+        let (plant, faults, params) = (&mut self.plant, &mut self.faults, &self.params);
+        // (Empty but for a restart: no allocation.)
+        let awaiting = faults.awaiting_return.clone();
+        let mut on_dead = |i: usize, id: u32| {
+            plant.set_alive(i, false, faults.plan.on_death);
+            record_death(faults, id, params.time(k));
+        };
+        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead)?;
+        if answers.missed_deadline && matches!(self.cfg.pacing, Pacing::Realtime { .. }) {
+            self.summary.deadline_misses += 1;
+        }
+        self.round_trips.push(sample_start.elapsed().as_secs_f64() * 1e6);
+        self.take_back(k);
+        self.apply_commands(k)?;
+        self.check_divergence()?;
+        self.plant.advance(&self.params, k)?;
+        self.summary.steps = k + 1;
+        if k % 256 == 0 {
+            self.bar.set_position(k);
+        }
+        Ok(Flow::Continue)
+    }
+
+    /// Sleeps until sample `k` is due (real time) and returns when the sample started.
+    fn pace(&mut self, k: u64) -> Instant {
+        match self.cfg.pacing {
+            Pacing::Realtime { factor, .. } => {
+                let due = self.started + Duration::from_secs_f64(k as f64 * self.params.control.dt / factor);
+                let now = Instant::now();
+                if due > now {
+                    std::thread::sleep(due - now);
+                }
+                self.jitter.push(Instant::now().saturating_duration_since(due).as_secs_f64() * 1e6);
+                Instant::now()
+            }
+            Pacing::Lockstep { .. } => Instant::now(),
+        }
+    }
+
+    /// A restarted follower is taken back on its first step-done.
+    fn take_back(&mut self, k: u64) {
+        for &id in &self.done.answers.returned {
+            if let Some(&i) = self.done.roster.position.get(&id) {
+                self.plant.set_alive(i, true, self.faults.plan.on_death);
+                self.faults.awaiting_return.retain(|x| *x != id);
+                if let Some(f) = self.faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == "restart") {
+                    f.detected_at_s = Some(self.params.time(k));
+                }
+            }
+        }
+    }
+
+    /// Applies every command that came in (held until the next), counting the late ones.
+    fn apply_commands(&mut self, k: u64) -> Result<(), Error> {
+        for (i, sub) in self.thrust.iter().enumerate() {
+            while let Some(sample) = sub.receive().map_err(runtime::receive_err("thrust"))? {
+                if sample.step < k {
+                    self.summary.late_commands += 1;
+                }
+                self.plant.command(i, &sample.thrust);
+            }
+        }
+        Ok(())
+    }
+
+    /// A follower's sample that is not finite (it ran `muv sim`'s check and said so): the
+    /// earliest, then the first in scenario order, is the run's divergence, as in `muv sim`.
+    fn check_divergence(&mut self) -> Result<(), Error> {
+        let diverged = &mut self.done.answers.diverged;
+        diverged.sort_unstable();
+        let ids = &self.done.roster.ids;
+        let first = diverged.iter().find_map(|&(step, i, code)| {
+            let what = Departure::NotFinite(Quantity::from_code(code)?);
+            Some(Divergence { step, at_s: self.params.time(step), follower: ids[i], what })
+        });
+        match first {
+            Some(d) => Err(d.into()),
+            None => Ok(()),
+        }
+    }
+
+    /// Ends the run, whatever `result` the samples ended with: tells everyone it is over,
+    /// reaps the followers it restarted, finishes the recording and writes physics.json (the
+    /// error, if any, in it). A divergence is the run's result, not the physics' failure: the
+    /// run ends cleanly and the launcher states it.
+    pub fn stop(mut self, result: Result<(), Error>) -> Result<PhysicsSummary, Error> {
+        let result = match result {
+            Err(Error::Diverged(d)) => {
+                self.summary.diverged = Some(d);
+                Ok(())
+            }
+            other => other,
+        };
+        let summary = &mut self.summary;
+        summary.wall_s = self.started.elapsed().as_secs_f64();
+        self.bar.finish_and_clear();
+        summary.round_trip_us = runtime::percentiles(&mut self.round_trips);
+        summary.jitter_us = runtime::percentiles(&mut self.jitter);
+        if let Err(e) = &result {
+            summary.error = Some(e.to_string());
+        }
+        summary.launcher_gone = crate::runtime::process::parent_gone();
+        summary.faults = self.faults.log.clone();
+        summary.detection_ms = self.faults.detection_ms.clone();
+        // Whatever happened, tell everyone the run is over and keep what was recorded.
+        let _ = ipc::publish(&self.control, ControlMsg::new(ControlKind::Stop, summary.steps, self.hash));
+        let _ = self.done.lockstep.announce_control();
+        for (_, child) in &mut self.faults.restarted {
+            let until = Instant::now() + Duration::from_secs(2);
+            while matches!(child.try_wait(), Ok(None)) && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        let PhysicsProcess { log, summary, cfg, .. } = self;
+        log.finish()?;
+        runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
+        result.map(|()| summary)
+    }
+}
+
+/// Runs the physics of a run to its end (or to a stop signal): [`PhysicsProcess::start`], a
+/// [`PhysicsProcess::step`] per sample, [`PhysicsProcess::stop`].
 ///
 /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
 /// cleanly at the next sample and every process is told.
 pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Error> {
-    runtime::quiet_iceoryx2_logs();
-    let scenario = runtime::load_run_scenario(&cfg.dir)?;
-    let run = runtime::run_from_env()?;
-    let icfg = run.config().map_err(ipc_err)?;
-    let node = ipc::create_node(&icfg, Role::Physics).map_err(ipc_err)?;
-    let n = scenario.file.followers.len();
-    let ids = scenario.follower_ids();
-    // The physics needs the vehicle, the thrusters, the leader and f(t); the law is irrelevant.
-    let params = FleetParams::new(&scenario, ControllerKind::AfxdoEt);
-    let dt = params.control.dt;
-    let hash = runtime::config_hash(&cfg.dir)?;
-
-    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
-    let mut states = Vec::with_capacity(n + 1);
-    for id in std::iter::once(0).chain(ids.iter().copied()) {
-        let service = ipc::open_state(&node, id, n).map_err(ipc_err)?;
-        states.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT).map_err(ipc_err)?);
-        services.push(Box::new(service));
-    }
-    let mut thrust = Vec::with_capacity(n);
-    let mut thrust_services = Vec::with_capacity(n);
-    for id in &ids {
-        let service = ipc::open_thrust(&node, *id, n).map_err(ipc_err)?;
-        thrust.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT).map_err(ipc_err)?);
-        thrust_services.push(service);
-    }
-    let control_service = ipc::open_control(&node, n).map_err(ipc_err)?;
-    let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT).map_err(ipc_err)?;
-    services.push(Box::new(control_service));
-    let lockstep = PhysicsLockstep::new(&node, n).map_err(ipc_err)?;
-    let ports = Ports { states, thrust, control, lockstep, _services: services };
-
-    // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
-    // subscribed to every thrust service, before the first state goes out.
-    let monitor_ready = || thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2);
-    match await_hellos(&ports.lockstep, ids.clone(), monitor_ready, stop)? {
-        Hellos::All => {}
-        Hellos::Stopped => return Err(Error::Runtime("interrupted during start-up".into())),
-        Hellos::TimedOut(pending) => {
-            return Err(Error::Runtime(format!(
-                "start-up timed out after {:?}: no hello from followers {pending:?} or no monitor",
-                runtime::STARTUP_TIMEOUT
-            )));
-        }
-    }
-    ipc::publish(&ports.control, ControlMsg::new(ControlKind::Start, 0, hash)).map_err(ipc_err)?;
-
-    let mut plant = Plant::new(&scenario);
-    let last_heard: Vec<std::cell::Cell<Instant>> = ids.iter().map(|_| std::cell::Cell::new(Instant::now())).collect();
-    let mut faults = Faults {
-        plan: cfg.faults.clone(),
-        log: Vec::new(),
-        killed_at: Default::default(),
-        restarted: Vec::new(),
-        awaiting_return: Vec::new(),
-        detection_ms: Vec::new(),
-    };
-    // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
-    let log_bytes = params.steps as usize * (n + 1) * 180;
-    let mut log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"), log_bytes)?;
-    let mut summary = PhysicsSummary::default();
-    let mut round_trips = Vec::with_capacity(params.steps as usize);
-    let mut jitter = Vec::new();
-    let mut snapshot = Vec::with_capacity(n + 1);
-    // Reused every sample: the per-sample loop allocates nothing.
-    let mut waiting: Vec<u32> = Vec::with_capacity(n);
-    if matches!(cfg.pacing, Pacing::Realtime { .. }) {
-        // The default 50 µs timer slack of a normal thread is added to every paced sleep.
-        // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
-        unsafe {
-            libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
-        }
-    }
-    let bar = crate::progress::bar(params.steps, cfg.quiet);
-    let started = Instant::now();
-    let result = (|| -> Result<(), Error> {
-        for k in 0..params.steps {
-            if stopping(stop) {
-                summary.interrupted = true;
+    let mut physics = PhysicsProcess::start(cfg, stop)?;
+    let mut result = Ok(());
+    for k in 0..physics.steps() {
+        match physics.step(k) {
+            Ok(Flow::Continue) => {}
+            Ok(Flow::Done(())) => break,
+            Err(e) => {
+                result = Err(e);
                 break;
             }
-            let sample_start = match cfg.pacing {
-                Pacing::Realtime { factor, .. } => {
-                    let due = started + Duration::from_secs_f64(k as f64 * dt / factor);
-                    let now = Instant::now();
-                    if due > now {
-                        std::thread::sleep(due - now);
-                    }
-                    jitter.push(Instant::now().saturating_duration_since(due).as_secs_f64() * 1e6);
-                    Instant::now()
-                }
-                Pacing::Lockstep { .. } => Instant::now(),
-            };
-            let restarted = inject(&cfg.dir, &run, k, dt, &ids, cfg.controller, &mut faults)?;
-            if matches!(cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
-                // Lockstep does not let simulated time run while a new process starts: it joins
-                // at exactly its restart sample, as in `muv sim` (real time cannot wait).
-                match await_hellos(&ports.lockstep, restarted.clone(), || true, stop)? {
-                    Hellos::All => {}
-                    Hellos::Stopped => {
-                        summary.interrupted = true;
-                        return Ok(());
-                    }
-                    Hellos::TimedOut(pending) => {
-                        return Err(Error::Runtime(format!(
-                            "restarted followers {pending:?} sent no hello in {:?}",
-                            runtime::STARTUP_TIMEOUT
-                        )));
-                    }
-                }
-            }
-            plant.states(&params, k, &mut snapshot)?;
-            for (publisher, s) in ports.states.iter().zip(&snapshot) {
-                ipc::publish(publisher, state_msg(s, dt)).map_err(ipc_err)?;
-            }
-            ports.lockstep.announce().map_err(ipc_err)?;
-            snapshot.iter().try_for_each(|s| log.push(s))?;
-
-            waiting.clear();
-            waiting.extend(ids.iter().zip(&plant.alive).filter(|(_, a)| **a).map(|(id, _)| *id));
-            if matches!(cfg.pacing, Pacing::Lockstep { .. }) {
-                waiting.extend(&restarted);
-            }
-            let deadline = match cfg.pacing {
-                Pacing::Lockstep { deadline } => sample_start + deadline,
-                Pacing::Realtime { factor, .. } => started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
-            };
-            let mut returned = Vec::new();
-            // (step, position in scenario order, code) of every follower whose sample diverged.
-            let mut diverged: Vec<(u64, usize, u32)> = Vec::new();
-            let awaiting = faults.awaiting_return.clone();
-            let mut note = |m: &StepDoneMsg| {
-                if let Some(i) = ids.iter().position(|x| *x == m.id) {
-                    last_heard[i].set(Instant::now());
-                    if m.diverged != 0 && !m.is_hello() {
-                        diverged.push((m.step, i, m.diverged));
-                    }
-                }
-                if !m.is_hello() && awaiting.contains(&m.id) {
-                    returned.push(m.id);
-                }
-            };
-            let mut all_in = wait_done(&ports.lockstep, k, &mut waiting, deadline, &mut note)?;
-            if !all_in && matches!(cfg.pacing, Pacing::Realtime { .. }) {
-                summary.deadline_misses += 1;
-            }
-            // A follower that missed its deadline is asked about through node liveness; a dead
-            // one is dropped from the run, a live one waited for (up to HANG_LIMIT in lockstep).
-            while !all_in {
-                // Only a follower silent for `silence` is a suspect, and one listing of the run's
-                // nodes answers for all of them: a late sample in real time is just a miss.
-                let silence = match cfg.pacing {
-                    Pacing::Lockstep { deadline } => deadline,
-                    Pacing::Realtime { silence, .. } => silence,
-                };
-                let suspects: Vec<u32> = waiting
-                    .iter()
-                    .copied()
-                    .filter(|id| {
-                        ids.iter().position(|x| x == id).is_some_and(|i| last_heard[i].get().elapsed() >= silence)
-                    })
-                    .collect();
-                let dead: Vec<u32> = if suspects.is_empty() {
-                    Vec::new()
-                } else {
-                    let alive = ipc::live_nodes(&icfg).map_err(ipc_err)?;
-                    suspects.into_iter().filter(|id| !alive.contains(&Role::Follower(*id).node_name())).collect()
-                };
-                for id in &dead {
-                    let i = ids.iter().position(|x| x == id).unwrap_or(0);
-                    plant.set_alive(i, false, faults.plan.on_death);
-                    record_death(&mut faults, *id, params.time(k));
-                }
-                if !dead.is_empty() {
-                    let _ = ipc::cleanup_dead_nodes(&icfg);
-                }
-                waiting.retain(|id| !dead.contains(id));
-                match cfg.pacing {
-                    Pacing::Realtime { .. } => break,
-                    Pacing::Lockstep { deadline } => {
-                        if waiting.is_empty() {
-                            break;
-                        }
-                        if sample_start.elapsed() > HANG_LIMIT {
-                            return Err(Error::Runtime(format!(
-                                "followers {waiting:?} are alive but sent no step-done for sample {k} in {HANG_LIMIT:?} (hung?)"
-                            )));
-                        }
-                        let until = Instant::now() + deadline;
-                        all_in = wait_done(&ports.lockstep, k, &mut waiting, until, &mut note)?;
-                    }
-                }
-            }
-            round_trips.push(sample_start.elapsed().as_secs_f64() * 1e6);
-            // A restarted follower is taken back on its first step-done.
-            for id in returned {
-                if let Some(i) = ids.iter().position(|x| *x == id) {
-                    plant.set_alive(i, true, faults.plan.on_death);
-                    faults.awaiting_return.retain(|x| *x != id);
-                    if let Some(f) = faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == "restart") {
-                        f.detected_at_s = Some(params.time(k));
-                    }
-                }
-            }
-            for (i, sub) in ports.thrust.iter().enumerate() {
-                while let Some(sample) = sub.receive().map_err(|e| Error::Runtime(format!("receive thrust: {e:?}")))? {
-                    if sample.step < k {
-                        summary.late_commands += 1;
-                    }
-                    plant.command(i, &sample.thrust);
-                }
-            }
-            // A follower's sample that is not finite (it ran `muv sim`'s check and said so): the
-            // earliest, then the first in scenario order, is the run's divergence, as in `muv sim`.
-            diverged.sort_unstable();
-            let first = diverged.iter().find_map(|&(step, i, code)| {
-                let what = Departure::NotFinite(Quantity::from_code(code)?);
-                Some(Divergence { step, at_s: params.time(step), follower: ids[i], what })
-            });
-            if let Some(d) = first {
-                return Err(d.into());
-            }
-            plant.advance(&params, k)?;
-            summary.steps = k + 1;
-            if k % 256 == 0 {
-                bar.set_position(k);
-            }
         }
-        Ok(())
-    })();
-    // A divergence is the run's result, not the physics' failure: the run ends cleanly (everyone
-    // is told below) and the launcher states it.
-    let result = match result {
-        Err(Error::Diverged(d)) => {
-            summary.diverged = Some(d);
-            Ok(())
-        }
-        other => other,
-    };
-    summary.wall_s = started.elapsed().as_secs_f64();
-    bar.finish_and_clear();
-    summary.round_trip_us = runtime::percentiles(&mut round_trips);
-    summary.jitter_us = runtime::percentiles(&mut jitter);
-    if let Err(e) = &result {
-        summary.error = Some(e.to_string());
     }
-    summary.launcher_gone = crate::runtime::process::parent_gone();
-    summary.faults = faults.log.clone();
-    summary.detection_ms = faults.detection_ms.clone();
-    // Whatever happened, tell everyone the run is over and keep what was recorded.
-    let _ = ipc::publish(&ports.control, ControlMsg::new(ControlKind::Stop, summary.steps, hash));
-    let _ = ports.lockstep.announce_control();
-    for (_, child) in &mut faults.restarted {
-        let until = Instant::now() + Duration::from_secs(2);
-        while matches!(child.try_wait(), Ok(None)) && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
-    }
-    log.finish()?;
-    runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
-    result.map(|()| summary)
+    physics.stop(result)
 }
 
 /// Whether the run must stop now: a signal raised `stop`, or the launcher is dead. Its death
@@ -403,7 +577,7 @@ fn inject(
             None => follower_pid(dir, id),
         };
         let Some(pid) = pid else {
-            return Err(Error::Runtime(format!("--kill {id}: no process known for follower {id}")));
+            return Err(Error::NoProcess { follower: id });
         };
         // SAFETY: kill(2) with a pid of this run's follower; no memory is touched.
         unsafe {
@@ -427,7 +601,7 @@ fn inject(
             .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
             .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
             .spawn()
-            .map_err(|e| Error::Runtime(format!("cannot restart follower {id}: {e}")))?;
+            .map_err(|source| Error::Spawn { role: format!("the new process of follower {id} (--restart)"), source })?;
         faults.restarted.push((id, child));
         faults.awaiting_return.push(id);
         faults.log.push(Fault {
@@ -506,7 +680,7 @@ fn wait_done(
     loop {
         match lockstep.wait_step_done(step, waiting, deadline, &mut *note) {
             Err(ipc::IpcError::Interrupted) => continue,
-            other => return other.map_err(ipc_err),
+            other => return Ok(other?),
         }
     }
 }

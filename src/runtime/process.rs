@@ -65,7 +65,12 @@ impl ProcessRole {
         let mut cmd = if exe.exists() {
             Command::new(exe)
         } else {
-            Command::new(std::env::current_exe().map_err(|e| Error::Runtime(format!("cannot locate muv: {e}")))?)
+            // Without it the role cannot be started: say which, and why (the executable is not found).
+            let exe = std::env::current_exe().map_err(|source| Error::Spawn {
+                role: format!("{} (cannot locate muv)", self.process_name()),
+                source,
+            })?;
+            Command::new(exe)
         };
         let parent = std::process::id();
         cmd.arg0(self.process_name())

@@ -31,7 +31,6 @@ use iceoryx2::prelude::{CallbackProgression, NodeState};
 
 use crate::error::Error;
 use crate::ipc::{self, IpcNode, ROOT_BASE, RunId, SHM_DIR};
-use crate::runtime::ipc_err;
 
 /// The lock file of run `prefix`: `/tmp/iceoryx2/<prefix>.lock` (it starts with the prefix, so
 /// `ipc::remove_run_files` removes it with the rest of the run).
@@ -76,7 +75,7 @@ impl RunLock {
             std::fs::OpenOptions::new().write(true).create_new(true).open(&staged).map_err(Error::io(&staged))?;
         match try_flock(&file) {
             Ok(true) => {}
-            Ok(false) => return Err(Error::Runtime(format!("{}: locked by another process", staged.display()))),
+            Ok(false) => return Err(Error::Locked { path: staged.display().to_string() }),
             Err(e) => return Err(Error::io(&staged)(e)),
         }
         std::fs::rename(&staged, &path).map_err(Error::io(&path))?;
@@ -164,9 +163,9 @@ pub fn liveness(prefix: &str, pid: u32, stamp_us: u64) -> Result<Liveness, Error
         }
         Err(e) => return Ok(Liveness::Alive(format!("its lock cannot be opened: {e}"))),
     };
-    let run = RunId::parse(prefix).map_err(ipc_err)?;
+    let run = RunId::parse(prefix)?;
     if run.root_dir().exists() {
-        let cfg = run.config().map_err(ipc_err)?;
+        let cfg = run.config()?;
         let mut live = Vec::new();
         let listed = IpcNode::list(&cfg, |state| {
             match &state {
