@@ -54,7 +54,7 @@ pub enum Error {
         /// What the OS said.
         source: std::io::Error,
     },
-    /// The physics waited [`crate::runtime::STARTUP_TIMEOUT`] for the start of a run.
+    /// The physics waited its start-up timeout for every follower's hello and the monitor.
     #[error("start-up timed out after {after:?}: no hello from followers {pending:?} or no monitor")]
     StartupTimeout {
         /// The followers that never said hello (empty: only the monitor was missing).
