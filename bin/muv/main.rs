@@ -306,6 +306,20 @@ fn emit(text: &str) -> Result<(), Error> {
     }
 }
 
+/// The error of a `report.json` that does not parse: one of another schema (an older muv's)
+/// says so and where the changes are listed, rather than which field is missing.
+fn not_a_report(path: &std::path::Path, text: &str, e: serde_json::Error) -> Error {
+    use muv::output::report::SCHEMA;
+    let value: Option<serde_json::Value> = serde_json::from_str(text).ok();
+    match value.as_ref().and_then(|v| v.get("schema")).and_then(|s| s.as_str()) {
+        Some(schema) if schema != SCHEMA => Error::Usage(format!(
+            "{}: schema {schema}; this muv reads {SCHEMA} (docs/report.md lists the changes)",
+            path.display()
+        )),
+        _ => Error::Usage(format!("{}: not a {SCHEMA} file: {e}", path.display())),
+    }
+}
+
 /// A flag raised by SIGINT, SIGTERM and SIGHUP, for the commands that stop cleanly on one
 /// (`muv run` and the processes it starts); the others keep the default, which ends them.
 fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
@@ -381,8 +395,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 }
                 let text = std::fs::read_to_string(&path)
                     .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
-                let report: muv::output::report::Report = serde_json::from_str(&text)
-                    .map_err(|e| Error::Usage(format!("{}: not a muv-report/1 file: {e}", path.display())))?;
+                let report: muv::output::report::Report =
+                    serde_json::from_str(&text).map_err(|e| not_a_report(&path, &text, e))?;
                 reports.push(report);
             }
             emit(&muv::output::comm::table(&reports))

@@ -1,4 +1,4 @@
-//! `report.json` (schema `muv-report/1`, docs/runtime.md §5): the metrics of a run, computed from its
+//! `report.json` (schema `muv-report/2`, docs/report.md): the metrics of a run, computed from its
 //! record by the same function in every mode.
 
 use serde::{Deserialize, Serialize};
@@ -9,7 +9,7 @@ use crate::paper::control::FollowerSample;
 use crate::paper::math::Vector6;
 
 /// The version of the report format; scripts check it.
-pub const SCHEMA: &str = "muv-report/1";
+pub const SCHEMA: &str = "muv-report/2";
 /// ‖η̃_i‖ below which a follower counts as settled.
 pub const SETTLING_THRESHOLD: f64 = 0.1;
 /// The settling and RMS metrics skip the transient before this time, s.

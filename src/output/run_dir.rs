@@ -174,8 +174,9 @@ pub fn finish(dir: &Path, scenario: &Scenario, record: &RunRecord, info: &RunInf
     let mut report = report::build(info, record);
     // The proofs' constants measured on a diverged run: over the samples before, as the metrics.
     let before = info.diverged.as_ref().map(|d| record.before(d.step));
+    let measured = before.as_ref().unwrap_or(record);
     let constants =
-        bounds::proof_constants_from_record(scenario, before.as_ref().unwrap_or(record), report::RMS_FROM_S);
+        bounds::proof_constants_from_record(scenario, &measured.states, &measured.followers, report::RMS_FROM_S);
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".
     report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());

@@ -190,7 +190,26 @@ fn report_has_the_contract_keys() {
     ] {
         assert!(r.get(key).is_some(), "report.json lacks `{key}`");
     }
-    assert_eq!(r["schema"], "muv-report/1");
+    assert_eq!(r["schema"], "muv-report/2");
+    // The bounds nest by theorem (docs/report.md); the flat keys of muv-report/1 are gone.
+    for pointer in [
+        "/bounds/gains/k10",
+        "/bounds/gains/mass_max_eigenvalue",
+        "/bounds/theorem1/t_max_s",
+        "/bounds/theorem1/gamma/value",
+        "/bounds/theorem1/gamma/note",
+        "/bounds/theorem2/j_bar/value",
+        "/bounds/theorem2/followers/0/a1",
+        "/bounds/theorem2/delta/note",
+        "/bounds/inter_event/epsilon/value",
+        "/bounds/inter_event/t_star_s",
+        "/bounds/t_max_total_s",
+    ] {
+        assert!(r.pointer(pointer).is_some(), "report.json lacks `{pointer}`");
+    }
+    for flat in ["a0", "gamma", "j_bar", "epsilon", "min_inter_event_bound_s", "notes"] {
+        assert!(r["bounds"].get(flat).is_none(), "report.json still has the flat `bounds.{flat}`");
+    }
     let f = &r["followers"][0];
     for key in [
         "id",
@@ -819,6 +838,12 @@ fn broken_run_directories_are_usage_errors_for_plot_and_report() {
     std::fs::write(dir.join("report.json"), &report[..report.len() / 2]).unwrap();
     refuses(&["plot", d], &["report.json"], None);
     refuses(&["report", d], &["report.json"], None);
+    // A report of the old schema, with its flat bounds: refused with the schema named.
+    let mut old: serde_json::Value = serde_json::from_slice(&report).unwrap();
+    old["schema"] = "muv-report/1".into();
+    old["bounds"] = serde_json::json!({ "a0": 0.1, "notes": [] });
+    std::fs::write(dir.join("report.json"), old.to_string()).unwrap();
+    refuses(&["report", d], &["schema muv-report/1", "reads muv-report/2", "docs/report.md"], None);
     std::fs::write(dir.join("report.json"), &report).unwrap();
     let states = std::fs::read(dir.join("states.bin")).unwrap();
     std::fs::write(dir.join("states.bin"), b"").unwrap();
