@@ -46,51 +46,22 @@ done
 tables="$(mktemp)"
 trap 'rm -f "$tables"' EXIT
 
-# sweep <scenario> <name> <title> <grid>… : runs one sweep and appends its table.
+# sweep <scenario> <name> <title> <grid>… : runs one sweep and appends its table (printed by
+# `muv sweep --markdown`).
 sweep() {
     local scenario="$1" name="$2" title="$3"
     shift 3
-    local grid_args=() keys=()
+    local grid_args=()
     for g in "$@"; do
         grid_args+=(--grid "$g")
-        keys+=("${g%%=*}")
     done
     local dir="$out_root/$scenario-$name"
     echo "sweep: $scenario, $title ($*) → $dir" >&2
-    "$MUV" sweep "topology/$scenario.toml" "${grid_args[@]}" ${set_args[@]+"${set_args[@]}"} \
-        --controller "$controller" --jobs "$jobs" --out "$dir" --quiet
-    local csv="$dir/sweep.csv"
-    if [[ ! -s "$csv" ]]; then
-        echo "ablation.sh: $csv was not written" >&2
-        exit 1
-    fi
     {
         echo "### $scenario: $title ($controller)"
         echo
-        LC_ALL=C awk -F, -v nkeys="${#keys[@]}" '
-            function cell(name, fmt,    v) {
-                if (!(name in col)) { print "ablation.sh: no column " name " in the CSV" > "/dev/stderr"; exit 2 }
-                v = $(col[name])
-                return v == "" ? "–" : sprintf(fmt, v)
-            }
-            NR == 1 {
-                for (i = 1; i <= NF; i++) col[$i] = i
-                line = "|"; rule = "|"
-                for (i = 1; i <= nkeys; i++) { line = line " `" $i "` |"; rule = rule " ---: |" }
-                print line " events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |"
-                print rule " ---: | ---: | ---: | ---: |"
-                next
-            }
-            {
-                line = "|"
-                for (i = 1; i <= nkeys; i++) line = line " " $i " |"
-                note = ($(col["error"]) != "") ? " (stopped early)" : ""
-                # A diverged point has no means: it is marked, never ranked.
-                if (("diverged" in col) && $(col["diverged"]) != "") note = " (diverged)"
-                print line " " cell("events_mean", "%.1f") " | " cell("savings_pct_mean", "%.1f") " | " \
-                    cell("rms_mean", "%.4f") " | " cell("settling_mean", "%.2f") note " |"
-            }
-        ' "$csv"
+        "$MUV" sweep "topology/$scenario.toml" "${grid_args[@]}" ${set_args[@]+"${set_args[@]}"} \
+            --controller "$controller" --jobs "$jobs" --out "$dir" --quiet --markdown
         echo
         echo "Sweep directory: \`$dir\` (\`sweep.csv\`, \`tradeoff.png\`). Means over the followers;"
         echo "– : no value (a follower that never settles to ‖η̃‖ < 0.1, or a run of at most 20 s)."

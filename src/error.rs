@@ -6,6 +6,7 @@
 
 use crate::fleet::scenario::ScenarioError;
 use crate::output::record::RecordError;
+use crate::output::run_dir::RunDirError;
 use crate::paper::model::ModelError;
 
 /// Exit code for input the user can fix (a bad scenario, flag or directory).
@@ -43,6 +44,9 @@ pub enum Error {
     /// Writing or reading a run's files failed.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// A run directory could not be prepared, written or read.
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
     /// Shared memory or a process of the runtime failed.
     #[error("{0}")]
     Runtime(String),
@@ -77,11 +81,10 @@ impl Error {
         match self {
             Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
+            Error::RunDir(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in
             // `muv report`.
-            Error::Plot(
-                crate::output::plot::PlotError::NotARun { .. } | crate::output::plot::PlotError::Format { .. },
-            ) => EXIT_USAGE,
+            Error::Plot(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,

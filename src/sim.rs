@@ -9,9 +9,9 @@ use crate::fleet::engine::Engine;
 use crate::fleet::fault::{FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::ThrustMsg;
-use crate::output::record::{self, RunRecord};
+use crate::output::record::RunRecord;
 use crate::output::report::{Fault, MessageCount, Report, RunInfo};
-use crate::output::run_dir;
+use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 
 /// A validated `muv sim` request.
@@ -128,8 +128,8 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
-    let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    run_dir::prepare(&dir, &scenario, cfg.force)?;
+    let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
+    out.prepare(&scenario, cfg.force)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     let mut rec = RunRecord::new(&scenario.follower_ids(), steps);
@@ -145,14 +145,14 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let wall_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     rec.derive_events();
-    record::write_recordings(&dir, &rec)?;
+    out.write_recordings(&rec)?;
     let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
     // A divergence is the run's result: stated in the report, the exit code is the caller's.
     info.diverged = result.err().map(Into::into);
-    let report = run_dir::finish(&dir, &scenario, &rec, &info)?;
+    let report = out.finish(&scenario, &rec, &info)?;
     if !cfg.quiet {
         eprint!("{}", run_dir::summary_table(&report));
-        eprintln!("run directory: {}", dir.display());
+        eprintln!("run directory: {}", out.path().display());
     }
-    Ok(RunOutcome { dir, report })
+    Ok(RunOutcome { dir: out.path().to_path_buf(), report })
 }

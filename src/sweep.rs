@@ -24,16 +24,11 @@ use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use plotters::coord::Shift;
-use plotters::drawing::DrawingAreaErrorKind;
-use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
-
 use crate::error::Error;
 use crate::fleet::engine::{Engine, Recorder, StateSample};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
-use crate::output::plot::PlotError;
+use crate::output::plot::tradeoff::{self, TradeoffPoint};
 use crate::output::record::RunRecord;
 use crate::output::report::{self, FollowerReport};
 use crate::paper::control::{ControllerKind, FollowerSample};
@@ -42,8 +37,6 @@ use crate::paper::control::{ControllerKind, FollowerSample};
 pub const CSV_FILE: &str = "sweep.csv";
 /// Stem of the trade-off figure in a sweep directory (`.png` and `.svg`).
 pub const FIGURE_STEM: &str = "tradeoff";
-/// Size of the trade-off figure, pixels.
-const FIGURE_SIZE: (u32, u32) = (1400, 1000);
 
 /// One axis of the grid: a dotted scenario key and the values it takes, `--grid key=v1,v2,…`.
 #[derive(Debug, Clone, PartialEq)]
@@ -192,6 +185,8 @@ pub struct SweepOutcome {
     pub png: PathBuf,
     /// `<dir>/tradeoff.svg`.
     pub svg: PathBuf,
+    /// The grid's keys, in axis order (the CSV's and the Markdown table's first columns).
+    pub keys: Vec<String>,
     /// The follower ids of the CSV's per-follower columns, in order.
     pub follower_ids: Vec<u32>,
     /// Every point, in grid order.
@@ -277,12 +272,23 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
         scenarios.first().map_or("scenario", |s| s.file.scenario.name.as_str()),
         cfg.controller.name()
     );
-    draw_tradeoff(&title, &cfg.grid, &points, &png, &svg)?;
+    let dots: Vec<TradeoffPoint> = points
+        .iter()
+        .map(|p| TradeoffPoint {
+            index: p.index,
+            values: p.params.iter().map(|(_, v)| value_text(v)).collect(),
+            savings_pct: p.savings_pct_mean(),
+            rms: p.rms_mean(),
+            diverged: p.diverged.is_some(),
+        })
+        .collect();
+    tradeoff::draw(&title, &keys, &dots, &png, &svg)?;
     let outcome = SweepOutcome {
         dir: cfg.out.clone(),
         csv,
         png,
         svg,
+        keys,
         follower_ids,
         points,
         wall_s: start.elapsed().as_secs_f64(),
@@ -312,6 +318,45 @@ pub fn summary_table(outcome: &SweepOutcome) -> String {
             p.label(),
             p.error.as_ref().map_or(String::new(), |e| format!("  (stopped: {e})")),
             p.diverged.as_ref().map_or(String::new(), |d| format!("  (diverged: {d})")),
+        );
+    }
+    s
+}
+
+/// The sweep as a Markdown table, as the README publishes it (`muv sweep … --markdown`): one
+/// column per grid key, then the fleet means of events, savings %, RMS ‖η̃‖ after 20 s and
+/// settling time; `–` where a mean has no value, and a point that stopped early or diverged
+/// marked so after its last cell (a diverged point has no means: it is never ranked).
+pub fn markdown_table(outcome: &SweepOutcome) -> String {
+    let mut s = String::from("|");
+    let mut rule = String::from("|");
+    for key in &outcome.keys {
+        let _ = write!(s, " `{key}` |");
+        rule += " ---: |";
+    }
+    s += " events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |\n";
+    s += &rule;
+    s += " ---: | ---: | ---: | ---: |\n";
+    let cell = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
+    for p in &outcome.points {
+        s += "|";
+        for (_, v) in &p.params {
+            let _ = write!(s, " {} |", value_text(v));
+        }
+        let note = if p.diverged.is_some() {
+            " (diverged)"
+        } else if p.error.as_deref().is_some_and(|e| !e.is_empty()) {
+            " (stopped early)"
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            s,
+            " {} | {} | {} | {}{note} |",
+            cell(p.events_mean(), 1),
+            cell(p.savings_pct_mean(), 1),
+            cell(p.rms_mean(), 4),
+            cell(p.settling_mean(), 2)
         );
     }
     s
@@ -501,185 +546,6 @@ fn csv_text(keys: &[String], kind: ControllerKind, ids: &[u32], points: &[SweepP
         out.push('\n');
     }
     out
-}
-
-// ---------------------------------------------------------------------------------------------
-// The trade-off figure
-
-use crate::output::plot::{FAMILY, PALETTE};
-
-fn init_font(path: &Path) -> Result<(), Error> {
-    crate::output::plot::init_font().map_err(|_| {
-        Error::Plot(PlotError::Draw { path: path.into(), reason: "the bundled font could not be loaded".into() })
-    })
-}
-
-fn font(size: u32) -> TextStyle<'static> {
-    (FAMILY, size).into_font().color(&BLACK)
-}
-
-/// A drawn point: x = mean savings %, y = mean RMS error, and its label.
-type Dot = (f64, f64, String);
-
-/// The figure's content: points grouped into curves along the last grid axis.
-struct Figure {
-    title: String,
-    /// Per curve: its legend (the other axes' values; empty with one axis) and its points
-    /// (x = mean savings %, y = mean RMS error, label = the last axis's value).
-    curves: Vec<(String, Vec<Dot>)>,
-    /// Points without both numbers (e.g. runs of at most 20 s), not drawn.
-    missing: usize,
-    /// Points that diverged, not drawn (never ranked).
-    diverged: usize,
-}
-
-/// Short names of the keys: the last dotted segment, unless two axes share it.
-fn short_keys(grid: &[GridAxis]) -> Vec<String> {
-    let last: Vec<&str> = grid.iter().map(|a| a.key.rsplit('.').next().unwrap_or(&a.key)).collect();
-    grid.iter()
-        .zip(&last)
-        .map(|(a, l)| if last.iter().filter(|m| *m == l).count() > 1 { a.key.clone() } else { l.to_string() })
-        .collect()
-}
-
-fn figure(title: &str, grid: &[GridAxis], points: &[SweepPoint]) -> Figure {
-    let names = short_keys(grid);
-    let label = |p: &SweepPoint, range: std::ops::Range<usize>| -> String {
-        p.params[range.clone()]
-            .iter()
-            .zip(&names[range])
-            .map(|((_, v), k)| format!("{k}={}", value_text(v)))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let axes = grid.len();
-    let mut curves: Vec<(String, Vec<Dot>)> = Vec::new();
-    let mut missing = 0;
-    let mut diverged = 0;
-    for p in points {
-        if p.diverged.is_some() {
-            diverged += 1;
-            continue;
-        }
-        let group = if axes > 1 { label(p, 0..axes - 1) } else { String::new() };
-        let text = if axes > 0 { label(p, axes - 1..axes) } else { format!("point {}", p.index) };
-        let (Some(x), Some(y)) = (p.savings_pct_mean(), p.rms_mean()) else {
-            missing += 1;
-            continue;
-        };
-        if !(x.is_finite() && y.is_finite()) {
-            missing += 1;
-            continue;
-        }
-        match curves.iter_mut().find(|(g, _)| *g == group) {
-            Some((_, pts)) => pts.push((x, y, text)),
-            None => curves.push((group, vec![(x, y, text)])),
-        }
-    }
-    Figure { title: title.into(), curves, missing, diverged }
-}
-
-fn padded(lo: f64, hi: f64, below: f64, above: f64) -> (f64, f64) {
-    if !(lo.is_finite() && hi.is_finite()) {
-        return (0.0, 1.0);
-    }
-    let span = if hi > lo { hi - lo } else { lo.abs().max(1e-3) * 0.2 };
-    (lo - below * span, hi + above * span)
-}
-
-fn draw_tradeoff(title: &str, grid: &[GridAxis], points: &[SweepPoint], png: &Path, svg: &Path) -> Result<(), Error> {
-    init_font(png)?;
-    let fig = figure(title, grid, points);
-    let draw_err = |path: &Path, e: &dyn std::fmt::Display| {
-        Error::Plot(PlotError::Draw { path: path.into(), reason: e.to_string() })
-    };
-    {
-        let root = BitMapBackend::new(png, FIGURE_SIZE).into_drawing_area();
-        render(&fig, &root, true).map_err(|e| draw_err(png, &e))?;
-        root.present().map_err(|e| draw_err(png, &e))?;
-    }
-    let root = SVGBackend::new(svg, FIGURE_SIZE).into_drawing_area();
-    render(&fig, &root, false).map_err(|e| draw_err(svg, &e))?;
-    root.present().map_err(|e| draw_err(svg, &e))
-}
-
-type DResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
-
-/// Draws the figure; `bitmap`: plotters' bitmap text ignores glyph bearings, so the combining
-/// tilde of η̃ goes before its base letter there (it is then drawn over it), after it in SVG.
-fn render<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>, bitmap: bool) -> DResult<DB> {
-    root.fill(&WHITE)?;
-    let all = || fig.curves.iter().flat_map(|(_, pts)| pts.iter());
-    let (x_lo, x_hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
-    let (y_lo, y_hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
-    // Room on the right and above for the labels.
-    let (x_lo, x_hi) = padded(x_lo, x_hi, 0.08, 0.2);
-    let (y_lo, y_hi) = padded(y_lo, y_hi, 0.08, 0.12);
-    let eta_tilde = if bitmap { "\u{303}η" } else { "η\u{303}" };
-    let y_desc = format!("mean RMS ‖{eta_tilde}‖ after 20 s (m, rad)");
-    let mut chart = ChartBuilder::on(root)
-        .caption(&fig.title, font(28))
-        .margin(20)
-        .margin_right(40)
-        .x_label_area_size(70)
-        .y_label_area_size(110)
-        .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)?;
-    chart
-        .configure_mesh()
-        .x_desc("mean transmission savings over the followers (%)")
-        .y_desc(y_desc)
-        .axis_desc_style(font(22))
-        .label_style(font(18))
-        .light_line_style(RGBColor(238, 238, 238))
-        .bold_line_style(RGBColor(205, 205, 205))
-        .x_labels(10)
-        .y_labels(8)
-        .draw()?;
-    for (i, (group, pts)) in fig.curves.iter().enumerate() {
-        let c = PALETTE[i % PALETTE.len()];
-        // Labels above the points of even curves and below those of odd ones, so that
-        // neighbouring curves do not write over each other.
-        let offset = if i % 2 == 0 { -24 } else { 8 };
-        if pts.len() > 1 {
-            chart.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), c.stroke_width(2)))?;
-        }
-        let series = chart.draw_series(pts.iter().map(|(x, y, label)| {
-            EmptyElement::at((*x, *y))
-                + Circle::new((0, 0), 7, c.filled())
-                + Text::new(label.clone(), (10, offset), font(17).color(&c))
-        }))?;
-        if !group.is_empty() {
-            series.label(group.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 7, c.filled()));
-        }
-    }
-    if fig.curves.iter().any(|(g, _)| !g.is_empty()) {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(font(19))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .margin(12)
-            .draw()?;
-    }
-    if fig.missing > 0 {
-        let (w, h) = root.dim_in_pixel();
-        let note = if fig.curves.is_empty() {
-            format!("no point has both numbers ({} points; the RMS error needs a run longer than 20 s)", fig.missing)
-        } else {
-            format!("{} points without an RMS error after 20 s are not drawn", fig.missing)
-        };
-        let style = font(20).pos(Pos::new(HPos::Center, VPos::Center));
-        root.draw(&Text::new(note, (w as i32 / 2, h as i32 / 2), style))?;
-    }
-    if fig.diverged > 0 {
-        // Below the caption, in the colour of a fault: where a ranking would look first.
-        let (w, _) = root.dim_in_pixel();
-        let note = format!("{} diverged points (sweep.csv, column diverged) are not drawn", fig.diverged);
-        let style = font(20).color(&RGBColor(200, 0, 0)).pos(Pos::new(HPos::Center, VPos::Top));
-        root.draw(&Text::new(note, (w as i32 / 2, 62), style))?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]

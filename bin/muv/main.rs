@@ -15,6 +15,7 @@ use crate::choices::{FaultArgs, choice};
 use muv::error::Error;
 use muv::fleet::generate::{GenRequest, GraphKind};
 use muv::fleet::scenario::{Override, Scenario};
+use muv::output::run_dir::{RunDir, RunDirError};
 use muv::paper::control::ControllerKind;
 use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;
@@ -177,6 +178,10 @@ struct SweepArgs {
     /// No progress bar and no summary table.
     #[arg(long)]
     quiet: bool,
+    /// Print the points' fleet means as a Markdown table on standard output (the README's
+    /// ablation tables).
+    #[arg(long)]
+    markdown: bool,
     #[command(flatten)]
     faults: FaultArgs,
 }
@@ -187,6 +192,10 @@ struct ReportArgs {
     /// Run directories.
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
+    /// Print the runs' per-follower results as one Markdown table (the README's table of the
+    /// paper's scenarios) instead of the communication tables.
+    #[arg(long)]
+    markdown: bool,
 }
 
 /// `muv clean`.
@@ -292,7 +301,7 @@ fn figures(args: &RunArgs, dir: &std::path::Path) -> Result<(), Error> {
     }
     let files = muv::output::plot::plot_run(dir, None)?;
     if !args.quiet {
-        eprintln!("figures: {} files in {}", files.len(), dir.join(muv::output::plot::FIGURES_DIR).display());
+        eprintln!("figures: {} files in {}", files.len(), RunDir::new(dir).figures().display());
     }
     Ok(())
 }
@@ -354,6 +363,9 @@ fn run(cli: Cli) -> Result<(), Error> {
                 faults: args.faults.plan(),
             };
             let outcome = muv::sweep::run(&cfg)?;
+            if args.markdown {
+                emit(&muv::sweep::markdown_table(&outcome))?;
+            }
             if !cfg.quiet {
                 eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());
             }
@@ -365,8 +377,8 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Report(args)) => {
             let mut reports = Vec::new();
             for dir in &args.dirs {
-                let path = dir.join("report.json");
-                if !path.exists() && dir.join("processes.json").exists() {
+                let run_dir = RunDir::new(dir);
+                if !run_dir.report().exists() && run_dir.processes().exists() {
                     // A `muv run` whose launcher died before writing it: rebuilt from the recordings.
                     let report = muv::runtime::launch::rebuild(dir)?;
                     eprintln!(
@@ -379,17 +391,23 @@ fn run(cli: Cli) -> Result<(), Error> {
                     reports.push(report);
                     continue;
                 }
-                let text = std::fs::read_to_string(&path)
-                    .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
-                let report: muv::output::report::Report = serde_json::from_str(&text)
-                    .map_err(|e| Error::Usage(format!("{}: not a muv-report/1 file: {e}", path.display())))?;
+                let report = run_dir.read_report().map_err(|e| match e {
+                    RunDirError::Format { path, reason } => {
+                        Error::Usage(format!("{}: not a muv-report/1 file: {reason}", path.display()))
+                    }
+                    _ => Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())),
+                })?;
                 reports.push(report);
             }
-            emit(&muv::output::comm::table(&reports))
+            if args.markdown {
+                emit(&muv::output::table::results(&reports))
+            } else {
+                emit(&muv::output::comm::table(&reports))
+            }
         }
         Some(Command::Plot(args)) => {
             let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;
-            eprintln!("{} files in {}", files.len(), args.dir.join(muv::output::plot::FIGURES_DIR).display());
+            eprintln!("{} files in {}", files.len(), RunDir::new(&args.dir).figures().display());
             Ok(())
         }
         Some(Command::Gen(args)) => {

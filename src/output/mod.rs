@@ -4,7 +4,8 @@
 //! - [`record`]: the bincode recordings (the record) and the CSV views.
 //! - [`report`]: `report.json` and the metrics it holds.
 //! - [`comm`]: communication tables across runs (`muv comm`).
-//! - [`plot`]: the figures.
+//! - [`plot`]: the figures (of a run, and the trade-off figure of a sweep).
+//! - [`table`]: the Markdown tables the README publishes.
 //!
 //! This layer reads the fleet's types and never a process's: both runtimes hand it a
 //! [`record::RunRecord`] and get the same files.
@@ -14,3 +15,4 @@ pub mod plot;
 pub mod record;
 pub mod report;
 pub mod run_dir;
+pub mod table;

@@ -436,34 +436,3 @@ pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(),
         None => false,
     })
 }
-
-/// Writes the derived CSV views of a record into `dir`.
-pub fn write_csvs(dir: &Path, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
-    // Formatting text dominates: the states (half of the bytes) go on a second thread.
-    std::thread::scope(|scope| {
-        let states = scope.spawn(|| write_states_csv(&dir.join("states.csv"), dt, &record.states));
-        let others = (|| {
-            for (id, samples) in &record.followers {
-                write_follower_csv(&dir.join(format!("follower-{id}.csv")), dt, samples)?;
-            }
-            write_events_csv(&dir.join("events.csv"), dt, &record.events)
-        })();
-        let states = states.join().unwrap_or_else(|_| {
-            Err(RecordError::Format {
-                path: dir.join("states.csv").display().to_string(),
-                reason: "writer panicked".into(),
-            })
-        });
-        states.and(others)
-    })
-}
-
-/// Writes the bincode recordings of a record into `dir`: `states.bin`, `follower-<i>.bin`,
-/// `events.bin` (the files the multi-process runtime's processes write themselves).
-pub fn write_recordings(dir: &Path, record: &RunRecord) -> Result<(), RecordError> {
-    write_bin(&dir.join("states.bin"), &record.states)?;
-    for (id, samples) in &record.followers {
-        write_bin(&dir.join(format!("follower-{id}.bin")), samples)?;
-    }
-    write_bin(&dir.join("events.bin"), &record.events)
-}

@@ -1,76 +1,351 @@
-//! The run directory of docs/runtime.md §5, shared by `muv sim` and `muv run`.
+//! The run directory of docs/runtime.md §5, shared by `muv sim` and `muv run`: [`RunDir`] names
+//! every file in it and is the one reader and writer of it.
+//!
+//! | file | written by | what |
+//! | --- | --- | --- |
+//! | `scenario.toml` | [`RunDir::prepare`] | the resolved scenario (`muv sim <dir>/scenario.toml` runs it again) |
+//! | `vehicle.toml` | [`RunDir::prepare`] | the vehicle file the resolved scenario names |
+//! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
+//! | `states.csv`, `follower-<id>.csv`, `events.csv` | [`RunDir::finish`] | the CSV views of the recordings |
+//! | `report.json` | [`RunDir::finish`] | the report ([`report`]) |
+//! | `processes.json`, `physics.json`, `monitor.json` | `muv run` | the launcher's and the processes' summaries |
+//! | `figures/` | [`crate::output::plot`] | the figures, PNG and SVG |
 
 use std::path::{Path, PathBuf};
 
-use crate::error::Error;
 use crate::fleet::bounds;
-use crate::fleet::scenario::Scenario;
-use crate::output::record::{self, RunRecord};
+use crate::fleet::scenario::{Scenario, ScenarioError};
+use crate::output::record::{self, RecordError, RunRecord};
 use crate::output::report::{self, Report, RunInfo};
 use crate::paper::control::ControllerKind;
 
-/// Name of the vehicle file copied into a run directory.
-pub const VEHICLE_FILE: &str = "vehicle.toml";
-/// Name of the resolved scenario in a run directory.
-pub const SCENARIO_FILE: &str = "scenario.toml";
+/// Why a run directory could not be prepared, written or read. Every variant names the path;
+/// [`RunDirError::is_usage`] tells the ones the user can fix.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// The directory `--out` names cannot hold the run: a file, not creatable or writable, or
+    /// holding files already (another run, without `--force`).
+    #[error("run directory {}: {reason}", .path.display())]
+    Unusable {
+        /// The directory.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The run would not fit: its recordings on the disk, or its record in memory.
+    #[error("{}: {samples} samples of {vehicles} vehicles {what}; shorten scenario.duration or raise scenario.dt", .scenario.display())]
+    NoRoom {
+        /// The scenario file.
+        scenario: PathBuf,
+        /// Samples the run would take.
+        samples: u64,
+        /// Vehicles, leader included.
+        vehicles: usize,
+        /// What does not fit, and where.
+        what: String,
+    },
+    /// The directory is not a run directory (a file it must hold is missing).
+    #[error("{}: not a run directory ({reason})", .path.display())]
+    NotARun {
+        /// The directory.
+        path: PathBuf,
+        /// What is missing.
+        reason: String,
+    },
+    /// A file of the run could not be decoded.
+    #[error("{}: {reason}", .path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The resolved scenario of the run does not load.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// A recording could not be written or read.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// A report could not be encoded.
+    #[error("{0}")]
+    Encode(String),
+    /// The file system said no.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
 
-/// `runs/<scenario>-<controller>-<UTC date-time>` unless the user named one.
-pub fn run_dir(out: Option<&Path>, scenario: &Scenario, kind: ControllerKind) -> PathBuf {
-    match out {
-        Some(dir) => dir.to_path_buf(),
-        None => {
-            let stamp = humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string();
-            let stamp: String = stamp.chars().filter(|c| c.is_ascii_digit()).collect();
-            let (date, time) = stamp.split_at(8.min(stamp.len()));
-            PathBuf::from("runs").join(format!("{}-{}-{date}-{time}", scenario.file.scenario.name, kind.name()))
-        }
+impl RunDirError {
+    /// Whether the user can fix it (exit code 2): a bad `--out`, a run that does not fit, a
+    /// directory that is not a run or whose files do not decode, a bad resolved scenario.
+    pub fn is_usage(&self) -> bool {
+        matches!(
+            self,
+            RunDirError::Unusable { .. }
+                | RunDirError::NoRoom { .. }
+                | RunDirError::NotARun { .. }
+                | RunDirError::Format { .. }
+                | RunDirError::Scenario(_)
+        )
+    }
+
+    fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
+        move |source| RunDirError::Io { path: path.to_path_buf(), source }
     }
 }
 
-/// Creates the directory and writes the resolved scenario and the vehicle file into it, so
-/// that `muv sim <dir>/scenario.toml` runs the same thing again.
+/// One run directory: where each of its files is, and how it is prepared, finished and read.
 ///
-/// Before anything is written it checks what the user can get wrong, as [`Error::Usage`]
-/// (exit code 2): a directory that is a file, that cannot be created or written, or that holds
-/// files already (refused, unless `force` and it is a run directory: then it is emptied), and
-/// a run whose recordings would not fit the file system's free space or whose record would not
-/// fit the machine's available memory ([`check_room`]).
-pub fn prepare(dir: &Path, scenario: &Scenario, force: bool) -> Result<(), Error> {
-    let usage = |reason: String| Error::Usage(format!("run directory {}: {reason}", dir.display()));
-    check_room(Some(dir), scenario, 1)?;
-    match std::fs::read_dir(dir) {
-        Ok(entries) => {
-            let names: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
-            if !names.is_empty() {
-                let is_run = dir.join(SCENARIO_FILE).exists();
-                if !force {
-                    return Err(usage(format!(
-                        "holds {} files already: give a new directory{}",
-                        names.len(),
-                        if is_run { ", or --force to replace that run" } else { "" }
-                    )));
-                }
-                if !is_run {
-                    return Err(usage("--force replaces only a run directory (one with scenario.toml)".into()));
-                }
-                for path in names {
-                    let removed =
-                        if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
-                    removed.map_err(|e| usage(format!("cannot clear {}: {e}", path.display())))?;
-                }
+/// A `RunDir` is only a path until one of its methods touches the disk; it holds no file open.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// The resolved scenario.
+    pub const SCENARIO: &str = "scenario.toml";
+    /// The vehicle file the resolved scenario names (a copy of the scenario's own).
+    pub const VEHICLE: &str = "vehicle.toml";
+    /// The report.
+    pub const REPORT: &str = "report.json";
+    /// Every vehicle's states, leader first in each sample.
+    pub const STATES_BIN: &str = "states.bin";
+    /// The CSV view of [`Self::STATES_BIN`].
+    pub const STATES_CSV: &str = "states.csv";
+    /// Every transmission.
+    pub const EVENTS_BIN: &str = "events.bin";
+    /// The CSV view of [`Self::EVENTS_BIN`].
+    pub const EVENTS_CSV: &str = "events.csv";
+    /// The launcher's list of the processes of a `muv run` (and how it was started).
+    pub const PROCESSES: &str = "processes.json";
+    /// What the physics process leaves for the launcher.
+    pub const PHYSICS_SUMMARY: &str = "physics.json";
+    /// What the monitor process leaves for the launcher.
+    pub const MONITOR_SUMMARY: &str = "monitor.json";
+    /// The figures.
+    pub const FIGURES: &str = "figures";
+
+    /// The run directory at `path` (nothing is read or created).
+    pub fn new(path: impl Into<PathBuf>) -> RunDir {
+        RunDir { path: path.into() }
+    }
+
+    /// `--out`, or `runs/<scenario>-<controller>-<UTC date-time>` unless the user named one.
+    pub fn for_run(out: Option<&Path>, scenario: &Scenario, kind: ControllerKind) -> RunDir {
+        match out {
+            Some(dir) => RunDir::new(dir),
+            None => {
+                let stamp = humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string();
+                let stamp: String = stamp.chars().filter(|c| c.is_ascii_digit()).collect();
+                let (date, time) = stamp.split_at(8.min(stamp.len()));
+                RunDir::new(PathBuf::from("runs").join(format!(
+                    "{}-{}-{date}-{time}",
+                    scenario.file.scenario.name,
+                    kind.name()
+                )))
             }
         }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            std::fs::create_dir_all(dir).map_err(|e| usage(format!("cannot be created: {e}")))?
-        }
-        Err(e) if dir.exists() && !dir.is_dir() => return Err(usage(format!("exists and is not a directory ({e})"))),
-        Err(e) => return Err(usage(e.to_string())),
     }
-    let s = dir.join(SCENARIO_FILE);
-    std::fs::write(&s, scenario.resolved_toml(VEHICLE_FILE)).map_err(|e| usage(format!("cannot be written: {e}")))?;
-    let v = dir.join(VEHICLE_FILE);
-    std::fs::write(&v, scenario.vehicle_toml()).map_err(Error::io(&v))?;
-    Ok(())
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// `scenario.toml`, the resolved scenario.
+    pub fn scenario(&self) -> PathBuf {
+        self.path.join(Self::SCENARIO)
+    }
+    /// `vehicle.toml`.
+    pub fn vehicle(&self) -> PathBuf {
+        self.path.join(Self::VEHICLE)
+    }
+    /// `report.json`.
+    pub fn report(&self) -> PathBuf {
+        self.path.join(Self::REPORT)
+    }
+    /// `states.bin`.
+    pub fn states_bin(&self) -> PathBuf {
+        self.path.join(Self::STATES_BIN)
+    }
+    /// `states.csv`.
+    pub fn states_csv(&self) -> PathBuf {
+        self.path.join(Self::STATES_CSV)
+    }
+    /// `events.bin`.
+    pub fn events_bin(&self) -> PathBuf {
+        self.path.join(Self::EVENTS_BIN)
+    }
+    /// `events.csv`.
+    pub fn events_csv(&self) -> PathBuf {
+        self.path.join(Self::EVENTS_CSV)
+    }
+    /// `follower-<id>.bin`, follower `id`'s samples.
+    pub fn follower_bin(&self, id: u32) -> PathBuf {
+        self.path.join(format!("follower-{id}.bin"))
+    }
+    /// `follower-<id>.csv`, the CSV view of [`Self::follower_bin`].
+    pub fn follower_csv(&self, id: u32) -> PathBuf {
+        self.path.join(format!("follower-{id}.csv"))
+    }
+    /// The recordings a run of `scenario` leaves: `states.bin`, then `follower-<id>.bin` in
+    /// scenario order (`events.bin` is the monitor's, not a vehicle's).
+    pub fn vehicle_recordings(&self, scenario: &Scenario) -> Vec<PathBuf> {
+        std::iter::once(self.states_bin())
+            .chain(scenario.follower_ids().into_iter().map(|id| self.follower_bin(id)))
+            .collect()
+    }
+    /// `processes.json`.
+    pub fn processes(&self) -> PathBuf {
+        self.path.join(Self::PROCESSES)
+    }
+    /// `physics.json`.
+    pub fn physics_summary(&self) -> PathBuf {
+        self.path.join(Self::PHYSICS_SUMMARY)
+    }
+    /// `monitor.json`.
+    pub fn monitor_summary(&self) -> PathBuf {
+        self.path.join(Self::MONITOR_SUMMARY)
+    }
+    /// `figures/`.
+    pub fn figures(&self) -> PathBuf {
+        self.path.join(Self::FIGURES)
+    }
+
+    /// Creates the directory and writes the resolved scenario and the vehicle file into it, so
+    /// that `muv sim <dir>/scenario.toml` runs the same thing again.
+    ///
+    /// Before anything is written it checks what the user can get wrong: a directory that is a
+    /// file, that cannot be created or written, or that holds files already (refused, unless
+    /// `force` and it is a run directory: then it is emptied), as [`RunDirError::Unusable`];
+    /// a run whose recordings would not fit the file system's free space or whose record would
+    /// not fit the machine's available memory, as [`RunDirError::NoRoom`] ([`check_room`]).
+    pub fn prepare(&self, scenario: &Scenario, force: bool) -> Result<(), RunDirError> {
+        let dir = self.path();
+        let usage = |reason: String| RunDirError::Unusable { path: dir.to_path_buf(), reason };
+        check_room(Some(dir), scenario, 1)?;
+        match std::fs::read_dir(dir) {
+            Ok(entries) => {
+                let names: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+                if !names.is_empty() {
+                    let is_run = self.scenario().exists();
+                    if !force {
+                        return Err(usage(format!(
+                            "holds {} files already: give a new directory{}",
+                            names.len(),
+                            if is_run { ", or --force to replace that run" } else { "" }
+                        )));
+                    }
+                    if !is_run {
+                        return Err(usage("--force replaces only a run directory (one with scenario.toml)".into()));
+                    }
+                    for path in names {
+                        let removed =
+                            if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+                        removed.map_err(|e| usage(format!("cannot clear {}: {e}", path.display())))?;
+                    }
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                std::fs::create_dir_all(dir).map_err(|e| usage(format!("cannot be created: {e}")))?
+            }
+            Err(e) if dir.exists() && !dir.is_dir() => {
+                return Err(usage(format!("exists and is not a directory ({e})")));
+            }
+            Err(e) => return Err(usage(e.to_string())),
+        }
+        let s = self.scenario();
+        std::fs::write(&s, scenario.resolved_toml(Self::VEHICLE))
+            .map_err(|e| usage(format!("cannot be written: {e}")))?;
+        let v = self.vehicle();
+        std::fs::write(&v, scenario.vehicle_toml()).map_err(RunDirError::io(&v))?;
+        Ok(())
+    }
+
+    /// The resolved scenario of the run (what every process of `muv run` and the figures read).
+    pub fn load_scenario(&self) -> Result<Scenario, ScenarioError> {
+        Scenario::load(&self.scenario(), &[])
+    }
+
+    /// Writes the bincode recordings of a record: `states.bin`, `follower-<i>.bin`,
+    /// `events.bin` (the files the multi-process runtime's processes write themselves).
+    pub fn write_recordings(&self, record: &RunRecord) -> Result<(), RecordError> {
+        record::write_bin(&self.states_bin(), &record.states)?;
+        for (id, samples) in &record.followers {
+            record::write_bin(&self.follower_bin(*id), samples)?;
+        }
+        record::write_bin(&self.events_bin(), &record.events)
+    }
+
+    /// Writes the derived CSV views of a record.
+    pub fn write_csvs(&self, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
+        // Formatting text dominates: the states (half of the bytes) go on a second thread.
+        let states_path = self.states_csv();
+        std::thread::scope(|scope| {
+            let states = scope.spawn(|| record::write_states_csv(&states_path, dt, &record.states));
+            let others = (|| {
+                for (id, samples) in &record.followers {
+                    record::write_follower_csv(&self.follower_csv(*id), dt, samples)?;
+                }
+                record::write_events_csv(&self.events_csv(), dt, &record.events)
+            })();
+            let states = states.join().unwrap_or_else(|_| {
+                Err(RecordError::Format { path: states_path.display().to_string(), reason: "writer panicked".into() })
+            });
+            states.and(others)
+        })
+    }
+
+    /// Writes the CSV views and `report.json` of a finished (or interrupted) run.
+    pub fn finish(&self, scenario: &Scenario, record: &RunRecord, info: &RunInfo) -> Result<Report, RunDirError> {
+        self.write_csvs(info.dt, record)?;
+        let mut report = report::build(info, record);
+        // The proofs' constants measured on a diverged run: over the samples before, as the metrics.
+        let before = info.diverged.as_ref().map(|d| record.before(d.step));
+        let constants =
+            bounds::proof_constants_from_record(scenario, before.as_ref().unwrap_or(record), report::RMS_FROM_S);
+        // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
+        // are left out rather than written as nulls that would read as "no bound".
+        report.bounds =
+            Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
+        self.write_report(&report)?;
+        Ok(report)
+    }
+
+    /// Writes `report.json`.
+    pub fn write_report(&self, report: &Report) -> Result<(), RunDirError> {
+        let path = self.report();
+        let json = serde_json::to_string_pretty(report).map_err(|e| RunDirError::Encode(e.to_string()))?;
+        std::fs::write(&path, json + "\n").map_err(RunDirError::io(&path))
+    }
+
+    /// Reads `report.json`: [`RunDirError::NotARun`] when the directory or the file is missing,
+    /// [`RunDirError::Format`] when it does not decode.
+    pub fn read_report(&self) -> Result<Report, RunDirError> {
+        let not_a_run = |reason: &str| RunDirError::NotARun { path: self.path.clone(), reason: reason.into() };
+        if !self.path.is_dir() {
+            return Err(not_a_run("no such directory"));
+        }
+        let path = self.report();
+        if !path.is_file() {
+            return Err(not_a_run("no report.json"));
+        }
+        let text = std::fs::read_to_string(&path).map_err(RunDirError::io(&path))?;
+        let report: Report = serde_json::from_str(&text)
+            .map_err(|e| RunDirError::Format { path: path.clone(), reason: e.to_string() })?;
+        Ok(report)
+    }
+}
+
+impl AsRef<Path> for RunDir {
+    fn as_ref(&self) -> &Path {
+        &self.path
+    }
 }
 
 /// Bytes per sample of the recordings and their CSV views, an upper estimate from real runs
@@ -95,14 +370,13 @@ pub fn run_size(scenario: &Scenario) -> Option<(u64, u64)> {
 /// Refuses a run whose outputs would not fit the free space of the file system `dir` is on (if
 /// it writes a run directory), or whose record (held in memory to derive the report), times
 /// `copies` run at once, would not fit the available memory.
-pub fn check_room(dir: Option<&Path>, scenario: &Scenario, copies: u64) -> Result<(), Error> {
+pub fn check_room(dir: Option<&Path>, scenario: &Scenario, copies: u64) -> Result<(), RunDirError> {
     let samples = scenario.steps();
-    let too_big = |what: String| {
-        Error::Usage(format!(
-            "{}: {samples} samples of {} vehicles {what}; shorten scenario.duration or raise scenario.dt",
-            scenario.path.display(),
-            scenario.file.followers.len() + 1
-        ))
+    let too_big = |what: String| RunDirError::NoRoom {
+        scenario: scenario.path.clone(),
+        samples,
+        vehicles: scenario.file.followers.len() + 1,
+        what,
     };
     let Some((disk, memory)) = run_size(scenario) else {
         return Err(too_big("are more bytes than a 64-bit count holds".into()));
@@ -167,28 +441,6 @@ fn available_memory() -> Option<u64> {
 
 /// ω of Lemma 2 for the bounds in the report (any value in (0, 1) gives a residual set).
 pub const REPORT_OMEGA: f64 = 0.5;
-
-/// Writes the CSV views and `report.json` of a finished (or interrupted) run.
-pub fn finish(dir: &Path, scenario: &Scenario, record: &RunRecord, info: &RunInfo) -> Result<Report, Error> {
-    record::write_csvs(dir, info.dt, record)?;
-    let mut report = report::build(info, record);
-    // The proofs' constants measured on a diverged run: over the samples before, as the metrics.
-    let before = info.diverged.as_ref().map(|d| record.before(d.step));
-    let constants =
-        bounds::proof_constants_from_record(scenario, before.as_ref().unwrap_or(record), report::RMS_FROM_S);
-    // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
-    // are left out rather than written as nulls that would read as "no bound".
-    report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
-    write_report(dir, &report)?;
-    Ok(report)
-}
-
-/// Writes `report.json`.
-pub fn write_report(dir: &Path, report: &Report) -> Result<(), Error> {
-    let path = dir.join("report.json");
-    let json = serde_json::to_string_pretty(report).map_err(|e| Error::Runtime(e.to_string()))?;
-    std::fs::write(&path, json + "\n").map_err(Error::io(&path))
-}
 
 /// The short table printed after a run.
 pub fn summary_table(report: &Report) -> String {

@@ -8,6 +8,7 @@ use std::time::Instant;
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, FollowerLockstep, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg};
 use crate::output::record::BinWriter;
+use crate::output::run_dir::RunDir;
 use crate::paper::control::{ControllerKind, Follower, NeighbourState};
 use crate::paper::math::Vector6;
 use crate::runtime::{self, ipc_err};
@@ -77,7 +78,7 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
 
     let mut latest: Vec<Option<StateMsg>> = vec![None; subs.len()];
     let mut follower: Option<Follower> = None;
-    let log_path = cfg.dir.join(format!("follower-{}.bin", cfg.id));
+    let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
     // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
     let log_bytes = scenario.steps() as usize * 400;
     let mut log = if cfg.restart_at.is_some() {

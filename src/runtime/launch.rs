@@ -14,7 +14,7 @@ use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
 use crate::output::record::{EventRow, RunRecord, read_bin};
 use crate::output::report::{Fault, Report, RunInfo};
-use crate::output::run_dir;
+use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, MonitorSummary, PhysicsSummary, ipc_err, stale};
@@ -110,8 +110,9 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
         return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
     }
     cfg.faults.validate(&scenario).map_err(Error::Usage)?;
-    let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
-    run_dir::prepare(&dir, &scenario, cfg.force)?;
+    let dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
+    dir.prepare(&scenario, cfg.force)?;
+    let dir = dir.path().to_path_buf();
     // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
     // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
     let removed = stale::clean(false);
@@ -185,7 +186,7 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
     });
-    runtime::write_json(&dir.join("processes.json"), &pids)?;
+    runtime::write_json(&RunDir::new(&dir).processes(), &pids)?;
 
     // Wait for the physics; forward Ctrl-C to it so that it ends the run cleanly.
     let mut interrupted = false;
@@ -252,9 +253,8 @@ fn gather(
     monitor_ended_at: Option<f64>,
 ) -> Result<crate::output::report::Report, Error> {
     // A killed process leaves its mapped recording at the size it had room for: cut it.
-    let logs = std::iter::once("states.bin".to_string())
-        .chain(scenario.follower_ids().into_iter().map(|id| format!("follower-{id}.bin")));
-    for path in logs.map(|name| dir.join(name)).filter(|p| p.exists()) {
+    let run_dir = RunDir::new(dir);
+    for path in run_dir.vehicle_recordings(scenario).into_iter().filter(|p| p.exists()) {
         crate::output::record::trim(&path)?;
     }
     let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
@@ -264,15 +264,15 @@ fn gather(
     let monitor_died = monitor_summary.is_err();
     let mut monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
     let mut record = RunRecord {
-        states: read_recording::<StateSample>(&dir.join("states.bin"))?,
+        states: read_recording::<StateSample>(&run_dir.states_bin())?,
         followers: Vec::new(),
-        events: read_recording::<EventRow>(&dir.join("events.bin"))?,
+        events: read_recording::<EventRow>(&run_dir.events_bin())?,
     };
     // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
     let per_sample = scenario.file.followers.len() + 1;
     record.states.truncate(record.states.len() - record.states.len() % per_sample);
     for id in scenario.follower_ids() {
-        let samples = read_recording::<FollowerSample>(&dir.join(format!("follower-{id}.bin")))?;
+        let samples = read_recording::<FollowerSample>(&run_dir.follower_bin(id))?;
         record.followers.push((id, samples));
     }
     let dt = scenario.dt();
@@ -321,7 +321,7 @@ fn gather(
         deadline_misses: physics.deadline_misses,
         diverged: physics.diverged.clone(),
     };
-    let mut report = run_dir::finish(dir, scenario, &record, &info)?;
+    let mut report = run_dir.finish(scenario, &record, &info)?;
     report.runtime = Some(crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
         jitter_us: physics.jitter_us,
@@ -331,7 +331,7 @@ fn gather(
         launcher_wall_s: wall_s,
         detection_ms: physics.detection_ms.clone(),
     });
-    run_dir::write_report(dir, &report)?;
+    run_dir.write_report(&report)?;
     Ok(report)
 }
 
@@ -413,7 +413,7 @@ fn read_recording<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>,
 
 /// The whole samples `states.bin` holds now (the physics may be writing it).
 fn recorded_samples(dir: &Path, scenario: &Scenario) -> usize {
-    let states = read_bin::<StateSample>(&dir.join("states.bin")).unwrap_or_default();
+    let states = read_bin::<StateSample>(&RunDir::new(dir).states_bin()).unwrap_or_default();
     states.len() / (scenario.file.followers.len() + 1)
 }
 
@@ -438,8 +438,8 @@ fn report_cleanup(cleaned: &[stale::Cleaned], quiet: bool) {
 /// written).
 pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     let not_a_run = |why: &str| Error::Usage(format!("{}: cannot rebuild its report: {why}", dir.display()));
-    let processes: serde_json::Value =
-        runtime::read_json(&dir.join("processes.json")).map_err(|_| not_a_run("no processes.json (not a muv run)"))?;
+    let processes: serde_json::Value = runtime::read_json(&RunDir::new(dir).processes())
+        .map_err(|_| not_a_run("no processes.json (not a muv run)"))?;
     if let Some((prefix, pid, stamp)) = processes["prefix"].as_str().and_then(stale::parse_prefix)
         && let stale::Liveness::Alive(why) = stale::liveness(prefix, pid, stamp)?
     {
@@ -449,7 +449,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         .map_err(|_| not_a_run("processes.json does not name the controller (a run of an older muv)"))?;
     let scenario = runtime::load_run_scenario(dir)?;
     let cfg = RunConfig {
-        scenario: dir.join(run_dir::SCENARIO_FILE),
+        scenario: RunDir::new(dir).scenario(),
         overrides: Vec::new(),
         controller,
         out: Some(dir.to_path_buf()),
@@ -460,8 +460,8 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         faults: FaultPlan::default(),
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
-    let modified = |name: &str| std::fs::metadata(dir.join(name)).and_then(|m| m.modified()).ok();
-    let wall_s = match (modified("processes.json"), modified("states.bin")) {
+    let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();
+    let wall_s = match (modified(RunDir::new(dir).processes()), modified(RunDir::new(dir).states_bin())) {
         (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
         _ => 0.0,
     };

@@ -23,7 +23,7 @@ use crate::error::Error;
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{IpcError, RunId};
 use crate::output::report::{Fault, MessageCount};
-use crate::output::run_dir::SCENARIO_FILE;
+use crate::output::run_dir::RunDir;
 
 /// How long a follower or the monitor waits for the physics before asking whether it is alive.
 pub const PHYSICS_SILENCE: Duration = Duration::from_millis(500);
@@ -75,7 +75,7 @@ pub struct MonitorSummary {
 
 /// Reads the resolved scenario of a run directory.
 pub fn load_run_scenario(dir: &Path) -> Result<Scenario, Error> {
-    Ok(Scenario::load(&dir.join(SCENARIO_FILE), &[])?)
+    Ok(RunDir::new(dir).load_scenario()?)
 }
 
 /// The run of a child process: from `MUV_RUN` set by the launcher.
@@ -117,20 +117,20 @@ pub fn percentiles(values: &mut [f64]) -> [f64; 3] {
     [at(0.5), at(0.99), values[values.len() - 1]]
 }
 
-/// Files of the run directory.
+/// The physics' summary in the run directory `dir` ([`RunDir::physics_summary`]).
 pub fn physics_summary_path(dir: &Path) -> PathBuf {
-    dir.join("physics.json")
+    RunDir::new(dir).physics_summary()
 }
 
-/// Files of the run directory.
+/// The monitor's summary in the run directory `dir` ([`RunDir::monitor_summary`]).
 pub fn monitor_summary_path(dir: &Path) -> PathBuf {
-    dir.join("monitor.json")
+    RunDir::new(dir).monitor_summary()
 }
 
 /// A stable hash of the resolved scenario, so that a process started with another file refuses
 /// to join the run.
 pub fn config_hash(dir: &Path) -> Result<u64, Error> {
-    let path = dir.join(SCENARIO_FILE);
+    let path = RunDir::new(dir).scenario();
     let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
     // FNV-1a: stable across Rust versions, unlike DefaultHasher.
     Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)))

@@ -9,6 +9,7 @@ use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
+use crate::output::run_dir::RunDir;
 use crate::runtime::{self, MonitorSummary, ipc_err};
 
 /// How often the monitor drains the thrust queues.
@@ -138,7 +139,7 @@ pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
     // Commands sent just before the stop are still queued.
     counter.drain(&subs)?;
     counter.events.sort();
-    write_bin(&cfg.dir.join("events.bin"), &counter.events)?;
+    write_bin(&RunDir::new(&cfg.dir).events_bin(), &counter.events)?;
     runtime::write_json(&runtime::monitor_summary_path(&cfg.dir), &counter.summary)?;
     drop((subs, services, control, control_service, clock, clock_service));
     Ok(counter.summary)

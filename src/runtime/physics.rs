@@ -17,6 +17,7 @@ use crate::ipc::{
 };
 use crate::output::record::BinWriter;
 use crate::output::report::Fault;
+use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, PhysicsSummary, ipc_err};
@@ -66,7 +67,7 @@ pub const LOCKSTEP_DEADLINE: Duration = Duration::from_millis(200);
 
 /// The pid of follower `id` from the launcher's `processes.json`.
 fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
-    let v: serde_json::Value = runtime::read_json(&dir.join("processes.json")).ok()?;
+    let v: serde_json::Value = runtime::read_json(&RunDir::new(dir).processes()).ok()?;
     v["followers"][id.to_string()].as_i64().and_then(|p| i32::try_from(p).ok())
 }
 
@@ -172,7 +173,7 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
     };
     // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
     let log_bytes = params.steps as usize * (n + 1) * 180;
-    let mut log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"), log_bytes)?;
+    let mut log = BinWriter::<StateSample>::create(&RunDir::new(&cfg.dir).states_bin(), log_bytes)?;
     let mut summary = PhysicsSummary::default();
     let mut round_trips = Vec::with_capacity(params.steps as usize);
     let mut jitter = Vec::new();

@@ -50,3 +50,34 @@ fn report_of_a_directory_that_is_not_a_run() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a run directory"));
 }
+
+/// `muv report --markdown` prints the README's table of the paper's scenarios: for the helix
+/// under afxdo-et (150 s, one process), the very lines the README publishes.
+#[test]
+fn markdown_report_prints_the_readme_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let status = Command::new(MUV)
+        .arg("sim")
+        .arg(root.join("topology/helix.toml"))
+        .args(["--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = Command::new(MUV).arg("report").arg(&dir).arg("--markdown").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8(out.stdout).unwrap();
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let published: Vec<&str> = readme
+        .lines()
+        .skip_while(|l| !l.starts_with("| scenario | controller | follower | events |"))
+        .take_while(|l| l.starts_with('|'))
+        .filter(|l| {
+            !l.starts_with("| helix | afxdo-tt") && !l.starts_with("| helix | ndo-dsc") && !l.starts_with("| dubins")
+        })
+        .collect();
+    assert_eq!(published.len(), 6, "the README's table is not where the test looks for it");
+    assert_eq!(table.lines().collect::<Vec<_>>(), published);
+}

@@ -216,6 +216,24 @@ fn a_diverged_point_is_marked_and_never_ranked() {
     assert!(row(1).contains("yes") && row(1).contains("(diverged: follower 1: τ̄ not finite at t = 0 s)"), "{table}");
     assert!(!row(0).contains("diverged"), "{table}");
 
+    // `--markdown`: the README's table; the diverged point marked, its means empty.
+    let md = sweep::markdown_table(&outcome);
+    let rows: Vec<&str> = md.lines().collect();
+    assert_eq!(
+        rows[0],
+        "| `controller.k11` | events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |"
+    );
+    assert_eq!(rows[1], "| ---: | ---: | ---: | ---: | ---: |");
+    let means = format!(
+        "| 1.5 | {:.1} | {:.1} | {:.4} | ",
+        good.events_mean().unwrap(),
+        good.savings_pct_mean().unwrap(),
+        good.rms_mean().unwrap()
+    );
+    assert!(rows[2].starts_with(&means) && !rows[2].contains("diverged"), "{md}");
+    assert!(rows[3].ends_with(" | – | – | – | – (diverged) |"), "{md}");
+    assert_eq!(rows.len(), 4, "{md}");
+
     let svg = std::fs::read_to_string(&outcome.svg).unwrap();
     assert!(svg.contains("k11=1.5"), "the point that did not diverge is drawn");
     assert!(!svg.contains("k11=1000"), "the diverged point is drawn");

@@ -21,8 +21,7 @@ const LAYERS: &[(&str, &[&str])] = &[
 ];
 
 /// Imports against the layers that are being removed (issue 12); each entry goes with its fix.
-const NOT_YET: &[&str] =
-    &["output/run_dir.rs imports crate::error", "sim.rs imports crate::ipc", "fleet/bounds.rs imports crate::output"];
+const NOT_YET: &[&str] = &["sim.rs imports crate::ipc", "fleet/bounds.rs imports crate::output"];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap().flatten() {

@@ -1,0 +1,191 @@
+//! The formation's trajectory in 3-D and in three planes (paper Fig. 5/14).
+
+use plotters::coord::{CoordTranslate, Shift};
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use crate::fleet::engine::StateSample;
+use crate::output::plot::DResult;
+use crate::output::plot::panel::*;
+use crate::output::plot::raster::polyline;
+use crate::output::plot::run::Run;
+use crate::output::plot::series::*;
+use crate::output::plot::style::*;
+
+#[derive(Clone, Copy, PartialEq)]
+pub(in crate::output::plot) enum Plane {
+    Xy,
+    Xz,
+    Yz,
+}
+
+/// Times at which the formation is drawn as a snapshot (every quarter of the run), steps.
+pub(in crate::output::plot) fn snapshot_steps(run: &Run) -> Vec<u64> {
+    let last = run.tracks.iter().filter_map(|t| t.samples.last()).map(|s| s.step).max().unwrap_or(0);
+    let mut steps: Vec<u64> = (0..=4).map(|k| last * k / 4).collect();
+    steps.dedup();
+    steps
+}
+
+pub(in crate::output::plot) fn vehicle_label(id: u32) -> String {
+    if id == 0 { "leader L0".into() } else { format!("follower F{id}") }
+}
+
+pub(in crate::output::plot) fn vehicle_colour(run: &Run, id: u32) -> RGBColor {
+    if id == 0 { LEADER } else { colour(run.ids().iter().position(|i| *i == id).unwrap_or(id as usize)) }
+}
+
+pub(in crate::output::plot) fn trajectory_legend(run: &Run) -> Vec<Entry> {
+    let mut legend: Vec<Entry> =
+        run.tracks.iter().map(|t| entry(vehicle_label(t.id), vehicle_colour(run, t.id), Mark::Line)).collect();
+    legend.push(entry("start", GRAY, Mark::Dot));
+    legend.push(entry("formation every ¼ of the run", GRAY, Mark::Dashed));
+    legend
+}
+
+pub(in crate::output::plot) fn trajectory_2d<DB: DrawingBackend>(
+    run: &Run,
+    root: &DrawingArea<DB, Shift>,
+    st: &Style,
+    plane: Plane,
+) -> DResult<DB> {
+    // (horizontal, vertical) components of η; z is shown as depth (down) by plotting −z.
+    let (h, v, name, fig, hl, vl) = match plane {
+        Plane::Xy => (0, 1, "x-y plane", "b", "x (m, north)", "y (m, east)"),
+        Plane::Xz => (0, 2, "x-z plane", "c", "x (m, north)", "z (m, NED: depth, down)"),
+        Plane::Yz => (1, 2, "y-z plane", "d", "y (m, east)", "z (m, NED: depth, down)"),
+    };
+    let sign = if v == 2 { -1.0 } else { 1.0 };
+    let project = |s: &StateSample| (at_limit(s.eta[h]), at_limit(sign * s.eta[v]));
+    let body = frame(
+        root,
+        &title(run, &format!("formation trajectory, {name} (paper Fig. 5{fig}/14{fig})")),
+        &trajectory_legend(run),
+    )?;
+    let all_h: Vec<f64> = run.tracks.iter().flat_map(|t| t.samples.iter().map(|s| s.eta[h])).collect();
+    let all_v: Vec<f64> = run.tracks.iter().flat_map(|t| t.samples.iter().map(|s| sign * s.eta[v])).collect();
+    let hr = padded(finite_range(all_h.iter()), 0.05);
+    let vr = padded(finite_range(all_v.iter()), 0.05);
+    let mut chart = ChartBuilder::on(&body)
+        .margin(16)
+        .margin_right(40)
+        .x_label_area_size(56)
+        .y_label_area_size(90)
+        .build_cartesian_2d(hr.0..hr.1, vr.0..vr.1)?;
+    let neg = |x: &f64| lin_fmt(&-*x);
+    let vfmt: &dyn Fn(&f64) -> String = if v == 2 { &neg } else { &lin_fmt };
+    chart
+        .configure_mesh()
+        .x_desc(hl)
+        .y_desc(vl)
+        .axis_desc_style(font(FS_AXIS))
+        .label_style(font(FS_TICK))
+        .x_label_formatter(&lin_fmt)
+        .y_label_formatter(vfmt)
+        .light_line_style(RGBColor(238, 238, 238))
+        .max_light_lines(1)
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()?;
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    draw_tracks(chart.plotting_area(), run, project, finite, st)
+}
+
+/// Draws the graph edges between vehicles at the snapshot times with `draw`.
+/// Every vehicle's path (the points `keep` accepts), the formation's edges at the snapshot
+/// times (dashed) and a marker on each vehicle there (filled at t = 0): the trajectory figures
+/// in 2-D projections and in 3-D.
+pub(in crate::output::plot) fn draw_tracks<DB, CT>(
+    area: &DrawingArea<DB, CT>,
+    run: &Run,
+    project: impl Fn(&StateSample) -> CT::From,
+    keep: impl Fn(&CT::From) -> bool,
+    st: &Style,
+) -> DResult<DB>
+where
+    DB: DrawingBackend,
+    CT: CoordTranslate,
+    CT::From: Clone + 'static,
+{
+    draw_snapshots(run, &project, |pts| {
+        if pts.iter().all(&keep) { polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st) } else { Ok(()) }
+    })?;
+    for t in &run.tracks {
+        let pts: Vec<CT::From> = t.samples.iter().map(&project).filter(|p| keep(p)).collect();
+        let w = if t.id == 0 { 3 } else { LINE_W + 1 };
+        polyline(area, &pts, vehicle_colour(run, t.id), w, None, st)?;
+    }
+    for t in &run.tracks {
+        let c = vehicle_colour(run, t.id);
+        for k in snapshot_steps(run) {
+            if let Some(s) = t.at(k).filter(|s| keep(&project(s))) {
+                let start = k == 0;
+                let style = if start { c.filled() } else { c.stroke_width(2) };
+                area.draw(&Circle::new(project(s), if start { 7 } else { 6 }, style))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+pub(in crate::output::plot) fn draw_snapshots<C, E>(
+    run: &Run,
+    project: impl Fn(&StateSample) -> C,
+    mut draw: impl FnMut(Vec<C>) -> Result<(), E>,
+) -> Result<(), E> {
+    for k in snapshot_steps(run) {
+        for (i, j) in &run.edges {
+            if let (Some(a), Some(b)) = (run.track(*i).and_then(|t| t.at(k)), run.track(*j).and_then(|t| t.at(k))) {
+                draw(vec![project(a), project(b)])?;
+            }
+        }
+    }
+    Ok(())
+}
+
+pub(in crate::output::plot) fn trajectory_3d<DB: DrawingBackend>(
+    run: &Run,
+    root: &DrawingArea<DB, Shift>,
+    st: &Style,
+) -> DResult<DB> {
+    let body = frame(root, &title(run, "formation trajectory in x-y-z (paper Fig. 5a/14a)"), &trajectory_legend(run))?;
+    // plotters' 3-D axes: X = x (north), Z = y (east), Y (vertical) = −z (up), so depth grows
+    // downwards; the tick labels show z itself.
+    let range = |f: &dyn Fn(&StateSample) -> f64| {
+        let v: Vec<f64> = run.tracks.iter().flat_map(|t| t.samples.iter().map(f)).collect();
+        padded(finite_range(v.iter()), 0.04)
+    };
+    let xr = range(&|s| s.eta[0]);
+    let yr = range(&|s| s.eta[1]);
+    let zr = range(&|s| -s.eta[2]);
+    let mut chart = ChartBuilder::on(&body).margin(40).build_cartesian_3d(xr.0..xr.1, zr.0..zr.1, yr.0..yr.1)?;
+    chart.with_projection(|mut pb| {
+        pb.yaw = 0.6;
+        pb.pitch = 0.25;
+        pb.scale = 0.82;
+        pb.into_matrix()
+    });
+    let neg = |v: &f64| lin_fmt(&-*v);
+    chart
+        .configure_axes()
+        .label_style(font(FS_TICK))
+        .light_grid_style(RGBColor(232, 232, 232))
+        .bold_grid_style(RGBColor(200, 200, 200))
+        .axis_panel_style(RGBColor(248, 248, 248))
+        .max_light_lines(1)
+        .x_formatter(&lin_fmt)
+        .y_formatter(&neg)
+        .z_formatter(&lin_fmt)
+        .draw()?;
+    let project = |s: &StateSample| (at_limit(s.eta[0]), at_limit(-s.eta[2]), at_limit(s.eta[1]));
+    let area = chart.plotting_area();
+    let finite = |p: &(f64, f64, f64)| p.0.is_finite() && p.1.is_finite() && p.2.is_finite();
+    draw_tracks(area, run, project, finite, st)?;
+    // Axis names beside the axes that carry the tick labels: x along the front edge (at y
+    // max), y along the right edge (at x max), z above the vertical edge at (x min, y max).
+    let (sx, sy, sz) = (xr.1 - xr.0, yr.1 - yr.0, zr.1 - zr.0);
+    let at = |h, v| font(FS_AXIS).pos(Pos::new(h, v));
+    area.draw(&Text::new("x (m, north)", ((xr.0 + xr.1) / 2.0, zr.0, yr.1 + 0.24 * sy), at(HPos::Center, VPos::Top)))?;
+    area.draw(&Text::new("y (m, east)", (xr.1 + 0.2 * sx, zr.0, (yr.0 + yr.1) / 2.0), at(HPos::Left, VPos::Top)))?;
+    area.draw(&Text::new("z (m, NED: down)", (xr.0, zr.1 + 0.04 * sz, yr.1), at(HPos::Center, VPos::Bottom)))?;
+    Ok(())
+}

@@ -1,0 +1,72 @@
+//! The Markdown tables the README publishes, printed by the program (`muv report --markdown`)
+//! rather than assembled by scripts, so that a published number is always one a run wrote.
+
+use std::fmt::Write as _;
+
+use crate::output::report::Report;
+
+/// One line per follower of every run, in the order given: events, transmission savings, the
+/// longest inter-event interval, RMS ‖η̃_i‖ after 20 s, settling time (‖η̃_i‖ < 0.1 from then on)
+/// and the final ‖η̃_i‖ (the README's table of the paper's scenarios); `–` where a run has no
+/// value. A run that diverged is named under the table: its numbers cover the samples before.
+pub fn results(reports: &[Report]) -> String {
+    let mut s = String::from(
+        "| scenario | controller | follower | events | savings % | max inter-event s | RMS ‖η̃‖ after 20 s \
+         | settling s (‖η̃‖<0.1) | final ‖η̃‖ |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let fixed = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
+    for r in reports {
+        for f in &r.followers {
+            let _ = writeln!(
+                s,
+                "| {} | {} | F{} | {} | {:.1} | {} | {} | {} | {} |",
+                r.scenario,
+                r.controller,
+                f.id,
+                f.events,
+                f.savings_pct,
+                fixed(f.inter_event_s.max, 2),
+                fixed(f.rms_formation_error_after_20s, 4),
+                fixed(f.settling_time_s, 2),
+                f.final_formation_error.map_or("–".to_string(), |v| exponent(v, 1)),
+            );
+        }
+    }
+    for r in reports {
+        if let Some(d) = &r.diverged {
+            let _ = writeln!(
+                s,
+                "\n**Diverged:** {} {} ({}): {d}; its numbers cover the samples before.",
+                r.scenario, r.controller, r.mode
+            );
+        }
+    }
+    s
+}
+
+/// `v` in scientific notation with `prec` digits after the point and an exponent of at least
+/// two digits, as C's `%.*e` writes it (`9.8e-05`; Rust's `{:e}` writes `9.8e-5`).
+pub fn exponent(v: f64, prec: usize) -> String {
+    let rust = format!("{v:.prec$e}");
+    match rust.split_once('e') {
+        Some((mantissa, exp)) => {
+            let (sign, digits) = exp.strip_prefix('-').map_or(("+", exp), |d| ("-", d));
+            format!("{mantissa}e{sign}{digits:0>2}")
+        }
+        None => rust,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exponent;
+
+    #[test]
+    fn exponents_as_c_prints_them() {
+        assert_eq!(exponent(9.8e-5, 1), "9.8e-05");
+        assert_eq!(exponent(1.6e-3, 1), "1.6e-03");
+        assert_eq!(exponent(1234.0, 2), "1.23e+03");
+        assert_eq!(exponent(1e-123, 0), "1e-123");
+        assert_eq!(exponent(f64::INFINITY, 1), "inf");
+    }
+}
