@@ -10,6 +10,7 @@ use crate::ipc::{
     self, ControlKind, ControlMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg,
 };
 use crate::output::record::BinWriter;
+use crate::output::run_dir::RunDir;
 use crate::paper::control::{ControlParams, ControllerKind, Edge, Follower, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
 use crate::runtime::{self, Flow};
@@ -113,7 +114,7 @@ impl FollowerProcess {
         services.push(Box::new(control_service));
         let lockstep = FollowerLockstep::new(&node, cfg.id, n)?;
 
-        let log_path = cfg.dir.join(format!("follower-{}.bin", cfg.id));
+        let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
         // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
         let log_bytes = scenario.steps() as usize * 400;
         let log = if cfg.restart_at.is_some() {

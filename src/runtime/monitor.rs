@@ -10,6 +10,7 @@ use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
+use crate::output::run_dir::RunDir;
 use crate::runtime::{self, Flow, MonitorSummary};
 
 /// How often the monitor drains the thrust queues.
@@ -201,7 +202,7 @@ impl MonitorProcess {
         // Commands sent just before the stop are still queued.
         self.counter.drain(&self.subs)?;
         self.counter.events.sort();
-        write_bin(&self.dir.join("events.bin"), &self.counter.events)?;
+        write_bin(&RunDir::new(&self.dir).events_bin(), &self.counter.events)?;
         runtime::write_json(&runtime::monitor_summary_path(&self.dir), &self.counter.summary)?;
         Ok(std::mem::take(&mut self.counter.summary))
     }

@@ -18,6 +18,7 @@ use crate::ipc::{
 };
 use crate::output::record::BinWriter;
 use crate::output::report::Fault;
+use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, Flow, PhysicsSummary};
@@ -67,7 +68,7 @@ pub const LOCKSTEP_DEADLINE: Duration = Duration::from_millis(200);
 
 /// The pid of follower `id` from the launcher's `processes.json`.
 fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
-    let v: serde_json::Value = runtime::read_json(&dir.join("processes.json")).ok()?;
+    let v: serde_json::Value = runtime::read_json(&RunDir::new(dir).processes()).ok()?;
     v["followers"][id.to_string()].as_i64().and_then(|p| i32::try_from(p).ok())
 }
 
@@ -326,7 +327,7 @@ impl<'a> PhysicsProcess<'a> {
         };
         // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
         let log_bytes = params.steps as usize * (n + 1) * 180;
-        let log = BinWriter::<StateSample>::create(&cfg.dir.join("states.bin"), log_bytes)?;
+        let log = BinWriter::<StateSample>::create(&RunDir::new(&cfg.dir).states_bin(), log_bytes)?;
         if matches!(cfg.pacing, Pacing::Realtime { .. }) {
             // The default 50 µs timer slack of a normal thread is added to every paced sleep.
             // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
