@@ -89,6 +89,7 @@ pub fn run_info(
         sent,
         messages,
         edges: crate::output::report::edge_loads(scenario, record, state_bytes),
+        links: Vec::new(),
         faults: fault_log(faults, scenario.dt()),
         interrupted: false,
         deadline_misses: 0,
@@ -147,6 +148,8 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     rec.derive_events();
     record::write_recordings(&dir, &rec)?;
     let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
+    info.links =
+        crate::output::report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
     // A divergence is the run's result: stated in the report, the exit code is the caller's.
     info.diverged = result.err().map(Into::into);
     let report = run_dir::finish(&dir, &scenario, &rec, &info)?;

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
 
 use crate::fleet::fault::{DeathPolicy, FaultPlan};
+use crate::fleet::link::Network;
 use crate::fleet::scenario::Scenario;
 use crate::paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
 use crate::paper::disturbance::Disturbance;
@@ -244,6 +245,8 @@ pub struct Engine {
     pub followers: Vec<Follower>,
     /// Kills and restarts, applied at exactly their samples, and a dead follower's thrusters.
     pub faults: FaultPlan,
+    /// The links between the vehicles: what each follower has received of its neighbours.
+    pub network: Network,
     slots: Vec<Vec<usize>>,
     states: Vec<StateSample>,
     neighbours: Vec<NeighbourState>,
@@ -262,6 +265,7 @@ impl Engine {
         Engine {
             plant: Plant::new(scenario),
             followers,
+            network: scenario.network(),
             slots: neighbour_slots(scenario),
             states: Vec::with_capacity(scenario.file.followers.len() + 1),
             neighbours: Vec::new(),
@@ -289,6 +293,7 @@ impl Engine {
     pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), Divergence> {
         self.plant.states(&self.params, step, &mut self.states)?;
         recorder.states(&self.states);
+        self.network.step(step, &self.states);
         let t = self.params.time(step);
         let mut diverged = None;
         let dt = self.params.control.dt;
@@ -303,13 +308,22 @@ impl Engine {
             }
             if faulty && self.faults.restarts_at(id, step, dt) {
                 *follower = Follower::new(id, follower.edges.clone(), &self.params.control, &own.nu.into());
+                self.network.restart(i, &self.slots[i], &self.states);
                 self.plant.set_alive(i, true, self.faults.on_death);
             }
             if !self.plant.alive[i] {
                 continue;
             }
             self.neighbours.clear();
-            self.neighbours.extend(self.slots[i].iter().map(|s| self.states[*s].as_neighbour()));
+            let network = &self.network;
+            let states = &self.states;
+            // A follower reads what its links delivered (with ideal links: this sample's states).
+            self.neighbours.extend(
+                self.slots[i]
+                    .iter()
+                    .enumerate()
+                    .map(|(m, s)| network.neighbour(i, m, step).unwrap_or_else(|| states[*s].as_neighbour())),
+            );
             let eta = Vector6::from(own.eta);
             let attitude = self.plant.attitude(i).unwrap_or_else(|| Attitude::of(&eta));
             let sample = follower

@@ -362,7 +362,7 @@ fn build(req: &GenRequest, mut file: ScenarioFile, vehicle: PathBuf) -> Scenario
                         let other = &slots[j as usize - 1];
                         pose(&[slot[0] - other[0], slot[1] - other[1], slot[2] - other[2]])
                     };
-                    NeighbourSpec { id: j, offset }
+                    NeighbourSpec { id: j, offset, link: None }
                 })
                 .collect();
             FollowerSpec { id: k as u32 + 1, eta0, nu0: [0.0; 6], neighbours }

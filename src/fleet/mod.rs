@@ -9,10 +9,12 @@
 //!   `muv sim`, with the divergence checks of every sample.
 //! - [`fault`]: kills, restarts and stalls as data, applied at a sample.
 //! - [`generate`]: fleets generated from a graph (`muv gen`).
+//! - [`link`]: the acoustic links between vehicles: broadcast policy, loss, delay, bit rate.
 //! - [`bounds`]: the constants of the paper's proofs for a scenario's gains.
 
 pub mod bounds;
 pub mod engine;
 pub mod fault;
 pub mod generate;
+pub mod link;
 pub mod scenario;

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 
+use crate::fleet::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, Network, ReceiverParams};
 use crate::paper::allocation::Allocation;
 use crate::paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
 use crate::paper::disturbance::Disturbance;
@@ -106,6 +107,10 @@ pub struct NeighbourSpec {
     pub id: u32,
     /// Δη_ij, the desired η_i − η_j, [m m m rad rad rad] (NED).
     pub offset: [f64; 6],
+    /// The link this follower reads the neighbour over, where it differs from `[links]`
+    /// (`link = { loss = "bernoulli", loss_p = 0.3 }`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkOverride>,
 }
 
 /// A scenario file as written (and as written back, resolved, into a run directory).
@@ -124,9 +129,24 @@ pub struct ScenarioFile {
     pub controller: ControllerParams,
     /// `[ndo_dsc]`: the baseline.
     pub ndo_dsc: NdoDscParams,
+    /// `[links]`: the acoustic channel of every neighbour edge (default: ideal).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub links: LinksSection,
+    /// `[broadcast]`: when each vehicle sends its state (default: every sample).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub broadcast: BroadcastParams,
+    /// `[receiver]`: what a follower makes of the states it received (default: hold).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub receiver: ReceiverParams,
     /// `[[follower]]`, in file order.
     #[serde(rename = "follower")]
     pub followers: Vec<FollowerSpec>,
+}
+
+/// The link tables are written back into a run directory only when they say something: the
+/// resolved scenario of an ideal-link run stays as it was before links existed.
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// A loaded, validated scenario with its vehicle.
@@ -230,6 +250,28 @@ impl Scenario {
         spec.neighbours.iter().map(|n| Edge { neighbour: n.id, offset: Vector6::from(n.offset) }).collect()
     }
 
+    /// The links of follower `spec`'s edges, in the order of its neighbours: `[links]` with
+    /// each edge's `link = { … }` over it.
+    pub fn edge_links(&self, spec: &FollowerSpec) -> EdgeLinks {
+        let base = self.file.links.link();
+        spec.neighbours.iter().map(|n| (n.id, n.link.map_or(base, |o| o.over(&base)))).collect()
+    }
+
+    /// Every link of the fleet, ready to run.
+    pub fn network(&self) -> Network {
+        let ids = self.follower_ids();
+        let links: Vec<EdgeLinks> = self.file.followers.iter().map(|f| self.edge_links(f)).collect();
+        Network::new(
+            self.file.links.seed,
+            self.file.broadcast,
+            self.file.receiver,
+            self.dt(),
+            &ids,
+            &crate::fleet::engine::neighbour_slots(self),
+            &links,
+        )
+    }
+
     /// The follower spec of an id.
     pub fn follower(&self, id: u32) -> Option<&FollowerSpec> {
         self.file.followers.iter().find(|f| f.id == id)
@@ -270,6 +312,20 @@ impl Scenario {
 /// Writes the fields that have a default into a file's table when it does not name them, before
 /// the overrides: `--set scenario.max_speed_mps=…` then works on any scenario file.
 fn fill_defaults(table: &mut toml::Table) {
+    // Written out so that `--set links.loss_p=0.1` finds the key of a file that has no [links].
+    let tables = [
+        ("links", toml::Table::try_from(LinksSection::default())),
+        ("broadcast", toml::Table::try_from(BroadcastParams::default())),
+        ("receiver", toml::Table::try_from(ReceiverParams::default())),
+    ];
+    for (name, defaults) in tables {
+        let Ok(defaults) = defaults else { continue };
+        if let toml::Value::Table(t) = table.entry(name).or_insert_with(|| toml::Value::Table(toml::Table::new())) {
+            for (k, v) in defaults {
+                t.entry(k).or_insert(v);
+            }
+        }
+    }
     if let Some(toml::Value::Table(s)) = table.get_mut("scenario") {
         s.entry("max_distance_m").or_insert(toml::Value::Float(DEFAULT_MAX_DISTANCE_M));
         s.entry("max_speed_mps").or_insert(toml::Value::Float(DEFAULT_MAX_SPEED_MPS));
@@ -315,6 +371,14 @@ fn apply_override<'o>(table: &mut toml::Table, o: &'o Override) -> Result<(Strin
     for (n, part) in parts.iter().enumerate().skip(1) {
         cur = match cur {
             toml::Value::Table(t) => {
+                // A neighbour's `link` and its keys may be absent: they override `[links]`.
+                let in_link = parts[n - 1] == "link" && n >= 2 && parts[..n - 1].contains(&"neighbours");
+                let is_link =
+                    *part == "link" && parts[n - 1].parse::<usize>().is_ok() && parts[..n].contains(&"neighbours");
+                if !t.contains_key(*part) && (is_link || in_link) {
+                    let empty = if is_link { toml::Value::Table(toml::Table::new()) } else { o.value.clone() };
+                    t.insert(part.to_string(), empty);
+                }
                 field = join_key(&field, part);
                 t.get_mut(*part).ok_or_else(|| err(format!("no field `{part}` here")))?
             }
@@ -447,7 +511,26 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     gains(path, "ndo_dsc", &[("k0", &f.ndo_dsc.k0), ("k1", &f.ndo_dsc.k1), ("k2", &f.ndo_dsc.k2)])?;
     positive(path, "ndo_dsc", &[("tf", f.ndo_dsc.tf)])?;
     validate_leader(path, &f.leader)?;
+    validate_links(path, f)?;
     validate_graph(path, &f.followers)
+}
+
+fn validate_links(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
+    if let Some((k, reason)) = f.links.link().invalid() {
+        return Err(ScenarioError::new(path, format!("links.{k}"), reason));
+    }
+    if let Some((k, reason)) = f.broadcast.invalid() {
+        return Err(ScenarioError::new(path, format!("broadcast.{k}"), reason));
+    }
+    let base = f.links.link();
+    for (i, follower) in f.followers.iter().enumerate() {
+        for (m, n) in follower.neighbours.iter().enumerate() {
+            if let Some((k, reason)) = n.link.and_then(|o| o.over(&base).invalid()) {
+                return Err(ScenarioError::new(path, format!("follower[{i}].neighbours[{m}].link.{k}"), reason));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn positive(path: &Path, table: &str, fields: &[(&str, f64)]) -> Result<(), ScenarioError> {

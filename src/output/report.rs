@@ -147,6 +147,9 @@ pub struct Report {
     pub messages: BTreeMap<String, MessageCount>,
     /// Per edge of the graph: the state samples each follower read of each neighbour.
     pub edges: Vec<EdgeLoad>,
+    /// Per directed edge j → i, what its link did: packets, losses, age of information.
+    #[serde(default)]
+    pub links: Vec<LinkReport>,
     /// Faults, in time order.
     pub faults: Vec<Fault>,
     /// The run was stopped (Ctrl-C) before its end.
@@ -206,6 +209,8 @@ pub struct RunInfo {
     pub messages: BTreeMap<String, MessageCount>,
     /// Per edge (see [`edge_loads`]).
     pub edges: Vec<EdgeLoad>,
+    /// Per directed edge, what its link did (see [`link_reports`]).
+    pub links: Vec<LinkReport>,
     /// Faults.
     pub faults: Vec<Fault>,
     /// Stopped early.
@@ -246,6 +251,7 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         followers,
         messages: info.messages.clone(),
         edges: info.edges.clone(),
+        links: info.links.clone(),
         faults: info.faults.clone(),
         interrupted: info.interrupted,
         deadline_misses: info.deadline_misses,
@@ -379,4 +385,96 @@ impl From<crate::fleet::engine::Divergence> for Diverged {
     fn from(d: crate::fleet::engine::Divergence) -> Self {
         Diverged { at_s: d.at_s, step: d.step, follower: d.follower, what: d.what.to_string() }
     }
+}
+
+/// Age of the states a receiver used, s: one value per sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AgeStats {
+    /// Mean age, s.
+    pub mean: f64,
+    /// 99th percentile (the smallest age at least 99 % of the samples were at or below), s.
+    pub p99: f64,
+    /// Largest age, s.
+    pub max: f64,
+}
+
+/// What the link of one directed edge j → i (i reads j) did over a run.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LinkReport {
+    /// j, the sender (0 = leader).
+    pub from: u32,
+    /// i, the receiver.
+    pub to: u32,
+    /// Packets j offered to the link.
+    pub sent: u64,
+    /// Packets that arrived.
+    pub delivered: u64,
+    /// Packets lost (loss model, or replaced on a busy `latest` link).
+    pub dropped: u64,
+    /// Packets i was out of range for.
+    pub dropped_out_of_range: u64,
+    /// The longest run of consecutive packets that did not arrive.
+    pub max_consecutive_dropped: u64,
+    /// Packets still queued or travelling when the run ended.
+    pub in_flight: u64,
+    /// Age of the state of j that i used, per sample.
+    pub age_s: AgeStats,
+    /// What j offered: sent × packet bits / duration, bit/s.
+    pub offered_bps: f64,
+    /// The link's capacity, bit/s (0: unlimited).
+    pub bitrate_bps: f64,
+    /// offered / capacity (0 when unlimited).
+    pub utilisation: f64,
+    /// Whether j offered more than the link can carry.
+    pub saturated: bool,
+}
+
+/// The report's `links` from the network's counts; `duration_s` is the simulated time run.
+pub fn link_reports(
+    stats: &[(u32, u32, crate::fleet::link::LinkParams, crate::fleet::link::EdgeStats)],
+    dt: f64,
+    duration_s: f64,
+) -> Vec<LinkReport> {
+    stats
+        .iter()
+        .map(|(from, to, params, s)| {
+            let samples: u64 = s.ages.values().sum();
+            let mean = if samples == 0 {
+                0.0
+            } else {
+                s.ages.iter().map(|(age, n)| *age as f64 * *n as f64).sum::<f64>() / samples as f64 * dt
+            };
+            let mut p99 = 0.0;
+            let mut seen = 0;
+            for (age, n) in &s.ages {
+                seen += n;
+                if seen * 100 >= samples * 99 {
+                    p99 = *age as f64 * dt;
+                    break;
+                }
+            }
+            let max = s.ages.keys().next_back().map_or(0.0, |a| *a as f64 * dt);
+            let offered_bps = if duration_s > 0.0 {
+                s.sent as f64 * f64::from(params.packet_bytes()) * 8.0 / duration_s
+            } else {
+                0.0
+            };
+            let utilisation = if params.bitrate_bps > 0.0 { offered_bps / params.bitrate_bps } else { 0.0 };
+            LinkReport {
+                from: *from,
+                to: *to,
+                sent: s.sent,
+                delivered: s.delivered,
+                dropped: s.dropped,
+                dropped_out_of_range: s.dropped_out_of_range,
+                max_consecutive_dropped: s.max_consecutive_dropped,
+                in_flight: s.in_flight,
+                age_s: AgeStats { mean, p99, max },
+                offered_bps,
+                bitrate_bps: params.bitrate_bps,
+                utilisation,
+                saturated: params.bitrate_bps > 0.0 && offered_bps > params.bitrate_bps,
+            }
+        })
+        .collect()
 }

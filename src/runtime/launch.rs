@@ -104,6 +104,14 @@ fn interrupt(child: &Child) {
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     // Bad input stops here, before any process or file exists.
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+    if !scenario.network().is_ideal() {
+        // Refused rather than run with ideal links: the result would not be what was asked.
+        return Err(Error::Usage(
+            "the [links], [broadcast] and [receiver] tables are modelled by `muv sim` only so far; \
+             `muv run` needs ideal links (the defaults)"
+                .into(),
+        ));
+    }
     if let Some(f) = cfg.realtime
         && !(f.is_finite() && f > 0.0)
     {
@@ -316,6 +324,7 @@ fn gather(
             m
         },
         edges: crate::output::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
+        links: Vec::new(),
         faults,
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,

@@ -5,6 +5,7 @@
 mod bounds;
 mod golden;
 mod layers;
+mod links;
 mod model;
 mod record;
 mod scenarios;

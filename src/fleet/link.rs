@@ -1,0 +1,757 @@
+//! The links between vehicles as they are underwater: who sends its state when (the broadcast
+//! policy), what the acoustic channel does to each packet (range, loss, bit rate, propagation
+//! delay), and what a receiver makes of what arrived (hold or extrapolate). docs/model.md §10.
+//!
+//! Every vehicle broadcasts its state (η, ν, η̇ as measured at the sample it sends); every
+//! directed neighbour edge j → i (i reads j) is a channel of its own with the parameters of
+//! `[links]`, overridden per edge by `[[follower.neighbours]] link = { … }`. The on-board command
+//! channel (a follower to its own thrusters) stays ideal.
+//!
+//! One decision for both runtimes: [`Network::step`] decides, from the states of sample k and
+//! a random stream per edge derived from (`links.seed`, j, i), which packets are sent, lost or
+//! delivered at k. `muv sim` calls it in the engine; in `muv run` the physics process (which
+//! plays the water between the vehicles) calls it and publishes each delivery to its receiver,
+//! so a follower process sees exactly what arrived, when it arrived.
+//!
+//! The defaults are the ideal link muv had before: every vehicle sends every sample, every
+//! packet arrives in the sample it was sent, the receiver holds it. Then a receiver's view of j
+//! is j's state of this sample, bit for bit.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::fleet::engine::StateSample;
+use crate::paper::control::NeighbourState;
+
+/// Bytes of one state packet when `packet_bytes = 0`: the size of the state message muv's
+/// processes exchange (`ipc::StateMsg`: step, time, id, alive, η, ν, η̇).
+pub const STATE_PACKET_BYTES: u32 = 168;
+
+/// Slack when a delay in seconds is turned into samples: 0.05 s at dt = 0.01 s is 5 samples,
+/// not 6 because 0.05 / 0.01 = 5.000000000000001.
+const SAMPLE_SLACK: f64 = 1e-9;
+
+/// What a busy link does with a packet that cannot be sent yet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QueuePolicy {
+    /// The waiting packet is replaced by the newer one (at most one waits): fresh states.
+    #[default]
+    Latest,
+    /// Every packet waits its turn: nothing is dropped by the queue, the age grows.
+    Fifo,
+}
+
+/// How packets are lost on a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LossModel {
+    /// No packet is lost (out of range aside).
+    #[default]
+    None,
+    /// Each packet lost independently with probability `loss_p`.
+    Bernoulli,
+    /// Two-state Markov chain (Good, Bad) per packet: bursts of loss.
+    GilbertElliott,
+}
+
+/// When a vehicle sends its state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BroadcastPolicy {
+    /// Every sample (the ideal link of the paper).
+    #[default]
+    EverySample,
+    /// Every `period_s`, at the samples k with k mod round(period_s / dt) = 0.
+    Periodic,
+    /// When the receivers' prediction of the state is off by `threshold_m` or `threshold_rad`,
+    /// or `max_silence_s` after the last send.
+    Event,
+}
+
+/// What a receiver does with the newest state it received.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Predict {
+    /// Use it as it is.
+    #[default]
+    Hold,
+    /// Extrapolate it by its age with its own velocity: η + J(η)ν·age (η̇ held).
+    ConstantVelocity,
+}
+
+/// The channel of one directed edge, as `[links]` writes it (and a per-edge `link = { … }`
+/// overrides it key by key).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkParams {
+    /// The fixed part of the delay, s (≥ 0).
+    pub latency_s: f64,
+    /// Speed of sound, m/s; > 0 adds distance / c (positions at the send sample) to the delay,
+    /// 0 ignores propagation. 1500 m/s in water.
+    pub sound_speed_mps: f64,
+    /// Bit rate, bit/s; > 0: a packet takes `packet_bytes`·8 / `bitrate_bps` to send and the
+    /// link sends one at a time (half duplex); 0: sending takes no time.
+    pub bitrate_bps: f64,
+    /// Bytes of one packet; 0: [`STATE_PACKET_BYTES`].
+    pub packet_bytes: u32,
+    /// What a busy link does with the next packet.
+    pub queue: QueuePolicy,
+    /// Range, m; > 0: a receiver farther away (at the send sample) gets nothing.
+    pub max_range_m: f64,
+    /// The loss model.
+    pub loss: LossModel,
+    /// Bernoulli: probability that a packet is lost, in [0, 1].
+    pub loss_p: f64,
+    /// Gilbert–Elliott: probability of going from Good to Bad after a packet, in [0, 1].
+    pub ge_p_good_bad: f64,
+    /// Gilbert–Elliott: probability of going from Bad to Good after a packet, in [0, 1]; the
+    /// mean burst in Bad is 1 / `ge_p_bad_good` packets.
+    pub ge_p_bad_good: f64,
+    /// Gilbert–Elliott: loss probability in Good, in [0, 1].
+    pub ge_loss_good: f64,
+    /// Gilbert–Elliott: loss probability in Bad, in [0, 1].
+    pub ge_loss_bad: f64,
+}
+
+impl Default for LinkParams {
+    fn default() -> Self {
+        LinkParams {
+            latency_s: 0.0,
+            sound_speed_mps: 0.0,
+            bitrate_bps: 0.0,
+            packet_bytes: 0,
+            queue: QueuePolicy::Latest,
+            max_range_m: 0.0,
+            loss: LossModel::None,
+            loss_p: 0.0,
+            ge_p_good_bad: 0.0,
+            ge_p_bad_good: 1.0,
+            ge_loss_good: 0.0,
+            ge_loss_bad: 1.0,
+        }
+    }
+}
+
+impl LinkParams {
+    /// Whether this link is the ideal one: no delay, no loss, no range, no bit rate.
+    pub fn is_ideal(&self) -> bool {
+        self.latency_s == 0.0
+            && self.sound_speed_mps == 0.0
+            && self.bitrate_bps == 0.0
+            && self.max_range_m == 0.0
+            && match self.loss {
+                LossModel::None => true,
+                LossModel::Bernoulli => self.loss_p == 0.0,
+                LossModel::GilbertElliott => false,
+            }
+    }
+
+    /// Bytes of one packet on this link.
+    pub fn packet_bytes(&self) -> u32 {
+        if self.packet_bytes == 0 { STATE_PACKET_BYTES } else { self.packet_bytes }
+    }
+
+    /// Time to send one packet, s (0 without a bit rate).
+    pub fn transmission_s(&self) -> f64 {
+        if self.bitrate_bps > 0.0 { f64::from(self.packet_bytes()) * 8.0 / self.bitrate_bps } else { 0.0 }
+    }
+
+    /// The first field that is out of its domain, with the reason: `(field, reason)`.
+    pub fn invalid(&self) -> Option<(&'static str, String)> {
+        let non_negative = [
+            ("latency_s", self.latency_s),
+            ("sound_speed_mps", self.sound_speed_mps),
+            ("bitrate_bps", self.bitrate_bps),
+            ("max_range_m", self.max_range_m),
+        ];
+        if let Some((k, v)) = non_negative.iter().find(|(_, v)| v.is_nan() || *v < 0.0) {
+            return Some((k, format!("{v}: must be ≥ 0")));
+        }
+        let probabilities = [
+            ("loss_p", self.loss_p),
+            ("ge_p_good_bad", self.ge_p_good_bad),
+            ("ge_p_bad_good", self.ge_p_bad_good),
+            ("ge_loss_good", self.ge_loss_good),
+            ("ge_loss_bad", self.ge_loss_bad),
+        ];
+        if let Some((k, v)) = probabilities.iter().find(|(_, v)| !(0.0..=1.0).contains(v)) {
+            return Some((k, format!("{v}: a probability lies in [0, 1]")));
+        }
+        None
+    }
+}
+
+/// A per-edge override: the keys given replace those of `[links]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs, reason = "each field is the `[links]` key of the same name, see LinkParams")]
+pub struct LinkOverride {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sound_speed_mps: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bitrate_bps: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub packet_bytes: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub queue: Option<QueuePolicy>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_range_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss: Option<LossModel>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss_p: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ge_p_good_bad: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ge_p_bad_good: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ge_loss_good: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ge_loss_bad: Option<f64>,
+}
+
+impl LinkOverride {
+    /// `base` with the keys of this override replaced.
+    pub fn over(&self, base: &LinkParams) -> LinkParams {
+        LinkParams {
+            latency_s: self.latency_s.unwrap_or(base.latency_s),
+            sound_speed_mps: self.sound_speed_mps.unwrap_or(base.sound_speed_mps),
+            bitrate_bps: self.bitrate_bps.unwrap_or(base.bitrate_bps),
+            packet_bytes: self.packet_bytes.unwrap_or(base.packet_bytes),
+            queue: self.queue.unwrap_or(base.queue),
+            max_range_m: self.max_range_m.unwrap_or(base.max_range_m),
+            loss: self.loss.unwrap_or(base.loss),
+            loss_p: self.loss_p.unwrap_or(base.loss_p),
+            ge_p_good_bad: self.ge_p_good_bad.unwrap_or(base.ge_p_good_bad),
+            ge_p_bad_good: self.ge_p_bad_good.unwrap_or(base.ge_p_bad_good),
+            ge_loss_good: self.ge_loss_good.unwrap_or(base.ge_loss_good),
+            ge_loss_bad: self.ge_loss_bad.unwrap_or(base.ge_loss_bad),
+        }
+    }
+
+    /// Whether it overrides nothing.
+    pub fn is_empty(&self) -> bool {
+        *self == LinkOverride::default()
+    }
+}
+
+/// The `[links]` table: the seed of the loss streams and the channel of every edge.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinksSection {
+    /// Seed of the random streams; edge j → i draws from the stream derived from (seed, j, i).
+    pub seed: u64,
+    /// See [`LinkParams::latency_s`].
+    pub latency_s: f64,
+    /// See [`LinkParams::sound_speed_mps`].
+    pub sound_speed_mps: f64,
+    /// See [`LinkParams::bitrate_bps`].
+    pub bitrate_bps: f64,
+    /// See [`LinkParams::packet_bytes`].
+    pub packet_bytes: u32,
+    /// See [`LinkParams::queue`].
+    pub queue: QueuePolicy,
+    /// See [`LinkParams::max_range_m`].
+    pub max_range_m: f64,
+    /// See [`LinkParams::loss`].
+    pub loss: LossModel,
+    /// See [`LinkParams::loss_p`].
+    pub loss_p: f64,
+    /// See [`LinkParams::ge_p_good_bad`].
+    pub ge_p_good_bad: f64,
+    /// See [`LinkParams::ge_p_bad_good`].
+    pub ge_p_bad_good: f64,
+    /// See [`LinkParams::ge_loss_good`].
+    pub ge_loss_good: f64,
+    /// See [`LinkParams::ge_loss_bad`].
+    pub ge_loss_bad: f64,
+}
+
+impl Default for LinksSection {
+    fn default() -> Self {
+        let l = LinkParams::default();
+        LinksSection {
+            seed: 1,
+            latency_s: l.latency_s,
+            sound_speed_mps: l.sound_speed_mps,
+            bitrate_bps: l.bitrate_bps,
+            packet_bytes: l.packet_bytes,
+            queue: l.queue,
+            max_range_m: l.max_range_m,
+            loss: l.loss,
+            loss_p: l.loss_p,
+            ge_p_good_bad: l.ge_p_good_bad,
+            ge_p_bad_good: l.ge_p_bad_good,
+            ge_loss_good: l.ge_loss_good,
+            ge_loss_bad: l.ge_loss_bad,
+        }
+    }
+}
+
+impl LinksSection {
+    /// The channel every edge has unless it overrides it.
+    pub fn link(&self) -> LinkParams {
+        LinkParams {
+            latency_s: self.latency_s,
+            sound_speed_mps: self.sound_speed_mps,
+            bitrate_bps: self.bitrate_bps,
+            packet_bytes: self.packet_bytes,
+            queue: self.queue,
+            max_range_m: self.max_range_m,
+            loss: self.loss,
+            loss_p: self.loss_p,
+            ge_p_good_bad: self.ge_p_good_bad,
+            ge_p_bad_good: self.ge_p_bad_good,
+            ge_loss_good: self.ge_loss_good,
+            ge_loss_bad: self.ge_loss_bad,
+        }
+    }
+}
+
+/// The `[broadcast]` table: when every vehicle sends its state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BroadcastParams {
+    /// The policy.
+    pub policy: BroadcastPolicy,
+    /// `periodic`: the period, s (> 0; rounded to whole samples, at least one).
+    pub period_s: f64,
+    /// `event`: send when the position the receivers would use now is this far off, m (≥ 0).
+    pub threshold_m: f64,
+    /// `event`: or when the attitude they would use is this far off (Euclidean norm of the
+    /// three Euler-angle errors), rad (≥ 0).
+    pub threshold_rad: f64,
+    /// `event`: send at least this often (a heartbeat), s (> 0).
+    pub max_silence_s: f64,
+}
+
+impl Default for BroadcastParams {
+    fn default() -> Self {
+        BroadcastParams {
+            policy: BroadcastPolicy::EverySample,
+            period_s: 0.1,
+            threshold_m: 0.1,
+            threshold_rad: 0.05,
+            max_silence_s: 1.0,
+        }
+    }
+}
+
+impl BroadcastParams {
+    /// The first field out of its domain, with the reason.
+    pub fn invalid(&self) -> Option<(&'static str, String)> {
+        if self.period_s.is_nan() || self.period_s <= 0.0 {
+            return Some(("period_s", format!("{}: must be > 0", self.period_s)));
+        }
+        if self.threshold_m.is_nan() || self.threshold_m < 0.0 {
+            return Some(("threshold_m", format!("{}: must be ≥ 0", self.threshold_m)));
+        }
+        if self.threshold_rad.is_nan() || self.threshold_rad < 0.0 {
+            return Some(("threshold_rad", format!("{}: must be ≥ 0", self.threshold_rad)));
+        }
+        if self.max_silence_s.is_nan() || self.max_silence_s <= 0.0 {
+            return Some(("max_silence_s", format!("{}: must be > 0", self.max_silence_s)));
+        }
+        None
+    }
+}
+
+/// The `[receiver]` table.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReceiverParams {
+    /// What a receiver makes of the newest state it has.
+    pub predict: Predict,
+}
+
+/// A state as it travels: what vehicle `state.id` measured at `state.step`.
+pub type Packet = StateSample;
+
+/// What a receiver uses of a packet `age` samples old: the packet itself (`hold`) or its pose
+/// moved on by its own velocity (`constant_velocity`: η + J(η)ν·age, with the J(η)ν = η̇ the
+/// packet carries; η̇ held).
+pub fn view(packet: &Packet, age_s: f64, predict: Predict) -> NeighbourState {
+    let held = packet.as_neighbour();
+    match predict {
+        Predict::Hold => held,
+        Predict::ConstantVelocity if age_s == 0.0 => held,
+        Predict::ConstantVelocity => {
+            // The packet carries η̇ = J(η)ν as the sender computed it.
+            NeighbourState { eta: held.eta + held.eta_dot * age_s, ..held }
+        }
+    }
+}
+
+/// The newest state a receiver holds of each of its neighbours, in the order of its edges.
+///
+/// Both runtimes keep one per follower: the engine in [`Network`], a follower process from the
+/// deliveries it reads; they are fed the same packets, so they hold the same states.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Inbox {
+    held: Vec<Option<Packet>>,
+}
+
+impl Inbox {
+    /// An inbox for `neighbours` edges, empty.
+    pub fn new(neighbours: usize) -> Self {
+        Inbox { held: vec![None; neighbours] }
+    }
+
+    /// A packet arrived on edge `slot`; an older one than what is held is ignored (with a
+    /// FIFO link and a shrinking distance, packets can overtake each other).
+    pub fn receive(&mut self, slot: usize, packet: Packet) {
+        let held = &mut self.held[slot];
+        if held.is_none_or(|h| h.step < packet.step) {
+            *held = Some(packet);
+        }
+    }
+
+    /// Fills edges nothing has arrived on yet: before its first packet a receiver uses the
+    /// neighbour's state at t = 0, the formation's starting point in the mission plan.
+    pub fn prefill(&mut self, slot: usize, packet: &Packet) {
+        self.held[slot].get_or_insert(*packet);
+    }
+
+    /// The packet held on edge `slot`.
+    pub fn held(&self, slot: usize) -> Option<&Packet> {
+        self.held[slot].as_ref()
+    }
+
+    /// Age of the packet held on edge `slot` at sample `step`, in samples.
+    pub fn age(&self, slot: usize, step: u64) -> Option<u64> {
+        self.held[slot].map(|p| step.saturating_sub(p.step))
+    }
+}
+
+/// The per-edge counts the report gives for a link.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct EdgeStats {
+    /// Packets offered to the link (the sender's broadcasts).
+    pub sent: u64,
+    /// Packets that arrived.
+    pub delivered: u64,
+    /// Packets lost: by the loss model, or replaced while waiting on a busy `latest` link.
+    pub dropped: u64,
+    /// Packets the receiver was out of range for.
+    pub dropped_out_of_range: u64,
+    /// The longest run of consecutive packets that did not arrive.
+    pub max_consecutive_dropped: u64,
+    /// Packets still waiting or in flight when the run ended.
+    pub in_flight: u64,
+    /// How many samples the receiver used a state of each age (in samples).
+    pub ages: BTreeMap<u64, u64>,
+    consecutive: u64,
+}
+
+impl EdgeStats {
+    fn lost(&mut self) {
+        self.consecutive += 1;
+        self.max_consecutive_dropped = self.max_consecutive_dropped.max(self.consecutive);
+    }
+}
+
+/// One directed edge's channel.
+#[derive(Debug, Clone)]
+struct Channel {
+    from: u32,
+    to: u32,
+    params: LinkParams,
+    rng: ChaCha8Rng,
+    /// Gilbert–Elliott state.
+    bad: bool,
+    /// Time the transmitter is free again, s.
+    free_at_s: f64,
+    /// Packets waiting for the transmitter.
+    waiting: VecDeque<Packet>,
+    /// (arrival sample, packet), in the order they were sent.
+    flying: VecDeque<(u64, Packet)>,
+    stats: EdgeStats,
+}
+
+impl Channel {
+    fn new(seed: u64, from: u32, to: u32, params: LinkParams) -> Self {
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&seed.to_le_bytes());
+        key[8..12].copy_from_slice(&from.to_le_bytes());
+        key[12..16].copy_from_slice(&to.to_le_bytes());
+        Channel {
+            from,
+            to,
+            params,
+            rng: ChaCha8Rng::from_seed(key),
+            bad: false,
+            free_at_s: 0.0,
+            waiting: VecDeque::new(),
+            flying: VecDeque::new(),
+            stats: EdgeStats::default(),
+        }
+    }
+
+    /// Uniform in [0, 1), 53 random bits.
+    fn unit(&mut self) -> f64 {
+        (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Whether the next transmitted packet is lost; a Gilbert–Elliott link then moves on.
+    fn loses(&mut self) -> bool {
+        match self.params.loss {
+            LossModel::None => false,
+            LossModel::Bernoulli => self.params.loss_p > 0.0 && self.unit() < self.params.loss_p,
+            LossModel::GilbertElliott => {
+                let p = if self.bad { self.params.ge_loss_bad } else { self.params.ge_loss_good };
+                let lost = self.unit() < p;
+                let flip = if self.bad { self.params.ge_p_bad_good } else { self.params.ge_p_good_bad };
+                if self.unit() < flip {
+                    self.bad = !self.bad;
+                }
+                lost
+            }
+        }
+    }
+
+    /// Starts sending `packet` at `start_s`: out of range, lost, or in flight to its arrival.
+    fn transmit(&mut self, packet: Packet, start_s: f64, distance_m: f64, dt: f64) {
+        let tx = self.params.transmission_s();
+        self.free_at_s = start_s + tx;
+        if self.params.max_range_m > 0.0 && distance_m > self.params.max_range_m {
+            self.stats.dropped_out_of_range += 1;
+            self.stats.lost();
+            return;
+        }
+        if self.loses() {
+            self.stats.dropped += 1;
+            self.stats.lost();
+            return;
+        }
+        let propagation =
+            if self.params.sound_speed_mps > 0.0 { distance_m / self.params.sound_speed_mps } else { 0.0 };
+        let sent_s = packet.step as f64 * dt;
+        let delay_s = (start_s - sent_s) + tx + self.params.latency_s + propagation;
+        let delay = (delay_s / dt - SAMPLE_SLACK).ceil().max(0.0) as u64;
+        self.flying.push_back((packet.step + delay, packet));
+    }
+}
+
+/// Euclidean distance between two vehicles' positions, m.
+fn distance(a: &StateSample, b: &StateSample) -> f64 {
+    let d = [a.eta[0] - b.eta[0], a.eta[1] - b.eta[1], a.eta[2] - b.eta[2]];
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+}
+
+/// What happened on the links in one sample: the packets that arrived, per receiver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Delivery {
+    /// Index of the receiving follower, in scenario order.
+    pub receiver: usize,
+    /// Its edge the packet came in on (the position of the neighbour in its list).
+    pub slot: usize,
+    /// The packet.
+    pub packet: Packet,
+}
+
+/// The sender side of one vehicle: when it broadcasts.
+#[derive(Debug, Clone, Default)]
+struct Sender {
+    last: Option<Packet>,
+}
+
+impl Sender {
+    fn sends(&self, state: &StateSample, b: &BroadcastParams, predict: Predict, dt: f64) -> bool {
+        let Some(last) = &self.last else { return true };
+        match b.policy {
+            BroadcastPolicy::EverySample => true,
+            BroadcastPolicy::Periodic => {
+                let every = ((b.period_s / dt).round() as u64).max(1);
+                state.step % every == 0
+            }
+            BroadcastPolicy::Event => {
+                let age = state.step.saturating_sub(last.step);
+                if age as f64 * dt >= b.max_silence_s - SAMPLE_SLACK * dt || state.alive != last.alive {
+                    return true;
+                }
+                // What the receivers would use now, if they got the last packet.
+                let seen = view(last, age as f64 * dt, predict);
+                let off =
+                    |r: std::ops::Range<usize>| r.map(|i| (state.eta[i] - seen.eta[i]).powi(2)).sum::<f64>().sqrt();
+                off(0..3) >= b.threshold_m || off(3..6) >= b.threshold_rad
+            }
+        }
+    }
+}
+
+/// Every link of a fleet: the senders, one channel per directed edge and one inbox per
+/// follower. Deterministic in the scenario and the states it is fed.
+#[derive(Debug, Clone)]
+pub struct Network {
+    broadcast: BroadcastParams,
+    predict: Predict,
+    dt: f64,
+    /// Per vehicle slot of the state list (0 = leader, 1 + i = follower i).
+    senders: Vec<Sender>,
+    /// Per follower i, per neighbour m: (state-list slot of the neighbour, channel index).
+    edges: Vec<Vec<(usize, usize)>>,
+    channels: Vec<Channel>,
+    inboxes: Vec<Inbox>,
+    /// Whether every link is ideal and every vehicle sends every sample.
+    ideal: bool,
+    deliveries: Vec<Delivery>,
+    /// Whether each vehicle sends in this sample (reused: the loop allocates nothing).
+    sending: Vec<bool>,
+}
+
+/// The links of one follower's edges as the scenario sets them: (neighbour id, parameters).
+pub type EdgeLinks = Vec<(u32, LinkParams)>;
+
+impl Network {
+    /// The links of a fleet. `slots[i][m]` is the state-list slot of follower i's m-th
+    /// neighbour, `links[i][m]` its edge's channel; `ids[i]` follower i's id.
+    pub fn new(
+        seed: u64,
+        broadcast: BroadcastParams,
+        receiver: ReceiverParams,
+        dt: f64,
+        ids: &[u32],
+        slots: &[Vec<usize>],
+        links: &[EdgeLinks],
+    ) -> Self {
+        let mut channels = Vec::new();
+        let mut edges = Vec::with_capacity(ids.len());
+        for (i, (slots, links)) in slots.iter().zip(links).enumerate() {
+            let mut mine = Vec::with_capacity(slots.len());
+            for (slot, (from, params)) in slots.iter().zip(links) {
+                mine.push((*slot, channels.len()));
+                channels.push(Channel::new(seed, *from, ids[i], *params));
+            }
+            edges.push(mine);
+        }
+        let ideal = broadcast.policy == BroadcastPolicy::EverySample && channels.iter().all(|c| c.params.is_ideal());
+        Network {
+            broadcast,
+            predict: receiver.predict,
+            dt,
+            senders: vec![Sender::default(); ids.len() + 1],
+            inboxes: edges.iter().map(|e| Inbox::new(e.len())).collect(),
+            edges,
+            channels,
+            ideal,
+            deliveries: Vec::new(),
+            sending: Vec::with_capacity(ids.len() + 1),
+        }
+    }
+
+    /// Whether every link is ideal: then every receiver sees every state of its sample.
+    pub fn is_ideal(&self) -> bool {
+        self.ideal
+    }
+
+    /// Sample `step` on the links, from the states just published (`states[0]` the leader,
+    /// `states[1 + i]` follower i): who sends, what is lost, what arrives now. The arrivals are
+    /// in [`Network::deliveries`] and in the inboxes.
+    pub fn step(&mut self, step: u64, states: &[StateSample]) {
+        self.deliveries.clear();
+        let dt = self.dt;
+        let now_s = step as f64 * dt;
+        let sending = &mut self.sending;
+        sending.clear();
+        for (s, sender) in states.iter().zip(&mut self.senders) {
+            let sends = sender.sends(s, &self.broadcast, self.predict, dt);
+            if sends {
+                sender.last = Some(*s);
+            }
+            sending.push(sends);
+        }
+        for (i, edges) in self.edges.iter().enumerate() {
+            for (m, &(slot, c)) in edges.iter().enumerate() {
+                let channel = &mut self.channels[c];
+                let receiver = &states[1 + i];
+                // The transmitter takes what waited, in order, as soon as it is free.
+                while channel.free_at_s <= now_s + SAMPLE_SLACK * dt
+                    && let Some(packet) = channel.waiting.pop_front()
+                {
+                    let start = channel.free_at_s.max(packet.step as f64 * dt);
+                    // From where the sender was when it sent to where the receiver is now.
+                    channel.transmit(packet, start, distance(&packet, receiver), dt);
+                }
+                if self.sending[slot] {
+                    let packet = states[slot];
+                    channel.stats.sent += 1;
+                    if channel.free_at_s <= now_s + SAMPLE_SLACK * dt && channel.waiting.is_empty() {
+                        channel.transmit(packet, now_s, distance(&packet, receiver), dt);
+                    } else {
+                        if channel.params.queue == QueuePolicy::Latest && channel.waiting.pop_back().is_some() {
+                            channel.stats.dropped += 1;
+                            channel.stats.lost();
+                        }
+                        channel.waiting.push_back(packet);
+                    }
+                }
+                let inbox = &mut self.inboxes[i];
+                let Channel { flying, stats, .. } = channel;
+                let deliveries = &mut self.deliveries;
+                // In send order; with propagation a later packet can arrive first.
+                flying.retain(|(at, packet)| {
+                    if *at > step {
+                        return true;
+                    }
+                    stats.delivered += 1;
+                    stats.consecutive = 0;
+                    inbox.receive(m, *packet);
+                    deliveries.push(Delivery { receiver: i, slot: m, packet: *packet });
+                    false
+                });
+                if step == 0 {
+                    inbox.prefill(m, &states[slot]);
+                }
+                if let Some(age) = inbox.age(m, step) {
+                    *channel.stats.ages.entry(age).or_insert(0) += 1;
+                }
+            }
+        }
+    }
+
+    /// Follower i restarted at this sample: a controller that boots is handed its neighbours'
+    /// states of this sample (`slots` are their places in `states`), and what arrives later
+    /// only counts if it is newer.
+    pub fn restart(&mut self, i: usize, slots: &[usize], states: &[StateSample]) {
+        let inbox = &mut self.inboxes[i];
+        for (m, slot) in slots.iter().enumerate() {
+            inbox.held[m] = Some(states[*slot]);
+        }
+    }
+
+    /// The packets that arrived in the last [`Network::step`].
+    pub fn deliveries(&self) -> &[Delivery] {
+        &self.deliveries
+    }
+
+    /// What follower i uses of its m-th neighbour at sample `step`.
+    pub fn neighbour(&self, i: usize, m: usize, step: u64) -> Option<NeighbourState> {
+        let inbox = &self.inboxes[i];
+        let packet = inbox.held(m)?;
+        let age = step.saturating_sub(packet.step) as f64 * self.dt;
+        Some(view(packet, age, self.predict))
+    }
+
+    /// The age of follower i's m-th neighbour's state at `step`, in samples.
+    pub fn age(&self, i: usize, m: usize, step: u64) -> Option<u64> {
+        self.inboxes[i].age(m, step)
+    }
+
+    /// (from, to, counts) of every edge, packets still under way counted as in flight.
+    pub fn stats(&self) -> Vec<(u32, u32, LinkParams, EdgeStats)> {
+        self.channels
+            .iter()
+            .map(|c| {
+                let mut s = c.stats.clone();
+                s.in_flight = (c.waiting.len() + c.flying.len()) as u64;
+                (c.from, c.to, c.params, s)
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,281 @@
+//! The links between vehicles (src/fleet/link.rs): loss statistics against theory, delays in
+//! samples, bit rate and queues, the broadcast policies, and that the defaults are the ideal
+//! link of before, bit for bit.
+
+use std::path::Path;
+
+use muv::fleet::engine::{Engine, StateSample};
+use muv::fleet::link::{BroadcastParams, BroadcastPolicy, LinkParams, LossModel, Network, QueuePolicy, ReceiverParams};
+use muv::fleet::scenario::{Override, Scenario};
+use muv::output::record::RunRecord;
+use muv::paper::control::ControllerKind;
+
+const DT: f64 = 0.01;
+
+/// A leader at `x_leader` and one follower at the origin, at sample `step`.
+fn states(step: u64, x_leader: f64) -> Vec<StateSample> {
+    let s = |id, x| StateSample {
+        step,
+        id,
+        alive: true,
+        eta: [x, 0.0, 0.0, 0.0, 0.0, 0.0],
+        nu: [0.0; 6],
+        eta_dot: [0.0; 6],
+        disturbance: [0.0; 6],
+    };
+    vec![s(0, x_leader), s(1, 0.0)]
+}
+
+/// One edge 0 → 1 with `link`, every sample broadcast.
+fn one_edge(link: LinkParams) -> Network {
+    Network::new(7, BroadcastParams::default(), ReceiverParams::default(), DT, &[1], &[vec![0]], &[vec![(0, link)]])
+}
+
+/// Whether each of `n` packets arrived in its own sample (links without delay).
+fn arrivals(link: LinkParams, n: u64) -> Vec<bool> {
+    let mut net = one_edge(link);
+    (0..n)
+        .map(|k| {
+            net.step(k, &states(k, 10.0));
+            net.deliveries().iter().any(|d| d.packet.step == k)
+        })
+        .collect()
+}
+
+#[test]
+fn bernoulli_loss_is_within_three_sigma_of_p() {
+    for p in [0.05, 0.2, 0.4] {
+        let n = 20_000;
+        let link = LinkParams { loss: LossModel::Bernoulli, loss_p: p, ..LinkParams::default() };
+        let lost = arrivals(link, n).iter().filter(|a| !**a).count() as f64;
+        let sigma = (n as f64 * p * (1.0 - p)).sqrt();
+        assert!((lost - n as f64 * p).abs() < 3.0 * sigma, "p = {p}: {lost} of {n} lost, expected {}", n as f64 * p);
+    }
+}
+
+#[test]
+fn gilbert_elliott_bursts_and_share_of_bad_match_theory() {
+    // Good never loses, Bad always: a burst of losses is a stay in Bad.
+    for (p_gb, p_bg) in [(0.05, 0.2), (0.02, 0.5), (0.01, 0.05)] {
+        let link = LinkParams {
+            loss: LossModel::GilbertElliott,
+            ge_p_good_bad: p_gb,
+            ge_p_bad_good: p_bg,
+            ge_loss_good: 0.0,
+            ge_loss_bad: 1.0,
+            ..LinkParams::default()
+        };
+        let got = arrivals(link, 200_000);
+        let lost = got.iter().filter(|a| !**a).count() as f64;
+        let mut bursts = Vec::new();
+        let mut run = 0u64;
+        for a in &got {
+            if *a {
+                if run > 0 {
+                    bursts.push(run);
+                }
+                run = 0;
+            } else {
+                run += 1;
+            }
+        }
+        let mean_burst = bursts.iter().sum::<u64>() as f64 / bursts.len() as f64;
+        let share_bad = lost / got.len() as f64;
+        let (burst_theory, share_theory) = (1.0 / p_bg, p_gb / (p_gb + p_bg));
+        assert!((mean_burst / burst_theory - 1.0).abs() < 0.1, "mean burst {mean_burst}, theory {burst_theory}");
+        assert!((share_bad / share_theory - 1.0).abs() < 0.1, "share of Bad {share_bad}, theory {share_theory}");
+    }
+}
+
+#[test]
+fn a_fixed_latency_of_d_samples_is_an_age_of_d_samples() {
+    for d in [1u64, 5, 23] {
+        let link = LinkParams { latency_s: d as f64 * DT, ..LinkParams::default() };
+        let mut net = one_edge(link);
+        for k in 0..200 {
+            net.step(k, &states(k, 10.0));
+            if k >= d {
+                assert_eq!(net.age(0, 0, k), Some(d), "latency {d} samples, at k = {k}");
+            }
+        }
+    }
+}
+
+#[test]
+fn propagation_is_distance_over_c_rounded_up_to_the_sample() {
+    // 1000 m at 1500 m/s is 0.667 s: 67 samples of 10 ms.
+    for (x, samples) in [(1000.0, 67u64), (15.0, 1), (1500.0, 100), (0.0, 0)] {
+        let link = LinkParams { sound_speed_mps: 1500.0, ..LinkParams::default() };
+        let mut net = one_edge(link);
+        for k in 0..300 {
+            net.step(k, &states(k, x));
+        }
+        assert_eq!(net.age(0, 0, 299), Some(samples), "{x} m");
+    }
+}
+
+#[test]
+fn a_receiver_out_of_range_gets_nothing() {
+    let link = LinkParams { max_range_m: 50.0, ..LinkParams::default() };
+    let mut net = one_edge(link);
+    for k in 0..100 {
+        net.step(k, &states(k, 60.0));
+        assert!(net.deliveries().is_empty());
+    }
+    let (_, _, _, stats) = &net.stats()[0];
+    assert_eq!((stats.sent, stats.delivered, stats.dropped_out_of_range), (100, 0, 100));
+}
+
+#[test]
+fn a_slow_link_saturates_and_its_queue_policy_sets_the_age() {
+    // 168 B at 9600 bit/s: 0.14 s per packet, 14 samples; the leader offers one per sample.
+    let base = LinkParams { bitrate_bps: 9600.0, ..LinkParams::default() };
+    let run = |queue| {
+        let mut net = one_edge(LinkParams { queue, ..base });
+        let mut ages = Vec::new();
+        for k in 0..2000 {
+            net.step(k, &states(k, 10.0));
+            ages.push(net.age(0, 0, k).unwrap_or(0));
+        }
+        (ages, net.stats().remove(0).3)
+    };
+    let (latest, stats) = run(QueuePolicy::Latest);
+    let reports = muv::output::report::link_reports(&[(0, 1, base, stats.clone())], DT, 20.0);
+    assert!(reports[0].saturated, "{:?}", reports[0]);
+    assert!(reports[0].utilisation > 10.0);
+    // `latest` sends the newest waiting state: the age stays bounded by two packet times.
+    assert!(latest[1000..].iter().all(|a| *a <= 2 * 15), "latest: max age {:?}", latest.iter().max());
+    assert!(stats.dropped > 1500, "latest replaces what waited: {} dropped", stats.dropped);
+    // `fifo` keeps everything: the queue, and the age, grow without bound.
+    let (fifo, stats) = run(QueuePolicy::Fifo);
+    assert!(fifo[1999] > 1500, "fifo: age {} at the end", fifo[1999]);
+    assert!(fifo.windows(200).step_by(200).all(|w| w[199] >= w[0]));
+    assert_eq!(stats.dropped, 0);
+}
+
+fn helix(overrides: &[&str]) -> Scenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let overrides: Vec<Override> = overrides.iter().map(|o| o.parse().unwrap()).collect();
+    Scenario::load(&path, &overrides).unwrap()
+}
+
+fn record(scenario: &Scenario) -> (RunRecord, Engine) {
+    let mut engine = Engine::new(scenario, ControllerKind::AfxdoEt);
+    let mut rec = RunRecord::new(&scenario.follower_ids(), scenario.steps());
+    engine.run(&mut rec, |_| {}).unwrap();
+    (rec, engine)
+}
+
+#[test]
+fn ideal_settings_written_out_equal_the_defaults_bit_for_bit() {
+    let short = "scenario.duration=30.0";
+    let (a, _) = record(&helix(&[short]));
+    let explicit = [
+        short,
+        "links.latency_s=0.0",
+        "links.sound_speed_mps=0.0",
+        "links.bitrate_bps=0.0",
+        "links.max_range_m=0.0",
+        "links.loss=\"bernoulli\"",
+        "links.loss_p=0.0",
+        "broadcast.policy=\"every_sample\"",
+        "receiver.predict=\"hold\"",
+    ];
+    let (b, _) = record(&helix(&explicit));
+    assert_eq!(a, b);
+    // Event broadcast with thresholds 0 sends every sample: the same bits again.
+    let (c, engine) = record(&helix(&[
+        short,
+        "broadcast.policy=\"event\"",
+        "broadcast.threshold_m=0.0",
+        "broadcast.threshold_rad=0.0",
+    ]));
+    assert_eq!(a, c);
+    assert!(engine.network.stats().iter().all(|(_, _, _, s)| s.sent == 3000 && s.delivered == 3000));
+}
+
+#[test]
+fn event_broadcast_with_prediction_halves_the_messages_and_keeps_the_formation() {
+    let s = helix(&[
+        "broadcast.policy=\"event\"",
+        "broadcast.threshold_m=0.01",
+        "broadcast.threshold_rad=0.01",
+        "receiver.predict=\"constant_velocity\"",
+    ]);
+    let (rec, engine) = record(&s);
+    for (from, to, _, stats) in engine.network.stats() {
+        assert!(stats.sent * 2 <= s.steps(), "{from} → {to}: {} of {} samples sent", stats.sent, s.steps());
+    }
+    for (id, samples) in &rec.followers {
+        let last = samples.last().unwrap();
+        let e = last.eta_tilde.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(e < 0.05, "follower {id}: final |η̃| = {e}");
+    }
+}
+
+#[test]
+fn with_ten_percent_loss_the_helix_still_converges() {
+    let (rec, _) = record(&helix(&["links.loss=\"bernoulli\"", "links.loss_p=0.1"]));
+    for (id, samples) in &rec.followers {
+        let last = samples.last().unwrap();
+        let e = last.eta_tilde.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(e.is_finite() && e < 0.05, "follower {id}: final |η̃| = {e}");
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_losses_and_another_seed_others() {
+    let lossy = ["scenario.duration=20.0", "links.loss=\"gilbert_elliott\"", "links.ge_p_good_bad=0.1"];
+    let (a, _) = record(&helix(&lossy));
+    let (b, _) = record(&helix(&lossy));
+    assert_eq!(a, b);
+    let mut other = lossy.to_vec();
+    other.push("links.seed=2");
+    let (c, _) = record(&helix(&other));
+    assert_ne!(a, c);
+}
+
+#[test]
+fn a_per_edge_link_overrides_the_links_table() {
+    let s = helix(&["follower.2.neighbours.1.link.loss=\"bernoulli\"", "follower.2.neighbours.1.link.loss_p=1.0"]);
+    let (_, engine) = record(&s);
+    for (from, to, _, stats) in engine.network.stats() {
+        if (from, to) == (1, 2) {
+            assert_eq!(stats.delivered, 0);
+        } else {
+            assert_eq!(stats.delivered, stats.sent, "{from} → {to}");
+        }
+    }
+}
+
+#[test]
+fn bad_link_settings_name_the_field() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    for (set, field) in [
+        ("links.loss_p=1.5", "links.loss_p"),
+        ("links.ge_p_bad_good=-0.1", "links.ge_p_bad_good"),
+        ("links.latency_s=-1.0", "links.latency_s"),
+        ("links.bitrate_bps=-5.0", "links.bitrate_bps"),
+        ("links.max_range_m=-5.0", "links.max_range_m"),
+        ("broadcast.threshold_m=-0.1", "broadcast.threshold_m"),
+        ("broadcast.period_s=0.0", "broadcast.period_s"),
+        ("links.loss=\"sometimes\"", "links.loss"),
+        ("broadcast.policy=\"whenever\"", "broadcast.policy"),
+        ("follower.2.neighbours.0.link.loss_p=2.0", "follower[1].neighbours[0].link.loss_p"),
+    ] {
+        let e = Scenario::load(&path, &[set.parse().unwrap()]).unwrap_err();
+        assert_eq!(e.field, field, "{set}: {e}");
+    }
+}
+
+#[test]
+fn periodic_broadcast_sends_every_period() {
+    let b = BroadcastParams { policy: BroadcastPolicy::Periodic, period_s: 0.1, ..BroadcastParams::default() };
+    let mut net =
+        Network::new(1, b, ReceiverParams::default(), DT, &[1], &[vec![0]], &[vec![(0, LinkParams::default())]]);
+    for k in 0..1000 {
+        net.step(k, &states(k, 10.0));
+        assert_eq!(net.age(0, 0, k), Some(k % 10));
+    }
+    assert_eq!(net.stats()[0].3.sent, 100);
+}
