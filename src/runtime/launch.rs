@@ -153,6 +153,14 @@ impl<'a> Launcher<'a> {
     /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
     pub fn start(cfg: &'a RunConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
         let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+        if !scenario.network().is_ideal() {
+            // Refused rather than run with ideal links: the result would not be what was asked.
+            return Err(Error::Usage(
+                "the [links], [broadcast] and [receiver] tables are modelled by `muv sim` only so far; \
+                 `muv run` needs ideal links (the defaults)"
+                    .into(),
+            ));
+        }
         if let Some(f) = cfg.realtime
             && !(f.is_finite() && f > 0.0)
         {
@@ -402,6 +410,7 @@ fn gather(
             m
         },
         edges: crate::output::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
+        links: Vec::new(),
         faults,
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,

@@ -851,3 +851,19 @@ fn broken_run_directories_are_usage_errors_for_plot_and_report() {
     std::fs::write(dir.join("states.bin"), &states[..states.len() - 100]).unwrap();
     refuses(&["plot", d], &["states.bin", "truncated"], None);
 }
+
+/// Issue 13: link settings out of their domain are refused by every command, with the field;
+/// `muv run` refuses links it does not model yet rather than running ideal ones.
+#[test]
+fn bad_links_are_refused_and_muv_run_does_not_pretend_to_model_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let helix = topology().join("helix.toml");
+    let (h, o) = (helix.to_str().unwrap(), out.to_str().unwrap());
+    for cmd in ["sim", "run"] {
+        refuses(&[cmd, h, "--set", "links.loss_p=1.5", "--out", o], &["links.loss_p", "[0, 1]"], Some(&out));
+        refuses(&[cmd, h, "--set", "links.loss=\"often\"", "--out", o], &["links.loss"], Some(&out));
+        refuses(&[cmd, h, "--set", "broadcast.threshold_m=-1", "--out", o], &["broadcast.threshold_m"], Some(&out));
+    }
+    refuses(&["run", h, "--set", "links.latency_s=0.05", "--out", o], &["muv sim", "ideal links"], Some(&out));
+}
