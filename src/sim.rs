@@ -8,7 +8,7 @@ use crate::error::Error;
 use crate::fleet::engine::Engine;
 use crate::fleet::fault::{FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
-use crate::ipc::ThrustMsg;
+use crate::fleet::wire;
 use crate::output::record::{self, RunRecord};
 use crate::output::report::{Fault, MessageCount, Report, RunInfo};
 use crate::output::run_dir;
@@ -58,7 +58,7 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
     for e in &record.events {
         let c = per_follower.entry(e.follower).or_default();
         c.count += 1;
-        c.bytes += ThrustMsg::SIZE as u64;
+        c.bytes += wire::THRUST_BYTES as u64;
     }
     let services = crate::output::report::thrust_messages(&per_follower);
     (per_follower, services)
@@ -76,7 +76,7 @@ pub fn run_info(
     wall_s: f64,
 ) -> RunInfo {
     let (sent, mut messages) = logical_messages(record);
-    let state_bytes = crate::ipc::StateMsg::SIZE as u64;
+    let state_bytes = wire::STATE_BYTES as u64;
     messages.extend(crate::output::report::state_messages(scenario, steps_run, state_bytes));
     RunInfo {
         scenario: scenario.file.scenario.name.clone(),

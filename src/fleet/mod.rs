@@ -10,9 +10,11 @@
 //! - [`fault`]: kills, restarts and stalls as data, applied at a sample.
 //! - [`generate`]: fleets generated from a graph (`muv gen`).
 //! - [`bounds`]: the constants of the paper's proofs for a scenario's gains.
+//! - [`wire`]: the bytes of a state and of a command, which both runtimes count.
 
 pub mod bounds;
 pub mod engine;
 pub mod fault;
 pub mod generate;
 pub mod scenario;
+pub mod wire;

@@ -21,7 +21,7 @@ const LAYERS: &[(&str, &[&str])] = &[
 ];
 
 /// Imports against the layers that are being removed (issue 12); each entry goes with its fix.
-const NOT_YET: &[&str] = &["output/run_dir.rs imports crate::error", "sim.rs imports crate::ipc"];
+const NOT_YET: &[&str] = &["output/run_dir.rs imports crate::error"];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap().flatten() {
