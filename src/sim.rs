@@ -10,7 +10,7 @@ use crate::fleet::fault::{FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::fleet::wire;
 use crate::output::record::{self, RunRecord};
-use crate::output::report::{Fault, MessageCount, Report, RunInfo};
+use crate::output::report::{Fault, FaultKind, MessageCount, Report, RunInfo, RunMode};
 use crate::output::run_dir;
 use crate::paper::control::ControllerKind;
 
@@ -80,8 +80,8 @@ pub fn run_info(
     messages.extend(crate::output::report::state_messages(scenario, steps_run, state_bytes));
     RunInfo {
         scenario: scenario.file.scenario.name.clone(),
-        controller: kind.name().into(),
-        mode: "sim".into(),
+        controller: kind,
+        mode: RunMode::Sim,
         dt: scenario.dt(),
         steps: steps_run,
         thrust_limit: scenario.vehicle.thrusters.limit,
@@ -104,15 +104,15 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
         .kills
         .iter()
         .map(|f| Fault {
-            kind: "kill".into(),
+            kind: FaultKind::Kill,
             follower: f.id,
             at_s: at(f),
             detected_at_s: Some(at(f)),
-            policy: Some(plan.policy_name().into()),
+            policy: Some(plan.on_death),
             duration_s: None,
         })
         .chain(plan.restarts.iter().map(|f| Fault {
-            kind: "restart".into(),
+            kind: FaultKind::Restart,
             follower: f.id,
             at_s: at(f),
             detected_at_s: Some(at(f)),
@@ -127,7 +127,7 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
 /// Runs a scenario in one process and writes its run directory.
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
-    cfg.faults.validate(&scenario).map_err(Error::Usage)?;
+    cfg.faults.validate(&scenario).map_err(|e| Error::Usage(e.to_string()))?;
     let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
     run_dir::prepare(&dir, &scenario, cfg.force)?;
     let steps = scenario.steps();

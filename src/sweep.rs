@@ -254,7 +254,7 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
         .collect::<Result<Vec<Scenario>, Error>>()?;
     let threads = threads(cfg.jobs, scenarios.len()) as u64;
     for s in &scenarios {
-        cfg.faults.validate(s).map_err(Error::Usage)?;
+        cfg.faults.validate(s).map_err(|e| Error::Usage(e.to_string()))?;
         crate::output::run_dir::check_room(None, s, threads)?;
     }
     let mut follower_ids: Vec<u32> = Vec::new();

@@ -62,6 +62,75 @@ impl std::fmt::Display for FaultAt {
     }
 }
 
+/// The two faults a plan injects, named by their flag in messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FaultAction {
+    /// `--kill`: the follower's controller stops (its process gets SIGKILL in `muv run`).
+    Kill,
+    /// `--restart`: a new controller (a new process) takes a killed follower back.
+    Restart,
+}
+
+impl FaultAction {
+    /// The flag that asks for it: `--kill` or `--restart`.
+    pub fn flag(self) -> &'static str {
+        match self {
+            FaultAction::Kill => "--kill",
+            FaultAction::Restart => "--restart",
+        }
+    }
+}
+
+impl std::fmt::Display for FaultAction {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.flag())
+    }
+}
+
+/// Why a [`FaultPlan`] does not fit its scenario ([`FaultPlan::validate`]); the message names
+/// the flag and its value, e.g. `--kill 7@30: the scenario has no follower 7`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FaultError {
+    /// The follower of a fault is not in the scenario.
+    #[error("{action} {at}: the scenario has no follower {}", at.id)]
+    NoSuchFollower {
+        /// Kill or restart.
+        action: FaultAction,
+        /// The fault as given.
+        at: FaultAt,
+    },
+    /// A fault is at or after the end of the run.
+    #[error("{action} {at}: not before the end of the run ({duration_s} s)")]
+    AfterTheEnd {
+        /// Kill or restart.
+        action: FaultAction,
+        /// The fault as given.
+        at: FaultAt,
+        /// The run's duration, s.
+        duration_s: f64,
+    },
+    /// Two faults of one follower round to the same sample.
+    #[error("--kill/--restart {at}: follower {} has another fault on the same sample", at.id)]
+    SameSample {
+        /// The later of the two in the follower's timeline.
+        at: FaultAt,
+    },
+    /// A kill of a follower that is dead then.
+    #[error("--kill {at}: follower {} is already dead then (killed at {} s)", at.id, killed.t)]
+    AlreadyDead {
+        /// The refused kill.
+        at: FaultAt,
+        /// The kill it is dead from.
+        killed: FaultAt,
+    },
+    /// A restart of a follower that is alive then.
+    #[error("--restart {at}: follower {} is alive then (no --kill before it)", at.id)]
+    NotDead {
+        /// The refused restart.
+        at: FaultAt,
+    },
+}
+
 /// Faults to inject, at simulated times.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FaultPlan {
@@ -94,16 +163,20 @@ impl FaultPlan {
     /// Checks the plan against the scenario before anything runs: every follower exists, every
     /// time lies in the run, and each follower's faults alternate kill, restart, kill, … on
     /// distinct samples (a restart needs a dead follower, a kill a live one).
-    pub fn validate(&self, scenario: &Scenario) -> Result<(), String> {
+    pub fn validate(&self, scenario: &Scenario) -> Result<(), FaultError> {
         let duration = scenario.file.scenario.duration;
         let dt = scenario.dt();
-        for (flag, f) in self.kills.iter().map(|f| ("--kill", f)).chain(self.restarts.iter().map(|f| ("--restart", f)))
-        {
+        let planned = self
+            .kills
+            .iter()
+            .map(|f| (FaultAction::Kill, f))
+            .chain(self.restarts.iter().map(|f| (FaultAction::Restart, f)));
+        for (action, f) in planned {
             if scenario.follower(f.id).is_none() {
-                return Err(format!("{flag} {f}: the scenario has no follower {}", f.id));
+                return Err(FaultError::NoSuchFollower { action, at: *f });
             }
             if f.t >= duration {
-                return Err(format!("{flag} {f}: not before the end of the run ({duration} s)"));
+                return Err(FaultError::AfterTheEnd { action, at: *f, duration_s: duration });
             }
         }
         for id in scenario.follower_ids() {
@@ -119,16 +192,12 @@ impl FaultPlan {
             let mut last_step: Option<u64> = None;
             for (step, is_kill, f) in timeline {
                 if last_step == Some(step) {
-                    return Err(format!("--kill/--restart {f}: follower {id} has another fault on the same sample"));
+                    return Err(FaultError::SameSample { at: *f });
                 }
                 last_step = Some(step);
                 match (is_kill, dead_since) {
-                    (true, Some(k)) => {
-                        return Err(format!("--kill {f}: follower {id} is already dead then (killed at {} s)", k.t));
-                    }
-                    (false, None) => {
-                        return Err(format!("--restart {f}: follower {id} is alive then (no --kill before it)"));
-                    }
+                    (true, Some(k)) => return Err(FaultError::AlreadyDead { at: *f, killed: *k }),
+                    (false, None) => return Err(FaultError::NotDead { at: *f }),
                     (true, None) => dead_since = Some(f),
                     (false, Some(_)) => dead_since = None,
                 }

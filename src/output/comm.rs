@@ -3,15 +3,16 @@
 
 use std::fmt::Write;
 
-use crate::output::report::Report;
+use crate::output::report::{FaultKind, Report};
+use crate::paper::control::ControllerKind;
 
 /// One follower's line of the savings table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CommRow {
     /// Scenario name.
     pub scenario: String,
-    /// Controller name.
-    pub controller: String,
+    /// The law its followers ran.
+    pub controller: ControllerKind,
     /// Follower id.
     pub id: u32,
     /// Thrust messages that crossed shared memory (the monitor's count).
@@ -33,7 +34,7 @@ pub fn rows(report: &Report) -> Vec<CommRow> {
         .iter()
         .map(|f| CommRow {
             scenario: report.scenario.clone(),
-            controller: report.controller.clone(),
+            controller: report.controller,
             id: f.id,
             messages: f.messages_sent,
             time_triggered: f.steps_run,
@@ -105,5 +106,5 @@ pub fn table(reports: &[Report]) -> String {
 /// Whether the monitor of a run died before its end (its counts were not its own).
 pub fn monitor_died(report: &Report) -> bool {
     report.runtime.as_ref().is_some_and(|r| r.monitor_incomplete)
-        || report.faults.iter().any(|f| f.kind == "monitor-death")
+        || report.faults.iter().any(|f| f.kind == FaultKind::MonitorDeath)
 }

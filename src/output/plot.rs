@@ -32,7 +32,7 @@ use plotters::style::{FontStyle, register_font};
 use crate::fleet::engine::StateSample;
 use crate::fleet::engine::divergence::short_time;
 use crate::output::record::{EventRow, RecordError, read_bin};
-use crate::output::report::{Fault, Report, formation_error};
+use crate::output::report::{Fault, FaultKind, Report, formation_error};
 use crate::output::run_dir::{SCENARIO_FILE, VEHICLE_FILE};
 use crate::paper::control::FollowerSample;
 
@@ -685,21 +685,21 @@ fn entry(label: impl Into<String>, color: RGBColor, mark: Mark) -> Entry {
     Entry { label: label.into(), color, mark }
 }
 
-fn fault_colour(kind: &str) -> RGBColor {
+fn fault_colour(kind: FaultKind) -> RGBColor {
     match kind {
-        "kill" => RGBColor(200, 0, 0),
-        "restart" => RGBColor(0, 150, 0),
+        FaultKind::Kill => RGBColor(200, 0, 0),
+        FaultKind::Restart => RGBColor(0, 150, 0),
         _ => RGBColor(90, 0, 130),
     }
 }
 
 /// Fault marks (time s, colour) and their legend entries.
 fn fault_marks(faults: &[&Fault]) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
-    let marks = faults.iter().filter(|f| f.at_s.is_finite()).map(|f| (f.at_s, fault_colour(&f.kind))).collect();
+    let marks = faults.iter().filter(|f| f.at_s.is_finite()).map(|f| (f.at_s, fault_colour(f.kind))).collect();
     let entries = faults
         .iter()
         .filter(|f| f.at_s.is_finite())
-        .map(|f| entry(format!("{} F{} at {:.2} s", f.kind, f.follower, f.at_s), fault_colour(&f.kind), Mark::Dashed))
+        .map(|f| entry(format!("{} F{} at {:.2} s", f.kind, f.follower, f.at_s), fault_colour(f.kind), Mark::Dashed))
         .collect();
     (marks, entries)
 }
@@ -1436,7 +1436,7 @@ fn compare<DB: DrawingBackend>(
             let dir = r.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             format!("{} ({dir})", r.report.controller)
         } else {
-            r.report.controller.clone()
+            r.report.controller.to_string()
         }
     };
     let (ca, cb) = (PALETTE[0], PALETTE[3]);

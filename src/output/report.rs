@@ -4,8 +4,9 @@
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+use crate::fleet::fault::DeathPolicy;
 use crate::output::record::{RunRecord, intervals};
-use crate::paper::control::FollowerSample;
+use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::paper::math::Vector6;
 
 /// The version of the report format; scripts check it.
@@ -99,13 +100,86 @@ pub struct MessageCount {
     pub bytes: u64,
 }
 
+/// What a [`Fault`] was; in `report.json` by its [`name`](Self::name), e.g. `"kill"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// `kill`: a planned `--kill`.
+    Kill,
+    /// `restart`: a planned `--restart`.
+    Restart,
+    /// `death`: a follower found dead without a planned kill.
+    Death,
+    /// `stall`: a live follower that missed samples (real time only).
+    Stall,
+    /// `physics-death`: the physics process died before the end.
+    PhysicsDeath,
+    /// `monitor-death`: the monitor process died before the end.
+    MonitorDeath,
+    /// `launcher-death`: the launcher died before the end.
+    LauncherDeath,
+}
+
+impl FaultKind {
+    /// The name in `report.json` and in the figures' legends.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Kill => "kill",
+            FaultKind::Restart => "restart",
+            FaultKind::Death => "death",
+            FaultKind::Stall => "stall",
+            FaultKind::PhysicsDeath => "physics-death",
+            FaultKind::MonitorDeath => "monitor-death",
+            FaultKind::LauncherDeath => "launcher-death",
+        }
+    }
+
+    /// Whether the follower is dead from then on (a stall is not a death: the process lives on).
+    pub fn is_death(self) -> bool {
+        matches!(self, FaultKind::Kill | FaultKind::Death)
+    }
+}
+
+impl std::fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+/// How a run was driven; in `report.json` by its [`name`](Self::name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunMode {
+    /// `sim`: one process, `muv sim`.
+    Sim,
+    /// `lockstep`: `muv run`, the physics waits for every live follower at every sample.
+    Lockstep,
+    /// `realtime`: `muv run --realtime`, samples on a wall-clock schedule.
+    Realtime,
+}
+
+impl RunMode {
+    /// The name in `report.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunMode::Sim => "sim",
+            RunMode::Lockstep => "lockstep",
+            RunMode::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::fmt::Display for RunMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
 /// One injected or detected fault.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fault {
-    /// `kill`, `restart`, `death` (found dead without a planned kill), `stall` (a live follower
-    /// that missed samples), `physics-death`, `monitor-death`, `launcher-death` (a process of
-    /// the run other than a follower died before the end).
-    pub kind: String,
+    /// What happened.
+    pub kind: FaultKind,
     /// The follower; 0 for the physics, the monitor and the launcher.
     pub follower: u32,
     /// Simulated time of the action, s (a stall: its first missed sample; the physics' death:
@@ -114,7 +188,7 @@ pub struct Fault {
     /// Simulated time at which it was seen, s (a stall: the sample it resumed at).
     pub detected_at_s: Option<f64>,
     /// Thruster policy for the dead vehicle (`hold` for a stall: its last command stays).
-    pub policy: Option<String>,
+    pub policy: Option<DeathPolicy>,
     /// A stall: the simulated time it missed, s (missed samples × dt); null otherwise.
     #[serde(default)]
     pub duration_s: Option<f64>,
@@ -128,9 +202,9 @@ pub struct Report {
     /// Scenario name.
     pub scenario: String,
     /// `afxdo-et`, `afxdo-tt` or `ndo-dsc`.
-    pub controller: String,
+    pub controller: ControllerKind,
     /// `sim`, `lockstep` or `realtime`.
-    pub mode: String,
+    pub mode: RunMode,
     /// Sample period, s.
     pub dt: f64,
     /// Samples run.
@@ -188,10 +262,10 @@ pub struct RuntimeStats {
 pub struct RunInfo {
     /// Scenario name.
     pub scenario: String,
-    /// Controller name.
-    pub controller: String,
+    /// The law the followers ran.
+    pub controller: ControllerKind,
     /// `sim`, `lockstep` or `realtime`.
-    pub mode: String,
+    pub mode: RunMode,
     /// Sample period, s.
     pub dt: f64,
     /// Samples run.
@@ -235,8 +309,8 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
     Report {
         schema: SCHEMA.into(),
         scenario: info.scenario.clone(),
-        controller: info.controller.clone(),
-        mode: info.mode.clone(),
+        controller: info.controller,
+        mode: info.mode,
         dt: info.dt,
         steps: info.steps,
         duration_s,
@@ -291,11 +365,12 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
     let died = info
         .faults
         .iter()
-        // A stall is not a death: the process lives on (and 0 is no follower's id).
-        .filter(|f| f.follower == id && matches!(f.kind.as_str(), "kill" | "death"))
+        // 0 is no follower's id: the deaths of other processes never match.
+        .filter(|f| f.follower == id && f.kind.is_death())
         .filter_map(|f| f.detected_at_s)
         .next_back();
-    let restarted = info.faults.iter().filter(|f| f.follower == id && f.kind == "restart").map(|f| f.at_s).next_back();
+    let restarted =
+        info.faults.iter().filter(|f| f.follower == id && f.kind == FaultKind::Restart).map(|f| f.at_s).next_back();
     FollowerReport {
         id,
         events,

@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 
 use crate::error::Error;
 use crate::fleet::engine::StateSample;
-use crate::fleet::fault::FaultPlan;
+use crate::fleet::fault::{DeathPolicy, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
 use crate::output::record::{self, EventRow, RunRecord, read_bin};
-use crate::output::report::{Fault, Report, RunInfo};
+use crate::output::report::{Fault, FaultKind, Report, RunInfo, RunMode};
 use crate::output::run_dir;
 use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::runtime::process::ProcessRole;
@@ -158,7 +158,7 @@ impl<'a> Launcher<'a> {
         {
             return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
         }
-        cfg.faults.validate(&scenario).map_err(Error::Usage)?;
+        cfg.faults.validate(&scenario).map_err(|e| Error::Usage(e.to_string()))?;
         let dir = run_dir::run_dir(cfg.out.as_deref(), &scenario, cfg.controller);
         run_dir::prepare(&dir, &scenario, cfg.force)?;
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
@@ -368,7 +368,7 @@ fn gather(
         physics.steps = (record.states.len() / per_sample) as u64;
         // (Stopped by the launcher's stop during start-up, it ends without a summary too.)
         if !interrupted {
-            faults.push(process_fault("physics-death", physics.steps as f64 * dt, None));
+            faults.push(process_fault(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
         }
     }
     if monitor_died {
@@ -379,17 +379,21 @@ fn gather(
         }
         monitor.followers = crate::sim::logical_messages(&record).0;
         let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
-        faults.push(process_fault("monitor-death", at, Some(at)));
+        faults.push(process_fault(FaultKind::MonitorDeath, at, Some(at)));
     }
     if physics.launcher_gone {
-        faults.push(process_fault("launcher-death", physics.steps as f64 * dt, Some(physics.steps as f64 * dt)));
+        faults.push(process_fault(
+            FaultKind::LauncherDeath,
+            physics.steps as f64 * dt,
+            Some(physics.steps as f64 * dt),
+        ));
     }
     faults.extend(stalls(&record, dt, stall_samples(cfg, dt)));
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     let info = RunInfo {
         scenario: scenario.file.scenario.name.clone(),
-        controller: cfg.controller.name().into(),
-        mode: if cfg.realtime.is_some() { "realtime".into() } else { "lockstep".into() },
+        controller: cfg.controller,
+        mode: if cfg.realtime.is_some() { RunMode::Realtime } else { RunMode::Lockstep },
         dt: scenario.dt(),
         steps: physics.steps,
         thrust_limit: scenario.vehicle.thrusters.limit,
@@ -422,8 +426,8 @@ fn gather(
 }
 
 /// A fault of a process that is not a follower's (`follower` 0).
-fn process_fault(kind: &str, at_s: f64, detected_at_s: Option<f64>) -> Fault {
-    Fault { kind: kind.into(), follower: 0, at_s, detected_at_s, policy: None, duration_s: None }
+fn process_fault(kind: FaultKind, at_s: f64, detected_at_s: Option<f64>) -> Fault {
+    Fault { kind, follower: 0, at_s, detected_at_s, policy: None, duration_s: None }
 }
 
 /// The fewest missed samples that make a stall: as many as span the real-time liveness silence
@@ -448,11 +452,11 @@ pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
             if next.step > last.step + min_missed && !restarted {
                 let missed = next.step - last.step - 1;
                 out.push(Fault {
-                    kind: "stall".into(),
+                    kind: FaultKind::Stall,
                     follower: *id,
                     at_s: (last.step + 1) as f64 * dt,
                     detected_at_s: Some(next.step as f64 * dt),
-                    policy: Some("hold".into()),
+                    policy: Some(DeathPolicy::Hold),
                     duration_s: Some(missed as f64 * dt),
                 });
             }
@@ -466,13 +470,13 @@ pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
 pub fn warnings(report: &Report) -> Vec<String> {
     let mut out = Vec::new();
     for f in &report.faults {
-        match f.kind.as_str() {
-            "monitor-death" => out.push(format!(
+        match f.kind {
+            FaultKind::MonitorDeath => out.push(format!(
                 "the monitor process died (found at t = {:.2} s): the message counts are the followers' own \
                  (the event flags of follower-<i>.bin), not counts of what crossed shared memory",
                 f.at_s
             )),
-            "stall" => out.push(format!(
+            FaultKind::Stall => out.push(format!(
                 "follower {} stalled: it missed {:.2} s of samples from t = {:.2} s and resumed at t = {:.2} s \
                  from the current state (its thrusters held their last command meanwhile)",
                 f.follower,
@@ -669,7 +673,7 @@ mod tests {
         let record = RunRecord { followers: vec![(2, log)], ..Default::default() };
         let s = stalls(&record, 0.01, 5);
         assert_eq!(s.len(), 1, "{s:?}");
-        assert_eq!((s[0].kind.as_str(), s[0].follower), ("stall", 2));
+        assert_eq!((s[0].kind, s[0].follower), (FaultKind::Stall, 2));
         assert_eq!((s[0].at_s, s[0].detected_at_s), (0.02, Some(0.13)));
         assert!((s[0].duration_s.unwrap() - 0.11).abs() < 1e-12);
         assert_eq!(stalls(&record, 0.01, 1).len(), 2);

@@ -11,13 +11,13 @@ use iceoryx2::prelude::PortFactory;
 
 use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample};
-use crate::fleet::fault::FaultPlan;
+use crate::fleet::fault::{DeathPolicy, FaultPlan};
 use crate::ipc::{
     self, ControlKind, ControlMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
     ThrustMsg,
 };
 use crate::output::record::BinWriter;
-use crate::output::report::Fault;
+use crate::output::report::{Fault, FaultKind};
 use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, Flow, PhysicsSummary};
@@ -82,8 +82,8 @@ struct Faults {
 }
 
 impl Faults {
-    fn policy(&self) -> Option<String> {
-        Some(self.plan.policy_name().into())
+    fn policy(&self) -> Option<DeathPolicy> {
+        Some(self.plan.on_death)
     }
 }
 
@@ -454,7 +454,9 @@ impl<'a> PhysicsProcess<'a> {
             if let Some(&i) = self.done.roster.position.get(&id) {
                 self.plant.set_alive(i, true, self.faults.plan.on_death);
                 self.faults.awaiting_return.retain(|x| *x != id);
-                if let Some(f) = self.faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == "restart") {
+                if let Some(f) =
+                    self.faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == FaultKind::Restart)
+                {
                     f.detected_at_s = Some(self.params.time(k));
                 }
             }
@@ -586,7 +588,7 @@ fn inject(
         faults.killed_at.insert(id, Instant::now());
         let policy = faults.policy();
         faults.log.push(Fault {
-            kind: "kill".into(),
+            kind: FaultKind::Kill,
             follower: id,
             at_s: k as f64 * dt,
             detected_at_s: None,
@@ -605,7 +607,7 @@ fn inject(
         faults.restarted.push((id, child));
         faults.awaiting_return.push(id);
         faults.log.push(Fault {
-            kind: "restart".into(),
+            kind: FaultKind::Restart,
             follower: id,
             at_s: k as f64 * dt,
             detected_at_s: None,
@@ -620,14 +622,14 @@ fn inject(
 fn record_death(faults: &mut Faults, id: u32, t: f64) {
     if let Some(at) = faults.killed_at.remove(&id) {
         faults.detection_ms.push(at.elapsed().as_secs_f64() * 1e3);
-        if let Some(f) = faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == "kill") {
+        if let Some(f) = faults.log.iter_mut().rev().find(|f| f.follower == id && f.kind == FaultKind::Kill) {
             f.detected_at_s = Some(t);
             return;
         }
     }
     let policy = faults.policy();
     faults.log.push(Fault {
-        kind: "death".into(),
+        kind: FaultKind::Death,
         follower: id,
         at_s: t,
         detected_at_s: Some(t),

@@ -7,7 +7,7 @@ use std::process::Command;
 
 use muv::fleet::engine::Engine;
 use muv::fleet::fault::DeathPolicy;
-use muv::fleet::fault::{FaultAt, FaultPlan};
+use muv::fleet::fault::{FaultAction, FaultAt, FaultError, FaultPlan};
 use muv::fleet::scenario::{Override, Scenario};
 use muv::output::record::RunRecord;
 use muv::paper::control::ControllerKind;
@@ -66,12 +66,25 @@ fn a_plan_alternates_kill_and_restart_per_follower() {
     let s = helix(&[]);
     assert_eq!(plan(&["2@30", "2@80", "4@10"], &["2@60", "2@90"]).validate(&s), Ok(()));
     let err = |p: FaultPlan| p.validate(&s).unwrap_err();
-    assert!(err(plan(&[], &["2@60"])).contains("no --kill before it"));
-    assert!(err(plan(&["2@30"], &["2@20"])).contains("no --kill before it"));
-    assert!(err(plan(&["2@30", "2@40"], &[])).contains("already dead"));
-    assert!(err(plan(&["2@30"], &["2@30.001"])).contains("same sample"));
-    assert!(err(plan(&["7@30"], &[])).contains("no follower 7"));
-    assert!(err(plan(&["2@150"], &[])).contains("end of the run"));
+    let says = |p: FaultPlan, text: &str| {
+        let e = err(p).to_string();
+        assert!(e.contains(text), "{e:?} does not say {text:?}");
+    };
+    says(plan(&[], &["2@60"]), "no --kill before it");
+    says(plan(&["2@30"], &["2@20"]), "no --kill before it");
+    says(plan(&["2@30", "2@40"], &[]), "already dead");
+    says(plan(&["2@30"], &["2@30.001"]), "same sample");
+    says(plan(&["7@30"], &[]), "no follower 7");
+    says(plan(&["2@150"], &[]), "end of the run");
+    // The error is typed: the variant says which rule, the message which flag.
+    assert!(matches!(err(plan(&[], &["2@60"])), FaultError::NotDead { at } if at.id == 2));
+    assert!(matches!(err(plan(&["2@30", "2@40"], &[])), FaultError::AlreadyDead { killed, .. } if killed.t == 30.0));
+    assert!(matches!(err(plan(&["2@30"], &["2@30.001"])), FaultError::SameSample { .. }));
+    assert!(matches!(
+        err(plan(&["7@30"], &[])),
+        FaultError::NoSuchFollower { action: FaultAction::Kill, at: FaultAt { id: 7, .. } }
+    ));
+    assert_eq!(err(plan(&["2@150"], &[])).to_string(), "--kill 2@150: not before the end of the run (150 s)");
 }
 
 #[test]
