@@ -17,9 +17,10 @@
 //!   follower → physics, "I am done with step k". The physics waits with a deadline
 //!   ([`PhysicsLockstep::wait_step_done`]) and counts the samples, not the wake-ups.
 //!
-//! Every wait blocks in the kernel ([`Listener::timed_wait`]) with the time that is *left*
-//! until a deadline, never spins, and returns on the deadline whatever happened (a SIGSTOPped
-//! process stays `Alive` forever, so liveness alone must never end a wait).
+//! Every wait blocks in the kernel
+//! ([`Listener::timed_wait`](iceoryx2::port::listener::Listener::timed_wait)) with the time
+//! that is *left* until a deadline, never spins, and returns on the deadline whatever happened
+//! (a SIGSTOPped process stays `Alive` forever, so liveness alone must never end a wait).
 //!
 //! The wake-up study (`cargo bench --bench transport -- --transport all`, BENCHMARKS.md
 //! §3.1.1) measured the alternatives on the 2-core machine (4 followers): a WaitSet on either
