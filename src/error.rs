@@ -133,6 +133,9 @@ pub enum Error {
         /// How many runs.
         runs: usize,
     },
+    /// A fault plan that does not fit the scenario (`--kill`, `--restart`).
+    #[error(transparent)]
+    Fault(#[from] crate::fleet::fault::FaultError),
     /// A run directory could not be prepared, written or read.
     #[error(transparent)]
     RunDir(#[from] RunDirError),
@@ -165,7 +168,7 @@ impl Error {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Scenario(_) | Error::Usage(_) => EXIT_USAGE,
+            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in

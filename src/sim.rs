@@ -8,9 +8,9 @@ use crate::error::Error;
 use crate::fleet::engine::Engine;
 use crate::fleet::fault::{FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
-use crate::ipc::ThrustMsg;
+use crate::fleet::wire;
 use crate::output::record::RunRecord;
-use crate::output::report::{Fault, MessageCount, Report, RunInfo};
+use crate::output::report::{Fault, FaultKind, MessageCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 
@@ -58,7 +58,7 @@ pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTr
     for e in &record.events {
         let c = per_follower.entry(e.follower).or_default();
         c.count += 1;
-        c.bytes += ThrustMsg::SIZE as u64;
+        c.bytes += wire::THRUST_BYTES as u64;
     }
     let services = crate::output::report::thrust_messages(&per_follower);
     (per_follower, services)
@@ -76,12 +76,12 @@ pub fn run_info(
     wall_s: f64,
 ) -> RunInfo {
     let (sent, mut messages) = logical_messages(record);
-    let state_bytes = crate::ipc::StateMsg::SIZE as u64;
+    let state_bytes = wire::STATE_BYTES as u64;
     messages.extend(crate::output::report::state_messages(scenario, steps_run, state_bytes));
     RunInfo {
         scenario: scenario.file.scenario.name.clone(),
-        controller: kind.name().into(),
-        mode: "sim".into(),
+        controller: kind,
+        mode: RunMode::Sim,
         dt: scenario.dt(),
         steps: steps_run,
         thrust_limit: scenario.vehicle.thrusters.limit,
@@ -105,15 +105,15 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
         .kills
         .iter()
         .map(|f| Fault {
-            kind: "kill".into(),
+            kind: FaultKind::Kill,
             follower: f.id,
             at_s: at(f),
             detected_at_s: Some(at(f)),
-            policy: Some(plan.policy_name().into()),
+            policy: Some(plan.on_death),
             duration_s: None,
         })
         .chain(plan.restarts.iter().map(|f| Fault {
-            kind: "restart".into(),
+            kind: FaultKind::Restart,
             follower: f.id,
             at_s: at(f),
             detected_at_s: Some(at(f)),
@@ -128,7 +128,7 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
 /// Runs a scenario in one process and writes its run directory.
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
-    cfg.faults.validate(&scenario).map_err(Error::Usage)?;
+    cfg.faults.validate(&scenario)?;
     let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
     out.prepare(&scenario, cfg.force)?;
     let steps = scenario.steps();

@@ -405,8 +405,10 @@ fn run(cli: Cli) -> Result<(), Error> {
                     continue;
                 }
                 let path = run_dir.report();
-                let text = std::fs::read_to_string(&path)
+                let bytes = std::fs::read(&path)
                     .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
+                // A file cut inside a character is still a broken report, not a missing one.
+                let text = String::from_utf8_lossy(&bytes);
                 let report: muv::output::report::Report =
                     serde_json::from_str(&text).map_err(|e| not_a_report(&path, &text, e))?;
                 reports.push(report);

@@ -24,11 +24,12 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::fleet::engine::StateSample;
+use crate::fleet::wire;
 use crate::paper::control::NeighbourState;
 
 /// Bytes of one state packet when `packet_bytes = 0`: the size of the state message muv's
-/// processes exchange (`ipc::StateMsg`: step, time, id, alive, η, ν, η̇).
-pub const STATE_PACKET_BYTES: u32 = 168;
+/// processes exchange ([`wire::STATE_BYTES`]).
+pub const STATE_PACKET_BYTES: u32 = wire::STATE_BYTES as u32;
 
 /// Slack when a delay in seconds is turned into samples: 0.05 s at dt = 0.01 s is 5 samples,
 /// not 6 because 0.05 / 0.01 = 5.000000000000001.

@@ -11,6 +11,7 @@
 //! - [`generate`]: fleets generated from a graph (`muv gen`).
 //! - [`link`]: the acoustic links between vehicles: broadcast policy, loss, delay, bit rate.
 //! - [`bounds`]: the constants of the paper's proofs for a scenario's gains.
+//! - [`wire`]: the bytes of a state and of a command, which both runtimes count.
 
 pub mod bounds;
 pub mod engine;
@@ -18,3 +19,4 @@ pub mod fault;
 pub mod generate;
 pub mod link;
 pub mod scenario;
+pub mod wire;

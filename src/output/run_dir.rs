@@ -336,8 +336,9 @@ impl RunDir {
         if !path.is_file() {
             return Err(not_a_run("no report.json"));
         }
-        let text = std::fs::read_to_string(&path).map_err(RunDirError::io(&path))?;
-        let report: Report = serde_json::from_str(&text)
+        let bytes = std::fs::read(&path).map_err(RunDirError::io(&path))?;
+        // A cut or foreign file is the user's to fix, whether it breaks UTF-8 or only JSON.
+        let report: Report = serde_json::from_slice(&bytes)
             .map_err(|e| RunDirError::Format { path: path.clone(), reason: e.to_string() })?;
         Ok(report)
     }

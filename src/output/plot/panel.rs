@@ -12,7 +12,7 @@ use super::raster::polyline;
 use super::run::Run;
 use super::series::{Seg, decimate, finite_range, padded};
 use super::style::*;
-use crate::output::report::{Fault, Report};
+use crate::output::report::{Fault, FaultKind, Report};
 
 /// One line of a panel.
 pub(super) struct Line {
@@ -88,21 +88,21 @@ pub(super) fn entry(label: impl Into<String>, color: RGBColor, mark: Mark) -> En
     Entry { label: label.into(), color, mark }
 }
 
-pub(super) fn fault_colour(kind: &str) -> RGBColor {
+pub(super) fn fault_colour(kind: FaultKind) -> RGBColor {
     match kind {
-        "kill" => RGBColor(200, 0, 0),
-        "restart" => RGBColor(0, 150, 0),
+        FaultKind::Kill => RGBColor(200, 0, 0),
+        FaultKind::Restart => RGBColor(0, 150, 0),
         _ => RGBColor(90, 0, 130),
     }
 }
 
 /// Fault marks (time s, colour) and their legend entries.
 pub(super) fn fault_marks(faults: &[&Fault]) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
-    let marks = faults.iter().filter(|f| f.at_s.is_finite()).map(|f| (f.at_s, fault_colour(&f.kind))).collect();
+    let marks = faults.iter().filter(|f| f.at_s.is_finite()).map(|f| (f.at_s, fault_colour(f.kind))).collect();
     let entries = faults
         .iter()
         .filter(|f| f.at_s.is_finite())
-        .map(|f| entry(format!("{} F{} at {:.2} s", f.kind, f.follower, f.at_s), fault_colour(&f.kind), Mark::Dashed))
+        .map(|f| entry(format!("{} F{} at {:.2} s", f.kind, f.follower, f.at_s), fault_colour(f.kind), Mark::Dashed))
         .collect();
     (marks, entries)
 }

@@ -167,7 +167,7 @@ pub(in crate::output::plot) fn compare<DB: DrawingBackend>(
             let dir = r.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             format!("{} ({dir})", r.report.controller)
         } else {
-            r.report.controller.clone()
+            r.report.controller.to_string()
         }
     };
     let (ca, cb) = (PALETTE[0], PALETTE[3]);
