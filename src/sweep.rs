@@ -123,6 +123,11 @@ pub struct SweepPoint {
     /// Where the run diverged, if it did: it stopped there, its follower metrics cover the
     /// samples before, and it has no fleet means (it is never ranked).
     pub diverged: Option<crate::output::report::Diverged>,
+    /// What each directed edge's link did (docs/model.md §10); with ideal links every packet
+    /// arrives in its own sample.
+    pub links: Vec<crate::output::report::LinkReport>,
+    /// Whether every link of the point was ideal: then the link columns are left out.
+    pub ideal_links: bool,
 }
 
 impl SweepPoint {
@@ -137,6 +142,23 @@ impl SweepPoint {
     /// `key=value` of every axis, comma-separated.
     pub fn label(&self) -> String {
         self.params.iter().map(|(k, v)| format!("{k}={}", value_text(v))).collect::<Vec<_>>().join(", ")
+    }
+
+    /// State packets sent per edge, the mean over the edges.
+    pub fn packets_per_edge(&self) -> Option<f64> {
+        (!self.links.is_empty())
+            .then(|| self.links.iter().map(|l| l.sent as f64).sum::<f64>() / self.links.len() as f64)
+    }
+
+    /// The share of the packets sent that arrived, over every edge, %.
+    pub fn delivered_pct(&self) -> Option<f64> {
+        let sent: u64 = self.links.iter().map(|l| l.sent).sum();
+        (sent > 0).then(|| 100.0 * self.links.iter().map(|l| l.delivered).sum::<u64>() as f64 / sent as f64)
+    }
+
+    /// The largest 99th percentile of the age of information over the edges, s.
+    pub fn age_p99_max(&self) -> Option<f64> {
+        self.links.iter().map(|l| l.age_s.p99).reduce(f64::max)
     }
 
     /// The follower with this id.
@@ -334,9 +356,12 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
         let _ = write!(s, " `{key}` |");
         rule += " ---: |";
     }
-    s += " events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |\n";
+    // The link columns only when some point's links are not ideal: the tables of before stay.
+    let links = outcome.points.iter().any(|p| !p.ideal_links);
+    s += " events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |";
+    s += if links { " state packets per edge | delivered % | age p99 (s, worst edge) |\n" } else { "\n" };
     s += &rule;
-    s += " ---: | ---: | ---: | ---: |\n";
+    s += if links { " ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n" } else { " ---: | ---: | ---: | ---: |\n" };
     let cell = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
     for p in &outcome.points {
         s += "|";
@@ -350,7 +375,7 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
         } else {
             ""
         };
-        let _ = writeln!(
+        let _ = write!(
             s,
             " {} | {} | {} | {}{note} |",
             cell(p.events_mean(), 1),
@@ -358,6 +383,16 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
             cell(p.rms_mean(), 4),
             cell(p.settling_mean(), 2)
         );
+        if links {
+            let _ = write!(
+                s,
+                " {} | {} | {} |",
+                cell(p.packets_per_edge(), 0),
+                cell(p.delivered_pct(), 1),
+                cell(p.age_p99_max(), 2)
+            );
+        }
+        s += "\n";
     }
     s
 }
@@ -414,6 +449,7 @@ fn run_point(
     // As in `muv sim`: the metrics of a diverged point cover the samples before.
     info.diverged = result.err().map(Into::into);
     let report = report::build(&info, &rec);
+    let links = report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
     SweepPoint {
         index,
         params: params.to_vec(),
@@ -422,6 +458,8 @@ fn run_point(
         wall_s,
         error: None,
         diverged: info.diverged,
+        links,
+        ideal_links: engine.network.is_ideal(),
     }
 }
 

@@ -413,10 +413,13 @@ fn run(cli: Cli) -> Result<(), Error> {
                     serde_json::from_str(&text).map_err(|e| not_a_report(&path, &text, e))?;
                 reports.push(report);
             }
+            // The links' table follows when some run had links that lost or delayed packets.
+            let links = muv::output::table::links(&reports);
+            let links = if links.is_empty() { links } else { format!("\nlinks (docs/model.md §10):\n{links}") };
             if args.markdown {
-                emit(&muv::output::table::results(&reports))
+                emit(&(muv::output::table::results(&reports) + &links))
             } else {
-                emit(&muv::output::comm::table(&reports))
+                emit(&(muv::output::comm::table(&reports) + &links))
             }
         }
         Some(Command::Plot(args)) => {

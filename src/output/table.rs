@@ -57,6 +57,46 @@ pub fn exponent(v: f64, prec: usize) -> String {
     }
 }
 
+/// One line per directed edge j → i of every run whose links are not all ideal (a run whose
+/// every packet arrived in its own sample has nothing to say here): packets sent, delivered,
+/// dropped and out of range, the longest run of losses, the age of the state the receiver used
+/// (mean, p99, max), the load offered against the link's capacity. Empty when every run's
+/// links were ideal.
+pub fn links(reports: &[Report]) -> String {
+    let lossy = |r: &&Report| r.links.iter().any(|l| l.delivered != l.sent || l.age_s.max > 0.0);
+    let mut s = String::new();
+    for r in reports.iter().filter(lossy) {
+        if s.is_empty() {
+            s += "| scenario | controller | edge | sent | delivered | dropped | out of range | max consecutive lost \
+                  | age mean s | age p99 s | age max s | offered bit/s | capacity bit/s | utilisation |\n\
+                  |---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+        }
+        for l in &r.links {
+            let capacity = if l.bitrate_bps > 0.0 { format!("{:.0}", l.bitrate_bps) } else { "∞".into() };
+            let saturated = if l.saturated { " (saturated)" } else { "" };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} → {} | {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.0} | {capacity} | {:.2}{saturated} |",
+                r.scenario,
+                r.controller,
+                l.from,
+                l.to,
+                l.sent,
+                l.delivered,
+                l.dropped,
+                l.dropped_out_of_range,
+                l.max_consecutive_dropped,
+                l.age_s.mean,
+                l.age_s.p99,
+                l.age_s.max,
+                l.offered_bps,
+                l.utilisation,
+            );
+        }
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::exponent;

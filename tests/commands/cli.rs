@@ -867,3 +867,43 @@ fn bad_links_are_refused_and_muv_run_does_not_pretend_to_model_them() {
     }
     refuses(&["run", h, "--set", "links.latency_s=0.05", "--out", o], &["muv sim", "ideal links"], Some(&out));
 }
+
+/// Issue 13: a run whose links lost or delayed packets has them per edge in report.json, and
+/// `muv report` prints their table; a sweep over a link key prints the link columns.
+#[test]
+fn lossy_links_are_reported_per_edge() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let helix = topology().join("helix.toml");
+    let out = Command::new(MUV)
+        .arg("sim")
+        .arg(&helix)
+        .args(["--set", "scenario.duration=10", "--set", "links.latency_s=0.03", "--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let links = report["links"].as_array().unwrap();
+    assert_eq!(links.len(), 6, "one entry per directed edge of the helix");
+    for l in links {
+        // 1000 sent, the last 3 still under way; every state used was 3 samples old.
+        assert_eq!(
+            (l["sent"].as_u64(), l["delivered"].as_u64(), l["in_flight"].as_u64()),
+            (Some(1000), Some(997), Some(3))
+        );
+        assert!((l["age_s"]["max"].as_f64().unwrap() - 0.03).abs() < 1e-12, "{l}");
+    }
+    let table = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(text.contains("links (docs/model.md §10)") && text.contains("| 3 → 4 | 1000 | 997 |"), "{text}");
+    let sweep = Command::new(MUV)
+        .arg("sweep")
+        .arg(&helix)
+        .args(["--set", "scenario.duration=5", "--grid", "links.latency_s=0,0.05", "--quiet", "--markdown", "--out"])
+        .arg(tmp.path().join("sweep"))
+        .output()
+        .unwrap();
+    let md = String::from_utf8_lossy(&sweep.stdout);
+    assert!(md.contains("state packets per edge") && md.contains("| 500 | 100.0 | 0.00 |"), "{md}");
+}
