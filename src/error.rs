@@ -81,6 +81,20 @@ pub enum Error {
         /// How long the physics waited.
         after: std::time::Duration,
     },
+    /// More packets for one follower than its delivery buffer holds (the physics counts them
+    /// before it publishes a sample), or a follower saw a gap in its deliveries: a packet the
+    /// links delivered would be lost in shared memory, which must never pass silently.
+    #[error("follower {follower}: {what} at sample {step} (delivery buffer of {buffer} packets)")]
+    LinkOverflow {
+        /// The receiving follower.
+        follower: u32,
+        /// The sample.
+        step: u64,
+        /// What was found.
+        what: String,
+        /// Its delivery buffer, packets.
+        buffer: usize,
+    },
     /// A fault plan names a follower whose process the physics does not know.
     #[error("--kill {follower}: no process known for follower {follower}")]
     NoProcess {

@@ -8,7 +8,7 @@ use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe}
 
 use super::error::{IpcError, Result, ice};
 use super::node::{IpcNode, IpcService};
-use super::payload::{ControlMsg, StateMsg, StepDoneMsg, ThrustMsg};
+use super::payload::{ControlMsg, DeliveryMsg, StateMsg, StepDoneMsg, ThrustMsg};
 use super::run_id::RunId;
 
 /// A publish-subscribe service of a run, carrying payload `T`.
@@ -24,6 +24,11 @@ pub fn state_service(run: &RunId, id: u32) -> String {
 /// `muv/<run>/vehicle/<id>/thrust`: the event-triggered commands of follower `id`.
 pub fn thrust_service(run: &RunId, id: u32) -> String {
     format!("muv/{}/vehicle/{id}/thrust", run.name())
+}
+
+/// `muv/<run>/link/to/<id>`: the packets the links delivered to follower `id`.
+pub fn delivery_service(run: &RunId, id: u32) -> String {
+    format!("muv/{}/link/to/{id}", run.name())
 }
 
 /// `muv/<run>/step-done`: the step-done samples of all followers (publish-subscribe), and the
@@ -111,6 +116,40 @@ pub fn open_thrust(node: &IpcNode, id: u32, n: usize) -> Result<PubSubService<Th
         .subscriber_max_buffer_size(THRUST_BUFFER)
         .subscriber_max_borrowed_samples(2)
         .history_size(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(ice(format!("open service {name}")))
+}
+
+/// Room per neighbour edge in a subscriber of a delivery service: 1024 packets, 10 s of one
+/// packet per sample at dt = 0.01 s. The follower drains it every sample, but the monitor is
+/// not in the lockstep and may lag by hundreds of samples, and a FIFO link can deliver several
+/// packets of one edge in one sample.
+pub const DELIVERY_BUFFER_PER_EDGE: usize = 1024;
+
+/// Buffer of a subscriber of the delivery service of a follower with `neighbours` edges.
+pub fn delivery_buffer(neighbours: usize) -> usize {
+    DELIVERY_BUFFER_PER_EDGE * neighbours.max(1)
+}
+
+/// `muv/<run>/link/to/<id>`. One publisher (the physics, which plays the water); subscribers
+/// the follower, the monitor and one restarted follower; a buffer of [`delivery_buffer`]
+/// (`neighbours`: the receiver's edges), ~184 kB per edge and subscriber; no history: a
+/// restarted follower starts from the states of its restart sample, not from old packets. Safe
+/// overflow so a lagging reader never blocks the physics; every message carries its
+/// receiver's `seq`, so a packet lost in a full buffer is seen and is an error (follower) or a
+/// counted gap (monitor), never a silent drop.
+pub fn open_delivery(node: &IpcNode, id: u32, n: usize, neighbours: usize) -> Result<PubSubService<DeliveryMsg>> {
+    let run = RunId::of_config(node.config())?;
+    let name = delivery_service(&run, id);
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<DeliveryMsg>()
+        .max_publishers(1)
+        .max_subscribers(3)
+        .max_nodes(max_nodes(n))
+        .subscriber_max_buffer_size(delivery_buffer(neighbours))
+        .subscriber_max_borrowed_samples(2)
+        .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(ice(format!("open service {name}")))
@@ -211,6 +250,7 @@ mod tests {
         assert_eq!(thrust_service(&run, 3), "muv/muvtest_1/vehicle/3/thrust");
         assert_eq!(step_done_service(&run), "muv/muvtest_1/step-done");
         assert_eq!(control_service(&run), "muv/muvtest_1/control");
+        assert_eq!(delivery_service(&run, 2), "muv/muvtest_1/link/to/2");
         assert_eq!(step_ready_service(&run), "muv/muvtest_1/step-ready");
     }
 }

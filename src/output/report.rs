@@ -258,6 +258,11 @@ pub struct RuntimeStats {
     pub launcher_wall_s: f64,
     /// Wall time from each planned kill to its detection by the physics, ms.
     pub detection_ms: Vec<f64>,
+    /// Links that are not ideal: the edges whose packets the monitor counted on the delivery
+    /// services differ from what the physics' links delivered, one sentence each (absent when
+    /// they all agree).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub link_mismatches: Vec<String>,
 }
 
 /// The run-level facts a report needs besides the record.

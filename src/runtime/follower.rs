@@ -6,8 +6,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::error::Error;
+use crate::fleet::engine::StateSample;
+use crate::fleet::link::{self, Inbox, Predict};
 use crate::ipc::{
-    self, ControlKind, ControlMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg,
+    self, ControlKind, ControlMsg, DeliveryMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg,
 };
 use crate::output::record::BinWriter;
 use crate::output::run_dir::RunDir;
@@ -46,6 +48,82 @@ fn drain(sub: &Sub<StateMsg>, latest: &mut Option<StateMsg>) -> Result<(), Error
     Ok(())
 }
 
+/// What a follower knows of its neighbours when the links are not ideal: only the packets the
+/// physics delivered to it (`link/to/<id>`), held in the [`Inbox`] the engine keeps for it in
+/// `muv sim`, fed the same packets at the same samples, and read through the same
+/// [`link::view`], so both give the same bits.
+struct Received {
+    sub: Sub<DeliveryMsg>,
+    inbox: Inbox,
+    predict: Predict,
+    dt: f64,
+    neighbours: usize,
+    // Deliveries of a later sample than the one run (real time only: the physics may be a
+    // sample ahead); bounded by the buffer, allocated once.
+    pending: Vec<DeliveryMsg>,
+    last_seq: Option<u64>,
+    buffer: usize,
+}
+
+impl Received {
+    /// Puts every delivery that has arrived by sample `step` into the inbox.
+    fn take(&mut self, step: u64, id: u32) -> Result<(), Error> {
+        let Received { sub, inbox, pending, last_seq, buffer, .. } = self;
+        pending.retain(|m| {
+            let due = m.arrival <= step;
+            if due {
+                inbox.receive(m.slot as usize, m.packet());
+            }
+            !due
+        });
+        while let Some(sample) = sub.receive().map_err(runtime::receive_err("delivery"))? {
+            let m = *sample;
+            // A gap: the buffer overflowed and a packet that arrived was lost here.
+            if last_seq.is_some_and(|last| m.seq != last + 1) {
+                let what = format!("delivery {} came after delivery {}", m.seq, last_seq.unwrap_or(0));
+                return Err(Error::LinkOverflow { follower: id, step, what, buffer: *buffer });
+            }
+            *last_seq = Some(m.seq);
+            if m.arrival <= step {
+                inbox.receive(m.slot as usize, m.packet());
+            } else if pending.len() < pending.capacity() {
+                pending.push(m);
+            } else {
+                let what = "more deliveries ahead of its sample than its buffer holds".to_string();
+                return Err(Error::LinkOverflow { follower: id, step, what, buffer: *buffer });
+            }
+        }
+        Ok(())
+    }
+
+    /// The first sample a controller runs: it is handed its neighbours' states of that sample
+    /// (`states`, in edge order), as [`link::Network::step`] does at sample 0 (edges nothing
+    /// arrived on yet) and [`link::Network::restart`] at a restart (every edge).
+    fn boot(&mut self, restart: bool, states: &[Option<StateMsg>]) {
+        if restart {
+            self.inbox = Inbox::new(self.neighbours);
+        }
+        for (m, s) in states.iter().enumerate() {
+            if let Some(s) = s {
+                self.inbox.prefill(m, &packet_of(s));
+            }
+        }
+    }
+}
+
+/// A state message as a link's packet (the disturbance never travels: 0, read by nobody).
+fn packet_of(s: &StateMsg) -> StateSample {
+    StateSample {
+        step: s.step,
+        id: s.id,
+        alive: s.is_alive(),
+        eta: s.eta,
+        nu: s.nu,
+        eta_dot: s.eta_dot,
+        disturbance: [0.0; 6],
+    }
+}
+
 /// One follower's process: [`FollowerProcess::start`] opens its services and its log,
 /// [`FollowerProcess::step`] is one wake-up (at most one sample), [`FollowerProcess::stop`]
 /// finishes the log.
@@ -66,6 +144,9 @@ pub struct FollowerProcess {
     control: Sub<ControlMsg>,
     lockstep: FollowerLockstep,
     latest: Vec<Option<StateMsg>>,
+    // Non-ideal links: the deliveries, in place of the neighbours' state services.
+    links: Option<Received>,
+    restart: bool,
     // Created at the first sample, from its state.
     follower: Option<Follower>,
     log: BinWriter<FollowerSample>,
@@ -113,6 +194,27 @@ impl FollowerProcess {
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.push(Box::new(control_service));
         let lockstep = FollowerLockstep::new(&node, cfg.id, n)?;
+        // With ideal links a neighbour's packet of k is its state of k: the state services
+        // carry it, as they always did. Otherwise the physics delivers what arrived.
+        let links = if scenario.network().is_ideal() {
+            None
+        } else {
+            let neighbours = spec.neighbours.len();
+            let service = ipc::open_delivery(&node, cfg.id, n, neighbours)?;
+            let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
+            services.push(Box::new(service));
+            let buffer = ipc::delivery_buffer(neighbours);
+            Some(Received {
+                sub,
+                inbox: Inbox::new(neighbours),
+                predict: scenario.file.receiver.predict,
+                dt: scenario.dt(),
+                neighbours,
+                pending: Vec::with_capacity(buffer),
+                last_seq: None,
+                buffer,
+            })
+        };
 
         let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
         // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
@@ -130,6 +232,8 @@ impl FollowerProcess {
             icfg,
             latest: vec![None; subs.len()],
             subs,
+            links,
+            restart: cfg.restart_at.is_some(),
             thrust,
             control,
             lockstep,
@@ -207,17 +311,30 @@ impl FollowerProcess {
             f.resume(params, &Vector6::from(nu_before), &Vector6::from(own.nu));
         }
         self.last_nu = Some(own.nu);
+        if let Some(r) = self.links.as_mut() {
+            r.take(step, self.id)?;
+            if self.follower.is_none() {
+                r.boot(self.restart, &self.latest[1..]);
+            }
+        }
         let (id, edges) = (self.id, &mut self.edges);
         // The edges go to the controller once, at its first sample.
         let f = self
             .follower
             .get_or_insert_with(|| Follower::new(id, std::mem::take(edges), params, &Vector6::from(own.nu)));
         self.neighbours.clear();
-        self.neighbours.extend(self.latest[1..].iter().flatten().map(|s| NeighbourState {
-            eta: s.eta.into(),
-            eta_dot: s.eta_dot.into(),
-            alive: s.alive != 0,
-        }));
+        let as_neighbour =
+            |s: &StateMsg| NeighbourState { eta: s.eta.into(), eta_dot: s.eta_dot.into(), alive: s.alive != 0 };
+        match &self.links {
+            None => self.neighbours.extend(self.latest[1..].iter().flatten().map(as_neighbour)),
+            // What the links delivered, seen as `muv sim`'s engine sees it (`Network::neighbour`).
+            Some(r) => self.neighbours.extend(self.latest[1..].iter().enumerate().filter_map(|(m, s)| {
+                match r.inbox.held(m) {
+                    Some(p) => Some(link::view(p, step.saturating_sub(p.step) as f64 * r.dt, r.predict)),
+                    None => s.as_ref().map(as_neighbour),
+                }
+            })),
+        }
         let sample = f
             .step(params, step, &own.eta.into(), &own.nu.into(), &self.neighbours)
             .map_err(|source| Error::Model { t_s: own.t, source })?;

@@ -153,14 +153,6 @@ impl<'a> Launcher<'a> {
     /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
     pub fn start(cfg: &'a RunConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
         let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
-        if !scenario.network().is_ideal() {
-            // Refused rather than run with ideal links: the result would not be what was asked.
-            return Err(Error::Usage(
-                "the [links], [broadcast] and [receiver] tables are modelled by `muv sim` only so far; \
-                 `muv run` needs ideal links (the defaults)"
-                    .into(),
-            ));
-        }
         if let Some(f) = cfg.realtime
             && !(f.is_finite() && f > 0.0)
         {
@@ -414,7 +406,8 @@ fn gather(
             m
         },
         edges: crate::output::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
-        links: Vec::new(),
+        // What the physics' links decided, as `muv sim` reports its engine's.
+        links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
         faults,
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,
@@ -429,9 +422,33 @@ fn gather(
         monitor_incomplete: monitor.incomplete,
         launcher_wall_s: wall_s,
         detection_ms: physics.detection_ms.clone(),
+        link_mismatches: if monitor_died || scenario.network().is_ideal() {
+            Vec::new()
+        } else {
+            link_mismatches(&physics, &monitor)
+        },
     });
     run_dir.write_report(&report)?;
     Ok(report)
+}
+
+/// The edges on which the monitor counted other deliveries than the physics' links made, one
+/// sentence each (the monitor counts the messages that really crossed shared memory).
+pub fn link_mismatches(physics: &PhysicsSummary, monitor: &MonitorSummary) -> Vec<String> {
+    let mut out = Vec::new();
+    for (from, to, _, stats) in &physics.links {
+        let seen = monitor.delivered.iter().find(|d| d.from == *from && d.to == *to).map_or(0, |d| d.delivered);
+        if seen != stats.delivered {
+            out.push(format!(
+                "link {from} → {to}: the physics delivered {} packets, the monitor saw {seen}",
+                stats.delivered
+            ));
+        }
+    }
+    if monitor.delivery_gaps > 0 {
+        out.push(format!("the monitor missed {} deliveries (its buffer overflowed)", monitor.delivery_gaps));
+    }
+    out
 }
 
 /// A fault of a process that is not a follower's (`follower` 0).
@@ -477,7 +494,7 @@ pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
 /// What a user must know about a run's numbers, one sentence each: a dead monitor (the message
 /// counts are not its own) and followers that stalled.
 pub fn warnings(report: &Report) -> Vec<String> {
-    let mut out = Vec::new();
+    let mut out: Vec<String> = report.runtime.iter().flat_map(|r| r.link_mismatches.iter().cloned()).collect();
     for f in &report.faults {
         match f.kind {
             FaultKind::MonitorDeath => out.push(format!(

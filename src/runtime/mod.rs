@@ -60,6 +60,12 @@ pub struct PhysicsSummary {
     /// `muv report DIR` does).
     #[serde(default)]
     pub launcher_gone: bool,
+    /// Per directed edge (from, to, its link, its counts), as the physics' [`Network`] decided
+    /// them: report.json's `links`.
+    ///
+    /// [`Network`]: crate::fleet::link::Network
+    #[serde(default)]
+    pub links: Vec<(u32, u32, crate::fleet::link::LinkParams, crate::fleet::link::EdgeStats)>,
 }
 
 /// What the monitor leaves for the launcher besides `events.bin`.
@@ -71,6 +77,24 @@ pub struct MonitorSummary {
     pub sequence_gaps: u64,
     /// The monitor stopped before the run ended: its counts end there.
     pub incomplete: bool,
+    /// Per directed edge with a non-ideal link: the packets that arrived on it, counted from
+    /// the delivery messages that crossed shared memory (empty with ideal links).
+    #[serde(default)]
+    pub delivered: Vec<DeliveredCount>,
+    /// Delivery sequence numbers the monitor never saw (its buffer overflowed).
+    #[serde(default)]
+    pub delivery_gaps: u64,
+}
+
+/// Packets that arrived on one directed edge, as the monitor counted them.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DeliveredCount {
+    /// The sender (0 = leader).
+    pub from: u32,
+    /// The receiving follower.
+    pub to: u32,
+    /// Delivery messages seen.
+    pub delivered: u64,
 }
 
 /// Reads the resolved scenario of a run directory.

@@ -1,17 +1,18 @@
 //! `muv-monitor`: subscribes to every thrust service and counts what really crossed shared
 //! memory — messages and bytes per service and per follower — and proves with the sequence
-//! numbers that it missed none.
+//! numbers that it missed none; with links that are not ideal, also every delivery service
+//! (`link/to/<id>`), counting the packets that arrived per edge from the real messages.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::error::Error;
-use crate::ipc::{self, ControlKind, ControlMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
+use crate::ipc::{self, ControlKind, ControlMsg, DeliveryMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
 use crate::output::run_dir::RunDir;
-use crate::runtime::{self, Flow, MonitorSummary};
+use crate::runtime::{self, DeliveredCount, Flow, MonitorSummary};
 
 /// How often the monitor drains the thrust queues.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
@@ -74,6 +75,27 @@ impl Counter {
     }
 }
 
+/// The packets delivered to one follower, counted per sender.
+struct Deliveries {
+    to: u32,
+    sub: Sub<DeliveryMsg>,
+    // Per sender id: packets seen.
+    from: BTreeMap<u32, u64>,
+    last_seq: u64,
+}
+
+impl Deliveries {
+    /// Counts what is queued; a `seq` skipped is a packet the buffer lost before it was read.
+    fn drain(&mut self, gaps: &mut u64) -> Result<(), Error> {
+        while let Some(sample) = self.sub.receive().map_err(runtime::receive_err("delivery"))? {
+            *self.from.entry(sample.id).or_insert(0) += 1;
+            *gaps += sample.seq.saturating_sub(self.last_seq + 1);
+            self.last_seq = self.last_seq.max(sample.seq);
+        }
+        Ok(())
+    }
+}
+
 /// The monitor process of a run: [`MonitorProcess::start`] subscribes to every thrust
 /// service, [`MonitorProcess::step`] is one poll, [`MonitorProcess::stop`] writes `events.bin`
 /// and `monitor.json`.
@@ -88,6 +110,7 @@ pub struct MonitorProcess {
     icfg: iceoryx2::config::Config,
     counter: Counter,
     subs: Vec<Sub<ThrustMsg>>,
+    deliveries: Vec<Deliveries>,
     control: Sub<ControlMsg>,
     clock: Sub<ipc::StateMsg>,
     // The live table: the sample shown, the lines drawn, when, and the counts then.
@@ -117,6 +140,18 @@ impl MonitorProcess {
         let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
         let mut subs = Vec::new();
         let mut counter = Counter { summary: MonitorSummary::default(), last_seq: BTreeMap::new(), events: Vec::new() };
+        // Before the thrust services: the physics starts once the monitor is on those, and by
+        // then it is on these too.
+        let mut deliveries = Vec::new();
+        if !scenario.network().is_ideal() {
+            for f in &scenario.file.followers {
+                let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
+                let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
+                services.push(Box::new(service));
+                let from = f.neighbours.iter().map(|nb| (nb.id, 0)).collect();
+                deliveries.push(Deliveries { to: f.id, sub, from, last_seq: 0 });
+            }
+        }
         for id in scenario.follower_ids() {
             let service = ipc::open_thrust(&node, id, n)?;
             subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
@@ -137,6 +172,7 @@ impl MonitorProcess {
             icfg,
             counter,
             subs,
+            deliveries,
             control,
             clock,
             step: 0,
@@ -159,6 +195,7 @@ impl MonitorProcess {
     pub fn step(&mut self) -> Result<Flow, Error> {
         std::thread::sleep(POLL);
         self.counter.drain(&self.subs)?;
+        self.drain_deliveries()?;
         match ipc::receive_latest::<ControlMsg>(&self.control)? {
             Some(msg) if msg.kind() == Some(ControlKind::Stop) => return Ok(Flow::Done(())),
             Some(_) => self.started = true,
@@ -197,10 +234,21 @@ impl MonitorProcess {
         Ok(())
     }
 
+    fn drain_deliveries(&mut self) -> Result<(), Error> {
+        let gaps = &mut self.counter.summary.delivery_gaps;
+        self.deliveries.iter_mut().try_for_each(|d| d.drain(gaps))
+    }
+
     /// Drains what is still queued, then writes `events.bin` and `monitor.json`.
     pub fn stop(mut self) -> Result<MonitorSummary, Error> {
         // Commands sent just before the stop are still queued.
         self.counter.drain(&self.subs)?;
+        self.drain_deliveries()?;
+        self.counter.summary.delivered = self
+            .deliveries
+            .iter()
+            .flat_map(|d| d.from.iter().map(|(from, n)| DeliveredCount { from: *from, to: d.to, delivered: *n }))
+            .collect();
         self.counter.events.sort();
         write_bin(&RunDir::new(&self.dir).events_bin(), &self.counter.events)?;
         runtime::write_json(&runtime::monitor_summary_path(&self.dir), &self.counter.summary)?;

@@ -10,10 +10,11 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 
 use crate::error::Error;
-use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample};
+use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, neighbour_slots};
+use crate::fleet::link::Network;
 use crate::fleet::fault::{DeathPolicy, FaultPlan};
 use crate::ipc::{
-    self, ControlKind, ControlMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
+    self, ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
     ThrustMsg,
 };
 use crate::output::record::BinWriter;
@@ -235,6 +236,57 @@ impl DoneWait {
     }
 }
 
+/// The water between the vehicles: the [`Network`] of `muv sim`, stepped on the states of every
+/// sample, and (unless every link is ideal, when a follower reads its neighbours' state
+/// services as before) one delivery publisher per follower, on which each sample's arrivals go
+/// out before the sample is announced.
+struct Links {
+    network: Network,
+    // Per follower: its neighbours' places in the state list (for a restart's inbox).
+    slots: Vec<Vec<usize>>,
+    // Per follower, in scenario order; empty with ideal links.
+    publishers: Vec<Pub<DeliveryMsg>>,
+    // Per follower: deliveries published so far (the `seq` of the last one).
+    seq: Vec<u64>,
+    // Per follower: its subscribers' buffer, and the deliveries of this sample (reused).
+    buffer: Vec<usize>,
+    count: Vec<usize>,
+}
+
+impl Links {
+    /// Sample `k` on the links, from its `states`: who sent, what was lost, what arrives; the
+    /// followers `restarted` at `k` boot with their neighbours' states of `k` (as in
+    /// [`crate::fleet::engine::Engine::step`]). Every arrival is published to its receiver.
+    fn step(&mut self, k: u64, states: &[StateSample], restarted: &[usize], ids: &[u32]) -> Result<(), Error> {
+        self.network.step(k, states);
+        for &i in restarted {
+            self.network.restart(i, &self.slots[i], states);
+        }
+        if self.publishers.is_empty() {
+            return Ok(());
+        }
+        // Counted before anything is sent: a burst larger than a receiver's buffer would
+        // push out packets it has not read yet.
+        self.count.iter_mut().for_each(|c| *c = 0);
+        for d in self.network.deliveries() {
+            self.count[d.receiver] += 1;
+            if self.count[d.receiver] > self.buffer[d.receiver] {
+                return Err(Error::LinkOverflow {
+                    follower: ids[d.receiver],
+                    step: k,
+                    what: "more packets arrive in one sample than its buffer holds".into(),
+                    buffer: self.buffer[d.receiver],
+                });
+            }
+        }
+        for d in self.network.deliveries() {
+            self.seq[d.receiver] += 1;
+            ipc::publish(&self.publishers[d.receiver], DeliveryMsg::new(d, k, self.seq[d.receiver]))?;
+        }
+        Ok(())
+    }
+}
+
 /// The physics process of a run: its ports, the plant, the faults it injects, its recording
 /// and its summary. [`PhysicsProcess::start`] joins the run and waits for everyone,
 /// [`PhysicsProcess::step`] runs one sample, [`PhysicsProcess::stop`] ends the run for everyone
@@ -250,6 +302,7 @@ pub struct PhysicsProcess<'a> {
     control: Pub<ControlMsg>,
     done: DoneWait,
     plant: Plant,
+    links: Links,
     faults: Faults,
     log: BinWriter<StateSample>,
     summary: PhysicsSummary,
@@ -257,6 +310,7 @@ pub struct PhysicsProcess<'a> {
     jitter: Vec<f64>,
     // Reused every sample.
     snapshot: Vec<StateSample>,
+    restarted_at: Vec<usize>,
     bar: indicatif::ProgressBar,
     started: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
@@ -303,10 +357,32 @@ impl<'a> PhysicsProcess<'a> {
         let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.push(Box::new(control_service));
         let lockstep = PhysicsLockstep::new(&node, n)?;
+        let network = scenario.network();
+        let mut links = Links {
+            slots: neighbour_slots(&scenario),
+            publishers: Vec::new(),
+            seq: vec![0; n],
+            buffer: Vec::with_capacity(n),
+            count: vec![0; n],
+            network,
+        };
+        let mut delivery_services = Vec::new();
+        if !links.network.is_ideal() {
+            for f in &scenario.file.followers {
+                let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
+                links.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
+                links.buffer.push(ipc::delivery_buffer(f.neighbours.len()));
+                delivery_services.push(service);
+            }
+        }
 
         // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
         // subscribed to every thrust service, before the first state goes out.
-        let monitor_ready = || thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2);
+        // (and to every delivery service: it counts the packets that really arrived)
+        let monitor_ready = || {
+            thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+                && delivery_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+        };
         match await_hellos(&lockstep, ids.clone(), monitor_ready, stop)? {
             Hellos::All => {}
             Hellos::Stopped => return Err(Error::Interrupted { t_s: 0.0, dir: cfg.dir.display().to_string() }),
@@ -315,6 +391,7 @@ impl<'a> PhysicsProcess<'a> {
             }
         }
         services.extend(thrust_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
+        services.extend(delivery_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
         ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
 
         let faults = Faults {
@@ -349,6 +426,7 @@ impl<'a> PhysicsProcess<'a> {
             run,
             hash,
             plant: Plant::new(&scenario),
+            links,
             states,
             thrust,
             control,
@@ -359,6 +437,7 @@ impl<'a> PhysicsProcess<'a> {
             round_trips: Vec::with_capacity(params.steps as usize),
             jitter: Vec::new(),
             snapshot: Vec::with_capacity(n + 1),
+            restarted_at: Vec::with_capacity(n),
             bar: crate::progress::bar(params.steps, cfg.quiet),
             started: Instant::now(),
             params,
@@ -399,6 +478,10 @@ impl<'a> PhysicsProcess<'a> {
             }
         }
         self.plant.states(&self.params, k, &mut self.snapshot)?;
+        // The links first: a follower woken for k finds k's deliveries in its buffer.
+        self.restarted_at.clear();
+        self.restarted_at.extend(restarted.iter().map(|id| self.done.roster.index(*id)));
+        self.links.step(k, &self.snapshot, &self.restarted_at, &self.done.roster.ids)?;
         for (publisher, s) in self.states.iter().zip(&self.snapshot) {
             ipc::publish(publisher, state_msg(s, dt))?;
         }
@@ -516,6 +599,7 @@ impl<'a> PhysicsProcess<'a> {
         summary.launcher_gone = crate::runtime::process::parent_gone();
         summary.faults = self.faults.log.clone();
         summary.detection_ms = self.faults.detection_ms.clone();
+        summary.links = self.links.network.stats();
         // Whatever happened, tell everyone the run is over and keep what was recorded.
         let _ = ipc::publish(&self.control, ControlMsg::new(ControlKind::Stop, summary.steps, self.hash));
         let _ = self.done.lockstep.announce_control();

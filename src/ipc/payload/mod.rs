@@ -4,11 +4,13 @@
 //! time.
 
 mod control;
+mod delivery;
 mod state;
 mod step_done;
 mod thrust;
 
 pub use control::{ControlKind, ControlMsg};
+pub use delivery::DeliveryMsg;
 pub use state::StateMsg;
 pub use step_done::{HELLO_STEP, StepDoneMsg};
 pub use thrust::ThrustMsg;
