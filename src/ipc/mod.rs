@@ -83,7 +83,6 @@ pub use port::{
 pub use run_id::{MAX_PREFIX_LEN, ROOT_BASE, RUN_ENV, RunId, SHM_DIR, config_for};
 pub use service::{
     DELIVERY_BUFFER_PER_EDGE, EventService, PubSubService, THRUST_BUFFER, control_service, delivery_buffer,
-    delivery_service, open_control, open_delivery, open_state, open_step_done,
-    open_step_done_event, open_step_ready_event, open_thrust, state_service, step_done_service, step_ready_service,
-    thrust_service, wake,
+    delivery_service, open_control, open_delivery, open_state, open_step_done, open_step_done_event,
+    open_step_ready_event, open_thrust, state_service, step_done_service, step_ready_service, thrust_service, wake,
 };

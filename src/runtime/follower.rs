@@ -328,12 +328,12 @@ impl FollowerProcess {
         match &self.links {
             None => self.neighbours.extend(self.latest[1..].iter().flatten().map(as_neighbour)),
             // What the links delivered, seen as `muv sim`'s engine sees it (`Network::neighbour`).
-            Some(r) => self.neighbours.extend(self.latest[1..].iter().enumerate().filter_map(|(m, s)| {
-                match r.inbox.held(m) {
+            Some(r) => {
+                self.neighbours.extend(self.latest[1..].iter().enumerate().filter_map(|(m, s)| match r.inbox.held(m) {
                     Some(p) => Some(link::view(p, step.saturating_sub(p.step) as f64 * r.dt, r.predict)),
                     None => s.as_ref().map(as_neighbour),
-                }
-            })),
+                }))
+            }
         }
         let sample = f
             .step(params, step, &own.eta.into(), &own.nu.into(), &self.neighbours)

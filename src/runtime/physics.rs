@@ -11,11 +11,11 @@ use iceoryx2::prelude::PortFactory;
 
 use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, neighbour_slots};
-use crate::fleet::link::Network;
 use crate::fleet::fault::{DeathPolicy, FaultPlan};
+use crate::fleet::link::Network;
 use crate::ipc::{
-    self, ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, StepDoneMsg, Sub,
-    ThrustMsg,
+    self, ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg,
+    StepDoneMsg, Sub, ThrustMsg,
 };
 use crate::output::record::BinWriter;
 use crate::output::report::{Fault, FaultKind};

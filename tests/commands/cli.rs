@@ -855,7 +855,7 @@ fn broken_run_directories_are_usage_errors_for_plot_and_report() {
 /// Issue 13: link settings out of their domain are refused by every command, with the field;
 /// `muv run` refuses links it does not model yet rather than running ideal ones.
 #[test]
-fn bad_links_are_refused_and_muv_run_does_not_pretend_to_model_them() {
+fn bad_links_are_refused_by_both_runtimes() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
     let helix = topology().join("helix.toml");
@@ -865,5 +865,5 @@ fn bad_links_are_refused_and_muv_run_does_not_pretend_to_model_them() {
         refuses(&[cmd, h, "--set", "links.loss=\"often\"", "--out", o], &["links.loss"], Some(&out));
         refuses(&[cmd, h, "--set", "broadcast.threshold_m=-1", "--out", o], &["broadcast.threshold_m"], Some(&out));
     }
-    refuses(&["run", h, "--set", "links.latency_s=0.05", "--out", o], &["muv sim", "ideal links"], Some(&out));
+    // `muv run` models the links (tests/processes/links.rs): it no longer refuses them.
 }

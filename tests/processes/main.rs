@@ -5,5 +5,6 @@
 #[path = "../common/mod.rs"]
 mod common;
 mod ipc;
+mod links;
 mod process_faults;
 mod runtime;

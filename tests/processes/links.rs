@@ -1,0 +1,90 @@
+//! The links of issue 13 in `muv run`: the physics decides every delivery (one library
+//! function, `link::Network::step`), each follower process reads only what arrived, and a
+//! lockstep run gives `muv sim`'s bytes with loss, delay, bit rate and propagation together.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use crate::common::{leftovers, report, scenario, serial, shm_files};
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+fn muv(args: &[&str], out: &Path) -> Output {
+    let out = Command::new(MUV).args(args).args(["--quiet", "--no-plot"]).arg("--out").arg(out).output().unwrap();
+    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// Gilbert–Elliott bursts, a fixed latency, a bit rate and propagation at 1500 m/s, on every
+/// edge; `extra` adds to them (queue, broadcast policy).
+fn link_settings(extra: &[&'static str]) -> Vec<&'static str> {
+    let mut sets = vec![
+        "scenario.duration=30",
+        "links.loss=\"gilbert_elliott\"",
+        "links.ge_p_good_bad=0.05",
+        "links.ge_p_bad_good=0.3",
+        "links.ge_loss_bad=0.8",
+        "links.latency_s=0.03",
+        "links.bitrate_bps=80000",
+        "links.sound_speed_mps=1500",
+    ];
+    sets.extend(extra);
+    sets.into_iter().flat_map(|s| ["--set", s]).collect()
+}
+
+/// `muv run` (lockstep) and `muv sim` of `name` with `args`: the same bytes in every CSV, the
+/// same `links` in report.json, the monitor's delivered counts those of the report, and
+/// nothing left in shared memory.
+fn assert_links_same_as_sim(name: &str, args: &[&str]) {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
+    let scen = scenario(name);
+    let all = [&[scen.to_str().unwrap()], args].concat();
+    let before = shm_files();
+    muv(&[&["run"], &all[..]].concat(), &run);
+    muv(&[&["sim"], &all[..]].concat(), &sim);
+    for file in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
+        let (a, b) = (std::fs::read(run.join(file)).unwrap(), std::fs::read(sim.join(file)).unwrap());
+        assert!(a == b, "{name} {args:?}: {file} differs between muv run and muv sim");
+    }
+    let (rr, rs) = (report(&run), report(&sim));
+    assert_eq!(rr["links"], rs["links"], "{name}: report.json links");
+    assert_eq!(rr["followers"], rs["followers"], "{name}: per-follower numbers");
+    let links = rr["links"].as_array().unwrap();
+    assert!(links.iter().any(|l| l["dropped"].as_u64().unwrap() > 0), "{name}: the links lost nothing");
+    assert!(links.iter().any(|l| l["age_s"]["max"].as_f64().unwrap() > 0.0), "{name}: no state was ever old");
+    assert!(rr["runtime"].get("link_mismatches").is_none(), "{name}: {:?}", rr["runtime"]["link_mismatches"]);
+    // The monitor counted the delivery messages that crossed shared memory, per edge.
+    let monitor: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("monitor.json")).unwrap()).unwrap();
+    assert_eq!(monitor["delivery_gaps"], 0);
+    let counted = monitor["delivered"].as_array().unwrap();
+    assert_eq!(counted.len(), links.len());
+    for l in links {
+        let seen = counted.iter().find(|c| c["from"] == l["from"] && c["to"] == l["to"]).unwrap();
+        assert_eq!(seen["delivered"], l["delivered"], "edge {} → {}", l["from"], l["to"]);
+    }
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
+
+#[test]
+fn lockstep_equals_sim_with_bursty_loss_latency_bitrate_and_propagation_helix() {
+    // Every sample offered on an 80 kbit/s link: saturated, `latest` replaces what waits.
+    assert_links_same_as_sim("helix", &link_settings(&[]));
+}
+
+#[test]
+fn lockstep_equals_sim_with_bursty_loss_latency_bitrate_and_propagation_dubins() {
+    // A FIFO queue, periodic broadcast and constant-velocity prediction on the Dubins path.
+    let extra = ["links.queue=\"fifo\"", "broadcast.policy=\"periodic\"", "receiver.predict=\"constant_velocity\""];
+    assert_links_same_as_sim("dubins", &link_settings(&extra));
+}
+
+#[test]
+fn lockstep_equals_sim_with_links_and_a_kill_and_restart() {
+    // The restarted process boots from its neighbours' states of sample 2000 (as
+    // `Network::restart` does) and then reads only its deliveries.
+    let args = [link_settings(&["links.queue=\"fifo\""]), vec!["--kill", "2@10", "--restart", "2@20"]].concat();
+    assert_links_same_as_sim("helix", &args);
+}
