@@ -491,7 +491,8 @@ pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
     out
 }
 
-/// What a user must know about a run's numbers, one sentence each: a dead monitor (the message
+/// What a user must know about a run's numbers, one sentence each: link counts the monitor and the
+/// physics disagree on, a dead monitor (the message
 /// counts are not its own) and followers that stalled.
 pub fn warnings(report: &Report) -> Vec<String> {
     let mut out: Vec<String> = report.runtime.iter().flat_map(|r| r.link_mismatches.iter().cloned()).collect();

@@ -852,8 +852,8 @@ fn broken_run_directories_are_usage_errors_for_plot_and_report() {
     refuses(&["plot", d], &["states.bin", "truncated"], None);
 }
 
-/// Issue 13: link settings out of their domain are refused by every command, with the field;
-/// `muv run` refuses links it does not model yet rather than running ideal ones.
+/// Issue 13: link settings out of their domain are refused by both runtimes, with the field and
+/// the reason, before anything runs.
 #[test]
 fn bad_links_are_refused_by_both_runtimes() {
     let tmp = tempfile::tempdir().unwrap();
