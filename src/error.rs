@@ -142,6 +142,9 @@ pub enum Error {
     /// A fleet could not be generated.
     #[error(transparent)]
     Gen(#[from] crate::fleet::generate::GenError),
+    /// A run could not be exported (`muv export`).
+    #[error(transparent)]
+    Export(#[from] crate::output::mcap::ExportError),
     /// Figures could not be drawn (or the directory is not a run).
     #[error(transparent)]
     Plot(#[from] crate::output::plot::PlotError),
@@ -174,6 +177,7 @@ impl Error {
             // A run directory the user names whose files do not decode is theirs to fix, as in
             // `muv report`.
             Error::Plot(e) if e.is_usage() => EXIT_USAGE,
+            Error::Export(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,

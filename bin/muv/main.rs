@@ -46,6 +46,10 @@ enum Command {
     Sim(SimArgs),
     /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
     Plot(PlotArgs),
+    /// Export a run directory to other tools: `--mcap FILE` writes one MCAP file (poses in
+    /// `ned` under an ENU `world` frame, each follower's errors, disturbance, γ̂, τ̄ and τ,
+    /// thrusters and events, the faults) that Foxglove opens. FILE is replaced only once whole.
+    Export(ExportArgs),
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
     /// error, settling time) and a trade-off figure (savings vs RMS error).
     Sweep(SweepArgs),
@@ -153,6 +157,16 @@ struct PlotArgs {
     /// A second run (another controller on the same scenario) for the comparison figure.
     #[arg(long)]
     compare: Option<PathBuf>,
+}
+
+/// `muv export`.
+#[derive(Args, Debug, Clone)]
+struct ExportArgs {
+    /// The run directory.
+    dir: PathBuf,
+    /// The MCAP file to write.
+    #[arg(long, value_name = "FILE")]
+    mcap: PathBuf,
 }
 
 /// `muv sweep`.
@@ -422,6 +436,11 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Plot(args)) => {
             let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;
             eprintln!("{} files in {}", files.len(), RunDir::new(&args.dir).figures().display());
+            Ok(())
+        }
+        Some(Command::Export(args)) => {
+            let summary = muv::output::mcap::export(&args.dir, &args.mcap)?;
+            eprintln!("{}: {} channels, {} messages", args.mcap.display(), summary.channels, summary.messages);
             Ok(())
         }
         Some(Command::Gen(args)) => {

@@ -4,6 +4,7 @@
 //! - [`record`]: the bincode recordings (the record) and the CSV views.
 //! - [`report`]: `report.json` and the metrics it holds.
 //! - [`comm`]: communication tables across runs (`muv comm`).
+//! - [`mcap`]: the run as one MCAP file for Foxglove (`muv export --mcap`).
 //! - [`plot`]: the figures (of a run, and the trade-off figure of a sweep).
 //! - [`table`]: the Markdown tables the README publishes.
 //!
@@ -11,6 +12,7 @@
 //! [`record::RunRecord`] and get the same files.
 
 pub mod comm;
+pub mod mcap;
 pub mod plot;
 pub mod record;
 pub mod report;

@@ -344,6 +344,42 @@ impl RunDir {
     }
 }
 
+impl RunDir {
+    /// Reads the whole record of a finished run: `report.json` (which names the followers),
+    /// `states.bin`, every `follower-<id>.bin` and `events.bin` (derived from the followers'
+    /// event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
+    /// [`RunDirError::Format`], naming the file: the user's to fix.
+    pub fn read_record(&self) -> Result<(Report, RunRecord), RunDirError> {
+        let report = self.read_report()?;
+        let read = |path: PathBuf| {
+            if !path.is_file() {
+                let reason = format!("no {}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default());
+                return Err(RunDirError::NotARun { path: self.path.clone(), reason });
+            }
+            Ok(path)
+        };
+        let decode = |e: RecordError, path: &Path| match e {
+            RecordError::Format { reason, .. } => RunDirError::Format { path: path.to_path_buf(), reason },
+            e => RunDirError::Record(e),
+        };
+        let states_path = read(self.states_bin())?;
+        let states = record::read_bin(&states_path).map_err(|e| decode(e, &states_path))?;
+        let mut followers = Vec::with_capacity(report.followers.len());
+        for f in &report.followers {
+            let path = read(self.follower_bin(f.id))?;
+            followers.push((f.id, record::read_bin(&path).map_err(|e| decode(e, &path))?));
+        }
+        let mut rec = RunRecord { states, followers, events: Vec::new() };
+        let events_path = self.events_bin();
+        if events_path.is_file() {
+            rec.events = record::read_bin(&events_path).map_err(|e| decode(e, &events_path))?;
+        } else {
+            rec.derive_events();
+        }
+        Ok((report, rec))
+    }
+}
+
 impl AsRef<Path> for RunDir {
     fn as_ref(&self) -> &Path {
         &self.path

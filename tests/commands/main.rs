@@ -6,6 +6,7 @@ mod cli;
 mod comm;
 #[path = "../common/mod.rs"]
 mod common;
+mod export;
 mod fault_plan;
 mod generate;
 mod plot;
