@@ -157,6 +157,18 @@ pub enum Error {
         /// The run directory.
         dir: String,
     },
+    /// `muv replay --check`: the replayed controller did not give the recorded outputs.
+    #[error("replay of follower {follower}: {differing} of {samples} samples differ (first at sample {first})")]
+    ReplayDiffers {
+        /// The follower.
+        follower: u32,
+        /// Samples that differ.
+        differing: u64,
+        /// Samples compared.
+        samples: u64,
+        /// The first that differs.
+        first: u64,
+    },
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {

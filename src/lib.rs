@@ -13,7 +13,7 @@
 //! | [`fleet`] | scenario files, the engine of the whole formation, faults, generated fleets, bounds | `paper` |
 //! | [`output`] | what a run leaves: run directory, recordings, report, figures | `fleet` |
 //! | [`ipc`] | iceoryx2: payloads, services, wake-ups, cleanup | `fleet` |
-//! | [`sim`], [`sweep`], [`runtime`] | `muv sim`, `muv sweep`, the processes of `muv run` | everything below |
+//! | [`sim`], [`sweep`], [`replay`], [`runtime`] | `muv sim`, `muv sweep`, `muv replay`, the processes of `muv run` | everything below |
 //!
 //! [`error`] gathers every layer's error for the binary, which maps it to an exit code.
 //! `muv sim` and the multi-process runtime call the same functions of [`fleet::engine`] and
@@ -30,6 +30,7 @@ pub mod fleet;
 pub mod ipc;
 pub mod output;
 pub mod progress;
+pub mod replay;
 pub mod runtime;
 pub mod sim;
 pub mod sweep;

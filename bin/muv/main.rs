@@ -50,6 +50,9 @@ enum Command {
     /// `ned` under an ENU `world` frame, each follower's errors, disturbance, γ̂, τ̄ and τ,
     /// thrusters and events, the faults) that Foxglove opens. FILE is replaced only once whole.
     Export(ExportArgs),
+    /// Run one follower's controller again on the inputs it had in a recorded run and compare
+    /// its outputs sample by sample with follower-I.bin (identical when nothing is changed).
+    Replay(ReplayArgs),
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
     /// error, settling time) and a trade-off figure (savings vs RMS error).
     Sweep(SweepArgs),
@@ -167,6 +170,29 @@ struct ExportArgs {
     /// The MCAP file to write.
     #[arg(long, value_name = "FILE")]
     mcap: PathBuf,
+}
+
+/// `muv replay`.
+#[derive(Args, Debug, Clone)]
+struct ReplayArgs {
+    /// The run directory.
+    dir: PathBuf,
+    /// The follower whose controller is replayed.
+    #[arg(long, value_name = "I")]
+    follower: u32,
+    /// Change the run's scenario for the replay, e.g. `controller.mu1=40` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<Override>,
+    /// Exit 1 when anything differs, 0 when nothing does.
+    #[arg(long)]
+    check: bool,
+    /// Compare from this simulated time, s (the controller still runs from t = 0: its
+    /// internal state is not recorded).
+    #[arg(long, value_name = "S")]
+    from: Option<f64>,
+    /// Compare up to this simulated time, s.
+    #[arg(long, value_name = "S")]
+    to: Option<f64>,
 }
 
 /// `muv sweep`.
@@ -441,6 +467,36 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Export(args)) => {
             let summary = muv::output::mcap::export(&args.dir, &args.mcap)?;
             eprintln!("{}: {} channels, {} messages", args.mcap.display(), summary.channels, summary.messages);
+            Ok(())
+        }
+        Some(Command::Replay(args)) => {
+            let cfg = muv::replay::ReplayConfig {
+                dir: args.dir.clone(),
+                follower: args.follower,
+                overrides: args.overrides.clone(),
+                from_s: args.from,
+                to_s: args.to,
+            };
+            let o = muv::replay::replay(&cfg)?;
+            match o.first_divergent {
+                None => {
+                    println!("follower {}: {} samples replayed, identical to the recording", args.follower, o.samples)
+                }
+                Some(first) => {
+                    println!(
+                        "follower {}: {} of {} samples differ; first divergent sample {first}; events recorded {}, replayed {}; max |Δτ̄| = {:.6e}",
+                        args.follower, o.differing, o.samples, o.events.0, o.events.1, o.max_tau_bar_diff
+                    );
+                    if args.check {
+                        return Err(Error::ReplayDiffers {
+                            follower: args.follower,
+                            differing: o.differing,
+                            samples: o.samples,
+                            first,
+                        });
+                    }
+                }
+            }
             Ok(())
         }
         Some(Command::Gen(args)) => {

@@ -10,4 +10,5 @@ mod export;
 mod fault_plan;
 mod generate;
 mod plot;
+mod replay;
 mod sweep;

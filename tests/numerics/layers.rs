@@ -17,6 +17,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("error", &["paper", "fleet", "output", "ipc"]),
     ("sim", &["paper", "fleet", "output", "progress", "error"]),
     ("sweep", &["paper", "fleet", "output", "progress", "error", "sim"]),
+    ("replay", &["paper", "fleet", "output", "error"]),
     ("runtime", &["paper", "fleet", "output", "ipc", "progress", "error", "sim"]),
 ];
 

@@ -1,0 +1,183 @@
+//! `muv replay RUN_DIR --follower I`: follower I's controller run again, in one process, on the
+//! inputs it had in the recorded run, and compared sample by sample with `follower-I.bin`.
+//!
+//! Its inputs are all in the run directory: its own state (states.bin), its neighbours' states
+//! as its links delivered them (the scenario's [`Network`] run again on the recorded states: it
+//! is deterministic in the scenario and the states), the samples it ran (those in
+//! `follower-I.bin`: a kill or a stall is a gap) and its restarts (report.json's faults). A gap
+//! that no restart ends is a stall: the controller resumes ([`Follower::resume`]) as the
+//! follower process did. With nothing changed the replay is bit-identical to the recording;
+//! `--set` changes the scenario (a gain) and the comparison says what differs.
+//!
+//! The controller's internal state (observer, filter, held command) is not recorded, so a replay
+//! always runs from the first sample; `--from`/`--to` only narrow the comparison.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use crate::error::Error;
+use crate::fleet::engine::{FleetParams, StateSample, neighbour_slots};
+use crate::fleet::link::Network;
+use crate::fleet::scenario::{Override, Scenario};
+use crate::output::report::FaultKind;
+use crate::output::run_dir::RunDir;
+use crate::paper::control::{Follower, FollowerSample, NeighbourState};
+use crate::paper::math::Vector6;
+
+/// A validated `muv replay` request.
+#[derive(Debug, Clone)]
+pub struct ReplayConfig {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// The follower whose controller is replayed.
+    pub follower: u32,
+    /// `--set` overrides applied to the run's resolved scenario.
+    pub overrides: Vec<Override>,
+    /// Compare only from this simulated time, s.
+    pub from_s: Option<f64>,
+    /// Compare only up to this simulated time, s.
+    pub to_s: Option<f64>,
+}
+
+/// What a replay found.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReplayOutcome {
+    /// Samples compared.
+    pub samples: u64,
+    /// Samples whose outputs differ in any bit.
+    pub differing: u64,
+    /// The first of them.
+    pub first_divergent: Option<u64>,
+    /// max |Δτ̄| over the compared samples and components, N or N·m.
+    pub max_tau_bar_diff: f64,
+    /// Events in the compared window: recorded, replayed.
+    pub events: (u64, u64),
+    /// The replayed samples, for a figure.
+    pub replayed: Vec<FollowerSample>,
+    /// The recorded samples of the same window.
+    pub recorded: Vec<FollowerSample>,
+}
+
+impl ReplayOutcome {
+    /// Whether the replay is the recording, bit for bit.
+    pub fn identical(&self) -> bool {
+        self.differing == 0
+    }
+}
+
+/// Runs follower `cfg.follower`'s controller on its recorded inputs and compares.
+pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
+    let run = RunDir::new(&cfg.dir);
+    let (report, record) = run.read_record()?;
+    let scenario = Scenario::load(&run.scenario(), &cfg.overrides)?;
+    let ids = scenario.follower_ids();
+    let Some(i) = ids.iter().position(|id| *id == cfg.follower) else {
+        return Err(Error::Usage(format!(
+            "{}: --follower {}: the run has followers {ids:?}",
+            cfg.dir.display(),
+            cfg.follower
+        )));
+    };
+    let params = FleetParams::new(&scenario, report.controller);
+    let dt = params.control.dt;
+    let slots = neighbour_slots(&scenario);
+    let mut network: Network = scenario.network();
+    // The states of each sample in the order of Plant::states: leader, then scenario order.
+    let slot_of: BTreeMap<u32, usize> = std::iter::once(0).chain(ids.iter().copied()).zip(0..).collect();
+    let mut by_step: BTreeMap<u64, Vec<Option<StateSample>>> = BTreeMap::new();
+    for s in &record.states {
+        let Some(slot) = slot_of.get(&s.id) else { continue };
+        by_step.entry(s.step).or_insert_with(|| vec![None; ids.len() + 1])[*slot] = Some(*s);
+    }
+    let recorded: BTreeMap<u64, FollowerSample> = record
+        .followers
+        .iter()
+        .find(|(id, _)| *id == cfg.follower)
+        .map(|(_, s)| s.iter().map(|x| (x.step, *x)).collect())
+        .unwrap_or_default();
+    let restarts: Vec<u64> = report
+        .faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::Restart && f.follower == cfg.follower)
+        .map(|f| (f.at_s / dt).round() as u64)
+        .collect();
+    let from = cfg.from_s.map_or(0, |t| (t / dt).round().max(0.0) as u64);
+    let to = cfg.to_s.map_or(u64::MAX, |t| (t / dt).round().max(0.0) as u64);
+
+    let own0 = scenario.file.followers[i].nu0;
+    let edges = scenario.edges(&scenario.file.followers[i]);
+    let mut follower = Follower::new(cfg.follower, edges.clone(), &params.control, &Vector6::from(own0));
+    let mut states: Vec<StateSample> = Vec::with_capacity(ids.len() + 1);
+    let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(slots[i].len());
+    let mut last_run: Option<(u64, Vector6)> = None;
+    let mut out = ReplayOutcome::default();
+    for (&step, sample_states) in &by_step {
+        if step > to {
+            break;
+        }
+        states.clear();
+        // A sample whose states are not all recorded (a cut run) ends the replay there.
+        if sample_states.iter().any(Option::is_none) {
+            break;
+        }
+        states.extend(sample_states.iter().flatten());
+        network.step(step, &states);
+        let own = states[1 + i];
+        let nu = Vector6::from(own.nu);
+        if restarts.contains(&step) {
+            follower = Follower::new(cfg.follower, edges.clone(), &params.control, &nu);
+            network.restart(i, &slots[i], &states);
+        } else if let Some((k, nu_before)) = last_run
+            && k + 1 != step
+            && recorded.contains_key(&step)
+        {
+            // A gap that no restart ends: the process stalled and resumed.
+            follower.resume(&params.control, &nu_before, &nu);
+        }
+        let Some(rec) = recorded.get(&step) else { continue };
+        neighbours.clear();
+        neighbours.extend(
+            slots[i]
+                .iter()
+                .enumerate()
+                .map(|(m, s)| network.neighbour(i, m, step).unwrap_or_else(|| states[*s].as_neighbour())),
+        );
+        let eta = Vector6::from(own.eta);
+        let sample = follower
+            .step(&params.control, step, &eta, &nu, &neighbours)
+            .map_err(|e| Error::Model { t_s: step as f64 * dt, source: e })?;
+        last_run = Some((step, nu));
+        if step < from {
+            continue;
+        }
+        out.samples += 1;
+        out.events.0 += rec.event as u64;
+        out.events.1 += sample.event as u64;
+        if !same_bits(&sample, rec) {
+            out.differing += 1;
+            out.first_divergent.get_or_insert(step);
+        }
+        for (a, b) in sample.tau_bar.iter().zip(&rec.tau_bar) {
+            out.max_tau_bar_diff = out.max_tau_bar_diff.max((a - b).abs());
+        }
+        out.replayed.push(sample);
+        out.recorded.push(*rec);
+    }
+    Ok(out)
+}
+
+/// Bit equality of two samples (a NaN equals the same NaN: the recording is what is compared).
+fn same_bits(a: &FollowerSample, b: &FollowerSample) -> bool {
+    let eq = |x: &[f64], y: &[f64]| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+    a.step == b.step
+        && a.event == b.event
+        && a.seq == b.seq
+        && a.gamma_hat.to_bits() == b.gamma_hat.to_bits()
+        && eq(&a.eta_tilde, &b.eta_tilde)
+        && eq(&a.nu_tilde, &b.nu_tilde)
+        && eq(&a.f_hat, &b.f_hat)
+        && eq(&a.chi_c, &b.chi_c)
+        && eq(&a.tau_bar, &b.tau_bar)
+        && eq(&a.tau, &b.tau)
+        && eq(&a.thrust, &b.thrust)
+}

@@ -1,0 +1,98 @@
+//! `muv replay`: every follower of a helix and a Dubins run (a kill and restart included)
+//! replays bit for bit (`--check` exit 0); a changed gain differs (`--check` exit 1) from the
+//! first sample where the changed law acts; a follower that does not exist is exit 2.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use muv::fleet::fault::{FaultAt, FaultPlan};
+use muv::paper::control::ControllerKind;
+use muv::replay::{ReplayConfig, replay};
+use muv::sim::{SimConfig, run};
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+/// A scratch directory removed when dropped (also when a test fails).
+struct Scratch(PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn sim(name: &str, scenario: &str, faults: FaultPlan) -> Scratch {
+    let dir = std::env::temp_dir().join(format!("muv-replay-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run(&SimConfig {
+        scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{scenario}.toml")),
+        overrides: vec!["scenario.duration=8".parse().expect("override")],
+        controller: ControllerKind::AfxdoEt,
+        out: Some(dir.clone()),
+        quiet: true,
+        force: false,
+        faults,
+    })
+    .expect("simulation");
+    Scratch(dir)
+}
+
+fn cfg(dir: &Path, follower: u32, overrides: &[&str]) -> ReplayConfig {
+    ReplayConfig {
+        dir: dir.to_path_buf(),
+        follower,
+        overrides: overrides.iter().map(|o| o.parse().expect("override")).collect(),
+        from_s: None,
+        to_s: None,
+    }
+}
+
+#[test]
+fn every_follower_replays_bit_for_bit_faults_included() {
+    let kill_restart = FaultPlan {
+        kills: vec![FaultAt { id: 2, t: 3.0 }],
+        restarts: vec![FaultAt { id: 2, t: 6.0 }],
+        ..Default::default()
+    };
+    for (name, scenario, faults) in [
+        ("helix", "helix", FaultPlan::default()),
+        ("dubins", "dubins", FaultPlan::default()),
+        ("fault", "helix", kill_restart),
+    ] {
+        let run = sim(name, scenario, faults);
+        for id in 1..=4 {
+            let o = replay(&cfg(&run.0, id, &[])).expect("replay");
+            assert!(o.samples > 0);
+            assert!(o.identical(), "{name} follower {id}: {} differ from {:?}", o.differing, o.first_divergent);
+            assert_eq!(o.max_tau_bar_diff, 0.0);
+        }
+        let o = Command::new(MUV).args(["replay", "--check", "--follower", "2"]).arg(&run.0).output().expect("muv");
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
+#[test]
+fn a_changed_gain_differs_where_the_trigger_first_acts() {
+    let run = sim("gain", "helix", FaultPlan::default());
+    let o = replay(&cfg(&run.0, 1, &["controller.mu1=40"])).expect("replay");
+    assert!(!o.identical());
+    // μ1 only enters the trigger (32): everything before its first different decision is the
+    // same, and that decision is where the replay first differs.
+    let first = o.first_divergent.expect("differs");
+    let k = o.replayed.iter().zip(&o.recorded).position(|(a, b)| a.event != b.event).expect("an event differs");
+    assert_eq!(first, o.recorded[k].step);
+    assert!(o.max_tau_bar_diff > 0.0);
+
+    let out = Command::new(MUV)
+        .args(["replay", "--check", "--follower", "1", "--set", "controller.mu1=40"])
+        .arg(&run.0)
+        .output()
+        .expect("muv");
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("first divergent sample {first}")), "{text}");
+
+    let out = Command::new(MUV).args(["replay", "--follower", "9"]).arg(&run.0).output().expect("muv");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--follower 9"));
+}
