@@ -156,6 +156,9 @@ pub enum Error {
     /// A fleet could not be generated.
     #[error(transparent)]
     Gen(#[from] crate::fleet::generate::GenError),
+    /// A run could not be exported (`muv export`).
+    #[error(transparent)]
+    Export(#[from] crate::output::mcap::ExportError),
     /// Figures could not be drawn (or the directory is not a run).
     #[error(transparent)]
     Plot(#[from] crate::output::plot::PlotError),
@@ -167,6 +170,18 @@ pub enum Error {
         t_s: f64,
         /// The run directory.
         dir: String,
+    },
+    /// `muv replay --check`: the replayed controller did not give the recorded outputs.
+    #[error("replay of follower {follower}: {differing} of {samples} samples differ (first at sample {first})")]
+    ReplayDiffers {
+        /// The follower.
+        follower: u32,
+        /// Samples that differ.
+        differing: u64,
+        /// Samples compared.
+        samples: u64,
+        /// The first that differs.
+        first: u64,
     },
     /// Other I/O.
     #[error("{path}: {source}")]
@@ -188,6 +203,7 @@ impl Error {
             // A run directory the user names whose files do not decode is theirs to fix, as in
             // `muv report`.
             Error::Plot(e) if e.is_usage() => EXIT_USAGE,
+            Error::Export(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,

@@ -6,7 +6,9 @@ mod cli;
 mod comm;
 #[path = "../common/mod.rs"]
 mod common;
+mod export;
 mod fault_plan;
 mod generate;
 mod plot;
+mod replay;
 mod sweep;
