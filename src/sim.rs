@@ -127,8 +127,9 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
 
 /// Runs a scenario in one process and writes its run directory.
 pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
-    let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+    let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     cfg.faults.validate(&scenario)?;
+    cfg.faults.into_scenario(&mut scenario);
     let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
     out.prepare(&scenario, cfg.force)?;
     let steps = scenario.steps();

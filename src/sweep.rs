@@ -230,7 +230,7 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
     check_grid(&cfg.grid)?;
     let params = grid_points(&cfg.grid);
     // Validate everything before anything runs or is written.
-    let scenarios = params
+    let mut scenarios = params
         .iter()
         .map(|p| {
             let mut all = cfg.overrides.clone();
@@ -248,8 +248,9 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
         })
         .collect::<Result<Vec<Scenario>, Error>>()?;
     let threads = threads(cfg.jobs, scenarios.len()) as u64;
-    for s in &scenarios {
+    for s in &mut scenarios {
         cfg.faults.validate(s)?;
+        cfg.faults.into_scenario(s);
         crate::output::run_dir::check_room(None, s, threads)?;
     }
     let mut follower_ids: Vec<u32> = Vec::new();
@@ -403,6 +404,7 @@ fn run_point(
         states: Vec::new(),
         followers: ids.iter().map(|id| (*id, Vec::with_capacity(steps as usize))).collect(),
         events: Vec::new(),
+        thrusters: Vec::new(),
     });
     let start = Instant::now();
     let mut steps_run = 0;

@@ -4,7 +4,7 @@
 
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 
-use muv::fleet::fault::{DeathPolicy, FaultAt, FaultPlan};
+use muv::fleet::fault::{DeathPolicy, FaultAt, FaultPlan, ThrusterFault};
 
 /// A flag's parser for one of `all`, by `name`: the help lists the names, a wrong one is a
 /// usage error naming them.
@@ -33,11 +33,21 @@ pub struct FaultArgs {
     /// Thrusters of a dead follower: off (zero, it drifts) or its last command (hold).
     #[arg(long, value_parser = choice(&DeathPolicy::ALL, DeathPolicy::name), default_value = "zero")]
     pub on_death: DeathPolicy,
+    /// A thruster that fails at a simulated time, e.g. --thruster-fault 2:3@40=off (repeatable):
+    /// FOLLOWER:THRUSTER@SECONDS=off|stuck|scale:X, with ,until:SECONDS for a recovery; the
+    /// same as a [[thruster_fault]] table of the scenario.
+    #[arg(long = "thruster-fault", value_name = "F:T@S=MODE")]
+    pub thruster_faults: Vec<ThrusterFault>,
 }
 
 impl FaultArgs {
     /// The plan these flags ask for.
     pub fn plan(&self) -> FaultPlan {
-        FaultPlan { kills: self.kills.clone(), restarts: self.restarts.clone(), on_death: self.on_death }
+        FaultPlan {
+            kills: self.kills.clone(),
+            restarts: self.restarts.clone(),
+            on_death: self.on_death,
+            thrusters: self.thruster_faults.clone(),
+        }
     }
 }

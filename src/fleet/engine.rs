@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
 
-use crate::fleet::fault::{DeathPolicy, FaultPlan};
+use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
 use crate::fleet::link::Network;
 use crate::fleet::scenario::Scenario;
 use crate::paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
@@ -107,6 +107,23 @@ pub struct Plant {
     /// θ of each follower at the last published sample: a pitch through ±π/2 between two
     /// samples is a divergence (docs/model.md §5).
     pitch: Vec<Option<f64>>,
+    /// The forces each follower's thrusters gave in the last [`Plant::advance`], after the
+    /// clamp and the thruster faults, N.
+    pub applied: Vec<Vector8>,
+    /// The scenario's `[[thruster_fault]]`s, resolved to samples.
+    thruster_faults: Vec<ActiveFault>,
+}
+
+/// A thruster fault as the plant applies it: whose, which, the samples it spans, and the force
+/// a stuck thruster stays at.
+#[derive(Debug, Clone, PartialEq)]
+struct ActiveFault {
+    index: usize,
+    thruster: usize,
+    start: u64,
+    end: u64,
+    fault: ThrusterFault,
+    stuck: f64,
 }
 
 impl Plant {
@@ -121,6 +138,27 @@ impl Plant {
             commands: vec![Vector8::zeros(); f.len()],
             attitudes: vec![None; f.len()],
             pitch: vec![None; f.len()],
+            applied: vec![Vector8::zeros(); f.len()],
+            thruster_faults: resolve_thruster_faults(scenario),
+        }
+    }
+
+    /// Whether any thruster of the fleet fails during the run.
+    pub fn has_thruster_faults(&self) -> bool {
+        !self.thruster_faults.is_empty()
+    }
+
+    /// Follower i's clamped forces `force` as its thrusters give them at sample `step`: each
+    /// fault of the scenario from its sample to its recovery (a stuck thruster keeps the force
+    /// it gave at its fault's sample).
+    fn apply_thruster_faults(&mut self, index: usize, step: u64, force: &mut Vector8) {
+        for f in self.thruster_faults.iter_mut().filter(|f| f.index == index) {
+            if step == f.start {
+                f.stuck = force[f.thruster];
+            }
+            if f.start <= step && step < f.end {
+                force[f.thruster] = f.fault.force(force[f.thruster], f.stuck);
+            }
         }
     }
 
@@ -208,7 +246,13 @@ impl Plant {
                 let what = Departure::NotFinite(Quantity::Command);
                 return Err(Divergence { step, at_s: t, follower: self.ids[i], what });
             }
-            let tau = p.control.allocation.applied(&self.commands[i]);
+            // E · clamp(T), as `Allocation::applied`, with the failed thrusters in between.
+            let mut force = p.control.allocation.clamp(&self.commands[i]);
+            if !self.thruster_faults.is_empty() {
+                self.apply_thruster_faults(i, step, &mut force);
+            }
+            self.applied[i] = force;
+            let tau = p.control.allocation.e * force;
             let attitude = self.attitude(i).unwrap_or_else(|| Attitude::of(&self.eta[i]));
             p.control
                 .vehicle
@@ -217,6 +261,42 @@ impl Plant {
         }
         Ok(())
     }
+}
+
+/// The scenario's thruster faults in samples (a validated scenario names existing followers and
+/// thrusters 1…8).
+fn resolve_thruster_faults(scenario: &Scenario) -> Vec<ActiveFault> {
+    let dt = scenario.dt();
+    let ids = scenario.follower_ids();
+    scenario
+        .file
+        .thruster_faults
+        .iter()
+        .filter_map(|f| {
+            let index = ids.iter().position(|id| *id == f.follower)?;
+            let thruster = (f.thruster as usize).checked_sub(1)?;
+            Some(ActiveFault { index, thruster, start: f.start(dt), end: f.end(dt), fault: *f, stuck: 0.0 })
+        })
+        .collect()
+}
+
+/// The weight of each of follower i's thrusters known at sample `step`, when the follower learns
+/// of a fault `delay` samples after it happened: 1 for a working thruster, the fault's
+/// [`ThrusterFault::weight`] for a failed one. `None` if all work.
+pub fn known_weights(scenario_faults: &[ThrusterFault], id: u32, step: u64, delay: u64, dt: f64) -> Option<[f64; 8]> {
+    let seen = step.checked_sub(delay)?;
+    let mut w = [1.0; 8];
+    let mut any = false;
+    for f in scenario_faults.iter().filter(|f| f.follower == id) {
+        if let Some(t) = (f.thruster as usize).checked_sub(1).filter(|t| *t < 8)
+            && f.start(dt) <= seen
+            && seen < f.end(dt)
+        {
+            w[t] = f.weight();
+            any = true;
+        }
+    }
+    any.then_some(w)
 }
 
 /// Where each follower's neighbours stand in the state list of [`Plant::states`].
@@ -232,6 +312,9 @@ pub trait Recorder {
     fn states(&mut self, states: &[StateSample]);
     /// What follower `index` computed at one sample.
     fn follower(&mut self, index: usize, sample: &FollowerSample);
+    /// The forces follower `index`'s thrusters gave over sample `step` (after the clamp and the
+    /// thruster faults), N; told only in runs with thruster faults.
+    fn thrust(&mut self, _step: u64, _index: usize, _applied: &[f64; 8]) {}
 }
 
 /// The whole fleet in one process: the reference for the multi-process runtime.
@@ -342,7 +425,13 @@ impl Engine {
         if let Some(d) = diverged {
             return Err(d);
         }
-        self.plant.advance(&self.params, step)
+        self.plant.advance(&self.params, step)?;
+        if self.plant.has_thruster_faults() {
+            for (i, applied) in self.plant.applied.iter().enumerate() {
+                recorder.thrust(step, i, &(*applied).into());
+            }
+        }
+        Ok(())
     }
 
     /// Every sample of the run; `progress` is told each finished sample.

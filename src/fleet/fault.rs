@@ -129,6 +129,173 @@ pub enum FaultError {
         /// The refused restart.
         at: FaultAt,
     },
+    /// A `--thruster-fault` that does not fit the scenario.
+    #[error("--thruster-fault {fault}: {field}: {reason}")]
+    Thruster {
+        /// The fault as given.
+        fault: ThrusterFault,
+        /// The field of `[[thruster_fault]]` it is wrong in.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// What a failed thruster does (`mode` of a `[[thruster_fault]]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ThrusterMode {
+    /// It gives no force.
+    Off,
+    /// It stays at the force it gave at the fault's sample.
+    Stuck,
+    /// It gives `scale` times its (clamped) command.
+    Scale,
+}
+
+impl ThrusterMode {
+    /// The name in files, flags and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            ThrusterMode::Off => "off",
+            ThrusterMode::Stuck => "stuck",
+            ThrusterMode::Scale => "scale",
+        }
+    }
+}
+
+/// The number of thrusters of the vehicle (E is 6×8, eq. 44); a fault names one of 1…8.
+pub const THRUSTERS: u32 = 8;
+
+/// One `[[thruster_fault]]` (or `--thruster-fault F:T@S=MODE[,until:S2]`): thruster `thruster`
+/// of follower `follower` fails at `at_s` and, with `until_s`, recovers then.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThrusterFault {
+    /// The follower's id.
+    pub follower: u32,
+    /// The thruster, 1…8 (the columns of E, docs/model.md §1).
+    pub thruster: u32,
+    /// When it fails, s of simulated time (the nearest sample).
+    pub at_s: f64,
+    /// What it does from then on.
+    pub mode: ThrusterMode,
+    /// The factor of mode `scale`, dimensionless, ≥ 0 (ignored by the other modes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+    /// When it works again, s (the nearest sample; none: for the rest of the run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until_s: Option<f64>,
+}
+
+impl ThrusterFault {
+    /// The first sample it is failed at.
+    pub fn start(&self, dt: f64) -> u64 {
+        (self.at_s / dt).round() as u64
+    }
+
+    /// The first sample it works again at (`u64::MAX`: never).
+    pub fn end(&self, dt: f64) -> u64 {
+        self.until_s.map_or(u64::MAX, |t| (t / dt).round() as u64)
+    }
+
+    /// What the thruster gives for its force `force` (clamped command) while failed, with
+    /// `stuck` the force it gave at the fault's sample.
+    #[inline]
+    pub fn force(&self, force: f64, stuck: f64) -> f64 {
+        match self.mode {
+            ThrusterMode::Off => 0.0,
+            ThrusterMode::Stuck => stuck,
+            ThrusterMode::Scale => self.scale.unwrap_or(1.0) * force,
+        }
+    }
+
+    /// The share of its command the follower can count on once it knows (0 for off and stuck:
+    /// a stuck thruster does not follow the command).
+    pub fn weight(&self) -> f64 {
+        match self.mode {
+            ThrusterMode::Off | ThrusterMode::Stuck => 0.0,
+            ThrusterMode::Scale => self.scale.unwrap_or(1.0),
+        }
+    }
+
+    /// The first field that does not fit the scenario `file`, with the reason.
+    pub fn invalid(&self, file: &crate::fleet::scenario::ScenarioFile) -> Option<(&'static str, String)> {
+        let duration = file.scenario.duration;
+        if !(1..=THRUSTERS).contains(&self.thruster) {
+            return Some(("thruster", format!("{}: ODIN's thrusters are 1…{THRUSTERS}", self.thruster)));
+        }
+        if !file.followers.iter().any(|f| f.id == self.follower) {
+            return Some(("follower", format!("{}: the scenario has no such follower", self.follower)));
+        }
+        if !(self.at_s.is_finite() && self.at_s >= 0.0) {
+            return Some(("at_s", format!("{} s: must be ≥ 0", self.at_s)));
+        }
+        if self.at_s >= duration {
+            return Some(("at_s", format!("{} s: not before the end of the run ({duration} s)", self.at_s)));
+        }
+        match (self.mode, self.scale) {
+            (ThrusterMode::Scale, None) => return Some(("scale", "mode scale needs a scale".into())),
+            (_, Some(x)) if !(x.is_finite() && x >= 0.0) => return Some(("scale", format!("{x}: must be ≥ 0"))),
+            _ => {}
+        }
+        if let Some(u) = self.until_s {
+            if !(u > self.at_s) {
+                return Some(("until_s", format!("{u} s: must be after at_s ({} s)", self.at_s)));
+            }
+            if u > duration {
+                return Some(("until_s", format!("{u} s: after the end of the run ({duration} s)")));
+            }
+        }
+        None
+    }
+}
+
+impl std::str::FromStr for ThrusterFault {
+    type Err = String;
+    /// `F:T@S=off|stuck|scale:X[,until:S2]`, e.g. `2:3@40=scale:0.5,until:80`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let usage = || format!("`{s}`: expected <follower>:<thruster>@<seconds>=off|stuck|scale:X[,until:<seconds>]");
+        let (who, what) = s.split_once('=').ok_or_else(usage)?;
+        let (ft, at) = who.split_once('@').ok_or_else(usage)?;
+        let (f, t) = ft.split_once(':').ok_or_else(usage)?;
+        let follower = f.trim().parse().map_err(|_| format!("`{s}`: `{f}` is not a follower id"))?;
+        let thruster = t.trim().parse().map_err(|_| format!("`{s}`: `{t}` is not a thruster number"))?;
+        let at_s = at.trim().parse().map_err(|_| format!("`{s}`: `{at}` is not a time in seconds"))?;
+        let mut parts = what.split(',');
+        let mode = parts.next().unwrap_or_default().trim();
+        let (mode, scale) = match mode.split_once(':') {
+            Some(("scale", x)) => {
+                (ThrusterMode::Scale, Some(x.trim().parse().map_err(|_| format!("`{s}`: `{x}` is not a factor"))?))
+            }
+            None if mode == "off" => (ThrusterMode::Off, None),
+            None if mode == "stuck" => (ThrusterMode::Stuck, None),
+            _ => return Err(format!("`{s}`: unknown mode `{mode}`: expected off, stuck or scale:X")),
+        };
+        let mut until_s = None;
+        for p in parts {
+            match p.trim().split_once(':') {
+                Some(("until", u)) => {
+                    until_s = Some(u.trim().parse().map_err(|_| format!("`{s}`: `{u}` is not a time in seconds"))?)
+                }
+                _ => return Err(format!("`{s}`: unknown `{p}`: expected until:<seconds>")),
+            }
+        }
+        Ok(ThrusterFault { follower, thruster, at_s, mode, scale, until_s })
+    }
+}
+
+impl std::fmt::Display for ThrusterFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}@{}={}", self.follower, self.thruster, self.at_s, self.mode.name())?;
+        if let (ThrusterMode::Scale, Some(x)) = (self.mode, self.scale) {
+            write!(f, ":{x}")?;
+        }
+        if let Some(u) = self.until_s {
+            write!(f, ",until:{u}")?;
+        }
+        Ok(())
+    }
 }
 
 /// Faults to inject, at simulated times.
@@ -142,10 +309,19 @@ pub struct FaultPlan {
     pub restarts: Vec<FaultAt>,
     /// Thrusters of a dead follower.
     pub on_death: DeathPolicy,
+    /// `--thruster-fault`s: added to the scenario's `[[thruster_fault]]` before the run
+    /// ([`FaultPlan::into_scenario`]), so that the physics of either runtime finds them there.
+    pub thrusters: Vec<ThrusterFault>,
 }
 
 impl FaultPlan {
-    /// Whether the plan does anything.
+    /// Adds the `--thruster-fault`s to the scenario (after [`FaultPlan::validate`]): the
+    /// plant reads them from there, and the run directory's scenario.toml records them.
+    pub fn into_scenario(&self, scenario: &mut Scenario) {
+        scenario.file.thruster_faults.extend_from_slice(&self.thrusters);
+    }
+
+    /// Whether the plan kills or restarts anything.
     pub fn is_empty(&self) -> bool {
         self.kills.is_empty() && self.restarts.is_empty()
     }
@@ -166,6 +342,11 @@ impl FaultPlan {
     pub fn validate(&self, scenario: &Scenario) -> Result<(), FaultError> {
         let duration = scenario.file.scenario.duration;
         let dt = scenario.dt();
+        for fault in &self.thrusters {
+            if let Some((field, reason)) = fault.invalid(&scenario.file) {
+                return Err(FaultError::Thruster { fault: *fault, field, reason });
+            }
+        }
         let planned = self
             .kills
             .iter()

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 
+use crate::fleet::fault::ThrusterFault;
 use crate::fleet::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, Network, ReceiverParams};
 use crate::paper::allocation::Allocation;
 use crate::paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
@@ -141,6 +142,10 @@ pub struct ScenarioFile {
     /// `[[follower]]`, in file order.
     #[serde(rename = "follower")]
     pub followers: Vec<FollowerSpec>,
+    /// `[[thruster_fault]]`: thrusters that fail, stick or weaken during the run (with the
+    /// `--thruster-fault` flags added, as the run directory's scenario.toml holds them).
+    #[serde(rename = "thruster_fault", default, skip_serializing_if = "Vec::is_empty")]
+    pub thruster_faults: Vec<ThrusterFault>,
 }
 
 /// The link tables are written back into a run directory only when they say something: the
@@ -326,6 +331,11 @@ fn fill_defaults(table: &mut toml::Table) {
             }
         }
     }
+    if let Some(toml::Value::Table(c)) = table.get_mut("controller") {
+        c.entry("wrap_angles").or_insert(toml::Value::Boolean(false));
+        c.entry("fault_aware").or_insert(toml::Value::Boolean(false));
+        c.entry("diagnosis_delay_s").or_insert(toml::Value::Float(0.0));
+    }
     if let Some(toml::Value::Table(s)) = table.get_mut("scenario") {
         s.entry("max_distance_m").or_insert(toml::Value::Float(DEFAULT_MAX_DISTANCE_M));
         s.entry("max_speed_mps").or_insert(toml::Value::Float(DEFAULT_MAX_SPEED_MPS));
@@ -508,6 +518,14 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     exponent_pair(path, "controller", "alpha1", c.alpha1, "beta1", c.beta1)?;
     gains(path, "controller", &[("k11", &c.k11), ("k21", &c.k21), ("k12", &c.k12), ("k22", &c.k22)])?;
     positive(path, "controller", &[("kappa", c.kappa), ("mu1", c.mu1), ("mu2", c.mu2), ("rho", c.rho)])?;
+    if !(c.diagnosis_delay_s.is_finite() && c.diagnosis_delay_s >= 0.0) {
+        return bad("controller.diagnosis_delay_s".into(), format!("{} s: must be ≥ 0", c.diagnosis_delay_s));
+    }
+    for (i, t) in f.thruster_faults.iter().enumerate() {
+        if let Some((k, reason)) = t.invalid(f) {
+            return bad(format!("thruster_fault[{i}].{k}"), reason);
+        }
+    }
     gains(path, "ndo_dsc", &[("k0", &f.ndo_dsc.k0), ("k1", &f.ndo_dsc.k1), ("k2", &f.ndo_dsc.k2)])?;
     positive(path, "ndo_dsc", &[("tf", f.ndo_dsc.tf)])?;
     validate_leader(path, &f.leader)?;

@@ -23,6 +23,18 @@ pub struct EventRow {
     pub seq: u64,
 }
 
+/// The forces a follower's thrusters gave over one sample (after the clamp and the thruster
+/// faults): a row of `thrusters.csv`, written for runs with thruster faults only.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThrustRow {
+    /// Sample index k (the forces act from t_k to t_{k+1}).
+    pub step: u64,
+    /// The follower.
+    pub follower: u32,
+    /// Thrusters 1…8, N.
+    pub applied: [f64; 8],
+}
+
 /// Everything a run recorded, in memory.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RunRecord {
@@ -32,6 +44,9 @@ pub struct RunRecord {
     pub followers: Vec<(u32, Vec<FollowerSample>)>,
     /// Every transmission, sorted by (step, follower).
     pub events: Vec<EventRow>,
+    /// The applied thrust of every follower at every sample, sample-major; empty unless the
+    /// run has thruster faults (a run without them keeps the files it always had).
+    pub thrusters: Vec<ThrustRow>,
 }
 
 impl RunRecord {
@@ -42,6 +57,7 @@ impl RunRecord {
             states: Vec::with_capacity(n * (ids.len() + 1)),
             followers: ids.iter().map(|id| (*id, Vec::with_capacity(n))).collect(),
             events: Vec::new(),
+            thrusters: Vec::new(),
         }
     }
 
@@ -56,6 +72,7 @@ impl RunRecord {
                 .map(|(id, samples)| (*id, samples.iter().filter(|s| s.step < step).copied().collect()))
                 .collect(),
             events: self.events.iter().filter(|e| e.step < step).copied().collect(),
+            thrusters: self.thrusters.iter().filter(|r| r.step < step).copied().collect(),
         }
     }
 
@@ -78,6 +95,14 @@ impl Recorder for RunRecord {
     }
     fn follower(&mut self, index: usize, sample: &FollowerSample) {
         self.followers[index].1.push(*sample);
+    }
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
+        if self.thrusters.capacity() == 0 {
+            // Once, so that the per-sample loop allocates nothing after its first sample.
+            let steps = self.followers.first().map_or(0, |(_, s)| s.capacity());
+            self.thrusters.reserve(steps * self.followers.len());
+        }
+        self.thrusters.push(ThrustRow { step, follower: self.followers[index].0, applied: *applied });
     }
 }
 
@@ -434,6 +459,23 @@ pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(
         prev = Some(step);
     }
     out
+}
+
+/// `thrusters.csv`: t, follower and the applied force of each of the eight thrusters, N.
+pub fn write_thrusters_csv(path: &Path, dt: f64, rows: &[ThrustRow]) -> Result<(), RecordError> {
+    let mut it = rows.iter();
+    write_csv(path, "t,follower,T1,T2,T3,T4,T5,T6,T7,T8", |l| match it.next() {
+        Some(r) => {
+            l.f(r.step as f64 * dt);
+            l.u(r.follower as u64);
+            for x in r.applied {
+                l.f(x);
+            }
+            l.end();
+            true
+        }
+        None => false,
+    })
 }
 
 /// `events.csv`: t, follower, seq, interval since the follower's previous event (empty for

@@ -121,6 +121,9 @@ impl RunDir {
     pub const EVENTS_BIN: &str = "events.bin";
     /// The CSV view of [`Self::EVENTS_BIN`].
     pub const EVENTS_CSV: &str = "events.csv";
+    /// The applied thrust per thruster, after the clamp and the faults (runs with thruster
+    /// faults only: the files of every other run stay as they were).
+    pub const THRUSTERS_CSV: &str = "thrusters.csv";
     /// The launcher's list of the processes of a `muv run` (and how it was started).
     pub const PROCESSES: &str = "processes.json";
     /// What the physics process leaves for the launcher.
@@ -184,6 +187,10 @@ impl RunDir {
     /// `events.csv`.
     pub fn events_csv(&self) -> PathBuf {
         self.path.join(Self::EVENTS_CSV)
+    }
+    /// `thrusters.csv`.
+    pub fn thrusters_csv(&self) -> PathBuf {
+        self.path.join(Self::THRUSTERS_CSV)
     }
     /// `follower-<id>.bin`, follower `id`'s samples.
     pub fn follower_bin(&self, id: u32) -> PathBuf {
@@ -291,6 +298,9 @@ impl RunDir {
             let others = (|| {
                 for (id, samples) in &record.followers {
                     record::write_follower_csv(&self.follower_csv(*id), dt, samples)?;
+                }
+                if !record.thrusters.is_empty() {
+                    record::write_thrusters_csv(&self.thrusters_csv(), dt, &record.thrusters)?;
                 }
                 record::write_events_csv(&self.events_csv(), dt, &record.events)
             })();

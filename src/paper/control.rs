@@ -79,6 +79,36 @@ pub struct ControllerParams {
     pub mu2: f64,
     /// ϱ > 0, width of tanh(ν̃/ϱ) in (31), m/s.
     pub rho: f64,
+    /// Whether the attitude components (φ, θ, ψ) of each neighbour term η_i − η_j − Δη_ij of
+    /// (25) are wrapped to (−π, π], so that an error of a full turn is no error (default false,
+    /// the paper: a follower restarted after a spin turns back through every lost turn).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub wrap_angles: bool,
+    /// Whether the follower re-allocates around a failed thruster once it is told of it
+    /// (default false, the paper: E⁺ of all eight thrusters, whatever they do).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub fault_aware: bool,
+    /// Time from a thruster fault to the follower's knowledge of it (its diagnosis), s
+    /// (default 0: told at the fault's sample); only with `fault_aware`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub diagnosis_delay_s: f64,
+}
+
+/// The optional fields are written back only when set: a resolved scenario of a run without
+/// them stays byte for byte what it was before they existed.
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+/// An angle wrapped to (−π, π], rad: x − 2π·⌈(x − π)/2π⌉.
+#[inline]
+pub fn wrap_angle(x: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    x - TAU * ((x - PI) / TAU).ceil()
 }
 
 /// Gains of the NDO-DSC baseline, the `[ndo_dsc]` table.
@@ -148,12 +178,19 @@ pub struct Consensus {
 }
 
 /// η̃_i, Σ a_ij η̇_j and h_i over the live neighbours; `neighbours[m]` belongs to `edges[m]`.
-/// `None` when no neighbour is alive.
+/// `None` when no neighbour is alive. With `wrap`, the attitude components of each term
+/// η_i − η_j − Δη_ij are wrapped to (−π, π] ([`wrap_angle`], `controller.wrap_angles`).
 #[doc(alias = "eq25")]
-pub fn consensus(eta: &Vector6, edges: &[Edge], neighbours: &[NeighbourState]) -> Option<Consensus> {
+pub fn consensus(eta: &Vector6, edges: &[Edge], neighbours: &[NeighbourState], wrap: bool) -> Option<Consensus> {
     let mut c = Consensus { eta_tilde: Vector6::zeros(), rate_sum: Vector6::zeros(), h: 0.0 };
     for (edge, j) in edges.iter().zip(neighbours).filter(|(_, j)| j.alive) {
-        c.eta_tilde += eta - j.eta - edge.offset;
+        let mut term = eta - j.eta - edge.offset;
+        if wrap {
+            for a in 3..6 {
+                term[a] = wrap_angle(term[a]);
+            }
+        }
+        c.eta_tilde += term;
         c.rate_sum += j.eta_dot;
         c.h += 1.0;
     }
@@ -326,7 +363,7 @@ impl Follower {
         let attitude = *attitude;
         let n = vehicle.n_of(&attitude, nu);
         // With no live neighbour left, the follower holds the position it had at that moment.
-        let c = match consensus(eta, &self.edges, neighbours) {
+        let c = match consensus(eta, &self.edges, neighbours, p.controller.wrap_angles) {
             Some(c) => {
                 self.hold = None;
                 c

@@ -167,6 +167,13 @@ impl<'a> Launcher<'a> {
             return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
         }
         cfg.faults.validate(&scenario)?;
+        if !(scenario.file.thruster_faults.is_empty() && cfg.faults.thrusters.is_empty()) {
+            // Refused rather than run without them: the physics process does not record the
+            // applied thrust yet, nor tell a fault-aware follower (issue 17; `muv sim` does both).
+            return Err(Error::Usage(
+                "thruster faults ([[thruster_fault]], --thruster-fault) are modelled by `muv sim` only so far".into(),
+            ));
+        }
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
         run_dir.prepare(&scenario, cfg.force)?;
         let dir = run_dir.path().to_path_buf();
@@ -361,6 +368,7 @@ fn gather(
         states: read_recording::<StateSample>(&run_dir.states_bin())?,
         followers: Vec::new(),
         events: read_recording::<EventRow>(&run_dir.events_bin())?,
+        thrusters: Vec::new(),
     };
     // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
     let per_sample = scenario.file.followers.len() + 1;

@@ -25,6 +25,7 @@ fn plan(kills: &[&str], restarts: &[&str]) -> FaultPlan {
         kills: kills.iter().map(|s| at(s)).collect(),
         restarts: restarts.iter().map(|s| at(s)).collect(),
         on_death: DeathPolicy::Zero,
+        thrusters: Vec::new(),
     }
 }
 

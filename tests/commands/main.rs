@@ -10,3 +10,4 @@ mod fault_plan;
 mod generate;
 mod plot;
 mod sweep;
+mod thruster_faults;

@@ -161,6 +161,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
         kills: vec!["2@3".parse().unwrap()],
         restarts: vec!["2@6".parse().unwrap()],
         on_death: muv::fleet::fault::DeathPolicy::Hold,
+        thrusters: Vec::new(),
     };
     let outcome = sweep::run(&cfg).unwrap();
     for p in &outcome.points {
