@@ -333,6 +333,10 @@ pub struct Engine {
     slots: Vec<Vec<usize>>,
     states: Vec<StateSample>,
     neighbours: Vec<NeighbourState>,
+    /// The scenario's thruster faults, which a fault-aware follower learns of.
+    thruster_faults: Vec<ThrusterFault>,
+    /// `controller.diagnosis_delay_s` in samples.
+    diagnosis_delay: u64,
 }
 
 impl Engine {
@@ -353,6 +357,8 @@ impl Engine {
             states: Vec::with_capacity(scenario.file.followers.len() + 1),
             neighbours: Vec::new(),
             faults: FaultPlan::default(),
+            thruster_faults: scenario.file.thruster_faults.clone(),
+            diagnosis_delay: (scenario.file.controller.diagnosis_delay_s / params.control.dt).round() as u64,
             params,
         }
     }
@@ -396,6 +402,14 @@ impl Engine {
             }
             if !self.plant.alive[i] {
                 continue;
+            }
+            if self.params.control.controller.fault_aware && !self.thruster_faults.is_empty() {
+                // The diagnosis reaches the follower `diagnosis_delay` samples after the fault
+                // (and after a recovery), and a restarted controller is told at once.
+                let known = known_weights(&self.thruster_faults, id, step, self.diagnosis_delay, dt);
+                if known != follower.reallocation().map(|r| r.weights) {
+                    follower.diagnose(&self.params.control, known);
+                }
             }
             self.neighbours.clear();
             let network = &self.network;

@@ -68,6 +68,23 @@ impl Allocation {
         self.e * self.clamp(thrust)
     }
 
+    /// The allocation of a follower that knows its thrusters give `weights` times their
+    /// command (0 for a failed one): the pseudo-inverse of E·diag(w), and whether the working
+    /// thrusters still span the six degrees of freedom (rank 6). When they do not, the
+    /// pseudo-inverse is the least-squares allocation (the least-norm T of the least residual).
+    pub fn weighted(&self, weights: &Vector8) -> (Matrix8x6, bool) {
+        let mut ew = self.e;
+        for (j, mut column) in ew.column_iter_mut().enumerate() {
+            column *= weights[j];
+        }
+        // Singular values below this are rounding (E's entries are of order 1 m and 1).
+        let eps = 1e-9;
+        let svd = ew.svd(true, true);
+        let spans = svd.rank(eps) == 6;
+        let pinv = svd.pseudo_inverse(eps).unwrap_or_else(|_| Matrix8x6::zeros());
+        (pinv, spans)
+    }
+
     /// Whether any thruster of T is beyond its limit.
     #[inline]
     pub fn saturates(&self, thrust: &Vector8) -> bool {

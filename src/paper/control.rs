@@ -293,6 +293,20 @@ pub struct Follower {
     seq: u64,
     /// Where to hold position once no neighbour is alive.
     hold: Option<Vector6>,
+    /// The fault-aware allocation, once told of failed thrusters (`controller.fault_aware`).
+    reallocation: Option<Reallocation>,
+}
+
+/// A fault-aware follower's allocation: what it knows its thrusters give, per unit of command.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reallocation {
+    /// Each thruster's share of its command (1 working, 0 failed, X for a scale fault).
+    pub weights: [f64; 8],
+    /// (E·diag(w))⁺.
+    pub pinv: crate::math::Matrix8x6,
+    /// Whether the working thrusters span the six degrees of freedom; if not, `pinv` is the
+    /// least-squares allocation.
+    pub spans: bool,
 }
 
 impl Follower {
@@ -303,7 +317,21 @@ impl Follower {
             ControllerKind::AfxdoEt | ControllerKind::AfxdoTt => Law::Afxdo(Afxdo::new(&p.vehicle, nu0)),
             ControllerKind::NdoDsc => Law::NdoDsc(Ndo::new(&p.ndo_dsc.k0, &p.vehicle, nu0)),
         };
-        Follower { id, edges, law, chi_d: None, tau: None, seq: 0, hold: None }
+        Follower { id, edges, law, chi_d: None, tau: None, seq: 0, hold: None, reallocation: None }
+    }
+
+    /// Tells the follower what its thrusters give per unit of command (a diagnosis; `None`:
+    /// all work again): it allocates with the pseudo-inverse of E without the failed ones.
+    pub fn diagnose(&mut self, p: &ControlParams, weights: Option<[f64; 8]>) {
+        self.reallocation = weights.map(|w| {
+            let (pinv, spans) = p.allocation.weighted(&w.into());
+            Reallocation { weights: w, pinv, spans }
+        });
+    }
+
+    /// What the follower has been told of its thrusters ([`Follower::diagnose`]).
+    pub fn reallocation(&self) -> Option<&Reallocation> {
+        self.reallocation.as_ref()
     }
 
     /// Events so far (the sequence number of the last command).
@@ -409,8 +437,17 @@ impl Follower {
         }
         let tau = self.tau.unwrap_or(tau_bar);
         // Step 5: what the follower believes its thrusters produce.
-        let thrust = p.allocation.allocate(&tau);
-        let applied = p.allocation.applied(&thrust);
+        let (thrust, applied) = match &self.reallocation {
+            None => {
+                let thrust = p.allocation.allocate(&tau);
+                (thrust, p.allocation.applied(&thrust))
+            }
+            Some(r) => {
+                let thrust = r.pinv * tau;
+                let given = p.allocation.clamp(&thrust).component_mul(&crate::math::Vector8::from(r.weights));
+                (thrust, p.allocation.e * given)
+            }
+        };
         // Step 6: Euler updates with the values of this sample.
         let gamma_hat = match &mut self.law {
             Law::Afxdo(observer) => {

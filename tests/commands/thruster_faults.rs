@@ -165,3 +165,56 @@ fn muv_run_refuses_thruster_faults_it_does_not_model() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("`muv sim` only"));
 }
+
+fn norm(v: &[f64; 6]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// With one thruster off at 30 s, a fault-aware fleet (told after 1 s) ends in formation:
+/// every final ‖η̃‖ < 0.01; the paper's unaware allocation is measured and quoted.
+#[test]
+fn fault_aware_allocation_keeps_the_formation_with_one_thruster_off() {
+    let finals = |aware: bool| -> Vec<f64> {
+        let flag = format!("controller.fault_aware={aware}");
+        let s = helix(&[&flag, "controller.diagnosis_delay_s=1"], &["2:1@30=off"]);
+        let rec = simulate(&s, FaultPlan::default());
+        rec.followers.iter().map(|(_, f)| norm(&f.last().unwrap().eta_tilde)).collect()
+    };
+    let (aware, unaware) = (finals(true), finals(false));
+    eprintln!("final ‖η̃‖ with thruster 2:1 off at 30 s: aware {aware:?}, unaware {unaware:?}");
+    assert!(aware.iter().all(|e| *e < 0.01), "aware: {aware:?}");
+}
+
+/// Wrapped angles: the attitude of each neighbour term lies in (−π, π], so a follower restarted
+/// after 30 s dead never sees more than h·π of attitude error in η̃.
+#[test]
+fn wrapped_angle_terms_never_exceed_pi() {
+    use muv::paper::control::wrap_angle;
+    use std::f64::consts::PI;
+    for x in [-7.0 * PI, -PI, -3.0, 0.0, 3.0, PI, 3.5 * PI, 1e6] {
+        let w = wrap_angle(x);
+        assert!(w > -PI && w <= PI, "{x} → {w}");
+        assert!(((x - w) / (2.0 * PI)).fract().abs() < 1e-6 || ((x - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-6);
+    }
+    let plan = FaultPlan {
+        kills: vec!["2@30".parse().unwrap()],
+        restarts: vec!["2@60".parse().unwrap()],
+        ..Default::default()
+    };
+    for wrap in [false, true] {
+        let s = helix(&[&format!("controller.wrap_angles={wrap}")], &[]);
+        let rec = simulate(&s, plan.clone());
+        let worst = rec.followers[1]
+            .1
+            .iter()
+            .map(|x| x.eta_tilde[3..].iter().fold(0.0f64, |m, a| m.max(a.abs())))
+            .fold(0.0, f64::max);
+        let last = norm(&rec.followers[1].1.last().unwrap().eta_tilde);
+        eprintln!(
+            "restart 2@60 after 2@30, wrap_angles = {wrap}: largest attitude term of η̃ {worst:.3} rad, final ‖η̃‖ {last:.4}"
+        );
+        if wrap {
+            assert!(worst <= 2.0 * PI, "two neighbours, each within π: {worst}");
+        }
+    }
+}
