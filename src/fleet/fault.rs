@@ -240,7 +240,7 @@ impl ThrusterFault {
             _ => {}
         }
         if let Some(u) = self.until_s {
-            if !(u > self.at_s) {
+            if u.is_nan() || u <= self.at_s {
                 return Some(("until_s", format!("{u} s: must be after at_s ({} s)", self.at_s)));
             }
             if u > duration {
