@@ -90,7 +90,7 @@ pub fn run_info(
         messages,
         edges: crate::output::report::edge_loads(scenario, record, state_bytes),
         links: Vec::new(),
-        faults: fault_log(faults, scenario.dt()),
+        faults: with_thruster_faults(fault_log(faults, scenario.dt()), scenario),
         interrupted: false,
         deadline_misses: 0,
         diverged: None,
@@ -121,6 +121,26 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
             duration_s: None,
         }))
         .collect();
+    log.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
+    log
+}
+
+/// `log` with the scenario's thruster faults (kind `thruster`), in time order.
+pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario) -> Vec<Fault> {
+    let dt = scenario.dt();
+    let c = &scenario.file.controller;
+    let delay = (c.diagnosis_delay_s / dt).round() * dt;
+    log.extend(scenario.file.thruster_faults.iter().map(|f| {
+        let at_s = f.start(dt) as f64 * dt;
+        Fault {
+            kind: FaultKind::Thruster,
+            follower: f.follower,
+            at_s,
+            detected_at_s: c.fault_aware.then_some(at_s + delay),
+            policy: None,
+            duration_s: f.until_s.map(|_| (f.end(dt) - f.start(dt)) as f64 * dt),
+        }
+    }));
     log.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
     log
 }

@@ -118,6 +118,9 @@ pub enum FaultKind {
     MonitorDeath,
     /// `launcher-death`: the launcher died before the end.
     LauncherDeath,
+    /// `thruster`: a `[[thruster_fault]]` (`detected_at_s`: when a fault-aware follower was
+    /// told; `duration_s`: until its recovery).
+    Thruster,
 }
 
 impl FaultKind {
@@ -131,6 +134,7 @@ impl FaultKind {
             FaultKind::PhysicsDeath => "physics-death",
             FaultKind::MonitorDeath => "monitor-death",
             FaultKind::LauncherDeath => "launcher-death",
+            FaultKind::Thruster => "thruster",
         }
     }
 

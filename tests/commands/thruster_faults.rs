@@ -100,6 +100,9 @@ fn the_resolved_scenario_holds_thruster_faults_only_when_there_are_some() {
         assert_eq!(text.contains("[[thruster_fault]]"), expected);
         assert!(!text.contains("wrap_angles") && !text.contains("fault_aware") && !text.contains("diagnosis_delay_s"));
         assert_eq!(out.join("thrusters.csv").exists(), expected);
+        let report = crate::common::report(&out);
+        let thruster = report["faults"].as_array().unwrap().iter().any(|f| f["kind"] == "thruster");
+        assert_eq!(thruster, expected, "a `thruster` entry in report.json's faults");
     }
 }
 
