@@ -12,3 +12,4 @@ mod generate;
 mod plot;
 mod replay;
 mod sweep;
+mod thruster_faults;
