@@ -379,7 +379,7 @@ impl RunDir {
             let path = read(self.follower_bin(f.id))?;
             followers.push((f.id, record::read_bin(&path).map_err(|e| decode(e, &path))?));
         }
-        let mut rec = RunRecord { states, followers, events: Vec::new() };
+        let mut rec = RunRecord { states, followers, events: Vec::new(), thrusters: Vec::new() };
         let events_path = self.events_bin();
         if events_path.is_file() {
             rec.events = record::read_bin(&events_path).map_err(|e| decode(e, &events_path))?;
