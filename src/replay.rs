@@ -7,7 +7,9 @@
 //! `follower-I.bin`: a kill or a stall is a gap) and its restarts (report.json's faults). A gap
 //! that no restart ends is a stall: the controller resumes ([`Follower::resume`]) as the
 //! follower process did. With nothing changed the replay is bit-identical to the recording;
-//! `--set` changes the scenario (a gain) and the comparison says what differs.
+//! `--set` changes the scenario (a gain) and the comparison says what differs. A fault-aware
+//! follower (`controller.fault_aware`) is told of its thruster faults at the samples the run
+//! told it ([`tell_diagnosis`]), from the `[[thruster_fault]]`s of the run's scenario.toml.
 //!
 //! The controller's internal state (observer, filter, held command) is not recorded, so a replay
 //! always runs from the first sample; `--from`/`--to` only narrow the comparison.
@@ -16,7 +18,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use crate::error::Error;
-use crate::fleet::engine::{FleetParams, StateSample, neighbour_slots};
+use crate::fleet::engine::{FleetParams, StateSample, neighbour_slots, tell_diagnosis};
 use crate::fleet::link::Network;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::output::report::FaultKind;
@@ -104,6 +106,12 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     let from = cfg.from_s.map_or(0, |t| (t / dt).round().max(0.0) as u64);
     let to = cfg.to_s.map_or(u64::MAX, |t| (t / dt).round().max(0.0) as u64);
 
+    // A fault-aware follower is told of its thruster faults as in the run (the fault plan is
+    // part of the resolved scenario.toml).
+    let thruster_faults = &scenario.file.thruster_faults;
+    let aware = params.control.controller.fault_aware && !thruster_faults.is_empty();
+    let diagnosis_delay = (scenario.file.controller.diagnosis_delay_s / dt).round() as u64;
+
     let own0 = scenario.file.followers[i].nu0;
     let edges = scenario.edges(&scenario.file.followers[i]);
     let mut follower = Follower::new(cfg.follower, edges.clone(), &params.control, &Vector6::from(own0));
@@ -135,6 +143,9 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
             follower.resume(&params.control, &nu_before, &nu);
         }
         let Some(rec) = recorded.get(&step) else { continue };
+        if aware {
+            tell_diagnosis(&mut follower, &params.control, thruster_faults, step, diagnosis_delay);
+        }
         neighbours.clear();
         neighbours.extend(
             slots[i]

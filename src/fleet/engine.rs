@@ -299,6 +299,17 @@ pub fn known_weights(scenario_faults: &[ThrusterFault], id: u32, step: u64, dela
     any.then_some(w)
 }
 
+/// Tells a fault-aware follower what it knows of its thrusters at sample `step`: the diagnosis
+/// reaches it `delay` samples after a fault (and after a recovery), and a restarted controller
+/// is told at once. Only a change is told, so the allocation is rebuilt only when it changes.
+/// The one rule for `muv sim`, `muv run` and `muv replay`.
+pub fn tell_diagnosis(follower: &mut Follower, p: &ControlParams, faults: &[ThrusterFault], step: u64, delay: u64) {
+    let known = known_weights(faults, follower.id, step, delay, p.dt);
+    if known != follower.reallocation().map(|r| r.weights) {
+        follower.diagnose(p, known);
+    }
+}
+
 /// Where each follower's neighbours stand in the state list of [`Plant::states`].
 pub fn neighbour_slots(scenario: &Scenario) -> Vec<Vec<usize>> {
     let ids = scenario.follower_ids();
@@ -404,12 +415,7 @@ impl Engine {
                 continue;
             }
             if self.params.control.controller.fault_aware && !self.thruster_faults.is_empty() {
-                // The diagnosis reaches the follower `diagnosis_delay` samples after the fault
-                // (and after a recovery), and a restarted controller is told at once.
-                let known = known_weights(&self.thruster_faults, id, step, self.diagnosis_delay, dt);
-                if known != follower.reallocation().map(|r| r.weights) {
-                    follower.diagnose(&self.params.control, known);
-                }
+                tell_diagnosis(follower, &self.params.control, &self.thruster_faults, step, self.diagnosis_delay);
             }
             self.neighbours.clear();
             let network = &self.network;

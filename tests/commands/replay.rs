@@ -96,3 +96,32 @@ fn a_changed_gain_differs_where_the_trigger_first_acts() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--follower 9"));
 }
+
+/// A fault-aware follower with a thruster off (told 0.5 s late), killed and restarted: its
+/// replay is told of the fault at the same samples and is bit-identical; the same run replayed
+/// unaware (`--set controller.fault_aware=false`) differs from the first sample it would have
+/// been told.
+#[test]
+fn a_fault_aware_follower_replays_its_diagnosis() {
+    let dir = std::env::temp_dir().join(format!("muv-replay-test-{}-thruster", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = Scratch(dir);
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let o = Command::new(MUV)
+        .args(["sim", "--quiet", "--set", "scenario.duration=8", "--set", "controller.fault_aware=true"])
+        .args(["--set", "controller.diagnosis_delay_s=0.5", "--thruster-fault", "2:3@2=off"])
+        .args(["--thruster-fault", "3:1@1=scale:0.5,until:5", "--kill", "2@4", "--restart", "2@6"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&run.0)
+        .output()
+        .expect("muv sim");
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    for id in 1..=4 {
+        let o = replay(&cfg(&run.0, id, &[])).expect("replay");
+        assert!(o.identical(), "follower {id}: {} differ from {:?}", o.differing, o.first_divergent);
+    }
+    let o = replay(&cfg(&run.0, 2, &["controller.fault_aware=false"])).expect("replay");
+    // Told at 2 s + 0.5 s = sample 250: the allocation differs from then on, not before.
+    assert_eq!(o.first_divergent, Some(250));
+}
