@@ -11,16 +11,21 @@
 //! follower (`controller.fault_aware`) is told of its thruster faults at the samples the run
 //! told it ([`tell_diagnosis`]), from the `[[thruster_fault]]`s of the run's scenario.toml.
 //!
+//! A replay is open loop: the inputs are the recorded states, so a changed gain changes what the
+//! controller computes and sends (τ̄, events), never the states it then reads; the figure
+//! ([`ReplayOutcome::draw`], `figures/replay-f<I>.png`) shows where the two part.
+//!
 //! The controller's internal state (observer, filter, held command) is not recorded, so a replay
 //! always runs from the first sample; `--from`/`--to` only narrow the comparison.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::error::Error;
 use crate::fleet::engine::{FleetParams, StateSample, neighbour_slots, tell_diagnosis};
 use crate::fleet::link::Network;
 use crate::fleet::scenario::{Override, Scenario};
+use crate::output::plot::replay::{self as replay_figure, ReplayFigure};
 use crate::output::report::FaultKind;
 use crate::output::run_dir::RunDir;
 use crate::paper::control::{Follower, FollowerSample, NeighbourState};
@@ -58,12 +63,30 @@ pub struct ReplayOutcome {
     pub replayed: Vec<FollowerSample>,
     /// The recorded samples of the same window.
     pub recorded: Vec<FollowerSample>,
+    /// The sampling period, s.
+    pub dt: f64,
+    /// What was replayed, for a title: scenario, controller, follower and the changes.
+    pub title: String,
 }
 
 impl ReplayOutcome {
     /// Whether the replay is the recording, bit for bit.
     pub fn identical(&self) -> bool {
         self.differing == 0
+    }
+
+    /// Draws the recorded and the replayed outputs of the window into `png`
+    /// (`output::plot::replay`).
+    pub fn draw(&self, follower: u32, png: &Path) -> Result<(), Error> {
+        let fig = ReplayFigure {
+            title: &self.title,
+            follower,
+            dt: self.dt,
+            recorded: &self.recorded,
+            replayed: &self.replayed,
+            first_divergent: self.first_divergent,
+        };
+        Ok(replay_figure::draw(&fig, png)?)
     }
 }
 
@@ -118,7 +141,18 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     let mut states: Vec<StateSample> = Vec::with_capacity(ids.len() + 1);
     let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(slots[i].len());
     let mut last_run: Option<(u64, Vector6)> = None;
-    let mut out = ReplayOutcome::default();
+    let changes: Vec<String> = cfg.overrides.iter().map(|o| format!("{}={}", o.key, o.value)).collect();
+    let mut out = ReplayOutcome {
+        dt,
+        title: format!(
+            "{} · {} — follower F{} replayed{}",
+            report.scenario,
+            report.controller,
+            cfg.follower,
+            if changes.is_empty() { String::new() } else { format!(" with {}", changes.join(", ")) }
+        ),
+        ..Default::default()
+    };
     for (&step, sample_states) in &by_step {
         if step > to {
             break;

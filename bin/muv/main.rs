@@ -193,6 +193,10 @@ struct ReplayArgs {
     /// Compare up to this simulated time, s.
     #[arg(long, value_name = "S")]
     to: Option<f64>,
+    /// Where the figure of recorded against replayed outputs goes when they differ (PNG;
+    /// default `RUN_DIR/figures/replay-f<I>.png`).
+    #[arg(long, value_name = "FILE")]
+    figure: Option<PathBuf>,
 }
 
 /// `muv sweep`.
@@ -490,6 +494,16 @@ fn run(cli: Cli) -> Result<(), Error> {
                         "follower {}: {} of {} samples differ; first divergent sample {first}; events recorded {}, replayed {}; max |Δτ̄| = {:.6e}",
                         args.follower, o.differing, o.samples, o.events.0, o.events.1, o.max_tau_bar_diff
                     );
+                    let png = match &args.figure {
+                        Some(path) => path.clone(),
+                        None => {
+                            let run = muv::output::run_dir::RunDir::new(&args.dir);
+                            std::fs::create_dir_all(run.figures()).map_err(Error::io(&run.figures()))?;
+                            run.replay_figure(args.follower)
+                        }
+                    };
+                    o.draw(args.follower, &png)?;
+                    println!("figure: {}", png.display());
                     if args.check {
                         return Err(Error::ReplayDiffers {
                             follower: args.follower,

@@ -223,6 +223,10 @@ impl RunDir {
     pub fn figures(&self) -> PathBuf {
         self.path.join(Self::FIGURES)
     }
+    /// `figures/replay-f<id>.png`, the figure of `muv replay --follower <id>`.
+    pub fn replay_figure(&self, id: u32) -> PathBuf {
+        self.figures().join(format!("replay-f{id}.png"))
+    }
 
     /// Creates the directory and writes the resolved scenario and the vehicle file into it, so
     /// that `muv sim <dir>/scenario.toml` runs the same thing again.

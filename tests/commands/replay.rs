@@ -91,6 +91,30 @@ fn a_changed_gain_differs_where_the_trigger_first_acts() {
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains(&format!("first divergent sample {first}")), "{text}");
+    // The figure of both, where the run directory keeps its figures, whole (no partial file).
+    let png = run.0.join("figures/replay-f1.png");
+    assert!(text.contains(&format!("figure: {}", png.display())), "{text}");
+    let bytes = std::fs::read(&png).expect("replay figure");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    let size = |b: &[u8], at: usize| u32::from_be_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]);
+    assert_eq!((size(&bytes, 16), size(&bytes, 20)), (1800, 1300));
+    assert!(bytes.len() > 20_000, "{} bytes", bytes.len());
+    let names: Vec<_> =
+        std::fs::read_dir(run.0.join("figures")).expect("figures").flatten().map(|e| e.file_name()).collect();
+    assert_eq!(names, ["replay-f1.png"], "nothing but the figure");
+    // --figure puts it elsewhere; an identical replay draws nothing.
+    let elsewhere = run.0.join("both.png");
+    let out = Command::new(MUV)
+        .args(["replay", "--follower", "1", "--set", "controller.mu1=40", "--figure"])
+        .arg(&elsewhere)
+        .arg(&run.0)
+        .output()
+        .expect("muv");
+    assert_eq!(out.status.code(), Some(0));
+    assert!(elsewhere.is_file());
+    let out = Command::new(MUV).args(["replay", "--follower", "3"]).arg(&run.0).output().expect("muv");
+    assert_eq!(out.status.code(), Some(0));
+    assert!(!run.0.join("figures/replay-f3.png").exists());
 
     let out = Command::new(MUV).args(["replay", "--follower", "9"]).arg(&run.0).output().expect("muv");
     assert_eq!(out.status.code(), Some(2));

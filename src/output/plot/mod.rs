@@ -26,6 +26,7 @@
 //! | `panel` | a figure's frame, legend and time-axis panels |
 //! | `figures/` | one function per figure (the table of [`Fig`] says which file is which) |
 //! | [`tradeoff`] | the savings-vs-error figure of `muv sweep` |
+//! | [`replay`] | recorded against replayed outputs, the figure of `muv replay` |
 
 mod figures;
 mod panel;
@@ -45,8 +46,8 @@ use plotters::style::{FontStyle, register_font};
 
 use crate::output::record::RecordError;
 use crate::output::run_dir::{RunDir, RunDirError};
-pub use figures::tradeoff;
 use figures::{errors, events, thrusters, trajectory};
+pub use figures::{replay, tradeoff};
 pub use run::{Run, Track};
 pub use style::PALETTE;
 use style::Style;

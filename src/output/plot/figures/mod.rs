@@ -3,6 +3,7 @@
 
 pub(super) mod errors;
 pub(super) mod events;
+pub mod replay;
 pub(super) mod thrusters;
 pub mod tradeoff;
 pub(super) mod trajectory;
