@@ -7,4 +7,5 @@ mod common;
 mod ipc;
 mod links;
 mod process_faults;
+mod replay;
 mod runtime;
