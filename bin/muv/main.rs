@@ -51,7 +51,8 @@ enum Command {
     /// thrusters and events, the faults) that Foxglove opens. FILE is replaced only once whole.
     Export(ExportArgs),
     /// Run one follower's controller again on the inputs it had in a recorded run and compare
-    /// its outputs sample by sample with follower-I.bin (identical when nothing is changed).
+    /// its outputs sample by sample with follower-I.bin (identical when nothing is changed); or,
+    /// with `--live`, play the run back on iceoryx2 for a program that watches live runs.
     Replay(ReplayArgs),
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
     /// error, settling time) and a trade-off figure (savings vs RMS error).
@@ -178,24 +179,36 @@ struct ReplayArgs {
     /// The run directory.
     dir: PathBuf,
     /// The follower whose controller is replayed.
-    #[arg(long, value_name = "I")]
-    follower: u32,
+    #[arg(long, value_name = "I", required_unless_present = "live", conflicts_with = "live")]
+    follower: Option<u32>,
+    /// Publish the recorded states and commands on iceoryx2 instead, paced at `--speed` × real
+    /// time, under a prefix of its own (printed on stderr), for a program that watches live
+    /// runs (examples/live_replay.rs).
+    #[arg(long)]
+    live: bool,
+    /// With `--live`: the pace, multiples of real time.
+    #[arg(long, value_name = "X", default_value_t = 1.0, requires = "live")]
+    speed: f64,
+    /// With `--live`: the iceoryx2 prefix to publish under (4–22 characters of [A-Za-z0-9_-]);
+    /// default a fresh one.
+    #[arg(long, value_name = "PREFIX", requires = "live")]
+    prefix: Option<String>,
     /// Change the run's scenario for the replay, e.g. `controller.mu1=40` (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    #[arg(long = "set", value_name = "KEY=VALUE", conflicts_with = "live")]
     overrides: Vec<Override>,
     /// Exit 1 when anything differs, 0 when nothing does.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "live")]
     check: bool,
     /// Compare from this simulated time, s (the controller still runs from t = 0: its
     /// internal state is not recorded).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", conflicts_with = "live")]
     from: Option<f64>,
     /// Compare up to this simulated time, s.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", conflicts_with = "live")]
     to: Option<f64>,
     /// Where the figure of recorded against replayed outputs goes when they differ (PNG;
     /// default `RUN_DIR/figures/replay-f<I>.png`).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "live")]
     figure: Option<PathBuf>,
 }
 
@@ -476,10 +489,38 @@ fn run(cli: Cli) -> Result<(), Error> {
             eprintln!("{}: {} channels, {} messages", args.mcap.display(), summary.channels, summary.messages);
             Ok(())
         }
+        Some(Command::Replay(args)) if args.live => {
+            let cfg = muv::runtime::live::LiveConfig {
+                dir: args.dir.clone(),
+                speed: args.speed,
+                prefix: args.prefix.clone(),
+            };
+            let run = muv::runtime::live::prefix_of(&cfg)?;
+            let stop = stop_on_signals()?;
+            let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
+                eprintln!(
+                    "live: {} at {}× real time under prefix {run} (services muv/{}/…); Ctrl-C stops",
+                    args.dir.display(),
+                    args.speed,
+                    run.name()
+                );
+            })?;
+            eprintln!(
+                "live: {} samples, {} states, {} commands published",
+                summary.steps, summary.states, summary.commands
+            );
+            if summary.interrupted {
+                return Err(Error::Interrupted { t_s: summary.t_s, dir: args.dir.display().to_string() });
+            }
+            Ok(())
+        }
         Some(Command::Replay(args)) => {
+            let Some(follower) = args.follower else {
+                return Err(Error::Usage("muv replay: --follower I (or --live) is required".into()));
+            };
             let cfg = muv::replay::ReplayConfig {
                 dir: args.dir.clone(),
-                follower: args.follower,
+                follower,
                 overrides: args.overrides.clone(),
                 from_s: args.from,
                 to_s: args.to,
@@ -487,26 +528,26 @@ fn run(cli: Cli) -> Result<(), Error> {
             let o = muv::replay::replay(&cfg)?;
             match o.first_divergent {
                 None => {
-                    println!("follower {}: {} samples replayed, identical to the recording", args.follower, o.samples)
+                    println!("follower {}: {} samples replayed, identical to the recording", follower, o.samples)
                 }
                 Some(first) => {
                     println!(
                         "follower {}: {} of {} samples differ; first divergent sample {first}; events recorded {}, replayed {}; max |Δτ̄| = {:.6e}",
-                        args.follower, o.differing, o.samples, o.events.0, o.events.1, o.max_tau_bar_diff
+                        follower, o.differing, o.samples, o.events.0, o.events.1, o.max_tau_bar_diff
                     );
                     let png = match &args.figure {
                         Some(path) => path.clone(),
                         None => {
                             let run = muv::output::run_dir::RunDir::new(&args.dir);
                             std::fs::create_dir_all(run.figures()).map_err(Error::io(&run.figures()))?;
-                            run.replay_figure(args.follower)
+                            run.replay_figure(follower)
                         }
                     };
-                    o.draw(args.follower, &png)?;
+                    o.draw(follower, &png)?;
                     println!("figure: {}", png.display());
                     if args.check {
                         return Err(Error::ReplayDiffers {
-                            follower: args.follower,
+                            follower,
                             differing: o.differing,
                             samples: o.samples,
                             first,

@@ -9,6 +9,7 @@
 
 pub mod follower;
 pub mod launch;
+pub mod live;
 pub mod monitor;
 pub mod physics;
 pub mod process;

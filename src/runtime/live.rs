@@ -1,0 +1,150 @@
+//! `muv replay RUN_DIR --live`: a recorded run played back on iceoryx2, paced at a chosen
+//! multiple of real time, so that a program written for a live `muv run` watches a past one.
+//!
+//! The replay takes a prefix of its own ([`RunId`]: a fresh one, or `--prefix`) and publishes
+//! what the run's processes published, on the same services with the same settings
+//! ([`ipc::open_state`], [`ipc::open_thrust`], [`ipc::open_control`]): each vehicle's state of
+//! each sample as the physics sent it ([`state_msg`]), each follower's commands at the samples
+//! its trigger fired, as its process sent them, and a stop at the end. The step-ready wake-ups of
+//! the lockstep are not replayed: a watcher polls, or waits on its own clock.
+//!
+//! Nothing of it survives: at the end (or at Ctrl-C) its ports and node go, and its files are
+//! removed unless a watcher's node still holds them (that watcher then removes them when it
+//! leaves, as examples/live_replay.rs does).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::error::Error;
+use crate::ipc::{self, ControlKind, ControlMsg, Role, RunId, ThrustMsg};
+use crate::output::run_dir::RunDir;
+use crate::runtime::config_hash;
+use crate::runtime::physics::state_msg;
+
+/// A validated `muv replay --live` request.
+#[derive(Debug, Clone)]
+pub struct LiveConfig {
+    /// The run directory to play back.
+    pub dir: PathBuf,
+    /// Pace, multiples of real time (> 0; 1 = as the run went in real time).
+    pub speed: f64,
+    /// The iceoryx2 prefix to publish under; `None`: a fresh one.
+    pub prefix: Option<String>,
+}
+
+/// What a live replay published.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveSummary {
+    /// The prefix it published under.
+    pub prefix: String,
+    /// Samples played.
+    pub steps: u64,
+    /// Simulated time of the last sample played, s.
+    pub t_s: f64,
+    /// State messages published.
+    pub states: u64,
+    /// Thrust commands published.
+    pub commands: u64,
+    /// Stopped by a signal before the end.
+    pub interrupted: bool,
+}
+
+/// The prefix a live replay will publish under (checked, before anything starts).
+pub fn prefix_of(cfg: &LiveConfig) -> Result<RunId, Error> {
+    match &cfg.prefix {
+        Some(p) => RunId::parse(p).map_err(|e| Error::Usage(format!("--prefix: {e}"))),
+        None => Ok(RunId::generate()),
+    }
+}
+
+/// Plays `cfg.dir` back on `run`'s services; `started` is told the prefix once every service
+/// is open (so a caller can say where to listen); `stop` ends it at the next sample.
+pub fn play(
+    cfg: &LiveConfig,
+    run: &RunId,
+    stop: &AtomicBool,
+    started: impl FnOnce(&RunId),
+) -> Result<LiveSummary, Error> {
+    if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
+        return Err(Error::Usage(format!("--speed {}: must be a finite number > 0", cfg.speed)));
+    }
+    let dir = RunDir::new(&cfg.dir);
+    let (report, record) = dir.read_record()?;
+    let hash = config_hash(&cfg.dir)?;
+    let dt = report.dt;
+    let ids: Vec<u32> = record.followers.iter().map(|(id, _)| *id).collect();
+    let n = ids.len();
+
+    let result = (|| {
+        let node = ipc::create_node(&run.config()?, Role::Physics)?;
+        let mut states = Vec::with_capacity(n + 1);
+        for id in std::iter::once(0).chain(ids.iter().copied()) {
+            let service = ipc::open_state(&node, id, n)?;
+            states.push((id, ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT)?, service));
+        }
+        let mut thrusts = Vec::with_capacity(n);
+        for id in &ids {
+            let service = ipc::open_thrust(&node, *id, n)?;
+            thrusts.push((ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT)?, service));
+        }
+        let control_service = ipc::open_control(&node, n)?;
+        let control = ipc::create_publisher(&node, &control_service, ipc::RECLAIM_TIMEOUT)?;
+        started(run);
+        ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
+
+        let mut out = LiveSummary {
+            prefix: run.prefix().to_owned(),
+            steps: 0,
+            t_s: 0.0,
+            states: 0,
+            commands: 0,
+            interrupted: false,
+        };
+        // Each follower's samples in step order, walked with a cursor.
+        let mut cursors = vec![0usize; n];
+        let begin = Instant::now();
+        let mut k = 0;
+        while k < record.states.len() {
+            if stop.load(Ordering::SeqCst) {
+                out.interrupted = true;
+                break;
+            }
+            let step = record.states[k].step;
+            // Sample `step` goes out at step·dt/speed after the start, never early.
+            let due = begin + Duration::from_secs_f64(step as f64 * dt / cfg.speed);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            while k < record.states.len() && record.states[k].step == step {
+                let s = &record.states[k];
+                if let Some((_, publisher, _)) = states.iter().find(|(id, _, _)| *id == s.id) {
+                    ipc::publish(publisher, state_msg(s, dt))?;
+                    out.states += 1;
+                }
+                k += 1;
+            }
+            for (f, (id, samples)) in record.followers.iter().enumerate() {
+                while cursors[f] < samples.len() && samples[cursors[f]].step < step {
+                    cursors[f] += 1;
+                }
+                if let Some(x) = samples.get(cursors[f]).filter(|x| x.step == step && x.event) {
+                    let msg = ThrustMsg::new(step, step as f64 * dt, *id, x.seq, x.tau, x.thrust);
+                    ipc::publish(&thrusts[f].0, msg)?;
+                    out.commands += 1;
+                }
+            }
+            out.steps += 1;
+            out.t_s = step as f64 * dt;
+        }
+        ipc::publish(&control, ControlMsg::new(ControlKind::Stop, out.steps, hash))?;
+        Ok::<_, Error>(out)
+    })();
+    // Ports, services and node are gone here; a watcher still attached keeps the files, and
+    // removes them when it leaves.
+    match ipc::remove_run_files(run.prefix()) {
+        Ok(_) | Err(ipc::IpcError::RunStillAlive { .. }) => {}
+        Err(e) => return Err(e.into()),
+    }
+    result
+}
