@@ -149,3 +149,23 @@ fn a_fault_aware_follower_replays_its_diagnosis() {
     // Told at 2 s + 0.5 s = sample 250: the allocation differs from then on, not before.
     assert_eq!(o.first_divergent, Some(250));
 }
+
+/// Bad input, exit 2 with the reason: a directory that is not a run, a truncated recording
+/// (for the replay and for the live replay alike).
+#[test]
+fn a_directory_that_is_not_a_whole_run_is_exit_2() {
+    let empty = Scratch(std::env::temp_dir().join(format!("muv-replay-test-{}-empty", std::process::id())));
+    std::fs::create_dir_all(&empty.0).expect("mkdir");
+    let run = sim("truncated", "helix", FaultPlan::default());
+    let bin = run.0.join("follower-2.bin");
+    let bytes = std::fs::read(&bin).expect("follower-2.bin");
+    std::fs::write(&bin, &bytes[..bytes.len() - 7]).expect("truncate");
+    for (dir, what) in [(&empty.0, "not a run"), (&run.0, "truncated")] {
+        for args in [&["replay", "--follower", "2"][..], &["replay", "--live", "--speed", "100"]] {
+            let o = Command::new(MUV).args(args).arg(dir).output().expect("muv");
+            let stderr = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{what} {args:?}: {stderr}");
+            assert!(stderr.contains(&dir.display().to_string()), "{what}: the error names the directory: {stderr}");
+        }
+    }
+}
