@@ -146,22 +146,31 @@ fn header(len: usize) -> [u8; HEADER] {
     h
 }
 
-/// The record bytes of a recording file: those its header counts. A file without the header,
-/// or with fewer bytes than its header counts, is not a recording (or a truncated one).
-fn payload<'b>(path: &Path, bytes: &'b [u8]) -> Result<&'b [u8], RecordError> {
+/// The number of record bytes a recording's header counts, checked against the `available`
+/// bytes after it: a file without the header, or with fewer bytes than its header counts, is
+/// not a recording (or a truncated one). `head` is the file's first bytes (at most
+/// [`HEADER`] are looked at).
+fn counted_len(path: &Path, head: &[u8], available: u64) -> Result<u64, RecordError> {
     let bad = |reason: String| RecordError::Format { path: path.display().to_string(), reason };
-    let Some((h, rest)) = bytes.split_first_chunk::<HEADER>() else {
-        return Err(bad(format!("{} bytes: not a muv recording (no {HEADER}-byte header)", bytes.len())));
+    let Some(h) = head.first_chunk::<HEADER>() else {
+        return Err(bad(format!("{} bytes: not a muv recording (no {HEADER}-byte header)", head.len())));
     };
     if h[..8] != MAGIC[..] {
         return Err(bad("not a muv recording (its first bytes are not MUVREC1)".into()));
     }
     let len = u64::from_le_bytes(h[8..].try_into().unwrap_or_default());
     // The tail past the counted bytes is a writer's room to grow, never records.
-    match usize::try_from(len).ok().and_then(|len| rest.get(..len)) {
-        Some(records) => Ok(records),
-        None => Err(bad(format!("truncated: the header counts {len} record bytes, the file holds {}", rest.len()))),
+    if len > available {
+        return Err(bad(format!("truncated: the header counts {len} record bytes, the file holds {available}")));
     }
+    Ok(len)
+}
+
+/// The record bytes of a recording file: those its header counts ([`counted_len`]).
+fn payload<'b>(path: &Path, bytes: &'b [u8]) -> Result<&'b [u8], RecordError> {
+    let rest = bytes.get(HEADER..).unwrap_or_default();
+    let len = counted_len(path, bytes, rest.len() as u64)?;
+    Ok(&rest[..len as usize])
 }
 
 /// The number of record bytes of an open recording file (its header's count, no more than the
@@ -341,6 +350,77 @@ pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError>
         }
     }
     Ok(out)
+}
+
+/// The records of a recording file, read one at a time through a small buffer: memory that
+/// does not grow with the run. The header is checked when the file is opened (a file that is
+/// not a recording, or holds fewer bytes than its header counts, is refused then); a record
+/// that is cut short or does not decode is an error naming the file and the record, as
+/// [`read_bin`] says it.
+pub struct Records<T> {
+    reader: std::io::BufReader<std::io::Take<File>>,
+    path: std::path::PathBuf,
+    read: usize,
+    failed: bool,
+    _kind: std::marker::PhantomData<T>,
+}
+
+impl<T: DeserializeOwned> Records<T> {
+    /// Opens `path` and checks its header.
+    pub fn open(path: &Path) -> Result<Self, RecordError> {
+        use std::io::Read;
+        let mut file = File::open(path).map_err(io_err(path))?;
+        let size = file.metadata().map_err(io_err(path))?.len();
+        let mut head = Vec::with_capacity(HEADER);
+        (&mut file).take(HEADER as u64).read_to_end(&mut head).map_err(io_err(path))?;
+        let len = counted_len(path, &head, size.saturating_sub(HEADER as u64))?;
+        Ok(Records {
+            reader: std::io::BufReader::with_capacity(1 << 16, file.take(len)),
+            path: path.into(),
+            read: 0,
+            failed: false,
+            _kind: Default::default(),
+        })
+    }
+}
+
+impl<T: DeserializeOwned> Iterator for Records<T> {
+    type Item = Result<T, RecordError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use std::io::BufRead;
+        if self.failed {
+            return None;
+        }
+        match self.reader.fill_buf() {
+            Ok([]) => return None,
+            Ok(_) => {}
+            Err(e) => {
+                self.failed = true;
+                return Some(Err(io_err(&self.path)(e)));
+            }
+        }
+        match bincode::serde::decode_from_std_read::<T, _, _>(&mut self.reader, BINCODE) {
+            Ok(item) => {
+                self.read += 1;
+                Some(Ok(item))
+            }
+            Err(e) => {
+                self.failed = true;
+                let what = match e {
+                    bincode::error::DecodeError::UnexpectedEnd { .. } => "is cut short".to_string(),
+                    bincode::error::DecodeError::Io { inner, .. }
+                        if inner.kind() == std::io::ErrorKind::UnexpectedEof =>
+                    {
+                        "is cut short".to_string()
+                    }
+                    e => format!("does not decode ({e})"),
+                };
+                let reason = format!("record {} (after {} good ones) {what}", self.read + 1, self.read);
+                Some(Err(RecordError::Format { path: self.path.display().to_string(), reason }))
+            }
+        }
+    }
 }
 
 /// A CSV line builder with shortest round-trip float formatting.

@@ -81,9 +81,19 @@ fn bad_recordings_are_errors_naming_file_and_record() {
     write_bin(&path, &rows).unwrap();
     assert_eq!(read_bin::<EventRow>(&path).unwrap(), rows);
     let good = std::fs::read(&path).unwrap();
+    // The streaming reader (`Records`) reads the same records and says the same errors.
+    let streamed = |path: &std::path::Path| -> Result<Vec<EventRow>, String> {
+        muv::output::record::Records::<EventRow>::open(path)
+            .map_err(|e| e.to_string())?
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| e.to_string())
+    };
+    assert_eq!(streamed(&path).unwrap(), rows);
     let err = |bytes: &[u8]| {
         std::fs::write(&path, bytes).unwrap();
-        read_bin::<EventRow>(&path).unwrap_err().to_string()
+        let e = read_bin::<EventRow>(&path).unwrap_err().to_string();
+        assert_eq!(streamed(&path).unwrap_err(), e, "Records and read_bin disagree");
+        e
     };
     let e = err(&[]);
     assert!(e.contains("events.bin") && e.contains("not a muv recording"), "{e}");
