@@ -440,6 +440,7 @@ fn run_point(
         followers: ids.iter().map(|id| (*id, Vec::with_capacity(steps as usize))).collect(),
         events: Vec::new(),
         thrusters: Vec::new(),
+        links: Vec::new(),
     });
     let start = Instant::now();
     let mut steps_run = 0;

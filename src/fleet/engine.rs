@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
 
 use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
-use crate::fleet::link::Network;
+use crate::fleet::link::{LinkSample, Network};
 use crate::fleet::scenario::Scenario;
 use crate::paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
 use crate::paper::disturbance::Disturbance;
@@ -315,6 +315,9 @@ pub trait Recorder {
     /// The forces follower `index`'s thrusters gave over sample `step` (after the clamp and the
     /// thruster faults), N; told only in runs with thruster faults.
     fn thrust(&mut self, _step: u64, _index: usize, _applied: &[f64; 8]) {}
+    /// What every directed edge did in one sample ([`LinkSample`], in the order of
+    /// [`Network::stats`]); told only in runs whose links are not ideal.
+    fn links(&mut self, _samples: &[LinkSample]) {}
 }
 
 /// The whole fleet in one process: the reference for the multi-process runtime.
@@ -333,6 +336,8 @@ pub struct Engine {
     slots: Vec<Vec<usize>>,
     states: Vec<StateSample>,
     neighbours: Vec<NeighbourState>,
+    /// What the links did in the sample (reused).
+    link_samples: Vec<LinkSample>,
     /// The scenario's thruster faults, which a fault-aware follower learns of.
     thruster_faults: Vec<ThrusterFault>,
     /// `controller.diagnosis_delay_s` in samples.
@@ -356,6 +361,7 @@ impl Engine {
             slots: neighbour_slots(scenario),
             states: Vec::with_capacity(scenario.file.followers.len() + 1),
             neighbours: Vec::new(),
+            link_samples: Vec::new(),
             faults: FaultPlan::default(),
             thruster_faults: scenario.file.thruster_faults.clone(),
             diagnosis_delay: (scenario.file.controller.diagnosis_delay_s / params.control.dt).round() as u64,
@@ -387,6 +393,19 @@ impl Engine {
         let mut diverged = None;
         let dt = self.params.control.dt;
         let faulty = !self.faults.is_empty();
+        if faulty {
+            // A controller restarted at this sample boots with its neighbours' states of it (as
+            // the physics process hands them over before any follower runs).
+            for (i, follower) in self.followers.iter().enumerate() {
+                if !self.faults.kills_at(follower.id, step, dt) && self.faults.restarts_at(follower.id, step, dt) {
+                    self.network.restart(i, &self.slots[i], &self.states);
+                }
+            }
+        }
+        if !self.network.is_ideal() {
+            self.network.samples(step, &mut self.link_samples);
+            recorder.links(&self.link_samples);
+        }
         for (i, follower) in self.followers.iter_mut().enumerate() {
             let id = follower.id;
             let own = &self.states[1 + i];
@@ -397,7 +416,6 @@ impl Engine {
             }
             if faulty && self.faults.restarts_at(id, step, dt) {
                 *follower = Follower::new(id, follower.edges.clone(), &self.params.control, &own.nu.into());
-                self.network.restart(i, &self.slots[i], &self.states);
                 self.plant.set_alive(i, true, self.faults.on_death);
             }
             if !self.plant.alive[i] {

@@ -138,7 +138,9 @@ impl Default for LinkParams {
 }
 
 impl LinkParams {
-    /// Whether this link is the ideal one: no delay, no loss, no range, no bit rate.
+    /// Whether this link is the ideal one: no delay, no range, no bit rate, and a loss model
+    /// that never loses a packet (`bernoulli` with `loss_p` = 0; `gilbert_elliott` with
+    /// `ge_loss_good` = 0 and either `ge_loss_bad` = 0 or `ge_p_good_bad` = 0).
     pub fn is_ideal(&self) -> bool {
         self.latency_s == 0.0
             && self.sound_speed_mps == 0.0
@@ -147,7 +149,9 @@ impl LinkParams {
             && match self.loss {
                 LossModel::None => true,
                 LossModel::Bernoulli => self.loss_p == 0.0,
-                LossModel::GilbertElliott => false,
+                LossModel::GilbertElliott => {
+                    self.ge_loss_good == 0.0 && (self.ge_loss_bad == 0.0 || self.ge_p_good_bad == 0.0)
+                }
             }
     }
 
@@ -345,6 +349,17 @@ impl Default for BroadcastParams {
 }
 
 impl BroadcastParams {
+    /// Whether every vehicle sends at every sample of period `dt` s under this policy:
+    /// `every_sample`; `periodic` with `period_s` rounding to one sample or less; `event` with
+    /// both thresholds 0 (a state always differs by ≥ 0 from any prediction).
+    pub fn sends_every_sample(&self, dt: f64) -> bool {
+        match self.policy {
+            BroadcastPolicy::EverySample => true,
+            BroadcastPolicy::Periodic => (self.period_s / dt).round() <= 1.0,
+            BroadcastPolicy::Event => self.threshold_m == 0.0 && self.threshold_rad == 0.0,
+        }
+    }
+
     /// The first field out of its domain, with the reason.
     pub fn invalid(&self) -> Option<(&'static str, String)> {
         if self.period_s.is_nan() || self.period_s <= 0.0 {
@@ -457,6 +472,30 @@ impl EdgeStats {
     }
 }
 
+/// What one directed edge did in one sample: a record of `links.bin` (docs/runtime.md §5),
+/// written for runs whose links are not ideal only.
+///
+/// `age` is the age of the state of `from` that `to` holds after the sample's deliveries (and
+/// after a restart of `to` at this sample, which hands it the state of this sample): the state
+/// its controller uses at this sample, since a follower process's inbox is fed the same
+/// deliveries ([`Inbox`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LinkSample {
+    /// Sample index k (t = k·dt).
+    pub step: u64,
+    /// The sender j (0 = the leader).
+    pub from: u32,
+    /// The receiver i.
+    pub to: u32,
+    /// Whether j's packet of this sample was offered to the link (counted in [`EdgeStats::sent`]).
+    pub sent: bool,
+    /// Packets that arrived at i in this sample on this edge (counted in
+    /// [`EdgeStats::delivered`]).
+    pub delivered: u32,
+    /// Age of the state i holds of j, in samples (seconds: `age`·dt).
+    pub age: u64,
+}
+
 /// One directed edge's channel.
 #[derive(Debug, Clone)]
 struct Channel {
@@ -473,6 +512,9 @@ struct Channel {
     /// (arrival sample, packet), in the order they were sent.
     flying: VecDeque<(u64, Packet)>,
     stats: EdgeStats,
+    /// Whether a packet was offered in the last sample, and how many arrived in it.
+    sent_now: bool,
+    delivered_now: u32,
 }
 
 impl Channel {
@@ -491,6 +533,8 @@ impl Channel {
             waiting: VecDeque::new(),
             flying: VecDeque::new(),
             stats: EdgeStats::default(),
+            sent_now: false,
+            delivered_now: 0,
         }
     }
 
@@ -599,7 +643,8 @@ pub struct Network {
     edges: Vec<Vec<(usize, usize)>>,
     channels: Vec<Channel>,
     inboxes: Vec<Inbox>,
-    /// Whether every link is ideal and every vehicle sends every sample.
+    /// Whether every link is ideal and every vehicle sends every sample
+    /// ([`BroadcastParams::sends_every_sample`], [`LinkParams::is_ideal`]).
     ideal: bool,
     deliveries: Vec<Delivery>,
     /// Whether each vehicle sends in this sample (reused: the loop allocates nothing).
@@ -631,7 +676,9 @@ impl Network {
             }
             edges.push(mine);
         }
-        let ideal = broadcast.policy == BroadcastPolicy::EverySample && channels.iter().all(|c| c.params.is_ideal());
+        // Every packet of every sample arrives in its sample: the receivers see this sample's
+        // states, bit for bit, as without links.
+        let ideal = broadcast.sends_every_sample(dt) && channels.iter().all(|c| c.params.is_ideal());
         Network {
             broadcast,
             predict: receiver.predict,
@@ -646,7 +693,9 @@ impl Network {
         }
     }
 
-    /// Whether every link is ideal: then every receiver sees every state of its sample.
+    /// Whether every link is ideal and every vehicle sends every sample: then every receiver
+    /// sees every state of its sample, `muv run` needs no delivery services, and a run writes
+    /// no `links.bin` and no age columns (the files of a run without links).
     pub fn is_ideal(&self) -> bool {
         self.ideal
     }
@@ -670,6 +719,8 @@ impl Network {
         for (i, edges) in self.edges.iter().enumerate() {
             for (m, &(slot, c)) in edges.iter().enumerate() {
                 let channel = &mut self.channels[c];
+                channel.sent_now = self.sending[slot];
+                channel.delivered_now = 0;
                 let receiver = &states[1 + i];
                 // The transmitter takes what waited, in order, as soon as it is free.
                 while channel.free_at_s <= now_s + SAMPLE_SLACK * dt
@@ -693,7 +744,7 @@ impl Network {
                     }
                 }
                 let inbox = &mut self.inboxes[i];
-                let Channel { flying, stats, .. } = channel;
+                let Channel { flying, stats, delivered_now, .. } = channel;
                 let deliveries = &mut self.deliveries;
                 // In send order; with propagation a later packet can arrive first.
                 flying.retain(|(at, packet)| {
@@ -701,6 +752,7 @@ impl Network {
                         return true;
                     }
                     stats.delivered += 1;
+                    *delivered_now += 1;
                     stats.consecutive = 0;
                     inbox.receive(m, *packet);
                     deliveries.push(Delivery { receiver: i, slot: m, packet: *packet });
@@ -729,6 +781,32 @@ impl Network {
     /// The packets that arrived in the last [`Network::step`].
     pub fn deliveries(&self) -> &[Delivery] {
         &self.deliveries
+    }
+
+    /// What every edge did in the last [`Network::step`] (`step` its sample), in the order of
+    /// [`Network::stats`], into `out` (cleared first; reused, so the loop allocates nothing).
+    /// Call it after the restarts of the sample ([`Network::restart`]): the ages are those of
+    /// the states the receivers use.
+    pub fn samples(&self, step: u64, out: &mut Vec<LinkSample>) {
+        out.clear();
+        for (i, edges) in self.edges.iter().enumerate() {
+            for (m, &(_, c)) in edges.iter().enumerate() {
+                let ch = &self.channels[c];
+                out.push(LinkSample {
+                    step,
+                    from: ch.from,
+                    to: ch.to,
+                    sent: ch.sent_now,
+                    delivered: ch.delivered_now,
+                    age: self.inboxes[i].age(m, step).unwrap_or(0),
+                });
+            }
+        }
+    }
+
+    /// The number of directed edges.
+    pub fn edges(&self) -> usize {
+        self.channels.len()
     }
 
     /// What follower i uses of its m-th neighbour at sample `step`.

@@ -10,6 +10,7 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use crate::fleet::engine::{Recorder, StateSample};
+use crate::fleet::link::LinkSample;
 use crate::paper::control::FollowerSample;
 
 /// One transmission of a thrust command.
@@ -47,6 +48,9 @@ pub struct RunRecord {
     /// The applied thrust of every follower at every sample, sample-major; empty unless the
     /// run has thruster faults (a run without them keeps the files it always had).
     pub thrusters: Vec<ThrustRow>,
+    /// What every directed edge did at every sample, sample-major, edges in the order of
+    /// `Network::stats`; empty unless the run's links are not ideal (`links.bin`).
+    pub links: Vec<LinkSample>,
 }
 
 impl RunRecord {
@@ -58,6 +62,7 @@ impl RunRecord {
             followers: ids.iter().map(|id| (*id, Vec::with_capacity(n))).collect(),
             events: Vec::new(),
             thrusters: Vec::new(),
+            links: Vec::new(),
         }
     }
 
@@ -73,6 +78,7 @@ impl RunRecord {
                 .collect(),
             events: self.events.iter().filter(|e| e.step < step).copied().collect(),
             thrusters: self.thrusters.iter().filter(|r| r.step < step).copied().collect(),
+            links: self.links.iter().filter(|l| l.step < step).copied().collect(),
         }
     }
 
@@ -103,6 +109,14 @@ impl Recorder for RunRecord {
             self.thrusters.reserve(steps * self.followers.len());
         }
         self.thrusters.push(ThrustRow { step, follower: self.followers[index].0, applied: *applied });
+    }
+    fn links(&mut self, samples: &[LinkSample]) {
+        if self.links.capacity() == 0 {
+            // Once, as for the thrusters.
+            let steps = self.followers.first().map_or(0, |(_, s)| s.capacity());
+            self.links.reserve(steps * samples.len());
+        }
+        self.links.extend_from_slice(samples);
     }
 }
 
@@ -410,15 +424,63 @@ pub fn write_states_csv(path: &Path, dt: f64, states: &[StateSample]) -> Result<
     })
 }
 
-/// `follower-<i>.csv`: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number.
-pub fn write_follower_csv(path: &Path, dt: f64, samples: &[FollowerSample]) -> Result<(), RecordError> {
-    let header = "t,eta_tilde_x,eta_tilde_y,eta_tilde_z,eta_tilde_phi,eta_tilde_theta,eta_tilde_psi,\
+/// The age columns of one follower's CSV: the age of each neighbour's state it used, per
+/// sample, from the run's [`LinkSample`]s (`links.bin`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgeColumns {
+    /// The neighbours' ids, in the follower's edge order (0 = the leader): one column each.
+    pub neighbours: Vec<u32>,
+    /// Per sample k (from 0), per neighbour: the age in samples, `None` when not recorded.
+    ages: Vec<Option<u64>>,
+}
+
+impl AgeColumns {
+    /// The columns of follower `id`, whose neighbours are `neighbours` (edge order), from the
+    /// edges' records `links`.
+    pub fn new(id: u32, neighbours: &[u32], links: &[LinkSample]) -> Self {
+        let n = neighbours.len();
+        let steps = links.iter().filter(|l| l.to == id).map(|l| l.step + 1).max().unwrap_or(0) as usize;
+        let mut ages = vec![None; steps * n];
+        for l in links.iter().filter(|l| l.to == id) {
+            if let Some(m) = neighbours.iter().position(|j| *j == l.from) {
+                ages[l.step as usize * n + m] = Some(l.age);
+            }
+        }
+        AgeColumns { neighbours: neighbours.to_vec(), ages }
+    }
+
+    /// The age in samples of the m-th neighbour's state at sample `step`, if recorded.
+    pub fn at(&self, step: u64, m: usize) -> Option<u64> {
+        let i = usize::try_from(step).ok()?.checked_mul(self.neighbours.len())?.checked_add(m)?;
+        self.ages.get(i).copied().flatten()
+    }
+
+    /// The columns' names: `age_s_<j>` for neighbour j (the report's `age_s` of edge j → i).
+    pub fn header(&self) -> String {
+        self.neighbours.iter().map(|j| format!(",age_s_{j}")).collect()
+    }
+}
+
+/// `follower-<i>.csv`: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number; with `ages` (runs
+/// whose links are not ideal), then `age_s_<j>` for each neighbour j in edge order: the age of
+/// j's state the follower used at that sample, s (a multiple of dt; empty if not recorded).
+pub fn write_follower_csv(
+    path: &Path,
+    dt: f64,
+    samples: &[FollowerSample],
+    ages: Option<&AgeColumns>,
+) -> Result<(), RecordError> {
+    let mut header = "t,eta_tilde_x,eta_tilde_y,eta_tilde_z,eta_tilde_phi,eta_tilde_theta,eta_tilde_psi,\
 nu_tilde_u,nu_tilde_v,nu_tilde_w,nu_tilde_p,nu_tilde_q,nu_tilde_r,\
 f_hat_u,f_hat_v,f_hat_w,f_hat_p,f_hat_q,f_hat_r,gamma_hat,\
 tau_bar_x,tau_bar_y,tau_bar_z,tau_bar_k,tau_bar_m,tau_bar_n,tau_x,tau_y,tau_z,tau_k,tau_m,tau_n,\
-thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,seq";
+thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,seq"
+        .to_string();
+    if let Some(a) = ages {
+        header += &a.header();
+    }
     let mut it = samples.iter();
-    write_csv(path, header, |l| match it.next() {
+    write_csv(path, &header, |l| match it.next() {
         Some(s) => {
             l.f(s.step as f64 * dt);
             l.fs(&s.eta_tilde);
@@ -430,6 +492,14 @@ thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,se
             l.fs(&s.thrust);
             l.u(s.event as u64);
             l.u(s.seq);
+            if let Some(a) = ages {
+                for m in 0..a.neighbours.len() {
+                    match a.at(s.step, m) {
+                        Some(age) => l.f(age as f64 * dt),
+                        None => l.buf.push(b','),
+                    }
+                }
+            }
             l.end();
             true
         }

@@ -6,6 +6,7 @@
 //! | `scenario.toml` | [`RunDir::prepare`] | the resolved scenario (`muv sim <dir>/scenario.toml` runs it again) |
 //! | `vehicle.toml` | [`RunDir::prepare`] | the vehicle file the resolved scenario names |
 //! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
+//! | `links.bin` | `muv sim`; the physics of `muv run` | what every edge did at every sample (runs whose links are not ideal) |
 //! | `states.csv`, `follower-<id>.csv`, `events.csv` | [`RunDir::finish`] | the CSV views of the recordings |
 //! | `report.json` | [`RunDir::finish`] | the report ([`report`]) |
 //! | `processes.json`, `physics.json`, `monitor.json` | `muv run` | the launcher's and the processes' summaries |
@@ -124,6 +125,10 @@ impl RunDir {
     /// The applied thrust per thruster, after the clamp and the faults (runs with thruster
     /// faults only: the files of every other run stay as they were).
     pub const THRUSTERS_CSV: &str = "thrusters.csv";
+    /// What every directed edge did at every sample ([`crate::fleet::link::LinkSample`]):
+    /// written only when the links are not ideal (the files of every other run stay as they
+    /// were).
+    pub const LINKS_BIN: &str = "links.bin";
     /// The launcher's list of the processes of a `muv run` (and how it was started).
     pub const PROCESSES: &str = "processes.json";
     /// What the physics process leaves for the launcher.
@@ -191,6 +196,10 @@ impl RunDir {
     /// `thrusters.csv`.
     pub fn thrusters_csv(&self) -> PathBuf {
         self.path.join(Self::THRUSTERS_CSV)
+    }
+    /// `links.bin`.
+    pub fn links_bin(&self) -> PathBuf {
+        self.path.join(Self::LINKS_BIN)
     }
     /// `follower-<id>.bin`, follower `id`'s samples.
     pub fn follower_bin(&self, id: u32) -> PathBuf {
@@ -280,24 +289,38 @@ impl RunDir {
     }
 
     /// Writes the bincode recordings of a record: `states.bin`, `follower-<i>.bin`,
-    /// `events.bin` (the files the multi-process runtime's processes write themselves).
+    /// `events.bin`, and `links.bin` when the record has link samples (the files the
+    /// multi-process runtime's processes write themselves).
     pub fn write_recordings(&self, record: &RunRecord) -> Result<(), RecordError> {
         record::write_bin(&self.states_bin(), &record.states)?;
         for (id, samples) in &record.followers {
             record::write_bin(&self.follower_bin(*id), samples)?;
         }
+        if !record.links.is_empty() {
+            record::write_bin(&self.links_bin(), &record.links)?;
+        }
         record::write_bin(&self.events_bin(), &record.events)
     }
 
-    /// Writes the derived CSV views of a record.
-    pub fn write_csvs(&self, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
+    /// Writes the derived CSV views of a record of a run of `scenario`. The follower CSVs get
+    /// their age columns (`age_s_<j>`, [`record::AgeColumns`]) when the scenario's links are not
+    /// ideal ([`crate::fleet::link::Network::is_ideal`]: some edge delays, loses or limits its
+    /// packets, or the broadcast policy is not `every_sample`); otherwise every state a follower
+    /// uses is of its own sample and the files are those of a run without links.
+    pub fn write_csvs(&self, scenario: &Scenario, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
+        let with_ages = !scenario.network().is_ideal();
+        let ages = |id: u32| {
+            let spec = scenario.follower(id).filter(|_| with_ages)?;
+            let neighbours: Vec<u32> = spec.neighbours.iter().map(|n| n.id).collect();
+            Some(record::AgeColumns::new(id, &neighbours, &record.links))
+        };
         // Formatting text dominates: the states (half of the bytes) go on a second thread.
         let states_path = self.states_csv();
         std::thread::scope(|scope| {
             let states = scope.spawn(|| record::write_states_csv(&states_path, dt, &record.states));
             let others = (|| {
                 for (id, samples) in &record.followers {
-                    record::write_follower_csv(&self.follower_csv(*id), dt, samples)?;
+                    record::write_follower_csv(&self.follower_csv(*id), dt, samples, ages(*id).as_ref())?;
                 }
                 if !record.thrusters.is_empty() {
                     record::write_thrusters_csv(&self.thrusters_csv(), dt, &record.thrusters)?;
@@ -313,7 +336,7 @@ impl RunDir {
 
     /// Writes the CSV views and `report.json` of a finished (or interrupted) run.
     pub fn finish(&self, scenario: &Scenario, record: &RunRecord, info: &RunInfo) -> Result<Report, RunDirError> {
-        self.write_csvs(info.dt, record)?;
+        self.write_csvs(scenario, info.dt, record)?;
         let mut report = report::build(info, record);
         // The proofs' constants measured on a diverged run: over the samples before, as the metrics.
         let before = info.diverged.as_ref().map(|d| record.before(d.step));
@@ -379,7 +402,11 @@ impl RunDir {
             let path = read(self.follower_bin(f.id))?;
             followers.push((f.id, record::read_bin(&path).map_err(|e| decode(e, &path))?));
         }
-        let mut rec = RunRecord { states, followers, events: Vec::new(), thrusters: Vec::new() };
+        let mut rec = RunRecord { states, followers, events: Vec::new(), thrusters: Vec::new(), links: Vec::new() };
+        let links_path = self.links_bin();
+        if links_path.is_file() {
+            rec.links = record::read_bin(&links_path).map_err(|e| decode(e, &links_path))?;
+        }
         let events_path = self.events_bin();
         if events_path.is_file() {
             rec.events = record::read_bin(&events_path).map_err(|e| decode(e, &events_path))?;
@@ -401,6 +428,9 @@ impl AsRef<Path> for RunDir {
 const STATE_BYTES_PER_SAMPLE: u64 = 560;
 /// See [`STATE_BYTES_PER_SAMPLE`].
 const FOLLOWER_BYTES_PER_SAMPLE: u64 = 1200;
+/// Bytes per sample and edge of `links.bin` and of an age column, upper estimate (helix with
+/// lossy links: about 8 B of record and 5 B of CSV).
+const LINK_BYTES_PER_SAMPLE: u64 = 24;
 
 /// What a run of `scenario` will write to disk and hold in memory, bytes (checked arithmetic:
 /// `None` when it does not even fit in a u64).
@@ -412,6 +442,16 @@ pub fn run_size(scenario: &Scenario) -> Option<(u64, u64)> {
     let state = std::mem::size_of::<crate::fleet::engine::StateSample>() as u64;
     let follower = std::mem::size_of::<crate::paper::control::FollowerSample>() as u64;
     let per_sample_memory = (n + 1).checked_mul(state)?.checked_add(n.checked_mul(follower)?)?;
+    // Links that are not ideal: one `LinkSample` per edge per sample, and an age column per edge.
+    let edges: u64 = scenario.file.followers.iter().map(|f| f.neighbours.len() as u64).sum();
+    let (link_disk, link_memory) = if scenario.network().is_ideal() {
+        (0, 0)
+    } else {
+        let link = std::mem::size_of::<crate::fleet::link::LinkSample>() as u64;
+        (edges.checked_mul(LINK_BYTES_PER_SAMPLE)?, edges.checked_mul(link)?)
+    };
+    let per_sample_disk = per_sample_disk.checked_add(link_disk)?;
+    let per_sample_memory = per_sample_memory.checked_add(link_memory)?;
     Some((samples.checked_mul(per_sample_disk)?, samples.checked_mul(per_sample_memory)?))
 }
 

@@ -347,7 +347,8 @@ fn gather(
 ) -> Result<crate::output::report::Report, Error> {
     // A killed process leaves its mapped recording at the size it had room for: cut it.
     let run_dir = RunDir::new(dir);
-    for path in run_dir.vehicle_recordings(scenario).into_iter().filter(|p| p.exists()) {
+    let recordings = run_dir.vehicle_recordings(scenario).into_iter().chain([run_dir.links_bin()]);
+    for path in recordings.filter(|p| p.exists()) {
         crate::output::record::trim(&path)?;
     }
     let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
@@ -361,6 +362,8 @@ fn gather(
         followers: Vec::new(),
         events: read_recording::<EventRow>(&run_dir.events_bin())?,
         thrusters: Vec::new(),
+        // Written by the physics when the links are not ideal; none otherwise.
+        links: read_recording::<crate::fleet::link::LinkSample>(&run_dir.links_bin())?,
     };
     // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
     let per_sample = scenario.file.followers.len() + 1;

@@ -12,7 +12,7 @@ use iceoryx2::prelude::PortFactory;
 use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, neighbour_slots};
 use crate::fleet::fault::{DeathPolicy, FaultPlan};
-use crate::fleet::link::Network;
+use crate::fleet::link::{LinkSample, Network};
 use crate::ipc::{
     self, ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg,
     StepDoneMsg, Sub, ThrustMsg,
@@ -251,6 +251,10 @@ struct Links {
     // Per follower: its subscribers' buffer, and the deliveries of this sample (reused).
     buffer: Vec<usize>,
     count: Vec<usize>,
+    // Links that are not ideal: `links.bin`, what every edge did at every sample (as
+    // `muv sim`'s engine records it), and its sample's records (reused).
+    log: Option<BinWriter<LinkSample>>,
+    samples: Vec<LinkSample>,
 }
 
 impl Links {
@@ -261,6 +265,11 @@ impl Links {
         self.network.step(k, states);
         for &i in restarted {
             self.network.restart(i, &self.slots[i], states);
+        }
+        if let Some(log) = self.log.as_mut() {
+            // Before the sample goes out: a follower that ran it finds its ages recorded.
+            self.network.samples(k, &mut self.samples);
+            self.samples.iter().try_for_each(|s| log.push(s))?;
         }
         if self.publishers.is_empty() {
             return Ok(());
@@ -364,10 +373,15 @@ impl<'a> PhysicsProcess<'a> {
             seq: vec![0; n],
             buffer: Vec::with_capacity(n),
             count: vec![0; n],
+            log: None,
+            samples: Vec::with_capacity(network.edges()),
             network,
         };
         let mut delivery_services = Vec::new();
         if !links.network.is_ideal() {
+            // Room for the whole run up front (≈ 10 B per edge and sample).
+            let bytes = scenario.steps() as usize * links.network.edges() * 16;
+            links.log = Some(BinWriter::create(&RunDir::new(&cfg.dir).links_bin(), bytes)?);
             for f in &scenario.file.followers {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
                 links.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
@@ -611,8 +625,11 @@ impl<'a> PhysicsProcess<'a> {
             let _ = child.kill();
             let _ = child.wait();
         }
-        let PhysicsProcess { log, summary, cfg, .. } = self;
+        let PhysicsProcess { log, summary, cfg, links, .. } = self;
         log.finish()?;
+        if let Some(log) = links.log {
+            log.finish()?;
+        }
         runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
         result.map(|()| summary)
     }

@@ -279,3 +279,50 @@ fn periodic_broadcast_sends_every_period() {
     }
     assert_eq!(net.stats()[0].3.sent, 100);
 }
+
+#[test]
+fn the_link_samples_add_up_to_the_report_counts_of_every_edge() {
+    // Loss, delay and a saturated bit rate together: every kind of count moves.
+    let s = helix(&[
+        "scenario.duration=20.0",
+        "links.loss=\"bernoulli\"",
+        "links.loss_p=0.2",
+        "links.latency_s=0.05",
+        "links.bitrate_bps=80000",
+    ]);
+    let (rec, engine) = record(&s);
+    let stats = engine.network.stats();
+    assert_eq!(rec.links.len() as u64, s.steps() * stats.len() as u64, "one sample per edge and sample");
+    for (from, to, _, st) in &stats {
+        let mine: Vec<_> = rec.links.iter().filter(|l| l.from == *from && l.to == *to).collect();
+        assert_eq!(mine.iter().filter(|l| l.sent).count() as u64, st.sent, "{from} → {to}: sent");
+        assert_eq!(mine.iter().map(|l| u64::from(l.delivered)).sum::<u64>(), st.delivered, "{from} → {to}");
+        let mut ages = std::collections::BTreeMap::new();
+        mine.iter().for_each(|l| *ages.entry(l.age).or_insert(0u64) += 1);
+        assert_eq!(ages, st.ages, "{from} → {to}: the ages the receiver used");
+        // 5 samples of latency, 2 of transmission: never fresher than 7 samples after the start.
+        assert!(mine.iter().filter(|l| l.step >= 7).all(|l| l.age >= 7), "{from} → {to}");
+    }
+}
+
+#[test]
+fn ideal_links_record_no_link_samples_and_a_restart_resets_the_ages() {
+    let (ideal, _) = record(&helix(&["scenario.duration=5.0"]));
+    assert!(ideal.links.is_empty());
+    // Periodic every 0.5 s and a restart of F2 at 3.02 s: from then it holds its neighbours'
+    // states of that sample (age 0), whatever arrived before.
+    let s = helix(&["scenario.duration=5.0", "broadcast.policy=\"periodic\"", "broadcast.period_s=0.5"]);
+    let plan = muv::fleet::fault::FaultPlan {
+        kills: vec!["2@3.0".parse().unwrap()],
+        restarts: vec!["2@3.02".parse().unwrap()],
+        ..Default::default()
+    };
+    let mut engine = Engine::new(&s, ControllerKind::AfxdoEt).with_faults(plan);
+    let mut rec = RunRecord::new(&s.follower_ids(), s.steps());
+    engine.run(&mut rec, |_| {}).unwrap();
+    let into_2 = |step: u64| rec.links.iter().filter(move |l| l.to == 2 && l.step == step).map(|l| l.age);
+    assert!(into_2(301).all(|a| a == 1), "{:?}", into_2(301).collect::<Vec<_>>());
+    assert!(into_2(302).all(|a| a == 0), "{:?}", into_2(302).collect::<Vec<_>>());
+    assert!(into_2(303).all(|a| a == 1));
+    assert!(rec.links.iter().filter(|l| l.to == 1 && l.step == 302).all(|l| l.age == 2));
+}

@@ -44,9 +44,26 @@ fn assert_links_same_as_sim(name: &str, args: &[&str]) {
     let before = shm_files();
     muv(&[&["run"], &all[..]].concat(), &run);
     muv(&[&["sim"], &all[..]].concat(), &sim);
-    for file in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
+    let files = ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"];
+    // links.bin: what every edge did at every sample, the physics' record against the engine's.
+    for file in files.iter().chain(&["links.bin"]) {
         let (a, b) = (std::fs::read(run.join(file)).unwrap(), std::fs::read(sim.join(file)).unwrap());
         assert!(a == b, "{name} {args:?}: {file} differs between muv run and muv sim");
+    }
+    // The follower CSVs carry the age of each neighbour's state, one column per neighbour, and
+    // some of those ages are not 0.
+    let scen_text = std::fs::read_to_string(run.join("scenario.toml")).unwrap();
+    let resolved: toml::Value = toml::from_str(&scen_text).unwrap();
+    for f in resolved["follower"].as_array().unwrap() {
+        let id = f["id"].as_integer().unwrap();
+        let csv = std::fs::read_to_string(run.join(format!("follower-{id}.csv"))).unwrap();
+        let header = csv.lines().next().unwrap();
+        let ages: String = f["neighbours"].as_array().unwrap().iter().map(|n| format!(",age_s_{}", n["id"])).collect();
+        assert!(header.ends_with(&format!("seq{ages}")), "{name}: follower-{id}.csv header {header}");
+        let fields = header.split(',').count();
+        let old = csv.lines().skip(1).filter(|l| l.rsplit(',').next().unwrap().parse::<f64>().unwrap() > 0.0).count();
+        assert!(old > 0, "{name}: follower {id} never used an old state");
+        assert!(csv.lines().all(|l| l.split(',').count() == fields), "{name}: follower-{id}.csv rows");
     }
     let (rr, rs) = (report(&run), report(&sim));
     assert_eq!(rr["links"], rs["links"], "{name}: report.json links");
