@@ -15,7 +15,11 @@
 //! never ranked: its fleet means are empty and the trade-off figure leaves it out, since its
 //! numbers cover only the samples before it stopped.
 //!
-//! The sweep directory holds `sweep.csv` and `tradeoff.png` / `tradeoff.svg`.
+//! The sweep directory holds `sweep.csv` and `tradeoff.png` / `tradeoff.svg`; a grid over a
+//! loss parameter (`links.loss_p`, `links.ge_*`, or the same key of a per-edge link: see
+//! [`crate::output::plot::loss::is_loss_key`]) adds `error-vs-loss.png` / `.svg`, the mean
+//! formation error against the share of packets the links lost (the first such axis is the
+//! loss; the other axes make one curve each).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -28,6 +32,7 @@ use crate::error::Error;
 use crate::fleet::engine::{Engine, Recorder, StateSample};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
+use crate::output::plot::loss::{self, LossPoint};
 use crate::output::plot::tradeoff::{self, TradeoffPoint};
 use crate::output::record::RunRecord;
 use crate::output::report::{self, FollowerReport};
@@ -37,6 +42,8 @@ use crate::paper::control::{ControllerKind, FollowerSample};
 pub const CSV_FILE: &str = "sweep.csv";
 /// Stem of the trade-off figure in a sweep directory (`.png` and `.svg`).
 pub const FIGURE_STEM: &str = "tradeoff";
+/// Stem of the error-vs-loss figure, drawn for a grid over a loss parameter (`.png`, `.svg`).
+pub const LOSS_FIGURE_STEM: &str = "error-vs-loss";
 
 /// One axis of the grid: a dotted scenario key and the values it takes, `--grid key=v1,v2,…`.
 #[derive(Debug, Clone, PartialEq)]
@@ -156,6 +163,15 @@ impl SweepPoint {
         (sent > 0).then(|| 100.0 * self.links.iter().map(|l| l.delivered).sum::<u64>() as f64 / sent as f64)
     }
 
+    /// The share of the packets sent that were lost, over every edge, %: by the loss model,
+    /// out of range, or replaced while waiting on a busy `latest` link (packets still under
+    /// way at the end are neither).
+    pub fn lost_pct(&self) -> Option<f64> {
+        let sent: u64 = self.links.iter().map(|l| l.sent).sum();
+        let lost: u64 = self.links.iter().map(|l| l.dropped + l.dropped_out_of_range).sum();
+        (sent > 0).then(|| 100.0 * lost as f64 / sent as f64)
+    }
+
     /// The largest 99th percentile of the age of information over the edges, s.
     pub fn age_p99_max(&self) -> Option<f64> {
         self.links.iter().map(|l| l.age_s.p99).reduce(f64::max)
@@ -207,6 +223,8 @@ pub struct SweepOutcome {
     pub png: PathBuf,
     /// `<dir>/tradeoff.svg`.
     pub svg: PathBuf,
+    /// `<dir>/error-vs-loss.png` and `.svg`, when the grid varies a loss parameter.
+    pub loss_figure: Option<(PathBuf, PathBuf)>,
     /// The grid's keys, in axis order (the CSV's and the Markdown table's first columns).
     pub keys: Vec<String>,
     /// The follower ids of the CSV's per-follower columns, in order.
@@ -306,11 +324,36 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
         })
         .collect();
     tradeoff::draw(&title, &keys, &dots, &png, &svg)?;
+    let loss_figure = match keys.iter().position(|k| loss::is_loss_key(k)) {
+        Some(axis) => {
+            let files =
+                (cfg.out.join(format!("{LOSS_FIGURE_STEM}.png")), cfg.out.join(format!("{LOSS_FIGURE_STEM}.svg")));
+            let title = format!(
+                "{} / {}: formation error vs state packets lost",
+                scenarios.first().map_or("scenario", |s| s.file.scenario.name.as_str()),
+                cfg.controller.name()
+            );
+            let dots: Vec<LossPoint> = points
+                .iter()
+                .map(|p| LossPoint {
+                    index: p.index,
+                    values: p.params.iter().map(|(_, v)| value_text(v)).collect(),
+                    lost_pct: p.lost_pct(),
+                    rms: p.rms_mean(),
+                    diverged: p.diverged.is_some(),
+                })
+                .collect();
+            loss::draw(&title, &keys, axis, &dots, &files.0, &files.1)?;
+            Some(files)
+        }
+        None => None,
+    };
     let outcome = SweepOutcome {
         dir: cfg.out.clone(),
         csv,
         png,
         svg,
+        loss_figure,
         keys,
         follower_ids,
         points,

@@ -1,5 +1,5 @@
 //! Tests of the one-process commands as a user runs them: `muv sim`, `muv sweep`, `muv plot`,
-//! `muv gen`, `muv comm`, `muv report`, the fault plan in the one-process engine, and every
+//! `muv gen`, `muv comm`, `muv report`, the links' outputs, the fault plan in the one-process engine, and every
 //! kind of bad input.
 
 mod cli;
@@ -9,6 +9,7 @@ mod common;
 mod export;
 mod fault_plan;
 mod generate;
+mod links;
 mod plot;
 mod replay;
 mod sweep;

@@ -26,6 +26,7 @@
 //! | `panel` | a figure's frame, legend and time-axis panels |
 //! | `figures/` | one function per figure (the table of [`Fig`] says which file is which) |
 //! | [`tradeoff`] | the savings-vs-error figure of `muv sweep` |
+//! | [`loss`] | the error-vs-loss figure of `muv sweep` (a grid over a loss parameter) |
 
 mod figures;
 mod panel;
@@ -45,8 +46,8 @@ use plotters::style::{FontStyle, register_font};
 
 use crate::output::record::RecordError;
 use crate::output::run_dir::{RunDir, RunDirError};
-pub use figures::tradeoff;
-use figures::{errors, events, thrusters, trajectory};
+use figures::{errors, events, links, thrusters, trajectory};
+pub use figures::{loss, tradeoff};
 pub use run::{Run, Track};
 pub use style::PALETTE;
 use style::Style;
@@ -150,6 +151,8 @@ fn record_err(path: &Path, e: RecordError) -> PlotError {
 /// | `Counts` | `trigger-counts` | Fig. 10b/19b | `figures/events.rs` |
 /// | `Thrusters(id)` | `thrusters-f<id>` | Fig. 11/20 | `figures/thrusters.rs` |
 /// | `Compare`, `CompareLog` | `compare-formation-error`, `-log` | Fig. 12/21 | `figures/errors.rs` |
+/// | `LinkAge` | `link-age` (links not ideal only) | — | `figures/links.rs` |
+/// | `LinkMessages` | `link-messages` (links not ideal only) | — | `figures/links.rs` |
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Fig {
     Traj3d,
@@ -166,6 +169,8 @@ enum Fig {
     Thrusters(u32),
     Compare,
     CompareLog,
+    LinkAge,
+    LinkMessages,
 }
 
 impl Fig {
@@ -185,12 +190,15 @@ impl Fig {
             Fig::Thrusters(id) => format!("thrusters-f{id}"),
             Fig::Compare => "compare-formation-error".into(),
             Fig::CompareLog => "compare-formation-error-log".into(),
+            Fig::LinkAge => "link-age".into(),
+            Fig::LinkMessages => "link-messages".into(),
         }
     }
 
-    /// Pixel size (PNG) and user units (SVG).
-    fn size(self, followers: usize) -> (u32, u32) {
+    /// Pixel size (PNG) and user units (SVG); `receivers`: the followers with a neighbour.
+    fn size(self, followers: usize, receivers: usize) -> (u32, u32) {
         match self {
+            Fig::LinkAge | Fig::LinkMessages => (1800, 260 + 300 * receivers.max(1) as u32),
             Fig::Traj3d => (1400, 1200),
             Fig::TrajXy | Fig::TrajXz | Fig::TrajYz => (1400, 1050),
             Fig::EtaErrors | Fig::NuErrors | Fig::Disturbance(_) => (1800, 1050),
@@ -224,6 +232,9 @@ pub fn plot_run(dir: &Path, compare: Option<&Path>) -> Result<Vec<PathBuf>, Plot
     figs.extend(ids.iter().map(|i| Fig::Thrusters(*i)));
     if other.is_some() {
         figs.extend([Fig::Compare, Fig::CompareLog]);
+    }
+    if !run.links.is_empty() {
+        figs.extend([Fig::LinkAge, Fig::LinkMessages]);
     }
     let ctx = Ctx { run: &run, other: other.as_ref() };
     let jobs: Vec<(Fig, PathBuf, bool)> = figs
@@ -282,7 +293,7 @@ struct Ctx<'a> {
 pub(super) type DResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 fn render_file(fig: Fig, ctx: &Ctx, path: &Path, png: bool) -> Result<(), PlotError> {
-    let size = fig.size(ctx.run.followers.len());
+    let size = fig.size(ctx.run.followers.len(), links::receivers(ctx.run).len());
     let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw { path: path.into(), reason: e.to_string() };
     if png {
         let root = BitMapBackend::new(path, size).into_drawing_area();
@@ -314,5 +325,7 @@ fn render<DB: DrawingBackend>(fig: Fig, ctx: &Ctx, root: &DrawingArea<DB, Shift>
             Some(other) => errors::compare(ctx.run, other, root, st, fig == Fig::CompareLog),
             None => Ok(()),
         },
+        Fig::LinkAge => links::age(ctx.run, root, st),
+        Fig::LinkMessages => links::messages(ctx.run, root, st),
     }
 }

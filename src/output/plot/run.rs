@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::{PlotError, record_err};
 use crate::fleet::engine::StateSample;
+use crate::fleet::link::LinkSample;
 use crate::output::record::{EventRow, read_bin};
 use crate::output::report::Report;
 use crate::output::run_dir::{RunDir, RunDirError};
@@ -43,6 +44,20 @@ pub struct Run {
     pub thrust_limit: f64,
     /// Communication graph edges (follower, neighbour) of the resolved scenario, in file order.
     pub edges: Vec<(u32, u32)>,
+    /// What every directed edge did at every sample (`links.bin`); empty when the run's links
+    /// are ideal (no file).
+    pub links: Vec<LinkSample>,
+}
+
+/// One directed edge's packets in one second of the run (the figure `link-messages`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MessageBin {
+    /// The second: the samples k with ⌊k·dt⌋ = `second` (t in [second, second + 1) s).
+    pub second: u64,
+    /// Packets offered to the link in that second.
+    pub sent: u64,
+    /// Packets that arrived in that second.
+    pub delivered: u64,
 }
 
 impl Run {
@@ -87,7 +102,53 @@ impl Run {
         let scenario = run_dir.load_scenario().map_err(RunDirError::from)?;
         let thrust_limit = scenario.vehicle.thrusters.limit;
         let edges = scenario.file.followers.iter().flat_map(|f| f.neighbours.iter().map(|n| (f.id, n.id))).collect();
-        Ok(Run { dir: dir.into(), report, tracks, followers, events, thrust_limit, edges })
+        let links_path = run_dir.links_bin();
+        let links = if links_path.is_file() {
+            read_bin(&links_path).map_err(|e| record_err(&links_path, e))?
+        } else {
+            Vec::new()
+        };
+        Ok(Run { dir: dir.into(), report, tracks, followers, events, thrust_limit, edges, links })
+    }
+
+    /// The directed edges (from, to) of `links.bin`, in its order (that of the report's
+    /// `links`); empty with ideal links.
+    pub fn link_edges(&self) -> Vec<(u32, u32)> {
+        let first = self.links.first().map(|l| l.step);
+        self.links.iter().take_while(|l| Some(l.step) == first).map(|l| (l.from, l.to)).collect()
+    }
+
+    /// The packets of edge `from` → `to` per second of the run, every second from 0 to the
+    /// last recorded sample (seconds without a packet included): what `link-messages` draws.
+    /// Their sums are the edge's `sent` and `delivered` of report.json.
+    pub fn message_bins(&self, from: u32, to: u32) -> Vec<MessageBin> {
+        let dt = self.dt();
+        // ⌊k·dt⌋ with a slack, so that sample 100 of dt = 0.01 s is in second 1.
+        let second = |step: u64| (step as f64 * dt + 1e-9).floor().max(0.0) as u64;
+        let mut bins: Vec<MessageBin> = Vec::new();
+        for l in self.links.iter().filter(|l| l.from == from && l.to == to) {
+            let s = second(l.step);
+            // A second past the records' count is not of this run (a foreign file): no bins
+            // for it, so that memory stays bounded by the file.
+            if s > self.links.len() as u64 {
+                continue;
+            }
+            while bins.len() as u64 <= s {
+                bins.push(MessageBin { second: bins.len() as u64, ..MessageBin::default() });
+            }
+            if let Some(b) = bins.get_mut(s as usize) {
+                b.sent += u64::from(l.sent);
+                b.delivered += u64::from(l.delivered);
+            }
+        }
+        bins
+    }
+
+    /// The age of edge `from` → `to`'s state at every recorded sample, (step, age s): what
+    /// `link-age` draws.
+    pub fn link_ages(&self, from: u32, to: u32) -> Vec<(u64, f64)> {
+        let dt = self.dt();
+        self.links.iter().filter(|l| l.from == from && l.to == to).map(|l| (l.step, l.age as f64 * dt)).collect()
     }
 
     pub(super) fn dt(&self) -> f64 {

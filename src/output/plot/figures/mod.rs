@@ -3,6 +3,8 @@
 
 pub(super) mod errors;
 pub(super) mod events;
+pub(super) mod links;
+pub mod loss;
 pub(super) mod thrusters;
 pub mod tradeoff;
 pub(super) mod trajectory;

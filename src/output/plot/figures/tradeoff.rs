@@ -32,7 +32,7 @@ pub struct TradeoffPoint {
     pub diverged: bool,
 }
 
-fn font(size: u32) -> TextStyle<'static> {
+pub(super) fn font(size: u32) -> TextStyle<'static> {
     (FAMILY, size).into_font().color(&BLACK)
 }
 
@@ -52,7 +52,7 @@ struct Figure {
 }
 
 /// Short names of the keys: the last dotted segment, unless two axes share it.
-fn short_keys(keys: &[String]) -> Vec<String> {
+pub(super) fn short_keys(keys: &[String]) -> Vec<String> {
     let last: Vec<&str> = keys.iter().map(|k| k.rsplit('.').next().unwrap_or(k)).collect();
     keys.iter()
         .zip(&last)
@@ -97,7 +97,7 @@ fn figure(title: &str, keys: &[String], points: &[TradeoffPoint]) -> Figure {
     Figure { title: title.into(), curves, missing, diverged }
 }
 
-fn padded(lo: f64, hi: f64, below: f64, above: f64) -> (f64, f64) {
+pub(super) fn padded(lo: f64, hi: f64, below: f64, above: f64) -> (f64, f64) {
     if !(lo.is_finite() && hi.is_finite()) {
         return (0.0, 1.0);
     }

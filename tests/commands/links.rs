@@ -1,0 +1,169 @@
+//! What a run with links that are not ideal leaves (issue 13): the age columns of the follower
+//! CSVs, `links.bin`, the figures `link-age` and `link-messages` with the numbers they are drawn
+//! from, and the error-vs-loss figure of a sweep over a loss parameter; a run with ideal links
+//! leaves none of them.
+
+use std::path::{Path, PathBuf};
+
+use muv::fleet::scenario::Override;
+use muv::output::plot::{Run, plot_run};
+use muv::paper::control::ControllerKind;
+use muv::sim::{SimConfig, run};
+use muv::sweep::{self, GridAxis, SweepConfig};
+
+fn helix() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml")
+}
+
+fn sim(dir: &Path, sets: &[&str]) {
+    run(&SimConfig {
+        scenario: helix(),
+        overrides: sets.iter().map(|s| s.parse::<Override>().unwrap()).collect(),
+        controller: ControllerKind::AfxdoEt,
+        out: Some(dir.to_path_buf()),
+        quiet: true,
+        force: false,
+        faults: Default::default(),
+    })
+    .expect("simulation");
+}
+
+/// Bursty loss, a latency of 5 samples and a saturated 80 kbit/s link, for 20 s.
+const LOSSY: [&str; 7] = [
+    "scenario.duration=20",
+    "links.loss=\"gilbert_elliott\"",
+    "links.ge_p_good_bad=0.05",
+    "links.ge_p_bad_good=0.3",
+    "links.ge_loss_bad=0.8",
+    "links.latency_s=0.05",
+    "links.bitrate_bps=80000",
+];
+
+/// (width, height) of a PNG, from its IHDR chunk; panics unless it is a PNG.
+fn png_size(path: &Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}: not a PNG", path.display());
+    assert!(bytes.len() > 10_000, "{}: only {} bytes", path.display(), bytes.len());
+    let be = |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    (be(16), be(20))
+}
+
+#[test]
+fn ideal_links_leave_no_age_columns_no_links_bin_and_no_link_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    // `[receiver]` alone, and an event policy with thresholds 0, are still the ideal link.
+    let ideal = [
+        "scenario.duration=5",
+        "receiver.predict=\"constant_velocity\"",
+        "broadcast.policy=\"event\"",
+        "broadcast.threshold_m=0.0",
+        "broadcast.threshold_rad=0.0",
+    ];
+    sim(dir.path(), &ideal);
+    let csv = std::fs::read_to_string(dir.path().join("follower-2.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().ends_with(",event,seq"), "{}", csv.lines().next().unwrap());
+    assert!(!dir.path().join("links.bin").exists());
+    assert!(!dir.path().join("figures/link-age.png").exists());
+    assert!(!dir.path().join("figures/link-messages.png").exists());
+}
+
+#[test]
+fn the_follower_csv_has_the_age_of_each_neighbours_state_it_used() {
+    let dir = tempfile::tempdir().unwrap();
+    sim(dir.path(), &LOSSY);
+    let loaded = Run::load(dir.path()).unwrap();
+    // F2 reads the leader and F1; F4 the leader and F3.
+    for (id, neighbours) in [(1, vec![0]), (2, vec![0, 1]), (3, vec![0]), (4, vec![0, 3])] {
+        let csv = std::fs::read_to_string(dir.path().join(format!("follower-{id}.csv"))).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let names: Vec<String> = neighbours.iter().map(|j| format!("age_s_{j}")).collect();
+        assert_eq!(header[header.len() - names.len()..], names, "follower {id}");
+        let ages: Vec<Vec<(u64, f64)>> = neighbours.iter().map(|j| loaded.link_ages(*j, id)).collect();
+        let mut rows = 0;
+        for (k, line) in lines.enumerate() {
+            let cells: Vec<&str> = line.split(',').collect();
+            assert_eq!(cells.len(), header.len(), "follower {id}, row {k}");
+            for (m, cell) in cells[header.len() - names.len()..].iter().enumerate() {
+                let age: f64 = cell.parse().unwrap();
+                assert_eq!(ages[m][k], (k as u64, age), "follower {id}, neighbour {}, sample {k}", neighbours[m]);
+                // Latency 5 samples and 2 of transmission: nothing is fresher, once arrived.
+                if k >= 7 {
+                    assert!(age >= 0.07 - 1e-12, "follower {id} at sample {k}: age {age}");
+                }
+            }
+            rows += 1;
+        }
+        assert_eq!(rows, 2000);
+    }
+}
+
+#[test]
+fn link_figures_are_drawn_from_the_counts_of_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    sim(dir.path(), &LOSSY);
+    let written = plot_run(dir.path(), None).unwrap();
+    for name in ["link-age", "link-messages"] {
+        let png = dir.path().join(format!("figures/{name}.png"));
+        assert!(written.contains(&png) && written.contains(&png.with_extension("svg")), "{name} not written");
+        // One panel per follower with a neighbour: 260 + 4 · 300 px.
+        assert_eq!(png_size(&png), (1800, 1460), "{name}");
+        let svg = std::fs::read_to_string(png.with_extension("svg")).unwrap();
+        assert!(svg.contains("</svg>") && svg.contains("F4"), "{name}.svg");
+    }
+    // What the figures draw adds up to the report's numbers, edge by edge.
+    let loaded = Run::load(dir.path()).unwrap();
+    let links = loaded.report.links.clone();
+    assert_eq!(links.len(), 6);
+    assert_eq!(loaded.link_edges(), links.iter().map(|l| (l.from, l.to)).collect::<Vec<_>>());
+    for l in &links {
+        let bins = loaded.message_bins(l.from, l.to);
+        assert_eq!(bins.len(), 20, "one bin per second of the 20 s run");
+        assert!(bins.iter().enumerate().all(|(s, b)| b.second == s as u64));
+        assert_eq!(bins.iter().map(|b| b.sent).sum::<u64>(), l.sent, "{} → {}: sent", l.from, l.to);
+        assert_eq!(bins.iter().map(|b| b.delivered).sum::<u64>(), l.delivered, "{} → {}", l.from, l.to);
+        // Every sample offered a packet (100 per second); the saturated link (16.8 ms a packet)
+        // lets at most 1/1.68 of them out, and the bursts lose some of those.
+        assert!(bins.iter().all(|b| b.sent == 100), "{} → {}", l.from, l.to);
+        assert!(l.delivered * 168 < l.sent * 100 && l.delivered > l.sent / 5, "{} → {}: {}", l.from, l.to, l.delivered);
+        let ages = loaded.link_ages(l.from, l.to);
+        assert_eq!(ages.len(), 2000);
+        let max = ages.iter().map(|a| a.1).fold(0.0, f64::max);
+        let mean = ages.iter().map(|a| a.1).sum::<f64>() / ages.len() as f64;
+        assert_eq!(max, l.age_s.max, "{} → {}: age max", l.from, l.to);
+        assert!((mean - l.age_s.mean).abs() < 1e-12, "{} → {}: age mean {mean} vs {}", l.from, l.to, l.age_s.mean);
+    }
+}
+
+#[test]
+fn a_sweep_over_a_loss_parameter_draws_the_error_against_the_loss() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = |out: PathBuf, grid: &[&str]| SweepConfig {
+        scenario: helix(),
+        grid: grid.iter().map(|g| g.parse::<GridAxis>().unwrap()).collect(),
+        overrides: ["scenario.duration=25", "links.loss=\"bernoulli\""].iter().map(|s| s.parse().unwrap()).collect(),
+        controller: ControllerKind::AfxdoEt,
+        out,
+        jobs: 2,
+        quiet: true,
+        faults: Default::default(),
+    };
+    let grid = ["receiver.predict=hold,constant_velocity", "links.loss_p=0,0.2"];
+    let outcome = sweep::run(&cfg(dir.path().join("loss"), &grid)).unwrap();
+    let (png, svg) = outcome.loss_figure.clone().expect("a loss grid draws error-vs-loss");
+    assert_eq!(png, dir.path().join("loss/error-vs-loss.png"));
+    assert_eq!(png_size(&png), (1400, 1000));
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.contains("lost") && text.contains("predict=constant_velocity"), "axis and curves");
+    // The x axis is the loss measured: 0 without loss, about 20 % with loss_p = 0.2.
+    for p in &outcome.points {
+        let lost = p.lost_pct().unwrap();
+        let p_set = if p.label().contains("loss_p=0.2") { 20.0 } else { 0.0 };
+        assert!((lost - p_set).abs() < 1.5, "{}: {lost} % lost", p.label());
+        assert!(p.rms_mean().is_some_and(f64::is_finite), "{}", p.label());
+    }
+    // A grid over anything else draws no such figure.
+    let other = sweep::run(&cfg(dir.path().join("other"), &["links.latency_s=0,0.05"])).unwrap();
+    assert!(other.loss_figure.is_none());
+    assert!(!dir.path().join("other/error-vs-loss.png").exists());
+}
