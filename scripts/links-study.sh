@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The links study of the README ("Links as they are underwater"): the helix over lossy, bursty,
-# slow and event-triggered links, each table printed by `muv sweep --markdown`.
+# slow and event-triggered links, each table printed by `muv sweep --markdown`, and the README's
+# figure of the formation error against the loss (both receivers), written to
+# docs/figures/<scenario>-links-error-vs-loss.png.
 #
 #   scripts/links-study.sh [SCENARIO]
 set -euo pipefail
@@ -32,3 +34,12 @@ sweep "Acoustic bit rates, sound at 1500 m/s, 168-byte state packets" --set link
 sweep "Event-triggered broadcast (thresholds in m and rad), constant-velocity receivers" \
   --set 'broadcast.policy="event"' --set 'receiver.predict="constant_velocity"' \
   --grid broadcast.threshold_m=0.001,0.01,0.05,0.1 --grid broadcast.threshold_rad=0.01,0.05
+# The figure: `muv sweep` draws error-vs-loss.png for a grid over a loss parameter; one curve per
+# receiver.
+fig="$out/error-vs-loss"
+"$muv" sweep "$scenario" --quiet --out "$fig" --set 'links.loss="bernoulli"' \
+  --grid receiver.predict=hold,constant_velocity --grid links.loss_p=0,0.05,0.1,0.2,0.4
+png="docs/figures/$(basename "$scenario" .toml)-links-error-vs-loss.png"
+cp "$fig/error-vs-loss.png" "$png"
+echo
+echo "figure: $png"

@@ -129,7 +129,8 @@ fn render<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>, bitma
     let (x_lo, x_hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
     let (y_lo, y_hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
     let (x_lo, x_hi) = padded(x_lo, x_hi, 0.08, 0.12);
-    let (y_lo, y_hi) = padded(y_lo, y_hi, 0.08, 0.12);
+    // Room above for the legend, which sits in the upper left corner.
+    let (y_lo, y_hi) = padded(y_lo, y_hi, 0.08, 0.3);
     let eta_tilde = if bitmap { "\u{303}η" } else { "η\u{303}" };
     let mut chart = ChartBuilder::on(root)
         .caption(&fig.title, font(28))
