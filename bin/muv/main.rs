@@ -54,7 +54,8 @@ enum Command {
     /// its outputs sample by sample with follower-I.bin (identical when nothing is changed).
     Replay(ReplayArgs),
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
-    /// error, settling time) and a trade-off figure (savings vs RMS error).
+    /// error, settling time) and a trade-off figure (savings vs RMS error); a grid over a loss
+    /// parameter (links.loss_p, links.ge_*) adds error-vs-loss.png (RMS error vs packets lost).
     Sweep(SweepArgs),
     /// Print the communication load of runs (savings against time-triggered, per follower and
     /// per service, from the monitor's counts) as a Markdown table.
