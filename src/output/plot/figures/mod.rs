@@ -3,6 +3,8 @@
 
 pub(super) mod errors;
 pub(super) mod events;
+pub(super) mod links;
+pub mod loss;
 pub mod replay;
 pub(super) mod thrusters;
 pub mod tradeoff;
