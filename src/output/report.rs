@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 use crate::fleet::fault::DeathPolicy;
-use crate::output::record::{RunRecord, intervals};
+use crate::output::record::RunRecord;
 use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::paper::math::Vector6;
 
@@ -309,7 +309,8 @@ pub fn formation_error(s: &FollowerSample) -> f64 {
     Vector6::from(s.eta_tilde).norm()
 }
 
-/// Computes the report of a run.
+/// Computes the report of a run from its record in memory (the metrics of each follower as
+/// [`FollowerMetrics`] computes them in one pass).
 pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
     // A diverged run's metrics cover the samples before the divergence: the sample where a
     // follower's numbers stopped being numbers is recorded, but is no result.
@@ -317,8 +318,17 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
     let followers = record
         .followers
         .iter()
-        .map(|(id, samples)| follower_report(info, *id, &samples[..samples.partition_point(|s| s.step < end)]))
+        .map(|(id, samples)| {
+            let mut m = FollowerMetrics::new(*id, info);
+            samples.iter().take_while(|s| s.step < end).for_each(|s| m.push(s));
+            m.finish(info)
+        })
         .collect();
+    build_with(info, followers)
+}
+
+/// The report of a run whose followers' metrics are already computed (in scenario order).
+pub fn build_with(info: &RunInfo, followers: Vec<FollowerReport>) -> Report {
     let duration_s = info.steps as f64 * info.dt;
     Report {
         schema: SCHEMA.into(),
@@ -344,71 +354,158 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
     }
 }
 
-fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> FollowerReport {
-    let dt = info.dt;
-    let events = samples.iter().filter(|s| s.event).count() as u64;
-    let ran = samples.len() as u64;
-    let gaps: Vec<f64> =
-        intervals(dt, samples.iter().filter(|s| s.event).map(|s| (s.step, s.seq))).into_iter().map(|p| p.1).collect();
-    let mut counts = Vec::new();
-    for g in &gaps {
-        let bin = (g / HISTOGRAM_BIN_S + 1e-9).floor() as usize;
-        if counts.len() <= bin {
-            counts.resize(bin + 1, 0);
+/// Where a follower's ‖η̃‖ last stood at or above [`SETTLING_THRESHOLD`], as its samples go by.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Settling {
+    /// No sample yet.
+    Empty,
+    /// Never at or above the threshold: settled from its first sample (this step).
+    Always(u64),
+    /// At or above it at the latest sample seen.
+    Not,
+    /// Below it since this step (the sample after the last one at or above it).
+    Since(u64),
+}
+
+/// A follower's report metrics, computed one sample at a time (its samples in step order, those
+/// of a diverged run up to the divergence): memory that does not grow with the run. The one
+/// implementation behind `report.json`'s `followers`, in every runtime and in `muv sweep`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FollowerMetrics {
+    id: u32,
+    dt: f64,
+    limit: f64,
+    events: u64,
+    ran: u64,
+    /// The previous event's step (for the inter-event intervals).
+    last_event: Option<u64>,
+    gaps: u64,
+    gap_sum: f64,
+    gap_min: Option<f64>,
+    gap_max: Option<f64>,
+    counts: Vec<u64>,
+    late: u64,
+    late_sum: f64,
+    settling: Settling,
+    last_error: Option<f64>,
+    max_thrust: f64,
+    saturated: u64,
+}
+
+impl FollowerMetrics {
+    /// No sample yet, for follower `id` of the run `info` describes.
+    pub fn new(id: u32, info: &RunInfo) -> Self {
+        FollowerMetrics {
+            id,
+            dt: info.dt,
+            limit: info.thrust_limit,
+            events: 0,
+            ran: 0,
+            last_event: None,
+            gaps: 0,
+            gap_sum: 0.0,
+            gap_min: None,
+            gap_max: None,
+            counts: Vec::new(),
+            late: 0,
+            late_sum: 0.0,
+            settling: Settling::Empty,
+            last_error: None,
+            max_thrust: 0.0,
+            saturated: 0,
         }
-        counts[bin] += 1;
     }
-    let histogram = Histogram { bin_s: HISTOGRAM_BIN_S, counts };
-    let inter = IntervalStats {
-        min: gaps.iter().copied().reduce(f64::min),
-        mean: (!gaps.is_empty()).then(|| gaps.iter().sum::<f64>() / gaps.len() as f64),
-        max: gaps.iter().copied().reduce(f64::max),
-    };
-    let late: Vec<f64> =
-        samples.iter().filter(|s| s.step as f64 * dt >= RMS_FROM_S).map(|s| formation_error(s).powi(2)).collect();
-    let rms = (!late.is_empty()).then(|| (late.iter().sum::<f64>() / late.len() as f64).sqrt());
-    let settling_time_s = match samples.iter().rposition(|s| formation_error(s) >= SETTLING_THRESHOLD) {
-        None if !samples.is_empty() => Some(samples[0].step as f64 * dt),
-        None => None,
-        Some(i) if i + 1 < samples.len() => Some(samples[i + 1].step as f64 * dt),
-        Some(_) => None,
-    };
-    let limit = info.thrust_limit;
-    let max_thrust = samples.iter().flat_map(|s| s.thrust).fold(0.0f64, |m, f| m.max(f.abs().min(limit)));
-    let saturated = samples.iter().filter(|s| s.thrust.iter().any(|f| f.abs() > limit)).count() as u64;
-    let sent = info.sent.get(&id).copied().unwrap_or_default();
-    let died = info
-        .faults
-        .iter()
-        // 0 is no follower's id: the deaths of other processes never match.
-        .filter(|f| f.follower == id && f.kind.is_death())
-        .filter_map(|f| f.detected_at_s)
-        .next_back();
-    let restarted =
-        info.faults.iter().filter(|f| f.follower == id && f.kind == FaultKind::Restart).map(|f| f.at_s).next_back();
-    FollowerReport {
-        id,
-        events,
-        steps_run: ran,
-        savings_pct: if ran > 0 { 100.0 * (1.0 - events as f64 / ran as f64) } else { 0.0 },
-        inter_event_s: inter,
-        inter_event_histogram: histogram,
-        // The samples are finite (a run stops at the first that is not), but a square can
-        // still overflow: JSON would write ∞ as null, which means "none" here.
-        rms_formation_error_after_20s: rms.filter(|x| x.is_finite()),
-        final_formation_error: samples.last().map(formation_error).filter(|x| x.is_finite()),
-        settling_time_s,
-        max_thrust_n: max_thrust,
-        saturated_steps: saturated,
-        alive_at_end: match (died, restarted) {
-            (Some(d), Some(r)) => r > d,
-            (Some(_), None) => false,
-            _ => true,
-        },
-        died_at_s: died,
-        restarted_at_s: restarted,
-        messages_sent: sent.count,
-        bytes_sent: sent.bytes,
+
+    /// The follower's next sample (in step order).
+    pub fn push(&mut self, s: &FollowerSample) {
+        let dt = self.dt;
+        self.ran += 1;
+        if s.event {
+            self.events += 1;
+            // As `record::intervals`: a restarted process numbers from 1 again, and the dead
+            // time before its first command is no interval of the trigger.
+            if let Some(p) = self.last_event
+                && s.seq != 1
+            {
+                let g = (s.step - p) as f64 * dt;
+                self.gaps += 1;
+                self.gap_sum += g;
+                self.gap_min = Some(self.gap_min.map_or(g, |m| m.min(g)));
+                self.gap_max = Some(self.gap_max.map_or(g, |m| m.max(g)));
+                let bin = (g / HISTOGRAM_BIN_S + 1e-9).floor() as usize;
+                if self.counts.len() <= bin {
+                    self.counts.resize(bin + 1, 0);
+                }
+                self.counts[bin] += 1;
+            }
+            self.last_event = Some(s.step);
+        }
+        let e = formation_error(s);
+        if s.step as f64 * dt >= RMS_FROM_S {
+            self.late += 1;
+            self.late_sum += e.powi(2);
+        }
+        self.settling = match (self.settling, e >= SETTLING_THRESHOLD) {
+            (_, true) => Settling::Not,
+            (Settling::Empty, false) => Settling::Always(s.step),
+            (Settling::Not, false) => Settling::Since(s.step),
+            (settled, false) => settled,
+        };
+        self.last_error = Some(e);
+        let limit = self.limit;
+        self.max_thrust = s.thrust.iter().fold(self.max_thrust, |m, f| m.max(f.abs().min(limit)));
+        self.saturated += u64::from(s.thrust.iter().any(|f| f.abs() > limit));
+    }
+
+    /// The follower's entry of `report.json`.
+    pub fn finish(self, info: &RunInfo) -> FollowerReport {
+        let dt = self.dt;
+        let id = self.id;
+        let inter = IntervalStats {
+            min: self.gap_min,
+            mean: (self.gaps > 0).then(|| self.gap_sum / self.gaps as f64),
+            max: self.gap_max,
+        };
+        let rms = (self.late > 0).then(|| (self.late_sum / self.late as f64).sqrt());
+        let settling_time_s = match self.settling {
+            Settling::Empty | Settling::Not => None,
+            Settling::Always(k) | Settling::Since(k) => Some(k as f64 * dt),
+        };
+        let sent = info.sent.get(&id).copied().unwrap_or_default();
+        let died = info
+            .faults
+            .iter()
+            // 0 is no follower's id: the deaths of other processes never match.
+            .filter(|f| f.follower == id && f.kind.is_death())
+            .filter_map(|f| f.detected_at_s)
+            .next_back();
+        let restarted =
+            info.faults.iter().filter(|f| f.follower == id && f.kind == FaultKind::Restart).map(|f| f.at_s).next_back();
+        let ran = self.ran;
+        FollowerReport {
+            id,
+            events: self.events,
+            steps_run: ran,
+            savings_pct: if ran > 0 { 100.0 * (1.0 - self.events as f64 / ran as f64) } else { 0.0 },
+            inter_event_s: inter,
+            inter_event_histogram: Histogram { bin_s: HISTOGRAM_BIN_S, counts: self.counts },
+            // The samples are finite (a run stops at the first that is not), but a square can
+            // still overflow: JSON would write ∞ as null, which means "none" here.
+            rms_formation_error_after_20s: rms.filter(|x| x.is_finite()),
+            final_formation_error: self.last_error.filter(|x| x.is_finite()),
+            settling_time_s,
+            max_thrust_n: self.max_thrust,
+            saturated_steps: self.saturated,
+            alive_at_end: match (died, restarted) {
+                (Some(d), Some(r)) => r > d,
+                (Some(_), None) => false,
+                _ => true,
+            },
+            died_at_s: died,
+            restarted_at_s: restarted,
+            messages_sent: sent.count,
+            bytes_sent: sent.bytes,
+        }
     }
 }
 

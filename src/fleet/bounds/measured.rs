@@ -5,8 +5,6 @@
 //! signal jumps (the Dubins path's segment ends, the sliding term's sign) it is jump/dt and says
 //! that no continuous-time bound exists there.
 
-use std::collections::BTreeMap;
-
 use super::ProofConstants;
 use super::theorem2::jacobian_norm;
 use crate::fleet::engine::StateSample;
@@ -50,43 +48,132 @@ pub fn chi_c_rate_bound(samples: &[FollowerSample], dt: f64, from_s: f64) -> f64
 /// computed at every sample it ran. J̄ = max over the followers' recorded attitudes of
 /// ‖J(η)‖; ς and δ = max ‖f(t_k) − f̂_k‖ over the samples with t ≥ `from_s` (Theorem 2 holds
 /// after the observer's t0; pick `from_s` as that time, s); ε over the whole run. Every one is
-/// the largest over the followers (the fleet's constant).
+/// the largest over the followers (the fleet's constant). The record is fed, sample by sample,
+/// to a [`ConstantsMeter`], as a run's recordings on disk are.
 pub fn proof_constants_from_record(
     scenario: &Scenario,
     states: &[StateSample],
     followers: &[(u32, Vec<FollowerSample>)],
     from_s: f64,
 ) -> ProofConstants {
-    let dt = scenario.dt();
-    let mut j_bar: f64 = 1.0;
-    let mut truth: BTreeMap<(u64, u32), [f64; 6]> = BTreeMap::new();
-    for s in states.iter().filter(|s| s.id != 0) {
-        j_bar = j_bar.max(jacobian_norm(s.eta[3], s.eta[4]));
-        truth.insert((s.step, s.id), s.disturbance);
-    }
-    let mut varsigma: f64 = 0.0;
-    let mut delta: f64 = 0.0;
-    let mut epsilon: f64 = 0.0;
-    for (id, samples) in followers {
-        varsigma = varsigma.max(chi_c_rate_bound(samples, dt, from_s));
-        epsilon = epsilon.max(tau_bar_rate_bound(samples, dt));
-        for s in samples.iter().filter(|s| s.step as f64 * dt >= from_s) {
-            if let Some(f) = truth.get(&(s.step, *id)) {
-                delta = delta.max((Vector6::from(*f) - Vector6::from(s.f_hat)).norm());
+    let mut meter = ConstantsMeter::new(scenario, from_s);
+    let mut cursors = vec![0usize; followers.len()];
+    let mut feed = |meter: &mut ConstantsMeter, until: u64| {
+        for (f, (id, samples)) in followers.iter().enumerate() {
+            while let Some(s) = samples.get(cursors[f]).filter(|s| s.step <= until) {
+                meter.follower(f, *id, s);
+                cursors[f] += 1;
             }
         }
+    };
+    for s in states {
+        if s.step > meter.step {
+            // Every state of the previous sample is in: its followers' samples go next.
+            feed(&mut meter, s.step - 1);
+        }
+        meter.state(s);
     }
-    // A rate or a norm of huge (finite) recorded numbers can overflow: such a constant is not
-    // measured, and the bounds say so instead of carrying ∞.
-    let measured = |x: f64| Some(x).filter(|x| x.is_finite());
-    ProofConstants {
-        j_bar: measured(j_bar),
-        varsigma: measured(varsigma),
-        delta: measured(delta),
-        epsilon: measured(epsilon),
-        origin: format!(
-            "measured on a run record of {} samples (ς and δ over t ≥ {from_s} s)",
-            followers.iter().map(|(_, f)| f.len()).max().unwrap_or(0)
-        ),
+    feed(&mut meter, u64::MAX);
+    meter.finish()
+}
+
+/// The proof constants measured one sample at a time: a sample's states ([`ConstantsMeter::state`])
+/// before its followers' samples ([`ConstantsMeter::follower`]), each follower's in step order.
+/// Memory: one state and one sample per follower, however long the run.
+#[derive(Debug, Clone)]
+pub struct ConstantsMeter {
+    dt: f64,
+    from_s: f64,
+    /// The step of the states seen last.
+    step: u64,
+    j_bar: f64,
+    varsigma: f64,
+    delta: f64,
+    epsilon: f64,
+    /// The true disturbance of each vehicle at the latest step its state was seen: id → (step, f).
+    truth: std::collections::HashMap<u32, (u64, [f64; 6])>,
+    /// Per follower (scenario order): its previous sample.
+    previous: Vec<Option<Previous>>,
+    /// Per follower: samples seen.
+    samples: Vec<u64>,
+}
+
+/// What a rate needs of a follower's previous sample: its step, χ_c and τ̄.
+#[derive(Debug, Clone, Copy)]
+struct Previous {
+    step: u64,
+    chi_c: [f64; 6],
+    tau_bar: [f64; 6],
+}
+
+impl ConstantsMeter {
+    /// Nothing measured yet, for a run of `scenario`; ς and δ from `from_s` on, s.
+    ///
+    /// # Panics
+    /// If the scenario's dt is not > 0 (a validated scenario's is).
+    pub fn new(scenario: &Scenario, from_s: f64) -> Self {
+        let dt = scenario.dt();
+        assert!(dt > 0.0, "the sample period must be > 0, got {dt}");
+        let n = scenario.file.followers.len();
+        ConstantsMeter {
+            dt,
+            from_s,
+            step: 0,
+            j_bar: 1.0,
+            varsigma: 0.0,
+            delta: 0.0,
+            epsilon: 0.0,
+            truth: std::collections::HashMap::with_capacity(n + 1),
+            previous: vec![None; n],
+            samples: vec![0; n],
+        }
+    }
+
+    /// A vehicle's state (the leader's, id 0, counts for nothing).
+    pub fn state(&mut self, s: &StateSample) {
+        self.step = s.step;
+        if s.id != 0 {
+            self.j_bar = self.j_bar.max(jacobian_norm(s.eta[3], s.eta[4]));
+            self.truth.insert(s.id, (s.step, s.disturbance));
+        }
+    }
+
+    /// What follower `index` (scenario order), id `id`, computed at one sample.
+    pub fn follower(&mut self, index: usize, id: u32, s: &FollowerSample) {
+        let dt = self.dt;
+        let rate = |a: &[f64; 6], b: &[f64; 6]| (Vector6::from(*b) - Vector6::from(*a)).norm() / dt;
+        if let Some(p) = self.previous[index]
+            && s.step == p.step + 1
+        {
+            if p.step as f64 * dt >= self.from_s {
+                self.varsigma = self.varsigma.max(rate(&p.chi_c, &s.chi_c));
+            }
+            self.epsilon = self.epsilon.max(rate(&p.tau_bar, &s.tau_bar));
+        }
+        self.previous[index] = Some(Previous { step: s.step, chi_c: s.chi_c, tau_bar: s.tau_bar });
+        self.samples[index] += 1;
+        if s.step as f64 * dt >= self.from_s
+            && let Some((_, f)) = self.truth.get(&id).filter(|(step, _)| *step == s.step)
+        {
+            self.delta = self.delta.max((Vector6::from(*f) - Vector6::from(s.f_hat)).norm());
+        }
+    }
+
+    /// The constants measured.
+    pub fn finish(self) -> ProofConstants {
+        // A rate or a norm of huge (finite) recorded numbers can overflow: such a constant is not
+        // measured, and the bounds say so instead of carrying ∞.
+        let measured = |x: f64| Some(x).filter(|x| x.is_finite());
+        let from_s = self.from_s;
+        ProofConstants {
+            j_bar: measured(self.j_bar),
+            varsigma: measured(self.varsigma),
+            delta: measured(self.delta),
+            epsilon: measured(self.epsilon),
+            origin: format!(
+                "measured on a run record of {} samples (ς and δ over t ≥ {from_s} s)",
+                self.samples.iter().copied().max().unwrap_or(0)
+            ),
+        }
     }
 }
