@@ -444,8 +444,8 @@ struct Line {
 }
 
 impl Line {
-    fn new() -> Self {
-        Line { buf: Vec::with_capacity(1 << 20), ryu: ryu::Buffer::new() }
+    fn new(capacity: usize) -> Self {
+        Line { buf: Vec::with_capacity(capacity), ryu: ryu::Buffer::new() }
     }
     fn f(&mut self, x: f64) {
         self.buf.extend_from_slice(self.ryu.format(x).as_bytes());
@@ -464,44 +464,195 @@ impl Line {
         }
         self.buf.push(b'\n');
     }
-    fn flush_to(&mut self, out: &mut impl Write, path: &Path) -> Result<(), RecordError> {
-        out.write_all(&self.buf).map_err(io_err(path))?;
-        self.buf.clear();
+}
+
+/// Bytes a CSV writer holds before it writes them out: a large buffer for the few big files
+/// (states, events), a small one for the per-follower files, of which a run may write 1024 at
+/// once.
+pub const CSV_BUFFER_LARGE: usize = 1 << 19;
+/// See [`CSV_BUFFER_LARGE`].
+pub const CSV_BUFFER_SMALL: usize = 1 << 15;
+
+/// A CSV file written row by row, its text held in a buffer of a fixed size: memory that does
+/// not grow with the file.
+struct Csv {
+    out: File,
+    line: Line,
+    path: std::path::PathBuf,
+    limit: usize,
+}
+
+impl Csv {
+    fn create(path: &Path, header: &str, limit: usize) -> Result<Self, RecordError> {
+        let out = File::create(path).map_err(io_err(path))?;
+        let mut line = Line::new(limit + 4096);
+        line.buf.extend_from_slice(header.as_bytes());
+        line.buf.push(b'\n');
+        Ok(Csv { out, line, path: path.into(), limit })
+    }
+    /// Ends the row the line holds, writing the buffer out when it is full.
+    fn end_row(&mut self) -> Result<(), RecordError> {
+        self.line.end();
+        if self.line.buf.len() > self.limit { self.flush() } else { Ok(()) }
+    }
+    fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.write_all(&self.line.buf).map_err(io_err(&self.path))?;
+        self.line.buf.clear();
         Ok(())
+    }
+    fn finish(mut self) -> Result<(), RecordError> {
+        self.flush()?;
+        self.out.flush().map_err(io_err(&self.path))
     }
 }
 
-fn write_csv(path: &Path, header: &str, mut rows: impl FnMut(&mut Line) -> bool) -> Result<(), RecordError> {
-    let mut out = BufWriter::new(File::create(path).map_err(io_err(path))?);
-    let mut line = Line::new();
-    line.buf.extend_from_slice(header.as_bytes());
-    line.buf.push(b'\n');
-    while rows(&mut line) {
-        if line.buf.len() > 1 << 19 {
-            line.flush_to(&mut out, path)?;
-        }
+/// `states.csv`, row by row: t, vehicle, alive, η, ν and the true disturbance f.
+pub struct StatesCsv {
+    csv: Csv,
+    dt: f64,
+}
+
+impl StatesCsv {
+    /// Creates the file and writes its header; `dt` is the sample period, s.
+    pub fn create(path: &Path, dt: f64) -> Result<Self, RecordError> {
+        let header = "t,vehicle,alive,x,y,z,phi,theta,psi,u,v,w,p,q,r,f_u,f_v,f_w,f_p,f_q,f_r";
+        Ok(StatesCsv { csv: Csv::create(path, header, CSV_BUFFER_LARGE)?, dt })
     }
-    line.flush_to(&mut out, path)?;
-    out.flush().map_err(io_err(path))
+    /// One state.
+    pub fn push(&mut self, s: &StateSample) -> Result<(), RecordError> {
+        let l = &mut self.csv.line;
+        l.f(s.step as f64 * self.dt);
+        l.u(s.id as u64);
+        l.u(s.alive as u64);
+        l.fs(&s.eta);
+        l.fs(&s.nu);
+        l.fs(&s.disturbance);
+        self.csv.end_row()
+    }
+    /// Writes what is buffered and closes the file.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.csv.finish()
+    }
 }
 
 /// `states.csv`: t, vehicle, alive, η, ν and the true disturbance f.
 pub fn write_states_csv(path: &Path, dt: f64, states: &[StateSample]) -> Result<(), RecordError> {
-    let header = "t,vehicle,alive,x,y,z,phi,theta,psi,u,v,w,p,q,r,f_u,f_v,f_w,f_p,f_q,f_r";
-    let mut it = states.iter();
-    write_csv(path, header, |l| match it.next() {
-        Some(s) => {
-            l.f(s.step as f64 * dt);
-            l.u(s.id as u64);
-            l.u(s.alive as u64);
-            l.fs(&s.eta);
-            l.fs(&s.nu);
-            l.fs(&s.disturbance);
-            l.end();
-            true
+    let mut w = StatesCsv::create(path, dt)?;
+    states.iter().try_for_each(|s| w.push(s))?;
+    w.finish()
+}
+
+/// `follower-<i>.csv`, row by row: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number; in runs
+/// whose links are not ideal, then `age_s_<j>` for each neighbour j in edge order: the age of
+/// j's state the follower used at that sample, s (a multiple of dt; empty if not recorded).
+pub struct FollowerCsv {
+    csv: Csv,
+    dt: f64,
+    ages: usize,
+}
+
+impl FollowerCsv {
+    /// Creates the file and writes its header; `ages`: the neighbours whose age columns it has
+    /// (edge order), `None` for a run whose links are ideal.
+    pub fn create(path: &Path, dt: f64, ages: Option<&[u32]>) -> Result<Self, RecordError> {
+        let mut header = "t,eta_tilde_x,eta_tilde_y,eta_tilde_z,eta_tilde_phi,eta_tilde_theta,eta_tilde_psi,\
+nu_tilde_u,nu_tilde_v,nu_tilde_w,nu_tilde_p,nu_tilde_q,nu_tilde_r,\
+f_hat_u,f_hat_v,f_hat_w,f_hat_p,f_hat_q,f_hat_r,gamma_hat,\
+tau_bar_x,tau_bar_y,tau_bar_z,tau_bar_k,tau_bar_m,tau_bar_n,tau_x,tau_y,tau_z,tau_k,tau_m,tau_n,\
+thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,seq"
+            .to_string();
+        if let Some(neighbours) = ages {
+            header += &neighbours.iter().map(|j| format!(",age_s_{j}")).collect::<String>();
         }
-        None => false,
-    })
+        let columns = ages.map_or(0, <[u32]>::len);
+        Ok(FollowerCsv { csv: Csv::create(path, &header, CSV_BUFFER_SMALL)?, dt, ages: columns })
+    }
+    /// One sample, with the ages (in samples) of its neighbours' states, one per age column
+    /// (`None`: not recorded; ignored in a file without age columns).
+    pub fn push(&mut self, s: &FollowerSample, ages: &[Option<u64>]) -> Result<(), RecordError> {
+        let dt = self.dt;
+        let l = &mut self.csv.line;
+        l.f(s.step as f64 * dt);
+        l.fs(&s.eta_tilde);
+        l.fs(&s.nu_tilde);
+        l.fs(&s.f_hat);
+        l.f(s.gamma_hat);
+        l.fs(&s.tau_bar);
+        l.fs(&s.tau);
+        l.fs(&s.thrust);
+        l.u(s.event as u64);
+        l.u(s.seq);
+        for m in 0..self.ages {
+            match ages.get(m).copied().flatten() {
+                Some(age) => l.f(age as f64 * dt),
+                None => l.buf.push(b','),
+            }
+        }
+        self.csv.end_row()
+    }
+    /// Writes what is buffered and closes the file.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.csv.finish()
+    }
+}
+
+/// `events.csv`, row by row: t, follower, seq, interval since the follower's previous event
+/// (empty for the first command of a process, seq 1: see [`intervals`]).
+pub struct EventsCsv {
+    csv: Csv,
+    dt: f64,
+    last: std::collections::BTreeMap<u32, u64>,
+}
+
+impl EventsCsv {
+    /// Creates the file and writes its header.
+    pub fn create(path: &Path, dt: f64) -> Result<Self, RecordError> {
+        let csv = Csv::create(path, "t,follower,seq,interval", CSV_BUFFER_LARGE)?;
+        Ok(EventsCsv { csv, dt, last: Default::default() })
+    }
+    /// One event (events in (step, follower) order).
+    pub fn push(&mut self, e: &EventRow) -> Result<(), RecordError> {
+        let dt = self.dt;
+        let l = &mut self.csv.line;
+        l.f(e.step as f64 * dt);
+        l.u(e.follower as u64);
+        l.u(e.seq);
+        match self.last.insert(e.follower, e.step) {
+            Some(prev) if e.seq != 1 => l.f((e.step - prev) as f64 * dt),
+            _ => l.buf.push(b','),
+        }
+        self.csv.end_row()
+    }
+    /// Writes what is buffered and closes the file.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.csv.finish()
+    }
+}
+
+/// `thrusters.csv`, row by row: t, follower and the applied force of each of the eight
+/// thrusters, N.
+pub struct ThrustersCsv {
+    csv: Csv,
+    dt: f64,
+}
+
+impl ThrustersCsv {
+    /// Creates the file and writes its header.
+    pub fn create(path: &Path, dt: f64) -> Result<Self, RecordError> {
+        Ok(ThrustersCsv { csv: Csv::create(path, "t,follower,T1,T2,T3,T4,T5,T6,T7,T8", CSV_BUFFER_LARGE)?, dt })
+    }
+    /// One follower's applied forces over one sample.
+    pub fn push(&mut self, r: &ThrustRow) -> Result<(), RecordError> {
+        let l = &mut self.csv.line;
+        l.f(r.step as f64 * self.dt);
+        l.u(r.follower as u64);
+        l.fs(&r.applied);
+        self.csv.end_row()
+    }
+    /// Writes what is buffered and closes the file.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.csv.finish()
+    }
 }
 
 /// The age columns of one follower's CSV: the age of each neighbour's state it used, per
@@ -541,50 +692,24 @@ impl AgeColumns {
     }
 }
 
-/// `follower-<i>.csv`: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number; with `ages` (runs
-/// whose links are not ideal), then `age_s_<j>` for each neighbour j in edge order: the age of
-/// j's state the follower used at that sample, s (a multiple of dt; empty if not recorded).
+/// `follower-<i>.csv` of `samples` ([`FollowerCsv`]); with `ages` (runs whose links are not
+/// ideal) its age columns.
 pub fn write_follower_csv(
     path: &Path,
     dt: f64,
     samples: &[FollowerSample],
     ages: Option<&AgeColumns>,
 ) -> Result<(), RecordError> {
-    let mut header = "t,eta_tilde_x,eta_tilde_y,eta_tilde_z,eta_tilde_phi,eta_tilde_theta,eta_tilde_psi,\
-nu_tilde_u,nu_tilde_v,nu_tilde_w,nu_tilde_p,nu_tilde_q,nu_tilde_r,\
-f_hat_u,f_hat_v,f_hat_w,f_hat_p,f_hat_q,f_hat_r,gamma_hat,\
-tau_bar_x,tau_bar_y,tau_bar_z,tau_bar_k,tau_bar_m,tau_bar_n,tau_x,tau_y,tau_z,tau_k,tau_m,tau_n,\
-thrust_1,thrust_2,thrust_3,thrust_4,thrust_5,thrust_6,thrust_7,thrust_8,event,seq"
-        .to_string();
-    if let Some(a) = ages {
-        header += &a.header();
-    }
-    let mut it = samples.iter();
-    write_csv(path, &header, |l| match it.next() {
-        Some(s) => {
-            l.f(s.step as f64 * dt);
-            l.fs(&s.eta_tilde);
-            l.fs(&s.nu_tilde);
-            l.fs(&s.f_hat);
-            l.f(s.gamma_hat);
-            l.fs(&s.tau_bar);
-            l.fs(&s.tau);
-            l.fs(&s.thrust);
-            l.u(s.event as u64);
-            l.u(s.seq);
-            if let Some(a) = ages {
-                for m in 0..a.neighbours.len() {
-                    match a.at(s.step, m) {
-                        Some(age) => l.f(age as f64 * dt),
-                        None => l.buf.push(b','),
-                    }
-                }
-            }
-            l.end();
-            true
+    let mut w = FollowerCsv::create(path, dt, ages.map(|a| &a.neighbours[..]))?;
+    let mut row = Vec::new();
+    for s in samples {
+        row.clear();
+        if let Some(a) = ages {
+            row.extend((0..a.neighbours.len()).map(|m| a.at(s.step, m)));
         }
-        None => false,
-    })
+        w.push(s, &row)?;
+    }
+    w.finish()
 }
 
 /// Inter-event intervals of one follower's events, given in time order as (step, seq): for
@@ -611,40 +736,16 @@ pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(
     out
 }
 
-/// `thrusters.csv`: t, follower and the applied force of each of the eight thrusters, N.
+/// `thrusters.csv` of `rows` ([`ThrustersCsv`]).
 pub fn write_thrusters_csv(path: &Path, dt: f64, rows: &[ThrustRow]) -> Result<(), RecordError> {
-    let mut it = rows.iter();
-    write_csv(path, "t,follower,T1,T2,T3,T4,T5,T6,T7,T8", |l| match it.next() {
-        Some(r) => {
-            l.f(r.step as f64 * dt);
-            l.u(r.follower as u64);
-            for x in r.applied {
-                l.f(x);
-            }
-            l.end();
-            true
-        }
-        None => false,
-    })
+    let mut w = ThrustersCsv::create(path, dt)?;
+    rows.iter().try_for_each(|r| w.push(r))?;
+    w.finish()
 }
 
-/// `events.csv`: t, follower, seq, interval since the follower's previous event (empty for
-/// the first command of a process, seq 1: see [`intervals`]).
+/// `events.csv` of `events` ([`EventsCsv`]).
 pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(), RecordError> {
-    let mut last = std::collections::BTreeMap::new();
-    let mut it = events.iter();
-    write_csv(path, "t,follower,seq,interval", |l| match it.next() {
-        Some(e) => {
-            l.f(e.step as f64 * dt);
-            l.u(e.follower as u64);
-            l.u(e.seq);
-            match last.insert(e.follower, e.step) {
-                Some(prev) if e.seq != 1 => l.f((e.step - prev) as f64 * dt),
-                _ => l.buf.push(b','),
-            }
-            l.end();
-            true
-        }
-        None => false,
-    })
+    let mut w = EventsCsv::create(path, dt)?;
+    events.iter().try_for_each(|e| w.push(e))?;
+    w.finish()
 }
