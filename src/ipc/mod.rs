@@ -46,7 +46,7 @@
 //! # Files
 //!
 //! - `payload/`: the payloads, one file each: [`StateMsg`], [`ThrustMsg`], [`StepDoneMsg`]
-//!   (with [`HELLO_STEP`]), [`ControlMsg`] (with [`ControlKind`]), [`DeliveryMsg`].
+//!   (with [`HELLO_STEP`]), [`ControlMsg`] (with [`ControlKind`]), [`DeliveryMsg`], [`DiagnosisMsg`].
 //! - `run_id.rs`: [`RunId`], the prefix of a run, with the iceoryx2 configuration and root
 //!   directory it gives every process of the run; [`ROOT_BASE`], [`SHM_DIR`], [`RUN_ENV`].
 //! - `node.rs`: [`Role`] and [`create_node`], one node per process, named by its role.
@@ -75,14 +75,15 @@ pub use cleanup::{DeadNode, cleanup_dead_nodes, live_nodes, node_alive, remove_r
 pub use error::{IpcError, Result};
 pub use lockstep::{FollowerLockstep, HELLO_RESEND, PhysicsLockstep, Wake};
 pub use node::{IpcNode, IpcService, Role, create_node};
-pub use payload::{ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, StateMsg, StepDoneMsg, ThrustMsg};
+pub use payload::{ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, StateMsg, StepDoneMsg, ThrustMsg};
 pub use port::{
     IpcListener, IpcNotifier, Pub, RECLAIM_TIMEOUT, Sub, create_listener, create_notifier, create_publisher,
     create_subscriber, publish, receive_latest,
 };
 pub use run_id::{MAX_PREFIX_LEN, ROOT_BASE, RUN_ENV, RunId, SHM_DIR, config_for};
 pub use service::{
-    DELIVERY_BUFFER_PER_EDGE, EventService, PubSubService, THRUST_BUFFER, control_service, delivery_buffer,
-    delivery_service, open_control, open_delivery, open_state, open_step_done, open_step_done_event,
-    open_step_ready_event, open_thrust, state_service, step_done_service, step_ready_service, thrust_service, wake,
+    DELIVERY_BUFFER_PER_EDGE, DIAGNOSIS_BUFFER, EventService, PubSubService, THRUST_BUFFER, control_service,
+    delivery_buffer, delivery_service, diagnosis_service, open_control, open_delivery, open_diagnosis, open_state,
+    open_step_done, open_step_done_event, open_step_ready_event, open_thrust, state_service, step_done_service,
+    step_ready_service, thrust_service, wake,
 };

@@ -8,7 +8,7 @@ use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe}
 
 use super::error::{IpcError, Result, ice};
 use super::node::{IpcNode, IpcService};
-use super::payload::{ControlMsg, DeliveryMsg, StateMsg, StepDoneMsg, ThrustMsg};
+use super::payload::{ControlMsg, DeliveryMsg, DiagnosisMsg, StateMsg, StepDoneMsg, ThrustMsg};
 use super::run_id::RunId;
 
 /// A publish-subscribe service of a run, carrying payload `T`.
@@ -29,6 +29,11 @@ pub fn thrust_service(run: &RunId, id: u32) -> String {
 /// `muv/<run>/link/to/<id>`: the packets the links delivered to follower `id`.
 pub fn delivery_service(run: &RunId, id: u32) -> String {
     format!("muv/{}/link/to/{id}", run.name())
+}
+
+/// `muv/<run>/vehicle/<id>/diagnosis`: what follower `id` is told of its thrusters.
+pub fn diagnosis_service(run: &RunId, id: u32) -> String {
+    format!("muv/{}/vehicle/{id}/diagnosis", run.name())
 }
 
 /// `muv/<run>/step-done`: the step-done samples of all followers (publish-subscribe), and the
@@ -155,6 +160,32 @@ pub fn open_delivery(node: &IpcNode, id: u32, n: usize, neighbours: usize) -> Re
         .map_err(ice(format!("open service {name}")))
 }
 
+/// Buffer of a subscriber of a diagnosis service: the physics sends at most two diagnoses of one
+/// follower per sample (a change, and the current one to a restarted process), and only the
+/// newest matters, so a follower that lags (a real-time stall) loses old ones, never the last.
+pub const DIAGNOSIS_BUFFER: usize = 16;
+
+/// `muv/<run>/vehicle/<id>/diagnosis` (fault-aware runs with thruster faults only). One
+/// publisher (the physics, which knows the faults); subscribers the follower and one restarted
+/// follower; buffer [`DIAGNOSIS_BUFFER`]; no history: the physics sends a restarted follower the
+/// current diagnosis at its restart sample, after its hello, as it sends it that sample's
+/// states. Safe overflow: a stalled reader never blocks the physics.
+pub fn open_diagnosis(node: &IpcNode, id: u32, n: usize) -> Result<PubSubService<DiagnosisMsg>> {
+    let run = RunId::of_config(node.config())?;
+    let name = diagnosis_service(&run, id);
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<DiagnosisMsg>()
+        .max_publishers(1)
+        .max_subscribers(2)
+        .max_nodes(max_nodes(n))
+        .subscriber_max_buffer_size(DIAGNOSIS_BUFFER)
+        .subscriber_max_borrowed_samples(2)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(ice(format!("open service {name}")))
+}
+
 /// `muv/<run>/step-done` (publish-subscribe). n publishers (one per follower; a restart takes
 /// over its predecessor's slot), one subscriber (the physics) with a buffer of 2n, i.e. two
 /// full steps of acknowledgements, so a physics that is late by a step loses none; no history:
@@ -251,6 +282,7 @@ mod tests {
         assert_eq!(step_done_service(&run), "muv/muvtest_1/step-done");
         assert_eq!(control_service(&run), "muv/muvtest_1/control");
         assert_eq!(delivery_service(&run, 2), "muv/muvtest_1/link/to/2");
+        assert_eq!(diagnosis_service(&run, 4), "muv/muvtest_1/vehicle/4/diagnosis");
         assert_eq!(step_ready_service(&run), "muv/muvtest_1/step-ready");
     }
 }

@@ -6,7 +6,8 @@
 //! | `scenario.toml` | [`RunDir::prepare`] | the resolved scenario (`muv sim <dir>/scenario.toml` runs it again) |
 //! | `vehicle.toml` | [`RunDir::prepare`] | the vehicle file the resolved scenario names |
 //! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
-//! | `states.csv`, `follower-<id>.csv`, `events.csv` | [`RunDir::finish`] | the CSV views of the recordings |
+//! | `thrusters.bin` (runs with thruster faults) | `muv sim`; the physics of `muv run` | the applied thrust per thruster |
+//! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`RunDir::finish`] | the CSV views of the recordings |
 //! | `report.json` | [`RunDir::finish`] | the report ([`report`]) |
 //! | `processes.json`, `physics.json`, `monitor.json` | `muv run` | the launcher's and the processes' summaries |
 //! | `figures/` | [`crate::output::plot`] | the figures, PNG and SVG |
@@ -123,6 +124,8 @@ impl RunDir {
     pub const EVENTS_CSV: &str = "events.csv";
     /// The applied thrust per thruster, after the clamp and the faults (runs with thruster
     /// faults only: the files of every other run stay as they were).
+    pub const THRUSTERS_BIN: &str = "thrusters.bin";
+    /// The CSV view of [`Self::THRUSTERS_BIN`].
     pub const THRUSTERS_CSV: &str = "thrusters.csv";
     /// The launcher's list of the processes of a `muv run` (and how it was started).
     pub const PROCESSES: &str = "processes.json";
@@ -187,6 +190,10 @@ impl RunDir {
     /// `events.csv`.
     pub fn events_csv(&self) -> PathBuf {
         self.path.join(Self::EVENTS_CSV)
+    }
+    /// `thrusters.bin`.
+    pub fn thrusters_bin(&self) -> PathBuf {
+        self.path.join(Self::THRUSTERS_BIN)
     }
     /// `thrusters.csv`.
     pub fn thrusters_csv(&self) -> PathBuf {
@@ -280,11 +287,15 @@ impl RunDir {
     }
 
     /// Writes the bincode recordings of a record: `states.bin`, `follower-<i>.bin`,
-    /// `events.bin` (the files the multi-process runtime's processes write themselves).
+    /// `thrusters.bin` (runs with thruster faults), `events.bin` (the files the multi-process
+    /// runtime's processes write themselves).
     pub fn write_recordings(&self, record: &RunRecord) -> Result<(), RecordError> {
         record::write_bin(&self.states_bin(), &record.states)?;
         for (id, samples) in &record.followers {
             record::write_bin(&self.follower_bin(*id), samples)?;
+        }
+        if !record.thrusters.is_empty() {
+            record::write_bin(&self.thrusters_bin(), &record.thrusters)?;
         }
         record::write_bin(&self.events_bin(), &record.events)
     }
@@ -356,8 +367,8 @@ impl RunDir {
 
 impl RunDir {
     /// Reads the whole record of a finished run: `report.json` (which names the followers),
-    /// `states.bin`, every `follower-<id>.bin` and `events.bin` (derived from the followers'
-    /// event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
+    /// `states.bin`, every `follower-<id>.bin`, `thrusters.bin` (when the run has one) and
+    /// `events.bin` (derived from the followers' event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
     /// [`RunDirError::Format`], naming the file: the user's to fix.
     pub fn read_record(&self) -> Result<(Report, RunRecord), RunDirError> {
         let report = self.read_report()?;
@@ -380,6 +391,10 @@ impl RunDir {
             followers.push((f.id, record::read_bin(&path).map_err(|e| decode(e, &path))?));
         }
         let mut rec = RunRecord { states, followers, events: Vec::new(), thrusters: Vec::new() };
+        let thrusters_path = self.thrusters_bin();
+        if thrusters_path.is_file() {
+            rec.thrusters = record::read_bin(&thrusters_path).map_err(|e| decode(e, &thrusters_path))?;
+        }
         let events_path = self.events_bin();
         if events_path.is_file() {
             rec.events = record::read_bin(&events_path).map_err(|e| decode(e, &events_path))?;

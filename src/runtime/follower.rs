@@ -9,7 +9,8 @@ use crate::error::Error;
 use crate::fleet::engine::StateSample;
 use crate::fleet::link::{self, Inbox, Predict};
 use crate::ipc::{
-    self, ControlKind, ControlMsg, DeliveryMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg, Sub, ThrustMsg,
+    self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg,
+    Sub, ThrustMsg,
 };
 use crate::output::record::BinWriter;
 use crate::output::run_dir::RunDir;
@@ -111,6 +112,36 @@ impl Received {
     }
 }
 
+/// What a fault-aware follower is told of its thrusters: the physics' diagnoses
+/// (`vehicle/<id>/diagnosis`), each from its sample on. At sample k the newest one of a sample
+/// not after k is what it knows; one of a later sample (real time only: the physics may be a
+/// sample ahead) waits.
+struct Told {
+    sub: Sub<DiagnosisMsg>,
+    // The newest diagnosis due by the sample run, and one that is not due yet.
+    due: Option<DiagnosisMsg>,
+    ahead: Option<DiagnosisMsg>,
+}
+
+impl Told {
+    /// What the follower knows at sample `step`: `Some(weights)` once a diagnosis has arrived
+    /// (`weights` `None`: every thruster works), `None` if none ever did.
+    fn at(&mut self, step: u64) -> Result<Option<Option<[f64; 8]>>, Error> {
+        if let Some(m) = self.ahead.take_if(|m| m.step <= step) {
+            self.due = Some(m);
+        }
+        while let Some(sample) = self.sub.receive().map_err(runtime::receive_err("diagnosis"))? {
+            let m = *sample;
+            if m.step <= step {
+                self.due = Some(m);
+            } else {
+                self.ahead = Some(m);
+            }
+        }
+        Ok(self.due.as_ref().map(DiagnosisMsg::weights))
+    }
+}
+
 /// A state message as a link's packet (the disturbance never travels: 0, read by nobody).
 fn packet_of(s: &StateMsg) -> StateSample {
     StateSample {
@@ -146,6 +177,8 @@ pub struct FollowerProcess {
     latest: Vec<Option<StateMsg>>,
     // Non-ideal links: the deliveries, in place of the neighbours' state services.
     links: Option<Received>,
+    // Fault-aware with thruster faults: the physics' diagnoses.
+    told: Option<Told>,
     restart: bool,
     // Created at the first sample, from its state.
     follower: Option<Follower>,
@@ -216,6 +249,16 @@ impl FollowerProcess {
             })
         };
 
+        // Told of its thrusters only when it would act on it, as the engine's followers are.
+        let told = if scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty() {
+            let service = ipc::open_diagnosis(&node, cfg.id, n)?;
+            let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
+            services.push(Box::new(service));
+            Some(Told { sub, due: None, ahead: None })
+        } else {
+            None
+        };
+
         let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
         // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
         let log_bytes = scenario.steps() as usize * 400;
@@ -233,6 +276,7 @@ impl FollowerProcess {
             latest: vec![None; subs.len()],
             subs,
             links,
+            told,
             restart: cfg.restart_at.is_some(),
             thrust,
             control,
@@ -322,6 +366,13 @@ impl FollowerProcess {
         let f = self
             .follower
             .get_or_insert_with(|| Follower::new(id, std::mem::take(edges), params, &Vector6::from(own.nu)));
+        // The diagnosis, where `muv sim`'s engine gives it: before the sample's law.
+        if let Some(told) = self.told.as_mut()
+            && let Some(known) = told.at(step)?
+            && known != f.reallocation().map(|r| r.weights)
+        {
+            f.diagnose(params, known);
+        }
         self.neighbours.clear();
         let as_neighbour =
             |s: &StateMsg| NeighbourState { eta: s.eta.into(), eta_dot: s.eta_dot.into(), alive: s.alive != 0 };

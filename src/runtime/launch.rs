@@ -12,7 +12,7 @@ use crate::fleet::engine::StateSample;
 use crate::fleet::fault::{DeathPolicy, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
-use crate::output::record::{self, EventRow, RunRecord, read_bin};
+use crate::output::record::{self, EventRow, RunRecord, ThrustRow, read_bin};
 use crate::output::report::{Fault, FaultKind, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::{ControllerKind, FollowerSample};
@@ -152,20 +152,16 @@ impl<'a> Launcher<'a> {
     /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
     /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
     pub fn start(cfg: &'a RunConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
-        let scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+        let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
         if let Some(f) = cfg.realtime
             && !(f.is_finite() && f > 0.0)
         {
             return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
         }
         cfg.faults.validate(&scenario)?;
-        if !(scenario.file.thruster_faults.is_empty() && cfg.faults.thrusters.is_empty()) {
-            // Refused rather than run without them: the physics process does not record the
-            // applied thrust yet, nor tell a fault-aware follower (issue 17; `muv sim` does both).
-            return Err(Error::Usage(
-                "thruster faults ([[thruster_fault]], --thruster-fault) are modelled by `muv sim` only so far".into(),
-            ));
-        }
+        // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
+        // engine finds them in its scenario.
+        cfg.faults.into_scenario(&mut scenario);
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
         run_dir.prepare(&scenario, cfg.force)?;
         let dir = run_dir.path().to_path_buf();
@@ -347,7 +343,8 @@ fn gather(
 ) -> Result<crate::output::report::Report, Error> {
     // A killed process leaves its mapped recording at the size it had room for: cut it.
     let run_dir = RunDir::new(dir);
-    for path in run_dir.vehicle_recordings(scenario).into_iter().filter(|p| p.exists()) {
+    let recordings = run_dir.vehicle_recordings(scenario).into_iter().chain([run_dir.thrusters_bin()]);
+    for path in recordings.filter(|p| p.exists()) {
         crate::output::record::trim(&path)?;
     }
     let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
@@ -360,11 +357,15 @@ fn gather(
         states: read_recording::<StateSample>(&run_dir.states_bin())?,
         followers: Vec::new(),
         events: read_recording::<EventRow>(&run_dir.events_bin())?,
-        thrusters: Vec::new(),
+        thrusters: read_recording::<ThrustRow>(&run_dir.thrusters_bin())?,
     };
     // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
     let per_sample = scenario.file.followers.len() + 1;
     record.states.truncate(record.states.len() - record.states.len() % per_sample);
+    // The applied thrust of a sample comes after its states: none of a sample not kept.
+    let whole = (record.states.len() / per_sample) as u64;
+    record.thrusters.retain(|r| r.step < whole);
+    record.thrusters.truncate(record.thrusters.len() - record.thrusters.len() % (per_sample - 1).max(1));
     for id in scenario.follower_ids() {
         let samples = read_recording::<FollowerSample>(&run_dir.follower_bin(id))?;
         record.followers.push((id, samples));
@@ -397,6 +398,8 @@ fn gather(
         ));
     }
     faults.extend(stalls(&record, dt, stall_samples(cfg, dt)));
+    // The thruster faults happen in the plant at their samples, as in `muv sim`.
+    let mut faults = crate::sim::with_thruster_faults(faults, scenario);
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     let info = RunInfo {
         scenario: scenario.file.scenario.name.clone(),

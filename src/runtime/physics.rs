@@ -10,14 +10,16 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 
 use crate::error::Error;
-use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, neighbour_slots};
-use crate::fleet::fault::{DeathPolicy, FaultPlan};
+use crate::fleet::engine::{
+    Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights, neighbour_slots,
+};
+use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
 use crate::fleet::link::Network;
 use crate::ipc::{
-    self, ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg,
-    StepDoneMsg, Sub, ThrustMsg,
+    self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role,
+    StateMsg, StepDoneMsg, Sub, ThrustMsg,
 };
-use crate::output::record::BinWriter;
+use crate::output::record::{BinWriter, ThrustRow};
 use crate::output::report::{Fault, FaultKind};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
@@ -287,6 +289,38 @@ impl Links {
     }
 }
 
+/// What a fault-aware fleet is told of its thrusters (`controller.fault_aware` with thruster
+/// faults; otherwise nothing is published): the engine's [`known_weights`], sent on the
+/// follower's diagnosis service at the sample it changes, and to a restarted follower at its
+/// restart sample, before the sample is announced. The follower hands it to
+/// [`Follower::diagnose`](crate::paper::control::Follower::diagnose) where `muv sim`'s engine
+/// calls it: the same weights at the same samples.
+struct Diagnoses {
+    faults: Vec<ThrusterFault>,
+    // `controller.diagnosis_delay_s` in samples, rounded as the engine rounds it.
+    delay: u64,
+    dt: f64,
+    // Per follower, in scenario order; empty unless the fleet is told.
+    publishers: Vec<Pub<DiagnosisMsg>>,
+    // What each follower was last told.
+    told: Vec<Option<[f64; 8]>>,
+}
+
+impl Diagnoses {
+    /// Sample `k`'s diagnoses: a follower whose known weights changed at `k`, and the
+    /// followers `restarted` at `k` (a new process knows nothing yet), get a message.
+    fn step(&mut self, k: u64, ids: &[u32], restarted: &[usize]) -> Result<(), Error> {
+        for (i, publisher) in self.publishers.iter().enumerate() {
+            let known = known_weights(&self.faults, ids[i], k, self.delay, self.dt);
+            if known != self.told[i] || restarted.contains(&i) {
+                self.told[i] = known;
+                ipc::publish(publisher, DiagnosisMsg::new(k, ids[i], known))?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The physics process of a run: its ports, the plant, the faults it injects, its recording
 /// and its summary. [`PhysicsProcess::start`] joins the run and waits for everyone,
 /// [`PhysicsProcess::step`] runs one sample, [`PhysicsProcess::stop`] ends the run for everyone
@@ -303,8 +337,11 @@ pub struct PhysicsProcess<'a> {
     done: DoneWait,
     plant: Plant,
     links: Links,
+    diagnoses: Diagnoses,
     faults: Faults,
     log: BinWriter<StateSample>,
+    // The applied thrust per follower and sample (runs with thruster faults only).
+    thrusters: Option<BinWriter<ThrustRow>>,
     summary: PhysicsSummary,
     round_trips: Vec<f64>,
     jitter: Vec<f64>,
@@ -376,6 +413,22 @@ impl<'a> PhysicsProcess<'a> {
             }
         }
 
+        let aware = scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty();
+        let mut diagnoses = Diagnoses {
+            faults: scenario.file.thruster_faults.clone(),
+            delay: (scenario.file.controller.diagnosis_delay_s / params.control.dt).round() as u64,
+            dt: params.control.dt,
+            publishers: Vec::new(),
+            told: vec![None; n],
+        };
+        if aware {
+            for id in &ids {
+                let service = ipc::open_diagnosis(&node, *id, n)?;
+                diagnoses.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
+                services.push(Box::new(service));
+            }
+        }
+
         // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
         // subscribed to every thrust service, before the first state goes out.
         // (and to every delivery service: it counts the packets that really arrived)
@@ -405,6 +458,14 @@ impl<'a> PhysicsProcess<'a> {
         // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
         let log_bytes = params.steps as usize * (n + 1) * 180;
         let log = BinWriter::<StateSample>::create(&RunDir::new(&cfg.dir).states_bin(), log_bytes)?;
+        let plant = Plant::new(&scenario);
+        // (≈ 80 B per row.)
+        let thrusters = if plant.has_thruster_faults() {
+            let bytes = params.steps as usize * n * 96;
+            Some(BinWriter::<ThrustRow>::create(&RunDir::new(&cfg.dir).thrusters_bin(), bytes)?)
+        } else {
+            None
+        };
         if matches!(cfg.pacing, Pacing::Realtime { .. }) {
             // The default 50 µs timer slack of a normal thread is added to every paced sleep.
             // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
@@ -425,8 +486,10 @@ impl<'a> PhysicsProcess<'a> {
             stop,
             run,
             hash,
-            plant: Plant::new(&scenario),
+            plant,
             links,
+            diagnoses,
+            thrusters,
             states,
             thrust,
             control,
@@ -482,6 +545,8 @@ impl<'a> PhysicsProcess<'a> {
         self.restarted_at.clear();
         self.restarted_at.extend(restarted.iter().map(|id| self.done.roster.index(*id)));
         self.links.step(k, &self.snapshot, &self.restarted_at, &self.done.roster.ids)?;
+        // So are the diagnoses: a fault-aware follower woken for k knows what `muv sim`'s does.
+        self.diagnoses.step(k, &self.done.roster.ids, &self.restarted_at)?;
         for (publisher, s) in self.states.iter().zip(&self.snapshot) {
             ipc::publish(publisher, state_msg(s, dt))?;
         }
@@ -509,6 +574,11 @@ impl<'a> PhysicsProcess<'a> {
         self.apply_commands(k)?;
         self.check_divergence()?;
         self.plant.advance(&self.params, k)?;
+        if let Some(log) = self.thrusters.as_mut() {
+            for (id, applied) in self.done.roster.ids.iter().zip(&self.plant.applied) {
+                log.push(&ThrustRow { step: k, follower: *id, applied: (*applied).into() })?;
+            }
+        }
         self.summary.steps = k + 1;
         if k % 256 == 0 {
             self.bar.set_position(k);
@@ -611,8 +681,11 @@ impl<'a> PhysicsProcess<'a> {
             let _ = child.kill();
             let _ = child.wait();
         }
-        let PhysicsProcess { log, summary, cfg, .. } = self;
+        let PhysicsProcess { log, thrusters, summary, cfg, .. } = self;
         log.finish()?;
+        if let Some(t) = thrusters {
+            t.finish()?;
+        }
         runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
         result.map(|()| summary)
     }

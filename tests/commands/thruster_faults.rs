@@ -153,22 +153,6 @@ fn bad_thruster_faults_are_rejected_before_running() {
     assert!(stderr.contains("thruster_fault[0].thruster") && stderr.contains("1…8"), "{stderr}");
 }
 
-/// `muv run` refuses thruster faults (the physics process does not record or diagnose them yet)
-/// rather than ignore them.
-#[test]
-fn muv_run_refuses_thruster_faults_it_does_not_model() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = Command::new(MUV)
-        .arg("run")
-        .arg(scenario("helix"))
-        .args(["--thruster-fault", "1:1@30=off", "--quiet", "--out"])
-        .arg(tmp.path().join("run"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("`muv sim` only"));
-}
-
 fn norm(v: &[f64; 6]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }

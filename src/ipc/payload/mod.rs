@@ -5,12 +5,14 @@
 
 mod control;
 mod delivery;
+mod diagnosis;
 mod state;
 mod step_done;
 mod thrust;
 
 pub use control::{ControlKind, ControlMsg};
 pub use delivery::DeliveryMsg;
+pub use diagnosis::DiagnosisMsg;
 pub use state::StateMsg;
 pub use step_done::{HELLO_STEP, StepDoneMsg};
 pub use thrust::ThrustMsg;
