@@ -94,6 +94,7 @@ pub fn run_info(
         interrupted: false,
         deadline_misses: 0,
         diverged: None,
+        thruster_faults: crate::output::report::thruster_fault_infos(scenario),
     }
 }
 

@@ -422,6 +422,11 @@ impl Recorder for FollowersOnly {
     fn follower(&mut self, index: usize, sample: &FollowerSample) {
         self.0.follower(index, sample);
     }
+    // The applied thrust, for the report's largest force after a thruster fault (runs with
+    // thruster faults only).
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
+        self.0.thrust(step, index, applied);
+    }
 }
 
 /// Runs one point the way `muv sim` does, in memory, and keeps its report's follower metrics.

@@ -457,7 +457,18 @@ fn run(cli: Cli) -> Result<(), Error> {
             let links = muv::output::table::links(&reports);
             let links = if links.is_empty() { links } else { format!("\nlinks (docs/model.md §10):\n{links}") };
             if args.markdown {
-                emit(&(muv::output::table::results(&reports) + &links))
+                // The faults' table follows when some run had a thruster fault or a restart.
+                let named: Vec<(String, &muv::output::report::Report)> = args
+                    .dirs
+                    .iter()
+                    .map(|d| {
+                        d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned())
+                    })
+                    .zip(&reports)
+                    .collect();
+                let faults = muv::output::table::faults(&named);
+                let faults = if faults.is_empty() { faults } else { format!("\nfaults:\n{faults}") };
+                emit(&(muv::output::table::results(&reports) + &links + &faults))
             } else {
                 emit(&(muv::output::comm::table(&reports) + &links))
             }

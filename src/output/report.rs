@@ -89,6 +89,94 @@ pub struct FollowerReport {
     pub messages_sent: u64,
     /// Their payload bytes.
     pub bytes_sent: u64,
+    /// Each `[[thruster_fault]]` of this follower, in file order, with what followed it (absent
+    /// in runs without thruster faults).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub thruster_faults: Vec<ThrusterFaultReport>,
+    /// What followed its last restart (absent if it was never restarted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub after_restart: Option<AfterFault>,
+}
+
+/// How a follower allocated its thrust after a thruster fault; in `report.json` by its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AllocationKind {
+    /// `unaware`: the paper's E⁺ (`controller.fault_aware = false`): the follower is never told.
+    Unaware,
+    /// `weighted`: told, it allocates with (E·diag(w))⁺ and the working thrusters span the six
+    /// degrees of freedom.
+    Weighted,
+    /// `least-squares`: told, but the working thrusters do not span the six degrees of freedom:
+    /// (E·diag(w))⁺ is the least-squares allocation (the least-norm T of the least residual).
+    LeastSquares,
+}
+
+impl AllocationKind {
+    /// The name in `report.json` and in the tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            AllocationKind::Unaware => "unaware",
+            AllocationKind::Weighted => "weighted",
+            AllocationKind::LeastSquares => "least-squares",
+        }
+    }
+}
+
+/// A thruster fault as the scenario plans it, with what it leaves of the thrusters: the facts a
+/// report needs besides the record ([`thruster_fault_infos`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThrusterFaultInfo {
+    /// The fault.
+    pub fault: crate::fleet::fault::ThrusterFault,
+    /// Its first sample.
+    pub start: u64,
+    /// Whether the thrusters that work at `start` (every fault of the follower active then
+    /// counted) span the six degrees of freedom.
+    pub spans_6dof: bool,
+    /// How the follower allocates once it knows (`controller.fault_aware`).
+    pub allocation: AllocationKind,
+}
+
+/// One thruster fault of a follower and what followed it, from its sample to the end of the
+/// run (or to the divergence).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThrusterFaultReport {
+    /// The thruster, 1…8.
+    pub thruster: u32,
+    /// `off`, `stuck` or `scale`.
+    pub mode: crate::fleet::fault::ThrusterMode,
+    /// `scale`'s factor (dimensionless); null otherwise.
+    pub scale: Option<f64>,
+    /// When it failed (its sample's time), s.
+    pub at_s: f64,
+    /// When it recovered, s; null if it did not.
+    pub until_s: Option<f64>,
+    /// Whether the thrusters working at `at_s` span the six degrees of freedom; when false,
+    /// ODIN cannot produce every τ: a fault-aware follower allocates by least squares.
+    pub spans_6dof: bool,
+    /// `unaware`, `weighted` or `least-squares` ([`AllocationKind`]).
+    pub allocation: AllocationKind,
+    /// What followed, from `at_s` on.
+    #[serde(flatten)]
+    pub after: AfterFault,
+}
+
+/// A follower's numbers from a fault's sample (a thruster fault, a restart) to the end of the
+/// run (or to the divergence).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AfterFault {
+    /// Samples from then on where at least one thruster command exceeded its limit.
+    pub saturated_steps: u64,
+    /// Largest force a thruster of the follower gave from then on (after the clamp and the
+    /// thruster faults: thrusters.csv), N; null in runs without thruster faults (nothing
+    /// records the applied forces then).
+    pub max_applied_thrust_n: Option<f64>,
+    /// sqrt(mean ‖η̃_i‖²) over the samples from then on.
+    pub rms_formation_error_after: Option<f64>,
+    /// Seconds from then until ‖η̃_i‖ < 0.1 to the end (0 if it never left that band); null if
+    /// it never settles.
+    pub settling_after_s: Option<f64>,
 }
 
 /// Messages and bytes of one service.
@@ -302,6 +390,32 @@ pub struct RunInfo {
     pub deadline_misses: u64,
     /// Where the run diverged, if it did: the metrics then cover the samples before.
     pub diverged: Option<Diverged>,
+    /// The scenario's thruster faults ([`thruster_fault_infos`]).
+    pub thruster_faults: Vec<ThrusterFaultInfo>,
+}
+
+/// The scenario's `[[thruster_fault]]`s with whether the thrusters left at each one's sample
+/// span the six degrees of freedom ([`crate::paper::allocation::Allocation::weighted`] with the
+/// weights of every fault of that follower active then) and how its follower allocates.
+pub fn thruster_fault_infos(scenario: &crate::fleet::scenario::Scenario) -> Vec<ThrusterFaultInfo> {
+    let dt = scenario.dt();
+    let faults = &scenario.file.thruster_faults;
+    let aware = scenario.file.controller.fault_aware;
+    faults
+        .iter()
+        .map(|f| {
+            let start = f.start(dt);
+            // What works at `start`: the fleet's known weights with no delay.
+            let w = crate::fleet::engine::known_weights(faults, f.follower, start, 0, dt).unwrap_or([1.0; 8]);
+            let spans_6dof = scenario.allocation.weighted(&w.into()).1;
+            let allocation = match (aware, spans_6dof) {
+                (false, _) => AllocationKind::Unaware,
+                (true, true) => AllocationKind::Weighted,
+                (true, false) => AllocationKind::LeastSquares,
+            };
+            ThrusterFaultInfo { fault: *f, start, spans_6dof, allocation }
+        })
+        .collect()
 }
 
 /// ‖η̃‖ of a sample.
@@ -317,7 +431,20 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
     let followers = record
         .followers
         .iter()
-        .map(|(id, samples)| follower_report(info, *id, &samples[..samples.partition_point(|s| s.step < end)]))
+        .map(|(id, samples)| {
+            let samples = &samples[..samples.partition_point(|s| s.step < end)];
+            let mut f = follower_report(info, *id, samples);
+            f.thruster_faults = info
+                .thruster_faults
+                .iter()
+                .filter(|t| t.fault.follower == *id)
+                .map(|t| thruster_fault_report(info, t, samples, record, end))
+                .collect();
+            let restart = info.faults.iter().rfind(|x| x.follower == *id && x.kind == FaultKind::Restart);
+            f.after_restart =
+                restart.map(|x| after_fault(info, *id, (x.at_s / info.dt).round() as u64, samples, record, end));
+            f
+        })
         .collect();
     let duration_s = info.steps as f64 * info.dt;
     Report {
@@ -409,7 +536,64 @@ fn follower_report(info: &RunInfo, id: u32, samples: &[FollowerSample]) -> Follo
         restarted_at_s: restarted,
         messages_sent: sent.count,
         bytes_sent: sent.bytes,
+        thruster_faults: Vec::new(),
+        after_restart: None,
     }
+}
+
+/// What followed thruster fault `t` of a follower whose samples (before `end`) are `samples`.
+fn thruster_fault_report(
+    info: &RunInfo,
+    t: &ThrusterFaultInfo,
+    samples: &[FollowerSample],
+    record: &RunRecord,
+    end: u64,
+) -> ThrusterFaultReport {
+    let dt = info.dt;
+    ThrusterFaultReport {
+        thruster: t.fault.thruster,
+        mode: t.fault.mode,
+        scale: t.fault.scale.filter(|_| t.fault.mode == crate::fleet::fault::ThrusterMode::Scale),
+        at_s: t.start as f64 * dt,
+        until_s: t.fault.until_s.map(|_| t.fault.end(dt) as f64 * dt),
+        spans_6dof: t.spans_6dof,
+        allocation: t.allocation,
+        after: after_fault(info, t.fault.follower, t.start, samples, record, end),
+    }
+}
+
+/// Follower `id`'s numbers from sample `start` to `end` (its `samples`, and the applied thrust of
+/// `record`).
+fn after_fault(
+    info: &RunInfo,
+    id: u32,
+    start: u64,
+    samples: &[FollowerSample],
+    record: &RunRecord,
+    end: u64,
+) -> AfterFault {
+    let dt = info.dt;
+    let limit = info.thrust_limit;
+    let after = &samples[samples.partition_point(|s| s.step < start)..];
+    let saturated_steps = after.iter().filter(|s| s.thrust.iter().any(|f| f.abs() > limit)).count() as u64;
+    let max_applied_thrust_n = (!record.thrusters.is_empty()).then(|| {
+        record
+            .thrusters
+            .iter()
+            .filter(|r| r.follower == id && r.step >= start && r.step < end)
+            .flat_map(|r| r.applied)
+            .fold(0.0f64, |m, f| m.max(f.abs()))
+    });
+    let squares: f64 = after.iter().map(|s| formation_error(s).powi(2)).sum();
+    let rms = (!after.is_empty()).then(|| (squares / after.len() as f64).sqrt()).filter(|x| x.is_finite());
+    let at_s = start as f64 * dt;
+    let settling_after_s = match after.iter().rposition(|s| formation_error(s) >= SETTLING_THRESHOLD) {
+        None if !after.is_empty() => Some(0.0),
+        None => None,
+        Some(i) if i + 1 < after.len() => Some(after[i + 1].step as f64 * dt - at_s),
+        Some(_) => None,
+    };
+    AfterFault { saturated_steps, max_applied_thrust_n, rms_formation_error_after: rms, settling_after_s }
 }
 
 /// The state reads of every edge of `scenario`'s graph, from the samples each follower ran.

@@ -97,6 +97,66 @@ pub fn links(reports: &[Report]) -> String {
     s
 }
 
+/// One line per follower of every run that had a thruster fault or a restart of its own, with
+/// what followed it (`runs`: each report with the name of its run directory, which tells the
+/// runs apart): the faults, how the follower allocated (`unaware`, `weighted`, `least-squares`;
+/// with several faults, the allocation once they are all active), and from the first thruster
+/// fault (or the last restart) on: RMS ‖η̃_i‖, the time until ‖η̃_i‖ < 0.1 to the end, the
+/// saturated samples and the largest applied thrust; and the savings over the whole run. Empty
+/// when no run had such a fault.
+pub fn faults(runs: &[(String, &Report)]) -> String {
+    use crate::output::report::AfterFault;
+    let mut s = String::new();
+    let fixed = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
+    let row = |s: &mut String, run: &str, id: u32, what: &str, allocation: &str, a: &AfterFault, savings: f64| {
+        if s.is_empty() {
+            *s += "| run | follower | faults | allocation | RMS ‖η̃‖ after the fault | settling after the fault s \
+                   | saturated samples after | max applied thrust after N | savings % |\n\
+                   |---|---|---|---|---:|---:|---:|---:|---:|\n";
+        }
+        let _ = writeln!(
+            s,
+            "| {run} | F{id} | {what} | {allocation} | {} | {} | {} | {} | {savings:.1} |",
+            fixed(a.rms_formation_error_after, 4),
+            fixed(a.settling_after_s, 2),
+            a.saturated_steps,
+            fixed(a.max_applied_thrust_n, 1),
+        );
+    };
+    for (run, r) in runs {
+        for f in &r.followers {
+            if let (Some(first), Some(last)) = (
+                f.thruster_faults.iter().min_by(|a, b| a.at_s.total_cmp(&b.at_s)),
+                f.thruster_faults.iter().max_by(|a, b| a.at_s.total_cmp(&b.at_s)),
+            ) {
+                let what: Vec<String> = f
+                    .thruster_faults
+                    .iter()
+                    .map(|t| {
+                        let mode = t.scale.map_or(t.mode.name().to_string(), |x| format!("{}:{x}", t.mode.name()));
+                        let until = t.until_s.map_or(String::new(), |u| format!("–{u}"));
+                        format!("T{} {mode} at {}{until} s", t.thruster, t.at_s)
+                    })
+                    .collect();
+                let allocation = if last.spans_6dof {
+                    last.allocation.name().to_string()
+                } else {
+                    format!("{} (does not span 6 DOF)", last.allocation.name())
+                };
+                row(&mut s, run, f.id, &what.join(", "), &allocation, &first.after, f.savings_pct);
+            }
+            if let (Some(a), Some(at)) = (&f.after_restart, f.restarted_at_s) {
+                let what = match f.died_at_s {
+                    Some(d) => format!("killed at {d} s, restarted at {at} s"),
+                    None => format!("restarted at {at} s"),
+                };
+                row(&mut s, run, f.id, &what, "–", a, f.savings_pct);
+            }
+        }
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::exponent;

@@ -423,6 +423,7 @@ fn gather(
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,
         diverged: physics.diverged.clone(),
+        thruster_faults: crate::output::report::thruster_fault_infos(scenario),
     };
     let mut report = run_dir.finish(scenario, &record, &info)?;
     report.runtime = Some(crate::output::report::RuntimeStats {

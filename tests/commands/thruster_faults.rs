@@ -205,3 +205,93 @@ fn wrapped_angle_terms_never_exceed_pi() {
         }
     }
 }
+
+/// The rows of a CSV file of a run directory as numbers (empty cells as NaN).
+fn csv_rows(dir: &Path, file: &str) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(dir.join(file))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect())
+        .collect()
+}
+
+/// report.json's numbers after each thruster fault, recomputed from the CSV files of a short
+/// run: the saturated samples (a command beyond ±150 N) and the largest applied force (from
+/// thrusters.csv) from the fault's sample on, RMS ‖η̃‖ and settling after it; whether the
+/// thrusters left span six degrees of freedom, and how the follower then allocates (one
+/// horizontal thruster off: the other three still give X, Y, N: weighted; two off: least
+/// squares); a restart's numbers likewise; a run without thruster faults has none of the keys.
+#[test]
+fn the_report_gives_saturation_and_largest_thrust_after_each_thruster_fault() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let st = Command::new(MUV)
+        .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=12", "--set", "controller.fault_aware=true"])
+        .args(["--thruster-fault", "1:1@4=off", "--thruster-fault", "3:1@5=off", "--thruster-fault", "3:2@5=stuck"])
+        .args(["--kill", "4@2", "--restart", "4@6", "--out"])
+        .arg(&out)
+        .arg(scenario("helix"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let r = crate::common::report(&out);
+    let thrusters = csv_rows(&out, "thrusters.csv");
+    let after = |f: &serde_json::Value, id: u32, from: f64| {
+        let rows: Vec<Vec<f64>> =
+            csv_rows(&out, &format!("follower-{id}.csv")).into_iter().filter(|v| v[0] >= from - 1e-9).collect();
+        let thrust = |v: &Vec<f64>| v[32..40].to_vec();
+        let saturated = rows.iter().filter(|v| thrust(v).iter().any(|x| x.abs() > 150.0)).count() as u64;
+        assert_eq!(f["saturated_steps"], saturated, "F{id}: saturated samples after {from} s");
+        let e = |v: &Vec<f64>| v[1..7].iter().map(|x| x * x).sum::<f64>().sqrt();
+        let rms = (rows.iter().map(|v| e(v).powi(2)).sum::<f64>() / rows.len() as f64).sqrt();
+        let reported = f["rms_formation_error_after"].as_f64().unwrap();
+        assert!((reported - rms).abs() <= 1e-12 * rms.max(1.0), "F{id}: RMS after {from} s {reported} vs {rms}");
+        let last_out = rows.iter().rposition(|v| e(v) >= 0.1);
+        let settling = match last_out {
+            None => Some(0.0),
+            Some(i) if i + 1 < rows.len() => Some(rows[i + 1][0] - from),
+            Some(_) => None,
+        };
+        match (f["settling_after_s"].as_f64(), settling) {
+            (Some(a), Some(b)) => assert!((a - b).abs() < 1e-9, "F{id}: settling {a} vs {b}"),
+            (a, b) => assert_eq!(a, b, "F{id}: settling"),
+        }
+        let max = thrusters
+            .iter()
+            .filter(|v| v[1] == id as f64 && v[0] >= from - 1e-9)
+            .flat_map(|v| v[2..10].to_vec())
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        assert_eq!(f["max_applied_thrust_n"].as_f64().unwrap(), max, "F{id}: largest applied force");
+    };
+    let f1 = &r["followers"][0]["thruster_faults"];
+    assert_eq!(f1.as_array().unwrap().len(), 1);
+    assert_eq!((f1[0]["at_s"].as_f64(), f1[0]["spans_6dof"].as_bool()), (Some(4.0), Some(true)));
+    assert_eq!(f1[0]["allocation"], "weighted");
+    after(&f1[0], 1, 4.0);
+    let f3 = &r["followers"][2]["thruster_faults"];
+    assert_eq!(f3.as_array().unwrap().len(), 2);
+    for f in f3.as_array().unwrap() {
+        assert_eq!((f["spans_6dof"].as_bool(), f["allocation"].as_str()), (Some(false), Some("least-squares")));
+        after(f, 3, 5.0);
+    }
+    // Measured: F1 (one horizontal thruster off at 4 s, re-allocated) never saturates again and
+    // its largest force is 31.4 N; F3 (two off at 5 s, least squares) saturates on 676 of the
+    // 700 samples after, at 150 N; F4, restarted at 6 s after 4 s dead, on all 600.
+    assert_eq!(f1[0]["saturated_steps"], 0);
+    assert_eq!(f3[0]["saturated_steps"], 676);
+    assert_eq!(r["followers"][3]["after_restart"]["saturated_steps"], 600);
+    assert!(r["followers"][1].get("thruster_faults").is_none(), "F2 had no thruster fault");
+    after(&r["followers"][3]["after_restart"], 4, 6.0);
+    // Without thruster faults nor restarts, no new key.
+    let plain = tmp.path().join("plain");
+    let st = Command::new(MUV)
+        .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=2", "--out"])
+        .arg(&plain)
+        .arg(scenario("helix"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let text = std::fs::read_to_string(plain.join("report.json")).unwrap();
+    assert!(!text.contains("thruster_faults") && !text.contains("after_restart"));
+}
