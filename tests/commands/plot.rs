@@ -223,3 +223,51 @@ fn a_diverged_run_is_plotted_and_its_figures_say_so() {
     assert!(svg.contains("DIVERGED at t = 2 s"), "the title does not say the run diverged");
     assert!(svg.contains("diverged: follower 1: pitch θ crossed"), "the legend does not say what diverged");
 }
+
+/// Every figure over time marks each thruster fault at its time and its recovery at its end,
+/// naming the thrusters (three failing at one sample are one mark); kills and restarts keep
+/// their marks; a run without faults has none (its figures are drawn as before: the marks are
+/// the only thing faults add).
+#[test]
+fn figures_mark_thruster_faults_and_their_recoveries() {
+    let faulty = Scratch::new("thruster-marks");
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let plan = muv::fleet::fault::FaultPlan {
+        thrusters: ["2:1@5=off,until:12", "2:2@5=off", "2:5@5=stuck", "3:4@8=scale:0.5"]
+            .iter()
+            .map(|f| f.parse().expect("thruster fault"))
+            .collect(),
+        kills: vec!["4@6".parse().expect("kill")],
+        restarts: vec!["4@9".parse().expect("restart")],
+        ..Default::default()
+    };
+    run(&SimConfig {
+        scenario,
+        overrides: vec!["scenario.duration=15".parse().expect("override")],
+        controller: ControllerKind::AfxdoEt,
+        out: Some(faulty.0.clone()),
+        quiet: true,
+        force: false,
+        faults: plan,
+    })
+    .expect("simulation");
+    plot_run(&faulty.0, None).expect("figures");
+    for name in ["position-attitude-errors", "formation-error", "gamma-hat", "inter-event-intervals", "thrusters-f2"] {
+        let svg = std::fs::read_to_string(faulty.0.join(format!("figures/{name}.svg"))).unwrap();
+        for label in [
+            "thruster F2 T1,T2,T5 at 5.00 s",
+            "thruster F2 T1 back at 12.00 s",
+            "thruster F3 T4 at 8.00 s",
+            "kill F4 at 6.00 s",
+            "restart F4 at 9.00 s",
+        ] {
+            assert!(svg.contains(label), "{name}: no `{label}` in the legend");
+        }
+        assert_eq!(svg.matches("thruster F2 T1,T2,T5 at").count(), 1, "{name}: one mark for three thrusters");
+    }
+    let plain = Scratch::new("no-faults");
+    sim(&plain.0, ControllerKind::AfxdoEt);
+    plot_run(&plain.0, None).expect("figures");
+    let svg = std::fs::read_to_string(plain.0.join("figures/formation-error.svg")).unwrap();
+    assert!(!svg.contains("thruster F") && !svg.contains("kill F"));
+}

@@ -92,23 +92,59 @@ pub(super) fn fault_colour(kind: FaultKind) -> RGBColor {
     match kind {
         FaultKind::Kill => RGBColor(200, 0, 0),
         FaultKind::Restart => RGBColor(0, 150, 0),
+        FaultKind::Thruster => THRUSTER_FAULT,
         _ => RGBColor(90, 0, 130),
     }
 }
 
-/// Fault marks (time s, colour) and their legend entries.
-pub(super) fn fault_marks(faults: &[&Fault]) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
-    let marks = faults.iter().filter(|f| f.at_s.is_finite()).map(|f| (f.at_s, fault_colour(f.kind))).collect();
-    let entries = faults
-        .iter()
-        .filter(|f| f.at_s.is_finite())
-        .map(|f| entry(format!("{} F{} at {:.2} s", f.kind, f.follower, f.at_s), fault_colour(f.kind), Mark::Dashed))
-        .collect();
+/// The colour of a thruster fault's mark, and of its recovery's.
+pub(super) const THRUSTER_FAULT: RGBColor = RGBColor(230, 120, 0);
+/// See [`THRUSTER_FAULT`].
+pub(super) const THRUSTER_RECOVERY: RGBColor = RGBColor(0, 130, 200);
+
+/// Fault marks (time s, colour) and their legend entries: each fault at its `at_s`, and a
+/// thruster fault that recovers also at its end (`at_s + duration_s`), its thrusters named from
+/// the `reports` the faults come from; marks that say the same (several thrusters of one
+/// follower failing at one sample) are drawn once.
+pub(super) fn fault_marks(faults: &[&Fault], reports: &[&Report]) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
+    let mut marks: Vec<(f64, RGBColor)> = Vec::new();
+    let mut entries: Vec<Entry> = Vec::new();
+    let mut add = |t: f64, colour: RGBColor, label: String| {
+        if t.is_finite() && !entries.iter().any(|e| e.label == label) {
+            marks.push((t, colour));
+            entries.push(entry(label, colour, Mark::Dashed));
+        }
+    };
+    for f in faults {
+        if f.kind != FaultKind::Thruster {
+            add(f.at_s, fault_colour(f.kind), format!("{} F{} at {:.2} s", f.kind, f.follower, f.at_s));
+            continue;
+        }
+        // The thrusters of this follower that fail at this time (and recover at `until`), from
+        // the reports' per-follower lists: " T1,T2", or nothing if the reports do not say.
+        let names = |until: Option<f64>| {
+            let mut v: Vec<String> = Vec::new();
+            let of = reports.iter().flat_map(|r| r.followers.iter().filter(|x| x.id == f.follower));
+            for t in of.flat_map(|x| x.thruster_faults.iter()) {
+                let recovers = until.is_none_or(|u| t.until_s.is_some_and(|e| (e - u).abs() < 1e-9));
+                let name = format!("T{}", t.thruster);
+                if t.at_s == f.at_s && recovers && !v.contains(&name) {
+                    v.push(name);
+                }
+            }
+            if v.is_empty() { String::new() } else { format!(" {}", v.join(",")) }
+        };
+        add(f.at_s, THRUSTER_FAULT, format!("thruster F{}{} at {:.2} s", f.follower, names(None), f.at_s));
+        if let Some(d) = f.duration_s {
+            let end = f.at_s + d;
+            add(end, THRUSTER_RECOVERY, format!("thruster F{}{} back at {end:.2} s", f.follower, names(Some(end))));
+        }
+    }
     (marks, entries)
 }
 
 pub(super) fn run_faults(run: &Run) -> (Vec<(f64, RGBColor)>, Vec<Entry>) {
-    let (mut marks, mut entries) = fault_marks(&run.report.faults.iter().collect::<Vec<_>>());
+    let (mut marks, mut entries) = fault_marks(&run.report.faults.iter().collect::<Vec<_>>(), &[&run.report]);
     divergence_mark(&run.report, &mut marks, &mut entries);
     (marks, entries)
 }

@@ -159,7 +159,7 @@ pub(in crate::output::plot) fn compare<DB: DrawingBackend>(
 ) -> DResult<DB> {
     let mut all: Vec<&Fault> = run.report.faults.iter().collect();
     all.extend(other.report.faults.iter().filter(|f| !run.report.faults.contains(f)));
-    let (mut faults, mut fault_legend) = fault_marks(&all);
+    let (mut faults, mut fault_legend) = fault_marks(&all, &[&run.report, &other.report]);
     divergence_mark(&run.report, &mut faults, &mut fault_legend);
     divergence_mark(&other.report, &mut faults, &mut fault_legend);
     let name = |r: &Run| {
