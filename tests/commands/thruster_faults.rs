@@ -172,11 +172,18 @@ fn fault_aware_allocation_keeps_the_formation_with_one_thruster_off() {
     assert!(aware.iter().all(|e| *e < 0.01), "aware: {aware:?}");
 }
 
-/// Wrapped angles: the attitude of each neighbour term lies in (−π, π], so a follower restarted
-/// after 30 s dead never sees more than h·π of attitude error in η̃.
+/// Wrapped angles (issue 17): F2 of the helix, restarted at 60 s after 30 s dead, never has a
+/// neighbour term η_2 − η_j − Δη_2j with an attitude component beyond π (each term rebuilt from
+/// the recorded states with the library's eq. 25 for that edge alone, and their sum checked
+/// bit for bit against the η̃ F2 recorded); unwrapped, the terms carry the turns it made while
+/// dead. Measured: the largest attitude component of a term after the restart is 13.242 rad
+/// unwrapped (two turns of yaw) and 1.132 rad wrapped; F2 settles 36.48 s after the restart
+/// unwrapped, 33.35 s wrapped (the README's table); the rest of the return is the velocity
+/// loop's (issue 4).
 #[test]
-fn wrapped_angle_terms_never_exceed_pi() {
-    use muv::paper::control::wrap_angle;
+fn wrapped_neighbour_terms_stay_within_pi_after_a_restart_and_settling_is_quoted() {
+    use muv::paper::control::{NeighbourState, consensus, wrap_angle};
+    use muv::paper::math::Vector6;
     use std::f64::consts::PI;
     for x in [-7.0 * PI, -PI, -3.0, 0.0, 3.0, PI, 3.5 * PI, 1e6] {
         let w = wrap_angle(x);
@@ -188,22 +195,46 @@ fn wrapped_angle_terms_never_exceed_pi() {
         restarts: vec!["2@60".parse().unwrap()],
         ..Default::default()
     };
+    let mut measured = Vec::new();
     for wrap in [false, true] {
         let s = helix(&[&format!("controller.wrap_angles={wrap}")], &[]);
         let rec = simulate(&s, plan.clone());
-        let worst = rec.followers[1]
-            .1
-            .iter()
-            .map(|x| x.eta_tilde[3..].iter().fold(0.0f64, |m, a| m.max(a.abs())))
-            .fold(0.0, f64::max);
-        let last = norm(&rec.followers[1].1.last().unwrap().eta_tilde);
-        eprintln!(
-            "restart 2@60 after 2@30, wrap_angles = {wrap}: largest attitude term of η̃ {worst:.3} rad, final ‖η̃‖ {last:.4}"
-        );
-        if wrap {
-            assert!(worst <= 2.0 * PI, "two neighbours, each within π: {worst}");
+        let spec = s.follower(2).unwrap();
+        let edges = s.edges(spec);
+        let per_sample = s.file.followers.len() + 1;
+        let slot = |id: u32| if id == 0 { 0 } else { s.follower_ids().iter().position(|x| *x == id).unwrap() + 1 };
+        let mut worst = 0.0f64;
+        for sample in rec.followers[1].1.iter().filter(|x| x.step >= 6000) {
+            let states = &rec.states[sample.step as usize * per_sample..][..per_sample];
+            let eta = Vector6::from(states[2].eta);
+            let mut sum = Vector6::zeros();
+            for edge in &edges {
+                let j = &states[slot(edge.neighbour)];
+                let nb = NeighbourState { eta: j.eta.into(), eta_dot: j.eta_dot.into(), alive: j.alive };
+                let term = consensus(&eta, std::slice::from_ref(edge), &[nb], wrap).unwrap().eta_tilde;
+                worst = term.iter().skip(3).fold(worst, |m, a| m.max(a.abs()));
+                if wrap {
+                    assert!(term.iter().skip(3).all(|a| *a > -PI && *a <= PI), "t = {}: {term:?}", sample.step);
+                }
+                sum += term;
+            }
+            let recorded = Vector6::from(sample.eta_tilde);
+            assert!(sum.iter().zip(recorded.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "η̃ rebuilt");
         }
+        let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &rec, s.steps(), &plan, 0.0);
+        let report = muv::output::report::build(&info, &rec);
+        let settling = report.followers[1].after_restart.as_ref().unwrap().settling_after_s.unwrap();
+        eprintln!(
+            "restart 2@60 after 2@30, wrap_angles = {wrap}: largest attitude component of a neighbour term \
+             after the restart {worst:.3} rad, settles {settling:.2} s after the restart"
+        );
+        measured.push((worst, settling));
     }
+    let [(raw, unwrapped), (within, wrapped)] = measured[..] else { unreachable!() };
+    assert!(within <= PI && (within - 1.132).abs() < 0.01, "wrapped: {within} rad (measured 1.132)");
+    assert!((raw - 13.242).abs() < 0.01, "unwrapped, F2 comes back with its turns: {raw} rad (measured 13.242)");
+    assert!((36.3..36.7).contains(&unwrapped), "unwrapped settling {unwrapped} s (measured 36.48 s)");
+    assert!((33.2..33.5).contains(&wrapped), "wrapped settling {wrapped} s (measured 33.35 s)");
 }
 
 /// The rows of a CSV file of a run directory as numbers (empty cells as NaN).
