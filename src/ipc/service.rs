@@ -160,16 +160,17 @@ pub fn open_delivery(node: &IpcNode, id: u32, n: usize, neighbours: usize) -> Re
         .map_err(ice(format!("open service {name}")))
 }
 
-/// Buffer of a subscriber of a diagnosis service: the physics sends at most two diagnoses of one
-/// follower per sample (a change, and the current one to a restarted process), and only the
-/// newest matters, so a follower that lags (a real-time stall) loses old ones, never the last.
+/// Buffer of a subscriber of a diagnosis service: the physics sends at most one diagnosis of a
+/// follower per sample, and only the newest matters, so a follower that lags (a real-time
+/// stall) loses old ones, never the last.
 pub const DIAGNOSIS_BUFFER: usize = 16;
 
 /// `muv/<run>/vehicle/<id>/diagnosis` (fault-aware runs with thruster faults only). One
 /// publisher (the physics, which knows the faults); subscribers the follower and one restarted
 /// follower; buffer [`DIAGNOSIS_BUFFER`]; no history: the physics sends a restarted follower the
-/// current diagnosis at its restart sample, after its hello, as it sends it that sample's
-/// states. Safe overflow: a stalled reader never blocks the physics.
+/// current diagnosis at every sample until its first step-done, and the new process waits for
+/// the diagnosis of a sample before it runs its first. Safe overflow: a stalled reader never
+/// blocks the physics.
 pub fn open_diagnosis(node: &IpcNode, id: u32, n: usize) -> Result<PubSubService<DiagnosisMsg>> {
     let run = RunId::of_config(node.config())?;
     let name = diagnosis_service(&run, id);

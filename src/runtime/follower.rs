@@ -124,9 +124,8 @@ struct Told {
 }
 
 impl Told {
-    /// What the follower knows at sample `step`: `Some(weights)` once a diagnosis has arrived
-    /// (`weights` `None`: every thruster works), `None` if none ever did.
-    fn at(&mut self, step: u64) -> Result<Option<Option<[f64; 8]>>, Error> {
+    /// Reads what has arrived, keeping the newest diagnosis due by `step` and one not yet due.
+    fn drain(&mut self, step: u64) -> Result<(), Error> {
         if let Some(m) = self.ahead.take_if(|m| m.step <= step) {
             self.due = Some(m);
         }
@@ -138,6 +137,20 @@ impl Told {
                 self.ahead = Some(m);
             }
         }
+        Ok(())
+    }
+
+    /// Whether the diagnosis of sample `step` itself has arrived: what a restarted process waits
+    /// for before its first sample (the physics sends it one at every sample until then).
+    fn has(&mut self, step: u64) -> Result<bool, Error> {
+        self.drain(step)?;
+        Ok(self.due.is_some_and(|m| m.step == step))
+    }
+
+    /// What the follower knows at sample `step`: `Some(weights)` once a diagnosis has arrived
+    /// (`weights` `None`: every thruster works), `None` if none ever did.
+    fn at(&mut self, step: u64) -> Result<Option<Option<[f64; 8]>>, Error> {
+        self.drain(step)?;
         Ok(self.due.as_ref().map(DiagnosisMsg::weights))
     }
 }
@@ -334,6 +347,16 @@ impl FollowerProcess {
             if self.last_heard.elapsed() > runtime::PHYSICS_SILENCE && physics_gone(&self.icfg)? {
                 return Ok(Flow::Done(Ending::PhysicsGone));
             }
+            return Ok(Flow::Continue);
+        }
+        // A restarted fault-aware process starts only once it knows its thrusters: in lockstep
+        // the diagnosis of its restart sample is always in; in real time a sample whose
+        // diagnosis it subscribed too late for is one more sample of its start-up gap.
+        if self.restart
+            && self.follower.is_none()
+            && let Some(told) = self.told.as_mut()
+            && !told.has(step)?
+        {
             return Ok(Flow::Continue);
         }
         self.last_heard = Instant::now();

@@ -291,8 +291,8 @@ impl Links {
 
 /// What a fault-aware fleet is told of its thrusters (`controller.fault_aware` with thruster
 /// faults; otherwise nothing is published): the engine's [`known_weights`], sent on the
-/// follower's diagnosis service at the sample it changes, and to a restarted follower at its
-/// restart sample, before the sample is announced. The follower hands it to
+/// follower's diagnosis service at the sample it changes, and to a restarted follower at every
+/// sample from its restart until its first step-done, before the sample is announced. The follower hands it to
 /// [`Follower::diagnose`](crate::paper::control::Follower::diagnose) where `muv sim`'s engine
 /// calls it: the same weights at the same samples.
 struct Diagnoses {
@@ -308,7 +308,7 @@ struct Diagnoses {
 
 impl Diagnoses {
     /// Sample `k`'s diagnoses: a follower whose known weights changed at `k`, and the
-    /// followers `restarted` at `k` (a new process knows nothing yet), get a message.
+    /// `restarted` followers not yet taken back (a new process knows nothing yet), get a message.
     fn step(&mut self, k: u64, ids: &[u32], restarted: &[usize]) -> Result<(), Error> {
         for (i, publisher) in self.publishers.iter().enumerate() {
             let known = known_weights(&self.faults, ids[i], k, self.delay, self.dt);
@@ -546,7 +546,14 @@ impl<'a> PhysicsProcess<'a> {
         self.restarted_at.extend(restarted.iter().map(|id| self.done.roster.index(*id)));
         self.links.step(k, &self.snapshot, &self.restarted_at, &self.done.roster.ids)?;
         // So are the diagnoses: a fault-aware follower woken for k knows what `muv sim`'s does.
-        self.diagnoses.step(k, &self.done.roster.ids, &self.restarted_at)?;
+        // A restarted process is told at every sample until it is taken back: in real time it
+        // joins at a sample nobody can know in advance (in lockstep, its restart sample).
+        if !self.diagnoses.publishers.is_empty() {
+            self.restarted_at.clear();
+            let roster = &self.done.roster;
+            self.restarted_at.extend(self.faults.awaiting_return.iter().map(|id| roster.index(*id)));
+            self.diagnoses.step(k, &roster.ids, &self.restarted_at)?;
+        }
         for (publisher, s) in self.states.iter().zip(&self.snapshot) {
             ipc::publish(publisher, state_msg(s, dt))?;
         }

@@ -106,3 +106,44 @@ fn lockstep_equals_sim_with_thruster_faults_fault_aware_and_a_kill_and_restart()
     }
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+/// In real time a restarted process joins at a sample nobody knows in advance (it is not waited
+/// for): the physics tells it at every sample until its first step-done, and it starts only
+/// once it has its diagnosis, so it never allocates to a thruster it has been told is off.
+#[test]
+fn in_real_time_a_restarted_fault_aware_process_is_told_before_its_first_sample() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("rt");
+    let helix = scenario("helix");
+    let before = shm_files();
+    muv(
+        &[
+            "run",
+            helix.to_str().unwrap(),
+            "--realtime",
+            "10",
+            "--set",
+            "scenario.duration=20",
+            "--set",
+            "controller.fault_aware=true",
+            "--set",
+            "controller.diagnosis_delay_s=1",
+            "--thruster-fault",
+            "2:1@5=off",
+            "--kill",
+            "2@8",
+            "--restart",
+            "2@12",
+        ],
+        &dir,
+    );
+    let f2 = column(&dir, 2, thrust_column(1));
+    let restarted: Vec<_> = f2.iter().filter(|(t, _)| *t >= 12.0 - 1e-9).collect();
+    assert!(!restarted.is_empty(), "the restarted process ran no sample");
+    for (t, x) in f2.iter().filter(|(t, _)| *t >= 6.0 - 1e-9) {
+        assert!(x.abs() < 1e-9, "F2 allocates {x} N to its failed thruster 1 at {t} s");
+    }
+    assert!(dir.join("thrusters.csv").exists());
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}

@@ -6,7 +6,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// by the physics on the follower's diagnosis service (`vehicle/<id>/diagnosis`) before it
 /// announces `step`: at the sample a fault or a recovery becomes known
 /// (`controller.diagnosis_delay_s` after it, [`crate::fleet::engine::known_weights`]), and to a
-/// restarted follower at its restart sample. Only runs with `controller.fault_aware = true` and
+/// restarted follower at every sample until its first step-done. Only runs with `controller.fault_aware = true` and
 /// thruster faults have the service. The newest message of a sample not after the follower's
 /// own is what it knows ([`Follower::diagnose`](crate::paper::control::Follower::diagnose)).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
