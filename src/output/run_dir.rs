@@ -7,7 +7,8 @@
 //! | `vehicle.toml` | [`RunDir::prepare`] | the vehicle file the resolved scenario names |
 //! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
 //! | `links.bin` | `muv sim`; the physics of `muv run` | what every edge did at every sample (runs whose links are not ideal) |
-//! | `states.csv`, `follower-<id>.csv`, `events.csv` | [`RunDir::finish`] | the CSV views of the recordings |
+//! | `thrusters.bin` (runs with thruster faults) | `muv sim`; the physics of `muv run` | the applied thrust per thruster |
+//! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`RunDir::finish`] | the CSV views of the recordings |
 //! | `report.json` | [`RunDir::finish`] | the report ([`report`]) |
 //! | `processes.json`, `physics.json`, `monitor.json` | `muv run` | the launcher's and the processes' summaries |
 //! | `figures/` | [`crate::output::plot`] | the figures, PNG and SVG |
@@ -124,6 +125,8 @@ impl RunDir {
     pub const EVENTS_CSV: &str = "events.csv";
     /// The applied thrust per thruster, after the clamp and the faults (runs with thruster
     /// faults only: the files of every other run stay as they were).
+    pub const THRUSTERS_BIN: &str = "thrusters.bin";
+    /// The CSV view of [`Self::THRUSTERS_BIN`].
     pub const THRUSTERS_CSV: &str = "thrusters.csv";
     /// What every directed edge did at every sample ([`crate::fleet::link::LinkSample`]):
     /// written only when the links are not ideal (the files of every other run stay as they
@@ -192,6 +195,10 @@ impl RunDir {
     /// `events.csv`.
     pub fn events_csv(&self) -> PathBuf {
         self.path.join(Self::EVENTS_CSV)
+    }
+    /// `thrusters.bin`.
+    pub fn thrusters_bin(&self) -> PathBuf {
+        self.path.join(Self::THRUSTERS_BIN)
     }
     /// `thrusters.csv`.
     pub fn thrusters_csv(&self) -> PathBuf {
@@ -293,8 +300,8 @@ impl RunDir {
     }
 
     /// Writes the bincode recordings of a record: `states.bin`, `follower-<i>.bin`,
-    /// `events.bin`, and `links.bin` when the record has link samples (the files the
-    /// multi-process runtime's processes write themselves).
+    /// `events.bin`, `links.bin` when the record has link samples, `thrusters.bin` (runs with
+    /// thruster faults): the files the multi-process runtime's processes write themselves.
     pub fn write_recordings(&self, record: &RunRecord) -> Result<(), RecordError> {
         record::write_bin(&self.states_bin(), &record.states)?;
         for (id, samples) in &record.followers {
@@ -302,6 +309,9 @@ impl RunDir {
         }
         if !record.links.is_empty() {
             record::write_bin(&self.links_bin(), &record.links)?;
+        }
+        if !record.thrusters.is_empty() {
+            record::write_bin(&self.thrusters_bin(), &record.thrusters)?;
         }
         record::write_bin(&self.events_bin(), &record.events)
     }
@@ -383,8 +393,8 @@ impl RunDir {
 
 impl RunDir {
     /// Reads the whole record of a finished run: `report.json` (which names the followers),
-    /// `states.bin`, every `follower-<id>.bin` and `events.bin` (derived from the followers'
-    /// event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
+    /// `states.bin`, every `follower-<id>.bin`, `thrusters.bin` (when the run has one) and
+    /// `events.bin` (derived from the followers' event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
     /// [`RunDirError::Format`], naming the file: the user's to fix.
     pub fn read_record(&self) -> Result<(Report, RunRecord), RunDirError> {
         let report = self.read_report()?;
@@ -410,6 +420,10 @@ impl RunDir {
         let links_path = self.links_bin();
         if links_path.is_file() {
             rec.links = record::read_bin(&links_path).map_err(|e| decode(e, &links_path))?;
+        }
+        let thrusters_path = self.thrusters_bin();
+        if thrusters_path.is_file() {
+            rec.thrusters = record::read_bin(&thrusters_path).map_err(|e| decode(e, &thrusters_path))?;
         }
         let events_path = self.events_bin();
         if events_path.is_file() {

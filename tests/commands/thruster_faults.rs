@@ -153,22 +153,6 @@ fn bad_thruster_faults_are_rejected_before_running() {
     assert!(stderr.contains("thruster_fault[0].thruster") && stderr.contains("1…8"), "{stderr}");
 }
 
-/// `muv run` refuses thruster faults (the physics process does not record or diagnose them yet)
-/// rather than ignore them.
-#[test]
-fn muv_run_refuses_thruster_faults_it_does_not_model() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = Command::new(MUV)
-        .arg("run")
-        .arg(scenario("helix"))
-        .args(["--thruster-fault", "1:1@30=off", "--quiet", "--out"])
-        .arg(tmp.path().join("run"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("`muv sim` only"));
-}
-
 fn norm(v: &[f64; 6]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
@@ -188,11 +172,18 @@ fn fault_aware_allocation_keeps_the_formation_with_one_thruster_off() {
     assert!(aware.iter().all(|e| *e < 0.01), "aware: {aware:?}");
 }
 
-/// Wrapped angles: the attitude of each neighbour term lies in (−π, π], so a follower restarted
-/// after 30 s dead never sees more than h·π of attitude error in η̃.
+/// Wrapped angles (issue 17): F2 of the helix, restarted at 60 s after 30 s dead, never has a
+/// neighbour term η_2 − η_j − Δη_2j with an attitude component beyond π (each term rebuilt from
+/// the recorded states with the library's eq. 25 for that edge alone, and their sum checked
+/// bit for bit against the η̃ F2 recorded); unwrapped, the terms carry the turns it made while
+/// dead. Measured: the largest attitude component of a term after the restart is 13.242 rad
+/// unwrapped (two turns of yaw) and 1.132 rad wrapped; F2 settles 36.48 s after the restart
+/// unwrapped, 33.35 s wrapped (the README's table); the rest of the return is the velocity
+/// loop's (issue 4).
 #[test]
-fn wrapped_angle_terms_never_exceed_pi() {
-    use muv::paper::control::wrap_angle;
+fn wrapped_neighbour_terms_stay_within_pi_after_a_restart_and_settling_is_quoted() {
+    use muv::paper::control::{NeighbourState, consensus, wrap_angle};
+    use muv::paper::math::Vector6;
     use std::f64::consts::PI;
     for x in [-7.0 * PI, -PI, -3.0, 0.0, 3.0, PI, 3.5 * PI, 1e6] {
         let w = wrap_angle(x);
@@ -204,20 +195,134 @@ fn wrapped_angle_terms_never_exceed_pi() {
         restarts: vec!["2@60".parse().unwrap()],
         ..Default::default()
     };
+    let mut measured = Vec::new();
     for wrap in [false, true] {
         let s = helix(&[&format!("controller.wrap_angles={wrap}")], &[]);
         let rec = simulate(&s, plan.clone());
-        let worst = rec.followers[1]
-            .1
-            .iter()
-            .map(|x| x.eta_tilde[3..].iter().fold(0.0f64, |m, a| m.max(a.abs())))
-            .fold(0.0, f64::max);
-        let last = norm(&rec.followers[1].1.last().unwrap().eta_tilde);
-        eprintln!(
-            "restart 2@60 after 2@30, wrap_angles = {wrap}: largest attitude term of η̃ {worst:.3} rad, final ‖η̃‖ {last:.4}"
-        );
-        if wrap {
-            assert!(worst <= 2.0 * PI, "two neighbours, each within π: {worst}");
+        let spec = s.follower(2).unwrap();
+        let edges = s.edges(spec);
+        let per_sample = s.file.followers.len() + 1;
+        let slot = |id: u32| if id == 0 { 0 } else { s.follower_ids().iter().position(|x| *x == id).unwrap() + 1 };
+        let mut worst = 0.0f64;
+        for sample in rec.followers[1].1.iter().filter(|x| x.step >= 6000) {
+            let states = &rec.states[sample.step as usize * per_sample..][..per_sample];
+            let eta = Vector6::from(states[2].eta);
+            let mut sum = Vector6::zeros();
+            for edge in &edges {
+                let j = &states[slot(edge.neighbour)];
+                let nb = NeighbourState { eta: j.eta.into(), eta_dot: j.eta_dot.into(), alive: j.alive };
+                let term = consensus(&eta, std::slice::from_ref(edge), &[nb], wrap).unwrap().eta_tilde;
+                worst = term.iter().skip(3).fold(worst, |m, a| m.max(a.abs()));
+                if wrap {
+                    assert!(term.iter().skip(3).all(|a| *a > -PI && *a <= PI), "t = {}: {term:?}", sample.step);
+                }
+                sum += term;
+            }
+            let recorded = Vector6::from(sample.eta_tilde);
+            assert!(sum.iter().zip(recorded.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "η̃ rebuilt");
         }
+        let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &rec, s.steps(), &plan, 0.0);
+        let report = muv::output::report::build(&info, &rec);
+        let settling = report.followers[1].after_restart.as_ref().unwrap().settling_after_s.unwrap();
+        eprintln!(
+            "restart 2@60 after 2@30, wrap_angles = {wrap}: largest attitude component of a neighbour term \
+             after the restart {worst:.3} rad, settles {settling:.2} s after the restart"
+        );
+        measured.push((worst, settling));
     }
+    let [(raw, unwrapped), (within, wrapped)] = measured[..] else { unreachable!() };
+    assert!(within <= PI && (within - 1.132).abs() < 0.01, "wrapped: {within} rad (measured 1.132)");
+    assert!((raw - 13.242).abs() < 0.01, "unwrapped, F2 comes back with its turns: {raw} rad (measured 13.242)");
+    assert!((36.3..36.7).contains(&unwrapped), "unwrapped settling {unwrapped} s (measured 36.48 s)");
+    assert!((33.2..33.5).contains(&wrapped), "wrapped settling {wrapped} s (measured 33.35 s)");
+}
+
+/// The rows of a CSV file of a run directory as numbers (empty cells as NaN).
+fn csv_rows(dir: &Path, file: &str) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(dir.join(file))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect())
+        .collect()
+}
+
+/// report.json's numbers after each thruster fault, recomputed from the CSV files of a short
+/// run: the saturated samples (a command beyond ±150 N) and the largest applied force (from
+/// thrusters.csv) from the fault's sample on, RMS ‖η̃‖ and settling after it; whether the
+/// thrusters left span six degrees of freedom, and how the follower then allocates (one
+/// horizontal thruster off: the other three still give X, Y, N: weighted; two off: least
+/// squares); a restart's numbers likewise; a run without thruster faults has none of the keys.
+#[test]
+fn the_report_gives_saturation_and_largest_thrust_after_each_thruster_fault() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let st = Command::new(MUV)
+        .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=12", "--set", "controller.fault_aware=true"])
+        .args(["--thruster-fault", "1:1@4=off", "--thruster-fault", "3:1@5=off", "--thruster-fault", "3:2@5=stuck"])
+        .args(["--kill", "4@2", "--restart", "4@6", "--out"])
+        .arg(&out)
+        .arg(scenario("helix"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let r = crate::common::report(&out);
+    let thrusters = csv_rows(&out, "thrusters.csv");
+    let after = |f: &serde_json::Value, id: u32, from: f64| {
+        let rows: Vec<Vec<f64>> =
+            csv_rows(&out, &format!("follower-{id}.csv")).into_iter().filter(|v| v[0] >= from - 1e-9).collect();
+        let thrust = |v: &Vec<f64>| v[32..40].to_vec();
+        let saturated = rows.iter().filter(|v| thrust(v).iter().any(|x| x.abs() > 150.0)).count() as u64;
+        assert_eq!(f["saturated_steps"], saturated, "F{id}: saturated samples after {from} s");
+        let e = |v: &Vec<f64>| v[1..7].iter().map(|x| x * x).sum::<f64>().sqrt();
+        let rms = (rows.iter().map(|v| e(v).powi(2)).sum::<f64>() / rows.len() as f64).sqrt();
+        let reported = f["rms_formation_error_after"].as_f64().unwrap();
+        assert!((reported - rms).abs() <= 1e-12 * rms.max(1.0), "F{id}: RMS after {from} s {reported} vs {rms}");
+        let last_out = rows.iter().rposition(|v| e(v) >= 0.1);
+        let settling = match last_out {
+            None => Some(0.0),
+            Some(i) if i + 1 < rows.len() => Some(rows[i + 1][0] - from),
+            Some(_) => None,
+        };
+        match (f["settling_after_s"].as_f64(), settling) {
+            (Some(a), Some(b)) => assert!((a - b).abs() < 1e-9, "F{id}: settling {a} vs {b}"),
+            (a, b) => assert_eq!(a, b, "F{id}: settling"),
+        }
+        let max = thrusters
+            .iter()
+            .filter(|v| v[1] == id as f64 && v[0] >= from - 1e-9)
+            .flat_map(|v| v[2..10].to_vec())
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        assert_eq!(f["max_applied_thrust_n"].as_f64().unwrap(), max, "F{id}: largest applied force");
+    };
+    let f1 = &r["followers"][0]["thruster_faults"];
+    assert_eq!(f1.as_array().unwrap().len(), 1);
+    assert_eq!((f1[0]["at_s"].as_f64(), f1[0]["spans_6dof"].as_bool()), (Some(4.0), Some(true)));
+    assert_eq!(f1[0]["allocation"], "weighted");
+    after(&f1[0], 1, 4.0);
+    let f3 = &r["followers"][2]["thruster_faults"];
+    assert_eq!(f3.as_array().unwrap().len(), 2);
+    for f in f3.as_array().unwrap() {
+        assert_eq!((f["spans_6dof"].as_bool(), f["allocation"].as_str()), (Some(false), Some("least-squares")));
+        after(f, 3, 5.0);
+    }
+    // Measured: F1 (one horizontal thruster off at 4 s, re-allocated) never saturates again and
+    // its largest force is 31.4 N; F3 (two off at 5 s, least squares) saturates on 676 of the
+    // 700 samples after, at 150 N; F4, restarted at 6 s after 4 s dead, on all 600.
+    assert_eq!(f1[0]["saturated_steps"], 0);
+    assert_eq!(f3[0]["saturated_steps"], 676);
+    assert_eq!(r["followers"][3]["after_restart"]["saturated_steps"], 600);
+    assert!(r["followers"][1].get("thruster_faults").is_none(), "F2 had no thruster fault");
+    after(&r["followers"][3]["after_restart"], 4, 6.0);
+    // Without thruster faults nor restarts, no new key.
+    let plain = tmp.path().join("plain");
+    let st = Command::new(MUV)
+        .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=2", "--out"])
+        .arg(&plain)
+        .arg(scenario("helix"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let text = std::fs::read_to_string(plain.join("report.json")).unwrap();
+    assert!(!text.contains("thruster_faults") && !text.contains("after_restart"));
 }

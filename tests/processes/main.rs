@@ -9,3 +9,4 @@ mod links;
 mod process_faults;
 mod replay;
 mod runtime;
+mod thrusters;
