@@ -433,23 +433,143 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
         .followers
         .iter()
         .map(|(id, samples)| {
-            let mut m = FollowerMetrics::new(*id, info);
+            let mut m = FollowerMeters::new(*id, info, !record.thrusters.is_empty());
             samples.iter().take_while(|s| s.step < end).for_each(|s| m.push(s));
-            let mut f = m.finish(info);
-            let samples = &samples[..samples.partition_point(|s| s.step < end)];
-            f.thruster_faults = info
-                .thruster_faults
-                .iter()
-                .filter(|t| t.fault.follower == *id)
-                .map(|t| thruster_fault_report(info, t, samples, record, end))
-                .collect();
-            let restart = info.faults.iter().rfind(|x| x.follower == *id && x.kind == FaultKind::Restart);
-            f.after_restart =
-                restart.map(|x| after_fault(info, *id, (x.at_s / info.dt).round() as u64, samples, record, end));
-            f
+            record.thrusters.iter().filter(|r| r.follower == *id && r.step < end).for_each(|r| m.applied(r));
+            m.finish(info)
         })
         .collect();
     build_with(info, followers)
+}
+
+/// Everything a follower's entry of `report.json` is computed from, one sample at a time: its
+/// [`FollowerMetrics`], and what followed each of its thruster faults and its last restart
+/// ([`AfterMeter`]). Feed it the follower's samples before the divergence, in step order, and
+/// its applied thrust ([`ThrustRow`](crate::output::record::ThrustRow)) of the same samples.
+#[derive(Debug, Clone)]
+pub struct FollowerMeters {
+    metrics: FollowerMetrics,
+    faults: Vec<(ThrusterFaultInfo, AfterMeter)>,
+    restart: Option<AfterMeter>,
+}
+
+impl FollowerMeters {
+    /// Nothing seen yet of follower `id` of the run `info` describes; `applied`: whether the
+    /// run records the applied thrust (runs with thruster faults).
+    pub fn new(id: u32, info: &RunInfo, applied: bool) -> Self {
+        let faults = info
+            .thruster_faults
+            .iter()
+            .filter(|t| t.fault.follower == id)
+            .map(|t| (t.clone(), AfterMeter::new(t.start, info, applied)))
+            .collect();
+        let restart = info.faults.iter().rfind(|x| x.follower == id && x.kind == FaultKind::Restart);
+        let restart = restart.map(|x| AfterMeter::new((x.at_s / info.dt).round() as u64, info, applied));
+        FollowerMeters { metrics: FollowerMetrics::new(id, info), faults, restart }
+    }
+
+    /// The follower's next sample.
+    pub fn push(&mut self, s: &FollowerSample) {
+        self.metrics.push(s);
+        self.faults.iter_mut().map(|(_, m)| m).chain(self.restart.as_mut()).for_each(|m| m.push(s));
+    }
+
+    /// The forces the follower's thrusters gave over one sample.
+    pub fn applied(&mut self, r: &crate::output::record::ThrustRow) {
+        self.faults.iter_mut().map(|(_, m)| m).chain(self.restart.as_mut()).for_each(|m| m.applied(r));
+    }
+
+    /// The follower's entry of `report.json`.
+    pub fn finish(self, info: &RunInfo) -> FollowerReport {
+        let dt = info.dt;
+        let mut f = self.metrics.finish(info);
+        f.thruster_faults = self
+            .faults
+            .into_iter()
+            .map(|(t, m)| ThrusterFaultReport {
+                thruster: t.fault.thruster,
+                mode: t.fault.mode,
+                scale: t.fault.scale.filter(|_| t.fault.mode == crate::fleet::fault::ThrusterMode::Scale),
+                at_s: t.start as f64 * dt,
+                until_s: t.fault.until_s.map(|_| t.fault.end(dt) as f64 * dt),
+                spans_6dof: t.spans_6dof,
+                allocation: t.allocation,
+                after: m.finish(),
+            })
+            .collect();
+        f.after_restart = self.restart.map(AfterMeter::finish);
+        f
+    }
+}
+
+/// A follower's numbers from sample `start` on ([`AfterFault`]), one sample at a time.
+#[derive(Debug, Clone)]
+pub struct AfterMeter {
+    start: u64,
+    dt: f64,
+    limit: f64,
+    saturated: u64,
+    samples: u64,
+    squares: f64,
+    settling: Settling,
+    /// The largest applied force seen; `None` when the run records none.
+    max_applied: Option<f64>,
+}
+
+impl AfterMeter {
+    /// From sample `start` of the run `info` describes; `applied`: whether the run records the
+    /// applied thrust.
+    pub fn new(start: u64, info: &RunInfo, applied: bool) -> Self {
+        AfterMeter {
+            start,
+            dt: info.dt,
+            limit: info.thrust_limit,
+            saturated: 0,
+            samples: 0,
+            squares: 0.0,
+            settling: Settling::Empty,
+            max_applied: applied.then_some(0.0),
+        }
+    }
+
+    /// The follower's next sample (those before `start` count for nothing).
+    pub fn push(&mut self, s: &FollowerSample) {
+        if s.step < self.start {
+            return;
+        }
+        let limit = self.limit;
+        self.saturated += u64::from(s.thrust.iter().any(|f| f.abs() > limit));
+        let e = formation_error(s);
+        self.samples += 1;
+        self.squares += e.powi(2);
+        self.settling = self.settling.after(s.step, e);
+    }
+
+    /// The forces the follower's thrusters gave over one sample.
+    pub fn applied(&mut self, r: &crate::output::record::ThrustRow) {
+        if r.step >= self.start
+            && let Some(m) = self.max_applied.as_mut()
+        {
+            *m = r.applied.iter().fold(*m, |m, f| m.max(f.abs()));
+        }
+    }
+
+    /// What followed.
+    pub fn finish(self) -> AfterFault {
+        let at_s = self.start as f64 * self.dt;
+        let rms = (self.samples > 0).then(|| (self.squares / self.samples as f64).sqrt()).filter(|x| x.is_finite());
+        let settling_after_s = match self.settling {
+            Settling::Empty | Settling::Not => None,
+            Settling::Always(_) => Some(0.0),
+            Settling::Since(k) => Some(k as f64 * self.dt - at_s),
+        };
+        AfterFault {
+            saturated_steps: self.saturated,
+            max_applied_thrust_n: self.max_applied,
+            rms_formation_error_after: rms,
+            settling_after_s,
+        }
+    }
 }
 
 /// The report of a run whose followers' metrics are already computed (in scenario order).
@@ -490,6 +610,18 @@ enum Settling {
     Not,
     /// Below it since this step (the sample after the last one at or above it).
     Since(u64),
+}
+
+impl Settling {
+    /// After one more sample, at `step`, of ‖η̃‖ = `e`.
+    fn after(self, step: u64, e: f64) -> Settling {
+        match (self, e >= SETTLING_THRESHOLD) {
+            (_, true) => Settling::Not,
+            (Settling::Empty, false) => Settling::Always(step),
+            (Settling::Not, false) => Settling::Since(step),
+            (settled, false) => settled,
+        }
+    }
 }
 
 /// A follower's report metrics, computed one sample at a time (its samples in step order, those
@@ -570,12 +702,7 @@ impl FollowerMetrics {
             self.late += 1;
             self.late_sum += e.powi(2);
         }
-        self.settling = match (self.settling, e >= SETTLING_THRESHOLD) {
-            (_, true) => Settling::Not,
-            (Settling::Empty, false) => Settling::Always(s.step),
-            (Settling::Not, false) => Settling::Since(s.step),
-            (settled, false) => settled,
-        };
+        self.settling = self.settling.after(s.step, e);
         self.last_error = Some(e);
         let limit = self.limit;
         self.max_thrust = s.thrust.iter().fold(self.max_thrust, |m, f| m.max(f.abs().min(limit)));
@@ -634,61 +761,6 @@ impl FollowerMetrics {
             after_restart: None,
         }
     }
-}
-
-/// What followed thruster fault `t` of a follower whose samples (before `end`) are `samples`.
-fn thruster_fault_report(
-    info: &RunInfo,
-    t: &ThrusterFaultInfo,
-    samples: &[FollowerSample],
-    record: &RunRecord,
-    end: u64,
-) -> ThrusterFaultReport {
-    let dt = info.dt;
-    ThrusterFaultReport {
-        thruster: t.fault.thruster,
-        mode: t.fault.mode,
-        scale: t.fault.scale.filter(|_| t.fault.mode == crate::fleet::fault::ThrusterMode::Scale),
-        at_s: t.start as f64 * dt,
-        until_s: t.fault.until_s.map(|_| t.fault.end(dt) as f64 * dt),
-        spans_6dof: t.spans_6dof,
-        allocation: t.allocation,
-        after: after_fault(info, t.fault.follower, t.start, samples, record, end),
-    }
-}
-
-/// Follower `id`'s numbers from sample `start` to `end` (its `samples`, and the applied thrust of
-/// `record`).
-fn after_fault(
-    info: &RunInfo,
-    id: u32,
-    start: u64,
-    samples: &[FollowerSample],
-    record: &RunRecord,
-    end: u64,
-) -> AfterFault {
-    let dt = info.dt;
-    let limit = info.thrust_limit;
-    let after = &samples[samples.partition_point(|s| s.step < start)..];
-    let saturated_steps = after.iter().filter(|s| s.thrust.iter().any(|f| f.abs() > limit)).count() as u64;
-    let max_applied_thrust_n = (!record.thrusters.is_empty()).then(|| {
-        record
-            .thrusters
-            .iter()
-            .filter(|r| r.follower == id && r.step >= start && r.step < end)
-            .flat_map(|r| r.applied)
-            .fold(0.0f64, |m, f| m.max(f.abs()))
-    });
-    let squares: f64 = after.iter().map(|s| formation_error(s).powi(2)).sum();
-    let rms = (!after.is_empty()).then(|| (squares / after.len() as f64).sqrt()).filter(|x| x.is_finite());
-    let at_s = start as f64 * dt;
-    let settling_after_s = match after.iter().rposition(|s| formation_error(s) >= SETTLING_THRESHOLD) {
-        None if !after.is_empty() => Some(0.0),
-        None => None,
-        Some(i) if i + 1 < after.len() => Some(after[i + 1].step as f64 * dt - at_s),
-        Some(_) => None,
-    };
-    AfterFault { saturated_steps, max_applied_thrust_n, rms_formation_error_after: rms, settling_after_s }
 }
 
 /// The state reads of every edge of `scenario`'s graph, from the samples each follower ran.
