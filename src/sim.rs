@@ -9,8 +9,8 @@ use crate::fleet::engine::Engine;
 use crate::fleet::fault::{FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::fleet::wire;
-use crate::output::record::RunRecord;
-use crate::output::report::{Fault, FaultKind, MessageCount, Report, RunInfo, RunMode};
+use crate::output::digest::{self, RunWriter};
+use crate::output::report::{Fault, FaultKind, FollowerCount, MessageCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 
@@ -50,32 +50,30 @@ impl RunOutcome {
     }
 }
 
-/// The thrust messages a record's events amount to, per follower and per service (what
-/// `muv sim` would have sent; in `muv run` the monitor counts the real ones).
-pub fn logical_messages(record: &RunRecord) -> (BTreeMap<u32, MessageCount>, BTreeMap<String, MessageCount>) {
-    let mut per_follower: BTreeMap<u32, MessageCount> =
-        record.followers.iter().map(|(id, _)| (*id, MessageCount::default())).collect();
-    for e in &record.events {
-        let c = per_follower.entry(e.follower).or_default();
-        c.count += 1;
-        c.bytes += wire::THRUST_BYTES as u64;
-    }
+/// The thrust messages the followers' events amount to (`counts`: their events), per follower
+/// and per service (what `muv sim` would have sent; in `muv run` the monitor counts the real
+/// ones).
+pub fn logical_messages(counts: &[FollowerCount]) -> (BTreeMap<u32, MessageCount>, BTreeMap<String, MessageCount>) {
+    let per_follower: BTreeMap<u32, MessageCount> = counts
+        .iter()
+        .map(|c| (c.id, MessageCount { count: c.events, bytes: c.events * wire::THRUST_BYTES as u64 }))
+        .collect();
     let services = crate::output::report::thrust_messages(&per_follower);
     (per_follower, services)
 }
 
-/// The run-level facts of a single-process run of `record` (whose events are derived) that
-/// completed `steps_run` samples (a follower's own count is less once it has been killed)
-/// with the faults of `faults`.
+/// The run-level facts of a single-process run whose followers recorded `counts` and that
+/// completed `steps_run` samples (a follower's own count is less once it has been killed) with
+/// the faults of `faults`.
 pub fn run_info(
     scenario: &Scenario,
     kind: ControllerKind,
-    record: &RunRecord,
+    counts: &[FollowerCount],
     steps_run: u64,
     faults: &FaultPlan,
     wall_s: f64,
 ) -> RunInfo {
-    let (sent, mut messages) = logical_messages(record);
+    let (sent, mut messages) = logical_messages(counts);
     let state_bytes = wire::STATE_BYTES as u64;
     messages.extend(crate::output::report::state_messages(scenario, steps_run, state_bytes));
     RunInfo {
@@ -88,7 +86,7 @@ pub fn run_info(
         wall_s,
         sent,
         messages,
-        edges: crate::output::report::edge_loads(scenario, record, state_bytes),
+        edges: crate::output::report::edge_loads(scenario, counts, state_bytes),
         links: Vec::new(),
         faults: with_thruster_faults(fault_log(faults, scenario.dt()), scenario),
         interrupted: false,
@@ -155,7 +153,9 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     out.prepare(&scenario, cfg.force)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
-    let mut rec = RunRecord::new(&scenario.follower_ids(), steps);
+    // The recordings are written as the run goes: memory does not grow with its length, and a
+    // run killed at any sample leaves what it recorded.
+    let mut rec = RunWriter::create(&out, &scenario)?;
     let bar = crate::progress::bar(steps, cfg.quiet);
     let start = Instant::now();
     let mut steps_run = 0;
@@ -167,14 +167,14 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     });
     let wall_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    rec.derive_events();
-    out.write_recordings(&rec)?;
-    let mut info = run_info(&scenario, cfg.controller, &rec, steps_run, &cfg.faults, wall_s);
+    let counts = rec.counts.clone();
+    rec.finish()?;
+    let mut info = run_info(&scenario, cfg.controller, &counts, steps_run, &cfg.faults, wall_s);
     info.links =
         crate::output::report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
     // A divergence is the run's result: stated in the report, the exit code is the caller's.
     info.diverged = result.err().map(Into::into);
-    let report = out.finish(&scenario, &rec, &info)?;
+    let report = digest::finish(&out, &scenario, &info, false)?;
     if !cfg.quiet {
         eprint!("{}", run_dir::summary_table(&report));
         eprintln!("run directory: {}", out.path().display());

@@ -496,7 +496,7 @@ fn run_point(
     let wall_s = start.elapsed().as_secs_f64();
     let mut rec = rec.0;
     rec.derive_events();
-    let mut info = crate::sim::run_info(scenario, kind, &rec, steps_run, faults, wall_s);
+    let mut info = crate::sim::run_info(scenario, kind, &report::follower_counts(&rec), steps_run, faults, wall_s);
     // As in `muv sim`: the metrics of a diverged point cover the samples before.
     info.diverged = result.err().map(Into::into);
     let report = report::build(&info, &rec);

@@ -2,6 +2,8 @@
 //!
 //! - [`run_dir`]: the run directory, the one place that names its files.
 //! - [`record`]: the bincode recordings (the record) and the CSV views.
+//! - [`digest`]: the recordings written as a run goes, and its views and report derived from
+//!   them in one pass (memory that does not grow with the run).
 //! - [`report`]: `report.json` and the metrics it holds.
 //! - [`comm`]: communication tables across runs (`muv comm`).
 //! - [`mcap`]: the run as one MCAP file for Foxglove (`muv export --mcap`).
@@ -12,6 +14,7 @@
 //! [`record::RunRecord`] and get the same files.
 
 pub mod comm;
+pub mod digest;
 pub mod mcap;
 pub mod plot;
 pub mod record;

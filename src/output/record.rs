@@ -66,22 +66,6 @@ impl RunRecord {
         }
     }
 
-    /// The samples before `step` (states, follower samples and events): what a diverged run's
-    /// metrics are computed from.
-    pub fn before(&self, step: u64) -> RunRecord {
-        RunRecord {
-            states: self.states.iter().filter(|s| s.step < step).copied().collect(),
-            followers: self
-                .followers
-                .iter()
-                .map(|(id, samples)| (*id, samples.iter().filter(|s| s.step < step).copied().collect()))
-                .collect(),
-            events: self.events.iter().filter(|e| e.step < step).copied().collect(),
-            thrusters: self.thrusters.iter().filter(|r| r.step < step).copied().collect(),
-            links: self.links.iter().filter(|l| l.step < step).copied().collect(),
-        }
-    }
-
     /// Fills `events` from the followers' event flags (what `muv sim` transmits).
     pub fn derive_events(&mut self) {
         self.events = self
@@ -231,9 +215,17 @@ pub struct BinWriter<T> {
     file: File,
     map: memmap2::MmapMut,
     len: usize,
+    /// The map's bytes before this offset (a page boundary) have been handed back
+    /// ([`RELEASE_BYTES`]).
+    released: usize,
     path: std::path::PathBuf,
     _kind: std::marker::PhantomData<T>,
 }
+
+/// A writer hands the pages it has filled back to the kernel every this many bytes: they stay
+/// in the file (the page cache writes them out), but leave the process's resident memory, so a
+/// long recording costs no more memory than a short one.
+pub const RELEASE_BYTES: usize = 8 << 20;
 
 impl<T: Serialize> BinWriter<T> {
     /// Creates (truncates) the file, with room for `capacity` bytes of records before it first
@@ -273,7 +265,7 @@ impl<T: Serialize> BinWriter<T> {
         // SAFETY: the file is this writer's own (a run directory's log, written by one process
         // at a time); it is never shrunk while mapped.
         let map = unsafe { memmap2::MmapMut::map_mut(&file) }.map_err(io_err(path))?;
-        Ok(BinWriter { file, map, len, path: path.into(), _kind: Default::default() })
+        Ok(BinWriter { file, map, len, released: 0, path: path.into(), _kind: Default::default() })
     }
 
     /// Appends one record.
@@ -285,6 +277,9 @@ impl<T: Serialize> BinWriter<T> {
                     // The count must not reach the page before the bytes it counts.
                     std::sync::atomic::compiler_fence(std::sync::atomic::Ordering::SeqCst);
                     self.map[8..HEADER].copy_from_slice(&(self.len as u64).to_le_bytes());
+                    if HEADER + self.len - self.released >= RELEASE_BYTES {
+                        self.release();
+                    }
                     return Ok(());
                 }
                 Err(bincode::error::EncodeError::UnexpectedEnd) => self.grow()?,
@@ -292,6 +287,21 @@ impl<T: Serialize> BinWriter<T> {
                     return Err(RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() });
                 }
             }
+        }
+    }
+
+    /// Hands the whole pages before the one being written back to the kernel (the first page,
+    /// which holds the header, stays).
+    fn release(&mut self) {
+        const PAGE: usize = 4096;
+        let from = self.released.max(PAGE);
+        let to = (HEADER + self.len) / PAGE * PAGE;
+        if to > from {
+            // SAFETY: the map is a shared mapping of a file (MAP_SHARED): MADV_DONTNEED drops
+            // the process's pages, and the next touch reads them back from the page cache, which
+            // holds what was written. Nothing of the range is borrowed. Failure only costs memory.
+            let _ = unsafe { self.map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, from, to - from) };
+            self.released = to;
         }
     }
 
@@ -535,13 +545,6 @@ impl StatesCsv {
     }
 }
 
-/// `states.csv`: t, vehicle, alive, η, ν and the true disturbance f.
-pub fn write_states_csv(path: &Path, dt: f64, states: &[StateSample]) -> Result<(), RecordError> {
-    let mut w = StatesCsv::create(path, dt)?;
-    states.iter().try_for_each(|s| w.push(s))?;
-    w.finish()
-}
-
 /// `follower-<i>.csv`, row by row: t, η̃, ν̃, f̂, γ̂, τ̄, τ, T, event flag, sequence number; in runs
 /// whose links are not ideal, then `age_s_<j>` for each neighbour j in edge order: the age of
 /// j's state the follower used at that sample, s (a multiple of dt; empty if not recorded).
@@ -655,63 +658,6 @@ impl ThrustersCsv {
     }
 }
 
-/// The age columns of one follower's CSV: the age of each neighbour's state it used, per
-/// sample, from the run's [`LinkSample`]s (`links.bin`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct AgeColumns {
-    /// The neighbours' ids, in the follower's edge order (0 = the leader): one column each.
-    pub neighbours: Vec<u32>,
-    /// Per sample k (from 0), per neighbour: the age in samples, `None` when not recorded.
-    ages: Vec<Option<u64>>,
-}
-
-impl AgeColumns {
-    /// The columns of follower `id`, whose neighbours are `neighbours` (edge order), from the
-    /// edges' records `links`.
-    pub fn new(id: u32, neighbours: &[u32], links: &[LinkSample]) -> Self {
-        let n = neighbours.len();
-        let steps = links.iter().filter(|l| l.to == id).map(|l| l.step + 1).max().unwrap_or(0) as usize;
-        let mut ages = vec![None; steps * n];
-        for l in links.iter().filter(|l| l.to == id) {
-            if let Some(m) = neighbours.iter().position(|j| *j == l.from) {
-                ages[l.step as usize * n + m] = Some(l.age);
-            }
-        }
-        AgeColumns { neighbours: neighbours.to_vec(), ages }
-    }
-
-    /// The age in samples of the m-th neighbour's state at sample `step`, if recorded.
-    pub fn at(&self, step: u64, m: usize) -> Option<u64> {
-        let i = usize::try_from(step).ok()?.checked_mul(self.neighbours.len())?.checked_add(m)?;
-        self.ages.get(i).copied().flatten()
-    }
-
-    /// The columns' names: `age_s_<j>` for neighbour j (the report's `age_s` of edge j → i).
-    pub fn header(&self) -> String {
-        self.neighbours.iter().map(|j| format!(",age_s_{j}")).collect()
-    }
-}
-
-/// `follower-<i>.csv` of `samples` ([`FollowerCsv`]); with `ages` (runs whose links are not
-/// ideal) its age columns.
-pub fn write_follower_csv(
-    path: &Path,
-    dt: f64,
-    samples: &[FollowerSample],
-    ages: Option<&AgeColumns>,
-) -> Result<(), RecordError> {
-    let mut w = FollowerCsv::create(path, dt, ages.map(|a| &a.neighbours[..]))?;
-    let mut row = Vec::new();
-    for s in samples {
-        row.clear();
-        if let Some(a) = ages {
-            row.extend((0..a.neighbours.len()).map(|m| a.at(s.step, m)));
-        }
-        w.push(s, &row)?;
-    }
-    w.finish()
-}
-
 /// Inter-event intervals of one follower's events, given in time order as (step, seq): for
 /// every event but the first of a process, (its step, the time since the previous event, s).
 /// A restarted process numbers its commands from 1 again, so the dead time before it is not
@@ -734,18 +680,4 @@ pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(
         prev = Some(step);
     }
     out
-}
-
-/// `thrusters.csv` of `rows` ([`ThrustersCsv`]).
-pub fn write_thrusters_csv(path: &Path, dt: f64, rows: &[ThrustRow]) -> Result<(), RecordError> {
-    let mut w = ThrustersCsv::create(path, dt)?;
-    rows.iter().try_for_each(|r| w.push(r))?;
-    w.finish()
-}
-
-/// `events.csv` of `events` ([`EventsCsv`]).
-pub fn write_events_csv(path: &Path, dt: f64, events: &[EventRow]) -> Result<(), RecordError> {
-    let mut w = EventsCsv::create(path, dt)?;
-    events.iter().try_for_each(|e| w.push(e))?;
-    w.finish()
 }

@@ -763,14 +763,46 @@ impl FollowerMetrics {
     }
 }
 
+/// How much of a follower a run recorded: its samples, and of them events.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FollowerCount {
+    /// The follower.
+    pub id: u32,
+    /// Samples it ran.
+    pub samples: u64,
+    /// Samples whose command it sent.
+    pub events: u64,
+}
+
+/// The counts of every follower of `record` (scenario order).
+pub fn follower_counts(record: &RunRecord) -> Vec<FollowerCount> {
+    record
+        .followers
+        .iter()
+        .map(|(id, samples)| FollowerCount {
+            id: *id,
+            samples: samples.len() as u64,
+            events: samples.iter().filter(|s| s.event).count() as u64,
+        })
+        .collect()
+}
+
 /// The state reads of every edge of `scenario`'s graph, from the samples each follower ran.
-pub fn edge_loads(scenario: &crate::fleet::scenario::Scenario, record: &RunRecord, state_bytes: u64) -> Vec<EdgeLoad> {
+pub fn edge_loads(
+    scenario: &crate::fleet::scenario::Scenario,
+    counts: &[FollowerCount],
+    state_bytes: u64,
+) -> Vec<EdgeLoad> {
     let mut out = Vec::new();
-    for (id, samples) in &record.followers {
-        if let Some(spec) = scenario.follower(*id) {
+    for c in counts {
+        if let Some(spec) = scenario.follower(c.id) {
             for n in &spec.neighbours {
-                let reads = samples.len() as u64;
-                out.push(EdgeLoad { reader: *id, source: n.id, samples_read: reads, bytes_read: reads * state_bytes });
+                out.push(EdgeLoad {
+                    reader: c.id,
+                    source: n.id,
+                    samples_read: c.samples,
+                    bytes_read: c.samples * state_bytes,
+                });
             }
         }
     }

@@ -8,17 +8,16 @@
 //! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
 //! | `links.bin` | `muv sim`; the physics of `muv run` | what every edge did at every sample (runs whose links are not ideal) |
 //! | `thrusters.bin` (runs with thruster faults) | `muv sim`; the physics of `muv run` | the applied thrust per thruster |
-//! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`RunDir::finish`] | the CSV views of the recordings |
-//! | `report.json` | [`RunDir::finish`] | the report ([`report`]) |
+//! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`digest::finish`](crate::output::digest::finish) | the CSV views of the recordings |
+//! | `report.json` | [`digest::finish`](crate::output::digest::finish) | the report ([`report`](crate::output::report)) |
 //! | `processes.json`, `physics.json`, `monitor.json` | `muv run` | the launcher's and the processes' summaries |
 //! | `figures/` | [`crate::output::plot`] | the figures, PNG and SVG |
 
 use std::path::{Path, PathBuf};
 
-use crate::fleet::bounds;
 use crate::fleet::scenario::{Scenario, ScenarioError};
 use crate::output::record::{self, RecordError, RunRecord};
-use crate::output::report::{self, Report, RunInfo};
+use crate::output::report::Report;
 use crate::paper::control::ControllerKind;
 
 /// Why a run directory could not be prepared, written or read. Every variant names the path;
@@ -297,72 +296,6 @@ impl RunDir {
     /// The resolved scenario of the run (what every process of `muv run` and the figures read).
     pub fn load_scenario(&self) -> Result<Scenario, ScenarioError> {
         Scenario::load(&self.scenario(), &[])
-    }
-
-    /// Writes the bincode recordings of a record: `states.bin`, `follower-<i>.bin`,
-    /// `events.bin`, `links.bin` when the record has link samples, `thrusters.bin` (runs with
-    /// thruster faults): the files the multi-process runtime's processes write themselves.
-    pub fn write_recordings(&self, record: &RunRecord) -> Result<(), RecordError> {
-        record::write_bin(&self.states_bin(), &record.states)?;
-        for (id, samples) in &record.followers {
-            record::write_bin(&self.follower_bin(*id), samples)?;
-        }
-        if !record.links.is_empty() {
-            record::write_bin(&self.links_bin(), &record.links)?;
-        }
-        if !record.thrusters.is_empty() {
-            record::write_bin(&self.thrusters_bin(), &record.thrusters)?;
-        }
-        record::write_bin(&self.events_bin(), &record.events)
-    }
-
-    /// Writes the derived CSV views of a record of a run of `scenario`. The follower CSVs get
-    /// their age columns (`age_s_<j>`, [`record::AgeColumns`]) when the scenario's links are not
-    /// ideal ([`crate::fleet::link::Network::is_ideal`]: some edge delays, loses or limits its
-    /// packets, or the broadcast policy is not `every_sample`); otherwise every state a follower
-    /// uses is of its own sample and the files are those of a run without links.
-    pub fn write_csvs(&self, scenario: &Scenario, dt: f64, record: &RunRecord) -> Result<(), RecordError> {
-        let with_ages = !scenario.network().is_ideal();
-        let ages = |id: u32| {
-            let spec = scenario.follower(id).filter(|_| with_ages)?;
-            let neighbours: Vec<u32> = spec.neighbours.iter().map(|n| n.id).collect();
-            Some(record::AgeColumns::new(id, &neighbours, &record.links))
-        };
-        // Formatting text dominates: the states (half of the bytes) go on a second thread.
-        let states_path = self.states_csv();
-        std::thread::scope(|scope| {
-            let states = scope.spawn(|| record::write_states_csv(&states_path, dt, &record.states));
-            let others = (|| {
-                for (id, samples) in &record.followers {
-                    record::write_follower_csv(&self.follower_csv(*id), dt, samples, ages(*id).as_ref())?;
-                }
-                if !record.thrusters.is_empty() {
-                    record::write_thrusters_csv(&self.thrusters_csv(), dt, &record.thrusters)?;
-                }
-                record::write_events_csv(&self.events_csv(), dt, &record.events)
-            })();
-            let states = states.join().unwrap_or_else(|_| {
-                Err(RecordError::Format { path: states_path.display().to_string(), reason: "writer panicked".into() })
-            });
-            states.and(others)
-        })
-    }
-
-    /// Writes the CSV views and `report.json` of a finished (or interrupted) run.
-    pub fn finish(&self, scenario: &Scenario, record: &RunRecord, info: &RunInfo) -> Result<Report, RunDirError> {
-        self.write_csvs(scenario, info.dt, record)?;
-        let mut report = report::build(info, record);
-        // The proofs' constants measured on a diverged run: over the samples before, as the metrics.
-        let before = info.diverged.as_ref().map(|d| record.before(d.step));
-        let measured = before.as_ref().unwrap_or(record);
-        let constants =
-            bounds::proof_constants_from_record(scenario, &measured.states, &measured.followers, report::RMS_FROM_S);
-        // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
-        // are left out rather than written as nulls that would read as "no bound".
-        report.bounds =
-            Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
-        self.write_report(&report)?;
-        Ok(report)
     }
 
     /// Writes `report.json`.

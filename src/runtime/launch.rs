@@ -13,7 +13,7 @@ use crate::fleet::fault::{DeathPolicy, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
 use crate::output::record::{self, EventRow, RunRecord, ThrustRow, read_bin};
-use crate::output::report::{Fault, FaultKind, Report, RunInfo, RunMode};
+use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::{ControllerKind, FollowerSample};
 use crate::runtime::process::ProcessRole;
@@ -383,13 +383,19 @@ fn gather(
             faults.push(process_fault(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
         }
     }
+    // The monitor's events when it recorded any; else the followers' flags.
+    let derive_events = monitor_died && record.events.is_empty();
     if monitor_died {
         // Each follower's log has the event flag of every sample it ran, and it sent a command
         // on exactly those: the counts, and events.csv, come from there.
         if record.events.is_empty() {
             record.derive_events();
         }
-        monitor.followers = crate::sim::logical_messages(&record).0;
+        let counts: Vec<FollowerCount> = crate::output::report::follower_counts(&record)
+            .into_iter()
+            .map(|c| FollowerCount { events: record.events.iter().filter(|e| e.follower == c.id).count() as u64, ..c })
+            .collect();
+        monitor.followers = crate::sim::logical_messages(&counts).0;
         let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
         faults.push(process_fault(FaultKind::MonitorDeath, at, Some(at)));
     }
@@ -419,7 +425,11 @@ fn gather(
             m.extend(crate::output::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
             m
         },
-        edges: crate::output::report::edge_loads(scenario, &record, crate::ipc::StateMsg::SIZE as u64),
+        edges: crate::output::report::edge_loads(
+            scenario,
+            &crate::output::report::follower_counts(&record),
+            crate::ipc::StateMsg::SIZE as u64,
+        ),
         // What the physics' links decided, as `muv sim` reports its engine's.
         links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
         faults,
@@ -428,7 +438,7 @@ fn gather(
         diverged: physics.diverged.clone(),
         thruster_faults: crate::output::report::thruster_fault_infos(scenario),
     };
-    let mut report = run_dir.finish(scenario, &record, &info)?;
+    let mut report = crate::output::digest::finish(&run_dir, scenario, &info, derive_events)?;
     report.runtime = Some(crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
         jitter_us: physics.jitter_us,

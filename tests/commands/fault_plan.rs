@@ -121,7 +121,14 @@ fn a_restart_starts_a_fresh_controller_at_exactly_its_sample() {
         assert_eq!(rec.followers[i], clean.followers[i]);
     }
     // The report does not take the dead time for an inter-event interval, and knows the fault.
-    let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &rec, s.steps(), &plan(&["2@30"], &["2@60"]), 1.0);
+    let info = muv::sim::run_info(
+        &s,
+        ControllerKind::AfxdoEt,
+        &muv::output::report::follower_counts(&rec),
+        s.steps(),
+        &plan(&["2@30"], &["2@60"]),
+        1.0,
+    );
     let report = muv::output::report::build(&info, &rec);
     let r2 = &report.followers[1];
     assert!(r2.inter_event_s.max.unwrap() < 2.0, "max interval {:?}", r2.inter_event_s.max);

@@ -221,7 +221,14 @@ fn wrapped_neighbour_terms_stay_within_pi_after_a_restart_and_settling_is_quoted
             let recorded = Vector6::from(sample.eta_tilde);
             assert!(sum.iter().zip(recorded.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "η̃ rebuilt");
         }
-        let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &rec, s.steps(), &plan, 0.0);
+        let info = muv::sim::run_info(
+            &s,
+            ControllerKind::AfxdoEt,
+            &muv::output::report::follower_counts(&rec),
+            s.steps(),
+            &plan,
+            0.0,
+        );
         let report = muv::output::report::build(&info, &rec);
         let settling = report.followers[1].after_restart.as_ref().unwrap().settling_after_s.unwrap();
         eprintln!(

@@ -15,7 +15,14 @@ fn run(name: &str, kind: ControllerKind) -> Report {
     let mut rec = RunRecord::new(&scenario.follower_ids(), scenario.steps());
     engine.run(&mut rec, |_| {}).unwrap();
     rec.derive_events();
-    let info = muv::sim::run_info(&scenario, kind, &rec, scenario.steps(), &Default::default(), 1.0);
+    let info = muv::sim::run_info(
+        &scenario,
+        kind,
+        &muv::output::report::follower_counts(&rec),
+        scenario.steps(),
+        &Default::default(),
+        1.0,
+    );
     report::build(&info, &rec)
 }
 

@@ -1,0 +1,347 @@
+//! A run's record streamed in and out: [`RunWriter`] writes the recordings as the run goes (the
+//! engine's [`Recorder`] in `muv sim`), and [`finish`] derives the CSV views, the report's
+//! metrics and the proofs' measured constants from the recordings on disk in one pass.
+//!
+//! Memory depends on the fleet, not on the run's length: the writer maps its files and hands the
+//! written pages back ([`RELEASE_BYTES`](crate::output::record::RELEASE_BYTES)), the pass reads each recording through a small
+//! buffer ([`Records`]) and keeps one sample per vehicle and a few numbers per follower
+//! ([`FollowerMeters`], [`ConstantsMeter`]). The report's numbers are bit for bit those of the
+//! in-memory [`report::build`] (which `muv sweep` uses) on the same record.
+
+use std::collections::HashMap;
+use std::iter::Peekable;
+
+use crate::fleet::bounds::{self, measured::ConstantsMeter};
+use crate::fleet::engine::{Recorder, StateSample};
+use crate::fleet::link::LinkSample;
+use crate::fleet::scenario::Scenario;
+use crate::output::record::{
+    BinWriter, EventRow, EventsCsv, FollowerCsv, RecordError, Records, StatesCsv, ThrustRow, ThrustersCsv,
+};
+use crate::output::report::{self, FollowerCount, FollowerMeters, Report, RunInfo};
+use crate::output::run_dir::{REPORT_OMEGA, RunDir, RunDirError};
+use crate::paper::control::FollowerSample;
+
+/// The recordings of a one-process run, written as it goes: `states.bin`, `follower-<i>.bin`,
+/// `events.bin` (each sample's events in (step, follower) order), and `thrusters.bin` /
+/// `links.bin` when the engine reports applied thrust or link samples. A process killed at any
+/// sample leaves recordings that `muv report` reads (the writers are memory-mapped).
+pub struct RunWriter {
+    states: BinWriter<StateSample>,
+    followers: Vec<(u32, BinWriter<FollowerSample>)>,
+    events: BinWriter<EventRow>,
+    /// This sample's events, sorted before they are written.
+    pending: Vec<EventRow>,
+    thrusters: Option<BinWriter<ThrustRow>>,
+    links: Option<BinWriter<LinkSample>>,
+    dir: RunDir,
+    /// Per follower (scenario order): samples recorded, and of them events.
+    pub counts: Vec<FollowerCount>,
+    /// The first write that failed (the engine's callbacks cannot return it).
+    error: Option<RecordError>,
+}
+
+impl RunWriter {
+    /// Creates the recordings of a run of `scenario` in `dir`, with room for the whole run
+    /// reserved in the files (sparse: nothing is written until a record is).
+    pub fn create(dir: &RunDir, scenario: &Scenario) -> Result<Self, RecordError> {
+        let steps = scenario.steps() as usize;
+        let ids = scenario.follower_ids();
+        // Upper estimates of a record's bytes (bincode writes no more than the value's size here:
+        // f64s as 8 bytes, integers as varints).
+        let state_len = std::mem::size_of::<StateSample>();
+        let sample_len = std::mem::size_of::<FollowerSample>();
+        let states = BinWriter::create(&dir.states_bin(), steps * (ids.len() + 1) * state_len)?;
+        let followers = ids
+            .iter()
+            .map(|id| Ok((*id, BinWriter::create(&dir.follower_bin(*id), steps * sample_len)?)))
+            .collect::<Result<_, RecordError>>()?;
+        Ok(RunWriter {
+            states,
+            followers,
+            events: BinWriter::create(&dir.events_bin(), 1 << 16)?,
+            pending: Vec::with_capacity(ids.len()),
+            thrusters: None,
+            links: None,
+            dir: RunDir::new(dir.path()),
+            counts: ids.iter().map(|id| FollowerCount { id: *id, samples: 0, events: 0 }).collect(),
+            error: None,
+        })
+    }
+
+    fn keep<T>(&mut self, r: Result<T, RecordError>) {
+        if let Err(e) = r
+            && self.error.is_none()
+        {
+            self.error = Some(e);
+        }
+    }
+
+    fn flush_events(&mut self) {
+        self.pending.sort();
+        for k in 0..self.pending.len() {
+            let r = self.events.push(&self.pending[k]);
+            self.keep(r);
+        }
+        self.pending.clear();
+    }
+
+    /// Writes the last events and cuts every file to its records; the first write that failed,
+    /// if one did.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.flush_events();
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        self.states.finish()?;
+        for (_, w) in self.followers {
+            w.finish()?;
+        }
+        self.events.finish()?;
+        if let Some(w) = self.thrusters {
+            w.finish()?;
+        }
+        if let Some(w) = self.links {
+            w.finish()?;
+        }
+        Ok(())
+    }
+}
+
+impl Recorder for RunWriter {
+    fn states(&mut self, states: &[StateSample]) {
+        // A new sample: the previous one's events are all in.
+        self.flush_events();
+        for s in states {
+            let r = self.states.push(s);
+            self.keep(r);
+        }
+    }
+    fn follower(&mut self, index: usize, sample: &FollowerSample) {
+        let (id, w) = &mut self.followers[index];
+        let id = *id;
+        let r = w.push(sample);
+        self.keep(r);
+        self.counts[index].samples += 1;
+        if sample.event {
+            self.counts[index].events += 1;
+            self.pending.push(EventRow { step: sample.step, follower: id, seq: sample.seq });
+        }
+    }
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
+        if self.thrusters.is_none() {
+            let w = BinWriter::create(&self.dir.thrusters_bin(), 1 << 20);
+            match w {
+                Ok(w) => self.thrusters = Some(w),
+                Err(e) => return self.keep::<()>(Err(e)),
+            }
+        }
+        let row = ThrustRow { step, follower: self.followers[index].0, applied: *applied };
+        if let Some(w) = self.thrusters.as_mut() {
+            let r = w.push(&row);
+            self.keep(r);
+        }
+    }
+    fn links(&mut self, samples: &[LinkSample]) {
+        if self.links.is_none() {
+            match BinWriter::create(&self.dir.links_bin(), 1 << 20) {
+                Ok(w) => self.links = Some(w),
+                Err(e) => return self.keep::<()>(Err(e)),
+            }
+        }
+        if let Some(w) = self.links.as_mut() {
+            let r = samples.iter().try_for_each(|s| w.push(s));
+            self.keep(r);
+        }
+    }
+}
+
+/// A recording's records with the next one in view; an absent file has none.
+type Stream<T> = Peekable<Records<T>>;
+
+fn open<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<Option<Stream<T>>, RecordError> {
+    if path.is_file() { Ok(Some(Records::open(path)?.peekable())) } else { Ok(None) }
+}
+
+/// The next record of `stream` if it is of sample `step`.
+fn next_at<T: serde::de::DeserializeOwned>(
+    stream: &mut Option<Stream<T>>,
+    step: u64,
+    at: impl Fn(&T) -> u64,
+) -> Result<Option<T>, RecordError> {
+    let Some(s) = stream.as_mut() else { return Ok(None) };
+    match s.peek() {
+        Some(Ok(x)) if at(x) == step => s.next().transpose(),
+        Some(Ok(_)) | None => Ok(None),
+        Some(Err(_)) => s.next().transpose(),
+    }
+}
+
+/// The step of the next record of `stream`, if any (an error is reported by [`next_at`]).
+fn peek_step<T: serde::de::DeserializeOwned>(stream: &mut Option<Stream<T>>, at: impl Fn(&T) -> u64) -> Option<u64> {
+    match stream.as_mut()?.peek()? {
+        Ok(x) => Some(at(x)),
+        // The error is taken at the next read: report it at once.
+        Err(_) => Some(0),
+    }
+}
+
+/// Writes the CSV views and `report.json` of the run in `dir` from its recordings (states.bin,
+/// follower-<i>.bin, events.bin, links.bin, thrusters.bin) in one pass, and returns the report.
+/// `derive_events`: events.csv from the followers' event flags rather than from events.bin (a
+/// `muv run` whose monitor died before it recorded any). A partial last sample of states.bin
+/// (a physics killed while writing it) is left out, as the launcher leaves it.
+pub fn finish(dir: &RunDir, scenario: &Scenario, info: &RunInfo, derive_events: bool) -> Result<Report, RunDirError> {
+    let (followers, constants) = std::thread::scope(|scope| {
+        // Formatting text dominates: the states (half of the bytes) and the events go on a second
+        // thread, which reads its own copy of states.bin.
+        let other = scope.spawn(|| states_and_events(dir, scenario, info.dt, derive_events));
+        let pass = follower_pass(dir, scenario, info, derive_events);
+        let other = other.join().unwrap_or_else(|_| {
+            Err(RecordError::Format { path: dir.states_csv().display().to_string(), reason: "writer panicked".into() })
+        });
+        other.and(pass)
+    })?;
+    let mut report = report::build_with(info, followers);
+    // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
+    // are left out rather than written as nulls that would read as "no bound".
+    report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
+    dir.write_report(&report)?;
+    Ok(report)
+}
+
+/// states.csv (whole samples only) and, unless they are derived, events.csv.
+fn states_and_events(dir: &RunDir, scenario: &Scenario, dt: f64, derive_events: bool) -> Result<(), RecordError> {
+    let per_sample = scenario.file.followers.len() + 1;
+    let mut csv = StatesCsv::create(&dir.states_csv(), dt)?;
+    let mut group: Vec<StateSample> = Vec::with_capacity(per_sample);
+    for s in Records::<StateSample>::open(&dir.states_bin())? {
+        let s = s?;
+        if group.first().is_some_and(|g| g.step != s.step) {
+            group.iter().try_for_each(|g| csv.push(g))?;
+            group.clear();
+        }
+        group.push(s);
+    }
+    if group.len() == per_sample {
+        group.iter().try_for_each(|g| csv.push(g))?;
+    }
+    csv.finish()?;
+    if !derive_events {
+        let mut csv = EventsCsv::create(&dir.events_csv(), dt)?;
+        if dir.events_bin().is_file() {
+            for e in Records::<EventRow>::open(&dir.events_bin())? {
+                csv.push(&e?)?;
+            }
+        }
+        csv.finish()?;
+    }
+    Ok(())
+}
+
+/// The followers' CSVs, their metrics and the proofs' constants, sample by sample; with
+/// `derive_events`, events.csv too.
+fn follower_pass(
+    dir: &RunDir,
+    scenario: &Scenario,
+    info: &RunInfo,
+    derive_events: bool,
+) -> Result<(Vec<report::FollowerReport>, bounds::ProofConstants), RecordError> {
+    let dt = info.dt;
+    let end = info.diverged.as_ref().map_or(u64::MAX, |d| d.step);
+    let ids = scenario.follower_ids();
+    let per_sample = ids.len() + 1;
+    let with_ages = !scenario.network().is_ideal();
+    let neighbours: Vec<Vec<u32>> =
+        scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| n.id).collect()).collect();
+
+    let mut states = open::<StateSample>(&dir.states_bin())?;
+    let mut samples: Vec<Option<Stream<FollowerSample>>> =
+        ids.iter().map(|id| open(&dir.follower_bin(*id))).collect::<Result<_, _>>()?;
+    let mut links = if with_ages { open::<LinkSample>(&dir.links_bin())? } else { None };
+    let mut thrusters = open::<ThrustRow>(&dir.thrusters_bin())?;
+
+    let mut csvs: Vec<FollowerCsv> = ids
+        .iter()
+        .zip(&neighbours)
+        .map(|(id, n)| FollowerCsv::create(&dir.follower_csv(*id), dt, with_ages.then_some(&n[..])))
+        .collect::<Result<_, _>>()?;
+    let mut thrusters_csv = match thrusters.is_some() {
+        true => Some(ThrustersCsv::create(&dir.thrusters_csv(), dt)?),
+        false => None,
+    };
+    let mut events_csv = match derive_events {
+        true => Some(EventsCsv::create(&dir.events_csv(), dt)?),
+        false => None,
+    };
+    let applied = thrusters.is_some();
+    let mut meters: Vec<FollowerMeters> = ids.iter().map(|id| FollowerMeters::new(*id, info, applied)).collect();
+    let mut constants = ConstantsMeter::new(scenario, report::RMS_FROM_S);
+    let index: HashMap<u32, usize> = ids.iter().copied().zip(0..).collect();
+
+    let mut group: Vec<StateSample> = Vec::with_capacity(per_sample);
+    let mut ages: HashMap<(u32, u32), u64> = HashMap::new();
+    let mut row: Vec<Option<u64>> = Vec::new();
+    let mut step_events: Vec<EventRow> = Vec::new();
+    loop {
+        // The next sample any recording has.
+        let next = [
+            peek_step(&mut states, |s: &StateSample| s.step),
+            peek_step(&mut links, |l: &LinkSample| l.step),
+            peek_step(&mut thrusters, |r: &ThrustRow| r.step),
+        ]
+        .into_iter()
+        .chain(samples.iter_mut().map(|s| peek_step(s, |x: &FollowerSample| x.step)))
+        .flatten()
+        .min();
+        let Some(k) = next else { break };
+
+        group.clear();
+        while let Some(s) = next_at(&mut states, k, |s: &StateSample| s.step)? {
+            group.push(s);
+        }
+        // A partial sample (the last one of a killed physics) is no sample.
+        if group.len() == per_sample && k < end {
+            group.iter().for_each(|s| constants.state(s));
+        }
+        ages.clear();
+        while let Some(l) = next_at(&mut links, k, |l: &LinkSample| l.step)? {
+            ages.insert((l.from, l.to), l.age);
+        }
+        for (f, id) in ids.iter().enumerate() {
+            while let Some(s) = next_at(&mut samples[f], k, |x: &FollowerSample| x.step)? {
+                row.clear();
+                if with_ages {
+                    row.extend(neighbours[f].iter().map(|j| ages.get(&(*j, *id)).copied()));
+                }
+                csvs[f].push(&s, &row)?;
+                if k < end {
+                    meters[f].push(&s);
+                    constants.follower(f, *id, &s);
+                }
+                if derive_events && s.event {
+                    step_events.push(EventRow { step: s.step, follower: *id, seq: s.seq });
+                }
+            }
+        }
+        while let Some(r) = next_at(&mut thrusters, k, |r: &ThrustRow| r.step)? {
+            if let Some(csv) = thrusters_csv.as_mut() {
+                csv.push(&r)?;
+            }
+            if r.step < end
+                && let Some(f) = index.get(&r.follower)
+            {
+                meters[*f].applied(&r);
+            }
+        }
+        if let Some(csv) = events_csv.as_mut() {
+            step_events.sort();
+            step_events.iter().try_for_each(|e| csv.push(e))?;
+            step_events.clear();
+        }
+    }
+    csvs.into_iter().try_for_each(FollowerCsv::finish)?;
+    thrusters_csv.map(ThrustersCsv::finish).transpose()?;
+    events_csv.map(EventsCsv::finish).transpose()?;
+    Ok((meters.into_iter().map(|m| m.finish(info)).collect(), constants.finish()))
+}
