@@ -56,8 +56,8 @@ pub(super) fn run(t: Transport, o: &Options, n: usize, steps: u64) -> Result<Sta
         thrust_subs.push(ipc::create_subscriber(&node, &s, ipc::RECLAIM_TIMEOUT)?);
         thrust_services.push(s);
     }
-    let library = (t == Transport::Iceoryx2).then(|| PhysicsLockstep::new(&node, n)).transpose()?;
-    let manual = (t != Transport::Iceoryx2).then(|| ManualPhysics::new(&node, &run, t, n)).transpose()?;
+    let library = t.library(o.work.spin_us).map(|w| PhysicsLockstep::new(&node, n, w)).transpose()?;
+    let manual = library.is_none().then(|| ManualPhysics::new(&node, &run, t, n)).transpose()?;
     let attached = manual.as_ref().map(AttachedPhysics::new).transpose()?;
     let wake: &dyn PhysicsWake = match (&library, &attached) {
         (Some(l), _) => l,
@@ -147,8 +147,8 @@ pub(super) fn peer(env: &PeerEnv) -> Result<(u64, u64)> {
     let thrust_service = ipc::open_thrust(&node, id, n)?;
     let thrust = ipc::create_publisher(&node, &thrust_service, ipc::RECLAIM_TIMEOUT)?;
     let t = env.transport;
-    let library = (t == Transport::Iceoryx2).then(|| FollowerLockstep::new(&node, id, n)).transpose()?;
-    let manual = (t != Transport::Iceoryx2).then(|| ManualFollower::new(&node, &run, t, id, n)).transpose()?;
+    let library = t.library(env.work.spin_us).map(|w| FollowerLockstep::new(&node, id, n, w)).transpose()?;
+    let manual = library.is_none().then(|| ManualFollower::new(&node, &run, t, id, n)).transpose()?;
     let attached = manual.as_ref().map(AttachedFollower::new).transpose()?;
     let wake: &dyn FollowerWake = match (&library, &attached) {
         (Some(l), _) => l,

@@ -3,7 +3,8 @@
 //! (the `muv::ipc` layer `muv run` uses, and four alternatives to its wake-up) against Unix
 //! domain sockets (`std::os::unix::net`, blocking reads).
 //!
-//!     cargo bench --bench transport                                      # iceoryx2 vs uds, N = 4 and 16
+//!     cargo bench --bench transport                                      # futex, iceoryx2, uds; N = 4 and 16
+//!     cargo bench --bench transport -- --followers 4,16,64 --steps 5000,2000,500   # issue 14's table
 //!     cargo bench --bench transport -- --reps 5 --followers 4,16 --steps 5000,2000
 //!     cargo bench --bench transport -- --transport all --followers 4 --steps 5000 \
 //!         --work-ns 2000 --command-every 10 --reps 6                     # the wake-up designs
@@ -15,8 +16,13 @@
 //! every `--command-every` steps and with a step-done every step, and the physics waits for
 //! all of them. `--transport` (comma-separated, or `all`; default `iceoryx2,uds`):
 //!
+//! * `futex`: the library's lockstep with `--wakeup futex`, what `muv run` uses by default: the
+//!   same samples, woken through futex words in a page every process maps (`muv::ipc::FutexPage`):
+//!   one `FUTEX_WAKE` for all peers, and only the last peer to answer wakes the physics.
+//!   `--spin-us N` spins that long before blocking (`muv run --spin-us`).
 //! * `iceoryx2`: the library's [`PhysicsLockstep`](muv::ipc::PhysicsLockstep) /
-//!   [`FollowerLockstep`](muv::ipc::FollowerLockstep), what `muv run` uses: the physics writes
+//!   [`FollowerLockstep`](muv::ipc::FollowerLockstep) with `--wakeup sockets` (`sockets` is an
+//!   alias), what `muv run` used before issue 14: the physics writes
 //!   N+1 [`StateMsg`] (168 B) into shared memory once (loan, write, send), wakes every peer
 //!   with one `step-ready` Event, and blocks in `Listener::timed_wait` on `step-done`; a peer
 //!   blocks likewise, reads the two samples in place, publishes its command and its step-done.
@@ -70,6 +76,7 @@ const PEER_SILENCE: Duration = Duration::from_secs(10);
 /// One way of doing the exchange: a transport, and for iceoryx2 a wake-up design.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Transport {
+    Futex,
     Iceoryx2,
     WaitSet,
     PerPeer,
@@ -79,7 +86,8 @@ enum Transport {
 }
 
 impl Transport {
-    const ALL: [Transport; 6] = [
+    const ALL: [Transport; 7] = [
+        Transport::Futex,
         Transport::Iceoryx2,
         Transport::WaitSet,
         Transport::PerPeer,
@@ -90,6 +98,7 @@ impl Transport {
 
     fn name(self) -> &'static str {
         match self {
+            Transport::Futex => "futex",
             Transport::Iceoryx2 => "iceoryx2",
             Transport::WaitSet => "waitset",
             Transport::PerPeer => "per-peer",
@@ -99,9 +108,19 @@ impl Transport {
         }
     }
 
+    /// The library's wake-up settings of a design that is the library's lockstep.
+    fn library(self, spin_us: u64) -> Option<muv::ipc::WakeupConfig> {
+        let mechanism = match self {
+            Transport::Futex => muv::ipc::Wakeup::Futex,
+            Transport::Iceoryx2 => muv::ipc::Wakeup::Sockets,
+            _ => return None,
+        };
+        Some(muv::ipc::WakeupConfig { mechanism, spin: Duration::from_micros(spin_us) })
+    }
+
     fn parse(s: &str) -> Result<Self> {
         let s = match s {
-            "iox2" => "iceoryx2",
+            "iox2" | "sockets" => "iceoryx2",
             "unix" => "uds",
             s => s,
         };
@@ -157,6 +176,8 @@ struct Work {
     /// A command every this many steps (an event-triggered controller sends on about one step
     /// in ten); the iceoryx2 designs only, `uds` replies with one every step.
     command_every: u64,
+    /// `futex` only: spin this many µs before blocking (`muv run --spin-us`).
+    spin_us: u64,
 }
 
 fn parse_options() -> Result<Options> {
@@ -164,8 +185,8 @@ fn parse_options() -> Result<Options> {
         followers: vec![4, 16],
         steps: vec![5000, 2000],
         reps: 5,
-        transports: vec![Transport::Iceoryx2, Transport::Uds],
-        work: Work { ns: 0, command_every: 1 },
+        transports: vec![Transport::Futex, Transport::Iceoryx2, Transport::Uds],
+        work: Work { ns: 0, command_every: 1, spin_us: 0 },
         pin: Pin::None,
         monitor: Monitor::None,
     };
@@ -187,6 +208,7 @@ fn parse_options() -> Result<Options> {
             }
             "--work-ns" => o.work.ns = value()?.parse()?,
             "--command-every" => o.work.command_every = value()?.parse()?,
+            "--spin-us" => o.work.spin_us = value()?.parse()?,
             "--pin" => {
                 o.pin = match value()?.as_str() {
                     "none" => Pin::None,
@@ -227,7 +249,7 @@ fn parse_options() -> Result<Options> {
 }
 
 const USAGE: &str = "cargo bench --bench transport -- [--followers 4,16] [--steps 5000,2000] [--reps 5] \
-[--transport iceoryx2,waitset,per-peer,blocking,last-rings,uds|all] [--work-ns 0] [--command-every 1] \
+[--transport futex,iceoryx2,waitset,per-peer,blocking,last-rings,uds|all] [--work-ns 0] [--command-every 1] [--spin-us 0] \
 [--pin none|one|split] [--monitor none|listen|poll]   (see the head of benches/transport/main.rs)";
 
 fn main() -> Result<()> {
@@ -458,6 +480,7 @@ impl PeerEnv {
             .env("MUV_BENCH_ENDPOINT", &self.endpoint)
             .env("MUV_BENCH_WORK_NS", self.work.ns.to_string())
             .env("MUV_BENCH_COMMAND_EVERY", self.work.command_every.to_string())
+            .env("MUV_BENCH_SPIN_US", self.work.spin_us.to_string())
             .env("MUV_BENCH_MONITOR", if self.monitor == Monitor::Listen { "listen" } else { "poll" });
         if let Some(cpu) = self.cpu {
             cmd.env("MUV_BENCH_CPU", cpu.to_string());
@@ -473,7 +496,11 @@ impl PeerEnv {
             n: num("MUV_BENCH_N")? as usize,
             total: num("MUV_BENCH_TOTAL")?,
             endpoint: var("MUV_BENCH_ENDPOINT")?,
-            work: Work { ns: num("MUV_BENCH_WORK_NS")?, command_every: num("MUV_BENCH_COMMAND_EVERY")? },
+            work: Work {
+                ns: num("MUV_BENCH_WORK_NS")?,
+                command_every: num("MUV_BENCH_COMMAND_EVERY")?,
+                spin_us: num("MUV_BENCH_SPIN_US")?,
+            },
             cpu: num("MUV_BENCH_CPU").ok().map(|c| c as usize),
             monitor: if var("MUV_BENCH_MONITOR")? == "listen" { Monitor::Listen } else { Monitor::Poll },
         };

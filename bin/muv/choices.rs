@@ -5,6 +5,7 @@
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 
 use muv::fleet::fault::{DeathPolicy, FaultAt, FaultPlan, ThrusterFault};
+use muv::ipc::{Wakeup, WakeupConfig};
 
 /// A flag's parser for one of `all`, by `name`: the help lists the names, a wrong one is a
 /// usage error naming them.
@@ -49,5 +50,29 @@ impl FaultArgs {
             on_death: self.on_death,
             thrusters: self.thruster_faults.clone(),
         }
+    }
+}
+
+/// The wake-up flags of `muv run` and of its roles (one definition for all).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct WakeupArgs {
+    /// How the processes of a run wake each other up every sample: `futex`, a futex word in a
+    /// page of shared memory every process of the run maps (one system call per wait, one
+    /// wake-up for all followers), or `sockets`, iceoryx2's events over Unix datagram sockets
+    /// (7 system calls per wait; the mechanism before issue 14, kept to measure against).
+    /// The data travels in iceoryx2 samples either way.
+    #[arg(long, value_name = "MECHANISM", value_parser = choice(&Wakeup::ALL, Wakeup::name), default_value = "futex")]
+    pub wakeup: Wakeup,
+    /// Spin this many µs before blocking in a wait (futex only; 0, the default, blocks at
+    /// once). Only for machines with a core per process: with fewer cores a spinning process
+    /// takes the time slice of the one it waits for.
+    #[arg(long, value_name = "US", default_value_t = 0)]
+    pub spin_us: u64,
+}
+
+impl WakeupArgs {
+    /// The library's settings.
+    pub fn config(&self) -> WakeupConfig {
+        WakeupConfig { mechanism: self.wakeup, spin: std::time::Duration::from_micros(self.spin_us) }
     }
 }

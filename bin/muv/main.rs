@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::choices::{FaultArgs, choice};
+use crate::choices::{FaultArgs, WakeupArgs, choice};
 use muv::error::Error;
 use muv::fleet::generate::{GenRequest, GraphKind};
 use muv::fleet::scenario::{Override, Scenario};
@@ -97,6 +97,8 @@ struct MultiArgs {
     deadline_ms: Option<u64>,
     #[command(flatten)]
     faults: FaultArgs,
+    #[command(flatten)]
+    wakeup: WakeupArgs,
 }
 
 impl MultiArgs {
@@ -113,6 +115,7 @@ impl MultiArgs {
                 realtime: self.realtime,
                 deadline_ms: self.deadline_ms,
                 faults: self.faults.plan(),
+                wakeup: self.wakeup.config(),
             },
             guard,
         ))
@@ -535,8 +538,13 @@ fn run(cli: Cli) -> Result<(), Error> {
                 force: false,
                 no_plot: false,
             };
-            let args =
-                MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
+            let args = MultiArgs {
+                common: common.clone(),
+                realtime: None,
+                deadline_ms: None,
+                faults: FaultArgs::default(),
+                wakeup: WakeupArgs::default(),
+            };
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;
             let outcome = muv::runtime::launch::run(&cfg, &stop)?;

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use crate::choices::{FaultArgs, choice};
+use crate::choices::{FaultArgs, WakeupArgs, choice};
 use muv::error::Error;
 use muv::paper::control::ControllerKind;
 use muv::runtime::follower::{Ending, FollowerConfig};
@@ -50,6 +50,8 @@ pub struct PhysicsArgs {
     quiet: bool,
     #[command(flatten)]
     faults: FaultArgs,
+    #[command(flatten)]
+    wakeup: WakeupArgs,
     /// The law a restarted follower runs.
     #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
@@ -72,6 +74,8 @@ pub struct FollowerArgs {
     /// (STEP or later).
     #[arg(long, value_name = "STEP")]
     restart_at: Option<u64>,
+    #[command(flatten)]
+    wakeup: WakeupArgs,
 }
 
 /// `muv-monitor`.
@@ -116,11 +120,18 @@ impl RoleCommand {
                     quiet: a.quiet,
                     faults: a.faults.plan(),
                     controller: a.controller,
+                    wakeup: a.wakeup.config(),
                 };
                 physics::run(&cfg, stop).map(drop)
             }
             RoleCommand::Follower(a) => {
-                let cfg = FollowerConfig { dir: a.dir, id: a.id, controller: a.controller, restart_at: a.restart_at };
+                let cfg = FollowerConfig {
+                    dir: a.dir,
+                    id: a.id,
+                    controller: a.controller,
+                    restart_at: a.restart_at,
+                    wakeup: a.wakeup.config(),
+                };
                 match muv::runtime::follower::run(&cfg)? {
                     (Ending::Stopped, _) => Ok(()),
                     (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),

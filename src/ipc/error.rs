@@ -48,6 +48,24 @@ pub enum IpcError {
     /// the caller should look at its stop flag.
     #[error("wait interrupted by a signal")]
     Interrupted,
+    /// A `futex(2)` call of the lockstep wake-ups failed (other than a timeout, a signal or a
+    /// changed word, which are normal returns).
+    #[error("futex {op}: {source}")]
+    Futex {
+        /// `wait` or `wake`.
+        op: &'static str,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The run's wake-up page exists but holds something else than muv's layout.
+    #[error("{path}: not a muv wake-up page (first word {found:#x})")]
+    ForeignWakeupPage {
+        /// The page's file.
+        path: PathBuf,
+        /// Its first word.
+        found: u32,
+    },
     /// Files of a run were about to be removed while some of its nodes are still alive.
     #[error("run {prefix:?} still has live nodes {names:?}; not removing its files")]
     RunStillAlive {

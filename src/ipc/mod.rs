@@ -64,6 +64,7 @@
 
 mod cleanup;
 mod error;
+mod futex;
 mod lockstep;
 mod node;
 mod payload;
@@ -73,7 +74,8 @@ mod service;
 
 pub use cleanup::{DeadNode, cleanup_dead_nodes, live_nodes, node_alive, remove_run_files, run_files};
 pub use error::{IpcError, Result};
-pub use lockstep::{FollowerLockstep, HELLO_RESEND, PhysicsLockstep, Wake};
+pub use futex::FutexPage;
+pub use lockstep::{FollowerLockstep, HELLO_RESEND, PhysicsLockstep, SpuriousWaker, Wake, Wakeup, WakeupConfig};
 pub use node::{IpcNode, IpcService, Role, create_node};
 pub use payload::{ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, StateMsg, StepDoneMsg, ThrustMsg};
 pub use port::{

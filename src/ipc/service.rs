@@ -194,7 +194,7 @@ pub fn open_control(node: &IpcNode, n: usize) -> Result<PubSubService<ControlMsg
         .map_err(ice(format!("open service {name}")))
 }
 
-/// `muv/<run>/step-ready` (event). Notifiers physics and launcher (the launcher wakes everyone
+/// `muv/<run>/step-ready` (event, `--wakeup sockets` only). Notifiers physics and launcher (the launcher wakes everyone
 /// up for a control message); listeners n followers, the monitor and one restart. When the
 /// physics' notifier is dropped or found dead every listener gets [`wake::PHYSICS_GONE`], so
 /// followers stop waiting at once after a clean physics exit.
@@ -219,7 +219,9 @@ pub fn open_step_ready_event(node: &IpcNode, n: usize) -> Result<EventService> {
         .map_err(ice(format!("open event service {name}")))
 }
 
-/// `muv/<run>/step-done` (event). Notifiers the n followers, one listener (the physics). A
+/// `muv/<run>/step-done` (event, `--wakeup sockets` only). Notifiers the n followers, a
+/// restarted one whose predecessor is not cleaned up yet and one outside waker (a test's
+/// [`SpuriousWaker`](super::SpuriousWaker)); one listener (the physics). A
 /// follower's notifier going away wakes the physics up with [`wake::FOLLOWER_GONE`], so a clean
 /// follower exit does not cost a step deadline.
 pub fn open_step_done_event(node: &IpcNode, n: usize) -> Result<EventService> {
@@ -227,7 +229,7 @@ pub fn open_step_done_event(node: &IpcNode, n: usize) -> Result<EventService> {
     let name = step_done_service(&run);
     node.service_builder(&service_name(&name)?)
         .event()
-        .max_notifiers(n.max(1))
+        .max_notifiers(n + 2)
         .max_listeners(1)
         .max_nodes(max_nodes(n))
         .event_id_max_value(wake::MAX)

@@ -30,6 +30,8 @@ pub struct FollowerConfig {
     /// and runs no sample before this one (a state left over from before, the history of the
     /// state services, is not its to answer).
     pub restart_at: Option<u64>,
+    /// How the processes of the run wake each other up.
+    pub wakeup: ipc::WakeupConfig,
 }
 
 /// Why a follower's loop ended.
@@ -193,7 +195,7 @@ impl FollowerProcess {
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.push(Box::new(control_service));
-        let lockstep = FollowerLockstep::new(&node, cfg.id, n)?;
+        let lockstep = FollowerLockstep::new(&node, cfg.id, n, cfg.wakeup)?;
         // With ideal links a neighbour's packet of k is its state of k: the state services
         // carry it, as they always did. Otherwise the physics delivers what arrived.
         let links = if scenario.network().is_ideal() {

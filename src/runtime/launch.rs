@@ -45,6 +45,8 @@ pub struct RunConfig {
     pub deadline_ms: Option<u64>,
     /// Kills and restarts to inject.
     pub faults: FaultPlan,
+    /// How the processes wake each other up (`--wakeup`, `--spin-us`).
+    pub wakeup: ipc::WakeupConfig,
 }
 
 /// The children of a run.
@@ -115,6 +117,7 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     for f in &cfg.faults.restarts {
         args.extend(["--restart".into(), f.to_string()]);
     }
+    args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
     args.extend([
         "--on-death".into(),
         cfg.faults.policy_name().into(),
@@ -159,6 +162,9 @@ impl<'a> Launcher<'a> {
             return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
         }
         cfg.faults.validate(&scenario)?;
+        if cfg.wakeup.mechanism == ipc::Wakeup::Sockets && !cfg.wakeup.spin.is_zero() {
+            return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
+        }
         if !(scenario.file.thruster_faults.is_empty() && cfg.faults.thrusters.is_empty()) {
             // Refused rather than run without them: the physics process does not record the
             // applied thrust yet, nor tell a fault-aware follower (issue 17; `muv sim` does both).
@@ -273,7 +279,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     let mut children =
         Children { physics, monitor: spawn(ProcessRole::Monitor, run, &monitor_args)?, followers: vec![] };
     for id in scenario.follower_ids() {
-        let args = [
+        let mut args = vec![
             "--dir".into(),
             d.clone(),
             "--id".into(),
@@ -281,6 +287,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
             "--controller".into(),
             cfg.controller.name().into(),
         ];
+        args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
         match spawn(ProcessRole::Follower, run, &args) {
             Ok(c) => children.followers.push((id, c)),
             Err(e) => {
@@ -303,6 +310,7 @@ fn write_processes(cfg: &RunConfig, dir: &Path, run: &RunId, children: &Children
         "controller": cfg.controller.name(),
         "realtime": cfg.realtime,
         "deadline_ms": cfg.deadline_ms,
+        "wakeup": cfg.wakeup.mechanism.name(),
         "physics": children.physics.id(),
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
@@ -629,6 +637,8 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         realtime: processes["realtime"].as_f64(),
         deadline_ms: processes["deadline_ms"].as_u64(),
         faults: FaultPlan::default(),
+        // Not used to gather a report.
+        wakeup: ipc::WakeupConfig::default(),
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();

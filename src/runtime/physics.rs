@@ -55,6 +55,8 @@ pub struct PhysicsConfig {
     pub faults: FaultPlan,
     /// The law a restarted follower runs.
     pub controller: ControllerKind,
+    /// How the processes of the run wake each other up (a restarted follower gets the same).
+    pub wakeup: ipc::WakeupConfig,
 }
 
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
@@ -356,7 +358,7 @@ impl<'a> PhysicsProcess<'a> {
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.push(Box::new(control_service));
-        let lockstep = PhysicsLockstep::new(&node, n)?;
+        let lockstep = PhysicsLockstep::new(&node, n, cfg.wakeup)?;
         let network = scenario.network();
         let mut links = Links {
             slots: neighbour_slots(&scenario),
@@ -462,7 +464,7 @@ impl<'a> PhysicsProcess<'a> {
         let dt = self.params.control.dt;
         let sample_start = self.pace(k);
         let ids = &self.done.roster.ids;
-        let restarted = inject(&self.cfg.dir, &self.run, k, dt, ids, self.cfg.controller, &mut self.faults)?;
+        let restarted = inject(self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
         if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
             // Lockstep does not let simulated time run while a new process starts: it joins
             // at exactly its restart sample, as in `muv sim` (real time cannot wait).
@@ -648,14 +650,14 @@ fn stopping(stop: &AtomicBool) -> bool {
 
 /// Kills and restarts planned for sample `k`; returns the followers restarted.
 fn inject(
-    dir: &std::path::Path,
+    cfg: &PhysicsConfig,
     run: &ipc::RunId,
     k: u64,
     dt: f64,
     ids: &[u32],
-    controller: ControllerKind,
     faults: &mut Faults,
 ) -> Result<Vec<u32>, Error> {
+    let (dir, controller) = (&cfg.dir, cfg.controller);
     let kills: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.kills_at(*id, k, dt)).collect();
     for id in kills {
         // A restarted process is the physics' own child; the first one is the launcher's.
@@ -687,6 +689,7 @@ fn inject(
             .command(run)?
             .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
             .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
+            .args(crate::runtime::process::wakeup_args(&cfg.wakeup))
             .spawn()
             .map_err(|source| Error::Spawn { role: format!("the new process of follower {id} (--restart)"), source })?;
         faults.restarted.push((id, child));

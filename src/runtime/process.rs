@@ -123,6 +123,12 @@ pub fn name_this_process(role: ProcessRole) {
     }
 }
 
+/// The role flags that carry a run's wake-up settings (`--wakeup`, `--spin-us`): every process
+/// of a run gets the same ones, restarted followers included.
+pub fn wakeup_args(w: &crate::ipc::WakeupConfig) -> [String; 4] {
+    ["--wakeup".into(), w.mechanism.name().into(), "--spin-us".into(), w.spin.as_micros().to_string()]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

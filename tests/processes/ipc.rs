@@ -10,7 +10,7 @@ use std::sync::mpsc;
 use std::thread;
 use std::time::{Duration, Instant};
 
-use muv::ipc::{self, IpcError, Role, RunId, StateMsg, StepDoneMsg, ThrustMsg};
+use muv::ipc::{self, IpcError, Role, RunId, StateMsg, StepDoneMsg, ThrustMsg, Wakeup, WakeupConfig};
 
 /// Tells the re-executed test binary to act as a child process of run `<prefix>`.
 const CHILD_ENV: &str = "MUV_IPC_TEST_CHILD";
@@ -120,7 +120,16 @@ fn state_round_trip_is_zero_copy_and_intact() {
 }
 
 #[test]
-fn clean_shutdown_leaves_nothing_after_remove_run_files() {
+fn clean_shutdown_leaves_nothing_after_remove_run_files_futex() {
+    clean_shutdown_leaves_nothing_after_remove_run_files(Wakeup::Futex);
+}
+
+#[test]
+fn clean_shutdown_leaves_nothing_after_remove_run_files_sockets() {
+    clean_shutdown_leaves_nothing_after_remove_run_files(Wakeup::Sockets);
+}
+
+fn clean_shutdown_leaves_nothing_after_remove_run_files(wakeup: Wakeup) {
     let guard = RunGuard::new();
     let run = guard.run.clone();
     let cfg = run.config().expect("config");
@@ -130,9 +139,10 @@ fn clean_shutdown_leaves_nothing_after_remove_run_files() {
         let state = ipc::open_state(&node, 1, 2).expect("state");
         let thrust = ipc::open_thrust(&node, 1, 2).expect("thrust");
         let control = ipc::open_control(&node, 2).expect("control");
-        let lockstep = ipc::PhysicsLockstep::new(&node, 2).expect("lockstep");
+        let lockstep = ipc::PhysicsLockstep::new(&node, 2, WakeupConfig::blocking(wakeup)).expect("lockstep");
         let follower_node = ipc::create_node(&cfg, Role::Follower(1)).expect("node");
-        let follower = ipc::FollowerLockstep::new(&follower_node, 1, 2).expect("lockstep");
+        let follower =
+            ipc::FollowerLockstep::new(&follower_node, 1, 2, WakeupConfig::blocking(wakeup)).expect("lockstep");
         let p = ipc::create_publisher(&node, &state, ipc::RECLAIM_TIMEOUT).expect("pub");
         let t = ipc::create_publisher(&follower_node, &thrust, ipc::RECLAIM_TIMEOUT).expect("pub");
         let c = ipc::create_publisher(&node, &control, ipc::RECLAIM_TIMEOUT).expect("pub");
@@ -169,7 +179,7 @@ fn child_process_entry() {
     let node = ipc::create_node(&cfg, Role::Follower(7)).expect("node");
     let thrust = ipc::open_thrust(&node, 7, 2).expect("thrust");
     let publisher = ipc::create_publisher(&node, &thrust, ipc::RECLAIM_TIMEOUT).expect("pub");
-    let lockstep = ipc::FollowerLockstep::new(&node, 7, 2).expect("lockstep");
+    let lockstep = ipc::FollowerLockstep::new(&node, 7, 2, WakeupConfig::default()).expect("lockstep");
     ipc::publish(&publisher, ThrustMsg::new(0, 0.0, 7, 1, [1.0; 6], [2.0; 8])).expect("publish");
     lockstep.hello(1).expect("hello");
     println!("{CHILD_READY}");
@@ -294,7 +304,16 @@ fn a_run_killed_outright_is_removed_completely() {
 /// few lockstep steps; a follower that goes away makes the physics miss it at the deadline,
 /// not hang.
 #[test]
-fn lockstep_survives_early_hellos_and_a_missing_follower() {
+fn lockstep_survives_early_hellos_and_a_missing_follower_futex() {
+    lockstep_survives_early_hellos_and_a_missing_follower(Wakeup::Futex);
+}
+
+#[test]
+fn lockstep_survives_early_hellos_and_a_missing_follower_sockets() {
+    lockstep_survives_early_hellos_and_a_missing_follower(Wakeup::Sockets);
+}
+
+fn lockstep_survives_early_hellos_and_a_missing_follower(wakeup: Wakeup) {
     const N: usize = 2;
     const STEPS: u64 = 50;
     let guard = RunGuard::new();
@@ -308,7 +327,7 @@ fn lockstep_survives_early_hellos_and_a_missing_follower() {
                 let node = ipc::create_node(&cfg, Role::Follower(id))?;
                 let state = ipc::open_state(&node, id, N)?;
                 let sub = ipc::create_subscriber(&node, &state, ipc::RECLAIM_TIMEOUT)?;
-                let lockstep = ipc::FollowerLockstep::new(&node, id, N)?;
+                let lockstep = ipc::FollowerLockstep::new(&node, id, N, WakeupConfig::blocking(wakeup))?;
                 let mut last = None;
                 let mut hellos = 0;
                 let deadline = Instant::now() + Duration::from_secs(20);
@@ -342,7 +361,7 @@ fn lockstep_survives_early_hellos_and_a_missing_follower() {
     // Let the followers' first hellos go to nobody.
     thread::sleep(ipc::HELLO_RESEND * 3);
     let node = ipc::create_node(&cfg, Role::Physics).expect("node");
-    let lockstep = ipc::PhysicsLockstep::new(&node, N).expect("lockstep");
+    let lockstep = ipc::PhysicsLockstep::new(&node, N, WakeupConfig::blocking(wakeup)).expect("lockstep");
     let publishers: Vec<_> = (1..=N as u32)
         .map(|id| {
             let s = ipc::open_state(&node, id, N).expect("state");
@@ -382,7 +401,7 @@ fn lockstep_survives_early_hellos_and_a_missing_follower() {
             assert!(waited < Duration::from_millis(700), "{waited:?}");
         }
     }
-    drop(lockstep); // followers see the physics' notifier go away
+    drop(lockstep); // followers see the physics' notifier go away (futex: the page's `gone`)
     for (i, f) in followers.into_iter().enumerate() {
         let last = f.join().expect("follower thread").expect("follower");
         let expected = if i + 1 == N { STEPS - 1 } else { STEPS };
