@@ -8,3 +8,4 @@ mod ipc;
 mod links;
 mod process_faults;
 mod runtime;
+mod wakeups;

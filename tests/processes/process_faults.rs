@@ -8,6 +8,23 @@ use std::time::{Duration, Instant};
 use crate::common::{leftovers, report, scenario, serial, shm_files};
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
+/// Runs a fault test once with each wake-up mechanism of `muv run` (issue 14): `name::futex`
+/// and `name::sockets` call `name(wakeup)`.
+macro_rules! each_wakeup {
+    ($name:ident) => {
+        mod $name {
+            #[test]
+            fn futex() {
+                super::$name("futex");
+            }
+            #[test]
+            fn sockets() {
+                super::$name("sockets");
+            }
+        }
+    };
+}
+
 fn muv(args: &[&str], out: &Path) -> Output {
     Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
 }
@@ -84,14 +101,14 @@ fn assert_same_files(a: &Path, b: &Path, ids: &[u32]) {
     }
 }
 
-#[test]
-fn dubins_kill_follower_1_at_40s() {
+each_wakeup!(dubins_kill_follower_1_at_40s);
+fn dubins_kill_follower_1_at_40s(wakeup: &str) {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let (faulty, clean, single) = (tmp.path().join("kill"), tmp.path().join("clean"), tmp.path().join("single"));
     let before = shm_files();
     let s = scenario("dubins");
-    let out = muv(&["run", s.to_str().unwrap(), "--kill", "1@40"], &faulty);
+    let out = muv(&["run", s.to_str().unwrap(), "--kill", "1@40", "--wakeup", wakeup], &faulty);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(muv(&["sim", s.to_str().unwrap()], &clean).status.success());
     assert!(muv(&["sim", s.to_str().unwrap(), "--kill", "1@40"], &single).status.success());
@@ -122,15 +139,15 @@ fn dubins_kill_follower_1_at_40s() {
     assert_eq!(leftovers(&before, &faulty), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
-#[test]
-fn helix_kill_and_restart_follower_2() {
+each_wakeup!(helix_kill_and_restart_follower_2);
+fn helix_kill_and_restart_follower_2(wakeup: &str) {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let (dir, single) = (tmp.path().join("restart"), tmp.path().join("single"));
     let before = shm_files();
     let helix = scenario("helix");
     let flags = ["--kill", "2@30", "--restart", "2@60"];
-    let out = muv(&[&["run", helix.to_str().unwrap()][..], &flags].concat(), &dir);
+    let out = muv(&[&["run", helix.to_str().unwrap(), "--wakeup", wakeup][..], &flags].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
     let f2 = &r["followers"][1];
@@ -174,8 +191,8 @@ fn a_restarted_process_with_stiffer_velocity_gains_settles_within_30s() {
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
-#[test]
-fn follower_killed_from_outside_and_physics_killed() {
+each_wakeup!(follower_killed_from_outside_and_physics_killed);
+fn follower_killed_from_outside_and_physics_killed(wakeup: &str) {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let before = shm_files();
@@ -185,7 +202,7 @@ fn follower_killed_from_outside_and_physics_killed() {
     let mut child = Command::new(MUV)
         .arg("run")
         .arg(&s)
-        .args(["--realtime", "4", "--set", "scenario.duration=8", "--quiet", "--no-plot", "--out"])
+        .args(["--realtime", "4", "--set", "scenario.duration=8", "--wakeup", wakeup, "--quiet", "--no-plot", "--out"])
         .arg(&dir)
         .spawn()
         .unwrap();
@@ -206,7 +223,7 @@ fn follower_killed_from_outside_and_physics_killed() {
     let child = Command::new(MUV)
         .arg("run")
         .arg(&s)
-        .args(["--realtime", "2", "--quiet", "--no-plot", "--out"])
+        .args(["--realtime", "2", "--wakeup", wakeup, "--quiet", "--no-plot", "--out"])
         .arg(&dir)
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -552,18 +569,18 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
     assert_eq!(leftovers(&before, &live_dir), Vec::<String>::new(), "the live run left files");
 }
 
+each_wakeup!(a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported);
 /// Issue 11, item 9: a follower SIGSTOPped for 2 s in a real-time run. It knows from the step
 /// numbers that it missed samples and resumes from the current state: no windup of γ̂, and its
 /// savings stay within 10 points of the fault-free run (before: 96 % → 16 % over 150 s). The
 /// report lists the stall with its duration.
-#[test]
-fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported() {
+fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported(wakeup: &str) {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let (dir, clean) = (tmp.path().join("stall"), tmp.path().join("clean"));
     let before = shm_files();
     let duration = ["--set", "scenario.duration=12"];
-    let child = background_run(&dir, &duration);
+    let child = background_run(&dir, &[&duration[..], &["--wakeup", wakeup]].concat());
     let p = processes(&dir);
     let f2 = p["followers"]["2"].as_i64().unwrap() as i32;
     wait_for_samples(&dir, 100);
