@@ -108,7 +108,7 @@ impl FutexPage {
 
     /// Opens the run's page, creating it (zeroed) if this process is the first: physics and
     /// followers start in any order. Two creators at once are harmless: `O_CREAT` without
-    /// `O_EXCL` opens the same file, and extending it to [`PAGE`] twice leaves it as it is.
+    /// `O_EXCL` opens the same file, and extending it to one page twice leaves it as it is.
     pub fn open(run: &RunId) -> Result<Self> {
         let path = Self::path(run);
         let io = |op| {

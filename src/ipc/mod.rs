@@ -8,27 +8,29 @@
 //!
 //! # Lockstep wake-up
 //!
-//! Data travels on publish-subscribe services, wake-ups on two Event services:
+//! Data travels on publish-subscribe services; a wake-up only says "look now", in two
+//! directions:
 //!
-//! * `muv/<run>/step-ready` (event): physics → followers and monitor, "the states of step k are
-//!   published". A follower never trusts the wake-up for the step number: it reads the `step`
-//!   of its own [`StateMsg`], so a lost, duplicated or spurious wake-up cannot desynchronise it.
-//! * `muv/<run>/step-done` (publish-subscribe [`StepDoneMsg`] + event of the same name):
-//!   follower → physics, "I am done with step k". The physics waits with a deadline
-//!   ([`PhysicsLockstep::wait_step_done`]) and counts the samples, not the wake-ups.
+//! * physics → followers: "the states of step k are published". A follower never trusts the
+//!   wake-up for the step number: it reads the `step` of its own [`StateMsg`], so a lost,
+//!   duplicated or spurious wake-up cannot desynchronise it.
+//! * followers → physics: `muv/<run>/step-done` ([`StepDoneMsg`] samples), "I am done with step
+//!   k". The physics waits with a deadline ([`PhysicsLockstep::wait_step_done`]) and counts the
+//!   samples, not the wake-ups.
 //!
-//! Every wait blocks in the kernel
-//! ([`Listener::timed_wait`](iceoryx2::port::listener::Listener::timed_wait)) with the time
-//! that is *left* until a deadline, never spins, and returns on the deadline whatever happened
-//! (a SIGSTOPped process stays `Alive` forever, so liveness alone must never end a wait).
+//! How a process is woken is a [`Wakeup`] mechanism, the same for every process of a run:
 //!
-//! The wake-up study (`cargo bench --bench transport -- --transport all`, BENCHMARKS.md
-//! §3.1.1) measured the alternatives on the 2-core machine (4 followers): a WaitSet on either
-//! side, one wake-up service per follower, waits without timeout, and only the last follower
-//! waking the physics all land within ±5 µs of this design (p50 ≈ 50–60 µs on a quiet
-//! machine, 60–70 µs beside a compiler), well inside the run-to-run noise: the cost is the n+1
-//! process wake-ups per step (Unix-socket event, context switch, and on an idle vCPU a VM
-//! exit), not the waiting API. So the simplest one is kept.
+//! * [`Wakeup::Futex`] (the default): futex words in a page every process of the run maps
+//!   ([`FutexPage`], `futex.rs`): one `FUTEX_WAKE` wakes every follower, a wait is one
+//!   `FUTEX_WAIT`, and only the follower whose step-done completes the count the physics waits
+//!   for wakes it. About 8 system calls a sample at N = 4 (BENCHMARKS.md §4).
+//! * [`Wakeup::Sockets`]: iceoryx2 0.10's Event services `muv/<run>/step-ready` and
+//!   `muv/<run>/step-done`, Unix datagram sockets underneath (7 system calls per blocking
+//!   wait; ≈ 43 a sample at N = 4). The mechanism before issue 14, kept to measure against.
+//!
+//! Every wait blocks in the kernel with the time that is *left* until a deadline, spins only
+//! if asked (`WakeupConfig::spin`), and returns on the deadline whatever happened (a
+//! SIGSTOPped process stays `Alive` forever, so liveness alone must never end a wait).
 //!
 //! Start-up cannot hang on a lost hello: a follower announces itself with a [`StepDoneMsg`]
 //! whose step is [`HELLO_STEP`] and repeats it every [`HELLO_RESEND`] until it sees the first
@@ -54,7 +56,9 @@
 //!   settings; the event ids of [`wake`].
 //! - `port.rs`: ports whose creation takes over a dead predecessor's slot (`create_*`),
 //!   [`publish`], [`receive_latest`].
-//! - `lockstep.rs`: [`Wake`], [`PhysicsLockstep`], [`FollowerLockstep`], [`HELLO_RESEND`].
+//! - `lockstep.rs`: [`Wakeup`], [`WakeupConfig`], [`Wake`], [`PhysicsLockstep`],
+//!   [`FollowerLockstep`], [`SpuriousWaker`], [`HELLO_RESEND`].
+//! - `futex.rs`: [`FutexPage`], the run's page of futex words (`/dev/shm/<prefix>lockstep.futex`).
 //! - `cleanup.rs`: dead nodes, liveness ([`node_alive`], [`live_nodes`]), the files of a run
 //!   ([`run_files`], [`remove_run_files`]).
 //! - `error.rs`: [`IpcError`].

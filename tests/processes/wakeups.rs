@@ -305,7 +305,7 @@ fn torture_peer() {
         if wake.physics_gone {
             eprintln!("peer {id} ({}): {late} steps found only after a timeout", wakeup.name());
             // iceoryx2 0.10's socket events do lose wake-ups here (tens to hundreds in 200 000
-            // steps, each costing a 20 ms timeout, never a step; BENCHMARKS.md §5): counted and
+            // steps, each costing a 20 ms timeout, never a step; BENCHMARKS.md §4): counted and
             // printed for them, a failure for the futex.
             if wakeup == Wakeup::Futex && late > LATE_TOLERATED {
                 std::process::exit(3);
