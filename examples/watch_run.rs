@@ -12,10 +12,13 @@
 //!   sample on `muv/<run>/vehicle/<id>/state`; [`ipc::open_state`] opens it with the settings
 //!   every process uses. A subscriber reads the samples in place (zero-copy), and history 1
 //!   hands a late subscriber the newest one at once.
-//! * After each sample's states the physics notifies the Event `muv/<run>/step-ready`. This
-//!   program listens to it like a follower, so it also hears the stop (a
-//!   [`ControlMsg`](ipc::ControlMsg) on `muv/<run>/control`) and leaves then: the launcher
-//!   removes the run's files only when no node of the run is alive.
+//! * After each sample's states the physics wakes the followers up: with `--wakeup futex` (the
+//!   default) through the run's page of futex words ([`ipc::FutexPage`],
+//!   `/dev/shm/<prefix>lockstep.futex`), with `--wakeup sockets` through the Event
+//!   `muv/<run>/step-ready`; `processes.json` says which (key `wakeup`). This program waits
+//!   like a follower, so it also hears the stop (a [`ControlMsg`](ipc::ControlMsg) on
+//!   `muv/<run>/control`) and leaves then: the launcher removes the run's files only when no
+//!   node of the run is alive.
 //!
 //! It takes the slots a run keeps for a restarted follower: do not watch a run with `--restart`.
 
@@ -23,7 +26,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use muv::ipc::{self, ControlKind, Role, RunId, Wake};
+use muv::ipc::{self, ControlKind, FutexPage, Role, RunId, Wake, Wakeup};
 
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 
@@ -55,22 +58,31 @@ fn main() -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))?;
-    watch(&run, id, n, &stop)?;
+    // A run of a muv from before issue 14 has no key: it used the sockets.
+    let wakeup = if processes["wakeup"] == "futex" { Wakeup::Futex } else { Wakeup::Sockets };
+    watch(&run, id, n, wakeup, &stop)?;
     // If the run ended while this node was still up, what it left is ours to remove; while the
     // run's nodes are alive this refuses and removes nothing.
     let _ = ipc::remove_run_files(run.prefix());
     Ok(())
 }
 
-fn watch(run: &RunId, id: u32, n: usize, stop: &AtomicBool) -> Result<()> {
+fn watch(run: &RunId, id: u32, n: usize, wakeup: Wakeup, stop: &AtomicBool) -> Result<()> {
     // One more node of the run (`ipc::Role` has no watcher: it is named like the monitor).
     let node = ipc::create_node(&run.config()?, Role::Monitor)?;
     let state_service = ipc::open_state(&node, id, n)?;
     let states = ipc::create_subscriber(&node, &state_service, ipc::RECLAIM_TIMEOUT)?;
     let control_service = ipc::open_control(&node, n)?;
     let control = ipc::create_subscriber(&node, &control_service, ipc::RECLAIM_TIMEOUT)?;
-    let ready_service = ipc::open_step_ready_event(&node, n)?;
-    let ready = ipc::create_listener(&node, &ready_service, ipc::RECLAIM_TIMEOUT)?;
+    // The wake-ups of the run's mechanism (opening the other would wait for nothing).
+    let (ready, _ready_service, page) = match wakeup {
+        Wakeup::Sockets => {
+            let service = ipc::open_step_ready_event(&node, n)?;
+            (Some(ipc::create_listener(&node, &service, ipc::RECLAIM_TIMEOUT)?), Some(service), None)
+        }
+        Wakeup::Futex => (None, None, Some(FutexPage::open(run)?)),
+    };
+    let mut seen = page.as_ref().map(FutexPage::seen);
 
     println!("run {run} ({n} followers), vehicle {id}; Ctrl-C leaves");
     println!(
@@ -80,7 +92,12 @@ fn watch(run: &RunId, id: u32, n: usize, stop: &AtomicBool) -> Result<()> {
     let mut printed: Option<Instant> = None;
     while !stop.load(Ordering::SeqCst) {
         let mut wake = Wake::default();
-        if let Err(e) = ready.timed_wait(|a| wake.record(a.id), Duration::from_millis(100)) {
+        let timeout = Duration::from_millis(100);
+        if let (Some(page), Some(seen)) = (&page, seen.as_mut()) {
+            wake.physics_gone = page.wait_announced(seen, timeout, Duration::ZERO)?.gone;
+        } else if let Some(ready) = &ready
+            && let Err(e) = ready.timed_wait(|a| wake.record(a.id), timeout)
+        {
             if stop.load(Ordering::SeqCst) {
                 break; // Ctrl-C interrupted the wait
             }

@@ -78,7 +78,7 @@ mod service;
 
 pub use cleanup::{DeadNode, cleanup_dead_nodes, live_nodes, node_alive, remove_run_files, run_files};
 pub use error::{IpcError, Result};
-pub use futex::FutexPage;
+pub use futex::{Announced, FutexPage, Seen};
 pub use lockstep::{FollowerLockstep, HELLO_RESEND, PhysicsLockstep, SpuriousWaker, Wake, Wakeup, WakeupConfig};
 pub use node::{IpcNode, IpcService, Role, create_node};
 pub use payload::{ControlKind, ControlMsg, DeliveryMsg, HELLO_STEP, StateMsg, StepDoneMsg, ThrustMsg};
