@@ -6,8 +6,10 @@
 //! SIGSTOPped while it waits and continued. Checked: no step lost (a peer exits with an error
 //! when the step it sees is not the one after its last), none doubled (the physics refuses a
 //! second step-done of a step), every wait ends at its deadline (a step that takes 10 s is a
-//! hang: the test fails instead of hanging), the kill is detected in < 500 ms, and the run's
-//! files are gone at the end.
+//! hang: the test fails instead of hanging), no wake-up lost (a lost one costs a timeout, not
+//! a step, so the peers count steps found only after a wait that timed out by the clock, and the
+//! physics deadlines passed without a fault: at most 5 each), the kill is detected in < 500 ms,
+//! and the run's files are gone at the end.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -298,16 +300,14 @@ fn torture_peer() {
         if last.is_none() {
             lockstep.hello(0).expect("hello");
         }
+        let waited = Instant::now();
         let wake = match lockstep.wait_ready(ipc::HELLO_RESEND) {
             Err(ipc::IpcError::Interrupted) => continue,
             other => other.expect("wait"),
         };
         if wake.physics_gone {
             eprintln!("peer {id} ({}): {late} steps found only after a timeout", wakeup.name());
-            // iceoryx2 0.10's socket events do lose wake-ups here (tens to hundreds in 200 000
-            // steps, each costing a 20 ms timeout, never a step; BENCHMARKS.md §4): counted and
-            // printed for them, a failure for the futex.
-            if wakeup == Wakeup::Futex && late > LATE_TOLERATED {
+            if late > LATE_TOLERATED {
                 std::process::exit(3);
             }
             return;
@@ -324,7 +324,9 @@ fn torture_peer() {
             std::process::exit(2);
         }
         heard = Instant::now();
-        if last.is_some() && wake.timed_out() {
+        // Timed out by the clock, not just woken with nothing to say (a wake-up that raced
+        // with a spurious one can come back empty, early: that is no loss).
+        if last.is_some() && wake.timed_out() && waited.elapsed() >= ipc::HELLO_RESEND {
             late += 1;
         }
         last = Some(s.step);
