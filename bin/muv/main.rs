@@ -95,6 +95,10 @@ struct MultiArgs {
     /// [default: 200 in lockstep, 100 in real time].
     #[arg(long, value_name = "MS")]
     deadline_ms: Option<u64>,
+    /// Lockstep: a follower whose process is alive but silent this long (hung, SIGSTOPped)
+    /// ends the run with an error instead of a hang, ms [default: 30000].
+    #[arg(long, value_name = "MS")]
+    hang_limit_ms: Option<u64>,
     #[command(flatten)]
     faults: FaultArgs,
     #[command(flatten)]
@@ -114,6 +118,7 @@ impl MultiArgs {
                 force: sim.force,
                 realtime: self.realtime,
                 deadline_ms: self.deadline_ms,
+                hang_limit_ms: self.hang_limit_ms,
                 faults: self.faults.plan(),
                 wakeup: self.wakeup.config(),
             },
@@ -542,6 +547,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 common: common.clone(),
                 realtime: None,
                 deadline_ms: None,
+                hang_limit_ms: None,
                 faults: FaultArgs::default(),
                 wakeup: WakeupArgs::default(),
             };

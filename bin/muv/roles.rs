@@ -45,6 +45,10 @@ pub struct PhysicsArgs {
     /// in real time].
     #[arg(long, value_name = "MS")]
     deadline_ms: Option<u64>,
+    /// Lockstep: a follower alive but silent this long ends the run with an error, ms
+    /// [default: 30000].
+    #[arg(long, value_name = "MS")]
+    hang_limit_ms: Option<u64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -112,6 +116,7 @@ impl RoleCommand {
                     },
                     None => Pacing::Lockstep {
                         deadline: a.deadline_ms.map_or(physics::LOCKSTEP_DEADLINE, Duration::from_millis),
+                        hang_limit: a.hang_limit_ms.map_or(physics::HANG_LIMIT, Duration::from_millis),
                     },
                 };
                 let cfg = PhysicsConfig {

@@ -43,6 +43,9 @@ pub struct RunConfig {
     /// A follower silent this long is checked for liveness, ms (`None`: 200 in lockstep, 100 in
     /// real time).
     pub deadline_ms: Option<u64>,
+    /// Lockstep: a follower alive but silent this long ends the run with an error, ms (`None`:
+    /// [`HANG_LIMIT`](crate::runtime::physics::HANG_LIMIT), 30 s).
+    pub hang_limit_ms: Option<u64>,
     /// Kills and restarts to inject.
     pub faults: FaultPlan,
     /// How the processes wake each other up (`--wakeup`, `--spin-us`).
@@ -107,6 +110,9 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     }
     if let Some(f) = cfg.realtime {
         args.extend(["--realtime".into(), f.to_string()]);
+    }
+    if let Some(ms) = cfg.hang_limit_ms {
+        args.extend(["--hang-limit-ms".into(), ms.to_string()]);
     }
     if cfg.quiet || live {
         args.push("--quiet".into());
@@ -636,6 +642,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         force: false,
         realtime: processes["realtime"].as_f64(),
         deadline_ms: processes["deadline_ms"].as_u64(),
+        hang_limit_ms: None,
         faults: FaultPlan::default(),
         // Not used to gather a report.
         wakeup: ipc::WakeupConfig::default(),

@@ -31,6 +31,9 @@ pub enum Pacing {
     Lockstep {
         /// A follower silent this long is checked for liveness.
         deadline: Duration,
+        /// A follower alive but silent this long ends the run with [`Error::Hung`] (default
+        /// [`HANG_LIMIT`]).
+        hang_limit: Duration,
     },
     /// One sample per dt/factor of wall time; never wait past a sample's deadline.
     Realtime {
@@ -147,7 +150,7 @@ struct Answers {
 /// The wait for one sample's step-dones, and the death detection behind it: a follower silent
 /// past its deadline is asked about through node liveness (one listing of the run's nodes
 /// answers for all suspects); a dead one is dropped from the sample, a live one waited for (in
-/// lockstep, up to [`HANG_LIMIT`]).
+/// lockstep, up to its hang limit, [`HANG_LIMIT`] by default).
 struct DoneWait {
     lockstep: PhysicsLockstep,
     icfg: iceoryx2::config::Config,
@@ -203,7 +206,7 @@ impl DoneWait {
             // Only a follower silent for `silence` is a suspect: a late sample in real time is
             // just a miss.
             let silence = match *pacing {
-                Pacing::Lockstep { deadline } => deadline,
+                Pacing::Lockstep { deadline, .. } => deadline,
                 Pacing::Realtime { silence, .. } => silence,
             };
             let suspects: Vec<u32> = waiting.iter().copied().filter(|id| roster.silent(*id, silence)).collect();
@@ -222,12 +225,12 @@ impl DoneWait {
             waiting.retain(|id| !dead.contains(id));
             match *pacing {
                 Pacing::Realtime { .. } => break,
-                Pacing::Lockstep { deadline } => {
+                Pacing::Lockstep { deadline, hang_limit } => {
                     if waiting.is_empty() {
                         break;
                     }
-                    if sample_start.elapsed() > HANG_LIMIT {
-                        return Err(Error::Hung { followers: waiting.clone(), step: k, after: HANG_LIMIT });
+                    if sample_start.elapsed() > hang_limit {
+                        return Err(Error::Hung { followers: waiting.clone(), step: k, after: hang_limit });
                     }
                     let until = Instant::now() + deadline;
                     all_in = wait_done(lockstep, k, waiting, until, &mut note)?;
@@ -491,7 +494,7 @@ impl<'a> PhysicsProcess<'a> {
         self.snapshot.iter().try_for_each(|s| self.log.push(s))?;
 
         let deadline = match self.cfg.pacing {
-            Pacing::Lockstep { deadline } => sample_start + deadline,
+            Pacing::Lockstep { deadline, .. } => sample_start + deadline,
             Pacing::Realtime { factor, .. } => self.started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
         };
         self.done.expect(&self.plant.alive, &restarted);

@@ -623,3 +623,40 @@ fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported(wake
     assert!(all_gone(&all_pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+each_wakeup!(a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang);
+/// Issue 14: a follower SIGSTOPped in lockstep, with either wake-up mechanism. Its process stays
+/// alive, so liveness never drops it; the physics waits for it past deadline after deadline and
+/// ends the run with `Error::Hung` at the hang limit (1.5 s here instead of 30 s), naming the
+/// follower: a clear error, never a hang, and nothing of the run left behind.
+fn a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang(wakeup: &str) {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("hung");
+    let before = shm_files();
+    // 600 s of samples, so that the run is still going when the follower is stopped.
+    let child = Command::new(MUV)
+        .arg("run")
+        .arg(scenario("helix"))
+        .args(["--set", "scenario.duration=600", "--hang-limit-ms", "1500", "--wakeup", wakeup])
+        .args(["--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let p = processes(&dir);
+    wait_for_samples(&dir, 100);
+    let f2 = p["followers"]["2"].as_i64().unwrap() as i32;
+    unsafe { libc::kill(f2, libc::SIGSTOP) };
+    let stopped = Instant::now();
+    let out = child.wait_with_output().unwrap();
+    let waited = stopped.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("followers [2] are alive but sent no step-done"), "{err}");
+    assert!(waited >= Duration::from_millis(1500), "ended after {waited:?}, before the hang limit");
+    assert!(waited < Duration::from_secs(10), "ended only after {waited:?}");
+    // The stopped process is killed by the launcher's reaping (SIGKILL ends a stopped process).
+    assert!(all_gone(&all_pids(&p)));
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
