@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::choices::{FaultArgs, choice};
+use crate::choices::{FaultArgs, WakeupArgs, choice};
 use muv::error::Error;
 use muv::fleet::generate::{GenRequest, GraphKind};
 use muv::fleet::scenario::{Override, Scenario};
@@ -97,8 +97,14 @@ struct MultiArgs {
     /// [default: 200 in lockstep, 100 in real time].
     #[arg(long, value_name = "MS")]
     deadline_ms: Option<u64>,
+    /// Lockstep: a follower whose process is alive but silent this long (hung, SIGSTOPped)
+    /// ends the run with an error instead of a hang, ms [default: 30000].
+    #[arg(long, value_name = "MS")]
+    hang_limit_ms: Option<u64>,
     #[command(flatten)]
     faults: FaultArgs,
+    #[command(flatten)]
+    wakeup: WakeupArgs,
 }
 
 impl MultiArgs {
@@ -114,7 +120,9 @@ impl MultiArgs {
                 force: sim.force,
                 realtime: self.realtime,
                 deadline_ms: self.deadline_ms,
+                hang_limit_ms: self.hang_limit_ms,
                 faults: self.faults.plan(),
+                wakeup: self.wakeup.config(),
             },
             guard,
         ))
@@ -602,8 +610,14 @@ fn run(cli: Cli) -> Result<(), Error> {
                 force: false,
                 no_plot: false,
             };
-            let args =
-                MultiArgs { common: common.clone(), realtime: None, deadline_ms: None, faults: FaultArgs::default() };
+            let args = MultiArgs {
+                common: common.clone(),
+                realtime: None,
+                deadline_ms: None,
+                hang_limit_ms: None,
+                faults: FaultArgs::default(),
+                wakeup: WakeupArgs::default(),
+            };
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;
             let outcome = muv::runtime::launch::run(&cfg, &stop)?;

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use crate::choices::{FaultArgs, choice};
+use crate::choices::{FaultArgs, WakeupArgs, choice};
 use muv::error::Error;
 use muv::paper::control::ControllerKind;
 use muv::runtime::follower::{Ending, FollowerConfig};
@@ -45,11 +45,17 @@ pub struct PhysicsArgs {
     /// in real time].
     #[arg(long, value_name = "MS")]
     deadline_ms: Option<u64>,
+    /// Lockstep: a follower alive but silent this long ends the run with an error, ms
+    /// [default: 30000].
+    #[arg(long, value_name = "MS")]
+    hang_limit_ms: Option<u64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
     #[command(flatten)]
     faults: FaultArgs,
+    #[command(flatten)]
+    wakeup: WakeupArgs,
     /// The law a restarted follower runs.
     #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
@@ -72,6 +78,8 @@ pub struct FollowerArgs {
     /// (STEP or later).
     #[arg(long, value_name = "STEP")]
     restart_at: Option<u64>,
+    #[command(flatten)]
+    wakeup: WakeupArgs,
 }
 
 /// `muv-monitor`.
@@ -108,6 +116,7 @@ impl RoleCommand {
                     },
                     None => Pacing::Lockstep {
                         deadline: a.deadline_ms.map_or(physics::LOCKSTEP_DEADLINE, Duration::from_millis),
+                        hang_limit: a.hang_limit_ms.map_or(physics::HANG_LIMIT, Duration::from_millis),
                     },
                 };
                 let cfg = PhysicsConfig {
@@ -116,11 +125,18 @@ impl RoleCommand {
                     quiet: a.quiet,
                     faults: a.faults.plan(),
                     controller: a.controller,
+                    wakeup: a.wakeup.config(),
                 };
                 physics::run(&cfg, stop).map(drop)
             }
             RoleCommand::Follower(a) => {
-                let cfg = FollowerConfig { dir: a.dir, id: a.id, controller: a.controller, restart_at: a.restart_at };
+                let cfg = FollowerConfig {
+                    dir: a.dir,
+                    id: a.id,
+                    controller: a.controller,
+                    restart_at: a.restart_at,
+                    wakeup: a.wakeup.config(),
+                };
                 match muv::runtime::follower::run(&cfg)? {
                     (Ending::Stopped, _) => Ok(()),
                     (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),

@@ -43,8 +43,13 @@ pub struct RunConfig {
     /// A follower silent this long is checked for liveness, ms (`None`: 200 in lockstep, 100 in
     /// real time).
     pub deadline_ms: Option<u64>,
+    /// Lockstep: a follower alive but silent this long ends the run with an error, ms (`None`:
+    /// [`HANG_LIMIT`](crate::runtime::physics::HANG_LIMIT), 30 s).
+    pub hang_limit_ms: Option<u64>,
     /// Kills and restarts to inject.
     pub faults: FaultPlan,
+    /// How the processes wake each other up (`--wakeup`, `--spin-us`).
+    pub wakeup: ipc::WakeupConfig,
 }
 
 /// The children of a run.
@@ -106,6 +111,9 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     if let Some(f) = cfg.realtime {
         args.extend(["--realtime".into(), f.to_string()]);
     }
+    if let Some(ms) = cfg.hang_limit_ms {
+        args.extend(["--hang-limit-ms".into(), ms.to_string()]);
+    }
     if cfg.quiet || live {
         args.push("--quiet".into());
     }
@@ -115,6 +123,7 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     for f in &cfg.faults.restarts {
         args.extend(["--restart".into(), f.to_string()]);
     }
+    args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
     args.extend([
         "--on-death".into(),
         cfg.faults.policy_name().into(),
@@ -159,6 +168,9 @@ impl<'a> Launcher<'a> {
             return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
         }
         cfg.faults.validate(&scenario)?;
+        if cfg.wakeup.mechanism == ipc::Wakeup::Sockets && !cfg.wakeup.spin.is_zero() {
+            return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
+        }
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
         // engine finds them in its scenario.
         cfg.faults.into_scenario(&mut scenario);
@@ -269,7 +281,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     let mut children =
         Children { physics, monitor: spawn(ProcessRole::Monitor, run, &monitor_args)?, followers: vec![] };
     for id in scenario.follower_ids() {
-        let args = [
+        let mut args = vec![
             "--dir".into(),
             d.clone(),
             "--id".into(),
@@ -277,6 +289,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
             "--controller".into(),
             cfg.controller.name().into(),
         ];
+        args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
         match spawn(ProcessRole::Follower, run, &args) {
             Ok(c) => children.followers.push((id, c)),
             Err(e) => {
@@ -299,6 +312,7 @@ fn write_processes(cfg: &RunConfig, dir: &Path, run: &RunId, children: &Children
         "controller": cfg.controller.name(),
         "realtime": cfg.realtime,
         "deadline_ms": cfg.deadline_ms,
+        "wakeup": cfg.wakeup.mechanism.name(),
         "physics": children.physics.id(),
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
@@ -645,7 +659,10 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         force: false,
         realtime: processes["realtime"].as_f64(),
         deadline_ms: processes["deadline_ms"].as_u64(),
+        hang_limit_ms: None,
         faults: FaultPlan::default(),
+        // Not used to gather a report.
+        wakeup: ipc::WakeupConfig::default(),
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();

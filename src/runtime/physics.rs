@@ -33,6 +33,9 @@ pub enum Pacing {
     Lockstep {
         /// A follower silent this long is checked for liveness.
         deadline: Duration,
+        /// A follower alive but silent this long ends the run with [`Error::Hung`] (default
+        /// [`HANG_LIMIT`]).
+        hang_limit: Duration,
     },
     /// One sample per dt/factor of wall time; never wait past a sample's deadline.
     Realtime {
@@ -57,6 +60,8 @@ pub struct PhysicsConfig {
     pub faults: FaultPlan,
     /// The law a restarted follower runs.
     pub controller: ControllerKind,
+    /// How the processes of the run wake each other up (a restarted follower gets the same).
+    pub wakeup: ipc::WakeupConfig,
 }
 
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
@@ -147,7 +152,7 @@ struct Answers {
 /// The wait for one sample's step-dones, and the death detection behind it: a follower silent
 /// past its deadline is asked about through node liveness (one listing of the run's nodes
 /// answers for all suspects); a dead one is dropped from the sample, a live one waited for (in
-/// lockstep, up to [`HANG_LIMIT`]).
+/// lockstep, up to its hang limit, [`HANG_LIMIT`] by default).
 struct DoneWait {
     lockstep: PhysicsLockstep,
     icfg: iceoryx2::config::Config,
@@ -203,7 +208,7 @@ impl DoneWait {
             // Only a follower silent for `silence` is a suspect: a late sample in real time is
             // just a miss.
             let silence = match *pacing {
-                Pacing::Lockstep { deadline } => deadline,
+                Pacing::Lockstep { deadline, .. } => deadline,
                 Pacing::Realtime { silence, .. } => silence,
             };
             let suspects: Vec<u32> = waiting.iter().copied().filter(|id| roster.silent(*id, silence)).collect();
@@ -222,12 +227,12 @@ impl DoneWait {
             waiting.retain(|id| !dead.contains(id));
             match *pacing {
                 Pacing::Realtime { .. } => break,
-                Pacing::Lockstep { deadline } => {
+                Pacing::Lockstep { deadline, hang_limit } => {
                     if waiting.is_empty() {
                         break;
                     }
-                    if sample_start.elapsed() > HANG_LIMIT {
-                        return Err(Error::Hung { followers: waiting.clone(), step: k, after: HANG_LIMIT });
+                    if sample_start.elapsed() > hang_limit {
+                        return Err(Error::Hung { followers: waiting.clone(), step: k, after: hang_limit });
                     }
                     let until = Instant::now() + deadline;
                     all_in = wait_done(lockstep, k, waiting, until, &mut note)?;
@@ -402,7 +407,7 @@ impl<'a> PhysicsProcess<'a> {
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.push(Box::new(control_service));
-        let lockstep = PhysicsLockstep::new(&node, n)?;
+        let lockstep = PhysicsLockstep::new(&node, n, cfg.wakeup)?;
         let network = scenario.network();
         let mut links = Links {
             slots: neighbour_slots(&scenario),
@@ -539,7 +544,7 @@ impl<'a> PhysicsProcess<'a> {
         let dt = self.params.control.dt;
         let sample_start = self.pace(k);
         let ids = &self.done.roster.ids;
-        let restarted = inject(&self.cfg.dir, &self.run, k, dt, ids, self.cfg.controller, &mut self.faults)?;
+        let restarted = inject(self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
         if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
             // Lockstep does not let simulated time run while a new process starts: it joins
             // at exactly its restart sample, as in `muv sim` (real time cannot wait).
@@ -575,7 +580,7 @@ impl<'a> PhysicsProcess<'a> {
         self.snapshot.iter().try_for_each(|s| self.log.push(s))?;
 
         let deadline = match self.cfg.pacing {
-            Pacing::Lockstep { deadline } => sample_start + deadline,
+            Pacing::Lockstep { deadline, .. } => sample_start + deadline,
             Pacing::Realtime { factor, .. } => self.started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
         };
         self.done.expect(&self.plant.alive, &restarted);
@@ -745,14 +750,14 @@ fn stopping(stop: &AtomicBool) -> bool {
 
 /// Kills and restarts planned for sample `k`; returns the followers restarted.
 fn inject(
-    dir: &std::path::Path,
+    cfg: &PhysicsConfig,
     run: &ipc::RunId,
     k: u64,
     dt: f64,
     ids: &[u32],
-    controller: ControllerKind,
     faults: &mut Faults,
 ) -> Result<Vec<u32>, Error> {
+    let (dir, controller) = (&cfg.dir, cfg.controller);
     let kills: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.kills_at(*id, k, dt)).collect();
     for id in kills {
         // A restarted process is the physics' own child; the first one is the launcher's.
@@ -784,6 +789,7 @@ fn inject(
             .command(run)?
             .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
             .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
+            .args(crate::runtime::process::wakeup_args(&cfg.wakeup))
             .spawn()
             .map_err(|source| Error::Spawn { role: format!("the new process of follower {id} (--restart)"), source })?;
         faults.restarted.push((id, child));

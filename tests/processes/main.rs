@@ -10,3 +10,4 @@ mod process_faults;
 mod replay;
 mod runtime;
 mod thrusters;
+mod wakeups;
