@@ -225,7 +225,7 @@ pub struct BinWriter<T> {
 /// A writer hands the pages it has filled back to the kernel every this many bytes: they stay
 /// in the file (the page cache writes them out), but leave the process's resident memory, so a
 /// long recording costs no more memory than a short one.
-pub const RELEASE_BYTES: usize = 8 << 20;
+pub const RELEASE_BYTES: usize = 256 << 10;
 
 impl<T: Serialize> BinWriter<T> {
     /// Creates (truncates) the file, with room for `capacity` bytes of records before it first
