@@ -9,7 +9,7 @@ use crate::fleet::engine::Engine;
 use crate::fleet::fault::{FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::fleet::wire;
-use crate::output::digest::{self, RunWriter};
+use crate::output::digest::{self, CsvViews, RunWriter};
 use crate::output::report::{Fault, FaultKind, FollowerCount, MessageCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
@@ -31,6 +31,8 @@ pub struct SimConfig {
     pub force: bool,
     /// Kills and restarts of followers' controllers (no start-up delay in one process).
     pub faults: FaultPlan,
+    /// The CSV views to write (`--csv`).
+    pub csv: CsvViews,
 }
 
 /// What a finished run leaves: its directory and its report.
@@ -174,7 +176,11 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
         crate::output::report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
     // A divergence is the run's result: stated in the report, the exit code is the caller's.
     info.diverged = result.err().map(Into::into);
-    let report = digest::finish(&out, &scenario, &info, false)?;
+    let (views, skipped) = cfg.csv.resolve(&scenario);
+    if let Some(why) = skipped {
+        eprintln!("muv: {why}");
+    }
+    let report = digest::finish(&out, &scenario, &info, false, views)?;
     if !cfg.quiet {
         eprint!("{}", run_dir::summary_table(&report));
         eprintln!("run directory: {}", out.path().display());

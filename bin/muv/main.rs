@@ -15,6 +15,7 @@ use crate::choices::{FaultArgs, WakeupArgs, choice};
 use muv::error::Error;
 use muv::fleet::generate::{GenRequest, GraphKind};
 use muv::fleet::scenario::{Override, Scenario};
+use muv::output::digest::CsvViews;
 use muv::output::run_dir::RunDir;
 use muv::paper::control::ControllerKind;
 use muv::runtime::launch::RunConfig;
@@ -49,6 +50,7 @@ enum Command {
     /// Export a run directory to other tools: `--mcap FILE` writes one MCAP file (poses in
     /// `ned` under an ENU `world` frame, each follower's errors, disturbance, γ̂, τ̄ and τ,
     /// thrusters and events, the faults) that Foxglove opens. FILE is replaced only once whole.
+    /// `--csv [all|vehicles]` writes the CSV views from the recordings (`muv export DIR --csv`).
     Export(ExportArgs),
     /// Run one follower's controller again on the inputs it had in a recorded run and compare
     /// its outputs sample by sample with follower-I.bin (identical when nothing is changed); or,
@@ -123,6 +125,7 @@ impl MultiArgs {
                 hang_limit_ms: self.hang_limit_ms,
                 faults: self.faults.plan(),
                 wakeup: self.wakeup.config(),
+                csv: sim.csv,
             },
             guard,
         ))
@@ -178,8 +181,13 @@ struct ExportArgs {
     /// The run directory.
     dir: PathBuf,
     /// The MCAP file to write.
-    #[arg(long, value_name = "FILE")]
-    mcap: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "csv")]
+    mcap: Option<PathBuf>,
+    /// Write the run's CSV views into RUN_DIR from its recordings (what `--csv none`, or
+    /// `--csv auto` on a large fleet, left out): all (the default) or vehicles.
+    #[arg(long, value_name = "VIEWS", num_args = 0..=1, default_missing_value = "all",
+          value_parser = choice(&CsvViews::ALL, CsvViews::name))]
+    csv: Option<CsvViews>,
 }
 
 /// `muv replay`.
@@ -314,6 +322,11 @@ struct RunArgs {
     /// Do not draw the figures after the run.
     #[arg(long)]
     no_plot: bool,
+    /// The CSV views to write: all, vehicles (states.csv, events.csv, thrusters.csv), none, or
+    /// auto (all unless they would take more than 1 GiB; then none, said on stderr). The
+    /// recordings (.bin) hold everything: `muv export RUN_DIR --csv` writes the views later.
+    #[arg(long, value_parser = choice(&CsvViews::ALL, CsvViews::name), default_value = "auto")]
+    csv: CsvViews,
 }
 
 impl RunArgs {
@@ -348,6 +361,7 @@ impl RunArgs {
                 quiet: self.quiet,
                 force: self.force,
                 faults: muv::fleet::fault::FaultPlan::default(),
+                csv: self.csv,
             },
             guard,
         ))
@@ -505,8 +519,14 @@ fn run(cli: Cli) -> Result<(), Error> {
             Ok(())
         }
         Some(Command::Export(args)) => {
-            let summary = muv::output::mcap::export(&args.dir, &args.mcap)?;
-            eprintln!("{}: {} channels, {} messages", args.mcap.display(), summary.channels, summary.messages);
+            if let Some(views) = args.csv {
+                muv::output::digest::write_views(&RunDir::new(&args.dir), views)?;
+                eprintln!("{}: CSV views written ({})", args.dir.display(), views.name());
+            }
+            if let Some(mcap) = &args.mcap {
+                let summary = muv::output::mcap::export(&args.dir, mcap)?;
+                eprintln!("{}: {} channels, {} messages", mcap.display(), summary.channels, summary.messages);
+            }
             Ok(())
         }
         Some(Command::Replay(args)) if args.live => {
@@ -609,6 +629,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 quiet: false,
                 force: false,
                 no_plot: false,
+                csv: CsvViews::Auto,
             };
             let args = MultiArgs {
                 common: common.clone(),

@@ -22,6 +22,78 @@ use crate::output::report::{self, FollowerCount, FollowerMeters, Report, RunInfo
 use crate::output::run_dir::{REPORT_OMEGA, RunDir, RunDirError};
 use crate::paper::control::FollowerSample;
 
+/// Which CSV views a run writes (`--csv`): they are derived from the recordings, which are the
+/// record, and `muv export RUN_DIR --csv` writes them later.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CsvViews {
+    /// `all` when the views would take at most [`AUTO_CSV_BYTES`], else `none` (said on stderr).
+    #[default]
+    Auto,
+    /// Every view: states.csv, events.csv, follower-<i>.csv, thrusters.csv.
+    All,
+    /// The views of the vehicles and of the communication: states.csv, events.csv and
+    /// thrusters.csv, no per-follower file.
+    Vehicles,
+    /// None: the recordings, report.json and the figures only.
+    None,
+}
+
+/// Above this estimate of their bytes, `--csv auto` writes no CSV view: 1 GiB, which the 4-,
+/// 16- and 32-follower runs of 150 s stay under and a 64-follower one passes.
+pub const AUTO_CSV_BYTES: u64 = 1 << 30;
+
+impl CsvViews {
+    /// Every choice, in the order `--help` lists them.
+    pub const ALL: [CsvViews; 4] = [CsvViews::Auto, CsvViews::All, CsvViews::Vehicles, CsvViews::None];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            CsvViews::Auto => "auto",
+            CsvViews::All => "all",
+            CsvViews::Vehicles => "vehicles",
+            CsvViews::None => "none",
+        }
+    }
+
+    /// The views a run of `scenario` writes, and, when `auto` skips them, why (for stderr).
+    pub fn resolve(self, scenario: &Scenario) -> (CsvViews, Option<String>) {
+        if self != CsvViews::Auto {
+            return (self, None);
+        }
+        let bytes = csv_bytes(scenario);
+        if bytes <= AUTO_CSV_BYTES {
+            (CsvViews::All, None)
+        } else {
+            let why = format!(
+                "the CSV views of this run would take about {} MiB: not written (the recordings hold everything; \
+                 `muv export RUN_DIR --csv` writes them, `--csv all` writes them during the run)",
+                bytes >> 20
+            );
+            (CsvViews::None, Some(why))
+        }
+    }
+
+    fn vehicles(self) -> bool {
+        matches!(self, CsvViews::All | CsvViews::Vehicles | CsvViews::Auto)
+    }
+    fn followers(self) -> bool {
+        matches!(self, CsvViews::All | CsvViews::Auto)
+    }
+}
+
+/// Bytes per sample of a state row and of a follower row of the CSV views, upper estimates from
+/// real runs (helix: 321 and 780 B).
+const CSV_STATE_ROW: u64 = 330;
+/// See [`CSV_STATE_ROW`].
+const CSV_FOLLOWER_ROW: u64 = 800;
+
+/// An upper estimate of the bytes of a run's CSV views.
+pub fn csv_bytes(scenario: &Scenario) -> u64 {
+    let n = scenario.file.followers.len() as u64;
+    scenario.steps().saturating_mul((n + 1) * CSV_STATE_ROW + n * CSV_FOLLOWER_ROW)
+}
+
 /// The recordings of a one-process run, written as it goes: `states.bin`, `follower-<i>.bin`,
 /// `events.bin` (each sample's events in (step, follower) order), and `thrusters.bin` /
 /// `links.bin` when the engine reports applied thrust or link samples. A process killed at any
@@ -191,23 +263,78 @@ fn peek_step<T: serde::de::DeserializeOwned>(stream: &mut Option<Stream<T>>, at:
 /// `derive_events`: events.csv from the followers' event flags rather than from events.bin (a
 /// `muv run` whose monitor died before it recorded any). A partial last sample of states.bin
 /// (a physics killed while writing it) is left out, as the launcher leaves it.
-pub fn finish(dir: &RunDir, scenario: &Scenario, info: &RunInfo, derive_events: bool) -> Result<Report, RunDirError> {
-    let (followers, constants) = std::thread::scope(|scope| {
-        // Formatting text dominates: the states (half of the bytes) and the events go on a second
-        // thread, which reads its own copy of states.bin.
-        let other = scope.spawn(|| states_and_events(dir, scenario, info.dt, derive_events));
-        let pass = follower_pass(dir, scenario, info, derive_events);
-        let other = other.join().unwrap_or_else(|_| {
-            Err(RecordError::Format { path: dir.states_csv().display().to_string(), reason: "writer panicked".into() })
-        });
-        other.and(pass)
-    })?;
+/// `views`: the CSV views to write (resolved: [`CsvViews::resolve`]).
+pub fn finish(
+    dir: &RunDir,
+    scenario: &Scenario,
+    info: &RunInfo,
+    derive_events: bool,
+    views: CsvViews,
+) -> Result<Report, RunDirError> {
+    let (followers, constants) = pass(dir, scenario, info, derive_events, views)?;
     let mut report = report::build_with(info, followers);
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".
     report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
     dir.write_report(&report)?;
     Ok(report)
+}
+
+/// The pass of [`finish`], which writes the views and returns the followers' metrics and the
+/// measured constants.
+fn pass(
+    dir: &RunDir,
+    scenario: &Scenario,
+    info: &RunInfo,
+    derive_events: bool,
+    views: CsvViews,
+) -> Result<(Vec<report::FollowerReport>, bounds::ProofConstants), RecordError> {
+    std::thread::scope(|scope| {
+        // Formatting text dominates: the states (half of the bytes) and the events go on a second
+        // thread, which reads its own copy of states.bin.
+        let other = scope.spawn(|| match views.vehicles() {
+            true => states_and_events(dir, scenario, info.dt, derive_events),
+            false => Ok(()),
+        });
+        let pass = follower_pass(dir, scenario, info, derive_events, views);
+        let other = other.join().unwrap_or_else(|_| {
+            Err(RecordError::Format { path: dir.states_csv().display().to_string(), reason: "writer panicked".into() })
+        });
+        other.and(pass)
+    })
+}
+
+/// Writes the CSV views of the run in `dir` from its recordings (`muv export RUN_DIR --csv`),
+/// report.json untouched: what a run with `--csv none` or a large fleet left out.
+pub fn write_views(dir: &RunDir, views: CsvViews) -> Result<(), RunDirError> {
+    let report = dir.read_report()?;
+    let scenario = dir.load_scenario()?;
+    let info = RunInfo {
+        scenario: report.scenario.clone(),
+        controller: report.controller,
+        mode: report.mode,
+        dt: report.dt,
+        steps: report.steps,
+        thrust_limit: scenario.vehicle.thrusters.limit,
+        wall_s: report.wall_s,
+        sent: Default::default(),
+        messages: Default::default(),
+        edges: Vec::new(),
+        links: Vec::new(),
+        faults: report.faults.clone(),
+        interrupted: report.interrupted,
+        deadline_misses: report.deadline_misses,
+        diverged: report.diverged.clone(),
+        thruster_faults: report::thruster_fault_infos(&scenario),
+    };
+    // A run whose monitor died before recording an event has its events in the followers' flags.
+    let derive = Records::<EventRow>::open(&dir.events_bin()).map_or(true, |mut r| r.next().is_none());
+    let views = match views {
+        CsvViews::Auto => CsvViews::All,
+        v => v,
+    };
+    pass(dir, &scenario, &info, derive, views)?;
+    Ok(())
 }
 
 /// states.csv (whole samples only) and, unless they are derived, events.csv.
@@ -246,6 +373,7 @@ fn follower_pass(
     scenario: &Scenario,
     info: &RunInfo,
     derive_events: bool,
+    views: CsvViews,
 ) -> Result<(Vec<report::FollowerReport>, bounds::ProofConstants), RecordError> {
     let dt = info.dt;
     let end = info.diverged.as_ref().map_or(u64::MAX, |d| d.step);
@@ -261,16 +389,21 @@ fn follower_pass(
     let mut links = if with_ages { open::<LinkSample>(&dir.links_bin())? } else { None };
     let mut thrusters = open::<ThrustRow>(&dir.thrusters_bin())?;
 
-    let mut csvs: Vec<FollowerCsv> = ids
+    let mut csvs: Vec<Option<FollowerCsv>> = ids
         .iter()
         .zip(&neighbours)
-        .map(|(id, n)| FollowerCsv::create(&dir.follower_csv(*id), dt, with_ages.then_some(&n[..])))
+        .map(|(id, n)| {
+            views
+                .followers()
+                .then(|| FollowerCsv::create(&dir.follower_csv(*id), dt, with_ages.then_some(&n[..])))
+                .transpose()
+        })
         .collect::<Result<_, _>>()?;
-    let mut thrusters_csv = match thrusters.is_some() {
+    let mut thrusters_csv = match thrusters.is_some() && views.vehicles() {
         true => Some(ThrustersCsv::create(&dir.thrusters_csv(), dt)?),
         false => None,
     };
-    let mut events_csv = match derive_events {
+    let mut events_csv = match derive_events && views.vehicles() {
         true => Some(EventsCsv::create(&dir.events_csv(), dt)?),
         false => None,
     };
@@ -310,11 +443,13 @@ fn follower_pass(
         }
         for (f, id) in ids.iter().enumerate() {
             while let Some(s) = next_at(&mut samples[f], k, |x: &FollowerSample| x.step)? {
-                row.clear();
-                if with_ages {
-                    row.extend(neighbours[f].iter().map(|j| ages.get(&(*j, *id)).copied()));
+                if let Some(csv) = csvs[f].as_mut() {
+                    row.clear();
+                    if with_ages {
+                        row.extend(neighbours[f].iter().map(|j| ages.get(&(*j, *id)).copied()));
+                    }
+                    csv.push(&s, &row)?;
                 }
-                csvs[f].push(&s, &row)?;
                 if k < end {
                     meters[f].push(&s);
                     constants.follower(f, *id, &s);
@@ -340,7 +475,7 @@ fn follower_pass(
             step_events.clear();
         }
     }
-    csvs.into_iter().try_for_each(FollowerCsv::finish)?;
+    csvs.into_iter().flatten().try_for_each(FollowerCsv::finish)?;
     thrusters_csv.map(ThrustersCsv::finish).transpose()?;
     events_csv.map(EventsCsv::finish).transpose()?;
     Ok((meters.into_iter().map(|m| m.finish(info)).collect(), constants.finish()))

@@ -50,6 +50,8 @@ pub struct RunConfig {
     pub faults: FaultPlan,
     /// How the processes wake each other up (`--wakeup`, `--spin-us`).
     pub wakeup: ipc::WakeupConfig,
+    /// The CSV views to write (`--csv`).
+    pub csv: crate::output::digest::CsvViews,
 }
 
 /// The children of a run.
@@ -452,7 +454,11 @@ fn gather(
         diverged: physics.diverged.clone(),
         thruster_faults: crate::output::report::thruster_fault_infos(scenario),
     };
-    let mut report = crate::output::digest::finish(&run_dir, scenario, &info, derive_events)?;
+    let (views, skipped) = cfg.csv.resolve(scenario);
+    if let Some(why) = skipped {
+        eprintln!("muv: {why}");
+    }
+    let mut report = crate::output::digest::finish(&run_dir, scenario, &info, derive_events, views)?;
     report.runtime = Some(crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
         jitter_us: physics.jitter_us,
@@ -663,6 +669,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         faults: FaultPlan::default(),
         // Not used to gather a report.
         wakeup: ipc::WakeupConfig::default(),
+        csv: crate::output::digest::CsvViews::Auto,
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();

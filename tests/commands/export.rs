@@ -43,6 +43,7 @@ fn sim(dir: &Path) {
             kills: vec![muv::fleet::fault::FaultAt { id: 2, t: 2.0 }],
             ..Default::default()
         },
+        csv: Default::default(),
     })
     .expect("simulation");
 }

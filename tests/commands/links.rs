@@ -24,6 +24,7 @@ fn sim(dir: &Path, sets: &[&str]) {
         quiet: true,
         force: false,
         faults: Default::default(),
+        csv: Default::default(),
     })
     .expect("simulation");
 }

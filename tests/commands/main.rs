@@ -11,6 +11,7 @@ mod fault_plan;
 mod generate;
 mod links;
 mod plot;
+mod recording;
 mod replay;
 mod sweep;
 mod thruster_faults;

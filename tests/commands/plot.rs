@@ -35,6 +35,7 @@ fn sim(dir: &Path, controller: ControllerKind) {
         quiet: true,
         force: false,
         faults: Default::default(),
+        csv: Default::default(),
     })
     .expect("simulation");
 }
@@ -249,6 +250,7 @@ fn figures_mark_thruster_faults_and_their_recoveries() {
         quiet: true,
         force: false,
         faults: plan,
+        csv: Default::default(),
     })
     .expect("simulation");
     plot_run(&faulty.0, None).expect("figures");

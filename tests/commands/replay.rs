@@ -32,6 +32,7 @@ fn sim(name: &str, scenario: &str, faults: FaultPlan) -> Scratch {
         quiet: true,
         force: false,
         faults,
+        csv: Default::default(),
     })
     .expect("simulation");
     Scratch(dir)

@@ -57,6 +57,7 @@ fn four_points_match_single_sim_runs() {
             quiet: true,
             force: false,
             faults: Default::default(),
+            csv: Default::default(),
         };
         let single = muv::sim::run(&sim).unwrap();
         // report.json: integers exactly (its floats go through decimal text).
@@ -173,6 +174,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
             quiet: true,
             force: false,
             faults: cfg.faults.clone(),
+            csv: Default::default(),
         };
         let single = muv::sim::run(&sim).unwrap();
         assert_eq!(single.report.followers, p.followers, "point {}", p.label());

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Issue 18's targets: peak memory (max RSS, /usr/bin/time -v) and wall time of `muv sim` at fleet
+# scale, and the whole command against its simulation loop (report.json's wall_s). Prints Markdown.
+#
+#   scripts/bench-memory.sh                 # builds release, runs every case once
+#   REF=/path/to/an/older/muv scripts/bench-memory.sh   # the same cases with REF beside, alternating
+#   MUV=target/debug/muv REF=… scripts/bench-memory.sh   # a given binary instead of a release build
+#
+# Every run writes into a temporary directory, removed after it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+command -v jq >/dev/null || { echo "jq is needed to read report.json" >&2; exit 1; }
+[ -x /usr/bin/time ] || { echo "/usr/bin/time (GNU time) is needed for the peak memory" >&2; exit 1; }
+if [ -z "${MUV:-}" ]; then
+  cargo build --release --quiet --bin muv
+  MUV=$PWD/target/release/muv
+fi
+BINS=("$MUV")
+[ -n "${REF:-}" ] && BINS+=("$REF")
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+
+echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'); load at start: $(cut -d' ' -f1-3 /proc/loadavg)"
+echo
+echo "| binary | case | peak memory MB | whole command s | loop s | on disk MB |"
+echo "| --- | --- | ---: | ---: | ---: | ---: |"
+run() { # label, args…
+  local label=$1; shift
+  for b in "${BINS[@]}"; do
+    rm -rf "$TMP/run"
+    /usr/bin/time -v -o "$TMP/time" "$b" sim --quiet "$@" --out "$TMP/run" >/dev/null 2>&1
+    local rss wall loop disk
+    rss=$(awk -F: '/Maximum resident/ {printf "%.0f", $2/1024}' "$TMP/time")
+    wall=$(awk '/Elapsed \(wall clock\)/ {n=split($NF,a,":"); s=0; for(i=1;i<=n;i++) s=s*60+a[i]; printf "%.1f", s}' "$TMP/time")
+    loop=$(jq -r '.wall_s | . * 10 | round / 10' "$TMP/run/report.json")
+    disk=$(du -sm "$TMP/run" | cut -f1)
+    echo "| $b | $label | $rss | $wall | $loop | $disk |"
+  done
+}
+run "helix, 4 followers, 150 s" topology/helix.toml
+run "helix, 4 followers, 150 s, --no-plot" topology/helix.toml --no-plot
+run "64 followers, 150 s, --no-plot" --followers 64 --no-plot
+run "256 followers, 30 s, --no-plot" --followers 256 --set scenario.duration=30 --no-plot
+run "256 followers, 150 s, --no-plot" --followers 256 --no-plot
+run "256 followers, 30 s, with figures" --followers 256 --set scenario.duration=30
+run "1024 followers, 30 s, --no-plot" --followers 1024 --set scenario.duration=30 --no-plot
