@@ -114,7 +114,7 @@ fn a_one_process_run_killed_outright_leaves_readable_recordings() {
     child.kill().unwrap();
     child.wait().unwrap();
     trim(&states).unwrap();
-    let n = Records::<StateSample>::open(&states).unwrap().map(|r| r.unwrap()).count();
+    let n = Records::<StateSample>::open(&states).unwrap().collect::<Result<Vec<_>, _>>().unwrap().len();
     assert!(n >= 500, "{n} states");
     let f = dir.join("follower-1.bin");
     trim(&f).unwrap();
