@@ -29,7 +29,7 @@ pub enum CsvViews {
     /// `all` when the views would take at most [`AUTO_CSV_BYTES`], else `none` (said on stderr).
     #[default]
     Auto,
-    /// Every view: states.csv, events.csv, follower-<i>.csv, thrusters.csv.
+    /// Every view: `states.csv`, `events.csv`, `follower-<i>.csv`, `thrusters.csv`.
     All,
     /// The views of the vehicles and of the communication: states.csv, events.csv and
     /// thrusters.csv, no per-follower file.
@@ -259,7 +259,7 @@ fn peek_step<T: serde::de::DeserializeOwned>(stream: &mut Option<Stream<T>>, at:
 }
 
 /// Writes the CSV views and `report.json` of the run in `dir` from its recordings (states.bin,
-/// follower-<i>.bin, events.bin, links.bin, thrusters.bin) in one pass, and returns the report.
+/// `follower-<i>.bin`, events.bin, links.bin, thrusters.bin) in one pass, and returns the report.
 /// `derive_events`: events.csv from the followers' event flags rather than from events.bin (a
 /// `muv run` whose monitor died before it recorded any). A partial last sample of states.bin
 /// (a physics killed while writing it) is left out, as the launcher leaves it.

@@ -24,7 +24,7 @@
 //! | `series` | time series: split, decimated, bounded, ranged |
 //! | `raster` | lines as pixels: clipped, dashed, rasterised |
 //! | `panel` | a figure's frame, legend and time-axis panels |
-//! | `figures/` | one function per figure (the table of [`Fig`] says which file is which) |
+//! | `figures/` | one function per figure (the table of `Fig` says which file is which) |
 //! | [`tradeoff`] | the savings-vs-error figure of `muv sweep` |
 //! | [`replay`] | recorded against replayed outputs, the figure of `muv replay` |
 //! | [`loss`] | the error-vs-loss figure of `muv sweep` (a grid over a loss parameter) |
