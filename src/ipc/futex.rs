@@ -11,7 +11,7 @@
 //! change after the look makes `FUTEX_WAIT` return at once (`EAGAIN`).
 //!
 //! Why a futex and not iceoryx2's events: iceoryx2 0.10's `ipc::Service` events are Unix
-//! datagram sockets, and a blocking wait on one costs 7 system calls (../shared/notes/wakeups.md);
+//! datagram sockets, and a blocking wait on one costs 7 system calls (docs/runtime.md §3, "Wake-ups");
 //! a futex wait costs one, and one `FUTEX_WAKE` wakes every follower. Its semaphore-backed
 //! events need a service type of our own built on semi-internal traits and poll in `timed_wait`.
 //! The system calls go through `rustix::thread::futex` (safe wrappers); the one `unsafe` of this

@@ -310,6 +310,8 @@ fn every_markdown_file_named_in_the_source_exists() {
     }
     assert!(named.iter().any(|(n, _)| n == "docs/model.md"), "the numerics cite docs/model.md");
     for (name, file) in &named {
+        // A clone is all a user has: nothing outside it may be cited.
+        assert!(!name.starts_with("../"), "{file} names {name}, outside the repository");
         assert!(root.join(name).exists(), "{file} names {name}, which is not in the repository");
     }
 }
