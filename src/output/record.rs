@@ -382,12 +382,21 @@ pub fn read_bin<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, RecordError>
 /// that is cut short or does not decode is an error naming the file and the record, as
 /// [`read_bin`] says it.
 pub struct Records<T> {
-    reader: std::io::BufReader<std::io::Take<File>>,
+    reader: std::io::Take<File>,
+    /// Bytes read and not yet decoded: `buf[pos..end]`.
+    buf: Vec<u8>,
+    pos: usize,
+    end: usize,
+    /// The reader has given every record byte.
+    eof: bool,
     path: std::path::PathBuf,
     read: usize,
     failed: bool,
     _kind: std::marker::PhantomData<T>,
 }
+
+/// Bytes a [`Records`] reads at a time (it grows for a record longer than that).
+const READ_BUFFER: usize = 1 << 16;
 
 impl<T: DeserializeOwned> Records<T> {
     /// Opens `path` and checks its header.
@@ -399,12 +408,40 @@ impl<T: DeserializeOwned> Records<T> {
         (&mut file).take(HEADER as u64).read_to_end(&mut head).map_err(io_err(path))?;
         let len = counted_len(path, &head, size.saturating_sub(HEADER as u64))?;
         Ok(Records {
-            reader: std::io::BufReader::with_capacity(1 << 16, file.take(len)),
+            reader: file.take(len),
+            buf: vec![0; READ_BUFFER],
+            pos: 0,
+            end: 0,
+            eof: len == 0,
             path: path.into(),
             read: 0,
             failed: false,
             _kind: Default::default(),
         })
+    }
+
+    /// Moves what is left to the front and reads more after it (a bigger buffer when a record
+    /// does not fit in it).
+    fn refill(&mut self) -> std::io::Result<()> {
+        use std::io::Read;
+        self.buf.copy_within(self.pos..self.end, 0);
+        self.end -= self.pos;
+        self.pos = 0;
+        if self.end == self.buf.len() {
+            self.buf.resize(2 * self.buf.len(), 0);
+        }
+        while self.end < self.buf.len() {
+            match self.reader.read(&mut self.buf[self.end..]) {
+                Ok(0) => {
+                    self.eof = true;
+                    break;
+                }
+                Ok(n) => self.end += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
     }
 }
 
@@ -412,36 +449,36 @@ impl<T: DeserializeOwned> Iterator for Records<T> {
     type Item = Result<T, RecordError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        use std::io::BufRead;
         if self.failed {
             return None;
         }
-        match self.reader.fill_buf() {
-            Ok([]) => return None,
-            Ok(_) => {}
-            Err(e) => {
-                self.failed = true;
-                return Some(Err(io_err(&self.path)(e)));
+        loop {
+            if self.pos == self.end && self.eof {
+                return None;
             }
-        }
-        match bincode::serde::decode_from_std_read::<T, _, _>(&mut self.reader, BINCODE) {
-            Ok(item) => {
-                self.read += 1;
-                Some(Ok(item))
-            }
-            Err(e) => {
-                self.failed = true;
-                let what = match e {
-                    bincode::error::DecodeError::UnexpectedEnd { .. } => "is cut short".to_string(),
-                    bincode::error::DecodeError::Io { inner, .. }
-                        if inner.kind() == std::io::ErrorKind::UnexpectedEof =>
-                    {
-                        "is cut short".to_string()
+            // Decoding from a slice: the record bytes are read in large blocks, never a byte at
+            // a time through a reader.
+            match bincode::serde::decode_from_slice::<T, _>(&self.buf[self.pos..self.end], BINCODE) {
+                Ok((item, used)) => {
+                    self.pos += used;
+                    self.read += 1;
+                    return Some(Ok(item));
+                }
+                Err(bincode::error::DecodeError::UnexpectedEnd { .. }) if !self.eof => {
+                    if let Err(e) = self.refill() {
+                        self.failed = true;
+                        return Some(Err(io_err(&self.path)(e)));
                     }
-                    e => format!("does not decode ({e})"),
-                };
-                let reason = format!("record {} (after {} good ones) {what}", self.read + 1, self.read);
-                Some(Err(RecordError::Format { path: self.path.display().to_string(), reason }))
+                }
+                Err(e) => {
+                    self.failed = true;
+                    let what = match e {
+                        bincode::error::DecodeError::UnexpectedEnd { .. } => "is cut short".to_string(),
+                        e => format!("does not decode ({e})"),
+                    };
+                    let reason = format!("record {} (after {} good ones) {what}", self.read + 1, self.read);
+                    return Some(Err(RecordError::Format { path: self.path.display().to_string(), reason }));
+                }
             }
         }
     }
