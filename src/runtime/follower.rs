@@ -429,6 +429,11 @@ impl FollowerProcess {
     /// Finishes the log; returns the follower's number of events.
     pub fn stop(self) -> Result<u64, Error> {
         self.log.finish()?;
+        // The monitor is not in the lockstep: it drains the thrust queues every
+        // `monitor::POLL`. A run shorter than that (a few dozen samples) can end before its first
+        // drain, and a publisher that goes takes the samples it still holds with it: linger
+        // for two polls so that every command sent is counted.
+        std::thread::sleep(2 * crate::runtime::monitor::POLL);
         Ok(self.follower.as_ref().map_or(0, Follower::events))
     }
 }

@@ -197,7 +197,13 @@ impl MonitorProcess {
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
         match ipc::receive_latest::<ControlMsg>(&self.control)? {
-            Some(msg) if msg.kind() == Some(ControlKind::Stop) => return Ok(Flow::Done(())),
+            Some(msg) if msg.kind() == Some(ControlKind::Stop) => {
+                // Commands sent between the drain above and the stop are still queued: the
+                // physics sends the stop only after the last sample's step-dones.
+                self.counter.drain(&self.subs)?;
+                self.drain_deliveries()?;
+                return Ok(Flow::Done(()));
+            }
             Some(_) => self.started = true,
             None => {}
         }
