@@ -19,7 +19,7 @@ use crate::output::record::{
     BinWriter, EventRow, EventsCsv, FollowerCsv, RecordError, Records, StatesCsv, ThrustRow, ThrustersCsv,
 };
 use crate::output::report::{self, FollowerCount, FollowerMeters, Report, RunInfo};
-use crate::output::run_dir::{REPORT_OMEGA, RunDir, RunDirError};
+use crate::output::run_dir::{self, REPORT_OMEGA, RunDir, RunDirError};
 use crate::paper::control::FollowerSample;
 
 /// Which CSV views a run writes (`--csv`): they are derived from the recordings, which are the
@@ -61,7 +61,7 @@ impl CsvViews {
         if self != CsvViews::Auto {
             return (self, None);
         }
-        let bytes = csv_bytes(scenario);
+        let bytes = run_dir::csv_size(scenario);
         if bytes <= AUTO_CSV_BYTES {
             (CsvViews::All, None)
         } else {
@@ -80,18 +80,6 @@ impl CsvViews {
     fn followers(self) -> bool {
         matches!(self, CsvViews::All | CsvViews::Auto)
     }
-}
-
-/// Bytes per sample of a state row and of a follower row of the CSV views, upper estimates from
-/// real runs (helix: 321 and 780 B).
-const CSV_STATE_ROW: u64 = 330;
-/// See [`CSV_STATE_ROW`].
-const CSV_FOLLOWER_ROW: u64 = 800;
-
-/// An upper estimate of the bytes of a run's CSV views.
-pub fn csv_bytes(scenario: &Scenario) -> u64 {
-    let n = scenario.file.followers.len() as u64;
-    scenario.steps().saturating_mul((n + 1) * CSV_STATE_ROW + n * CSV_FOLLOWER_ROW)
 }
 
 /// The recordings of a one-process run, written as it goes: `states.bin`, `follower-<i>.bin`,
@@ -197,7 +185,7 @@ impl Recorder for RunWriter {
         self.counts[index].samples += 1;
         if sample.event {
             self.counts[index].events += 1;
-            self.pending.push(EventRow { step: sample.step, follower: id, seq: sample.seq });
+            self.pending.push(EventRow::of(id, sample));
         }
     }
     fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
@@ -455,7 +443,7 @@ fn follower_pass(
                     constants.follower(f, *id, &s);
                 }
                 if derive_events && s.event {
-                    step_events.push(EventRow { step: s.step, follower: *id, seq: s.seq });
+                    step_events.push(EventRow::of(*id, &s));
                 }
             }
         }

@@ -24,6 +24,23 @@ pub struct EventRow {
     pub seq: u64,
 }
 
+impl EventRow {
+    /// The transmission of follower `follower`'s sample `s` (whose `event` is set).
+    pub fn of(follower: u32, s: &FollowerSample) -> Self {
+        EventRow { step: s.step, follower, seq: s.seq }
+    }
+}
+
+/// The transmissions the followers' event flags say they made, sorted by (step, follower).
+pub fn events_of(followers: &[(u32, Vec<FollowerSample>)]) -> Vec<EventRow> {
+    let mut events: Vec<EventRow> = followers
+        .iter()
+        .flat_map(|(id, samples)| samples.iter().filter(|s| s.event).map(|s| EventRow::of(*id, s)))
+        .collect();
+    events.sort();
+    events
+}
+
 /// The forces a follower's thrusters gave over one sample (after the clamp and the thruster
 /// faults): a row of `thrusters.csv`, written for runs with thruster faults only.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -68,14 +85,7 @@ impl RunRecord {
 
     /// Fills `events` from the followers' event flags (what `muv sim` transmits).
     pub fn derive_events(&mut self) {
-        self.events = self
-            .followers
-            .iter()
-            .flat_map(|(id, samples)| {
-                samples.iter().filter(|s| s.event).map(|s| EventRow { step: s.step, follower: *id, seq: s.seq })
-            })
-            .collect();
-        self.events.sort();
+        self.events = events_of(&self.followers);
     }
 }
 

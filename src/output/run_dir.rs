@@ -374,11 +374,22 @@ impl AsRef<Path> for RunDir {
     }
 }
 
+/// Bytes per sample of a vehicle state's row of states.csv, an upper estimate from real runs
+/// (helix: 321 B).
+pub const CSV_STATE_ROW: u64 = 330;
+/// Bytes per sample of a follower's row of `follower-<id>.csv`, upper estimate (helix: 780 B).
+pub const CSV_FOLLOWER_ROW: u64 = 800;
 /// Bytes per sample of the recordings and their CSV views, an upper estimate from real runs
-/// (helix: 196 + 321 B per vehicle state, 364 + 780 B per follower sample).
-const STATE_BYTES_PER_SAMPLE: u64 = 560;
+/// (helix: 196 B of record per vehicle state, 364 B per follower sample, and the rows above).
+const STATE_BYTES_PER_SAMPLE: u64 = 230 + CSV_STATE_ROW;
 /// See [`STATE_BYTES_PER_SAMPLE`].
-const FOLLOWER_BYTES_PER_SAMPLE: u64 = 1200;
+const FOLLOWER_BYTES_PER_SAMPLE: u64 = 400 + CSV_FOLLOWER_ROW;
+
+/// An upper estimate of the bytes of a run's CSV views (states.csv and the follower CSVs).
+pub fn csv_size(scenario: &Scenario) -> u64 {
+    let n = scenario.file.followers.len() as u64;
+    scenario.steps().saturating_mul((n + 1) * CSV_STATE_ROW + n * CSV_FOLLOWER_ROW)
+}
 /// Bytes per sample and edge of `links.bin` and of an age column, upper estimate (helix with
 /// lossy links: about 8 B of record and 5 B of CSV).
 const LINK_BYTES_PER_SAMPLE: u64 = 24;

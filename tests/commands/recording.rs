@@ -7,7 +7,8 @@ use std::process::Command;
 
 use muv::fleet::generate::{GenRequest, GraphKind, write_fleet};
 use muv::fleet::scenario::Scenario;
-use muv::output::digest::{AUTO_CSV_BYTES, CsvViews, csv_bytes};
+use muv::output::digest::{AUTO_CSV_BYTES, CsvViews};
+use muv::output::run_dir::csv_size as csv_bytes;
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
 

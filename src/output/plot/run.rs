@@ -96,7 +96,7 @@ impl Run {
         let events = if events_path.is_file() {
             read_bin(&events_path).map_err(|e| record_err(&events_path, e))?
         } else {
-            derive_events(&followers)
+            crate::output::record::events_of(&followers)
         };
         // The thruster limit and the graph are the run's own: its resolved scenario says them.
         let scenario = run_dir.load_scenario().map_err(RunDirError::from)?;
@@ -173,13 +173,4 @@ impl Run {
     pub(super) fn ids(&self) -> Vec<u32> {
         self.followers.iter().map(|(id, _)| *id).collect()
     }
-}
-
-pub(super) fn derive_events(followers: &[(u32, Vec<FollowerSample>)]) -> Vec<EventRow> {
-    let mut events: Vec<EventRow> = followers
-        .iter()
-        .flat_map(|(id, s)| s.iter().filter(|s| s.event).map(|s| EventRow { step: s.step, follower: *id, seq: s.seq }))
-        .collect();
-    events.sort();
-    events
 }
