@@ -150,6 +150,11 @@ pub enum Error {
     /// A fault plan that does not fit the scenario (`--kill`, `--restart`).
     #[error(transparent)]
     Fault(#[from] crate::fleet::fault::FaultError),
+
+    /// Between hosts (`muv agent`, `muv run --place`).
+    #[cfg(feature = "hosts")]
+    #[error(transparent)]
+    Hosts(#[from] crate::runtime::hosts::HostError),
     /// A run directory could not be prepared, written or read.
     #[error(transparent)]
     RunDir(#[from] RunDirError),
@@ -204,6 +209,8 @@ impl Error {
             // `muv report`.
             Error::Plot(e) if e.is_usage() => EXIT_USAGE,
             Error::Export(e) if e.is_usage() => EXIT_USAGE,
+            #[cfg(feature = "hosts")]
+            Error::Hosts(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,

@@ -81,6 +81,13 @@ enum Command {
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
     Bounds(BoundsArgs),
+    /// Serve the followers that runs on other hosts place here (`muv run … --connect
+    /// ENDPOINT --place 3,4@NAME`), over Zenoh, each run in an iceoryx2 domain of its own.
+    ///
+    /// Long-lived: Ctrl-C (or SIGTERM) ends it and every follower it started, and removes what
+    /// they had in shared memory. Needs a muv built with `--features hosts`. Exit codes: 0
+    /// ended by a signal, 1 failed, 2 bad input (a bad name, an endpoint it cannot listen on).
+    Agent(AgentArgs),
     /// The processes `muv run` starts (hidden: physics, follower, monitor).
     #[command(flatten)]
     Role(roles::RoleCommand),
@@ -107,6 +114,36 @@ struct MultiArgs {
     faults: FaultArgs,
     #[command(flatten)]
     wakeup: WakeupArgs,
+    /// A Zenoh endpoint where agents listen (`tcp/10.0.0.2:7447`); repeat for several. Needed
+    /// with --place.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Run these followers on agent NAME of another host (`muv agent --name NAME`), e.g.
+    /// `--place 3,4@b`; repeat for several agents. The rest run here.
+    #[arg(long, value_name = "IDS@NAME")]
+    place: Vec<muv::runtime::place::Place>,
+}
+
+/// `muv agent`.
+#[derive(Args, Debug, Clone)]
+struct AgentArgs {
+    /// The agent's name, which `muv run --place IDS@NAME` names (letters, digits, '_', '-').
+    #[arg(long)]
+    name: String,
+    /// A Zenoh endpoint to listen on, e.g. `tcp/0.0.0.0:7447` (port 0: any free port; the
+    /// agent prints where it listens); repeat for several.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// A Zenoh endpoint to connect to (a router, or the run's host); repeat for several.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Where the runs' scenario files and recordings go while they run [default:
+    /// $TMPDIR/muv-agent-NAME].
+    #[arg(long, value_name = "DIR")]
+    work: Option<PathBuf>,
+    /// Print nothing but errors and the line saying where it listens.
+    #[arg(long)]
+    quiet: bool,
 }
 
 impl MultiArgs {
@@ -126,6 +163,7 @@ impl MultiArgs {
                 faults: self.faults.plan(),
                 wakeup: self.wakeup.config(),
                 csv: sim.csv,
+                placement: muv::runtime::place::Placement { connect: self.connect.clone(), places: self.place.clone() },
             },
             guard,
         ))
@@ -438,6 +476,17 @@ fn run(cli: Cli) -> Result<(), Error> {
             figures(&args.common, &outcome.dir)?;
             outcome.verdict()
         }
+        Some(Command::Agent(args)) => {
+            let cfg = muv::runtime::AgentConfig {
+                name: args.name,
+                listen: args.listen,
+                connect: args.connect,
+                work: args.work,
+                quiet: args.quiet,
+            };
+            let stop = stop_on_signals()?;
+            muv::runtime::serve_agent(&cfg, &stop)
+        }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;
@@ -638,6 +687,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 hang_limit_ms: None,
                 faults: FaultArgs::default(),
                 wakeup: WakeupArgs::default(),
+                connect: Vec::new(),
+                place: Vec::new(),
             };
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;

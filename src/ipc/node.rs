@@ -24,16 +24,20 @@ pub enum Role {
     Follower(u32),
     /// The communication monitor.
     Monitor,
+    /// A bridge between hosts (docs/runtime.md §7): the launcher's, for the states it sends to
+    /// agents, or an agent's, for the step-dones it sends back.
+    Bridge,
 }
 
 impl Role {
-    /// The node name of this role: `launcher`, `physics`, `follower-<id>`, `monitor`.
+    /// The node name of this role: `launcher`, `physics`, `follower-<id>`, `monitor`, `bridge`.
     pub fn node_name(&self) -> String {
         match self {
             Role::Launcher => "launcher".to_owned(),
             Role::Physics => "physics".to_owned(),
             Role::Follower(id) => format!("follower-{id}"),
             Role::Monitor => "monitor".to_owned(),
+            Role::Bridge => "bridge".to_owned(),
         }
     }
 }

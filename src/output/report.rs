@@ -355,6 +355,35 @@ pub struct RuntimeStats {
     /// they all agree).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub link_mismatches: Vec<String>,
+    /// Followers on other hosts (`--place`): what crossed to and from each agent (absent when
+    /// every follower ran on the run's host).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<HostReport>,
+}
+
+/// What crossed between the run's host and one agent (docs/runtime.md §7), counted by the
+/// launcher's bridge from the Zenoh messages it sent and received.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HostReport {
+    /// The agent's name (`--place IDS@NAME`).
+    pub agent: String,
+    /// Its host's name.
+    pub host: String,
+    /// The followers it ran.
+    pub followers: Vec<u32>,
+    /// Messages sent to it (one per sample, one per control message).
+    pub messages_to: u64,
+    /// Their bytes (encoded payloads, without Zenoh's framing).
+    pub bytes_to: u64,
+    /// Messages received from it (one per follower and sample, hellos included).
+    pub messages_from: u64,
+    /// Their bytes.
+    pub bytes_from: u64,
+    /// Per sample, from sending it to the last of the agent's followers' step-done, µs: p50,
+    /// p99, max.
+    pub round_trip_us: [f64; 3],
+    /// Real time: samples whose answers from this agent took longer than a sample period.
+    pub deadline_misses: u64,
 }
 
 /// The run-level facts a report needs besides the record.

@@ -52,6 +52,8 @@ pub struct RunConfig {
     pub wakeup: ipc::WakeupConfig,
     /// The CSV views to write (`--csv`).
     pub csv: crate::output::digest::CsvViews,
+    /// Followers on agents of other hosts (`--connect`, `--place`); empty: all here.
+    pub placement: crate::runtime::place::Placement,
 }
 
 /// The children of a run.
@@ -151,6 +153,9 @@ pub struct Launcher<'a> {
     interrupted: bool,
     // When the monitor's process ended (simulated time): if it left no summary, it died there.
     monitor_ended_at: Option<f64>,
+    // Followers on other hosts: the bridge to their agents.
+    #[cfg(feature = "hosts")]
+    bridge: Option<crate::runtime::hosts::bridge::Bridge>,
     // Last: held until the run's files are gone; while it is, no `muv clean` touches them.
     _lock: stale::RunLock,
 }
@@ -173,10 +178,18 @@ impl<'a> Launcher<'a> {
         if cfg.wakeup.mechanism == ipc::Wakeup::Sockets && !cfg.wakeup.spin.is_zero() {
             return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
         }
+        cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
         // engine finds them in its scenario.
         cfg.faults.into_scenario(&mut scenario);
+        // An unreachable endpoint or an unknown agent stops the run before anything exists.
+        #[cfg(feature = "hosts")]
+        let connected = match cfg.placement.is_local() {
+            true => None,
+            false => Some(crate::runtime::hosts::bridge::connect(&cfg.placement)?),
+        };
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
+        let created = !run_dir.path().exists();
         run_dir.prepare(&scenario, cfg.force)?;
         let dir = run_dir.path().to_path_buf();
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
@@ -186,8 +199,35 @@ impl<'a> Launcher<'a> {
         let run = RunId::generate();
         let lock = stale::RunLock::acquire(&run)?;
         let started = Instant::now();
+        #[cfg(feature = "hosts")]
+        let bridge = match connected {
+            None => None,
+            Some(c) => {
+                let request = crate::runtime::hosts::bridge::RunRequest {
+                    run: &run,
+                    dir: &dir,
+                    scenario: &scenario,
+                    controller: cfg.controller,
+                    spin: cfg.wakeup.spin,
+                    sample_period: cfg.realtime.map(|f| Duration::from_secs_f64(scenario.dt() / f)),
+                };
+                // A refusal leaves nothing: no process started, the new directory removed.
+                Some(c.start(&request).inspect_err(|_| {
+                    if created {
+                        let _ = std::fs::remove_dir_all(&dir);
+                    }
+                    let _ = ipc::remove_run_files(run.prefix());
+                })?)
+            }
+        };
+        #[cfg(not(feature = "hosts"))]
+        let _ = created;
         let children = spawn_children(cfg, &scenario, &dir, &run)?;
-        write_processes(cfg, &dir, &run, &children)?;
+        #[cfg(feature = "hosts")]
+        let remote = bridge.as_ref().map(|b| remote_processes(b.agents())).unwrap_or_default();
+        #[cfg(not(feature = "hosts"))]
+        let remote = serde_json::Value::Null;
+        write_processes(cfg, &dir, &run, &children, remote)?;
         Ok(Launcher {
             cfg,
             stop,
@@ -198,6 +238,8 @@ impl<'a> Launcher<'a> {
             started,
             interrupted: false,
             monitor_ended_at: None,
+            #[cfg(feature = "hosts")]
+            bridge,
             _lock: lock,
         })
     }
@@ -237,13 +279,29 @@ impl<'a> Launcher<'a> {
     /// ([`Error::PhysicsFailed`]) once the run is gathered, unless the run was interrupted.
     pub fn stop(mut self, physics_status: Option<ExitStatus>) -> Result<RunOutcome, Error> {
         self.children.reap(SHUTDOWN_GRACE);
+        // The remote followers' recordings come back before anything is read; the bridge's
+        // nodes go before the run's files do.
+        #[cfg(feature = "hosts")]
+        let hosts = match self.bridge.take() {
+            Some(b) => b.finish(&self.dir),
+            None => Ok(Vec::new()),
+        };
+        #[cfg(not(feature = "hosts"))]
+        let hosts: Result<Vec<crate::output::report::HostReport>, Error> = Ok(Vec::new());
         let wall_s = self.started.elapsed().as_secs_f64();
         // Every process of the run is gone: remove what iceoryx2 left (dead nodes' files included).
         let _ = ipc::cleanup_dead_nodes(&self.run.config()?);
         let leftovers = ipc::remove_run_files(self.run.prefix());
         let dir = self.dir;
-        let outcome = gather(&dir, &self.scenario, self.cfg, wall_s, self.interrupted, self.monitor_ended_at);
+        let (hosts, hosts_failed) = match hosts {
+            Ok(h) => (h, None),
+            Err(e) => (Vec::new(), Some(e)),
+        };
+        let outcome = gather(&dir, &self.scenario, self.cfg, wall_s, self.interrupted, self.monitor_ended_at, hosts);
         leftovers?;
+        if let Some(e) = hosts_failed {
+            return Err(e);
+        }
         let report = outcome?;
         for w in warnings(&report) {
             eprintln!("muv: warning: {w}");
@@ -282,7 +340,8 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     }
     let mut children =
         Children { physics, monitor: spawn(ProcessRole::Monitor, run, &monitor_args)?, followers: vec![] };
-    for id in scenario.follower_ids() {
+    // Followers placed on agents are started there, by their agents.
+    for id in scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()) {
         let mut args = vec![
             "--dir".into(),
             d.clone(),
@@ -307,8 +366,18 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
 
 /// Which OS process is which, for `ps`, for a user who wants to `kill -9` one, and for tests;
 /// and what `muv report DIR` needs to rebuild the report should the launcher die.
-fn write_processes(cfg: &RunConfig, dir: &Path, run: &RunId, children: &Children) -> Result<(), Error> {
-    let pids = serde_json::json!({
+///
+/// `followers` are the pids of this host (the physics kills and restarts by them);
+/// `remote_followers` those of followers on agents, each with its agent and host.
+fn write_processes(
+    cfg: &RunConfig,
+    dir: &Path,
+    run: &RunId,
+    children: &Children,
+    remote: serde_json::Value,
+) -> Result<(), Error> {
+    let mut pids = serde_json::json!({
+        "host": crate::runtime::place::host_name(),
         "launcher": std::process::id(),
         "prefix": run.prefix(),
         "controller": cfg.controller.name(),
@@ -319,7 +388,22 @@ fn write_processes(cfg: &RunConfig, dir: &Path, run: &RunId, children: &Children
         "monitor": children.monitor.id(),
         "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
     });
+    if !remote.is_null() {
+        pids["remote_followers"] = remote;
+    }
     runtime::write_json(&RunDir::new(dir).processes(), &pids)
+}
+
+/// The remote followers for processes.json: id → agent, host, pid.
+#[cfg(feature = "hosts")]
+fn remote_processes(agents: &[crate::runtime::hosts::bridge::RemoteAgent]) -> serde_json::Value {
+    let mut out = serde_json::Map::new();
+    for a in agents {
+        for (id, pid) in &a.pids {
+            out.insert(id.to_string(), serde_json::json!({ "agent": a.name, "host": a.host, "pid": pid }));
+        }
+    }
+    serde_json::Value::Object(out)
 }
 
 /// Runs a scenario as separate processes and writes its run directory: [`Launcher::start`],
@@ -356,6 +440,7 @@ fn gather(
     wall_s: f64,
     interrupted: bool,
     monitor_ended_at: Option<f64>,
+    hosts: Vec<crate::output::report::HostReport>,
 ) -> Result<crate::output::report::Report, Error> {
     // A killed process leaves its mapped recording at the size it had room for: cut it.
     let run_dir = RunDir::new(dir);
@@ -472,6 +557,7 @@ fn gather(
         } else {
             link_mismatches(&physics, &monitor)
         },
+        hosts,
     });
     run_dir.write_report(&report)?;
     Ok(report)
@@ -670,6 +756,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         // Not used to gather a report.
         wakeup: ipc::WakeupConfig::default(),
         csv: crate::output::digest::CsvViews::Auto,
+        placement: crate::runtime::place::Placement::default(),
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();
@@ -677,7 +764,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
         _ => 0.0,
     };
-    gather(dir, &scenario, &cfg, wall_s, false, None)
+    gather(dir, &scenario, &cfg, wall_s, false, None, Vec::new())
 }
 
 #[cfg(test)]

@@ -8,10 +8,13 @@
 //! functions `muv sim` uses, so that a lockstep run and `muv sim` agree byte for byte.
 
 pub mod follower;
+#[cfg(feature = "hosts")]
+pub mod hosts;
 pub mod launch;
 pub mod live;
 pub mod monitor;
 pub mod physics;
+pub mod place;
 pub mod process;
 pub mod stale;
 
@@ -25,6 +28,41 @@ use crate::fleet::scenario::Scenario;
 use crate::ipc::{IpcError, RunId};
 use crate::output::report::{Fault, MessageCount};
 use crate::output::run_dir::RunDir;
+
+#[cfg(feature = "hosts")]
+pub use hosts::agent::AgentConfig;
+
+/// A validated `muv agent` request (built without the `hosts` feature: refused when run).
+#[cfg(not(feature = "hosts"))]
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// The agent's name.
+    pub name: String,
+    /// Endpoints to listen on.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Where the runs' directories go.
+    pub work: Option<PathBuf>,
+    /// Say nothing but errors.
+    pub quiet: bool,
+}
+
+/// `muv agent`: serves runs of other hosts until `stop` ([`hosts::agent::run`]).
+#[cfg(feature = "hosts")]
+pub fn serve_agent(cfg: &AgentConfig, stop: &std::sync::atomic::AtomicBool) -> Result<(), Error> {
+    hosts::agent::run(cfg, stop)
+}
+
+/// `muv agent` in a build without the `hosts` feature: says how to get one.
+#[cfg(not(feature = "hosts"))]
+pub fn serve_agent(cfg: &AgentConfig, _stop: &std::sync::atomic::AtomicBool) -> Result<(), Error> {
+    Err(Error::Usage(format!(
+        "muv agent --name {}: this muv was built without the `hosts` feature (Zenoh); build it with \
+         `cargo build --release --features hosts`",
+        cfg.name
+    )))
+}
 
 /// How long a follower or the monitor waits for the physics before asking whether it is alive.
 pub const PHYSICS_SILENCE: Duration = Duration::from_millis(500);

@@ -4,6 +4,8 @@
 
 #[path = "../common/mod.rs"]
 mod common;
+#[cfg(feature = "hosts")]
+mod hosts;
 mod ipc;
 mod links;
 mod process_faults;

@@ -4,7 +4,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Run control from the launcher or the physics to all processes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::Control/v1")]
 pub struct ControlMsg {

@@ -8,7 +8,7 @@ use crate::fleet::link::{Delivery, Packet};
 /// A packet the links delivered to one follower at one sample, published by the physics on the
 /// receiver's delivery service (`link/to/<id>`) before it announces the sample: the receiver
 /// reads only these, at the sample they arrive, never a lost packet nor an early one.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::Delivery/v1")]
 pub struct DeliveryMsg {

@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// restarted follower at every sample until its first step-done. Only runs with `controller.fault_aware = true` and
 /// thruster faults have the service. The newest message of a sample not after the follower's
 /// own is what it knows ([`Follower::diagnose`](crate::paper::control::Follower::diagnose)).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::Diagnosis/v1")]
 pub struct DiagnosisMsg {

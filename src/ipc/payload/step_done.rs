@@ -5,7 +5,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// "Follower `id` is done with step `step`", sent every step (and as hello at start-up with
 /// [`HELLO_STEP`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::StepDone/v2")]
 pub struct StepDoneMsg {

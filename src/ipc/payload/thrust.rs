@@ -6,7 +6,7 @@ use crate::fleet::wire;
 
 /// A thrust command of one follower, published only when its trigger fires (event), so that
 /// the number of samples on a thrust service is the real communication load.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::Thrust/v1")]
 pub struct ThrustMsg {

@@ -1,0 +1,484 @@
+//! `muv agent --name NAME`: the process on an extra host that runs the followers a run places
+//! there (`muv run … --place 3,4@NAME`).
+//!
+//! For each run it is asked to serve it checks the scenario (same hash, same resolution:
+//! another muv version is refused), makes an iceoryx2 domain of its own (a prefix and a root
+//! of its own, so it shares nothing with any other run on its host), writes the scenario to a
+//! directory of its own, and starts the followers as its children. In that domain it stands
+//! for the physics: a node named `physics` publishes the states each sample brings and
+//! announces the sample on the domain's futex page; another node reads the followers'
+//! step-dones and commands and sends them back. When the run ends it hands back the
+//! followers' recordings and removes everything the run had on this host.
+//!
+//! Its followers die with it (`PR_SET_PDEATHSIG`, and a follower whose physics node is gone
+//! stops), and a run whose launcher is gone (its liveliness token lost) is ended here too.
+
+use std::path::{Path, PathBuf};
+use std::process::Child;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use zenoh::Wait;
+use zenoh::sample::SampleKind;
+
+use super::bridge::needed_states;
+use super::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
+use super::{ASK_TIMEOUT, HostError, zerr};
+use crate::error::Error;
+use crate::fleet::scenario::Scenario;
+use crate::ipc::{self, ControlMsg, DeliveryMsg, DiagnosisMsg, FutexPage, Pub, RECLAIM_TIMEOUT, Role, RunId, StateMsg};
+use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
+use crate::output::run_dir::RunDir;
+use crate::runtime::process::ProcessRole;
+use crate::runtime::{place, stale};
+
+/// A validated `muv agent` request.
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// The agent's name, which `--place IDS@NAME` names.
+    pub name: String,
+    /// Zenoh endpoints to listen on (`tcp/0.0.0.0:7447`).
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to (a router, or the run's host).
+    pub connect: Vec<String>,
+    /// Where the runs' directories go [default: `$TMPDIR/muv-agent-<name>`].
+    pub work: Option<PathBuf>,
+    /// Say nothing but errors.
+    pub quiet: bool,
+}
+
+/// How long the agent waits between looks at its queries and children.
+const POLL: Duration = Duration::from_millis(20);
+/// How long the threads of a run wait for something before they look at their quit flag.
+const IDLE: Duration = Duration::from_millis(50);
+/// How long a run's followers get to end after their run did, before they are killed.
+const GRACE: Duration = Duration::from_secs(5);
+
+/// Serves runs until `stop` (Ctrl-C, SIGTERM): then ends every run it serves, its followers
+/// included, and removes what they had in shared memory.
+pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
+    place::check_agent_name(&cfg.name).map_err(HostError::Usage)?;
+    if cfg.listen.is_empty() && cfg.connect.is_empty() {
+        return Err(HostError::Usage("muv agent: give --listen ENDPOINT (or --connect ENDPOINT)".into()).into());
+    }
+    crate::runtime::quiet_iceoryx2_logs();
+    // What an agent killed outright left on this host (its runs' domains) goes first.
+    for c in stale::clean(false) {
+        if let stale::Cleaned::Removed { prefix, files } = c
+            && !cfg.quiet
+        {
+            eprintln!(
+                "muv agent: removed {files} shared-memory files left by run {prefix}, whose processes are all gone"
+            );
+        }
+    }
+    let work = cfg.work.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("muv-agent-{}", cfg.name)));
+    std::fs::create_dir_all(&work).map_err(Error::io(&work))?;
+    let session = super::open_session(&cfg.listen, &cfg.connect, ASK_TIMEOUT)?;
+    // On standard output, one line, once it serves: scripts and tests wait for it.
+    let ready = |what: &str, v: &[String]| (!v.is_empty()).then(|| format!("{what} {}", v.join(" ")));
+    let said: Vec<String> =
+        [ready("listening on", &cfg.listen), ready("connected to", &cfg.connect)].into_iter().flatten().collect();
+    println!("muv agent {}: {}", cfg.name, said.join(", "));
+    let _token = session.liveliness().declare_token(key::agent(&cfg.name)).wait().map_err(zerr("declare the agent"))?;
+    let starts = session.declare_queryable(key::start(&cfg.name)).wait().map_err(zerr("serve start requests"))?;
+    let finishes = session
+        .declare_queryable(format!("muv/run/*/finish/{}", cfg.name))
+        .wait()
+        .map_err(zerr("serve finish requests"))?;
+    let mut runs: Vec<AgentRun> = Vec::new();
+    while !stop.load(Ordering::SeqCst) {
+        if let Ok(Some(query)) = starts.recv_timeout(POLL) {
+            let reply = match query.payload().map(|p| wire::decode::<StartRequest>(&p.to_bytes(), "start request")) {
+                Some(Ok(req)) => match AgentRun::start(&session, cfg, &work, &req) {
+                    Ok(run) => {
+                        let reply = StartReply::Started { host: super::host_name(), pids: run.pids() };
+                        if !cfg.quiet {
+                            eprintln!("muv agent {}: run {}: followers {:?} started", cfg.name, req.run, req.followers);
+                        }
+                        runs.push(run);
+                        reply
+                    }
+                    Err(why) => {
+                        if !cfg.quiet {
+                            eprintln!("muv agent {}: refused run {}: {why}", cfg.name, req.run);
+                        }
+                        StartReply::Refused(why)
+                    }
+                },
+                Some(Err(e)) => StartReply::Refused(e.to_string()),
+                None => StartReply::Refused("an empty start request".into()),
+            };
+            let _ = query.reply(query.key_expr().clone(), wire::encode(&reply)?).wait();
+        }
+        while let Ok(Some(query)) = finishes.try_recv() {
+            let name = key::finish_run(query.key_expr().as_str()).unwrap_or("").to_owned();
+            let answer = match runs.iter().position(|r| r.name == name) {
+                Some(i) => Finished::Files(runs.swap_remove(i).finish()),
+                None => Finished::Unknown(format!("no run {name} here")),
+            };
+            let _ = query.reply(query.key_expr().clone(), wire::encode(&answer)?).wait();
+        }
+        for r in &mut runs {
+            r.poll();
+        }
+        // A run whose launcher is gone: nobody will ask for its end.
+        while let Some(i) = runs.iter().position(|r| r.orphaned.load(Ordering::SeqCst)) {
+            let r = runs.swap_remove(i);
+            if !cfg.quiet {
+                eprintln!("muv agent {}: run {}: its launcher is gone; ending its followers", cfg.name, r.name);
+            }
+            r.finish();
+        }
+    }
+    for r in runs {
+        r.finish();
+    }
+    Ok(())
+}
+
+/// One run this agent serves.
+struct AgentRun {
+    name: String,
+    run: RunId,
+    dir: PathBuf,
+    children: Vec<(u32, Child, Option<zenoh::liveliness::LivelinessToken>)>,
+    quit: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<Result<(), Error>>>,
+    orphaned: Arc<AtomicBool>,
+    _launcher_watch: zenoh::pubsub::Subscriber<()>,
+    // Last: held until the run's files are gone.
+    _lock: stale::RunLock,
+}
+
+/// FNV-1a of a scenario's text: the hash every process of a run checks (`runtime::config_hash`).
+fn text_hash(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+impl AgentRun {
+    /// Checks the request and starts its followers; `Err` is the reason of a refusal.
+    fn start(session: &zenoh::Session, cfg: &AgentConfig, work: &Path, req: &StartRequest) -> Result<Self, String> {
+        if req.protocol != wire::PROTOCOL {
+            return Err(format!("protocol {} asked, this agent speaks {}", req.protocol, wire::PROTOCOL));
+        }
+        let hash = text_hash(&req.scenario_toml);
+        if hash != req.hash {
+            return Err(format!("scenario hash {:016x} differs from the hash of its text here, {hash:016x}", req.hash));
+        }
+        place::check_agent_name(&req.run).map_err(|_| format!("run name {:?} is not one muv makes", req.run))?;
+        let dir = work.join(&req.run);
+        let scenario = write_scenario(&dir, req).inspect_err(|_| {
+            let _ = std::fs::remove_dir_all(&dir);
+        })?;
+        if let Some(id) = req.followers.iter().find(|id| scenario.follower(**id).is_none()) {
+            let _ = std::fs::remove_dir_all(&dir);
+            return Err(format!("the scenario has no follower {id}"));
+        }
+        Self::launch(session, cfg, req, dir, scenario)
+    }
+
+    /// The domain, the threads, the followers (in that order: their hellos find the threads).
+    fn launch(
+        session: &zenoh::Session,
+        cfg: &AgentConfig,
+        req: &StartRequest,
+        dir: PathBuf,
+        scenario: Scenario,
+    ) -> Result<Self, String> {
+        let s = |e: Error| e.to_string();
+        let z = |e: HostError| e.to_string();
+        let run = RunId::generate();
+        let lock = stale::RunLock::acquire(&run).map_err(s)?;
+        let quit = Arc::new(AtomicBool::new(false));
+        let down_sub =
+            session.declare_subscriber(key::down(&req.run, &cfg.name)).wait().map_err(|e| z(zerr("subscribe")(e)))?;
+        let up_pub = session
+            .declare_publisher(key::up(&req.run, &cfg.name))
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(|e| z(zerr("publish")(e)))?;
+        let spin = Duration::from_micros(req.spin_us);
+        let mut threads = Vec::new();
+        {
+            let (run, scenario, followers, quit) = (run.clone(), scenario.clone(), req.followers.clone(), quit.clone());
+            threads.push(
+                std::thread::Builder::new()
+                    .name("muv-agent-down".into())
+                    .spawn(move || down_loop(&run, &scenario, &followers, &down_sub, &quit))
+                    .map_err(|e| e.to_string())?,
+            );
+        }
+        {
+            let (run, followers, quit) = (run.clone(), req.followers.clone(), quit.clone());
+            let n = scenario.file.followers.len();
+            threads.push(
+                std::thread::Builder::new()
+                    .name("muv-agent-up".into())
+                    .spawn(move || up_loop(&run, n, &followers, &up_pub, &quit, spin))
+                    .map_err(|e| e.to_string())?,
+            );
+        }
+        let orphaned = Arc::new(AtomicBool::new(false));
+        let flag = orphaned.clone();
+        let watch = session
+            .liveliness()
+            .declare_subscriber(key::launcher(&req.run))
+            .history(true)
+            .callback(move |s| {
+                if s.kind() == SampleKind::Delete {
+                    flag.store(true, Ordering::SeqCst);
+                }
+            })
+            .wait()
+            .map_err(|e| z(zerr("watch the launcher")(e)))?;
+        let mut me = AgentRun {
+            name: req.run.clone(),
+            run,
+            dir,
+            children: Vec::new(),
+            quit,
+            threads,
+            orphaned,
+            _launcher_watch: watch,
+            _lock: lock,
+        };
+        let wakeup = WakeupConfig { mechanism: Wakeup::Futex, spin };
+        for &id in &req.followers {
+            match me.spawn(session, id, req, &wakeup) {
+                Ok(()) => {}
+                Err(e) => {
+                    me.finish();
+                    return Err(e);
+                }
+            }
+        }
+        Ok(me)
+    }
+
+    fn spawn(
+        &mut self,
+        session: &zenoh::Session,
+        id: u32,
+        req: &StartRequest,
+        wakeup: &WakeupConfig,
+    ) -> Result<(), String> {
+        let child = ProcessRole::Follower
+            .command(&self.run)
+            .map_err(|e| e.to_string())?
+            .args(["--dir", &self.dir.display().to_string(), "--id", &id.to_string()])
+            .args(["--controller", req.controller.name()])
+            .args(crate::runtime::process::wakeup_args(wakeup))
+            .spawn()
+            .map_err(|e| format!("cannot start follower {id}: {e}"))?;
+        let token = session.liveliness().declare_token(key::follower(&req.run, id)).wait().ok();
+        self.children.push((id, child, token));
+        Ok(())
+    }
+
+    /// (follower id, pid).
+    fn pids(&self) -> Vec<(u32, u32)> {
+        self.children.iter().map(|(id, c, _)| (*id, c.id())).collect()
+    }
+
+    /// A follower whose process ended loses its token: the run's host takes it for dead.
+    fn poll(&mut self) {
+        for (_, child, token) in &mut self.children {
+            if token.is_some() && matches!(child.try_wait(), Ok(Some(_)) | Err(_)) {
+                *token = None;
+            }
+        }
+    }
+
+    /// Ends the run here: the followers get [`GRACE`] to end (they stop on the run's stop, or
+    /// when the stand-in physics closes), then are killed; the recordings are read, and the
+    /// run's shared memory and directory removed. Returns the recordings.
+    fn finish(mut self) -> Vec<(u32, Vec<u8>)> {
+        let until = Instant::now() + GRACE;
+        let mut asked_to_close = false;
+        for (_, child, token) in &mut self.children {
+            loop {
+                match child.try_wait() {
+                    Ok(Some(_)) | Err(_) => break,
+                    Ok(None) if Instant::now() >= until => {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        break;
+                    }
+                    Ok(None) => {
+                        // A run ended without its stop (its launcher gone): close the lockstep.
+                        if !asked_to_close && self.orphaned.load(Ordering::SeqCst) {
+                            self.quit.store(true, Ordering::SeqCst);
+                            asked_to_close = true;
+                        }
+                        std::thread::sleep(POLL);
+                    }
+                }
+            }
+            *token = None;
+        }
+        self.quit.store(true, Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        let run_dir = RunDir::new(&self.dir);
+        let files = self
+            .children
+            .iter()
+            .filter_map(|(id, _, _)| {
+                let path = run_dir.follower_bin(*id);
+                crate::output::record::trim(&path).ok()?;
+                std::fs::read(&path).ok().map(|bytes| (*id, bytes))
+            })
+            .collect();
+        if let Ok(icfg) = self.run.config() {
+            let _ = ipc::cleanup_dead_nodes(&icfg);
+        }
+        let _ = ipc::remove_run_files(self.run.prefix());
+        let _ = std::fs::remove_dir_all(&self.dir);
+        files
+    }
+}
+
+/// Writes the run's scenario and vehicle files into `dir` and loads them as a follower will;
+/// refuses a scenario this muv resolves to another text (another version).
+fn write_scenario(dir: &Path, req: &StartRequest) -> Result<Scenario, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let run_dir = RunDir::new(dir);
+    for (path, text) in [(run_dir.scenario(), &req.scenario_toml), (run_dir.vehicle(), &req.vehicle_toml)] {
+        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    let scenario = run_dir.load_scenario().map_err(|e| format!("the scenario does not load here: {e}"))?;
+    if scenario.resolved_toml(RunDir::VEHICLE) != req.scenario_toml {
+        return Err("this agent resolves the scenario to another text (another muv version?)".into());
+    }
+    Ok(scenario)
+}
+
+/// The stand-in physics: every sample the run's host sends is published here as the physics
+/// publishes it there (deliveries, diagnoses, states, then the announcement).
+fn down_loop(
+    run: &RunId,
+    scenario: &Scenario,
+    followers: &[u32],
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    quit: &AtomicBool,
+) -> Result<(), Error> {
+    let icfg = run.config()?;
+    let node = ipc::create_node(&icfg, Role::Physics)?;
+    let n = scenario.file.followers.len();
+    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut states: Vec<(u32, Pub<StateMsg>)> = Vec::new();
+    for id in needed_states(scenario, followers) {
+        let service = ipc::open_state(&node, id, n)?;
+        states.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
+        services.push(Box::new(service));
+    }
+    let mut deliveries: Vec<(u32, Pub<DeliveryMsg>)> = Vec::new();
+    if !scenario.network().is_ideal() {
+        for &id in followers {
+            let neighbours = scenario.follower(id).map_or(0, |s| s.neighbours.len());
+            let service = ipc::open_delivery(&node, id, n, neighbours)?;
+            deliveries.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
+            services.push(Box::new(service));
+        }
+    }
+    let mut diagnoses: Vec<(u32, Pub<DiagnosisMsg>)> = Vec::new();
+    if scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty() {
+        for &id in followers {
+            let service = ipc::open_diagnosis(&node, id, n)?;
+            diagnoses.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
+            services.push(Box::new(service));
+        }
+    }
+    let control_service = ipc::open_control(&node, n)?;
+    let control: Pub<ControlMsg> = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
+    let page = FutexPage::open(run)?;
+    let find = |list: &[(u32, Pub<_>)], id: u32| list.iter().position(|(i, _)| *i == id);
+    while !quit.load(Ordering::SeqCst) {
+        let sample = match sub.recv_timeout(IDLE) {
+            Ok(Some(sample)) => sample,
+            Ok(None) => continue,
+            // The session is closing.
+            Err(_) => break,
+        };
+        match wire::decode::<Down>(&sample.payload().to_bytes(), "a sample")? {
+            Down::Sample { states: s, deliveries: d, diagnoses: g, .. } => {
+                for (to, msg) in d {
+                    if let Some(i) = find(&deliveries, to) {
+                        ipc::publish(&deliveries[i].1, msg)?;
+                    }
+                }
+                for msg in g {
+                    if let Some(i) = diagnoses.iter().position(|(id, _)| *id == msg.id) {
+                        ipc::publish(&diagnoses[i].1, msg)?;
+                    }
+                }
+                for msg in s {
+                    if let Some(i) = states.iter().position(|(id, _)| *id == msg.id) {
+                        ipc::publish(&states[i].1, msg)?;
+                    }
+                }
+                page.announce()?;
+            }
+            Down::Control(msg) => {
+                ipc::publish(&control, msg)?;
+                page.announce_control()?;
+            }
+        }
+    }
+    // Tells the followers the physics is gone, as the physics does when it closes.
+    let _ = page.close();
+    drop(services);
+    Ok(())
+}
+
+/// The followers' answers, each sent on as it comes: the commands published since the last
+/// step-done (read after the step-done, so a command published before it is always found),
+/// then the step-done.
+fn up_loop(
+    run: &RunId,
+    n: usize,
+    followers: &[u32],
+    publisher: &zenoh::pubsub::Publisher<'static>,
+    quit: &AtomicBool,
+    spin: Duration,
+) -> Result<(), Error> {
+    let icfg = run.config()?;
+    let node = ipc::create_node(&icfg, Role::Bridge)?;
+    let done_service = ipc::open_step_done(&node, n)?;
+    let done: Sub<StepDoneMsg> = ipc::create_subscriber(&node, &done_service, RECLAIM_TIMEOUT)?;
+    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut thrusts: Vec<(u32, Sub<ThrustMsg>)> = Vec::new();
+    for &id in followers {
+        let service = ipc::open_thrust(&node, id, n)?;
+        thrusts.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
+        services.push(Box::new(service));
+    }
+    let page = FutexPage::open(run)?;
+    loop {
+        let seen = page.arrivals();
+        while let Some(sample) = done.receive().map_err(crate::runtime::receive_err("step-done"))? {
+            let msg = *sample;
+            let mut up = Up { thrusts: Vec::new(), done: msg };
+            if let Some((_, sub)) = thrusts.iter().find(|(id, _)| *id == msg.id) {
+                while let Some(t) = sub.receive().map_err(crate::runtime::receive_err("thrust"))? {
+                    up.thrusts.push(*t);
+                }
+            }
+            publisher.put(wire::encode(&up)?).wait().map_err(zerr("send an answer"))?;
+        }
+        if quit.load(Ordering::SeqCst) {
+            break;
+        }
+        match page.wait_arrivals(seen, 1, Instant::now() + IDLE, spin) {
+            Err(ipc::IpcError::Interrupted) | Ok(()) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    drop(services);
+    Ok(())
+}

@@ -1,0 +1,317 @@
+//! Several hosts on one machine: an agent (`muv agent`) in an iceoryx2 domain of its own,
+//! joined to the run's host over loopback TCP (Zenoh), runs some followers of a `muv run`.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{report, scenario, serial, shm_files};
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+/// A free TCP port on loopback (bound, read, released: the agent binds it right after).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A `muv agent` process, killed with the test should the test fail.
+struct Agent {
+    child: Child,
+    endpoint: String,
+}
+
+impl Agent {
+    fn start(name: &str) -> Agent {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let mut child = Command::new(MUV)
+            .args(["agent", "--quiet", "--name", name, "--listen", &endpoint])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        // It says where it listens once it serves.
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        assert!(line.contains("listening on"), "agent said {line:?}");
+        Agent { child, endpoint }
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Ctrl-C, and its exit status.
+    fn interrupt(mut self) -> std::process::ExitStatus {
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
+        let until = Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(Instant::now() < until, "the agent did not end on Ctrl-C");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Agent {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn run_args<'a>(agent: &'a Agent, out: &'a Path, extra: &[&'a str]) -> Vec<String> {
+    let mut v: Vec<String> = vec!["run".into(), scenario("helix").to_str().unwrap().into()];
+    v.extend(["--connect".into(), agent.endpoint.clone(), "--out".into(), out.display().to_string()]);
+    v.extend(["--quiet".into(), "--no-plot".into()]);
+    v.extend(extra.iter().map(|s| s.to_string()));
+    v
+}
+
+fn processes(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
+}
+
+/// Waits until processes.json names the remote followers; returns (id, pid) of each.
+fn remote_pids(dir: &Path) -> Vec<(u32, u32)> {
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(dir.join("processes.json"))
+            && let Ok(p) = serde_json::from_str::<serde_json::Value>(&text)
+            && let Some(remote) = p["remote_followers"].as_object()
+        {
+            return remote.iter().map(|(id, v)| (id.parse().unwrap(), v["pid"].as_u64().unwrap() as u32)).collect();
+        }
+        assert!(Instant::now() < until, "no remote followers in processes.json");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn parent_of(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(") ")?.1.split(' ').nth(1)?.parse().ok()
+}
+
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
+}
+
+fn wait_for(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < until, "muv run did not end within {limit:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn sim(out: &Path, set: &str) -> Output {
+    let out = Command::new(MUV)
+        .args(["sim", scenario("helix").to_str().unwrap(), "--set", set, "--quiet", "--no-plot", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+#[test]
+fn followers_on_another_host_equal_sim_and_are_the_agents_children() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let (run, reference) = (tmp.path().join("run"), tmp.path().join("sim"));
+    let before = shm_files();
+    let agent = Agent::start("hosts-b1");
+    let set = "scenario.duration=20";
+    let mut launcher =
+        Command::new(MUV).args(run_args(&agent, &run, &["--place", "3,4@hosts-b1", "--set", set])).spawn().unwrap();
+    let remote = remote_pids(&run);
+    assert_eq!(remote.iter().map(|(id, _)| *id).collect::<Vec<_>>(), vec![3, 4]);
+    for (id, pid) in &remote {
+        // Read while the run runs: a remote follower is the agent's child, not the launcher's.
+        if let Some(parent) = parent_of(*pid) {
+            assert_eq!(parent, agent.pid(), "follower {id} (pid {pid}) is not the agent's child");
+        }
+    }
+    let local = processes(&run)["followers"].as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+    assert_eq!(local, vec!["1", "2"], "the launcher started only the local followers");
+    assert!(wait_for(&mut launcher, Duration::from_secs(120)).success());
+    sim(&reference, set);
+    for f in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
+        let (a, b) = (std::fs::read(run.join(f)).unwrap(), std::fs::read(reference.join(f)).unwrap());
+        assert!(a == b, "{f} differs between muv run across two hosts and muv sim");
+    }
+    let (rr, rs) = (report(&run), report(&reference));
+    assert_eq!(rr["followers"], rs["followers"]);
+    let hosts = rr["runtime"]["hosts"].as_array().unwrap();
+    assert_eq!(hosts.len(), 1);
+    let h = &hosts[0];
+    assert_eq!(h["agent"], "hosts-b1");
+    assert_eq!(h["followers"], serde_json::json!([3, 4]));
+    let steps = rr["steps"].as_u64().unwrap();
+    // One message per sample down (and the stop), one per follower and sample up (and hellos).
+    assert!(h["messages_to"].as_u64().unwrap() >= steps, "{h}");
+    assert!(h["messages_from"].as_u64().unwrap() >= 2 * steps, "{h}");
+    assert!(h["bytes_to"].as_u64().unwrap() > steps * 100, "{h}");
+    assert!(h["round_trip_us"][0].as_f64().unwrap() > 0.0, "{h}");
+    for (_, pid) in &remote {
+        assert!(!alive(*pid), "remote follower {pid} outlived the run");
+    }
+    // The agent lives on, and holds nothing of the finished run in either domain.
+    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert!(agent.interrupt().success(), "the agent's Ctrl-C exit");
+}
+
+#[test]
+fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let before = shm_files();
+    let agent = Agent::start("hosts-b2");
+    let args = run_args(&agent, &run, &["--place", "3,4@hosts-b2", "--set", "scenario.duration=10", "--realtime", "2"]);
+    let launched = Instant::now();
+    let mut launcher = Command::new(MUV).args(args).spawn().unwrap();
+    let remote = remote_pids(&run);
+    std::thread::sleep(Duration::from_millis(1500));
+    // The physics started after the launch: at most this much simulated time has passed.
+    let killed_by_s = 2.0 * launched.elapsed().as_secs_f64();
+    unsafe { libc::kill(agent.pid() as i32, libc::SIGKILL) };
+    assert!(wait_for(&mut launcher, Duration::from_secs(60)).success(), "the run must finish");
+    let r = report(&run);
+    let deaths: Vec<(u64, f64, f64)> = r["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "death")
+        .map(|f| (f["follower"].as_u64().unwrap(), f["at_s"].as_f64().unwrap(), f["detected_at_s"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(deaths.iter().map(|d| d.0).collect::<Vec<_>>(), vec![3, 4], "{}", r["faults"]);
+    // Detected within 1 s of wall time (2 s of simulated time at factor 2) of the kill.
+    assert!(deaths.iter().all(|d| d.2 <= killed_by_s + 2.0), "killed by t = {killed_by_s} s: {deaths:?}");
+    assert_eq!(r["steps"].as_u64().unwrap(), 1000, "the run goes on to its end");
+    // The followers did not run on as orphans.
+    let until = Instant::now() + Duration::from_secs(3);
+    while remote.iter().any(|(_, p)| alive(*p)) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for (id, pid) in &remote {
+        assert!(!alive(*pid), "follower {id} (pid {pid}) outlived its agent");
+    }
+    // The killed agent's domain is removed as any dead run's: by `muv clean` (or the agent's
+    // next start).
+    let clean = Command::new(MUV).arg("clean").output().unwrap();
+    assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
+    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+}
+
+#[test]
+fn a_remote_follower_killed_mid_run_is_detected_and_the_run_finishes() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let before = shm_files();
+    let agent = Agent::start("hosts-b3");
+    let args = run_args(&agent, &run, &["--place", "3@hosts-b3", "--set", "scenario.duration=60"]);
+    let mut launcher = Command::new(MUV).args(args).spawn().unwrap();
+    let remote = remote_pids(&run);
+    std::thread::sleep(Duration::from_millis(700));
+    unsafe { libc::kill(remote[0].1 as i32, libc::SIGKILL) };
+    assert!(wait_for(&mut launcher, Duration::from_secs(120)).success());
+    let r = report(&run);
+    let deaths: Vec<u64> = r["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "death")
+        .map(|f| f["follower"].as_u64().unwrap())
+        .collect();
+    assert_eq!(deaths, vec![3], "{}", r["faults"]);
+    assert_eq!(r["steps"].as_u64().unwrap(), 6000, "the run goes on to its end");
+    // The agent handed back what follower 3 recorded before it died.
+    assert!(std::fs::metadata(run.join("follower-3.bin")).unwrap().len() > 0);
+    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert!(agent.interrupt().success());
+}
+
+fn refused(args: &[String], what: &str) -> String {
+    let out = Command::new(MUV).args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "{what}: {stderr}");
+    stderr
+}
+
+#[test]
+fn bad_hosts_input_is_refused_before_anything_starts() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let before = shm_files();
+    let agent = Agent::start("hosts-b4");
+    let out = |n: &str| -> PathBuf { tmp.path().join(n) };
+    let e = refused(&run_args(&agent, &out("a"), &["--place", "3@nosuch"]), "an unknown agent");
+    assert!(e.contains("no agent named nosuch") && e.contains("hosts-b4"), "{e}");
+    let mut unreachable = run_args(&agent, &out("b"), &["--place", "3@hosts-b4"]);
+    let dead_end = format!("tcp/127.0.0.1:{}", free_port());
+    unreachable[3] = dead_end.clone();
+    let e = refused(&unreachable, "an unreachable endpoint");
+    assert!(e.contains("cannot reach") && e.contains(&dead_end), "{e}");
+    let e = refused(&run_args(&agent, &out("c"), &["--place", "9@hosts-b4"]), "an unknown follower");
+    assert!(e.contains("no follower 9"), "{e}");
+    let e = refused(&run_args(&agent, &out("d"), &["--place", "3@hosts-b4", "--kill", "3@5"]), "a remote kill");
+    assert!(e.contains("--kill"), "{e}");
+    let e = refused(&run_args(&agent, &out("e"), &["--place", "3@hosts-b4", "--wakeup", "sockets"]), "sockets");
+    assert!(e.contains("futex"), "{e}");
+    let mut no_connect = run_args(&agent, &out("f"), &["--place", "3@hosts-b4"]);
+    no_connect.drain(2..4);
+    let e = refused(&no_connect, "--place without --connect");
+    assert!(e.contains("--connect"), "{e}");
+    for n in ["a", "b", "c", "d", "e", "f"] {
+        assert!(!out(n).exists(), "a refused run left its directory {n}");
+    }
+    let e = refused(
+        &["agent".into(), "--name".into(), "no/slash".into(), "--listen".into(), agent.endpoint.clone()],
+        "a bad name",
+    );
+    assert!(e.contains("agent name"), "{e}");
+    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert!(agent.interrupt().success());
+}
+
+#[test]
+fn an_agent_refuses_a_scenario_whose_hash_differs() {
+    use muv::runtime::hosts::wire::{PROTOCOL, StartReply, StartRequest};
+    let _s = serial();
+    let agent = Agent::start("hosts-b5");
+    let session =
+        muv::runtime::hosts::open_session(&[], std::slice::from_ref(&agent.endpoint), Duration::from_secs(5)).unwrap();
+    let text = std::fs::read_to_string(scenario("helix")).unwrap();
+    let request = StartRequest {
+        protocol: PROTOCOL,
+        run: "muvtest_hash".into(),
+        scenario_toml: text,
+        vehicle_toml: String::new(),
+        hash: 12345,
+        followers: vec![3],
+        controller: muv::paper::control::ControllerKind::AfxdoEt,
+        spin_us: 0,
+    };
+    // The agent's queryable may take a moment to be known to a new session.
+    let until = Instant::now() + Duration::from_secs(10);
+    let reply = loop {
+        match muv::runtime::hosts::bridge::request_start(&session, "hosts-b5", &request).unwrap() {
+            Some(r) => break r,
+            None if Instant::now() < until => std::thread::sleep(Duration::from_millis(100)),
+            None => panic!("the agent never answered"),
+        }
+    };
+    match reply {
+        StartReply::Refused(why) => assert!(why.contains("hash"), "{why}"),
+        other => panic!("a wrong hash was accepted: {other:?}"),
+    }
+    drop(session);
+    assert!(agent.interrupt().success());
+}
