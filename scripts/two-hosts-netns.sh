@@ -47,7 +47,7 @@ shm() { ls /dev/shm /tmp/iceoryx2 2>/dev/null | grep '^muv' | sort || true; }
 before=$(shm)
 
 # 1. Lockstep across the namespaces equals muv sim.
-start_agent
+start_agent; if [ -n "${SKIP1:-}" ]; then :; fi
 set_ops=(--set "scenario.duration=$DURATION")
 ip netns exec "$A" "$MUV" run topology/helix.toml --connect "tcp/$ADDR_B:$PORT" --place 3,4@b \
   "${set_ops[@]}" --out "$tmp/run" --quiet --no-plot

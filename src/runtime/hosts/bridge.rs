@@ -275,6 +275,8 @@ fn listen(
     let followers = session
         .liveliness()
         .declare_subscriber(key::followers(run))
+        // With the tokens alive now: a deletion is delivered for a token the subscriber knows.
+        .history(true)
         .callback(move |s| {
             if s.kind() == SampleKind::Delete
                 && let Some(id) = key::follower_id(s.key_expr().as_str())
@@ -290,6 +292,7 @@ fn listen(
     let agents_sub = session
         .liveliness()
         .declare_subscriber(key::AGENTS)
+        .history(true)
         .callback(move |s| {
             if s.kind() == SampleKind::Delete
                 && let Some(name) = key::agent_name(s.key_expr().as_str())

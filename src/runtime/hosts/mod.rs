@@ -35,7 +35,8 @@ use zenoh::Wait;
 
 /// Zenoh's lease of a link, ms: a peer silent this long is gone (its tokens with it). Zenoh
 /// sends keep-alives four times per lease; a process that dies closes its sockets and is seen
-/// gone at once, a cut cable after this long.
+/// gone at once, a cut cable after this long. A message that finds the link's queue full for as
+/// long closes the session too (a link too slow for what it must carry is a lost one).
 pub const LEASE_MS: u64 = 800;
 
 /// How long a launcher waits for agents to answer (discovery, a start request).
@@ -124,6 +125,9 @@ pub fn open_session(
     set(&mut cfg, "mode", "\"peer\"".into())?;
     set(&mut cfg, "scouting/multicast/enabled", "false".into())?;
     set(&mut cfg, "transport/link/tx/lease", LEASE_MS.to_string())?;
+    // A reliable message waiting for room in a dead link's queue would hold the session open
+    // for Zenoh's default 5 s: a lost connection is then seen after the lease, not after that.
+    set(&mut cfg, "transport/link/tx/queue/congestion_control/block/wait_before_close", (LEASE_MS * 1000).to_string())?;
     set(&mut cfg, "listen/endpoints", json(listen))?;
     set(&mut cfg, "connect/endpoints", json(connect))?;
     if !connect.is_empty() {
