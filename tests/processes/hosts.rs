@@ -315,3 +315,33 @@ fn an_agent_refuses_a_scenario_whose_hash_differs() {
     drop(session);
     assert!(agent.interrupt().success());
 }
+
+#[test]
+fn ctrl_c_ends_an_agent_and_every_follower_it_started() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let before = shm_files();
+    let agent = Agent::start("hosts-b6");
+    let args = run_args(&agent, &run, &["--place", "2,4@hosts-b6", "--set", "scenario.duration=8", "--realtime", "2"]);
+    let mut launcher = Command::new(MUV).args(args).spawn().unwrap();
+    let remote = remote_pids(&run);
+    std::thread::sleep(Duration::from_millis(1200));
+    let status = agent.interrupt();
+    assert!(status.success(), "the agent's exit on Ctrl-C: {status}");
+    for (id, pid) in &remote {
+        assert!(!alive(*pid), "follower {id} (pid {pid}) outlived its agent's Ctrl-C");
+    }
+    assert!(wait_for(&mut launcher, Duration::from_secs(60)).success(), "the run must finish");
+    let r = report(&run);
+    let dead: Vec<u64> = r["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "death")
+        .map(|f| f["follower"].as_u64().unwrap())
+        .collect();
+    assert_eq!(dead, vec![2, 4], "{}", r["faults"]);
+    // The agent removed its run's domain before it went; the launcher its own.
+    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+}

@@ -116,7 +116,7 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
         while let Ok(Some(query)) = finishes.try_recv() {
             let name = key::finish_run(query.key_expr().as_str()).unwrap_or("").to_owned();
             let answer = match runs.iter().position(|r| r.name == name) {
-                Some(i) => Finished::Files(runs.swap_remove(i).finish()),
+                Some(i) => Finished::Files(runs.swap_remove(i).finish(Ending::Asked)),
                 None => Finished::Unknown(format!("no run {name} here")),
             };
             let _ = query.reply(query.key_expr().clone(), wire::encode(&answer)?).wait();
@@ -127,16 +127,30 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
         // A run whose launcher is gone: nobody will ask for its end.
         while let Some(i) = runs.iter().position(|r| r.orphaned.load(Ordering::SeqCst)) {
             let r = runs.swap_remove(i);
-            if !cfg.quiet {
-                eprintln!("muv agent {}: run {}: its launcher is gone; ending its followers", cfg.name, r.name);
-            }
-            r.finish();
+            eprintln!(
+                "muv agent {}: run {}: its launcher is gone; ending its followers (their recordings stay in {})",
+                cfg.name,
+                r.name,
+                r.dir.display()
+            );
+            r.finish(Ending::Orphaned);
         }
     }
     for r in runs {
-        r.finish();
+        r.finish(Ending::Stopped);
     }
     Ok(())
+}
+
+/// Why a run ends on the agent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ending {
+    /// The launcher asked for the recordings: the run's stop has come.
+    Asked,
+    /// The launcher is gone: nobody will ask; the recordings are kept on this host.
+    Orphaned,
+    /// The agent itself stops (Ctrl-C): its followers end now.
+    Stopped,
 }
 
 /// One run this agent serves.
@@ -251,7 +265,7 @@ impl AgentRun {
             match me.spawn(session, id, req, &wakeup) {
                 Ok(()) => {}
                 Err(e) => {
-                    me.finish();
+                    me.finish(Ending::Stopped);
                     return Err(e);
                 }
             }
@@ -294,11 +308,15 @@ impl AgentRun {
     }
 
     /// Ends the run here: the followers get [`GRACE`] to end (they stop on the run's stop, or
-    /// when the stand-in physics closes), then are killed; the recordings are read, and the
-    /// run's shared memory and directory removed. Returns the recordings.
-    fn finish(mut self) -> Vec<(u32, Vec<u8>)> {
+    /// when the stand-in physics closes, at once unless the launcher asked), then are killed;
+    /// the recordings are read, and the run's shared memory removed, and its directory unless
+    /// nobody will fetch them. Returns the recordings.
+    fn finish(mut self, ending: Ending) -> Vec<(u32, Vec<u8>)> {
+        if ending != Ending::Asked {
+            // No stop will come: closing the lockstep tells the followers the physics is gone.
+            self.quit.store(true, Ordering::SeqCst);
+        }
         let until = Instant::now() + GRACE;
-        let mut asked_to_close = false;
         for (_, child, token) in &mut self.children {
             loop {
                 match child.try_wait() {
@@ -308,14 +326,7 @@ impl AgentRun {
                         let _ = child.wait();
                         break;
                     }
-                    Ok(None) => {
-                        // A run ended without its stop (its launcher gone): close the lockstep.
-                        if !asked_to_close && self.orphaned.load(Ordering::SeqCst) {
-                            self.quit.store(true, Ordering::SeqCst);
-                            asked_to_close = true;
-                        }
-                        std::thread::sleep(POLL);
-                    }
+                    Ok(None) => std::thread::sleep(POLL),
                 }
             }
             *token = None;
@@ -338,7 +349,9 @@ impl AgentRun {
             let _ = ipc::cleanup_dead_nodes(&icfg);
         }
         let _ = ipc::remove_run_files(self.run.prefix());
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if ending != Ending::Orphaned {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
         files
     }
 }
