@@ -154,7 +154,7 @@ pub enum Error {
     /// Between hosts (`muv agent`, `muv run --place`).
     #[cfg(feature = "hosts")]
     #[error(transparent)]
-    Hosts(#[from] crate::runtime::hosts::HostError),
+    Hosts(#[from] crate::net::HostError),
     /// A run directory could not be prepared, written or read.
     #[error(transparent)]
     RunDir(#[from] RunDirError),

@@ -28,6 +28,8 @@ pub use muv_paper as paper;
 pub mod error;
 pub mod fleet;
 pub mod ipc;
+#[cfg(feature = "hosts")]
+pub mod net;
 pub mod output;
 pub mod progress;
 pub mod replay;

@@ -122,6 +122,11 @@ struct MultiArgs {
     /// `--place 3,4@b`; repeat for several agents. The rest run here.
     #[arg(long, value_name = "IDS@NAME")]
     place: Vec<muv::runtime::place::Place>,
+    /// Run K followers per process (in scenario order) instead of one: a sample then wakes
+    /// each process once, which is what large fleets on few cores need (BENCHMARKS.md §4.6).
+    /// Each follower keeps its own node, ports and log; `--kill`/`--restart` need K = 1.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pack: usize,
 }
 
 /// `muv agent`.
@@ -164,6 +169,7 @@ impl MultiArgs {
                 wakeup: self.wakeup.config(),
                 csv: sim.csv,
                 placement: muv::runtime::place::Placement { connect: self.connect.clone(), places: self.place.clone() },
+                pack: self.pack,
             },
             guard,
         ))
@@ -689,6 +695,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 wakeup: WakeupArgs::default(),
                 connect: Vec::new(),
                 place: Vec::new(),
+                pack: 1,
             };
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;

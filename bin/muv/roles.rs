@@ -67,9 +67,10 @@ pub struct FollowerArgs {
     /// The run directory (with the resolved scenario.toml).
     #[arg(long)]
     dir: PathBuf,
-    /// The follower's id in the scenario.
-    #[arg(long)]
-    id: u32,
+    /// The follower's id in the scenario; repeated, several followers in this one process
+    /// (`muv run --pack K`).
+    #[arg(long, required = true)]
+    id: Vec<u32>,
     /// The law.
     #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
@@ -130,16 +131,26 @@ impl RoleCommand {
                 physics::run(&cfg, stop).map(drop)
             }
             RoleCommand::Follower(a) => {
-                let cfg = FollowerConfig {
-                    dir: a.dir,
-                    id: a.id,
-                    controller: a.controller,
-                    restart_at: a.restart_at,
-                    wakeup: a.wakeup.config(),
-                };
-                match muv::runtime::follower::run(&cfg)? {
-                    (Ending::Stopped, _) => Ok(()),
-                    (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),
+                let cfgs: Vec<FollowerConfig> =
+                    a.id.iter()
+                        .map(|&id| FollowerConfig {
+                            dir: a.dir.clone(),
+                            id,
+                            controller: a.controller,
+                            restart_at: a.restart_at,
+                            wakeup: a.wakeup.config(),
+                        })
+                        .collect();
+                if let [cfg] = &cfgs[..] {
+                    return match muv::runtime::follower::run(cfg)? {
+                        (Ending::Stopped, _) => Ok(()),
+                        (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),
+                    };
+                }
+                let ended = muv::runtime::follower::run_pack(&cfgs)?;
+                match ended.iter().find(|(_, e, _)| *e == Ending::PhysicsGone) {
+                    Some((id, _, _)) => Err(Error::PhysicsGone { follower: *id }),
+                    None => Ok(()),
                 }
             }
             RoleCommand::Monitor(a) => {

@@ -450,6 +450,30 @@ pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
     Ok((ending, process.stop()?))
 }
 
+/// Runs several followers in one process (`muv run --pack K`), each with its own node, ports
+/// and log exactly as in a process of its own, stepped in turn: the first of them blocks on
+/// the physics' announcement and the others find it already made, so a sample wakes this
+/// process once instead of once per follower. Returns how each ended and its events, in the
+/// order they ended.
+pub fn run_pack(cfgs: &[FollowerConfig]) -> Result<Vec<(u32, Ending, u64)>, Error> {
+    let mut live = cfgs.iter().map(FollowerProcess::start).collect::<Result<Vec<_>, _>>()?;
+    let mut ended = Vec::with_capacity(live.len());
+    while !live.is_empty() {
+        let mut i = 0;
+        while i < live.len() {
+            match live[i].step()? {
+                Flow::Continue => i += 1,
+                Flow::Done(ending) => {
+                    let process = live.remove(i);
+                    let id = process.id;
+                    ended.push((id, ending, process.stop()?));
+                }
+            }
+        }
+    }
+    Ok(ended)
+}
+
 /// Whether the physics node of the run is dead or gone.
 fn physics_gone(icfg: &iceoryx2::config::Config) -> Result<bool, Error> {
     Ok(!matches!(ipc::node_alive(icfg, &Role::Physics.node_name())?, Some(true)))

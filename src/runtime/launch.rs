@@ -54,13 +54,16 @@ pub struct RunConfig {
     pub csv: crate::output::digest::CsvViews,
     /// Followers on agents of other hosts (`--connect`, `--place`); empty: all here.
     pub placement: crate::runtime::place::Placement,
+    /// Followers per process on this host (`--pack`, 1: a process per follower).
+    pub pack: usize,
 }
 
 /// The children of a run.
 struct Children {
     physics: Child,
     monitor: Child,
-    followers: Vec<(u32, Child)>,
+    // The followers each process runs (one, or `--pack` of them).
+    followers: Vec<(Vec<u32>, Child)>,
 }
 
 impl Children {
@@ -137,6 +140,22 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     args
 }
 
+/// `--pack K`: at least 1; with more than one follower per process, no planned kill or
+/// restart (a kill ends a process, so it would take the other followers of its pack along).
+fn check_pack(cfg: &RunConfig) -> Result<(), Error> {
+    if cfg.pack == 0 {
+        return Err(Error::Usage("--pack 0: at least one follower per process".into()));
+    }
+    if cfg.pack > 1 && !(cfg.faults.kills.is_empty() && cfg.faults.restarts.is_empty()) {
+        return Err(Error::Usage(format!(
+            "--kill/--restart with --pack {}: a kill ends a process, and with it every follower it runs; \
+             use --pack 1 (the default) for follower faults",
+            cfg.pack
+        )));
+    }
+    Ok(())
+}
+
 /// The launcher of a `muv run`: [`Launcher::start`] validates, prepares the run directory and
 /// spawns every process, [`Launcher::step`] is one poll of the children (forwarding a stop to
 /// the physics), [`Launcher::stop`] reaps them, removes the run's shared memory and gathers
@@ -179,6 +198,7 @@ impl<'a> Launcher<'a> {
             return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
         }
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
+        check_pack(cfg)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
         // engine finds them in its scenario.
         cfg.faults.into_scenario(&mut scenario);
@@ -341,18 +361,17 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     let mut children =
         Children { physics, monitor: spawn(ProcessRole::Monitor, run, &monitor_args)?, followers: vec![] };
     // Followers placed on agents are started there, by their agents.
-    for id in scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()) {
-        let mut args = vec![
-            "--dir".into(),
-            d.clone(),
-            "--id".into(),
-            id.to_string(),
-            "--controller".into(),
-            cfg.controller.name().into(),
-        ];
+    let here: Vec<u32> =
+        scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()).collect();
+    for ids in here.chunks(cfg.pack.max(1)) {
+        let mut args = vec!["--dir".into(), d.clone()];
+        for id in ids {
+            args.extend(["--id".into(), id.to_string()]);
+        }
+        args.extend(["--controller".into(), cfg.controller.name().into()]);
         args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
         match spawn(ProcessRole::Follower, run, &args) {
-            Ok(c) => children.followers.push((id, c)),
+            Ok(c) => children.followers.push((ids.to_vec(), c)),
             Err(e) => {
                 interrupt(&children.physics);
                 children.reap(SHUTDOWN_GRACE);
@@ -386,7 +405,12 @@ fn write_processes(
         "wakeup": cfg.wakeup.mechanism.name(),
         "physics": children.physics.id(),
         "monitor": children.monitor.id(),
-        "followers": children.followers.iter().map(|(id, c)| (id.to_string(), c.id())).collect::<std::collections::BTreeMap<_, _>>(),
+        "pack": cfg.pack.max(1),
+        "followers": children
+            .followers
+            .iter()
+            .flat_map(|(ids, c)| ids.iter().map(move |id| (id.to_string(), c.id())))
+            .collect::<std::collections::BTreeMap<_, _>>(),
     });
     if !remote.is_null() {
         pids["remote_followers"] = remote;
@@ -757,6 +781,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         wakeup: ipc::WakeupConfig::default(),
         csv: crate::output::digest::CsvViews::Auto,
         placement: crate::runtime::place::Placement::default(),
+        pack: processes["pack"].as_u64().map_or(1, |p| p as usize),
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();

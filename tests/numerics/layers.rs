@@ -14,11 +14,12 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("fleet", &["paper"]),
     ("output", &["paper", "fleet", "progress"]),
     ("ipc", &["paper", "fleet"]),
-    ("error", &["paper", "fleet", "output", "ipc"]),
+    ("net", &["paper", "fleet", "ipc"]),
+    ("error", &["paper", "fleet", "output", "ipc", "net"]),
     ("sim", &["paper", "fleet", "output", "progress", "error"]),
     ("sweep", &["paper", "fleet", "output", "progress", "error", "sim"]),
     ("replay", &["paper", "fleet", "output", "error"]),
-    ("runtime", &["paper", "fleet", "output", "ipc", "progress", "error", "sim"]),
+    ("runtime", &["paper", "fleet", "output", "ipc", "net", "progress", "error", "sim"]),
 ];
 
 /// Imports against the layers that are being removed (issue 12); each entry goes with its fix.

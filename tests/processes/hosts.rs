@@ -283,11 +283,10 @@ fn bad_hosts_input_is_refused_before_anything_starts() {
 
 #[test]
 fn an_agent_refuses_a_scenario_whose_hash_differs() {
-    use muv::runtime::hosts::wire::{PROTOCOL, StartReply, StartRequest};
+    use muv::net::wire::{PROTOCOL, StartReply, StartRequest};
     let _s = serial();
     let agent = Agent::start("hosts-b5");
-    let session =
-        muv::runtime::hosts::open_session(&[], std::slice::from_ref(&agent.endpoint), Duration::from_secs(5)).unwrap();
+    let session = muv::net::open_session(&[], std::slice::from_ref(&agent.endpoint), Duration::from_secs(5)).unwrap();
     let text = std::fs::read_to_string(scenario("helix")).unwrap();
     let request = StartRequest {
         protocol: PROTOCOL,

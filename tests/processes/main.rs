@@ -8,6 +8,7 @@ mod common;
 mod hosts;
 mod ipc;
 mod links;
+mod pack;
 mod process_faults;
 mod replay;
 mod runtime;

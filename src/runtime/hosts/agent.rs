@@ -24,12 +24,12 @@ use zenoh::Wait;
 use zenoh::sample::SampleKind;
 
 use super::bridge::needed_states;
-use super::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
-use super::{ASK_TIMEOUT, HostError, zerr};
 use crate::error::Error;
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{self, ControlMsg, DeliveryMsg, DiagnosisMsg, FutexPage, Pub, RECLAIM_TIMEOUT, Role, RunId, StateMsg};
 use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
+use crate::net::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
+use crate::net::{ASK_TIMEOUT, HostError, zerr};
 use crate::output::run_dir::RunDir;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{place, stale};
@@ -76,7 +76,7 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
     }
     let work = cfg.work.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("muv-agent-{}", cfg.name)));
     std::fs::create_dir_all(&work).map_err(Error::io(&work))?;
-    let session = super::open_session(&cfg.listen, &cfg.connect, ASK_TIMEOUT)?;
+    let session = crate::net::open_session(&cfg.listen, &cfg.connect, ASK_TIMEOUT)?;
     // On standard output, one line, once it serves: scripts and tests wait for it.
     let ready = |what: &str, v: &[String]| (!v.is_empty()).then(|| format!("{what} {}", v.join(" ")));
     let said: Vec<String> =
@@ -94,7 +94,7 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
             let reply = match query.payload().map(|p| wire::decode::<StartRequest>(&p.to_bytes(), "start request")) {
                 Some(Ok(req)) => match AgentRun::start(&session, cfg, &work, &req) {
                     Ok(run) => {
-                        let reply = StartReply::Started { host: super::host_name(), pids: run.pids() };
+                        let reply = StartReply::Started { host: crate::runtime::place::host_name(), pids: run.pids() };
                         if !cfg.quiet {
                             eprintln!("muv agent {}: run {}: followers {:?} started", cfg.name, req.run, req.followers);
                         }

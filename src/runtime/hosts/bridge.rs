@@ -20,14 +20,14 @@ use std::time::{Duration, Instant};
 use zenoh::Wait;
 use zenoh::sample::SampleKind;
 
-use super::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
-use super::{ASK_TIMEOUT, HostError, zerr};
 use crate::error::Error;
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{
     self, ControlMsg, DeliveryMsg, DiagnosisMsg, FutexPage, HELLO_STEP, Pub, RECLAIM_TIMEOUT, Role, RunId, StateMsg,
     StepDoneMsg, Sub, ThrustMsg,
 };
+use crate::net::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
+use crate::net::{ASK_TIMEOUT, HostError, zerr};
 use crate::output::report::HostReport;
 use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
@@ -51,7 +51,7 @@ pub struct Connected {
 
 /// Opens the session and checks that every agent `placement` names is there.
 pub fn connect(placement: &Placement) -> Result<Connected, HostError> {
-    let session = super::open_session(&[], &placement.connect, CONNECT_TIMEOUT)?;
+    let session = crate::net::open_session(&[], &placement.connect, CONNECT_TIMEOUT)?;
     let wanted: BTreeSet<&str> = placement.by_agent().into_keys().collect();
     let mut seen = BTreeSet::new();
     let until = Instant::now() + ASK_TIMEOUT;

@@ -18,7 +18,7 @@
 //!   as its own children, in an iceoryx2 domain of its own (its own prefix and root), and
 //!   stands for the physics there (its node is named `physics`; it publishes the states and
 //!   announces the samples).
-//! - [`wire`] is what crosses: key expressions and messages.
+//! - [`wire`] (in `crate::net`) is what crosses: key expressions and messages.
 //! - Deaths are Zenoh liveliness tokens: an agent holds one per live follower and one for
 //!   itself, the launcher one for the run. A lost token is a death on the other side, whether
 //!   the process was killed, its agent was, or the connection went ([`LEASE_MS`]).
@@ -27,117 +27,6 @@
 
 pub mod agent;
 pub mod bridge;
-pub mod wire;
 
-use std::time::Duration;
-
-use zenoh::Wait;
-
-/// Zenoh's lease of a link, ms: a peer silent this long is gone (its tokens with it). Zenoh
-/// sends keep-alives four times per lease; a process that dies closes its sockets and is seen
-/// gone at once, a cut cable after this long. A message that finds the link's queue full for as
-/// long closes the session too (a link too slow for what it must carry is a lost one).
-pub const LEASE_MS: u64 = 800;
-
-/// How long a launcher waits for agents to answer (discovery, a start request).
-pub const ASK_TIMEOUT: Duration = Duration::from_secs(5);
-
-/// What can go wrong between hosts. The first four are the user's to fix (exit 2).
-#[derive(Debug, thiserror::Error)]
-pub enum HostError {
-    /// Zenoh could not open a session on these endpoints.
-    #[error("cannot reach {endpoints}: {reason}")]
-    Unreachable {
-        /// The endpoints given.
-        endpoints: String,
-        /// Zenoh's reason.
-        reason: String,
-    },
-    /// No agent of that name answered.
-    #[error("no agent named {name} answered on {endpoints} within {after:?} (agents seen: {seen})")]
-    UnknownAgent {
-        /// The name asked for.
-        name: String,
-        /// The endpoints given.
-        endpoints: String,
-        /// The agents that did answer, comma-separated ("none" for none).
-        seen: String,
-        /// How long the launcher waited.
-        after: Duration,
-    },
-    /// An agent refused the run.
-    #[error("agent {agent} refused the run: {reason}")]
-    Refused {
-        /// The agent.
-        agent: String,
-        /// Its reason.
-        reason: String,
-    },
-    /// A flag of `muv agent` that cannot work.
-    #[error("{0}")]
-    Usage(String),
-    /// A Zenoh operation failed.
-    #[error("zenoh: {what}: {reason}")]
-    Zenoh {
-        /// What was being done.
-        what: String,
-        /// Zenoh's reason.
-        reason: String,
-    },
-    /// A message that does not decode, or an answer that makes no sense.
-    #[error("between hosts: {0}")]
-    Protocol(String),
-}
-
-impl HostError {
-    /// Whether the user can fix it (exit 2).
-    pub fn is_usage(&self) -> bool {
-        matches!(
-            self,
-            HostError::Unreachable { .. }
-                | HostError::UnknownAgent { .. }
-                | HostError::Refused { .. }
-                | HostError::Usage(_)
-        )
-    }
-}
-
-/// Maps a Zenoh error, naming what was being done.
-pub(crate) fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> HostError {
-    let what = what.into();
-    move |e| HostError::Zenoh { what, reason: e.to_string() }
-}
-
-/// Opens a Zenoh session: a peer listening on `listen` and connecting to `connect`, with no
-/// multicast scouting (traffic only to the endpoints given) and a short lease. With `connect`
-/// given, every endpoint must answer within `connect_timeout` or the open fails
-/// ([`HostError::Unreachable`]).
-pub fn open_session(
-    listen: &[String],
-    connect: &[String],
-    connect_timeout: Duration,
-) -> Result<zenoh::Session, HostError> {
-    let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
-    let mut cfg = zenoh::Config::default();
-    let set = |cfg: &mut zenoh::Config, key: &str, value: String| {
-        cfg.insert_json5(key, &value).map_err(|e| HostError::Usage(format!("zenoh configuration {key} = {value}: {e}")))
-    };
-    set(&mut cfg, "mode", "\"peer\"".into())?;
-    set(&mut cfg, "scouting/multicast/enabled", "false".into())?;
-    set(&mut cfg, "transport/link/tx/lease", LEASE_MS.to_string())?;
-    // A reliable message waiting for room in a dead link's queue would hold the session open
-    // for Zenoh's default 5 s: a lost connection is then seen after the lease, not after that.
-    set(&mut cfg, "transport/link/tx/queue/congestion_control/block/wait_before_close", (LEASE_MS * 1000).to_string())?;
-    set(&mut cfg, "listen/endpoints", json(listen))?;
-    set(&mut cfg, "connect/endpoints", json(connect))?;
-    if !connect.is_empty() {
-        set(&mut cfg, "connect/timeout_ms", connect_timeout.as_millis().to_string())?;
-        set(&mut cfg, "connect/exit_on_failure", "true".into())?;
-    }
-    zenoh::open(cfg).wait().map_err(|e| {
-        let endpoints = if connect.is_empty() { listen.join(", ") } else { connect.join(", ") };
-        HostError::Unreachable { endpoints, reason: e.to_string() }
-    })
-}
-
+pub use crate::net::{ASK_TIMEOUT, HostError, LEASE_MS, open_session, wire};
 pub use crate::runtime::place::host_name;

@@ -1,0 +1,95 @@
+//! `muv run --pack K`: several followers per process (issue 14's wake-up floor), still one node,
+//! one set of ports and one log per follower.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use crate::common::{leftovers, report, scenario, serial, shm_files};
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+fn muv(args: &[&str], out: &Path) -> Output {
+    Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
+}
+
+fn processes(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn packed_followers_equal_sim_byte_for_byte() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let helix = scenario("helix");
+    let h = helix.to_str().unwrap();
+    let before = shm_files();
+    let sim = tmp.path().join("sim");
+    assert!(muv(&["sim", h, "--set", "scenario.duration=20"], &sim).status.success());
+    for pack in ["2", "3", "4"] {
+        let run = tmp.path().join(format!("pack{pack}"));
+        let out = muv(&["run", h, "--set", "scenario.duration=20", "--pack", pack], &run);
+        assert!(out.status.success(), "--pack {pack}: {}", String::from_utf8_lossy(&out.stderr));
+        for f in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
+            assert!(std::fs::read(run.join(f)).unwrap() == std::fs::read(sim.join(f)).unwrap(), "--pack {pack}: {f}");
+        }
+        assert_eq!(report(&run)["followers"], report(&sim)["followers"], "--pack {pack}");
+        let p = processes(&run);
+        let pids: std::collections::BTreeSet<u64> =
+            p["followers"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).collect();
+        let k: usize = pack.parse().unwrap();
+        assert_eq!(pids.len(), 4usize.div_ceil(k), "--pack {pack}: follower processes");
+        assert_eq!(p["pack"], k);
+        assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "--pack {pack}: files left in shared memory");
+    }
+}
+
+#[test]
+fn a_killed_pack_is_the_death_of_every_follower_it_ran() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let before = shm_files();
+    let mut child = Command::new(MUV)
+        .args(["run", scenario("helix").to_str().unwrap(), "--pack", "2", "--realtime", "4"])
+        .args(["--set", "scenario.duration=8", "--quiet", "--no-plot", "--out"])
+        .arg(&run)
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    while !run.join("processes.json").exists() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    let pid = processes(&run)["followers"]["3"].as_i64().unwrap() as i32;
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    assert!(child.wait().unwrap().success());
+    let r = report(&run);
+    let dead: Vec<u64> = r["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "death")
+        .map(|f| f["follower"].as_u64().unwrap())
+        .collect();
+    assert_eq!(dead, vec![3, 4], "followers 3 and 4 shared the killed process: {}", r["faults"]);
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
+}
+
+#[test]
+fn a_pack_refuses_planned_kills_and_zero() {
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    for (args, says) in [
+        (vec!["--pack", "2", "--kill", "2@5"], "--pack 2"),
+        (vec!["--pack", "2", "--kill", "2@3", "--restart", "2@5"], "--pack 2"),
+        (vec!["--pack", "0"], "--pack 0"),
+    ] {
+        let dir = tmp.path().join("x");
+        let out = muv(&[&["run", h.to_str().unwrap()], &args[..]].concat(), &dir);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!dir.exists(), "{args:?}: a refused run left its directory");
+    }
+}
