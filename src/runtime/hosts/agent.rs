@@ -345,14 +345,31 @@ impl AgentRun {
                 std::fs::read(&path).ok().map(|bytes| (*id, bytes))
             })
             .collect();
-        if let Ok(icfg) = self.run.config() {
-            let _ = ipc::cleanup_dead_nodes(&icfg);
-        }
-        let _ = ipc::remove_run_files(self.run.prefix());
+        remove_domain(&self.run);
         if ending != Ending::Orphaned {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
         files
+    }
+}
+
+/// Removes a run's domain once its processes are gone. A follower's node can outlive the
+/// process's exit by a moment (iceoryx2 sees it alive until its files are released), so a
+/// domain still in use is tried again for a second before the agent says what it leaves.
+fn remove_domain(run: &RunId) {
+    let until = Instant::now() + Duration::from_secs(1);
+    loop {
+        if let Ok(icfg) = run.config() {
+            let _ = ipc::cleanup_dead_nodes(&icfg);
+        }
+        match ipc::remove_run_files(run.prefix()) {
+            Ok(_) => return,
+            Err(e) if Instant::now() >= until => {
+                eprintln!("muv agent: cannot remove the shared memory of {}: {e} (`muv clean` will)", run.prefix());
+                return;
+            }
+            Err(_) => std::thread::sleep(POLL),
+        }
     }
 }
 
