@@ -64,7 +64,7 @@ for rep in $(seq "$REPS"); do
   for k in 1 16; do
     "$MUV" run --followers 64 --pack "$k" --realtime 2 --set "scenario.duration=$RT_SECONDS" --out "$tmp/t$k-$rep" "${q[@]}"
     miss[$k]+=" $(field "$tmp/t$k-$rep" 'r["deadline_misses"]')"
-    rtt[$k]+=" $(field "$tmp/t$k-$rep" 'f"{r[\"runtime\"][\"round_trip_us\"][0]:.0f}/{r[\"runtime\"][\"round_trip_us\"][1]:.0f}"')"
+    rtt[$k]+=" $(field "$tmp/t$k-$rep" '"%.0f/%.0f" % tuple(r["runtime"]["round_trip_us"][:2])')"
   done
 done
 for k in 1 16; do echo "| $k |${miss[$k]} |${rtt[$k]} |"; done

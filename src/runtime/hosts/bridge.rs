@@ -499,14 +499,12 @@ fn down_loop(
     let mut last_control: Option<ControlMsg> = None;
     let mut got_deliveries: Vec<(u32, DeliveryMsg)> = Vec::new();
     let mut got_diagnoses: Vec<DiagnosisMsg> = Vec::new();
+    // Looked at before the first wait and after every wait, announced or not: the physics may
+    // have announced a sample before this thread took `seen` (it starts once every hello is
+    // in, and the hellos of remote followers come through the other thread), and a sample
+    // missed here would never be answered.
+    let mut woke = ipc::Announced::default();
     while !quit.load(Ordering::SeqCst) {
-        let woke = match page.wait_announced(&mut seen, IDLE, Duration::ZERO) {
-            Err(ipc::IpcError::Interrupted) => continue,
-            other => other?,
-        };
-        if !woke.any {
-            continue;
-        }
         if let Some(msg) = ipc::receive_latest::<ControlMsg>(&control)?
             && last_control != Some(msg)
         {
@@ -532,25 +530,30 @@ fn down_loop(
         }
         // A sample goes out once all of its states are in (real time may be a sample ahead).
         let mut steps = states.values().map(|(_, l)| l.map(|s| s.step));
-        let Some(Some(step)) = steps.next() else { continue };
-        if !steps.all(|s| s == Some(step)) || last_step.is_some_and(|l| l >= step) {
-            continue;
+        if let Some(Some(step)) = steps.next()
+            && steps.all(|s| s == Some(step))
+            && last_step.is_none_or(|l| l < step)
+        {
+            last_step = Some(step);
+            for (i, f) in feeds.iter().enumerate() {
+                let msg = Down::Sample {
+                    step,
+                    states: f.states.iter().filter_map(|id| states.get(id).and_then(|(_, l)| *l)).collect(),
+                    deliveries: got_deliveries.iter().filter(|(id, _)| f.followers.contains(id)).copied().collect(),
+                    diagnoses: got_diagnoses.iter().filter(|d| f.followers.contains(&d.id)).copied().collect(),
+                };
+                send(f, i, &msg, traffic, Some(step))?;
+            }
+            got_deliveries.clear();
+            got_diagnoses.clear();
         }
-        last_step = Some(step);
-        for (i, f) in feeds.iter().enumerate() {
-            let msg = Down::Sample {
-                step,
-                states: f.states.iter().filter_map(|id| states.get(id).and_then(|(_, l)| *l)).collect(),
-                deliveries: got_deliveries.iter().filter(|(id, _)| f.followers.contains(id)).copied().collect(),
-                diagnoses: got_diagnoses.iter().filter(|d| f.followers.contains(&d.id)).copied().collect(),
-            };
-            send(f, i, &msg, traffic, Some(step))?;
-        }
-        got_deliveries.clear();
-        got_diagnoses.clear();
         if woke.gone {
             break;
         }
+        woke = match page.wait_announced(&mut seen, IDLE, Duration::ZERO) {
+            Err(ipc::IpcError::Interrupted) => ipc::Announced::default(),
+            other => other?,
+        };
     }
     drop(services);
     Ok(())
