@@ -143,7 +143,7 @@ pub struct Up {
 /// An agent's answer to the launcher's finish query: the recordings of its followers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Finished {
-    /// (follower id, the bytes of its follower-<id>.bin), for each follower that left one.
+    /// (follower id, the bytes of its `follower-<id>.bin`), for each follower that left one.
     Files(Vec<(u32, Vec<u8>)>),
     /// The agent knows no such run (it ended it already, or never started it).
     Unknown(String),

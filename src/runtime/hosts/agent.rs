@@ -43,7 +43,7 @@ pub struct AgentConfig {
     pub listen: Vec<String>,
     /// Zenoh endpoints to connect to (a router, or the run's host).
     pub connect: Vec<String>,
-    /// Where the runs' directories go [default: `$TMPDIR/muv-agent-<name>`].
+    /// Where the runs' directories go (default: `$TMPDIR/muv-agent-<name>`).
     pub work: Option<PathBuf>,
     /// Say nothing but errors.
     pub quiet: bool,
