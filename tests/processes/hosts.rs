@@ -62,6 +62,30 @@ impl Drop for Agent {
     }
 }
 
+/// The shared-memory files of the run in `dir` (its prefix is in processes.json) and of every
+/// domain `agent` made (a prefix starts with `muv` and its creator's pid in base 36): other
+/// tests' runs on the machine do not count.
+fn files_of(dir: Option<&Path>, agent: u32) -> Vec<String> {
+    let mut prefixes = vec![format!("muv{}_", base36(agent))];
+    if let Some(dir) = dir {
+        prefixes.push(processes(dir)["prefix"].as_str().unwrap().to_owned());
+    }
+    shm_files().into_iter().filter(|f| prefixes.iter().any(|p| f.starts_with(p.as_str()))).collect()
+}
+
+fn base36(mut v: u32) -> String {
+    let mut out = Vec::new();
+    loop {
+        out.push(b"0123456789abcdefghijklmnopqrstuvwxyz"[(v % 36) as usize]);
+        v /= 36;
+        if v == 0 {
+            break;
+        }
+    }
+    out.reverse();
+    String::from_utf8(out).unwrap()
+}
+
 fn run_args<'a>(agent: &'a Agent, out: &'a Path, extra: &[&'a str]) -> Vec<String> {
     let mut v: Vec<String> = vec!["run".into(), scenario("helix").to_str().unwrap().into()];
     v.extend(["--connect".into(), agent.endpoint.clone(), "--out".into(), out.display().to_string()]);
@@ -124,7 +148,6 @@ fn followers_on_another_host_equal_sim_and_are_the_agents_children() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let (run, reference) = (tmp.path().join("run"), tmp.path().join("sim"));
-    let before = shm_files();
     let agent = Agent::start("hosts-b1");
     let set = "scenario.duration=20";
     let mut launcher =
@@ -162,7 +185,7 @@ fn followers_on_another_host_equal_sim_and_are_the_agents_children() {
         assert!(!alive(*pid), "remote follower {pid} outlived the run");
     }
     // The agent lives on, and holds nothing of the finished run in either domain.
-    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
     assert!(agent.interrupt().success(), "the agent's Ctrl-C exit");
 }
 
@@ -171,7 +194,6 @@ fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let before = shm_files();
     let agent = Agent::start("hosts-b2");
     let args = run_args(&agent, &run, &["--place", "3,4@hosts-b2", "--set", "scenario.duration=10", "--realtime", "2"]);
     let launched = Instant::now();
@@ -206,7 +228,7 @@ fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
     // next start).
     let clean = Command::new(MUV).arg("clean").output().unwrap();
     assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
-    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
 }
 
 #[test]
@@ -214,7 +236,6 @@ fn a_remote_follower_killed_mid_run_is_detected_and_the_run_finishes() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let before = shm_files();
     let agent = Agent::start("hosts-b3");
     let args = run_args(&agent, &run, &["--place", "3@hosts-b3", "--set", "scenario.duration=60"]);
     let mut launcher = Command::new(MUV).args(args).spawn().unwrap();
@@ -234,7 +255,7 @@ fn a_remote_follower_killed_mid_run_is_detected_and_the_run_finishes() {
     assert_eq!(r["steps"].as_u64().unwrap(), 6000, "the run goes on to its end");
     // The agent handed back what follower 3 recorded before it died.
     assert!(std::fs::metadata(run.join("follower-3.bin")).unwrap().len() > 0);
-    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
     assert!(agent.interrupt().success());
 }
 
@@ -249,7 +270,6 @@ fn refused(args: &[String], what: &str) -> String {
 fn bad_hosts_input_is_refused_before_anything_starts() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
-    let before = shm_files();
     let agent = Agent::start("hosts-b4");
     let out = |n: &str| -> PathBuf { tmp.path().join(n) };
     let e = refused(&run_args(&agent, &out("a"), &["--place", "3@nosuch"]), "an unknown agent");
@@ -277,7 +297,7 @@ fn bad_hosts_input_is_refused_before_anything_starts() {
         "a bad name",
     );
     assert!(e.contains("agent name"), "{e}");
-    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(files_of(None, agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
     assert!(agent.interrupt().success());
 }
 
@@ -320,12 +340,12 @@ fn ctrl_c_ends_an_agent_and_every_follower_it_started() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let before = shm_files();
     let agent = Agent::start("hosts-b6");
     let args = run_args(&agent, &run, &["--place", "2,4@hosts-b6", "--set", "scenario.duration=8", "--realtime", "2"]);
     let mut launcher = Command::new(MUV).args(args).spawn().unwrap();
     let remote = remote_pids(&run);
     std::thread::sleep(Duration::from_millis(1200));
+    let agent_pid = agent.pid();
     let status = agent.interrupt();
     assert!(status.success(), "the agent's exit on Ctrl-C: {status}");
     for (id, pid) in &remote {
@@ -342,5 +362,5 @@ fn ctrl_c_ends_an_agent_and_every_follower_it_started() {
         .collect();
     assert_eq!(dead, vec![2, 4], "{}", r["faults"]);
     // The agent removed its run's domain before it went; the launcher its own.
-    assert_eq!(shm_files(), before, "files left in /dev/shm or /tmp/iceoryx2");
+    assert_eq!(files_of(Some(&run), agent_pid), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
 }
