@@ -77,17 +77,7 @@ impl Children {
     fn reap(&mut self, grace: Duration) {
         let until = Instant::now() + grace;
         for child in self.all_mut() {
-            loop {
-                match child.try_wait() {
-                    Ok(Some(_)) | Err(_) => break,
-                    Ok(None) if Instant::now() >= until => {
-                        let _ = child.kill();
-                        let _ = child.wait();
-                        break;
-                    }
-                    Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-                }
-            }
+            crate::runtime::process::reap_by(child, until);
         }
     }
 }

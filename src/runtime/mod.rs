@@ -29,24 +29,7 @@ use crate::ipc::{IpcError, RunId};
 use crate::output::report::{Fault, MessageCount};
 use crate::output::run_dir::RunDir;
 
-#[cfg(feature = "hosts")]
-pub use hosts::agent::AgentConfig;
-
-/// A validated `muv agent` request (built without the `hosts` feature: refused when run).
-#[cfg(not(feature = "hosts"))]
-#[derive(Debug, Clone)]
-pub struct AgentConfig {
-    /// The agent's name.
-    pub name: String,
-    /// Endpoints to listen on.
-    pub listen: Vec<String>,
-    /// Endpoints to connect to.
-    pub connect: Vec<String>,
-    /// Where the runs' directories go.
-    pub work: Option<PathBuf>,
-    /// Say nothing but errors.
-    pub quiet: bool,
-}
+pub use place::AgentConfig;
 
 /// `muv agent`: serves runs of other hosts until `stop` ([`hosts::agent::run`]).
 #[cfg(feature = "hosts")]

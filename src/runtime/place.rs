@@ -27,6 +27,22 @@ pub fn check_agent_name(name: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// A validated `muv agent` request (the agent itself is built with the `hosts` feature; without
+/// it, `muv agent` says how to get one).
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// The agent's name, which `--place IDS@NAME` names.
+    pub name: String,
+    /// Zenoh endpoints to listen on (`tcp/0.0.0.0:7447`).
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to (a router, or the run's host).
+    pub connect: Vec<String>,
+    /// Where the runs' directories go (default: `$TMPDIR/muv-agent-<name>`).
+    pub work: Option<std::path::PathBuf>,
+    /// Say nothing but errors.
+    pub quiet: bool,
+}
+
 /// This host's name (the kernel's), for processes.json and the report.
 pub fn host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_owned()).unwrap_or_else(|_| "?".into())

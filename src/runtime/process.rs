@@ -123,6 +123,22 @@ pub fn name_this_process(role: ProcessRole) {
     }
 }
 
+/// Waits for `child` until `until`, then kills it: a process of a run ends by itself when the
+/// run does, or is ended. Returns once it is reaped.
+pub fn reap_by(child: &mut std::process::Child, until: std::time::Instant) {
+    loop {
+        match child.try_wait() {
+            Ok(Some(_)) | Err(_) => return,
+            Ok(None) if std::time::Instant::now() >= until => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return;
+            }
+            Ok(None) => std::thread::sleep(std::time::Duration::from_millis(5)),
+        }
+    }
+}
+
 /// The role flags that carry a run's wake-up settings (`--wakeup`, `--spin-us`): every process
 /// of a run gets the same ones, restarted followers included.
 pub fn wakeup_args(w: &crate::ipc::WakeupConfig) -> [String; 4] {

@@ -42,3 +42,11 @@ pub fn shm_files() -> Vec<String> {
     out.sort();
     out
 }
+
+/// The followers whose deaths a report lists (`faults[]` of kind `death`), in its order.
+pub fn deaths(report: &serde_json::Value) -> Vec<u64> {
+    report["faults"]
+        .as_array()
+        .map(|f| f.iter().filter(|f| f["kind"] == "death").map(|f| f["follower"].as_u64().unwrap()).collect())
+        .unwrap_or_default()
+}

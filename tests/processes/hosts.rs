@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{report, scenario, serial, shm_files};
+use crate::common::{deaths, report, scenario, serial, shm_files};
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
 
@@ -244,13 +244,7 @@ fn a_remote_follower_killed_mid_run_is_detected_and_the_run_finishes() {
     unsafe { libc::kill(remote[0].1 as i32, libc::SIGKILL) };
     assert!(wait_for(&mut launcher, Duration::from_secs(120)).success());
     let r = report(&run);
-    let deaths: Vec<u64> = r["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "death")
-        .map(|f| f["follower"].as_u64().unwrap())
-        .collect();
+    let deaths = deaths(&r);
     assert_eq!(deaths, vec![3], "{}", r["faults"]);
     assert_eq!(r["steps"].as_u64().unwrap(), 6000, "the run goes on to its end");
     // The agent handed back what follower 3 recorded before it died.
@@ -353,13 +347,7 @@ fn ctrl_c_ends_an_agent_and_every_follower_it_started() {
     }
     assert!(wait_for(&mut launcher, Duration::from_secs(60)).success(), "the run must finish");
     let r = report(&run);
-    let dead: Vec<u64> = r["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "death")
-        .map(|f| f["follower"].as_u64().unwrap())
-        .collect();
+    let dead = deaths(&r);
     assert_eq!(dead, vec![2, 4], "{}", r["faults"]);
     // The agent removed its run's domain before it went; the launcher its own.
     assert_eq!(files_of(Some(&run), agent_pid), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use crate::common::{leftovers, report, scenario, serial, shm_files};
+use crate::common::{deaths, leftovers, report, scenario, serial, shm_files};
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
 
@@ -65,13 +65,7 @@ fn a_killed_pack_is_the_death_of_every_follower_it_ran() {
     unsafe { libc::kill(pid, libc::SIGKILL) };
     assert!(child.wait().unwrap().success());
     let r = report(&run);
-    let dead: Vec<u64> = r["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "death")
-        .map(|f| f["follower"].as_u64().unwrap())
-        .collect();
+    let dead = deaths(&r);
     assert_eq!(dead, vec![3, 4], "followers 3 and 4 shared the killed process: {}", r["faults"]);
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
 }

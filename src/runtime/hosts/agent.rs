@@ -14,6 +14,7 @@
 //! stops), and a run whose launcher is gone (its liveliness token lost) is ended here too.
 
 use std::path::{Path, PathBuf};
+
 use std::process::Child;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,20 +35,7 @@ use crate::output::run_dir::RunDir;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{place, stale};
 
-/// A validated `muv agent` request.
-#[derive(Debug, Clone)]
-pub struct AgentConfig {
-    /// The agent's name, which `--place IDS@NAME` names.
-    pub name: String,
-    /// Zenoh endpoints to listen on (`tcp/0.0.0.0:7447`).
-    pub listen: Vec<String>,
-    /// Zenoh endpoints to connect to (a router, or the run's host).
-    pub connect: Vec<String>,
-    /// Where the runs' directories go (default: `$TMPDIR/muv-agent-<name>`).
-    pub work: Option<PathBuf>,
-    /// Say nothing but errors.
-    pub quiet: bool,
-}
+pub use crate::runtime::place::AgentConfig;
 
 /// How long the agent waits between looks at its queries and children.
 const POLL: Duration = Duration::from_millis(20);
@@ -318,17 +306,7 @@ impl AgentRun {
         }
         let until = Instant::now() + GRACE;
         for (_, child, token) in &mut self.children {
-            loop {
-                match child.try_wait() {
-                    Ok(Some(_)) | Err(_) => break,
-                    Ok(None) if Instant::now() >= until => {
-                        let _ = child.kill();
-                        let _ = child.wait();
-                        break;
-                    }
-                    Ok(None) => std::thread::sleep(POLL),
-                }
-            }
+            crate::runtime::process::reap_by(child, until);
             *token = None;
         }
         self.quit.store(true, Ordering::SeqCst);
