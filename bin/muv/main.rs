@@ -551,6 +551,10 @@ fn run(cli: Cli) -> Result<(), Error> {
             // The links' table follows when some run had links that lost or delayed packets.
             let links = muv::output::table::links(&reports);
             let links = if links.is_empty() { links } else { format!("\nlinks (docs/model.md §10):\n{links}") };
+            // And the hosts' table when some run had followers on agents.
+            let hosts = muv::output::table::hosts(&reports);
+            let links =
+                if hosts.is_empty() { links } else { format!("{links}\nhosts (docs/runtime.md §7):\n{hosts}") };
             if args.markdown {
                 // The faults' table follows when some run had a thruster fault or a restart.
                 let named: Vec<(String, &muv::output::report::Report)> = args

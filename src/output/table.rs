@@ -97,6 +97,39 @@ pub fn links(reports: &[Report]) -> String {
     s
 }
 
+/// One line per agent of every run that had followers on other hosts (`muv run --place`,
+/// `runtime.hosts`): what crossed each way, the round trip per sample, the real-time misses.
+/// Empty when no run had any.
+pub fn hosts(reports: &[Report]) -> String {
+    let mut s = String::new();
+    for r in reports {
+        for h in r.runtime.iter().flat_map(|rt| &rt.hosts) {
+            if s.is_empty() {
+                s += "| scenario | controller | agent (host) | followers | messages to / from | kB to / from \
+                      | round trip p50 / p99 / max µs | deadline misses |\n\
+                      |---|---|---|---|---:|---:|---:|---:|\n";
+            }
+            let ids: Vec<String> = h.followers.iter().map(u32::to_string).collect();
+            let [p50, p99, max] = h.round_trip_us;
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} ({}) | {} | {} / {} | {:.1} / {:.1} | {p50:.0} / {p99:.0} / {max:.0} | {} |",
+                r.scenario,
+                r.controller,
+                h.agent,
+                h.host,
+                ids.join(", "),
+                h.messages_to,
+                h.messages_from,
+                h.bytes_to as f64 / 1e3,
+                h.bytes_from as f64 / 1e3,
+                h.deadline_misses,
+            );
+        }
+    }
+    s
+}
+
 /// One line per follower of every run that had a thruster fault or a restart of its own, with
 /// what followed it (`runs`: each report with the name of its run directory, which tells the
 /// runs apart): the faults, how the follower allocated (`unaware`, `weighted`, `least-squares`;

@@ -184,6 +184,10 @@ fn followers_on_another_host_equal_sim_and_are_the_agents_children() {
     for (_, pid) in &remote {
         assert!(!alive(*pid), "remote follower {pid} outlived the run");
     }
+    // `muv report` shows what crossed.
+    let table = Command::new(MUV).arg("report").arg(&run).output().unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    assert!(table.contains("hosts (docs/runtime.md §7)") && table.contains("hosts-b1 ("), "{table}");
     // The agent lives on, and holds nothing of the finished run in either domain.
     assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
     assert!(agent.interrupt().success(), "the agent's Ctrl-C exit");
