@@ -115,7 +115,7 @@ impl Transport {
             Transport::Iceoryx2 => muv::ipc::Wakeup::Sockets,
             _ => return None,
         };
-        Some(muv::ipc::WakeupConfig { mechanism, spin: Duration::from_micros(spin_us) })
+        Some(muv::ipc::WakeupConfig { mechanism, spin: Duration::from_micros(spin_us), rt_priority: None })
     }
 
     fn parse(s: &str) -> Result<Self> {

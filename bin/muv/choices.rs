@@ -68,11 +68,20 @@ pub struct WakeupArgs {
     /// takes the time slice of the one it waits for.
     #[arg(long, value_name = "US", default_value_t = 0)]
     pub spin_us: u64,
+    /// Run the physics and the followers under SCHED_FIFO at priority P (1–99), so that a woken
+    /// process runs at once, ahead of whatever else the machine runs: for real-time runs on a
+    /// busy machine (BENCHMARKS.md §4.6). Needs root or RLIMIT_RTPRIO; not with --spin-us.
+    #[arg(long, value_name = "P")]
+    pub rt_priority: Option<u8>,
 }
 
 impl WakeupArgs {
     /// The library's settings.
     pub fn config(&self) -> WakeupConfig {
-        WakeupConfig { mechanism: self.wakeup, spin: std::time::Duration::from_micros(self.spin_us) }
+        WakeupConfig {
+            mechanism: self.wakeup,
+            spin: std::time::Duration::from_micros(self.spin_us),
+            rt_priority: self.rt_priority,
+        }
     }
 }

@@ -108,6 +108,15 @@ impl RoleCommand {
     /// physics acts on it (it ends the run and tells the others).
     pub fn run(self, stop: &AtomicBool) -> Result<(), Error> {
         name_this_process(self.role());
+        // The physics and the followers are what a sample waits for; the monitor only counts.
+        let rt = match &self {
+            RoleCommand::Physics(a) => a.wakeup.rt_priority,
+            RoleCommand::Follower(a) => a.wakeup.rt_priority,
+            RoleCommand::Monitor(_) => None,
+        };
+        if let Some(p) = rt {
+            muv::runtime::process::enter_rt_priority(p)?;
+        }
         match self {
             RoleCommand::Physics(a) => {
                 let pacing = match a.realtime {

@@ -49,7 +49,8 @@ impl Wakeup {
     }
 }
 
-/// The wake-up settings of a run: the mechanism and how long to spin before blocking.
+/// The wake-up settings of a run: the mechanism, how long to spin before blocking, and the
+/// scheduling class the woken processes run in.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct WakeupConfig {
     /// The mechanism.
@@ -58,12 +59,16 @@ pub struct WakeupConfig {
     /// default) blocks at once. Only worth it with a core per process: on fewer cores a spinner
     /// steals the time slice of the process it waits for.
     pub spin: Duration,
+    /// Run the physics and the followers under `SCHED_FIFO` at this priority (1–99), so that a
+    /// woken process runs at once instead of after whatever else the machine runs (`None`, the
+    /// default: the ordinary scheduler). Needs root or `RLIMIT_RTPRIO`.
+    pub rt_priority: Option<u8>,
 }
 
 impl WakeupConfig {
-    /// `mechanism`, blocking at once.
+    /// `mechanism`, blocking at once, ordinary scheduling.
     pub fn blocking(mechanism: Wakeup) -> Self {
-        WakeupConfig { mechanism, spin: Duration::ZERO }
+        WakeupConfig { mechanism, spin: Duration::ZERO, rt_priority: None }
     }
 }
 

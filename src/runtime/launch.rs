@@ -189,6 +189,7 @@ impl<'a> Launcher<'a> {
         }
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
         check_pack(cfg)?;
+        crate::runtime::process::check_rt_priority(&cfg.wakeup)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
         // engine finds them in its scenario.
         cfg.faults.into_scenario(&mut scenario);

@@ -141,8 +141,52 @@ pub fn reap_by(child: &mut std::process::Child, until: std::time::Instant) {
 
 /// The role flags that carry a run's wake-up settings (`--wakeup`, `--spin-us`): every process
 /// of a run gets the same ones, restarted followers included.
-pub fn wakeup_args(w: &crate::ipc::WakeupConfig) -> [String; 4] {
-    ["--wakeup".into(), w.mechanism.name().into(), "--spin-us".into(), w.spin.as_micros().to_string()]
+pub fn wakeup_args(w: &crate::ipc::WakeupConfig) -> Vec<String> {
+    let mut args =
+        vec!["--wakeup".into(), w.mechanism.name().into(), "--spin-us".into(), w.spin.as_micros().to_string()];
+    if let Some(p) = w.rt_priority {
+        args.extend(["--rt-priority".into(), p.to_string()]);
+    }
+    args
+}
+
+/// Checks `--rt-priority P` before anything starts: 1–99, never with a spin (a spinning
+/// `SCHED_FIFO` process can take a CPU from everything below it), and allowed to this user
+/// (root, or an `RLIMIT_RTPRIO` of at least P).
+pub fn check_rt_priority(w: &crate::ipc::WakeupConfig) -> Result<(), Error> {
+    let Some(p) = w.rt_priority else { return Ok(()) };
+    if !(1..=99).contains(&p) {
+        return Err(Error::Usage(format!("--rt-priority {p}: SCHED_FIFO priorities are 1 to 99")));
+    }
+    if !w.spin.is_zero() {
+        return Err(Error::Usage(
+            "--rt-priority with --spin-us: a spinning real-time process can starve the machine".into(),
+        ));
+    }
+    let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: geteuid(2) cannot fail; getrlimit(2) writes only into `limit`, which lives across the call.
+    let allowed = unsafe {
+        libc::geteuid() == 0
+            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut limit) == 0 && limit.rlim_cur >= u64::from(p))
+    };
+    if !allowed {
+        return Err(Error::Usage(format!(
+            "--rt-priority {p}: not allowed to this user (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {p})"
+        )));
+    }
+    Ok(())
+}
+
+/// Puts the calling process under `SCHED_FIFO` at priority `p` (a role of a run started with
+/// `--rt-priority`): it then runs as soon as it is woken, ahead of every ordinary process.
+pub fn enter_rt_priority(p: u8) -> Result<(), Error> {
+    let param = libc::sched_param { sched_priority: i32::from(p) };
+    // SAFETY: sched_setscheduler(2) on this process (pid 0) reads only `param`.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(Error::Usage(format!("--rt-priority {p}: cannot enter SCHED_FIFO: {e}")));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

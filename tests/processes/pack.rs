@@ -1,5 +1,6 @@
 //! `muv run --pack K`: several followers per process (issue 14's wake-up floor), still one node,
-//! one set of ports and one log per follower.
+//! one set of ports and one log per follower; and `--rt-priority P` (SCHED_FIFO for the physics
+//! and the followers).
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -86,4 +87,53 @@ fn a_pack_refuses_planned_kills_and_zero() {
         assert!(err.contains(says), "{args:?}: {err}");
         assert!(!dir.exists(), "{args:?}: a refused run left its directory");
     }
+}
+
+/// The scheduling policy of a process (field 41 of /proc/<pid>/stat: 1 is SCHED_FIFO).
+fn policy(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(") ")?.1.split(' ').nth(38)?.parse().ok()
+}
+
+#[test]
+fn rt_priority_puts_physics_and_followers_under_sched_fifo() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    for (args, says) in
+        [(vec!["--rt-priority", "0"], "1 to 99"), (vec!["--rt-priority", "5", "--spin-us", "10"], "spin")]
+    {
+        let dir = tmp.path().join("refused");
+        let out = muv(&[&["run", h.to_str().unwrap()], &args[..]].concat(), &dir);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!dir.exists());
+    }
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("rt_priority: not root, SCHED_FIFO itself not tested");
+        return;
+    }
+    let run = tmp.path().join("run");
+    let before = shm_files();
+    let mut child = Command::new(MUV)
+        .args(["run", h.to_str().unwrap(), "--rt-priority", "5", "--pack", "2", "--realtime", "4"])
+        .args(["--set", "scenario.duration=4", "--quiet", "--no-plot", "--out"])
+        .arg(&run)
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    while !run.join("processes.json").exists() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let p = processes(&run);
+    let physics = p["physics"].as_u64().unwrap() as u32;
+    let follower = p["followers"]["1"].as_u64().unwrap() as u32;
+    let monitor = p["monitor"].as_u64().unwrap() as u32;
+    assert_eq!(policy(physics), Some(1), "the physics runs under SCHED_FIFO");
+    assert_eq!(policy(follower), Some(1), "a follower runs under SCHED_FIFO");
+    assert_eq!(policy(monitor), Some(0), "the monitor stays under the ordinary scheduler");
+    assert!(child.wait().unwrap().success());
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
 }

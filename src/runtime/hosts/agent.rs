@@ -248,7 +248,7 @@ impl AgentRun {
             _launcher_watch: watch,
             _lock: lock,
         };
-        let wakeup = WakeupConfig { mechanism: Wakeup::Futex, spin };
+        let wakeup = WakeupConfig { mechanism: Wakeup::Futex, spin, rt_priority: None };
         for &id in &req.followers {
             match me.spawn(session, id, req, &wakeup) {
                 Ok(()) => {}
