@@ -273,3 +273,51 @@ fn figures_mark_thruster_faults_and_their_recoveries() {
     let svg = std::fs::read_to_string(plain.0.join("figures/formation-error.svg")).unwrap();
     assert!(!svg.contains("thruster F") && !svg.contains("kill F"));
 }
+
+/// FNV-1a, 64 bits: a checksum of a file's bytes that no library version changes.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// The figures read the recordings as they stream, decimated per pixel column (docs/runtime.md
+/// §5): for the default helix they are, byte for byte, the figures drawn from the recordings
+/// held whole (these checksums are those of commit 29fc556, before the streaming read). A
+/// deliberate change of a figure changes them: update them then, and say why in the commit.
+#[test]
+fn the_default_helix_draws_the_figures_of_the_whole_recordings() {
+    const PNG: [(&str, u64); 15] = [
+        ("disturbance-f1.png", 0x85a6_21d9_da84_5ad7),
+        ("formation-error.png", 0x2d4b_a951_8ef7_1bdc),
+        ("gamma-hat.png", 0xc368_ecd8_7528_1312),
+        ("inter-event-intervals.png", 0xf904_8215_0740_5f6b),
+        ("position-attitude-errors.png", 0x6187_f0bb_a142_05bb),
+        ("thrusters-f1.png", 0x2898_d4bd_e815_a4a2),
+        ("thrusters-f2.png", 0xb84d_734c_a6bd_84b9),
+        ("thrusters-f3.png", 0x365f_21a1_575b_4ba4),
+        ("thrusters-f4.png", 0x31df_ce53_fefb_4300),
+        ("trajectory-3d.png", 0x5ced_d238_6a0c_24a5),
+        ("trajectory-xy.png", 0x355d_8ad4_6bfc_f1ad),
+        ("trajectory-xz.png", 0x0b33_16da_1e56_b6db),
+        ("trajectory-yz.png", 0xa009_fb6d_2917_105d),
+        ("trigger-counts.png", 0x7595_5d77_a7fa_90da),
+        ("velocity-errors.png", 0xa36a_902f_5080_4116),
+    ];
+    let dir = Scratch::new("helix-150");
+    run(&SimConfig {
+        scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"),
+        overrides: Vec::new(),
+        controller: ControllerKind::AfxdoEt,
+        out: Some(dir.0.clone()),
+        quiet: true,
+        force: false,
+        faults: Default::default(),
+        csv: Default::default(),
+    })
+    .expect("simulation");
+    plot_run(&dir.0, None).expect("figures");
+    for (name, sum) in PNG {
+        let path = dir.0.join("figures").join(name);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(fnv1a(&bytes), sum, "{name} is not the figure of the whole recordings");
+    }
+}

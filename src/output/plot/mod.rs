@@ -3,9 +3,15 @@
 //!
 //! Everything is read from the run's files: `report.json` (scenario, controller, dt, faults),
 //! `states.bin`, `follower-<id>.bin`, `events.bin`, `scenario.toml` and its vehicle file (the
-//! thruster limit and the communication graph). Long series are decimated per pixel column
-//! (first, minimum, maximum and last sample of each column), so that no peak is lost and a
-//! 150 s run draws in a fraction of a second. Text uses a bundled DejaVu Sans (no system font
+//! thruster limit and the communication graph). The recordings are streamed, never held: each
+//! series a figure draws is decimated as it is read to the pixel columns of its panel (per
+//! column the first, smallest, largest and last sample; a segment of at most 4 samples per
+//! column is kept whole), so that no spike is lost and memory is bounded by the figures'
+//! pixels, not by the run's length; the points kept are those the drawing keeps of the whole
+//! series, so the figures are the same as from a run held in memory. A trajectory keeps of each
+//! vehicle's path only the samples that move it to another pixel (what the drawing keeps).
+//! A figure with a panel per follower (inter-event intervals, the comparison, the links) shows
+//! the first [`PANEL_FOLLOWERS`] of them and says so in its title. Text uses a bundled DejaVu Sans (no system font
 //! needed). Faults of `report.json` are dashed vertical lines on every time axis, and so is the
 //! sample where a run diverged (docs/model.md §5), which every title also names.
 //!
@@ -57,6 +63,9 @@ use style::Style;
 static FONT_TTF: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
 /// The family name the bundled font is registered under.
 pub const FAMILY: &str = "sans-serif";
+/// A figure with a panel per follower draws at most this many (the first, in report order):
+/// 256 panels would be a bitmap of 1600 × 56 580 px (270 MB) that no viewer shows whole.
+pub const PANEL_FOLLOWERS: usize = 32;
 /// Values are drawn within ±this: an axis over a wider range would overflow f64 when padded
 /// or rounded to decades (a diverging run reaches 1e308).
 pub const PLOT_LIMIT: f64 = 1e300;
@@ -198,6 +207,7 @@ impl Fig {
 
     /// Pixel size (PNG) and user units (SVG); `receivers`: the followers with a neighbour.
     fn size(self, followers: usize, receivers: usize) -> (u32, u32) {
+        let (followers, receivers) = (followers.min(PANEL_FOLLOWERS), receivers.min(PANEL_FOLLOWERS));
         match self {
             Fig::LinkAge | Fig::LinkMessages => (1800, 260 + 300 * receivers.max(1) as u32),
             Fig::Traj3d => (1400, 1200),
@@ -212,6 +222,22 @@ impl Fig {
                 (1800, 200 + 380 * rows)
             }
         }
+    }
+}
+
+impl Fig {
+    /// The pixel columns of each time-axis panel of the figure, in panel order: what its
+    /// series are decimated to as they are read.
+    fn panel_columns(self, followers: usize, receivers: usize) -> Vec<usize> {
+        let grid = match self {
+            Fig::EtaErrors | Fig::NuErrors | Fig::Disturbance(_) => (2, 3),
+            Fig::FormationError => (1, 2),
+            Fig::Thrusters(_) => (4, 2),
+            Fig::Compare | Fig::CompareLog => (followers.clamp(1, PANEL_FOLLOWERS).div_ceil(2), 2),
+            Fig::LinkAge | Fig::LinkMessages => (receivers.clamp(1, PANEL_FOLLOWERS), 1),
+            _ => (1, 1),
+        };
+        panel::panel_columns(self.size(followers, receivers), grid)
     }
 }
 
@@ -293,22 +319,83 @@ struct Ctx<'a> {
 
 pub(super) type DResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
-fn render_file(fig: Fig, ctx: &Ctx, path: &Path, png: bool) -> Result<(), PlotError> {
-    let size = fig.size(ctx.run.followers.len(), links::receivers(ctx.run).len());
-    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw { path: path.into(), reason: e.to_string() };
-    if png {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
-        render(fig, ctx, &root, &Style { bitmap: true }).map_err(|e| draw_err(&e))?;
-        root.present().map_err(|e| draw_err(&e))
-    } else {
-        let root = SVGBackend::new(path, size).into_drawing_area();
-        render(fig, ctx, &root, &Style { bitmap: false }).map_err(|e| draw_err(&e))?;
-        root.present().map_err(|e| draw_err(&e))
+/// What a figure of one follower draws of it, streamed from its recordings when the figure is
+/// drawn (the other figures' series are read once, by [`Run::load`]).
+enum Own {
+    None,
+    /// Per thruster, its force after the clamp (N).
+    Thrusters([Vec<series::Seg>; 8]),
+    /// Per axis, the estimate f̂ and the true f (N, N·m).
+    Disturbance([Vec<series::Seg>; 6], [Vec<series::Seg>; 6]),
+}
+
+impl Own {
+    fn load(fig: Fig, run: &Run) -> Result<Own, PlotError> {
+        let (dt, x) = (run.dt(), run.t_range());
+        let columns = fig.panel_columns(run.followers.len(), 0);
+        let reducers = |k: usize| series::Reducer::new(dt, x, columns[k % columns.len()]);
+        match fig {
+            Fig::Thrusters(id) => {
+                let limit = run.thrust_limit;
+                // Panel k draws thruster (k % 2)·4 + k / 2 (left 1–4, right 5–8).
+                let mut thrust: [series::Reducer; 8] = std::array::from_fn(|t| reducers((t % 4) * 2 + t / 4));
+                run.stream_follower(id, |s| {
+                    thrust.iter_mut().zip(&s.thrust).for_each(|(r, v)| r.push(s.step, v.clamp(-limit, limit)))
+                })?;
+                Ok(Own::Thrusters(thrust.map(series::Reducer::finish)))
+            }
+            Fig::Disturbance(id) => {
+                let mut f_hat: [series::Reducer; 6] = std::array::from_fn(reducers);
+                let mut f: [series::Reducer; 6] = std::array::from_fn(reducers);
+                run.stream_follower(id, |s| f_hat.iter_mut().zip(&s.f_hat).for_each(|(r, v)| r.push(s.step, *v)))?;
+                run.stream_states(|s| {
+                    if s.id == id {
+                        f.iter_mut().zip(&s.disturbance).for_each(|(r, v)| r.push(s.step, *v));
+                    }
+                });
+                if let Some(e) = run.take_failure() {
+                    return Err(e);
+                }
+                Ok(Own::Disturbance(f_hat.map(series::Reducer::finish), f.map(series::Reducer::finish)))
+            }
+            _ => Ok(Own::None),
+        }
     }
 }
 
-fn render<DB: DrawingBackend>(fig: Fig, ctx: &Ctx, root: &DrawingArea<DB, Shift>, st: &Style) -> DResult<DB> {
+fn render_file(fig: Fig, ctx: &Ctx, path: &Path, png: bool) -> Result<(), PlotError> {
+    let size = fig.size(ctx.run.followers.len(), links::receivers(ctx.run).len());
+    let own = Own::load(fig, ctx.run)?;
+    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw { path: path.into(), reason: e.to_string() };
+    let drawn = if png {
+        let root = BitMapBackend::new(path, size).into_drawing_area();
+        render(fig, ctx, &own, &root, &Style { bitmap: true }).and_then(|()| root.present()).map_err(|e| draw_err(&e))
+    } else {
+        let root = SVGBackend::new(path, size).into_drawing_area();
+        render(fig, ctx, &own, &root, &Style { bitmap: false }).and_then(|()| root.present()).map_err(|e| draw_err(&e))
+    };
+    // A recording that failed to read while the figure was drawn is the error to report.
+    match ctx.run.take_failure() {
+        Some(e) => Err(e),
+        None => drawn,
+    }
+}
+
+fn render<DB: DrawingBackend>(
+    fig: Fig,
+    ctx: &Ctx,
+    own: &Own,
+    root: &DrawingArea<DB, Shift>,
+    st: &Style,
+) -> DResult<DB> {
     root.fill(&WHITE)?;
+    match (fig, own) {
+        (Fig::Disturbance(id), Own::Disturbance(f_hat, f)) => {
+            return errors::disturbance(ctx.run, id, f_hat, f, root, st);
+        }
+        (Fig::Thrusters(id), Own::Thrusters(thrust)) => return thrusters::thrusters(ctx.run, id, thrust, root, st),
+        _ => {}
+    }
     match fig {
         Fig::Traj3d => trajectory::trajectory_3d(ctx.run, root, st),
         Fig::TrajXy => trajectory::trajectory_2d(ctx.run, root, st, trajectory::Plane::Xy),
@@ -316,12 +403,11 @@ fn render<DB: DrawingBackend>(fig: Fig, ctx: &Ctx, root: &DrawingArea<DB, Shift>
         Fig::TrajYz => trajectory::trajectory_2d(ctx.run, root, st, trajectory::Plane::Yz),
         Fig::EtaErrors => errors::error_panels(ctx.run, root, st, false),
         Fig::NuErrors => errors::error_panels(ctx.run, root, st, true),
-        Fig::Disturbance(id) => errors::disturbance(ctx.run, id, root, st),
+        Fig::Disturbance(_) | Fig::Thrusters(_) => Ok(()),
         Fig::GammaHat => errors::gamma_hat(ctx.run, root, st),
         Fig::FormationError => errors::formation_error_fig(ctx.run, root, st),
         Fig::Intervals => events::intervals(ctx.run, root, st),
         Fig::Counts => events::counts(ctx.run, root, st),
-        Fig::Thrusters(id) => thrusters::thrusters(ctx.run, id, root, st),
         Fig::Compare | Fig::CompareLog => match ctx.other {
             Some(other) => errors::compare(ctx.run, other, root, st, fig == Fig::CompareLog),
             None => Ok(()),

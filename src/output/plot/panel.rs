@@ -242,10 +242,35 @@ pub(super) fn lin_fmt(v: &f64) -> String {
     }
 }
 
+/// The frame of a time-axis panel: margins and label areas (its caption only takes height).
+fn panel_builder<'a, 'b, DB: DrawingBackend>(area: &'a DrawingArea<DB, Shift>) -> ChartBuilder<'a, 'b, DB> {
+    let mut builder = ChartBuilder::on(area);
+    builder.margin(10).margin_right(24).x_label_area_size(52).y_label_area_size(96);
+    builder
+}
+
+/// The width in pixels (the pixel columns a series is decimated to) of the plotting area of
+/// every time-axis panel of a figure of `size` px whose body is split into `grid` (rows,
+/// columns) panels, in the order of `split_evenly`: what [`draw_panel`] will find, known before
+/// the series are read (a panel's width does not depend on its data, its title or its legend).
+pub(super) fn panel_columns(size: (u32, u32), grid: (usize, usize)) -> Vec<usize> {
+    // Laid out on an SVG document that nothing is drawn on (no caption: it only takes height).
+    let mut nothing = String::new();
+    let root = SVGBackend::with_string(&mut nothing, size).into_drawing_area();
+    root.split_evenly(grid)
+        .iter()
+        .map(|area| {
+            panel_builder(area)
+                .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+                .map_or(1, |chart| chart.plotting_area().dim_in_pixel().0.max(1) as usize)
+        })
+        .collect()
+}
+
 /// Draws one time-axis panel.
 pub(super) fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel, st: &Style) -> DResult<DB> {
-    let mut builder = ChartBuilder::on(area);
-    builder.caption(&p.title, font(FS_PANEL)).margin(10).margin_right(24).x_label_area_size(52).y_label_area_size(96);
+    let mut builder = panel_builder(area);
+    builder.caption(&p.title, font(FS_PANEL));
     if p.log_y {
         let values = p.lines.iter().flat_map(|l| l.segs.iter().flatten()).map(|q| q.1).filter(|v| *v > 0.0);
         let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));

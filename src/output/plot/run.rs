@@ -1,34 +1,59 @@
-//! The run directory as the figures read it: every recording, loaded and sorted.
+//! The run directory as the figures read it: its report, events and links, and of its
+//! recordings only what the figures draw, read in one streaming pass and decimated per pixel
+//! column (`series::Reducer`): memory bounded by the figures' pixels, whatever the run's length.
+//! A figure that draws one follower (its thrusters, its disturbance) or every vehicle's path
+//! (the trajectories) streams the recordings again when it is drawn.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
-use super::{PlotError, record_err};
+use super::series::{Reducer, Seg};
+use super::{Fig, PlotError, record_err};
 use crate::fleet::engine::StateSample;
 use crate::fleet::link::LinkSample;
-use crate::output::record::{EventRow, read_bin};
-use crate::output::report::Report;
+use crate::output::record::{EventRow, Records, read_bin};
+use crate::output::report::{Report, formation_error};
 use crate::output::run_dir::{RunDir, RunDirError};
 use crate::paper::control::FollowerSample;
 
-/// One vehicle's recorded states, in sample order.
+/// One vehicle of `states.bin`: how much of it there is (its samples themselves are streamed
+/// when a figure draws them).
 #[derive(Debug, Clone, Default)]
 pub struct Track {
     /// Vehicle id (0 = leader).
     pub id: u32,
     /// Its samples.
-    pub samples: Vec<StateSample>,
+    pub samples: u64,
+    /// The step of its last sample.
+    pub last_step: Option<u64>,
 }
 
-impl Track {
-    /// The sample of step `k`, if recorded.
-    pub(super) fn at(&self, k: u64) -> Option<&StateSample> {
-        self.samples.binary_search_by_key(&k, |s| s.step).ok().map(|i| &self.samples[i])
-    }
+/// What the figures draw of one follower over the whole run, decimated to the pixel columns of
+/// the panels that draw it (docs/runtime.md §5).
+#[derive(Debug, Clone, Default)]
+pub struct FollowerSeries {
+    /// The follower's id.
+    pub id: u32,
+    /// Samples it ran (records of `follower-<id>.bin`).
+    pub ran: u64,
+    /// The step of its last sample.
+    pub last_step: Option<u64>,
+    /// η̃ per axis (m, m, m, rad, rad, rad), for `position-attitude-errors`.
+    pub(super) eta_tilde: [Vec<Seg>; 6],
+    /// ν̃ per axis (m/s, m/s, m/s, rad/s, rad/s, rad/s), for `velocity-errors`.
+    pub(super) nu_tilde: [Vec<Seg>; 6],
+    /// γ̂ (N, N·m), for `gamma-hat`.
+    pub(super) gamma_hat: Vec<Seg>,
+    /// ‖η̃‖ (m, rad), for `formation-error` and `compare-formation-error`.
+    pub(super) formation_error: Vec<Seg>,
+    /// ‖f‖ of its true disturbance (`states.bin`; N, N·m), for `gamma-hat`.
+    pub(super) disturbance_norm: Vec<Seg>,
 }
 
-/// A run directory, loaded.
-#[derive(Debug, Clone)]
+/// A run directory, loaded: everything but the recordings' samples, which are read as series
+/// decimated to the figures' pixels.
+#[derive(Debug)]
 pub struct Run {
     /// The directory.
     pub dir: PathBuf,
@@ -36,8 +61,8 @@ pub struct Run {
     pub report: Report,
     /// Per vehicle, leader first, then in order of appearance in `states.bin`.
     pub tracks: Vec<Track>,
-    /// Per follower (report order): its id and its samples.
-    pub followers: Vec<(u32, Vec<FollowerSample>)>,
+    /// Per follower, in report order.
+    pub followers: Vec<FollowerSeries>,
     /// Every transmission, sorted by (step, follower).
     pub events: Vec<EventRow>,
     /// Thruster saturation, N (`thrusters.limit` of the run's vehicle file).
@@ -47,6 +72,14 @@ pub struct Run {
     /// What every directed edge did at every sample (`links.bin`); empty when the run's links
     /// are ideal (no file).
     pub links: Vec<LinkSample>,
+    /// Every follower feels the same true disturbance at every sample (one ‖f‖ line stands
+    /// for all in `gamma-hat`).
+    pub same_disturbance: bool,
+    /// The range of every finite η₁, η₂, η₃ of `states.bin` (m), at ±[`super::PLOT_LIMIT`]:
+    /// the trajectories' axes.
+    pub(super) eta_range: [Option<(f64, f64)>; 3],
+    /// A recording that failed to read while a figure was drawn (drawing cannot say why).
+    failure: Mutex<Option<PlotError>>,
 }
 
 /// One directed edge's packets in one second of the run (the figure `link-messages`).
@@ -61,9 +94,10 @@ pub struct MessageBin {
 }
 
 impl Run {
-    /// Reads a run directory through [`RunDir`]: `report.json`, the recordings and the
-    /// resolved scenario (thruster limit and graph). Fails with [`PlotError::NotARun`] when
-    /// `dir` has no `report.json`.
+    /// Reads a run directory through [`RunDir`]: `report.json`, the resolved scenario
+    /// (thruster limit and graph), the events and links, and the recordings in one pass, each
+    /// series decimated to the pixel columns of its panels. Fails with [`PlotError::NotARun`]
+    /// when `dir` has no `report.json`.
     pub fn load(dir: &Path) -> Result<Run, PlotError> {
         let run_dir = RunDir::new(dir);
         let report = run_dir.read_report()?;
@@ -71,33 +105,6 @@ impl Run {
         if !(report.dt.is_finite() && report.dt > 0.0) {
             return Err(PlotError::format(&report_path, format!("dt = {} is not a positive number", report.dt)));
         }
-        let states_path = run_dir.states_bin();
-        let states: Vec<StateSample> = read_bin(&states_path).map_err(|e| record_err(&states_path, e))?;
-        let mut tracks: Vec<Track> = Vec::new();
-        let mut index: BTreeMap<u32, usize> = BTreeMap::new();
-        for s in states {
-            let i = *index.entry(s.id).or_insert_with(|| {
-                tracks.push(Track { id: s.id, samples: Vec::new() });
-                tracks.len() - 1
-            });
-            tracks[i].samples.push(s);
-        }
-        tracks.sort_by_key(|t| t.id != 0);
-        for t in &mut tracks {
-            t.samples.sort_by_key(|s| s.step);
-        }
-        let mut followers = Vec::with_capacity(report.followers.len());
-        for f in &report.followers {
-            let path = run_dir.follower_bin(f.id);
-            let samples: Vec<FollowerSample> = read_bin(&path).map_err(|e| record_err(&path, e))?;
-            followers.push((f.id, samples));
-        }
-        let events_path = run_dir.events_bin();
-        let events = if events_path.is_file() {
-            read_bin(&events_path).map_err(|e| record_err(&events_path, e))?
-        } else {
-            crate::output::record::events_of(&followers)
-        };
         // The thruster limit and the graph are the run's own: its resolved scenario says them.
         let scenario = run_dir.load_scenario().map_err(RunDirError::from)?;
         let thrust_limit = scenario.vehicle.thrusters.limit;
@@ -108,7 +115,166 @@ impl Run {
         } else {
             Vec::new()
         };
-        Ok(Run { dir: dir.into(), report, tracks, followers, events, thrust_limit, edges, links })
+        let mut run = Run {
+            dir: dir.into(),
+            report,
+            tracks: Vec::new(),
+            followers: Vec::new(),
+            events: Vec::new(),
+            thrust_limit,
+            edges,
+            links,
+            same_disturbance: true,
+            eta_range: [None; 3],
+            failure: Mutex::new(None),
+        };
+        // The time axis is the report's duration unless a follower recorded past it (a file
+        // not of this run): then the series are read again on the axis they need.
+        let mut x = time_axis(run.report.duration_s, None, run.dt());
+        for _ in 0..2 {
+            run.read_followers(&run_dir, x)?;
+            run.read_states(&run_dir, x)?;
+            if run.t_range() == x {
+                break;
+            }
+            x = run.t_range();
+        }
+        Ok(run)
+    }
+
+    /// Every follower's series, in one pass over each `follower-<id>.bin`; the events too when
+    /// the run has no `events.bin` (a monitor that died): from the followers' flags.
+    fn read_followers(&mut self, run_dir: &RunDir, x: (f64, f64)) -> Result<(), PlotError> {
+        let dt = self.dt();
+        let errors = Fig::EtaErrors.panel_columns(0, 0);
+        let [gamma] = Fig::GammaHat.panel_columns(0, 0)[..] else { unreachable!("one panel") };
+        let formation = Fig::FormationError.panel_columns(0, 0)[0];
+        let events_path = run_dir.events_bin();
+        let derive_events = !events_path.is_file();
+        let mut events = Vec::new();
+        self.followers.clear();
+        for f in &self.report.followers {
+            let reducers = |k: usize| Reducer::new(dt, x, errors[k % errors.len()]);
+            let mut eta: [Reducer; 6] = std::array::from_fn(reducers);
+            let mut nu: [Reducer; 6] = std::array::from_fn(reducers);
+            let mut gamma_hat = Reducer::new(dt, x, gamma);
+            let mut norm = Reducer::new(dt, x, formation);
+            let mut series = FollowerSeries { id: f.id, ..FollowerSeries::default() };
+            let path = run_dir.follower_bin(f.id);
+            for s in Records::<FollowerSample>::open(&path).map_err(|e| record_err(&path, e))? {
+                let s = s.map_err(|e| record_err(&path, e))?;
+                for k in 0..6 {
+                    eta[k].push(s.step, s.eta_tilde[k]);
+                    nu[k].push(s.step, s.nu_tilde[k]);
+                }
+                gamma_hat.push(s.step, s.gamma_hat);
+                norm.push(s.step, formation_error(&s));
+                if derive_events && s.event {
+                    events.push(EventRow::of(f.id, &s));
+                }
+                series.ran += 1;
+                series.last_step = Some(s.step);
+            }
+            series.eta_tilde = eta.map(Reducer::finish);
+            series.nu_tilde = nu.map(Reducer::finish);
+            series.gamma_hat = gamma_hat.finish();
+            series.formation_error = norm.finish();
+            self.followers.push(series);
+        }
+        self.events = if derive_events {
+            events.sort();
+            events
+        } else {
+            read_bin(&events_path).map_err(|e| record_err(&events_path, e))?
+        };
+        Ok(())
+    }
+
+    /// The vehicles of `states.bin`, the trajectories' ranges, whether the followers feel one
+    /// disturbance, and each follower's ‖f‖, in one pass.
+    fn read_states(&mut self, run_dir: &RunDir, x: (f64, f64)) -> Result<(), PlotError> {
+        let gamma = Fig::GammaHat.panel_columns(0, 0)[0];
+        let follower: BTreeMap<u32, usize> = self.followers.iter().enumerate().map(|(i, f)| (f.id, i)).collect();
+        let mut norms: Vec<Reducer> = self.followers.iter().map(|_| Reducer::new(self.dt(), x, gamma)).collect();
+        let mut index: BTreeMap<u32, usize> = BTreeMap::new();
+        let mut tracks: Vec<Track> = Vec::new();
+        let mut ranges: [Option<(f64, f64)>; 3] = [None; 3];
+        // The disturbance of the first follower seen at the step being read.
+        let mut step_disturbance: Option<(u64, [f64; 6])> = None;
+        let mut same = true;
+        self.for_each_state_of(run_dir, |s| {
+            let i = *index.entry(s.id).or_insert_with(|| {
+                tracks.push(Track { id: s.id, ..Track::default() });
+                tracks.len() - 1
+            });
+            tracks[i].samples += 1;
+            tracks[i].last_step = Some(s.step);
+            for (range, v) in ranges.iter_mut().zip(&s.eta) {
+                if v.is_finite() {
+                    let v = super::series::at_limit(*v);
+                    *range = Some(range.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))));
+                }
+            }
+            if let Some(&f) = follower.get(&s.id) {
+                norms[f].push(s.step, s.disturbance.iter().map(|v| v * v).sum::<f64>().sqrt());
+                match step_disturbance {
+                    Some((k, d)) if k == s.step => same &= d == s.disturbance,
+                    _ => step_disturbance = Some((s.step, s.disturbance)),
+                }
+            }
+        })?;
+        tracks.sort_by_key(|t| t.id != 0);
+        let counts: Vec<u64> =
+            self.followers.iter().filter_map(|f| tracks.iter().find(|t| t.id == f.id)).map(|t| t.samples).collect();
+        self.same_disturbance = same && counts.windows(2).all(|w| w[0] == w[1]);
+        for (f, norm) in self.followers.iter_mut().zip(norms) {
+            f.disturbance_norm = norm.finish();
+        }
+        self.tracks = tracks;
+        self.eta_range = ranges;
+        Ok(())
+    }
+
+    fn for_each_state_of(&self, run_dir: &RunDir, mut f: impl FnMut(&StateSample)) -> Result<(), PlotError> {
+        let path = run_dir.states_bin();
+        for s in Records::<StateSample>::open(&path).map_err(|e| record_err(&path, e))? {
+            f(&s.map_err(|e| record_err(&path, e))?);
+        }
+        Ok(())
+    }
+
+    /// Every sample of `states.bin`, in file order (step by step), given to `f`. Drawing code
+    /// cannot return a [`PlotError`]: a failure is kept for [`Run::take_failure`] and `false`
+    /// returned.
+    pub(super) fn stream_states(&self, f: impl FnMut(&StateSample)) -> bool {
+        self.keep_failure(self.for_each_state_of(&RunDir::new(&self.dir), f))
+    }
+
+    /// Every sample of `follower-<id>.bin`, in file order, given to `f` (failures as
+    /// [`Run::stream_states`]).
+    pub(super) fn stream_follower(&self, id: u32, mut f: impl FnMut(&FollowerSample)) -> Result<(), PlotError> {
+        let path = RunDir::new(&self.dir).follower_bin(id);
+        for s in Records::<FollowerSample>::open(&path).map_err(|e| record_err(&path, e))? {
+            f(&s.map_err(|e| record_err(&path, e))?);
+        }
+        Ok(())
+    }
+
+    fn keep_failure(&self, r: Result<(), PlotError>) -> bool {
+        match r {
+            Ok(()) => true,
+            Err(e) => {
+                if let Ok(mut slot) = self.failure.lock() {
+                    slot.get_or_insert(e);
+                }
+                false
+            }
+        }
+    }
+
+    /// The failure to read a recording while a figure was drawn, if any ([`Run::stream_states`]).
+    pub(super) fn take_failure(&self) -> Option<PlotError> {
+        self.failure.lock().ok().and_then(|mut slot| slot.take())
     }
 
     /// The directed edges (from, to) of `links.bin`, in its order (that of the report's
@@ -157,20 +323,21 @@ impl Run {
 
     /// The time axis of the run, s.
     pub(super) fn t_range(&self) -> (f64, f64) {
-        let last = self.followers.iter().filter_map(|(_, s)| s.last()).map(|s| s.step).max().unwrap_or(0);
-        let end = (last as f64 * self.dt()).max(self.report.duration_s);
-        (0.0, if end > 0.0 { end } else { 1.0 })
+        let last = self.followers.iter().filter_map(|f| f.last_step).max();
+        time_axis(self.report.duration_s, last, self.dt())
     }
 
-    pub(super) fn samples(&self, id: u32) -> &[FollowerSample] {
-        self.followers.iter().find(|(i, _)| *i == id).map_or(&[], |(_, s)| s.as_slice())
-    }
-
-    pub(super) fn track(&self, id: u32) -> Option<&Track> {
-        self.tracks.iter().find(|t| t.id == id)
+    pub(super) fn follower(&self, id: u32) -> Option<&FollowerSeries> {
+        self.followers.iter().find(|f| f.id == id)
     }
 
     pub(super) fn ids(&self) -> Vec<u32> {
-        self.followers.iter().map(|(id, _)| *id).collect()
+        self.followers.iter().map(|f| f.id).collect()
     }
+}
+
+/// The time axis (s) of a run of `duration_s` whose followers recorded up to step `last`.
+fn time_axis(duration_s: f64, last: Option<u64>, dt: f64) -> (f64, f64) {
+    let end = (last.unwrap_or(0) as f64 * dt).max(duration_s);
+    (0.0, if end > 0.0 { end } else { 1.0 })
 }

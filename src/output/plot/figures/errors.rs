@@ -4,13 +4,12 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::fleet::engine::StateSample;
-use crate::output::plot::DResult;
 use crate::output::plot::panel::*;
-use crate::output::plot::run::{Run, Track};
-use crate::output::plot::series::*;
+use crate::output::plot::run::Run;
+use crate::output::plot::series::Seg;
 use crate::output::plot::style::*;
-use crate::output::report::{Fault, formation_error};
+use crate::output::plot::{DResult, PANEL_FOLLOWERS};
+use crate::output::report::Fault;
 
 pub(in crate::output::plot) fn error_panels<DB: DrawingBackend>(
     run: &Run,
@@ -40,18 +39,22 @@ pub(in crate::output::plot) fn error_panels<DB: DrawingBackend>(
         let sym = st.tilde(names[k]);
         let letter = (b'a' + k as u8) as char;
         let mut p = Panel::new(format!("({letter}) {sym}ᵢ"), format!("{sym}ᵢ ({})", units[k]), x, &faults);
-        for (i, id) in run.ids().iter().enumerate() {
-            let segs = follower_series(run, *id, |s| if velocity { s.nu_tilde[k] } else { s.eta_tilde[k] });
-            p.lines.push(Line::new(colour(i), segs));
+        for (i, f) in run.followers.iter().enumerate() {
+            let segs = if velocity { &f.nu_tilde[k] } else { &f.eta_tilde[k] };
+            p.lines.push(Line::new(colour(i), segs.clone()));
         }
         draw_panel(area, &p, st)?;
     }
     Ok(())
 }
 
+/// `f_hat`, `f`: per axis, follower `id`'s estimate and true disturbance, as read for this
+/// figure.
 pub(in crate::output::plot) fn disturbance<DB: DrawingBackend>(
     run: &Run,
     id: u32,
+    f_hat: &[Vec<Seg>; 6],
+    f: &[Vec<Seg>; 6],
     root: &DrawingArea<DB, Shift>,
     st: &Style,
 ) -> DResult<DB> {
@@ -74,8 +77,8 @@ pub(in crate::output::plot) fn disturbance<DB: DrawingBackend>(
             x,
             &faults,
         );
-        p.lines.push(Line::new(PALETTE[0], follower_series(run, id, |s| s.f_hat[k])).width(LINE_W));
-        p.lines.push(Line::new(LEADER, state_series(run, id, |s| s.disturbance[k])).width(3).dashed());
+        p.lines.push(Line::new(PALETTE[0], f_hat[k].clone()).width(LINE_W));
+        p.lines.push(Line::new(LEADER, f[k].clone()).width(3).dashed());
         draw_panel(area, &p, st)?;
     }
     Ok(())
@@ -90,11 +93,7 @@ pub(in crate::output::plot) fn gamma_hat<DB: DrawingBackend>(
     let g = st.hat("γ");
     let ids = run.ids();
     // The followers usually feel the same f(t): then one ‖f‖ line stands for all.
-    let tracks: Vec<&Track> = ids.iter().filter_map(|id| run.track(*id)).collect();
-    let same = tracks.windows(2).all(|w| {
-        w[0].samples.len() == w[1].samples.len()
-            && w[0].samples.iter().zip(&w[1].samples).all(|(a, b)| a.disturbance == b.disturbance)
-    });
+    let same = run.same_disturbance;
     let mut legend: Vec<Entry> =
         ids.iter().enumerate().map(|(i, id)| entry(format!("{g} F{id}"), colour(i), Mark::Line)).collect();
     if same {
@@ -108,18 +107,17 @@ pub(in crate::output::plot) fn gamma_hat<DB: DrawingBackend>(
     let mut p = Panel::new(String::new(), format!("{g}ᵢ, ‖fᵢ‖ (N, N·m)"), run.t_range(), &faults);
     // Widest first, so that lines lying on each other stay visible as nested bands.
     let n = ids.len() as u32;
-    for (i, id) in ids.iter().enumerate() {
+    for (i, f) in run.followers.iter().enumerate() {
         let w = LINE_W + 2 * (n - 1 - i as u32).min(3);
-        p.lines.push(Line::new(colour(i), follower_series(run, *id, |s| s.gamma_hat)).width(w));
+        p.lines.push(Line::new(colour(i), f.gamma_hat.clone()).width(w));
     }
-    let norm = |s: &StateSample| s.disturbance.iter().map(|v| v * v).sum::<f64>().sqrt();
     if same {
-        if let Some(id) = ids.first() {
-            p.lines.push(Line::new(LEADER, state_series(run, *id, norm)).width(3).dashed());
+        if let Some(f) = run.followers.first() {
+            p.lines.push(Line::new(LEADER, f.disturbance_norm.clone()).width(3).dashed());
         }
     } else {
-        for (i, id) in ids.iter().enumerate() {
-            p.lines.push(Line::new(colour(i), state_series(run, *id, norm)).width(3).dashed());
+        for (i, f) in run.followers.iter().enumerate() {
+            p.lines.push(Line::new(colour(i), f.disturbance_norm.clone()).width(3).dashed());
         }
     }
     draw_panel(&body, &p, st)
@@ -142,8 +140,8 @@ pub(in crate::output::plot) fn formation_error_fig<DB: DrawingBackend>(
         let mut p = Panel::new(name.into(), format!("‖{e}ᵢ‖ (m, rad)"), run.t_range(), &faults);
         p.log_y = log;
         p.from_zero = true;
-        for (i, id) in run.ids().iter().enumerate() {
-            p.lines.push(Line::new(colour(i), follower_series(run, *id, formation_error)));
+        for (i, f) in run.followers.iter().enumerate() {
+            p.lines.push(Line::new(colour(i), f.formation_error.clone()));
         }
         draw_panel(area, &p, st)?;
     }
@@ -179,9 +177,10 @@ pub(in crate::output::plot) fn compare<DB: DrawingBackend>(
         "{} vs {}: formation error norm ‖{e}ᵢ‖{scale} (paper Fig. 12/21)",
         run.report.controller, other.report.controller
     );
-    let body = frame(root, &format!("{} — {what}", run.report.scenario), &legend)?;
     let ids = run.ids();
-    let rows = ids.len().max(1).div_ceil(2);
+    let shown = shown_followers(ids.len());
+    let body = frame(root, &format!("{} — {what}{shown}", run.report.scenario), &legend)?;
+    let rows = ids.len().clamp(1, PANEL_FOLLOWERS).div_ceil(2);
     let x0 = run.t_range();
     let x1 = other.t_range();
     let x = (x0.0.min(x1.0), x0.1.max(x1.1));
@@ -190,9 +189,20 @@ pub(in crate::output::plot) fn compare<DB: DrawingBackend>(
         let mut p = Panel::new(format!("follower F{id}"), format!("‖{e}{}‖ (m, rad)", subscript(*id)), x, &faults);
         p.log_y = log;
         p.from_zero = true;
-        p.lines.push(Line::new(cb, follower_series(other, *id, formation_error)).width(3));
-        p.lines.push(Line::new(ca, follower_series(run, *id, formation_error)).width(3));
+        let norm = |r: &Run| r.follower(*id).map_or_else(Vec::new, |f| f.formation_error.clone());
+        p.lines.push(Line::new(cb, norm(other)).width(3));
+        p.lines.push(Line::new(ca, norm(run)).width(3));
         draw_panel(area, &p, st)?;
     }
     Ok(())
+}
+
+/// What a figure with a panel per follower says when it shows only the first
+/// [`PANEL_FOLLOWERS`]: nothing for a fleet that fits.
+pub(in crate::output::plot) fn shown_followers(followers: usize) -> String {
+    if followers > PANEL_FOLLOWERS {
+        format!(" (the first {PANEL_FOLLOWERS} of {followers} followers)")
+    } else {
+        String::new()
+    }
 }

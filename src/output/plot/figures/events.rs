@@ -6,11 +6,12 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::output::plot::DResult;
+use super::errors::shown_followers;
 use crate::output::plot::panel::*;
 use crate::output::plot::raster::polyline;
 use crate::output::plot::run::Run;
 use crate::output::plot::style::*;
+use crate::output::plot::{DResult, PANEL_FOLLOWERS};
 
 pub(in crate::output::plot) fn intervals<DB: DrawingBackend>(
     run: &Run,
@@ -20,9 +21,11 @@ pub(in crate::output::plot) fn intervals<DB: DrawingBackend>(
     let (faults, fault_legend) = run_faults(run);
     let mut legend = vec![entry("event: time t_k, value t_k − t_(k−1)", GRAY, Mark::Dot)];
     legend.extend(fault_legend);
-    let body = frame(root, &title(run, "inter-event intervals of each follower (paper Fig. 10a/19a)"), &legend)?;
+    let all = run.ids();
+    let ids = &all[..all.len().min(PANEL_FOLLOWERS)];
+    let what = format!("inter-event intervals of each follower (paper Fig. 10a/19a){}", shown_followers(all.len()));
+    let body = frame(root, &title(run, &what), &legend)?;
     let dt = run.dt();
-    let ids = run.ids();
     let x = run.t_range();
     // The events of each follower and their intervals (not across a restart).
     let per: Vec<Vec<(f64, f64)>> = ids
@@ -105,7 +108,7 @@ pub(in crate::output::plot) fn counts<DB: DrawingBackend>(
     let data: Vec<(u32, u64, u64)> = ids
         .iter()
         .map(|id| {
-            let ran = run.samples(*id).len() as u64;
+            let ran = run.follower(*id).map_or(0, |f| f.ran);
             let events = run.events.iter().filter(|e| e.follower == *id).count() as u64;
             (*id, ran, events)
         })

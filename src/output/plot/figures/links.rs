@@ -8,11 +8,12 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::output::plot::DResult;
+use super::errors::shown_followers;
 use crate::output::plot::panel::*;
 use crate::output::plot::run::Run;
 use crate::output::plot::series::split_series;
 use crate::output::plot::style::*;
+use crate::output::plot::{DResult, PANEL_FOLLOWERS};
 
 /// The colour of sender `id` (0 = the leader), as in the other figures.
 fn sender_colour(run: &Run, id: u32) -> RGBColor {
@@ -26,8 +27,15 @@ fn sender_name(id: u32) -> String {
     if id == 0 { "leader".into() } else { format!("F{id}") }
 }
 
-/// The receivers of the run's edges, in scenario order, each with its senders in edge order.
+/// The receivers of the run's edges, in scenario order, each with its senders in edge order;
+/// the first [`PANEL_FOLLOWERS`] of them (a panel each).
 pub(in crate::output::plot) fn receivers(run: &Run) -> Vec<(u32, Vec<u32>)> {
+    let mut all = all_receivers(run);
+    all.truncate(PANEL_FOLLOWERS);
+    all
+}
+
+fn all_receivers(run: &Run) -> Vec<(u32, Vec<u32>)> {
     let edges = run.link_edges();
     let mut out: Vec<(u32, Vec<u32>)> = Vec::new();
     for (from, to) in edges {
@@ -60,7 +68,7 @@ pub(in crate::output::plot) fn age<DB: DrawingBackend>(
     let (faults, fault_legend) = run_faults(run);
     let legend = sender_legend(run, fault_legend, Mark::Line);
     let what = "age of information: how old the state each follower uses of each neighbour is";
-    let body = frame(root, &title(run, what), &legend)?;
+    let body = frame(root, &title(run, &format!("{what}{}", shown_followers(all_receivers(run).len()))), &legend)?;
     let rows = receivers(run);
     let x = run.t_range();
     for (area, (to, senders)) in body.split_evenly((rows.len().max(1), 1)).iter().zip(&rows) {
@@ -91,7 +99,8 @@ pub(in crate::output::plot) fn messages<DB: DrawingBackend>(
     let (faults, fault_legend) = run_faults(run);
     let mut legend = vec![entry("delivered", GRAY, Mark::Line), entry("sent", GRAY, Mark::Dashed)];
     legend.extend(sender_legend(run, fault_legend, Mark::Bar));
-    let body = frame(root, &title(run, "state packets per edge per second"), &legend)?;
+    let what = format!("state packets per edge per second{}", shown_followers(all_receivers(run).len()));
+    let body = frame(root, &title(run, &what), &legend)?;
     let rows = receivers(run);
     let x = run.t_range();
     // A step per second: (s, n) and (s + 1, n).

@@ -7,12 +7,14 @@ use super::trajectory::vehicle_colour;
 use crate::output::plot::DResult;
 use crate::output::plot::panel::*;
 use crate::output::plot::run::Run;
-use crate::output::plot::series::*;
+use crate::output::plot::series::Seg;
 use crate::output::plot::style::*;
 
+/// `thrust`: per thruster, follower `id`'s force after the clamp (N), as read for this figure.
 pub(in crate::output::plot) fn thrusters<DB: DrawingBackend>(
     run: &Run,
     id: u32,
+    thrust: &[Vec<Seg>; 8],
     root: &DrawingArea<DB, Shift>,
     st: &Style,
 ) -> DResult<DB> {
@@ -31,7 +33,7 @@ pub(in crate::output::plot) fn thrusters<DB: DrawingBackend>(
         let thruster = (k % 2) * 4 + k / 2;
         let kind = if thruster < 4 { "horizontal" } else { "vertical" };
         let mut p = Panel::new(format!("T{} ({kind})", thruster + 1), format!("T{} (N)", thruster + 1), x, &faults);
-        p.lines.push(Line::new(c, follower_series(run, id, |s| s.thrust[thruster].clamp(-limit, limit))));
+        p.lines.push(Line::new(c, thrust[thruster].clone()));
         p.hlines = vec![(limit, LIMIT), (-limit, LIMIT)];
         p.y = Some((-1.15 * limit, 1.15 * limit));
         draw_panel(area, &p, st)?;

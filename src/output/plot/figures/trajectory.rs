@@ -1,5 +1,7 @@
 //! The formation's trajectory in 3-D and in three planes (paper Fig. 5/14).
 
+use std::collections::BTreeMap;
+
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -21,7 +23,7 @@ pub(in crate::output::plot) enum Plane {
 
 /// Times at which the formation is drawn as a snapshot (every quarter of the run), steps.
 pub(in crate::output::plot) fn snapshot_steps(run: &Run) -> Vec<u64> {
-    let last = run.tracks.iter().filter_map(|t| t.samples.last()).map(|s| s.step).max().unwrap_or(0);
+    let last = run.tracks.iter().filter_map(|t| t.last_step).max().unwrap_or(0);
     let mut steps: Vec<u64> = (0..=4).map(|k| last * k / 4).collect();
     steps.dedup();
     steps
@@ -62,10 +64,8 @@ pub(in crate::output::plot) fn trajectory_2d<DB: DrawingBackend>(
         &title(run, &format!("formation trajectory, {name} (paper Fig. 5{fig}/14{fig})")),
         &trajectory_legend(run),
     )?;
-    let all_h: Vec<f64> = run.tracks.iter().flat_map(|t| t.samples.iter().map(|s| s.eta[h])).collect();
-    let all_v: Vec<f64> = run.tracks.iter().flat_map(|t| t.samples.iter().map(|s| sign * s.eta[v])).collect();
-    let hr = padded(finite_range(all_h.iter()), 0.05);
-    let vr = padded(finite_range(all_v.iter()), 0.05);
+    let hr = padded(eta_range(run, h, 1.0), 0.05);
+    let vr = padded(eta_range(run, v, sign), 0.05);
     let mut chart = ChartBuilder::on(&body)
         .margin(16)
         .margin_right(40)
@@ -90,7 +90,61 @@ pub(in crate::output::plot) fn trajectory_2d<DB: DrawingBackend>(
     draw_tracks(chart.plotting_area(), run, project, finite, st)
 }
 
-/// Draws the graph edges between vehicles at the snapshot times with `draw`.
+/// The range of `sign`·η_`axis` over every vehicle's finite samples (m), as drawn.
+fn eta_range(run: &Run, axis: usize, sign: f64) -> Option<(f64, f64)> {
+    run.eta_range[axis].map(|(lo, hi)| if sign < 0.0 { (-hi, -lo) } else { (lo, hi) })
+}
+
+/// Every vehicle's path as the drawing keeps it, read from `states.bin` once the axes are
+/// known: of the points `keep` accepts, those that move the path to another pixel of `area`
+/// (the polyline drops the others), so memory is bounded by the path's length in pixels, not
+/// by its samples; and every vehicle's state at the snapshot steps.
+struct Paths<P> {
+    /// Per track of the run, its points.
+    points: Vec<Vec<P>>,
+    /// Per track, its states at the snapshot steps, in step order.
+    snapshots: Vec<Vec<StateSample>>,
+}
+
+impl<P: Clone> Paths<P> {
+    fn read<DB, CT>(
+        area: &DrawingArea<DB, CT>,
+        run: &Run,
+        project: impl Fn(&StateSample) -> P,
+        keep: impl Fn(&P) -> bool,
+    ) -> Option<Self>
+    where
+        DB: DrawingBackend,
+        CT: CoordTranslate<From = P>,
+    {
+        let index: BTreeMap<u32, usize> = run.tracks.iter().enumerate().map(|(i, t)| (t.id, i)).collect();
+        let steps = snapshot_steps(run);
+        let mut paths =
+            Paths { points: vec![Vec::new(); run.tracks.len()], snapshots: vec![Vec::new(); run.tracks.len()] };
+        let mut pixel: Vec<Option<(i32, i32)>> = vec![None; run.tracks.len()];
+        let read = run.stream_states(|s| {
+            let Some(&i) = index.get(&s.id) else { return };
+            let p = project(s);
+            if keep(&p) {
+                let q = area.map_coordinate(&p);
+                if pixel[i] != Some(q) {
+                    pixel[i] = Some(q);
+                    paths.points[i].push(p);
+                }
+            }
+            if steps.binary_search(&s.step).is_ok() && paths.snapshots[i].last().is_none_or(|l| l.step != s.step) {
+                paths.snapshots[i].push(*s);
+            }
+        });
+        read.then_some(paths)
+    }
+
+    /// Vehicle `track`'s state at step `k`, if recorded.
+    fn at(&self, track: Option<usize>, k: u64) -> Option<&StateSample> {
+        self.snapshots.get(track?)?.iter().find(|s| s.step == k)
+    }
+}
+
 /// Every vehicle's path (the points `keep` accepts), the formation's edges at the snapshot
 /// times (dashed) and a marker on each vehicle there (filled at t = 0): the trajectory figures
 /// in 2-D projections and in 3-D.
@@ -106,36 +160,30 @@ where
     CT: CoordTranslate,
     CT::From: Clone + 'static,
 {
-    draw_snapshots(run, &project, |pts| {
-        if pts.iter().all(&keep) { polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st) } else { Ok(()) }
-    })?;
-    for t in &run.tracks {
-        let pts: Vec<CT::From> = t.samples.iter().map(&project).filter(|p| keep(p)).collect();
-        let w = if t.id == 0 { 3 } else { LINE_W + 1 };
-        polyline(area, &pts, vehicle_colour(run, t.id), w, None, st)?;
-    }
-    for t in &run.tracks {
-        let c = vehicle_colour(run, t.id);
-        for k in snapshot_steps(run) {
-            if let Some(s) = t.at(k).filter(|s| keep(&project(s))) {
-                let start = k == 0;
-                let style = if start { c.filled() } else { c.stroke_width(2) };
-                area.draw(&Circle::new(project(s), if start { 7 } else { 6 }, style))?;
+    // A recording that fails to read leaves the failure with the run (the figure's error).
+    let Some(paths) = Paths::read(area, run, &project, &keep) else { return Ok(()) };
+    let track = |id: u32| run.tracks.iter().position(|t| t.id == id);
+    for k in snapshot_steps(run) {
+        for (i, j) in &run.edges {
+            if let (Some(a), Some(b)) = (paths.at(track(*i), k), paths.at(track(*j), k)) {
+                let pts = vec![project(a), project(b)];
+                if pts.iter().all(&keep) {
+                    polyline(area, &pts, GRAY, 2, Some((8.0, 6.0)), st)?;
+                }
             }
         }
     }
-    Ok(())
-}
-
-pub(in crate::output::plot) fn draw_snapshots<C, E>(
-    run: &Run,
-    project: impl Fn(&StateSample) -> C,
-    mut draw: impl FnMut(Vec<C>) -> Result<(), E>,
-) -> Result<(), E> {
-    for k in snapshot_steps(run) {
-        for (i, j) in &run.edges {
-            if let (Some(a), Some(b)) = (run.track(*i).and_then(|t| t.at(k)), run.track(*j).and_then(|t| t.at(k))) {
-                draw(vec![project(a), project(b)])?;
+    for (t, pts) in run.tracks.iter().zip(&paths.points) {
+        let w = if t.id == 0 { 3 } else { LINE_W + 1 };
+        polyline(area, pts, vehicle_colour(run, t.id), w, None, st)?;
+    }
+    for (i, t) in run.tracks.iter().enumerate() {
+        let c = vehicle_colour(run, t.id);
+        for k in snapshot_steps(run) {
+            if let Some(s) = paths.at(Some(i), k).filter(|s| keep(&project(s))) {
+                let start = k == 0;
+                let style = if start { c.filled() } else { c.stroke_width(2) };
+                area.draw(&Circle::new(project(s), if start { 7 } else { 6 }, style))?;
             }
         }
     }
@@ -150,13 +198,9 @@ pub(in crate::output::plot) fn trajectory_3d<DB: DrawingBackend>(
     let body = frame(root, &title(run, "formation trajectory in x-y-z (paper Fig. 5a/14a)"), &trajectory_legend(run))?;
     // plotters' 3-D axes: X = x (north), Z = y (east), Y (vertical) = −z (up), so depth grows
     // downwards; the tick labels show z itself.
-    let range = |f: &dyn Fn(&StateSample) -> f64| {
-        let v: Vec<f64> = run.tracks.iter().flat_map(|t| t.samples.iter().map(f)).collect();
-        padded(finite_range(v.iter()), 0.04)
-    };
-    let xr = range(&|s| s.eta[0]);
-    let yr = range(&|s| s.eta[1]);
-    let zr = range(&|s| -s.eta[2]);
+    let xr = padded(eta_range(run, 0, 1.0), 0.04);
+    let yr = padded(eta_range(run, 1, 1.0), 0.04);
+    let zr = padded(eta_range(run, 2, -1.0), 0.04);
     let mut chart = ChartBuilder::on(&body).margin(40).build_cartesian_3d(xr.0..xr.1, zr.0..zr.1, yr.0..yr.1)?;
     chart.with_projection(|mut pb| {
         pb.yaw = 0.6;
