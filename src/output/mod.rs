@@ -4,6 +4,7 @@
 //! - [`record`]: the bincode recordings (the record) and the CSV views.
 //! - [`digest`]: the recordings written as a run goes, and its views and report derived from
 //!   them in one pass (memory that does not grow with the run).
+//! - [`gather`]: what the launcher of `muv run` reads of the recordings (counts, stalls), streamed.
 //! - [`report`]: `report.json` and the metrics it holds.
 //! - [`comm`]: communication tables across runs (`muv comm`).
 //! - [`mcap`]: the run as one MCAP file for Foxglove (`muv export --mcap`).
@@ -15,6 +16,7 @@
 
 pub mod comm;
 pub mod digest;
+pub mod gather;
 pub mod mcap;
 pub mod plot;
 pub mod record;

@@ -9,13 +9,13 @@ use std::time::{Duration, Instant};
 
 use crate::error::Error;
 use crate::fleet::engine::StateSample;
-use crate::fleet::fault::{DeathPolicy, FaultPlan};
+use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
-use crate::output::record::{self, EventRow, RunRecord, ThrustRow, read_bin};
+use crate::output::record::{self, RunRecord};
 use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
-use crate::paper::control::{ControllerKind, FollowerSample};
+use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, Flow, MonitorSummary, PhysicsSummary, stale};
 use crate::sim::RunOutcome;
@@ -370,46 +370,31 @@ fn gather(
     let monitor_summary = runtime::read_json::<MonitorSummary>(&runtime::monitor_summary_path(dir));
     let monitor_died = monitor_summary.is_err();
     let mut monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
-    let mut record = RunRecord {
-        states: read_recording::<StateSample>(&run_dir.states_bin())?,
-        followers: Vec::new(),
-        events: read_recording::<EventRow>(&run_dir.events_bin())?,
-        thrusters: read_recording::<ThrustRow>(&run_dir.thrusters_bin())?,
-        // Written by the physics when the links are not ideal; none otherwise.
-        links: read_recording::<crate::fleet::link::LinkSample>(&run_dir.links_bin())?,
-    };
-    // A physics killed in the middle of a sample's states leaves part of it: keep whole samples.
-    let per_sample = scenario.file.followers.len() + 1;
-    record.states.truncate(record.states.len() - record.states.len() % per_sample);
-    // The applied thrust of a sample comes after its states: none of a sample not kept.
-    let whole = (record.states.len() / per_sample) as u64;
-    record.thrusters.retain(|r| r.step < whole);
-    record.thrusters.truncate(record.thrusters.len() - record.thrusters.len() % (per_sample - 1).max(1));
-    for id in scenario.follower_ids() {
-        let samples = read_recording::<FollowerSample>(&run_dir.follower_bin(id))?;
-        record.followers.push((id, samples));
-    }
     let dt = scenario.dt();
+    // What the recordings say, streamed (output::gather): the followers' counts and stalls.
+    let logs = crate::output::gather::follower_logs(&run_dir, scenario, dt, stall_samples(cfg, dt))?;
     let mut faults = physics.faults.clone();
     if physics_died {
         // Killed before it could say how far it got: as far as its recording goes in whole.
-        physics.steps = (record.states.len() / per_sample) as u64;
+        physics.steps = crate::output::gather::whole_samples(&run_dir, scenario)?;
         // (Stopped by the launcher's stop during start-up, it ends without a summary too.)
         if !interrupted {
             faults.push(process_fault(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
         }
     }
     // The monitor's events when it recorded any; else the followers' flags.
-    let derive_events = monitor_died && record.events.is_empty();
+    let recorded_events = if monitor_died { crate::output::gather::recorded_events(&run_dir)? } else { None };
+    let derive_events = monitor_died && recorded_events.is_none();
     if monitor_died {
         // Each follower's log has the event flag of every sample it ran, and it sent a command
         // on exactly those: the counts, and events.csv, come from there.
-        if record.events.is_empty() {
-            record.derive_events();
-        }
-        let counts: Vec<FollowerCount> = crate::output::report::follower_counts(&record)
-            .into_iter()
-            .map(|c| FollowerCount { events: record.events.iter().filter(|e| e.follower == c.id).count() as u64, ..c })
+        let counts: Vec<FollowerCount> = logs
+            .counts
+            .iter()
+            .map(|c| FollowerCount {
+                events: recorded_events.as_ref().map_or(c.events, |per| per.get(&c.id).copied().unwrap_or(0)),
+                ..*c
+            })
             .collect();
         monitor.followers = crate::sim::logical_messages(&counts).0;
         let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
@@ -422,7 +407,7 @@ fn gather(
             Some(physics.steps as f64 * dt),
         ));
     }
-    faults.extend(stalls(&record, dt, stall_samples(cfg, dt)));
+    faults.extend(logs.stalls);
     // The thruster faults happen in the plant at their samples, as in `muv sim`.
     let mut faults = crate::sim::with_thruster_faults(faults, scenario);
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
@@ -441,11 +426,7 @@ fn gather(
             m.extend(crate::output::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
             m
         },
-        edges: crate::output::report::edge_loads(
-            scenario,
-            &crate::output::report::follower_counts(&record),
-            crate::ipc::StateMsg::SIZE as u64,
-        ),
+        edges: crate::output::report::edge_loads(scenario, &logs.counts, crate::ipc::StateMsg::SIZE as u64),
         // What the physics' links decided, as `muv sim` reports its engine's.
         links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
         faults,
@@ -514,24 +495,13 @@ fn stall_samples(cfg: &RunConfig, dt: f64) -> u64 {
 /// The stalls of a record: a follower's log jumping over at least `min_missed` samples without
 /// a new process (whose first sample is always an event with sequence number 1) starting
 /// there. In lockstep the physics waits for every live follower, so only real time has them.
+/// (The launcher streams them: `output::gather::StallMeter`.)
 pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
     let mut out = Vec::new();
     for (id, samples) in &record.followers {
-        for pair in samples.windows(2) {
-            let (last, next) = (&pair[0], &pair[1]);
-            let restarted = next.event && next.seq == 1;
-            if next.step > last.step + min_missed && !restarted {
-                let missed = next.step - last.step - 1;
-                out.push(Fault {
-                    kind: FaultKind::Stall,
-                    follower: *id,
-                    at_s: (last.step + 1) as f64 * dt,
-                    detected_at_s: Some(next.step as f64 * dt),
-                    policy: Some(DeathPolicy::Hold),
-                    duration_s: Some(missed as f64 * dt),
-                });
-            }
-        }
+        let mut meter = crate::output::gather::StallMeter::new(*id, dt, min_missed);
+        samples.iter().for_each(|s| meter.push(s));
+        out.extend(meter.finish());
     }
     out
 }
@@ -560,17 +530,6 @@ pub fn warnings(report: &Report) -> Vec<String> {
         }
     }
     out
-}
-
-/// A process's recording: none when the process died before it wrote its file (its death is in
-/// the report), an error when the file is there but does not read (never an empty success).
-fn read_recording<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, Error> {
-    match read_bin::<T>(path) {
-        Err(crate::output::record::RecordError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
-            Ok(Vec::new())
-        }
-        read => Ok(read?),
-    }
 }
 
 /// The whole samples `states.bin` holds now (the physics may be writing it), from the count
@@ -683,6 +642,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::paper::control::FollowerSample;
 
     fn sample(step: u64, event: bool, seq: u64) -> FollowerSample {
         FollowerSample {

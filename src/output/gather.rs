@@ -1,0 +1,119 @@
+//! What the launcher of `muv run` reads of a run's recordings to say what happened (the counts,
+//! stalls and samples of its `RunInfo`), read as the recordings stream: a follower's log one
+//! record at a time, never a run held in memory. The report's metrics and the views come from
+//! [`super::digest::finish`], as in `muv sim`.
+
+use std::collections::BTreeMap;
+
+use serde::de::DeserializeOwned;
+
+use super::record::{EventRow, RecordError, Records};
+use super::report::{Fault, FaultKind, FollowerCount};
+use super::run_dir::RunDir;
+use crate::fleet::engine::StateSample;
+use crate::fleet::fault::DeathPolicy;
+use crate::fleet::scenario::Scenario;
+use crate::paper::control::FollowerSample;
+
+/// The stalls of one follower's log, found as its samples stream in: the log jumping over at
+/// least `min_missed` samples without a new process (whose first sample is always an event with
+/// sequence number 1) starting there. In lockstep the physics waits for every live follower, so
+/// only real time has them.
+#[derive(Debug, Clone)]
+pub struct StallMeter {
+    follower: u32,
+    dt: f64,
+    min_missed: u64,
+    last: Option<u64>,
+    stalls: Vec<Fault>,
+}
+
+impl StallMeter {
+    /// The meter of follower `follower`, sampled every `dt` s.
+    pub fn new(follower: u32, dt: f64, min_missed: u64) -> Self {
+        StallMeter { follower, dt, min_missed, last: None, stalls: Vec::new() }
+    }
+
+    /// The follower's next sample (in log order).
+    pub fn push(&mut self, next: &FollowerSample) {
+        let restarted = next.event && next.seq == 1;
+        if let Some(last) = self.last.filter(|last| next.step > last + self.min_missed && !restarted) {
+            let missed = next.step - last - 1;
+            self.stalls.push(Fault {
+                kind: FaultKind::Stall,
+                follower: self.follower,
+                at_s: (last + 1) as f64 * self.dt,
+                detected_at_s: Some(next.step as f64 * self.dt),
+                policy: Some(DeathPolicy::Hold),
+                duration_s: Some(missed as f64 * self.dt),
+            });
+        }
+        self.last = Some(next.step);
+    }
+
+    /// The stalls found, in log order.
+    pub fn finish(self) -> Vec<Fault> {
+        self.stalls
+    }
+}
+
+/// What the followers' logs say: per follower (scenario order) the samples it ran and the
+/// commands its event flags say it sent, and every stall.
+#[derive(Debug, Clone, Default)]
+pub struct FollowerLogs {
+    /// Per follower, scenario order.
+    pub counts: Vec<FollowerCount>,
+    /// Every follower's stalls ([`StallMeter`]), follower by follower.
+    pub stalls: Vec<Fault>,
+}
+
+/// The records of a process's recording: none when the process died before it wrote its file
+/// (its death is in the report), an error when the file is there but does not read.
+fn records<T: DeserializeOwned>(path: &std::path::Path) -> Result<Option<Records<T>>, RecordError> {
+    match Records::open(path) {
+        Err(RecordError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        open => open.map(Some),
+    }
+}
+
+/// Reads every `follower-<i>.bin` of the run once: their counts and stalls (a stall misses at
+/// least `min_missed` samples of `dt` s).
+pub fn follower_logs(dir: &RunDir, scenario: &Scenario, dt: f64, min_missed: u64) -> Result<FollowerLogs, RecordError> {
+    let mut logs = FollowerLogs::default();
+    for id in scenario.follower_ids() {
+        let mut count = FollowerCount { id, samples: 0, events: 0 };
+        let mut stalls = StallMeter::new(id, dt, min_missed);
+        for s in records::<FollowerSample>(&dir.follower_bin(id))?.into_iter().flatten() {
+            let s = s?;
+            count.samples += 1;
+            count.events += u64::from(s.event);
+            stalls.push(&s);
+        }
+        logs.counts.push(count);
+        logs.stalls.extend(stalls.finish());
+    }
+    Ok(logs)
+}
+
+/// The whole samples of `states.bin` (one record per vehicle each; a physics killed in the
+/// middle of a sample's states leaves part of one, not counted): how far a physics that died
+/// got. 0 without the file.
+pub fn whole_samples(dir: &RunDir, scenario: &Scenario) -> Result<u64, RecordError> {
+    let per_sample = scenario.file.followers.len() as u64 + 1;
+    let mut n = 0u64;
+    for s in records::<StateSample>(&dir.states_bin())?.into_iter().flatten() {
+        s?;
+        n += 1;
+    }
+    Ok(n / per_sample)
+}
+
+/// The transmissions `events.bin` holds per follower; `None` when it holds none (a monitor that
+/// died before it recorded any: the followers' flags say them).
+pub fn recorded_events(dir: &RunDir) -> Result<Option<BTreeMap<u32, u64>>, RecordError> {
+    let mut per: BTreeMap<u32, u64> = BTreeMap::new();
+    for e in records::<EventRow>(&dir.events_bin())?.into_iter().flatten() {
+        *per.entry(e?.follower).or_default() += 1;
+    }
+    Ok((!per.is_empty()).then_some(per))
+}
