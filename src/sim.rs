@@ -152,7 +152,7 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     cfg.faults.validate(&scenario)?;
     cfg.faults.into_scenario(&mut scenario);
     let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
-    out.prepare(&scenario, cfg.force)?;
+    out.prepare(&scenario, cfg.force, cfg.csv)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     // The recordings are written as the run goes: memory does not grow with its length, and a

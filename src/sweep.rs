@@ -291,7 +291,7 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
     for s in &mut scenarios {
         cfg.faults.validate(s)?;
         cfg.faults.into_scenario(s);
-        crate::output::run_dir::check_room(None, s, threads)?;
+        crate::output::run_dir::check_room(None, s, crate::output::digest::CsvViews::None, threads)?;
     }
     let mut follower_ids: Vec<u32> = Vec::new();
     for id in scenarios.iter().flat_map(|s| s.follower_ids()) {

@@ -16,6 +16,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::fleet::scenario::{Scenario, ScenarioError};
+use crate::output::digest::CsvViews;
 use crate::output::record::{self, RecordError, RunRecord};
 use crate::output::report::Report;
 use crate::paper::control::ControllerKind;
@@ -249,12 +250,13 @@ impl RunDir {
     /// Before anything is written it checks what the user can get wrong: a directory that is a
     /// file, that cannot be created or written, or that holds files already (refused, unless
     /// `force` and it is a run directory: then it is emptied), as [`RunDirError::Unusable`];
-    /// a run whose recordings would not fit the file system's free space or whose record would
-    /// not fit the machine's available memory, as [`RunDirError::NoRoom`] ([`check_room`]).
-    pub fn prepare(&self, scenario: &Scenario, force: bool) -> Result<(), RunDirError> {
+    /// a run whose recordings and CSV `views` would not fit the file system's free space, as
+    /// [`RunDirError::NoRoom`] ([`check_room`]; the recordings stream to disk as the run goes,
+    /// so nothing of the run's length is held in memory).
+    pub fn prepare(&self, scenario: &Scenario, force: bool, views: CsvViews) -> Result<(), RunDirError> {
         let dir = self.path();
         let usage = |reason: String| RunDirError::Unusable { path: dir.to_path_buf(), reason };
-        check_room(Some(dir), scenario, 1)?;
+        check_room(Some(dir), scenario, views, 0)?;
         match std::fs::read_dir(dir) {
             Ok(entries) => {
                 let names: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
@@ -379,28 +381,40 @@ impl AsRef<Path> for RunDir {
 pub const CSV_STATE_ROW: u64 = 330;
 /// Bytes per sample of a follower's row of `follower-<id>.csv`, upper estimate (helix: 780 B).
 pub const CSV_FOLLOWER_ROW: u64 = 800;
-/// Bytes per sample of the recordings and their CSV views, an upper estimate from real runs
-/// (helix: 196 B of record per vehicle state, 364 B per follower sample, and the rows above).
-const STATE_BYTES_PER_SAMPLE: u64 = 230 + CSV_STATE_ROW;
-/// See [`STATE_BYTES_PER_SAMPLE`].
-const FOLLOWER_BYTES_PER_SAMPLE: u64 = 400 + CSV_FOLLOWER_ROW;
+/// Bytes per sample of a vehicle state's record in states.bin, an upper estimate from real runs
+/// (helix: 196 B).
+const STATE_RECORD: u64 = 230;
+/// Bytes per sample of a follower's record in `follower-<id>.bin`, upper estimate (helix: 364 B).
+const FOLLOWER_RECORD: u64 = 400;
 
 /// An upper estimate of the bytes of a run's CSV views (states.csv and the follower CSVs).
 pub fn csv_size(scenario: &Scenario) -> u64 {
     let n = scenario.file.followers.len() as u64;
     scenario.steps().saturating_mul((n + 1) * CSV_STATE_ROW + n * CSV_FOLLOWER_ROW)
 }
+
+/// An upper estimate of the bytes of the CSV views a run writes with `--csv views` (`auto`
+/// resolved as the run resolves it).
+fn views_size(scenario: &Scenario, views: CsvViews) -> u64 {
+    let vehicles = scenario.file.followers.len() as u64 + 1;
+    match views.resolve(scenario).0 {
+        CsvViews::All | CsvViews::Auto => csv_size(scenario),
+        CsvViews::Vehicles => scenario.steps().saturating_mul(vehicles * CSV_STATE_ROW),
+        CsvViews::None => 0,
+    }
+}
+
 /// Bytes per sample and edge of `links.bin` and of an age column, upper estimate (helix with
 /// lossy links: about 8 B of record and 5 B of CSV).
 const LINK_BYTES_PER_SAMPLE: u64 = 24;
 
-/// What a run of `scenario` will write to disk and hold in memory, bytes (checked arithmetic:
-/// `None` when it does not even fit in a u64).
-pub fn run_size(scenario: &Scenario) -> Option<(u64, u64)> {
+/// What a run of `scenario` will write to disk (its recordings and the CSV `views` it writes)
+/// and what its record takes in memory where one is held (`muv sweep` derives its reports from
+/// records in memory), bytes (checked arithmetic: `None` when it does not even fit in a u64).
+pub fn run_size(scenario: &Scenario, views: CsvViews) -> Option<(u64, u64)> {
     let samples = scenario.steps();
     let n = scenario.file.followers.len() as u64;
-    let per_sample_disk =
-        (n + 1).checked_mul(STATE_BYTES_PER_SAMPLE)?.checked_add(n.checked_mul(FOLLOWER_BYTES_PER_SAMPLE)?)?;
+    let per_sample_disk = (n + 1).checked_mul(STATE_RECORD)?.checked_add(n.checked_mul(FOLLOWER_RECORD)?)?;
     let state = std::mem::size_of::<crate::fleet::engine::StateSample>() as u64;
     let follower = std::mem::size_of::<crate::paper::control::FollowerSample>() as u64;
     let per_sample_memory = (n + 1).checked_mul(state)?.checked_add(n.checked_mul(follower)?)?;
@@ -414,41 +428,65 @@ pub fn run_size(scenario: &Scenario) -> Option<(u64, u64)> {
     };
     let per_sample_disk = per_sample_disk.checked_add(link_disk)?;
     let per_sample_memory = per_sample_memory.checked_add(link_memory)?;
-    Some((samples.checked_mul(per_sample_disk)?, samples.checked_mul(per_sample_memory)?))
+    let disk = samples.checked_mul(per_sample_disk)?.checked_add(views_size(scenario, views))?;
+    Some((disk, samples.checked_mul(per_sample_memory)?))
 }
 
-/// Refuses a run whose outputs would not fit the free space of the file system `dir` is on (if
-/// it writes a run directory), or whose record (held in memory to derive the report), times
-/// `copies` run at once, would not fit the available memory.
-pub fn check_room(dir: Option<&Path>, scenario: &Scenario, copies: u64) -> Result<(), RunDirError> {
-    let samples = scenario.steps();
+/// Refuses a run whose recordings and CSV `views` would not fit the free space of the file
+/// system `dir` is on (if it writes a run directory), or whose record, held in memory to derive
+/// the reports `records_held` times at once (`muv sweep`'s threads; 0 for `muv sim` and
+/// `muv run`, whose recordings stream to disk), would not fit the available memory.
+pub fn check_room(
+    dir: Option<&Path>,
+    scenario: &Scenario,
+    views: CsvViews,
+    records_held: u64,
+) -> Result<(), RunDirError> {
+    let free = dir.and_then(|d| free_space(d).map(|free| (existing_ancestor(d), free)));
+    let available = if records_held > 0 { available_memory() } else { None };
+    room(scenario, views, records_held, free, available)
+}
+
+/// The verdict of [`check_room`] given the free bytes of the output's file system (with the
+/// directory they are of) and the available memory, bytes: apart, so that a test can give them.
+fn room(
+    scenario: &Scenario,
+    views: CsvViews,
+    records_held: u64,
+    free: Option<(&Path, u64)>,
+    available: Option<u64>,
+) -> Result<(), RunDirError> {
     let too_big = |what: String| RunDirError::NoRoom {
         scenario: scenario.path.clone(),
-        samples,
+        samples: scenario.steps(),
         vehicles: scenario.file.followers.len() + 1,
         what,
     };
-    let Some((disk, memory)) = run_size(scenario) else {
+    let Some((disk, memory)) = run_size(scenario, views) else {
         return Err(too_big("are more bytes than a 64-bit count holds".into()));
     };
-    if let Some(dir) = dir
-        && let Some(free) = free_space(dir)
+    if let Some((dir, free)) = free
         && disk > free
     {
         return Err(too_big(format!(
-            "need about {} of disk, and {} has {} free",
-            mib(disk),
-            existing_ancestor(dir).display(),
-            mib(free)
+            "need about {} of disk for the recordings and the CSV views, and {} has {} free",
+            bytes(disk),
+            dir.display(),
+            bytes(free)
         )));
     }
-    let memory = memory.saturating_mul(copies);
-    if let Some(available) = available_memory()
+    let memory = memory.saturating_mul(records_held);
+    if let Some(available) = available
         && memory > available
     {
-        return Err(too_big(format!("need about {} of memory, and {} is available", mib(memory), mib(available))));
+        return Err(too_big(format!("need about {} of memory, and {} is available", bytes(memory), bytes(available))));
     }
     Ok(())
+}
+
+/// Bytes as a user reads them: MiB, and the exact count.
+fn bytes(n: u64) -> String {
+    format!("{} ({n} bytes)", mib(n))
 }
 
 fn mib(bytes: u64) -> String {
@@ -516,4 +554,45 @@ pub fn summary_table(report: &Report) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn helix(duration_s: f64) -> Scenario {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+        let duration = format!("scenario.duration={duration_s}").parse().expect("override");
+        Scenario::load(&path, &[duration]).expect("helix")
+    }
+
+    #[test]
+    fn a_file_system_too_small_for_the_recordings_is_refused_naming_it_and_the_bytes() {
+        let s = helix(150.0);
+        let (need, _) = run_size(&s, CsvViews::Auto).expect("size");
+        let dir = Path::new("/mnt/small");
+        let e = room(&s, CsvViews::Auto, 0, Some((dir, 2 << 20)), None).expect_err("refused");
+        let text = e.to_string();
+        assert!(e.is_usage(), "exit 2: {text}");
+        assert!(text.contains("/mnt/small has 2 MiB (2097152 bytes) free"), "{text}");
+        assert!(text.contains(&format!("({need} bytes) of disk")), "{text}");
+        // Just enough room is enough.
+        assert!(room(&s, CsvViews::Auto, 0, Some((dir, need)), None).is_ok());
+        // Without the views, the recordings alone.
+        let (records, _) = run_size(&s, CsvViews::None).expect("size");
+        assert!(records < need / 2, "{records} of {need}");
+        assert!(room(&s, CsvViews::None, 0, Some((dir, records)), None).is_ok());
+    }
+
+    #[test]
+    fn memory_counts_only_where_a_record_is_held() {
+        let s = helix(150.0);
+        let (_, memory) = run_size(&s, CsvViews::None).expect("size");
+        // muv sim and muv run hold no record: whatever memory there is, it is not asked.
+        assert!(room(&s, CsvViews::None, 0, None, Some(1)).is_ok());
+        // muv sweep holds one per thread.
+        assert!(room(&s, CsvViews::None, 2, None, Some(2 * memory)).is_ok());
+        let e = room(&s, CsvViews::None, 2, None, Some(2 * memory - 1)).expect_err("refused");
+        assert!(e.to_string().contains("of memory"), "{e}");
+    }
 }

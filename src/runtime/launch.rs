@@ -177,7 +177,7 @@ impl<'a> Launcher<'a> {
         // engine finds them in its scenario.
         cfg.faults.into_scenario(&mut scenario);
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
-        run_dir.prepare(&scenario, cfg.force)?;
+        run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
         let dir = run_dir.path().to_path_buf();
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
         // nobody else would ever remove it (runtime::stale says how a dead run is told apart).

@@ -123,3 +123,62 @@ fn a_one_process_run_killed_outright_leaves_readable_recordings() {
     assert!(samples.windows(2).all(|w| w[1].step == w[0].step + 1), "follower-1.bin has a hole");
     assert!(samples.len() as u64 * 5 + 5 >= n as u64, "{} samples for {n} states", samples.len());
 }
+
+/// A tmpfs of 2 MiB mounted on a fresh directory for as long as it lives (root only): `None`,
+/// said on stderr, where mounting is not allowed.
+struct SmallFs(tempfile::TempDir);
+
+impl SmallFs {
+    fn mount() -> Option<Self> {
+        let dir = tempfile::tempdir().ok()?;
+        let o = Command::new("mount").args(["-t", "tmpfs", "-o", "size=2M", "tmpfs"]).arg(dir.path()).output();
+        match o {
+            Ok(o) if o.status.success() => Some(SmallFs(dir)),
+            Ok(o) => {
+                eprintln!("skipped: cannot mount a tmpfs ({})", String::from_utf8_lossy(&o.stderr).trim());
+                None
+            }
+            Err(e) => {
+                eprintln!("skipped: cannot run mount ({e})");
+                None
+            }
+        }
+    }
+}
+
+impl Drop for SmallFs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(self.0.path()).status();
+    }
+}
+
+/// The recordings' size is known before a run starts and checked against the free space of the
+/// output's file system: on a 2 MiB tmpfs the 150 s helix (about 37 MB of recordings) is refused
+/// with exit 2 by `muv sim` and by `muv run`, naming the directory, the bytes it needs and the
+/// bytes free, and nothing is written there (and no process started: `muv run` checks before it
+/// spawns).
+#[test]
+fn a_run_that_would_not_fit_the_file_system_is_refused_before_it_starts() {
+    let Some(fs) = SmallFs::mount() else { return };
+    let mount = fs.0.path();
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    for command in ["sim", "run"] {
+        let out = mount.join(format!("{command}-run"));
+        let started = std::time::Instant::now();
+        let o = Command::new(MUV)
+            .arg(command)
+            .arg(&scenario)
+            .args(["--quiet", "--no-plot", "--out"])
+            .arg(&out)
+            .output()
+            .expect("muv");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "muv {command}: {stderr}");
+        assert!(stderr.contains(&format!("{} has 2 MiB (2097152 bytes) free", mount.display())), "{stderr}");
+        assert!(stderr.contains("bytes) of disk"), "the bytes needed: {stderr}");
+        let left: Vec<_> = std::fs::read_dir(mount).expect("mount").flatten().map(|e| e.path()).collect();
+        assert!(left.is_empty(), "muv {command} wrote {left:?}");
+        // A refusal, not a run: the 150 s helix takes seconds.
+        assert!(started.elapsed() < std::time::Duration::from_secs(5), "muv {command} ran");
+    }
+}
