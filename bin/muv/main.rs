@@ -50,7 +50,8 @@ enum Command {
     /// Export a run directory to other tools: `--mcap FILE` writes one MCAP file (poses in
     /// `ned` under an ENU `world` frame, each follower's errors, disturbance, γ̂, τ̄ and τ,
     /// thrusters and events, the faults) that Foxglove opens. FILE is replaced only once whole.
-    /// `--csv [all|vehicles]` writes the CSV views from the recordings (`muv export DIR --csv`).
+    /// `--csv [all|vehicles]` writes the CSV views from the recordings (`muv export DIR --csv`);
+    /// `--parquet [DIR]` writes them as Parquet files (into the run directory, or DIR).
     Export(ExportArgs),
     /// Run one follower's controller again on the inputs it had in a recorded run and compare
     /// its outputs sample by sample with follower-I.bin (identical when nothing is changed); or,
@@ -181,13 +182,18 @@ struct ExportArgs {
     /// The run directory.
     dir: PathBuf,
     /// The MCAP file to write.
-    #[arg(long, value_name = "FILE", required_unless_present = "csv")]
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["csv", "parquet"])]
     mcap: Option<PathBuf>,
     /// Write the run's CSV views into RUN_DIR from its recordings (what `--csv none`, or
     /// `--csv auto` on a large fleet, left out): all (the default) or vehicles.
     #[arg(long, value_name = "VIEWS", num_args = 0..=1, default_missing_value = "all",
           value_parser = choice(&CsvViews::ALL, CsvViews::name))]
     csv: Option<CsvViews>,
+    /// Write the run's views as Parquet files from its recordings (states.parquet,
+    /// events.parquet, follower-<id>.parquet; thrusters.parquet with thruster faults), into
+    /// RUN_DIR or into DIR: the columns of the CSV views, typed, in row groups.
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    parquet: Option<Option<PathBuf>>,
 }
 
 /// `muv replay`.
@@ -522,6 +528,14 @@ fn run(cli: Cli) -> Result<(), Error> {
             if let Some(views) = args.csv {
                 muv::output::digest::write_views(&RunDir::new(&args.dir), views)?;
                 eprintln!("{}: CSV views written ({})", args.dir.display(), views.name());
+            }
+            if let Some(out) = &args.parquet {
+                // `--parquet` alone: into the run directory.
+                let out = out.as_deref();
+                let summary = muv::output::parquet::export(&args.dir, out)?;
+                let rows: u64 = summary.files.iter().map(|f| f.1).sum();
+                let into = out.unwrap_or(&args.dir);
+                eprintln!("{}: {} Parquet files, {rows} rows", into.display(), summary.files.len());
             }
             if let Some(mcap) = &args.mcap {
                 let summary = muv::output::mcap::export(&args.dir, mcap)?;

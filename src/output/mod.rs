@@ -8,6 +8,7 @@
 //! - [`report`]: `report.json` and the metrics it holds.
 //! - [`comm`]: communication tables across runs (`muv comm`).
 //! - [`mcap`]: the run as one MCAP file for Foxglove (`muv export --mcap`).
+//! - [`parquet`]: the views as Parquet files (`muv export --parquet`).
 //! - [`plot`]: the figures (of a run, and the trade-off figure of a sweep).
 //! - [`table`]: the Markdown tables the README publishes.
 //!
@@ -18,6 +19,7 @@ pub mod comm;
 pub mod digest;
 pub mod gather;
 pub mod mcap;
+pub mod parquet;
 pub mod plot;
 pub mod record;
 pub mod report;

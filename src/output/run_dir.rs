@@ -204,6 +204,11 @@ impl RunDir {
     pub fn thrusters_csv(&self) -> PathBuf {
         self.path.join(Self::THRUSTERS_CSV)
     }
+    /// `<view>.parquet`, the Parquet file of a view (`states`, `events`, `follower-<id>`,
+    /// `thrusters`: `muv export --parquet`).
+    pub fn parquet(&self, view: &str) -> PathBuf {
+        self.path.join(format!("{view}.parquet"))
+    }
     /// `links.bin`.
     pub fn links_bin(&self) -> PathBuf {
         self.path.join(Self::LINKS_BIN)

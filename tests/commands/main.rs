@@ -10,6 +10,7 @@ mod export;
 mod fault_plan;
 mod generate;
 mod links;
+mod parquet;
 mod plot;
 mod recording;
 mod replay;
