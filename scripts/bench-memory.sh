@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Issue 18's targets: peak memory (max RSS, /usr/bin/time -v) and wall time of `muv sim` at fleet
-# scale, and the whole command against its simulation loop (report.json's wall_s). Prints Markdown.
+# Issue 18's targets: peak memory (max RSS, /usr/bin/time -v) and wall time of `muv sim` (and of
+# one `muv run`) at fleet scale, and the whole command against its simulation loop (report.json's
+# wall_s; for `muv run`, the physics' loop; the peak memory then is the launcher's alone).
+# Prints Markdown.
 #
 #   scripts/bench-memory.sh                 # builds release, runs every case once
 #   REF=/path/to/an/older/muv scripts/bench-memory.sh   # the same cases with REF beside, alternating
@@ -24,11 +26,11 @@ echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f
 echo
 echo "| binary | case | peak memory MB | whole command s | loop s | on disk MB |"
 echo "| --- | --- | ---: | ---: | ---: | ---: |"
-run() { # label, args…
-  local label=$1; shift
+run() { # label, muv subcommand (sim | run), args…
+  local label=$1 command=$2; shift 2
   for b in "${BINS[@]}"; do
     rm -rf "$TMP/run"
-    /usr/bin/time -v -o "$TMP/time" "$b" sim --quiet "$@" --out "$TMP/run" >/dev/null 2>&1
+    /usr/bin/time -v -o "$TMP/time" "$b" "$command" --quiet "$@" --out "$TMP/run" >/dev/null 2>&1
     local rss wall loop disk
     rss=$(awk -F: '/Maximum resident/ {printf "%.0f", $2/1024}' "$TMP/time")
     wall=$(awk '/Elapsed \(wall clock\)/ {n=split($NF,a,":"); s=0; for(i=1;i<=n;i++) s=s*60+a[i]; printf "%.1f", s}' "$TMP/time")
@@ -37,10 +39,13 @@ run() { # label, args…
     echo "| $b | $label | $rss | $wall | $loop | $disk |"
   done
 }
-run "helix, 4 followers, 150 s" topology/helix.toml
-run "helix, 4 followers, 150 s, --no-plot" topology/helix.toml --no-plot
-run "64 followers, 150 s, --no-plot" --followers 64 --no-plot
-run "256 followers, 30 s, --no-plot" --followers 256 --set scenario.duration=30 --no-plot
-run "256 followers, 150 s, --no-plot" --followers 256 --no-plot
-run "256 followers, 30 s, with figures" --followers 256 --set scenario.duration=30
-run "1024 followers, 30 s, --no-plot" --followers 1024 --set scenario.duration=30 --no-plot
+run "helix, 4 followers, 150 s" sim topology/helix.toml
+run "helix, 4 followers, 150 s, --no-plot" sim topology/helix.toml --no-plot
+run "64 followers, 150 s, --no-plot" sim --followers 64 --no-plot
+run "256 followers, 30 s, --no-plot" sim --followers 256 --set scenario.duration=30 --no-plot
+run "256 followers, 150 s, --no-plot" sim --followers 256 --no-plot
+run "256 followers, 30 s, with figures" sim --followers 256 --set scenario.duration=30
+run "1024 followers, 30 s, --no-plot" sim --followers 1024 --set scenario.duration=30 --no-plot
+run "256 followers, 150 s, with figures" sim --followers 256
+run "1024 followers, 30 s, with figures" sim --followers 1024 --set scenario.duration=30
+run "64 followers, 150 s, --no-plot, muv run" run --followers 64 --no-plot

@@ -228,6 +228,8 @@ pub struct BinWriter<T> {
     /// The map's bytes before this offset (a page boundary) have been handed back
     /// ([`RELEASE_BYTES`]).
     released: usize,
+    /// The map's bytes before this offset have been faulted in, writable.
+    populated: usize,
     path: std::path::PathBuf,
     _kind: std::marker::PhantomData<T>,
 }
@@ -236,6 +238,12 @@ pub struct BinWriter<T> {
 /// in the file (the page cache writes them out), but leave the process's resident memory, so a
 /// long recording costs no more memory than a short one.
 pub const RELEASE_BYTES: usize = 256 << 10;
+
+/// A writer faults in this many bytes of its map ahead of the record it writes
+/// ([`BinWriter::push`]): 16 pages, so that 1024 followers' writers hold 64 MiB ahead at most.
+pub const POPULATE_BYTES: usize = 64 << 10;
+
+const PAGE: usize = 4096;
 
 impl<T: Serialize> BinWriter<T> {
     /// Creates (truncates) the file, with room for `capacity` bytes of records before it first
@@ -275,11 +283,14 @@ impl<T: Serialize> BinWriter<T> {
         // SAFETY: the file is this writer's own (a run directory's log, written by one process
         // at a time); it is never shrunk while mapped.
         let map = unsafe { memmap2::MmapMut::map_mut(&file) }.map_err(io_err(path))?;
-        Ok(BinWriter { file, map, len, released: 0, path: path.into(), _kind: Default::default() })
+        Ok(BinWriter { file, map, len, released: 0, populated: 0, path: path.into(), _kind: Default::default() })
     }
 
     /// Appends one record.
     pub fn push(&mut self, item: &T) -> Result<(), RecordError> {
+        if HEADER + self.len + PAGE > self.populated {
+            self.populate();
+        }
         loop {
             match bincode::serde::encode_into_slice(item, &mut self.map[HEADER + self.len..], BINCODE) {
                 Ok(used) => {
@@ -300,10 +311,21 @@ impl<T: Serialize> BinWriter<T> {
         }
     }
 
+    /// Faults in the next [`POPULATE_BYTES`] of the map, writable, in one system call: a page
+    /// touched first by a store costs a page fault each (the file's hole read as zeros, then
+    /// made writable); populated ahead, the records land in pages already there (BENCHMARKS.md
+    /// §5: the 64-follower loop 20 % faster).
+    fn populate(&mut self) {
+        let from = (HEADER + self.len) / PAGE * PAGE;
+        let to = (from + POPULATE_BYTES).min(self.map.len());
+        // Failure (a kernel before 5.14) only costs the faults.
+        let _ = self.map.advise_range(memmap2::Advice::PopulateWrite, from, to.saturating_sub(from));
+        self.populated = to;
+    }
+
     /// Hands the whole pages before the one being written back to the kernel (the first page,
     /// which holds the header, stays).
     fn release(&mut self) {
-        const PAGE: usize = 4096;
         let from = self.released.max(PAGE);
         let to = (HEADER + self.len) / PAGE * PAGE;
         if to > from {
@@ -320,6 +342,8 @@ impl<T: Serialize> BinWriter<T> {
         self.file.set_len(size).map_err(io_err(&self.path))?;
         // SAFETY: as in `map`; the old mapping is replaced before anything else touches it.
         self.map = unsafe { memmap2::MmapMut::map_mut(&self.file) }.map_err(io_err(&self.path))?;
+        // The new mapping has none of the old one's pages.
+        self.populated = 0;
         Ok(())
     }
 
