@@ -264,16 +264,14 @@ pub fn plot_run(dir: &Path, compare: Option<&Path>) -> Result<Vec<PathBuf>, Plot
         figs.extend([Fig::LinkAge, Fig::LinkMessages]);
     }
     let ctx = Ctx { run: &run, other: other.as_ref() };
-    let jobs: Vec<(Fig, PathBuf, bool)> = figs
+    // One job per figure: its PNG, then its SVG, from what it read once.
+    let jobs: Vec<(Fig, PathBuf, PathBuf)> = figs
         .iter()
-        .flat_map(|f| {
+        .map(|f| {
             let name = f.name();
-            [(*f, out.join(format!("{name}.png")), true), (*f, out.join(format!("{name}.svg")), false)]
+            (*f, out.join(format!("{name}.png")), out.join(format!("{name}.svg")))
         })
         .collect();
-    // Heaviest first, so that the threads finish together.
-    let mut order: Vec<usize> = (0..jobs.len()).collect();
-    order.sort_by_key(|i| !jobs[*i].2);
     let results: Vec<OnceLock<Result<(), PlotError>>> = jobs.iter().map(|_| OnceLock::new()).collect();
     let next = AtomicUsize::new(0);
     let threads = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 8);
@@ -282,19 +280,18 @@ pub fn plot_run(dir: &Path, compare: Option<&Path>) -> Result<Vec<PathBuf>, Plot
             scope.spawn(|| {
                 loop {
                     let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&i) = order.get(k) else { break };
-                    let (fig, path, png) = &jobs[i];
-                    let _ = results[i].set(render_file(*fig, &ctx, path, *png));
+                    let Some((fig, png, svg)) = jobs.get(k) else { break };
+                    let _ = results[k].set(render_figure(*fig, &ctx, png, svg));
                 }
             });
         }
     });
-    let mut written = Vec::with_capacity(jobs.len());
-    for ((_, path, _), result) in jobs.into_iter().zip(results) {
+    let mut written = Vec::with_capacity(2 * jobs.len());
+    for ((_, png, svg), result) in jobs.into_iter().zip(results) {
         match result.into_inner() {
-            Some(Ok(())) => written.push(path),
+            Some(Ok(())) => written.extend([png, svg]),
             Some(Err(e)) => return Err(e),
-            None => return Err(PlotError::Draw { path, reason: "a drawing thread panicked".into() }),
+            None => return Err(PlotError::Draw { path: png, reason: "a drawing thread panicked".into() }),
         }
     }
     Ok(written)
@@ -363,16 +360,22 @@ impl Own {
     }
 }
 
-fn render_file(fig: Fig, ctx: &Ctx, path: &Path, png: bool) -> Result<(), PlotError> {
-    let size = fig.size(ctx.run.followers.len(), links::receivers(ctx.run).len());
+/// A figure as PNG and SVG, from what it reads once.
+fn render_figure(fig: Fig, ctx: &Ctx, png: &Path, svg: &Path) -> Result<(), PlotError> {
     let own = Own::load(fig, ctx.run)?;
+    render_file(fig, ctx, &own, png, true)?;
+    render_file(fig, ctx, &own, svg, false)
+}
+
+fn render_file(fig: Fig, ctx: &Ctx, own: &Own, path: &Path, png: bool) -> Result<(), PlotError> {
+    let size = fig.size(ctx.run.followers.len(), links::receivers(ctx.run).len());
     let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw { path: path.into(), reason: e.to_string() };
     let drawn = if png {
         let root = BitMapBackend::new(path, size).into_drawing_area();
-        render(fig, ctx, &own, &root, &Style { bitmap: true }).and_then(|()| root.present()).map_err(|e| draw_err(&e))
+        render(fig, ctx, own, &root, &Style { bitmap: true }).and_then(|()| root.present()).map_err(|e| draw_err(&e))
     } else {
         let root = SVGBackend::new(path, size).into_drawing_area();
-        render(fig, ctx, &own, &root, &Style { bitmap: false }).and_then(|()| root.present()).map_err(|e| draw_err(&e))
+        render(fig, ctx, own, &root, &Style { bitmap: false }).and_then(|()| root.present()).map_err(|e| draw_err(&e))
     };
     // A recording that failed to read while the figure was drawn is the error to report.
     match ctx.run.take_failure() {

@@ -78,9 +78,26 @@ pub struct Run {
     /// The range of every finite η₁, η₂, η₃ of `states.bin` (m), at ±[`super::PLOT_LIMIT`]:
     /// the trajectories' axes.
     pub(super) eta_range: [Option<(f64, f64)>; 3],
+    /// Every state's step, vehicle and position, while they fit in [`POSITIONS_BYTES`] (the
+    /// trajectories then draw from memory instead of reading `states.bin` again, four figures
+    /// at a time); `None` for a larger run.
+    positions: Option<Vec<Position>>,
     /// A recording that failed to read while a figure was drawn (drawing cannot say why).
     failure: Mutex<Option<PlotError>>,
 }
+
+/// What the trajectories draw of a state.
+#[derive(Debug, Clone, Copy)]
+struct Position {
+    step: u64,
+    id: u32,
+    /// η₁, η₂, η₃ (m, NED).
+    eta: [f64; 3],
+}
+
+/// The positions of a run are kept in memory up to this many bytes (a million states: 64
+/// followers × 150 s); beyond, the trajectories stream `states.bin`.
+pub const POSITIONS_BYTES: usize = 32 << 20;
 
 /// One directed edge's packets in one second of the run (the figure `link-messages`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -126,6 +143,7 @@ impl Run {
             links,
             same_disturbance: true,
             eta_range: [None; 3],
+            positions: None,
             failure: Mutex::new(None),
         };
         // The time axis is the report's duration unless a follower recorded past it (a file
@@ -202,7 +220,16 @@ impl Run {
         // The disturbance of the first follower seen at the step being read.
         let mut step_disturbance: Option<(u64, [f64; 6])> = None;
         let mut same = true;
+        let mut positions = Some(Vec::new());
+        let room = POSITIONS_BYTES / std::mem::size_of::<Position>();
         self.for_each_state_of(run_dir, |s| {
+            if let Some(p) = positions.as_mut() {
+                if p.len() < room {
+                    p.push(Position { step: s.step, id: s.id, eta: [s.eta[0], s.eta[1], s.eta[2]] });
+                } else {
+                    positions = None;
+                }
+            }
             let i = *index.entry(s.id).or_insert_with(|| {
                 tracks.push(Track { id: s.id, ..Track::default() });
                 tracks.len() - 1
@@ -232,6 +259,7 @@ impl Run {
         }
         self.tracks = tracks;
         self.eta_range = ranges;
+        self.positions = positions;
         Ok(())
     }
 
@@ -248,6 +276,27 @@ impl Run {
     /// returned.
     pub(super) fn stream_states(&self, f: impl FnMut(&StateSample)) -> bool {
         self.keep_failure(self.for_each_state_of(&RunDir::new(&self.dir), f))
+    }
+
+    /// Every state's step, vehicle and position (η₁…η₃; its other fields 0), in file order,
+    /// given to `f`: from memory when the run's positions were kept, else from `states.bin`
+    /// (failures as [`Run::stream_states`]).
+    pub(super) fn stream_positions(&self, mut f: impl FnMut(&StateSample)) -> bool {
+        let Some(positions) = &self.positions else { return self.stream_states(f) };
+        for p in positions {
+            let [x, y, z] = p.eta;
+            let eta = [x, y, z, 0.0, 0.0, 0.0];
+            f(&StateSample {
+                step: p.step,
+                id: p.id,
+                alive: true,
+                eta,
+                nu: [0.0; 6],
+                eta_dot: [0.0; 6],
+                disturbance: [0.0; 6],
+            });
+        }
+        true
     }
 
     /// Every sample of `follower-<id>.bin`, in file order, given to `f` (failures as

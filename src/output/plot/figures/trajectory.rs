@@ -122,7 +122,7 @@ impl<P: Clone> Paths<P> {
         let mut paths =
             Paths { points: vec![Vec::new(); run.tracks.len()], snapshots: vec![Vec::new(); run.tracks.len()] };
         let mut pixel: Vec<Option<(i32, i32)>> = vec![None; run.tracks.len()];
-        let read = run.stream_states(|s| {
+        let read = run.stream_positions(|s| {
             let Some(&i) = index.get(&s.id) else { return };
             let p = project(s);
             if keep(&p) {
