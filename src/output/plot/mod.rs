@@ -239,6 +239,12 @@ impl Fig {
         };
         panel::panel_columns(self.size(followers, receivers), grid)
     }
+
+    /// The pixel columns of the figure's first panel (of a figure that does not depend on the
+    /// fleet's size).
+    fn first_panel_columns(self) -> usize {
+        self.panel_columns(0, 0).first().copied().unwrap_or(1)
+    }
 }
 
 /// Writes the figures of the run in `dir` into `dir/figures/` as PNG and SVG and returns the

@@ -165,8 +165,9 @@ impl Run {
     fn read_followers(&mut self, run_dir: &RunDir, x: (f64, f64)) -> Result<(), PlotError> {
         let dt = self.dt();
         let errors = Fig::EtaErrors.panel_columns(0, 0);
-        let [gamma] = Fig::GammaHat.panel_columns(0, 0)[..] else { unreachable!("one panel") };
-        let formation = Fig::FormationError.panel_columns(0, 0)[0];
+        let gamma = Fig::GammaHat.first_panel_columns();
+        // The linear and the log panel are as wide (the figure's halves).
+        let formation = Fig::FormationError.first_panel_columns();
         let events_path = run_dir.events_bin();
         let derive_events = !events_path.is_file();
         let mut events = Vec::new();
@@ -211,7 +212,7 @@ impl Run {
     /// The vehicles of `states.bin`, the trajectories' ranges, whether the followers feel one
     /// disturbance, and each follower's ‖f‖, in one pass.
     fn read_states(&mut self, run_dir: &RunDir, x: (f64, f64)) -> Result<(), PlotError> {
-        let gamma = Fig::GammaHat.panel_columns(0, 0)[0];
+        let gamma = Fig::GammaHat.first_panel_columns();
         let follower: BTreeMap<u32, usize> = self.followers.iter().enumerate().map(|(i, f)| (f.id, i)).collect();
         let mut norms: Vec<Reducer> = self.followers.iter().map(|_| Reducer::new(self.dt(), x, gamma)).collect();
         let mut index: BTreeMap<u32, usize> = BTreeMap::new();
