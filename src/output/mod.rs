@@ -4,9 +4,11 @@
 //! - [`record`]: the bincode recordings (the record) and the CSV views.
 //! - [`digest`]: the recordings written as a run goes, and its views and report derived from
 //!   them in one pass (memory that does not grow with the run).
+//! - [`gather`]: what the launcher of `muv run` reads of the recordings (counts, stalls), streamed.
 //! - [`report`]: `report.json` and the metrics it holds.
 //! - [`comm`]: communication tables across runs (`muv comm`).
 //! - [`mcap`]: the run as one MCAP file for Foxglove (`muv export --mcap`).
+//! - [`parquet`]: the views as Parquet files (`muv export --parquet`).
 //! - [`plot`]: the figures (of a run, and the trade-off figure of a sweep).
 //! - [`table`]: the Markdown tables the README publishes.
 //!
@@ -15,7 +17,9 @@
 
 pub mod comm;
 pub mod digest;
+pub mod gather;
 pub mod mcap;
+pub mod parquet;
 pub mod plot;
 pub mod record;
 pub mod report;
