@@ -216,7 +216,9 @@ fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
         .filter(|f| f["kind"] == "death")
         .map(|f| (f["follower"].as_u64().unwrap(), f["at_s"].as_f64().unwrap(), f["detected_at_s"].as_f64().unwrap()))
         .collect();
-    assert_eq!(deaths.iter().map(|d| d.0).collect::<Vec<_>>(), vec![3, 4], "{}", r["faults"]);
+    let mut dead: Vec<u64> = deaths.iter().map(|d| d.0).collect();
+    dead.sort_unstable();
+    assert_eq!(dead, vec![3, 4], "{}", r["faults"]);
     // Detected within 1 s of wall time (2 s of simulated time at factor 2) of the kill.
     assert!(deaths.iter().all(|d| d.2 <= killed_by_s + 2.0), "killed by t = {killed_by_s} s: {deaths:?}");
     assert_eq!(r["steps"].as_u64().unwrap(), 1000, "the run goes on to its end");
@@ -351,7 +353,9 @@ fn ctrl_c_ends_an_agent_and_every_follower_it_started() {
     }
     assert!(wait_for(&mut launcher, Duration::from_secs(60)).success(), "the run must finish");
     let r = report(&run);
-    let dead = deaths(&r);
+    let mut dead = deaths(&r);
+    // Found in the same sample or one apart: in either order.
+    dead.sort_unstable();
     assert_eq!(dead, vec![2, 4], "{}", r["faults"]);
     // The agent removed its run's domain before it went; the launcher its own.
     assert_eq!(files_of(Some(&run), agent_pid), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");

@@ -66,7 +66,8 @@ fn a_killed_pack_is_the_death_of_every_follower_it_ran() {
     unsafe { libc::kill(pid, libc::SIGKILL) };
     assert!(child.wait().unwrap().success());
     let r = report(&run);
-    let dead = deaths(&r);
+    let mut dead = deaths(&r);
+    dead.sort_unstable();
     assert_eq!(dead, vec![3, 4], "followers 3 and 4 shared the killed process: {}", r["faults"]);
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
 }
