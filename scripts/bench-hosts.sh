@@ -28,7 +28,7 @@ trap cleanup EXIT
 
 start_agent() { # ns-prefix-command endpoint
   local out="$tmp/agent-$RANDOM.out"
-  $1 "$MUV" agent --quiet --name bench --listen "$2" > "$out" &
+  $1 "$MUV" agent --quiet --name bench --listen "$2" --work "$tmp/agent-$RANDOM" > "$out" &
   agents+=($!)
   for _ in $(seq 100); do grep -q 'listening on' "$out" 2>/dev/null && return 0; sleep 0.05; done
   echo "bench-hosts: the agent did not start"; exit 1

@@ -37,7 +37,7 @@ netns_up || { echo "two-hosts-netns: skipped (cannot create a network namespace 
 PORT=7447
 
 start_agent() {
-  ip netns exec "$B" "$MUV" agent --quiet --name b --listen "tcp/$ADDR_B:$PORT" > "$tmp/agent.out" &
+  ip netns exec "$B" "$MUV" agent --quiet --name b --listen "tcp/$ADDR_B:$PORT" --work "$tmp/agent" > "$tmp/agent.out" &
   agent_pid=$!
   for _ in $(seq 100); do grep -q 'listening on' "$tmp/agent.out" 2>/dev/null && return 0; sleep 0.05; done
   echo "two-hosts-netns: the agent did not start"; exit 1

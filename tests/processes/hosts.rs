@@ -19,13 +19,17 @@ fn free_port() -> u16 {
 struct Agent {
     child: Child,
     endpoint: String,
+    // Its work directory, removed with the test.
+    _work: tempfile::TempDir,
 }
 
 impl Agent {
     fn start(name: &str) -> Agent {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let work = tempfile::tempdir().unwrap();
         let mut child = Command::new(MUV)
-            .args(["agent", "--quiet", "--name", name, "--listen", &endpoint])
+            .args(["agent", "--quiet", "--name", name, "--listen", &endpoint, "--work"])
+            .arg(work.path())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -34,7 +38,7 @@ impl Agent {
         let mut line = String::new();
         BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
         assert!(line.contains("listening on"), "agent said {line:?}");
-        Agent { child, endpoint }
+        Agent { child, endpoint, _work: work }
     }
 
     fn pid(&self) -> u32 {
