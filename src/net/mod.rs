@@ -115,3 +115,17 @@ pub fn open_session(
         HostError::Unreachable { endpoints, reason: e.to_string() }
     })
 }
+
+/// A publisher a lockstep sample waits for: reliable, blocking rather than dropping when the
+/// link's queue is full, and `express` (sent at once, not batched).
+pub fn lockstep_publisher(
+    session: &zenoh::Session,
+    key: String,
+) -> Result<zenoh::pubsub::Publisher<'static>, HostError> {
+    session
+        .declare_publisher(key.clone())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(zerr(format!("publish on {key}")))
+}

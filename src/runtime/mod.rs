@@ -190,6 +190,11 @@ pub fn monitor_summary_path(dir: &Path) -> PathBuf {
 pub fn config_hash(dir: &Path) -> Result<u64, Error> {
     let path = RunDir::new(dir).scenario();
     let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
-    // FNV-1a: stable across Rust versions, unlike DefaultHasher.
-    Ok(bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)))
+    Ok(scenario_hash(&bytes))
+}
+
+/// The hash of [`config_hash`] over a scenario's bytes (an agent checks a scenario it was sent
+/// with it). FNV-1a: stable across Rust versions, unlike DefaultHasher.
+pub fn scenario_hash(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3))
 }

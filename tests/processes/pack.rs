@@ -18,6 +18,14 @@ fn processes(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
 }
 
+/// Waits (up to 20 s) until the launcher of the run in `dir` has written processes.json.
+fn wait_for_processes(dir: &Path) {
+    let until = Instant::now() + Duration::from_secs(20);
+    while !dir.join("processes.json").exists() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 #[test]
 fn packed_followers_equal_sim_byte_for_byte() {
     let _s = serial();
@@ -57,10 +65,7 @@ fn a_killed_pack_is_the_death_of_every_follower_it_ran() {
         .arg(&run)
         .spawn()
         .unwrap();
-    let until = Instant::now() + Duration::from_secs(20);
-    while !run.join("processes.json").exists() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_processes(&run);
     std::thread::sleep(Duration::from_millis(800));
     let pid = processes(&run)["followers"]["3"].as_i64().unwrap() as i32;
     unsafe { libc::kill(pid, libc::SIGKILL) };
@@ -123,10 +128,7 @@ fn rt_priority_puts_physics_and_followers_under_sched_fifo() {
         .arg(&run)
         .spawn()
         .unwrap();
-    let until = Instant::now() + Duration::from_secs(20);
-    while !run.join("processes.json").exists() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_processes(&run);
     std::thread::sleep(Duration::from_millis(300));
     let p = processes(&run);
     let physics = p["physics"].as_u64().unwrap() as u32;

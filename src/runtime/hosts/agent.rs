@@ -155,18 +155,13 @@ struct AgentRun {
     _lock: stale::RunLock,
 }
 
-/// FNV-1a of a scenario's text: the hash every process of a run checks (`runtime::config_hash`).
-fn text_hash(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
-}
-
 impl AgentRun {
     /// Checks the request and starts its followers; `Err` is the reason of a refusal.
     fn start(session: &zenoh::Session, cfg: &AgentConfig, work: &Path, req: &StartRequest) -> Result<Self, String> {
         if req.protocol != wire::PROTOCOL {
             return Err(format!("protocol {} asked, this agent speaks {}", req.protocol, wire::PROTOCOL));
         }
-        let hash = text_hash(&req.scenario_toml);
+        let hash = crate::runtime::scenario_hash(req.scenario_toml.as_bytes());
         if hash != req.hash {
             return Err(format!("scenario hash {:016x} differs from the hash of its text here, {hash:016x}", req.hash));
         }
@@ -197,12 +192,7 @@ impl AgentRun {
         let quit = Arc::new(AtomicBool::new(false));
         let down_sub =
             session.declare_subscriber(key::down(&req.run, &cfg.name)).wait().map_err(|e| z(zerr("subscribe")(e)))?;
-        let up_pub = session
-            .declare_publisher(key::up(&req.run, &cfg.name))
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .express(true)
-            .wait()
-            .map_err(|e| z(zerr("publish")(e)))?;
+        let up_pub = crate::net::lockstep_publisher(session, key::up(&req.run, &cfg.name)).map_err(z)?;
         let spin = Duration::from_micros(req.spin_us);
         let mut threads = Vec::new();
         {

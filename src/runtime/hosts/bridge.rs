@@ -433,12 +433,7 @@ impl Feed {
         followers: &[u32],
         scenario: &Scenario,
     ) -> Result<Self, Error> {
-        let publisher = session
-            .declare_publisher(key::down(run, agent))
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .express(true)
-            .wait()
-            .map_err(zerr("publish to an agent"))?;
+        let publisher = crate::net::lockstep_publisher(session, key::down(run, agent))?;
         Ok(Feed { publisher, followers: followers.to_vec(), states: needed_states(scenario, followers) })
     }
 }
