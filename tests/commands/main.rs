@@ -14,5 +14,6 @@ mod parquet;
 mod plot;
 mod recording;
 mod replay;
+mod streaming;
 mod sweep;
 mod thruster_faults;
