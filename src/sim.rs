@@ -1,12 +1,16 @@
 //! `muv sim`: the whole fleet in one process, the reference of every other mode.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 use crate::fleet::engine::Engine;
-use crate::fleet::fault::{FaultAt, FaultPlan};
+use crate::fleet::fault::{DeathPolicy, FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::fleet::wire;
 use crate::output::digest::{self, CsvViews, RunWriter};
@@ -90,7 +94,7 @@ pub fn run_info(
         messages,
         edges: crate::output::report::edge_loads(scenario, counts, state_bytes),
         links: Vec::new(),
-        faults: with_thruster_faults(fault_log(faults, scenario.dt()), scenario),
+        faults: with_thruster_faults(fault_log(faults, scenario.dt(), steps_run), scenario, steps_run),
         interrupted: false,
         deadline_misses: 0,
         diverged: None,
@@ -98,13 +102,16 @@ pub fn run_info(
     }
 }
 
-/// The report's `faults` of a one-process run: every kill and restart happens, and is seen, at
-/// exactly its sample.
-pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
+/// The report's `faults` of a one-process run that ran `steps_run` samples: every kill and
+/// restart planned before then happens, and is seen, at exactly its sample (one planned later,
+/// in a run that stopped or diverged first, did not happen).
+pub fn fault_log(plan: &FaultPlan, dt: f64, steps_run: u64) -> Vec<Fault> {
     let at = |f: &FaultAt| f.step(dt) as f64 * dt;
+    let ran = |f: &&FaultAt| f.step(dt) < steps_run;
     let mut log: Vec<Fault> = plan
         .kills
         .iter()
+        .filter(ran)
         .map(|f| Fault {
             kind: FaultKind::Kill,
             follower: f.id,
@@ -113,7 +120,7 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
             policy: Some(plan.on_death),
             duration_s: None,
         })
-        .chain(plan.restarts.iter().map(|f| Fault {
+        .chain(plan.restarts.iter().filter(ran).map(|f| Fault {
             kind: FaultKind::Restart,
             follower: f.id,
             at_s: at(f),
@@ -126,12 +133,13 @@ pub fn fault_log(plan: &FaultPlan, dt: f64) -> Vec<Fault> {
     log
 }
 
-/// `log` with the scenario's thruster faults (kind `thruster`), in time order.
-pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario) -> Vec<Fault> {
+/// `log` with the scenario's thruster faults (kind `thruster`) that start within the
+/// `steps_run` samples the run ran, in time order.
+pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario, steps_run: u64) -> Vec<Fault> {
     let dt = scenario.dt();
     let c = &scenario.file.controller;
     let delay = (c.diagnosis_delay_s / dt).round() * dt;
-    log.extend(scenario.file.thruster_faults.iter().map(|f| {
+    log.extend(scenario.file.thruster_faults.iter().filter(|f| f.start(dt) < steps_run).map(|f| {
         let at_s = f.start(dt) as f64 * dt;
         Fault {
             kind: FaultKind::Thruster,
@@ -146,13 +154,17 @@ pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario) -> Vec<Fau
     log
 }
 
-/// Runs a scenario in one process and writes its run directory.
-pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
+/// Runs a scenario in one process and writes its run directory. `stop` (raised by Ctrl-C,
+/// SIGTERM or SIGHUP in `muv sim`) ends the run before the next sample: its report then covers
+/// the samples run and says `"interrupted": true`.
+pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     cfg.faults.validate(&scenario)?;
     cfg.faults.into_scenario(&mut scenario);
     let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
     out.prepare(&scenario, cfg.force, cfg.csv)?;
+    let (views, skipped) = cfg.csv.resolve(&scenario);
+    let journal = Journal::begin(&out, cfg, views)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     // The recordings are written as the run goes: memory does not grow with its length, and a
@@ -160,13 +172,21 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
     let mut rec = RunWriter::create(&out, &scenario)?;
     let bar = crate::progress::bar(steps, cfg.quiet);
     let start = Instant::now();
-    let mut steps_run = 0;
-    let result = engine.run(&mut rec, |k| {
+    let (mut steps_run, mut result, mut interrupted) = (0, Ok(()), false);
+    for k in 0..steps {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        result = engine.step(k, &mut rec);
+        if result.is_err() {
+            break;
+        }
         steps_run = k + 1;
         if k % 256 == 0 {
             bar.set_position(k);
         }
-    });
+    }
     let wall_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let counts = rec.counts.clone();
@@ -176,14 +196,151 @@ pub fn run(cfg: &SimConfig) -> Result<RunOutcome, Error> {
         crate::output::report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
     // A divergence is the run's result: stated in the report, the exit code is the caller's.
     info.diverged = result.err().map(Into::into);
-    let (views, skipped) = cfg.csv.resolve(&scenario);
+    info.interrupted = interrupted;
     if let Some(why) = skipped {
         eprintln!("muv: {why}");
     }
     let report = digest::finish(&out, &scenario, &info, false, views)?;
+    journal.end()?;
     if !cfg.quiet {
         eprint!("{}", run_dir::summary_table(&report));
         eprintln!("run directory: {}", out.path().display());
     }
     Ok(RunOutcome { dir: out.path().to_path_buf(), report })
+}
+
+/// `sim.json`: what a `muv sim` in progress is, beside its recordings, for `muv report` to
+/// rebuild the report of a run killed before its end ([`rebuild`]). The running process holds
+/// an exclusive lock on the file (released by the kernel however the process ends) and removes
+/// it once report.json is written: a run directory with it and without report.json is a run
+/// that was killed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimJournal {
+    /// The law.
+    pub controller: ControllerKind,
+    /// The process of the run.
+    pub pid: u32,
+    /// `--kill` times, as given (`ID@SECONDS`).
+    pub kills: Vec<String>,
+    /// `--restart` times.
+    pub restarts: Vec<String>,
+    /// `--on-death`.
+    pub on_death: DeathPolicy,
+    /// The CSV views the run writes (`--csv`, resolved).
+    pub csv: String,
+}
+
+impl SimJournal {
+    /// The kills and restarts of the run (its thruster faults are in its scenario.toml).
+    fn plan(&self) -> Result<FaultPlan, String> {
+        let parse = |v: &[String]| v.iter().map(|f| f.parse::<FaultAt>()).collect::<Result<Vec<_>, String>>();
+        Ok(FaultPlan {
+            kills: parse(&self.kills)?,
+            restarts: parse(&self.restarts)?,
+            on_death: self.on_death,
+            thrusters: Vec::new(),
+        })
+    }
+}
+
+/// The journal of a running `muv sim`: the file, written and locked.
+struct Journal {
+    path: PathBuf,
+    _file: File,
+}
+
+impl Journal {
+    fn begin(dir: &RunDir, cfg: &SimConfig, views: CsvViews) -> Result<Self, Error> {
+        let path = dir.sim_journal();
+        let journal = SimJournal {
+            controller: cfg.controller,
+            pid: std::process::id(),
+            kills: cfg.faults.kills.iter().map(ToString::to_string).collect(),
+            restarts: cfg.faults.restarts.iter().map(ToString::to_string).collect(),
+            on_death: cfg.faults.on_death,
+            csv: views.name().into(),
+        };
+        let mut file = File::create(&path).map_err(Error::io(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => return Err(Error::Locked { path: path.display().to_string() }),
+            Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path)(e)),
+        }
+        let json = serde_json::to_string_pretty(&journal)
+            .map_err(|e| Error::Json { what: path.display().to_string(), source: e })?;
+        std::io::Write::write_all(&mut file, (json + "\n").as_bytes()).map_err(Error::io(&path))?;
+        Ok(Journal { path, _file: file })
+    }
+
+    /// The run is complete (report.json written): the journal goes.
+    fn end(self) -> Result<(), Error> {
+        std::fs::remove_file(&self.path).map_err(Error::io(&self.path))
+    }
+}
+
+/// Rebuilds the report (report.json and the CSV views) of a `muv sim` directory whose process was
+/// killed before writing it, from its recordings and its `sim.json`: the samples recorded in
+/// whole, the planned faults before them and, unless it was killed after its last sample, a
+/// `physics-death` at the first sample not recorded (the one process of a `muv sim` is its
+/// physics), as `muv report` does for a `muv run` whose physics died. The links' statistics lived in the killed process: the report has none. Refused
+/// while the run's process lives (it holds the journal's lock).
+pub fn rebuild(dir: &Path) -> Result<Report, Error> {
+    let run_dir = RunDir::new(dir);
+    let cannot = |why: String| Error::Usage(format!("{}: cannot rebuild its report: {why}", dir.display()));
+    let path = run_dir.sim_journal();
+    let file = File::open(&path).map_err(|e| cannot(format!("no {} ({e}): not a muv sim", RunDir::SIM_JOURNAL)))?;
+    let journal: SimJournal = serde_json::from_reader(&file)
+        .map_err(|e| cannot(format!("{}: {e} (written by another muv?)", path.display())))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            return Err(cannot(format!(
+                "the run is still going (muv sim, pid {}); it writes its report at its end",
+                journal.pid
+            )));
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path)(e)),
+    }
+    let plan = journal.plan().map_err(|e| cannot(format!("{}: {e}", path.display())))?;
+    let views = CsvViews::ALL.into_iter().find(|v| v.name() == journal.csv).unwrap_or_default();
+    let scenario = run_dir.load_scenario()?;
+    let dt = scenario.dt();
+    // The process's own wall time died with it: from its journal to its last recorded state
+    // (read before the recordings are cut, which touches them).
+    let modified = |p: PathBuf| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let wall_s = match (modified(path.clone()), modified(run_dir.states_bin())) {
+        (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
+        _ => 0.0,
+    };
+    // A killed writer leaves its mapped recording at the size it had room for: cut it.
+    let recordings = run_dir.vehicle_recordings(&scenario).into_iter();
+    for p in recordings.chain([run_dir.events_bin(), run_dir.links_bin(), run_dir.thrusters_bin()]) {
+        if p.exists() {
+            crate::output::record::trim(&p)?;
+        }
+    }
+    let steps = crate::output::gather::whole_samples(&run_dir, &scenario)?;
+    // No stalls in one process: a follower's log has gaps only for its planned kills.
+    let logs = crate::output::gather::follower_logs(&run_dir, &scenario, dt, scenario.steps() + 1)?;
+    let mut info = run_info(&scenario, journal.controller, &logs.counts, steps, &plan, wall_s);
+    // Killed after its last sample (while it derived its views), the run itself is whole.
+    if steps < scenario.steps() {
+        let at_s = steps as f64 * dt;
+        let death = Fault {
+            kind: FaultKind::PhysicsDeath,
+            follower: 0,
+            at_s,
+            detected_at_s: None,
+            policy: None,
+            duration_s: None,
+        };
+        info.faults.push(death);
+    }
+    info.faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
+    // events.bin misses the events of the last sample (written at the next one): the followers'
+    // flags hold them all, and they are what `muv sim` transmits.
+    let report = digest::finish(&run_dir, &scenario, &info, true, views)?;
+    drop(file);
+    std::fs::remove_file(&path).map_err(Error::io(&path))?;
+    Ok(report)
 }

@@ -44,6 +44,11 @@ enum Command {
     /// 2 bad input, 130 interrupted.
     Run(MultiArgs),
     /// Run a scenario in one process (the reference; fast, deterministic).
+    ///
+    /// SIGINT (Ctrl-C), SIGTERM and SIGHUP stop it at the next sample: the report of the
+    /// samples run is written (`"interrupted": true`) and it exits 130. After a `kill -9`,
+    /// `muv report DIR` writes the report from the recordings. Exit codes: 0 finished, 1
+    /// failed, 2 bad input, 3 diverged, 130 interrupted.
     Sim(SimArgs),
     /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
     Plot(PlotArgs),
@@ -64,8 +69,9 @@ enum Command {
     /// Print the communication load of runs (savings against time-triggered, per follower and
     /// per service, from the monitor's counts) as a Markdown table.
     ///
-    /// A `muv run` directory without report.json (its launcher was killed) gets its report
-    /// rebuilt first, from its recordings: report.json and the CSV files.
+    /// A `muv run` directory without report.json (its launcher was killed), or a `muv sim` one
+    /// (its process was killed), gets its report rebuilt first, from its recordings:
+    /// report.json and the CSV files.
     Report(ReportArgs),
     /// Remove what runs killed outright (`kill -9` of `muv run`) left in /dev/shm and
     /// /tmp/iceoryx2, and only that.
@@ -460,7 +466,8 @@ fn not_a_report(path: &std::path::Path, text: &str, e: serde_json::Error) -> Err
 }
 
 /// A flag raised by SIGINT, SIGTERM and SIGHUP, for the commands that stop cleanly on one
-/// (`muv run` and the processes it starts); the others keep the default, which ends them.
+/// (`muv sim`, `muv run` and the processes it starts, `muv agent`); the others keep the
+/// default, which ends them.
 fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
@@ -468,7 +475,7 @@ fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
     Ok(flag)
 }
 
-/// The end of a `muv run`: the figures, unless it was interrupted, or a signal came once it had
+/// The end of a `muv sim` or `muv run`: the figures, unless it was interrupted, or a signal came once it had
 /// ended (who stopped it wants it to stop; `muv plot DIR` draws them later); then it exits 130.
 fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome, stop: &AtomicBool) -> Result<(), Error> {
     if !outcome.report.interrupted && !stop.load(Ordering::SeqCst) {
@@ -484,9 +491,9 @@ fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Sim(args)) => {
             let (mut cfg, _fleet) = args.common.sim_config()?;
             cfg.faults = args.faults.plan();
-            let outcome = muv::sim::run(&cfg)?;
-            figures(&args.common, &outcome.dir)?;
-            outcome.verdict()
+            let stop = stop_on_signals()?;
+            let outcome = muv::sim::run(&cfg, &stop)?;
+            after_run(&args.common, &outcome, &stop)
         }
         Some(Command::Agent(args)) => {
             let cfg = muv::runtime::AgentConfig {
@@ -542,6 +549,18 @@ fn run(cli: Cli) -> Result<(), Error> {
                     for w in muv::runtime::launch::warnings(&report) {
                         eprintln!("muv: warning: {w}");
                     }
+                    reports.push(report);
+                    continue;
+                }
+                if !run_dir.report().exists() && run_dir.sim_journal().exists() {
+                    // A `muv sim` killed before its end: rebuilt from the recordings.
+                    let report = muv::sim::rebuild(dir)?;
+                    let death = report.faults.iter().find(|f| f.kind == muv::output::report::FaultKind::PhysicsDeath);
+                    let when = death.map_or("after its last sample".into(), |f| format!("at t = {} s", f.at_s));
+                    eprintln!(
+                        "{}: no report.json (its muv sim was killed {when}); rebuilt it from the recordings",
+                        dir.display()
+                    );
                     reports.push(report);
                     continue;
                 }

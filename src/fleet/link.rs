@@ -613,7 +613,7 @@ impl Sender {
             BroadcastPolicy::EverySample => true,
             BroadcastPolicy::Periodic => {
                 let every = ((b.period_s / dt).round() as u64).max(1);
-                state.step % every == 0
+                state.step.is_multiple_of(every)
             }
             BroadcastPolicy::Event => {
                 let age = state.step.saturating_sub(last.step);

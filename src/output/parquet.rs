@@ -389,10 +389,11 @@ fn ages_at(
 ) -> Result<(), RecordError> {
     while let Some(l) = links.next_if(|l| l.as_ref().map_or(true, |l| l.step <= step)) {
         let l = l?;
-        if l.step == step && l.to == to {
-            if let Some(m) = neighbours.iter().position(|j| *j == l.from) {
-                ages[m] = Some(l.age);
-            }
+        if l.step == step
+            && l.to == to
+            && let Some(m) = neighbours.iter().position(|j| *j == l.from)
+        {
+            ages[m] = Some(l.age);
         }
     }
     Ok(())

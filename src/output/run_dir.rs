@@ -134,6 +134,9 @@ impl RunDir {
     pub const LINKS_BIN: &str = "links.bin";
     /// The launcher's list of the processes of a `muv run` (and how it was started).
     pub const PROCESSES: &str = "processes.json";
+    /// What a `muv sim` in progress is (controller, fault plan, pid), locked by its process and
+    /// removed once report.json is written: left only by a `muv sim` that was killed.
+    pub const SIM_JOURNAL: &str = "sim.json";
     /// What the physics process leaves for the launcher.
     pub const PHYSICS_SUMMARY: &str = "physics.json";
     /// What the monitor process leaves for the launcher.
@@ -231,6 +234,10 @@ impl RunDir {
     /// `processes.json`.
     pub fn processes(&self) -> PathBuf {
         self.path.join(Self::PROCESSES)
+    }
+    /// `sim.json`.
+    pub fn sim_journal(&self) -> PathBuf {
+        self.path.join(Self::SIM_JOURNAL)
     }
     /// `physics.json`.
     pub fn physics_summary(&self) -> PathBuf {

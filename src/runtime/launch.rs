@@ -509,7 +509,7 @@ fn gather(
     }
     faults.extend(logs.stalls);
     // The thruster faults happen in the plant at their samples, as in `muv sim`.
-    let mut faults = crate::sim::with_thruster_faults(faults, scenario);
+    let mut faults = crate::sim::with_thruster_faults(faults, scenario, physics.steps);
     faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     let info = RunInfo {
         scenario: scenario.file.scenario.name.clone(),

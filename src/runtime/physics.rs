@@ -606,7 +606,7 @@ impl<'a> PhysicsProcess<'a> {
             }
         }
         self.summary.steps = k + 1;
-        if k % 256 == 0 {
+        if k.is_multiple_of(256) {
             self.bar.set_position(k);
         }
         Ok(Flow::Continue)

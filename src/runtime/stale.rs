@@ -24,7 +24,6 @@
 //! memory would crash it.
 
 use std::fs::File;
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 
 use iceoryx2::prelude::{CallbackProgression, NodeState};
@@ -38,14 +37,13 @@ pub fn lock_path(prefix: &str) -> PathBuf {
     Path::new(ROOT_BASE).join(format!("{prefix}.lock"))
 }
 
-/// Tries an exclusive `flock` without waiting: `Ok(true)` when taken.
+/// Tries an exclusive lock without waiting (`flock(2)` on Linux): `Ok(true)` when taken.
 fn try_flock(file: &File) -> std::io::Result<bool> {
-    // SAFETY: flock(2) on a descriptor this `File` owns; no memory is passed.
-    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
-        return Ok(true);
+    match file.try_lock() {
+        Ok(()) => Ok(true),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(false),
+        Err(std::fs::TryLockError::Error(e)) => Err(e),
     }
-    let e = std::io::Error::last_os_error();
-    if e.raw_os_error() == Some(libc::EWOULDBLOCK) { Ok(false) } else { Err(e) }
 }
 
 /// The launcher's proof of life for its run: an exclusive lock on [`lock_path`], held while the

@@ -32,19 +32,22 @@ impl Drop for Scratch {
 
 fn sim(dir: &Path) {
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
-    run(&SimConfig {
-        scenario,
-        overrides: vec!["scenario.duration=5".parse().expect("override")],
-        controller: ControllerKind::AfxdoEt,
-        out: Some(dir.to_path_buf()),
-        quiet: true,
-        force: false,
-        faults: muv::fleet::fault::FaultPlan {
-            kills: vec![muv::fleet::fault::FaultAt { id: 2, t: 2.0 }],
-            ..Default::default()
+    run(
+        &SimConfig {
+            scenario,
+            overrides: vec!["scenario.duration=5".parse().expect("override")],
+            controller: ControllerKind::AfxdoEt,
+            out: Some(dir.to_path_buf()),
+            quiet: true,
+            force: false,
+            faults: muv::fleet::fault::FaultPlan {
+                kills: vec![muv::fleet::fault::FaultAt { id: 2, t: 2.0 }],
+                ..Default::default()
+            },
+            csv: Default::default(),
         },
-        csv: Default::default(),
-    })
+        &Default::default(),
+    )
     .expect("simulation");
 }
 

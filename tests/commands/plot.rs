@@ -27,16 +27,19 @@ impl Drop for Scratch {
 
 fn sim(dir: &Path, controller: ControllerKind) {
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
-    run(&SimConfig {
-        scenario,
-        overrides: vec!["scenario.duration=20".parse().expect("override")],
-        controller,
-        out: Some(dir.to_path_buf()),
-        quiet: true,
-        force: false,
-        faults: Default::default(),
-        csv: Default::default(),
-    })
+    run(
+        &SimConfig {
+            scenario,
+            overrides: vec!["scenario.duration=20".parse().expect("override")],
+            controller,
+            out: Some(dir.to_path_buf()),
+            quiet: true,
+            force: false,
+            faults: Default::default(),
+            csv: Default::default(),
+        },
+        &Default::default(),
+    )
     .expect("simulation");
 }
 
@@ -242,16 +245,19 @@ fn figures_mark_thruster_faults_and_their_recoveries() {
         restarts: vec!["4@9".parse().expect("restart")],
         ..Default::default()
     };
-    run(&SimConfig {
-        scenario,
-        overrides: vec!["scenario.duration=15".parse().expect("override")],
-        controller: ControllerKind::AfxdoEt,
-        out: Some(faulty.0.clone()),
-        quiet: true,
-        force: false,
-        faults: plan,
-        csv: Default::default(),
-    })
+    run(
+        &SimConfig {
+            scenario,
+            overrides: vec!["scenario.duration=15".parse().expect("override")],
+            controller: ControllerKind::AfxdoEt,
+            out: Some(faulty.0.clone()),
+            quiet: true,
+            force: false,
+            faults: plan,
+            csv: Default::default(),
+        },
+        &Default::default(),
+    )
     .expect("simulation");
     plot_run(&faulty.0, None).expect("figures");
     for name in ["position-attitude-errors", "formation-error", "gamma-hat", "inter-event-intervals", "thrusters-f2"] {
@@ -303,16 +309,19 @@ fn the_default_helix_draws_the_figures_of_the_whole_recordings() {
         ("velocity-errors.png", 0xa36a_902f_5080_4116),
     ];
     let dir = Scratch::new("helix-150");
-    run(&SimConfig {
-        scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"),
-        overrides: Vec::new(),
-        controller: ControllerKind::AfxdoEt,
-        out: Some(dir.0.clone()),
-        quiet: true,
-        force: false,
-        faults: Default::default(),
-        csv: Default::default(),
-    })
+    run(
+        &SimConfig {
+            scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"),
+            overrides: Vec::new(),
+            controller: ControllerKind::AfxdoEt,
+            out: Some(dir.0.clone()),
+            quiet: true,
+            force: false,
+            faults: Default::default(),
+            csv: Default::default(),
+        },
+        &Default::default(),
+    )
     .expect("simulation");
     plot_run(&dir.0, None).expect("figures");
     for (name, sum) in PNG {

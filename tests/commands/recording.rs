@@ -182,3 +182,160 @@ fn a_run_that_would_not_fit_the_file_system_is_refused_before_it_starts() {
         assert!(started.elapsed() < std::time::Duration::from_secs(5), "muv {command} ran");
     }
 }
+
+/// Starts `muv sim` of the helix for `duration` s with `extra` into `dir`, and returns once its
+/// states.bin holds `bytes` record bytes (some thousand samples in).
+fn started_sim(dir: &Path, duration: u32, extra: &[&str], bytes: usize) -> std::process::Child {
+    let mut child = Command::new(MUV)
+        .arg("sim")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"))
+        .args(["--quiet", "--set", &format!("scenario.duration={duration}")])
+        .args(extra)
+        .arg("--out")
+        .arg(dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let states = dir.join("states.bin");
+    let started = std::time::Instant::now();
+    while muv::output::record::recorded_bytes(&states).ok().flatten().unwrap_or(0) < bytes {
+        assert!(started.elapsed().as_secs() < 60, "no samples recorded");
+        assert!(child.try_wait().unwrap().is_none(), "muv sim ended before it was stopped");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child
+}
+
+fn muv_report(dir: &Path) -> std::process::Output {
+    Command::new(MUV).arg("report").arg(dir).output().unwrap()
+}
+
+/// A `muv sim` killed outright, SIGKILL in the middle of its run: `muv report` refuses while it
+/// runs, then rebuilds report.json and the views from its recordings and sim.json. The report is
+/// the report of exactly the samples recorded: its followers' numbers and the bounds' measured
+/// constants equal those [`report::build`](muv::output::report::build) computes from the same
+/// samples held in memory, its faults are the planned ones before the kill (not the one after)
+/// and a `physics-death` at the first sample not recorded in whole.
+#[test]
+fn a_killed_muv_sim_is_reported_from_its_recordings() {
+    use muv::fleet::bounds::{fixed_time_bounds_with, measured::proof_constants_from_record};
+    use muv::fleet::engine::Engine;
+    use muv::fleet::fault::FaultPlan;
+    use muv::fleet::scenario::Override;
+    use muv::output::record::{Records, RunRecord};
+    use muv::output::report::{self, FaultKind, Report};
+    use muv::paper::control::{ControllerKind, FollowerSample};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("killed");
+    let faults = ["--kill", "2@3", "--restart", "2@5", "--kill", "3@5000", "--csv", "all"];
+    let mut child = started_sim(&dir, 6000, &faults, 4 << 20);
+    let running = muv_report(&dir);
+    let stderr = String::from_utf8_lossy(&running.stderr);
+    assert_eq!(running.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("the run is still going (muv sim, pid"), "{stderr}");
+    assert!(!dir.join("report.json").exists(), "a report of a run still going");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(dir.join("sim.json").exists() && !dir.join("report.json").exists());
+
+    let rebuilt = muv_report(&dir);
+    let stderr = String::from_utf8_lossy(&rebuilt.stderr);
+    assert!(rebuilt.status.success(), "{stderr}");
+    assert!(stderr.contains("its muv sim was killed at t = ") && stderr.contains("rebuilt it"), "{stderr}");
+    assert!(!dir.join("sim.json").exists(), "the journal of a reported run is gone");
+    let r: Report = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    let steps = r.steps;
+    assert!(steps > 1000 && steps < 600_000, "{steps} samples");
+    let kinds: Vec<FaultKind> = r.faults.iter().map(|f| f.kind).collect();
+    assert_eq!(kinds, [FaultKind::Kill, FaultKind::Restart, FaultKind::PhysicsDeath], "{:?}", r.faults);
+    assert!((r.faults[2].at_s - steps as f64 * 0.01).abs() < 1e-9);
+    assert!(!r.interrupted && r.diverged.is_none());
+
+    // The same samples in memory: the engine run one sample further, cut to what each file holds.
+    let recorded = |name: String| Records::<FollowerSample>::open(&dir.join(name)).unwrap().count();
+    let duration: Override = format!("scenario.duration={}", (steps + 1) as f64 * 0.01).parse().unwrap();
+    let s = muv::fleet::scenario::Scenario::load(&dir.join("scenario.toml"), &[duration]).unwrap();
+    let plan =
+        FaultPlan { kills: vec!["2@3".parse().unwrap()], restarts: vec!["2@5".parse().unwrap()], ..Default::default() };
+    let mut rec = RunRecord::new(&s.follower_ids(), s.steps());
+    Engine::new(&s, ControllerKind::AfxdoEt).with_faults(plan.clone()).run(&mut rec, |_| {}).unwrap();
+    rec.states.truncate(steps as usize * 5);
+    for (id, samples) in &mut rec.followers {
+        samples.truncate(recorded(format!("follower-{id}.bin")));
+    }
+    let counts = report::follower_counts(&rec);
+    let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &counts, steps, &plan, 0.0);
+    let memory = report::build(&info, &rec);
+    // `muv report` is the muv binary, this test another build of the same code: ‖η̃‖ and the sums
+    // over it may round differently in their last bit there (seen: 1 ulp), so numbers are
+    // compared to 1e-12 relative and everything else exactly.
+    same(&r.followers, &memory.followers, "followers");
+    same(&r.messages, &memory.messages, "messages");
+    let constants = proof_constants_from_record(&s, &rec.states, &rec.followers, report::RMS_FROM_S);
+    let bounds = Some(fixed_time_bounds_with(&s, muv::output::run_dir::REPORT_OMEGA, &constants));
+    same(&r.bounds, &bounds.filter(|b| b.is_finite()), "bounds");
+    // The views (`--csv all`, from sim.json): states.csv of the whole samples, every event.
+    let rows = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap().lines().count() as u64 - 1;
+    assert_eq!(rows("states.csv"), steps * 5);
+    assert_eq!(rows("events.csv"), r.followers.iter().map(|f| f.events).sum::<u64>());
+    assert_eq!(rows("follower-2.csv"), r.followers[1].steps_run);
+
+    // And from now on it is a run directory like any other.
+    let again = muv_report(&dir);
+    assert!(again.status.success() && !String::from_utf8_lossy(&again.stderr).contains("rebuilt"));
+}
+
+/// `a` and `b` as JSON are the same: every string, integer, bool and key equal, every other
+/// number within 1e-12 relative (panics naming the first that is not).
+fn same<T: serde::Serialize>(a: &T, b: &T, what: &str) {
+    fn walk(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
+        use serde_json::Value;
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>(), "{at}");
+                x.iter().for_each(|(k, v)| walk(v, &y[k], &format!("{at}.{k}")));
+            }
+            (Value::Array(x), Value::Array(y)) => {
+                assert_eq!(x.len(), y.len(), "{at}: lengths");
+                x.iter().zip(y).enumerate().for_each(|(i, (v, w))| walk(v, w, &format!("{at}[{i}]")));
+            }
+            (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
+                let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+                assert!((x - y).abs() <= 1e-12 * x.abs().max(y.abs()), "{at}: {x} vs {y}");
+            }
+            _ => assert_eq!(a, b, "{at}"),
+        }
+    }
+    walk(&serde_json::to_value(a).unwrap(), &serde_json::to_value(b).unwrap(), what);
+}
+
+/// Ctrl-C and SIGTERM stop a `muv sim` as they stop a `muv run`: at the next sample, with its
+/// report (`"interrupted": true`, the samples run), no figures, exit code 130 and no journal.
+#[test]
+fn ctrl_c_and_sigterm_stop_muv_sim_with_its_report() {
+    for signal in [libc::SIGINT, libc::SIGTERM] {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("stopped");
+        let mut child = started_sim(&dir, 6000, &[], 1 << 20);
+        // SAFETY: a signal to the child this test started and has not reaped.
+        unsafe { libc::kill(child.id() as i32, signal) };
+        let status = child.wait().unwrap();
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        assert_eq!(status.code(), Some(130), "signal {signal}: {stderr}");
+        assert!(stderr.contains("interrupted at t = "), "{stderr}");
+        let r = crate::common::report(&dir);
+        assert_eq!(r["interrupted"], true);
+        let steps = r["steps"].as_u64().unwrap();
+        assert!(steps > 0 && steps < 600_000);
+        let whole = muv::output::gather::whole_samples(
+            &muv::output::run_dir::RunDir::new(&dir),
+            &muv::fleet::scenario::Scenario::load(&dir.join("scenario.toml"), &[]).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(whole, steps, "the report covers every sample recorded");
+        assert!(!dir.join("figures").exists(), "an interrupted run draws no figures");
+        assert!(!dir.join("sim.json").exists());
+    }
+}

@@ -24,16 +24,19 @@ impl Drop for Scratch {
 fn sim(name: &str, scenario: &str, faults: FaultPlan) -> Scratch {
     let dir = std::env::temp_dir().join(format!("muv-replay-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    run(&SimConfig {
-        scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{scenario}.toml")),
-        overrides: vec!["scenario.duration=8".parse().expect("override")],
-        controller: ControllerKind::AfxdoEt,
-        out: Some(dir.clone()),
-        quiet: true,
-        force: false,
-        faults,
-        csv: Default::default(),
-    })
+    run(
+        &SimConfig {
+            scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{scenario}.toml")),
+            overrides: vec!["scenario.duration=8".parse().expect("override")],
+            controller: ControllerKind::AfxdoEt,
+            out: Some(dir.clone()),
+            quiet: true,
+            force: false,
+            faults,
+            csv: Default::default(),
+        },
+        &Default::default(),
+    )
     .expect("simulation");
     Scratch(dir)
 }

@@ -104,16 +104,19 @@ fn same_outputs(name: &str, sets: &[&str], faults: FaultPlan) -> Report {
     let (streamed_dir, memory_dir) = (tmp.path().join("streamed"), tmp.path().join("memory"));
     std::fs::create_dir(&memory_dir).unwrap();
     let overrides: Vec<Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
-    let outcome = run(&SimConfig {
-        scenario: scenario(name),
-        overrides: overrides.clone(),
-        controller: ControllerKind::AfxdoEt,
-        out: Some(streamed_dir.clone()),
-        quiet: true,
-        force: false,
-        faults: faults.clone(),
-        csv: Default::default(),
-    })
+    let outcome = run(
+        &SimConfig {
+            scenario: scenario(name),
+            overrides: overrides.clone(),
+            controller: ControllerKind::AfxdoEt,
+            out: Some(streamed_dir.clone()),
+            quiet: true,
+            force: false,
+            faults: faults.clone(),
+            csv: Default::default(),
+        },
+        &Default::default(),
+    )
     .unwrap();
     let streamed = outcome.report;
     let mut memory = in_memory(&scenario(name), &overrides, &faults, &memory_dir);

@@ -59,7 +59,7 @@ fn four_points_match_single_sim_runs() {
             faults: Default::default(),
             csv: Default::default(),
         };
-        let single = muv::sim::run(&sim).unwrap();
+        let single = muv::sim::run(&sim, &Default::default()).unwrap();
         // report.json: integers exactly (its floats go through decimal text).
         let report: Report =
             serde_json::from_str(&std::fs::read_to_string(sim_dir.join("report.json")).unwrap()).unwrap();
@@ -176,7 +176,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
             faults: cfg.faults.clone(),
             csv: Default::default(),
         };
-        let single = muv::sim::run(&sim).unwrap();
+        let single = muv::sim::run(&sim, &Default::default()).unwrap();
         assert_eq!(single.report.followers, p.followers, "point {}", p.label());
         let f2 = &p.followers[1];
         assert_eq!((f2.died_at_s, f2.restarted_at_s, f2.steps_run), (Some(3.0), Some(6.0), 700));
