@@ -39,6 +39,24 @@ pub struct SimConfig {
     pub csv: CsvViews,
 }
 
+impl SimConfig {
+    /// A run of `scenario` with the paper's law (`afxdo-et`), no overrides, no faults, into the
+    /// default run directory with the default views, progress shown: set what differs,
+    /// `SimConfig { quiet: true, ..SimConfig::new(path) }`.
+    pub fn new(scenario: impl Into<PathBuf>) -> Self {
+        SimConfig {
+            scenario: scenario.into(),
+            overrides: Vec::new(),
+            controller: ControllerKind::AfxdoEt,
+            out: None,
+            quiet: false,
+            force: false,
+            faults: FaultPlan::default(),
+            csv: CsvViews::Auto,
+        }
+    }
+}
+
 /// What a finished run leaves: its directory and its report.
 #[derive(Debug, Clone)]
 pub struct RunOutcome {

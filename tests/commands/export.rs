@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use muv::output::mcap::{POSE_SCHEMA, TRANSFORM_SCHEMA, export, orientation};
-use muv::paper::control::ControllerKind;
 use muv::sim::{SimConfig, run};
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
@@ -34,17 +33,14 @@ fn sim(dir: &Path) {
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
     run(
         &SimConfig {
-            scenario,
             overrides: vec!["scenario.duration=5".parse().expect("override")],
-            controller: ControllerKind::AfxdoEt,
             out: Some(dir.to_path_buf()),
             quiet: true,
-            force: false,
             faults: muv::fleet::fault::FaultPlan {
                 kills: vec![muv::fleet::fault::FaultAt { id: 2, t: 2.0 }],
                 ..Default::default()
             },
-            csv: Default::default(),
+            ..SimConfig::new(scenario)
         },
         &Default::default(),
     )

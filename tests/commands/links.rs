@@ -18,14 +18,10 @@ fn helix() -> PathBuf {
 fn sim(dir: &Path, sets: &[&str]) {
     run(
         &SimConfig {
-            scenario: helix(),
             overrides: sets.iter().map(|s| s.parse::<Override>().unwrap()).collect(),
-            controller: ControllerKind::AfxdoEt,
             out: Some(dir.to_path_buf()),
             quiet: true,
-            force: false,
-            faults: Default::default(),
-            csv: Default::default(),
+            ..SimConfig::new(helix())
         },
         &Default::default(),
     )

@@ -29,14 +29,11 @@ fn sim(dir: &Path, controller: ControllerKind) {
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
     run(
         &SimConfig {
-            scenario,
             overrides: vec!["scenario.duration=20".parse().expect("override")],
             controller,
             out: Some(dir.to_path_buf()),
             quiet: true,
-            force: false,
-            faults: Default::default(),
-            csv: Default::default(),
+            ..SimConfig::new(scenario)
         },
         &Default::default(),
     )
@@ -247,14 +244,11 @@ fn figures_mark_thruster_faults_and_their_recoveries() {
     };
     run(
         &SimConfig {
-            scenario,
             overrides: vec!["scenario.duration=15".parse().expect("override")],
-            controller: ControllerKind::AfxdoEt,
             out: Some(faulty.0.clone()),
             quiet: true,
-            force: false,
             faults: plan,
-            csv: Default::default(),
+            ..SimConfig::new(scenario)
         },
         &Default::default(),
     )
@@ -311,14 +305,9 @@ fn the_default_helix_draws_the_figures_of_the_whole_recordings() {
     let dir = Scratch::new("helix-150");
     run(
         &SimConfig {
-            scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"),
-            overrides: Vec::new(),
-            controller: ControllerKind::AfxdoEt,
             out: Some(dir.0.clone()),
             quiet: true,
-            force: false,
-            faults: Default::default(),
-            csv: Default::default(),
+            ..SimConfig::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"))
         },
         &Default::default(),
     )

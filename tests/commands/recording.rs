@@ -265,16 +265,22 @@ fn a_killed_muv_sim_is_reported_from_its_recordings() {
         samples.truncate(recorded(format!("follower-{id}.bin")));
     }
     let counts = report::follower_counts(&rec);
-    let info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &counts, steps, &plan, 0.0);
-    let memory = report::build(&info, &rec);
-    // `muv report` is the muv binary, this test another build of the same code: ‖η̃‖ and the sums
-    // over it may round differently in their last bit there (seen: 1 ulp), so numbers are
-    // compared to 1e-12 relative and everything else exactly.
-    same(&r.followers, &memory.followers, "followers");
-    same(&r.messages, &memory.messages, "messages");
+    let mut info = muv::sim::run_info(&s, ControllerKind::AfxdoEt, &counts, steps, &plan, 0.0);
+    info.faults.push(r.faults[2].clone());
+    let mut memory = report::build(&info, &rec);
     let constants = proof_constants_from_record(&s, &rec.states, &rec.followers, report::RMS_FROM_S);
-    let bounds = Some(fixed_time_bounds_with(&s, muv::output::run_dir::REPORT_OMEGA, &constants));
-    same(&r.bounds, &bounds.filter(|b| b.is_finite()), "bounds");
+    memory.bounds =
+        Some(fixed_time_bounds_with(&s, muv::output::run_dir::REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
+    // Compared as text, the wall time aside: every number as report.json writes it.
+    let text = |json: &str| -> String {
+        json.lines().filter(|l| !l.contains("\"wall_s\"") && !l.contains("\"realtime_factor\"")).collect()
+    };
+    let on_disk = std::fs::read_to_string(dir.join("report.json")).unwrap();
+    assert_eq!(
+        text(&on_disk),
+        text(&serde_json::to_string_pretty(&memory).unwrap()),
+        "the report of the samples recorded"
+    );
     // The views (`--csv all`, from sim.json): states.csv of the whole samples, every event.
     let rows = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap().lines().count() as u64 - 1;
     assert_eq!(rows("states.csv"), steps * 5);
@@ -284,30 +290,6 @@ fn a_killed_muv_sim_is_reported_from_its_recordings() {
     // And from now on it is a run directory like any other.
     let again = muv_report(&dir);
     assert!(again.status.success() && !String::from_utf8_lossy(&again.stderr).contains("rebuilt"));
-}
-
-/// `a` and `b` as JSON are the same: every string, integer, bool and key equal, every other
-/// number within 1e-12 relative (panics naming the first that is not).
-fn same<T: serde::Serialize>(a: &T, b: &T, what: &str) {
-    fn walk(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
-        use serde_json::Value;
-        match (a, b) {
-            (Value::Object(x), Value::Object(y)) => {
-                assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>(), "{at}");
-                x.iter().for_each(|(k, v)| walk(v, &y[k], &format!("{at}.{k}")));
-            }
-            (Value::Array(x), Value::Array(y)) => {
-                assert_eq!(x.len(), y.len(), "{at}: lengths");
-                x.iter().zip(y).enumerate().for_each(|(i, (v, w))| walk(v, w, &format!("{at}[{i}]")));
-            }
-            (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
-                let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
-                assert!((x - y).abs() <= 1e-12 * x.abs().max(y.abs()), "{at}: {x} vs {y}");
-            }
-            _ => assert_eq!(a, b, "{at}"),
-        }
-    }
-    walk(&serde_json::to_value(a).unwrap(), &serde_json::to_value(b).unwrap(), what);
 }
 
 /// Ctrl-C and SIGTERM stop a `muv sim` as they stop a `muv run`: at the next sample, with its

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use muv::fleet::fault::{FaultAt, FaultPlan};
-use muv::paper::control::ControllerKind;
 use muv::replay::{ReplayConfig, replay};
 use muv::sim::{SimConfig, run};
 
@@ -26,14 +25,11 @@ fn sim(name: &str, scenario: &str, faults: FaultPlan) -> Scratch {
     let _ = std::fs::remove_dir_all(&dir);
     run(
         &SimConfig {
-            scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{scenario}.toml")),
             overrides: vec!["scenario.duration=8".parse().expect("override")],
-            controller: ControllerKind::AfxdoEt,
             out: Some(dir.clone()),
             quiet: true,
-            force: false,
             faults,
-            csv: Default::default(),
+            ..SimConfig::new(Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{scenario}.toml")))
         },
         &Default::default(),
     )

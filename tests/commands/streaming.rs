@@ -106,14 +106,11 @@ fn same_outputs(name: &str, sets: &[&str], faults: FaultPlan) -> Report {
     let overrides: Vec<Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
     let outcome = run(
         &SimConfig {
-            scenario: scenario(name),
             overrides: overrides.clone(),
-            controller: ControllerKind::AfxdoEt,
             out: Some(streamed_dir.clone()),
             quiet: true,
-            force: false,
             faults: faults.clone(),
-            csv: Default::default(),
+            ..SimConfig::new(scenario(name))
         },
         &Default::default(),
     )
@@ -125,6 +122,8 @@ fn same_outputs(name: &str, sets: &[&str], faults: FaultPlan) -> Report {
     let json = |r: &Report| serde_json::to_string_pretty(r).unwrap() + "\n";
     let on_disk = std::fs::read_to_string(streamed_dir.join("report.json")).unwrap();
     assert_eq!(on_disk, json(&streamed), "{name}: report.json is the report returned");
+    let read_back: Report = serde_json::from_str(&on_disk).unwrap();
+    assert_eq!(read_back, streamed, "{name}: report.json reads back as the report, floats to the bit");
     assert_eq!(json(&streamed), json(&memory), "{name} {sets:?}: streamed and in-memory reports differ");
 
     let names = csv_names(&streamed_dir);

@@ -50,24 +50,19 @@ fn four_points_match_single_sim_runs() {
         assert_eq!(p.steps, 1000);
         let sim_dir = dir.path().join(format!("sim-{i}"));
         let sim = SimConfig {
-            scenario: helix(),
             overrides: p.overrides(&cfg.overrides),
             controller: cfg.controller,
             out: Some(sim_dir.clone()),
             quiet: true,
-            force: false,
-            faults: Default::default(),
-            csv: Default::default(),
+            ..SimConfig::new(helix())
         };
         let single = muv::sim::run(&sim, &Default::default()).unwrap();
-        // report.json: integers exactly (its floats go through decimal text).
+        // report.json reads back as the report written, floats to the bit (serde_json's
+        // float_roundtrip), and its followers are the sweep point's.
         let report: Report =
             serde_json::from_str(&std::fs::read_to_string(sim_dir.join("report.json")).unwrap()).unwrap();
-        assert_eq!(report.followers.len(), p.followers.len());
-        for (s, f) in report.followers.iter().zip(&p.followers) {
-            assert_eq!(s.id, f.id);
-            assert_eq!(s.events, f.events, "point {i} ({}), follower {}", p.label(), f.id);
-        }
+        assert_eq!(report, single.report, "point {i}: report.json read back");
+        assert_eq!(report.followers, p.followers, "point {i} ({})", p.label());
         // The in-memory report: every metric to the bit.
         for (s, f) in single.report.followers.iter().zip(&p.followers) {
             assert_eq!(s.events, f.events);
@@ -167,14 +162,12 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
     let outcome = sweep::run(&cfg).unwrap();
     for p in &outcome.points {
         let sim = SimConfig {
-            scenario: helix(),
             overrides: p.overrides(&cfg.overrides),
             controller: cfg.controller,
             out: Some(dir.path().join(format!("sim-{}", p.index))),
             quiet: true,
-            force: false,
             faults: cfg.faults.clone(),
-            csv: Default::default(),
+            ..SimConfig::new(helix())
         };
         let single = muv::sim::run(&sim, &Default::default()).unwrap();
         assert_eq!(single.report.followers, p.followers, "point {}", p.label());
