@@ -176,6 +176,17 @@ pub enum Error {
         /// The run directory.
         dir: String,
     },
+    /// A sweep was stopped by a signal before every point ran; its CSV and figures hold the
+    /// points that did.
+    #[error("interrupted after {done} of {total} points; their results are in {dir}")]
+    SweepInterrupted {
+        /// Points run.
+        done: usize,
+        /// Points of the grid.
+        total: usize,
+        /// The sweep directory.
+        dir: String,
+    },
     /// `muv replay --check`: the replayed controller did not give the recorded outputs.
     #[error("replay of follower {follower}: {differing} of {samples} samples differ (first at sample {first})")]
     ReplayDiffers {
@@ -212,7 +223,7 @@ impl Error {
             #[cfg(feature = "hosts")]
             Error::Hosts(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
-            Error::Interrupted { .. } => EXIT_INTERRUPTED,
+            Error::Interrupted { .. } | Error::SweepInterrupted { .. } => EXIT_INTERRUPTED,
             _ => EXIT_FAILURE,
         }
     }

@@ -25,7 +25,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crate::error::Error;
@@ -229,8 +229,13 @@ pub struct SweepOutcome {
     pub keys: Vec<String>,
     /// The follower ids of the CSV's per-follower columns, in order.
     pub follower_ids: Vec<u32>,
-    /// Every point, in grid order.
+    /// Every point run, in grid order: all of them unless the sweep was interrupted.
     pub points: Vec<SweepPoint>,
+    /// The points of the grid.
+    pub total: usize,
+    /// Stopped by a signal before every point ran: `points` are those that did (a point that
+    /// had started ran to its end).
+    pub interrupted: bool,
     /// Wall-clock time of the whole sweep (validation, runs, CSV and figure), s.
     pub wall_s: f64,
 }
@@ -264,8 +269,10 @@ pub fn grid_points(grid: &[GridAxis]) -> Vec<Vec<(String, toml::Value)>> {
 }
 
 /// Runs the sweep: validates every point, runs them on `jobs` threads, writes `sweep.csv` and
-/// the trade-off figure into `cfg.out`.
-pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
+/// the trade-off figure into `cfg.out`. `stop` (raised by Ctrl-C, SIGTERM or SIGHUP in `muv
+/// sweep`) starts no further point: the points running finish, and the CSV and the figures hold
+/// the points done ([`SweepOutcome::interrupted`]).
+pub fn run(cfg: &SweepConfig, stop: &AtomicBool) -> Result<SweepOutcome, Error> {
     let start = Instant::now();
     check_grid(&cfg.grid)?;
     let params = grid_points(&cfg.grid);
@@ -301,7 +308,8 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
     }
     std::fs::create_dir_all(&cfg.out).map_err(Error::io(&cfg.out))?;
 
-    let points = run_points(&scenarios, &params, cfg.controller, &cfg.faults, cfg.jobs, cfg.quiet);
+    let points = run_points(&scenarios, &params, cfg.controller, &cfg.faults, cfg.jobs, cfg.quiet, stop);
+    let interrupted = points.len() < scenarios.len();
 
     let csv = cfg.out.join(CSV_FILE);
     let keys: Vec<String> = cfg.grid.iter().map(|a| a.key.clone()).collect();
@@ -357,6 +365,8 @@ pub fn run(cfg: &SweepConfig) -> Result<SweepOutcome, Error> {
         keys,
         follower_ids,
         points,
+        total: scenarios.len(),
+        interrupted,
         wall_s: start.elapsed().as_secs_f64(),
     };
     if !cfg.quiet {
@@ -521,7 +531,7 @@ fn threads(jobs: usize, points: usize) -> usize {
 }
 
 /// Runs every point on `jobs` threads (0 = one per core), each taking the next point when it
-/// is done with one; returns the points in grid order.
+/// is done with one, none once `stop` is raised; returns the points run, in grid order.
 fn run_points(
     scenarios: &[Scenario],
     params: &[Vec<(String, toml::Value)>],
@@ -529,6 +539,7 @@ fn run_points(
     faults: &FaultPlan,
     jobs: usize,
     quiet: bool,
+    stop: &AtomicBool,
 ) -> Vec<SweepPoint> {
     let n = scenarios.len();
     let threads = threads(jobs, n);
@@ -543,7 +554,7 @@ fn run_points(
     std::thread::scope(|scope| {
         for _ in 0..threads {
             scope.spawn(|| {
-                loop {
+                while !stop.load(Ordering::Relaxed) {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(scenario) = scenarios.get(i) else { break };
                     let point = run_point(i, scenario, &params[i], kind, faults);

@@ -65,6 +65,9 @@ enum Command {
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
     /// error, settling time) and a trade-off figure (savings vs RMS error); a grid over a loss
     /// parameter (links.loss_p, links.ge_*) adds error-vs-loss.png (RMS error vs packets lost).
+    ///
+    /// SIGINT (Ctrl-C), SIGTERM and SIGHUP start no further point: the points running finish,
+    /// the CSV and the figures hold the points done, and it exits 130.
     Sweep(SweepArgs),
     /// Print the communication load of runs (savings against time-triggered, per follower and
     /// per service, from the monitor's counts) as a Markdown table.
@@ -466,8 +469,8 @@ fn not_a_report(path: &std::path::Path, text: &str, e: serde_json::Error) -> Err
 }
 
 /// A flag raised by SIGINT, SIGTERM and SIGHUP, for the commands that stop cleanly on one
-/// (`muv sim`, `muv run` and the processes it starts, `muv agent`); the others keep the
-/// default, which ends them.
+/// (`muv sim`, `muv run` and the processes it starts, `muv sweep`, `muv agent`); the others
+/// keep the default, which ends them.
 fn stop_on_signals() -> Result<Arc<AtomicBool>, Error> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
@@ -523,9 +526,14 @@ fn run(cli: Cli) -> Result<(), Error> {
                 quiet: args.quiet,
                 faults: args.faults.plan(),
             };
-            let outcome = muv::sweep::run(&cfg)?;
+            let stop = stop_on_signals()?;
+            let outcome = muv::sweep::run(&cfg, &stop)?;
             if args.markdown {
                 emit(&muv::sweep::markdown_table(&outcome))?;
+            }
+            if outcome.interrupted {
+                let (done, total) = (outcome.points.len(), outcome.total);
+                return Err(Error::SweepInterrupted { done, total, dir: outcome.dir.display().to_string() });
             }
             if !cfg.quiet {
                 eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());

@@ -149,7 +149,7 @@ fn a_sweep_over_a_loss_parameter_draws_the_error_against_the_loss() {
         faults: Default::default(),
     };
     let grid = ["receiver.predict=hold,constant_velocity", "links.loss_p=0,0.2"];
-    let outcome = sweep::run(&cfg(dir.path().join("loss"), &grid)).unwrap();
+    let outcome = sweep::run(&cfg(dir.path().join("loss"), &grid), &Default::default()).unwrap();
     let (png, svg) = outcome.loss_figure.clone().expect("a loss grid draws error-vs-loss");
     assert_eq!(png, dir.path().join("loss/error-vs-loss.png"));
     assert_eq!(png_size(&png), (1400, 1000));
@@ -163,7 +163,7 @@ fn a_sweep_over_a_loss_parameter_draws_the_error_against_the_loss() {
         assert!(p.rms_mean().is_some_and(f64::is_finite), "{}", p.label());
     }
     // A grid over anything else draws no such figure.
-    let other = sweep::run(&cfg(dir.path().join("other"), &["links.latency_s=0,0.05"])).unwrap();
+    let other = sweep::run(&cfg(dir.path().join("other"), &["links.latency_s=0,0.05"]), &Default::default()).unwrap();
     assert!(other.loss_figure.is_none());
     assert!(!dir.path().join("other/error-vs-loss.png").exists());
 }

@@ -38,7 +38,7 @@ fn numbers(p: &SweepPoint) -> (usize, Vec<FollowerReport>, u64, Option<String>) 
 fn four_points_match_single_sim_runs() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = config(&dir.path().join("sweep"), &GRID, 0);
-    let outcome = sweep::run(&cfg).unwrap();
+    let outcome = sweep::run(&cfg, &Default::default()).unwrap();
     assert_eq!(outcome.points.len(), 4);
     assert_eq!(outcome.follower_ids, vec![1, 2, 3, 4]);
 
@@ -107,7 +107,7 @@ fn four_points_match_single_sim_runs() {
     assert!(svg.contains("savings"), "the x axis is not labelled");
 
     // One thread or several: the same numbers, in the same order.
-    let serial = sweep::run(&config(&dir.path().join("serial"), &GRID, 1)).unwrap();
+    let serial = sweep::run(&config(&dir.path().join("serial"), &GRID, 1), &Default::default()).unwrap();
     let a: Vec<_> = outcome.points.iter().map(numbers).collect();
     let b: Vec<_> = serial.points.iter().map(numbers).collect();
     assert_eq!(a, b);
@@ -119,7 +119,7 @@ fn figure_draws_labelled_points_after_20s() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(&dir.path().join("sweep"), &["observer.boundary_layer=0,1"], 2);
     cfg.overrides = vec!["scenario.duration=25".parse().unwrap()];
-    let outcome = sweep::run(&cfg).unwrap();
+    let outcome = sweep::run(&cfg, &Default::default()).unwrap();
     for p in &outcome.points {
         assert!(p.rms_mean().is_some_and(|r| r.is_finite() && r > 0.0), "{p:?}");
         assert!(p.savings_pct_mean().is_some_and(|s| (0.0..100.0).contains(&s)));
@@ -133,13 +133,14 @@ fn figure_draws_labelled_points_after_20s() {
 fn bad_grid_key_is_a_usage_error_naming_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sweep");
-    let e = sweep::run(&config(&out, &["controller.mu1=5,10", "controller.mu3=1,2"], 0)).unwrap_err();
+    let e =
+        sweep::run(&config(&out, &["controller.mu1=5,10", "controller.mu3=1,2"], 0), &Default::default()).unwrap_err();
     assert_eq!(e.exit_code(), 2);
     assert!(e.to_string().contains("controller.mu3"), "{e}");
     assert!(!out.exists(), "a rejected sweep must not write anything");
 
     // A bad value of a good key, too.
-    let e = sweep::run(&config(&out, &["controller.mu1=5,oops"], 0)).unwrap_err();
+    let e = sweep::run(&config(&out, &["controller.mu1=5,oops"], 0), &Default::default()).unwrap_err();
     assert_eq!(e.exit_code(), 2);
     assert!(e.to_string().contains("controller.mu1"), "{e}");
     assert!(!out.exists());
@@ -159,7 +160,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
         on_death: muv::fleet::fault::DeathPolicy::Hold,
         thrusters: Vec::new(),
     };
-    let outcome = sweep::run(&cfg).unwrap();
+    let outcome = sweep::run(&cfg, &Default::default()).unwrap();
     for p in &outcome.points {
         let sim = SimConfig {
             overrides: p.overrides(&cfg.overrides),
@@ -184,7 +185,7 @@ fn a_diverged_point_is_marked_and_never_ranked() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(&dir.path().join("sweep"), &["controller.k11=1.5,1e308"], 0);
     cfg.overrides = vec!["scenario.duration=25".parse().unwrap()];
-    let outcome = sweep::run(&cfg).unwrap();
+    let outcome = sweep::run(&cfg, &Default::default()).unwrap();
     let (good, bad) = (&outcome.points[0], &outcome.points[1]);
     assert!(good.diverged.is_none(), "{:?}", good.diverged);
     assert!(good.savings_pct_mean().is_some() && good.rms_mean().is_some());
@@ -234,4 +235,55 @@ fn a_diverged_point_is_marked_and_never_ranked() {
     assert!(svg.contains("k11=1.5"), "the point that did not diverge is drawn");
     assert!(!svg.contains("k11=1000"), "the diverged point is drawn");
     assert!(svg.contains("1 diverged points"), "the figure does not say a point is left out");
+}
+
+/// Ctrl-C (SIGINT) of a long `muv sweep`: no further point starts, the points done are in the
+/// CSV (with one thread, exactly the first ones of the grid) and the trade-off figure, and it
+/// exits 130 saying how many ran. The signal's moment is the machine's: a sweep stopped before
+/// its first point or after its last is tried again with another delay.
+#[test]
+fn ctrl_c_keeps_the_points_done() {
+    let mu1: Vec<String> = (5..25).map(|v| v.to_string()).collect();
+    let mu2: Vec<String> = (1..=15).map(|v| format!("{}", v as f64 * 0.05)).collect();
+    let (mu1, mu2) = (format!("controller.mu1={}", mu1.join(",")), format!("controller.mu2={}", mu2.join(",")));
+    for delay_ms in [1000, 300, 3000] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("sweep");
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_muv"))
+            .arg("sweep")
+            .arg(helix())
+            .args(["--grid", &mu1, "--grid", &mu2, "--set", "scenario.duration=20", "--jobs", "1", "--quiet", "--out"])
+            .arg(&out)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        // SAFETY: a signal to the child this test started and has not reaped.
+        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+        let status = child.wait().unwrap();
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        if status.success() {
+            continue;
+        }
+        assert_eq!(status.code(), Some(130), "{stderr}");
+        let done: usize = stderr
+            .split("interrupted after ")
+            .nth(1)
+            .and_then(|s| s.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{stderr}"));
+        assert!(stderr.contains(&format!("interrupted after {done} of 300 points")), "{stderr}");
+        if done == 0 {
+            continue;
+        }
+        let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let at = header.iter().position(|c| *c == "point").unwrap();
+        let points: Vec<usize> = csv.lines().skip(1).map(|l| l.split(',').nth(at).unwrap().parse().unwrap()).collect();
+        assert_eq!(points, (0..done).collect::<Vec<_>>(), "the points done, in grid order");
+        assert!(out.join("tradeoff.png").is_file());
+        return;
+    }
+    panic!("no delay stopped the sweep between its first and its last point");
 }
