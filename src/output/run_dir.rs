@@ -54,6 +54,15 @@ pub enum RunDirError {
         /// What is missing.
         reason: String,
     },
+    /// A run directory without its report: its run was killed before it wrote one (`muv report
+    /// DIR` rebuilds it from the recordings).
+    #[error("{}: no report.json: its {runner} did not finish (killed?); `muv report {}` rebuilds it from the recordings", .path.display(), .path.display())]
+    Unfinished {
+        /// The directory.
+        path: PathBuf,
+        /// `muv sim` or `muv run`.
+        runner: &'static str,
+    },
     /// A file of the run could not be decoded.
     #[error("{}: {reason}", .path.display())]
     Format {
@@ -90,6 +99,7 @@ impl RunDirError {
             RunDirError::Unusable { .. }
                 | RunDirError::NoRoom { .. }
                 | RunDirError::NotARun { .. }
+                | RunDirError::Unfinished { .. }
                 | RunDirError::Format { .. }
                 | RunDirError::Scenario(_)
         )
@@ -319,7 +329,8 @@ impl RunDir {
         std::fs::write(&path, json + "\n").map_err(RunDirError::io(&path))
     }
 
-    /// Reads `report.json`: [`RunDirError::NotARun`] when the directory or the file is missing,
+    /// Reads `report.json`: [`RunDirError::NotARun`] when the directory or the file is missing
+    /// ([`RunDirError::Unfinished`] when the directory is a run killed before its end),
     /// [`RunDirError::Format`] when it does not decode.
     pub fn read_report(&self) -> Result<Report, RunDirError> {
         let not_a_run = |reason: &str| RunDirError::NotARun { path: self.path.clone(), reason: reason.into() };
@@ -328,7 +339,12 @@ impl RunDir {
         }
         let path = self.report();
         if !path.is_file() {
-            return Err(not_a_run("no report.json"));
+            let runner = match (self.sim_journal().is_file(), self.processes().is_file()) {
+                (true, _) => "muv sim",
+                (false, true) => "muv run",
+                (false, false) => return Err(not_a_run("no report.json")),
+            };
+            return Err(RunDirError::Unfinished { path: self.path.clone(), runner });
         }
         let bytes = std::fs::read(&path).map_err(RunDirError::io(&path))?;
         // A cut or foreign file is the user's to fix, whether it breaks UTF-8 or only JSON.

@@ -238,6 +238,11 @@ fn a_killed_muv_sim_is_reported_from_its_recordings() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(dir.join("sim.json").exists() && !dir.join("report.json").exists());
+    // The commands that read a report say how to get one.
+    let plot = Command::new(MUV).arg("plot").arg(&dir).output().unwrap();
+    let stderr = String::from_utf8_lossy(&plot.stderr);
+    assert_eq!(plot.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("its muv sim did not finish (killed?); `muv report"), "{stderr}");
 
     let rebuilt = muv_report(&dir);
     let stderr = String::from_utf8_lossy(&rebuilt.stderr);
