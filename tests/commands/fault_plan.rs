@@ -62,6 +62,18 @@ fn fault_times_parse_and_round_to_the_nearest_sample() {
     }
 }
 
+proptest::proptest! {
+    /// A fault time prints back to itself: `muv sim` keeps its plan in sim.json as these texts,
+    /// and the report a killed run gets from them must place every fault at its sample.
+    #[test]
+    fn fault_times_print_back_to_themselves(id in 1u32..100_000, t in 0.0f64..1e7) {
+        let f = FaultAt { id, t };
+        let back: FaultAt = f.to_string().parse().unwrap();
+        proptest::prop_assert_eq!(back, f);
+        proptest::prop_assert_eq!(back.step(0.01), f.step(0.01));
+    }
+}
+
 #[test]
 fn a_plan_alternates_kill_and_restart_per_follower() {
     let s = helix(&[]);
