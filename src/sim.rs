@@ -173,8 +173,8 @@ pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario, steps_run:
 }
 
 /// Runs a scenario in one process and writes its run directory. `stop` (raised by Ctrl-C,
-/// SIGTERM or SIGHUP in `muv sim`) ends the run before the next sample: its report then covers
-/// the samples run and says `"interrupted": true`.
+/// SIGTERM or SIGHUP in `muv sim`) ends the run after the sample it is raised in: its report
+/// then covers the samples run and says `"interrupted": true`.
 pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
     cfg.faults.validate(&scenario)?;
@@ -190,21 +190,13 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let mut rec = RunWriter::create(&out, &scenario)?;
     let bar = crate::progress::bar(steps, cfg.quiet);
     let start = Instant::now();
-    let (mut steps_run, mut result, mut interrupted) = (0, Ok(()), false);
-    for k in 0..steps {
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
-            break;
-        }
-        result = engine.step(k, &mut rec);
-        if result.is_err() {
-            break;
-        }
-        steps_run = k + 1;
+    let (steps_run, result) = engine.run_while(&mut rec, |k| {
         if k % 256 == 0 {
             bar.set_position(k);
         }
-    }
+        !stop.load(Ordering::Relaxed)
+    });
+    let interrupted = result.is_ok() && steps_run < steps;
     let wall_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let counts = rec.counts.clone();
@@ -245,7 +237,7 @@ pub struct SimJournal {
     /// `--on-death`.
     pub on_death: DeathPolicy,
     /// The CSV views the run writes (`--csv`, resolved).
-    pub csv: String,
+    pub csv: CsvViews,
 }
 
 impl SimJournal {
@@ -276,13 +268,11 @@ impl Journal {
             kills: cfg.faults.kills.iter().map(ToString::to_string).collect(),
             restarts: cfg.faults.restarts.iter().map(ToString::to_string).collect(),
             on_death: cfg.faults.on_death,
-            csv: views.name().into(),
+            csv: views,
         };
         let mut file = File::create(&path).map_err(Error::io(&path))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => return Err(Error::Locked { path: path.display().to_string() }),
-            Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path)(e)),
+        if !run_dir::try_lock(&file).map_err(Error::io(&path))? {
+            return Err(Error::Locked { path: path.display().to_string() });
         }
         let json = serde_json::to_string_pretty(&journal)
             .map_err(|e| Error::Json { what: path.display().to_string(), source: e })?;
@@ -309,55 +299,29 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     let file = File::open(&path).map_err(|e| cannot(format!("no {} ({e}): not a muv sim", RunDir::SIM_JOURNAL)))?;
     let journal: SimJournal = serde_json::from_reader(&file)
         .map_err(|e| cannot(format!("{}: {e} (written by another muv?)", path.display())))?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => {
-            return Err(cannot(format!(
-                "the run is still going (muv sim, pid {}); it writes its report at its end",
-                journal.pid
-            )));
-        }
-        Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path)(e)),
+    if !run_dir::try_lock(&file).map_err(Error::io(&path))? {
+        let pid = journal.pid;
+        return Err(cannot(format!("the run is still going (muv sim, pid {pid}); it writes its report at its end")));
     }
     let plan = journal.plan().map_err(|e| cannot(format!("{}: {e}", path.display())))?;
-    let views = CsvViews::ALL.into_iter().find(|v| v.name() == journal.csv).unwrap_or_default();
     let scenario = run_dir.load_scenario()?;
     let dt = scenario.dt();
     // The process's own wall time died with it: from its journal to its last recorded state
     // (read before the recordings are cut, which touches them).
-    let modified = |p: PathBuf| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    let wall_s = match (modified(path.clone()), modified(run_dir.states_bin())) {
-        (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
-        _ => 0.0,
-    };
-    // A killed writer leaves its mapped recording at the size it had room for: cut it.
-    let recordings = run_dir.vehicle_recordings(&scenario).into_iter();
-    for p in recordings.chain([run_dir.events_bin(), run_dir.links_bin(), run_dir.thrusters_bin()]) {
-        if p.exists() {
-            crate::output::record::trim(&p)?;
-        }
-    }
+    let wall_s = run_dir::seconds_between(&path, &run_dir.states_bin());
+    run_dir.trim_recordings(&scenario)?;
     let steps = crate::output::gather::whole_samples(&run_dir, &scenario)?;
     // No stalls in one process: a follower's log has gaps only for its planned kills.
     let logs = crate::output::gather::follower_logs(&run_dir, &scenario, dt, scenario.steps() + 1)?;
     let mut info = run_info(&scenario, journal.controller, &logs.counts, steps, &plan, wall_s);
     // Killed after its last sample (while it derived its views), the run itself is whole.
     if steps < scenario.steps() {
-        let at_s = steps as f64 * dt;
-        let death = Fault {
-            kind: FaultKind::PhysicsDeath,
-            follower: 0,
-            at_s,
-            detected_at_s: None,
-            policy: None,
-            duration_s: None,
-        };
-        info.faults.push(death);
+        info.faults.push(Fault::of_process(FaultKind::PhysicsDeath, steps as f64 * dt, None));
     }
     info.faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
     // events.bin misses the events of the last sample (written at the next one): the followers'
     // flags hold them all, and they are what `muv sim` transmits.
-    let report = digest::finish(&run_dir, &scenario, &info, true, views)?;
+    let report = digest::finish(&run_dir, &scenario, &info, true, journal.csv)?;
     drop(file);
     std::fs::remove_file(&path).map_err(Error::io(&path))?;
     Ok(report)

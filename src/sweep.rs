@@ -501,8 +501,7 @@ fn run_point(
         links: Vec::new(),
     });
     let start = Instant::now();
-    let mut steps_run = 0;
-    let result = engine.run(&mut rec, |k| steps_run = k + 1);
+    let (steps_run, result) = engine.run_while(&mut rec, |_| true);
     let wall_s = start.elapsed().as_secs_f64();
     let mut rec = rec.0;
     rec.derive_events();

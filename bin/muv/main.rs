@@ -16,7 +16,7 @@ use muv::error::Error;
 use muv::fleet::generate::{GenRequest, GraphKind};
 use muv::fleet::scenario::{Override, Scenario};
 use muv::output::digest::CsvViews;
-use muv::output::run_dir::RunDir;
+use muv::output::run_dir::{RunDir, Runner};
 use muv::paper::control::ControllerKind;
 use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;
@@ -547,7 +547,8 @@ fn run(cli: Cli) -> Result<(), Error> {
             let mut reports = Vec::new();
             for dir in &args.dirs {
                 let run_dir = RunDir::new(dir);
-                if !run_dir.report().exists() && run_dir.processes().exists() {
+                let unfinished = run_dir.unfinished();
+                if unfinished == Some(Runner::Run) {
                     // A `muv run` whose launcher died before writing it: rebuilt from the recordings.
                     let report = muv::runtime::launch::rebuild(dir)?;
                     eprintln!(
@@ -560,7 +561,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                     reports.push(report);
                     continue;
                 }
-                if !run_dir.report().exists() && run_dir.sim_journal().exists() {
+                if unfinished == Some(Runner::Sim) {
                     // A `muv sim` killed before its end: rebuilt from the recordings.
                     let report = muv::sim::rebuild(dir)?;
                     let death = report.faults.iter().find(|f| f.kind == muv::output::report::FaultKind::PhysicsDeath);

@@ -474,10 +474,28 @@ impl Engine {
 
     /// Every sample of the run; `progress` is told each finished sample.
     pub fn run(&mut self, recorder: &mut impl Recorder, mut progress: impl FnMut(u64)) -> Result<(), Divergence> {
+        self.run_while(recorder, |k| {
+            progress(k);
+            true
+        })
+        .1
+    }
+
+    /// The samples of the run in order while `go_on`, told each finished sample, says yes: the
+    /// number of samples finished, and the divergence that stopped the run, if one did.
+    pub fn run_while(
+        &mut self,
+        recorder: &mut impl Recorder,
+        mut go_on: impl FnMut(u64) -> bool,
+    ) -> (u64, Result<(), Divergence>) {
         for step in 0..self.params.steps {
-            self.step(step, recorder)?;
-            progress(step);
+            if let Err(d) = self.step(step, recorder) {
+                return (step, Err(d));
+            }
+            if !go_on(step) {
+                return (step + 1, Ok(()));
+            }
         }
-        Ok(())
+        (self.params.steps, Ok(()))
     }
 }

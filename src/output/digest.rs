@@ -24,7 +24,8 @@ use crate::paper::control::FollowerSample;
 
 /// Which CSV views a run writes (`--csv`): they are derived from the recordings, which are the
 /// record, and `muv export RUN_DIR --csv` writes them later.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum CsvViews {
     /// `all` when the views would take at most [`AUTO_CSV_BYTES`], else `none` (said on stderr).
     #[default]

@@ -117,3 +117,50 @@ pub fn recorded_events(dir: &RunDir) -> Result<Option<BTreeMap<u32, u64>>, Recor
     }
     Ok((!per.is_empty()).then_some(per))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(step: u64, event: bool, seq: u64) -> FollowerSample {
+        FollowerSample {
+            step,
+            eta_tilde: [0.0; 6],
+            nu_tilde: [0.0; 6],
+            f_hat: [0.0; 6],
+            gamma_hat: 0.0,
+            chi_c: [0.0; 6],
+            tau_bar: [0.0; 6],
+            tau: [0.0; 6],
+            thrust: [0.0; 8],
+            event,
+            seq,
+        }
+    }
+
+    #[test]
+    fn a_gap_in_a_log_is_a_stall_unless_a_new_process_starts_there() {
+        let log = [
+            sample(0, true, 1),
+            sample(1, false, 1),
+            // 2..=12 missed by the same process (seq goes on): a stall of 11 samples.
+            sample(13, true, 2),
+            sample(14, false, 2),
+            // Killed, and a new process from 40 (its first command is number 1): no stall.
+            sample(40, true, 1),
+            // 2 missed: too short to be a stall at a threshold of 5.
+            sample(43, false, 1),
+        ];
+        let stalls = |min_missed| {
+            let mut meter = StallMeter::new(2, 0.01, min_missed);
+            log.iter().for_each(|s| meter.push(s));
+            meter.finish()
+        };
+        let s = stalls(5);
+        assert_eq!(s.len(), 1, "{s:?}");
+        assert_eq!((s[0].kind, s[0].follower), (FaultKind::Stall, 2));
+        assert_eq!((s[0].at_s, s[0].detected_at_s), (0.02, Some(0.13)));
+        assert!((s[0].duration_s.unwrap() - 0.11).abs() < 1e-12);
+        assert_eq!(stalls(1).len(), 2);
+    }
+}

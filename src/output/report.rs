@@ -286,6 +286,14 @@ pub struct Fault {
     pub duration_s: Option<f64>,
 }
 
+impl Fault {
+    /// The death of a process that is not a follower's (`follower` 0): the physics, the monitor
+    /// or the launcher, at `at_s`, seen at `detected_at_s`.
+    pub fn of_process(kind: FaultKind, at_s: f64, detected_at_s: Option<f64>) -> Fault {
+        Fault { kind, follower: 0, at_s, detected_at_s, policy: None, duration_s: None }
+    }
+}
+
 /// The whole report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {

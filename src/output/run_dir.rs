@@ -60,8 +60,8 @@ pub enum RunDirError {
     Unfinished {
         /// The directory.
         path: PathBuf,
-        /// `muv sim` or `muv run`.
-        runner: &'static str,
+        /// What ran it.
+        runner: Runner,
     },
     /// A file of the run could not be decoded.
     #[error("{}: {reason}", .path.display())]
@@ -107,6 +107,25 @@ impl RunDirError {
 
     fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
         move |source| RunDirError::Io { path: path.to_path_buf(), source }
+    }
+}
+
+/// What runs a run directory's run: `muv sim` (one process) or `muv run` (a launcher and its
+/// processes); each leaves its own file of how it was started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Runner {
+    /// `muv sim`: `sim.json` while it runs.
+    Sim,
+    /// `muv run`: `processes.json`.
+    Run,
+}
+
+impl std::fmt::Display for Runner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Runner::Sim => "muv sim",
+            Runner::Run => "muv run",
+        })
     }
 }
 
@@ -241,6 +260,16 @@ impl RunDir {
             .chain(scenario.follower_ids().into_iter().map(|id| self.follower_bin(id)))
             .collect()
     }
+    /// Cuts every recording a run of `scenario` left (the vehicles', events.bin, links.bin,
+    /// thrusters.bin) to its header and records: a killed writer leaves its mapped file at the
+    /// size it had room for. A file written whole is left as it is.
+    pub fn trim_recordings(&self, scenario: &Scenario) -> Result<(), RecordError> {
+        let others = [self.events_bin(), self.links_bin(), self.thrusters_bin()];
+        for path in self.vehicle_recordings(scenario).into_iter().chain(others).filter(|p| p.exists()) {
+            record::trim(&path)?;
+        }
+        Ok(())
+    }
     /// `processes.json`.
     pub fn processes(&self) -> PathBuf {
         self.path.join(Self::PROCESSES)
@@ -329,6 +358,20 @@ impl RunDir {
         std::fs::write(&path, json + "\n").map_err(RunDirError::io(&path))
     }
 
+    /// A run that ended without its report (killed before it wrote one), and what ran it: `None`
+    /// when report.json is there, or the directory is no run's.
+    pub fn unfinished(&self) -> Option<Runner> {
+        if self.report().exists() {
+            None
+        } else if self.sim_journal().is_file() {
+            Some(Runner::Sim)
+        } else if self.processes().is_file() {
+            Some(Runner::Run)
+        } else {
+            None
+        }
+    }
+
     /// Reads `report.json`: [`RunDirError::NotARun`] when the directory or the file is missing
     /// ([`RunDirError::Unfinished`] when the directory is a run killed before its end),
     /// [`RunDirError::Format`] when it does not decode.
@@ -339,12 +382,10 @@ impl RunDir {
         }
         let path = self.report();
         if !path.is_file() {
-            let runner = match (self.sim_journal().is_file(), self.processes().is_file()) {
-                (true, _) => "muv sim",
-                (false, true) => "muv run",
-                (false, false) => return Err(not_a_run("no report.json")),
-            };
-            return Err(RunDirError::Unfinished { path: self.path.clone(), runner });
+            return Err(match self.unfinished() {
+                Some(runner) => RunDirError::Unfinished { path: self.path.clone(), runner },
+                None => not_a_run("no report.json"),
+            });
         }
         let bytes = std::fs::read(&path).map_err(RunDirError::io(&path))?;
         // A cut or foreign file is the user's to fix, whether it breaks UTF-8 or only JSON.
@@ -522,6 +563,27 @@ fn mib(bytes: u64) -> String {
 }
 
 /// The nearest ancestor of `dir` that exists (the file system the run directory will be on).
+/// The wall time from the last change of `first` to the last change of `last`, s (0 when either
+/// is missing, or `last` is older): how long a run whose process died with its clock lasted.
+pub fn seconds_between(first: &Path, last: &Path) -> f64 {
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    match (modified(first), modified(last)) {
+        (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
+        _ => 0.0,
+    }
+}
+
+/// Tries an exclusive lock on `file` without waiting (`flock(2)` on Linux): `Ok(true)` when
+/// taken, `Ok(false)` when another open file holds it. The kernel releases it when the holder's
+/// process ends, however it ends: a run's proof of life.
+pub fn try_lock(file: &std::fs::File) -> std::io::Result<bool> {
+    match file.try_lock() {
+        Ok(()) => Ok(true),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(false),
+        Err(std::fs::TryLockError::Error(e)) => Err(e),
+    }
+}
+
 fn existing_ancestor(dir: &Path) -> &Path {
     let absolute = dir.ancestors().find(|p| p.exists());
     absolute.filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))

@@ -12,7 +12,7 @@ use crate::fleet::engine::StateSample;
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
-use crate::output::record::{self, RunRecord};
+use crate::output::record;
 use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
@@ -457,13 +457,8 @@ fn gather(
     monitor_ended_at: Option<f64>,
     hosts: Vec<crate::output::report::HostReport>,
 ) -> Result<crate::output::report::Report, Error> {
-    // A killed process leaves its mapped recording at the size it had room for: cut it.
     let run_dir = RunDir::new(dir);
-    let recordings =
-        run_dir.vehicle_recordings(scenario).into_iter().chain([run_dir.links_bin(), run_dir.thrusters_bin()]);
-    for path in recordings.filter(|p| p.exists()) {
-        crate::output::record::trim(&path)?;
-    }
+    run_dir.trim_recordings(scenario)?;
     let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
     let physics_died = physics_summary.is_err();
     let mut physics = physics_summary.unwrap_or_default();
@@ -479,7 +474,7 @@ fn gather(
         physics.steps = crate::output::gather::whole_samples(&run_dir, scenario)?;
         // (Stopped by the launcher's stop during start-up, it ends without a summary too.)
         if !interrupted {
-            faults.push(process_fault(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
+            faults.push(Fault::of_process(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
         }
     }
     // The monitor's events when it recorded any; else the followers' flags.
@@ -498,10 +493,10 @@ fn gather(
             .collect();
         monitor.followers = crate::sim::logical_messages(&counts).0;
         let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
-        faults.push(process_fault(FaultKind::MonitorDeath, at, Some(at)));
+        faults.push(Fault::of_process(FaultKind::MonitorDeath, at, Some(at)));
     }
     if physics.launcher_gone {
-        faults.push(process_fault(
+        faults.push(Fault::of_process(
             FaultKind::LauncherDeath,
             physics.steps as f64 * dt,
             Some(physics.steps as f64 * dt),
@@ -578,11 +573,6 @@ pub fn link_mismatches(physics: &PhysicsSummary, monitor: &MonitorSummary) -> Ve
     out
 }
 
-/// A fault of a process that is not a follower's (`follower` 0).
-fn process_fault(kind: FaultKind, at_s: f64, detected_at_s: Option<f64>) -> Fault {
-    Fault { kind, follower: 0, at_s, detected_at_s, policy: None, duration_s: None }
-}
-
 /// The fewest missed samples that make a stall: as many as span the real-time liveness silence
 /// (`--deadline-ms`, 100 ms by default) of wall time, the silence after which the physics asks
 /// whether a follower is dead. A follower missing fewer was only late (`deadline_misses` counts
@@ -591,20 +581,6 @@ fn stall_samples(cfg: &RunConfig, dt: f64) -> u64 {
     let silence = cfg.deadline_ms.map_or(runtime::physics::REALTIME_SILENCE, Duration::from_millis);
     let factor = cfg.realtime.unwrap_or(1.0);
     ((silence.as_secs_f64() * factor / dt).ceil() as u64).max(1)
-}
-
-/// The stalls of a record: a follower's log jumping over at least `min_missed` samples without
-/// a new process (whose first sample is always an event with sequence number 1) starting
-/// there. In lockstep the physics waits for every live follower, so only real time has them.
-/// (The launcher streams them: `output::gather::StallMeter`.)
-pub fn stalls(record: &RunRecord, dt: f64, min_missed: u64) -> Vec<Fault> {
-    let mut out = Vec::new();
-    for (id, samples) in &record.followers {
-        let mut meter = crate::output::gather::StallMeter::new(*id, dt, min_missed);
-        samples.iter().for_each(|s| meter.push(s));
-        out.extend(meter.finish());
-    }
-    out
 }
 
 /// What a user must know about a run's numbers, one sentence each: link counts the monitor and the
@@ -734,34 +710,13 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         pack: processes["pack"].as_u64().map_or(1, |p| p as usize),
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
-    let modified = |path: PathBuf| std::fs::metadata(path).and_then(|m| m.modified()).ok();
-    let wall_s = match (modified(RunDir::new(dir).processes()), modified(RunDir::new(dir).states_bin())) {
-        (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
-        _ => 0.0,
-    };
+    let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());
     gather(dir, &scenario, &cfg, wall_s, false, None, Vec::new())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::paper::control::FollowerSample;
-
-    fn sample(step: u64, event: bool, seq: u64) -> FollowerSample {
-        FollowerSample {
-            step,
-            eta_tilde: [0.0; 6],
-            nu_tilde: [0.0; 6],
-            f_hat: [0.0; 6],
-            gamma_hat: 0.0,
-            chi_c: [0.0; 6],
-            tau_bar: [0.0; 6],
-            tau: [0.0; 6],
-            thrust: [0.0; 8],
-            event,
-            seq,
-        }
-    }
 
     #[test]
     fn the_header_count_says_how_many_whole_samples_a_recording_holds() {
@@ -794,27 +749,5 @@ mod tests {
         }
         assert_eq!(whole_samples(total, &vehicles, 300).unwrap(), 300);
         assert_eq!(whole_samples(total * 2, &vehicles, 300).unwrap(), 300);
-    }
-
-    #[test]
-    fn a_gap_in_a_log_is_a_stall_unless_a_new_process_starts_there() {
-        let log = vec![
-            sample(0, true, 1),
-            sample(1, false, 1),
-            // 2..=12 missed by the same process (seq goes on): a stall of 11 samples.
-            sample(13, true, 2),
-            sample(14, false, 2),
-            // Killed, and a new process from 40 (its first command is number 1): no stall.
-            sample(40, true, 1),
-            // 2 missed: too short to be a stall at a threshold of 5.
-            sample(43, false, 1),
-        ];
-        let record = RunRecord { followers: vec![(2, log)], ..Default::default() };
-        let s = stalls(&record, 0.01, 5);
-        assert_eq!(s.len(), 1, "{s:?}");
-        assert_eq!((s[0].kind, s[0].follower), (FaultKind::Stall, 2));
-        assert_eq!((s[0].at_s, s[0].detected_at_s), (0.02, Some(0.13)));
-        assert!((s[0].duration_s.unwrap() - 0.11).abs() < 1e-12);
-        assert_eq!(stalls(&record, 0.01, 1).len(), 2);
     }
 }

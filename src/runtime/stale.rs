@@ -37,15 +37,6 @@ pub fn lock_path(prefix: &str) -> PathBuf {
     Path::new(ROOT_BASE).join(format!("{prefix}.lock"))
 }
 
-/// Tries an exclusive lock without waiting (`flock(2)` on Linux): `Ok(true)` when taken.
-fn try_flock(file: &File) -> std::io::Result<bool> {
-    match file.try_lock() {
-        Ok(()) => Ok(true),
-        Err(std::fs::TryLockError::WouldBlock) => Ok(false),
-        Err(std::fs::TryLockError::Error(e)) => Err(e),
-    }
-}
-
 /// The launcher's proof of life for its run: an exclusive lock on [`lock_path`], held while the
 /// `RunLock` lives and released by the kernel when the launcher dies. The file is opened
 /// close-on-exec, so the children do not hold it (a run whose launcher is dead is then told
@@ -71,7 +62,7 @@ impl RunLock {
         let staged = path.with_extension("lock-new");
         let file =
             std::fs::OpenOptions::new().write(true).create_new(true).open(&staged).map_err(Error::io(&staged))?;
-        match try_flock(&file) {
+        match crate::output::run_dir::try_lock(&file) {
             Ok(true) => {}
             Ok(false) => return Err(Error::Locked { path: staged.display().to_string() }),
             Err(e) => return Err(Error::io(&staged)(e)),
@@ -148,7 +139,7 @@ fn creator_alive(pid: u32, stamp_us: u64) -> bool {
 pub fn liveness(prefix: &str, pid: u32, stamp_us: u64) -> Result<Liveness, Error> {
     let path = lock_path(prefix);
     let lock = match File::open(&path) {
-        Ok(file) => match try_flock(&file) {
+        Ok(file) => match crate::output::run_dir::try_lock(&file) {
             Ok(true) => Some(file),
             Ok(false) => return Ok(Liveness::Alive("its launcher holds its lock".into())),
             Err(e) => return Ok(Liveness::Alive(format!("its lock cannot be tested: {e}"))),
