@@ -199,6 +199,62 @@ pub enum Error {
         /// The first that differs.
         first: u64,
     },
+    /// A command that cannot run a follower whose controller is a program of the user's
+    /// (`command` in the scenario, `--follower-cmd`): only `muv run` has a process per follower.
+    #[error(
+        "follower {follower} runs a program of its own (`{command}`): {what} cannot run it (its followers \
+         are not processes); run the scenario with `muv run`"
+    )]
+    ExternalFollower {
+        /// The follower.
+        follower: u32,
+        /// Its command, as a shell would show it.
+        command: String,
+        /// The command that refused (`muv sim`, …).
+        what: &'static str,
+    },
+    /// A follower program of the user's did not join the run (no hello) within the join timeout.
+    #[error(
+        "follower {follower} (`{command}`) did not join the run within {after:?} (--join-timeout-ms); \
+         its output is in {log}"
+    )]
+    JoinTimeout {
+        /// The follower.
+        follower: u32,
+        /// Its command.
+        command: String,
+        /// How long the physics waited.
+        after: std::time::Duration,
+        /// Its log file (standard output and error).
+        log: String,
+    },
+    /// A follower's process ended before it joined the run.
+    #[error("follower {follower} (`{command}`) ended before joining the run ({status}); its output is in {log}{tail}")]
+    FollowerExited {
+        /// The follower.
+        follower: u32,
+        /// Its command.
+        command: String,
+        /// How it ended (exit code or signal).
+        status: String,
+        /// Its log file.
+        log: String,
+        /// The last lines of the log, indented, or nothing.
+        tail: String,
+    },
+    /// A follower speaks another version of the follower protocol (docs/protocol.md).
+    #[error(
+        "follower {follower} speaks follower protocol {theirs}, this muv speaks {ours} (docs/protocol.md): \
+         update the follower or muv"
+    )]
+    ProtocolMismatch {
+        /// The follower.
+        follower: u32,
+        /// The version its hello carried.
+        theirs: u32,
+        /// This muv's, [`crate::ipc::PROTOCOL_VERSION`].
+        ours: u32,
+    },
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -213,7 +269,7 @@ impl Error {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) => EXIT_USAGE,
+            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) | Error::ExternalFollower { .. } => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in

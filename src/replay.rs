@@ -95,6 +95,14 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     let run = RunDir::new(&cfg.dir);
     let (report, record) = run.read_record()?;
     let scenario = Scenario::load(&run.scenario(), &cfg.overrides)?;
+    // Another program's controller is not muv's to run again (the other followers' are).
+    if let Some(command) = scenario.command_of(cfg.follower) {
+        return Err(Error::ExternalFollower {
+            follower: cfg.follower,
+            command: crate::runtime::process::shown(command),
+            what: "muv replay --follower",
+        });
+    }
     let ids = scenario.follower_ids();
     let Some(i) = ids.iter().position(|id| *id == cfg.follower) else {
         return Err(Error::Usage(format!(

@@ -172,11 +172,23 @@ pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario, steps_run:
     log
 }
 
+/// Refuses a scenario with a follower that is a program of the user's: `what` (a command
+/// without a process per follower) never executes it.
+pub fn refuse_external(scenario: &Scenario, what: &'static str) -> Result<(), Error> {
+    match scenario.external_followers().first() {
+        Some((follower, command)) => {
+            Err(Error::ExternalFollower { follower: *follower, command: crate::runtime::process::shown(command), what })
+        }
+        None => Ok(()),
+    }
+}
+
 /// Runs a scenario in one process and writes its run directory. `stop` (raised by Ctrl-C,
 /// SIGTERM or SIGHUP in `muv sim`) ends the run after the sample it is raised in: its report
 /// then covers the samples run and says `"interrupted": true`.
 pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
+    refuse_external(&scenario, "muv sim")?;
     cfg.faults.validate(&scenario)?;
     cfg.faults.into_scenario(&mut scenario);
     let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);

@@ -296,6 +296,7 @@ pub fn run(cfg: &SweepConfig, stop: &AtomicBool) -> Result<SweepOutcome, Error> 
         .collect::<Result<Vec<Scenario>, Error>>()?;
     let threads = threads(cfg.jobs, scenarios.len()) as u64;
     for s in &mut scenarios {
+        crate::sim::refuse_external(s, "muv sweep")?;
         cfg.faults.validate(s)?;
         cfg.faults.into_scenario(s);
         crate::output::run_dir::check_room(None, s, crate::output::digest::CsvViews::None, threads)?;

@@ -66,7 +66,7 @@ macro_rules! plain_struct {
 use muv::ipc::{StateMsg, StepDoneMsg, ThrustMsg};
 plain_struct!(StateMsg { step, t, id, alive, eta, nu, eta_dot });
 plain_struct!(ThrustMsg { step, t, id, _pad, seq, tau, thrust });
-plain_struct!(StepDoneMsg { step, id, events, diverged, _pad });
+plain_struct!(StepDoneMsg { step, id, events, diverged, protocol });
 
 /// The bytes of `v`.
 pub fn bytes_of<T: Plain>(v: &T) -> &[u8] {

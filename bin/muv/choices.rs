@@ -85,3 +85,36 @@ impl WakeupArgs {
         }
     }
 }
+
+/// `--follower-cmd ID=COMMAND`: follower ID's controller is the user's program COMMAND, split
+/// into words as a POSIX shell would (quotes kept together, no expansion): the same as
+/// `command = [...]` in that follower's table of the scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FollowerCmd {
+    /// The follower.
+    pub id: u32,
+    /// The program and its arguments.
+    pub argv: Vec<String>,
+}
+
+impl std::str::FromStr for FollowerCmd {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (id, command) =
+            s.split_once('=').ok_or_else(|| format!("`{s}`: expected ID=COMMAND, e.g. 2='python3 ctrl.py'"))?;
+        let id = id.trim().parse().map_err(|_| format!("`{id}`: a follower id is a whole number"))?;
+        let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
+        if argv.is_empty() {
+            return Err(format!("follower {id}: an empty command"));
+        }
+        Ok(FollowerCmd { id, argv })
+    }
+}
+
+impl FollowerCmd {
+    /// The scenario override it stands for (`follower.ID.command`).
+    pub fn as_override(&self) -> muv::fleet::scenario::Override {
+        let value = toml::Value::Array(self.argv.iter().cloned().map(toml::Value::String).collect());
+        muv::fleet::scenario::Override { key: format!("follower.{}.command", self.id), value }
+    }
+}

@@ -137,6 +137,17 @@ struct MultiArgs {
     /// Each follower keeps its own node, ports and log; `--kill`/`--restart` need K = 1.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pack: usize,
+    /// Run follower ID's controller as your own program, e.g. --follower-cmd 2='python3
+    /// examples/python/pd_consensus.py' (repeatable; the same as `command = [...]` in the
+    /// follower's table). It is started as that follower's process, with the run in its
+    /// environment, and speaks the follower protocol (docs/protocol.md); its output goes to
+    /// follower-ID.log of the run directory.
+    #[arg(long, value_name = "ID=COMMAND")]
+    follower_cmd: Vec<crate::choices::FollowerCmd>,
+    /// How long a follower program of yours may take to join the run before the run is
+    /// refused (naming it), ms [default: 10000].
+    #[arg(long, value_name = "MS")]
+    join_timeout_ms: Option<u64>,
 }
 
 /// `muv agent`.
@@ -167,7 +178,7 @@ impl MultiArgs {
         Ok((
             RunConfig {
                 scenario: sim.scenario,
-                overrides: sim.overrides,
+                overrides: sim.overrides.into_iter().chain(self.follower_cmd.iter().map(|c| c.as_override())).collect(),
                 controller: sim.controller,
                 out: sim.out,
                 quiet: sim.quiet,
@@ -180,6 +191,7 @@ impl MultiArgs {
                 csv: sim.csv,
                 placement: muv::runtime::place::Placement { connect: self.connect.clone(), places: self.place.clone() },
                 pack: self.pack,
+                join_timeout_ms: self.join_timeout_ms,
             },
             guard,
         ))
@@ -742,6 +754,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 connect: Vec::new(),
                 place: Vec::new(),
                 pack: 1,
+                follower_cmd: Vec::new(),
+                join_timeout_ms: None,
             };
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;

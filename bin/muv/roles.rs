@@ -49,6 +49,9 @@ pub struct PhysicsArgs {
     /// [default: 30000].
     #[arg(long, value_name = "MS")]
     hang_limit_ms: Option<u64>,
+    /// How long a follower program of the user's may take to join, ms [default: 10000].
+    #[arg(long, value_name = "MS")]
+    join_timeout_ms: Option<u64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -136,6 +139,7 @@ impl RoleCommand {
                     faults: a.faults.plan(),
                     controller: a.controller,
                     wakeup: a.wakeup.config(),
+                    join_timeout: a.join_timeout_ms.map_or(physics::JOIN_TIMEOUT, Duration::from_millis),
                 };
                 physics::run(&cfg, stop).map(drop)
             }

@@ -98,6 +98,12 @@ pub struct FollowerSpec {
     pub nu0: [f64; 6],
     /// The vehicles this follower reads (a_ij = 1), each with its offset Δη_ij.
     pub neighbours: Vec<NeighbourSpec>,
+    /// The program that runs this follower's controller instead of muv's own, as an argument
+    /// vector (`command = ["python3", "ctrl.py"]`; relative paths from where `muv run` is
+    /// started). Only `muv run` executes it (docs/protocol.md): a scenario with commands is a
+    /// program. Absent: muv's built-in follower.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<Vec<String>>,
 }
 
 /// One neighbour j of a follower i.
@@ -277,6 +283,17 @@ impl Scenario {
         )
     }
 
+    /// The followers whose controller is a program of the user's (`command`), with it, in file
+    /// order.
+    pub fn external_followers(&self) -> Vec<(u32, &[String])> {
+        self.file.followers.iter().filter_map(|f| f.command.as_deref().map(|c| (f.id, c))).collect()
+    }
+
+    /// The command of follower `id`, if it runs a program of the user's.
+    pub fn command_of(&self, id: u32) -> Option<&[String]> {
+        self.follower(id).and_then(|f| f.command.as_deref())
+    }
+
     /// The follower spec of an id.
     pub fn follower(&self, id: u32) -> Option<&FollowerSpec> {
         self.file.followers.iter().find(|f| f.id == id)
@@ -385,7 +402,9 @@ fn apply_override<'o>(table: &mut toml::Table, o: &'o Override) -> Result<(Strin
                 let in_link = parts[n - 1] == "link" && n >= 2 && parts[..n - 1].contains(&"neighbours");
                 let is_link =
                     *part == "link" && parts[n - 1].parse::<usize>().is_ok() && parts[..n].contains(&"neighbours");
-                if !t.contains_key(*part) && (is_link || in_link) {
+                // So may a follower's `command` (absent: muv's own follower).
+                let is_command = *part == "command" && n == parts.len() - 1 && n >= 2 && parts[n - 2] == "follower";
+                if !t.contains_key(*part) && (is_link || in_link || is_command) {
                     let empty = if is_link { toml::Value::Table(toml::Table::new()) } else { o.value.clone() };
                     t.insert(part.to_string(), empty);
                 }
@@ -530,7 +549,24 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     positive(path, "ndo_dsc", &[("tf", f.ndo_dsc.tf)])?;
     validate_leader(path, &f.leader)?;
     validate_links(path, f)?;
+    validate_commands(path, f)?;
     validate_graph(path, &f.followers)
+}
+
+/// A follower's `command` is a non-empty argument vector whose program is named, without NUL
+/// bytes (which no `execve` argument can hold).
+fn validate_commands(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
+    for (i, follower) in f.followers.iter().enumerate() {
+        let Some(command) = &follower.command else { continue };
+        let bad = |reason: &str| Err(ScenarioError::new(path, format!("follower[{i}].command"), reason.to_string()));
+        match command.first() {
+            None => return bad("an empty command: name the program to run, e.g. [\"python3\", \"ctrl.py\"]"),
+            Some(program) if program.trim().is_empty() => return bad("the program (its first element) is empty"),
+            Some(_) if command.iter().any(|a| a.contains('\0')) => return bad("an argument holds a NUL byte"),
+            Some(_) => {}
+        }
+    }
+    Ok(())
 }
 
 fn validate_links(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {

@@ -81,7 +81,9 @@ pub use error::{IpcError, Result};
 pub use futex::{Announced, FutexPage, Seen};
 pub use lockstep::{FollowerLockstep, HELLO_RESEND, PhysicsLockstep, SpuriousWaker, Wake, Wakeup, WakeupConfig};
 pub use node::{IpcNode, IpcService, Role, create_node};
-pub use payload::{ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, StateMsg, StepDoneMsg, ThrustMsg};
+pub use payload::{
+    ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, PROTOCOL_VERSION, StateMsg, StepDoneMsg, ThrustMsg,
+};
 pub use port::{
     IpcListener, IpcNotifier, Pub, RECLAIM_TIMEOUT, Sub, create_listener, create_notifier, create_publisher,
     create_subscriber, publish, receive_latest,

@@ -249,6 +249,11 @@ impl RunDir {
     pub fn follower_bin(&self, id: u32) -> PathBuf {
         self.path.join(format!("follower-{id}.bin"))
     }
+    /// `follower-<id>.log`, what a follower program of the user's printed (standard output and
+    /// error, a Python traceback included); muv's own followers have none.
+    pub fn follower_log(&self, id: u32) -> PathBuf {
+        self.path.join(format!("follower-{id}.log"))
+    }
     /// `follower-<id>.csv`, the CSV view of [`Self::follower_bin`].
     pub fn follower_csv(&self, id: u32) -> PathBuf {
         self.path.join(format!("follower-{id}.csv"))

@@ -1,6 +1,7 @@
-//! `muv-follower --id <i>`: one follower's controller in its own process. It reads only its own
-//! and its neighbours' state services, runs [`Follower::step`] (observer, controller, trigger)
-//! and publishes a thrust command only on an event.
+//! The follower side of the protocol (docs/protocol.md): one follower's process reads only its
+//! own and its neighbours' state services (or its link deliveries), runs its [`Controller`]
+//! each sample and publishes a thrust command only on an event. `muv-follower --id <i>` runs
+//! muv's own ([`PaperController`]); [`controller::run`](super::controller::run) runs a user's.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -14,8 +15,9 @@ use crate::ipc::{
 };
 use crate::output::record::BinWriter;
 use crate::output::run_dir::RunDir;
-use crate::paper::control::{ControlParams, ControllerKind, Edge, Follower, FollowerSample, NeighbourState};
+use crate::paper::control::{ControllerKind, Edge, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
+use crate::runtime::controller::{Command, Controller, Input, PaperController};
 use crate::runtime::{self, Flow};
 
 /// A validated `muv-follower` request.
@@ -33,6 +35,53 @@ pub struct FollowerConfig {
     pub restart_at: Option<u64>,
     /// How the processes of the run wake each other up.
     pub wakeup: ipc::WakeupConfig,
+}
+
+impl FollowerConfig {
+    /// The follower a program of the user's is, from the environment `muv run` gives it
+    /// ([`crate::runtime::process::env`]); a missing or malformed variable is an error naming it.
+    pub fn from_env() -> Result<Self, Error> {
+        use crate::runtime::process::env;
+        let var = |name: &str| {
+            std::env::var(name).map_err(|_| {
+                Error::Usage(format!("{name} is not set: a follower program is started by `muv run --follower-cmd`"))
+            })
+        };
+        let number = |name: &str, text: String| {
+            text.parse::<u64>().map_err(|_| Error::Usage(format!("{name}={text}: not a whole number")))
+        };
+        let protocol = number(env::PROTOCOL, var(env::PROTOCOL)?)?;
+        if protocol != u64::from(ipc::PROTOCOL_VERSION) {
+            return Err(Error::ProtocolMismatch {
+                follower: 0,
+                theirs: ipc::PROTOCOL_VERSION,
+                ours: u32::try_from(protocol).unwrap_or(u32::MAX),
+            });
+        }
+        let id = u32::try_from(number(env::FOLLOWER, var(env::FOLLOWER)?)?)
+            .map_err(|_| Error::Usage(format!("{}: not a follower id", env::FOLLOWER)))?;
+        let restart_at = match std::env::var(env::RESTART_AT) {
+            Ok(text) => Some(number(env::RESTART_AT, text)?),
+            Err(_) => None,
+        };
+        let mechanism = match var(env::WAKEUP)?.as_str() {
+            "futex" => ipc::Wakeup::Futex,
+            "sockets" => ipc::Wakeup::Sockets,
+            other => return Err(Error::Usage(format!("{}={other}: futex or sockets", env::WAKEUP))),
+        };
+        let controller = var(env::CONTROLLER)?;
+        let controller = ControllerKind::ALL
+            .into_iter()
+            .find(|k| k.name() == controller)
+            .ok_or_else(|| Error::Usage(format!("{}={controller}: not a law of this muv", env::CONTROLLER)))?;
+        Ok(FollowerConfig {
+            dir: PathBuf::from(var(env::RUN_DIR)?),
+            id,
+            controller,
+            restart_at,
+            wakeup: ipc::WakeupConfig::blocking(mechanism),
+        })
+    }
 }
 
 /// Why a follower's loop ended.
@@ -177,11 +226,13 @@ fn packet_of(s: &StateMsg) -> StateSample {
 /// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
 /// the physics decides when the run stops and says so, so that no log is cut short. The binary
 /// installs a handler that only records it.
-pub struct FollowerProcess {
+pub struct FollowerProcess<C: Controller = PaperController> {
     id: u32,
-    params: ControlParams,
-    // Handed to the controller when it is created.
+    controller: C,
+    // The edges of its inputs, and whether η̃ wraps its angles (for a log the controller leaves
+    // to the runner).
     edges: Vec<Edge>,
+    wrap: bool,
     hash: u64,
     icfg: iceoryx2::config::Config,
     // Own state first, then the neighbours in edge order: nothing else is read.
@@ -195,8 +246,13 @@ pub struct FollowerProcess {
     // Fault-aware with thruster faults: the physics' diagnoses.
     told: Option<Told>,
     restart: bool,
-    // Created at the first sample, from its state.
-    follower: Option<Follower>,
+    // The controller has run its first sample.
+    started: bool,
+    // The command held since the last event, and the events sent.
+    held: Option<Command>,
+    events: u64,
+    // What the controller was last told of its thrusters.
+    known: Option<Option<[f64; 8]>>,
     log: BinWriter<FollowerSample>,
     neighbours: Vec<NeighbourState>,
     // The sample expected next (a restarted process: its restart sample).
@@ -210,18 +266,29 @@ pub struct FollowerProcess {
     _node: ipc::IpcNode,
 }
 
-impl FollowerProcess {
-    /// Joins the run as follower `cfg.id`: its own and its neighbours' state services, its
-    /// thrust service, the control service, the lockstep, and its log (appended to after a
-    /// restart).
+impl FollowerProcess<PaperController> {
+    /// Joins the run as follower `cfg.id` running muv's own law `cfg.controller`.
     pub fn start(cfg: &FollowerConfig) -> Result<Self, Error> {
+        let scenario = runtime::load_run_scenario(&cfg.dir)?;
+        let spec = scenario
+            .follower(cfg.id)
+            .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
+        let controller = PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec));
+        FollowerProcess::start_with(cfg, controller)
+    }
+}
+
+impl<C: Controller> FollowerProcess<C> {
+    /// Joins the run as follower `cfg.id` with `controller`: its own and its neighbours' state
+    /// services, its thrust service, the control service, the lockstep, and its log (appended
+    /// to after a restart).
+    pub fn start_with(cfg: &FollowerConfig, controller: C) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let spec = scenario
             .follower(cfg.id)
             .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?
             .clone();
-        let params = scenario.control_params(cfg.controller);
         let n = scenario.file.followers.len();
         let run = runtime::run_from_env()?;
         let icfg = run.config()?;
@@ -284,8 +351,9 @@ impl FollowerProcess {
         };
         Ok(FollowerProcess {
             id: cfg.id,
-            params,
+            controller,
             edges: scenario.edges(&spec),
+            wrap: scenario.file.controller.wrap_angles,
             hash,
             icfg,
             latest: vec![None; subs.len()],
@@ -293,10 +361,13 @@ impl FollowerProcess {
             links,
             told,
             restart: cfg.restart_at.is_some(),
+            started: false,
+            held: None,
+            events: 0,
+            known: None,
             thrust,
             control,
             lockstep,
-            follower: None,
             log,
             neighbours: Vec::with_capacity(spec.neighbours.len()),
             next_step: cfg.restart_at,
@@ -313,10 +384,10 @@ impl FollowerProcess {
     pub fn step(&mut self) -> Result<Flow<Ending>, Error> {
         // Until the first state arrives, keep saying hello: a hello sent before the physics
         // subscribed is lost, the next one is not.
-        if self.follower.is_none() {
+        if !self.started {
             self.lockstep.hello(0)?;
         }
-        let wait = if self.follower.is_none() { ipc::HELLO_RESEND } else { runtime::PHYSICS_SILENCE };
+        let wait = if !self.started { ipc::HELLO_RESEND } else { runtime::PHYSICS_SILENCE };
         let wake = match self.lockstep.wait_ready(wait) {
             // Ctrl-C reaches every process of a terminal's group: the physics decides.
             Err(ipc::IpcError::Interrupted) => return Ok(Flow::Continue),
@@ -355,7 +426,7 @@ impl FollowerProcess {
         // the diagnosis of its restart sample is always in; in real time a sample whose
         // diagnosis it subscribed too late for is one more sample of its start-up gap.
         if self.restart
-            && self.follower.is_none()
+            && !self.started
             && let Some(told) = self.told.as_mut()
             && !told.has(step)?
         {
@@ -366,37 +437,15 @@ impl FollowerProcess {
         Ok(Flow::Continue)
     }
 
-    /// Runs the sample of `own` (whose neighbours' states are all in): the law, the thrust
-    /// command on an event, the log, the step-done.
+    /// Runs the sample of `own` (whose neighbours' states are all in): the controller, the
+    /// thrust command on an event, the log, the step-done.
     fn sample(&mut self, own: &StateMsg) -> Result<(), Error> {
         let step = own.step;
-        let params = &self.params;
-        // Samples missed (the process was stopped or starved in a real-time run; lockstep waits
-        // for it, so there it never happens): the step numbers say so, and the controller goes
-        // on from the current state instead of winding up (`Follower::resume`).
-        if let (Some(f), Some(expected), Some(nu_before)) = (self.follower.as_mut(), self.next_step, self.last_nu)
-            && step > expected
-        {
-            f.resume(params, &Vector6::from(nu_before), &Vector6::from(own.nu));
-        }
-        self.last_nu = Some(own.nu);
         if let Some(r) = self.links.as_mut() {
             r.take(step, self.id)?;
-            if self.follower.is_none() {
+            if !self.started {
                 r.boot(self.restart, &self.latest[1..]);
             }
-        }
-        let (id, edges) = (self.id, &mut self.edges);
-        // The edges go to the controller once, at its first sample.
-        let f = self
-            .follower
-            .get_or_insert_with(|| Follower::new(id, std::mem::take(edges), params, &Vector6::from(own.nu)));
-        // The diagnosis, where `muv sim`'s engine gives it: before the sample's law.
-        if let Some(told) = self.told.as_mut()
-            && let Some(known) = told.at(step)?
-            && known != f.reallocation().map(|r| r.weights)
-        {
-            f.diagnose(params, known);
         }
         self.neighbours.clear();
         let as_neighbour =
@@ -411,17 +460,68 @@ impl FollowerProcess {
                 }))
             }
         }
-        let sample = f
-            .step(params, step, &own.eta.into(), &own.nu.into(), &self.neighbours)
-            .map_err(|source| Error::Model { t_s: own.t, source })?;
-        if sample.event {
-            ipc::publish(&self.thrust, ThrustMsg::new(step, own.t, id, sample.seq, sample.tau, sample.thrust))?;
+        let input = Input {
+            step,
+            t: own.t,
+            eta: own.eta.into(),
+            nu: own.nu.into(),
+            eta_dot: own.eta_dot.into(),
+            neighbours: &self.neighbours,
+            edges: &self.edges,
+        };
+        if !self.started {
+            self.controller.start(&input);
+            self.started = true;
+        } else if let (Some(expected), Some(nu_before)) = (self.next_step, self.last_nu)
+            && step > expected
+        {
+            // Samples missed (the process was stopped or starved in a real-time run; lockstep
+            // waits for it, so there it never happens): the step numbers say so, and the
+            // controller goes on from the current state instead of winding up.
+            self.controller.resume(&Vector6::from(nu_before), &input);
         }
+        self.last_nu = Some(own.nu);
+        // The diagnosis, where `muv sim`'s engine gives it: before the sample's law.
+        if let Some(told) = self.told.as_mut()
+            && let Some(known) = told.at(step)?
+            && self.known != Some(known)
+        {
+            self.controller.diagnose(known);
+            self.known = Some(known);
+        }
+        let decision = self.controller.step(&input)?;
+        if let Some(command) = decision.command {
+            self.events += 1;
+            self.held = Some(command);
+            let t = own.t;
+            ipc::publish(&self.thrust, ThrustMsg::new(step, t, self.id, self.events, command.tau, command.thrust))?;
+        }
+        let held = self.held.unwrap_or(Command { tau: [0.0; 6], thrust: [0.0; 8] });
+        let mut sample = decision.log.unwrap_or_else(|| {
+            let eta_tilde = crate::paper::control::consensus(&input.eta, &self.edges, &self.neighbours, self.wrap)
+                .map_or([0.0; 6], |c| c.eta_tilde.into());
+            FollowerSample {
+                step,
+                eta_tilde,
+                nu_tilde: [0.0; 6],
+                f_hat: [0.0; 6],
+                gamma_hat: 0.0,
+                chi_c: [0.0; 6],
+                tau_bar: held.tau,
+                tau: held.tau,
+                thrust: held.thrust,
+                event: false,
+                seq: 0,
+            }
+        });
+        sample.step = step;
+        sample.event = decision.command.is_some();
+        sample.seq = self.events;
         // In the mapped file before the step-done: a SIGKILL, at a later sample, loses nothing.
         self.log.push(&sample)?;
         // The check `muv sim` makes of this sample; the physics ends the run on it.
         let diverged = crate::fleet::engine::check_sample(&sample).map_or(0, crate::fleet::engine::Quantity::code);
-        self.lockstep.done_diverged(step, sample.seq as u32, diverged)?;
+        self.lockstep.done_diverged(step, self.events as u32, diverged)?;
         self.next_step = Some(step + 1);
         Ok(())
     }
@@ -434,14 +534,24 @@ impl FollowerProcess {
         // drain, and a publisher that goes takes the samples it still holds with it: linger
         // for two polls so that every command sent is counted.
         std::thread::sleep(2 * crate::runtime::monitor::POLL);
-        Ok(self.follower.as_ref().map_or(0, Follower::events))
+        Ok(self.events)
     }
 }
 
 /// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events:
 /// [`FollowerProcess::start`], [`FollowerProcess::step`] until done, [`FollowerProcess::stop`].
 pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
-    let mut process = FollowerProcess::start(cfg)?;
+    let scenario = runtime::load_run_scenario(&cfg.dir)?;
+    let spec = scenario
+        .follower(cfg.id)
+        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
+    run_with(cfg, PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec)))
+}
+
+/// Runs follower `cfg.id` with `controller` until the run ends; returns how it ended and its
+/// number of events.
+pub fn run_with<C: Controller>(cfg: &FollowerConfig, controller: C) -> Result<(Ending, u64), Error> {
+    let mut process = FollowerProcess::start_with(cfg, controller)?;
     let ending = loop {
         if let Flow::Done(ending) = process.step()? {
             break ending;

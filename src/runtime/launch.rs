@@ -56,6 +56,9 @@ pub struct RunConfig {
     pub placement: crate::runtime::place::Placement,
     /// Followers per process on this host (`--pack`, 1: a process per follower).
     pub pack: usize,
+    /// How long a follower program of the user's may take to join the run (its first hello),
+    /// ms (`None`: [`JOIN_TIMEOUT`](crate::runtime::physics::JOIN_TIMEOUT)).
+    pub join_timeout_ms: Option<u64>,
 }
 
 /// The children of a run.
@@ -111,6 +114,9 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     if let Some(ms) = cfg.hang_limit_ms {
         args.extend(["--hang-limit-ms".into(), ms.to_string()]);
     }
+    if let Some(ms) = cfg.join_timeout_ms {
+        args.extend(["--join-timeout-ms".into(), ms.to_string()]);
+    }
     if cfg.quiet || live {
         args.push("--quiet".into());
     }
@@ -142,6 +148,21 @@ fn check_pack(cfg: &RunConfig) -> Result<(), Error> {
              use --pack 1 (the default) for follower faults",
             cfg.pack
         )));
+    }
+    Ok(())
+}
+
+/// Follower programs of the user's run on this host only: an agent of another host never runs
+/// a command it was sent.
+fn check_external(cfg: &RunConfig, scenario: &Scenario) -> Result<(), Error> {
+    for (id, command) in scenario.external_followers() {
+        if let Some(agent) = cfg.placement.agent_of(id) {
+            return Err(Error::Usage(format!(
+                "--place {id}@{agent}: follower {id} runs a program of its own (`{}`), and an agent never runs a \
+                 command sent over the network; run it on this host",
+                crate::runtime::process::shown(command)
+            )));
+        }
     }
     Ok(())
 }
@@ -188,6 +209,7 @@ impl<'a> Launcher<'a> {
             return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
         }
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
+        check_external(cfg, &scenario)?;
         check_pack(cfg)?;
         crate::runtime::process::check_rt_priority(&cfg.wakeup)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
@@ -238,7 +260,7 @@ impl<'a> Launcher<'a> {
         let remote = bridge.as_ref().map(|b| remote_processes(b.agents())).unwrap_or_default();
         #[cfg(not(feature = "hosts"))]
         let remote = serde_json::Value::Null;
-        write_processes(cfg, &dir, &run, &children, remote)?;
+        write_processes(cfg, &scenario, &dir, &run, &children, remote)?;
         Ok(Launcher {
             cfg,
             stop,
@@ -354,7 +376,35 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     // Followers placed on agents are started there, by their agents.
     let here: Vec<u32> =
         scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()).collect();
-    for ids in here.chunks(cfg.pack.max(1)) {
+    // The user's programs run one per process, whatever `--pack` packs of muv's own.
+    let (external, builtin): (Vec<u32>, Vec<u32>) = here.iter().partition(|id| scenario.command_of(**id).is_some());
+    let delivered = !scenario.network().is_ideal();
+    for id in external {
+        let command = scenario.command_of(id).unwrap_or_default();
+        let program = crate::runtime::process::FollowerProgram {
+            id,
+            command,
+            controller: cfg.controller,
+            wakeup: cfg.wakeup,
+            delivered,
+        };
+        let started = program.command(run, dir, None).and_then(|mut c| {
+            c.spawn().map_err(|source| Error::Spawn {
+                role: format!("follower {id} (`{}`)", crate::runtime::process::shown(command)),
+                source,
+            })
+        });
+        match started {
+            Ok(c) => children.followers.push((vec![id], c)),
+            Err(e) => {
+                interrupt(&children.physics);
+                children.reap(SHUTDOWN_GRACE);
+                let _ = ipc::remove_run_files(run.prefix());
+                return Err(e);
+            }
+        }
+    }
+    for ids in builtin.chunks(cfg.pack.max(1)) {
         let mut args = vec!["--dir".into(), d.clone()];
         for id in ids {
             args.extend(["--id".into(), id.to_string()]);
@@ -381,6 +431,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
 /// `remote_followers` those of followers on agents, each with its agent and host.
 fn write_processes(
     cfg: &RunConfig,
+    scenario: &Scenario,
     dir: &Path,
     run: &RunId,
     children: &Children,
@@ -405,6 +456,11 @@ fn write_processes(
     });
     if !remote.is_null() {
         pids["remote_followers"] = remote;
+    }
+    // The followers that are programs of the user's, with their commands.
+    let external = scenario.external_followers();
+    if !external.is_empty() {
+        pids["commands"] = external.iter().map(|(id, c)| (id.to_string(), c.to_vec())).collect();
     }
     runtime::write_json(&RunDir::new(dir).processes(), &pids)
 }
@@ -708,6 +764,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         csv: crate::output::digest::CsvViews::Auto,
         placement: crate::runtime::place::Placement::default(),
         pack: processes["pack"].as_u64().map_or(1, |p| p as usize),
+        join_timeout_ms: None,
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());

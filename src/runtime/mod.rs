@@ -7,6 +7,7 @@
 //! through a buffer, and the launcher derives the CSV files and the report from them with the
 //! functions `muv sim` uses, so that a lockstep run and `muv sim` agree byte for byte.
 
+pub mod controller;
 pub mod follower;
 #[cfg(feature = "hosts")]
 pub mod hosts;

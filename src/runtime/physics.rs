@@ -23,7 +23,7 @@ use crate::output::record::{BinWriter, ThrustRow};
 use crate::output::report::{Fault, FaultKind};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
-use crate::runtime::process::ProcessRole;
+use crate::runtime::process::{self, ProcessRole};
 use crate::runtime::{self, Flow, PhysicsSummary};
 
 /// How the physics paces the samples.
@@ -62,7 +62,14 @@ pub struct PhysicsConfig {
     pub controller: ControllerKind,
     /// How the processes of the run wake each other up (a restarted follower gets the same).
     pub wakeup: ipc::WakeupConfig,
+    /// How long a follower program of the user's may take to join (its first hello).
+    pub join_timeout: Duration,
 }
+
+/// How long a follower program of the user's gets to join a run by default: an interpreter and
+/// its packages start in well under a second here; a program still silent after this is
+/// taken as one that will never join.
+pub const JOIN_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
 /// run with an error instead of a hang.
@@ -83,6 +90,10 @@ fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
 /// What the physics tracks of the faults of a run.
 struct Faults {
     plan: FaultPlan,
+    // The followers that are programs of the user's: their commands (a restart runs it again),
+    // and whether they read link deliveries.
+    commands: std::collections::BTreeMap<u32, Vec<String>>,
+    delivered: bool,
     log: Vec<Fault>,
     killed_at: std::collections::BTreeMap<u32, Instant>,
     restarted: Vec<(u32, std::process::Child)>,
@@ -455,7 +466,10 @@ impl<'a> PhysicsProcess<'a> {
             thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
                 && delivery_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
         };
-        match await_hellos(&lockstep, ids.clone(), monitor_ready, stop)? {
+        let commands: std::collections::BTreeMap<u32, Vec<String>> =
+            scenario.external_followers().into_iter().map(|(id, c)| (id, c.to_vec())).collect();
+        let joining = Joining { dir: &cfg.dir, commands: &commands, timeout: cfg.join_timeout, restarted: &[] };
+        match await_hellos(&lockstep, ids.clone(), monitor_ready, stop, &joining)? {
             Hellos::All => {}
             Hellos::Stopped => return Err(Error::Interrupted { t_s: 0.0, dir: cfg.dir.display().to_string() }),
             Hellos::TimedOut(pending) => {
@@ -468,6 +482,8 @@ impl<'a> PhysicsProcess<'a> {
 
         let faults = Faults {
             plan: cfg.faults.clone(),
+            commands,
+            delivered: !links.network.is_ideal(),
             log: Vec::new(),
             killed_at: Default::default(),
             restarted: Vec::new(),
@@ -548,7 +564,13 @@ impl<'a> PhysicsProcess<'a> {
         if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
             // Lockstep does not let simulated time run while a new process starts: it joins
             // at exactly its restart sample, as in `muv sim` (real time cannot wait).
-            match await_hellos(&self.done.lockstep, restarted.clone(), || true, self.stop)? {
+            let joining = Joining {
+                dir: &self.cfg.dir,
+                commands: &self.faults.commands,
+                timeout: self.cfg.join_timeout,
+                restarted: &self.faults.restarted,
+            };
+            match await_hellos(&self.done.lockstep, restarted.clone(), || true, self.stop, &joining)? {
                 Hellos::All => {}
                 Hellos::Stopped => {
                     self.summary.interrupted = true;
@@ -785,11 +807,27 @@ fn inject(
     }
     let restarts: Vec<u32> = ids.iter().copied().filter(|id| faults.plan.restarts_at(*id, k, dt)).collect();
     for &id in &restarts {
-        let child = ProcessRole::Follower
-            .command(run)?
-            .args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
-            .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
-            .args(crate::runtime::process::wakeup_args(&cfg.wakeup))
+        // The same program again: muv's follower, or the user's with the sample it joins at.
+        let mut command = match faults.commands.get(&id) {
+            Some(c) => {
+                let program = process::FollowerProgram {
+                    id,
+                    command: c,
+                    controller,
+                    wakeup: cfg.wakeup,
+                    delivered: faults.delivered,
+                };
+                program.command(run, dir, Some(k))?
+            }
+            None => {
+                let mut c = ProcessRole::Follower.command(run)?;
+                c.args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
+                    .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
+                    .args(process::wakeup_args(&cfg.wakeup));
+                c
+            }
+        };
+        let child = command
             .spawn()
             .map_err(|source| Error::Spawn { role: format!("the new process of follower {id} (--restart)"), source })?;
         faults.restarted.push((id, child));
@@ -836,24 +874,123 @@ enum Hellos {
     TimedOut(Vec<u32>),
 }
 
+/// What a wait for hellos knows of the followers that are programs of the user's: their
+/// commands, how long they may take, and the processes the physics restarted (its children).
+struct Joining<'j> {
+    dir: &'j std::path::Path,
+    commands: &'j std::collections::BTreeMap<u32, Vec<String>>,
+    timeout: Duration,
+    restarted: &'j [(u32, std::process::Child)],
+}
+
+impl Joining<'_> {
+    /// Follower `id`'s program, if it is one of the user's, as a shell shows it.
+    fn command(&self, id: u32) -> Option<String> {
+        self.commands.get(&id).map(|c| process::shown(c))
+    }
+
+    /// Whether a pending follower program ended before joining, and how (`None`: still runs, or
+    /// not known).
+    fn ended(&self, id: u32) -> Option<String> {
+        if let Some((_, child)) = self.restarted.iter().rev().find(|(i, _)| *i == id) {
+            // A child that ended stays a zombie until its parent reaps it: `/proc` would still
+            // show it, so ask the kernel without reaping (`waitid` with `WNOWAIT`).
+            return exited_child(child.id());
+        }
+        let pid = follower_pid(self.dir, id)?;
+        // The launcher's child: a zombie (state Z) or gone once it ended.
+        match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+            Err(_) => Some("its process is gone".into()),
+            Ok(stat) => match stat.rsplit_once(')').and_then(|(_, rest)| rest.trim_start().chars().next()) {
+                Some('Z' | 'X') => Some("its process exited".into()),
+                _ => None,
+            },
+        }
+    }
+
+    /// The error for a pending follower program that ended or is past the join timeout.
+    fn check(&self, pending: &[u32], since: Instant) -> Result<(), Error> {
+        for &id in pending {
+            let Some(command) = self.command(id) else { continue };
+            let log = RunDir::new(self.dir).follower_log(id);
+            if let Some(status) = self.ended(id) {
+                let tail = log_tail(&log, 5);
+                return Err(Error::FollowerExited {
+                    follower: id,
+                    command,
+                    status,
+                    log: log.display().to_string(),
+                    tail,
+                });
+            }
+            if since.elapsed() >= self.timeout {
+                return Err(Error::JoinTimeout {
+                    follower: id,
+                    command,
+                    after: self.timeout,
+                    log: log.display().to_string(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How the physics' own child `pid` ended, if it did, without reaping it.
+fn exited_child(pid: u32) -> Option<String> {
+    let mut info: libc::siginfo_t = unsafe { std::mem::zeroed() };
+    // SAFETY: waitid(2) writes only into `info`, which lives across the call; WNOWAIT leaves
+    // the child to be reaped by `Faults::restarted`'s owner.
+    let r = unsafe { libc::waitid(libc::P_PID, pid, &mut info, libc::WEXITED | libc::WNOHANG | libc::WNOWAIT) };
+    // SAFETY: `si_pid` and `si_status` are valid for a `waitid` that returned a child's state.
+    let (found, status, code) = unsafe { (info.si_pid(), info.si_status(), info.si_code) };
+    if r != 0 || found == 0 {
+        return None;
+    }
+    Some(match code {
+        libc::CLD_EXITED => format!("exit code {status}"),
+        _ => format!("killed by signal {status}"),
+    })
+}
+
+/// The last `n` lines of a log file, each indented on a line of its own (empty if none).
+fn log_tail(path: &std::path::Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(n)..].iter().map(|l| format!("\n    {l}")).collect()
+}
+
 /// Waits up to [`runtime::STARTUP_TIMEOUT`] for a hello from each of `pending` and for `ready()`
-/// (followers repeat their hellos until their first sample, so a lost one is sent again).
+/// (followers repeat their hellos until their first sample, so a lost one is sent again). A
+/// hello of another protocol version is refused; a follower program of the user's that ends
+/// before it joins, or is silent past its join timeout, ends the wait with that error.
 fn await_hellos(
     lockstep: &PhysicsLockstep,
     mut pending: Vec<u32>,
     ready: impl Fn() -> bool,
     stop: &AtomicBool,
+    joining: &Joining<'_>,
 ) -> Result<Hellos, Error> {
-    let until = Instant::now() + runtime::STARTUP_TIMEOUT;
+    let started = Instant::now();
+    let until = started + runtime::STARTUP_TIMEOUT;
+    let mut foreign = None;
     while !pending.is_empty() || !ready() {
         if stopping(stop) {
             return Ok(Hellos::Stopped);
         }
+        joining.check(&pending, started)?;
         if Instant::now() >= until {
             return Ok(Hellos::TimedOut(pending));
         }
         let wait = (Instant::now() + Duration::from_millis(20)).min(until);
-        wait_done(lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
+        wait_done(lockstep, HELLO_STEP, &mut pending, wait, &mut |m| {
+            if m.protocol != ipc::PROTOCOL_VERSION && foreign.is_none() {
+                foreign = Some((m.id, m.protocol));
+            }
+        })?;
+        if let Some((follower, theirs)) = foreign {
+            return Err(Error::ProtocolMismatch { follower, theirs, ours: ipc::PROTOCOL_VERSION });
+        }
     }
     Ok(Hellos::All)
 }

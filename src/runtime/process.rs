@@ -72,25 +72,108 @@ impl ProcessRole {
             })?;
             Command::new(exe)
         };
-        let parent = std::process::id();
-        cmd.arg0(self.process_name())
-            .env(RUN_ENV, run.prefix())
-            .env(PARENT_ENV, parent.to_string())
-            .stdin(Stdio::null());
-        // SAFETY: the closure runs in the child between fork and exec and calls only
-        // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
-        unsafe {
-            cmd.pre_exec(move || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
-                // The parent may have died before prctl: then nobody would ever be told.
-                if libc::getppid() as u32 != parent {
-                    libc::_exit(1);
-                }
-                Ok(())
-            });
-        }
+        cmd.arg0(self.process_name());
+        of_run(&mut cmd, run);
         Ok(cmd)
     }
+}
+
+/// What every process of a run gets, muv's roles and the user's follower programs alike: the
+/// run's prefix and the launcher's pid in the environment, no standard input, and the parent's
+/// death delivered as SIGTERM (so that no process of a run outlives whoever started it).
+fn of_run(cmd: &mut Command, run: &RunId) {
+    let parent = std::process::id();
+    cmd.env(RUN_ENV, run.prefix()).env(PARENT_ENV, parent.to_string()).stdin(Stdio::null());
+    // SAFETY: the closure runs in the child between fork and exec and calls only
+    // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
+            // The parent may have died before prctl: then nobody would ever be told.
+            if libc::getppid() as u32 != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
+/// The environment a follower program of the user's reads (docs/protocol.md): the run directory,
+/// its id, the resolved scenario, the wake-up mechanism, the protocol version, and for a
+/// restarted process the sample it restarts at.
+pub mod env {
+    /// The run directory (holds scenario.toml, where the follower writes `follower-<id>.bin`).
+    pub const RUN_DIR: &str = "MUV_RUN_DIR";
+    /// The follower's id in the scenario.
+    pub const FOLLOWER: &str = "MUV_FOLLOWER";
+    /// The resolved scenario file of the run (`<run dir>/scenario.toml`).
+    pub const SCENARIO: &str = "MUV_SCENARIO";
+    /// `futex` or `sockets` (`muv run --wakeup`).
+    pub const WAKEUP: &str = "MUV_WAKEUP";
+    /// The follower protocol this muv speaks ([`crate::ipc::PROTOCOL_VERSION`]).
+    pub const PROTOCOL: &str = "MUV_PROTOCOL";
+    /// The run's law (`--controller`), for a program that wants to follow it.
+    pub const CONTROLLER: &str = "MUV_CONTROLLER";
+    /// A restarted process: the sample it joins at (absent for a process of the start).
+    pub const RESTART_AT: &str = "MUV_RESTART_AT";
+    /// `ideal`: the follower reads its neighbours' state services; `delivered`: the links are
+    /// not ideal, and it reads what they delivered to it (`link/to/<id>`).
+    pub const LINKS: &str = "MUV_LINKS";
+}
+
+/// A follower whose controller is a program of the user's, as a run starts it.
+#[derive(Debug, Clone, Copy)]
+pub struct FollowerProgram<'a> {
+    /// The follower.
+    pub id: u32,
+    /// The program and its arguments.
+    pub command: &'a [String],
+    /// The run's law (`--controller`), which the program may follow.
+    pub controller: crate::paper::control::ControllerKind,
+    /// How the processes of the run wake each other up.
+    pub wakeup: crate::ipc::WakeupConfig,
+    /// The links are not ideal: it reads what they delivered.
+    pub delivered: bool,
+}
+
+impl FollowerProgram<'_> {
+    /// What starts it in the run in `dir` (`restart_at`: a restarted process, joining at that
+    /// sample): the program with its arguments, from the launcher's working directory, with
+    /// the environment of [`env`], standard output and error appended to `follower-<id>.log`
+    /// of the run directory, and what every process of a run gets (the run's prefix, the
+    /// parent's death as SIGTERM).
+    pub fn command(&self, run: &RunId, dir: &Path, restart_at: Option<u64>) -> Result<Command, Error> {
+        let id = self.id;
+        let (program, args) =
+            self.command.split_first().ok_or_else(|| Error::Usage(format!("follower {id}: an empty command")))?;
+        let run_dir = crate::output::run_dir::RunDir::new(dir);
+        let log_path = run_dir.follower_log(id);
+        let log =
+            std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(Error::io(&log_path))?;
+        let err = log.try_clone().map_err(Error::io(&log_path))?;
+        let mut cmd = Command::new(program);
+        cmd.args(args)
+            .env(env::RUN_DIR, dir)
+            .env(env::FOLLOWER, id.to_string())
+            .env(env::SCENARIO, run_dir.scenario())
+            .env(env::WAKEUP, self.wakeup.mechanism.name())
+            .env(env::PROTOCOL, crate::ipc::PROTOCOL_VERSION.to_string())
+            .env(env::CONTROLLER, self.controller.name())
+            .env(env::LINKS, if self.delivered { "delivered" } else { "ideal" })
+            .stdout(log)
+            .stderr(err);
+        match restart_at {
+            Some(k) => cmd.env(env::RESTART_AT, k.to_string()),
+            None => cmd.env_remove(env::RESTART_AT),
+        };
+        of_run(&mut cmd, run);
+        Ok(cmd)
+    }
+}
+
+/// A command as a shell would show it, for messages.
+pub fn shown(command: &[String]) -> String {
+    shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" "))
 }
 
 /// The environment variable that tells a role process the pid of the process that started it

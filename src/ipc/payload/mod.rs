@@ -14,5 +14,5 @@ pub use control::{ControlKind, ControlMsg};
 pub use delivery::DeliveryMsg;
 pub use diagnosis::DiagnosisMsg;
 pub use state::StateMsg;
-pub use step_done::{HELLO_STEP, StepDoneMsg};
+pub use step_done::{HELLO_STEP, PROTOCOL_VERSION, StepDoneMsg};
 pub use thrust::ThrustMsg;

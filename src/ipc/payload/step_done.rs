@@ -19,17 +19,18 @@ pub struct StepDoneMsg {
     /// follower's sample of `step` that is not finite: the physics ends the run there as
     /// diverged, as `muv sim` does (docs/model.md §5).
     pub diverged: u32,
-    /// Explicit padding so the layout has no hidden bytes; always 0.
-    pub _pad: u32,
+    /// The follower protocol the sender speaks ([`PROTOCOL_VERSION`]): the physics refuses a
+    /// follower of another version at its hello, naming both (docs/protocol.md).
+    pub protocol: u32,
 }
 
 impl StepDoneMsg {
     /// Size on the wire, bytes.
     pub const SIZE: usize = std::mem::size_of::<Self>();
 
-    /// A step-done of a follower whose sample is finite, the padding zeroed.
+    /// A step-done of a follower whose sample is finite, of this muv's protocol.
     pub fn new(step: u64, id: u32, events: u32) -> Self {
-        Self { step, id, events, diverged: 0, _pad: 0 }
+        Self { step, id, events, diverged: 0, protocol: PROTOCOL_VERSION }
     }
 
     /// Whether this is a start-up hello rather than the end of a step.
@@ -40,6 +41,11 @@ impl StepDoneMsg {
 
 // The layout is part of the `/v2` type name: changing it must change the name.
 const _: () = assert!(StepDoneMsg::SIZE == 24);
+
+/// The version of the follower protocol (docs/protocol.md): the services, their payloads and
+/// the lockstep handshake a follower process must keep. Every follower sends it in every
+/// step-done; a change a follower of the previous version could not keep raises it.
+pub const PROTOCOL_VERSION: u32 = 1;
 
 /// The `step` of a start-up hello: larger than any real step, so it is never mistaken for one.
 pub const HELLO_STEP: u64 = u64::MAX;
