@@ -50,3 +50,22 @@ pub fn deaths(report: &serde_json::Value) -> Vec<u64> {
         .map(|f| f.iter().filter(|f| f["kind"] == "death").map(|f| f["follower"].as_u64().unwrap()).collect())
         .unwrap_or_default()
 }
+
+/// The Python of muv's Python followers (scripts/python-env.sh: a virtual environment under
+/// target/ with muv_follower installed from the checkout), made once per test binary.
+pub fn python() -> PathBuf {
+    static PYTHON: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PYTHON
+        .get_or_init(|| {
+            let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/python-env.sh");
+            let out = std::process::Command::new(&script).output().expect("run scripts/python-env.sh");
+            assert!(out.status.success(), "scripts/python-env.sh: {}", String::from_utf8_lossy(&out.stderr));
+            PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+        })
+        .clone()
+}
+
+/// A file of the source tree.
+pub fn source(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}

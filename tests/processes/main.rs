@@ -4,6 +4,7 @@
 
 #[path = "../common/mod.rs"]
 mod common;
+mod external;
 #[cfg(feature = "hosts")]
 mod hosts;
 mod ipc;

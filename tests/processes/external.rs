@@ -1,0 +1,274 @@
+//! Follower programs of the user's (`--follower-cmd`, `command` in the scenario): a Python
+//! follower on iceoryx2's wheel (python/muv_follower) and a Rust one on the library
+//! (examples/pd_follower.rs) join a run as that follower's process, with the same lockstep,
+//! faults and message counts as muv's own; a misbehaving one is a result, never a hang.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use crate::common::{deaths, leftovers, python, report, scenario, serial, shm_files, source};
+
+const MUV: &str = env!("CARGO_BIN_EXE_muv");
+const VIEWS: [&str; 6] =
+    ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"];
+
+fn muv(args: &[&str], out: &Path) -> Output {
+    Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
+}
+
+/// `--follower-cmd 2=…` running the Python script `script` (a path of the source tree or a file).
+fn py(id: u32, script: &Path) -> String {
+    format!("{id}={} {}", python().display(), script.display())
+}
+
+/// A Python follower of a few lines, written into `dir`.
+fn script(dir: &Path, name: &str, body: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, format!("import math, sys, time\nimport muv_follower\n{body}\n")).unwrap();
+    path
+}
+
+fn same_views(a: &Path, b: &Path, what: &str) {
+    for f in VIEWS {
+        assert!(std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(), "{what}: {f} differs");
+    }
+}
+
+fn no_process_left(dir: &Path) {
+    // Every pid of the run is gone (the launcher reaped them; a restarted one too).
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
+    for pid in p["followers"].as_object().unwrap().values() {
+        let pid = pid.as_u64().unwrap();
+        let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .is_ok_and(|s| !s.rsplit_once(')').is_some_and(|(_, r)| r.trim_start().starts_with('Z')));
+        assert!(!alive, "follower process {pid} outlived its run");
+    }
+}
+
+#[test]
+fn the_paper_follower_in_python_gives_the_all_rust_bytes() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let before = shm_files();
+    let rust = tmp.path().join("rust");
+    assert!(muv(&["sim", h], &rust).status.success());
+    let run = tmp.path().join("python");
+    let cmd = py(2, &source("examples/python/afxdo_et.py"));
+    let out = muv(&["run", h, "--follower-cmd", &cmd], &run);
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
+    same_views(&run, &rust, "follower 2 in Python");
+    assert_eq!(report(&run)["followers"], report(&rust)["followers"]);
+    // The monitor counted the Python process's messages, as it counts muv's own.
+    let events = report(&run)["followers"][1]["events"].as_u64().unwrap();
+    assert_eq!(report(&run)["followers"][1]["messages_sent"].as_u64(), Some(events));
+    assert!(events > 100, "follower 2 sent {events} commands");
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    assert!(p["commands"]["2"].is_array(), "processes.json names the command: {p}");
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
+    no_process_left(&run);
+}
+
+#[test]
+fn a_python_follower_killed_and_restarted_equals_muv_sim() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let faults = ["--set", "scenario.duration=8", "--kill", "2@3", "--restart", "2@5"];
+    let sim = tmp.path().join("sim");
+    assert!(muv(&[&["sim", h][..], &faults].concat(), &sim).status.success());
+    let before = shm_files();
+    let run = tmp.path().join("run");
+    let cmd = py(2, &source("examples/python/afxdo_et.py"));
+    let out = muv(&[&["run", h, "--follower-cmd", &cmd][..], &faults].concat(), &run);
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
+    same_views(&run, &sim, "a Python follower killed at 3 s, restarted at 5 s");
+    let kinds: Vec<String> =
+        report(&run)["faults"].as_array().unwrap().iter().map(|f| f["kind"].as_str().unwrap().to_string()).collect();
+    assert_eq!(kinds, ["kill", "restart"], "{}", report(&run)["faults"]);
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new());
+    no_process_left(&run);
+
+    // Real time: the kill is seen, the restarted program joins and runs to the end.
+    let rt = tmp.path().join("realtime");
+    let out = muv(&[&["run", h, "--realtime", "4", "--follower-cmd", &cmd][..], &faults].concat(), &rt);
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&rt, 2));
+    let r = report(&rt);
+    let f2 = &r["followers"][1];
+    assert_eq!(f2["alive_at_end"], true, "{f2}\n{}\n{}", r["faults"], log(&rt, 2));
+    assert_eq!(f2["restarted_at_s"].as_f64(), Some(5.0), "{f2}");
+    assert_eq!(leftovers(&before, &rt), Vec::<String>::new());
+}
+
+fn log(dir: &Path, id: u32) -> String {
+    std::fs::read_to_string(dir.join(format!("follower-{id}.log"))).unwrap_or_default()
+}
+
+#[test]
+fn a_consensus_pd_in_python_and_one_in_rust_fly_in_the_fleet() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let before = shm_files();
+    let rust_example = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/debug/examples/pd_follower");
+    let py_cmd = py(2, &source("examples/python/pd_consensus.py"));
+    let rs_cmd = format!("3={}", rust_example.display());
+    // Follower 2 in Python, 3 in Rust on the library, 1 and 4 muv's own packed in one process.
+    let run = tmp.path().join("mixed");
+    let args = ["run", h, "--set", "scenario.duration=30", "--follower-cmd", &py_cmd, "--pack", "2"];
+    let out = muv(&[&args[..], &["--follower-cmd", &rs_cmd]].concat(), &run);
+    assert!(out.status.success(), "{}\n{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2), log(&run, 3));
+    let r = report(&run);
+    for i in [1, 2] {
+        let f = &r["followers"][i];
+        let events = f["events"].as_u64().unwrap();
+        assert!(events > 10 && events < 3000, "follower {}: {events} events (its own trigger): {f}", i + 1);
+        assert_eq!(f["messages_sent"].as_u64(), Some(events), "the monitor counts what it sent");
+        assert!(f["final_formation_error"].as_f64().unwrap() < 2.0, "follower {} holds the formation: {f}", i + 1);
+    }
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    assert_eq!(p["followers"]["1"], p["followers"]["4"], "1 and 4 share a process: {p}");
+    assert_ne!(p["followers"]["2"], p["followers"]["3"]);
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new());
+    no_process_left(&run);
+}
+
+#[test]
+fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let before = shm_files();
+    let short = ["--set", "scenario.duration=3"];
+    let base = "class C:\n    def step(self, t, own, neighbours, leader):\n";
+
+    // A NaN thrust: the run diverges there (exit 3), naming the follower.
+    let nan = script(
+        tmp.path(),
+        "nan.py",
+        &format!("{base}        return [math.nan] * 8 if t > 1 else None\nmuv_follower.run(C())"),
+    );
+    let dir = tmp.path().join("nan");
+    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &nan)][..], &short].concat(), &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}\n{}", log(&dir, 2));
+    assert!(err.contains("follower 2"), "{err}");
+    assert!(report(&dir)["diverged"]["follower"] == 2, "{}", report(&dir)["diverged"]);
+
+    // An exception at 1 s: the follower's death, the traceback in its log.
+    let raise = script(
+        tmp.path(),
+        "raise.py",
+        &format!("{base}        if t > 1: raise ValueError('my controller broke')\nmuv_follower.run(C())"),
+    );
+    let dir = tmp.path().join("raise");
+    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &raise)][..], &short].concat(), &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(deaths(&report(&dir)), vec![2], "{}", report(&dir)["faults"]);
+    assert!(log(&dir, 2).contains("ValueError: my controller broke"), "{}", log(&dir, 2));
+
+    // A payload of the wrong type: refused when it joins, naming what was expected and found.
+    let wrong = script(
+        tmp.path(),
+        "wrong.py",
+        &format!(
+            "import ctypes\nclass T(ctypes.Structure):\n    _fields_ = [('step', ctypes.c_uint64)]\n    @staticmethod\n    def type_name(): return 'muv::Thrust/v0'\nmuv_follower.payload.ThrustMsg = T\n{base}        return None\nmuv_follower.run(C())"
+        ),
+    );
+    let dir = tmp.path().join("wrong");
+    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &wrong)][..], &short].concat(), &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    for says in ["follower 2", "muv::Thrust/v1 of 144 bytes", "muv::Thrust/v0 of 8 bytes"] {
+        assert!(err.contains(says), "says {says:?}: {err}");
+    }
+
+    // A program that never joins: refused after the join timeout, naming it; nothing left.
+    let silent = script(tmp.path(), "silent.py", "time.sleep(60)");
+    let dir = tmp.path().join("silent");
+    let args = ["run", h, "--join-timeout-ms", "1500", "--follower-cmd"];
+    let out = muv(&[&args[..], &[&py(2, &silent)], &short].concat(), &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("follower 2") && err.contains("silent.py") && err.contains("did not join"), "{err}");
+    no_process_left(&dir);
+
+    // A program that is not there: the same, at once, with what it said.
+    let dir = tmp.path().join("missing");
+    let out = muv(&[&["run", h, "--follower-cmd", "2=/nonexistent/ctrl"][..], &short].concat(), &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("follower 2") && err.contains("/nonexistent/ctrl"), "{err}");
+
+    // Another protocol version: refused, naming both.
+    let old = script(
+        tmp.path(),
+        "old.py",
+        &format!("muv_follower.PROTOCOL_VERSION = 0\n{base}        return None\nmuv_follower.run(C())"),
+    );
+    let dir = tmp.path().join("old");
+    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &old)][..], &short].concat(), &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("protocol 1") && err.contains("speaks 0"), "{err}");
+
+    // Hung in lockstep: the hang limit ends the run, naming it.
+    let hung = script(tmp.path(), "hung.py", &format!("{base}        if t > 1: time.sleep(60)\nmuv_follower.run(C())"));
+    let dir = tmp.path().join("hung");
+    let args = ["run", h, "--hang-limit-ms", "1500", "--follower-cmd"];
+    let out = muv(&[&args[..], &[&py(2, &hung)], &short].concat(), &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("[2]") && err.contains("hung"), "{err}");
+
+    // Too slow for real time: deadline misses, as for any follower.
+    let slow = script(
+        tmp.path(),
+        "slow.py",
+        &format!("{base}        time.sleep(0.02)\n        return None\nmuv_follower.run(C())"),
+    );
+    let dir = tmp.path().join("slow");
+    let out = muv(&[&["run", h, "--realtime", "1", "--follower-cmd", &py(2, &slow)][..], &short].concat(), &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(report(&dir)["deadline_misses"].as_u64().unwrap() > 10, "{}", report(&dir));
+
+    let left: Vec<String> = shm_files().into_iter().filter(|f| !before.contains(f)).collect();
+    assert_eq!(left, Vec::<String>::new(), "files left in shared memory");
+}
+
+#[test]
+fn only_muv_run_executes_a_follower_command() {
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let cmd = ["--set", "follower.2.command=[\"python3\", \"ctrl.py\"]"];
+    for what in ["sim", "sweep"] {
+        let dir = tmp.path().join(what);
+        let out = match what {
+            "sim" => muv(&[&[what, h][..], &cmd].concat(), &dir),
+            _ => Command::new(MUV)
+                .args([what, h, "--grid", "controller.mu1=5", "--quiet", "--out"])
+                .arg(&dir)
+                .args(cmd)
+                .output()
+                .unwrap(),
+        };
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "muv {what}: {err}");
+        assert!(err.contains("follower 2") && err.contains("python3 ctrl.py") && err.contains("muv run"), "{err}");
+        assert!(!dir.exists(), "muv {what} left its directory");
+    }
+    // An empty command is refused with the file, the field and the reason.
+    let dir = tmp.path().join("empty");
+    let out = muv(&["run", h, "--set", "follower.2.command=[]"], &dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("follower[1].command"), "{err}");
+}
