@@ -3,17 +3,7 @@
 //! of Multiple Underwater Vehicles Based on an Adaptive Fixed-Time Observer", JMSE 2023, 11(8),
 //! 1522, and to run it as one OS process per vehicle on iceoryx2 shared memory.
 //!
-//! The modules are the layers, bottom to top; a layer imports only the ones below it (checked
-//! by `tests/numerics/layers.rs`, and for [`paper`] by the compiler: it is a crate of its
-//! own whose manifest has no iceoryx2 and no clap):
-//!
-//! | layer | what | knows of |
-//! | --- | --- | --- |
-//! | [`paper`] | the numerics: vehicle, allocation, f(t), paths, observers, the follower's law | nalgebra |
-//! | [`fleet`] | scenario files, the engine of the whole formation, faults, generated fleets, bounds | `paper` |
-//! | [`output`] | what a run leaves: run directory, recordings, report, figures | `fleet` |
-//! | [`ipc`] | iceoryx2: payloads, services, wake-ups, cleanup | `fleet` |
-//! | [`sim`], [`sweep`], [`replay`], [`runtime`] | `muv sim`, `muv sweep`, `muv replay`, the processes of `muv run` | everything below |
+//! The modules are layers, each importing only those below it; ARCHITECTURE.md maps every file.
 //!
 //! [`error`] gathers every layer's error for the binary, which maps it to an exit code.
 //! `muv sim` and the multi-process runtime call the same functions of [`fleet::engine`] and
