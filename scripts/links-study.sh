@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The links study of the README ("Links as they are underwater"): the helix over lossy, bursty,
-# slow and event-triggered links, each table printed by `muv sweep --markdown`, and the README's
-# figure of the formation error against the loss (both receivers), written to
+# The links study of docs/results.md ("Links as they are underwater"): the helix over lossy,
+# bursty, slow and event-triggered links, each table printed by `muv sweep --markdown`, and the
+# study's figure of the formation error against the loss (both receivers), written to
 # docs/figures/<scenario>-links-error-vs-loss.png.
 #
 #   scripts/links-study.sh [SCENARIO]

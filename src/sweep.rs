@@ -399,7 +399,7 @@ pub fn summary_table(outcome: &SweepOutcome) -> String {
     s
 }
 
-/// The sweep as a Markdown table, as the README publishes it (`muv sweep … --markdown`): one
+/// The sweep as a Markdown table, as docs/results.md publishes it (`muv sweep … --markdown`): one
 /// column per grid key, then the fleet means of events, savings %, RMS ‖η̃‖ after 20 s and
 /// settling time; `–` where a mean has no value, and a point that stopped early or diverged
 /// marked so after its last cell (a diverged point has no means: it is never ranked).

@@ -1,5 +1,6 @@
-//! The Markdown tables the README publishes, printed by the program (`muv report --markdown`)
-//! rather than assembled by scripts, so that a published number is always one a run wrote.
+//! The Markdown tables docs/results.md and the README publish, printed by the program (`muv report
+//! --markdown`) rather than assembled by scripts, so that a published number is always one a run
+//! wrote.
 
 use std::fmt::Write as _;
 
@@ -7,8 +8,9 @@ use crate::output::report::Report;
 
 /// One line per follower of every run, in the order given: events, transmission savings, the
 /// longest inter-event interval, RMS ‖η̃_i‖ after 20 s, settling time (‖η̃_i‖ < 0.1 from then on)
-/// and the final ‖η̃_i‖ (the README's table of the paper's scenarios); `–` where a run has no
-/// value. A run that diverged is named under the table: its numbers cover the samples before.
+/// and the final ‖η̃_i‖ (the table of the paper's scenarios in docs/results.md); `–` where a run
+/// has no value. A run that diverged is named under the table: its numbers cover the samples
+/// before.
 pub fn results(reports: &[Report]) -> String {
     let mut s = String::from(
         "| scenario | controller | follower | events | savings % | max inter-event s | RMS ‖η̃‖ after 20 s \
