@@ -58,7 +58,7 @@ fn main() -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))?;
-    // A run of a muv from before issue 14 has no key: it used the sockets.
+    // A run of a muv from before the futex page has no key: it used the sockets.
     let wakeup = if processes["wakeup"] == "futex" { Wakeup::Futex } else { Wakeup::Sockets };
     watch(&run, id, n, wakeup, &stop)?;
     // If the run ended while this node was still up, what it left is ours to remove; while the

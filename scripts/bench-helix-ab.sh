@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# "The 4-follower helix, no slower" (issue 18): the whole `muv sim topology/helix.toml` (150 s)
-# of two binaries, alternating, N rounds each, without and with figures. Prints Markdown.
+# "The 4-follower helix, no slower" (BENCHMARKS.md §5.3): the whole `muv sim topology/helix.toml`
+# (150 s) of two binaries, alternating, N rounds each, without and with figures. Prints Markdown.
 #
 #   scripts/bench-helix-ab.sh OLD_MUV [NEW_MUV] [ROUNDS]   # NEW_MUV: a release build of this tree
 #

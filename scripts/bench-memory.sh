@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Issue 18's targets: peak memory (max RSS, /usr/bin/time -v) and wall time of `muv sim` (and of
-# one `muv run`) at fleet scale, and the whole command against its simulation loop (report.json's
-# wall_s; for `muv run`, the physics' loop; the peak memory then is the launcher's alone).
-# Prints Markdown.
+# Recording at fleet scale (BENCHMARKS.md §5): peak memory (max RSS, /usr/bin/time -v) and wall time
+# of `muv sim` (and of one `muv run`) at fleet scale, and the whole command against its simulation
+# loop (report.json's wall_s; for `muv run`, the physics' loop; the peak memory then is the
+# launcher's alone). Prints Markdown.
 #
 #   scripts/bench-memory.sh                 # builds release, runs every case once
 #   REF=/path/to/an/older/muv scripts/bench-memory.sh   # the same cases with REF beside, alternating

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Issue 14's targets, measured side by side: every `muv run` below runs once with each wake-up
-# mechanism (--wakeup sockets, then futex), alternating within a repetition, so that a drift
-# of the machine's speed (20 % on the shared 2-vCPU VM) hits both alike. Prints Markdown.
+# The wake-up mechanisms (BENCHMARKS.md §4), measured side by side: every `muv run` below runs once
+# with each wake-up mechanism (--wakeup sockets, then futex), alternating within a repetition, so
+# that a drift of the machine's speed (20 % on the shared 2-vCPU VM) hits both alike. Prints
+# Markdown.
 #
 #   scripts/bench-wakeups.sh
 #   REPS=5 RT_SECONDS=60 scripts/bench-wakeups.sh

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Thruster faults and wrapped angles on the helix (issue 17), in one process (`muv sim`; a
+# Thruster faults and wrapped angles on the helix (docs/results.md), in one process (`muv sim`; a
 # lockstep `muv run` gives the same bytes, tests/processes/thrusters.rs):
 #
 #   1, 2 and 3 failed thrusters of F2 at 40 s (T1 off; T1 and T5 off; T1, T2 and T5 off),

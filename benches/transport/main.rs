@@ -4,7 +4,7 @@
 //! domain sockets (`std::os::unix::net`, blocking reads).
 //!
 //!     cargo bench --bench transport                                      # futex, iceoryx2, uds; N = 4 and 16
-//!     cargo bench --bench transport -- --followers 4,16,64 --steps 5000,2000,500   # issue 14's table
+//!     cargo bench --bench transport -- --followers 4,16,64 --steps 5000,2000,500   # BENCHMARKS.md §4.4
 //!     cargo bench --bench transport -- --reps 5 --followers 4,16 --steps 5000,2000
 //!     cargo bench --bench transport -- --transport all --followers 4 --steps 5000 \
 //!         --work-ns 2000 --command-every 10 --reps 6                     # the wake-up designs
@@ -22,7 +22,7 @@
 //!   `--spin-us N` spins that long before blocking (`muv run --spin-us`).
 //! * `iceoryx2`: the library's [`PhysicsLockstep`](muv::ipc::PhysicsLockstep) /
 //!   [`FollowerLockstep`](muv::ipc::FollowerLockstep) with `--wakeup sockets` (`sockets` is an
-//!   alias), what `muv run` used before issue 14: the physics writes
+//!   alias), what `muv run` used before the futex page: the physics writes
 //!   N+1 [`StateMsg`] (168 B) into shared memory once (loan, write, send), wakes every peer
 //!   with one `step-ready` Event, and blocks in `Listener::timed_wait` on `step-done`; a peer
 //!   blocks likewise, reads the two samples in place, publishes its command and its step-done.

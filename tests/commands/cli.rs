@@ -283,7 +283,7 @@ fn followers_shortcut_runs_a_generated_fleet() {
 }
 
 /// Every Markdown file the source names is part of the repository: a clone has no dead
-/// reference (issue 10).
+/// reference.
 #[test]
 fn every_markdown_file_named_in_the_source_exists() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -331,7 +331,7 @@ fn refuses(args: &[&str], expect: &[&str], forbidden: Option<&Path>) {
     }
 }
 
-/// Issue 11, items 3, 4 and 6: sizes no machine affords are refused before anything starts,
+/// Sizes no machine affords are refused before anything starts,
 /// by the same validation in every command (no panic, no abort, no partial run directory).
 #[test]
 fn sizes_beyond_any_run_are_refused_before_anything_starts() {
@@ -427,7 +427,7 @@ fn fleet_size_is_bounded_and_validation_is_linear() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
-/// Issue 11, item 10: a bad run directory is the user's to fix (exit 2, nothing written); a
+/// A bad run directory is the user's to fix (exit 2, nothing written); a
 /// directory holding files is refused, `--force` replaces a run directory and only that.
 #[test]
 fn run_directory_problems_are_usage_errors() {
@@ -481,7 +481,7 @@ fn run_directory_problems_are_usage_errors() {
     assert!(dir.join("report.json").exists());
 }
 
-/// Issue 11, item 10: an override's error names `--set`, a run name cannot leave `runs/`, and
+/// An override's error names `--set`, a run name cannot leave `runs/`, and
 /// `muv gen` refuses a fleet muv would refuse.
 #[test]
 fn override_errors_name_the_override_and_names_stay_in_runs() {
@@ -507,7 +507,7 @@ fn override_errors_name_the_override_and_names_stay_in_runs() {
     refuses(&["gen", "--followers", "4", "--spacing", "1e308"], &["not a valid scenario", "not a finite number"], None);
 }
 
-/// Issue 11: a bounded mutation test. A few hundred seeded mutations of the helix scenario
+/// A bounded mutation test. A few hundred seeded mutations of the helix scenario
 /// (values out of range, of the wrong type or length, missing and unknown keys, renumbered
 /// ids), each run for 0.5 s: never a panic or a hang; exit 0 only with finite numbers; exit 2
 /// with a message and no run directory; exit 3 (diverged) with the divergence in the report.
@@ -631,7 +631,7 @@ fn mutated_scenarios_never_panic_hang_or_lie() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Divergence is a result, stated (issue 11): each reproducer of the issue stops where it
+// Divergence is a result, stated: each run that once crashed or printed NaNs stops where it
 // diverges, says so, writes a report of the samples before, and exits with code 3.
 
 /// Runs `muv sim` on the helix with `args` (no figures) and checks what a diverged run must
@@ -729,7 +729,7 @@ fn leaving_the_envelope_diverges() {
     );
 }
 
-/// Issue 11, item 7: the pitch through ±π/2 between two samples was never seen (the check was
+/// The pitch through ±π/2 between two samples was never seen (the check was
 /// |cos θ| < 1e-6 at the samples only, and NaN passed it).
 #[test]
 fn pitch_through_the_singularity_diverges() {
@@ -821,7 +821,7 @@ fn the_default_envelope_changes_no_valid_run() {
     }
 }
 
-/// Issue 11, item 10: a broken run directory is the same error for `muv plot` and `muv report`
+/// A broken run directory is the same error for `muv plot` and `muv report`
 /// (exit 2, naming the file): a truncated report.json, an empty or truncated recording.
 #[test]
 fn broken_run_directories_are_usage_errors_for_plot_and_report() {
@@ -854,7 +854,7 @@ fn broken_run_directories_are_usage_errors_for_plot_and_report() {
     refuses(&["plot", d], &["states.bin", "truncated"], None);
 }
 
-/// Issue 13: link settings out of their domain are refused by both runtimes, with the field and
+/// Link settings out of their domain are refused by both runtimes, with the field and
 /// the reason, before anything runs.
 #[test]
 fn bad_links_are_refused_by_both_runtimes() {
@@ -870,7 +870,7 @@ fn bad_links_are_refused_by_both_runtimes() {
     // `muv run` models the links (tests/processes/links.rs): it no longer refuses them.
 }
 
-/// Issue 13: a run whose links lost or delayed packets has them per edge in report.json, and
+/// A run whose links lost or delayed packets has them per edge in report.json, and
 /// `muv report` prints their table; a sweep over a link key prints the link columns.
 #[test]
 fn lossy_links_are_reported_per_edge() {

@@ -149,12 +149,12 @@ fn a_restart_starts_a_fresh_controller_at_exactly_its_sample() {
     assert_eq!(report.steps, 15000);
 }
 
-/// The issue asks for ‖η̃₂‖ < 0.1 within 30 s of `--restart 2@60`. Dead for 30 s, F2 drifts
-/// ≈ 10 m from its slot and turns two full turns; what then limits the return is the velocity
-/// loop, whose error decays with a time constant of about M/(K12 + K22) ≈ 9 s at the paper's
-/// gains, so the fault-free start from a 2.6 m offset already takes 29.7 s. The return is as
-/// fast as the gains allow: with the paper's gains it takes ≈ 36.5 s, with K12 = K22 = 15
-/// it is under 30 s (scripts/restart-settling.sh prints the whole table).
+/// Is ‖η̃₂‖ < 0.1 within 30 s of `--restart 2@60`? Not at the paper's gains. Dead for 30 s, F2
+/// drifts ≈ 10 m from its slot and turns two full turns; what then limits the return is the
+/// velocity loop, whose error decays with a time constant of about M/(K12 + K22) ≈ 9 s at the
+/// paper's gains, so the fault-free start from a 2.6 m offset already takes 29.7 s. The return is
+/// as fast as the gains allow: with the paper's gains it takes ≈ 36.5 s, with K12 = K22 = 15 it is
+/// under 30 s (scripts/restart-settling.sh prints the whole table).
 #[test]
 fn a_restarted_follower_settles_as_fast_as_its_velocity_gains_allow() {
     let faults = plan(&["2@30"], &["2@60"]);
@@ -239,7 +239,7 @@ fn savings(samples: &[muv::paper::control::FollowerSample]) -> f64 {
     100.0 * (1.0 - samples.iter().filter(|x| x.event).count() as f64 / samples.len() as f64)
 }
 
-/// Issue 11, item 9: a follower that missed 2 s of samples (its process SIGSTOPped in a real-time
+/// A follower that missed 2 s of samples (its process SIGSTOPped in a real-time
 /// run) went on as if one sample had passed: the whole momentum change of the gap became the
 /// observer's error, γ̂ wound up from ≈ 12 to hundreds and the follower transmitted on almost
 /// every sample to the end. Resumed from the current state, it keeps γ̂ and its savings.

@@ -1,4 +1,4 @@
-//! What a run with links that are not ideal leaves (issue 13): the age columns of the follower
+//! What a run with links that are not ideal leaves: the age columns of the follower
 //! CSVs, `links.bin`, the figures `link-age` and `link-messages` with the numbers they are drawn
 //! from, and the error-vs-loss figure of a sweep over a loss parameter; a run with ideal links
 //! leaves none of them.

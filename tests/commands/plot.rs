@@ -120,7 +120,7 @@ fn a_directory_without_report_json_is_refused_by_name() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Memory bounded by the pixels, whatever the values (issue 11): a figure of states near 1e299
+// Memory bounded by the pixels, whatever the values: a figure of states near 1e299
 // once grew to 24 GB.
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
@@ -199,7 +199,7 @@ fn figures_of_huge_and_non_finite_values_use_bounded_memory() {
     );
 }
 
-/// The reproducer of the issue (`muv sim … --set scenario.dt=0.5`, which plots by default):
+/// The run that once grew without bound (`muv sim … --set scenario.dt=0.5`, which plots):
 /// it diverges, says so, draws every figure in bounded memory, and the figures say where.
 #[test]
 fn a_diverged_run_is_plotted_and_its_figures_say_so() {

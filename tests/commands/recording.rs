@@ -1,4 +1,4 @@
-//! Issue 18: the recordings are the record, the CSV views are chosen (`--csv`) and can be
+//! The recordings are the record, the CSV views are chosen (`--csv`) and can be
 //! written later (`muv export RUN_DIR --csv`) with the same bytes; a one-process run killed at
 //! any sample leaves recordings that read back whole.
 

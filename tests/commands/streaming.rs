@@ -1,4 +1,4 @@
-//! Issue 18: `muv sim` streams its record (the recordings written as it goes, the views and the
+//! `muv sim` streams its record (the recordings written as it goes, the views and the
 //! report derived from them in one pass over the files). Here the same run is also held whole in
 //! memory ([`RunRecord`]), its report built by [`report::build`] and its CSV views written from
 //! the vectors; both must give the same report.json and the same CSV bytes — the helix, the

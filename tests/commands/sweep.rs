@@ -177,7 +177,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
     }
 }
 
-/// Issue 11: `--grid controller.k11=1.5,1e308` ranked the NaN point best (it "saved" 99.9 % of
+/// `--grid controller.k11=1.5,1e308` once ranked the NaN point best (it "saved" 99.9 % of
 /// the transmissions). A diverged point is marked in the CSV and the table, has no fleet means
 /// and is left out of the trade-off figure.
 #[test]
@@ -213,7 +213,7 @@ fn a_diverged_point_is_marked_and_never_ranked() {
     assert!(row(1).contains("yes") && row(1).contains("(diverged: follower 1: τ̄ not finite at t = 0 s)"), "{table}");
     assert!(!row(0).contains("diverged"), "{table}");
 
-    // `--markdown`: the README's table; the diverged point marked, its means empty.
+    // `--markdown`: the table of docs/results.md; the diverged point marked, its means empty.
     let md = sweep::markdown_table(&outcome);
     let rows: Vec<&str> = md.lines().collect();
     assert_eq!(

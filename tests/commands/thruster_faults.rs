@@ -1,4 +1,4 @@
-//! Thruster faults (issue 17): what off, stuck and scale do to the applied forces in the one-process
+//! Thruster faults: what off, stuck and scale do to the applied forces in the one-process
 //! engine, wrapped angle errors, and bad thruster-fault input at the command line and in a file.
 
 use std::path::Path;
@@ -172,14 +172,14 @@ fn fault_aware_allocation_keeps_the_formation_with_one_thruster_off() {
     assert!(aware.iter().all(|e| *e < 0.01), "aware: {aware:?}");
 }
 
-/// Wrapped angles (issue 17): F2 of the helix, restarted at 60 s after 30 s dead, never has a
+/// Wrapped angles: F2 of the helix, restarted at 60 s after 30 s dead, never has a
 /// neighbour term η_2 − η_j − Δη_2j with an attitude component beyond π (each term rebuilt from
 /// the recorded states with the library's eq. 25 for that edge alone, and their sum checked
 /// bit for bit against the η̃ F2 recorded); unwrapped, the terms carry the turns it made while
 /// dead. Measured: the largest attitude component of a term after the restart is 13.242 rad
 /// unwrapped (two turns of yaw) and 1.132 rad wrapped; F2 settles 36.48 s after the restart
-/// unwrapped, 33.35 s wrapped (the README's table); the rest of the return is the velocity
-/// loop's (issue 4).
+/// unwrapped, 33.35 s wrapped (the table of docs/results.md); the rest of the return is the
+/// velocity loop's (docs/results.md, "How fast a restarted follower returns").
 #[test]
 fn wrapped_neighbour_terms_stay_within_pi_after_a_restart_and_settling_is_quoted() {
     use muv::paper::control::{NeighbourState, consensus, wrap_angle};

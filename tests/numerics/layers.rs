@@ -22,7 +22,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("runtime", &["paper", "fleet", "output", "ipc", "net", "progress", "error", "sim"]),
 ];
 
-/// Imports against the layers that are being removed (issue 12); each entry goes with its fix.
+/// Imports that break the layering while it is being changed; each entry goes with its fix.
 const NOT_YET: &[&str] = &[];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {

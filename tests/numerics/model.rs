@@ -183,7 +183,7 @@ fn pitch_singularity_is_an_error_not_a_nan() {
 }
 
 /// A published state at the singularity, through it, or not a number is a divergence of the
-/// run at that sample, named, and nothing of the sample is recorded (issue 11).
+/// run at that sample, named, and nothing of the sample is recorded.
 #[test]
 fn the_plant_refuses_a_state_it_cannot_publish() {
     use muv::fleet::engine::{Departure, Engine, Quantity};

@@ -70,7 +70,7 @@ proptest! {
     }
 }
 
-/// Issue 11, item 10: a recording is read with its magic and its length checked; an empty,
+/// A recording is read with its magic and its length checked; an empty,
 /// foreign, truncated or corrupt one is an error naming the file and the record.
 #[test]
 fn bad_recordings_are_errors_naming_file_and_record() {

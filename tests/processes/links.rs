@@ -1,4 +1,4 @@
-//! The links of issue 13 in `muv run`: the physics decides every delivery (one library
+//! Links that are not ideal in `muv run`: the physics decides every delivery (one library
 //! function, `link::Network::step`), each follower process reads only what arrived, and a
 //! lockstep run gives `muv sim`'s bytes with loss, delay, bit rate and propagation together.
 

@@ -1,6 +1,6 @@
-//! `muv run --pack K`: several followers per process (issue 14's wake-up floor), still one node,
-//! one set of ports and one log per follower; and `--rt-priority P` (SCHED_FIFO for the physics
-//! and the followers).
+//! `muv run --pack K`: several followers per process (to lift the floor of one wake-up per
+//! process), still one node, one set of ports and one log per follower; and `--rt-priority P`
+//! (SCHED_FIFO for the physics and the followers).
 
 use std::path::Path;
 use std::process::{Command, Output};

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use crate::common::{leftovers, report, scenario, serial, shm_files};
 
 const MUV: &str = env!("CARGO_BIN_EXE_muv");
-/// Runs a fault test once with each wake-up mechanism of `muv run` (issue 14): `name::futex`
+/// Runs a fault test once with each wake-up mechanism of `muv run`: `name::futex`
 /// and `name::sockets` call `name(wakeup)`.
 macro_rules! each_wakeup {
     ($name:ident) => {
@@ -166,7 +166,7 @@ fn helix_kill_and_restart_follower_2(wakeup: &str) {
     assert!(e.iter().any(|(t, _)| (*t - 60.0).abs() < 1e-9), "no sample at the restart");
     let after = settles_after(&e, 60.0);
     // Dead for 30 s, F2 comes back ≈ 10 m off its slot; with the paper's velocity gains it
-    // settles in ≈ 36.5 s, not the 30 s the issue asked for (tests/commands/fault_plan.rs says why, and
+    // settles in ≈ 36.5 s, not within 30 s (tests/commands/fault_plan.rs says why, and
     // shows that K12 = K22 = 15 gets under 30 s); the next test runs that as processes.
     assert!((33.0..40.0).contains(&after), "settled {after} s after the restart");
     assert!(e.last().unwrap().1 < 0.01);
@@ -244,7 +244,7 @@ fn follower_killed_from_outside_and_physics_killed(wakeup: &str) {
     let rows = std::fs::read_to_string(dir.join("states.csv")).unwrap().lines().count() - 1;
     assert!(rows >= 5 * 50, "only {rows} state rows kept");
     assert_eq!(rows % 5, 0, "a sample's states are kept whole");
-    // Issue 11, item 8: the report counts those samples and lists the physics' death.
+    // A dead physics is in the report: it counts those samples and lists the physics' death.
     let r = report(&dir);
     assert_eq!(r["steps"].as_u64().unwrap() as usize, rows / 5);
     let death = fault(&r, "physics-death");
@@ -341,7 +341,7 @@ fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    // Issue 11, item 8: not silently: a warning, a fault, and the counts of the followers' logs.
+    // A dead monitor is not silent: a warning, a fault, and the counts of the followers' logs.
     assert!(err.contains("warning: the monitor process died"), "{err}");
     let r = report(&dir);
     assert_eq!(r["steps"], 600, "the run went on to its end");
@@ -469,7 +469,7 @@ fn background_run(dir: &Path, extra: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
-/// Issue 11, item 5: SIGTERM (what `kill`, `timeout` and supervisors send) and SIGHUP to the
+/// SIGTERM (what `kill`, `timeout` and supervisors send) and SIGHUP to the
 /// launcher are Ctrl-C: a clean stop, the report written (`interrupted: true`), exit 130, no
 /// process and no file of the run left.
 #[test]
@@ -495,7 +495,7 @@ fn sigterm_and_sighup_to_the_launcher_stop_the_run_cleanly() {
     }
 }
 
-/// Issue 11, item 5: `kill -9` of the launcher. Its fleet stops (the physics sees its parent
+/// `kill -9` of the launcher. Its fleet stops (the physics sees its parent
 /// go, and every child gets SIGTERM), each process finishing its recording; `muv report DIR`
 /// rebuilds the report from them; `muv clean` and the next `muv run` remove what the run left
 /// in /dev/shm and /tmp/iceoryx2 — and nothing of a live run beside it.
@@ -570,7 +570,7 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
 }
 
 each_wakeup!(a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported);
-/// Issue 11, item 9: a follower SIGSTOPped for 2 s in a real-time run. It knows from the step
+/// A follower SIGSTOPped for 2 s in a real-time run. It knows from the step
 /// numbers that it missed samples and resumes from the current state: no windup of γ̂, and its
 /// savings stay within 10 points of the fault-free run (before: 96 % → 16 % over 150 s). The
 /// report lists the stall with its duration.
@@ -625,7 +625,7 @@ fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported(wake
 }
 
 each_wakeup!(a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang);
-/// Issue 14: a follower SIGSTOPped in lockstep, with either wake-up mechanism. Its process stays
+/// A follower SIGSTOPped in lockstep, with either wake-up mechanism. Its process stays
 /// alive, so liveness never drops it; the physics waits for it past deadline after deadline and
 /// ends the run with `Error::Hung` at the hang limit (1.5 s here instead of 30 s), naming the
 /// follower: a clear error, never a hang, and nothing of the run left behind.

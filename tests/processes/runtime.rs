@@ -249,7 +249,7 @@ fn sixteen_follower_processes_equal_sim() {
 
 /// The `muv` executable alone, copied into an empty directory and started there, runs a whole
 /// fleet of processes (its roles) and gives the bytes of `muv sim`: nothing else needs building
-/// or installing (issue 10).
+/// or installing.
 #[test]
 fn the_muv_executable_alone_runs_the_fleet() {
     let _g = serial();

@@ -1,4 +1,4 @@
-//! Thruster faults in `muv run` (issue 17): the physics applies them through the plant `muv sim`
+//! Thruster faults in `muv run`: the physics applies them through the plant `muv sim`
 //! uses and records the applied thrust (thrusters.bin, thrusters.csv); a fault-aware follower
 //! process is told by the physics' diagnosis messages (`vehicle/<id>/diagnosis`) where the
 //! engine tells its follower, so a lockstep run is the one-process run byte for byte.

@@ -1,4 +1,4 @@
-//! The lost-wake-up torture test (issue 14), once per wake-up mechanism: a physics (this test's
+//! The lost-wake-up torture test, once per wake-up mechanism: a physics (this test's
 //! thread) and no-op peer processes (this test binary re-executed) run 200 000 lockstep steps
 //! through the library's `PhysicsLockstep` / `FollowerLockstep`, while a third party pokes both
 //! directions with wake-ups that carry nothing (`SpuriousWaker`) at random. In the middle a
