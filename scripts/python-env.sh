@@ -12,8 +12,18 @@ stamp="$venv/.muv-follower-installed"
 exec 9>"$root/target/.python-env.lock" 2>/dev/null || { mkdir -p "$root/target"; exec 9>"$root/target/.python-env.lock"; }
 flock 9
 if [ ! -e "$stamp" ] || [ "$root/python/muv_follower/pyproject.toml" -nt "$stamp" ]; then
-  python3 -m venv "$venv" >&2
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -e "$root/python/muv_follower" >&2
+  if python3 -m venv "$venv" >&2 2>/dev/null; then
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -e "$root/python/muv_follower" >&2
+  else
+    # A python3 without its venv module (Debian's python3 without python3-venv): the packages
+    # into a directory of their own, and a python that finds them there.
+    rm -rf "$venv"; mkdir -p "$venv/bin"
+    python3 -m pip install --quiet --disable-pip-version-check --target "$venv/site" \
+      "iceoryx2==0.10.0" "numpy>=1.24" >&2
+    printf '#!/bin/sh\nPYTHONPATH="%s:%s${PYTHONPATH:+:$PYTHONPATH}" exec python3 "$@"\n' \
+      "$venv/site" "$root/python/muv_follower" > "$venv/bin/python"
+    chmod +x "$venv/bin/python"
+  fi
   touch "$stamp"
 fi
 echo "$venv/bin/python"

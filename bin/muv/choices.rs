@@ -59,7 +59,7 @@ pub struct WakeupArgs {
     /// How the processes of a run wake each other up every sample: `futex`, a futex word in a
     /// page of shared memory every process of the run maps (one system call per wait, one
     /// wake-up for all followers), or `sockets`, iceoryx2's events over Unix datagram sockets
-    /// (7 system calls per wait; the mechanism before issue 14, kept to measure against).
+    /// (7 system calls per wait; the mechanism before the futex page, kept to measure against).
     /// The data travels in iceoryx2 samples either way.
     #[arg(long, value_name = "MECHANISM", value_parser = choice(&Wakeup::ALL, Wakeup::name), default_value = "futex")]
     pub wakeup: Wakeup,

@@ -323,8 +323,8 @@ struct SweepArgs {
     /// No progress bar and no summary table.
     #[arg(long)]
     quiet: bool,
-    /// Print the points' fleet means as a Markdown table on standard output (the README's
-    /// ablation tables).
+    /// Print the points' fleet means as a Markdown table on standard output (the ablation
+    /// tables of docs/results.md).
     #[arg(long)]
     markdown: bool,
     #[command(flatten)]
@@ -337,8 +337,8 @@ struct ReportArgs {
     /// Run directories.
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
-    /// Print the runs' per-follower results as one Markdown table (the README's table of the
-    /// paper's scenarios) instead of the communication tables.
+    /// Print the runs' per-follower results as one Markdown table (the table of the paper's
+    /// scenarios in docs/results.md) instead of the communication tables.
     #[arg(long)]
     markdown: bool,
 }

@@ -14,8 +14,9 @@
 //! datagram sockets, and a blocking wait on one costs 7 system calls (docs/runtime.md §3, "Wake-ups");
 //! a futex wait costs one, and one `FUTEX_WAKE` wakes every follower. Its semaphore-backed
 //! events need a service type of our own built on semi-internal traits and poll in `timed_wait`.
-//! The system calls go through `rustix::thread::futex` (safe wrappers); the one `unsafe` of this
-//! module is the view of the mapped page as atomics, in [`FutexPage::words`].
+//! The system calls go through `rustix::thread::futex` (safe wrappers); the two `unsafe` blocks of
+//! this module are the mapping of the page ([`FutexPage::open`]) and its view as atomics
+//! ([`FutexPage::words`]).
 //!
 //! Liveness is not this module's business: a process that dies while others wait on a word just
 //! never wakes them, and every wait has a deadline after which the caller asks iceoryx2's node

@@ -27,7 +27,7 @@ pub const HELLO_RESEND: Duration = Duration::from_millis(20);
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum Wakeup {
     /// iceoryx2 0.10's events: a Unix datagram socket per listener, 7 system calls per blocking
-    /// wait (the mechanism before issue 14; kept to measure against).
+    /// wait (the mechanism before the futex page; kept to measure against).
     Sockets,
     /// A futex word per direction in one page of shared memory every process of the run maps
     /// (`ipc::futex`): one `FUTEX_WAKE` for all followers, one `FUTEX_WAIT` per wait, and only

@@ -26,7 +26,7 @@
 //!   for wakes it. About 8 system calls a sample at N = 4 (BENCHMARKS.md §4).
 //! * [`Wakeup::Sockets`]: iceoryx2 0.10's Event services `muv/<run>/step-ready` and
 //!   `muv/<run>/step-done`, Unix datagram sockets underneath (7 system calls per blocking
-//!   wait; ≈ 43 a sample at N = 4). The mechanism before issue 14, kept to measure against.
+//!   wait; ≈ 43 a sample at N = 4). The mechanism before the futex page, kept to measure against.
 //!
 //! Every wait blocks in the kernel with the time that is *left* until a deadline, spins only
 //! if asked (`WakeupConfig::spin`), and returns on the deadline whatever happened (a
