@@ -14,21 +14,40 @@ declare -A cmd=(
   [rust]=""
   [pd_consensus]="2=$py examples/python/pd_consensus.py"
   [afxdo_et]="2=$py examples/python/afxdo_et.py"
+  [rust-sockets]=""
+  [afxdo_et-sockets]="2=$py examples/python/afxdo_et.py"
 )
+kinds=(rust pd_consensus afxdo_et rust-sockets afxdo_et-sockets)
 echo "machine: $(nproc) cores, $(uname -r); load before: $(cut -d' ' -f1-3 /proc/loadavg)"
 for r in $(seq "$rounds"); do
-  for k in rust pd_consensus afxdo_et; do
+  for k in "${kinds[@]}"; do
     extra=(); [ -n "${cmd[$k]}" ] && extra=(--follower-cmd "${cmd[$k]}")
+    case $k in *-sockets) extra+=(--wakeup sockets) ;; esac
     "$muv" run topology/helix.toml --quiet --no-plot --csv none --out "$tmp/$k-$r" "${extra[@]}"
   done
 done
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
-python3 - "$tmp" "$rounds" <<'PY'
+# Where follower 2's time goes: its process under cProfile, one more run.
+"$muv" run topology/helix.toml --quiet --no-plot --csv none --out "$tmp/profile" \
+  --follower-cmd "2=$py -m cProfile -o $tmp/follower-2.prof examples/python/afxdo_et.py"
+"$py" - "$tmp/follower-2.prof" <<'PY'
+import pstats, sys
+s = pstats.Stats(sys.argv[1])
+total = s.total_tt
+print(f"follower 2 (afxdo_et.py) under cProfile: {total:.2f} s of CPU in its Python functions")
+rows = sorted(s.stats.items(), key=lambda kv: -kv[1][3])
+print("| function | cumulative s | share |")
+print("|---|---|---|")
+for (file, line, name), (cc, nc, tt, ct, callers) in rows:
+    if name in ("step", "_sample", "wait_ready", "arrive", "_step_done", "push", "receive", "send_copy", "_neighbours", "run"):
+        print(f"| {name} ({file.rsplit('/', 1)[-1]}:{line}) | {ct:.2f} | {100 * ct / total:.0f} % |")
+PY
+python3 - "$tmp" "$rounds" "${kinds[@]}" <<'PY'
 import json, statistics, sys
-tmp, rounds = sys.argv[1], int(sys.argv[2])
+tmp, rounds, kinds = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
 print("| follower 2 | µs per sample (median of %d) | runs |" % rounds)
 print("|---|---|---|")
-for k in ("rust", "pd_consensus", "afxdo_et"):
+for k in kinds:
     us = [json.load(open(f"{tmp}/{k}-{r}/report.json"))["wall_s"] / 15000 * 1e6 for r in range(1, rounds + 1)]
     print(f"| {k} | {statistics.median(us):.0f} | {', '.join(f'{u:.0f}' for u in us)} |")
 PY

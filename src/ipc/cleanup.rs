@@ -133,6 +133,31 @@ pub fn remove_run_files(prefix: &str) -> Result<Vec<PathBuf>> {
             return Err(IpcError::RunStillAlive { prefix: prefix.to_owned(), names: alive });
         }
     }
+    remove_files(prefix)
+}
+
+/// Removes the files of a run that has ended — every process it started is gone — even while a
+/// node of another program (a viewer, a user's tool) is still attached: it gets up to `grace`
+/// to detach, then the run's files go (what it has mapped stays valid for it; nothing new ever
+/// arrives). Returns what was removed and the nodes that were still attached.
+pub fn remove_ended_run_files(prefix: &str, grace: std::time::Duration) -> Result<(Vec<PathBuf>, Vec<String>)> {
+    let run = RunId::parse(prefix)?;
+    let mut attached = Vec::new();
+    if run.root_dir().exists() {
+        let cfg = run.config()?;
+        let until = std::time::Instant::now() + grace;
+        loop {
+            attached = live_nodes(&cfg)?;
+            if attached.is_empty() || std::time::Instant::now() >= until {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+    Ok((remove_files(prefix)?, attached))
+}
+
+fn remove_files(prefix: &str) -> Result<Vec<PathBuf>> {
     let files = run_files(prefix)?;
     for path in &files {
         let result = if path.is_dir() { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) };

@@ -76,7 +76,9 @@ mod port;
 mod run_id;
 mod service;
 
-pub use cleanup::{DeadNode, cleanup_dead_nodes, live_nodes, node_alive, remove_run_files, run_files};
+pub use cleanup::{
+    DeadNode, cleanup_dead_nodes, live_nodes, node_alive, remove_ended_run_files, remove_run_files, run_files,
+};
 pub use error::{IpcError, Result};
 pub use futex::{Announced, FutexPage, Seen};
 pub use lockstep::{FollowerLockstep, HELLO_RESEND, PhysicsLockstep, SpuriousWaker, Wake, Wakeup, WakeupConfig};

@@ -50,16 +50,17 @@ impl FollowerConfig {
         let number = |name: &str, text: String| {
             text.parse::<u64>().map_err(|_| Error::Usage(format!("{name}={text}: not a whole number")))
         };
+        let id = u32::try_from(number(env::FOLLOWER, var(env::FOLLOWER)?)?)
+            .map_err(|_| Error::Usage(format!("{}: not a follower id", env::FOLLOWER)))?;
+        // This program speaks this library's version; the run, the version in its environment.
         let protocol = number(env::PROTOCOL, var(env::PROTOCOL)?)?;
         if protocol != u64::from(ipc::PROTOCOL_VERSION) {
             return Err(Error::ProtocolMismatch {
-                follower: 0,
+                follower: id,
                 theirs: ipc::PROTOCOL_VERSION,
                 ours: u32::try_from(protocol).unwrap_or(u32::MAX),
             });
         }
-        let id = u32::try_from(number(env::FOLLOWER, var(env::FOLLOWER)?)?)
-            .map_err(|_| Error::Usage(format!("{}: not a follower id", env::FOLLOWER)))?;
         let restart_at = match std::env::var(env::RESTART_AT) {
             Ok(text) => Some(number(env::RESTART_AT, text)?),
             Err(_) => None,

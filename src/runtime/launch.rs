@@ -20,6 +20,10 @@ use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, Flow, MonitorSummary, PhysicsSummary, stale};
 use crate::sim::RunOutcome;
 
+/// How long a node of another program (a viewer) still attached at the end of a run gets to
+/// detach before the run's files are removed from under it.
+pub const FOREIGN_GRACE: Duration = Duration::from_secs(1);
+
 /// How long the followers and the monitor get to finish after the physics.
 pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
 
@@ -324,7 +328,16 @@ impl<'a> Launcher<'a> {
         let wall_s = self.started.elapsed().as_secs_f64();
         // Every process of the run is gone: remove what iceoryx2 left (dead nodes' files included).
         let _ = ipc::cleanup_dead_nodes(&self.run.config()?);
-        let leftovers = ipc::remove_run_files(self.run.prefix());
+        // Every process the run started is gone: a foreign node still attached (a viewer, a
+        // user's tool) gets a moment to detach, then the run's files go all the same.
+        let leftovers = ipc::remove_ended_run_files(self.run.prefix(), FOREIGN_GRACE).map(|(_, attached)| {
+            if !attached.is_empty() && !self.cfg.quiet {
+                eprintln!(
+                    "muv: note: {attached:?} still attached to the run at its end; its files are removed (nothing \
+                     more arrives there)"
+                );
+            }
+        });
         let dir = self.dir;
         let (hosts, hosts_failed) = match hosts {
             Ok(h) => (h, None),
@@ -338,6 +351,19 @@ impl<'a> Launcher<'a> {
         let report = outcome?;
         for w in warnings(&report) {
             eprintln!("muv: warning: {w}");
+        }
+        // A divergence of a follower program of the user's: say which program and process it was.
+        if let Some(d) = &report.diverged
+            && let Some(command) = self.scenario.command_of(d.follower)
+        {
+            let pid = self.children.followers.iter().find(|(ids, _)| ids.contains(&d.follower)).map(|(_, c)| c.id());
+            eprintln!(
+                "muv: follower {} is the program `{}`{}; its output is in {}",
+                d.follower,
+                crate::runtime::process::shown(command),
+                pid.map(|p| format!(" (pid {p})")).unwrap_or_default(),
+                RunDir::new(&dir).follower_log(d.follower).display()
+            );
         }
         if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
             use std::os::unix::process::ExitStatusExt;

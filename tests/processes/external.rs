@@ -159,7 +159,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
     let out = muv(&[&["run", h, "--follower-cmd", &py(2, &nan)][..], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{err}\n{}", log(&dir, 2));
-    assert!(err.contains("follower 2"), "{err}");
+    assert!(err.contains("follower 2") && err.contains("nan.py") && err.contains("pid "), "{err}");
     assert!(report(&dir)["diverged"]["follower"] == 2, "{}", report(&dir)["diverged"]);
 
     // An exception at 1 s: the follower's death, the traceback in its log.
@@ -271,4 +271,64 @@ fn only_muv_run_executes_a_follower_command() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("follower[1].command"), "{err}");
+}
+
+#[test]
+fn a_viewer_still_attached_at_the_end_leaves_nothing_behind() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let before = shm_files();
+    let mut child = Command::new(MUV)
+        .args(["run", scenario("helix").to_str().unwrap(), "--realtime", "2", "--set", "scenario.duration=3"])
+        .args(["--quiet", "--no-plot", "--out"])
+        .arg(&run)
+        .spawn()
+        .unwrap();
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !run.join("processes.json").exists() && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let prefix = p["prefix"].as_str().unwrap().to_string();
+    // A program of another kind: its own node, subscribed to the leader's state, that never leaves.
+    let viewer = script(
+        tmp.path(),
+        "viewer.py",
+        &format!(
+            "import iceoryx2 as iox2\nprefix = {prefix:?}\ncfg = iox2.config.default()\n\
+             cfg.global_cfg.prefix = iox2.FileName.new(prefix)\ncfg.global_cfg.root_path = iox2.Path.new('/tmp/iceoryx2/' + prefix + '/')\n\
+             node = iox2.NodeBuilder.new().name(iox2.NodeName.new('viewer')).config(cfg).create(iox2.ServiceType.Ipc)\n\
+             s = node.service_builder(iox2.ServiceName.new('muv/' + prefix.rstrip('_') + '/vehicle/0/state')).publish_subscribe(muv_follower.payload.StateMsg).open()\n\
+             sub = s.subscriber_builder().create()\nprint('attached', flush=True)\ntime.sleep(60)"
+        ),
+    );
+    let mut v = Command::new(python()).arg(&viewer).stdout(std::process::Stdio::piped()).spawn().unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(v.stdout.take().unwrap()), &mut line).unwrap();
+    assert_eq!(line.trim(), "attached");
+    assert!(child.wait().unwrap().success());
+    let left = leftovers(&before, &run);
+    let _ = v.kill();
+    let _ = v.wait();
+    assert_eq!(left, Vec::<String>::new(), "a viewer attached at the end kept the run's files");
+}
+
+#[test]
+fn a_python_follower_on_socket_wakeups_gives_the_same_bytes() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let short = ["--set", "scenario.duration=20"];
+    let sim = tmp.path().join("sim");
+    assert!(muv(&[&["sim", h][..], &short].concat(), &sim).status.success());
+    let before = shm_files();
+    let run = tmp.path().join("sockets");
+    let cmd = py(2, &source("examples/python/afxdo_et.py"));
+    let out = muv(&[&["run", h, "--wakeup", "sockets", "--follower-cmd", &cmd][..], &short].concat(), &run);
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
+    same_views(&run, &sim, "follower 2 in Python, socket wake-ups");
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new());
 }
