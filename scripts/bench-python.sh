@@ -34,7 +34,7 @@ echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
 import pstats, sys
 s = pstats.Stats(sys.argv[1])
 total = s.total_tt
-print(f"follower 2 (afxdo_et.py) under cProfile: {total:.2f} s of CPU in its Python functions")
+print(f"follower 2 (afxdo_et.py) under cProfile: {total:.2f} s of wall time in its Python functions (waiting included)")
 rows = sorted(s.stats.items(), key=lambda kv: -kv[1][3])
 print("| function | cumulative s | share |")
 print("|---|---|---|")

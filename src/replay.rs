@@ -99,7 +99,7 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     if let Some(command) = scenario.command_of(cfg.follower) {
         return Err(Error::ExternalFollower {
             follower: cfg.follower,
-            command: crate::runtime::process::shown(command),
+            command: crate::fleet::scenario::shown(command),
             what: "muv replay --follower",
         });
     }

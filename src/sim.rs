@@ -177,7 +177,7 @@ pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario, steps_run:
 pub fn refuse_external(scenario: &Scenario, what: &'static str) -> Result<(), Error> {
     match scenario.external_followers().first() {
         Some((follower, command)) => {
-            Err(Error::ExternalFollower { follower: *follower, command: crate::runtime::process::shown(command), what })
+            Err(Error::ExternalFollower { follower: *follower, command: crate::fleet::scenario::shown(command), what })
         }
         None => Ok(()),
     }

@@ -553,6 +553,11 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     validate_graph(path, &f.followers)
 }
 
+/// A follower's command as a shell would show it, for messages and reports.
+pub fn shown(command: &[String]) -> String {
+    shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" "))
+}
+
 /// A follower's `command` is a non-empty argument vector whose program is named, without NUL
 /// bytes (which no `execve` argument can hold).
 fn validate_commands(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {

@@ -262,6 +262,9 @@ pub fn finish(
 ) -> Result<Report, RunDirError> {
     let (followers, constants) = pass(dir, scenario, info, derive_events, views)?;
     let mut report = report::build_with(info, followers);
+    for f in &mut report.followers {
+        f.program = scenario.command_of(f.id).map(crate::fleet::scenario::shown);
+    }
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".
     report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());

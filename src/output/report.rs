@@ -96,6 +96,10 @@ pub struct FollowerReport {
     /// What followed its last restart (absent if it was never restarted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub after_restart: Option<AfterFault>,
+    /// The program of the user's that ran this follower's controller, as a shell shows it
+    /// (absent: muv's own law, the report's `controller`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub program: Option<String>,
 }
 
 /// How a follower allocated its thrust after a thruster fault; in `report.json` by its name.
@@ -796,6 +800,7 @@ impl FollowerMetrics {
             bytes_sent: sent.bytes,
             thruster_faults: Vec::new(),
             after_restart: None,
+            program: None,
         }
     }
 }

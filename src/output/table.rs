@@ -23,7 +23,7 @@ pub fn results(reports: &[Report]) -> String {
                 s,
                 "| {} | {} | F{} | {} | {:.1} | {} | {} | {} | {} |",
                 r.scenario,
-                r.controller,
+                f.program.as_deref().map_or_else(|| r.controller.to_string(), |p| format!("`{p}`")),
                 f.id,
                 f.events,
                 f.savings_pct,

@@ -171,10 +171,7 @@ impl FollowerProgram<'_> {
     }
 }
 
-/// A command as a shell would show it, for messages.
-pub fn shown(command: &[String]) -> String {
-    shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" "))
-}
+pub use crate::fleet::scenario::shown;
 
 /// The environment variable that tells a role process the pid of the process that started it
 /// (the launcher, or the physics for a restarted follower), for [`parent_gone`].

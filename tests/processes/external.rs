@@ -60,7 +60,14 @@ fn the_paper_follower_in_python_gives_the_all_rust_bytes() {
     let out = muv(&["run", h, "--follower-cmd", &cmd], &run);
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
     same_views(&run, &rust, "follower 2 in Python");
-    assert_eq!(report(&run)["followers"], report(&rust)["followers"]);
+    // The same report but for the program it names.
+    let mut followers = report(&run)["followers"].clone();
+    let program = followers[1].as_object_mut().unwrap().remove("program").unwrap();
+    assert!(program.as_str().unwrap().ends_with("examples/python/afxdo_et.py"), "{program}");
+    assert_eq!(followers, report(&rust)["followers"]);
+    let table = Command::new(MUV).args(["report", "--markdown"]).arg(&run).output().unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    assert!(table.lines().any(|l| l.contains("afxdo_et.py`") && l.contains("| F2 |")), "{table}");
     // The monitor counted the Python process's messages, as it counts muv's own.
     let events = report(&run)["followers"][1]["events"].as_u64().unwrap();
     assert_eq!(report(&run)["followers"][1]["messages_sent"].as_u64(), Some(events));
