@@ -1,4 +1,4 @@
-//! A follower of your own in Rust: a consensus PD law with a threshold trigger, run as one
+//! A follower of your own in Rust: a consensus PD law (with an integral) and a threshold trigger, run as one
 //! follower's process of a `muv run` through the library's follower runner.
 //!
 //! ```sh
@@ -11,9 +11,12 @@ use muv::paper::math::Vector6;
 use muv::runtime::controller::{Command, Controller, Decision, Input};
 
 /// Formation error gain, N per m (N·m per rad).
-const KP: f64 = 60.0;
+const KP: f64 = 300.0;
+/// Gain of the formation error's integral, N per m·s: what holds against the disturbance's
+/// steady part.
+const KI: f64 = 60.0;
 /// Formation-rate error gain, N per m/s (N·m per rad/s).
-const KD: f64 = 120.0;
+const KD: f64 = 300.0;
 /// Send when the wrench moved this far from the one held, N.
 const THRESHOLD: f64 = 5.0;
 
@@ -21,6 +24,8 @@ struct PdFollower {
     // T = E⁺τ of the vehicle's thrusters (paper eq. 45) and its net weight (N, down).
     allocation: muv::paper::allocation::Allocation,
     net_weight: f64,
+    dt: f64,
+    integral: Vector6,
     held: Option<Vector6>,
 }
 
@@ -35,7 +40,8 @@ impl Controller for PdFollower {
         if h == 0.0 {
             return Ok(Decision::hold());
         }
-        let wrench = -(e * KP + de * KD) / h;
+        self.integral += e / h * self.dt;
+        let wrench = -(e * KP + de * KD) / h - self.integral * KI;
         let (phi, theta, psi) = (input.eta[3], input.eta[4], input.eta[5]);
         let r = nalgebra::Rotation3::from_euler_angles(phi, theta, psi);
         let force = nalgebra::Vector3::new(wrench[0], wrench[1], wrench[2] - self.net_weight);
@@ -58,6 +64,8 @@ fn main() -> std::process::ExitCode {
         Ok(PdFollower {
             allocation: params.allocation.clone(),
             net_weight: scenario.vehicle.weight - scenario.vehicle.buoyancy,
+            dt: scenario.dt(),
+            integral: Vector6::zeros(),
             held: None,
         })
     };

@@ -136,7 +136,7 @@ fn a_consensus_pd_in_python_and_one_in_rust_fly_in_the_fleet() {
         let events = f["events"].as_u64().unwrap();
         assert!(events > 10 && events < 3000, "follower {}: {events} events (its own trigger): {f}", i + 1);
         assert_eq!(f["messages_sent"].as_u64(), Some(events), "the monitor counts what it sent");
-        assert!(f["final_formation_error"].as_f64().unwrap() < 2.0, "follower {} holds the formation: {f}", i + 1);
+        assert!(f["final_formation_error"].as_f64().unwrap() < 0.5, "follower {} holds the formation: {f}", i + 1);
     }
     let p: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
