@@ -199,6 +199,17 @@ pub enum Error {
         /// The first that differs.
         first: u64,
     },
+    /// `muv replay --from/--to`: a window that is not a time span of the run, or that holds no
+    /// sample the follower ran; a comparison of nothing would say "identical".
+    #[error("muv replay{}: {why}", window(*from_s, *to_s))]
+    ReplayWindow {
+        /// `--from`, s.
+        from_s: Option<f64>,
+        /// `--to`, s.
+        to_s: Option<f64>,
+        /// What is wrong with it.
+        why: String,
+    },
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -213,7 +224,7 @@ impl Error {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) => EXIT_USAGE,
+            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) | Error::ReplayWindow { .. } => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in
@@ -232,6 +243,14 @@ impl Error {
     pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
         move |source| Error::Io { path: path.display().to_string(), source }
     }
+}
+
+/// ` --from A --to B` as given (each part when given), for [`Error::ReplayWindow`].
+fn window(from_s: Option<f64>, to_s: Option<f64>) -> String {
+    use crate::paper::math::Num;
+    let from = from_s.map(|t| format!(" --from {}", Num(t)));
+    let to = to_s.map(|t| format!(" --to {}", Num(t)));
+    from.into_iter().chain(to).collect()
 }
 
 impl From<crate::fleet::engine::Divergence> for Error {

@@ -29,7 +29,7 @@ use crate::output::plot::replay::{self as replay_figure, ReplayFigure};
 use crate::output::report::FaultKind;
 use crate::output::run_dir::RunDir;
 use crate::paper::control::{Follower, FollowerSample, NeighbourState};
-use crate::paper::math::Vector6;
+use crate::paper::math::{Num, Vector6};
 
 /// A validated `muv replay` request.
 #[derive(Debug, Clone)]
@@ -126,8 +126,15 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
         .filter(|f| f.kind == FaultKind::Restart && f.follower == cfg.follower)
         .map(|f| (f.at_s / dt).round() as u64)
         .collect();
-    let from = cfg.from_s.map_or(0, |t| (t / dt).round().max(0.0) as u64);
-    let to = cfg.to_s.map_or(u64::MAX, |t| (t / dt).round().max(0.0) as u64);
+    let window = |why: String| Error::ReplayWindow { from_s: cfg.from_s, to_s: cfg.to_s, why };
+    if let Some(t) = cfg.from_s.into_iter().chain(cfg.to_s).find(|t| !(t.is_finite() && *t >= 0.0)) {
+        return Err(window(format!("{} s: a time of the run is a finite number ≥ 0 s", Num(t))));
+    }
+    let from = cfg.from_s.map_or(0, |t| (t / dt).round() as u64);
+    let to = cfg.to_s.map_or(u64::MAX, |t| (t / dt).round() as u64);
+    if from > to {
+        return Err(window(format!("an empty window: sample {from} is after sample {to}")));
+    }
 
     // A fault-aware follower is told of its thruster faults as in the run (the fault plan is
     // part of the resolved scenario.toml).
@@ -207,6 +214,15 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
         }
         out.replayed.push(sample);
         out.recorded.push(*rec);
+    }
+    if out.samples == 0 {
+        let ran = match (recorded.keys().next(), recorded.keys().next_back()) {
+            (Some(a), Some(b)) => {
+                format!("it ran samples {a}…{b} (t = {}…{} s)", Num::sample_time(*a, dt), Num::sample_time(*b, dt))
+            }
+            _ => "it recorded no sample".into(),
+        };
+        return Err(window(format!("follower {} has no sample in this window: {ran}", cfg.follower)));
     }
     Ok(out)
 }

@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::fleet::scenario::Scenario;
+use crate::paper::math::Num;
 
 /// What happens to a dead follower's thrusters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -58,7 +59,7 @@ impl std::str::FromStr for FaultAt {
 
 impl std::fmt::Display for FaultAt {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}@{}", self.id, self.t)
+        write!(f, "{}@{}", self.id, Num(self.t))
     }
 }
 
@@ -100,7 +101,7 @@ pub enum FaultError {
         at: FaultAt,
     },
     /// A fault is at or after the end of the run.
-    #[error("{action} {at}: not before the end of the run ({duration_s} s)")]
+    #[error("{action} {at}: not before the end of the run ({} s)", Num(*duration_s))]
     AfterTheEnd {
         /// Kill or restart.
         action: FaultAction,
@@ -109,6 +110,25 @@ pub enum FaultError {
         /// The run's duration, s.
         duration_s: f64,
     },
+    /// A fault before the end of the run whose time rounds to a sample the run does not reach
+    /// (e.g. 4.999 s of a 5 s run at dt = 0.01 s is sample 500; the last is 499): it would never
+    /// happen.
+    #[error(
+        "{action} {at}: {} s is sample {step}, after the run's last sample (k = {last}, t = {} s)",
+        Num(at.t), Num::sample_time(*last, *dt_s)
+    )]
+    NoSample {
+        /// Kill or restart.
+        action: FaultAction,
+        /// The fault as given.
+        at: FaultAt,
+        /// The sample its time rounds to.
+        step: u64,
+        /// The run's last sample.
+        last: u64,
+        /// The sample period, s.
+        dt_s: f64,
+    },
     /// Two faults of one follower round to the same sample.
     #[error("--kill/--restart {at}: follower {} has another fault on the same sample", at.id)]
     SameSample {
@@ -116,7 +136,7 @@ pub enum FaultError {
         at: FaultAt,
     },
     /// A kill of a follower that is dead then.
-    #[error("--kill {at}: follower {} is already dead then (killed at {} s)", at.id, killed.t)]
+    #[error("--kill {at}: follower {} is already dead then (killed at {} s)", at.id, Num(killed.t))]
     AlreadyDead {
         /// The refused kill.
         at: FaultAt,
@@ -222,6 +242,16 @@ impl ThrusterFault {
     /// The first field that does not fit the scenario `file`, with the reason.
     pub fn invalid(&self, file: &crate::fleet::scenario::ScenarioFile) -> Option<(&'static str, String)> {
         let duration = file.scenario.duration;
+        let dt = file.scenario.dt;
+        // The samples run are 0 … steps − 1 (`Scenario::steps`).
+        let last = ((duration / dt).round() as u64).saturating_sub(1);
+        let after_last = |what: &str, t: f64, k: u64| {
+            format!(
+                "{} s is sample {k}, after the run's last sample (k = {last}, t = {} s){what}",
+                Num(t),
+                Num::sample_time(last, dt)
+            )
+        };
         if !(1..=THRUSTERS).contains(&self.thruster) {
             return Some(("thruster", format!("{}: ODIN's thrusters are 1…{THRUSTERS}", self.thruster)));
         }
@@ -229,22 +259,45 @@ impl ThrusterFault {
             return Some(("follower", format!("{}: the scenario has no such follower", self.follower)));
         }
         if !(self.at_s.is_finite() && self.at_s >= 0.0) {
-            return Some(("at_s", format!("{} s: must be ≥ 0", self.at_s)));
+            return Some(("at_s", format!("{} s: must be ≥ 0", Num(self.at_s))));
         }
         if self.at_s >= duration {
-            return Some(("at_s", format!("{} s: not before the end of the run ({duration} s)", self.at_s)));
+            return Some((
+                "at_s",
+                format!("{} s: not before the end of the run ({} s)", Num(self.at_s), Num(duration)),
+            ));
+        }
+        if self.start(dt) > last {
+            return Some(("at_s", after_last("", self.at_s, self.start(dt))));
         }
         match (self.mode, self.scale) {
             (ThrusterMode::Scale, None) => return Some(("scale", "mode scale needs a scale".into())),
-            (_, Some(x)) if !(x.is_finite() && x >= 0.0) => return Some(("scale", format!("{x}: must be ≥ 0"))),
+            (_, Some(x)) if !(x.is_finite() && x >= 0.0) => {
+                return Some(("scale", format!("{}: must be ≥ 0", Num(x))));
+            }
             _ => {}
         }
         if let Some(u) = self.until_s {
             if u.is_nan() || u <= self.at_s {
-                return Some(("until_s", format!("{u} s: must be after at_s ({} s)", self.at_s)));
+                return Some(("until_s", format!("{} s: must be after at_s ({} s)", Num(u), Num(self.at_s))));
             }
             if u > duration {
-                return Some(("until_s", format!("{u} s: after the end of the run ({duration} s)")));
+                return Some(("until_s", format!("{} s: after the end of the run ({} s)", Num(u), Num(duration))));
+            }
+            // A recovery on the fault's own sample leaves a window of no sample: nothing fails.
+            if self.end(dt) <= self.start(dt) {
+                return Some((
+                    "until_s",
+                    format!(
+                        "{} s is sample {}, the sample of at_s ({} s): the fault would last no sample",
+                        Num(u),
+                        self.end(dt),
+                        Num(self.at_s)
+                    ),
+                ));
+            }
+            if self.end(dt) > last {
+                return Some(("until_s", after_last(": leave it out for a fault to the end", u, self.end(dt))));
             }
         }
         None
@@ -275,6 +328,9 @@ impl std::str::FromStr for ThrusterFault {
         let mut until_s = None;
         for p in parts {
             match p.trim().split_once(':') {
+                Some(("until", _)) if until_s.is_some() => {
+                    return Err(format!("`{s}`: until is given twice: a fault has one recovery"));
+                }
                 Some(("until", u)) => {
                     until_s = Some(u.trim().parse().map_err(|_| format!("`{s}`: `{u}` is not a time in seconds"))?)
                 }
@@ -287,15 +343,29 @@ impl std::str::FromStr for ThrusterFault {
 
 impl std::fmt::Display for ThrusterFault {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}:{}@{}={}", self.follower, self.thruster, self.at_s, self.mode.name())?;
+        write!(f, "{}:{}@{}={}", self.follower, self.thruster, Num(self.at_s), self.mode.name())?;
         if let (ThrusterMode::Scale, Some(x)) = (self.mode, self.scale) {
-            write!(f, ":{x}")?;
+            write!(f, ":{}", Num(x))?;
         }
         if let Some(u) = self.until_s {
-            write!(f, ",until:{u}")?;
+            write!(f, ",until:{}", Num(u))?;
         }
         Ok(())
     }
+}
+
+/// The first pair of `faults` that fail one thruster at once: (i, j) with j the later-starting
+/// of the two. Their windows [start, end) of samples intersect, and which one the thruster
+/// follows then would be an accident of their order.
+pub fn overlapping(faults: &[ThrusterFault], dt: f64) -> Option<(usize, usize)> {
+    let mut order: Vec<usize> = (0..faults.len()).collect();
+    order.sort_by_key(|&i| (faults[i].follower, faults[i].thruster, faults[i].start(dt)));
+    // Sorted by start within a thruster, an overlap exists only if two neighbours overlap.
+    order.windows(2).find_map(|w| {
+        let (a, b) = (&faults[w[0]], &faults[w[1]]);
+        let same = a.follower == b.follower && a.thruster == b.thruster;
+        (same && b.start(dt) < a.end(dt)).then_some((w[0], w[1]))
+    })
 }
 
 /// Faults to inject, at simulated times.
@@ -347,6 +417,28 @@ impl FaultPlan {
                 return Err(FaultError::Thruster { fault: *fault, field, reason });
             }
         }
+        // The flags' faults with the scenario's: the plant applies them all.
+        let own = &scenario.file.thruster_faults;
+        let all: Vec<ThrusterFault> = own.iter().chain(&self.thrusters).copied().collect();
+        if let Some((i, j)) = overlapping(&all, dt) {
+            // The message is about a flag: the scenario's faults do not overlap one another.
+            let (flag, other) = if j >= own.len() { (j, i) } else { (i, j) };
+            let named = if other < own.len() {
+                format!("the scenario's thruster_fault[{other}]")
+            } else {
+                format!("--thruster-fault {}", all[other])
+            };
+            let f = &all[flag];
+            return Err(FaultError::Thruster {
+                fault: *f,
+                field: "at_s",
+                reason: format!(
+                    "thruster {} of follower {} is failed then by {named}: two faults of one thruster may not overlap",
+                    f.thruster, f.follower
+                ),
+            });
+        }
+        let last = scenario.steps().saturating_sub(1);
         let planned = self
             .kills
             .iter()
@@ -358,6 +450,9 @@ impl FaultPlan {
             }
             if f.t >= duration {
                 return Err(FaultError::AfterTheEnd { action, at: *f, duration_s: duration });
+            }
+            if f.step(dt) > last {
+                return Err(FaultError::NoSample { action, at: *f, step: f.step(dt), last, dt_s: dt });
             }
         }
         for id in scenario.follower_ids() {

@@ -526,6 +526,16 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
             return bad(format!("thruster_fault[{i}].{k}"), reason);
         }
     }
+    if let Some((i, j)) = crate::fleet::fault::overlapping(&f.thruster_faults, s.dt) {
+        let t = &f.thruster_faults[j];
+        return bad(
+            format!("thruster_fault[{j}].at_s"),
+            format!(
+                "thruster {} of follower {} is failed then by thruster_fault[{i}]: two faults of one thruster may not overlap",
+                t.thruster, t.follower
+            ),
+        );
+    }
     gains(path, "ndo_dsc", &[("k0", &f.ndo_dsc.k0), ("k1", &f.ndo_dsc.k1), ("k2", &f.ndo_dsc.k2)])?;
     positive(path, "ndo_dsc", &[("tf", f.ndo_dsc.tf)])?;
     validate_leader(path, &f.leader)?;

@@ -153,3 +153,37 @@ impl<'de> serde::Deserialize<'de> for Gain {
         d.deserialize_any(Visitor)
     }
 }
+
+/// A number as a message prints it: the shortest digits that read back to the same f64, plain
+/// for magnitudes in [1e-4, 1e16) and with an exponent otherwise, so that a user's `1e308` is
+/// printed as `1e308`, not as 309 digits.
+///
+/// ```
+/// use muv_paper::math::Num;
+/// assert_eq!(Num(1e308).to_string(), "1e308");
+/// assert_eq!(Num(4.999).to_string(), "4.999");
+/// assert_eq!(Num(1.8e-22).to_string(), "1.8e-22");
+/// assert_eq!(Num(150.0).to_string(), "150");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Num(pub f64);
+
+impl Num {
+    /// The time of sample `k` at period `dt` (s) for a message: k·dt to 12 significant digits,
+    /// so that sample 2999 at dt = 0.01 s prints as 29.99, not 29.990000000000002.
+    pub fn sample_time(k: u64, dt: f64) -> Num {
+        let t = k as f64 * dt;
+        Num(format!("{t:.11e}").parse().unwrap_or(t))
+    }
+}
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || !a.is_finite() || (1e-4..1e16).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}

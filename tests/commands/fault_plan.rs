@@ -271,3 +271,107 @@ fn a_follower_that_missed_samples_resumes_without_windup() {
     // Its sequence numbers go on (the same process): no new first command.
     assert!(resumed.iter().filter(|x| x.seq == 1 && x.event).count() == 1);
 }
+
+/// A planned fault either happens or is refused, and a window of nothing is an error: a time
+/// before the end that rounds to no sample run (4.999 s of a 5 s run at dt = 0.01 s is sample
+/// 500; the last is 499, t = 4.99 s), a recovery on the fault's own sample or after the last one,
+/// two faults of one thruster at once (flags, a file, or one of each), a doubled `until:`, and a
+/// `muv replay --from/--to` window that is empty or holds no sample are each exit 2, saying why,
+/// with nothing written.
+#[test]
+fn a_fault_or_a_window_that_would_do_nothing_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let helix = scenario("helix");
+    let muv = |args: &[&str]| {
+        let out = Command::new(MUV).args(args).output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let out_dir = tmp.path().join("run");
+    let out = out_dir.to_str().unwrap();
+    let h = helix.to_str().unwrap();
+    let last = "after the run's last sample (k = 499, t = 4.99 s)";
+    let cases: &[(&[&str], &str)] = &[
+        (&["--kill", "2@4.999"], "--kill 2@4.999: 4.999 s is sample 500"),
+        (&["--kill", "2@1", "--restart", "2@4.996"], "--restart 2@4.996: 4.996 s is sample 500"),
+        (&["--thruster-fault", "2:1@4.999=off"], "at_s: 4.999 s is sample 500"),
+        (&["--thruster-fault", "2:1@1=off,until:1.004"], "the fault would last no sample"),
+        (&["--thruster-fault", "2:1@1=off,until:5"], "until_s: 5 s is sample 500"),
+        (&["--thruster-fault", "2:1@1=off", "--thruster-fault", "2:1@1=stuck"], "may not overlap"),
+        (&["--thruster-fault", "2:1@1=off,until:3", "--thruster-fault", "2:1@2.5=scale:0.5"], "may not overlap"),
+        (&["--thruster-fault", "2:1@1=off,until:2,until:3"], "until is given twice"),
+    ];
+    for command in ["sim", "run"] {
+        for (flags, reason) in cases {
+            let mut args = vec![command, h, "--set", "scenario.duration=5", "--quiet", "--no-plot", "--out", out];
+            args.extend_from_slice(flags);
+            let (code, stderr) = muv(&args);
+            assert_eq!(code, Some(2), "muv {command} {flags:?}: {stderr}");
+            assert!(stderr.contains(reason), "muv {command} {flags:?}: expected `{reason}` in {stderr}");
+            if reason.contains("sample 500") && !reason.contains("until") {
+                assert!(stderr.contains(last), "muv {command} {flags:?}: the last sample is not named: {stderr}");
+            }
+            assert!(!out_dir.exists(), "muv {command} {flags:?} left a run directory");
+        }
+    }
+    // Two faults of one thruster in a file, and a file's with a flag's.
+    let vehicle = helix.parent().unwrap().join("odin.toml");
+    let text = std::fs::read_to_string(&helix)
+        .unwrap()
+        .replace("vehicle = \"odin.toml\"", &format!("vehicle = {:?}", vehicle.display().to_string()));
+    let fault = |at: f64, mode: &str| {
+        format!("\n[[thruster_fault]]\nfollower = 2\nthruster = 3\nat_s = {at:?}\nmode = \"{mode}\"\n")
+    };
+    let file = tmp.path().join("doubled.toml");
+    std::fs::write(&file, format!("{text}{}{}", fault(1.0, "off"), fault(1.0, "stuck"))).unwrap();
+    let (code, stderr) = muv(&["sim", file.to_str().unwrap(), "--quiet", "--out", out]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("thruster_fault[1].at_s") && stderr.contains("thruster_fault[0]"), "{stderr}");
+    let file = tmp.path().join("one.toml");
+    std::fs::write(&file, format!("{text}{}", fault(1.0, "off"))).unwrap();
+    let (code, stderr) =
+        muv(&["sim", file.to_str().unwrap(), "--thruster-fault", "2:3@20=stuck", "--quiet", "--out", out]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("the scenario's thruster_fault[0]") && stderr.contains("may not overlap"), "{stderr}");
+    assert!(!out_dir.exists());
+
+    // The same samples in range run: the last sample (4.99 s) is a fault's to take.
+    let (code, stderr) = muv(&[
+        "sim",
+        h,
+        "--set",
+        "scenario.duration=5",
+        "--quiet",
+        "--no-plot",
+        "--out",
+        out,
+        "--kill",
+        "2@4.99",
+        "--thruster-fault",
+        "3:1@4.994=off",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let report = crate::common::report(&out_dir);
+    let kinds: Vec<&str> = report["faults"].as_array().unwrap().iter().map(|f| f["kind"].as_str().unwrap()).collect();
+    assert!(kinds.contains(&"kill") && kinds.contains(&"thruster"), "faults reported: {kinds:?}");
+
+    // An empty comparison window is an error, not "0 samples replayed, identical".
+    for (window, reason) in [
+        (&["--from", "5", "--to", "1"][..], "an empty window"),
+        (&["--from", "4.996", "--to", "4.999"][..], "no sample in this window: it ran samples 0…499"),
+        (&["--from", "9"][..], "no sample in this window"),
+        (&["--to=-1"][..], "a finite number ≥ 0"),
+        (&["--from", "NaN"][..], "a finite number ≥ 0"),
+    ] {
+        let mut args = vec!["replay", out, "--follower", "3", "--check"];
+        args.extend_from_slice(window);
+        let (code, stderr) = muv(&args);
+        assert_eq!(code, Some(2), "muv replay {window:?}: {stderr}");
+        assert!(stderr.contains(reason), "muv replay {window:?}: expected `{reason}` in {stderr}");
+    }
+    // Follower 2, killed at its last sample, ran 0…498: a window of its death alone is empty.
+    let (code, stderr) = muv(&["replay", out, "--follower", "2", "--from", "4.99", "--check"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("it ran samples 0…498"), "{stderr}");
+    let (code, stderr) = muv(&["replay", out, "--follower", "3", "--from", "4", "--to", "4.5", "--check"]);
+    assert_eq!(code, Some(0), "{stderr}");
+}
