@@ -29,6 +29,17 @@ pub enum Error {
     /// A flag or an argument is wrong.
     #[error("{0}")]
     Usage(String),
+    /// A number of a flag outside what it can mean: a duration no wait can hold, or past the
+    /// flag's bounds.
+    #[error("{flag} {value}: {why}")]
+    OutOfRange {
+        /// The flag, e.g. `--realtime`.
+        flag: &'static str,
+        /// Its value as given (in the flag's unit), in its shortest form.
+        value: String,
+        /// The bounds it is outside.
+        why: String,
+    },
     /// The model left its domain during the run (e.g. the pitch singularity).
     #[error("the simulation stopped at t = {t_s} s: {source}")]
     Model {
@@ -224,7 +235,11 @@ impl Error {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) | Error::ReplayWindow { .. } => EXIT_USAGE,
+            Error::Scenario(_)
+            | Error::Usage(_)
+            | Error::Fault(_)
+            | Error::ReplayWindow { .. }
+            | Error::OutOfRange { .. } => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in

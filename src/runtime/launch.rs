@@ -16,6 +16,7 @@ use crate::output::record;
 use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
+use crate::paper::math::Num;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, Flow, MonitorSummary, PhysicsSummary, stale};
 use crate::sim::RunOutcome;
@@ -130,6 +131,50 @@ fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
     args
 }
 
+/// The longest `--deadline-ms` and `--hang-limit-ms`: a day of waiting for one follower.
+pub const MAX_WAIT_MS: u64 = 86_400_000;
+/// The longest `--spin-us`: a second of spinning, longer than any wait worth spinning through.
+pub const MAX_SPIN_US: u128 = 1_000_000;
+/// The longest wall time of a real-time run (`--realtime`), s: about 31 years.
+pub const MAX_REALTIME_WALL_S: f64 = 1e9;
+
+/// The durations the flags make, checked before anything starts: each must be a duration the
+/// processes can wait for (no panic, no wrap-around), within explicit bounds.
+fn check_pacing(cfg: &RunConfig, scenario: &Scenario) -> Result<(), Error> {
+    let range = |flag: &'static str, value: String, why: String| Error::OutOfRange { flag, value, why };
+    if let Some(f) = cfg.realtime {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(range("--realtime", Num(f).to_string(), "the factor must be a finite number > 0".into()));
+        }
+        let wall = scenario.steps() as f64 * scenario.dt() / f;
+        let fits = Duration::try_from_secs_f64(wall).ok().and_then(|d| Instant::now().checked_add(d)).is_some();
+        if !(fits && wall <= MAX_REALTIME_WALL_S) {
+            return Err(range(
+                "--realtime",
+                Num(f).to_string(),
+                format!(
+                    "the run would take {} s of wall time ({} s a sample): at most {} s",
+                    Num(wall),
+                    Num(scenario.dt() / f),
+                    Num(MAX_REALTIME_WALL_S)
+                ),
+            ));
+        }
+    }
+    for (flag, ms) in [("--deadline-ms", cfg.deadline_ms), ("--hang-limit-ms", cfg.hang_limit_ms)] {
+        if let Some(ms) = ms
+            && !(1..=MAX_WAIT_MS).contains(&ms)
+        {
+            return Err(range(flag, ms.to_string(), format!("must lie in 1…{MAX_WAIT_MS} ms (a day)")));
+        }
+    }
+    if cfg.wakeup.spin.as_micros() > MAX_SPIN_US {
+        let us = cfg.wakeup.spin.as_micros().to_string();
+        return Err(range("--spin-us", us, format!("at most {MAX_SPIN_US} µs (a second)")));
+    }
+    Ok(())
+}
+
 /// `--pack K`: at least 1; with more than one follower per process, no planned kill or
 /// restart (a kill ends a process, so it would take the other followers of its pack along).
 fn check_pack(cfg: &RunConfig) -> Result<(), Error> {
@@ -178,11 +223,7 @@ impl<'a> Launcher<'a> {
     /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
     pub fn start(cfg: &'a RunConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
         let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
-        if let Some(f) = cfg.realtime
-            && !(f.is_finite() && f > 0.0)
-        {
-            return Err(Error::Usage(format!("--realtime {f}: the factor must be a positive number")));
-        }
+        check_pacing(cfg, &scenario)?;
         cfg.faults.validate(&scenario)?;
         if cfg.wakeup.mechanism == ipc::Wakeup::Sockets && !cfg.wakeup.spin.is_zero() {
             return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
@@ -220,7 +261,7 @@ impl<'a> Launcher<'a> {
                     scenario: &scenario,
                     controller: cfg.controller,
                     spin: cfg.wakeup.spin,
-                    sample_period: cfg.realtime.map(|f| Duration::from_secs_f64(scenario.dt() / f)),
+                    sample_period: cfg.realtime.map(|f| Duration::try_from_secs_f64(scenario.dt() / f).unwrap_or(Duration::MAX)),
                 };
                 // A refusal leaves nothing: no process started, the new directory removed.
                 Some(c.start(&request).inspect_err(|_| {

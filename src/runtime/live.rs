@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, Role, RunId, ThrustMsg};
 use crate::output::run_dir::RunDir;
+use crate::paper::math::Num;
 use crate::runtime::config_hash;
 use crate::runtime::physics::state_msg;
 
@@ -66,13 +67,22 @@ pub fn play(
     stop: &AtomicBool,
     started: impl FnOnce(&RunId),
 ) -> Result<LiveSummary, Error> {
+    let range = |why: String| Error::OutOfRange { flag: "--speed", value: Num(cfg.speed).to_string(), why };
     if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
-        return Err(Error::Usage(format!("--speed {}: must be a finite number > 0", cfg.speed)));
+        return Err(range("must be a finite number > 0".into()));
     }
     let dir = RunDir::new(&cfg.dir);
     let (report, record) = dir.read_record()?;
     let hash = config_hash(&cfg.dir)?;
     let dt = report.dt;
+    // The whole playback's wall time must be one an instant can reach (no panic, no wrap).
+    let last = record.states.last().map_or(0, |s| s.step);
+    let wall = last as f64 * dt / cfg.speed;
+    let fits = Duration::try_from_secs_f64(wall).ok().and_then(|d| Instant::now().checked_add(d));
+    if fits.is_none() || wall > crate::runtime::launch::MAX_REALTIME_WALL_S {
+        let most = crate::runtime::launch::MAX_REALTIME_WALL_S;
+        return Err(range(format!("the playback would take {} s: at most {} s", Num(wall), Num(most))));
+    }
     let ids: Vec<u32> = record.followers.iter().map(|(id, _)| *id).collect();
     let n = ids.len();
 
@@ -111,10 +121,18 @@ pub fn play(
                 break;
             }
             let step = record.states[k].step;
-            // Sample `step` goes out at step·dt/speed after the start, never early.
-            let due = begin + Duration::from_secs_f64(step as f64 * dt / cfg.speed);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+            // Sample `step` goes out at step·dt/speed after the start, never early; the sleep is
+            // cut in slices so that a stop ends even a slow playback at once.
+            let due = begin + Duration::try_from_secs_f64(step as f64 * dt / cfg.speed).unwrap_or_default();
+            while let Some(wait) = due.checked_duration_since(Instant::now()).filter(|w| !w.is_zero()) {
+                if stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                std::thread::sleep(wait.min(crate::runtime::physics::WAKE_SLICE));
+            }
+            if stop.load(Ordering::SeqCst) {
+                out.interrupted = true;
+                break;
             }
             while k < record.states.len() && record.states[k].step == step {
                 let s = &record.states[k];

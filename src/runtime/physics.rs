@@ -73,6 +73,23 @@ pub const HANG_LIMIT: Duration = Duration::from_secs(30);
 pub const REALTIME_SILENCE: Duration = Duration::from_millis(100);
 /// In lockstep, by default, a follower silent this long is checked for liveness.
 pub const LOCKSTEP_DEADLINE: Duration = Duration::from_millis(200);
+/// The longest the physics waits (for a sample's time, for step-dones) without looking at the
+/// stop flag and at its launcher: a stop or the launcher's death ends a wait of any length
+/// within this, even at a pace of hours a sample.
+pub const WAKE_SLICE: Duration = Duration::from_millis(50);
+
+/// `t` + `d`, or as far after `t` as an instant goes: a validated run's times all fit (the
+/// launcher checks them), and one that does not (a role started by hand) waits, never panics.
+fn after(t: Instant, d: Duration) -> Instant {
+    t.checked_add(d).or_else(|| t.checked_add(Duration::from_secs(u64::from(u32::MAX)))).unwrap_or(t)
+}
+
+/// When sample `k` is due in real time at `factor` simulated seconds per second: k·dt/factor
+/// (dt in s) after `started`.
+fn due_at(started: Instant, k: u64, dt: f64, factor: f64) -> Instant {
+    let d = Duration::try_from_secs_f64(k as f64 * dt / factor).unwrap_or(Duration::MAX);
+    after(started, d)
+}
 
 /// The pid of follower `id` from the launcher's `processes.json`.
 fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
@@ -178,6 +195,9 @@ impl DoneWait {
     /// named, then detects the dead among the silent. `on_dead(i, id)` is called at once for
     /// each follower found dead (position `i`), so that its detection time is measured when it
     /// is known; `awaiting` are the restarted followers not yet taken back.
+    ///
+    /// A stop (`stop`, or the launcher's death) ends the wait within [`WAKE_SLICE`]: the
+    /// sample goes on with the answers in, and the next one ends the run.
     fn collect(
         &mut self,
         k: u64,
@@ -185,6 +205,7 @@ impl DoneWait {
         deadline: Instant,
         awaiting: &[u32],
         on_dead: &mut dyn FnMut(usize, u32),
+        stop: &AtomicBool,
     ) -> Result<&Answers, Error> {
         let DoneWait { lockstep, icfg, pacing, roster, waiting, answers } = self;
         let roster = &*roster;
@@ -202,7 +223,10 @@ impl DoneWait {
                 answers.returned.push(m.id);
             }
         };
-        let mut all_in = wait_done(lockstep, k, waiting, deadline, &mut note)?;
+        answers.missed_deadline = false;
+        let Some(mut all_in) = wait_done_or_stop(lockstep, k, waiting, deadline, &mut note, stop)? else {
+            return Ok(answers);
+        };
         answers.missed_deadline = !all_in;
         while !all_in {
             // Only a follower silent for `silence` is a suspect: a late sample in real time is
@@ -234,8 +258,11 @@ impl DoneWait {
                     if sample_start.elapsed() > hang_limit {
                         return Err(Error::Hung { followers: waiting.clone(), step: k, after: hang_limit });
                     }
-                    let until = Instant::now() + deadline;
-                    all_in = wait_done(lockstep, k, waiting, until, &mut note)?;
+                    let until = after(Instant::now(), deadline);
+                    match wait_done_or_stop(lockstep, k, waiting, until, &mut note, stop)? {
+                        Some(all) => all_in = all,
+                        None => break,
+                    }
                 }
             }
         }
@@ -542,7 +569,10 @@ impl<'a> PhysicsProcess<'a> {
             return Ok(Flow::Done(()));
         }
         let dt = self.params.control.dt;
-        let sample_start = self.pace(k);
+        let Some(sample_start) = self.pace(k) else {
+            self.summary.interrupted = true;
+            return Ok(Flow::Done(()));
+        };
         let ids = &self.done.roster.ids;
         let restarted = inject(self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
         if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
@@ -580,8 +610,8 @@ impl<'a> PhysicsProcess<'a> {
         self.snapshot.iter().try_for_each(|s| self.log.push(s))?;
 
         let deadline = match self.cfg.pacing {
-            Pacing::Lockstep { deadline, .. } => sample_start + deadline,
-            Pacing::Realtime { factor, .. } => self.started + Duration::from_secs_f64((k + 1) as f64 * dt / factor),
+            Pacing::Lockstep { deadline, .. } => after(sample_start, deadline),
+            Pacing::Realtime { factor, .. } => due_at(self.started, k + 1, dt, factor),
         };
         self.done.expect(&self.plant.alive, &restarted);
         let (plant, faults, params) = (&mut self.plant, &mut self.faults, &self.params);
@@ -591,7 +621,7 @@ impl<'a> PhysicsProcess<'a> {
             plant.set_alive(i, false, faults.plan.on_death);
             record_death(faults, id, params.time(k));
         };
-        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead)?;
+        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead, self.stop)?;
         if answers.missed_deadline && matches!(self.cfg.pacing, Pacing::Realtime { .. }) {
             self.summary.deadline_misses += 1;
         }
@@ -612,19 +642,27 @@ impl<'a> PhysicsProcess<'a> {
         Ok(Flow::Continue)
     }
 
-    /// Sleeps until sample `k` is due (real time) and returns when the sample started.
-    fn pace(&mut self, k: u64) -> Instant {
+    /// Sleeps until sample `k` is due (real time) and returns when the sample started; `None`
+    /// when a stop or the launcher's death came meanwhile (the sleep is cut in slices of
+    /// [`WAKE_SLICE`], so that even hours a sample stop at once).
+    fn pace(&mut self, k: u64) -> Option<Instant> {
         match self.cfg.pacing {
             Pacing::Realtime { factor, .. } => {
-                let due = self.started + Duration::from_secs_f64(k as f64 * self.params.control.dt / factor);
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
+                let due = due_at(self.started, k, self.params.control.dt, factor);
+                loop {
+                    let now = Instant::now();
+                    if now >= due {
+                        break;
+                    }
+                    if stopping(self.stop) {
+                        return None;
+                    }
+                    std::thread::sleep((due - now).min(WAKE_SLICE));
                 }
                 self.jitter.push(Instant::now().saturating_duration_since(due).as_secs_f64() * 1e6);
-                Instant::now()
+                Some(Instant::now())
             }
-            Pacing::Lockstep { .. } => Instant::now(),
+            Pacing::Lockstep { .. } => Some(Instant::now()),
         }
     }
 
@@ -856,6 +894,30 @@ fn await_hellos(
         wait_done(lockstep, HELLO_STEP, &mut pending, wait, &mut |_| {})?;
     }
     Ok(Hellos::All)
+}
+
+/// [`wait_done`] in slices of [`WAKE_SLICE`]: `Some(all in)` at `deadline` or once all are in,
+/// `None` as soon as the run must stop (a signal, the launcher's death), however far `deadline`.
+fn wait_done_or_stop(
+    lockstep: &PhysicsLockstep,
+    step: u64,
+    waiting: &mut Vec<u32>,
+    deadline: Instant,
+    note: &mut dyn FnMut(&StepDoneMsg),
+    stop: &AtomicBool,
+) -> Result<Option<bool>, Error> {
+    loop {
+        let slice = after(Instant::now(), WAKE_SLICE).min(deadline);
+        if wait_done(lockstep, step, waiting, slice, &mut *note)? {
+            return Ok(Some(true));
+        }
+        if Instant::now() >= deadline {
+            return Ok(Some(false));
+        }
+        if stopping(stop) {
+            return Ok(None);
+        }
+    }
 }
 
 /// Waits for the step-dones of `step`; a signal interrupting the wait is not an error (the stop

@@ -660,3 +660,105 @@ fn a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang(wakeup: 
     assert!(all_gone(&all_pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
+
+/// Pacing at its extremes: a run at `--realtime 1e-6` (10⁴ s of wall time a sample) stops on
+/// SIGINT and on SIGTERM with exit 130 and a report, and its whole fleet ends after a `kill -9`
+/// of its launcher (before, each ignored the stop until its sample was due: hours); a factor
+/// whose run no wait can hold (`1e-22`: 10²⁰ s a sample, past what a Duration holds), and
+/// waits and spins past their bounds, are exit 2 before anything starts, never a panic.
+#[test]
+fn a_run_paced_at_hours_a_sample_stops_at_once_and_unrepresentable_pacing_is_refused() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let helix = scenario("helix");
+    let bad: [(&str, &str); 7] = [
+        ("--realtime", "1e-22"),
+        ("--realtime", "1e-300"),
+        ("--realtime", "inf"),
+        ("--deadline-ms", "0"),
+        ("--deadline-ms", "18446744073709551615"),
+        ("--hang-limit-ms", "100000000000"),
+        ("--spin-us", "18446744073709551615"),
+    ];
+    for (flag, value) in bad {
+        let dir = tmp.path().join("bad");
+        let out = muv(&["run", helix.to_str().unwrap(), flag, value], &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flag} {value}: {stderr}");
+        assert!(stderr.contains(flag) && !stderr.contains("panicked"), "{flag} {value}: {stderr}");
+        assert!(!dir.exists(), "{flag} {value} left a run directory");
+    }
+    let slow = |dir: &Path| {
+        let child = Command::new(MUV)
+            .arg("run")
+            .arg(&helix)
+            .args(["--realtime", "1e-6", "--set", "scenario.duration=2", "--quiet", "--no-plot", "--out"])
+            .arg(dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let pids = all_pids(&processes(dir));
+        // Sample 0 is due at once, sample 1 in 10⁴ s: the run is in its wait once sample 0 is
+        // recorded (states.bin's header counts the bytes recorded).
+        let until = Instant::now() + Duration::from_secs(30);
+        let recorded = || {
+            std::fs::read(dir.join("states.bin"))
+                .map_or(0, |b| b.get(8..16).map_or(0, |h| u64::from_le_bytes(h.try_into().unwrap())))
+        };
+        while recorded() == 0 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        Fleet { launcher: child, pids }
+    };
+    let before = shm_files();
+    for (name, signal) in [("int", libc::SIGINT), ("term", libc::SIGTERM)] {
+        let dir = tmp.path().join(name);
+        let mut run = slow(&dir);
+        unsafe { libc::kill(run.launcher.id() as i32, signal) };
+        // Bounded generously for a loaded machine; before, it took 10⁴ s.
+        let until = Instant::now() + Duration::from_secs(20);
+        let status = loop {
+            if let Some(s) = run.launcher.try_wait().unwrap() {
+                break s;
+            }
+            assert!(Instant::now() < until, "{name}: muv run did not stop within 20 s");
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        assert_eq!(status.code(), Some(130), "{name}");
+        assert!(all_gone(&run.pids), "{name}: processes outlived the run");
+        assert_eq!(report(&dir)["interrupted"], true, "{name}");
+        assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "{name}: files left in shared memory");
+    }
+    let dir = tmp.path().join("killed");
+    let mut run = slow(&dir);
+    let p = processes(&dir);
+    unsafe { libc::kill(run.launcher.id() as i32, libc::SIGKILL) };
+    run.launcher.wait().unwrap();
+    assert!(all_gone(&run.pids), "the fleet outlived its launcher");
+    // Its files are a dead run's: `muv clean` removes them.
+    let out = Command::new(MUV).arg("clean").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(files_of(&prefix_of(&p)), Vec::<String>::new(), "muv clean left the dead run's files");
+}
+
+/// A run's launcher and processes, killed when dropped unless they ended: a failed test leaves
+/// no fleet behind.
+struct Fleet {
+    launcher: std::process::Child,
+    pids: Vec<i32>,
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        if matches!(self.launcher.try_wait(), Ok(None)) {
+            let _ = self.launcher.kill();
+            let _ = self.launcher.wait();
+        }
+        for pid in self.pids.iter().filter(|p| alive(**p)) {
+            // SAFETY: kill(2) on a pid of this test's run; no memory is touched.
+            unsafe { libc::kill(*pid, libc::SIGKILL) };
+        }
+    }
+}
