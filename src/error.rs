@@ -29,6 +29,17 @@ pub enum Error {
     /// A flag or an argument is wrong.
     #[error("{0}")]
     Usage(String),
+    /// A number of a flag outside what it can mean: a duration no wait can hold, or past the
+    /// flag's bounds.
+    #[error("{flag} {value}: {why}")]
+    OutOfRange {
+        /// The flag, e.g. `--realtime`.
+        flag: &'static str,
+        /// Its value as given (in the flag's unit), in its shortest form.
+        value: String,
+        /// The bounds it is outside.
+        why: String,
+    },
     /// The model left its domain during the run (e.g. the pitch singularity).
     #[error("the simulation stopped at t = {t_s} s: {source}")]
     Model {
@@ -255,6 +266,17 @@ pub enum Error {
         /// This muv's, [`crate::ipc::PROTOCOL_VERSION`].
         ours: u32,
     },
+    /// `muv replay --from/--to`: a window that is not a time span of the run, or that holds no
+    /// sample the follower ran; a comparison of nothing would say "identical".
+    #[error("muv replay{}: {why}", window(*from_s, *to_s))]
+    ReplayWindow {
+        /// `--from`, s.
+        from_s: Option<f64>,
+        /// `--to`, s.
+        to_s: Option<f64>,
+        /// What is wrong with it.
+        why: String,
+    },
     /// Other I/O.
     #[error("{path}: {source}")]
     Io {
@@ -269,7 +291,12 @@ impl Error {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Scenario(_) | Error::Usage(_) | Error::Fault(_) | Error::ExternalFollower { .. } => EXIT_USAGE,
+            Error::Scenario(_)
+            | Error::Usage(_)
+            | Error::Fault(_)
+            | Error::ExternalFollower { .. }
+            | Error::ReplayWindow { .. }
+            | Error::OutOfRange { .. } => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,
             // A run directory the user names whose files do not decode is theirs to fix, as in
@@ -288,6 +315,14 @@ impl Error {
     pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
         move |source| Error::Io { path: path.display().to_string(), source }
     }
+}
+
+/// ` --from A --to B` as given (each part when given), for [`Error::ReplayWindow`].
+fn window(from_s: Option<f64>, to_s: Option<f64>) -> String {
+    use crate::paper::math::Num;
+    let from = from_s.map(|t| format!(" --from {}", Num(t)));
+    let to = to_s.map(|t| format!(" --to {}", Num(t)));
+    from.into_iter().chain(to).collect()
 }
 
 impl From<crate::fleet::engine::Divergence> for Error {
