@@ -167,6 +167,17 @@ pub enum Error {
     /// Figures could not be drawn (or the directory is not a run).
     #[error(transparent)]
     Plot(#[from] crate::output::plot::PlotError),
+    /// The disk filled during the run: it stopped at the first sample it could not record, and
+    /// its report (`no_space`) covers the samples before.
+    #[error("{file}: no space left on device at t = {} s; the report covers the {samples} samples recorded", crate::fleet::engine::divergence::short_time(*.at_s))]
+    NoSpace {
+        /// The file that had no room.
+        file: String,
+        /// The time of the sample that could not be recorded, s.
+        at_s: f64,
+        /// The samples recorded (and reported).
+        samples: u64,
+    },
     /// The run was stopped by a signal before its end; its report (`interrupted: true`) covers
     /// the samples run.
     #[error("interrupted at t = {t_s:.2} s; what ran is in {dir} (report.json says interrupted)")]
@@ -224,6 +235,8 @@ impl Error {
             Error::Hosts(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
             Error::Interrupted { .. } | Error::SweepInterrupted { .. } => EXIT_INTERRUPTED,
+            // A full disk is no input the user got wrong: the run failed, its report is written.
+            Error::NoSpace { .. } => EXIT_FAILURE,
             _ => EXIT_FAILURE,
         }
     }
@@ -231,6 +244,26 @@ impl Error {
     /// An I/O error on `path`.
     pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
         move |source| Error::Io { path: path.display().to_string(), source }
+    }
+}
+
+impl Error {
+    /// The end of a run whose report says the disk filled (`no_space`) in run directory `dir`.
+    pub fn no_space(dir: &std::path::Path, report: &crate::output::report::Report) -> Option<Error> {
+        report.no_space.as_ref().map(|n| Error::NoSpace {
+            file: dir.join(&n.file).display().to_string(),
+            at_s: n.at_s,
+            samples: report.steps,
+        })
+    }
+}
+
+impl From<crate::output::digest::Halt> for Error {
+    fn from(h: crate::output::digest::Halt) -> Self {
+        match h {
+            crate::output::digest::Halt::Diverged(d) => d.into(),
+            crate::output::digest::Halt::Record(e) => e.into(),
+        }
     }
 }
 

@@ -13,9 +13,10 @@ use crate::fleet::engine::Engine;
 use crate::fleet::fault::{DeathPolicy, FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
 use crate::fleet::wire;
-use crate::output::digest::{self, CsvViews, RunWriter};
-use crate::output::report::{Fault, FaultKind, FollowerCount, MessageCount, Report, RunInfo, RunMode};
-use crate::output::run_dir::{self, RunDir};
+use crate::output::atomic::AtomicFile;
+use crate::output::digest::{self, CsvViews, Halt, RunWriter};
+use crate::output::report::{Fault, FaultKind, FollowerCount, MessageCount, NoSpace, Report, RunInfo, RunMode};
+use crate::output::run_dir::{self, RunDir, RunDirError};
 use crate::paper::control::ControllerKind;
 
 /// A validated `muv sim` request.
@@ -117,6 +118,7 @@ pub fn run_info(
         deadline_misses: 0,
         diverged: None,
         thruster_faults: crate::output::report::thruster_fault_infos(scenario),
+        no_space: None,
     }
 }
 
@@ -183,6 +185,8 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     out.prepare(&scenario, cfg.force, cfg.csv)?;
     let (views, skipped) = cfg.csv.resolve(&scenario);
     let journal = Journal::begin(&out, cfg, views)?;
+    // The report's room, taken now: a disk that fills during the run still takes the report.
+    let _report_room = out.reserve_report(&scenario)?;
     let steps = scenario.steps();
     let mut engine = Engine::new(&scenario, cfg.controller).with_faults(cfg.faults.clone());
     // The recordings are written as the run goes: memory does not grow with its length, and a
@@ -199,24 +203,62 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let interrupted = result.is_ok() && steps_run < steps;
     let wall_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
+    // A divergence is the run's result, and so is a disk that filled: stated in the report, the
+    // exit code is the caller's. Any other failure of a recording is muv's (the journal stays,
+    // `muv report DIR` rebuilds what was recorded).
+    let (diverged, no_space) = match result {
+        Ok(()) => (None, None),
+        Err(Halt::Diverged(d)) => (Some(d.into()), None),
+        Err(Halt::Record(e)) => match e.no_space_path() {
+            Some(path) => (None, Some(NoSpace::at(Path::new(path), steps_run, scenario.dt()))),
+            None => return Err(e.into()),
+        },
+    };
     let counts = rec.counts.clone();
     rec.finish()?;
     let mut info = run_info(&scenario, cfg.controller, &counts, steps_run, &cfg.faults, wall_s);
     info.links =
         crate::output::report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
-    // A divergence is the run's result: stated in the report, the exit code is the caller's.
-    info.diverged = result.err().map(Into::into);
+    info.diverged = diverged;
     info.interrupted = interrupted;
     if let Some(why) = skipped {
         eprintln!("muv: {why}");
     }
-    let report = digest::finish(&out, &scenario, &info, false, views)?;
+    // On a full disk the report goes in its reserved room, and the views, which the
+    // recordings hold, wait for `muv export DIR --csv`.
+    let views = match no_space.is_some() {
+        true => no_views(views, out.path()),
+        false => views,
+    };
+    info.no_space = no_space;
+    let report = match digest::finish(&out, &scenario, &info, false, views) {
+        // The report is written, the views had no room: the run is finished all the same.
+        Err(e @ RunDirError::ViewsNoRoom { .. }) => {
+            journal.end()?;
+            return Err(e.into());
+        }
+        other => other?,
+    };
     journal.end()?;
     if !cfg.quiet {
         eprint!("{}", run_dir::summary_table(&report));
         eprintln!("run directory: {}", out.path().display());
     }
+    if let Some(e) = Error::no_space(out.path(), &report) {
+        return Err(e);
+    }
     Ok(RunOutcome { dir: out.path().to_path_buf(), report })
+}
+
+/// The views of a run whose disk filled: none, said on stderr if `views` were to be written.
+pub fn no_views(views: CsvViews, dir: &Path) -> CsvViews {
+    if views != CsvViews::None {
+        eprintln!(
+            "muv: no CSV views written (no space left); `muv export {} --csv` writes them from the recordings once there is room",
+            dir.display()
+        );
+    }
+    CsvViews::None
 }
 
 /// `sim.json`: what a `muv sim` in progress is, beside its recordings, for `muv report` to
@@ -270,13 +312,22 @@ impl Journal {
             on_death: cfg.faults.on_death,
             csv: views,
         };
-        let mut file = File::create(&path).map_err(Error::io(&path))?;
-        if !run_dir::try_lock(&file).map_err(Error::io(&path))? {
+        // Another run's journal, locked by its process, is never replaced.
+        if let Ok(other) = File::open(&path)
+            && !run_dir::try_lock(&other).map_err(Error::io(&path))?
+        {
+            return Err(Error::Locked { path: path.display().to_string() });
+        }
+        // Written whole through a temporary, locked before it is renamed into place: whoever
+        // opens sim.json finds the lock and the whole journal.
+        let mut out = AtomicFile::create(&path)?;
+        if !run_dir::try_lock(out.file()).map_err(Error::io(&path))? {
             return Err(Error::Locked { path: path.display().to_string() });
         }
         let json = serde_json::to_string_pretty(&journal)
             .map_err(|e| Error::Json { what: path.display().to_string(), source: e })?;
-        std::io::Write::write_all(&mut file, (json + "\n").as_bytes()).map_err(Error::io(&path))?;
+        std::io::Write::write_all(out.file(), (json + "\n").as_bytes()).map_err(Error::io(&path))?;
+        let file = out.commit()?;
         Ok(Journal { path, _file: file })
     }
 
@@ -310,6 +361,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     // (read before the recordings are cut, which touches them).
     let wall_s = run_dir::seconds_between(&path, &run_dir.states_bin());
     run_dir.trim_recordings(&scenario)?;
+    run_dir.remove_temporaries()?;
     let steps = crate::output::gather::whole_samples(&run_dir, &scenario)?;
     // No stalls in one process: a follower's log has gaps only for its planned kills.
     let logs = crate::output::gather::follower_logs(&run_dir, &scenario, dt, scenario.steps() + 1)?;

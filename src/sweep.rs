@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crate::error::Error;
-use crate::fleet::engine::{Engine, Recorder, StateSample};
+use crate::fleet::engine::{Divergence, Engine, Recorder, StateSample};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::output::plot::loss::{self, LossPoint};
@@ -471,14 +471,17 @@ fn check_grid(grid: &[GridAxis]) -> Result<(), Error> {
 struct FollowersOnly(RunRecord);
 
 impl Recorder for FollowersOnly {
-    fn states(&mut self, _states: &[StateSample]) {}
-    fn follower(&mut self, index: usize, sample: &FollowerSample) {
-        self.0.follower(index, sample);
+    type Error = Divergence;
+    fn states(&mut self, _states: &[StateSample]) -> Result<(), Divergence> {
+        Ok(())
+    }
+    fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Divergence> {
+        self.0.follower(index, sample)
     }
     // The applied thrust, for the report's largest force after a thruster fault (runs with
     // thruster faults only).
-    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
-        self.0.thrust(step, index, applied);
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) -> Result<(), Divergence> {
+        self.0.thrust(step, index, applied)
     }
 }
 

@@ -1,6 +1,6 @@
 //! What the benches share.
 
-use muv::fleet::engine::{Recorder, StateSample};
+use muv::fleet::engine::{Divergence, Recorder, StateSample};
 use muv::paper::control::FollowerSample;
 
 /// Keeps a running sum of two values only, so that a bench measures the numerics, not the
@@ -8,10 +8,13 @@ use muv::paper::control::FollowerSample;
 pub struct Discard(pub f64);
 
 impl Recorder for Discard {
-    fn states(&mut self, states: &[StateSample]) {
+    type Error = Divergence;
+    fn states(&mut self, states: &[StateSample]) -> Result<(), Divergence> {
         self.0 += states[1].eta[0];
+        Ok(())
     }
-    fn follower(&mut self, _index: usize, sample: &FollowerSample) {
+    fn follower(&mut self, _index: usize, sample: &FollowerSample) -> Result<(), Divergence> {
         self.0 += sample.tau[0];
+        Ok(())
     }
 }

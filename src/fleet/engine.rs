@@ -317,18 +317,27 @@ pub fn neighbour_slots(scenario: &Scenario) -> Vec<Vec<usize>> {
     scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| slot(n.id)).collect()).collect()
 }
 
-/// Receives what a run produces, sample by sample.
+/// Receives what a run produces, sample by sample. A recorder may fail (a disk that fills): the
+/// engine then stops the run at that sample with the recorder's error.
 pub trait Recorder {
-    /// The states of one sample (leader first).
-    fn states(&mut self, states: &[StateSample]);
+    /// Why a run recorded by this recorder stops early: the recorder's own failure, or a
+    /// [`Divergence`] of the model, which it must hold too (a recorder that cannot fail uses
+    /// `Divergence` itself).
+    type Error: From<Divergence>;
+    /// The states of one sample (leader first): the first of the sample's calls.
+    fn states(&mut self, states: &[StateSample]) -> Result<(), Self::Error>;
     /// What follower `index` computed at one sample.
-    fn follower(&mut self, index: usize, sample: &FollowerSample);
+    fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Self::Error>;
     /// The forces follower `index`'s thrusters gave over sample `step` (after the clamp and the
     /// thruster faults), N; told only in runs with thruster faults.
-    fn thrust(&mut self, _step: u64, _index: usize, _applied: &[f64; 8]) {}
+    fn thrust(&mut self, _step: u64, _index: usize, _applied: &[f64; 8]) -> Result<(), Self::Error> {
+        Ok(())
+    }
     /// What every directed edge did in one sample ([`LinkSample`], in the order of
     /// [`Network::stats`]); told only in runs whose links are not ideal.
-    fn links(&mut self, _samples: &[LinkSample]) {}
+    fn links(&mut self, _samples: &[LinkSample]) -> Result<(), Self::Error> {
+        Ok(())
+    }
 }
 
 /// The whole fleet in one process: the reference for the multi-process runtime.
@@ -396,9 +405,10 @@ impl Engine {
     /// A [`Divergence`] ends the sample where `muv run` ends it: a state before anything of the
     /// sample is recorded; a follower's sample once every live follower has run and been
     /// recorded (the first in scenario order is the one reported); a command before the step.
-    pub fn step(&mut self, step: u64, recorder: &mut impl Recorder) -> Result<(), Divergence> {
+    /// A recorder's error ends it at once.
+    pub fn step<R: Recorder>(&mut self, step: u64, recorder: &mut R) -> Result<(), R::Error> {
         self.plant.states(&self.params, step, &mut self.states)?;
-        recorder.states(&self.states);
+        recorder.states(&self.states)?;
         self.network.step(step, &self.states);
         let t = self.params.time(step);
         let mut diverged = None;
@@ -415,7 +425,7 @@ impl Engine {
         }
         if !self.network.is_ideal() {
             self.network.samples(step, &mut self.link_samples);
-            recorder.links(&self.link_samples);
+            recorder.links(&self.link_samples)?;
         }
         for (i, follower) in self.followers.iter_mut().enumerate() {
             let id = follower.id;
@@ -453,7 +463,7 @@ impl Engine {
             if sample.event {
                 self.plant.command(i, &sample.thrust);
             }
-            recorder.follower(i, &sample);
+            recorder.follower(i, &sample)?;
             if diverged.is_none()
                 && let Some(q) = check_sample(&sample)
             {
@@ -461,19 +471,19 @@ impl Engine {
             }
         }
         if let Some(d) = diverged {
-            return Err(d);
+            return Err(d.into());
         }
         self.plant.advance(&self.params, step)?;
         if self.plant.has_thruster_faults() {
             for (i, applied) in self.plant.applied.iter().enumerate() {
-                recorder.thrust(step, i, &(*applied).into());
+                recorder.thrust(step, i, &(*applied).into())?;
             }
         }
         Ok(())
     }
 
     /// Every sample of the run; `progress` is told each finished sample.
-    pub fn run(&mut self, recorder: &mut impl Recorder, mut progress: impl FnMut(u64)) -> Result<(), Divergence> {
+    pub fn run<R: Recorder>(&mut self, recorder: &mut R, mut progress: impl FnMut(u64)) -> Result<(), R::Error> {
         self.run_while(recorder, |k| {
             progress(k);
             true
@@ -482,12 +492,13 @@ impl Engine {
     }
 
     /// The samples of the run in order while `go_on`, told each finished sample, says yes: the
-    /// number of samples finished, and the divergence that stopped the run, if one did.
-    pub fn run_while(
+    /// number of samples finished, and what stopped the run at the next one, if anything did (a
+    /// divergence, or the recorder's first error: the sample it failed in is not finished).
+    pub fn run_while<R: Recorder>(
         &mut self,
-        recorder: &mut impl Recorder,
+        recorder: &mut R,
         mut go_on: impl FnMut(u64) -> bool,
-    ) -> (u64, Result<(), Divergence>) {
+    ) -> (u64, Result<(), R::Error>) {
         for step in 0..self.params.steps {
             if let Err(d) = self.step(step, recorder) {
                 return (step, Err(d));

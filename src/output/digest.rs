@@ -12,11 +12,12 @@ use std::collections::HashMap;
 use std::iter::Peekable;
 
 use crate::fleet::bounds::{self, measured::ConstantsMeter};
-use crate::fleet::engine::{Recorder, StateSample};
+use crate::fleet::engine::{Divergence, Plant, Recorder, StateSample};
 use crate::fleet::link::LinkSample;
 use crate::fleet::scenario::Scenario;
 use crate::output::record::{
-    BinWriter, EventRow, EventsCsv, FollowerCsv, RecordError, Records, StatesCsv, ThrustRow, ThrustersCsv,
+    BinWriter, EVENT_RECORD_MAX, EventRow, EventsCsv, FOLLOWER_RECORD_MAX, FollowerCsv, LINK_RECORD_MAX, RecordError,
+    Records, STATE_RECORD_MAX, StatesCsv, THRUST_RECORD_MAX, ThrustRow, ThrustersCsv,
 };
 use crate::output::report::{self, FollowerCount, FollowerMeters, Report, RunInfo};
 use crate::output::run_dir::{self, REPORT_OMEGA, RunDir, RunDirError};
@@ -87,6 +88,10 @@ impl CsvViews {
 /// `events.bin` (each sample's events in (step, follower) order), and `thrusters.bin` /
 /// `links.bin` when the engine reports applied thrust or link samples. A process killed at any
 /// sample leaves recordings that `muv report` reads (the writers are memory-mapped).
+///
+/// Every file's room for a sample is allocated when the sample's states come in, before any of
+/// its records is written ([`BinWriter::reserve`]): a disk that fills stops the run there, with
+/// the recordings holding the samples before it whole ([`Halt::Record`]).
 pub struct RunWriter {
     states: BinWriter<StateSample>,
     followers: Vec<(u32, BinWriter<FollowerSample>)>,
@@ -95,28 +100,42 @@ pub struct RunWriter {
     pending: Vec<EventRow>,
     thrusters: Option<BinWriter<ThrustRow>>,
     links: Option<BinWriter<LinkSample>>,
+    /// Whether the engine will report applied thrust (a scenario with thruster faults), and the
+    /// link samples of how many edges (links that are not ideal): their files are created with
+    /// the first sample's states.
+    thrust_expected: bool,
+    link_edges: Option<usize>,
+    /// Samples of the run (the capacity of the files created later).
+    steps: usize,
     dir: RunDir,
     /// Per follower (scenario order): samples recorded, and of them events.
     pub counts: Vec<FollowerCount>,
-    /// The first write that failed (the engine's callbacks cannot return it).
-    error: Option<RecordError>,
+}
+
+/// Why a `muv sim` stops before its last sample: the model diverged, or a recording could not be
+/// written (the engine's error with a [`RunWriter`]).
+#[derive(Debug, thiserror::Error)]
+pub enum Halt {
+    /// The model left its domain.
+    #[error(transparent)]
+    Diverged(#[from] Divergence),
+    /// A recording failed, [`RecordError::NoSpace`] when the disk filled.
+    #[error(transparent)]
+    Record(#[from] RecordError),
 }
 
 impl RunWriter {
     /// Creates the recordings of a run of `scenario` in `dir`, with room for the whole run
-    /// reserved in the files (sparse: nothing is written until a record is).
+    /// reserved in the files (sparse: nothing is allocated until a sample is, see [`RunWriter`]).
     pub fn create(dir: &RunDir, scenario: &Scenario) -> Result<Self, RecordError> {
         let steps = scenario.steps() as usize;
         let ids = scenario.follower_ids();
-        // Upper estimates of a record's bytes (bincode writes no more than the value's size here:
-        // f64s as 8 bytes, integers as varints).
-        let state_len = std::mem::size_of::<StateSample>();
-        let sample_len = std::mem::size_of::<FollowerSample>();
-        let states = BinWriter::create(&dir.states_bin(), steps * (ids.len() + 1) * state_len)?;
+        let states = BinWriter::create(&dir.states_bin(), steps * (ids.len() + 1) * STATE_RECORD_MAX)?;
         let followers = ids
             .iter()
-            .map(|id| Ok((*id, BinWriter::create(&dir.follower_bin(*id), steps * sample_len)?)))
+            .map(|id| Ok((*id, BinWriter::create(&dir.follower_bin(*id), steps * FOLLOWER_RECORD_MAX)?)))
             .collect::<Result<_, RecordError>>()?;
+        let network = scenario.network();
         Ok(RunWriter {
             states,
             followers,
@@ -124,36 +143,50 @@ impl RunWriter {
             pending: Vec::with_capacity(ids.len()),
             thrusters: None,
             links: None,
+            thrust_expected: Plant::new(scenario).has_thruster_faults(),
+            link_edges: (!network.is_ideal()).then(|| network.edges()),
+            steps,
             dir: RunDir::new(dir.path()),
             counts: ids.iter().map(|id| FollowerCount { id: *id, samples: 0, events: 0 }).collect(),
-            error: None,
         })
     }
 
-    fn keep<T>(&mut self, r: Result<T, RecordError>) {
-        if let Err(e) = r
-            && self.error.is_none()
-        {
-            self.error = Some(e);
-        }
-    }
-
-    fn flush_events(&mut self) {
+    fn flush_events(&mut self) -> Result<(), RecordError> {
         self.pending.sort();
-        for k in 0..self.pending.len() {
-            let r = self.events.push(&self.pending[k]);
-            self.keep(r);
-        }
+        let r = self.pending.iter().try_for_each(|e| self.events.push(e));
         self.pending.clear();
+        r
     }
 
-    /// Writes the last events and cuts every file to its records; the first write that failed,
-    /// if one did.
-    pub fn finish(mut self) -> Result<(), RecordError> {
-        self.flush_events();
-        if let Some(e) = self.error.take() {
-            return Err(e);
+    /// Allocates every file's room for one sample: its states, a record per follower, an event
+    /// per follower (written with the next sample), its link samples and applied thrust.
+    fn reserve_sample(&mut self) -> Result<(), RecordError> {
+        let n = self.followers.len();
+        if self.thrust_expected && self.thrusters.is_none() {
+            self.thrusters = Some(BinWriter::create(&self.dir.thrusters_bin(), self.steps * n * THRUST_RECORD_MAX)?);
         }
+        if let Some(edges) = self.link_edges
+            && self.links.is_none()
+        {
+            self.links = Some(BinWriter::create(&self.dir.links_bin(), self.steps * edges * LINK_RECORD_MAX)?);
+        }
+        self.states.reserve((n + 1) * STATE_RECORD_MAX)?;
+        for (_, w) in &mut self.followers {
+            w.reserve(FOLLOWER_RECORD_MAX)?;
+        }
+        self.events.reserve(n * EVENT_RECORD_MAX)?;
+        if let Some(w) = self.thrusters.as_mut() {
+            w.reserve(n * THRUST_RECORD_MAX)?;
+        }
+        if let (Some(w), Some(edges)) = (self.links.as_mut(), self.link_edges) {
+            w.reserve(edges * LINK_RECORD_MAX)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the last events and cuts every file to its records.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.flush_events()?;
         self.states.finish()?;
         for (_, w) in self.followers {
             w.finish()?;
@@ -170,49 +203,36 @@ impl RunWriter {
 }
 
 impl Recorder for RunWriter {
-    fn states(&mut self, states: &[StateSample]) {
-        // A new sample: the previous one's events are all in.
-        self.flush_events();
-        for s in states {
-            let r = self.states.push(s);
-            self.keep(r);
-        }
+    type Error = Halt;
+    fn states(&mut self, states: &[StateSample]) -> Result<(), Halt> {
+        // A new sample: the previous one's events are all in (their room was reserved with it).
+        self.flush_events()?;
+        self.reserve_sample()?;
+        Ok(states.iter().try_for_each(|s| self.states.push(s))?)
     }
-    fn follower(&mut self, index: usize, sample: &FollowerSample) {
+    fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Halt> {
         let (id, w) = &mut self.followers[index];
         let id = *id;
-        let r = w.push(sample);
-        self.keep(r);
+        w.push(sample)?;
         self.counts[index].samples += 1;
         if sample.event {
             self.counts[index].events += 1;
             self.pending.push(EventRow::of(id, sample));
         }
+        Ok(())
     }
-    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
-        if self.thrusters.is_none() {
-            let w = BinWriter::create(&self.dir.thrusters_bin(), 1 << 20);
-            match w {
-                Ok(w) => self.thrusters = Some(w),
-                Err(e) => return self.keep::<()>(Err(e)),
-            }
-        }
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) -> Result<(), Halt> {
         let row = ThrustRow { step, follower: self.followers[index].0, applied: *applied };
-        if let Some(w) = self.thrusters.as_mut() {
-            let r = w.push(&row);
-            self.keep(r);
+        match self.thrusters.as_mut() {
+            Some(w) => Ok(w.push(&row)?),
+            // Told without thruster faults in the scenario: not this engine's.
+            None => Ok(()),
         }
     }
-    fn links(&mut self, samples: &[LinkSample]) {
-        if self.links.is_none() {
-            match BinWriter::create(&self.dir.links_bin(), 1 << 20) {
-                Ok(w) => self.links = Some(w),
-                Err(e) => return self.keep::<()>(Err(e)),
-            }
-        }
-        if let Some(w) = self.links.as_mut() {
-            let r = samples.iter().try_for_each(|s| w.push(s));
-            self.keep(r);
+    fn links(&mut self, samples: &[LinkSample]) -> Result<(), Halt> {
+        match self.links.as_mut() {
+            Some(w) => Ok(samples.iter().try_for_each(|s| w.push(s))?),
+            None => Ok(()),
         }
     }
 }
@@ -260,13 +280,24 @@ pub fn finish(
     derive_events: bool,
     views: CsvViews,
 ) -> Result<Report, RunDirError> {
-    let (followers, constants) = pass(dir, scenario, info, derive_events, views)?;
+    let (followers, constants, views_failed) = match pass(dir, scenario, info, derive_events, views) {
+        // The views had no room: the report has its own (reserved by the run), and the views
+        // wait for `muv export DIR --csv`.
+        Err(e) if e.no_space_path().is_some() && views != CsvViews::None => {
+            let (followers, constants) = pass(dir, scenario, info, derive_events, CsvViews::None)?;
+            (followers, constants, Some(e))
+        }
+        other => other.map(|(f, c)| (f, c, None))?,
+    };
     let mut report = report::build_with(info, followers);
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".
     report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
     dir.write_report(&report)?;
-    Ok(report)
+    match views_failed {
+        Some(source) => Err(RunDirError::ViewsNoRoom { source, dir: dir.path().to_path_buf() }),
+        None => Ok(report),
+    }
 }
 
 /// The pass of [`finish`], which writes the views and returns the followers' metrics and the
@@ -315,6 +346,7 @@ pub fn write_views(dir: &RunDir, views: CsvViews) -> Result<(), RunDirError> {
         deadline_misses: report.deadline_misses,
         diverged: report.diverged.clone(),
         thruster_faults: report::thruster_fault_infos(&scenario),
+        no_space: report.no_space.clone(),
     };
     // A run whose monitor died before recording an event has its events in the followers' flags.
     let derive = Records::<EventRow>::open(&dir.events_bin()).map_or(true, |mut r| r.next().is_none());
@@ -365,7 +397,7 @@ fn follower_pass(
     views: CsvViews,
 ) -> Result<(Vec<report::FollowerReport>, bounds::ProofConstants), RecordError> {
     let dt = info.dt;
-    let end = info.diverged.as_ref().map_or(u64::MAX, |d| d.step);
+    let end = info.end();
     let ids = scenario.follower_ids();
     let per_sample = ids.len() + 1;
     let with_ages = !scenario.network().is_ideal();

@@ -1,6 +1,7 @@
 //! What a run leaves: its directory and everything in it.
 //!
 //! - [`run_dir`]: the run directory, the one place that names its files.
+//! - [`atomic`]: files written whole through a temporary renamed over them.
 //! - [`record`]: the bincode recordings (the record) and the CSV views.
 //! - [`digest`]: the recordings written as a run goes, and its views and report derived from
 //!   them in one pass (memory that does not grow with the run).
@@ -15,6 +16,7 @@
 //! This layer reads the fleet's types and never a process's: both runtimes hand it a
 //! [`record::RunRecord`] and get the same files.
 
+pub mod atomic;
 pub mod comm;
 pub mod digest;
 pub mod gather;

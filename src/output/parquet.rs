@@ -88,7 +88,7 @@ impl Table {
         let fields: String = columns.iter().map(|(name, kind)| format!("{} {name}; ", kind.schema())).collect();
         let schema = parse_message_type(&format!("message muv {{ {fields}}}")).map_err(parquet_err(path))?;
         let props = WriterProperties::builder().set_compression(Compression::SNAPPY).build();
-        let file = File::create(path).map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
+        let file = File::create(path).map_err(|source| RecordError::io(path, source))?;
         let writer = SerializedFileWriter::new(file, Arc::new(schema), Arc::new(props)).map_err(parquet_err(path))?;
         Ok(Table {
             path: path.into(),

@@ -9,8 +9,9 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use crate::fleet::engine::{Recorder, StateSample};
+use crate::fleet::engine::{Divergence, Recorder, StateSample};
 use crate::fleet::link::LinkSample;
+use crate::output::atomic;
 use crate::paper::control::FollowerSample;
 
 /// One transmission of a thrust command.
@@ -89,28 +90,34 @@ impl RunRecord {
     }
 }
 
+/// In memory, recording never fails: a run recorded here stops only where it diverges.
 impl Recorder for RunRecord {
-    fn states(&mut self, states: &[StateSample]) {
+    type Error = Divergence;
+    fn states(&mut self, states: &[StateSample]) -> Result<(), Divergence> {
         self.states.extend_from_slice(states);
+        Ok(())
     }
-    fn follower(&mut self, index: usize, sample: &FollowerSample) {
+    fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Divergence> {
         self.followers[index].1.push(*sample);
+        Ok(())
     }
-    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) {
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) -> Result<(), Divergence> {
         if self.thrusters.capacity() == 0 {
             // Once, so that the per-sample loop allocates nothing after its first sample.
             let steps = self.followers.first().map_or(0, |(_, s)| s.capacity());
             self.thrusters.reserve(steps * self.followers.len());
         }
         self.thrusters.push(ThrustRow { step, follower: self.followers[index].0, applied: *applied });
+        Ok(())
     }
-    fn links(&mut self, samples: &[LinkSample]) {
+    fn links(&mut self, samples: &[LinkSample]) -> Result<(), Divergence> {
         if self.links.capacity() == 0 {
             // Once, as for the thrusters.
             let steps = self.followers.first().map_or(0, |(_, s)| s.capacity());
             self.links.reserve(steps * samples.len());
         }
         self.links.extend_from_slice(samples);
+        Ok(())
     }
 }
 
@@ -133,10 +140,49 @@ pub enum RecordError {
         /// Why.
         reason: String,
     },
+    /// The file system has no room for what the file needs next (ENOSPC; or the user's quota,
+    /// EDQUOT; or the largest file it allows, EFBIG): nothing was stored past what has room.
+    #[error("{path}: no space left on device{}", no_space_note(.source))]
+    NoSpace {
+        /// The file.
+        path: String,
+        /// What the file system said.
+        source: std::io::Error,
+    },
+}
+
+impl RecordError {
+    /// The error of an I/O failure on `path`: [`RecordError::NoSpace`] for a full file system
+    /// (or quota, or file size limit), else [`RecordError::Io`].
+    pub fn io(path: &Path, source: std::io::Error) -> RecordError {
+        let path = path.display().to_string();
+        match source.raw_os_error() {
+            Some(libc::ENOSPC | libc::EDQUOT | libc::EFBIG) => RecordError::NoSpace { path, source },
+            _ => RecordError::Io { path, source },
+        }
+    }
+
+    /// The file a [`RecordError::NoSpace`] names.
+    pub fn no_space_path(&self) -> Option<&str> {
+        match self {
+            RecordError::NoSpace { path, .. } => Some(path),
+            _ => None,
+        }
+    }
+}
+
+/// What a [`RecordError::NoSpace`] adds to "no space left on device" when the limit hit is not
+/// the device's free space.
+fn no_space_note(e: &std::io::Error) -> &'static str {
+    match e.raw_os_error() {
+        Some(libc::EDQUOT) => " (disk quota exceeded)",
+        Some(libc::EFBIG) => " (file too large for the file system)",
+        _ => "",
+    }
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {
-    move |source| RecordError::Io { path: path.display().to_string(), source }
+    move |source| RecordError::io(path, source)
 }
 
 const BINCODE: bincode::config::Configuration = bincode::config::standard();
@@ -146,6 +192,23 @@ const BINCODE: bincode::config::Configuration = bincode::config::standard();
 pub const MAGIC: &[u8; 8] = b"MUVREC1\0";
 /// Bytes before the first record.
 pub const HEADER: usize = 16;
+
+// The most bytes one record of each recording takes, from bincode's standard encoding: an f64 is
+// 8 bytes, a bool 1, an integer a varint of at most 9 bytes (u64) or 5 (u32). A writer reserves
+// this much per record before a sample, and the free-space check counts it
+// (`run_dir::disk_size`): one number for both (the tests check each against `encoded_len`).
+const VARINT_U64: usize = 9;
+const VARINT_U32: usize = 5;
+/// Bytes of a [`StateSample`] record at most: step, id, alive, η, ν, η̇, f.
+pub const STATE_RECORD_MAX: usize = VARINT_U64 + VARINT_U32 + 1 + 24 * 8;
+/// Bytes of a [`FollowerSample`] record at most: step, 45 f64, the event flag, seq.
+pub const FOLLOWER_RECORD_MAX: usize = VARINT_U64 + 45 * 8 + 1 + VARINT_U64;
+/// Bytes of an [`EventRow`] record at most.
+pub const EVENT_RECORD_MAX: usize = VARINT_U64 + VARINT_U32 + VARINT_U64;
+/// Bytes of a [`ThrustRow`] record at most.
+pub const THRUST_RECORD_MAX: usize = VARINT_U64 + VARINT_U32 + 8 * 8;
+/// Bytes of a [`LinkSample`] record at most: step, from, to, sent, delivered, age.
+pub const LINK_RECORD_MAX: usize = VARINT_U64 + 2 * VARINT_U32 + 1 + VARINT_U32 + VARINT_U64;
 
 fn header(len: usize) -> [u8; HEADER] {
     let mut h = [0u8; HEADER];
@@ -219,8 +282,12 @@ pub fn encoded_len<T: Serialize>(item: &T) -> Result<usize, RecordError> {
 /// killed with SIGKILL at any moment loses nothing it pushed. The header's count is written
 /// after the record's bytes, so a kill in the middle of a record leaves the file readable.
 ///
-/// The file grows by doubling; [`BinWriter::finish`] (or dropping the writer) cuts it to its
-/// records, and [`trim`] does it for the file of a killed process.
+/// The file grows by doubling (sparse); [`BinWriter::finish`] (or dropping the writer) cuts it
+/// to its records, and [`trim`] does it for the file of a killed process. A store into a page of
+/// a sparse file that the file system cannot back is SIGBUS, so the writer stores only into
+/// bytes whose blocks it has allocated ([`allocate`]): it allocates [`POPULATE_BYTES`] ahead at
+/// a time, and a full file system is a [`RecordError::NoSpace`] of the push or of
+/// [`BinWriter::reserve`], before any byte of the record is stored.
 pub struct BinWriter<T> {
     file: File,
     map: memmap2::MmapMut,
@@ -228,8 +295,9 @@ pub struct BinWriter<T> {
     /// The map's bytes before this offset (a page boundary) have been handed back
     /// ([`RELEASE_BYTES`]).
     released: usize,
-    /// The map's bytes before this offset have been faulted in, writable.
-    populated: usize,
+    /// The file's bytes before this offset have their blocks allocated: a store there cannot
+    /// fault for want of space.
+    backed: usize,
     path: std::path::PathBuf,
     _kind: std::marker::PhantomData<T>,
 }
@@ -239,8 +307,9 @@ pub struct BinWriter<T> {
 /// long recording costs no more memory than a short one.
 pub const RELEASE_BYTES: usize = 256 << 10;
 
-/// A writer faults in this many bytes of its map ahead of the record it writes
-/// ([`BinWriter::push`]): 16 pages, so that 1024 followers' writers hold 64 MiB ahead at most.
+/// A writer allocates the file's blocks this many bytes ahead of the record it writes, and
+/// faults them in, writable, in one system call each ([`BinWriter::push`]): 16 pages, so that
+/// 1024 followers' writers hold 64 MiB ahead at most (the free-space check counts them).
 pub const POPULATE_BYTES: usize = 64 << 10;
 
 const PAGE: usize = 4096;
@@ -256,7 +325,7 @@ impl<T: Serialize> BinWriter<T> {
             .truncate(true)
             .open(path)
             .map_err(io_err(path))?;
-        let mut w = Self::map(file, path, 0, capacity)?;
+        let mut w = Self::map(file, path, 0, 0, capacity)?;
         w.map[..HEADER].copy_from_slice(&header(0));
         Ok(w)
     }
@@ -270,12 +339,13 @@ impl<T: Serialize> BinWriter<T> {
             Err(e) => return Err(io_err(path)(e)),
         };
         match recorded_len(&mut file).map_err(io_err(path))? {
-            Some(len) => Self::map(file, path, len, capacity),
+            // The header and the records were stored through a map: their blocks are there.
+            Some(len) => Self::map(file, path, len, HEADER + len, capacity),
             None => Self::create(path, capacity),
         }
     }
 
-    fn map(file: File, path: &Path, len: usize, capacity: usize) -> Result<Self, RecordError> {
+    fn map(file: File, path: &Path, len: usize, backed: usize, capacity: usize) -> Result<Self, RecordError> {
         let size = (HEADER + len + capacity.max(1 << 12)) as u64;
         if file.metadata().map_err(io_err(path))?.len() < size {
             file.set_len(size).map_err(io_err(path))?;
@@ -283,16 +353,17 @@ impl<T: Serialize> BinWriter<T> {
         // SAFETY: the file is this writer's own (a run directory's log, written by one process
         // at a time); it is never shrunk while mapped.
         let map = unsafe { memmap2::MmapMut::map_mut(&file) }.map_err(io_err(path))?;
-        Ok(BinWriter { file, map, len, released: 0, populated: 0, path: path.into(), _kind: Default::default() })
+        let mut w = BinWriter { file, map, len, released: 0, backed, path: path.into(), _kind: Default::default() };
+        // The header's page, and the first records', before anything is stored.
+        w.extend(HEADER + len)?;
+        Ok(w)
     }
 
     /// Appends one record.
     pub fn push(&mut self, item: &T) -> Result<(), RecordError> {
-        if HEADER + self.len + PAGE > self.populated {
-            self.populate();
-        }
         loop {
-            match bincode::serde::encode_into_slice(item, &mut self.map[HEADER + self.len..], BINCODE) {
+            // Encoded into the allocated bytes only: what does not fit there allocates more first.
+            match bincode::serde::encode_into_slice(item, &mut self.map[HEADER + self.len..self.backed], BINCODE) {
                 Ok(used) => {
                     self.len += used;
                     // The count must not reach the page before the bytes it counts.
@@ -303,7 +374,7 @@ impl<T: Serialize> BinWriter<T> {
                     }
                     return Ok(());
                 }
-                Err(bincode::error::EncodeError::UnexpectedEnd) => self.grow()?,
+                Err(bincode::error::EncodeError::UnexpectedEnd) => self.extend(self.backed + 1)?,
                 Err(e) => {
                     return Err(RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() });
                 }
@@ -311,16 +382,31 @@ impl<T: Serialize> BinWriter<T> {
         }
     }
 
-    /// Faults in the next [`POPULATE_BYTES`] of the map, writable, in one system call: a page
-    /// touched first by a store costs a page fault each (the file's hole read as zeros, then
-    /// made writable); populated ahead, the records land in pages already there (BENCHMARKS.md
-    /// §5: the 64-follower loop 20 % faster).
-    fn populate(&mut self) {
+    /// Makes sure the next `bytes` bytes of records have their blocks allocated, so that
+    /// pushes of that many bytes cannot fail for want of space: a process reserves a sample's
+    /// records before it starts the sample, so that a full disk stops the run between samples.
+    pub fn reserve(&mut self, bytes: usize) -> Result<(), RecordError> {
+        let need = HEADER + self.len + bytes;
+        if need > self.backed { self.extend(need) } else { Ok(()) }
+    }
+
+    /// Allocates the file's blocks up to `need` bytes at least, and [`POPULATE_BYTES`] ahead of
+    /// what is allocated (within the map, which grows only for `need`), then faults the bytes
+    /// from the record being written on in, writable, in one system call: a page touched first
+    /// by a store costs a page fault each; populated ahead, the records land in pages already
+    /// there (BENCHMARKS.md §5: the 64-follower loop 20 % faster).
+    fn extend(&mut self, need: usize) -> Result<(), RecordError> {
+        let want = need.max(self.backed + POPULATE_BYTES);
+        while need > self.map.len() {
+            self.grow()?;
+        }
+        let to = want.min(self.map.len());
+        allocate(&self.file, &self.path, self.backed as u64, to as u64)?;
+        self.backed = to;
         let from = (HEADER + self.len) / PAGE * PAGE;
-        let to = (from + POPULATE_BYTES).min(self.map.len());
         // Failure (a kernel before 5.14) only costs the faults.
         let _ = self.map.advise_range(memmap2::Advice::PopulateWrite, from, to.saturating_sub(from));
-        self.populated = to;
+        Ok(())
     }
 
     /// Hands the whole pages before the one being written back to the kernel (the first page,
@@ -337,13 +423,12 @@ impl<T: Serialize> BinWriter<T> {
         }
     }
 
+    /// Doubles the file (sparse: no block is allocated) and maps it again.
     fn grow(&mut self) -> Result<(), RecordError> {
         let size = 2 * self.map.len() as u64;
         self.file.set_len(size).map_err(io_err(&self.path))?;
         // SAFETY: as in `map`; the old mapping is replaced before anything else touches it.
         self.map = unsafe { memmap2::MmapMut::map_mut(&self.file) }.map_err(io_err(&self.path))?;
-        // The new mapping has none of the old one's pages.
-        self.populated = 0;
         Ok(())
     }
 
@@ -352,6 +437,40 @@ impl<T: Serialize> BinWriter<T> {
         // Shrinking a mapped file is allowed; nothing touches the mapping afterwards.
         self.file.set_len((HEADER + self.len) as u64).map_err(io_err(&self.path))
     }
+}
+
+/// Allocates the blocks of bytes `from..to` of `file` (bytes that hold no data yet), so that a
+/// store through a map there cannot fault for want of space: fallocate(2), which changes no
+/// byte; where the file system has no fallocate, zeros written over the range. A full file
+/// system (or quota) is [`RecordError::NoSpace`].
+pub fn allocate(file: &File, path: &Path, from: u64, to: u64) -> Result<(), RecordError> {
+    use rustix::fs::{FallocateFlags, fallocate};
+    use rustix::io::Errno;
+    if to <= from {
+        return Ok(());
+    }
+    loop {
+        match fallocate(file, FallocateFlags::empty(), from, to - from) {
+            Ok(()) => return Ok(()),
+            Err(Errno::INTR) => {}
+            Err(Errno::OPNOTSUPP) => return write_zeros(file, path, from, to),
+            Err(e) => return Err(RecordError::io(path, e.into())),
+        }
+    }
+}
+
+/// Writes zeros over bytes `from..to` of `file` (which hold no data): the blocks a file system
+/// without fallocate allocates only when written, each write checked.
+fn write_zeros(file: &File, path: &Path, from: u64, to: u64) -> Result<(), RecordError> {
+    use std::os::unix::fs::FileExt;
+    const ZEROS: [u8; PAGE] = [0; PAGE];
+    let mut at = from;
+    while at < to {
+        let n = (to - at).min(PAGE as u64) as usize;
+        file.write_all_at(&ZEROS[..n], at).map_err(io_err(path))?;
+        at += n as u64;
+    }
+    Ok(())
 }
 
 impl<T> Drop for BinWriter<T> {
@@ -370,17 +489,53 @@ pub fn trim(path: &Path) -> Result<(), RecordError> {
     Ok(())
 }
 
-/// Writes all `items` to a recording file (the same bytes a [`BinWriter`] leaves).
+/// Makes a recording left by a process that died readable, for a report rebuilt from it: cut to
+/// its header and records ([`trim`]); a file shorter than its header counts (its last record
+/// cut) cut to its last whole record, the count with it; an empty file, or one cut inside its
+/// header (a process that died creating it), an empty recording. A file that is not a
+/// recording at all is left as it is (reading it says so).
+pub fn repair<T: Serialize + DeserializeOwned>(path: &Path) -> Result<(), RecordError> {
+    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(io_err(path))?;
+    let size = file.metadata().map_err(io_err(path))?.len();
+    let mut head = [0u8; HEADER];
+    let got = std::io::Read::read(&mut file, &mut head).map_err(io_err(path))?;
+    if (size as usize) < HEADER && MAGIC.starts_with(&head[..got.min(MAGIC.len())]) {
+        return write_bin::<T>(path, &[]);
+    }
+    if head[..8] != MAGIC[..] {
+        return Ok(());
+    }
+    let counted = u64::from_le_bytes(head[8..].try_into().unwrap_or_default());
+    if counted <= size - HEADER as u64 {
+        return trim(path);
+    }
+    // The records the file holds in whole: decoded up to the first that is cut.
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let mut rest = &bytes[HEADER..];
+    let mut whole = 0usize;
+    while let Ok((_, used)) = bincode::serde::decode_from_slice::<T, _>(rest, BINCODE) {
+        whole += used;
+        rest = &rest[used..];
+    }
+    use std::os::unix::fs::FileExt;
+    file.set_len((HEADER + whole) as u64).map_err(io_err(path))?;
+    file.write_all_at(&(whole as u64).to_le_bytes(), 8).map_err(io_err(path))
+}
+
+/// Writes all `items` to a recording file (the same bytes a [`BinWriter`] leaves), whole or
+/// not at all ([`atomic::write_with`]).
 pub fn write_bin<T: Serialize>(path: &Path, items: &[T]) -> Result<(), RecordError> {
     let mut records = Vec::new();
     for x in items {
         bincode::serde::encode_into_std_write(x, &mut records, BINCODE)
             .map_err(|e| RecordError::Format { path: path.display().to_string(), reason: e.to_string() })?;
     }
-    let mut out = BufWriter::new(File::create(path).map_err(io_err(path))?);
-    out.write_all(&header(records.len())).map_err(io_err(path))?;
-    out.write_all(&records).map_err(io_err(path))?;
-    out.flush().map_err(io_err(path))
+    atomic::write_with(path, |file| {
+        let mut out = BufWriter::new(file);
+        out.write_all(&header(records.len()))?;
+        out.write_all(&records)?;
+        out.flush()
+    })
 }
 
 /// Reads every record of a recording file, its magic and length checked: a file that is not a
@@ -547,6 +702,20 @@ impl Line {
     }
 }
 
+// The bytes of a row of each CSV view, upper estimates from real runs (a row's numbers are as
+// long as their shortest round-trip text): the free-space check counts them
+// (`run_dir::disk_size`), `--csv auto` weighs the first two (`run_dir::csv_size`).
+/// Bytes of a vehicle state's row of states.csv (helix: 321 B).
+pub const CSV_STATE_ROW: u64 = 330;
+/// Bytes of a follower's row of `follower-<id>.csv`, without age columns (helix: 780 B).
+pub const CSV_FOLLOWER_ROW: u64 = 800;
+/// Bytes of an age column of a row of `follower-<id>.csv` (a comma and a time, s).
+pub const CSV_AGE_COLUMN: u64 = 24;
+/// Bytes of a row of events.csv (helix: 15 B).
+pub const CSV_EVENT_ROW: u64 = 40;
+/// Bytes of a row of thrusters.csv (helix with a thruster fault: 154 B).
+pub const CSV_THRUSTER_ROW: u64 = 200;
+
 /// Bytes a CSV writer holds before it writes them out: a large buffer for the few big files
 /// (states, events), a small one for the per-follower files, of which a run may write 1024 at
 /// once.
@@ -556,8 +725,10 @@ pub const CSV_BUFFER_SMALL: usize = 1 << 15;
 
 /// A CSV file written row by row, its text held in a buffer of a fixed size: memory that does
 /// not grow with the file.
+/// It is written to a temporary renamed over the file once complete ([`atomic::AtomicFile`]):
+/// a view cut by a full disk leaves the one it replaced.
 struct Csv {
-    out: File,
+    out: atomic::AtomicFile,
     line: Line,
     path: std::path::PathBuf,
     limit: usize,
@@ -565,7 +736,7 @@ struct Csv {
 
 impl Csv {
     fn create(path: &Path, header: &str, limit: usize) -> Result<Self, RecordError> {
-        let out = File::create(path).map_err(io_err(path))?;
+        let out = atomic::AtomicFile::create(path)?;
         let mut line = Line::new(limit + 4096);
         line.buf.extend_from_slice(header.as_bytes());
         line.buf.push(b'\n');
@@ -577,13 +748,13 @@ impl Csv {
         if self.line.buf.len() > self.limit { self.flush() } else { Ok(()) }
     }
     fn flush(&mut self) -> Result<(), RecordError> {
-        self.out.write_all(&self.line.buf).map_err(io_err(&self.path))?;
+        self.out.file().write_all(&self.line.buf).map_err(io_err(&self.path))?;
         self.line.buf.clear();
         Ok(())
     }
     fn finish(mut self) -> Result<(), RecordError> {
         self.flush()?;
-        self.out.flush().map_err(io_err(&self.path))
+        self.out.commit().map(drop)
     }
 }
 
@@ -751,4 +922,67 @@ pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(
         prev = Some(step);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each record size at most is the encoding of a record whose integers are at their largest.
+    #[test]
+    fn the_largest_records_take_the_bytes_reserved_for_them() {
+        let state = StateSample {
+            step: u64::MAX,
+            id: u32::MAX,
+            alive: true,
+            eta: [1.0; 6],
+            nu: [1.0; 6],
+            eta_dot: [1.0; 6],
+            disturbance: [1.0; 6],
+        };
+        assert_eq!(encoded_len(&state).unwrap(), STATE_RECORD_MAX);
+        let sample = FollowerSample {
+            step: u64::MAX,
+            eta_tilde: [1.0; 6],
+            nu_tilde: [1.0; 6],
+            f_hat: [1.0; 6],
+            gamma_hat: 1.0,
+            chi_c: [1.0; 6],
+            tau_bar: [1.0; 6],
+            tau: [1.0; 6],
+            thrust: [1.0; 8],
+            event: true,
+            seq: u64::MAX,
+        };
+        assert_eq!(encoded_len(&sample).unwrap(), FOLLOWER_RECORD_MAX);
+        let event = EventRow { step: u64::MAX, follower: u32::MAX, seq: u64::MAX };
+        assert_eq!(encoded_len(&event).unwrap(), EVENT_RECORD_MAX);
+        let thrust = ThrustRow { step: u64::MAX, follower: u32::MAX, applied: [1.0; 8] };
+        assert_eq!(encoded_len(&thrust).unwrap(), THRUST_RECORD_MAX);
+        let link =
+            LinkSample { step: u64::MAX, from: u32::MAX, to: u32::MAX, sent: true, delivered: u32::MAX, age: u64::MAX };
+        assert_eq!(encoded_len(&link).unwrap(), LINK_RECORD_MAX);
+    }
+
+    /// A recording whose last record was cut (its file shorter than its header counts), or that
+    /// is empty, reads whole once repaired: the records before the cut, or none.
+    #[test]
+    fn a_cut_recording_is_repaired_to_its_whole_records() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.bin");
+        let rows: Vec<EventRow> = (0..50).map(|k| EventRow { step: k, follower: 1, seq: k + 1 }).collect();
+        write_bin(&path, &rows).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
+        assert!(read_bin::<EventRow>(&path).is_err());
+        repair::<EventRow>(&path).unwrap();
+        assert_eq!(read_bin::<EventRow>(&path).unwrap(), rows[..49]);
+        std::fs::write(&path, b"").unwrap();
+        repair::<EventRow>(&path).unwrap();
+        assert_eq!(read_bin::<EventRow>(&path).unwrap(), Vec::<EventRow>::new());
+        // Not a recording: left for the reader to name.
+        std::fs::write(&path, b"P6 an image").unwrap();
+        repair::<EventRow>(&path).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"P6 an image");
+    }
 }

@@ -339,6 +339,10 @@ pub struct Report {
     /// metric above covers only the samples before it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diverged: Option<Diverged>,
+    /// The file the disk had no room for (absent when it had): the run stopped at the first
+    /// sample it could not record, and every metric above covers the samples before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub no_space: Option<NoSpace>,
 }
 
 /// What the shared-memory transport did in a `muv run`.
@@ -429,6 +433,17 @@ pub struct RunInfo {
     pub diverged: Option<Diverged>,
     /// The scenario's thruster faults ([`thruster_fault_infos`]).
     pub thruster_faults: Vec<ThrusterFaultInfo>,
+    /// The file the disk had no room for, if it had none: the metrics cover the samples before.
+    pub no_space: Option<NoSpace>,
+}
+
+impl RunInfo {
+    /// The first sample the metrics leave out: the one where the run diverged or could not be
+    /// recorded (`u64::MAX` for a run that did neither).
+    pub fn end(&self) -> u64 {
+        let diverged = self.diverged.as_ref().map_or(u64::MAX, |d| d.step);
+        diverged.min(self.no_space.as_ref().map_or(u64::MAX, |n| n.step))
+    }
 }
 
 /// The scenario's `[[thruster_fault]]`s with whether the thrusters left at each one's sample
@@ -465,7 +480,7 @@ pub fn formation_error(s: &FollowerSample) -> f64 {
 pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
     // A diverged run's metrics cover the samples before the divergence: the sample where a
     // follower's numbers stopped being numbers is recorded, but is no result.
-    let end = info.diverged.as_ref().map_or(u64::MAX, |d| d.step);
+    let end = info.end();
     let followers = record
         .followers
         .iter()
@@ -633,6 +648,7 @@ pub fn build_with(info: &RunInfo, followers: Vec<FollowerReport>) -> Report {
         bounds: None,
         runtime: None,
         diverged: info.diverged.clone(),
+        no_space: info.no_space.clone(),
     }
 }
 
@@ -888,6 +904,26 @@ impl std::fmt::Display for Diverged {
 impl From<crate::fleet::engine::Divergence> for Diverged {
     fn from(d: crate::fleet::engine::Divergence) -> Self {
         Diverged { at_s: d.at_s, step: d.step, follower: d.follower, what: d.what.to_string() }
+    }
+}
+
+/// The end of a run whose disk filled (report.json's `no_space`): the file that had no room,
+/// and the first sample that could not be recorded; the report covers the `step` samples before.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NoSpace {
+    /// The file, by its name in the run directory (`states.bin`, `follower-2.bin`, …).
+    pub file: String,
+    /// The sample that could not be recorded, k: the metrics cover the samples before it.
+    pub step: u64,
+    /// Its time t_k, s.
+    pub at_s: f64,
+}
+
+impl NoSpace {
+    /// The end of a run at sample `step` (of `dt` s) because `path` had no room.
+    pub fn at(path: &std::path::Path, step: u64, dt: f64) -> NoSpace {
+        let file = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
+        NoSpace { file, step, at_s: step as f64 * dt }
     }
 }
 

@@ -16,8 +16,11 @@
 use std::path::{Path, PathBuf};
 
 use crate::fleet::scenario::{Scenario, ScenarioError};
+use crate::output::atomic;
 use crate::output::digest::CsvViews;
-use crate::output::record::{self, RecordError, RunRecord};
+use crate::output::record::{
+    self, CSV_AGE_COLUMN, CSV_EVENT_ROW, CSV_FOLLOWER_ROW, CSV_STATE_ROW, CSV_THRUSTER_ROW, RecordError, RunRecord,
+};
 use crate::output::report::Report;
 use crate::paper::control::ControllerKind;
 
@@ -77,6 +80,15 @@ pub enum RunDirError {
     /// A recording could not be written or read.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// The disk had no room for the CSV views at the end of a run: its report.json is written
+    /// (in the room the run reserved), the views are not.
+    #[error("{source}: the CSV views are not written, report.json is; `muv export {} --csv` writes them once there is room", .dir.display())]
+    ViewsNoRoom {
+        /// The view that had no room ([`RecordError::NoSpace`]).
+        source: RecordError,
+        /// The run directory.
+        dir: PathBuf,
+    },
     /// A report could not be encoded.
     #[error("{0}")]
     Encode(String),
@@ -261,12 +273,33 @@ impl RunDir {
             .collect()
     }
     /// Cuts every recording a run of `scenario` left (the vehicles', events.bin, links.bin,
-    /// thrusters.bin) to its header and records: a killed writer leaves its mapped file at the
-    /// size it had room for. A file written whole is left as it is.
+    /// thrusters.bin) to its header and whole records ([`record::repair`]): a killed writer
+    /// leaves its mapped file at the size it had room for, a file cut short (its last record)
+    /// loses that record, an empty one (a process that died creating it) reads as no records. A
+    /// file written whole is left as it is.
     pub fn trim_recordings(&self, scenario: &Scenario) -> Result<(), RecordError> {
-        let others = [self.events_bin(), self.links_bin(), self.thrusters_bin()];
-        for path in self.vehicle_recordings(scenario).into_iter().chain(others).filter(|p| p.exists()) {
-            record::trim(&path)?;
+        use crate::fleet::engine::StateSample;
+        fn repair<T: serde::Serialize + serde::de::DeserializeOwned>(path: PathBuf) -> Result<(), RecordError> {
+            if path.exists() { record::repair::<T>(&path) } else { Ok(()) }
+        }
+        repair::<StateSample>(self.states_bin())?;
+        for id in scenario.follower_ids() {
+            repair::<crate::paper::control::FollowerSample>(self.follower_bin(id))?;
+        }
+        repair::<record::EventRow>(self.events_bin())?;
+        repair::<crate::fleet::link::LinkSample>(self.links_bin())?;
+        repair::<record::ThrustRow>(self.thrusters_bin())
+    }
+
+    /// Removes what processes of the run that died left of their writes ([`atomic::temporary`]
+    /// files: a reservation, a view cut short), before a report is rebuilt from the recordings.
+    pub fn remove_temporaries(&self) -> Result<(), RunDirError> {
+        let entries = std::fs::read_dir(&self.path).map_err(RunDirError::io(&self.path))?;
+        for entry in entries.flatten() {
+            if entry.file_name().to_str().is_some_and(atomic::is_temporary) {
+                let path = entry.path();
+                std::fs::remove_file(&path).map_err(RunDirError::io(&path))?;
+            }
         }
         Ok(())
     }
@@ -339,11 +372,16 @@ impl RunDir {
             Err(e) => return Err(usage(e.to_string())),
         }
         let s = self.scenario();
-        std::fs::write(&s, scenario.resolved_toml(Self::VEHICLE))
+        atomic::write(&s, scenario.resolved_toml(Self::VEHICLE).as_bytes())
             .map_err(|e| usage(format!("cannot be written: {e}")))?;
-        let v = self.vehicle();
-        std::fs::write(&v, scenario.vehicle_toml()).map_err(RunDirError::io(&v))?;
+        atomic::write(&self.vehicle(), scenario.vehicle_toml().as_bytes())?;
         Ok(())
+    }
+
+    /// Reserves the blocks of the report of a run of `scenario` ([`atomic::reserve`]): taken
+    /// when the run starts, so that a disk full at its end still takes its report.
+    pub fn reserve_report(&self, scenario: &Scenario) -> Result<atomic::Reservation, RunDirError> {
+        Ok(atomic::reserve(&self.report(), report_size(scenario))?)
     }
 
     /// The resolved scenario of the run (what every process of `muv run` and the figures read).
@@ -355,7 +393,8 @@ impl RunDir {
     pub fn write_report(&self, report: &Report) -> Result<(), RunDirError> {
         let path = self.report();
         let json = serde_json::to_string_pretty(report).map_err(|e| RunDirError::Encode(e.to_string()))?;
-        std::fs::write(&path, json + "\n").map_err(RunDirError::io(&path))
+        // Whole or not at all: a report cut by a full disk would block every later command.
+        Ok(atomic::write(&path, (json + "\n").as_bytes())?)
     }
 
     /// A run that ended without its report (killed before it wrote one), and what ran it: `None`
@@ -445,59 +484,130 @@ impl AsRef<Path> for RunDir {
     }
 }
 
-/// Bytes per sample of a vehicle state's row of states.csv, an upper estimate from real runs
-/// (helix: 321 B).
-pub const CSV_STATE_ROW: u64 = 330;
-/// Bytes per sample of a follower's row of `follower-<id>.csv`, upper estimate (helix: 780 B).
-pub const CSV_FOLLOWER_ROW: u64 = 800;
-/// Bytes per sample of a vehicle state's record in states.bin, an upper estimate from real runs
-/// (helix: 196 B).
-const STATE_RECORD: u64 = 230;
-/// Bytes per sample of a follower's record in `follower-<id>.bin`, upper estimate (helix: 364 B).
-const FOLLOWER_RECORD: u64 = 400;
-
-/// An upper estimate of the bytes of a run's CSV views (states.csv and the follower CSVs).
+/// An upper estimate of the bytes of a run's CSV views (states.csv and the follower CSVs): what
+/// `--csv auto` weighs.
 pub fn csv_size(scenario: &Scenario) -> u64 {
     let n = scenario.file.followers.len() as u64;
     scenario.steps().saturating_mul((n + 1) * CSV_STATE_ROW + n * CSV_FOLLOWER_ROW)
 }
 
-/// An upper estimate of the bytes of the CSV views a run writes with `--csv views` (`auto`
-/// resolved as the run resolves it).
-fn views_size(scenario: &Scenario, views: CsvViews) -> u64 {
-    let vehicles = scenario.file.followers.len() as u64 + 1;
-    match views.resolve(scenario).0 {
-        CsvViews::All | CsvViews::Auto => csv_size(scenario),
-        CsvViews::Vehicles => scenario.steps().saturating_mul(vehicles * CSV_STATE_ROW),
-        CsvViews::None => 0,
+/// An estimate of the bytes of report.json for `scenario`, high (the helix's 4 followers: 16 KB
+/// of 28 KiB), and what a run reserves for it when it starts ([`RunDir::reserve_report`]).
+pub fn report_size(scenario: &Scenario) -> u64 {
+    let n = scenario.file.followers.len() as u64;
+    let faults = scenario.file.thruster_faults.len() as u64;
+    REPORT_BYTES + n * REPORT_FOLLOWER_BYTES + edges(scenario) * REPORT_EDGE_BYTES + faults * REPORT_FAULT_BYTES
+}
+
+/// An estimate of the bytes of physics.json (the physics' summary of a `muv run`), high, and
+/// what the physics reserves for it when it starts.
+pub fn physics_summary_size(scenario: &Scenario) -> u64 {
+    let faults = scenario.file.thruster_faults.len() as u64;
+    REPORT_BYTES + edges(scenario) * REPORT_EDGE_BYTES + faults * REPORT_FAULT_BYTES
+}
+
+/// report.json without its followers, edges and faults (the helix: 3 KB), bytes, high.
+const REPORT_BYTES: u64 = 8 << 10;
+/// report.json per follower (the helix: 2.5 KB), per directed edge (its `edges` and `links`
+/// entries: under 500 B) and per fault (under 300 B), bytes, high.
+const REPORT_FOLLOWER_BYTES: u64 = 4 << 10;
+const REPORT_EDGE_BYTES: u64 = 1 << 10;
+const REPORT_FAULT_BYTES: u64 = 1 << 9;
+/// The run's small files: scenario.toml, vehicle.toml, sim.json or processes.json and
+/// monitor.json (under 4 KB each for the helix), bytes, high.
+const RUN_FILES_BYTES: u64 = 64 << 10;
+
+fn edges(scenario: &Scenario) -> u64 {
+    scenario.file.followers.iter().map(|f| f.neighbours.len() as u64).sum()
+}
+
+/// The bytes a run writes to its directory, file by file: what the free-space check counts
+/// ([`disk_size`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DiskSize {
+    /// (file, bytes at most), in the order a run writes them; `follower-<id>.bin` and
+    /// `follower-<id>.csv` stand for every follower's.
+    pub files: Vec<(&'static str, u64)>,
+}
+
+impl DiskSize {
+    /// The bytes of one file (0 for one the run does not write).
+    pub fn of(&self, file: &str) -> u64 {
+        self.files.iter().filter(|(f, _)| *f == file).map(|(_, b)| b).sum()
+    }
+    /// All of them (checked: `None` past a u64).
+    pub fn total(&self) -> Option<u64> {
+        self.files.iter().try_fold(0u64, |t, (_, b)| t.checked_add(*b))
     }
 }
 
-/// Bytes per sample and edge of `links.bin` and of an age column, upper estimate (helix with
-/// lossy links: about 8 B of record and 5 B of CSV).
-const LINK_BYTES_PER_SAMPLE: u64 = 24;
+/// What a run of `scenario` writes with the CSV `views` (`auto` resolved as the run resolves it):
+/// the recordings at most (every record at its largest encoding, [`record::STATE_RECORD_MAX`]
+/// and the others, which the writers reserve per sample; an event for every follower at every
+/// sample; the [`record::POPULATE_BYTES`] each writer allocates ahead), the views and the JSON
+/// files estimated high. `None` when the bytes do not even fit in a u64.
+pub fn disk_size(scenario: &Scenario, views: CsvViews) -> Option<DiskSize> {
+    let steps = scenario.steps();
+    let n = scenario.file.followers.len() as u64;
+    let ideal = scenario.network().is_ideal();
+    let thrusters = !scenario.file.thruster_faults.is_empty();
+    let edges = edges(scenario);
+    // One recording: `records` records of at most `len` bytes, its header, the room ahead.
+    let bin = |records: u64, len: usize| -> Option<u64> {
+        steps
+            .checked_mul(records)?
+            .checked_mul(len as u64)?
+            .checked_add((record::HEADER + record::POPULATE_BYTES) as u64)
+    };
+    let rows = |rows: u64, len: u64| steps.checked_mul(rows)?.checked_mul(len);
+    let mut files = vec![
+        ("states.bin", bin(n + 1, record::STATE_RECORD_MAX)?),
+        ("follower-<id>.bin", bin(1, record::FOLLOWER_RECORD_MAX)?.checked_mul(n)?),
+        ("events.bin", bin(n, record::EVENT_RECORD_MAX)?),
+    ];
+    if thrusters {
+        files.push(("thrusters.bin", bin(n, record::THRUST_RECORD_MAX)?));
+    }
+    if !ideal {
+        files.push(("links.bin", bin(edges, record::LINK_RECORD_MAX)?));
+    }
+    let views = views.resolve(scenario).0;
+    if views != CsvViews::None {
+        files.push(("states.csv", rows(n + 1, CSV_STATE_ROW)?));
+        files.push(("events.csv", rows(n, CSV_EVENT_ROW)?));
+        if thrusters {
+            files.push(("thrusters.csv", rows(n, CSV_THRUSTER_ROW)?));
+        }
+    }
+    if matches!(views, CsvViews::All | CsvViews::Auto) {
+        // A follower's rows, and an age column per neighbour where the links are not ideal.
+        let ages = if ideal { 0 } else { rows(edges, CSV_AGE_COLUMN)? };
+        files.push(("follower-<id>.csv", rows(n, CSV_FOLLOWER_ROW)?.checked_add(ages)?));
+    }
+    files.push(("report.json", report_size(scenario)));
+    files.push(("physics.json", physics_summary_size(scenario)));
+    files.push(("scenario.toml, vehicle.toml, sim.json, processes.json, monitor.json", RUN_FILES_BYTES));
+    Some(DiskSize { files })
+}
 
-/// What a run of `scenario` will write to disk (its recordings and the CSV `views` it writes)
-/// and what its record takes in memory where one is held (`muv sweep` derives its reports from
-/// records in memory), bytes (checked arithmetic: `None` when it does not even fit in a u64).
+/// What a run of `scenario` will write to disk ([`disk_size`]: its recordings, the CSV `views`
+/// it writes, its JSON files) and what its record takes in memory where one is held (`muv
+/// sweep` derives its reports from records in memory), bytes (checked arithmetic: `None` when
+/// it does not even fit in a u64).
 pub fn run_size(scenario: &Scenario, views: CsvViews) -> Option<(u64, u64)> {
     let samples = scenario.steps();
     let n = scenario.file.followers.len() as u64;
-    let per_sample_disk = (n + 1).checked_mul(STATE_RECORD)?.checked_add(n.checked_mul(FOLLOWER_RECORD)?)?;
     let state = std::mem::size_of::<crate::fleet::engine::StateSample>() as u64;
     let follower = std::mem::size_of::<crate::paper::control::FollowerSample>() as u64;
     let per_sample_memory = (n + 1).checked_mul(state)?.checked_add(n.checked_mul(follower)?)?;
-    // Links that are not ideal: one `LinkSample` per edge per sample, and an age column per edge.
-    let edges: u64 = scenario.file.followers.iter().map(|f| f.neighbours.len() as u64).sum();
-    let (link_disk, link_memory) = if scenario.network().is_ideal() {
-        (0, 0)
+    // Links that are not ideal: one `LinkSample` per edge per sample.
+    let link_memory = if scenario.network().is_ideal() {
+        0
     } else {
-        let link = std::mem::size_of::<crate::fleet::link::LinkSample>() as u64;
-        (edges.checked_mul(LINK_BYTES_PER_SAMPLE)?, edges.checked_mul(link)?)
+        edges(scenario).checked_mul(std::mem::size_of::<crate::fleet::link::LinkSample>() as u64)?
     };
-    let per_sample_disk = per_sample_disk.checked_add(link_disk)?;
     let per_sample_memory = per_sample_memory.checked_add(link_memory)?;
-    let disk = samples.checked_mul(per_sample_disk)?.checked_add(views_size(scenario, views))?;
+    let disk = disk_size(scenario, views)?.total()?;
     Some((disk, samples.checked_mul(per_sample_memory)?))
 }
 
@@ -672,6 +782,46 @@ mod tests {
         let (records, _) = run_size(&s, CsvViews::None).expect("size");
         assert!(records < need / 2, "{records} of {need}");
         assert!(room(&s, CsvViews::None, 0, Some((dir, records)), None).is_ok());
+    }
+
+    /// Every file a run writes is in the estimate, at the record sizes the writers reserve:
+    /// thrusters.bin and its view with thruster faults, links.bin and the age columns with links
+    /// that are not ideal, the followers' logs, events.bin, the views `--csv` writes, report.json.
+    #[test]
+    fn the_estimate_counts_every_file_a_run_writes() {
+        let plain = helix(30.0);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+        let sets = ["scenario.duration=30", "links.loss=\"gilbert_elliott\"", "links.latency_s=0.05"];
+        let overrides: Vec<crate::fleet::scenario::Override> =
+            sets.iter().map(|s| s.parse().expect("override")).collect();
+        let mut faulty = Scenario::load(&path, &overrides).expect("helix");
+        faulty.file.thruster_faults.push("2:3@10=off".parse().expect("thruster fault"));
+        let (steps, n, edges) = (plain.steps(), 4u64, edges(&plain));
+        let bin =
+            |records: u64, len: usize| steps * records * len as u64 + (record::HEADER + record::POPULATE_BYTES) as u64;
+
+        let p = disk_size(&plain, CsvViews::All).expect("size");
+        assert_eq!(p.of("states.bin"), bin(n + 1, record::STATE_RECORD_MAX));
+        assert_eq!(p.of("follower-<id>.bin"), n * bin(1, record::FOLLOWER_RECORD_MAX));
+        assert_eq!(p.of("events.bin"), bin(n, record::EVENT_RECORD_MAX));
+        assert_eq!((p.of("thrusters.bin"), p.of("links.bin"), p.of("thrusters.csv")), (0, 0, 0));
+        assert_eq!(p.of("report.json"), report_size(&plain));
+        assert!(p.of("states.csv") > 0 && p.of("events.csv") > 0 && p.of("follower-<id>.csv") > 0);
+
+        let f = disk_size(&faulty, CsvViews::All).expect("size");
+        assert_eq!(f.of("thrusters.bin"), bin(n, record::THRUST_RECORD_MAX));
+        assert_eq!(f.of("links.bin"), bin(edges, record::LINK_RECORD_MAX));
+        assert_eq!(f.of("thrusters.csv"), steps * n * CSV_THRUSTER_ROW);
+        assert_eq!(f.of("follower-<id>.csv"), p.of("follower-<id>.csv") + steps * edges * CSV_AGE_COLUMN);
+        assert!(f.of("report.json") > p.of("report.json"));
+        assert_eq!(run_size(&faulty, CsvViews::All).expect("size").0, f.total().expect("total"));
+
+        // The views `--csv` writes, and only those.
+        let none = disk_size(&faulty, CsvViews::None).expect("size");
+        assert!(none.files.iter().all(|(file, _)| !file.ends_with(".csv")), "{none:?}");
+        let vehicles = disk_size(&faulty, CsvViews::Vehicles).expect("size");
+        assert_eq!(vehicles.of("follower-<id>.csv"), 0);
+        assert_eq!(vehicles.of("thrusters.csv"), f.of("thrusters.csv"));
     }
 
     #[test]

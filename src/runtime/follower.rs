@@ -12,7 +12,7 @@ use crate::ipc::{
     self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg,
     Sub, ThrustMsg,
 };
-use crate::output::record::BinWriter;
+use crate::output::record::{BinWriter, FOLLOWER_RECORD_MAX};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::{ControlParams, ControllerKind, Edge, Follower, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
@@ -275,8 +275,9 @@ impl FollowerProcess {
         };
 
         let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
-        // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
-        let log_bytes = scenario.steps() as usize * 400;
+        // Room for the whole run up front (sparse: allocated a sample at a time, see `sample`); a
+        // killed follower loses nothing.
+        let log_bytes = scenario.steps() as usize * FOLLOWER_RECORD_MAX;
         let log = if cfg.restart_at.is_some() {
             BinWriter::append(&log_path, log_bytes)?
         } else {
@@ -369,6 +370,9 @@ impl FollowerProcess {
     /// Runs the sample of `own` (whose neighbours' states are all in): the law, the thrust
     /// command on an event, the log, the step-done.
     fn sample(&mut self, own: &StateMsg) -> Result<(), Error> {
+        // The sample's record has room before anything of the sample is done: a log the disk
+        // has no room for ends this process here, and the physics sees its death.
+        self.log.reserve(FOLLOWER_RECORD_MAX)?;
         let step = own.step;
         let params = &self.params;
         // Samples missed (the process was stopped or starved in a real-time run; lockstep waits

@@ -165,6 +165,8 @@ pub struct Launcher<'a> {
     // Followers on other hosts: the bridge to their agents.
     #[cfg(feature = "hosts")]
     bridge: Option<crate::runtime::hosts::bridge::Bridge>,
+    // The blocks report.json is written into at the end (a disk that fills still takes it).
+    _report_room: crate::output::atomic::Reservation,
     // Last: held until the run's files are gone; while it is, no `muv clean` touches them.
     _lock: stale::RunLock,
 }
@@ -202,6 +204,7 @@ impl<'a> Launcher<'a> {
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
         let created = !run_dir.path().exists();
         run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
+        let report_room = run_dir.reserve_report(&scenario)?;
         let dir = run_dir.path().to_path_buf();
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
         // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
@@ -251,6 +254,7 @@ impl<'a> Launcher<'a> {
             monitor_ended_at: None,
             #[cfg(feature = "hosts")]
             bridge,
+            _report_room: report_room,
             _lock: lock,
         })
     }
@@ -316,6 +320,14 @@ impl<'a> Launcher<'a> {
         let report = outcome?;
         for w in warnings(&report) {
             eprintln!("muv: warning: {w}");
+        }
+        // The disk filled: the physics stopped the run at the sample it could not record.
+        if let Some(e) = Error::no_space(&dir, &report) {
+            if !self.cfg.quiet {
+                eprint!("{}", run_dir::summary_table(&report));
+                eprintln!("run directory: {}", dir.display());
+            }
+            return Err(e);
         }
         if physics_status.is_none_or(|s| !s.success()) && !report.interrupted {
             use std::os::unix::process::ExitStatusExt;
@@ -529,11 +541,14 @@ fn gather(
         deadline_misses: physics.deadline_misses,
         diverged: physics.diverged.clone(),
         thruster_faults: crate::output::report::thruster_fault_infos(scenario),
+        no_space: physics.no_space.clone(),
     };
     let (views, skipped) = cfg.csv.resolve(scenario);
     if let Some(why) = skipped {
         eprintln!("muv: {why}");
     }
+    // On a full disk the report goes in its reserved room; the views wait for `muv export`.
+    let views = if info.no_space.is_some() { crate::sim::no_views(views, dir) } else { views };
     let mut report = crate::output::digest::finish(&run_dir, scenario, &info, derive_events, views)?;
     report.runtime = Some(crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
@@ -711,6 +726,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());
+    RunDir::new(dir).remove_temporaries()?;
     gather(dir, &scenario, &cfg, wall_s, false, None, Vec::new())
 }
 

@@ -82,6 +82,10 @@ pub struct PhysicsSummary {
     /// `muv report DIR` does).
     #[serde(default)]
     pub launcher_gone: bool,
+    /// The file the disk had no room for, if it filled: the run stopped at that sample, cleanly
+    /// (`error` says it in words).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub no_space: Option<crate::output::report::NoSpace>,
     /// Per directed edge (from, to, its link, its counts), as the physics' [`Network`] decided
     /// them: report.json's `links`.
     ///
@@ -152,11 +156,12 @@ pub fn quiet_iceoryx2_logs() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 }
 
-/// Writes a JSON summary file.
+/// Writes a JSON summary file, whole or not at all (a reservation of this process's for it is
+/// used: [`crate::output::atomic`]).
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
     let text = serde_json::to_string_pretty(value)
         .map_err(|source| Error::Json { what: path.display().to_string(), source })?;
-    std::fs::write(path, text).map_err(Error::io(path))
+    Ok(crate::output::atomic::write(path, text.as_bytes())?)
 }
 
 /// Reads a JSON summary file.

@@ -19,9 +19,10 @@ use crate::ipc::{
     self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role,
     StateMsg, StepDoneMsg, Sub, ThrustMsg,
 };
-use crate::output::record::{BinWriter, ThrustRow};
-use crate::output::report::{Fault, FaultKind};
-use crate::output::run_dir::RunDir;
+use crate::output::atomic;
+use crate::output::record::{BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST_RECORD_MAX, ThrustRow};
+use crate::output::report::{Fault, FaultKind, NoSpace};
+use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 use crate::runtime::process::ProcessRole;
 use crate::runtime::{self, Flow, PhysicsSummary};
@@ -357,6 +358,8 @@ pub struct PhysicsProcess<'a> {
     // The applied thrust per follower and sample (runs with thruster faults only).
     thrusters: Option<BinWriter<ThrustRow>>,
     summary: PhysicsSummary,
+    // The blocks physics.json is written into at the end.
+    summary_room: atomic::Reservation,
     round_trips: Vec<f64>,
     jitter: Vec<f64>,
     // Reused every sample.
@@ -421,8 +424,8 @@ impl<'a> PhysicsProcess<'a> {
         };
         let mut delivery_services = Vec::new();
         if !links.network.is_ideal() {
-            // Room for the whole run up front (≈ 10 B per edge and sample).
-            let bytes = scenario.steps() as usize * links.network.edges() * 16;
+            // Room for the whole run up front (sparse: allocated a sample at a time).
+            let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
             links.log = Some(BinWriter::create(&RunDir::new(&cfg.dir).links_bin(), bytes)?);
             for f in &scenario.file.followers {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
@@ -474,13 +477,16 @@ impl<'a> PhysicsProcess<'a> {
             awaiting_return: Vec::new(),
             detection_ms: Vec::new(),
         };
-        // Room for the whole run up front (≈ 170 B per state); a killed physics loses nothing.
-        let log_bytes = params.steps as usize * (n + 1) * 180;
+        // Room for the whole run up front (sparse: allocated a sample at a time, see `step`); a
+        // killed physics loses nothing.
+        let log_bytes = params.steps as usize * (n + 1) * STATE_RECORD_MAX;
         let log = BinWriter::<StateSample>::create(&RunDir::new(&cfg.dir).states_bin(), log_bytes)?;
+        // The summary's room, taken now: a disk that fills during the run still takes it.
+        let summary_room =
+            atomic::reserve(&runtime::physics_summary_path(&cfg.dir), run_dir::physics_summary_size(&scenario))?;
         let plant = Plant::new(&scenario);
-        // (≈ 80 B per row.)
         let thrusters = if plant.has_thruster_faults() {
-            let bytes = params.steps as usize * n * 96;
+            let bytes = params.steps as usize * n * THRUST_RECORD_MAX;
             Some(BinWriter::<ThrustRow>::create(&RunDir::new(&cfg.dir).thrusters_bin(), bytes)?)
         } else {
             None
@@ -516,6 +522,7 @@ impl<'a> PhysicsProcess<'a> {
             faults,
             log,
             summary: PhysicsSummary::default(),
+            summary_room,
             round_trips: Vec::with_capacity(params.steps as usize),
             jitter: Vec::new(),
             snapshot: Vec::with_capacity(n + 1),
@@ -542,6 +549,9 @@ impl<'a> PhysicsProcess<'a> {
             return Ok(Flow::Done(()));
         }
         let dt = self.params.control.dt;
+        // Before anything of the sample happens: a disk that filled stops the run here, with
+        // every file holding the samples before whole.
+        self.reserve_sample()?;
         let sample_start = self.pace(k);
         let ids = &self.done.roster.ids;
         let restarted = inject(self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
@@ -610,6 +620,20 @@ impl<'a> PhysicsProcess<'a> {
             self.bar.set_position(k);
         }
         Ok(Flow::Continue)
+    }
+
+    /// Allocates the room of one sample in every recording of the physics: its states, its
+    /// link samples, its applied thrust ([`BinWriter::reserve`]).
+    fn reserve_sample(&mut self) -> Result<(), Error> {
+        let n = self.done.roster.ids.len();
+        self.log.reserve((n + 1) * STATE_RECORD_MAX)?;
+        if let Some(log) = self.links.log.as_mut() {
+            log.reserve(self.links.network.edges() * LINK_RECORD_MAX)?;
+        }
+        if let Some(log) = self.thrusters.as_mut() {
+            log.reserve(n * THRUST_RECORD_MAX)?;
+        }
+        Ok(())
     }
 
     /// Sleeps until sample `k` is due (real time) and returns when the sample started.
@@ -682,6 +706,14 @@ impl<'a> PhysicsProcess<'a> {
                 self.summary.diverged = Some(d);
                 Ok(())
             }
+            // So is a disk that filled: the run stopped at the sample it could not record, and
+            // the launcher says so.
+            Err(Error::Record(e)) if e.no_space_path().is_some() => {
+                let path = std::path::Path::new(e.no_space_path().unwrap_or_default());
+                self.summary.no_space = Some(NoSpace::at(path, self.summary.steps, self.params.control.dt));
+                self.summary.error = Some(e.to_string());
+                Ok(())
+            }
             other => other,
         };
         let summary = &mut self.summary;
@@ -707,7 +739,7 @@ impl<'a> PhysicsProcess<'a> {
             let _ = child.kill();
             let _ = child.wait();
         }
-        let PhysicsProcess { log, thrusters, summary, cfg, links, .. } = self;
+        let PhysicsProcess { log, thrusters, summary, cfg, links, summary_room, .. } = self;
         log.finish()?;
         if let Some(log) = links.log {
             log.finish()?;
@@ -716,6 +748,7 @@ impl<'a> PhysicsProcess<'a> {
             t.finish()?;
         }
         runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
+        drop(summary_room);
         result.map(|()| summary)
     }
 }

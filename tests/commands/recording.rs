@@ -326,3 +326,54 @@ fn ctrl_c_and_sigterm_stop_muv_sim_with_its_report() {
         assert!(!dir.join("sim.json").exists());
     }
 }
+
+/// A disk that passes the free-space check and then fills (another process takes the rest of it
+/// while the run goes) stops a `muv sim` at the first sample it cannot record, never with
+/// SIGBUS: exit 1, a message naming the file and the samples, report.json whole (in the room it
+/// reserved at the start) covering exactly the samples the recordings hold, no journal left;
+/// once there is room again, `muv export DIR --csv` writes the views it left out.
+///
+/// Deterministic in its outcome: the tmpfs is sized from the run's estimate, the test waits for
+/// the first record (the check is behind the run) and then fills it to its last block; the
+/// writers hold at most 64 KiB ahead each, so the run stops within a few dozen samples
+/// (`common::run_on_a_filling_disk`, which runs it longer should it end first).
+#[test]
+fn a_disk_that_fills_during_muv_sim_stops_it_with_its_report() {
+    use muv::fleet::engine::StateSample;
+    use muv::output::record::Records;
+    use muv::paper::control::FollowerSample;
+    use std::os::unix::process::ExitStatusExt;
+    let Some(run) = crate::common::run_on_a_filling_disk("sim") else { return };
+    let (dir, stderr) = (&run.dir, &run.stderr);
+    assert_eq!(run.status.signal(), None, "killed by a signal (SIGBUS is 7): {stderr}");
+    assert_eq!(run.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains(": no space left on device at t = "), "{stderr}");
+    assert!(stderr.contains(&dir.display().to_string()), "names the file: {stderr}");
+    let n = crate::common::samples_recorded(stderr).unwrap_or_else(|| panic!("the samples recorded: {stderr}"));
+    assert!(n > 0 && n < run.steps, "{n} samples");
+
+    let r = crate::common::report(dir);
+    assert_eq!(r["steps"].as_u64(), Some(n));
+    assert_eq!(r["no_space"]["step"].as_u64(), Some(n), "{}", r["no_space"]);
+    assert!(r["no_space"]["file"].as_str().is_some_and(|f| f.ends_with(".bin")), "{}", r["no_space"]);
+    assert_eq!(r["interrupted"], false);
+    assert!(r.get("diverged").is_none());
+    // The recordings hold those samples, whole.
+    let states = Records::<StateSample>::open(&dir.join("states.bin")).unwrap().collect::<Result<Vec<_>, _>>().unwrap();
+    let states = states.len();
+    assert_eq!(states as u64, 5 * n);
+    for id in 1..=4 {
+        let samples = Records::<FollowerSample>::open(&dir.join(format!("follower-{id}.bin"))).unwrap().count();
+        assert_eq!(samples as u64, n, "follower-{id}.bin");
+    }
+    let left: Vec<String> =
+        std::fs::read_dir(dir).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    assert!(!left.iter().any(|f| f == "sim.json" || f.ends_with(".tmp")), "{left:?}");
+
+    // Room again: the views from the recordings.
+    run.fs.unfill();
+    let o = Command::new(MUV).arg("export").arg(dir).arg("--csv").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = std::fs::read_to_string(dir.join("states.csv")).unwrap().lines().count() as u64 - 1;
+    assert_eq!(rows, 5 * n);
+}

@@ -50,3 +50,144 @@ pub fn deaths(report: &serde_json::Value) -> Vec<u64> {
         .map(|f| f.iter().filter(|f| f["kind"] == "death").map(|f| f["follower"].as_u64().unwrap()).collect())
         .unwrap_or_default()
 }
+
+/// A tmpfs of `size` (`mount -o size=…`) on a fresh directory for as long as it lives (root only;
+/// `None`, with the reason on stderr, where mounting is refused). Unmounted when dropped, a
+/// test that fails included.
+pub struct Tmpfs(pub tempfile::TempDir);
+
+impl Tmpfs {
+    pub fn mount(size: &str) -> Option<Tmpfs> {
+        let dir = tempfile::tempdir().ok()?;
+        let o = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .output();
+        match o {
+            Ok(o) if o.status.success() => Some(Tmpfs(dir)),
+            Ok(o) => {
+                eprintln!("skipped: cannot mount a tmpfs ({})", String::from_utf8_lossy(&o.stderr).trim());
+                None
+            }
+            Err(e) => {
+                eprintln!("skipped: cannot run mount ({e})");
+                None
+            }
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.0.path()
+    }
+
+    /// Fills what is left of the file system with `filler` (its blocks allocated, which is
+    /// quick: the run being filled goes on meanwhile), down to the last block; the file stays
+    /// until [`Tmpfs::unfill`] or the tmpfs goes.
+    pub fn fill(&self) {
+        use rustix::fs::{FallocateFlags, fallocate, statvfs};
+        let f = std::fs::File::create(self.path().join("filler")).unwrap();
+        let mut end = 0u64;
+        let mut chunk = statvfs(self.path()).map_or(1 << 30, |s| s.f_bavail * s.f_frsize).max(4096);
+        // What the run takes meanwhile makes a chunk too big: halved down to a block.
+        while chunk >= 4096 {
+            match fallocate(&f, FallocateFlags::empty(), end, chunk) {
+                Ok(()) => end += chunk,
+                Err(_) => chunk /= 2,
+            }
+        }
+    }
+
+    /// Frees what [`Tmpfs::fill`] took.
+    pub fn unfill(&self) {
+        let _ = std::fs::remove_file(self.path().join("filler"));
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let unmounted = std::process::Command::new("umount").arg(self.0.path()).status().is_ok_and(|s| s.success());
+        if !unmounted {
+            // Still busy (a process of a failed test): detached now, gone once it closes.
+            let _ = std::process::Command::new("umount").arg("-l").arg(self.0.path()).status();
+        }
+    }
+}
+
+/// A child process killed and reaped when dropped (a test that fails leaves none running).
+pub struct Reaped(pub std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Waits up to 60 s for the recording at `path` to hold a record (the run is past its checks
+/// and going); false if the child ended first.
+pub fn recording_started(child: &mut std::process::Child, path: &Path) -> bool {
+    let started = std::time::Instant::now();
+    while started.elapsed() < std::time::Duration::from_secs(60) {
+        if muv::output::record::recorded_bytes(path).ok().flatten().unwrap_or(0) > 0 {
+            return true;
+        }
+        if child.try_wait().ok().flatten().is_some() {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    false
+}
+
+/// The N of "the report covers the N samples recorded" in `stderr`.
+pub fn samples_recorded(stderr: &str) -> Option<u64> {
+    let (_, rest) = stderr.split_once("the report covers the ")?;
+    rest.split_whitespace().next()?.parse().ok()
+}
+
+/// What [`run_on_a_filling_disk`] leaves: the tmpfs (mounted while it lives), the run directory
+/// on it, how `muv` ended and what it said.
+pub struct FilledRun {
+    pub fs: Tmpfs,
+    pub dir: PathBuf,
+    pub status: std::process::ExitStatus,
+    pub stderr: String,
+    /// The samples of the run.
+    pub steps: u64,
+}
+
+/// `muv <command>` of the helix without views into a tmpfs just larger than the run's estimate
+/// (so the free-space check passes), filled to its last block from here once the run records
+/// its first sample: the run then finds the disk full within a few samples. A run that ends
+/// before the disk is full (a machine fast for the fill) is tried again four times longer.
+/// `None` where a tmpfs cannot be mounted.
+pub fn run_on_a_filling_disk(command: &str) -> Option<FilledRun> {
+    use muv::output::digest::CsvViews;
+    for duration in [150u64, 600, 2400] {
+        let set = format!("scenario.duration={duration}");
+        let s = muv::fleet::scenario::Scenario::load(&scenario("helix"), &[set.parse().unwrap()]).unwrap();
+        let (estimate, _) = muv::output::run_dir::run_size(&s, CsvViews::None).unwrap();
+        let fs = Tmpfs::mount(&(estimate + (1 << 20)).to_string())?;
+        let dir = fs.path().join("run");
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_muv"))
+            .arg(command)
+            .arg(scenario("helix"))
+            .args(["--quiet", "--no-plot", "--csv", "none", "--set", &set, "--out"])
+            .arg(&dir)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut child = Reaped(child);
+        assert!(recording_started(&mut child.0, &dir.join("states.bin")), "muv {command} did not start");
+        fs.fill();
+        let status = child.0.wait().unwrap();
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(child.0.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        if status.success() {
+            eprintln!("muv {command} of {duration} s ended before the disk was full: again, longer");
+            continue;
+        }
+        return Some(FilledRun { fs, dir, status, stderr, steps: s.steps() });
+    }
+    panic!("muv {command} always ended before the disk was full");
+}

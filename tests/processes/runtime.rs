@@ -304,3 +304,49 @@ fn the_muv_executable_alone_runs_the_fleet() {
     }
     assert!(leftovers(&before, &run).is_empty());
 }
+
+/// A disk that passes the free-space check and then fills stops a lockstep `muv run` the way it
+/// stops `muv sim`: the physics ends the run at the first sample it cannot record (a follower
+/// whose log has no room ends with its error, a death the physics sees), the launcher gathers
+/// what was recorded into report.json (reserved at the start) and exits 1 naming the file and
+/// the samples; `muv report DIR` reads it, and rebuilds the directory of a killed run from
+/// recordings whose last record is cut and an empty events.bin once there is room.
+#[test]
+fn a_disk_that_fills_during_muv_run_stops_it_with_its_report() {
+    use std::os::unix::process::ExitStatusExt;
+    let _serial = serial();
+    let before = shm_files();
+    let Some(run) = crate::common::run_on_a_filling_disk("run") else { return };
+    let (dir, stderr) = (&run.dir, &run.stderr);
+    assert_eq!(run.status.signal(), None, "{stderr}");
+    assert_eq!(run.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains(": no space left on device at t = "), "{stderr}");
+    assert!(!stderr.contains("not a muv recording") && !stderr.contains("signal"), "{stderr}");
+    let n = crate::common::samples_recorded(stderr).unwrap_or_else(|| panic!("the samples recorded: {stderr}"));
+    assert!(n > 0 && n < run.steps, "{n} samples: {stderr}");
+    let r = report(dir);
+    assert_eq!(r["steps"].as_u64(), Some(n), "{stderr}");
+    assert_eq!(r["no_space"]["step"].as_u64(), Some(n), "{}", r["no_space"]);
+    let physics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("physics.json")).unwrap()).unwrap();
+    assert!(physics["error"].as_str().is_some_and(|e| e.contains("no space left on device")), "{physics}");
+    assert!(leftovers(&before, dir).is_empty(), "{:?}", leftovers(&before, dir));
+    let o = Command::new(MUV).arg("report").arg(dir).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    // The directory of a run killed on a full disk by an older muv: no report, no physics
+    // summary, the last record of states.bin cut, events.bin empty. Rebuilt once there is room.
+    run.fs.unfill();
+    std::fs::remove_file(dir.join("report.json")).unwrap();
+    std::fs::remove_file(dir.join("physics.json")).unwrap();
+    let states = dir.join("states.bin");
+    let len = std::fs::metadata(&states).unwrap().len();
+    std::fs::OpenOptions::new().write(true).open(&states).unwrap().set_len(len - 3).unwrap();
+    std::fs::write(dir.join("events.bin"), b"").unwrap();
+    let o = Command::new(MUV).arg("report").arg(dir).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("rebuilt it from the recordings"), "{stderr}");
+    // The sample whose last state was cut is not whole: the report covers the ones before.
+    assert_eq!(report(dir)["steps"].as_u64(), Some(n - 1));
+}

@@ -141,7 +141,9 @@ impl PlotError {
 
 fn record_err(path: &Path, e: RecordError) -> PlotError {
     match e {
-        RecordError::Io { source, .. } => PlotError::Io { path: path.to_path_buf(), source },
+        RecordError::Io { source, .. } | RecordError::NoSpace { source, .. } => {
+            PlotError::Io { path: path.to_path_buf(), source }
+        }
         RecordError::Format { reason, .. } => PlotError::format(path, reason),
     }
 }

@@ -347,7 +347,7 @@ fn write_scenario(dir: &Path, req: &StartRequest) -> Result<Scenario, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let run_dir = RunDir::new(dir);
     for (path, text) in [(run_dir.scenario(), &req.scenario_toml), (run_dir.vehicle(), &req.vehicle_toml)] {
-        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        crate::output::atomic::write(&path, text.as_bytes()).map_err(|e| format!("cannot write it: {e}"))?;
     }
     let scenario = run_dir.load_scenario().map_err(|e| format!("the scenario does not load here: {e}"))?;
     if scenario.resolved_toml(RunDir::VEHICLE) != req.scenario_toml {

@@ -592,7 +592,8 @@ impl Bridge {
                 Ok(Some(Finished::Files(files))) => {
                     for (id, bytes) in files {
                         if a.pids.iter().any(|(f, _)| *f == id) {
-                            write_whole(&run_dir.follower_bin(id), &bytes)?;
+                            // Whole or not at all: a temporary renamed over it.
+                            crate::output::atomic::write(&run_dir.follower_bin(id), &bytes)?;
                         }
                     }
                 }
@@ -634,11 +635,4 @@ impl Bridge {
             })
             .collect())
     }
-}
-
-/// Writes a file whole or not at all (a temporary file renamed over it).
-fn write_whole(path: &Path, bytes: &[u8]) -> Result<(), Error> {
-    let tmp = path.with_extension("part");
-    std::fs::write(&tmp, bytes).map_err(Error::io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(Error::io(path))
 }
