@@ -13,7 +13,7 @@ use crate::ipc::{
     self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, FollowerLockstep, Pub, RECLAIM_TIMEOUT, Role, StateMsg,
     Sub, ThrustMsg,
 };
-use crate::output::record::BinWriter;
+use crate::output::record::{BinWriter, FOLLOWER_RECORD_MAX};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::{ControllerKind, Edge, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
@@ -343,8 +343,9 @@ impl<C: Controller> FollowerProcess<C> {
         };
 
         let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
-        // Room for the whole run up front (≈ 380 B per sample); a killed follower loses nothing.
-        let log_bytes = scenario.steps() as usize * 400;
+        // Room for the whole run up front (sparse: allocated a sample at a time, see `sample`); a
+        // killed follower loses nothing.
+        let log_bytes = scenario.steps() as usize * FOLLOWER_RECORD_MAX;
         let log = if cfg.restart_at.is_some() {
             BinWriter::append(&log_path, log_bytes)?
         } else {
@@ -441,6 +442,9 @@ impl<C: Controller> FollowerProcess<C> {
     /// Runs the sample of `own` (whose neighbours' states are all in): the controller, the
     /// thrust command on an event, the log, the step-done.
     fn sample(&mut self, own: &StateMsg) -> Result<(), Error> {
+        // The sample's record has room before anything of the sample is done: a log the disk
+        // has no room for ends this process here, and the physics sees its death.
+        self.log.reserve(FOLLOWER_RECORD_MAX)?;
         let step = own.step;
         if let Some(r) = self.links.as_mut() {
             r.take(step, self.id)?;
