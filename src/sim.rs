@@ -119,6 +119,7 @@ pub fn run_info(
         diverged: None,
         thruster_faults: crate::output::report::thruster_fault_infos(scenario),
         no_space: None,
+        stopped: None,
     }
 }
 

@@ -399,7 +399,7 @@ class AfxdoEt:
 
     # -- one sample -------------------------------------------------------------------------
 
-    def resume(self, nu_before, nu_now):
+    def _resume(self, nu_before, nu_now):
         """After missed samples: take the unobserved momentum change out of the observer and
         restart the filter (control.rs `Follower::resume`)."""
         unobserved = matvec(self.vehicle.M, [a - b for a, b in zip(nu_now, nu_before)])
@@ -417,7 +417,7 @@ class AfxdoEt:
         if self.last is None:
             self.start_observer(nu)  # `Follower::new` takes the ν of the first sample run
         elif own.step > self.last[0] + 1:
-            self.resume(self.last[1], nu)
+            self._resume(self.last[1], nu)  # missed samples: it sees the jump in own.step itself
         self.last = (own.step, nu)
         att = attitude(eta)
         n = self.vehicle.n(att, nu)

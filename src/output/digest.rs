@@ -350,6 +350,7 @@ pub fn write_views(dir: &RunDir, views: CsvViews) -> Result<(), RunDirError> {
         diverged: report.diverged.clone(),
         thruster_faults: report::thruster_fault_infos(&scenario),
         no_space: report.no_space.clone(),
+        stopped: report.stopped.clone(),
     };
     // A run whose monitor died before recording an event has its events in the followers' flags.
     let derive = Records::<EventRow>::open(&dir.events_bin()).map_or(true, |mut r| r.next().is_none());

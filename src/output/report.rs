@@ -347,6 +347,11 @@ pub struct Report {
     /// sample it could not record, and every metric above covers the samples before it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub no_space: Option<NoSpace>,
+    /// Why the run stopped before its end when none of the above says it (absent otherwise): a
+    /// follower hung past the hang limit, a restarted one that never joined, a delivery buffer
+    /// that overflowed — the physics' error, in words. The metrics cover the samples run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped: Option<String>,
 }
 
 /// What the shared-memory transport did in a `muv run`.
@@ -439,6 +444,8 @@ pub struct RunInfo {
     pub thruster_faults: Vec<ThrusterFaultInfo>,
     /// The file the disk had no room for, if it had none: the metrics cover the samples before.
     pub no_space: Option<NoSpace>,
+    /// Why the run stopped early, where nothing above says it (the physics' error).
+    pub stopped: Option<String>,
 }
 
 impl RunInfo {
@@ -653,6 +660,7 @@ pub fn build_with(info: &RunInfo, followers: Vec<FollowerReport>) -> Report {
         runtime: None,
         diverged: info.diverged.clone(),
         no_space: info.no_space.clone(),
+        stopped: info.stopped.clone(),
     }
 }
 

@@ -667,6 +667,8 @@ fn gather(
         diverged: physics.diverged.clone(),
         thruster_faults: crate::output::report::thruster_fault_infos(scenario),
         no_space: physics.no_space.clone(),
+        // The physics' own error, when no other key says how the run ended.
+        stopped: physics.error.clone().filter(|_| physics.no_space.is_none() && physics.diverged.is_none()),
     };
     let (views, skipped) = cfg.csv.resolve(scenario);
     if let Some(why) = skipped {

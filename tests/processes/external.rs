@@ -234,6 +234,9 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("[2]") && err.contains("hung"), "{err}");
+    // How it ended is in its report too.
+    let stopped = report(&dir)["stopped"].as_str().unwrap_or_default().to_string();
+    assert!(stopped.contains("[2]") && stopped.contains("hung"), "report.json stopped: {stopped:?}");
 
     // Too slow for real time: deadline misses, as for any follower.
     let slow = script(
@@ -337,5 +340,60 @@ fn a_python_follower_on_socket_wakeups_gives_the_same_bytes() {
     let out = muv(&[&["run", h, "--wakeup", "sockets", "--follower-cmd", &cmd][..], &short].concat(), &run);
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
     same_views(&run, &sim, "follower 2 in Python, socket wake-ups");
+    assert_eq!(leftovers(&before, &run), Vec::<String>::new());
+}
+
+#[test]
+fn the_python_port_checks_against_a_recorded_run_without_ipc() {
+    // python/tests/offline_afxdo.py feeds afxdo_et.py the inputs follower 2 had in a muv sim run
+    // and compares every field it logged, bit for bit (the same check as the live run, with no
+    // process in between: where a difference would be the port's, not the protocol's).
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("sim");
+    let out =
+        muv(&["sim", scenario("dubins").to_str().unwrap(), "--set", "scenario.duration=10", "--csv", "all"], &dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let check = Command::new(python())
+        .arg(source("python/tests/offline_afxdo.py"))
+        .arg(&dir)
+        .args(["--follower", "3"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "{said}\n{}", String::from_utf8_lossy(&check.stderr));
+    assert!(said.contains("identical: 1000 samples"), "{said}");
+}
+
+#[test]
+fn a_python_follower_stopped_in_real_time_resumes_and_the_stall_is_reported() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("stall");
+    let before = shm_files();
+    let cmd = py(2, &source("examples/python/afxdo_et.py"));
+    let mut child = Command::new(MUV)
+        .args(["run", scenario("helix").to_str().unwrap(), "--realtime", "1", "--set", "scenario.duration=6"])
+        .args(["--follower-cmd", &cmd, "--quiet", "--no-plot", "--out"])
+        .arg(&run)
+        .spawn()
+        .unwrap();
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !run.join("processes.json").exists() && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let pid = p["followers"]["2"].as_i64().unwrap() as i32;
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    assert!(child.wait().unwrap().success(), "{}", log(&run, 2));
+    let r = report(&run);
+    let stalls: Vec<&serde_json::Value> =
+        r["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "stall" && f["follower"] == 2).collect();
+    assert_eq!(stalls.len(), 1, "{}", r["faults"]);
+    assert_eq!(r["followers"][1]["alive_at_end"], true, "{}\n{}", r["followers"][1], log(&run, 2));
+    assert!(r["followers"][1]["final_formation_error"].as_f64().unwrap().is_finite());
     assert_eq!(leftovers(&before, &run), Vec::<String>::new());
 }
