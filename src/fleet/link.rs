@@ -17,7 +17,8 @@
 //! packet arrives in the sample it was sent, the receiver holds it. Then a receiver's view of j
 //! is j's state of this sample, bit for bit.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, VecDeque};
 
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
@@ -496,6 +497,36 @@ pub struct LinkSample {
     pub age: u64,
 }
 
+/// A packet under way: the sample it arrives at and its place in the send order. Ordered by
+/// (arrival, send order), so that the packets of one sample's arrivals come out of the heap in
+/// the order they were sent, as they arrive.
+#[derive(Debug, Clone, Copy)]
+struct Flying {
+    at: u64,
+    seq: u64,
+    packet: Packet,
+}
+
+impl PartialEq for Flying {
+    fn eq(&self, other: &Self) -> bool {
+        (self.at, self.seq) == (other.at, other.seq)
+    }
+}
+
+impl Eq for Flying {}
+
+impl PartialOrd for Flying {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Flying {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.at, self.seq).cmp(&(other.at, other.seq))
+    }
+}
+
 /// One directed edge's channel.
 #[derive(Debug, Clone)]
 struct Channel {
@@ -509,8 +540,14 @@ struct Channel {
     free_at_s: f64,
     /// Packets waiting for the transmitter.
     waiting: VecDeque<Packet>,
-    /// (arrival sample, packet), in the order they were sent.
-    flying: VecDeque<(u64, Packet)>,
+    /// Packets under way, the next to arrive on top: a sample looks at what arrives only, not
+    /// at everything under way.
+    flying: BinaryHeap<Reverse<Flying>>,
+    /// Packets sent so far (the send order of [`Flying`]).
+    seq: u64,
+    /// Packets that will still be under way (or waiting) after the run's last sample: never
+    /// delivered, so never kept, only counted as in flight.
+    beyond: u64,
     stats: EdgeStats,
     /// Whether a packet was offered in the last sample, and how many arrived in it.
     sent_now: bool,
@@ -531,7 +568,9 @@ impl Channel {
             bad: false,
             free_at_s: 0.0,
             waiting: VecDeque::new(),
-            flying: VecDeque::new(),
+            flying: BinaryHeap::new(),
+            seq: 0,
+            beyond: 0,
             stats: EdgeStats::default(),
             sent_now: false,
             delivered_now: 0,
@@ -560,8 +599,9 @@ impl Channel {
         }
     }
 
-    /// Starts sending `packet` at `start_s`: out of range, lost, or in flight to its arrival.
-    fn transmit(&mut self, packet: Packet, start_s: f64, distance_m: f64, dt: f64) {
+    /// Starts sending `packet` at `start_s` (in sample `step`): out of range, lost, or in flight
+    /// to its arrival; one that arrives after `last`, the run's last sample, is only counted.
+    fn transmit(&mut self, packet: Packet, start_s: f64, distance_m: f64, dt: f64, step: u64, last: u64) {
         let tx = self.params.transmission_s();
         self.free_at_s = start_s + tx;
         if self.params.max_range_m > 0.0 && distance_m > self.params.max_range_m {
@@ -578,8 +618,23 @@ impl Channel {
             if self.params.sound_speed_mps > 0.0 { distance_m / self.params.sound_speed_mps } else { 0.0 };
         let sent_s = packet.step as f64 * dt;
         let delay_s = (start_s - sent_s) + tx + self.params.latency_s + propagation;
-        let delay = (delay_s / dt - SAMPLE_SLACK).ceil().max(0.0) as u64;
-        self.flying.push_back((packet.step + delay, packet));
+        // In samples, saturating: a delay of 1e17 s (or an infinite one, distance over a
+        // vanishing sound speed) arrives never, not at a wrapped-around sample.
+        let delay = (delay_s / dt - SAMPLE_SLACK).ceil();
+        let at = if delay.is_nan() { u64::MAX } else { packet.step.saturating_add(delay.max(0.0) as u64) };
+        if at > last {
+            self.beyond += 1;
+            return;
+        }
+        // A packet due before this sample arrives in it (it is delivered now, in send order).
+        let seq = self.seq;
+        self.seq += 1;
+        self.flying.push(Reverse(Flying { at: at.max(step), seq, packet }));
+    }
+
+    /// Packets under way or waiting, counted or kept.
+    fn in_flight(&self) -> u64 {
+        (self.waiting.len() + self.flying.len()) as u64 + self.beyond
     }
 }
 
@@ -649,6 +704,9 @@ pub struct Network {
     deliveries: Vec<Delivery>,
     /// Whether each vehicle sends in this sample (reused: the loop allocates nothing).
     sending: Vec<bool>,
+    /// The run's last sample: what would arrive after it is counted in flight, not kept
+    /// (`u64::MAX` unless [`Network::until`] says).
+    last: u64,
 }
 
 /// The links of one follower's edges as the scenario sets them: (neighbour id, parameters).
@@ -690,7 +748,23 @@ impl Network {
             ideal,
             deliveries: Vec::new(),
             sending: Vec::with_capacity(ids.len() + 1),
+            last: u64::MAX,
         }
+    }
+
+    /// The network of a run of `steps` samples: a packet that would arrive after the last one
+    /// (or wait for a transmitter busy past it) is counted in flight and not kept, so that a
+    /// long delay costs no memory and no time per sample. What the network delivers and
+    /// counts is the same with or without it.
+    pub fn until(mut self, steps: u64) -> Self {
+        self.last = steps.saturating_sub(1);
+        self
+    }
+
+    /// Packets the network holds in memory (waiting or under way, every edge): at most what
+    /// arrives within the run, and with `latest` queues one waiting per edge.
+    pub fn held(&self) -> usize {
+        self.channels.iter().map(|c| c.waiting.len() + c.flying.len()).sum()
     }
 
     /// Whether every link is ideal and every vehicle sends every sample: then every receiver
@@ -707,6 +781,9 @@ impl Network {
         self.deliveries.clear();
         let dt = self.dt;
         let now_s = step as f64 * dt;
+        let last = self.last;
+        // A transmitter free only after this instant is never free again within the run.
+        let never_free_s = last as f64 * dt + SAMPLE_SLACK * dt;
         let sending = &mut self.sending;
         sending.clear();
         for (s, sender) in states.iter().zip(&mut self.senders) {
@@ -728,13 +805,16 @@ impl Network {
                 {
                     let start = channel.free_at_s.max(packet.step as f64 * dt);
                     // From where the sender was when it sent to where the receiver is now.
-                    channel.transmit(packet, start, distance(&packet, receiver), dt);
+                    channel.transmit(packet, start, distance(&packet, receiver), dt, step, last);
                 }
                 if self.sending[slot] {
                     let packet = states[slot];
                     channel.stats.sent += 1;
                     if channel.free_at_s <= now_s + SAMPLE_SLACK * dt && channel.waiting.is_empty() {
-                        channel.transmit(packet, now_s, distance(&packet, receiver), dt);
+                        channel.transmit(packet, now_s, distance(&packet, receiver), dt, step, last);
+                    } else if channel.params.queue == QueuePolicy::Fifo && channel.free_at_s > never_free_s {
+                        // Behind a transmitter busy past the run: it waits to the end, uncounted.
+                        channel.beyond += 1;
                     } else {
                         if channel.params.queue == QueuePolicy::Latest && channel.waiting.pop_back().is_some() {
                             channel.stats.dropped += 1;
@@ -745,19 +825,19 @@ impl Network {
                 }
                 let inbox = &mut self.inboxes[i];
                 let Channel { flying, stats, delivered_now, .. } = channel;
-                let deliveries = &mut self.deliveries;
-                // In send order; with propagation a later packet can arrive first.
-                flying.retain(|(at, packet)| {
-                    if *at > step {
-                        return true;
-                    }
+                // What arrives now, in send order (with propagation a later packet can arrive
+                // first): the heap's top, never the packets still under way.
+                while let Some(Reverse(f)) = flying.peek()
+                    && f.at <= step
+                {
+                    let packet = f.packet;
+                    flying.pop();
                     stats.delivered += 1;
                     *delivered_now += 1;
                     stats.consecutive = 0;
-                    inbox.receive(m, *packet);
-                    deliveries.push(Delivery { receiver: i, slot: m, packet: *packet });
-                    false
-                });
+                    inbox.receive(m, packet);
+                    self.deliveries.push(Delivery { receiver: i, slot: m, packet });
+                }
                 if step == 0 {
                     inbox.prefill(m, &states[slot]);
                 }
@@ -828,7 +908,7 @@ impl Network {
             .iter()
             .map(|c| {
                 let mut s = c.stats.clone();
-                s.in_flight = (c.waiting.len() + c.flying.len()) as u64;
+                s.in_flight = c.in_flight();
                 (c.from, c.to, c.params, s)
             })
             .collect()

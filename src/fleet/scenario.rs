@@ -275,6 +275,7 @@ impl Scenario {
             &crate::fleet::engine::neighbour_slots(self),
             &links,
         )
+        .until(self.steps())
     }
 
     /// The follower spec of an id.

@@ -261,7 +261,9 @@ impl<'a> Launcher<'a> {
                     scenario: &scenario,
                     controller: cfg.controller,
                     spin: cfg.wakeup.spin,
-                    sample_period: cfg.realtime.map(|f| Duration::try_from_secs_f64(scenario.dt() / f).unwrap_or(Duration::MAX)),
+                    sample_period: cfg
+                        .realtime
+                        .map(|f| Duration::try_from_secs_f64(scenario.dt() / f).unwrap_or(Duration::MAX)),
                 };
                 // A refusal leaves nothing: no process started, the new directory removed.
                 Some(c.start(&request).inspect_err(|_| {

@@ -326,3 +326,56 @@ fn ideal_links_record_no_link_samples_and_a_restart_resets_the_ages() {
     assert!(into_2(303).all(|a| a == 1));
     assert!(rec.links.iter().filter(|l| l.to == 1 && l.step == 302).all(|l| l.age == 2));
 }
+
+/// Delays past the run cost nothing and never wrap. With `latency_s = 1e6` a 600 s helix run's
+/// network holds no packet at any sample: each is counted in flight when sent, so a sample's
+/// work is its arrivals' and the run's time linear in its duration (before, every packet under
+/// way was kept and scanned at every sample: 75/150/300/600 s took 0.7/3.8/18/273 s). A delay
+/// beyond what a sample count holds (`latency_s = 2e17`, distance over a vanishing sound speed,
+/// a vanishing bit rate) arrives never, where the arrival sample used to wrap around to now. A
+/// delay within the run keeps only what arrives within it: 1 s is at most 101 packets an edge.
+#[test]
+fn delays_past_the_run_are_counted_not_kept_and_never_arrive_at_once() {
+    let fleet = |s: &Scenario, k: u64| -> Vec<StateSample> {
+        std::iter::once(0)
+            .chain(s.follower_ids())
+            .map(|id| StateSample { step: k, id, alive: true, ..states(k, 10.0 * f64::from(id))[0] })
+            .collect()
+    };
+    let cases: [(&[&str], usize); 6] = [
+        (&["links.latency_s=1e6"], 0),
+        (&["links.latency_s=2e17"], 0),
+        (&["links.sound_speed_mps=1e-300"], 0),
+        (&["links.bitrate_bps=1e-300", "links.queue=fifo"], 0),
+        (&["links.bitrate_bps=1e-300", "links.queue=latest"], 1),
+        (&["links.latency_s=1"], 101),
+    ];
+    for (set, per_edge) in cases {
+        let s = helix(&[&["scenario.duration=600"], set].concat());
+        let mut net = s.network();
+        let mut most = 0;
+        let mut delivered = 0;
+        for k in 0..s.steps() {
+            net.step(k, &fleet(&s, k));
+            delivered += net.deliveries().len();
+            most = most.max(net.held());
+        }
+        assert!(most <= per_edge * net.edges(), "{set:?}: {most} packets held at once");
+        for (from, to, _, e) in net.stats() {
+            assert_eq!(e.sent, s.steps(), "{set:?}: {from} → {to}");
+            assert_eq!(e.delivered + e.in_flight + e.dropped, e.sent, "{set:?}: {from} → {to}: {e:?}");
+        }
+        if per_edge == 101 {
+            assert!(delivered > 0, "{set:?}: nothing arrived");
+        } else {
+            assert_eq!(delivered, 0, "{set:?}: a packet arrived");
+        }
+    }
+    // Without the run's length (a network of its own), a delay of 2e17 s still never arrives.
+    let link = LinkParams { latency_s: 2e17, ..LinkParams::default() };
+    let mut net = one_edge(link);
+    for k in 0..1000 {
+        net.step(k, &states(k, 10.0));
+        assert!(net.deliveries().is_empty(), "a packet arrived at k = {k}");
+    }
+}
