@@ -180,7 +180,8 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     cfg.faults.validate(&scenario)?;
     cfg.faults.into_scenario(&mut scenario);
     let out = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
-    out.prepare(&scenario, cfg.force, cfg.csv)?;
+    // Held to the end: no other run replaces the directory while this one writes it.
+    let _dir_lock = out.prepare(&scenario, cfg.force, cfg.csv)?;
     let (views, skipped) = cfg.csv.resolve(&scenario);
     let journal = Journal::begin(&out, cfg, views)?;
     let steps = scenario.steps();

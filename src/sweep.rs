@@ -36,6 +36,7 @@ use crate::output::plot::loss::{self, LossPoint};
 use crate::output::plot::tradeoff::{self, TradeoffPoint};
 use crate::output::record::RunRecord;
 use crate::output::report::{self, FollowerReport};
+use crate::output::run_dir::{self, RunDirError};
 use crate::paper::control::{ControllerKind, FollowerSample};
 
 /// Name of the CSV file in a sweep directory.
@@ -89,6 +90,30 @@ impl std::fmt::Display for GridAxis {
     }
 }
 
+/// Locks the sweep directory `out`, created if new, and empties it if it holds a previous
+/// sweep and `force` says so; refuses a live sweep's directory, a file, and a directory of
+/// other files ([`RunDirError`]: exit 2).
+fn prepare(out: &Path, force: bool) -> Result<run_dir::DirLock, Error> {
+    let (lock, names) = run_dir::DirLock::take(out)?;
+    if !names.is_empty() {
+        let usage = |reason: String| RunDirError::Unusable { path: out.to_path_buf(), reason };
+        let is_sweep = out.join(CSV_FILE).is_file();
+        if !force {
+            return Err(usage(format!(
+                "holds {} files already: give a new directory{}",
+                names.len(),
+                if is_sweep { ", or --force to replace that sweep" } else { "" }
+            ))
+            .into());
+        }
+        if !is_sweep {
+            return Err(usage(format!("--force replaces only a sweep directory (one with {CSV_FILE})")).into());
+        }
+        run_dir::clear(out, names)?;
+    }
+    Ok(lock)
+}
+
 /// A validated `muv sweep` request.
 #[derive(Debug, Clone)]
 pub struct SweepConfig {
@@ -101,7 +126,8 @@ pub struct SweepConfig {
     pub overrides: Vec<Override>,
     /// The law of every follower.
     pub controller: ControllerKind,
-    /// The sweep directory (created; `sweep.csv` and the figure are overwritten).
+    /// The sweep directory: new or empty (a previous sweep's is replaced only by
+    /// [`run_with`] with `force`, a live sweep's never).
     pub out: PathBuf,
     /// Points run at once; 0 = one per core.
     pub jobs: usize,
@@ -273,6 +299,13 @@ pub fn grid_points(grid: &[GridAxis]) -> Vec<Vec<(String, toml::Value)>> {
 /// sweep`) starts no further point: the points running finish, and the CSV and the figures hold
 /// the points done ([`SweepOutcome::interrupted`]).
 pub fn run(cfg: &SweepConfig, stop: &AtomicBool) -> Result<SweepOutcome, Error> {
+    run_with(cfg, false, stop)
+}
+
+/// [`run`], with `force` replacing a previous sweep's directory (one with `sweep.csv`): the
+/// rules of a run directory (`RunDir::prepare`), so that no sweep mixes its files with another's
+/// and none replaces a live one.
+pub fn run_with(cfg: &SweepConfig, force: bool, stop: &AtomicBool) -> Result<SweepOutcome, Error> {
     let start = Instant::now();
     check_grid(&cfg.grid)?;
     let params = grid_points(&cfg.grid);
@@ -306,7 +339,8 @@ pub fn run(cfg: &SweepConfig, stop: &AtomicBool) -> Result<SweepOutcome, Error> 
             follower_ids.push(id);
         }
     }
-    std::fs::create_dir_all(&cfg.out).map_err(Error::io(&cfg.out))?;
+    // Held to the end: no other sweep or run replaces the directory while this one writes it.
+    let _dir_lock = prepare(&cfg.out, force)?;
 
     let points = run_points(&scenarios, &params, cfg.controller, &cfg.faults, cfg.jobs, cfg.quiet, stop);
     let interrupted = points.len() < scenarios.len();

@@ -302,9 +302,13 @@ struct SweepArgs {
     /// The law.
     #[arg(long, value_parser = choice(&ControllerKind::ALL, ControllerKind::name), default_value = "afxdo-et")]
     controller: ControllerKind,
-    /// The sweep directory [default: runs/sweep-<scenario>-<UTC time>].
+    /// The sweep directory, new or empty [default: runs/sweep-<scenario>-<UTC time>].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Replace the sweep directory --out names if it holds a previous sweep (one with
+    /// sweep.csv; a directory of other files, or of a sweep still running, is never replaced).
+    #[arg(long)]
+    force: bool,
     /// Points run at once (0 = all cores).
     #[arg(long, default_value_t = 0)]
     jobs: usize,
@@ -375,7 +379,7 @@ struct RunArgs {
     #[arg(long)]
     quiet: bool,
     /// Replace the run directory --out names if it holds a run already (without it, a
-    /// directory that holds anything is refused).
+    /// directory that holds anything is refused; a run still running is never replaced).
     #[arg(long)]
     force: bool,
     /// Do not draw the figures after the run.
@@ -527,7 +531,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 faults: args.faults.plan(),
             };
             let stop = stop_on_signals()?;
-            let outcome = muv::sweep::run(&cfg, &stop)?;
+            let outcome = muv::sweep::run_with(&cfg, args.force, &stop)?;
             if args.markdown {
                 emit(&muv::sweep::markdown_table(&outcome))?;
             }

@@ -34,6 +34,15 @@ pub enum RunDirError {
         /// Why.
         reason: String,
     },
+    /// The directory is being written by a live run (or sweep): it is never replaced, whatever
+    /// `--force` says.
+    #[error("run directory {}: {holder} is writing it; a live run's directory is never replaced (wait for its end, or give another directory)", .path.display())]
+    Live {
+        /// The directory.
+        path: PathBuf,
+        /// Who holds it: the command and its pid, e.g. `muv run (pid 4242)`.
+        holder: String,
+    },
     /// The run would not fit: its recordings on the disk, or its record in memory.
     #[error("{}: {samples} samples of {vehicles} vehicles {what}; shorten scenario.duration or raise scenario.dt", .scenario.display())]
     NoRoom {
@@ -97,6 +106,7 @@ impl RunDirError {
         matches!(
             self,
             RunDirError::Unusable { .. }
+                | RunDirError::Live { .. }
                 | RunDirError::NoRoom { .. }
                 | RunDirError::NotARun { .. }
                 | RunDirError::Unfinished { .. }
@@ -295,55 +305,42 @@ impl RunDir {
         self.figures().join(format!("replay-f{id}.png"))
     }
 
-    /// Creates the directory and writes the resolved scenario and the vehicle file into it, so
-    /// that `muv sim <dir>/scenario.toml` runs the same thing again.
+    /// Creates the directory, locks it for the run ([`DirLock`], held as long as the returned
+    /// value lives) and writes the resolved scenario and the vehicle file into it, so that
+    /// `muv sim <dir>/scenario.toml` runs the same thing again.
     ///
-    /// Before anything is written it checks what the user can get wrong: a directory that is a
+    /// Before anything is written it checks what the user can get wrong: a directory a live
+    /// run writes (refused, with `force` too: [`RunDirError::Live`] names it), that is a
     /// file, that cannot be created or written, or that holds files already (refused, unless
     /// `force` and it is a run directory: then it is emptied), as [`RunDirError::Unusable`];
     /// a run whose recordings and CSV `views` would not fit the file system's free space, as
     /// [`RunDirError::NoRoom`] ([`check_room`]; the recordings stream to disk as the run goes,
     /// so nothing of the run's length is held in memory).
-    pub fn prepare(&self, scenario: &Scenario, force: bool, views: CsvViews) -> Result<(), RunDirError> {
+    pub fn prepare(&self, scenario: &Scenario, force: bool, views: CsvViews) -> Result<DirLock, RunDirError> {
         let dir = self.path();
         let usage = |reason: String| RunDirError::Unusable { path: dir.to_path_buf(), reason };
         check_room(Some(dir), scenario, views, 0)?;
-        match std::fs::read_dir(dir) {
-            Ok(entries) => {
-                let names: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
-                if !names.is_empty() {
-                    let is_run = self.scenario().exists();
-                    if !force {
-                        return Err(usage(format!(
-                            "holds {} files already: give a new directory{}",
-                            names.len(),
-                            if is_run { ", or --force to replace that run" } else { "" }
-                        )));
-                    }
-                    if !is_run {
-                        return Err(usage("--force replaces only a run directory (one with scenario.toml)".into()));
-                    }
-                    for path in names {
-                        let removed =
-                            if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
-                        removed.map_err(|e| usage(format!("cannot clear {}: {e}", path.display())))?;
-                    }
-                }
+        let (lock, names) = DirLock::take(dir)?;
+        if !names.is_empty() {
+            let is_run = self.scenario().exists();
+            if !force {
+                return Err(usage(format!(
+                    "holds {} files already: give a new directory{}",
+                    names.len(),
+                    if is_run { ", or --force to replace that run" } else { "" }
+                )));
             }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                std::fs::create_dir_all(dir).map_err(|e| usage(format!("cannot be created: {e}")))?
+            if !is_run {
+                return Err(usage("--force replaces only a run directory (one with scenario.toml)".into()));
             }
-            Err(e) if dir.exists() && !dir.is_dir() => {
-                return Err(usage(format!("exists and is not a directory ({e})")));
-            }
-            Err(e) => return Err(usage(e.to_string())),
+            clear(dir, names)?;
         }
         let s = self.scenario();
         std::fs::write(&s, scenario.resolved_toml(Self::VEHICLE))
             .map_err(|e| usage(format!("cannot be written: {e}")))?;
         let v = self.vehicle();
         std::fs::write(&v, scenario.vehicle_toml()).map_err(RunDirError::io(&v))?;
-        Ok(())
+        Ok(lock)
     }
 
     /// The resolved scenario of the run (what every process of `muv run` and the figures read).
@@ -571,6 +568,110 @@ pub fn seconds_between(first: &Path, last: &Path) -> f64 {
         (Some(a), Some(b)) => b.duration_since(a).map_or(0.0, |d| d.as_secs_f64()),
         _ => 0.0,
     }
+}
+
+/// Removes `names`, the entries of `dir` (a directory being replaced under its [`DirLock`]).
+pub fn clear(dir: &Path, names: Vec<PathBuf>) -> Result<(), RunDirError> {
+    for path in names {
+        let removed = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+        removed.map_err(|e| RunDirError::Unusable {
+            path: dir.to_path_buf(),
+            reason: format!("cannot clear {}: {e}", path.display()),
+        })?;
+    }
+    Ok(())
+}
+
+/// A run's (or a sweep's) hold on its directory: an exclusive `flock` on the directory itself,
+/// taken before anything is written and held while the value lives; the kernel releases it
+/// when its holders end, however they end. A directory whose lock is held is a live run's, and
+/// is never replaced ([`RunDirError::Live`]).
+#[derive(Debug)]
+#[must_use = "the directory is locked only while the lock lives"]
+pub struct DirLock {
+    file: std::fs::File,
+}
+
+impl DirLock {
+    /// Locks `dir`, created if it does not exist, and lists what it holds: refused as
+    /// [`RunDirError::Live`] when a live run holds it, [`RunDirError::Unusable`] when it is a
+    /// file or cannot be created or read.
+    pub fn take(dir: &Path) -> Result<(DirLock, Vec<PathBuf>), RunDirError> {
+        let usage = |reason: String| RunDirError::Unusable { path: dir.to_path_buf(), reason };
+        if dir.exists() && !dir.is_dir() {
+            return Err(usage("exists and is not a directory".into()));
+        }
+        if !dir.exists() {
+            std::fs::create_dir_all(dir).map_err(|e| usage(format!("cannot be created: {e}")))?;
+        }
+        let file = std::fs::File::open(dir).map_err(|e| usage(e.to_string()))?;
+        match try_lock(&file) {
+            Ok(true) => {}
+            Ok(false) => return Err(RunDirError::Live { path: dir.to_path_buf(), holder: holder(dir) }),
+            Err(e) => return Err(usage(format!("cannot be locked: {e}"))),
+        }
+        let names = std::fs::read_dir(dir).map_err(|e| usage(e.to_string()))?.flatten().map(|e| e.path()).collect();
+        Ok((DirLock { file }, names))
+    }
+
+    /// Lets the processes started from now on hold the lock too (its descriptor is inherited
+    /// across exec): the directory stays locked until the last of them ends, so that a run whose
+    /// launcher was killed is not replaced while its processes still write.
+    pub fn share_with_children(&self) -> std::io::Result<()> {
+        use std::os::fd::AsRawFd;
+        let fd = self.file.as_raw_fd();
+        // SAFETY: fcntl(2) on a descriptor this value owns; only its FD_CLOEXEC flag changes.
+        let ok = unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            flags >= 0 && libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) == 0
+        };
+        if ok { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+    }
+}
+
+/// Who holds the lock of `dir`, for [`RunDirError::Live`]: the command and pid the kernel
+/// names in /proc/locks (else the pid `sim.json` or `processes.json` gives).
+fn holder(dir: &Path) -> String {
+    let run = RunDir::new(dir);
+    let read_pid = |path: PathBuf, key: &str| -> Option<u32> {
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).ok()?).ok()?;
+        v.get(key)?.as_u64().and_then(|p| u32::try_from(p).ok())
+    };
+    let pid = lock_holder(dir)
+        .or_else(|| read_pid(run.sim_journal(), "pid"))
+        .or_else(|| read_pid(run.processes(), "launcher"));
+    let Some(pid) = pid else { return "another process".into() };
+    // `muv run`, `muv sim`, `muv sweep`: the executable's name and its command.
+    let command = std::fs::read(format!("/proc/{pid}/cmdline")).ok().map(|c| {
+        let args: Vec<String> = c.split(|b| *b == 0).take(2).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        let exe =
+            args.first().map(|a| Path::new(a).file_name().map_or(a.clone(), |n| n.to_string_lossy().into_owned()));
+        [exe.unwrap_or_default(), args.get(1).cloned().unwrap_or_default()].join(" ").trim().to_string()
+    });
+    match command.filter(|c| !c.is_empty()) {
+        Some(c) => format!("{c} (pid {pid})"),
+        None => format!("process {pid}"),
+    }
+}
+
+/// The pid holding a `flock` on `dir`, from /proc/locks (`N: FLOCK ADVISORY WRITE PID
+/// MAJ:MIN:INODE 0 EOF`, the device in hex).
+fn lock_holder(dir: &Path) -> Option<u32> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(dir).ok()?;
+    let text = std::fs::read_to_string("/proc/locks").ok()?;
+    text.lines().find_map(|line| {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.get(1) != Some(&"FLOCK") {
+            return None;
+        }
+        let pid = f.get(4)?.parse().ok()?;
+        let mut id = f.get(5)?.split(':');
+        let (major, minor) = (u32::from_str_radix(id.next()?, 16).ok()?, u32::from_str_radix(id.next()?, 16).ok()?);
+        let inode: u64 = id.next()?.parse().ok()?;
+        let same = inode == meta.ino() && major == libc::major(meta.dev()) && minor == libc::minor(meta.dev());
+        same.then_some(pid)
+    })
 }
 
 /// Tries an exclusive lock on `file` without waiting (`flock(2)` on Linux): `Ok(true)` when

@@ -210,6 +210,8 @@ pub struct Launcher<'a> {
     // Followers on other hosts: the bridge to their agents.
     #[cfg(feature = "hosts")]
     bridge: Option<crate::runtime::hosts::bridge::Bridge>,
+    // Held while the launcher lives: no other run replaces the directory (`RunDir::prepare`).
+    _dir_lock: run_dir::DirLock,
     // Last: held until the run's files are gone; while it is, no `muv clean` touches them.
     _lock: stale::RunLock,
 }
@@ -242,7 +244,7 @@ impl<'a> Launcher<'a> {
         };
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
         let created = !run_dir.path().exists();
-        run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
+        let dir_lock = run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
         let dir = run_dir.path().to_path_buf();
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
         // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
@@ -276,6 +278,9 @@ impl<'a> Launcher<'a> {
         };
         #[cfg(not(feature = "hosts"))]
         let _ = created;
+        // Every process of the run holds the directory's lock with the launcher: it is not
+        // replaced while any of them writes, even once a killed launcher is gone.
+        dir_lock.share_with_children().map_err(Error::io(&dir))?;
         let children = spawn_children(cfg, &scenario, &dir, &run)?;
         #[cfg(feature = "hosts")]
         let remote = bridge.as_ref().map(|b| remote_processes(b.agents())).unwrap_or_default();
@@ -294,6 +299,7 @@ impl<'a> Launcher<'a> {
             monitor_ended_at: None,
             #[cfg(feature = "hosts")]
             bridge,
+            _dir_lock: dir_lock,
             _lock: lock,
         })
     }

@@ -304,3 +304,122 @@ fn the_muv_executable_alone_runs_the_fleet() {
     }
     assert!(leftovers(&before, &run).is_empty());
 }
+
+/// A live run's directory is never replaced: while a `muv sim`, a `muv run` (real time) or a
+/// `muv sweep` writes its directory, `--force` of any of them into it is exit 2 naming the
+/// live one's command and pid, and the live one ends as it would have (before, the second
+/// deleted the first's files, and a `muv sim` failed on its vanished sim.json). `muv sweep
+/// --out` follows a run's rules: a file or a directory of other files is exit 2, a previous
+/// sweep is replaced with `--force` only.
+#[test]
+fn a_live_runs_directory_is_never_replaced() {
+    use std::process::{Child, Stdio};
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let h = scenario("helix");
+    let h = h.to_str().unwrap();
+    let start = |args: &[&str], dir: &Path| -> Child {
+        Command::new(MUV)
+            .args(args)
+            .args(["--quiet", "--out"])
+            .arg(dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let try_into = |dir: &Path| -> Vec<(String, Output)> {
+        let d = dir.to_str().unwrap();
+        let tries: [&[&str]; 3] = [
+            &["sim", h, "--set", "scenario.duration=1", "--no-plot", "--force", "--out", d],
+            &["run", h, "--set", "scenario.duration=1", "--no-plot", "--force", "--out", d],
+            &["sweep", h, "--set", "scenario.duration=1", "--grid", "controller.mu1=10,20", "--force", "--out", d],
+        ];
+        tries.iter().map(|a| (a[0].to_string(), Command::new(MUV).args(*a).arg("--quiet").output().unwrap())).collect()
+    };
+    let wait_for = |path: &Path| {
+        let until = Instant::now() + Duration::from_secs(30);
+        while !path.exists() {
+            assert!(Instant::now() < until, "no {}", path.display());
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    let interrupt = |child: Child, what: &str| {
+        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(130), "{what}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    // Fifty points: a sweep that lasts.
+    let grid = format!("controller.mu1={}", (10..60).map(|v| v.to_string()).collect::<Vec<_>>().join(","));
+    // Each live one is stopped (SIGSTOP) while the others try, so that it cannot end first.
+    let lives: [(&str, Vec<&str>, &str); 3] = [
+        ("sim", vec!["sim", h, "--set", "scenario.duration=600", "--csv", "none", "--no-plot"], "sim.json"),
+        ("run", vec!["run", h, "--realtime", "1", "--no-plot"], "states.bin"),
+        (
+            "sweep",
+            vec!["sweep", h, "--set", "scenario.duration=300", "--grid", &grid, "--jobs", "1"],
+            "",
+        ),
+    ];
+    for (name, args, marker) in lives {
+        let dir = tmp.path().join(name);
+        let live = start(&args, &dir);
+        if marker.is_empty() {
+            wait_for(&dir);
+            // Created and locked at once, before its first point.
+            std::thread::sleep(Duration::from_millis(100));
+        } else {
+            wait_for(&dir.join(marker));
+        }
+        unsafe { libc::kill(live.id() as i32, libc::SIGSTOP) };
+        let before: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.file_name()).collect();
+        for (cmd, out) in try_into(&dir) {
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "muv {cmd} --force into a live muv {name}: {stderr}");
+            let holder = format!("muv {name} (pid {})", live.id());
+            assert!(stderr.contains(&holder) && stderr.contains("never replaced"), "expected `{holder}` in {stderr}");
+        }
+        let after: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.file_name()).collect();
+        unsafe { libc::kill(live.id() as i32, libc::SIGCONT) };
+        assert!(before.iter().all(|f| after.contains(f)), "muv {name}'s files were touched: {before:?} → {after:?}");
+        interrupt(live, name);
+        if name != "sweep" {
+            assert_eq!(report(&dir)["interrupted"], true, "muv {name} ended without its report");
+        }
+    }
+
+    // `muv sweep --out`: a file, someone's files, a previous sweep.
+    let sweep = |dir: &Path, force: bool| {
+        let mut cmd = Command::new(MUV);
+        cmd.args(["sweep", h, "--set", "scenario.duration=1", "--grid", "controller.mu1=10,20", "--quiet", "--out"]);
+        cmd.arg(dir);
+        if force {
+            cmd.arg("--force");
+        }
+        let out = cmd.output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let (code, stderr) = sweep(&file, false);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("not a directory"), "{stderr}");
+    let theirs = tmp.path().join("theirs");
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("notes.txt"), "mine").unwrap();
+    for force in [false, true] {
+        let (code, stderr) = sweep(&theirs, force);
+        assert_eq!(code, Some(2), "{stderr}");
+        let expect = if force { "replaces only a sweep directory" } else { "holds 1 files already" };
+        assert!(stderr.contains(expect), "{stderr}");
+        assert_eq!(std::fs::read_to_string(theirs.join("notes.txt")).unwrap(), "mine");
+    }
+    let again = tmp.path().join("again");
+    assert_eq!(sweep(&again, false).0, Some(0));
+    std::fs::write(again.join("stale.txt"), "old").unwrap();
+    let (code, stderr) = sweep(&again, false);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--force to replace that sweep"), "{stderr}");
+    assert_eq!(sweep(&again, true).0, Some(0));
+    assert!(!again.join("stale.txt").exists() && again.join("sweep.csv").is_file());
+}
