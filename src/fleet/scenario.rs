@@ -281,6 +281,7 @@ impl Scenario {
             &crate::fleet::engine::neighbour_slots(self),
             &links,
         )
+        .until(self.steps())
     }
 
     /// The followers whose controller is a program of the user's (`command`), with it, in file

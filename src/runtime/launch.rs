@@ -237,6 +237,8 @@ pub struct Launcher<'a> {
     bridge: Option<crate::runtime::hosts::bridge::Bridge>,
     // The blocks report.json is written into at the end (a disk that fills still takes it).
     _report_room: crate::output::atomic::Reservation,
+    // Held while the launcher lives: no other run replaces the directory (`RunDir::prepare`).
+    _dir_lock: run_dir::DirLock,
     // Last: held until the run's files are gone; while it is, no `muv clean` touches them.
     _lock: stale::RunLock,
 }
@@ -270,7 +272,7 @@ impl<'a> Launcher<'a> {
         };
         let run_dir = RunDir::for_run(cfg.out.as_deref(), &scenario, cfg.controller);
         let created = !run_dir.path().exists();
-        run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
+        let dir_lock = run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
         let report_room = run_dir.reserve_report(&scenario)?;
         let dir = run_dir.path().to_path_buf();
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
@@ -305,6 +307,9 @@ impl<'a> Launcher<'a> {
         };
         #[cfg(not(feature = "hosts"))]
         let _ = created;
+        // Every process of the run holds the directory's lock with the launcher: it is not
+        // replaced while any of them writes, even once a killed launcher is gone.
+        dir_lock.share_with_children().map_err(Error::io(&dir))?;
         let children = spawn_children(cfg, &scenario, &dir, &run)?;
         #[cfg(feature = "hosts")]
         let remote = bridge.as_ref().map(|b| remote_processes(b.agents())).unwrap_or_default();
@@ -324,6 +329,7 @@ impl<'a> Launcher<'a> {
             #[cfg(feature = "hosts")]
             bridge,
             _report_room: report_room,
+            _dir_lock: dir_lock,
             _lock: lock,
         })
     }
