@@ -27,7 +27,12 @@ SYS_FUTEX = {"x86_64": 202, "aarch64": 98}.get(platform.machine())
 STEP, CTRL, PHYSICS_GONE, DONE_ID = 0, 1, 2, 0
 
 _libc = ctypes.CDLL(None, use_errno=True)
-_libc.syscall.restype = ctypes.c_long
+# syscall(SYS_futex, uaddr, op, val, timeout or val2, uaddr2, val3): declared once, so that a call
+# converts nothing it does not have to (a wake-up costs microseconds in ctypes otherwise).
+_syscall = _libc.syscall
+_syscall.restype = ctypes.c_long
+_syscall.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_void_p,
+                     ctypes.c_void_p, ctypes.c_uint32]
 
 
 class _Timespec(ctypes.Structure):
@@ -64,21 +69,21 @@ class FutexWakeup:
         elif magic != MAGIC:
             raise RuntimeError(f"{path}: not a muv wake-up page (magic {magic:#x})")
         self._words = {off: ctypes.c_uint32.from_buffer(self._map, off) for off in (ANNOUNCED, DONE)}
+        self._addr = {off: ctypes.addressof(w) for off, w in self._words.items()}
+        self._ts = _Timespec()
+        self._ts_ref = ctypes.addressof(self._ts)
         self._seen = (self._load(ANNOUNCED), self._load(CONTROL))
 
     def _load(self, off):
         return struct.unpack_from("<I", self._map, off)[0]
 
     def _futex(self, off, op, val, timeout=None, val3=0, uaddr2=None):
-        addr = ctypes.addressof(self._words[off])
         ts = None
         if timeout is not None:
-            ts = ctypes.byref(_Timespec(int(timeout), int((timeout % 1) * 1e9)))
-        a2 = ctypes.c_void_p(ctypes.addressof(self._words[uaddr2])) if uaddr2 is not None else None
-        return _libc.syscall(
-            ctypes.c_long(SYS_FUTEX), ctypes.c_void_p(addr), ctypes.c_int(op), ctypes.c_uint32(val), ts, a2,
-            ctypes.c_uint32(val3)
-        )
+            self._ts.tv_sec, self._ts.tv_nsec = int(timeout), int((timeout % 1) * 1e9)
+            ts = self._ts_ref
+        a2 = self._addr[uaddr2] if uaddr2 is not None else None
+        return _syscall(SYS_FUTEX, self._addr[off], op, val, ts, a2, val3)
 
     def wait_ready(self, timeout):
         """Returns when the announcements move past what was last seen, or after `timeout` s."""
@@ -109,7 +114,7 @@ class FutexWakeup:
             self._futex(DONE, FUTEX_WAKE, 1)
 
     def close(self):
-        self._words = {}
+        self._words, self._addr, self._ts = {}, {}, None
         self._map.close()
 
 
