@@ -67,7 +67,10 @@ pub enum Error {
         source: std::io::Error,
     },
     /// The physics waited its start-up timeout for every follower's hello and the monitor.
-    #[error("start-up timed out after {after:?}: no hello from followers {pending:?} or no monitor")]
+    #[error(
+        "start-up timed out ({after:?} without one more follower joining): {}",
+        if pending.is_empty() { "the monitor never subscribed".to_string() } else { format!("no hello from followers {}", id_ranges(pending)) }
+    )]
     StartupTimeout {
         /// The followers that never said hello (empty: only the monitor was missing).
         pending: Vec<u32>,
@@ -75,7 +78,7 @@ pub enum Error {
         after: std::time::Duration,
     },
     /// Followers the physics restarted (`--restart`) never said hello.
-    #[error("restarted followers {pending:?} sent no hello in {after:?}")]
+    #[error("restarted followers {} sent no hello in {after:?}", id_ranges(pending))]
     RestartTimeout {
         /// The silent followers.
         pending: Vec<u32>,
@@ -298,6 +301,26 @@ pub enum Error {
     },
 }
 
+/// Follower ids for a message, runs of consecutive ids as ranges (`2, 5–9, 12`), and how many
+/// when there are more than a few: a message about 1000 followers stays a line.
+pub fn id_ranges(ids: &[u32]) -> String {
+    let mut sorted = ids.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let mut runs: Vec<(u32, u32)> = Vec::new();
+    for id in sorted.iter().copied() {
+        match runs.last_mut() {
+            Some((_, end)) if *end + 1 == id => *end = id,
+            _ => runs.push((id, id)),
+        }
+    }
+    let shown: Vec<String> =
+        runs.iter().take(8).map(|&(a, b)| if a == b { a.to_string() } else { format!("{a}–{b}") }).collect();
+    let more = if runs.len() > 8 { ", …" } else { "" };
+    let count = if sorted.len() > 3 { format!(" ({} followers)", sorted.len()) } else { String::new() };
+    format!("{}{more}{count}", shown.join(", "))
+}
+
 impl Error {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
@@ -361,5 +384,19 @@ impl From<crate::output::digest::Halt> for Error {
 impl From<crate::fleet::engine::Divergence> for Error {
     fn from(d: crate::fleet::engine::Divergence) -> Self {
         Error::Diverged(d.into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn id_ranges_keep_a_message_to_a_line() {
+        assert_eq!(super::id_ranges(&[3]), "3");
+        assert_eq!(super::id_ranges(&[4, 2, 3]), "2–4");
+        assert_eq!(super::id_ranges(&[1, 2, 5, 9, 10]), "1–2, 5, 9–10 (5 followers)");
+        let many: Vec<u32> = (5..=1024).collect();
+        assert_eq!(super::id_ranges(&many), "5–1024 (1020 followers)");
+        let odd: Vec<u32> = (1..=40).filter(|i| i % 2 == 1).collect();
+        assert!(super::id_ranges(&odd).ends_with(", … (20 followers)"), "{}", super::id_ranges(&odd));
     }
 }

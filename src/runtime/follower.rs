@@ -571,7 +571,13 @@ pub fn run_with<C: Controller>(cfg: &FollowerConfig, controller: C) -> Result<(E
 /// process once instead of once per follower. Returns how each ended and its events, in the
 /// order they ended.
 pub fn run_pack(cfgs: &[FollowerConfig]) -> Result<Vec<(u32, Ending, u64)>, Error> {
-    let mut live = cfgs.iter().map(FollowerProcess::start).collect::<Result<Vec<_>, _>>()?;
+    // Each says hello as soon as it is up: the physics sees a large pack joining, not silence.
+    let mut live = Vec::with_capacity(cfgs.len());
+    for cfg in cfgs {
+        let process = FollowerProcess::start(cfg)?;
+        process.lockstep.hello(0)?;
+        live.push(process);
+    }
     let mut ended = Vec::with_capacity(live.len());
     while !live.is_empty() {
         let mut i = 0;

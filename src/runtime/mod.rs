@@ -50,7 +50,9 @@ pub fn serve_agent(cfg: &AgentConfig, _stop: &std::sync::atomic::AtomicBool) -> 
 
 /// How long a follower or the monitor waits for the physics before asking whether it is alive.
 pub const PHYSICS_SILENCE: Duration = Duration::from_millis(500);
-/// How long the physics waits for every follower's hello at start-up.
+/// How long the physics waits at start-up with no new follower saying hello: the wait goes on
+/// while followers keep joining (a fleet of 1024 takes minutes on two cores), and ends after
+/// this much silence.
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// What the physics leaves for the launcher besides `states.bin`.

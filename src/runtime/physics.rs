@@ -498,7 +498,13 @@ impl<'a> PhysicsProcess<'a> {
         };
         let commands: std::collections::BTreeMap<u32, Vec<String>> =
             scenario.external_followers().into_iter().map(|(id, c)| (id, c.to_vec())).collect();
-        let joining = Joining { dir: &cfg.dir, commands: &commands, timeout: cfg.join_timeout, restarted: &[] };
+        let joining = Joining {
+            startup: runtime::STARTUP_TIMEOUT,
+            dir: &cfg.dir,
+            commands: &commands,
+            timeout: cfg.join_timeout,
+            restarted: &[],
+        };
         match await_hellos(&lockstep, ids.clone(), monitor_ready, stop, &joining)? {
             Hellos::All => {}
             Hellos::Stopped => return Err(Error::Interrupted { t_s: 0.0, dir: cfg.dir.display().to_string() }),
@@ -605,6 +611,7 @@ impl<'a> PhysicsProcess<'a> {
             // Lockstep does not let simulated time run while a new process starts: it joins
             // at exactly its restart sample, as in `muv sim` (real time cannot wait).
             let joining = Joining {
+                startup: runtime::STARTUP_TIMEOUT,
                 dir: &self.cfg.dir,
                 commands: &self.faults.commands,
                 timeout: self.cfg.join_timeout,
@@ -819,7 +826,19 @@ impl<'a> PhysicsProcess<'a> {
 /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
 /// cleanly at the next sample and every process is told.
 pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Error> {
-    let mut physics = PhysicsProcess::start(cfg, stop)?;
+    let mut physics = match PhysicsProcess::start(cfg, stop) {
+        Ok(p) => p,
+        Err(e) => {
+            // The run never started: its summary says why, so that the launcher says so too
+            // (rather than that the physics died).
+            let summary = match &e {
+                Error::Interrupted { .. } => PhysicsSummary { interrupted: true, ..Default::default() },
+                _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
+            };
+            let _ = runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary);
+            return Err(e);
+        }
+    };
     let mut result = Ok(());
     for k in 0..physics.steps() {
         match physics.step(k) {
@@ -941,13 +960,15 @@ enum Hellos {
     All,
     /// The stop flag came first.
     Stopped,
-    /// [`runtime::STARTUP_TIMEOUT`] passed; these followers were still silent.
+    /// The start-up timeout passed; these followers were still silent.
     TimedOut(Vec<u32>),
 }
 
 /// What a wait for hellos knows of the followers that are programs of the user's: their
 /// commands, how long they may take, and the processes the physics restarted (its children).
 struct Joining<'j> {
+    // How long the hellos may go without one more follower joining.
+    startup: Duration,
     dir: &'j std::path::Path,
     commands: &'j std::collections::BTreeMap<u32, Vec<String>>,
     timeout: Duration,
@@ -1031,7 +1052,8 @@ fn log_tail(path: &std::path::Path, n: usize) -> String {
     lines[lines.len().saturating_sub(n)..].iter().map(|l| format!("\n    {l}")).collect()
 }
 
-/// Waits up to [`runtime::STARTUP_TIMEOUT`] for a hello from each of `pending` and for `ready()`
+/// Waits for a hello from each of `pending` and for `ready()`, until `joining.startup` passes
+/// without one more follower joining
 /// (followers repeat their hellos until their first sample, so a lost one is sent again). A
 /// hello of another protocol version is refused; a follower program of the user's that ends
 /// before it joins, or is silent past its join timeout, ends the wait with that error.
@@ -1043,9 +1065,15 @@ fn await_hellos(
     joining: &Joining<'_>,
 ) -> Result<Hellos, Error> {
     let started = Instant::now();
-    let until = started + runtime::STARTUP_TIMEOUT;
+    let mut until = started + joining.startup;
     let mut foreign = None;
+    let mut left = pending.len();
     while !pending.is_empty() || !ready() {
+        // Followers still joining: the timeout counts from the last one that did.
+        if pending.len() < left {
+            left = pending.len();
+            until = Instant::now() + joining.startup;
+        }
         if stopping(stop) {
             return Ok(Hellos::Stopped);
         }
