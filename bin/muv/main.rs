@@ -41,7 +41,7 @@ enum Command {
     /// written (`"interrupted": true`) and it exits 130. Its processes die with it, whatever
     /// kills it; after a `kill -9`, `muv report DIR` writes the report and `muv clean` (or the
     /// next `muv run`) removes what it left in shared memory. Exit codes: 0 finished, 1 failed,
-    /// 2 bad input, 130 interrupted.
+    /// 2 bad input, 3 diverged (its report and figures say where), 130 interrupted.
     Run(MultiArgs),
     /// Run a scenario in one process (the reference; fast, deterministic).
     ///
@@ -51,16 +51,26 @@ enum Command {
     /// failed, 2 bad input, 3 diverged, 130 interrupted.
     Sim(SimArgs),
     /// Draw the figures of a run directory (PNG and SVG in <dir>/figures/), as in the paper.
+    ///
+    /// Exit codes: 0 drawn, 1 failed, 2 not a run directory (or one whose files do not decode).
     Plot(PlotArgs),
     /// Export a run directory to other tools: `--mcap FILE` writes one MCAP file (poses in
     /// `ned` under an ENU `world` frame, each follower's errors, disturbance, γ̂, τ̄ and τ,
     /// thrusters and events, the faults) that Foxglove opens. FILE is replaced only once whole.
     /// `--csv [all|vehicles]` writes the CSV views from the recordings (`muv export DIR --csv`);
-    /// `--parquet [DIR]` writes them as Parquet files (into the run directory, or DIR).
+    /// `--parquet [DIR]` writes them as Parquet files (into the run directory, or DIR: a new or
+    /// empty directory).
+    ///
+    /// Exit codes: 0 written, 1 failed, 2 bad input (not a run directory, a DIR that is a file
+    /// or holds other files).
     Export(ExportArgs),
     /// Run one follower's controller again on the inputs it had in a recorded run and compare
     /// its outputs sample by sample with follower-I.bin (identical when nothing is changed); or,
     /// with `--live`, play the run back on iceoryx2 for a program that watches live runs.
+    ///
+    /// Exit codes: 0 replayed (identical, or different without `--check`), 1 different with
+    /// `--check`, or failed, 2 bad input (not a run directory, no such follower, an empty
+    /// `--from`/`--to` window), 130 a `--live` playback interrupted.
     Replay(ReplayArgs),
     /// Run a grid of single-process runs in parallel: a CSV of (parameters, events, savings, RMS
     /// error, settling time) and a trade-off figure (savings vs RMS error); a grid over a loss
@@ -68,6 +78,10 @@ enum Command {
     ///
     /// SIGINT (Ctrl-C), SIGTERM and SIGHUP start no further point: the points running finish,
     /// the CSV and the figures hold the points done, and it exits 130.
+    ///
+    /// Exit codes: 0 every point ran (a point that diverged is a result, in the CSV), 1 a point
+    /// failed, 2 bad input (a grid, a scenario, an --out that is a file or holds other files),
+    /// 130 interrupted.
     Sweep(SweepArgs),
     /// Print the communication load of runs (savings against time-triggered, per follower and
     /// per service, from the monitor's counts) as a Markdown table.
@@ -75,6 +89,8 @@ enum Command {
     /// A `muv run` directory without report.json (its launcher was killed), or a `muv sim` one
     /// (its process was killed), gets its report rebuilt first, from its recordings:
     /// report.json and the CSV files.
+    ///
+    /// Exit codes: 0 printed, 1 failed, 2 not a run directory (or its report does not decode).
     Report(ReportArgs),
     /// Remove what runs killed outright (`kill -9` of `muv run`) left in /dev/shm and
     /// /tmp/iceoryx2, and only that.
@@ -88,8 +104,12 @@ enum Command {
     /// some could not be.
     Clean(CleanArgs),
     /// Write a generated fleet scenario (N followers on a graph) to standard output.
+    ///
+    /// Exit codes: 0 written, 1 failed, 2 bad input (a fleet muv would refuse).
     Gen(GenArgs),
     /// Print the fixed-time bounds of a scenario's gains (Theorems 1–2, Lemma 2) as JSON.
+    ///
+    /// Exit codes: 0 printed, 1 failed, 2 bad input (the scenario, --omega).
     Bounds(BoundsArgs),
     /// Serve the followers that runs on other hosts place here (`muv run … --connect
     /// ENDPOINT --place 3,4@NAME`), over Zenoh, each run in an iceoryx2 domain of its own.
@@ -716,7 +736,7 @@ fn run(cli: Cli) -> Result<(), Error> {
         }
         Some(Command::Bounds(args)) => {
             if !(args.omega > 0.0 && args.omega <= 1.0) {
-                return Err(Error::Usage(format!("--omega {}: must lie in (0, 1]", args.omega)));
+                return Err(Error::Usage(format!("--omega {}: must lie in (0, 1]", muv::paper::math::Num(args.omega))));
             }
             let scenario = Scenario::load(&args.scenario, &args.overrides)?;
             let bounds = muv::fleet::bounds::fixed_time_bounds(&scenario, args.omega, None);

@@ -187,7 +187,7 @@ pub enum GenError {
     #[error("--followers {0}: at most {MAX_FOLLOWERS} followers")]
     TooManyFollowers(usize),
     /// The spacing is ≤ 0, NaN or infinite.
-    #[error("--spacing {0}: the distance between slots must be a finite number of metres > 0")]
+    #[error("--spacing {}: the distance between slots must be a finite number of metres > 0", crate::paper::math::Num(*.0))]
     BadSpacing(f64),
     /// A graph name that is not one of [`GraphKind`].
     #[error("unknown graph `{0}`: expected chain, tree or random-dag")]

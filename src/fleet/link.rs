@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::fleet::engine::StateSample;
 use crate::fleet::wire;
 use crate::paper::control::NeighbourState;
+use crate::paper::math::Num;
 
 /// Bytes of one state packet when `packet_bytes = 0`: the size of the state message muv's
 /// processes exchange ([`wire::STATE_BYTES`]).
@@ -175,7 +176,7 @@ impl LinkParams {
             ("max_range_m", self.max_range_m),
         ];
         if let Some((k, v)) = non_negative.iter().find(|(_, v)| v.is_nan() || *v < 0.0) {
-            return Some((k, format!("{v}: must be ≥ 0")));
+            return Some((k, format!("{}: must be ≥ 0", Num(*v))));
         }
         let probabilities = [
             ("loss_p", self.loss_p),
@@ -185,7 +186,7 @@ impl LinkParams {
             ("ge_loss_bad", self.ge_loss_bad),
         ];
         if let Some((k, v)) = probabilities.iter().find(|(_, v)| !(0.0..=1.0).contains(v)) {
-            return Some((k, format!("{v}: a probability lies in [0, 1]")));
+            return Some((k, format!("{}: a probability lies in [0, 1]", Num(*v))));
         }
         None
     }
@@ -364,16 +365,16 @@ impl BroadcastParams {
     /// The first field out of its domain, with the reason.
     pub fn invalid(&self) -> Option<(&'static str, String)> {
         if self.period_s.is_nan() || self.period_s <= 0.0 {
-            return Some(("period_s", format!("{}: must be > 0", self.period_s)));
+            return Some(("period_s", format!("{}: must be > 0", Num(self.period_s))));
         }
         if self.threshold_m.is_nan() || self.threshold_m < 0.0 {
-            return Some(("threshold_m", format!("{}: must be ≥ 0", self.threshold_m)));
+            return Some(("threshold_m", format!("{}: must be ≥ 0", Num(self.threshold_m))));
         }
         if self.threshold_rad.is_nan() || self.threshold_rad < 0.0 {
-            return Some(("threshold_rad", format!("{}: must be ≥ 0", self.threshold_rad)));
+            return Some(("threshold_rad", format!("{}: must be ≥ 0", Num(self.threshold_rad))));
         }
         if self.max_silence_s.is_nan() || self.max_silence_s <= 0.0 {
-            return Some(("max_silence_s", format!("{}: must be > 0", self.max_silence_s)));
+            return Some(("max_silence_s", format!("{}: must be > 0", Num(self.max_silence_s))));
         }
         None
     }

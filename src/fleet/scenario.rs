@@ -16,6 +16,7 @@ use crate::fleet::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection,
 use crate::paper::allocation::Allocation;
 use crate::paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
 use crate::paper::disturbance::Disturbance;
+use crate::paper::math::Num;
 use crate::paper::math::{Gain, Vector6};
 use crate::paper::model::{PITCH_SINGULARITY_COS, Vehicle, VehicleParams};
 use crate::paper::observer::AfxdoParams;
@@ -215,6 +216,7 @@ impl Scenario {
             e
         };
         check_fleet_size(path, &table).map_err(blame)?;
+        check_shape(path, &table).map_err(blame)?;
         check_finite(path, "", &toml::Value::Table(table.clone())).map_err(blame)?;
         let file: ScenarioFile = deserialize(path, table).map_err(blame)?;
         let vehicle_path = path.parent().unwrap_or(Path::new(".")).join(&file.scenario.vehicle);
@@ -362,8 +364,83 @@ fn deserialize<T: serde::de::DeserializeOwned>(path: &Path, table: toml::Table) 
     serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
         let field = e.path().to_string();
         let field = if field == "." { "(top level)".to_string() } else { field };
-        ScenarioError::new(path, field, e.into_inner().message().to_string())
+        ScenarioError::new(path, field, in_toml_words(e.into_inner().message()))
     })
+}
+
+/// The tables of a scenario file (`[links]`) and its arrays of tables (`[[follower]]`): a file
+/// that writes one as the other is told so in these words, before serde would say
+/// `links[0]: invalid type: map, expected u64`.
+const TABLES: [&str; 9] =
+    ["scenario", "leader", "disturbance", "observer", "controller", "ndo_dsc", "links", "broadcast", "receiver"];
+const ARRAYS_OF_TABLES: [&str; 2] = ["follower", "thruster_fault"];
+
+fn check_shape(path: &Path, table: &toml::Table) -> Result<(), ScenarioError> {
+    let shape = |v: &toml::Value| match v {
+        toml::Value::Table(_) => "a table",
+        toml::Value::Array(a) if a.iter().all(toml::Value::is_table) => "an array of tables",
+        toml::Value::Array(_) => "an array",
+        _ => "a value",
+    };
+    for (key, v) in table {
+        if TABLES.contains(&key.as_str()) && !v.is_table() {
+            let written = if v.is_array() { format!("`[[{key}]]`") } else { format!("`{key} = …`") };
+            return Err(ScenarioError::new(path, key, format!("is a table `[{key}]`, not {} {written}", shape(v))));
+        }
+        if ARRAYS_OF_TABLES.contains(&key.as_str()) {
+            let tables = v.as_array().is_some_and(|a| a.iter().all(toml::Value::is_table));
+            if !tables {
+                let written = if v.is_table() { format!("`[{key}]`") } else { format!("`{key} = …`") };
+                return Err(ScenarioError::new(
+                    path,
+                    key,
+                    format!("is an array of tables `[[{key}]]` (one per entry), not {} {written}", shape(v)),
+                ));
+            }
+        }
+    }
+    let followers = table.get("follower").and_then(toml::Value::as_array).map_or(&[][..], Vec::as_slice);
+    for (i, f) in followers.iter().enumerate() {
+        let Some(n) = f.get("neighbours") else { continue };
+        let at = format!("follower[{i}].neighbours");
+        let Some(list) = n.as_array().filter(|a| a.iter().all(toml::Value::is_table)) else {
+            let reason =
+                format!("is an array of tables `[[follower.neighbours]]` (one per neighbour), not {}", shape(n));
+            return Err(ScenarioError::new(path, at, reason));
+        };
+        for (m, link) in list.iter().enumerate().filter_map(|(m, x)| Some((m, x.get("link")?))) {
+            if !link.is_table() {
+                let reason = format!("is a table `link = {{ latency_s = … }}`, not {}", shape(link));
+                return Err(ScenarioError::new(path, format!("{at}[{m}].link"), reason));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// serde's words for a wrong type (`invalid type: map, expected u64`) in the file's words
+/// (`a table, where a whole number ≥ 0 belongs`); other messages unchanged.
+fn in_toml_words(message: &str) -> String {
+    let Some(rest) = message.strip_prefix("invalid type: ") else { return message.to_string() };
+    let Some((found, expected)) = rest.split_once(", expected ") else { return message.to_string() };
+    let found = match found {
+        "map" => "a table".to_string(),
+        "sequence" => "an array".to_string(),
+        other => other.to_string(),
+    };
+    let expected = match expected {
+        "u8" | "u16" | "u32" | "u64" | "usize" => "a whole number ≥ 0",
+        "i8" | "i16" | "i32" | "i64" | "isize" => "a whole number",
+        "f32" | "f64" => "a number",
+        "a sequence" => "an array",
+        "a map" => "a table",
+        e if e.starts_with("struct ") || e.starts_with("a map") => "a table",
+        e if e.starts_with("an array of length ") || e.starts_with("a tuple") => {
+            return format!("{found}, where {} belongs", e.replace("a tuple of size", "an array of length"));
+        }
+        e => e,
+    };
+    format!("{found}, where {expected} belongs")
 }
 
 /// Whether an error at `field` (`follower[1].eta0[4]`) lies within the overridden `path`.
@@ -433,7 +510,7 @@ fn check_fleet_size(path: &Path, table: &toml::Table) -> Result<(), ScenarioErro
 fn check_finite(path: &Path, at: &str, v: &toml::Value) -> Result<(), ScenarioError> {
     match v {
         toml::Value::Float(x) if !x.is_finite() => {
-            Err(ScenarioError::new(path, at, format!("{x} is not a finite number")))
+            Err(ScenarioError::new(path, at, format!("{} is not a finite number", Num(*x))))
         }
         toml::Value::Table(t) => t.iter().try_for_each(|(k, v)| check_finite(path, &join_key(at, k), v)),
         toml::Value::Array(a) => {
@@ -483,13 +560,13 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
         );
     }
     if s.dt <= 0.0 {
-        return bad("scenario.dt".into(), format!("{} s: the sample period must be > 0", s.dt));
+        return bad("scenario.dt".into(), format!("{} s: the sample period must be > 0", Num(s.dt)));
     }
     if s.dt < MIN_DT {
         return bad("scenario.dt".into(), format!("{:?} s: the sample period must be at least {MIN_DT:?} s", s.dt));
     }
     if s.duration <= 0.0 {
-        return bad("scenario.duration".into(), format!("{} s: must be > 0", s.duration));
+        return bad("scenario.duration".into(), format!("{} s: must be > 0", Num(s.duration)));
     }
     let samples = (s.duration / s.dt).round();
     if samples < 1.0 {
@@ -520,7 +597,7 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     gains(path, "controller", &[("k11", &c.k11), ("k21", &c.k21), ("k12", &c.k12), ("k22", &c.k22)])?;
     positive(path, "controller", &[("kappa", c.kappa), ("mu1", c.mu1), ("mu2", c.mu2), ("rho", c.rho)])?;
     if !(c.diagnosis_delay_s.is_finite() && c.diagnosis_delay_s >= 0.0) {
-        return bad("controller.diagnosis_delay_s".into(), format!("{} s: must be ≥ 0", c.diagnosis_delay_s));
+        return bad("controller.diagnosis_delay_s".into(), format!("{} s: must be ≥ 0", Num(c.diagnosis_delay_s)));
     }
     for (i, t) in f.thruster_faults.iter().enumerate() {
         if let Some((k, reason)) = t.invalid(f) {
@@ -564,14 +641,14 @@ fn validate_links(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
 
 fn positive(path: &Path, table: &str, fields: &[(&str, f64)]) -> Result<(), ScenarioError> {
     match fields.iter().find(|(_, v)| *v <= 0.0) {
-        Some((k, v)) => Err(ScenarioError::new(path, format!("{table}.{k}"), format!("{v}: must be > 0"))),
+        Some((k, v)) => Err(ScenarioError::new(path, format!("{table}.{k}"), format!("{}: must be > 0", Num(*v)))),
         None => Ok(()),
     }
 }
 
 fn non_negative(path: &Path, table: &str, fields: &[(&str, f64)]) -> Result<(), ScenarioError> {
     match fields.iter().find(|(_, v)| *v < 0.0) {
-        Some((k, v)) => Err(ScenarioError::new(path, format!("{table}.{k}"), format!("{v}: must be ≥ 0"))),
+        Some((k, v)) => Err(ScenarioError::new(path, format!("{table}.{k}"), format!("{}: must be ≥ 0", Num(*v)))),
         None => Ok(()),
     }
 }
@@ -588,10 +665,10 @@ fn gains(path: &Path, table: &str, fields: &[(&str, &Gain)]) -> Result<(), Scena
 /// The fixed-time laws need 0.5 < α < 1 < β, so that 2α − 1 ∈ (0, 1) and 2β − 1 > 1.
 fn exponent_pair(path: &Path, table: &str, a: &str, alpha: f64, b: &str, beta: f64) -> Result<(), ScenarioError> {
     if !(alpha > 0.5 && alpha < 1.0) {
-        return Err(ScenarioError::new(path, format!("{table}.{a}"), format!("{alpha}: must lie in (0.5, 1)")));
+        return Err(ScenarioError::new(path, format!("{table}.{a}"), format!("{}: must lie in (0.5, 1)", Num(alpha))));
     }
     if beta <= 1.0 {
-        return Err(ScenarioError::new(path, format!("{table}.{b}"), format!("{beta}: must be > 1")));
+        return Err(ScenarioError::new(path, format!("{table}.{b}"), format!("{}: must be > 1", Num(beta))));
     }
     Ok(())
 }
@@ -599,7 +676,7 @@ fn exponent_pair(path: &Path, table: &str, a: &str, alpha: f64, b: &str, beta: f
 fn validate_leader(path: &Path, leader: &Trajectory) -> Result<(), ScenarioError> {
     match *leader {
         Trajectory::Helix { radius, .. } if radius <= 0.0 => {
-            Err(ScenarioError::new(path, "leader.radius", format!("{radius} m: must be > 0")))
+            Err(ScenarioError::new(path, "leader.radius", format!("{} m: must be > 0", Num(radius))))
         }
         Trajectory::Dubins { segment_s, speed, turn_radius, .. } => {
             positive(path, "leader", &[("segment_s", segment_s), ("speed", speed), ("turn_radius", turn_radius)])

@@ -21,11 +21,30 @@ pub const ASK_TIMEOUT: Duration = Duration::from_secs(5);
 /// What can go wrong between hosts. The first four are the user's to fix (exit 2).
 #[derive(Debug, thiserror::Error)]
 pub enum HostError {
-    /// Zenoh could not open a session on these endpoints.
+    /// Zenoh could not reach the endpoints given to `--connect`.
     #[error("cannot reach {endpoints}: {reason}")]
     Unreachable {
         /// The endpoints given.
         endpoints: String,
+        /// Zenoh's reason.
+        reason: String,
+    },
+    /// Zenoh could not listen on the endpoints given to `--listen` (not an address of this
+    /// host, a port taken or not allowed).
+    #[error("cannot listen on {endpoints}: {reason}")]
+    CannotListen {
+        /// The endpoints given.
+        endpoints: String,
+        /// Zenoh's reason.
+        reason: String,
+    },
+    /// An endpoint that is not one (`--listen`, `--connect`).
+    #[error("{flag} {endpoint}: {reason}; an endpoint is <protocol>/<address>, e.g. tcp/10.0.0.2:7447")]
+    BadEndpoint {
+        /// The flag it was given to.
+        flag: &'static str,
+        /// The endpoint as given.
+        endpoint: String,
         /// Zenoh's reason.
         reason: String,
     },
@@ -71,6 +90,8 @@ impl HostError {
         matches!(
             self,
             HostError::Unreachable { .. }
+                | HostError::CannotListen { .. }
+                | HostError::BadEndpoint { .. }
                 | HostError::UnknownAgent { .. }
                 | HostError::Refused { .. }
                 | HostError::Usage(_)
@@ -81,7 +102,36 @@ impl HostError {
 /// Maps a Zenoh error, naming what was being done.
 pub fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> HostError {
     let what = what.into();
-    move |e| HostError::Zenoh { what, reason: e.to_string() }
+    move |e| HostError::Zenoh { what, reason: reason(&e.to_string()) }
+}
+
+/// Zenoh's message without what only its build knows: each ` at <source file>.rs:<line>.` it
+/// appends (a path into the build machine's cargo registry) goes, the words stay.
+///
+/// ```
+/// let z = "invalid port value at /root/.cargo/registry/src/x/zenoh-link-commons/src/lib.rs:62.";
+/// assert_eq!(muv::net::reason(z), "invalid port value");
+/// ```
+pub fn reason(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(i) = rest.find(" at ") {
+        let after = &rest[i + 4..];
+        let end = after.find(|c: char| c.is_whitespace() || c == ']' || c == ')').unwrap_or(after.len());
+        let token = after[..end].strip_suffix('.').unwrap_or(&after[..end]);
+        let is_location = token
+            .rsplit_once(".rs:")
+            .is_some_and(|(_, line)| !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit()));
+        if is_location {
+            out.push_str(&rest[..i]);
+            rest = &after[end..];
+        } else {
+            out.push_str(&rest[..i + 4]);
+            rest = after;
+        }
+    }
+    out.push_str(rest);
+    out.trim_end().to_string()
 }
 
 /// Opens a Zenoh session: a peer listening on `listen` and connecting to `connect`, with no
@@ -94,9 +144,20 @@ pub fn open_session(
     connect_timeout: Duration,
 ) -> Result<zenoh::Session, HostError> {
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    // Each endpoint checked with Zenoh's own parser first, so that a bad one is named with its
+    // flag rather than as a configuration error.
+    for (flag, list) in [("--listen", listen), ("--connect", connect)] {
+        for e in list {
+            if let Err(err) = e.parse::<zenoh::config::EndPoint>() {
+                let why = reason(&err.to_string());
+                return Err(HostError::BadEndpoint { flag, endpoint: e.clone(), reason: why });
+            }
+        }
+    }
     let mut cfg = zenoh::Config::default();
     let set = |cfg: &mut zenoh::Config, key: &str, value: String| {
-        cfg.insert_json5(key, &value).map_err(|e| HostError::Usage(format!("zenoh configuration {key} = {value}: {e}")))
+        cfg.insert_json5(key, &value)
+            .map_err(|e| HostError::Usage(format!("zenoh configuration {key} = {value}: {}", reason(&e.to_string()))))
     };
     set(&mut cfg, "mode", "\"peer\"".into())?;
     set(&mut cfg, "scouting/multicast/enabled", "false".into())?;
@@ -111,8 +172,15 @@ pub fn open_session(
         set(&mut cfg, "connect/exit_on_failure", "true".into())?;
     }
     zenoh::open(cfg).wait().map_err(|e| {
-        let endpoints = if connect.is_empty() { listen.join(", ") } else { connect.join(", ") };
-        HostError::Unreachable { endpoints, reason: e.to_string() }
+        let why = reason(&e.to_string());
+        // Zenoh opens both at once; its words say which failed: a listener it cannot bind, or
+        // endpoints it cannot connect to.
+        let listening = connect.is_empty() || (!listen.is_empty() && why.to_lowercase().contains("listen"));
+        if listening {
+            HostError::CannotListen { endpoints: listen.join(", "), reason: why }
+        } else {
+            HostError::Unreachable { endpoints: connect.join(", "), reason: why }
+        }
     })
 }
 

@@ -257,9 +257,12 @@ pub fn export(dir: &Path, file: &Path) -> Result<ExportSummary, ExportError> {
         _ => Path::new("."),
     };
     // A temporary file beside FILE: the rename that publishes it stays on one file system.
+    // Created with the mode a plain create gives (0666 less the umask), not tempfile's 0600:
+    // the published file is the user's like every other file muv writes.
     let mut tmp = tempfile::Builder::new()
         .prefix(".muv-export-")
         .suffix(".mcap.tmp")
+        .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
         .tempfile_in(parent)
         .map_err(|e| output(format!("cannot write in {}: {e}", parent.display())))?;
     let fail = |e: ::mcap::McapError| output(e.to_string());

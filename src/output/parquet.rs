@@ -173,14 +173,41 @@ pub struct ParquetSummary {
     pub files: Vec<(PathBuf, u64)>,
 }
 
+/// `--parquet DIR`: a new or empty directory, or one that holds only Parquet files (an earlier
+/// export, overwritten); a file or a directory of other files is refused, naming the path.
+fn check_out(out: &Path) -> Result<(), RunDirError> {
+    let usage = |why: String| RunDirError::Output {
+        path: out.into(),
+        reason: format!("{why}: --parquet DIR must be a new or empty directory"),
+    };
+    if out.exists() && !out.is_dir() {
+        return Err(usage("exists and is not a directory".into()));
+    }
+    if let Ok(entries) = std::fs::read_dir(out) {
+        let others = entries.flatten().filter(|e| e.path().extension().is_none_or(|x| x != "parquet")).count();
+        if others > 0 {
+            return Err(usage(format!("holds {others} files that are not Parquet files")));
+        }
+    }
+    Ok(())
+}
+
 /// Writes the Parquet views of the run in `dir` into `out` (the run directory itself when
 /// `None`): what its CSV views hold, from its recordings.
 pub fn export(dir: &Path, out: Option<&Path>) -> Result<ParquetSummary, RunDirError> {
     let run = RunDir::new(dir);
     let report = run.read_report()?;
     let scenario = run.load_scenario()?;
+    // Into the run directory (named or not) the views go beside its other files.
+    let same = |o: &Path| o.canonicalize().ok().is_some_and(|o| dir.canonicalize().is_ok_and(|d| d == o));
+    if let Some(o) = out.filter(|o| !same(o)) {
+        check_out(o)?;
+    }
     let out = RunDir::new(out.unwrap_or(dir));
-    std::fs::create_dir_all(out.path()).map_err(|source| RunDirError::Io { path: out.path().into(), source })?;
+    std::fs::create_dir_all(out.path()).map_err(|e| RunDirError::Output {
+        path: out.path().into(),
+        reason: format!("cannot be created ({e}): --parquet DIR must be a new or empty directory"),
+    })?;
     let dt = report.dt;
     let mut summary = ParquetSummary::default();
     let per_sample = scenario.file.followers.len() + 1;

@@ -43,6 +43,14 @@ pub enum RunDirError {
         /// Who holds it: the command and its pid, e.g. `muv run (pid 4242)`.
         holder: String,
     },
+    /// Where an export is to go cannot take it (`muv export --parquet DIR`).
+    #[error("{}: {reason}", .path.display())]
+    Output {
+        /// The directory or file named.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// The run would not fit: its recordings on the disk, or its record in memory.
     #[error("{}: {samples} samples of {vehicles} vehicles {what}; shorten scenario.duration or raise scenario.dt", .scenario.display())]
     NoRoom {
@@ -107,6 +115,7 @@ impl RunDirError {
             self,
             RunDirError::Unusable { .. }
                 | RunDirError::Live { .. }
+                | RunDirError::Output { .. }
                 | RunDirError::NoRoom { .. }
                 | RunDirError::NotARun { .. }
                 | RunDirError::Unfinished { .. }

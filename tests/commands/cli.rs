@@ -909,3 +909,118 @@ fn lossy_links_are_reported_per_edge() {
     let md = String::from_utf8_lossy(&sweep.stdout);
     assert!(md.contains("state packets per edge") && md.contains("| 500 | 100.0 | 0.00 |"), "{md}");
 }
+
+/// What muv says is for its user: a table written as an array of tables (or the reverse) is
+/// named in TOML's words, not serde's (`links[0]: invalid type: map, expected u64`); a user's
+/// number is printed in its shortest form (`-1e308`, not 309 digits); `--parquet` into a file
+/// names the path and what it must be; every command's help lists its exit codes (`muv run`
+/// can end 3, diverged); the MCAP file gets the mode a plain create gives under the umask
+/// (tempfile's 0600 before); Zenoh's errors carry no path of the build machine's cargo
+/// registry and say `listen` for an address given to `--listen`.
+#[test]
+fn messages_speak_the_users_words() {
+    let muv = |args: &[&str]| {
+        let out = Command::new(MUV).args(args).output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let (r, h) = (run.to_str().unwrap(), topology().join("helix.toml"));
+    let h = h.to_str().unwrap();
+    // Tables and arrays of tables.
+    rejects(
+        |t| t.replace("[links]", "[[links]]") + "\n[[links]]\nlatency_s = 0.1\n",
+        &[],
+        &["links: is a table `[links]`, not an array of tables `[[links]]`"],
+    );
+    rejects(|t| t + "\n[[broadcast]]\npolicy = \"event\"\n", &[], &["broadcast: is a table `[broadcast]`"]);
+    rejects(|t| format!("receiver = 3\n{t}"), &[], &["receiver: is a table `[receiver]`, not a value"]);
+    rejects(
+        |t| format!("thruster_fault = 2\n{t}"),
+        &[],
+        &["thruster_fault: is an array of tables `[[thruster_fault]]`"],
+    );
+    let (code, e) = muv(&["sim", h, "--set", "controller.mu1=[1,2]", "--out", r]);
+    assert_eq!(code, Some(2));
+    assert!(e.contains("an array, where a number belongs"), "{e}");
+    // Numbers in their shortest form.
+    for (set, expect) in [
+        ("scenario.dt=-1e308", "-1e308 s"),
+        ("links.latency_s=-1e308", "-1e308: must be ≥ 0"),
+        ("controller.alpha1=1e300", "1e300: must lie in (0.5, 1)"),
+        ("links.loss_p=1e200", "1e200: a probability"),
+    ] {
+        let (code, e) = muv(&["sim", h, "--set", set, "--quiet", "--out", r]);
+        assert_eq!(code, Some(2), "{set}: {e}");
+        assert!(e.contains(expect) && e.len() < 200, "{set}: expected `{expect}` in a short message: {e}");
+    }
+    for args in [&["--kill", "2@1e300"][..], &["--thruster-fault", "2:1@1e300=off"], &["--realtime", "1e-300"]] {
+        let (code, e) = muv(&[&["run", h, "--quiet", "--out", r][..], args].concat());
+        assert_eq!(code, Some(2), "{args:?}: {e}");
+        assert!(e.contains("1e300") || e.contains("1e-300"), "{args:?}: {e}");
+        assert!(e.len() < 300 && !e.contains("00000000000"), "{args:?}: {e}");
+    }
+    assert!(!run.exists());
+    // Export: a file as --parquet DIR; the MCAP file's mode.
+    assert_eq!(muv(&["sim", h, "--set", "scenario.duration=1", "--quiet", "--no-plot", "--out", r]).0, Some(0));
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let (code, e) = muv(&["export", r, "--parquet", file.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains(file.to_str().unwrap()) && e.contains("must be a new or empty directory"), "{e}");
+    let mode = |umask: u32, args: &[&str], path: &Path| {
+        use std::os::unix::{fs::PermissionsExt, process::CommandExt};
+        let mut cmd = Command::new(MUV);
+        cmd.args(args);
+        // SAFETY: umask(2) in the child before exec; it touches no memory.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::umask(umask);
+                Ok(())
+            })
+        };
+        assert!(cmd.output().unwrap().status.success(), "{args:?}");
+        std::fs::metadata(path).unwrap().permissions().mode() & 0o777
+    };
+    for umask in [0o022, 0o027] {
+        let mcap = tmp.path().join(format!("run-{umask:o}.mcap"));
+        let pq = tmp.path().join(format!("pq-{umask:o}"));
+        let m = mode(umask, &["export", r, "--mcap", mcap.to_str().unwrap()], &mcap);
+        let p = mode(umask, &["export", r, "--parquet", pq.to_str().unwrap()], &pq.join("states.parquet"));
+        assert_eq!((m, p), (0o666 & !umask, 0o666 & !umask), "umask {umask:o}: mcap {m:o}, parquet {p:o}");
+    }
+    // Every command's help lists its exit codes.
+    for (command, codes) in [
+        ("run", &["0 ", "1 ", "2 ", "3 diverged", "130 interrupted"][..]),
+        ("sim", &["0 ", "1 ", "2 ", "3 diverged", "130 interrupted"]),
+        ("sweep", &["0 ", "1 ", "2 ", "130 interrupted"]),
+        ("replay", &["0 ", "1 ", "2 ", "130 "]),
+        ("plot", &["0 ", "1 ", "2 "]),
+        ("export", &["0 ", "1 ", "2 "]),
+        ("report", &["0 ", "1 ", "2 "]),
+        ("gen", &["0 ", "1 ", "2 "]),
+        ("bounds", &["0 ", "1 ", "2 "]),
+        ("clean", &["0 ", "1 "]),
+        ("agent", &["0 ", "1 ", "2 "]),
+    ] {
+        let out = Command::new(MUV).args([command, "--help"]).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).replace('\n', " ");
+        let listed = text.split("Exit codes:").nth(1).unwrap_or_else(|| panic!("muv {command} --help: no exit codes"));
+        for code in codes {
+            assert!(listed.contains(code), "muv {command} --help lacks exit code `{code}`: {listed}");
+        }
+    }
+    // Zenoh: an address given to --listen cannot be "reached"; no build path in any message.
+    #[cfg(feature = "hosts")]
+    for (args, expect) in [
+        (&["agent", "--name", "a", "--listen", "tcp/10.255.255.1:7447"][..], "cannot listen on tcp/10.255.255.1:7447"),
+        (&["agent", "--name", "a", "--listen", "tcp/localhost:x"], "cannot listen on tcp/localhost:x"),
+        (&["agent", "--name", "a", "--listen", "nowhere"], "--listen nowhere:"),
+        (&["run", h, "--connect", "bogus", "--place", "2@b", "--out", r], "--connect bogus:"),
+    ] {
+        let (code, e) = muv(args);
+        assert_eq!(code, Some(2), "{args:?}: {e}");
+        assert!(e.contains(expect), "{args:?}: expected `{expect}` in {e}");
+        assert!(!e.contains(".rs:") && !e.contains(".cargo"), "{args:?}: a source location in {e}");
+    }
+}

@@ -355,11 +355,7 @@ fn a_live_runs_directory_is_never_replaced() {
     let lives: [(&str, Vec<&str>, &str); 3] = [
         ("sim", vec!["sim", h, "--set", "scenario.duration=600", "--csv", "none", "--no-plot"], "sim.json"),
         ("run", vec!["run", h, "--realtime", "1", "--no-plot"], "states.bin"),
-        (
-            "sweep",
-            vec!["sweep", h, "--set", "scenario.duration=300", "--grid", &grid, "--jobs", "1"],
-            "",
-        ),
+        ("sweep", vec!["sweep", h, "--set", "scenario.duration=300", "--grid", &grid, "--jobs", "1"], ""),
     ];
     for (name, args, marker) in lives {
         let dir = tmp.path().join(name);
