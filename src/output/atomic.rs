@@ -92,7 +92,7 @@ pub fn write_with(path: &Path, fill: impl FnOnce(&mut File) -> std::io::Result<(
     out.commit().map(drop)
 }
 
-/// The blocks of `bytes` bytes held for a later [`write`] of `path` by this process (its
+/// The blocks of `bytes` bytes held for a later [`write()`] of `path` by this process (its
 /// temporary, allocated): a run reserves its report and its summary when it starts, so that a
 /// disk full at its end still takes them. Dropped, an unused reservation is removed.
 #[derive(Debug)]

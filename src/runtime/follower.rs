@@ -85,6 +85,11 @@ impl FollowerConfig {
     }
 }
 
+/// How long a follower's process stays after the run's end, its ports open, so that the
+/// monitor (which polls every [`monitor::POLL`](crate::runtime::monitor::POLL), outside the
+/// lockstep) drains its last commands: ten polls.
+pub const LINGER: std::time::Duration = std::time::Duration::from_millis(50);
+
 /// Why a follower's loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Ending {
@@ -531,14 +536,20 @@ impl<C: Controller> FollowerProcess<C> {
         Ok(())
     }
 
-    /// Finishes the log; returns the follower's number of events.
+    /// Lingers ([`LINGER`]) and finishes the log; returns the follower's number of events.
     pub fn stop(self) -> Result<u64, Error> {
-        self.log.finish()?;
         // The monitor is not in the lockstep: it drains the thrust queues every
         // `monitor::POLL`. A run shorter than that (a few dozen samples) can end before its first
         // drain, and a publisher that goes takes the samples it still holds with it: linger
-        // for two polls so that every command sent is counted.
-        std::thread::sleep(2 * crate::runtime::monitor::POLL);
+        // [`LINGER`] so that every command sent is counted, a monitor descheduled for a while on
+        // a busy machine included.
+        std::thread::sleep(LINGER);
+        self.close()
+    }
+
+    /// Finishes the log, at once; returns the follower's number of events.
+    fn close(self) -> Result<u64, Error> {
+        self.log.finish()?;
         Ok(self.events)
     }
 }
@@ -584,15 +595,13 @@ pub fn run_pack(cfgs: &[FollowerConfig]) -> Result<Vec<(u32, Ending, u64)>, Erro
         while i < live.len() {
             match live[i].step()? {
                 Flow::Continue => i += 1,
-                Flow::Done(ending) => {
-                    let process = live.remove(i);
-                    let id = process.id;
-                    ended.push((id, ending, process.stop()?));
-                }
+                Flow::Done(ending) => ended.push((ending, live.remove(i))),
             }
         }
     }
-    Ok(ended)
+    // One linger for the pack, every follower's ports still open, rather than one each.
+    std::thread::sleep(LINGER);
+    ended.into_iter().map(|(ending, process)| Ok((process.id, ending, process.close()?))).collect()
 }
 
 /// Whether the physics node of the run is dead or gone.

@@ -139,7 +139,7 @@ pub struct FollowerProgram<'a> {
 impl FollowerProgram<'_> {
     /// What starts it in the run in `dir` (`restart_at`: a restarted process, joining at that
     /// sample): the program with its arguments, from the launcher's working directory, with
-    /// the environment of [`env`], standard output and error appended to `follower-<id>.log`
+    /// the environment of [`mod@env`], standard output and error appended to `follower-<id>.log`
     /// of the run directory, and what every process of a run gets (the run's prefix, the
     /// parent's death as SIGTERM).
     pub fn command(&self, run: &RunId, dir: &Path, restart_at: Option<u64>) -> Result<Command, Error> {

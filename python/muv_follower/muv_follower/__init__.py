@@ -40,8 +40,9 @@ PROTOCOL_VERSION = 1
 # for the physics before it asks whether it is alive, s (src/ipc/lockstep.rs, src/runtime/mod.rs).
 HELLO_RESEND = 0.020
 PHYSICS_SILENCE = 0.5
-# The monitor drains the thrust queues every 5 ms: a publisher that goes takes what it holds.
-LINGER = 0.010
+# The monitor drains the thrust queues every 5 ms: a publisher that goes takes what it holds, so
+# the follower stays ten polls after the end (src/runtime/follower.rs `LINGER`).
+LINGER = 0.050
 
 __all__ = ["run", "Command", "Context", "State", "ProtocolError", "PROTOCOL_VERSION"]
 
