@@ -36,8 +36,7 @@ fn same_views(a: &Path, b: &Path, what: &str) {
 
 fn no_process_left(dir: &Path) {
     // Every pid of the run is gone (the launcher reaped them; a restarted one too).
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
+    let p = processes_of(dir);
     for pid in p["followers"].as_object().unwrap().values() {
         let pid = pid.as_u64().unwrap();
         let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
@@ -72,8 +71,7 @@ fn the_paper_follower_in_python_gives_the_all_rust_bytes() {
     let events = report(&run)["followers"][1]["events"].as_u64().unwrap();
     assert_eq!(report(&run)["followers"][1]["messages_sent"].as_u64(), Some(events));
     assert!(events > 100, "follower 2 sent {events} commands");
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let p = processes_of(&run);
     assert!(p["commands"]["2"].is_array(), "processes.json names the command: {p}");
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
     no_process_left(&run);
@@ -111,6 +109,15 @@ fn a_python_follower_killed_and_restarted_equals_muv_sim() {
     assert_eq!(leftovers(&before, &rt), Vec::<String>::new());
 }
 
+/// processes.json of the run in `dir`, once its launcher has written it (up to 20 s).
+fn processes_of(dir: &Path) -> serde_json::Value {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !dir.join("processes.json").exists() && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
+}
+
 fn log(dir: &Path, id: u32) -> String {
     std::fs::read_to_string(dir.join(format!("follower-{id}.log"))).unwrap_or_default()
 }
@@ -138,8 +145,7 @@ fn a_consensus_pd_in_python_and_one_in_rust_fly_in_the_fleet() {
         assert_eq!(f["messages_sent"].as_u64(), Some(events), "the monitor counts what it sent");
         assert!(f["final_formation_error"].as_f64().unwrap() < 0.5, "follower {} holds the formation: {f}", i + 1);
     }
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let p = processes_of(&run);
     assert_eq!(p["followers"]["1"], p["followers"]["4"], "1 and 4 share a process: {p}");
     assert_ne!(p["followers"]["2"], p["followers"]["3"]);
     assert_eq!(leftovers(&before, &run), Vec::<String>::new());
@@ -295,12 +301,7 @@ fn a_viewer_still_attached_at_the_end_leaves_nothing_behind() {
         .arg(&run)
         .spawn()
         .unwrap();
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !run.join("processes.json").exists() && std::time::Instant::now() < until {
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let p = processes_of(&run);
     let prefix = p["prefix"].as_str().unwrap().to_string();
     // A program of another kind: its own node, subscribed to the leader's state, that never leaves.
     let viewer = script(
@@ -377,13 +378,8 @@ fn a_python_follower_stopped_in_real_time_resumes_and_the_stall_is_reported() {
         .arg(&run)
         .spawn()
         .unwrap();
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !run.join("processes.json").exists() && std::time::Instant::now() < until {
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
     std::thread::sleep(std::time::Duration::from_secs(2));
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let p = processes_of(&run);
     let pid = p["followers"]["2"].as_i64().unwrap() as i32;
     unsafe { libc::kill(pid, libc::SIGSTOP) };
     std::thread::sleep(std::time::Duration::from_millis(1500));

@@ -130,34 +130,26 @@ def _env(name):
     return value
 
 
-def check_payloads(types=None):
-    """Every payload class has the type name and size muv's services carry; else a
-    ProtocolError naming the service kind, the expected and the found type name and size."""
-    expected = {
-        "StateMsg": ("muv::State/v1", 168),
-        "ThrustMsg": ("muv::Thrust/v1", 144),
-        "StepDoneMsg": ("muv::StepDone/v2", 24),
-        "ControlMsg": ("muv::Control/v1", 24),
-        "DeliveryMsg": ("muv::Delivery/v1", 184),
-        "DiagnosisMsg": ("muv::Diagnosis/v1", 80),
-    }
+def check_payloads():
+    """Every payload class has the type name and size muv's services carry; yields the class name,
+    the expected and the found (type name, size) of each that does not."""
     import ctypes
 
-    for attr, (name, size) in expected.items():
-        cls = getattr(payload, attr) if types is None else types[attr]
+    for attr, want in payload.EXPECTED.items():
+        cls = getattr(payload, attr)
         found = (cls.type_name() if hasattr(cls, "type_name") else cls.__name__, ctypes.sizeof(cls))
-        if found != (name, size):
-            yield attr, (name, size), found
+        if found != want:
+            yield attr, want, found
 
 
 def _service(node, name, cls, **settings):
     b = node.service_builder(iox2.ServiceName.new(name)).publish_subscribe(cls)
     for k, v in settings.items():
-        b = getattr(b, k)(v) if not isinstance(v, bool) else getattr(b, k)(v)
+        b = getattr(b, k)(v)
     return b.open_or_create()
 
 
-def _retry(what, create, timeout=5.0):
+def _retry(create, timeout=5.0):
     """Creates a port, retrying while a dead predecessor's slot is not yet reclaimed."""
     until = time.monotonic() + timeout
     while True:
@@ -212,14 +204,14 @@ class _Follower:
         def sub(name, cls, **settings):
             s = _service(self.node, name, cls, **settings)
             self.services.append(s)
-            p = _retry(name, lambda: s.subscriber_builder().create())
+            p = _retry(lambda: s.subscriber_builder().create())
             self.ports.append(p)
             return p
 
         def pub(name, cls, **settings):
             s = _service(self.node, name, cls, **settings)
             self.services.append(s)
-            p = _retry(name, lambda: s.publisher_builder().create())
+            p = _retry(lambda: s.publisher_builder().create())
             self.ports.append(p)
             return p
 

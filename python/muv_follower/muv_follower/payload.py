@@ -1,7 +1,7 @@
 """The payloads of a run's services, as muv's Rust side lays them out (`#[repr(C)]`).
 
 iceoryx2 matches a payload by its type name and size: each class names the type name of the
-Rust struct (`muv::State/v1`, ...), and `SIZES` is what `ctypes.sizeof` must give
+Rust struct (`muv::State/v1`, ...), and `EXPECTED` holds each type name with the size `ctypes.sizeof` must give
 (docs/protocol.md, "Payloads"). Only fixed-size integers and doubles: C lays them out the same
 from any language.
 """
@@ -120,12 +120,13 @@ class DiagnosisMsg(ctypes.Structure):
 
 CONTROL_STOP = 2
 
-SIZES = {
-    StateMsg: 168,
-    ThrustMsg: 144,
-    StepDoneMsg: 24,
-    ControlMsg: 24,
-    DeliveryMsg: 184,
-    DiagnosisMsg: 80,
+EXPECTED = {
+    "StateMsg": ("muv::State/v1", 168),
+    "ThrustMsg": ("muv::Thrust/v1", 144),
+    "StepDoneMsg": ("muv::StepDone/v2", 24),
+    "ControlMsg": ("muv::Control/v1", 24),
+    "DeliveryMsg": ("muv::Delivery/v1", 184),
+    "DiagnosisMsg": ("muv::Diagnosis/v1", 80),
 }
-"""The sizes muv's payloads have (its Rust side asserts the same at compile time)."""
+"""The type name and size of each payload of muv's services (its Rust side asserts the sizes at
+compile time): a class of this module that differs (a user's replacement) is refused."""
