@@ -3,7 +3,10 @@
 //! of Multiple Underwater Vehicles Based on an Adaptive Fixed-Time Observer", JMSE 2023, 11(8),
 //! 1522, and to run it as one OS process per vehicle on iceoryx2 shared memory.
 //!
-//! The modules are layers, each importing only those below it; ARCHITECTURE.md maps every file.
+//! The layers below this crate are crates of their own, re-exported here under their layer's
+//! name: [`paper`] (`muv-paper`), [`fleet`] (`muv-fleet`), [`output`] (`muv-output`), [`ipc`]
+//! (`muv-ipc`) and, with the `hosts` feature, [`net`] (`muv-net`). This crate holds the commands
+//! and the processes on top of them; ARCHITECTURE.md maps every file.
 //!
 //! [`error`] gathers every layer's error for the binary, which maps it to an exit code.
 //! `muv sim` and the multi-process runtime call the same functions of [`fleet::engine`] and
@@ -13,15 +16,15 @@
 
 #![warn(missing_docs)]
 
+pub use muv_fleet as fleet;
+pub use muv_ipc as ipc;
+#[cfg(feature = "hosts")]
+pub use muv_net as net;
+pub use muv_output as output;
+pub use muv_output::progress;
 pub use muv_paper as paper;
 
 pub mod error;
-pub mod fleet;
-pub mod ipc;
-#[cfg(feature = "hosts")]
-pub mod net;
-pub mod output;
-pub mod progress;
 pub mod replay;
 pub mod runtime;
 pub mod sim;

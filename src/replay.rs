@@ -22,8 +22,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::error::Error;
-use crate::fleet::engine::{FleetParams, StateSample, neighbour_slots, tell_diagnosis};
+use crate::fleet::engine::{FleetParams, StateSample, tell_diagnosis};
 use crate::fleet::link::Network;
+use crate::fleet::scenario::neighbour_slots;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::output::plot::replay::{self as replay_figure, ReplayFigure};
 use crate::output::report::FaultKind;

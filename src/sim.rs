@@ -1,6 +1,5 @@
 //! `muv sim`: the whole fleet in one process, the reference of every other mode.
 
-use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,10 +11,9 @@ use crate::error::Error;
 use crate::fleet::engine::Engine;
 use crate::fleet::fault::{DeathPolicy, FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
-use crate::fleet::wire;
 use crate::output::atomic::AtomicFile;
 use crate::output::digest::{self, CsvViews, Halt, RunWriter};
-use crate::output::report::{Fault, FaultKind, FollowerCount, MessageCount, NoSpace, Report, RunInfo, RunMode};
+use crate::output::report::{self, Fault, FaultKind, FollowerCount, NoSpace, Report, RunFacts, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir, RunDirError};
 use crate::paper::control::ControllerKind;
 
@@ -75,18 +73,6 @@ impl RunOutcome {
     }
 }
 
-/// The thrust messages the followers' events amount to (`counts`: their events), per follower
-/// and per service (what `muv sim` would have sent; in `muv run` the monitor counts the real
-/// ones).
-pub fn logical_messages(counts: &[FollowerCount]) -> (BTreeMap<u32, MessageCount>, BTreeMap<String, MessageCount>) {
-    let per_follower: BTreeMap<u32, MessageCount> = counts
-        .iter()
-        .map(|c| (c.id, MessageCount { count: c.events, bytes: c.events * wire::THRUST_BYTES as u64 }))
-        .collect();
-    let services = crate::output::report::thrust_messages(&per_follower);
-    (per_follower, services)
-}
-
 /// The run-level facts of a single-process run whose followers recorded `counts` and that
 /// completed `steps_run` samples (a follower's own count is less once it has been killed) with
 /// the faults of `faults`.
@@ -98,81 +84,11 @@ pub fn run_info(
     faults: &FaultPlan,
     wall_s: f64,
 ) -> RunInfo {
-    let (sent, mut messages) = logical_messages(counts);
-    let state_bytes = wire::STATE_BYTES as u64;
-    messages.extend(crate::output::report::state_messages(scenario, steps_run, state_bytes));
-    RunInfo {
-        scenario: scenario.file.scenario.name.clone(),
-        controller: kind,
-        mode: RunMode::Sim,
-        dt: scenario.dt(),
-        steps: steps_run,
-        thrust_limit: scenario.vehicle.thrusters.limit,
+    RunInfo::assemble(RunFacts {
         wall_s,
-        sent,
-        messages,
-        edges: crate::output::report::edge_loads(scenario, counts, state_bytes),
-        links: Vec::new(),
-        faults: with_thruster_faults(fault_log(faults, scenario.dt(), steps_run), scenario, steps_run),
-        interrupted: false,
-        deadline_misses: 0,
-        diverged: None,
-        thruster_faults: crate::output::report::thruster_fault_infos(scenario),
-        no_space: None,
-        stopped: None,
-    }
-}
-
-/// The report's `faults` of a one-process run that ran `steps_run` samples: every kill and
-/// restart planned before then happens, and is seen, at exactly its sample (one planned later,
-/// in a run that stopped or diverged first, did not happen).
-pub fn fault_log(plan: &FaultPlan, dt: f64, steps_run: u64) -> Vec<Fault> {
-    let at = |f: &FaultAt| f.step(dt) as f64 * dt;
-    let ran = |f: &&FaultAt| f.step(dt) < steps_run;
-    let mut log: Vec<Fault> = plan
-        .kills
-        .iter()
-        .filter(ran)
-        .map(|f| Fault {
-            kind: FaultKind::Kill,
-            follower: f.id,
-            at_s: at(f),
-            detected_at_s: Some(at(f)),
-            policy: Some(plan.on_death),
-            duration_s: None,
-        })
-        .chain(plan.restarts.iter().filter(ran).map(|f| Fault {
-            kind: FaultKind::Restart,
-            follower: f.id,
-            at_s: at(f),
-            detected_at_s: Some(at(f)),
-            policy: None,
-            duration_s: None,
-        }))
-        .collect();
-    log.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
-    log
-}
-
-/// `log` with the scenario's thruster faults (kind `thruster`) that start within the
-/// `steps_run` samples the run ran, in time order.
-pub fn with_thruster_faults(mut log: Vec<Fault>, scenario: &Scenario, steps_run: u64) -> Vec<Fault> {
-    let dt = scenario.dt();
-    let c = &scenario.file.controller;
-    let delay = (c.diagnosis_delay_s / dt).round() * dt;
-    log.extend(scenario.file.thruster_faults.iter().filter(|f| f.start(dt) < steps_run).map(|f| {
-        let at_s = f.start(dt) as f64 * dt;
-        Fault {
-            kind: FaultKind::Thruster,
-            follower: f.follower,
-            at_s,
-            detected_at_s: c.fault_aware.then_some(at_s + delay),
-            policy: None,
-            duration_s: f.until_s.map(|_| (f.end(dt) - f.start(dt)) as f64 * dt),
-        }
-    }));
-    log.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
-    log
+        faults: report::fault_log(faults, scenario.dt(), steps_run),
+        ..RunFacts::new(scenario, kind, RunMode::Sim, steps_run, counts)
+    })
 }
 
 /// Refuses a scenario with a follower that is a program of the user's: `what` (a command
@@ -384,7 +300,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     if steps < scenario.steps() {
         info.faults.push(Fault::of_process(FaultKind::PhysicsDeath, steps as f64 * dt, None));
     }
-    info.faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s).then(a.follower.cmp(&b.follower)));
+    info.faults.sort();
     // events.bin misses the events of the last sample (written at the next one): the followers'
     // flags hold them all, and they are what `muv sim` transmits.
     let report = digest::finish(&run_dir, &scenario, &info, true, journal.csv)?;

@@ -11,45 +11,19 @@
 
 pub mod divergence;
 
-use serde::{Deserialize, Serialize};
-
 pub use divergence::{Departure, Divergence, Envelope, Quantity, check_sample};
+// What the plant publishes and a recorder receives: the engine's own vocabulary.
+pub use crate::sample::StateSample;
+use crate::scenario::neighbour_slots;
 
-use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
-use crate::fleet::link::{LinkSample, Network};
-use crate::fleet::scenario::Scenario;
-use crate::paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
-use crate::paper::disturbance::Disturbance;
-use crate::paper::math::{Vector6, Vector8};
-use crate::paper::model::{Attitude, kinematics_inverse, pose_rate_of};
-use crate::paper::trajectory::Trajectory;
-
-/// A vehicle's state at t_k as the physics publishes it (and logs it, with the true
-/// disturbance that only the physics knows).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct StateSample {
-    /// Sample index k (t = k·dt).
-    pub step: u64,
-    /// Vehicle id (0 = leader).
-    pub id: u32,
-    /// False once the follower's process is known dead.
-    pub alive: bool,
-    /// η, NED, [m m m rad rad rad].
-    pub eta: [f64; 6],
-    /// ν, body, [m/s m/s m/s rad/s rad/s rad/s].
-    pub nu: [f64; 6],
-    /// η̇ = J(η)ν (the leader's: the path's derivative), NED.
-    pub eta_dot: [f64; 6],
-    /// The true disturbance f(t_k), body frame, [N … N·m] (0 for the leader).
-    pub disturbance: [f64; 6],
-}
-
-impl StateSample {
-    /// What a follower reads of this vehicle.
-    pub fn as_neighbour(&self) -> NeighbourState {
-        NeighbourState { eta: self.eta.into(), eta_dot: self.eta_dot.into(), alive: self.alive }
-    }
-}
+use crate::fault::{DeathPolicy, FaultPlan, ThrusterFault};
+use crate::link::{LinkSample, Network};
+use crate::scenario::Scenario;
+use muv_paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
+use muv_paper::disturbance::Disturbance;
+use muv_paper::math::{Vector6, Vector8};
+use muv_paper::model::{Attitude, kinematics_inverse, pose_rate_of};
+use muv_paper::trajectory::Trajectory;
 
 /// Everything fixed for a run.
 #[derive(Debug, Clone)]
@@ -308,13 +282,6 @@ pub fn tell_diagnosis(follower: &mut Follower, p: &ControlParams, faults: &[Thru
     if known != follower.reallocation().map(|r| r.weights) {
         follower.diagnose(p, known);
     }
-}
-
-/// Where each follower's neighbours stand in the state list of [`Plant::states`].
-pub fn neighbour_slots(scenario: &Scenario) -> Vec<Vec<usize>> {
-    let ids = scenario.follower_ids();
-    let slot = |id: u32| if id == 0 { 0 } else { 1 + ids.iter().position(|x| *x == id).unwrap_or(0) };
-    scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| slot(n.id)).collect()).collect()
 }
 
 /// Receives what a run produces, sample by sample. A recorder may fail (a disk that fills): the

@@ -3,13 +3,12 @@
 //!
 //! The plan is plain data shared by both runtimes: `muv run` turns a kill into a SIGKILL of the
 //! follower's process and a restart into a new process; `muv sim` stops and restarts the
-//! follower's controller inside [`crate::fleet::engine::Engine`] at exactly those samples, with no
+//! follower's controller inside [`crate::engine::Engine`] at exactly those samples, with no
 //! start-up delay. A plan with kills only gives the same numbers in both, byte for byte.
 
 use serde::{Deserialize, Serialize};
 
-use crate::fleet::scenario::Scenario;
-use crate::paper::math::Num;
+use muv_paper::math::Num;
 
 /// What happens to a dead follower's thrusters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -35,7 +34,7 @@ impl FaultAt {
     /// The sample at which it happens: the nearest t_k = k·dt.
     ///
     /// ```
-    /// let f: muv::fleet::fault::FaultAt = "2@0.305".parse().unwrap();
+    /// let f: muv_fleet::fault::FaultAt = "2@0.305".parse().unwrap();
     /// assert_eq!(f.step(0.01), 31);
     /// ```
     pub fn step(&self, dt: f64) -> u64 {
@@ -238,70 +237,6 @@ impl ThrusterFault {
             ThrusterMode::Scale => self.scale.unwrap_or(1.0),
         }
     }
-
-    /// The first field that does not fit the scenario `file`, with the reason.
-    pub fn invalid(&self, file: &crate::fleet::scenario::ScenarioFile) -> Option<(&'static str, String)> {
-        let duration = file.scenario.duration;
-        let dt = file.scenario.dt;
-        // The samples run are 0 … steps − 1 (`Scenario::steps`).
-        let last = ((duration / dt).round() as u64).saturating_sub(1);
-        let after_last = |what: &str, t: f64, k: u64| {
-            format!(
-                "{} s is sample {k}, after the run's last sample (k = {last}, t = {} s){what}",
-                Num(t),
-                Num::sample_time(last, dt)
-            )
-        };
-        if !(1..=THRUSTERS).contains(&self.thruster) {
-            return Some(("thruster", format!("{}: ODIN's thrusters are 1…{THRUSTERS}", self.thruster)));
-        }
-        if !file.followers.iter().any(|f| f.id == self.follower) {
-            return Some(("follower", format!("{}: the scenario has no such follower", self.follower)));
-        }
-        if !(self.at_s.is_finite() && self.at_s >= 0.0) {
-            return Some(("at_s", format!("{} s: must be ≥ 0", Num(self.at_s))));
-        }
-        if self.at_s >= duration {
-            return Some((
-                "at_s",
-                format!("{} s: not before the end of the run ({} s)", Num(self.at_s), Num(duration)),
-            ));
-        }
-        if self.start(dt) > last {
-            return Some(("at_s", after_last("", self.at_s, self.start(dt))));
-        }
-        match (self.mode, self.scale) {
-            (ThrusterMode::Scale, None) => return Some(("scale", "mode scale needs a scale".into())),
-            (_, Some(x)) if !(x.is_finite() && x >= 0.0) => {
-                return Some(("scale", format!("{}: must be ≥ 0", Num(x))));
-            }
-            _ => {}
-        }
-        if let Some(u) = self.until_s {
-            if u.is_nan() || u <= self.at_s {
-                return Some(("until_s", format!("{} s: must be after at_s ({} s)", Num(u), Num(self.at_s))));
-            }
-            if u > duration {
-                return Some(("until_s", format!("{} s: after the end of the run ({} s)", Num(u), Num(duration))));
-            }
-            // A recovery on the fault's own sample leaves a window of no sample: nothing fails.
-            if self.end(dt) <= self.start(dt) {
-                return Some((
-                    "until_s",
-                    format!(
-                        "{} s is sample {}, the sample of at_s ({} s): the fault would last no sample",
-                        Num(u),
-                        self.end(dt),
-                        Num(self.at_s)
-                    ),
-                ));
-            }
-            if self.end(dt) > last {
-                return Some(("until_s", after_last(": leave it out for a fault to the end", u, self.end(dt))));
-            }
-        }
-        None
-    }
 }
 
 impl std::str::FromStr for ThrusterFault {
@@ -385,12 +320,6 @@ pub struct FaultPlan {
 }
 
 impl FaultPlan {
-    /// Adds the `--thruster-fault`s to the scenario (after [`FaultPlan::validate`]): the
-    /// plant reads them from there, and the run directory's scenario.toml records them.
-    pub fn into_scenario(&self, scenario: &mut Scenario) {
-        scenario.file.thruster_faults.extend_from_slice(&self.thrusters);
-    }
-
     /// Whether the plan kills or restarts anything.
     pub fn is_empty(&self) -> bool {
         self.kills.is_empty() && self.restarts.is_empty()
@@ -404,82 +333,6 @@ impl FaultPlan {
     /// Whether follower `id` is restarted at sample `step`.
     pub fn restarts_at(&self, id: u32, step: u64, dt: f64) -> bool {
         self.restarts.iter().any(|f| f.id == id && f.step(dt) == step)
-    }
-
-    /// Checks the plan against the scenario before anything runs: every follower exists, every
-    /// time lies in the run, and each follower's faults alternate kill, restart, kill, … on
-    /// distinct samples (a restart needs a dead follower, a kill a live one).
-    pub fn validate(&self, scenario: &Scenario) -> Result<(), FaultError> {
-        let duration = scenario.file.scenario.duration;
-        let dt = scenario.dt();
-        for fault in &self.thrusters {
-            if let Some((field, reason)) = fault.invalid(&scenario.file) {
-                return Err(FaultError::Thruster { fault: *fault, field, reason });
-            }
-        }
-        // The flags' faults with the scenario's: the plant applies them all.
-        let own = &scenario.file.thruster_faults;
-        let all: Vec<ThrusterFault> = own.iter().chain(&self.thrusters).copied().collect();
-        if let Some((i, j)) = overlapping(&all, dt) {
-            // The message is about a flag: the scenario's faults do not overlap one another.
-            let (flag, other) = if j >= own.len() { (j, i) } else { (i, j) };
-            let named = if other < own.len() {
-                format!("the scenario's thruster_fault[{other}]")
-            } else {
-                format!("--thruster-fault {}", all[other])
-            };
-            let f = &all[flag];
-            return Err(FaultError::Thruster {
-                fault: *f,
-                field: "at_s",
-                reason: format!(
-                    "thruster {} of follower {} is failed then by {named}: two faults of one thruster may not overlap",
-                    f.thruster, f.follower
-                ),
-            });
-        }
-        let last = scenario.steps().saturating_sub(1);
-        let planned = self
-            .kills
-            .iter()
-            .map(|f| (FaultAction::Kill, f))
-            .chain(self.restarts.iter().map(|f| (FaultAction::Restart, f)));
-        for (action, f) in planned {
-            if scenario.follower(f.id).is_none() {
-                return Err(FaultError::NoSuchFollower { action, at: *f });
-            }
-            if f.t >= duration {
-                return Err(FaultError::AfterTheEnd { action, at: *f, duration_s: duration });
-            }
-            if f.step(dt) > last {
-                return Err(FaultError::NoSample { action, at: *f, step: f.step(dt), last, dt_s: dt });
-            }
-        }
-        for id in scenario.follower_ids() {
-            let mut timeline: Vec<(u64, bool, &FaultAt)> = self
-                .kills
-                .iter()
-                .filter(|f| f.id == id)
-                .map(|f| (f.step(dt), true, f))
-                .chain(self.restarts.iter().filter(|f| f.id == id).map(|f| (f.step(dt), false, f)))
-                .collect();
-            timeline.sort_by_key(|(step, is_kill, _)| (*step, !*is_kill));
-            let mut dead_since: Option<&FaultAt> = None;
-            let mut last_step: Option<u64> = None;
-            for (step, is_kill, f) in timeline {
-                if last_step == Some(step) {
-                    return Err(FaultError::SameSample { at: *f });
-                }
-                last_step = Some(step);
-                match (is_kill, dead_since) {
-                    (true, Some(k)) => return Err(FaultError::AlreadyDead { at: *f, killed: *k }),
-                    (false, None) => return Err(FaultError::NotDead { at: *f }),
-                    (true, None) => dead_since = Some(f),
-                    (false, Some(_)) => dead_since = None,
-                }
-            }
-        }
-        Ok(())
     }
 
     /// `on_death` as the report writes it.

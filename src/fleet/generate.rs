@@ -45,10 +45,10 @@ use std::path::{Path, PathBuf};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 
-use crate::fleet::scenario::{FollowerSpec, NeighbourSpec, Scenario, ScenarioError, ScenarioFile};
+use crate::scenario::{FollowerSpec, NeighbourSpec, Scenario, ScenarioError, ScenarioFile};
 
 /// The most followers `generate` accepts: the most any scenario may have.
-pub use crate::fleet::scenario::MAX_FOLLOWERS;
+pub use crate::scenario::MAX_FOLLOWERS;
 
 /// The default distance between neighbouring grid slots, m.
 pub const DEFAULT_SPACING: f64 = 2.0;
@@ -68,7 +68,12 @@ pub const ODIN_TOML: &str = include_str!("../../topology/odin.toml");
 /// Where the default base's vehicle file is in the source tree (absolute): the `vehicle` a
 /// generated file names when neither `--base` nor `--vehicle` is given, so that the file can
 /// be written anywhere on this machine.
-pub const ODIN_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/topology/odin.toml");
+pub fn odin_path() -> PathBuf {
+    // This crate's manifest is src/fleet/Cargo.toml: the tree is two folders up.
+    let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tree = crate_dir.parent().and_then(Path::parent).unwrap_or(crate_dir);
+    tree.join("topology/odin.toml")
+}
 
 /// The name of the vehicle copy that [`write_fleet`] writes next to the scenario (the name a
 /// run directory uses too).
@@ -135,7 +140,7 @@ pub struct GenRequest {
     /// dropped); `None` is the embedded `topology/helix.toml`.
     pub base: Option<PathBuf>,
     /// The `[scenario] vehicle` to write. `None`: the base's vehicle, as a path joined to the
-    /// base's directory and made absolute ([`ODIN_PATH`] for the embedded base), so that the
+    /// base's directory and made absolute ([`odin_path`] for the embedded base), so that the
     /// file can be written anywhere; give a relative path for a file that travels with its
     /// vehicle (it is taken relative to the generated file, as in any scenario).
     pub vehicle: Option<PathBuf>,
@@ -187,7 +192,7 @@ pub enum GenError {
     #[error("--followers {0}: at most {MAX_FOLLOWERS} followers")]
     TooManyFollowers(usize),
     /// The spacing is ≤ 0, NaN or infinite.
-    #[error("--spacing {}: the distance between slots must be a finite number of metres > 0", crate::paper::math::Num(*.0))]
+    #[error("--spacing {}: the distance between slots must be a finite number of metres > 0", muv_paper::math::Num(*.0))]
     BadSpacing(f64),
     /// A graph name that is not one of [`GraphKind`].
     #[error("unknown graph `{0}`: expected chain, tree or random-dag")]
@@ -250,7 +255,7 @@ fn load_base(req: &GenRequest) -> Result<Base, GenError> {
     match &req.base {
         None => {
             let file: ScenarioFile = toml::from_str(HELIX_TOML).map_err(|e| GenError::EmbeddedBase(e.to_string()))?;
-            Ok(Base { file, vehicle_path: PathBuf::from(ODIN_PATH), vehicle_text: Some(ODIN_TOML) })
+            Ok(Base { file, vehicle_path: odin_path(), vehicle_text: Some(ODIN_TOML) })
         }
         Some(path) => {
             let scenario = Scenario::load(path, &[]).map_err(GenError::Base)?;

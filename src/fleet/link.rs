@@ -24,10 +24,10 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::fleet::engine::StateSample;
-use crate::fleet::wire;
-use crate::paper::control::NeighbourState;
-use crate::paper::math::Num;
+use crate::sample::StateSample;
+use crate::wire;
+use muv_paper::control::NeighbourState;
+use muv_paper::math::Num;
 
 /// Bytes of one state packet when `packet_bytes = 0`: the size of the state message muv's
 /// processes exchange ([`wire::STATE_BYTES`]).

@@ -11,16 +11,16 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 
-use crate::fleet::fault::ThrusterFault;
-use crate::fleet::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, Network, ReceiverParams};
-use crate::paper::allocation::Allocation;
-use crate::paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
-use crate::paper::disturbance::Disturbance;
-use crate::paper::math::Num;
-use crate::paper::math::{Gain, Vector6};
-use crate::paper::model::{PITCH_SINGULARITY_COS, Vehicle, VehicleParams};
-use crate::paper::observer::AfxdoParams;
-use crate::paper::trajectory::Trajectory;
+use crate::fault::{FaultAction, FaultAt, FaultError, FaultPlan, THRUSTERS, ThrusterFault, ThrusterMode, overlapping};
+use crate::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, Network, ReceiverParams};
+use muv_paper::allocation::Allocation;
+use muv_paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
+use muv_paper::disturbance::Disturbance;
+use muv_paper::math::Num;
+use muv_paper::math::{Gain, Vector6};
+use muv_paper::model::{PITCH_SINGULARITY_COS, Vehicle, VehicleParams};
+use muv_paper::observer::AfxdoParams;
+use muv_paper::trajectory::Trajectory;
 
 /// The shortest sample period a scenario may ask for, s: below it the number of samples of any
 /// useful duration exceeds [`MAX_SAMPLES`] and rounding of t = k·dt stops meaning anything.
@@ -280,7 +280,7 @@ impl Scenario {
             self.file.receiver,
             self.dt(),
             &ids,
-            &crate::fleet::engine::neighbour_slots(self),
+            &neighbour_slots(self),
             &links,
         )
         .until(self.steps())
@@ -623,7 +623,7 @@ fn validate(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
             return bad(format!("thruster_fault[{i}].{k}"), reason);
         }
     }
-    if let Some((i, j)) = crate::fleet::fault::overlapping(&f.thruster_faults, s.dt) {
+    if let Some((i, j)) = crate::fault::overlapping(&f.thruster_faults, s.dt) {
         let t = &f.thruster_faults[j];
         return bad(
             format!("thruster_fault[{j}].at_s"),
@@ -790,4 +790,165 @@ fn validate_graph(path: &Path, followers: &[FollowerSpec]) -> Result<(), Scenari
         ));
     }
     Ok(())
+}
+
+/// Where each follower's neighbours stand in the state list of [`Plant::states`](crate::engine::Plant::states).
+pub fn neighbour_slots(scenario: &Scenario) -> Vec<Vec<usize>> {
+    let ids = scenario.follower_ids();
+    let slot = |id: u32| if id == 0 { 0 } else { 1 + ids.iter().position(|x| *x == id).unwrap_or(0) };
+    scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| slot(n.id)).collect()).collect()
+}
+
+// A fault plan checked against the scenario, and the scenario's own thruster faults: here
+// rather than in `fault`, so that the fault types know nothing of the scenario and the
+// fleet's modules import each other in one direction.
+
+impl ThrusterFault {
+    /// The first field that does not fit the scenario `file`, with the reason.
+    pub fn invalid(&self, file: &ScenarioFile) -> Option<(&'static str, String)> {
+        let duration = file.scenario.duration;
+        let dt = file.scenario.dt;
+        // The samples run are 0 … steps − 1 (`Scenario::steps`).
+        let last = ((duration / dt).round() as u64).saturating_sub(1);
+        let after_last = |what: &str, t: f64, k: u64| {
+            format!(
+                "{} s is sample {k}, after the run's last sample (k = {last}, t = {} s){what}",
+                Num(t),
+                Num::sample_time(last, dt)
+            )
+        };
+        if !(1..=THRUSTERS).contains(&self.thruster) {
+            return Some(("thruster", format!("{}: ODIN's thrusters are 1…{THRUSTERS}", self.thruster)));
+        }
+        if !file.followers.iter().any(|f| f.id == self.follower) {
+            return Some(("follower", format!("{}: the scenario has no such follower", self.follower)));
+        }
+        if !(self.at_s.is_finite() && self.at_s >= 0.0) {
+            return Some(("at_s", format!("{} s: must be ≥ 0", Num(self.at_s))));
+        }
+        if self.at_s >= duration {
+            return Some((
+                "at_s",
+                format!("{} s: not before the end of the run ({} s)", Num(self.at_s), Num(duration)),
+            ));
+        }
+        if self.start(dt) > last {
+            return Some(("at_s", after_last("", self.at_s, self.start(dt))));
+        }
+        match (self.mode, self.scale) {
+            (ThrusterMode::Scale, None) => return Some(("scale", "mode scale needs a scale".into())),
+            (_, Some(x)) if !(x.is_finite() && x >= 0.0) => {
+                return Some(("scale", format!("{}: must be ≥ 0", Num(x))));
+            }
+            _ => {}
+        }
+        if let Some(u) = self.until_s {
+            if u.is_nan() || u <= self.at_s {
+                return Some(("until_s", format!("{} s: must be after at_s ({} s)", Num(u), Num(self.at_s))));
+            }
+            if u > duration {
+                return Some(("until_s", format!("{} s: after the end of the run ({} s)", Num(u), Num(duration))));
+            }
+            // A recovery on the fault's own sample leaves a window of no sample: nothing fails.
+            if self.end(dt) <= self.start(dt) {
+                return Some((
+                    "until_s",
+                    format!(
+                        "{} s is sample {}, the sample of at_s ({} s): the fault would last no sample",
+                        Num(u),
+                        self.end(dt),
+                        Num(self.at_s)
+                    ),
+                ));
+            }
+            if self.end(dt) > last {
+                return Some(("until_s", after_last(": leave it out for a fault to the end", u, self.end(dt))));
+            }
+        }
+        None
+    }
+}
+
+impl FaultPlan {
+    /// Adds the `--thruster-fault`s to the scenario (after [`FaultPlan::validate`]): the
+    /// plant reads them from there, and the run directory's scenario.toml records them.
+    pub fn into_scenario(&self, scenario: &mut Scenario) {
+        scenario.file.thruster_faults.extend_from_slice(&self.thrusters);
+    }
+
+    /// Checks the plan against the scenario before anything runs: every follower exists, every
+    /// time lies in the run, and each follower's faults alternate kill, restart, kill, … on
+    /// distinct samples (a restart needs a dead follower, a kill a live one).
+    pub fn validate(&self, scenario: &Scenario) -> Result<(), FaultError> {
+        let duration = scenario.file.scenario.duration;
+        let dt = scenario.dt();
+        for fault in &self.thrusters {
+            if let Some((field, reason)) = fault.invalid(&scenario.file) {
+                return Err(FaultError::Thruster { fault: *fault, field, reason });
+            }
+        }
+        // The flags' faults with the scenario's: the plant applies them all.
+        let own = &scenario.file.thruster_faults;
+        let all: Vec<ThrusterFault> = own.iter().chain(&self.thrusters).copied().collect();
+        if let Some((i, j)) = overlapping(&all, dt) {
+            // The message is about a flag: the scenario's faults do not overlap one another.
+            let (flag, other) = if j >= own.len() { (j, i) } else { (i, j) };
+            let named = if other < own.len() {
+                format!("the scenario's thruster_fault[{other}]")
+            } else {
+                format!("--thruster-fault {}", all[other])
+            };
+            let f = &all[flag];
+            return Err(FaultError::Thruster {
+                fault: *f,
+                field: "at_s",
+                reason: format!(
+                    "thruster {} of follower {} is failed then by {named}: two faults of one thruster may not overlap",
+                    f.thruster, f.follower
+                ),
+            });
+        }
+        let last = scenario.steps().saturating_sub(1);
+        let planned = self
+            .kills
+            .iter()
+            .map(|f| (FaultAction::Kill, f))
+            .chain(self.restarts.iter().map(|f| (FaultAction::Restart, f)));
+        for (action, f) in planned {
+            if scenario.follower(f.id).is_none() {
+                return Err(FaultError::NoSuchFollower { action, at: *f });
+            }
+            if f.t >= duration {
+                return Err(FaultError::AfterTheEnd { action, at: *f, duration_s: duration });
+            }
+            if f.step(dt) > last {
+                return Err(FaultError::NoSample { action, at: *f, step: f.step(dt), last, dt_s: dt });
+            }
+        }
+        for id in scenario.follower_ids() {
+            let mut timeline: Vec<(u64, bool, &FaultAt)> = self
+                .kills
+                .iter()
+                .filter(|f| f.id == id)
+                .map(|f| (f.step(dt), true, f))
+                .chain(self.restarts.iter().filter(|f| f.id == id).map(|f| (f.step(dt), false, f)))
+                .collect();
+            timeline.sort_by_key(|(step, is_kill, _)| (*step, !*is_kill));
+            let mut dead_since: Option<&FaultAt> = None;
+            let mut last_step: Option<u64> = None;
+            for (step, is_kill, f) in timeline {
+                if last_step == Some(step) {
+                    return Err(FaultError::SameSample { at: *f });
+                }
+                last_step = Some(step);
+                match (is_kill, dead_since) {
+                    (true, Some(k)) => return Err(FaultError::AlreadyDead { at: *f, killed: *k }),
+                    (false, None) => return Err(FaultError::NotDead { at: *f }),
+                    (true, None) => dead_since = Some(f),
+                    (false, Some(_)) => dead_since = None,
+                }
+            }
+        }
+        Ok(())
+    }
 }

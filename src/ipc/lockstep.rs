@@ -1,4 +1,4 @@
-//! The lockstep wake-up (see the module doc of [`crate::ipc`]): [`PhysicsLockstep`] announces a
+//! The lockstep wake-up (see the module doc of [`crate`]): [`PhysicsLockstep`] announces a
 //! step and collects the step-done of every follower, [`FollowerLockstep`] waits for the
 //! announcement and reports its step done; [`Wake`] says what woke a follower up. How a process
 //! is woken is a [`Wakeup`] mechanism: a futex word in the run's shared memory (the default) or
@@ -311,7 +311,7 @@ impl FollowerLockstep {
     }
 
     /// [`done`](Self::done), saying that the sample of `step` diverged: `diverged` is the
-    /// [`Quantity::code`](crate::fleet::engine::Quantity::code) of its first number that is not finite
+    /// [`Quantity::code`](muv_fleet::engine::Quantity::code) of its first number that is not finite
     /// (0 for none).
     pub fn done_diverged(&self, step: u64, events: u32, diverged: u32) -> Result<()> {
         publish(&self.done, StepDoneMsg { diverged, ..StepDoneMsg::new(step, self.id, events) })?;

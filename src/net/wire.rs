@@ -6,8 +6,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::HostError;
-use crate::ipc::{ControlMsg, DeliveryMsg, DiagnosisMsg, StateMsg, StepDoneMsg, ThrustMsg};
-use crate::paper::control::ControllerKind;
+use muv_ipc::{ControlMsg, DeliveryMsg, DiagnosisMsg, StateMsg, StepDoneMsg, ThrustMsg};
+use muv_paper::control::ControllerKind;
 
 /// The version of these messages: an agent answers only a launcher that speaks its own.
 pub const PROTOCOL: u32 = 1;

@@ -11,7 +11,7 @@ use std::fs::File;
 use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
 
-use crate::output::record::{self, RecordError};
+use crate::error::RecordError;
 
 /// The temporary of `path` for this process: `.<name>.<pid>.tmp` beside it (a rename is atomic
 /// within one file system; the pid keeps two processes writing the same file apart).
@@ -105,7 +105,7 @@ pub fn reserve(path: &Path, bytes: u64) -> Result<Reservation, RecordError> {
     let temp = temporary(path);
     let file = File::create(&temp).map_err(|e| RecordError::io(path, e))?;
     let reservation = Reservation { temp };
-    record::allocate(&file, path, 0, bytes)?;
+    allocate(&file, path, 0, bytes)?;
     // A file system without fallocate got zeros written: the size is what was reserved either way.
     Ok(reservation)
 }
@@ -115,6 +115,42 @@ impl Drop for Reservation {
         // Gone already when the write it was for renamed it over its target.
         let _ = std::fs::remove_file(&self.temp);
     }
+}
+
+/// Allocates the blocks of bytes `from..to` of `file` (bytes that hold no data yet), so that a
+/// store through a map there cannot fault for want of space: fallocate(2), which changes no
+/// byte; where the file system has no fallocate, zeros written over the range. A full file
+/// system (or quota) is [`RecordError::NoSpace`].
+pub fn allocate(file: &File, path: &Path, from: u64, to: u64) -> Result<(), RecordError> {
+    use rustix::fs::{FallocateFlags, fallocate};
+    use rustix::io::Errno;
+    if to <= from {
+        return Ok(());
+    }
+    loop {
+        match fallocate(file, FallocateFlags::empty(), from, to - from) {
+            Ok(()) => return Ok(()),
+            Err(Errno::INTR) => {}
+            Err(Errno::OPNOTSUPP) => return write_zeros(file, path, from, to),
+            Err(e) => return Err(RecordError::io(path, e.into())),
+        }
+    }
+}
+
+/// Writes zeros over bytes `from..to` of `file` (which hold no data): the blocks a file system
+/// without fallocate allocates only when written, each write checked.
+fn write_zeros(file: &File, path: &Path, from: u64, to: u64) -> Result<(), RecordError> {
+    use std::os::unix::fs::FileExt;
+    // One page of zeros a write.
+    const CHUNK: usize = 4096;
+    const ZEROS: [u8; CHUNK] = [0; CHUNK];
+    let mut at = from;
+    while at < to {
+        let n = (to - at).min(CHUNK as u64) as usize;
+        file.write_all_at(&ZEROS[..n], at).map_err(|e| RecordError::io(path, e))?;
+        at += n as u64;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -3,8 +3,8 @@
 
 use std::fmt::Write;
 
-use crate::output::report::{FaultKind, Report};
-use crate::paper::control::ControllerKind;
+use crate::report::{FaultKind, Report};
+use muv_paper::control::ControllerKind;
 
 /// One follower's line of the savings table.
 #[derive(Debug, Clone, PartialEq)]

@@ -3,7 +3,7 @@
 //! metrics and the proofs' measured constants from the recordings on disk in one pass.
 //!
 //! Memory depends on the fleet, not on the run's length: the writer maps its files and hands the
-//! written pages back ([`RELEASE_BYTES`](crate::output::record::RELEASE_BYTES)), the pass reads each recording through a small
+//! written pages back ([`RELEASE_BYTES`](crate::record::RELEASE_BYTES)), the pass reads each recording through a small
 //! buffer ([`Records`]) and keeps one sample per vehicle and a few numbers per follower
 //! ([`FollowerMeters`], [`ConstantsMeter`]). The report's numbers are bit for bit those of the
 //! in-memory [`report::build`] (which `muv sweep` uses) on the same record.
@@ -11,78 +11,19 @@
 use std::collections::HashMap;
 use std::iter::Peekable;
 
-use crate::fleet::bounds::{self, measured::ConstantsMeter};
-use crate::fleet::engine::{Divergence, Plant, Recorder, StateSample};
-use crate::fleet::link::LinkSample;
-use crate::fleet::scenario::Scenario;
-use crate::output::record::{
+use crate::record::{
     BinWriter, EVENT_RECORD_MAX, EventRow, EventsCsv, FOLLOWER_RECORD_MAX, FollowerCsv, LINK_RECORD_MAX, RecordError,
     Records, STATE_RECORD_MAX, StatesCsv, THRUST_RECORD_MAX, ThrustRow, ThrustersCsv,
 };
-use crate::output::report::{self, FollowerCount, FollowerMeters, Report, RunInfo};
-use crate::output::run_dir::{self, REPORT_OMEGA, RunDir, RunDirError};
-use crate::paper::control::FollowerSample;
-
-/// Which CSV views a run writes (`--csv`): they are derived from the recordings, which are the
-/// record, and `muv export RUN_DIR --csv` writes them later.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CsvViews {
-    /// `all` when the views would take at most [`AUTO_CSV_BYTES`], else `none` (said on stderr).
-    #[default]
-    Auto,
-    /// Every view: `states.csv`, `events.csv`, `follower-<i>.csv`, `thrusters.csv`.
-    All,
-    /// The views of the vehicles and of the communication: states.csv, events.csv and
-    /// thrusters.csv, no per-follower file.
-    Vehicles,
-    /// None: the recordings, report.json and the figures only.
-    None,
-}
-
-/// Above this estimate of their bytes, `--csv auto` writes no CSV view: 1 GiB, which the 4-,
-/// 16- and 32-follower runs of 150 s stay under and a 64-follower one passes.
-pub const AUTO_CSV_BYTES: u64 = 1 << 30;
-
-impl CsvViews {
-    /// Every choice, in the order `--help` lists them.
-    pub const ALL: [CsvViews; 4] = [CsvViews::Auto, CsvViews::All, CsvViews::Vehicles, CsvViews::None];
-
-    /// The name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            CsvViews::Auto => "auto",
-            CsvViews::All => "all",
-            CsvViews::Vehicles => "vehicles",
-            CsvViews::None => "none",
-        }
-    }
-
-    /// The views a run of `scenario` writes, and, when `auto` skips them, why (for stderr).
-    pub fn resolve(self, scenario: &Scenario) -> (CsvViews, Option<String>) {
-        if self != CsvViews::Auto {
-            return (self, None);
-        }
-        let bytes = run_dir::csv_size(scenario);
-        if bytes <= AUTO_CSV_BYTES {
-            (CsvViews::All, None)
-        } else {
-            let why = format!(
-                "the CSV views of this run would take about {} MiB: not written (the recordings hold everything; \
-                 `muv export RUN_DIR --csv` writes them, `--csv all` writes them during the run)",
-                bytes >> 20
-            );
-            (CsvViews::None, Some(why))
-        }
-    }
-
-    fn vehicles(self) -> bool {
-        matches!(self, CsvViews::All | CsvViews::Vehicles | CsvViews::Auto)
-    }
-    fn followers(self) -> bool {
-        matches!(self, CsvViews::All | CsvViews::Auto)
-    }
-}
+use crate::report::{self, FollowerCount, FollowerMeters, Report, RunInfo};
+use crate::run_dir::{REPORT_OMEGA, RunDir, RunDirError};
+use muv_fleet::bounds::{self, measured::ConstantsMeter};
+use muv_fleet::engine::{Divergence, Plant, Recorder, StateSample};
+use muv_fleet::link::LinkSample;
+use muv_fleet::scenario::Scenario;
+// The `--csv` choice, which [`finish`] takes.
+pub use crate::run_dir::{AUTO_CSV_BYTES, CsvViews};
+use muv_paper::control::FollowerSample;
 
 /// The recordings of a one-process run, written as it goes: `states.bin`, `follower-<i>.bin`,
 /// `events.bin` (each sample's events in (step, follower) order), and `thrusters.bin` /
@@ -291,7 +232,7 @@ pub fn finish(
     };
     let mut report = report::build_with(info, followers);
     for f in &mut report.followers {
-        f.program = scenario.command_of(f.id).map(crate::fleet::scenario::shown);
+        f.program = scenario.command_of(f.id).map(muv_fleet::scenario::shown);
     }
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".
@@ -332,26 +273,7 @@ fn pass(
 pub fn write_views(dir: &RunDir, views: CsvViews) -> Result<(), RunDirError> {
     let report = dir.read_report()?;
     let scenario = dir.load_scenario()?;
-    let info = RunInfo {
-        scenario: report.scenario.clone(),
-        controller: report.controller,
-        mode: report.mode,
-        dt: report.dt,
-        steps: report.steps,
-        thrust_limit: scenario.vehicle.thrusters.limit,
-        wall_s: report.wall_s,
-        sent: Default::default(),
-        messages: Default::default(),
-        edges: Vec::new(),
-        links: Vec::new(),
-        faults: report.faults.clone(),
-        interrupted: report.interrupted,
-        deadline_misses: report.deadline_misses,
-        diverged: report.diverged.clone(),
-        thruster_faults: report::thruster_fault_infos(&scenario),
-        no_space: report.no_space.clone(),
-        stopped: report.stopped.clone(),
-    };
+    let info = RunInfo::of_report(&report, &scenario);
     // A run whose monitor died before recording an event has its events in the followers' flags.
     let derive = Records::<EventRow>::open(&dir.events_bin()).map_or(true, |mut r| r.next().is_none());
     let views = match views {

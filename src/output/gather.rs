@@ -10,10 +10,10 @@ use serde::de::DeserializeOwned;
 use super::record::{EventRow, RecordError, Records};
 use super::report::{Fault, FaultKind, FollowerCount};
 use super::run_dir::RunDir;
-use crate::fleet::engine::StateSample;
-use crate::fleet::fault::DeathPolicy;
-use crate::fleet::scenario::Scenario;
-use crate::paper::control::FollowerSample;
+use muv_fleet::engine::StateSample;
+use muv_fleet::fault::DeathPolicy;
+use muv_fleet::scenario::Scenario;
+use muv_paper::control::FollowerSample;
 
 /// The stalls of one follower's log, found as its samples stream in: the log jumping over at
 /// least `min_missed` samples without a new process (whose first sample is always an event with

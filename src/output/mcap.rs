@@ -26,9 +26,9 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde_json::json;
 
-use crate::fleet::engine::StateSample;
-use crate::output::run_dir::{RunDir, RunDirError};
-use crate::paper::control::FollowerSample;
+use crate::run_dir::{RunDir, RunDirError};
+use muv_fleet::engine::StateSample;
+use muv_paper::control::FollowerSample;
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]

@@ -23,9 +23,9 @@ use parquet::schema::parser::parse_message_type;
 
 use super::record::{EventRow, RecordError, Records, ThrustRow};
 use super::run_dir::{RunDir, RunDirError};
-use crate::fleet::engine::StateSample;
-use crate::fleet::link::LinkSample;
-use crate::paper::control::FollowerSample;
+use muv_fleet::engine::StateSample;
+use muv_fleet::link::LinkSample;
+use muv_paper::control::FollowerSample;
 
 /// Rows of a row group: a file holds at most this many rows of each of its columns in memory
 /// (a follower's 42 columns: 22 MB) before it writes them out.

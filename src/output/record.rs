@@ -9,10 +9,11 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use crate::fleet::engine::{Divergence, Recorder, StateSample};
-use crate::fleet::link::LinkSample;
-use crate::output::atomic;
-use crate::paper::control::FollowerSample;
+use crate::atomic;
+pub use crate::error::RecordError;
+use muv_fleet::engine::{Divergence, Recorder, StateSample};
+use muv_fleet::link::LinkSample;
+use muv_paper::control::FollowerSample;
 
 /// One transmission of a thrust command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -118,66 +119,6 @@ impl Recorder for RunRecord {
         }
         self.links.extend_from_slice(samples);
         Ok(())
-    }
-}
-
-/// A failure to write or read a run's files.
-#[derive(Debug, thiserror::Error)]
-pub enum RecordError {
-    /// The file system said no.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// A recording could not be encoded or decoded.
-    #[error("{path}: {reason}")]
-    Format {
-        /// The file.
-        path: String,
-        /// Why.
-        reason: String,
-    },
-    /// The file system has no room for what the file needs next (ENOSPC; or the user's quota,
-    /// EDQUOT; or the largest file it allows, EFBIG): nothing was stored past what has room.
-    #[error("{path}: no space left on device{}", no_space_note(.source))]
-    NoSpace {
-        /// The file.
-        path: String,
-        /// What the file system said.
-        source: std::io::Error,
-    },
-}
-
-impl RecordError {
-    /// The error of an I/O failure on `path`: [`RecordError::NoSpace`] for a full file system
-    /// (or quota, or file size limit), else [`RecordError::Io`].
-    pub fn io(path: &Path, source: std::io::Error) -> RecordError {
-        let path = path.display().to_string();
-        match source.raw_os_error() {
-            Some(libc::ENOSPC | libc::EDQUOT | libc::EFBIG) => RecordError::NoSpace { path, source },
-            _ => RecordError::Io { path, source },
-        }
-    }
-
-    /// The file a [`RecordError::NoSpace`] names.
-    pub fn no_space_path(&self) -> Option<&str> {
-        match self {
-            RecordError::NoSpace { path, .. } => Some(path),
-            _ => None,
-        }
-    }
-}
-
-/// What a [`RecordError::NoSpace`] adds to "no space left on device" when the limit hit is not
-/// the device's free space.
-fn no_space_note(e: &std::io::Error) -> &'static str {
-    match e.raw_os_error() {
-        Some(libc::EDQUOT) => " (disk quota exceeded)",
-        Some(libc::EFBIG) => " (file too large for the file system)",
-        _ => "",
     }
 }
 
@@ -401,7 +342,7 @@ impl<T: Serialize> BinWriter<T> {
             self.grow()?;
         }
         let to = want.min(self.map.len());
-        allocate(&self.file, &self.path, self.backed as u64, to as u64)?;
+        atomic::allocate(&self.file, &self.path, self.backed as u64, to as u64)?;
         self.backed = to;
         let from = (HEADER + self.len) / PAGE * PAGE;
         // Failure (a kernel before 5.14) only costs the faults.
@@ -437,40 +378,6 @@ impl<T: Serialize> BinWriter<T> {
         // Shrinking a mapped file is allowed; nothing touches the mapping afterwards.
         self.file.set_len((HEADER + self.len) as u64).map_err(io_err(&self.path))
     }
-}
-
-/// Allocates the blocks of bytes `from..to` of `file` (bytes that hold no data yet), so that a
-/// store through a map there cannot fault for want of space: fallocate(2), which changes no
-/// byte; where the file system has no fallocate, zeros written over the range. A full file
-/// system (or quota) is [`RecordError::NoSpace`].
-pub fn allocate(file: &File, path: &Path, from: u64, to: u64) -> Result<(), RecordError> {
-    use rustix::fs::{FallocateFlags, fallocate};
-    use rustix::io::Errno;
-    if to <= from {
-        return Ok(());
-    }
-    loop {
-        match fallocate(file, FallocateFlags::empty(), from, to - from) {
-            Ok(()) => return Ok(()),
-            Err(Errno::INTR) => {}
-            Err(Errno::OPNOTSUPP) => return write_zeros(file, path, from, to),
-            Err(e) => return Err(RecordError::io(path, e.into())),
-        }
-    }
-}
-
-/// Writes zeros over bytes `from..to` of `file` (which hold no data): the blocks a file system
-/// without fallocate allocates only when written, each write checked.
-fn write_zeros(file: &File, path: &Path, from: u64, to: u64) -> Result<(), RecordError> {
-    use std::os::unix::fs::FileExt;
-    const ZEROS: [u8; PAGE] = [0; PAGE];
-    let mut at = from;
-    while at < to {
-        let n = (to - at).min(PAGE as u64) as usize;
-        file.write_all_at(&ZEROS[..n], at).map_err(io_err(path))?;
-        at += n as u64;
-    }
-    Ok(())
 }
 
 impl<T> Drop for BinWriter<T> {
@@ -907,7 +814,7 @@ impl ThrustersCsv {
 ///
 /// ```
 /// let events = [(0, 1), (3, 2), (10, 3), (400, 1), (402, 2)];
-/// let i: Vec<(u64, f64)> = muv::output::record::intervals(0.5, events);
+/// let i: Vec<(u64, f64)> = muv_output::record::intervals(0.5, events);
 /// assert_eq!(i, vec![(3, 1.5), (10, 3.5), (402, 1.0)]);
 /// ```
 pub fn intervals(dt: f64, events: impl IntoIterator<Item = (u64, u64)>) -> Vec<(u64, f64)> {

@@ -4,10 +4,10 @@
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-use crate::fleet::fault::DeathPolicy;
-use crate::output::record::RunRecord;
-use crate::paper::control::{ControllerKind, FollowerSample};
-use crate::paper::math::Vector6;
+use crate::record::RunRecord;
+use muv_fleet::fault::DeathPolicy;
+use muv_paper::control::{ControllerKind, FollowerSample};
+use muv_paper::math::Vector6;
 
 /// The version of the report format; scripts check it.
 pub const SCHEMA: &str = "muv-report/2";
@@ -132,7 +132,7 @@ impl AllocationKind {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ThrusterFaultInfo {
     /// The fault.
-    pub fault: crate::fleet::fault::ThrusterFault,
+    pub fault: muv_fleet::fault::ThrusterFault,
     /// Its first sample.
     pub start: u64,
     /// Whether the thrusters that work at `start` (every fault of the follower active then
@@ -149,7 +149,7 @@ pub struct ThrusterFaultReport {
     /// The thruster, 1…8.
     pub thruster: u32,
     /// `off`, `stuck` or `scale`.
-    pub mode: crate::fleet::fault::ThrusterMode,
+    pub mode: muv_fleet::fault::ThrusterMode,
     /// `scale`'s factor (dimensionless); null otherwise.
     pub scale: Option<f64>,
     /// When it failed (its sample's time), s.
@@ -193,7 +193,7 @@ pub struct MessageCount {
 }
 
 /// What a [`Fault`] was; in `report.json` by its [`name`](Self::name), e.g. `"kill"`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FaultKind {
     /// `kill`: a planned `--kill`.
@@ -271,8 +271,9 @@ impl std::fmt::Display for RunMode {
     }
 }
 
-/// One injected or detected fault.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One injected or detected fault. Faults are ordered as a report lists them ([`Ord`]): by
+/// time, then follower, then kind.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Fault {
     /// What happened.
     pub kind: FaultKind,
@@ -289,6 +290,41 @@ pub struct Fault {
     #[serde(default)]
     pub duration_s: Option<f64>,
 }
+
+/// The order of a report's faults: time (`at_s`), follower, kind (in the order [`FaultKind`]
+/// declares them: planned before detected), then the remaining fields, so that the order is
+/// total and agrees with `==`.
+impl Ord for Fault {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        let opt = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (Some(a), Some(b)) => a.total_cmp(&b),
+            (a, b) => a.is_some().cmp(&b.is_some()),
+        };
+        self.at_s
+            .total_cmp(&other.at_s)
+            .then(self.follower.cmp(&other.follower))
+            .then(self.kind.cmp(&other.kind))
+            .then(opt(self.detected_at_s, other.detected_at_s))
+            .then(self.policy.map(DeathPolicy::name).cmp(&other.policy.map(DeathPolicy::name)))
+            .then(opt(self.duration_s, other.duration_s))
+    }
+}
+
+impl PartialOrd for Fault {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// Two faults are equal when they are the same in every field (times compared by their bits'
+/// order, [`f64::total_cmp`]), as [`Ord`] says.
+impl PartialEq for Fault {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other).is_eq()
+    }
+}
+
+impl Eq for Fault {}
 
 impl Fault {
     /// The death of a process that is not a follower's (`follower` 0): the physics, the monitor
@@ -335,8 +371,8 @@ pub struct Report {
     /// Real time only: samples whose commands were not all in by the deadline.
     pub deadline_misses: u64,
     /// The fixed-time bounds of Theorems 1–2 for this scenario's gains, with the proof
-    /// constants measured on this run (see [`crate::fleet::bounds`]).
-    pub bounds: Option<crate::fleet::bounds::FixedTimeBounds>,
+    /// constants measured on this run (see [`muv_fleet::bounds`]).
+    pub bounds: Option<muv_fleet::bounds::FixedTimeBounds>,
     /// Multi-process runs only: what the transport did.
     pub runtime: Option<RuntimeStats>,
     /// Where the run diverged (absent when it did not): it stopped at that sample, and every
@@ -448,7 +484,134 @@ pub struct RunInfo {
     pub stopped: Option<String>,
 }
 
+/// What a runtime knows of a run when it ends: the one input from which a [`RunInfo`] is made
+/// ([`RunInfo::assemble`]), by `muv sim`, `muv sweep`, the launcher of `muv run` and the rebuilds
+/// of a killed run alike.
+#[derive(Debug, Clone)]
+pub struct RunFacts<'a> {
+    /// The scenario run (its thruster faults included).
+    pub scenario: &'a muv_fleet::scenario::Scenario,
+    /// The law the followers ran.
+    pub controller: ControllerKind,
+    /// `sim`, `lockstep` or `realtime`.
+    pub mode: RunMode,
+    /// Samples run (the physics' count; a killed follower's own is less).
+    pub steps: u64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+    /// What each follower recorded: its events and samples.
+    pub counts: &'a [FollowerCount],
+    /// Per follower, the thrust messages a monitor counted as they crossed shared memory;
+    /// `None` where nothing counted them (one process): then they are the followers' events.
+    pub counted: Option<BTreeMap<u32, MessageCount>>,
+    /// What the links did, per directed edge.
+    pub links: Vec<LinkReport>,
+    /// The kills, restarts, deaths and stalls of the run; the scenario's thruster faults that
+    /// started within the run are added, and all put in their order.
+    pub faults: Vec<Fault>,
+    /// Stopped early.
+    pub interrupted: bool,
+    /// Real-time deadline misses.
+    pub deadline_misses: u64,
+    /// Where the run diverged, if it did.
+    pub diverged: Option<Diverged>,
+    /// The file the disk had no room for, if it had none.
+    pub no_space: Option<NoSpace>,
+    /// Why the run stopped early, where nothing above says it.
+    pub stopped: Option<String>,
+}
+
+impl<'a> RunFacts<'a> {
+    /// The facts of a run of `scenario` that ran `steps` samples and said nothing more yet:
+    /// no monitor, no links, no faults, not stopped.
+    pub fn new(
+        scenario: &'a muv_fleet::scenario::Scenario,
+        controller: ControllerKind,
+        mode: RunMode,
+        steps: u64,
+        counts: &'a [FollowerCount],
+    ) -> Self {
+        RunFacts {
+            scenario,
+            controller,
+            mode,
+            steps,
+            wall_s: 0.0,
+            counts,
+            counted: None,
+            links: Vec::new(),
+            faults: Vec::new(),
+            interrupted: false,
+            deadline_misses: 0,
+            diverged: None,
+            no_space: None,
+            stopped: None,
+        }
+    }
+}
+
 impl RunInfo {
+    /// The run-level facts of the report, from what the runtime knew: the one place a
+    /// [`RunInfo`] of a run is made. The thrust messages are those counted, else the
+    /// followers' events; the state messages and edge loads follow from the scenario and the
+    /// samples run, at [`wire::STATE_BYTES`](muv_fleet::wire::STATE_BYTES) a state; the faults
+    /// gain the scenario's thruster faults and are sorted.
+    pub fn assemble(facts: RunFacts<'_>) -> RunInfo {
+        let scenario = facts.scenario;
+        let state_bytes = muv_fleet::wire::STATE_BYTES as u64;
+        let sent = facts.counted.unwrap_or_else(|| logical_messages(facts.counts).0);
+        let mut messages = thrust_messages(&sent);
+        messages.extend(state_messages(scenario, facts.steps, state_bytes));
+        let mut faults = facts.faults;
+        faults.extend(thruster_faults_run(scenario, facts.steps));
+        faults.sort();
+        RunInfo {
+            scenario: scenario.file.scenario.name.clone(),
+            controller: facts.controller,
+            mode: facts.mode,
+            dt: scenario.dt(),
+            steps: facts.steps,
+            thrust_limit: scenario.vehicle.thrusters.limit,
+            wall_s: facts.wall_s,
+            sent,
+            messages,
+            edges: edge_loads(scenario, facts.counts, state_bytes),
+            links: facts.links,
+            faults,
+            interrupted: facts.interrupted,
+            deadline_misses: facts.deadline_misses,
+            diverged: facts.diverged,
+            thruster_faults: thruster_fault_infos(scenario),
+            no_space: facts.no_space,
+            stopped: facts.stopped,
+        }
+    }
+
+    /// The run-level facts a written report holds, for deriving its views again from the
+    /// recordings (`muv export DIR --csv`): the counts of messages are not needed there.
+    pub fn of_report(report: &Report, scenario: &muv_fleet::scenario::Scenario) -> RunInfo {
+        RunInfo {
+            scenario: report.scenario.clone(),
+            controller: report.controller,
+            mode: report.mode,
+            dt: report.dt,
+            steps: report.steps,
+            thrust_limit: scenario.vehicle.thrusters.limit,
+            wall_s: report.wall_s,
+            sent: BTreeMap::new(),
+            messages: BTreeMap::new(),
+            edges: Vec::new(),
+            links: Vec::new(),
+            faults: report.faults.clone(),
+            interrupted: report.interrupted,
+            deadline_misses: report.deadline_misses,
+            diverged: report.diverged.clone(),
+            thruster_faults: thruster_fault_infos(scenario),
+            no_space: report.no_space.clone(),
+            stopped: report.stopped.clone(),
+        }
+    }
+
     /// The first sample the metrics leave out: the one where the run diverged or could not be
     /// recorded (`u64::MAX` for a run that did neither).
     pub fn end(&self) -> u64 {
@@ -458,9 +621,9 @@ impl RunInfo {
 }
 
 /// The scenario's `[[thruster_fault]]`s with whether the thrusters left at each one's sample
-/// span the six degrees of freedom ([`crate::paper::allocation::Allocation::weighted`] with the
+/// span the six degrees of freedom ([`muv_paper::allocation::Allocation::weighted`] with the
 /// weights of every fault of that follower active then) and how its follower allocates.
-pub fn thruster_fault_infos(scenario: &crate::fleet::scenario::Scenario) -> Vec<ThrusterFaultInfo> {
+pub fn thruster_fault_infos(scenario: &muv_fleet::scenario::Scenario) -> Vec<ThrusterFaultInfo> {
     let dt = scenario.dt();
     let faults = &scenario.file.thruster_faults;
     let aware = scenario.file.controller.fault_aware;
@@ -469,7 +632,7 @@ pub fn thruster_fault_infos(scenario: &crate::fleet::scenario::Scenario) -> Vec<
         .map(|f| {
             let start = f.start(dt);
             // What works at `start`: the fleet's known weights with no delay.
-            let w = crate::fleet::engine::known_weights(faults, f.follower, start, 0, dt).unwrap_or([1.0; 8]);
+            let w = muv_fleet::engine::known_weights(faults, f.follower, start, 0, dt).unwrap_or([1.0; 8]);
             let spans_6dof = scenario.allocation.weighted(&w.into()).1;
             let allocation = match (aware, spans_6dof) {
                 (false, _) => AllocationKind::Unaware,
@@ -508,7 +671,7 @@ pub fn build(info: &RunInfo, record: &RunRecord) -> Report {
 /// Everything a follower's entry of `report.json` is computed from, one sample at a time: its
 /// [`FollowerMetrics`], and what followed each of its thruster faults and its last restart
 /// ([`AfterMeter`]). Feed it the follower's samples before the divergence, in step order, and
-/// its applied thrust ([`ThrustRow`](crate::output::record::ThrustRow)) of the same samples.
+/// its applied thrust ([`ThrustRow`](crate::record::ThrustRow)) of the same samples.
 #[derive(Debug, Clone)]
 pub struct FollowerMeters {
     metrics: FollowerMetrics,
@@ -538,7 +701,7 @@ impl FollowerMeters {
     }
 
     /// The forces the follower's thrusters gave over one sample.
-    pub fn applied(&mut self, r: &crate::output::record::ThrustRow) {
+    pub fn applied(&mut self, r: &crate::record::ThrustRow) {
         self.faults.iter_mut().map(|(_, m)| m).chain(self.restart.as_mut()).for_each(|m| m.applied(r));
     }
 
@@ -552,7 +715,7 @@ impl FollowerMeters {
             .map(|(t, m)| ThrusterFaultReport {
                 thruster: t.fault.thruster,
                 mode: t.fault.mode,
-                scale: t.fault.scale.filter(|_| t.fault.mode == crate::fleet::fault::ThrusterMode::Scale),
+                scale: t.fault.scale.filter(|_| t.fault.mode == muv_fleet::fault::ThrusterMode::Scale),
                 at_s: t.start as f64 * dt,
                 until_s: t.fault.until_s.map(|_| t.fault.end(dt) as f64 * dt),
                 spans_6dof: t.spans_6dof,
@@ -609,7 +772,7 @@ impl AfterMeter {
     }
 
     /// The forces the follower's thrusters gave over one sample.
-    pub fn applied(&mut self, r: &crate::output::record::ThrustRow) {
+    pub fn applied(&mut self, r: &crate::record::ThrustRow) {
         if r.step >= self.start
             && let Some(m) = self.max_applied.as_mut()
         {
@@ -855,7 +1018,7 @@ pub fn follower_counts(record: &RunRecord) -> Vec<FollowerCount> {
 
 /// The state reads of every edge of `scenario`'s graph, from the samples each follower ran.
 pub fn edge_loads(
-    scenario: &crate::fleet::scenario::Scenario,
+    scenario: &muv_fleet::scenario::Scenario,
     counts: &[FollowerCount],
     state_bytes: u64,
 ) -> Vec<EdgeLoad> {
@@ -883,7 +1046,7 @@ pub fn thrust_messages(per_follower: &BTreeMap<u32, MessageCount>) -> BTreeMap<S
 
 /// The state services' load: one sample per vehicle per step.
 pub fn state_messages(
-    scenario: &crate::fleet::scenario::Scenario,
+    scenario: &muv_fleet::scenario::Scenario,
     steps: u64,
     state_bytes: u64,
 ) -> BTreeMap<String, MessageCount> {
@@ -909,13 +1072,13 @@ pub struct Diverged {
 
 impl std::fmt::Display for Diverged {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        use crate::fleet::engine::divergence::{short_time, vehicle_name};
+        use muv_fleet::engine::divergence::{short_time, vehicle_name};
         write!(f, "{}: {} at t = {} s", vehicle_name(self.follower), self.what, short_time(self.at_s))
     }
 }
 
-impl From<crate::fleet::engine::Divergence> for Diverged {
-    fn from(d: crate::fleet::engine::Divergence) -> Self {
+impl From<muv_fleet::engine::Divergence> for Diverged {
+    fn from(d: muv_fleet::engine::Divergence) -> Self {
         Diverged { at_s: d.at_s, step: d.step, follower: d.follower, what: d.what.to_string() }
     }
 }
@@ -984,7 +1147,7 @@ pub struct LinkReport {
 
 /// The report's `links` from the network's counts; `duration_s` is the simulated time run.
 pub fn link_reports(
-    stats: &[(u32, u32, crate::fleet::link::LinkParams, crate::fleet::link::EdgeStats)],
+    stats: &[(u32, u32, muv_fleet::link::LinkParams, muv_fleet::link::EdgeStats)],
     dt: f64,
     duration_s: f64,
 ) -> Vec<LinkReport> {
@@ -1030,4 +1193,57 @@ pub fn link_reports(
             }
         })
         .collect()
+}
+
+/// The thrust messages of a run in which each follower sends one command per event: per
+/// follower and per service (in one process these are the messages a run of one process per
+/// follower would send).
+pub fn logical_messages(counts: &[FollowerCount]) -> (BTreeMap<u32, MessageCount>, BTreeMap<String, MessageCount>) {
+    let per_follower: BTreeMap<u32, MessageCount> = counts
+        .iter()
+        .map(|c| (c.id, MessageCount { count: c.events, bytes: c.events * muv_fleet::wire::THRUST_BYTES as u64 }))
+        .collect();
+    let services = thrust_messages(&per_follower);
+    (per_follower, services)
+}
+
+/// The kills and restarts of `plan` in a one-process run that ran `steps_run` samples: every one
+/// planned before then happens, and is seen, at exactly its sample (one planned later, in a run
+/// that stopped or diverged first, did not happen).
+pub fn fault_log(plan: &muv_fleet::fault::FaultPlan, dt: f64, steps_run: u64) -> Vec<Fault> {
+    use muv_fleet::fault::FaultAt;
+    let at = |f: &FaultAt| f.step(dt) as f64 * dt;
+    let ran = |f: &&FaultAt| f.step(dt) < steps_run;
+    let fault = |kind, policy, f: &FaultAt| Fault {
+        kind,
+        follower: f.id,
+        at_s: at(f),
+        detected_at_s: Some(at(f)),
+        policy,
+        duration_s: None,
+    };
+    let kills = plan.kills.iter().filter(ran).map(|f| fault(FaultKind::Kill, Some(plan.on_death), f));
+    let restarts = plan.restarts.iter().filter(ran).map(|f| fault(FaultKind::Restart, None, f));
+    let mut log: Vec<Fault> = kills.chain(restarts).collect();
+    log.sort();
+    log
+}
+
+/// The scenario's thruster faults (kind `thruster`) that start within the `steps_run` samples a
+/// run ran: they happen in the plant at their samples, in either runtime.
+fn thruster_faults_run(scenario: &muv_fleet::scenario::Scenario, steps_run: u64) -> impl Iterator<Item = Fault> + '_ {
+    let dt = scenario.dt();
+    let c = &scenario.file.controller;
+    let delay = (c.diagnosis_delay_s / dt).round() * dt;
+    scenario.file.thruster_faults.iter().filter(move |f| f.start(dt) < steps_run).map(move |f| {
+        let at_s = f.start(dt) as f64 * dt;
+        Fault {
+            kind: FaultKind::Thruster,
+            follower: f.follower,
+            at_s,
+            detected_at_s: c.fault_aware.then_some(at_s + delay),
+            policy: None,
+            duration_s: f.until_s.map(|_| (f.end(dt) - f.start(dt)) as f64 * dt),
+        }
+    })
 }

@@ -8,21 +8,20 @@
 //! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
 //! | `links.bin` | `muv sim`; the physics of `muv run` | what every edge did at every sample (runs whose links are not ideal) |
 //! | `thrusters.bin` (runs with thruster faults) | `muv sim`; the physics of `muv run` | the applied thrust per thruster |
-//! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`digest::finish`](crate::output::digest::finish) | the CSV views of the recordings |
-//! | `report.json` | [`digest::finish`](crate::output::digest::finish) | the report ([`report`](crate::output::report)) |
+//! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`digest::finish`](crate::digest::finish) | the CSV views of the recordings |
+//! | `report.json` | [`digest::finish`](crate::digest::finish) | the report ([`report`](crate::report)) |
 //! | `processes.json`, `physics.json`, `monitor.json` | `muv run` | the launcher's and the processes' summaries |
-//! | `figures/` | [`crate::output::plot`] | the figures, PNG and SVG |
+//! | `figures/` | [`crate::plot`] | the figures, PNG and SVG |
 
 use std::path::{Path, PathBuf};
 
-use crate::fleet::scenario::{Scenario, ScenarioError};
-use crate::output::atomic;
-use crate::output::digest::CsvViews;
-use crate::output::record::{
+use crate::atomic;
+use crate::record::{
     self, CSV_AGE_COLUMN, CSV_EVENT_ROW, CSV_FOLLOWER_ROW, CSV_STATE_ROW, CSV_THRUSTER_ROW, RecordError, RunRecord,
 };
-use crate::output::report::Report;
-use crate::paper::control::ControllerKind;
+use crate::report::Report;
+use muv_fleet::scenario::{Scenario, ScenarioError};
+use muv_paper::control::ControllerKind;
 
 /// Why a run directory could not be prepared, written or read. Every variant names the path;
 /// [`RunDirError::is_usage`] tells the ones the user can fix.
@@ -188,7 +187,7 @@ impl RunDir {
     pub const THRUSTERS_BIN: &str = "thrusters.bin";
     /// The CSV view of [`Self::THRUSTERS_BIN`].
     pub const THRUSTERS_CSV: &str = "thrusters.csv";
-    /// What every directed edge did at every sample ([`crate::fleet::link::LinkSample`]):
+    /// What every directed edge did at every sample ([`muv_fleet::link::LinkSample`]):
     /// written only when the links are not ideal (the files of every other run stay as they
     /// were).
     pub const LINKS_BIN: &str = "links.bin";
@@ -302,16 +301,16 @@ impl RunDir {
     /// loses that record, an empty one (a process that died creating it) reads as no records. A
     /// file written whole is left as it is.
     pub fn trim_recordings(&self, scenario: &Scenario) -> Result<(), RecordError> {
-        use crate::fleet::engine::StateSample;
+        use muv_fleet::engine::StateSample;
         fn repair<T: serde::Serialize + serde::de::DeserializeOwned>(path: PathBuf) -> Result<(), RecordError> {
             if path.exists() { record::repair::<T>(&path) } else { Ok(()) }
         }
         repair::<StateSample>(self.states_bin())?;
         for id in scenario.follower_ids() {
-            repair::<crate::paper::control::FollowerSample>(self.follower_bin(id))?;
+            repair::<muv_paper::control::FollowerSample>(self.follower_bin(id))?;
         }
         repair::<record::EventRow>(self.events_bin())?;
-        repair::<crate::fleet::link::LinkSample>(self.links_bin())?;
+        repair::<muv_fleet::link::LinkSample>(self.links_bin())?;
         repair::<record::ThrustRow>(self.thrusters_bin())
     }
 
@@ -608,14 +607,14 @@ pub fn disk_size(scenario: &Scenario, views: CsvViews) -> Option<DiskSize> {
 pub fn run_size(scenario: &Scenario, views: CsvViews) -> Option<(u64, u64)> {
     let samples = scenario.steps();
     let n = scenario.file.followers.len() as u64;
-    let state = std::mem::size_of::<crate::fleet::engine::StateSample>() as u64;
-    let follower = std::mem::size_of::<crate::paper::control::FollowerSample>() as u64;
+    let state = std::mem::size_of::<muv_fleet::engine::StateSample>() as u64;
+    let follower = std::mem::size_of::<muv_paper::control::FollowerSample>() as u64;
     let per_sample_memory = (n + 1).checked_mul(state)?.checked_add(n.checked_mul(follower)?)?;
     // Links that are not ideal: one `LinkSample` per edge per sample.
     let link_memory = if scenario.network().is_ideal() {
         0
     } else {
-        edges(scenario).checked_mul(std::mem::size_of::<crate::fleet::link::LinkSample>() as u64)?
+        edges(scenario).checked_mul(std::mem::size_of::<muv_fleet::link::LinkSample>() as u64)?
     };
     let per_sample_memory = per_sample_memory.checked_add(link_memory)?;
     let disk = disk_size(scenario, views)?.total()?;
@@ -876,7 +875,7 @@ mod tests {
     use super::*;
 
     fn helix(duration_s: f64) -> Scenario {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../topology/helix.toml");
         let duration = format!("scenario.duration={duration_s}").parse().expect("override");
         Scenario::load(&path, &[duration]).expect("helix")
     }
@@ -905,10 +904,9 @@ mod tests {
     #[test]
     fn the_estimate_counts_every_file_a_run_writes() {
         let plain = helix(30.0);
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../topology/helix.toml");
         let sets = ["scenario.duration=30", "links.loss=\"gilbert_elliott\"", "links.latency_s=0.05"];
-        let overrides: Vec<crate::fleet::scenario::Override> =
-            sets.iter().map(|s| s.parse().expect("override")).collect();
+        let overrides: Vec<muv_fleet::scenario::Override> = sets.iter().map(|s| s.parse().expect("override")).collect();
         let mut faulty = Scenario::load(&path, &overrides).expect("helix");
         faulty.file.thruster_faults.push("2:3@10=off".parse().expect("thruster fault"));
         let (steps, n, edges) = (plain.steps(), 4u64, edges(&plain));
@@ -949,5 +947,66 @@ mod tests {
         assert!(room(&s, CsvViews::None, 2, None, Some(2 * memory)).is_ok());
         let e = room(&s, CsvViews::None, 2, None, Some(2 * memory - 1)).expect_err("refused");
         assert!(e.to_string().contains("of memory"), "{e}");
+    }
+}
+
+/// Which CSV views a run writes (`--csv`): they are derived from the recordings, which are the
+/// record, and `muv export RUN_DIR --csv` writes them later.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CsvViews {
+    /// `all` when the views would take at most [`AUTO_CSV_BYTES`], else `none` (said on stderr).
+    #[default]
+    Auto,
+    /// Every view: `states.csv`, `events.csv`, `follower-<i>.csv`, `thrusters.csv`.
+    All,
+    /// The views of the vehicles and of the communication: states.csv, events.csv and
+    /// thrusters.csv, no per-follower file.
+    Vehicles,
+    /// None: the recordings, report.json and the figures only.
+    None,
+}
+
+/// Above this estimate of their bytes, `--csv auto` writes no CSV view: 1 GiB, which the 4-,
+/// 16- and 32-follower runs of 150 s stay under and a 64-follower one passes.
+pub const AUTO_CSV_BYTES: u64 = 1 << 30;
+
+impl CsvViews {
+    /// Every choice, in the order `--help` lists them.
+    pub const ALL: [CsvViews; 4] = [CsvViews::Auto, CsvViews::All, CsvViews::Vehicles, CsvViews::None];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            CsvViews::Auto => "auto",
+            CsvViews::All => "all",
+            CsvViews::Vehicles => "vehicles",
+            CsvViews::None => "none",
+        }
+    }
+
+    /// The views a run of `scenario` writes, and, when `auto` skips them, why (for stderr).
+    pub fn resolve(self, scenario: &Scenario) -> (CsvViews, Option<String>) {
+        if self != CsvViews::Auto {
+            return (self, None);
+        }
+        let bytes = csv_size(scenario);
+        if bytes <= AUTO_CSV_BYTES {
+            (CsvViews::All, None)
+        } else {
+            let why = format!(
+                "the CSV views of this run would take about {} MiB: not written (the recordings hold everything; \
+                 `muv export RUN_DIR --csv` writes them, `--csv all` writes them during the run)",
+                bytes >> 20
+            );
+            (CsvViews::None, Some(why))
+        }
+    }
+
+    pub(crate) fn vehicles(self) -> bool {
+        matches!(self, CsvViews::All | CsvViews::Vehicles | CsvViews::Auto)
+    }
+    pub(crate) fn followers(self) -> bool {
+        matches!(self, CsvViews::All | CsvViews::Auto)
     }
 }

@@ -4,7 +4,7 @@
 
 use std::fmt::Write as _;
 
-use crate::output::report::Report;
+use crate::report::Report;
 
 /// One line per follower of every run, in the order given: events, transmission savings, the
 /// longest inter-event interval, RMS ‖η̃_i‖ after 20 s, settling time (‖η̃_i‖ < 0.1 from then on)
@@ -140,7 +140,7 @@ pub fn hosts(reports: &[Report]) -> String {
 /// saturated samples and the largest applied thrust; and the savings over the whole run. Empty
 /// when no run had such a fault.
 pub fn faults(runs: &[(String, &Report)]) -> String {
-    use crate::output::report::AfterFault;
+    use crate::report::AfterFault;
     let mut s = String::new();
     let fixed = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
     let row = |s: &mut String, run: &str, id: u32, what: &str, allocation: &str, a: &AfterFault, savings: f64| {

@@ -13,7 +13,7 @@ use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
 use crate::output::record;
-use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunInfo, RunMode};
+use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunFacts, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 use crate::paper::math::Num;
@@ -634,7 +634,7 @@ fn gather(
                 ..*c
             })
             .collect();
-        monitor.followers = crate::sim::logical_messages(&counts).0;
+        monitor.followers = crate::output::report::logical_messages(&counts).0;
         let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
         faults.push(Fault::of_process(FaultKind::MonitorDeath, at, Some(at)));
     }
@@ -646,36 +646,22 @@ fn gather(
         ));
     }
     faults.extend(logs.stalls);
-    // The thruster faults happen in the plant at their samples, as in `muv sim`.
-    let mut faults = crate::sim::with_thruster_faults(faults, scenario, physics.steps);
-    faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    let info = RunInfo {
-        scenario: scenario.file.scenario.name.clone(),
-        controller: cfg.controller,
-        mode: if cfg.realtime.is_some() { RunMode::Realtime } else { RunMode::Lockstep },
-        dt: scenario.dt(),
-        steps: physics.steps,
-        thrust_limit: scenario.vehicle.thrusters.limit,
+    let mode = if cfg.realtime.is_some() { RunMode::Realtime } else { RunMode::Lockstep };
+    let info = RunInfo::assemble(RunFacts {
         wall_s: if physics.wall_s > 0.0 { physics.wall_s } else { wall_s },
-        sent: monitor.followers.clone(),
-        messages: {
-            // Thrust: what the monitor counted; states: what the physics published.
-            let mut m = crate::output::report::thrust_messages(&monitor.followers);
-            m.extend(crate::output::report::state_messages(scenario, physics.steps, crate::ipc::StateMsg::SIZE as u64));
-            m
-        },
-        edges: crate::output::report::edge_loads(scenario, &logs.counts, crate::ipc::StateMsg::SIZE as u64),
+        // Thrust: what the monitor counted; states: what the physics published.
+        counted: Some(monitor.followers.clone()),
         // What the physics' links decided, as `muv sim` reports its engine's.
         links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
         faults,
         interrupted: interrupted || physics.interrupted,
         deadline_misses: physics.deadline_misses,
         diverged: physics.diverged.clone(),
-        thruster_faults: crate::output::report::thruster_fault_infos(scenario),
         no_space: physics.no_space.clone(),
         // The physics' own error, when no other key says how the run ended.
         stopped: physics.error.clone().filter(|_| physics.no_space.is_none() && physics.diverged.is_none()),
-    };
+        ..RunFacts::new(scenario, cfg.controller, mode, physics.steps, &logs.counts)
+    });
     let (views, skipped) = cfg.csv.resolve(scenario);
     if let Some(why) = skipped {
         eprintln!("muv: {why}");

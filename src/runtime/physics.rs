@@ -10,11 +10,10 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 
 use crate::error::Error;
-use crate::fleet::engine::{
-    Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights, neighbour_slots,
-};
+use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights};
 use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
 use crate::fleet::link::{LinkSample, Network};
+use crate::fleet::scenario::neighbour_slots;
 use crate::ipc::{
     self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role,
     StateMsg, StepDoneMsg, Sub, ThrustMsg,

@@ -206,7 +206,7 @@ fn bad_fault_flags_are_rejected_before_running() {
 fn stalled(s: &Scenario, id: u32, from: u64, to: u64, resume: bool) -> Vec<muv::paper::control::FollowerSample> {
     use muv::paper::math::Vector6;
     let mut e = Engine::new(s, ControllerKind::AfxdoEt);
-    let slots = muv::fleet::engine::neighbour_slots(s);
+    let slots = muv::fleet::scenario::neighbour_slots(s);
     let (mut states, mut out) = (Vec::new(), Vec::new());
     let mut nu_before = Vector6::zeros();
     for k in 0..e.params.steps {

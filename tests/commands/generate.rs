@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use muv::fleet::engine::Engine;
 use muv::fleet::generate::{
-    self as fleet, ATTITUDE_JITTER, FLEET_VEHICLE_FILE, GenError, GenRequest, GraphKind, MAX_FOLLOWERS, ODIN_PATH,
-    POSITION_JITTER,
+    self as fleet, ATTITUDE_JITTER, FLEET_VEHICLE_FILE, GenError, GenRequest, GraphKind, MAX_FOLLOWERS,
+    POSITION_JITTER, odin_path,
 };
 use muv::fleet::scenario::{Scenario, ScenarioFile};
 use muv::output::record::RunRecord;
@@ -148,7 +148,7 @@ fn every_size_and_graph_loads_and_validates() {
         for n in SIZES {
             let req = request(n, graph, 42);
             let file = fleet::generate(&req).unwrap_or_else(|e| panic!("{graph} {n}: {e}"));
-            assert_eq!(file.scenario.vehicle, PathBuf::from(ODIN_PATH));
+            assert_eq!(file.scenario.vehicle, odin_path());
             check_fleet(&file, &req);
 
             // With the default (absolute) vehicle path: loads, and reads back the same value.

@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Noted, ProofConstants};
-use crate::fleet::scenario::Scenario;
+use crate::scenario::Scenario;
 
 /// The inter-event bound of (43) for one scenario.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

@@ -11,7 +11,7 @@
 /// `0 < p < 1 < q` and `0 < ω ≤ 1`.
 ///
 /// ```
-/// use muv::fleet::bounds::lemma2_settling_time;
+/// use muv_fleet::bounds::lemma2_settling_time;
 /// // 1/(1·0.1·0.1) + 1/(1·0.2·0.1) = 100 + 50
 /// let t = lemma2_settling_time(0.1, 0.2, 0.9, 1.1, 1.0).unwrap();
 /// assert!((t - 150.0).abs() < 1e-9);

@@ -7,10 +7,10 @@
 
 use super::ProofConstants;
 use super::theorem2::jacobian_norm;
-use crate::fleet::engine::StateSample;
-use crate::fleet::scenario::Scenario;
-use crate::paper::control::FollowerSample;
-use crate::paper::math::Vector6;
+use crate::sample::StateSample;
+use crate::scenario::Scenario;
+use muv_paper::control::FollowerSample;
+use muv_paper::math::Vector6;
 
 /// The largest of ‖x(k+1) − x(k)‖/dt over consecutive samples (step k+1 after step k) with
 /// t_k ≥ `from_s`; 0 with fewer than two.

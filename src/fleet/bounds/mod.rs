@@ -31,9 +31,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::fleet::scenario::Scenario;
-use crate::paper::math::Gain;
-use crate::paper::model::Vehicle;
+use crate::scenario::Scenario;
+use muv_paper::math::Gain;
+use muv_paper::model::Vehicle;
 
 pub mod inter_event;
 pub mod lemma2;

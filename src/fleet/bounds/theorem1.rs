@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::lemma2::{lemma2_residual, lemma2_settling_time};
 use super::{GainMinima, Noted};
-use crate::fleet::scenario::Scenario;
+use crate::scenario::Scenario;
 
 /// Grid step on which sup‖f(t)‖ and sup‖ḟ(t)‖ are searched, s.
 pub const DISTURBANCE_GRID_S: f64 = 1e-3;

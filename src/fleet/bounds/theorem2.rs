@@ -21,8 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use super::lemma2::{lemma2_residual, lemma2_settling_time};
 use super::{GainMinima, Noted, ProofConstants};
-use crate::fleet::scenario::Scenario;
-use crate::paper::math::Vector6;
+use crate::scenario::Scenario;
+use muv_paper::math::Vector6;
 
 /// ι of Lemma 5: `|x| − x tanh(x/ϱ) ≤ ι ϱ`, ι = 0.2785 (the paper's value), dimensionless.
 pub const LEMMA5_IOTA: f64 = 0.2785;
@@ -314,7 +314,7 @@ pub fn jacobian_norm(phi: f64, theta: f64) -> f64 {
     let eta = Vector6::new(0.0, 0.0, 0.0, phi, theta, 0.0);
     // J = blockdiag(R, T) with R orthonormal: ‖J‖ = max(1, ‖T‖), and ‖T‖² is the largest
     // eigenvalue of the 3×3 TᵀT (a run asks this for every state sample: no 6×6 SVD).
-    match crate::paper::model::euler_rate_transform(&eta) {
+    match muv_paper::model::euler_rate_transform(&eta) {
         Ok(t) => (t.transpose() * t).symmetric_eigenvalues().max().sqrt().max(1.0),
         Err(_) => f64::INFINITY,
     }

@@ -18,10 +18,10 @@
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 
-use crate::paper::control::FollowerSample;
-use crate::paper::model::ModelError;
+use muv_paper::control::FollowerSample;
+use muv_paper::model::ModelError;
 
-use super::StateSample;
+use crate::sample::StateSample;
 
 /// The physical envelope every follower must stay in; leaving it ends the run as diverged.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -127,7 +127,7 @@ pub enum Departure {
         to_rad: f64,
     },
     /// The pitch is at ±π/2 (|cos θ| below
-    /// [`PITCH_SINGULARITY_COS`](crate::paper::model::PITCH_SINGULARITY_COS)), where T(η) is singular.
+    /// [`PITCH_SINGULARITY_COS`](muv_paper::model::PITCH_SINGULARITY_COS)), where T(η) is singular.
     PitchSingular {
         /// θ, rad.
         theta_rad: f64,

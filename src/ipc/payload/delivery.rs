@@ -3,7 +3,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::fleet::link::{Delivery, Packet};
+use muv_fleet::link::{Delivery, Packet};
 
 /// A packet the links delivered to one follower at one sample, published by the physics on the
 /// receiver's delivery service (`link/to/<id>`) before it announces the sample: the receiver
@@ -58,7 +58,7 @@ impl DeliveryMsg {
     }
 
     /// The packet as the receiver's inbox holds it. The true disturbance is the physics' own
-    /// and never travels: 0, which no receiver reads ([`crate::fleet::link::view`] does not).
+    /// and never travels: 0, which no receiver reads ([`muv_fleet::link::view`] does not).
     pub fn packet(&self) -> Packet {
         Packet {
             step: self.sent,

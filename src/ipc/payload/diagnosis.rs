@@ -5,10 +5,10 @@ use iceoryx2::prelude::ZeroCopySend;
 /// "From sample `step` on, follower `id`'s thrusters give `weights` times their command", sent
 /// by the physics on the follower's diagnosis service (`vehicle/<id>/diagnosis`) before it
 /// announces `step`: at the sample a fault or a recovery becomes known
-/// (`controller.diagnosis_delay_s` after it, [`crate::fleet::engine::known_weights`]), and to a
+/// (`controller.diagnosis_delay_s` after it, [`muv_fleet::engine::known_weights`]), and to a
 /// restarted follower at every sample until its first step-done. Only runs with `controller.fault_aware = true` and
 /// thruster faults have the service. The newest message of a sample not after the follower's
-/// own is what it knows ([`Follower::diagnose`](crate::paper::control::Follower::diagnose)).
+/// own is what it knows ([`Follower::diagnose`](muv_paper::control::Follower::diagnose)).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::Diagnosis/v1")]

@@ -2,7 +2,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::fleet::wire;
+use muv_fleet::wire;
 
 /// The state of one vehicle at one step, published by the physics for every vehicle (the
 /// leader included) once per step. Units SI; angles in radians.

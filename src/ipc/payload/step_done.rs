@@ -15,7 +15,7 @@ pub struct StepDoneMsg {
     pub id: u32,
     /// Thrust events (the last `seq`) the follower has sent so far, for cross-checking.
     pub events: u32,
-    /// 0, or the [`Quantity::code`](crate::fleet::engine::Quantity::code) of the first number of the
+    /// 0, or the [`Quantity::code`](muv_fleet::engine::Quantity::code) of the first number of the
     /// follower's sample of `step` that is not finite: the physics ends the run there as
     /// diverged, as `muv sim` does (docs/model.md §5).
     pub diverged: u32,

@@ -2,7 +2,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::fleet::wire;
+use muv_fleet::wire;
 
 /// A thrust command of one follower, published only when its trigger fires (event), so that
 /// the number of samples on a thrust service is the real communication load.

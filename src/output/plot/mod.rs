@@ -51,8 +51,8 @@ use plotters::drawing::DrawingAreaErrorKind;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use crate::output::record::RecordError;
-use crate::output::run_dir::{RunDir, RunDirError};
+use crate::record::RecordError;
+use crate::run_dir::{RunDir, RunDirError};
 use figures::{errors, events, links, thrusters, trajectory};
 pub use figures::{loss, replay, tradeoff};
 pub use run::{Run, Track};

@@ -12,7 +12,7 @@ use super::raster::polyline;
 use super::run::Run;
 use super::series::{Seg, decimate, finite_range, padded};
 use super::style::*;
-use crate::output::report::{Fault, FaultKind, Report};
+use crate::report::{Fault, FaultKind, Report};
 
 /// One line of a panel.
 pub(super) struct Line {

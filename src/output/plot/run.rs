@@ -10,12 +10,12 @@ use std::sync::Mutex;
 
 use super::series::{Reducer, Seg};
 use super::{Fig, PlotError, record_err};
-use crate::fleet::engine::StateSample;
-use crate::fleet::link::LinkSample;
-use crate::output::record::{EventRow, Records, read_bin};
-use crate::output::report::{Report, formation_error};
-use crate::output::run_dir::{RunDir, RunDirError};
-use crate::paper::control::FollowerSample;
+use crate::record::{EventRow, Records, read_bin};
+use crate::report::{Report, formation_error};
+use crate::run_dir::{RunDir, RunDirError};
+use muv_fleet::engine::StateSample;
+use muv_fleet::link::LinkSample;
+use muv_paper::control::FollowerSample;
 
 /// One vehicle of `states.bin`: how much of it there is (its samples themselves are streamed
 /// when a figure draws them).

@@ -5,7 +5,7 @@ use plotters::prelude::*;
 
 use super::FAMILY;
 use super::run::Run;
-use crate::fleet::engine::divergence::short_time;
+use muv_fleet::engine::divergence::short_time;
 
 pub(super) const FS_TITLE: u32 = 30;
 pub(super) const FS_PANEL: u32 = 24;

@@ -4,14 +4,14 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::output::plot::panel::*;
-use crate::output::plot::run::Run;
-use crate::output::plot::series::Seg;
-use crate::output::plot::style::*;
-use crate::output::plot::{DResult, PANEL_FOLLOWERS};
-use crate::output::report::Fault;
+use crate::plot::panel::*;
+use crate::plot::run::Run;
+use crate::plot::series::Seg;
+use crate::plot::style::*;
+use crate::plot::{DResult, PANEL_FOLLOWERS};
+use crate::report::Fault;
 
-pub(in crate::output::plot) fn error_panels<DB: DrawingBackend>(
+pub(in crate::plot) fn error_panels<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,
@@ -50,7 +50,7 @@ pub(in crate::output::plot) fn error_panels<DB: DrawingBackend>(
 
 /// `f_hat`, `f`: per axis, follower `id`'s estimate and true disturbance, as read for this
 /// figure.
-pub(in crate::output::plot) fn disturbance<DB: DrawingBackend>(
+pub(in crate::plot) fn disturbance<DB: DrawingBackend>(
     run: &Run,
     id: u32,
     f_hat: &[Vec<Seg>; 6],
@@ -84,7 +84,7 @@ pub(in crate::output::plot) fn disturbance<DB: DrawingBackend>(
     Ok(())
 }
 
-pub(in crate::output::plot) fn gamma_hat<DB: DrawingBackend>(
+pub(in crate::plot) fn gamma_hat<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,
@@ -123,7 +123,7 @@ pub(in crate::output::plot) fn gamma_hat<DB: DrawingBackend>(
     draw_panel(&body, &p, st)
 }
 
-pub(in crate::output::plot) fn formation_error_fig<DB: DrawingBackend>(
+pub(in crate::plot) fn formation_error_fig<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,
@@ -148,7 +148,7 @@ pub(in crate::output::plot) fn formation_error_fig<DB: DrawingBackend>(
     Ok(())
 }
 
-pub(in crate::output::plot) fn compare<DB: DrawingBackend>(
+pub(in crate::plot) fn compare<DB: DrawingBackend>(
     run: &Run,
     other: &Run,
     root: &DrawingArea<DB, Shift>,
@@ -199,7 +199,7 @@ pub(in crate::output::plot) fn compare<DB: DrawingBackend>(
 
 /// What a figure with a panel per follower says when it shows only the first
 /// [`PANEL_FOLLOWERS`]: nothing for a fleet that fits.
-pub(in crate::output::plot) fn shown_followers(followers: usize) -> String {
+pub(in crate::plot) fn shown_followers(followers: usize) -> String {
     if followers > PANEL_FOLLOWERS {
         format!(" (the first {PANEL_FOLLOWERS} of {followers} followers)")
     } else {

@@ -7,13 +7,13 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::errors::shown_followers;
-use crate::output::plot::panel::*;
-use crate::output::plot::raster::polyline;
-use crate::output::plot::run::Run;
-use crate::output::plot::style::*;
-use crate::output::plot::{DResult, PANEL_FOLLOWERS};
+use crate::plot::panel::*;
+use crate::plot::raster::polyline;
+use crate::plot::run::Run;
+use crate::plot::style::*;
+use crate::plot::{DResult, PANEL_FOLLOWERS};
 
-pub(in crate::output::plot) fn intervals<DB: DrawingBackend>(
+pub(in crate::plot) fn intervals<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,
@@ -32,7 +32,7 @@ pub(in crate::output::plot) fn intervals<DB: DrawingBackend>(
         .iter()
         .map(|id| {
             let events = run.events.iter().filter(|e| e.follower == *id).map(|e| (e.step, e.seq));
-            crate::output::record::intervals(dt, events).into_iter().map(|(k, i)| (k as f64 * dt, i)).collect()
+            crate::record::intervals(dt, events).into_iter().map(|(k, i)| (k as f64 * dt, i)).collect()
         })
         .collect();
     let ymax = per.iter().flatten().map(|p| p.1).fold(dt, f64::max) * 1.12;
@@ -92,7 +92,7 @@ pub(in crate::output::plot) fn intervals<DB: DrawingBackend>(
     Ok(())
 }
 
-pub(in crate::output::plot) fn counts<DB: DrawingBackend>(
+pub(in crate::plot) fn counts<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     _st: &Style,

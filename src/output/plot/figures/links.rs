@@ -9,11 +9,11 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::errors::shown_followers;
-use crate::output::plot::panel::*;
-use crate::output::plot::run::Run;
-use crate::output::plot::series::split_series;
-use crate::output::plot::style::*;
-use crate::output::plot::{DResult, PANEL_FOLLOWERS};
+use crate::plot::panel::*;
+use crate::plot::run::Run;
+use crate::plot::series::split_series;
+use crate::plot::style::*;
+use crate::plot::{DResult, PANEL_FOLLOWERS};
 
 /// The colour of sender `id` (0 = the leader), as in the other figures.
 fn sender_colour(run: &Run, id: u32) -> RGBColor {
@@ -29,7 +29,7 @@ fn sender_name(id: u32) -> String {
 
 /// The receivers of the run's edges, in scenario order, each with its senders in edge order;
 /// the first [`PANEL_FOLLOWERS`] of them (a panel each).
-pub(in crate::output::plot) fn receivers(run: &Run) -> Vec<(u32, Vec<u32>)> {
+pub(in crate::plot) fn receivers(run: &Run) -> Vec<(u32, Vec<u32>)> {
     let mut all = all_receivers(run);
     all.truncate(PANEL_FOLLOWERS);
     all
@@ -60,11 +60,7 @@ fn sender_legend(run: &Run, fault_legend: Vec<Entry>, mark: Mark) -> Vec<Entry> 
 
 /// `link-age`: the age of information, per edge over time: how old (s) the state follower i
 /// uses of neighbour j is at every sample (0 with an ideal link).
-pub(in crate::output::plot) fn age<DB: DrawingBackend>(
-    run: &Run,
-    root: &DrawingArea<DB, Shift>,
-    st: &Style,
-) -> DResult<DB> {
+pub(in crate::plot) fn age<DB: DrawingBackend>(run: &Run, root: &DrawingArea<DB, Shift>, st: &Style) -> DResult<DB> {
     let (faults, fault_legend) = run_faults(run);
     let legend = sender_legend(run, fault_legend, Mark::Line);
     let what = "age of information: how old the state each follower uses of each neighbour is";
@@ -91,7 +87,7 @@ pub(in crate::output::plot) fn age<DB: DrawingBackend>(
 
 /// `link-messages`: packets per edge per second, sent (dashed) and delivered (solid), as steps
 /// over each second of the run.
-pub(in crate::output::plot) fn messages<DB: DrawingBackend>(
+pub(in crate::plot) fn messages<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,

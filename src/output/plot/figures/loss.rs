@@ -16,8 +16,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::tradeoff::{font, padded, short_keys};
-use crate::output::plot::style::PALETTE;
-use crate::output::plot::{DResult, PlotError, init_font};
+use crate::plot::style::PALETTE;
+use crate::plot::{DResult, PlotError, init_font};
 
 /// Size of the figure, pixels (PNG) and user units (SVG).
 const FIGURE_SIZE: (u32, u32) = (1400, 1000);

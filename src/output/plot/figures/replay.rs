@@ -9,11 +9,11 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::output::plot::panel::*;
-use crate::output::plot::series::split_series;
-use crate::output::plot::style::*;
-use crate::output::plot::{DResult, PlotError, init_font};
-use crate::paper::control::FollowerSample;
+use crate::plot::panel::*;
+use crate::plot::series::split_series;
+use crate::plot::style::*;
+use crate::plot::{DResult, PlotError, init_font};
+use muv_paper::control::FollowerSample;
 
 /// Size of the replay figure, pixels.
 const FIGURE_SIZE: (u32, u32) = (1800, 1300);

@@ -4,14 +4,14 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::trajectory::vehicle_colour;
-use crate::output::plot::DResult;
-use crate::output::plot::panel::*;
-use crate::output::plot::run::Run;
-use crate::output::plot::series::Seg;
-use crate::output::plot::style::*;
+use crate::plot::DResult;
+use crate::plot::panel::*;
+use crate::plot::run::Run;
+use crate::plot::series::Seg;
+use crate::plot::style::*;
 
 /// `thrust`: per thruster, follower `id`'s force after the clamp (N), as read for this figure.
-pub(in crate::output::plot) fn thrusters<DB: DrawingBackend>(
+pub(in crate::plot) fn thrusters<DB: DrawingBackend>(
     run: &Run,
     id: u32,
     thrust: &[Vec<Seg>; 8],

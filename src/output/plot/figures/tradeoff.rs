@@ -11,8 +11,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::output::plot::style::PALETTE;
-use crate::output::plot::{DResult, FAMILY, PlotError, init_font};
+use crate::plot::style::PALETTE;
+use crate::plot::{DResult, FAMILY, PlotError, init_font};
 
 /// Size of the trade-off figure, pixels (PNG) and user units (SVG).
 const FIGURE_SIZE: (u32, u32) = (1400, 1000);

@@ -6,38 +6,38 @@ use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::fleet::engine::StateSample;
-use crate::output::plot::DResult;
-use crate::output::plot::panel::*;
-use crate::output::plot::raster::polyline;
-use crate::output::plot::run::Run;
-use crate::output::plot::series::*;
-use crate::output::plot::style::*;
+use crate::plot::DResult;
+use crate::plot::panel::*;
+use crate::plot::raster::polyline;
+use crate::plot::run::Run;
+use crate::plot::series::*;
+use crate::plot::style::*;
+use muv_fleet::engine::StateSample;
 
 #[derive(Clone, Copy, PartialEq)]
-pub(in crate::output::plot) enum Plane {
+pub(in crate::plot) enum Plane {
     Xy,
     Xz,
     Yz,
 }
 
 /// Times at which the formation is drawn as a snapshot (every quarter of the run), steps.
-pub(in crate::output::plot) fn snapshot_steps(run: &Run) -> Vec<u64> {
+pub(in crate::plot) fn snapshot_steps(run: &Run) -> Vec<u64> {
     let last = run.tracks.iter().filter_map(|t| t.last_step).max().unwrap_or(0);
     let mut steps: Vec<u64> = (0..=4).map(|k| last * k / 4).collect();
     steps.dedup();
     steps
 }
 
-pub(in crate::output::plot) fn vehicle_label(id: u32) -> String {
+pub(in crate::plot) fn vehicle_label(id: u32) -> String {
     if id == 0 { "leader L0".into() } else { format!("follower F{id}") }
 }
 
-pub(in crate::output::plot) fn vehicle_colour(run: &Run, id: u32) -> RGBColor {
+pub(in crate::plot) fn vehicle_colour(run: &Run, id: u32) -> RGBColor {
     if id == 0 { LEADER } else { colour(run.ids().iter().position(|i| *i == id).unwrap_or(id as usize)) }
 }
 
-pub(in crate::output::plot) fn trajectory_legend(run: &Run) -> Vec<Entry> {
+pub(in crate::plot) fn trajectory_legend(run: &Run) -> Vec<Entry> {
     let mut legend: Vec<Entry> =
         run.tracks.iter().map(|t| entry(vehicle_label(t.id), vehicle_colour(run, t.id), Mark::Line)).collect();
     legend.push(entry("start", GRAY, Mark::Dot));
@@ -45,7 +45,7 @@ pub(in crate::output::plot) fn trajectory_legend(run: &Run) -> Vec<Entry> {
     legend
 }
 
-pub(in crate::output::plot) fn trajectory_2d<DB: DrawingBackend>(
+pub(in crate::plot) fn trajectory_2d<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,
@@ -148,7 +148,7 @@ impl<P: Clone> Paths<P> {
 /// Every vehicle's path (the points `keep` accepts), the formation's edges at the snapshot
 /// times (dashed) and a marker on each vehicle there (filled at t = 0): the trajectory figures
 /// in 2-D projections and in 3-D.
-pub(in crate::output::plot) fn draw_tracks<DB, CT>(
+pub(in crate::plot) fn draw_tracks<DB, CT>(
     area: &DrawingArea<DB, CT>,
     run: &Run,
     project: impl Fn(&StateSample) -> CT::From,
@@ -190,7 +190,7 @@ where
     Ok(())
 }
 
-pub(in crate::output::plot) fn trajectory_3d<DB: DrawingBackend>(
+pub(in crate::plot) fn trajectory_3d<DB: DrawingBackend>(
     run: &Run,
     root: &DrawingArea<DB, Shift>,
     st: &Style,

@@ -1,7 +1,9 @@
 //! Across hosts (docs/runtime.md §7): the Zenoh side of the multi-host runtime — opening a
 //! session ([`open_session`]), what crosses ([`wire`]) and what can go wrong ([`HostError`]).
-//! The shared-memory side within a host is [`crate::ipc`]; the processes that use both are
+//! The shared-memory side within a host is [`muv_ipc`]; the processes that use both are
 //! `runtime::hosts` (the agent, the launcher's bridge). Built with the `hosts` feature only.
+
+#![warn(missing_docs)]
 
 pub mod wire;
 
@@ -110,7 +112,7 @@ pub fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> HostError {
 ///
 /// ```
 /// let z = "invalid port value at /root/.cargo/registry/src/x/zenoh-link-commons/src/lib.rs:62.";
-/// assert_eq!(muv::net::reason(z), "invalid port value");
+/// assert_eq!(muv_net::reason(z), "invalid port value");
 /// ```
 pub fn reason(message: &str) -> String {
     let mut out = String::with_capacity(message.len());

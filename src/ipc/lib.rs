@@ -63,8 +63,10 @@
 //!   ([`run_files`], [`remove_run_files`]).
 //! - `error.rs`: [`IpcError`].
 //!
-//! The files are private and every item is re-exported here: its path is `crate::ipc::Item`
+//! The files are private and every item is re-exported here: its path is `crate::Item`
 //! whichever file holds it.
+
+#![warn(missing_docs)]
 
 mod cleanup;
 mod error;

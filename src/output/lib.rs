@@ -16,13 +16,17 @@
 //! This layer reads the fleet's types and never a process's: both runtimes hand it a
 //! [`record::RunRecord`] and get the same files.
 
+#![warn(missing_docs)]
+
 pub mod atomic;
 pub mod comm;
 pub mod digest;
+pub mod error;
 pub mod gather;
 pub mod mcap;
 pub mod parquet;
 pub mod plot;
+pub mod progress;
 pub mod record;
 pub mod report;
 pub mod run_dir;
