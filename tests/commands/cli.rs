@@ -4,16 +4,12 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-fn topology() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("topology")
-}
+use crate::common::{MUV, muv, muv_into, muv_into_ok, muv_ok, scenario, source};
 
 /// Writes a variant of helix.toml (with `edit` applied) next to a copy of the vehicle file.
 fn variant(dir: &Path, edit: impl FnOnce(String) -> String) -> PathBuf {
-    let text = std::fs::read_to_string(topology().join("helix.toml")).unwrap();
-    std::fs::copy(topology().join("odin.toml"), dir.join("odin.toml")).unwrap();
+    let text = std::fs::read_to_string(scenario("helix")).unwrap();
+    std::fs::copy(source("topology/odin.toml"), dir.join("odin.toml")).unwrap();
     let path = dir.join("bad.toml");
     let edited = edit(text.clone());
     assert_ne!(edited, text, "the edit changed nothing");
@@ -27,7 +23,7 @@ fn rejects(edit: impl FnOnce(String) -> String, extra: &[&str], expect: &[&str])
     let path = variant(dir.path(), edit);
     let out_dir = dir.path().join("run");
     let out =
-        Command::new(MUV).arg("sim").arg(&path).arg("--out").arg(&out_dir).arg("--quiet").args(extra).output().unwrap();
+        muv([&["sim", path.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--quiet"][..], extra].concat());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
     for e in expect {
@@ -124,7 +120,7 @@ fn bad_override_is_rejected_before_running() {
 
 #[test]
 fn missing_scenario_file() {
-    let out = Command::new(MUV).args(["sim", "/nonexistent/x.toml", "--quiet"]).output().unwrap();
+    let out = muv(["sim", "/nonexistent/x.toml", "--quiet"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.toml"));
 }
@@ -133,14 +129,11 @@ fn missing_scenario_file() {
 fn override_changes_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let status = Command::new(MUV)
-        .arg("sim")
-        .arg(topology().join("helix.toml"))
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=1", "--set", "observer.boundary_layer=0.2", "--out"])
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let helix = scenario("helix");
+    muv_into_ok(
+        ["sim", helix.to_str().unwrap(), "--set", "scenario.duration=1", "--set", "observer.boundary_layer=0.2"],
+        &out,
+    );
     let resolved = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
     assert!(resolved.contains("boundary_layer = 0.2"), "{resolved}");
     let report: serde_json::Value =
@@ -148,15 +141,8 @@ fn override_changes_the_run() {
     assert_eq!(report["steps"], 100);
     // The resolved scenario runs as it is.
     let again = dir.path().join("again");
-    let status = Command::new(MUV)
-        .arg("sim")
-        .arg(out.join("scenario.toml"))
-        .arg("--quiet")
-        .arg("--out")
-        .arg(&again)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let resolved = out.join("scenario.toml");
+    muv_ok(["sim", resolved.to_str().unwrap(), "--quiet", "--out", again.to_str().unwrap()]);
     assert_eq!(std::fs::read(out.join("states.csv")).unwrap(), std::fs::read(again.join("states.csv")).unwrap());
 }
 
@@ -164,14 +150,7 @@ fn override_changes_the_run() {
 fn report_has_the_contract_keys() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let status = Command::new(MUV)
-        .arg("sim")
-        .arg(topology().join("helix.toml"))
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=2", "--out"])
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    muv_into_ok(["sim", scenario("helix").to_str().unwrap(), "--set", "scenario.duration=2"], &out);
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     for key in [
@@ -239,20 +218,12 @@ fn report_has_the_contract_keys() {
 #[test]
 fn gen_writes_a_scenario_that_runs() {
     let dir = tempfile::tempdir().unwrap();
-    let out =
-        Command::new(MUV).args(["gen", "--followers", "7", "--graph", "random-dag", "--seed", "3"]).output().unwrap();
+    let out = muv(["gen", "--followers", "7", "--graph", "random-dag", "--seed", "3"]);
     assert!(out.status.success());
     let path = dir.path().join("fleet.toml");
     std::fs::write(&path, &out.stdout).unwrap();
     let run = dir.path().join("run");
-    let status = Command::new(MUV)
-        .arg("sim")
-        .arg(&path)
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=1", "--out"])
-        .arg(&run)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    muv_into_ok(["sim", path.to_str().unwrap(), "--set", "scenario.duration=1"], &run);
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
     assert_eq!(r["followers"].as_array().unwrap().len(), 7);
@@ -260,10 +231,10 @@ fn gen_writes_a_scenario_that_runs() {
 
 #[test]
 fn gen_rejects_bad_requests() {
-    let out = Command::new(MUV).args(["gen", "--followers", "0"]).output().unwrap();
+    let out = muv(["gen", "--followers", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("at least one follower"));
-    let out = Command::new(MUV).args(["gen", "--followers", "4", "--graph", "ring"]).output().unwrap();
+    let out = muv(["gen", "--followers", "4", "--graph", "ring"]);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("ring") && err.contains("chain"), "{err}");
@@ -273,12 +244,7 @@ fn gen_rejects_bad_requests() {
 fn followers_shortcut_runs_a_generated_fleet() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let status = Command::new(MUV)
-        .args(["sim", "--followers", "5", "--quiet", "--no-plot", "--set", "scenario.duration=1", "--out"])
-        .arg(&run)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    muv_into_ok(["sim", "--followers", "5", "--set", "scenario.duration=1"], &run);
     assert!(run.join("follower-5.csv").exists());
 }
 
@@ -319,7 +285,7 @@ fn every_markdown_file_named_in_the_source_exists() {
 /// Runs `muv ARGS`, asserts exit code 2, each of `expect` in stderr, no panic, and that
 /// `forbidden` (a run directory it was given) was not created.
 fn refuses(args: &[&str], expect: &[&str], forbidden: Option<&Path>) {
-    let out = Command::new(MUV).args(args).output().unwrap();
+    let out = muv(args);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "muv {args:?}: {stderr}");
     for e in expect {
@@ -337,7 +303,7 @@ fn refuses(args: &[&str], expect: &[&str], forbidden: Option<&Path>) {
 fn sizes_beyond_any_run_are_refused_before_anything_starts() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let helix = topology().join("helix.toml");
+    let helix = scenario("helix");
     let h = helix.to_str().unwrap();
     let o = out.to_str().unwrap();
     for cmd in ["sim", "run"] {
@@ -385,13 +351,9 @@ fn sizes_beyond_any_run_are_refused_before_anything_starts() {
 /// whatever the duration (it used to loop over duration / 1 ms).
 #[test]
 fn bounds_of_a_long_run_are_those_of_a_short_one() {
-    let helix = topology().join("helix.toml");
+    let helix = scenario("helix");
     let bounds = |duration: &str| {
-        let out = Command::new(MUV)
-            .args(["bounds", helix.to_str().unwrap(), "--set", &format!("scenario.duration={duration}")])
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let out = muv_ok(["bounds", helix.to_str().unwrap(), "--set", &format!("scenario.duration={duration}")]);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         v["gamma"].clone()
     };
@@ -403,8 +365,8 @@ fn bounds_of_a_long_run_are_those_of_a_short_one() {
 #[test]
 fn fleet_size_is_bounded_and_validation_is_linear() {
     let tmp = tempfile::tempdir().unwrap();
-    std::fs::copy(topology().join("odin.toml"), tmp.path().join("odin.toml")).unwrap();
-    let base = std::fs::read_to_string(topology().join("helix.toml")).unwrap();
+    std::fs::copy(source("topology/odin.toml"), tmp.path().join("odin.toml")).unwrap();
+    let base = std::fs::read_to_string(scenario("helix")).unwrap();
     let head = &base[..base.find("[[follower]]").unwrap()];
     let fleet = |n: usize| {
         let mut text = head.to_string();
@@ -423,8 +385,7 @@ fn fleet_size_is_bounded_and_validation_is_linear() {
     refuses(&["bounds", big.to_str().unwrap()], &["follower", "20000 followers: at most 1024"], None);
     // The largest fleet allowed, as a chain (the deepest graph search), validates.
     let most = fleet(1024);
-    let out = Command::new(MUV).args(["bounds", most.to_str().unwrap()]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    muv_ok(["bounds", most.to_str().unwrap()]);
 }
 
 /// A bad run directory is the user's to fix (exit 2, nothing written); a
@@ -432,7 +393,7 @@ fn fleet_size_is_bounded_and_validation_is_linear() {
 #[test]
 fn run_directory_problems_are_usage_errors() {
     let tmp = tempfile::tempdir().unwrap();
-    let helix = topology().join("helix.toml");
+    let helix = scenario("helix");
     let h = helix.to_str().unwrap();
     let args = |out: &Path| {
         vec![
@@ -446,7 +407,7 @@ fn run_directory_problems_are_usage_errors() {
             out.display().to_string(),
         ]
     };
-    let run = |args: &[String]| Command::new(MUV).args(args).output().unwrap();
+    let run = |args: &[String]| muv(args);
     let file = tmp.path().join("a-file");
     std::fs::write(&file, "x").unwrap();
     let a = args(&file);
@@ -487,7 +448,7 @@ fn run_directory_problems_are_usage_errors() {
 fn override_errors_name_the_override_and_names_stay_in_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let helix = topology().join("helix.toml");
+    let helix = scenario("helix");
     let (h, o) = (helix.to_str().unwrap(), out.to_str().unwrap());
     refuses(&["sim", h, "--set", "scenario.dt=-1", "--out", o], &["--set: scenario.dt: -1 s"], Some(&out));
     refuses(
@@ -516,8 +477,8 @@ fn mutated_scenarios_never_panic_hang_or_lie() {
     use rand_chacha::ChaCha8Rng;
     use rand_chacha::rand_core::{Rng, SeedableRng};
     let tmp = tempfile::tempdir().unwrap();
-    std::fs::copy(topology().join("odin.toml"), tmp.path().join("odin.toml")).unwrap();
-    let mut base: toml::Table = std::fs::read_to_string(topology().join("helix.toml")).unwrap().parse().unwrap();
+    std::fs::copy(source("topology/odin.toml"), tmp.path().join("odin.toml")).unwrap();
+    let mut base: toml::Table = std::fs::read_to_string(scenario("helix")).unwrap().parse().unwrap();
     base["scenario"]["duration"] = toml::Value::Float(0.5);
     // Every leaf of the file, as a path of keys and indices.
     fn leaves(v: &toml::Value, at: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
@@ -641,14 +602,8 @@ fn mutated_scenarios_never_panic_hang_or_lie() {
 fn diverges(args: &[&str], message: &str, follower: u64, at_s: f64) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("run");
-    let out = Command::new(MUV)
-        .arg("sim")
-        .arg(topology().join("helix.toml"))
-        .args(args)
-        .args(["--no-plot", "--quiet", "--out"])
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let helix = scenario("helix");
+    let out = muv_into([&["sim", helix.to_str().unwrap()][..], args].concat(), &out_dir);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{args:?}: stderr: {stderr}");
     assert!(stderr.contains(message), "{args:?}: expected `{message}` in: {stderr}");
@@ -748,15 +703,9 @@ fn report_says_a_run_diverged() {
     let dir = tempfile::tempdir().unwrap();
     let (bad, good) = (dir.path().join("bad"), dir.path().join("good"));
     for (out, set) in [(&bad, "scenario.dt=0.1"), (&good, "scenario.duration=2")] {
-        Command::new(MUV)
-            .arg("sim")
-            .arg(topology().join("helix.toml"))
-            .args(["--set", set, "--no-plot", "--quiet", "--out"])
-            .arg(out)
-            .output()
-            .unwrap();
+        muv_into(["sim", scenario("helix").to_str().unwrap(), "--set", set], out);
     }
-    let out = Command::new(MUV).arg("report").arg(&bad).arg(&good).output().unwrap();
+    let out = muv(["report", bad.to_str().unwrap(), good.to_str().unwrap()]);
     assert!(out.status.success());
     let table = String::from_utf8(out.stdout).unwrap();
     assert!(table.contains("**Diverged:** helix afxdo-et (sim): follower 4: f̂ not finite at t = 4.7 s"), "{table}");
@@ -774,13 +723,13 @@ fn envelope_bounds_must_be_positive() {
 /// `muv clean` says what it removes and when it exits non-zero; a dry run removes nothing.
 #[test]
 fn clean_has_help_and_a_dry_run_removes_nothing() {
-    let help = Command::new(MUV).args(["clean", "--help"]).output().unwrap();
+    let help = muv(["clean", "--help"]);
     assert!(help.status.success());
     let text = String::from_utf8_lossy(&help.stdout);
     for needle in ["/dev/shm", "/tmp/iceoryx2", "alive", "Exit codes", "--dry-run"] {
         assert!(text.contains(needle), "`muv clean --help` lacks `{needle}`: {text}");
     }
-    let out = Command::new(MUV).args(["clean", "--dry-run"]).output().unwrap();
+    let out = muv(["clean", "--dry-run"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for line in String::from_utf8_lossy(&out.stdout).lines() {
         assert!(line.starts_with("would remove muv") || line.starts_with("kept muv"), "{line}");
@@ -796,14 +745,9 @@ fn the_default_envelope_changes_no_valid_run() {
         for controller in ["afxdo-et", "afxdo-tt", "ndo-dsc"] {
             let run = |name: &str, extra: &[&str]| {
                 let out = dir.path().join(format!("{scenario}-{controller}-{name}"));
-                let o = Command::new(MUV)
-                    .arg("sim")
-                    .arg(topology().join(format!("{scenario}.toml")))
-                    .args(["--controller", controller, "--no-plot", "--quiet", "--out"])
-                    .arg(&out)
-                    .args(extra)
-                    .output()
-                    .unwrap();
+                let path = crate::common::scenario(scenario);
+                let o =
+                    muv_into([&["sim", path.to_str().unwrap(), "--controller", controller][..], extra].concat(), &out);
                 assert!(o.status.success(), "{scenario} {controller}: {}", String::from_utf8_lossy(&o.stderr));
                 out
             };
@@ -827,14 +771,7 @@ fn the_default_envelope_changes_no_valid_run() {
 fn broken_run_directories_are_usage_errors_for_plot_and_report() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let out = Command::new(MUV)
-        .arg("sim")
-        .arg(topology().join("helix.toml"))
-        .args(["--set", "scenario.duration=1", "--quiet", "--no-plot", "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(out.status.success());
+    muv_into_ok(["sim", scenario("helix").to_str().unwrap(), "--set", "scenario.duration=1"], &dir);
     let d = dir.to_str().unwrap();
     let report = std::fs::read(dir.join("report.json")).unwrap();
     std::fs::write(dir.join("report.json"), &report[..report.len() / 2]).unwrap();
@@ -860,7 +797,7 @@ fn broken_run_directories_are_usage_errors_for_plot_and_report() {
 fn bad_links_are_refused_by_both_runtimes() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let helix = topology().join("helix.toml");
+    let helix = scenario("helix");
     let (h, o) = (helix.to_str().unwrap(), out.to_str().unwrap());
     for cmd in ["sim", "run"] {
         refuses(&[cmd, h, "--set", "links.loss_p=1.5", "--out", o], &["links.loss_p", "[0, 1]"], Some(&out));
@@ -876,15 +813,9 @@ fn bad_links_are_refused_by_both_runtimes() {
 fn lossy_links_are_reported_per_edge() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let helix = topology().join("helix.toml");
-    let out = Command::new(MUV)
-        .arg("sim")
-        .arg(&helix)
-        .args(["--set", "scenario.duration=10", "--set", "links.latency_s=0.03", "--quiet", "--no-plot", "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let helix = scenario("helix");
+    let h = helix.to_str().unwrap();
+    muv_into_ok(["sim", h, "--set", "scenario.duration=10", "--set", "links.latency_s=0.03"], &dir);
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
     let links = report["links"].as_array().unwrap();
     assert_eq!(links.len(), 6, "one entry per directed edge of the helix");
@@ -896,16 +827,12 @@ fn lossy_links_are_reported_per_edge() {
         );
         assert!((l["age_s"]["max"].as_f64().unwrap() - 0.03).abs() < 1e-12, "{l}");
     }
-    let table = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    let table = muv(["report", dir.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&table.stdout);
     assert!(text.contains("links (docs/model.md §10)") && text.contains("| 3 → 4 | 1000 | 997 |"), "{text}");
-    let sweep = Command::new(MUV)
-        .arg("sweep")
-        .arg(&helix)
-        .args(["--set", "scenario.duration=5", "--grid", "links.latency_s=0,0.05", "--quiet", "--markdown", "--out"])
-        .arg(tmp.path().join("sweep"))
-        .output()
-        .unwrap();
+    let out = tmp.path().join("sweep");
+    let grid = ["--grid", "links.latency_s=0,0.05", "--quiet", "--markdown", "--out", out.to_str().unwrap()];
+    let sweep = muv([&["sweep", h, "--set", "scenario.duration=5"][..], &grid].concat());
     let md = String::from_utf8_lossy(&sweep.stdout);
     assert!(md.contains("state packets per edge") && md.contains("| 500 | 100.0 | 0.00 |"), "{md}");
 }
@@ -920,12 +847,12 @@ fn lossy_links_are_reported_per_edge() {
 #[test]
 fn messages_speak_the_users_words() {
     let muv = |args: &[&str]| {
-        let out = Command::new(MUV).args(args).output().unwrap();
+        let out = crate::common::muv(args);
         (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
     };
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let (r, h) = (run.to_str().unwrap(), topology().join("helix.toml"));
+    let (r, h) = (run.to_str().unwrap(), scenario("helix"));
     let h = h.to_str().unwrap();
     // Tables and arrays of tables.
     rejects(
@@ -1003,7 +930,7 @@ fn messages_speak_the_users_words() {
         ("clean", &["0 ", "1 "]),
         ("agent", &["0 ", "1 ", "2 "]),
     ] {
-        let out = Command::new(MUV).args([command, "--help"]).output().unwrap();
+        let out = crate::common::muv([command, "--help"]);
         let text = String::from_utf8_lossy(&out.stdout).replace('\n', " ");
         let listed = text.split("Exit codes:").nth(1).unwrap_or_else(|| panic!("muv {command} --help: no exit codes"));
         for code in codes {

@@ -1,25 +1,14 @@
 //! The communication table of `muv report` (the monitor's counts of real messages) against the
 //! numbers computed from the run's own files.
 
-use std::path::Path;
-use std::process::Command;
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
+use crate::common::{muv, muv_into_ok, scenario, source};
 
 #[test]
 fn savings_table_equals_events_csv() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/dubins.toml");
-    let status = Command::new(MUV)
-        .arg("run")
-        .arg(&scenario)
-        .args(["--set", "scenario.duration=15", "--quiet", "--no-plot", "--out"])
-        .arg(&dir)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    muv_into_ok(["run", scenario("dubins").to_str().unwrap(), "--set", "scenario.duration=15"], &dir);
+    let out = muv(["report", dir.to_str().unwrap()]);
     assert!(out.status.success());
     let table = String::from_utf8(out.stdout).unwrap();
     let events = std::fs::read_to_string(dir.join("events.csv")).unwrap();
@@ -46,7 +35,7 @@ fn savings_table_equals_events_csv() {
 #[test]
 fn report_of_a_directory_that_is_not_a_run() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = Command::new(MUV).arg("report").arg(tmp.path()).output().unwrap();
+    let out = muv(["report", tmp.path().to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a run directory"));
 }
@@ -57,19 +46,11 @@ fn report_of_a_directory_that_is_not_a_run() {
 fn markdown_report_prints_the_readme_table() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let status = Command::new(MUV)
-        .arg("sim")
-        .arg(root.join("topology/helix.toml"))
-        .args(["--quiet", "--no-plot", "--out"])
-        .arg(&dir)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = Command::new(MUV).arg("report").arg(&dir).arg("--markdown").output().unwrap();
+    muv_into_ok(["sim", scenario("helix").to_str().unwrap()], &dir);
+    let out = muv(["report", dir.to_str().unwrap(), "--markdown"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let table = String::from_utf8(out.stdout).unwrap();
-    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let readme = std::fs::read_to_string(source("README.md")).unwrap();
     let published: Vec<&str> = readme
         .lines()
         .skip_while(|l| !l.starts_with("| scenario | controller | follower | events |"))

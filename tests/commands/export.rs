@@ -3,34 +3,15 @@
 //! unit quaternions of φ, θ, ψ), and bad input refused with exit 2 and nothing left behind.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::ffi::OsStr;
+use std::path::Path;
 
 use muv::output::mcap::{POSE_SCHEMA, TRANSFORM_SCHEMA, export, orientation};
 use muv::sim::{SimConfig, run};
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-/// A scratch directory removed when dropped (also when a test fails).
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("muv-export-test-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("create scratch directory");
-        Scratch(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use crate::common::{Scratch, muv, scenario};
 
 fn sim(dir: &Path) {
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
     run(
         &SimConfig {
             overrides: vec!["scenario.duration=5".parse().expect("override")],
@@ -40,7 +21,7 @@ fn sim(dir: &Path) {
                 kills: vec![muv::fleet::fault::FaultAt { id: 2, t: 2.0 }],
                 ..Default::default()
             },
-            ..SimConfig::new(scenario)
+            ..SimConfig::new(scenario("helix"))
         },
         &Default::default(),
     )
@@ -137,7 +118,7 @@ fn export_reads_back_with_the_poses_of_states_csv() {
 fn export_refuses_bad_input_with_exit_2_and_leaves_nothing() {
     let scratch = Scratch::new("bad");
     let out = scratch.0.join("x.mcap");
-    let o = Command::new(MUV).args(["export"]).arg(&scratch.0).arg("--mcap").arg(&out).output().expect("muv");
+    let o = muv([OsStr::new("export"), scratch.0.as_os_str(), "--mcap".as_ref(), out.as_os_str()]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("not a run directory"), "{err}");
@@ -146,7 +127,7 @@ fn export_refuses_bad_input_with_exit_2_and_leaves_nothing() {
     let run_dir = scratch.0.join("run");
     sim(&run_dir);
     let missing = scratch.0.join("no-such-dir/x.mcap");
-    let o = Command::new(MUV).args(["export"]).arg(&run_dir).arg("--mcap").arg(&missing).output().expect("muv");
+    let o = muv([OsStr::new("export"), run_dir.as_os_str(), "--mcap".as_ref(), missing.as_os_str()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-dir"));
 
@@ -154,7 +135,7 @@ fn export_refuses_bad_input_with_exit_2_and_leaves_nothing() {
     let states = run_dir.join("states.bin");
     let len = std::fs::metadata(&states).unwrap().len();
     std::fs::OpenOptions::new().write(true).open(&states).unwrap().set_len(len - 7).unwrap();
-    let o = Command::new(MUV).args(["export"]).arg(&run_dir).arg("--mcap").arg(&out).output().expect("muv");
+    let o = muv([OsStr::new("export"), run_dir.as_os_str(), "--mcap".as_ref(), out.as_os_str()]);
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("states.bin"));
     let left: Vec<_> = std::fs::read_dir(&scratch.0).unwrap().flatten().map(|e| e.file_name()).collect();

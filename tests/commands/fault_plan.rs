@@ -3,7 +3,6 @@
 //! (Faults of real processes are in tests/processes/process_faults.rs.)
 
 use std::path::Path;
-use std::process::Command;
 
 use muv::fleet::engine::Engine;
 use muv::fleet::fault::DeathPolicy;
@@ -12,9 +11,7 @@ use muv::fleet::scenario::{Override, Scenario};
 use muv::output::record::RunRecord;
 use muv::paper::control::ControllerKind;
 
-use crate::common::scenario;
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
+use crate::common::{muv, scenario};
 
 fn at(s: &str) -> FaultAt {
     s.parse().unwrap()
@@ -175,6 +172,7 @@ fn a_restarted_follower_settles_as_fast_as_its_velocity_gains_allow() {
 fn bad_fault_flags_are_rejected_before_running() {
     let tmp = tempfile::tempdir().unwrap();
     let helix = scenario("helix");
+    let h = helix.to_str().unwrap();
     let cases: [(&[&str], &str); 5] = [
         (&["--restart", "2@60"], "no --kill before it"),
         (&["--kill", "2@30", "--kill", "2@40"], "already dead"),
@@ -185,12 +183,8 @@ fn bad_fault_flags_are_rejected_before_running() {
     for command in ["sim", "run", "sweep"] {
         for (flags, reason) in cases {
             let out_dir = tmp.path().join("run");
-            let mut cmd = Command::new(MUV);
-            cmd.arg(command).arg(&helix).args(flags).arg("--quiet").arg("--out").arg(&out_dir);
-            if command == "sweep" {
-                cmd.args(["--grid", "controller.mu1=10,20"]);
-            }
-            let out = cmd.output().unwrap();
+            let grid: &[&str] = if command == "sweep" { &["--grid", "controller.mu1=10,20"] } else { &[] };
+            let out = muv([&[command, h][..], flags, &["--quiet", "--out", out_dir.to_str().unwrap()], grid].concat());
             let stderr = String::from_utf8_lossy(&out.stderr);
             assert_eq!(out.status.code(), Some(2), "muv {command} {flags:?}: {stderr}");
             assert!(stderr.contains(reason), "muv {command} {flags:?}: expected `{reason}` in {stderr}");
@@ -283,7 +277,7 @@ fn a_fault_or_a_window_that_would_do_nothing_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let helix = scenario("helix");
     let muv = |args: &[&str]| {
-        let out = Command::new(MUV).args(args).output().unwrap();
+        let out = crate::common::muv(args);
         (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
     };
     let out_dir = tmp.path().join("run");

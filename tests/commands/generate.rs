@@ -14,11 +14,9 @@ use muv::fleet::scenario::{Scenario, ScenarioFile};
 use muv::output::record::RunRecord;
 use muv::paper::control::ControllerKind;
 
-const SIZES: [usize; 3] = [1, 7, 64];
+use crate::common::{scenario, source};
 
-fn manifest(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
+const SIZES: [usize; 3] = [1, 7, 64];
 
 /// A fresh directory of its own for one test.
 fn temp_dir(name: &str) -> PathBuf {
@@ -143,7 +141,7 @@ fn check_fleet(file: &ScenarioFile, req: &GenRequest) {
 fn every_size_and_graph_loads_and_validates() {
     let dir = temp_dir("sizes");
     // A copy of the vehicle next to the files, for the ones that name it relatively.
-    std::fs::copy(manifest("topology/odin.toml"), dir.join("odin.toml")).expect("copy the vehicle");
+    std::fs::copy(source("topology/odin.toml"), dir.join("odin.toml")).expect("copy the vehicle");
     for graph in GraphKind::ALL {
         for n in SIZES {
             let req = request(n, graph, 42);
@@ -190,7 +188,7 @@ fn write_fleet_is_self_contained() {
 
 #[test]
 fn base_tables_come_from_the_base_scenario() {
-    let helix = Scenario::load(&manifest("topology/helix.toml"), &[]).expect("helix loads");
+    let helix = Scenario::load(&scenario("helix"), &[]).expect("helix loads");
     let file = fleet::generate(&GenRequest::new(4, GraphKind::Tree)).expect("generate");
     assert_eq!(file.leader, helix.file.leader);
     assert_eq!(file.disturbance, helix.file.disturbance);
@@ -198,10 +196,10 @@ fn base_tables_come_from_the_base_scenario() {
     assert_eq!(file.controller, helix.file.controller);
     assert_eq!(file.ndo_dsc, helix.file.ndo_dsc);
     assert_eq!((file.scenario.dt, file.scenario.duration), (helix.file.scenario.dt, helix.file.scenario.duration));
-    assert_eq!(fleet::HELIX_TOML, std::fs::read_to_string(manifest("topology/helix.toml")).expect("read"));
+    assert_eq!(fleet::HELIX_TOML, std::fs::read_to_string(scenario("helix")).expect("read"));
 
     // Another base, by path: its leader and gains, its vehicle by absolute path.
-    let dubins_path = manifest("topology/dubins.toml");
+    let dubins_path = scenario("dubins");
     let dubins = Scenario::load(&dubins_path, &[]).expect("dubins loads");
     let req = GenRequest { base: Some(dubins_path.clone()), ..GenRequest::new(7, GraphKind::RandomDag) };
     let file = fleet::generate(&req).expect("generate on dubins");
@@ -308,12 +306,7 @@ fn bad_requests_are_clear_errors() {
 fn the_command_line_takes_the_graph_names() {
     assert_eq!("random-dag".parse::<GraphKind>().unwrap(), GraphKind::RandomDag);
     assert!("star".parse::<GraphKind>().is_err());
-    let muv = |graph: &str| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_muv"))
-            .args(["gen", "--followers", "3", "--graph", graph])
-            .output()
-            .unwrap()
-    };
+    let muv = |graph: &str| crate::common::muv(["gen", "--followers", "3", "--graph", graph]);
     assert!(muv("random-dag").status.success());
     let star = muv("star");
     assert_eq!(star.status.code(), Some(2));

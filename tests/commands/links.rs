@@ -11,9 +11,7 @@ use muv::paper::control::ControllerKind;
 use muv::sim::{SimConfig, run};
 use muv::sweep::{self, GridAxis, SweepConfig};
 
-fn helix() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml")
-}
+use crate::common::scenario;
 
 fn sim(dir: &Path, sets: &[&str]) {
     run(
@@ -21,7 +19,7 @@ fn sim(dir: &Path, sets: &[&str]) {
             overrides: sets.iter().map(|s| s.parse::<Override>().unwrap()).collect(),
             out: Some(dir.to_path_buf()),
             quiet: true,
-            ..SimConfig::new(helix())
+            ..SimConfig::new(scenario("helix"))
         },
         &Default::default(),
     )
@@ -139,7 +137,7 @@ fn link_figures_are_drawn_from_the_counts_of_the_report() {
 fn a_sweep_over_a_loss_parameter_draws_the_error_against_the_loss() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = |out: PathBuf, grid: &[&str]| SweepConfig {
-        scenario: helix(),
+        scenario: scenario("helix"),
         grid: grid.iter().map(|g| g.parse::<GridAxis>().unwrap()).collect(),
         overrides: ["scenario.duration=25", "links.loss=\"bernoulli\""].iter().map(|s| s.parse().unwrap()).collect(),
         controller: ControllerKind::AfxdoEt,

@@ -4,16 +4,11 @@
 //! thruster fault; a directory that is not a run is refused with exit 2.
 
 use std::path::Path;
-use std::process::Command;
 
 use parquet::file::reader::{FileReader, SerializedFileReader};
 use parquet::record::Field;
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-fn muv(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    Command::new(MUV).args(args).output().expect("muv")
-}
+use crate::common::{muv, muv_into_ok, scenario};
 
 /// One CSV cell against one Parquet field: a number of the same bits, 0/1 for a flag, empty
 /// for a null.
@@ -62,19 +57,12 @@ fn compare(csv: &Path, parquet: &Path) -> usize {
 fn parquet_views_hold_the_rows_of_the_csv_views() {
     let tmp = tempfile::tempdir().expect("tmp");
     let run = tmp.path().join("run");
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
-    let o = Command::new(MUV)
-        .arg("sim")
-        .arg(&scenario)
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=15", "--kill", "2@4", "--restart", "2@7"])
-        .args(["--set", "links.loss=\"bernoulli\"", "--set", "links.loss_p=0.2", "--thruster-fault", "3:1@5=off"])
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .expect("muv sim");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let helix = scenario("helix");
+    let faults = ["--set", "scenario.duration=15", "--kill", "2@4", "--restart", "2@7"];
+    let links = ["--set", "links.loss=\"bernoulli\"", "--set", "links.loss_p=0.2", "--thruster-fault", "3:1@5=off"];
+    muv_into_ok([&["sim", helix.to_str().unwrap()][..], &faults, &links].concat(), &run);
     let out = tmp.path().join("parquet");
-    let o = muv(&["export".as_ref(), run.as_os_str(), "--parquet".as_ref(), out.as_os_str()]);
+    let o = muv(["export".as_ref(), run.as_os_str(), "--parquet".as_ref(), out.as_os_str()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let views = ["states", "events", "follower-1", "follower-2", "follower-3", "follower-4", "thrusters"];
     for view in views {
@@ -86,7 +74,7 @@ fn parquet_views_hold_the_rows_of_the_csv_views() {
         SerializedFileReader::new(std::fs::File::open(out.join("follower-2.parquet")).expect("file")).expect("read");
     assert!(log.metadata().file_metadata().schema_descr().columns().iter().any(|c| c.name().starts_with("age_s_")));
     // `--parquet` alone writes into the run directory.
-    let o = muv(&["export".as_ref(), run.as_os_str(), "--parquet".as_ref()]);
+    let o = muv(["export".as_ref(), run.as_os_str(), "--parquet".as_ref()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(
         compare(&run.join("events.csv"), &run.join("events.parquet")),
@@ -97,7 +85,7 @@ fn parquet_views_hold_the_rows_of_the_csv_views() {
 #[test]
 fn parquet_of_a_directory_that_is_not_a_run_is_refused_with_exit_2() {
     let tmp = tempfile::tempdir().expect("tmp");
-    let o = muv(&["export".as_ref(), tmp.path().as_os_str(), "--parquet".as_ref()]);
+    let o = muv(["export".as_ref(), tmp.path().as_os_str(), "--parquet".as_ref()]);
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read_dir(tmp.path()).expect("dir").next().is_none(), "nothing written");
 }

@@ -7,33 +7,16 @@ use muv::output::plot::{PlotError, plot_run};
 use muv::paper::control::ControllerKind;
 use muv::sim::{SimConfig, run};
 
-/// A scratch directory removed when dropped (also when a test fails).
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("muv-plot-test-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("create scratch directory");
-        Scratch(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use crate::common::{MUV, Scratch, scenario};
 
 fn sim(dir: &Path, controller: ControllerKind) {
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
     run(
         &SimConfig {
             overrides: vec!["scenario.duration=20".parse().expect("override")],
             controller,
             out: Some(dir.to_path_buf()),
             quiet: true,
-            ..SimConfig::new(scenario)
+            ..SimConfig::new(scenario("helix"))
         },
         &Default::default(),
     )
@@ -123,8 +106,6 @@ fn a_directory_without_report_json_is_refused_by_name() {
 // Memory bounded by the pixels, whatever the values: a figure of states near 1e299
 // once grew to 24 GB.
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
 /// `muv` with its address space limited to 2 GiB: a figure that needed more fails to allocate
 /// and the command aborts, so finishing is the assertion.
 fn muv_with_bounded_memory(args: &[&std::ffi::OsStr]) -> std::process::Output {
@@ -204,10 +185,10 @@ fn figures_of_huge_and_non_finite_values_use_bounded_memory() {
 #[test]
 fn a_diverged_run_is_plotted_and_its_figures_say_so() {
     let run = Scratch::new("dt-0.5");
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let helix = scenario("helix");
     let args: [&std::ffi::OsStr; 7] = [
         "sim".as_ref(),
-        scenario.as_os_str(),
+        helix.as_os_str(),
         "--set".as_ref(),
         "scenario.dt=0.5".as_ref(),
         "--quiet".as_ref(),
@@ -232,7 +213,6 @@ fn a_diverged_run_is_plotted_and_its_figures_say_so() {
 #[test]
 fn figures_mark_thruster_faults_and_their_recoveries() {
     let faulty = Scratch::new("thruster-marks");
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
     let plan = muv::fleet::fault::FaultPlan {
         thrusters: ["2:1@5=off,until:12", "2:2@5=off", "2:5@5=stuck", "3:4@8=scale:0.5"]
             .iter()
@@ -248,7 +228,7 @@ fn figures_mark_thruster_faults_and_their_recoveries() {
             out: Some(faulty.0.clone()),
             quiet: true,
             faults: plan,
-            ..SimConfig::new(scenario)
+            ..SimConfig::new(scenario("helix"))
         },
         &Default::default(),
     )
@@ -303,15 +283,8 @@ fn the_default_helix_draws_the_figures_of_the_whole_recordings() {
         ("velocity-errors.png", 0xa36a_902f_5080_4116),
     ];
     let dir = Scratch::new("helix-150");
-    run(
-        &SimConfig {
-            out: Some(dir.0.clone()),
-            quiet: true,
-            ..SimConfig::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"))
-        },
-        &Default::default(),
-    )
-    .expect("simulation");
+    run(&SimConfig { out: Some(dir.0.clone()), quiet: true, ..SimConfig::new(scenario("helix")) }, &Default::default())
+        .expect("simulation");
     plot_run(&dir.0, None).expect("figures");
     for (name, sum) in PNG {
         let path = dir.0.join("figures").join(name);

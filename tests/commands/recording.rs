@@ -2,6 +2,7 @@
 //! written later (`muv export RUN_DIR --csv`) with the same bytes; a one-process run killed at
 //! any sample leaves recordings that read back whole.
 
+use std::ffi::OsStr;
 use std::path::Path;
 use std::process::Command;
 
@@ -10,19 +11,12 @@ use muv::fleet::scenario::Scenario;
 use muv::output::digest::{AUTO_CSV_BYTES, CsvViews};
 use muv::output::run_dir::csv_size as csv_bytes;
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
+use crate::common::{MUV, Tmpfs, muv, muv_into, muv_into_ok, scenario};
 
 fn sim(dir: &Path, extra: &[&str]) {
-    let o = Command::new(MUV)
-        .arg("sim")
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"))
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=25", "--kill", "2@8", "--restart", "2@12"])
-        .args(extra)
-        .arg("--out")
-        .arg(dir)
-        .output()
-        .expect("muv sim");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let helix = scenario("helix");
+    let faults = ["--set", "scenario.duration=25", "--kill", "2@8", "--restart", "2@12"];
+    muv_into_ok([&["sim", helix.to_str().unwrap()][..], &faults, extra].concat(), dir);
 }
 
 fn csvs(dir: &Path) -> Vec<String> {
@@ -57,7 +51,7 @@ fn csv_views_are_chosen_and_exported_later_with_the_same_bytes() {
     assert_eq!(report(&all), report(&none));
     // Written later from the recordings: byte for byte those of the run, report.json untouched.
     let before = std::fs::read(none.join("report.json")).unwrap();
-    let o = Command::new(MUV).arg("export").arg(&none).arg("--csv").output().unwrap();
+    let o = muv([OsStr::new("export"), none.as_os_str(), "--csv".as_ref()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(csvs(&none), every);
     for f in &every {
@@ -65,9 +59,9 @@ fn csv_views_are_chosen_and_exported_later_with_the_same_bytes() {
     }
     assert_eq!(std::fs::read(none.join("report.json")).unwrap(), before);
     // Bad input: not a run, an unknown view.
-    let o = Command::new(MUV).arg("export").arg(tmp.path()).arg("--csv").output().unwrap();
+    let o = muv([OsStr::new("export"), tmp.path().as_os_str(), "--csv".as_ref()]);
     assert_eq!(o.status.code(), Some(2));
-    let o = Command::new(MUV).args(["sim", "--csv", "some"]).output().unwrap();
+    let o = muv(["sim", "--csv", "some"]);
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -75,7 +69,7 @@ fn csv_views_are_chosen_and_exported_later_with_the_same_bytes() {
 /// would pass 1 GiB (64 followers × 150 s: about 1.1 GB), saying why.
 #[test]
 fn auto_views_are_proportionate_to_the_fleet() {
-    let helix = Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"), &[]).unwrap();
+    let helix = Scenario::load(&scenario("helix"), &[]).unwrap();
     assert!(csv_bytes(&helix) < 100 << 20, "{}", csv_bytes(&helix));
     assert_eq!(CsvViews::Auto.resolve(&helix), (CsvViews::All, None));
     let tmp = tempfile::tempdir().unwrap();
@@ -100,7 +94,7 @@ fn a_one_process_run_killed_outright_leaves_readable_recordings() {
     let dir = tmp.path().join("killed");
     let mut child = Command::new(MUV)
         .arg("sim")
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"))
+        .arg(scenario("helix"))
         .args(["--quiet", "--no-plot", "--out"])
         .arg(&dir)
         .spawn()
@@ -124,34 +118,6 @@ fn a_one_process_run_killed_outright_leaves_readable_recordings() {
     assert!(samples.len() as u64 * 5 + 5 >= n as u64, "{} samples for {n} states", samples.len());
 }
 
-/// A tmpfs of 2 MiB mounted on a fresh directory for as long as it lives (root only): `None`,
-/// said on stderr, where mounting is not allowed.
-struct SmallFs(tempfile::TempDir);
-
-impl SmallFs {
-    fn mount() -> Option<Self> {
-        let dir = tempfile::tempdir().ok()?;
-        let o = Command::new("mount").args(["-t", "tmpfs", "-o", "size=2M", "tmpfs"]).arg(dir.path()).output();
-        match o {
-            Ok(o) if o.status.success() => Some(SmallFs(dir)),
-            Ok(o) => {
-                eprintln!("skipped: cannot mount a tmpfs ({})", String::from_utf8_lossy(&o.stderr).trim());
-                None
-            }
-            Err(e) => {
-                eprintln!("skipped: cannot run mount ({e})");
-                None
-            }
-        }
-    }
-}
-
-impl Drop for SmallFs {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg(self.0.path()).status();
-    }
-}
-
 /// The recordings' size is known before a run starts and checked against the free space of the
 /// output's file system: on a 2 MiB tmpfs the 150 s helix (about 37 MB of recordings) is refused
 /// with exit 2 by `muv sim` and by `muv run`, naming the directory, the bytes it needs and the
@@ -159,19 +125,14 @@ impl Drop for SmallFs {
 /// spawns).
 #[test]
 fn a_run_that_would_not_fit_the_file_system_is_refused_before_it_starts() {
-    let Some(fs) = SmallFs::mount() else { return };
-    let mount = fs.0.path();
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    // A tmpfs of 2 MiB (root only; skipped where mounting is not allowed).
+    let Some(fs) = Tmpfs::mount("2M") else { return };
+    let mount = fs.path();
+    let helix = scenario("helix");
     for command in ["sim", "run"] {
         let out = mount.join(format!("{command}-run"));
         let started = std::time::Instant::now();
-        let o = Command::new(MUV)
-            .arg(command)
-            .arg(&scenario)
-            .args(["--quiet", "--no-plot", "--out"])
-            .arg(&out)
-            .output()
-            .expect("muv");
+        let o = muv_into([command, helix.to_str().unwrap()], &out);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "muv {command}: {stderr}");
         assert!(stderr.contains(&format!("{} has 2 MiB (2097152 bytes) free", mount.display())), "{stderr}");
@@ -188,7 +149,7 @@ fn a_run_that_would_not_fit_the_file_system_is_refused_before_it_starts() {
 fn started_sim(dir: &Path, duration: u32, extra: &[&str], bytes: usize) -> std::process::Child {
     let mut child = Command::new(MUV)
         .arg("sim")
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"))
+        .arg(scenario("helix"))
         .args(["--quiet", "--set", &format!("scenario.duration={duration}")])
         .args(extra)
         .arg("--out")
@@ -207,7 +168,7 @@ fn started_sim(dir: &Path, duration: u32, extra: &[&str], bytes: usize) -> std::
 }
 
 fn muv_report(dir: &Path) -> std::process::Output {
-    Command::new(MUV).arg("report").arg(dir).output().unwrap()
+    muv([OsStr::new("report"), dir.as_os_str()])
 }
 
 /// A `muv sim` killed outright, SIGKILL in the middle of its run: `muv report` refuses while it
@@ -239,7 +200,7 @@ fn a_killed_muv_sim_is_reported_from_its_recordings() {
     child.wait().unwrap();
     assert!(dir.join("sim.json").exists() && !dir.join("report.json").exists());
     // The commands that read a report say how to get one.
-    let plot = Command::new(MUV).arg("plot").arg(&dir).output().unwrap();
+    let plot = muv([OsStr::new("plot"), dir.as_os_str()]);
     let stderr = String::from_utf8_lossy(&plot.stderr);
     assert_eq!(plot.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("its muv sim did not finish (killed?); `muv report"), "{stderr}");
@@ -372,7 +333,7 @@ fn a_disk_that_fills_during_muv_sim_stops_it_with_its_report() {
 
     // Room again: the views from the recordings.
     run.fs.unfill();
-    let o = Command::new(MUV).arg("export").arg(dir).arg("--csv").output().unwrap();
+    let o = muv([OsStr::new("export"), dir.as_os_str(), "--csv".as_ref()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rows = std::fs::read_to_string(dir.join("states.csv")).unwrap().lines().count() as u64 - 1;
     assert_eq!(rows, 5 * n);

@@ -2,39 +2,28 @@
 //! replays bit for bit (`--check` exit 0); a changed gain differs (`--check` exit 1) from the
 //! first sample where the changed law acts; a follower that does not exist is exit 2.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use muv::fleet::fault::{FaultAt, FaultPlan};
 use muv::replay::{ReplayConfig, replay};
 use muv::sim::{SimConfig, run};
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-/// A scratch directory removed when dropped (also when a test fails).
-struct Scratch(PathBuf);
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use crate::common::{Scratch, muv};
 
 fn sim(name: &str, scenario: &str, faults: FaultPlan) -> Scratch {
-    let dir = std::env::temp_dir().join(format!("muv-replay-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = Scratch::new(name);
     run(
         &SimConfig {
             overrides: vec!["scenario.duration=8".parse().expect("override")],
-            out: Some(dir.clone()),
+            out: Some(dir.0.clone()),
             quiet: true,
             faults,
-            ..SimConfig::new(Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{scenario}.toml")))
+            ..SimConfig::new(crate::common::scenario(scenario))
         },
         &Default::default(),
     )
     .expect("simulation");
-    Scratch(dir)
+    dir
 }
 
 fn cfg(dir: &Path, follower: u32, overrides: &[&str]) -> ReplayConfig {
@@ -66,7 +55,7 @@ fn every_follower_replays_bit_for_bit_faults_included() {
             assert!(o.identical(), "{name} follower {id}: {} differ from {:?}", o.differing, o.first_divergent);
             assert_eq!(o.max_tau_bar_diff, 0.0);
         }
-        let o = Command::new(MUV).args(["replay", "--check", "--follower", "2"]).arg(&run.0).output().expect("muv");
+        let o = muv(["replay", "--check", "--follower", "2", run.0.to_str().unwrap()]);
         assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     }
 }
@@ -83,11 +72,7 @@ fn a_changed_gain_differs_where_the_trigger_first_acts() {
     assert_eq!(first, o.recorded[k].step);
     assert!(o.max_tau_bar_diff > 0.0);
 
-    let out = Command::new(MUV)
-        .args(["replay", "--check", "--follower", "1", "--set", "controller.mu1=40"])
-        .arg(&run.0)
-        .output()
-        .expect("muv");
+    let out = muv(["replay", "--check", "--follower", "1", "--set", "controller.mu1=40", run.0.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains(&format!("first divergent sample {first}")), "{text}");
@@ -104,19 +89,15 @@ fn a_changed_gain_differs_where_the_trigger_first_acts() {
     assert_eq!(names, ["replay-f1.png"], "nothing but the figure");
     // --figure puts it elsewhere; an identical replay draws nothing.
     let elsewhere = run.0.join("both.png");
-    let out = Command::new(MUV)
-        .args(["replay", "--follower", "1", "--set", "controller.mu1=40", "--figure"])
-        .arg(&elsewhere)
-        .arg(&run.0)
-        .output()
-        .expect("muv");
+    let figure = ["replay", "--follower", "1", "--set", "controller.mu1=40", "--figure"];
+    let out = muv([&figure[..], &[elsewhere.to_str().unwrap(), run.0.to_str().unwrap()]].concat());
     assert_eq!(out.status.code(), Some(0));
     assert!(elsewhere.is_file());
-    let out = Command::new(MUV).args(["replay", "--follower", "3"]).arg(&run.0).output().expect("muv");
+    let out = muv(["replay", "--follower", "3", run.0.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0));
     assert!(!run.0.join("figures/replay-f3.png").exists());
 
-    let out = Command::new(MUV).args(["replay", "--follower", "9"]).arg(&run.0).output().expect("muv");
+    let out = muv(["replay", "--follower", "9", run.0.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--follower 9"));
 }
@@ -127,19 +108,15 @@ fn a_changed_gain_differs_where_the_trigger_first_acts() {
 /// been told.
 #[test]
 fn a_fault_aware_follower_replays_its_diagnosis() {
-    let dir = std::env::temp_dir().join(format!("muv-replay-test-{}-thruster", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let run = Scratch(dir);
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
-    let o = Command::new(MUV)
-        .args(["sim", "--quiet", "--set", "scenario.duration=8", "--set", "controller.fault_aware=true"])
-        .args(["--set", "controller.diagnosis_delay_s=0.5", "--thruster-fault", "2:3@2=off"])
-        .args(["--thruster-fault", "3:1@1=scale:0.5,until:5", "--kill", "2@4", "--restart", "2@6"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&run.0)
-        .output()
-        .expect("muv sim");
+    let run = Scratch::new("thruster");
+    let helix = crate::common::scenario("helix");
+    let o = muv([
+        &["sim", "--quiet", "--set", "scenario.duration=8", "--set", "controller.fault_aware=true"][..],
+        &["--set", "controller.diagnosis_delay_s=0.5", "--thruster-fault", "2:3@2=off"],
+        &["--thruster-fault", "3:1@1=scale:0.5,until:5", "--kill", "2@4", "--restart", "2@6"],
+        &[helix.to_str().unwrap(), "--out", run.0.to_str().unwrap()],
+    ]
+    .concat());
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     for id in 1..=4 {
         let o = replay(&cfg(&run.0, id, &[])).expect("replay");
@@ -154,15 +131,14 @@ fn a_fault_aware_follower_replays_its_diagnosis() {
 /// (for the replay and for the live replay alike).
 #[test]
 fn a_directory_that_is_not_a_whole_run_is_exit_2() {
-    let empty = Scratch(std::env::temp_dir().join(format!("muv-replay-test-{}-empty", std::process::id())));
-    std::fs::create_dir_all(&empty.0).expect("mkdir");
+    let empty = Scratch::new("empty");
     let run = sim("truncated", "helix", FaultPlan::default());
     let bin = run.0.join("follower-2.bin");
     let bytes = std::fs::read(&bin).expect("follower-2.bin");
     std::fs::write(&bin, &bytes[..bytes.len() - 7]).expect("truncate");
     for (dir, what) in [(&empty.0, "not a run"), (&run.0, "truncated")] {
         for args in [&["replay", "--follower", "2"][..], &["replay", "--live", "--speed", "100"]] {
-            let o = Command::new(MUV).args(args).arg(dir).output().expect("muv");
+            let o = muv([args, &[dir.to_str().unwrap()]].concat());
             let stderr = String::from_utf8_lossy(&o.stderr);
             assert_eq!(o.status.code(), Some(2), "{what} {args:?}: {stderr}");
             assert!(stderr.contains(&dir.display().to_string()), "{what}: the error names the directory: {stderr}");

@@ -2,7 +2,7 @@
 //! single `muv sim` runs of the same `--set` values; its CSV and figure are written; the
 //! numbers do not depend on the number of threads; a bad grid key is a usage error.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use muv::fleet::scenario::Override;
 use muv::output::report::{FollowerReport, Report};
@@ -10,13 +10,11 @@ use muv::paper::control::ControllerKind;
 use muv::sim::SimConfig;
 use muv::sweep::{self, GridAxis, SweepConfig, SweepPoint};
 
-fn helix() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml")
-}
+use crate::common::{MUV, scenario};
 
 fn config(out: &Path, grid: &[&str], jobs: usize) -> SweepConfig {
     SweepConfig {
-        scenario: helix(),
+        scenario: scenario("helix"),
         grid: grid.iter().map(|g| g.parse::<GridAxis>().unwrap()).collect(),
         overrides: vec!["scenario.duration=10".parse::<Override>().unwrap()],
         controller: ControllerKind::AfxdoEt,
@@ -54,7 +52,7 @@ fn four_points_match_single_sim_runs() {
             controller: cfg.controller,
             out: Some(sim_dir.clone()),
             quiet: true,
-            ..SimConfig::new(helix())
+            ..SimConfig::new(scenario("helix"))
         };
         let single = muv::sim::run(&sim, &Default::default()).unwrap();
         // report.json reads back as the report written, floats to the bit (serde_json's
@@ -168,7 +166,7 @@ fn faults_apply_to_every_point_as_in_muv_sim() {
             out: Some(dir.path().join(format!("sim-{}", p.index))),
             quiet: true,
             faults: cfg.faults.clone(),
-            ..SimConfig::new(helix())
+            ..SimConfig::new(scenario("helix"))
         };
         let single = muv::sim::run(&sim, &Default::default()).unwrap();
         assert_eq!(single.report.followers, p.followers, "point {}", p.label());
@@ -249,9 +247,9 @@ fn ctrl_c_keeps_the_points_done() {
     for delay_ms in [1000, 300, 3000] {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("sweep");
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_muv"))
+        let mut child = std::process::Command::new(MUV)
             .arg("sweep")
-            .arg(helix())
+            .arg(scenario("helix"))
             .args(["--grid", &mu1, "--grid", &mu2, "--set", "scenario.duration=20", "--jobs", "1", "--quiet", "--out"])
             .arg(&out)
             .stderr(std::process::Stdio::piped())

@@ -1,8 +1,8 @@
 //! Thruster faults: what off, stuck and scale do to the applied forces in the one-process
 //! engine, wrapped angle errors, and bad thruster-fault input at the command line and in a file.
 
+use std::ffi::OsStr;
 use std::path::Path;
-use std::process::Command;
 
 use muv::fleet::engine::Engine;
 use muv::fleet::fault::{FaultPlan, ThrusterFault, ThrusterMode};
@@ -10,9 +10,7 @@ use muv::fleet::scenario::{Override, Scenario};
 use muv::output::record::RunRecord;
 use muv::paper::control::ControllerKind;
 
-use crate::common::scenario;
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
+use crate::common::{muv, muv_ok, scenario};
 
 fn helix(overrides: &[&str], faults: &[&str]) -> Scenario {
     let o: Vec<Override> = overrides.iter().map(|s| s.parse().unwrap()).collect();
@@ -88,14 +86,9 @@ fn the_resolved_scenario_holds_thruster_faults_only_when_there_are_some() {
     let tmp = tempfile::tempdir().unwrap();
     for (flags, expected) in [(&[][..], false), (&["--thruster-fault", "1:1@0.5=off"][..], true)] {
         let out = tmp.path().join(format!("run-{expected}"));
-        let st = Command::new(MUV)
-            .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=1", "--out"])
-            .arg(&out)
-            .arg(scenario("helix"))
-            .args(flags)
-            .status()
-            .unwrap();
-        assert!(st.success());
+        let helix = scenario("helix");
+        let args = ["sim", "--quiet", "--no-plot", "--set", "scenario.duration=1", "--out", out.to_str().unwrap()];
+        muv_ok([&args[..], &[helix.to_str().unwrap()], flags].concat());
         let text = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
         assert_eq!(text.contains("[[thruster_fault]]"), expected);
         assert!(!text.contains("wrap_angles") && !text.contains("fault_aware") && !text.contains("diagnosis_delay_s"));
@@ -111,6 +104,7 @@ fn the_resolved_scenario_holds_thruster_faults_only_when_there_are_some() {
 fn bad_thruster_faults_are_rejected_before_running() {
     let tmp = tempfile::tempdir().unwrap();
     let helix = scenario("helix");
+    let h = helix.to_str().unwrap();
     let cases: [(&str, &str); 7] = [
         ("2:9@30=off", "thruster: 9"),
         ("7:1@30=off", "follower: 7"),
@@ -123,12 +117,10 @@ fn bad_thruster_faults_are_rejected_before_running() {
     for command in ["sim", "run", "sweep"] {
         for (flag, reason) in cases {
             let out_dir = tmp.path().join("run");
-            let mut cmd = Command::new(MUV);
-            cmd.arg(command).arg(&helix).args(["--thruster-fault", flag, "--quiet", "--out"]).arg(&out_dir);
-            if command == "sweep" {
-                cmd.args(["--grid", "controller.mu1=10,20"]);
-            }
-            let out = cmd.output().unwrap();
+            let grid: &[&str] = if command == "sweep" { &["--grid", "controller.mu1=10,20"] } else { &[] };
+            let out =
+                muv([&[command, h, "--thruster-fault", flag, "--quiet", "--out", out_dir.to_str().unwrap()], grid]
+                    .concat());
             let stderr = String::from_utf8_lossy(&out.stderr);
             assert_eq!(out.status.code(), Some(2), "muv {command} {flag}: {stderr}");
             assert!(stderr.contains(reason), "muv {command} {flag}: expected `{reason}` in {stderr}");
@@ -146,8 +138,13 @@ fn bad_thruster_faults_are_rejected_before_running() {
         format!("{text}\n[[thruster_fault]]\nfollower = 2\nthruster = 0\nat_s = 30.0\nmode = \"off\"\n"),
     )
     .unwrap();
-    let out =
-        Command::new(MUV).arg("sim").arg(&file).arg("--quiet").arg("--out").arg(tmp.path().join("r")).output().unwrap();
+    let out = muv([
+        OsStr::new("sim"),
+        file.as_os_str(),
+        "--quiet".as_ref(),
+        "--out".as_ref(),
+        tmp.path().join("r").as_os_str(),
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("thruster_fault[0].thruster") && stderr.contains("1…8"), "{stderr}");
@@ -264,15 +261,15 @@ fn csv_rows(dir: &Path, file: &str) -> Vec<Vec<f64>> {
 fn the_report_gives_saturation_and_largest_thrust_after_each_thruster_fault() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
-    let st = Command::new(MUV)
-        .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=12", "--set", "controller.fault_aware=true"])
-        .args(["--thruster-fault", "1:1@4=off", "--thruster-fault", "3:1@5=off", "--thruster-fault", "3:2@5=stuck"])
-        .args(["--kill", "4@2", "--restart", "4@6", "--out"])
-        .arg(&out)
-        .arg(scenario("helix"))
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let helix = scenario("helix");
+    muv_ok(
+        [
+            &["sim", "--quiet", "--no-plot", "--set", "scenario.duration=12", "--set", "controller.fault_aware=true"][..],
+            &["--thruster-fault", "1:1@4=off", "--thruster-fault", "3:1@5=off", "--thruster-fault", "3:2@5=stuck"],
+            &["--kill", "4@2", "--restart", "4@6", "--out", out.to_str().unwrap(), helix.to_str().unwrap()],
+        ]
+        .concat(),
+    );
     let r = crate::common::report(&out);
     let thrusters = csv_rows(&out, "thrusters.csv");
     let after = |f: &serde_json::Value, id: u32, from: f64| {
@@ -323,13 +320,16 @@ fn the_report_gives_saturation_and_largest_thrust_after_each_thruster_fault() {
     after(&r["followers"][3]["after_restart"], 4, 6.0);
     // Without thruster faults nor restarts, no new key.
     let plain = tmp.path().join("plain");
-    let st = Command::new(MUV)
-        .args(["sim", "--quiet", "--no-plot", "--set", "scenario.duration=2", "--out"])
-        .arg(&plain)
-        .arg(scenario("helix"))
-        .status()
-        .unwrap();
-    assert!(st.success());
+    muv_ok([
+        "sim",
+        "--quiet",
+        "--no-plot",
+        "--set",
+        "scenario.duration=2",
+        "--out",
+        plain.to_str().unwrap(),
+        helix.to_str().unwrap(),
+    ]);
     let text = std::fs::read_to_string(plain.join("report.json")).unwrap();
     assert!(!text.contains("thruster_faults") && !text.contains("after_restart"));
 }

@@ -1,8 +1,84 @@
-//! Helpers shared by the tests that start real processes.
+//! The harness every test binary shares: the `muv` executable and its runs, the scenario
+//! files, processes.json, shared-memory leftovers, scratch directories and file systems.
 #![allow(dead_code, reason = "each test binary uses its own subset")]
 
+use std::ffi::{OsStr, OsString};
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The `muv` executable cargo built for these tests.
+pub const MUV: &str = env!("CARGO_BIN_EXE_muv");
+
+/// `muv ARGS`, and how it ended, whatever the exit.
+pub fn muv<I, S>(args: I) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
+    Command::new(MUV).args(args).output().expect("start muv")
+}
+
+/// `muv ARGS`, which must succeed (its stderr in the message should it not).
+pub fn muv_ok<I, S>(args: I) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
+    let args: Vec<OsString> = args.into_iter().map(|a| a.as_ref().to_owned()).collect();
+    let out = muv(&args);
+    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// `muv ARGS --quiet --no-plot --out DIR`: a run into `dir` without figures, whatever the exit.
+pub fn muv_into<I, S>(args: I, dir: &Path) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
+    Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(dir).output().expect("start muv")
+}
+
+/// [`muv_into`], which must succeed.
+pub fn muv_into_ok<I, S>(args: I, dir: &Path) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
+    let args: Vec<OsString> = args.into_iter().map(|a| a.as_ref().to_owned()).collect();
+    let out = muv_into(&args, dir);
+    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// processes.json of the run in `dir`, once its launcher has written it (up to 30 s: a loaded
+/// machine can take seconds to start a fleet). It is written whole (a rename), and once.
+pub fn processes(dir: &Path) -> serde_json::Value {
+    let path = dir.join("processes.json");
+    let until = Instant::now() + Duration::from_secs(30);
+    while !path.exists() {
+        assert!(Instant::now() < until, "no processes.json in {} after 30 s", dir.display());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+}
+
+/// The pids of a run's processes.json: the physics, the monitor and every follower process
+/// (a pack's once per follower it runs).
+pub fn pids(processes: &serde_json::Value) -> Vec<u32> {
+    let pid = |v: &serde_json::Value| u32::try_from(v.as_u64().unwrap()).unwrap();
+    let mut v = vec![pid(&processes["physics"]), pid(&processes["monitor"])];
+    v.extend(processes["followers"].as_object().unwrap().values().map(pid));
+    v
+}
+
+/// Whether process `pid` runs. A zombie is gone for our purpose: it runs nothing and holds no
+/// shared memory.
+pub fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
+}
 
 pub static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -58,7 +134,7 @@ pub fn python() -> PathBuf {
     PYTHON
         .get_or_init(|| {
             let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/python-env.sh");
-            let out = std::process::Command::new(&script).output().expect("run scripts/python-env.sh");
+            let out = Command::new(&script).output().expect("run scripts/python-env.sh");
             assert!(out.status.success(), "scripts/python-env.sh: {}", String::from_utf8_lossy(&out.stderr));
             PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
         })
@@ -70,6 +146,25 @@ pub fn source(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
+/// A scratch directory in the system's temporary directory, removed when dropped (a test that
+/// fails included). `name` is unique within a test binary.
+pub struct Scratch(pub PathBuf);
+
+impl Scratch {
+    pub fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("muv-test-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create scratch directory");
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// A tmpfs of `size` (`mount -o size=…`) on a fresh directory for as long as it lives (root only;
 /// `None`, with the reason on stderr, where mounting is refused). Unmounted when dropped, a
 /// test that fails included.
@@ -78,7 +173,7 @@ pub struct Tmpfs(pub tempfile::TempDir);
 impl Tmpfs {
     pub fn mount(size: &str) -> Option<Tmpfs> {
         let dir = tempfile::tempdir().ok()?;
-        let o = std::process::Command::new("mount")
+        let o = Command::new("mount")
             .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
             .arg(dir.path())
             .output();
@@ -124,10 +219,10 @@ impl Tmpfs {
 
 impl Drop for Tmpfs {
     fn drop(&mut self) {
-        let unmounted = std::process::Command::new("umount").arg(self.0.path()).status().is_ok_and(|s| s.success());
+        let unmounted = Command::new("umount").arg(self.0.path()).status().is_ok_and(|s| s.success());
         if !unmounted {
             // Still busy (a process of a failed test): detached now, gone once it closes.
-            let _ = std::process::Command::new("umount").arg("-l").arg(self.0.path()).status();
+            let _ = Command::new("umount").arg("-l").arg(self.0.path()).status();
         }
     }
 }
@@ -145,15 +240,15 @@ impl Drop for Reaped {
 /// Waits up to 60 s for the recording at `path` to hold a record (the run is past its checks
 /// and going); false if the child ended first.
 pub fn recording_started(child: &mut std::process::Child, path: &Path) -> bool {
-    let started = std::time::Instant::now();
-    while started.elapsed() < std::time::Duration::from_secs(60) {
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(60) {
         if muv::output::record::recorded_bytes(path).ok().flatten().unwrap_or(0) > 0 {
             return true;
         }
         if child.try_wait().ok().flatten().is_some() {
             return false;
         }
-        std::thread::sleep(std::time::Duration::from_millis(1));
+        std::thread::sleep(Duration::from_millis(1));
     }
     false
 }
@@ -188,7 +283,7 @@ pub fn run_on_a_filling_disk(command: &str) -> Option<FilledRun> {
         let (estimate, _) = muv::output::run_dir::run_size(&s, CsvViews::None).unwrap();
         let fs = Tmpfs::mount(&(estimate + (1 << 20)).to_string())?;
         let dir = fs.path().join("run");
-        let child = std::process::Command::new(env!("CARGO_BIN_EXE_muv"))
+        let child = Command::new(MUV)
             .arg(command)
             .arg(scenario("helix"))
             .args(["--quiet", "--no-plot", "--csv", "none", "--set", &set, "--out"])

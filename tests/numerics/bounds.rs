@@ -1,8 +1,6 @@
 //! The fixed-time bounds of Theorems 1 and 2 (src/fleet/bounds/) on the paper's scenarios: finite,
 //! positive where the proofs close, checked against hand calculations, monotone in ω.
 
-use std::path::Path;
-
 use muv::fleet::bounds::{
     FixedTimeBounds, ProofConstants, fixed_time_bounds, fixed_time_bounds_with, jacobian_norm, lemma2_settling_time,
     proof_constants_from_record, tau_bar_rate_bound,
@@ -13,8 +11,10 @@ use muv::output::record::RunRecord;
 use muv::output::report::{SETTLING_THRESHOLD, formation_error};
 use muv::paper::control::{ControllerKind, FollowerSample};
 
+use crate::common::scenario;
+
 fn load(name: &str) -> Scenario {
-    Scenario::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("topology").join(name).as_path(), &[]).unwrap()
+    Scenario::load(&scenario(name), &[]).unwrap()
 }
 
 fn run(scenario: &Scenario, steps: u64) -> RunRecord {
@@ -91,7 +91,7 @@ fn check_paper_numbers(b: &FixedTimeBounds) {
 
 #[test]
 fn paper_scenarios_give_finite_positive_numbers() {
-    for name in ["helix.toml", "dubins.toml"] {
+    for name in ["helix", "dubins"] {
         let b = fixed_time_bounds(&load(name), 0.5, Some(1000.0));
         check_paper_numbers(&b);
         // The JSON of report.json round-trips.
@@ -106,7 +106,7 @@ fn paper_scenarios_give_finite_positive_numbers() {
 #[test]
 fn report_schema_2_nests_the_bounds_by_theorem() {
     assert_eq!(muv::output::report::SCHEMA, "muv-report/2");
-    let b = fixed_time_bounds(&load("helix.toml"), 0.5, Some(1000.0));
+    let b = fixed_time_bounds(&load("helix"), 0.5, Some(1000.0));
     let v = serde_json::to_value(&b).unwrap();
     let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
     let top = ["scenario", "omega", "gains", "theorem1", "theorem2", "t_max_total_s", "t_max_total_omega_s"];
@@ -141,7 +141,7 @@ fn report_schema_2_nests_the_bounds_by_theorem() {
 
 #[test]
 fn observer_t_max_matches_a_hand_calculation() {
-    let b = fixed_time_bounds(&load("helix.toml"), 1.0, None).theorem1;
+    let b = fixed_time_bounds(&load("helix"), 1.0, None).theorem1;
     // Theorem 1, eq. 23, with α0 = 0.9, β0 = 1.1, K10 = K20 = 5·I6, λ0 = 35, λ1 = λ2 = 0.1:
     //   A0 = min{2^0.9 · 5, λ1} = min{1.866066 · 5 = 9.330330, 0.1} = 0.1
     close("A0", b.a0, 0.1, 1e-12);
@@ -166,7 +166,7 @@ fn observer_t_max_matches_a_hand_calculation() {
 #[test]
 fn a1_matches_a_hand_calculation_for_a_unit_jacobian_bound() {
     let c = ProofConstants { j_bar: Some(1.0), origin: "the test".into(), ..Default::default() };
-    let b = fixed_time_bounds_with(&load("helix.toml"), 1.0, &c).theorem2;
+    let b = fixed_time_bounds_with(&load("helix"), 1.0, &c).theorem2;
     let f1 = b.followers.iter().find(|c| c.follower == 1).unwrap();
     assert_eq!(f1.in_degree, 1.0);
     // Theorem 2, eq. 41, F1 (h = 1), J̄ = 1, K11 = K21 = 1.5, K12 = K22 = 10, κ = 0.1,
@@ -189,7 +189,7 @@ fn a1_matches_a_hand_calculation_for_a_unit_jacobian_bound() {
 
 #[test]
 fn t_max_decreases_as_omega_tends_to_one() {
-    let s = load("helix.toml");
+    let s = load("helix");
     let omegas = [0.1, 0.3, 0.5, 0.7, 0.9, 0.99, 1.0];
     let all: Vec<FixedTimeBounds> = omegas.iter().map(|w| fixed_time_bounds(&s, *w, None)).collect();
     for w in all.windows(2) {
@@ -207,7 +207,7 @@ fn t_max_decreases_as_omega_tends_to_one() {
 
 #[test]
 fn inter_event_bound_is_positive_when_epsilon_is_given() {
-    let s = load("helix.toml");
+    let s = load("helix");
     assert!(fixed_time_bounds(&s, 0.5, None).inter_event.t_star_s.is_none());
     // μ2/ε = 0.2/1000 = 2e-4 s.
     close("t*", fixed_time_bounds(&s, 0.5, Some(1000.0)).inter_event.t_star_s.unwrap(), 2e-4, 1e-12);
@@ -249,8 +249,8 @@ fn tau_bar_rate_bound_is_the_largest_sampled_rate() {
 
 #[test]
 fn disturbance_and_jacobian_bounds_are_sensible() {
-    let helix = fixed_time_bounds(&load("helix.toml"), 0.5, None);
-    let dubins = fixed_time_bounds(&load("dubins.toml"), 0.5, None);
+    let helix = fixed_time_bounds(&load("helix"), 0.5, None);
+    let dubins = fixed_time_bounds(&load("dubins"), 0.5, None);
     let (gamma_h, gamma_d) = (helix.theorem1.gamma.value, dubins.theorem1.gamma.value);
     // ‖f(0)‖ = ‖[6, 3, 4, 2, 5, 7]‖ = √139 = 11.79 ≤ γ ≤ ‖[9, 6.5, 7, 3, 7, 7]‖ = √279.25 = 16.71
     // (each component bounded by the sum of its amplitudes).
@@ -266,7 +266,7 @@ fn disturbance_and_jacobian_bounds_are_sensible() {
 
 #[test]
 fn constants_measured_on_a_run_make_omega1_computable() {
-    let s = load("helix.toml");
+    let s = load("helix");
     let record = run(&s, 500);
     let c = proof_constants_from_record(&s, &record.states, &record.followers, 2.0);
     for (what, x) in [("J̄", c.j_bar), ("ς", c.varsigma), ("δ", c.delta), ("ε", c.epsilon)] {
@@ -290,7 +290,7 @@ fn constants_measured_on_a_run_make_omega1_computable() {
 #[test]
 #[ignore]
 fn print_bounds_of_full_runs() {
-    for name in ["helix.toml", "dubins.toml"] {
+    for name in ["helix", "dubins"] {
         let s = load(name);
         let a_priori = fixed_time_bounds(&s, 0.5, None);
         println!("=== {name}, a priori ===\n{}", serde_json::to_string_pretty(&a_priori).unwrap());

@@ -3,12 +3,13 @@
 //! from the spec.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use muv::fleet::engine::Engine;
 use muv::fleet::scenario::Scenario;
 use muv::output::record::RunRecord;
 use muv::paper::control::ControllerKind;
+
+use crate::common::{scenario, source};
 
 #[derive(serde::Deserialize)]
 struct Golden {
@@ -36,10 +37,9 @@ fn check(what: &str, key: &str, sample: u64, mine: &[f64], golden: &[f64]) {
 
 #[test]
 fn helix_reproduces_the_golden_values() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let golden: Golden =
-        serde_json::from_str(&std::fs::read_to_string(root.join("tests/data/golden-helix.json")).unwrap()).unwrap();
-    let scenario = Scenario::load(&root.join("topology/helix.toml"), &[]).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(source("tests/data/golden-helix.json")).unwrap()).unwrap();
+    let scenario = Scenario::load(&scenario("helix"), &[]).unwrap();
     let mut engine = Engine::new(&scenario, ControllerKind::AfxdoEt);
     let mut record = RunRecord::new(&scenario.follower_ids(), 101);
     for k in 0..=100 {

@@ -2,13 +2,13 @@
 //! samples, bit rate and queues, the broadcast policies, and that the defaults are the ideal
 //! link of before, bit for bit.
 
-use std::path::Path;
-
 use muv::fleet::engine::{Engine, StateSample};
 use muv::fleet::link::{BroadcastParams, BroadcastPolicy, LinkParams, LossModel, Network, QueuePolicy, ReceiverParams};
 use muv::fleet::scenario::{Override, Scenario};
 use muv::output::record::RunRecord;
 use muv::paper::control::ControllerKind;
+
+use crate::common::scenario;
 
 const DT: f64 = 0.01;
 
@@ -154,7 +154,7 @@ fn a_slow_link_saturates_and_its_queue_policy_sets_the_age() {
 }
 
 fn helix(overrides: &[&str]) -> Scenario {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let path = scenario("helix");
     let overrides: Vec<Override> = overrides.iter().map(|o| o.parse().unwrap()).collect();
     Scenario::load(&path, &overrides).unwrap()
 }
@@ -250,7 +250,7 @@ fn a_per_edge_link_overrides_the_links_table() {
 
 #[test]
 fn bad_link_settings_name_the_field() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml");
+    let path = scenario("helix");
     for (set, field) in [
         ("links.loss_p=1.5", "links.loss_p"),
         ("links.ge_p_bad_good=-0.1", "links.ge_p_bad_good"),

@@ -3,6 +3,8 @@
 //! of the source tree.
 
 mod bounds;
+#[path = "../common/mod.rs"]
+mod common;
 mod golden;
 mod layers;
 mod links;

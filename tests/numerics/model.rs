@@ -1,7 +1,6 @@
 //! Invariants of the vehicle model, the allocation, sig^a, the trigger and the trajectories.
 
 use proptest::prelude::*;
-use std::path::Path;
 
 use muv::fleet::scenario::Scenario;
 use muv::paper::allocation::Allocation;
@@ -10,12 +9,14 @@ use muv::paper::math::{Matrix3, Matrix6, Vector6, sig, sig_pair6};
 use muv::paper::model::{Vehicle, kinematics, kinematics_inverse, rotation};
 use muv::paper::trajectory::Trajectory;
 
+use crate::common::scenario;
+
 fn helix() -> Scenario {
-    Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/helix.toml"), &[]).unwrap()
+    Scenario::load(&scenario("helix"), &[]).unwrap()
 }
 
 fn dubins() -> Scenario {
-    Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("topology/dubins.toml"), &[]).unwrap()
+    Scenario::load(&scenario("dubins"), &[]).unwrap()
 }
 
 fn vec6(range: f64) -> impl Strategy<Value = Vector6> {

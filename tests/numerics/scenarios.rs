@@ -1,16 +1,15 @@
 //! Both scenarios of the paper, all three controllers, 150 s each, through the library.
 
-use std::path::Path;
-
 use muv::fleet::engine::Engine;
 use muv::fleet::scenario::Scenario;
 use muv::output::record::RunRecord;
 use muv::output::report::{self, Report};
 use muv::paper::control::ControllerKind;
 
+use crate::common::scenario;
+
 fn run(name: &str, kind: ControllerKind) -> Report {
-    let scenario =
-        Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("topology/{name}.toml")), &[]).unwrap();
+    let scenario = Scenario::load(&scenario(name), &[]).unwrap();
     let mut engine = Engine::new(&scenario, kind);
     let mut rec = RunRecord::new(&scenario.follower_ids(), scenario.steps());
     engine.run(&mut rec, |_| {}).unwrap();

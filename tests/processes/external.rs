@@ -3,18 +3,17 @@
 //! (examples/pd_follower.rs) join a run as that follower's process, with the same lockstep,
 //! faults and message counts as muv's own; a misbehaving one is a result, never a hang.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
-use crate::common::{deaths, leftovers, python, report, scenario, serial, shm_files, source};
+use crate::common::{
+    MUV, alive, deaths, leftovers, muv, muv_into, muv_into_ok, processes, python, report, scenario, serial, shm_files,
+    source,
+};
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
 const VIEWS: [&str; 6] =
     ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"];
-
-fn muv(args: &[&str], out: &Path) -> Output {
-    Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
-}
 
 /// `--follower-cmd 2=…` running the Python script `script` (a path of the source tree or a file).
 fn py(id: u32, script: &Path) -> String {
@@ -36,12 +35,10 @@ fn same_views(a: &Path, b: &Path, what: &str) {
 
 fn no_process_left(dir: &Path) {
     // Every pid of the run is gone (the launcher reaped them; a restarted one too).
-    let p = processes_of(dir);
+    let p = processes(dir);
     for pid in p["followers"].as_object().unwrap().values() {
-        let pid = pid.as_u64().unwrap();
-        let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
-            .is_ok_and(|s| !s.rsplit_once(')').is_some_and(|(_, r)| r.trim_start().starts_with('Z')));
-        assert!(!alive, "follower process {pid} outlived its run");
+        let pid = pid.as_u64().unwrap() as u32;
+        assert!(!alive(pid), "follower process {pid} outlived its run");
     }
 }
 
@@ -53,10 +50,10 @@ fn the_paper_follower_in_python_gives_the_all_rust_bytes() {
     let h = h.to_str().unwrap();
     let before = shm_files();
     let rust = tmp.path().join("rust");
-    assert!(muv(&["sim", h], &rust).status.success());
+    muv_into_ok(["sim", h], &rust);
     let run = tmp.path().join("python");
     let cmd = py(2, &source("examples/python/afxdo_et.py"));
-    let out = muv(&["run", h, "--follower-cmd", &cmd], &run);
+    let out = muv_into(["run", h, "--follower-cmd", &cmd], &run);
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
     same_views(&run, &rust, "follower 2 in Python");
     // The same report but for the program it names.
@@ -64,14 +61,14 @@ fn the_paper_follower_in_python_gives_the_all_rust_bytes() {
     let program = followers[1].as_object_mut().unwrap().remove("program").unwrap();
     assert!(program.as_str().unwrap().ends_with("examples/python/afxdo_et.py"), "{program}");
     assert_eq!(followers, report(&rust)["followers"]);
-    let table = Command::new(MUV).args(["report", "--markdown"]).arg(&run).output().unwrap();
+    let table = muv([OsStr::new("report"), "--markdown".as_ref(), run.as_os_str()]);
     let table = String::from_utf8_lossy(&table.stdout);
     assert!(table.lines().any(|l| l.contains("afxdo_et.py`") && l.contains("| F2 |")), "{table}");
     // The monitor counted the Python process's messages, as it counts muv's own.
     let events = report(&run)["followers"][1]["events"].as_u64().unwrap();
     assert_eq!(report(&run)["followers"][1]["messages_sent"].as_u64(), Some(events));
     assert!(events > 100, "follower 2 sent {events} commands");
-    let p = processes_of(&run);
+    let p = processes(&run);
     assert!(p["commands"]["2"].is_array(), "processes.json names the command: {p}");
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "files left in shared memory");
     no_process_left(&run);
@@ -85,11 +82,11 @@ fn a_python_follower_killed_and_restarted_equals_muv_sim() {
     let h = h.to_str().unwrap();
     let faults = ["--set", "scenario.duration=8", "--kill", "2@3", "--restart", "2@5"];
     let sim = tmp.path().join("sim");
-    assert!(muv(&[&["sim", h][..], &faults].concat(), &sim).status.success());
+    muv_into_ok([&["sim", h][..], &faults].concat(), &sim);
     let before = shm_files();
     let run = tmp.path().join("run");
     let cmd = py(2, &source("examples/python/afxdo_et.py"));
-    let out = muv(&[&["run", h, "--follower-cmd", &cmd][..], &faults].concat(), &run);
+    let out = muv_into([&["run", h, "--follower-cmd", &cmd][..], &faults].concat(), &run);
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
     same_views(&run, &sim, "a Python follower killed at 3 s, restarted at 5 s");
     let kinds: Vec<String> =
@@ -100,22 +97,13 @@ fn a_python_follower_killed_and_restarted_equals_muv_sim() {
 
     // Real time: the kill is seen, the restarted program joins and runs to the end.
     let rt = tmp.path().join("realtime");
-    let out = muv(&[&["run", h, "--realtime", "4", "--follower-cmd", &cmd][..], &faults].concat(), &rt);
+    let out = muv_into([&["run", h, "--realtime", "4", "--follower-cmd", &cmd][..], &faults].concat(), &rt);
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&rt, 2));
     let r = report(&rt);
     let f2 = &r["followers"][1];
     assert_eq!(f2["alive_at_end"], true, "{f2}\n{}\n{}", r["faults"], log(&rt, 2));
     assert_eq!(f2["restarted_at_s"].as_f64(), Some(5.0), "{f2}");
     assert_eq!(leftovers(&before, &rt), Vec::<String>::new());
-}
-
-/// processes.json of the run in `dir`, once its launcher has written it (up to 20 s).
-fn processes_of(dir: &Path) -> serde_json::Value {
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !dir.join("processes.json").exists() && std::time::Instant::now() < until {
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
 }
 
 fn log(dir: &Path, id: u32) -> String {
@@ -135,7 +123,7 @@ fn a_consensus_pd_in_python_and_one_in_rust_fly_in_the_fleet() {
     // Follower 2 in Python, 3 in Rust on the library, 1 and 4 muv's own packed in one process.
     let run = tmp.path().join("mixed");
     let args = ["run", h, "--set", "scenario.duration=30", "--follower-cmd", &py_cmd, "--pack", "2"];
-    let out = muv(&[&args[..], &["--follower-cmd", &rs_cmd]].concat(), &run);
+    let out = muv_into([&args[..], &["--follower-cmd", &rs_cmd]].concat(), &run);
     assert!(out.status.success(), "{}\n{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2), log(&run, 3));
     let r = report(&run);
     for i in [1, 2] {
@@ -145,7 +133,7 @@ fn a_consensus_pd_in_python_and_one_in_rust_fly_in_the_fleet() {
         assert_eq!(f["messages_sent"].as_u64(), Some(events), "the monitor counts what it sent");
         assert!(f["final_formation_error"].as_f64().unwrap() < 0.5, "follower {} holds the formation: {f}", i + 1);
     }
-    let p = processes_of(&run);
+    let p = processes(&run);
     assert_eq!(p["followers"]["1"], p["followers"]["4"], "1 and 4 share a process: {p}");
     assert_ne!(p["followers"]["2"], p["followers"]["3"]);
     assert_eq!(leftovers(&before, &run), Vec::<String>::new());
@@ -169,7 +157,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
         &format!("{base}        return [math.nan] * 8 if t > 1 else None\nmuv_follower.run(C())"),
     );
     let dir = tmp.path().join("nan");
-    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &nan)][..], &short].concat(), &dir);
+    let out = muv_into([&["run", h, "--follower-cmd", &py(2, &nan)][..], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{err}\n{}", log(&dir, 2));
     assert!(err.contains("follower 2") && err.contains("nan.py") && err.contains("pid "), "{err}");
@@ -182,7 +170,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
         &format!("{base}        if t > 1: raise ValueError('my controller broke')\nmuv_follower.run(C())"),
     );
     let dir = tmp.path().join("raise");
-    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &raise)][..], &short].concat(), &dir);
+    let out = muv_into([&["run", h, "--follower-cmd", &py(2, &raise)][..], &short].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(deaths(&report(&dir)), vec![2], "{}", report(&dir)["faults"]);
     assert!(log(&dir, 2).contains("ValueError: my controller broke"), "{}", log(&dir, 2));
@@ -196,7 +184,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
         ),
     );
     let dir = tmp.path().join("wrong");
-    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &wrong)][..], &short].concat(), &dir);
+    let out = muv_into([&["run", h, "--follower-cmd", &py(2, &wrong)][..], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     for says in ["follower 2", "muv::Thrust/v1 of 144 bytes", "muv::Thrust/v0 of 8 bytes"] {
@@ -207,7 +195,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
     let silent = script(tmp.path(), "silent.py", "time.sleep(60)");
     let dir = tmp.path().join("silent");
     let args = ["run", h, "--join-timeout-ms", "1500", "--follower-cmd"];
-    let out = muv(&[&args[..], &[&py(2, &silent)], &short].concat(), &dir);
+    let out = muv_into([&args[..], &[&py(2, &silent)], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("follower 2") && err.contains("silent.py") && err.contains("did not join"), "{err}");
@@ -215,7 +203,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
 
     // A program that is not there: the same, at once, with what it said.
     let dir = tmp.path().join("missing");
-    let out = muv(&[&["run", h, "--follower-cmd", "2=/nonexistent/ctrl"][..], &short].concat(), &dir);
+    let out = muv_into([&["run", h, "--follower-cmd", "2=/nonexistent/ctrl"][..], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_ne!(out.status.code(), Some(0), "{err}");
     assert!(err.contains("follower 2") && err.contains("/nonexistent/ctrl"), "{err}");
@@ -227,7 +215,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
         &format!("muv_follower.PROTOCOL_VERSION = 0\n{base}        return None\nmuv_follower.run(C())"),
     );
     let dir = tmp.path().join("old");
-    let out = muv(&[&["run", h, "--follower-cmd", &py(2, &old)][..], &short].concat(), &dir);
+    let out = muv_into([&["run", h, "--follower-cmd", &py(2, &old)][..], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("protocol 1") && err.contains("speaks 0"), "{err}");
@@ -236,7 +224,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
     let hung = script(tmp.path(), "hung.py", &format!("{base}        if t > 1: time.sleep(60)\nmuv_follower.run(C())"));
     let dir = tmp.path().join("hung");
     let args = ["run", h, "--hang-limit-ms", "1500", "--follower-cmd"];
-    let out = muv(&[&args[..], &[&py(2, &hung)], &short].concat(), &dir);
+    let out = muv_into([&args[..], &[&py(2, &hung)], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("[2]") && err.contains("hung"), "{err}");
@@ -251,7 +239,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
         &format!("{base}        time.sleep(0.02)\n        return None\nmuv_follower.run(C())"),
     );
     let dir = tmp.path().join("slow");
-    let out = muv(&[&["run", h, "--realtime", "1", "--follower-cmd", &py(2, &slow)][..], &short].concat(), &dir);
+    let out = muv_into([&["run", h, "--realtime", "1", "--follower-cmd", &py(2, &slow)][..], &short].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(report(&dir)["deadline_misses"].as_u64().unwrap() > 10, "{}", report(&dir));
 
@@ -268,13 +256,9 @@ fn only_muv_run_executes_a_follower_command() {
     for what in ["sim", "sweep"] {
         let dir = tmp.path().join(what);
         let out = match what {
-            "sim" => muv(&[&[what, h][..], &cmd].concat(), &dir),
-            _ => Command::new(MUV)
-                .args([what, h, "--grid", "controller.mu1=5", "--quiet", "--out"])
-                .arg(&dir)
-                .args(cmd)
-                .output()
-                .unwrap(),
+            "sim" => muv_into([&[what, h][..], &cmd].concat(), &dir),
+            _ => muv([&[what, h, "--grid", "controller.mu1=5", "--quiet", "--out", dir.to_str().unwrap()][..], &cmd]
+                .concat()),
         };
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "muv {what}: {err}");
@@ -283,7 +267,7 @@ fn only_muv_run_executes_a_follower_command() {
     }
     // An empty command is refused with the file, the field and the reason.
     let dir = tmp.path().join("empty");
-    let out = muv(&["run", h, "--set", "follower.2.command=[]"], &dir);
+    let out = muv_into(["run", h, "--set", "follower.2.command=[]"], &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("follower[1].command"), "{err}");
@@ -301,7 +285,7 @@ fn a_viewer_still_attached_at_the_end_leaves_nothing_behind() {
         .arg(&run)
         .spawn()
         .unwrap();
-    let p = processes_of(&run);
+    let p = processes(&run);
     let prefix = p["prefix"].as_str().unwrap().to_string();
     // A program of another kind: its own node, subscribed to the leader's state, that never leaves.
     let viewer = script(
@@ -334,11 +318,11 @@ fn a_python_follower_on_socket_wakeups_gives_the_same_bytes() {
     let h = h.to_str().unwrap();
     let short = ["--set", "scenario.duration=20"];
     let sim = tmp.path().join("sim");
-    assert!(muv(&[&["sim", h][..], &short].concat(), &sim).status.success());
+    muv_into_ok([&["sim", h][..], &short].concat(), &sim);
     let before = shm_files();
     let run = tmp.path().join("sockets");
     let cmd = py(2, &source("examples/python/afxdo_et.py"));
-    let out = muv(&[&["run", h, "--wakeup", "sockets", "--follower-cmd", &cmd][..], &short].concat(), &run);
+    let out = muv_into([&["run", h, "--wakeup", "sockets", "--follower-cmd", &cmd][..], &short].concat(), &run);
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stderr), log(&run, 2));
     same_views(&run, &sim, "follower 2 in Python, socket wake-ups");
     assert_eq!(leftovers(&before, &run), Vec::<String>::new());
@@ -352,7 +336,7 @@ fn the_python_port_checks_against_a_recorded_run_without_ipc() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("sim");
     let out =
-        muv(&["sim", scenario("dubins").to_str().unwrap(), "--set", "scenario.duration=10", "--csv", "all"], &dir);
+        muv_into(["sim", scenario("dubins").to_str().unwrap(), "--set", "scenario.duration=10", "--csv", "all"], &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let check = Command::new(python())
         .arg(source("python/tests/offline_afxdo.py"))
@@ -379,7 +363,7 @@ fn a_python_follower_stopped_in_real_time_resumes_and_the_stall_is_reported() {
         .spawn()
         .unwrap();
     std::thread::sleep(std::time::Duration::from_secs(2));
-    let p = processes_of(&run);
+    let p = processes(&run);
     let pid = p["followers"]["2"].as_i64().unwrap() as i32;
     unsafe { libc::kill(pid, libc::SIGSTOP) };
     std::thread::sleep(std::time::Duration::from_millis(1500));

@@ -6,9 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{deaths, report, scenario, serial, shm_files};
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
+use crate::common::{MUV, alive, deaths, muv, muv_into_ok, processes, report, scenario, serial, shm_files};
 
 /// A free TCP port on loopback (bound, read, released: the agent binds it right after).
 fn free_port() -> u16 {
@@ -98,10 +96,6 @@ fn run_args<'a>(agent: &'a Agent, out: &'a Path, extra: &[&'a str]) -> Vec<Strin
     v
 }
 
-fn processes(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
-}
-
 /// Waits until processes.json names the remote followers; returns (id, pid) of each.
 fn remote_pids(dir: &Path) -> Vec<(u32, u32)> {
     let until = Instant::now() + Duration::from_secs(20);
@@ -122,10 +116,6 @@ fn parent_of(pid: u32) -> Option<u32> {
     stat.rsplit_once(") ")?.1.split(' ').nth(1)?.parse().ok()
 }
 
-fn alive(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
-}
-
 fn wait_for(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
     let until = Instant::now() + limit;
     loop {
@@ -138,13 +128,7 @@ fn wait_for(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
 }
 
 fn sim(out: &Path, set: &str) -> Output {
-    let out = Command::new(MUV)
-        .args(["sim", scenario("helix").to_str().unwrap(), "--set", set, "--quiet", "--no-plot", "--out"])
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    out
+    muv_into_ok(["sim", scenario("helix").to_str().unwrap(), "--set", set], out)
 }
 
 #[test]
@@ -189,7 +173,7 @@ fn followers_on_another_host_equal_sim_and_are_the_agents_children() {
         assert!(!alive(*pid), "remote follower {pid} outlived the run");
     }
     // `muv report` shows what crossed.
-    let table = Command::new(MUV).arg("report").arg(&run).output().unwrap();
+    let table = muv(["report", run.to_str().unwrap()]);
     let table = String::from_utf8_lossy(&table.stdout);
     assert!(table.contains("hosts (docs/runtime.md §7)") && table.contains("hosts-b1 ("), "{table}");
     // The agent lives on, and holds nothing of the finished run in either domain.
@@ -236,7 +220,7 @@ fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
     }
     // The killed agent's domain is removed as any dead run's: by `muv clean` (or the agent's
     // next start).
-    let clean = Command::new(MUV).arg("clean").output().unwrap();
+    let clean = muv(["clean"]);
     assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
     assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
 }
@@ -264,7 +248,7 @@ fn a_remote_follower_killed_mid_run_is_detected_and_the_run_finishes() {
 }
 
 fn refused(args: &[String], what: &str) -> String {
-    let out = Command::new(MUV).args(args).output().unwrap();
+    let out = muv(args);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(2), "{what}: {stderr}");
     stderr

@@ -2,18 +2,7 @@
 //! function, `link::Network::step`), each follower process reads only what arrived, and a
 //! lockstep run gives `muv sim`'s bytes with loss, delay, bit rate and propagation together.
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-use crate::common::{leftovers, report, scenario, serial, shm_files};
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-fn muv(args: &[&str], out: &Path) -> Output {
-    let out = Command::new(MUV).args(args).args(["--quiet", "--no-plot"]).arg("--out").arg(out).output().unwrap();
-    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    out
-}
+use crate::common::{leftovers, muv_into_ok, report, scenario, serial, shm_files};
 
 /// Gilbert–Elliott bursts, a fixed latency, a bit rate and propagation at 1500 m/s, on every
 /// edge; `extra` adds to them (queue, broadcast policy).
@@ -42,8 +31,8 @@ fn assert_links_same_as_sim(name: &str, args: &[&str]) {
     let scen = scenario(name);
     let all = [&[scen.to_str().unwrap()], args].concat();
     let before = shm_files();
-    muv(&[&["run"], &all[..]].concat(), &run);
-    muv(&[&["sim"], &all[..]].concat(), &sim);
+    muv_into_ok([&["run"], &all[..]].concat(), &run);
+    muv_into_ok([&["sim"], &all[..]].concat(), &sim);
     let files = ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"];
     // links.bin: what every edge did at every sample, the physics' record against the engine's.
     for file in files.iter().chain(&["links.bin"]) {

@@ -2,29 +2,10 @@
 //! process), still one node, one set of ports and one log per follower; and `--rt-priority P`
 //! (SCHED_FIFO for the physics and the followers).
 
-use std::path::Path;
-use std::process::{Command, Output};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Duration;
 
-use crate::common::{deaths, leftovers, report, scenario, serial, shm_files};
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-fn muv(args: &[&str], out: &Path) -> Output {
-    Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
-}
-
-fn processes(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
-}
-
-/// Waits (up to 20 s) until the launcher of the run in `dir` has written processes.json.
-fn wait_for_processes(dir: &Path) {
-    let until = Instant::now() + Duration::from_secs(20);
-    while !dir.join("processes.json").exists() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
+use crate::common::{MUV, deaths, leftovers, muv_into, muv_into_ok, processes, report, scenario, serial, shm_files};
 
 #[test]
 fn packed_followers_equal_sim_byte_for_byte() {
@@ -34,10 +15,10 @@ fn packed_followers_equal_sim_byte_for_byte() {
     let h = helix.to_str().unwrap();
     let before = shm_files();
     let sim = tmp.path().join("sim");
-    assert!(muv(&["sim", h, "--set", "scenario.duration=20"], &sim).status.success());
+    muv_into_ok(["sim", h, "--set", "scenario.duration=20"], &sim);
     for pack in ["2", "3", "4"] {
         let run = tmp.path().join(format!("pack{pack}"));
-        let out = muv(&["run", h, "--set", "scenario.duration=20", "--pack", pack], &run);
+        let out = muv_into(["run", h, "--set", "scenario.duration=20", "--pack", pack], &run);
         assert!(out.status.success(), "--pack {pack}: {}", String::from_utf8_lossy(&out.stderr));
         for f in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
             assert!(std::fs::read(run.join(f)).unwrap() == std::fs::read(sim.join(f)).unwrap(), "--pack {pack}: {f}");
@@ -65,9 +46,9 @@ fn a_killed_pack_is_the_death_of_every_follower_it_ran() {
         .arg(&run)
         .spawn()
         .unwrap();
-    wait_for_processes(&run);
+    let p = processes(&run);
     std::thread::sleep(Duration::from_millis(800));
-    let pid = processes(&run)["followers"]["3"].as_i64().unwrap() as i32;
+    let pid = p["followers"]["3"].as_i64().unwrap() as i32;
     unsafe { libc::kill(pid, libc::SIGKILL) };
     assert!(child.wait().unwrap().success());
     let r = report(&run);
@@ -87,7 +68,7 @@ fn a_pack_refuses_planned_kills_and_zero() {
         (vec!["--pack", "0"], "--pack 0"),
     ] {
         let dir = tmp.path().join("x");
-        let out = muv(&[&["run", h.to_str().unwrap()], &args[..]].concat(), &dir);
+        let out = muv_into([&["run", h.to_str().unwrap()], &args[..]].concat(), &dir);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(says), "{args:?}: {err}");
@@ -110,7 +91,7 @@ fn rt_priority_puts_physics_and_followers_under_sched_fifo() {
         [(vec!["--rt-priority", "0"], "1 to 99"), (vec!["--rt-priority", "5", "--spin-us", "10"], "spin")]
     {
         let dir = tmp.path().join("refused");
-        let out = muv(&[&["run", h.to_str().unwrap()], &args[..]].concat(), &dir);
+        let out = muv_into([&["run", h.to_str().unwrap()], &args[..]].concat(), &dir);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(says), "{args:?}: {err}");
@@ -128,9 +109,8 @@ fn rt_priority_puts_physics_and_followers_under_sched_fifo() {
         .arg(&run)
         .spawn()
         .unwrap();
-    wait_for_processes(&run);
-    std::thread::sleep(Duration::from_millis(300));
     let p = processes(&run);
+    std::thread::sleep(Duration::from_millis(300));
     let physics = p["physics"].as_u64().unwrap() as u32;
     let follower = p["followers"]["1"].as_u64().unwrap() as u32;
     let monitor = p["monitor"].as_u64().unwrap() as u32;

@@ -1,13 +1,15 @@
 //! Faults: follower processes killed (on schedule and from outside), restarted, and the physics
 //! killed. Real processes; one test at a time (they share two cores).
 
+use std::ffi::OsStr;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use crate::common::{leftovers, report, scenario, serial, shm_files};
+use crate::common::{
+    MUV, alive, leftovers, muv, muv_into, muv_into_ok, pids, processes, report, scenario, serial, shm_files,
+};
 
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
 /// Runs a fault test once with each wake-up mechanism of `muv run`: `name::futex`
 /// and `name::sockets` call `name(wakeup)`.
 macro_rules! each_wakeup {
@@ -23,25 +25,6 @@ macro_rules! each_wakeup {
             }
         }
     };
-}
-
-fn muv(args: &[&str], out: &Path) -> Output {
-    Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap()
-}
-
-fn processes(dir: &Path) -> serde_json::Value {
-    let until = Instant::now() + Duration::from_secs(20);
-    while !dir.join("processes.json").exists() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    std::thread::sleep(Duration::from_millis(50));
-    serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap()
-}
-
-fn all_pids(p: &serde_json::Value) -> Vec<i32> {
-    let mut v = vec![p["physics"].as_i64().unwrap() as i32, p["monitor"].as_i64().unwrap() as i32];
-    v.extend(p["followers"].as_object().unwrap().values().map(|x| x.as_i64().unwrap() as i32));
-    v
 }
 
 /// Waits (up to 30 s) until the physics has recorded at least `samples` samples of the helix
@@ -66,10 +49,6 @@ fn wait_for_samples(dir: &Path, samples: u64) {
 /// The first fault of `kind` in a report (real-time runs may also list short stalls).
 fn fault<'a>(r: &'a serde_json::Value, kind: &str) -> &'a serde_json::Value {
     r["faults"].as_array().unwrap().iter().find(|f| f["kind"] == kind).unwrap_or(&serde_json::Value::Null)
-}
-
-fn alive(pid: i32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
 }
 
 /// ‖η̃‖ per row of a follower CSV: (t, error).
@@ -108,10 +87,10 @@ fn dubins_kill_follower_1_at_40s(wakeup: &str) {
     let (faulty, clean, single) = (tmp.path().join("kill"), tmp.path().join("clean"), tmp.path().join("single"));
     let before = shm_files();
     let s = scenario("dubins");
-    let out = muv(&["run", s.to_str().unwrap(), "--kill", "1@40", "--wakeup", wakeup], &faulty);
+    let out = muv_into(["run", s.to_str().unwrap(), "--kill", "1@40", "--wakeup", wakeup], &faulty);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(muv(&["sim", s.to_str().unwrap()], &clean).status.success());
-    assert!(muv(&["sim", s.to_str().unwrap(), "--kill", "1@40"], &single).status.success());
+    muv_into_ok(["sim", s.to_str().unwrap()], &clean);
+    muv_into_ok(["sim", s.to_str().unwrap(), "--kill", "1@40"], &single);
     // The fault run of real processes is the one-process fault run, every file byte for byte.
     assert_same_files(&faulty, &single, &[1, 2, 3, 4]);
     let r = report(&faulty);
@@ -147,7 +126,7 @@ fn helix_kill_and_restart_follower_2(wakeup: &str) {
     let before = shm_files();
     let helix = scenario("helix");
     let flags = ["--kill", "2@30", "--restart", "2@60"];
-    let out = muv(&[&["run", helix.to_str().unwrap(), "--wakeup", wakeup][..], &flags].concat(), &dir);
+    let out = muv_into([&["run", helix.to_str().unwrap(), "--wakeup", wakeup][..], &flags].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
     let f2 = &r["followers"][1];
@@ -158,7 +137,7 @@ fn helix_kill_and_restart_follower_2(wakeup: &str) {
     // Lockstep waits for the new process: it is back at exactly its restart sample, and the
     // whole run is the one-process run with the same faults, byte for byte.
     assert_eq!(r["faults"][1]["detected_at_s"], 60.0);
-    assert!(muv(&[&["sim", helix.to_str().unwrap()][..], &flags].concat(), &single).status.success());
+    muv_into_ok([&["sim", helix.to_str().unwrap()][..], &flags].concat(), &single);
     assert_same_files(&dir, &single, &[1, 2, 3, 4]);
     let e = errors(&dir, 2);
     // The log has the gap of the dead time and goes on from the restart.
@@ -182,7 +161,7 @@ fn a_restarted_process_with_stiffer_velocity_gains_settles_within_30s() {
     let helix = scenario("helix");
     let args = ["run", helix.to_str().unwrap(), "--kill", "2@30", "--restart", "2@60"];
     let gains = ["--set", "controller.k12=15", "--set", "controller.k22=15"];
-    let out = muv(&[&args[..], &gains].concat(), &dir);
+    let out = muv_into([&args[..], &gains].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let e = errors(&dir, 2);
     let after = settles_after(&e, 60.0);
@@ -213,7 +192,7 @@ fn follower_killed_from_outside_and_physics_killed(wakeup: &str) {
     let r = report(&dir);
     assert_eq!(fault(&r, "death")["follower"], 2);
     assert_eq!(r["followers"][1]["alive_at_end"], false);
-    for pid in all_pids(&p) {
+    for pid in pids(&p) {
         assert!(!alive(pid), "pid {pid} outlived the run");
     }
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
@@ -237,7 +216,7 @@ fn follower_killed_from_outside_and_physics_killed(wakeup: &str) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("physics"), "{err}");
     assert!(killed.elapsed() < Duration::from_secs(4), "took {:?}", killed.elapsed());
-    for pid in all_pids(&p) {
+    for pid in pids(&p) {
         assert!(!alive(pid), "pid {pid} outlived the physics");
     }
     // What was recorded is kept: every sample the physics published until it died.
@@ -276,7 +255,7 @@ fn soak_ten_random_kills() {
         let dir = tmp.path().join(format!("soak-{run}"));
         let argv: Vec<&str> = args.iter().map(String::as_str).collect();
         let started = Instant::now();
-        let out = muv(&argv, &dir);
+        let out = muv_into(&argv, &dir);
         assert!(out.status.success(), "run {run} ({kill}): {}", String::from_utf8_lossy(&out.stderr));
         assert!(started.elapsed() < Duration::from_secs(30), "run {run} hung");
         let r = report(&dir);
@@ -288,7 +267,7 @@ fn soak_ten_random_kills() {
         args[0] = "sim".into();
         let single = tmp.path().join(format!("soak-{run}-sim"));
         let argv: Vec<&str> = args.iter().map(String::as_str).collect();
-        assert!(muv(&argv, &single).status.success(), "run {run}: muv sim");
+        assert!(muv_into(&argv, &single).status.success(), "run {run}: muv sim");
         assert_same_files(&dir, &single, &[1, 2, 3, 4]);
     }
 }
@@ -301,8 +280,10 @@ fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the
     // Dubins: F2 and F4 read only F1 and F3. Killing both leaves them with no live neighbour.
     let dir = tmp.path().join("alone");
     let s = scenario("dubins");
-    let out =
-        muv(&["run", s.to_str().unwrap(), "--set", "scenario.duration=40", "--kill", "1@20", "--kill", "3@20"], &dir);
+    let out = muv_into(
+        ["run", s.to_str().unwrap(), "--set", "scenario.duration=40", "--kill", "1@20", "--kill", "3@20"],
+        &dir,
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let states = std::fs::read_to_string(dir.join("states.csv")).unwrap();
     for id in ["2", "4"] {
@@ -357,11 +338,11 @@ fn followers_left_alone_hold_their_position_and_a_dead_monitor_does_not_stop_the
         assert_eq!(f["messages_sent"].as_u64().unwrap(), in_csv, "follower {id}");
         assert!(f["savings_pct"].as_f64().unwrap() < 100.0);
     }
-    let table = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    let table = muv([OsStr::new("report"), dir.as_os_str()]);
     let table = String::from_utf8_lossy(&table.stdout);
     assert!(table.contains("| helix | afxdo-et | realtime* | F1 |"), "{table}");
     assert!(table.contains("the monitor process died"), "{table}");
-    for pid in all_pids(&p) {
+    for pid in pids(&p) {
         assert!(!alive(pid));
     }
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
@@ -375,7 +356,7 @@ fn a_restart_in_real_time_joins_when_its_process_is_up() {
     let before = shm_files();
     let helix = scenario("helix");
     let args = ["run", helix.to_str().unwrap(), "--realtime", "4", "--set", "scenario.duration=6"];
-    let out = muv(&[&args[..], &["--kill", "2@1", "--restart", "2@3"]].concat(), &dir);
+    let out = muv_into([&args[..], &["--kill", "2@1", "--restart", "2@3"]].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
     // Real time cannot wait for a process to start: it is back a few samples after 3 s.
@@ -397,13 +378,11 @@ fn on_death_hold_keeps_the_last_command_as_in_muv_sim() {
     let before = shm_files();
     let helix = scenario("helix");
     let flags = ["--set", "scenario.duration=40", "--kill", "2@20.37"];
-    let out = muv(&[&["run", helix.to_str().unwrap(), "--on-death", "hold"][..], &flags].concat(), &dir);
+    let out = muv_into([&["run", helix.to_str().unwrap(), "--on-death", "hold"][..], &flags].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(report(&dir)["faults"][0]["policy"], "hold");
     let sim = |policy: &str, out: &Path| {
-        assert!(
-            muv(&[&["sim", helix.to_str().unwrap(), "--on-death", policy][..], &flags].concat(), out).status.success()
-        )
+        muv_into_ok([&["sim", helix.to_str().unwrap(), "--on-death", policy][..], &flags].concat(), out);
     };
     sim("hold", &single);
     sim("zero", &zero);
@@ -424,7 +403,7 @@ fn the_liveness_deadline_applies_in_real_time_too() {
     // At factor 1 and a 1 s deadline the death cannot be confirmed before the follower has been
     // silent for 1 s (since its last step-done, a sample before the kill).
     let args = ["run", helix.to_str().unwrap(), "--realtime", "1", "--set", "scenario.duration=3"];
-    let out = muv(&[&args[..], &["--kill", "2@0.5", "--deadline-ms", "1000"]].concat(), &dir);
+    let out = muv_into([&args[..], &["--kill", "2@0.5", "--deadline-ms", "1000"]].concat(), &dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&dir);
     let fault = fault(&r, "kill");
@@ -435,7 +414,7 @@ fn the_liveness_deadline_applies_in_real_time_too() {
 }
 
 /// Waits (up to 20 s, for a loaded machine) until none of `pids` runs; true if they all ended.
-fn all_gone(pids: &[i32]) -> bool {
+fn all_gone(pids: &[u32]) -> bool {
     let until = Instant::now() + Duration::from_secs(20);
     while pids.iter().any(|p| alive(*p)) {
         if Instant::now() > until {
@@ -490,7 +469,7 @@ fn sigterm_and_sighup_to_the_launcher_stop_the_run_cleanly() {
         let r = report(&dir);
         assert_eq!(r["interrupted"], true, "SIG{name}");
         assert!(r["steps"].as_u64().unwrap() > 0 && r["steps"].as_u64().unwrap() < 15_000, "SIG{name}");
-        assert!(all_gone(&all_pids(&p)), "SIG{name}: a process of the run outlived it");
+        assert!(all_gone(&pids(&p)), "SIG{name}: a process of the run outlived it");
         assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "SIG{name}: the run left files");
     }
 }
@@ -517,7 +496,7 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
         wait_for_samples(&dir, 30);
         unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
         child.wait().unwrap();
-        assert!(all_gone(&all_pids(&p)), "{name}: the fleet outlived its launcher");
+        assert!(all_gone(&pids(&p)), "{name}: the fleet outlived its launcher");
         let prefix = prefix_of(&p);
         assert!(
             !files_of(&prefix).is_empty(),
@@ -528,7 +507,7 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
 
     let (dir, prefix) = kill_launcher("killed");
     assert!(!dir.join("report.json").exists());
-    let out = Command::new(MUV).arg("report").arg(&dir).output().unwrap();
+    let out = muv([OsStr::new("report"), dir.as_os_str()]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(err.contains("rebuilt"), "{err}");
@@ -543,7 +522,7 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
     assert!(String::from_utf8_lossy(&out.stdout).contains("| helix | afxdo-et | realtime | F2 |"));
 
     // `muv clean`: the dead run's files go, the live run's stay.
-    let out = Command::new(MUV).arg("clean").output().unwrap();
+    let out = muv(["clean"]);
     let said = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(said.contains(&format!("removed {prefix}")), "{said}");
@@ -553,8 +532,10 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
 
     // The next `muv run` does the same before it starts.
     let (_, prefix) = kill_launcher("killed-again");
-    let out =
-        muv(&["run", scenario("helix").to_str().unwrap(), "--set", "scenario.duration=1"], &tmp.path().join("next"));
+    let out = muv_into(
+        ["run", scenario("helix").to_str().unwrap(), "--set", "scenario.duration=1"],
+        &tmp.path().join("next"),
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(files_of(&prefix), Vec::<String>::new(), "the next muv run left the dead run's files");
     assert!(!files_of(&live_prefix).is_empty(), "the next muv run removed a live run's files");
@@ -565,7 +546,7 @@ fn a_launcher_killed_outright_orphans_nothing_and_its_run_is_rebuilt_and_cleaned
     assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
     let r = report(&live_dir);
     assert_eq!(r["interrupted"], true);
-    assert!(all_gone(&all_pids(&live_p)));
+    assert!(all_gone(&pids(&live_p)));
     assert_eq!(leftovers(&before, &live_dir), Vec::<String>::new(), "the live run left files");
 }
 
@@ -601,7 +582,7 @@ fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported(wake
     let (at, back) = (stalls[0]["at_s"].as_f64().unwrap(), stalls[0]["detected_at_s"].as_f64().unwrap());
     assert!((back - at - d).abs() < 1e-6);
     assert_eq!(r["followers"][1]["alive_at_end"], true, "a stall is not a death");
-    assert!(muv(&["sim", scenario("helix").to_str().unwrap(), duration[0], duration[1]], &clean).status.success());
+    muv_into_ok(["sim", scenario("helix").to_str().unwrap(), duration[0], duration[1]], &clean);
     let savings = |d: &Path| report(d)["followers"][1]["savings_pct"].as_f64().unwrap();
     let (stalled, fault_free) = (savings(&dir), savings(&clean));
     eprintln!("F2 savings: {stalled:.1} % with a {d:.2} s stall, {fault_free:.1} % without");
@@ -620,7 +601,7 @@ fn a_follower_stopped_for_2s_in_real_time_resumes_and_the_stall_is_reported(wake
         |from: f64, to: f64| gamma.iter().filter(|(t, _)| (from..to).contains(t)).map(|x| x.1).fold(0.0, f64::max);
     let (g_before, g_after) = (max(0.0, at), max(back, f64::INFINITY));
     assert!(g_after < 1.5 * g_before, "γ̂ up to {g_after} after the stall, {g_before} before");
-    assert!(all_gone(&all_pids(&p)));
+    assert!(all_gone(&pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
@@ -657,7 +638,7 @@ fn a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang(wakeup: 
     assert!(waited >= Duration::from_millis(1500), "ended after {waited:?}, before the hang limit");
     assert!(waited < Duration::from_secs(10), "ended only after {waited:?}");
     // The stopped process is killed by the launcher's reaping (SIGKILL ends a stopped process).
-    assert!(all_gone(&all_pids(&p)));
+    assert!(all_gone(&pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
@@ -682,7 +663,7 @@ fn a_run_paced_at_hours_a_sample_stops_at_once_and_unrepresentable_pacing_is_ref
     ];
     for (flag, value) in bad {
         let dir = tmp.path().join("bad");
-        let out = muv(&["run", helix.to_str().unwrap(), flag, value], &dir);
+        let out = muv_into(["run", helix.to_str().unwrap(), flag, value], &dir);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{flag} {value}: {stderr}");
         assert!(stderr.contains(flag) && !stderr.contains("panicked"), "{flag} {value}: {stderr}");
@@ -698,7 +679,7 @@ fn a_run_paced_at_hours_a_sample_stops_at_once_and_unrepresentable_pacing_is_ref
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        let pids = all_pids(&processes(dir));
+        let pids = pids(&processes(dir));
         // Sample 0 is due at once, sample 1 in 10⁴ s: the run is in its wait once sample 0 is
         // recorded (states.bin's header counts the bytes recorded).
         let until = Instant::now() + Duration::from_secs(30);
@@ -738,7 +719,7 @@ fn a_run_paced_at_hours_a_sample_stops_at_once_and_unrepresentable_pacing_is_ref
     run.launcher.wait().unwrap();
     assert!(all_gone(&run.pids), "the fleet outlived its launcher");
     // Its files are a dead run's: `muv clean` removes them.
-    let out = Command::new(MUV).arg("clean").output().unwrap();
+    let out = muv(["clean"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(files_of(&prefix_of(&p)), Vec::<String>::new(), "muv clean left the dead run's files");
 }
@@ -747,7 +728,7 @@ fn a_run_paced_at_hours_a_sample_stops_at_once_and_unrepresentable_pacing_is_ref
 /// no fleet behind.
 struct Fleet {
     launcher: std::process::Child,
-    pids: Vec<i32>,
+    pids: Vec<u32>,
 }
 
 impl Drop for Fleet {
@@ -758,7 +739,7 @@ impl Drop for Fleet {
         }
         for pid in self.pids.iter().filter(|p| alive(**p)) {
             // SAFETY: kill(2) on a pid of this test's run; no memory is touched.
-            unsafe { libc::kill(*pid, libc::SIGKILL) };
+            unsafe { libc::kill(*pid as i32, libc::SIGKILL) };
         }
     }
 }

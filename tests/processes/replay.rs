@@ -6,32 +6,22 @@ use std::process::Command;
 
 use muv::replay::{ReplayConfig, replay};
 
-use crate::common::{leftovers, scenario, serial, shm_files};
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
+use crate::common::{MUV, leftovers, muv, muv_into_ok, scenario, serial, shm_files};
 
 fn replays_bit_for_bit(name: &str, args: &[&str]) {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     let before = shm_files();
-    let out = Command::new(MUV)
-        .arg("run")
-        .arg(scenario(name))
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=8"])
-        .args(args)
-        .arg("--out")
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "muv run {name} {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    let scen = scenario(name);
+    muv_into_ok([&["run", scen.to_str().unwrap(), "--set", "scenario.duration=8"], args].concat(), &dir);
     for id in 1..=4 {
         let cfg = ReplayConfig { dir: dir.clone(), follower: id, overrides: Vec::new(), from_s: None, to_s: None };
         let o = replay(&cfg).unwrap();
         assert!(o.samples > 0, "{name} F{id}: nothing replayed");
         assert!(o.identical(), "{name} {args:?} F{id}: {} samples differ from {:?}", o.differing, o.first_divergent);
     }
-    let check = Command::new(MUV).args(["replay", "--check", "--follower", "2"]).arg(&dir).output().unwrap();
+    let check = muv(["replay", "--check", "--follower", "2", dir.to_str().unwrap()]);
     assert_eq!(check.status.code(), Some(0), "{}", String::from_utf8_lossy(&check.stderr));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new());
 }
@@ -67,14 +57,7 @@ fn a_live_replay_publishes_the_recording_at_its_pace() {
     let _s = serial();
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("sim");
-    let out = Command::new(MUV)
-        .arg("sim")
-        .arg(scenario("helix"))
-        .args(["--quiet", "--no-plot", "--set", "scenario.duration=4", "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    muv_into_ok(["sim", scenario("helix").to_str().unwrap(), "--set", "scenario.duration=4"], &dir);
     let (_, record) = muv::output::run_dir::RunDir::new(&dir).read_record().unwrap();
     let before = shm_files();
 
@@ -132,7 +115,7 @@ fn a_live_replay_publishes_the_recording_at_its_pace() {
 
     // Bad input: exit 2, nothing started.
     for bad in [&["--speed", "0"][..], &["--follower", "1"], &["--prefix", "a b"]] {
-        let o = Command::new(MUV).args(["replay", "--live"]).args(bad).arg(&dir).output().unwrap();
+        let o = muv([&["replay", "--live"], bad, &[dir.to_str().unwrap()]].concat());
         assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", String::from_utf8_lossy(&o.stderr));
     }
 }

@@ -3,31 +3,14 @@
 //! The tests of this file share the machine's two cores, so they run one at a time (a lock);
 //! the test of two simultaneous runs starts its two runs itself.
 
+use std::ffi::OsStr;
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use crate::common::{leftovers, report, scenario, serial, shm_files};
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-fn muv(args: &[&str], out: &Path) -> Output {
-    let out = Command::new(MUV).args(args).args(["--quiet", "--no-plot"]).arg("--out").arg(out).output().unwrap();
-    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    out
-}
-
-fn pids(dir: &Path) -> Vec<u32> {
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("processes.json")).unwrap()).unwrap();
-    let mut v = vec![p["physics"].as_u64().unwrap() as u32, p["monitor"].as_u64().unwrap() as u32];
-    v.extend(p["followers"].as_object().unwrap().values().map(|x| x.as_u64().unwrap() as u32));
-    v
-}
-
-fn alive(pid: u32) -> bool {
-    // A zombie is gone for our purpose: it runs nothing and holds no shared memory.
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "))
-}
+use crate::common::{
+    MUV, alive, leftovers, muv, muv_into, muv_into_ok, muv_ok, pids, processes, report, scenario, serial, shm_files,
+};
 
 /// The per-follower numbers of a report, without what only the transport knows.
 fn follower_numbers(r: &serde_json::Value) -> serde_json::Value {
@@ -43,8 +26,8 @@ fn assert_same_as_sim(name: &str, controller: &str, duration: Option<&str>) {
         args.extend(["--set", d]);
     }
     let before = shm_files();
-    muv(&[&["run"], &args[..]].concat(), &run);
-    muv(&[&["sim"], &args[..]].concat(), &sim);
+    muv_into_ok([&["run"], &args[..]].concat(), &run);
+    muv_into_ok([&["sim"], &args[..]].concat(), &sim);
     for file in ["states.csv", "events.csv", "follower-1.csv", "follower-2.csv", "follower-3.csv", "follower-4.csv"] {
         let (a, b) = (std::fs::read(run.join(file)).unwrap(), std::fs::read(sim.join(file)).unwrap());
         assert!(a == b, "{name} {controller}: {file} differs between muv run and muv sim");
@@ -66,7 +49,7 @@ fn assert_same_as_sim(name: &str, controller: &str, duration: Option<&str>) {
         assert_eq!(f["bytes_sent"].as_u64().unwrap(), in_csv * 144);
     }
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
-    for pid in pids(&run) {
+    for pid in pids(&processes(&run)) {
         assert!(!alive(pid), "process {pid} outlived muv run");
     }
 }
@@ -115,14 +98,7 @@ fn lockstep_equals_sim_when_the_run_diverges() {
         let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
         let before = shm_files();
         let go = |mode: &str, out: &Path| {
-            let o = Command::new(MUV)
-                .arg(mode)
-                .arg(&scen)
-                .args(set)
-                .args(["--quiet", "--no-plot", "--out"])
-                .arg(out)
-                .output()
-                .unwrap();
+            let o = muv_into([&[mode, scen.to_str().unwrap()], set].concat(), out);
             let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
             assert_eq!(o.status.code(), Some(3), "muv {mode} {set:?}: {stderr}");
             assert!(stderr.contains(message), "muv {mode} {set:?}: expected `{message}` in {stderr}");
@@ -146,7 +122,7 @@ fn lockstep_equals_sim_when_the_run_diverges() {
         assert_eq!(rr["steps"], rs["steps"], "{set:?}");
         assert_eq!(follower_numbers(&rr), follower_numbers(&rs), "{set:?}: per-follower report numbers");
         assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
-        for pid in pids(&run) {
+        for pid in pids(&processes(&run)) {
             assert!(!alive(pid), "process {pid} outlived a diverged muv run");
         }
     }
@@ -167,7 +143,7 @@ fn two_simultaneous_runs_both_equal_sim() {
     let mut cb = args(&b).spawn().unwrap();
     assert!(ca.wait().unwrap().success());
     assert!(cb.wait().unwrap().success());
-    muv(&["sim", scen.to_str().unwrap(), "--set", "scenario.duration=20"], &sim);
+    muv_into_ok(["sim", scen.to_str().unwrap(), "--set", "scenario.duration=20"], &sim);
     for dir in [&a, &b] {
         for file in ["states.csv", "events.csv", "follower-2.csv"] {
             assert!(std::fs::read(dir.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file}");
@@ -186,7 +162,7 @@ fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
     let mut misses = Vec::new();
     for attempt in 0..2 {
         let rt = tmp.path().join(format!("rt-{attempt}"));
-        muv(&["run", scen.to_str().unwrap(), "--realtime", "1", "--set", "scenario.duration=5"], &rt);
+        muv_into_ok(["run", scen.to_str().unwrap(), "--realtime", "1", "--set", "scenario.duration=5"], &rt);
         let r = report(&rt);
         assert_eq!(r["mode"], "realtime");
         assert_eq!(r["steps"], 500);
@@ -208,12 +184,9 @@ fn realtime_keeps_its_deadlines_and_ctrl_c_stops_everything() {
         .arg(&out)
         .spawn()
         .unwrap();
-    let until = Instant::now() + Duration::from_secs(20);
-    while !out.join("processes.json").exists() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let p = processes(&out);
     std::thread::sleep(Duration::from_millis(800));
-    let children = pids(&out);
+    let children = pids(&p);
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let sent = Instant::now();
     let status = child.wait().unwrap();
@@ -237,9 +210,9 @@ fn sixteen_follower_processes_equal_sim() {
     let tmp = tempfile::tempdir().unwrap();
     let (run, sim) = (tmp.path().join("run"), tmp.path().join("sim"));
     let before = shm_files();
-    muv(&["run", "--followers", "16", "--set", "scenario.duration=10"], &run);
-    muv(&["sim", "--followers", "16", "--set", "scenario.duration=10"], &sim);
-    assert_eq!(pids(&run).len(), 18, "physics, monitor and 16 follower processes");
+    muv_into_ok(["run", "--followers", "16", "--set", "scenario.duration=10"], &run);
+    muv_into_ok(["sim", "--followers", "16", "--set", "scenario.duration=10"], &sim);
+    assert_eq!(pids(&processes(&run)).len(), 18, "physics, monitor and 16 follower processes");
     for file in ["states.csv", "events.csv", "follower-1.csv", "follower-16.csv"] {
         assert!(std::fs::read(run.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file} differs");
     }
@@ -267,14 +240,7 @@ fn the_muv_executable_alone_runs_the_fleet() {
         .spawn()
         .unwrap();
     // Every process listed is alive during the run, under its role's name.
-    let until = Instant::now() + Duration::from_secs(30);
-    while !run.join("processes.json").exists() {
-        assert!(Instant::now() < until, "no processes.json");
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    std::thread::sleep(Duration::from_millis(20));
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("processes.json")).unwrap()).unwrap();
+    let p = processes(&run);
     let mut roles =
         vec![(p["physics"].as_u64().unwrap(), "muv-physics"), (p["monitor"].as_u64().unwrap(), "muv-monitor")];
     roles.extend(p["followers"].as_object().unwrap().values().map(|x| (x.as_u64().unwrap(), "muv-follower")));
@@ -331,8 +297,7 @@ fn a_disk_that_fills_during_muv_run_stops_it_with_its_report() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("physics.json")).unwrap()).unwrap();
     assert!(physics["error"].as_str().is_some_and(|e| e.contains("no space left on device")), "{physics}");
     assert!(leftovers(&before, dir).is_empty(), "{:?}", leftovers(&before, dir));
-    let o = Command::new(MUV).arg("report").arg(dir).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    muv_ok([OsStr::new("report"), dir.as_os_str()]);
 
     // The directory of a run killed on a full disk by an older muv: no report, no physics
     // summary, the last record of states.bin cut, events.bin empty. Rebuilt once there is room.
@@ -343,7 +308,7 @@ fn a_disk_that_fills_during_muv_run_stops_it_with_its_report() {
     let len = std::fs::metadata(&states).unwrap().len();
     std::fs::OpenOptions::new().write(true).open(&states).unwrap().set_len(len - 3).unwrap();
     std::fs::write(dir.join("events.bin"), b"").unwrap();
-    let o = Command::new(MUV).arg("report").arg(dir).output().unwrap();
+    let o = muv([OsStr::new("report"), dir.as_os_str()]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     assert!(stderr.contains("rebuilt it from the recordings"), "{stderr}");
@@ -381,7 +346,7 @@ fn a_live_runs_directory_is_never_replaced() {
             &["run", h, "--set", "scenario.duration=1", "--no-plot", "--force", "--out", d],
             &["sweep", h, "--set", "scenario.duration=1", "--grid", "controller.mu1=10,20", "--force", "--out", d],
         ];
-        tries.iter().map(|a| (a[0].to_string(), Command::new(MUV).args(*a).arg("--quiet").output().unwrap())).collect()
+        tries.iter().map(|a| (a[0].to_string(), muv([*a, &["--quiet"]].concat()))).collect()
     };
     let wait_for = |path: &Path| {
         let until = Instant::now() + Duration::from_secs(30);
@@ -432,13 +397,11 @@ fn a_live_runs_directory_is_never_replaced() {
 
     // `muv sweep --out`: a file, someone's files, a previous sweep.
     let sweep = |dir: &Path, force: bool| {
-        let mut cmd = Command::new(MUV);
-        cmd.args(["sweep", h, "--set", "scenario.duration=1", "--grid", "controller.mu1=10,20", "--quiet", "--out"]);
-        cmd.arg(dir);
-        if force {
-            cmd.arg("--force");
-        }
-        let out = cmd.output().unwrap();
+        let d = dir.to_str().unwrap();
+        let args =
+            ["sweep", h, "--set", "scenario.duration=1", "--grid", "controller.mu1=10,20", "--quiet", "--out", d];
+        let force: &[&str] = if force { &["--force"] } else { &[] };
+        let out = muv([&args[..], force].concat());
         (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
     };
     let file = tmp.path().join("a-file");

@@ -4,17 +4,8 @@
 //! engine tells its follower, so a lockstep run is the one-process run byte for byte.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-use crate::common::{leftovers, report, scenario, serial, shm_files};
-
-const MUV: &str = env!("CARGO_BIN_EXE_muv");
-
-fn muv(args: &[&str], out: &Path) -> Output {
-    let out = Command::new(MUV).args(args).args(["--quiet", "--no-plot", "--out"]).arg(out).output().unwrap();
-    assert!(out.status.success(), "muv {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    out
-}
+use crate::common::{leftovers, muv_into_ok, report, scenario, serial, shm_files};
 
 /// Column `c` of every row of follower `id`'s CSV, with its t.
 fn column(dir: &Path, id: u32, c: usize) -> Vec<(f64, f64)> {
@@ -67,8 +58,8 @@ fn lockstep_equals_sim_with_thruster_faults_fault_aware_and_a_kill_and_restart()
         "2@25",
     ];
     let before = shm_files();
-    muv(&[&["run"], &args[..]].concat(), &run);
-    muv(&[&["sim"], &args[..]].concat(), &sim);
+    muv_into_ok([&["run"], &args[..]].concat(), &run);
+    muv_into_ok([&["sim"], &args[..]].concat(), &sim);
     let mut names: Vec<String> =
         ["states", "events", "thrusters"].iter().flat_map(|n| [format!("{n}.csv"), format!("{n}.bin")]).collect();
     names.extend((1..=4).flat_map(|i| [format!("follower-{i}.csv"), format!("follower-{i}.bin")]));
@@ -117,8 +108,8 @@ fn in_real_time_a_restarted_fault_aware_process_is_told_before_its_first_sample(
     let dir = tmp.path().join("rt");
     let helix = scenario("helix");
     let before = shm_files();
-    muv(
-        &[
+    muv_into_ok(
+        [
             "run",
             helix.to_str().unwrap(),
             "--realtime",
