@@ -151,7 +151,7 @@ fn a_restart_starts_a_fresh_controller_at_exactly_its_sample() {
 /// velocity loop, whose error decays with a time constant of about M/(K12 + K22) ≈ 9 s at the
 /// paper's gains, so the fault-free start from a 2.6 m offset already takes 29.7 s. The return is
 /// as fast as the gains allow: with the paper's gains it takes ≈ 36.5 s, with K12 = K22 = 15 it is
-/// under 30 s (scripts/restart-settling.sh prints the whole table).
+/// under 30 s (scripts/restart-settling.sh makes the runs of the table in docs/results.md).
 #[test]
 fn a_restarted_follower_settles_as_fast_as_its_velocity_gains_allow() {
     let faults = plan(&["2@30"], &["2@60"]);
