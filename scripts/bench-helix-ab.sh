@@ -20,25 +20,31 @@ echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f
 echo
 echo "| case | binary | mean s | min s | max s | runs |"
 echo "| --- | --- | ---: | ---: | ---: | ---: |"
+# seconds NS: nanoseconds as seconds, rounded to the millisecond.
+seconds() {
+  local ms=$((($1 + 500000) / 1000000))
+  printf '%d.%03d' $((ms / 1000)) $((ms % 1000))
+}
 for figures in --no-plot ""; do
+  # Nanoseconds of wall time per binary: the sum, the least, the most.
   declare -A sum=() min=() max=()
   for _ in $(seq 1 "$ROUNDS"); do
     for which in old new; do
       b=$OLD; [ "$which" = new ] && b=$NEW
       rm -rf "$TMP/run"
-      s=$(date +%s.%N)
+      s=$(date +%s%N)
       # shellcheck disable=SC2086 # $figures is one flag or none
       "$b" sim topology/helix.toml --quiet $figures --out "$TMP/run" >/dev/null
-      t=$(echo "$(date +%s.%N) - $s" | bc)
-      sum[$which]=$(echo "${sum[$which]:-0} + $t" | bc)
-      min[$which]=$(echo "m=${min[$which]:-$t}; if ($t < m) $t else m" | bc)
-      max[$which]=$(echo "m=${max[$which]:-$t}; if ($t > m) $t else m" | bc)
+      t=$(($(date +%s%N) - s))
+      sum[$which]=$((${sum[$which]:-0} + t))
+      ((t < ${min[$which]:-t + 1})) && min[$which]=$t
+      ((t > ${max[$which]:-t - 1})) && max[$which]=$t
     done
   done
   for which in old new; do
     b=$OLD; [ "$which" = new ] && b=$NEW
-    printf "| helix 150 s %s | %s | %.3f | %.3f | %.3f | %s |\n" "${figures:-with figures}" "$b" \
-      "$(echo "${sum[$which]} / $ROUNDS" | bc -l)" "${min[$which]}" "${max[$which]}" "$ROUNDS"
+    printf "| helix 150 s %s | %s | %s | %s | %s | %s |\n" "${figures:-with figures}" "$b" \
+      "$(seconds $((sum[$which] / ROUNDS)))" "$(seconds "${min[$which]}")" "$(seconds "${max[$which]}")" "$ROUNDS"
   done
   unset sum min max
 done

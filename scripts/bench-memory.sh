@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Recording at fleet scale (BENCHMARKS.md §5): peak memory (max RSS, /usr/bin/time -v) and wall time
+# Recording at fleet scale (BENCHMARKS.md §5): peak memory (max RSS, GNU time's %M) and wall time
 # of `muv sim` (and of one `muv run`) at fleet scale, and the whole command against its simulation
 # loop (report.json's wall_s; for `muv run`, the physics' loop; the peak memory then is the
 # launcher's alone). Prints Markdown.
@@ -30,13 +30,13 @@ run() { # label, muv subcommand (sim | run), args…
   local label=$1 command=$2; shift 2
   for b in "${BINS[@]}"; do
     rm -rf "$TMP/run"
-    /usr/bin/time -v -o "$TMP/time" "$b" "$command" --quiet "$@" --out "$TMP/run" >/dev/null 2>&1
-    local rss wall loop disk
-    rss=$(awk -F: '/Maximum resident/ {printf "%.0f", $2/1024}' "$TMP/time")
-    wall=$(awk '/Elapsed \(wall clock\)/ {n=split($NF,a,":"); s=0; for(i=1;i<=n;i++) s=s*60+a[i]; printf "%.1f", s}' "$TMP/time")
-    loop=$(jq -r '.wall_s | . * 10 | round / 10' "$TMP/run/report.json")
+    # %M: the peak resident set in KiB; %e: the elapsed seconds.
+    /usr/bin/time -f '%M %e' -o "$TMP/time" "$b" "$command" --quiet "$@" --out "$TMP/run" >/dev/null 2>&1
+    local kib wall disk
+    read -r kib wall <"$TMP/time"
     disk=$(du -sm "$TMP/run" | cut -f1)
-    echo "| $b | $label | $rss | $wall | $loop | $disk |"
+    printf '| %s | %s | %d | %.1f | %.1f | %s |\n' "$b" "$label" $(((kib + 512) / 1024)) "$wall" \
+      "$(jq -r .wall_s "$TMP/run/report.json")" "$disk"
   done
 }
 run "helix, 4 followers, 150 s" sim topology/helix.toml

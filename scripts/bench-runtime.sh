@@ -11,8 +11,9 @@
 # [p50, p99, max] (lockstep: publishing a sample's states → last step-done), deadline_misses
 # and runtime.jitter_us [p50, p99, max] (real time: lateness of a sample's start against the
 # wall-clock schedule); from the shell the total time of each command (process start-up,
-# spawning the followers, writing the CSVs and the report included). Builds release once.
-# Ends by itself: every command runs under `timeout`; the run directories are temporary.
+# spawning the followers, writing the CSVs and the report included). Builds release once, unless
+# MUV names a muv executable. Ends by itself: every command runs under `timeout`; the run
+# directories are temporary.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -27,20 +28,22 @@ command -v jq >/dev/null || { echo "jq is needed to read report.json" >&2; exit 
 
 echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), kernel $(uname -r)"
 echo "load at start: $(cut -d' ' -f1-3 /proc/loadavg)"
-cargo build --release --quiet
-MUV=$PWD/target/release/muv
+if [[ -z "${MUV:-}" ]]; then
+    cargo build --release --quiet
+    MUV=$PWD/target/release/muv
+fi
 
 WORK=$(mktemp -d /tmp/muv-bench-runtime.XXXXXX)
 trap 'rm -rf "$WORK"' EXIT
 
 calc() { awk "BEGIN { printf \"%.9g\", $1 }"; }
-# timed OUT CMD...: runs CMD under timeout, sets T_S to its total wall time in seconds.
+# timed CMD...: runs CMD under timeout, sets T_S to its total wall time in seconds.
 timed() {
-    local t0 t1
-    t0=$(date +%s.%N)
+    local t0 ns
+    t0=$(date +%s%N)
     timeout "$TIMEOUT" "$@" >/dev/null
-    t1=$(date +%s.%N)
-    T_S=$(calc "$t1 - $t0")
+    ns=$(($(date +%s%N) - t0))
+    printf -v T_S '%d.%09d' $((ns / 1000000000)) $((ns % 1000000000))
 }
 j() { jq -r "$1" "$2"; }
 # median of the arguments

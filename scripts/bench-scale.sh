@@ -7,17 +7,18 @@
 #   NS="4 16" REPS=1 SIM_REPS=1 D=20 SIM_D=20 scripts/bench-scale.sh   # fewer
 #   CSV=docs/bench-scale.csv FIG=docs/figures/bench-scale.png scripts/bench-scale.sh
 #
-# Builds the release binary once, then per N and mode runs REPS (sim: SIM_REPS) times with
-# `--quiet --no-plot --out <tmp>` and records from report.json the wall time of the run
-# (`wall_s`: the simulation loop, start-up and output excluded), µs per sample, µs per sample
-# per follower, the real-time factor and (run) the round trip p50/p99; from /usr/bin/time (or
-# perf stat, if GNU time is missing) the context switches of the whole process tree (the
-# command and every child it waited for) and its total time. Context switches per sample are
-# given raw (start-up included) and marginal: each (mode, N) also runs once with a 0.1 s
-# scenario, and (cs - cs_0.1s) / (steps - steps_0.1s) is the cost of one more sample.
-# Writes CSV (default docs/bench-scale.csv), then draws FIG with examples/plot_scale.rs, which also
-# prints the least-squares fit of cost per sample vs N. Ends by itself: every command runs
-# under `timeout`; the run directories live in a temporary directory removed at the end.
+# Builds the release binary once (or takes MUV, a muv executable), then per N and mode runs
+# REPS (sim: SIM_REPS) times with `--quiet --no-plot --out <tmp>` and records from report.json
+# the wall time of the run (`wall_s`: the simulation loop, start-up and output excluded), µs
+# per sample, µs per sample per follower, the real-time factor and (run) the round trip
+# p50/p99; from /usr/bin/time (or perf stat, if GNU time is missing) the context switches of
+# the whole process tree (the command and every child it waited for) and its total time.
+# Context switches per sample are given raw (start-up included) and marginal: each (mode, N)
+# also runs once with a 0.1 s scenario, and (cs - cs_0.1s) / (steps - steps_0.1s) is the cost
+# of one more sample. Writes CSV (default docs/bench-scale.csv), then draws FIG with
+# examples/plot_scale.rs, which also prints the least-squares fit of cost per sample vs N. Ends
+# by itself: every command runs under `timeout`; the run directories live in a temporary
+# directory removed at the end.
 #
 # Needs, installed beforehand (the script installs nothing): cargo, jq (reads report.json), awk,
 # coreutils `timeout`; for the context-switch columns GNU time at /usr/bin/time (Debian/Ubuntu
@@ -48,9 +49,11 @@ echo "== load at start: $(cut -d' ' -f1-3 /proc/loadavg)"
 
 command -v jq >/dev/null || { echo "jq is needed to read report.json (install it first)" >&2; exit 1; }
 
-echo "== building release once"
-cargo build --release --quiet
-MUV=$ROOT/target/release/muv
+if [[ -z "${MUV:-}" ]]; then
+    echo "== building release once"
+    cargo build --release --quiet
+    MUV=$ROOT/target/release/muv
+fi
 
 # How to count context switches of a process tree.
 COUNTER=none
@@ -69,8 +72,8 @@ trap 'rm -rf "$WORK"' EXIT
 measure() {
     local meas=$WORK/meas
     rm -f "$meas"
-    local t0 t1
-    t0=$(date +%s.%N)
+    local t0 ns
+    t0=$(date +%s%N)
     case $COUNTER in
     time)
         timeout "$TIMEOUT" /usr/bin/time -o "$meas" -f '%c %w %e' "$@"
@@ -86,8 +89,8 @@ measure() {
         M_CS=NA
         ;;
     esac
-    t1=$(date +%s.%N)
-    M_CMD_S=$(calc "$t1 - $t0")
+    ns=$(($(date +%s%N) - t0))
+    printf -v M_CMD_S '%d.%09d' $((ns / 1000000000)) $((ns % 1000000000))
 }
 
 jqr() { jq -r "$1" "$2"; }

@@ -4,29 +4,33 @@
 # it finished, the detection latency, the sequence gaps, the files it left in /dev/shm and
 # whether its recordings equal `muv sim` with the same faults byte for byte (nothing lost), then
 # a final count. Usage: scripts/fault-soak.sh N   (default 10). Ends by itself: every run has a
-# 120 s timeout.
+# 120 s timeout. MUV=… picks a muv executable (default: `cargo build --release`, then
+# target/release/muv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 n=${1:-10}
-cargo build --release --quiet
+if [[ -z "${MUV:-}" ]]; then
+  cargo build --release --quiet
+  MUV=target/release/muv
+fi
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 finished=0; hangs=0; gaps_total=0; leftovers_total=0; differ=0
 printf '%-4s %-14s %-9s %-14s %-5s %-9s %-8s\n' run fault finished detection_ms gaps leftovers same_as_sim
 for i in $(seq 1 "$n"); do
   id=$(( RANDOM % 4 + 1 ))
-  at=$(( RANDOM % 18 + 1 )).$(( RANDOM % 10 ))
+  s=$(( RANDOM % 18 + 1 )) tenth=$(( RANDOM % 10 ))
+  at=$s.$tenth
   args=(--kill "$id@$at")
   fault="kill $id@$at"
   if (( i % 3 == 0 )); then
-    back=$(awk -v t="$at" 'BEGIN { print t + 1 }')
-    args+=(--restart "$id@$back")
+    args+=(--restart "$id@$(( s + 1 )).$tenth")
     fault="$fault+r"
   fi
   before=$(ls /dev/shm | grep -c '^muv' || true)
   dir="$out/run-$i"
   status=ok
-  timeout 120 target/release/muv run topology/helix.toml --set scenario.duration=20 "${args[@]}" \
+  timeout 120 "$MUV" run topology/helix.toml --set scenario.duration=20 "${args[@]}" \
     --out "$dir" --quiet --no-plot >/dev/null 2>"$dir.err" || status=$?
   after=$(ls /dev/shm | grep -c '^muv' || true)
   left=$(( after - before ))
@@ -34,11 +38,11 @@ for i in $(seq 1 "$n"); do
     finished=$(( finished + 1 ))
     read -r detection gaps < <(python3 -c "
 import json, sys
-r = json.load(open('$dir/report.json'))
+r = json.load(open(sys.argv[1]))
 d = r['runtime']['detection_ms']
-print(round(d[0], 1) if d else '-', r['runtime']['sequence_gaps'])")
+print(round(d[0], 1) if d else '-', r['runtime']['sequence_gaps'])" "$dir/report.json")
     same=yes
-    target/release/muv sim topology/helix.toml --set scenario.duration=20 "${args[@]}" \
+    "$MUV" sim topology/helix.toml --set scenario.duration=20 "${args[@]}" \
       --out "$dir-sim" --quiet --no-plot >/dev/null 2>&1 || same=no
     for f in states.bin events.bin follower-1.bin follower-2.bin follower-3.bin follower-4.bin; do
       cmp -s "$dir/$f" "$dir-sim/$f" || same=no

@@ -56,7 +56,8 @@ for f in states.csv events.csv follower-1.csv follower-2.csv follower-3.csv foll
   cmp -s "$tmp/run/$f" "$tmp/sim/$f" || { echo "two-hosts-netns: $f differs from muv sim"; exit 1; }
 done
 echo "two-hosts-netns: lockstep across two namespaces equals muv sim ($DURATION s of helix)"
-grep -A12 '"hosts"' "$tmp/run/report.json" | grep -E '"(messages|bytes)_(to|from)"' | tr -d ' ,' | paste -sd' '
+# What crossed between the two: the hosts' table of `muv report`, after the communication's.
+"$MUV" report "$tmp/run"
 
 # 2. The connection lost in the middle of a real-time run.
 ip netns exec "$A" "$MUV" run topology/helix.toml --connect "tcp/$ADDR_B:$PORT" --place 3,4@b \
