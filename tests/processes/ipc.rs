@@ -5,12 +5,14 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::thread;
 use std::time::{Duration, Instant};
 
 use muv::ipc::{self, IpcError, Role, RunId, StateMsg, StepDoneMsg, ThrustMsg, Wakeup, WakeupConfig};
+
+use crate::common::Reaped;
 
 /// Tells the re-executed test binary to act as a child process of run `<prefix>`.
 const CHILD_ENV: &str = "MUV_IPC_TEST_CHILD";
@@ -36,16 +38,6 @@ impl Drop for RunGuard {
         if let Err(e) = ipc::remove_run_files(self.run.prefix()) {
             eprintln!("cleanup of {} failed: {e}", self.run);
         }
-    }
-}
-
-/// Kills and reaps the child when the test ends, so that no process is left behind.
-struct ChildGuard(Child);
-
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
     }
 }
 
@@ -191,7 +183,7 @@ fn child_process_entry() {
 }
 
 /// Starts this test binary again as a child of run `run` and waits until its ports exist.
-fn spawn_child(run: &RunId) -> ChildGuard {
+fn spawn_child(run: &RunId) -> Reaped {
     let exe = std::env::current_exe().expect("own executable");
     let mut child = Command::new(exe)
         .args(["ipc::child_process_entry", "--exact", "--nocapture", "--test-threads=1"])
@@ -201,7 +193,7 @@ fn spawn_child(run: &RunId) -> ChildGuard {
         .spawn()
         .expect("spawn child");
     let stdout = child.stdout.take().expect("child stdout");
-    let guard = ChildGuard(child);
+    let guard = Reaped(child);
     let (tx, rx) = mpsc::channel();
     thread::spawn(move || {
         for line in BufReader::new(stdout).lines().map_while(Result::ok) {
@@ -214,7 +206,7 @@ fn spawn_child(run: &RunId) -> ChildGuard {
     guard
 }
 
-fn kill(mut child: ChildGuard) -> i32 {
+fn kill(mut child: Reaped) -> i32 {
     let pid = child.0.id() as i32;
     child.0.kill().expect("SIGKILL");
     child.0.wait().expect("reap");

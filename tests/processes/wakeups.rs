@@ -12,7 +12,7 @@
 //! and the run's files are gone at the end.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread;
@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use muv::ipc::{self, Role, RunId, StateMsg, Wakeup, WakeupConfig};
 
-use crate::common::serial;
+use crate::common::{Reaped, serial};
 
 /// Tells the re-executed test binary to be peer `<id>` of run `<prefix>`: `prefix,id,wakeup[,restart_at]`.
 const PEER_ENV: &str = "MUV_TORTURE_PEER";
@@ -58,17 +58,7 @@ fn torture_sockets() {
     torture(Wakeup::Sockets);
 }
 
-/// Kills and reaps a peer when the test ends, whatever happened.
-struct Peer(Child);
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn spawn_peer(run: &RunId, id: u32, wakeup: Wakeup, restart_at: Option<u64>) -> Peer {
+fn spawn_peer(run: &RunId, id: u32, wakeup: Wakeup, restart_at: Option<u64>) -> Reaped {
     let mut spec = format!("{},{id},{}", run.prefix(), wakeup.name());
     if let Some(k) = restart_at {
         spec += &format!(",{k}");
@@ -90,10 +80,10 @@ fn spawn_peer(run: &RunId, id: u32, wakeup: Wakeup, restart_at: Option<u64>) -> 
         }
     });
     rx.recv_timeout(Duration::from_secs(30)).expect("peer did not get ready");
-    Peer(child)
+    Reaped(child)
 }
 
-fn signal(peer: &Peer, sig: i32) {
+fn signal(peer: &Reaped, sig: i32) {
     // SAFETY: kill(2) on our own child, not yet reaped; no memory is touched.
     unsafe {
         libc::kill(peer.0.id() as i32, sig);
@@ -102,7 +92,7 @@ fn signal(peer: &Peer, sig: i32) {
 
 /// Waits until the kernel shows `peer` in `state` (`T` stopped, `Z` dead and not reaped): a
 /// signal is delivered asynchronously, and the step must not go out before it took effect.
-fn await_state(peer: &Peer, state: char) {
+fn await_state(peer: &Reaped, state: char) {
     let until = Instant::now() + Duration::from_secs(5);
     let path = format!("/proc/{}/stat", peer.0.id());
     while !std::fs::read_to_string(&path).is_ok_and(|s| s.rsplit(") ").next().is_some_and(|r| r.starts_with(state))) {
@@ -153,7 +143,7 @@ fn torture(wakeup: Wakeup) {
             })
         };
 
-        let mut peers: Vec<Option<Peer>> = (1..=PEERS).map(|id| Some(spawn_peer(&run, id, wakeup, None))).collect();
+        let mut peers: Vec<Option<Reaped>> = (1..=PEERS).map(|id| Some(spawn_peer(&run, id, wakeup, None))).collect();
         let mut pending: Vec<u32> = (1..=PEERS).collect();
         let hellos = lockstep
             .wait_step_done(ipc::HELLO_STEP, &mut pending, Instant::now() + Duration::from_secs(30), |_| {})
