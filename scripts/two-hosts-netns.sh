@@ -66,7 +66,6 @@ run_pid=$!
 sleep 2
 ip -n "$A" link set "$VA" down
 wait "$run_pid" || { echo "two-hosts-netns: the run with a lost connection failed"; exit 1; }
-cp "$tmp/cut/report.json" /tmp/cut-report.json 2>/dev/null || true
 deaths=$(grep -c '"kind": "death"' "$tmp/cut/report.json" || true)
 [ "$deaths" = 2 ] || { echo "two-hosts-netns: expected 2 deaths, the report has $deaths"; exit 1; }
 echo "two-hosts-netns: a lost connection is the death of followers 3 and 4; the run finished"
