@@ -29,6 +29,14 @@ pub enum Error {
     /// A flag or an argument is wrong.
     #[error("{0}")]
     Usage(String),
+    /// A directory given as a run's holds no report muv can read (none, or of another schema).
+    #[error("{path}: {why}")]
+    NotAReport {
+        /// The run directory, or its report.json.
+        path: String,
+        /// What is wrong with it.
+        why: String,
+    },
     /// A number of a flag outside what it can mean: a duration no wait can hold, or past the
     /// flag's bounds.
     #[error("{flag} {value}: {why}")]
@@ -327,6 +335,7 @@ impl Error {
         match self {
             Error::Scenario(_)
             | Error::Usage(_)
+            | Error::NotAReport { .. }
             | Error::Fault(_)
             | Error::ExternalFollower { .. }
             | Error::ReplayWindow { .. }

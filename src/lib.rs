@@ -26,6 +26,7 @@ pub use muv_paper as paper;
 
 pub mod error;
 pub mod replay;
+pub mod reports;
 pub mod runtime;
 pub mod sim;
 pub mod sweep;

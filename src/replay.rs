@@ -91,6 +91,39 @@ impl ReplayOutcome {
     }
 }
 
+/// `muv replay --follower I`: replays, says what it found on `out` and, where the replay
+/// differs from the recording, draws the figure (into `figure`, else the run directory's
+/// `figures/`) and, with `check`, ends with [`Error::ReplayDiffers`].
+pub fn run(cfg: &ReplayConfig, figure: Option<&Path>, check: bool, out: &mut impl std::io::Write) -> Result<(), Error> {
+    let follower = cfg.follower;
+    let o = replay(cfg)?;
+    let stdout = |e| Error::Io { path: "stdout".into(), source: e };
+    let Some(first) = o.first_divergent else {
+        return writeln!(out, "follower {follower}: {} samples replayed, identical to the recording", o.samples)
+            .map_err(stdout);
+    };
+    writeln!(
+        out,
+        "follower {follower}: {} of {} samples differ; first divergent sample {first}; events recorded {}, replayed {}; max |Δτ̄| = {:.6e}",
+        o.differing, o.samples, o.events.0, o.events.1, o.max_tau_bar_diff
+    )
+    .map_err(stdout)?;
+    let png = match figure {
+        Some(path) => path.to_path_buf(),
+        None => {
+            let run = RunDir::new(&cfg.dir);
+            std::fs::create_dir_all(run.figures()).map_err(Error::io(&run.figures()))?;
+            run.replay_figure(follower)
+        }
+    };
+    o.draw(follower, &png)?;
+    writeln!(out, "figure: {}", png.display()).map_err(stdout)?;
+    match check {
+        true => Err(Error::ReplayDiffers { follower, differing: o.differing, samples: o.samples, first }),
+        false => Ok(()),
+    }
+}
+
 /// Runs follower `cfg.follower`'s controller on its recorded inputs and compares.
 pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     let run = RunDir::new(&cfg.dir);

@@ -6,6 +6,7 @@ mod choices;
 mod roles;
 
 use clap::{Args, Parser, Subcommand};
+use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -16,7 +17,7 @@ use muv::error::Error;
 use muv::fleet::generate::{GenRequest, GraphKind};
 use muv::fleet::scenario::{Override, Scenario};
 use muv::output::digest::CsvViews;
-use muv::output::run_dir::{RunDir, Runner};
+use muv::output::run_dir::RunDir;
 use muv::paper::control::ControllerKind;
 use muv::runtime::launch::RunConfig;
 use muv::sim::SimConfig;
@@ -490,20 +491,6 @@ fn emit(text: &str) -> Result<(), Error> {
     }
 }
 
-/// The error of a `report.json` that does not parse: one of another schema (an older muv's)
-/// says so and where the changes are listed, rather than which field is missing.
-fn not_a_report(path: &std::path::Path, text: &str, e: serde_json::Error) -> Error {
-    use muv::output::report::SCHEMA;
-    let value: Option<serde_json::Value> = serde_json::from_str(text).ok();
-    match value.as_ref().and_then(|v| v.get("schema")).and_then(|s| s.as_str()) {
-        Some(schema) if schema != SCHEMA => Error::Usage(format!(
-            "{}: schema {schema}; this muv reads {SCHEMA} (docs/report.md lists the changes)",
-            path.display()
-        )),
-        _ => Error::Usage(format!("{}: not a {SCHEMA} file: {e}", path.display())),
-    }
-}
-
 /// A flag raised by SIGINT, SIGTERM and SIGHUP, for the commands that stop cleanly on one
 /// (`muv sim`, `muv run` and the processes it starts, `muv sweep`, `muv agent`); the others
 /// keep the default, which ends them.
@@ -579,69 +566,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 None => Ok(()),
             }
         }
-        Some(Command::Report(args)) => {
-            let mut reports = Vec::new();
-            for dir in &args.dirs {
-                let run_dir = RunDir::new(dir);
-                let unfinished = run_dir.unfinished();
-                if unfinished == Some(Runner::Run) {
-                    // A `muv run` whose launcher died before writing it: rebuilt from the recordings.
-                    let report = muv::runtime::launch::rebuild(dir)?;
-                    eprintln!(
-                        "{}: no report.json (its launcher did not finish); rebuilt it from the recordings",
-                        dir.display()
-                    );
-                    for w in muv::runtime::launch::warnings(&report) {
-                        eprintln!("muv: warning: {w}");
-                    }
-                    reports.push(report);
-                    continue;
-                }
-                if unfinished == Some(Runner::Sim) {
-                    // A `muv sim` killed before its end: rebuilt from the recordings.
-                    let report = muv::sim::rebuild(dir)?;
-                    let death = report.faults.iter().find(|f| f.kind == muv::output::report::FaultKind::PhysicsDeath);
-                    let when = death.map_or("after its last sample".into(), |f| format!("at t = {} s", f.at_s));
-                    eprintln!(
-                        "{}: no report.json (its muv sim was killed {when}); rebuilt it from the recordings",
-                        dir.display()
-                    );
-                    reports.push(report);
-                    continue;
-                }
-                let path = run_dir.report();
-                let bytes = std::fs::read(&path)
-                    .map_err(|_| Error::Usage(format!("{}: not a run directory (no report.json)", dir.display())))?;
-                // A file cut inside a character is still a broken report, not a missing one.
-                let text = String::from_utf8_lossy(&bytes);
-                let report: muv::output::report::Report =
-                    serde_json::from_str(&text).map_err(|e| not_a_report(&path, &text, e))?;
-                reports.push(report);
-            }
-            // The links' table follows when some run had links that lost or delayed packets.
-            let links = muv::output::table::links(&reports);
-            let links = if links.is_empty() { links } else { format!("\nlinks (docs/model.md §10):\n{links}") };
-            // And the hosts' table when some run had followers on agents.
-            let hosts = muv::output::table::hosts(&reports);
-            let links =
-                if hosts.is_empty() { links } else { format!("{links}\nhosts (docs/runtime.md §7):\n{hosts}") };
-            if args.markdown {
-                // The faults' table follows when some run had a thruster fault or a restart.
-                let named: Vec<(String, &muv::output::report::Report)> = args
-                    .dirs
-                    .iter()
-                    .map(|d| {
-                        d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned())
-                    })
-                    .zip(&reports)
-                    .collect();
-                let faults = muv::output::table::faults(&named);
-                let faults = if faults.is_empty() { faults } else { format!("\nfaults:\n{faults}") };
-                emit(&(muv::output::table::results(&reports) + &links + &faults))
-            } else {
-                emit(&(muv::output::comm::table(&reports) + &links))
-            }
-        }
+        Some(Command::Report(args)) => emit(&muv::reports::tables(&args.dirs, args.markdown)?),
         Some(Command::Plot(args)) => {
             let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;
             eprintln!("{} files in {}", files.len(), RunDir::new(&args.dir).figures().display());
@@ -702,37 +627,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 from_s: args.from,
                 to_s: args.to,
             };
-            let o = muv::replay::replay(&cfg)?;
-            match o.first_divergent {
-                None => {
-                    println!("follower {}: {} samples replayed, identical to the recording", follower, o.samples)
-                }
-                Some(first) => {
-                    println!(
-                        "follower {}: {} of {} samples differ; first divergent sample {first}; events recorded {}, replayed {}; max |Δτ̄| = {:.6e}",
-                        follower, o.differing, o.samples, o.events.0, o.events.1, o.max_tau_bar_diff
-                    );
-                    let png = match &args.figure {
-                        Some(path) => path.clone(),
-                        None => {
-                            let run = muv::output::run_dir::RunDir::new(&args.dir);
-                            std::fs::create_dir_all(run.figures()).map_err(Error::io(&run.figures()))?;
-                            run.replay_figure(follower)
-                        }
-                    };
-                    o.draw(follower, &png)?;
-                    println!("figure: {}", png.display());
-                    if args.check {
-                        return Err(Error::ReplayDiffers {
-                            follower,
-                            differing: o.differing,
-                            samples: o.samples,
-                            first,
-                        });
-                    }
-                }
-            }
-            Ok(())
+            muv::replay::run(&cfg, args.figure.as_deref(), args.check, &mut std::io::stdout().lock())
         }
         Some(Command::Gen(args)) => {
             let req = GenRequest {
@@ -756,36 +651,8 @@ fn run(cli: Cli) -> Result<(), Error> {
                 .map_err(|source| Error::Json { what: "the bounds".into(), source })?;
             emit(&(json + "\n"))
         }
-        None => {
-            let common = RunArgs {
-                scenario: Some(default_scenario()),
-                followers: None,
-                controller: ControllerKind::AfxdoEt,
-                out: None,
-                overrides: Vec::new(),
-                quiet: false,
-                force: false,
-                no_plot: false,
-                csv: CsvViews::Auto,
-            };
-            let args = MultiArgs {
-                common: common.clone(),
-                realtime: None,
-                deadline_ms: None,
-                hang_limit_ms: None,
-                faults: FaultArgs::default(),
-                wakeup: WakeupArgs::default(),
-                connect: Vec::new(),
-                place: Vec::new(),
-                pack: 1,
-                follower_cmd: Vec::new(),
-                join_timeout_ms: None,
-            };
-            let (cfg, _fleet) = args.config()?;
-            let stop = stop_on_signals()?;
-            let outcome = muv::runtime::launch::run(&cfg, &stop)?;
-            after_run(&common, &outcome, &stop)
-        }
+        // No command: `muv run` of the default scenario, every flag at its default.
+        None => run(Cli::parse_from([OsString::from("muv"), "run".into(), default_scenario().into()])),
         Some(Command::Clean(args)) => {
             let mut failed = 0;
             for c in muv::runtime::stale::clean(args.dry_run) {

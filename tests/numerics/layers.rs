@@ -34,6 +34,7 @@ const TOP: &[(&str, &[&str])] = &[
     ("sweep", &["error", "sim"]),
     ("replay", &["error"]),
     ("runtime", &["error", "sim"]),
+    ("reports", &["error", "sim", "runtime"]),
 ];
 
 /// The crates below, as the top crate re-exports them (`crate::fleet` is `muv_fleet`).

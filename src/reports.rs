@@ -1,0 +1,90 @@
+//! `muv report DIR…`: the reports of run directories as tables, each read from its report.json
+//! or, for a run that was killed before writing one, rebuilt from its recordings.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::Error;
+use crate::output::report::{FaultKind, Report, SCHEMA};
+use crate::output::run_dir::{RunDir, Runner};
+use crate::output::{comm, table};
+
+/// The report of the run in `dir`: read, or rebuilt (said on stderr) when its `muv run`
+/// launcher or its `muv sim` died before writing it.
+pub fn read_or_rebuild(dir: &Path) -> Result<Report, Error> {
+    let run_dir = RunDir::new(dir);
+    match run_dir.unfinished() {
+        Some(Runner::Run) => {
+            let report = crate::runtime::launch::rebuild(dir)?;
+            eprintln!(
+                "{}: no report.json (its launcher did not finish); rebuilt it from the recordings",
+                dir.display()
+            );
+            for w in crate::runtime::launch::warnings(&report) {
+                eprintln!("muv: warning: {w}");
+            }
+            Ok(report)
+        }
+        Some(Runner::Sim) => {
+            let report = crate::sim::rebuild(dir)?;
+            let death = report.faults.iter().find(|f| f.kind == FaultKind::PhysicsDeath);
+            let when = death.map_or("after its last sample".into(), |f| format!("at t = {} s", f.at_s));
+            eprintln!(
+                "{}: no report.json (its muv sim was killed {when}); rebuilt it from the recordings",
+                dir.display()
+            );
+            Ok(report)
+        }
+        None => {
+            let path = run_dir.report();
+            let bytes = std::fs::read(&path).map_err(|_| Error::NotAReport {
+                path: dir.display().to_string(),
+                why: "not a run directory (no report.json)".into(),
+            })?;
+            // A file cut inside a character is still a broken report, not a missing one.
+            let text = String::from_utf8_lossy(&bytes);
+            serde_json::from_str(&text).map_err(|e| not_a_report(&path, &text, e))
+        }
+    }
+}
+
+/// The error of a `report.json` that does not parse: one of another schema (an older muv's)
+/// says so and where the changes are listed, rather than which field is missing.
+fn not_a_report(path: &Path, text: &str, e: serde_json::Error) -> Error {
+    let value: Option<serde_json::Value> = serde_json::from_str(text).ok();
+    let why = match value.as_ref().and_then(|v| v.get("schema")).and_then(|s| s.as_str()) {
+        Some(schema) if schema != SCHEMA => {
+            format!("schema {schema}; this muv reads {SCHEMA} (docs/report.md lists the changes)")
+        }
+        _ => format!("not a {SCHEMA} file: {e}"),
+    };
+    Error::NotAReport { path: path.display().to_string(), why }
+}
+
+/// What `muv report` prints for the runs in `dirs`: the communication table (with `markdown`,
+/// the results table and, where some run had a thruster fault or a restart, the faults'), then
+/// the links' table where some run's links lost or delayed packets and the hosts' where some
+/// run had followers on agents.
+pub fn tables(dirs: &[PathBuf], markdown: bool) -> Result<String, Error> {
+    let reports = dirs.iter().map(|d| read_or_rebuild(d)).collect::<Result<Vec<_>, _>>()?;
+    let mut text = if markdown { table::results(&reports) } else { comm::table(&reports) };
+    let links = table::links(&reports);
+    if !links.is_empty() {
+        text += &format!("\nlinks (docs/model.md §10):\n{links}");
+    }
+    let hosts = table::hosts(&reports);
+    if !hosts.is_empty() {
+        text += &format!("\nhosts (docs/runtime.md §7):\n{hosts}");
+    }
+    if markdown {
+        let named: Vec<(String, &Report)> = dirs
+            .iter()
+            .map(|d| d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned()))
+            .zip(&reports)
+            .collect();
+        let faults = table::faults(&named);
+        if !faults.is_empty() {
+            text += &format!("\nfaults:\n{faults}");
+        }
+    }
+    Ok(text)
+}
