@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use serde::de::DeserializeOwned;
 
-use super::record::{EventRow, RecordError, Records};
+use super::record::{self, EventRow, RecordError, Records};
 use super::report::{Fault, FaultKind, FollowerCount};
 use super::run_dir::RunDir;
 use muv_fleet::engine::StateSample;
@@ -95,17 +95,58 @@ pub fn follower_logs(dir: &RunDir, scenario: &Scenario, dt: f64, min_missed: u64
     Ok(logs)
 }
 
-/// The whole samples of `states.bin` (one record per vehicle each; a physics killed in the
-/// middle of a sample's states leaves part of one, not counted): how far a physics that died
-/// got. 0 without the file.
+/// The whole samples `states.bin` holds (one record per vehicle each), from the count of record
+/// bytes in its header: the file itself is not read, so the physics may be writing it. A
+/// recording of a physics that died holds part of its last sample until
+/// [`RunDir::trim_recordings`] cuts it to whole records: then this is how far the physics got.
+/// 0 without the file.
 pub fn whole_samples(dir: &RunDir, scenario: &Scenario) -> Result<u64, RecordError> {
-    let per_sample = scenario.file.followers.len() as u64 + 1;
-    let mut n = 0u64;
-    for s in records::<StateSample>(&dir.states_bin())?.into_iter().flatten() {
-        s?;
-        n += 1;
+    let Some(bytes) = record::recorded_bytes(&dir.states_bin())? else {
+        return Ok(0);
+    };
+    let vehicles: Vec<u32> = std::iter::once(0).chain(scenario.follower_ids()).collect();
+    samples_in(bytes as u64, &vehicles, scenario.steps())
+}
+
+/// How many whole samples of at most `steps` fill `bytes` record bytes of `states.bin`, a
+/// sample being one record per vehicle of `vehicles` (ids, the leader's 0 first).
+///
+/// A record's length depends on the sample only through the encoding of its step (a varint:
+/// the same over long runs of steps), so the samples are counted run by run, each run's end
+/// found by bisection.
+fn samples_in(bytes: u64, vehicles: &[u32], steps: u64) -> Result<u64, RecordError> {
+    let step_len = |k: u64| record::encoded_len(&k).map(|l| l as u64);
+    let mut rest = 0;
+    for &id in vehicles {
+        let sample = StateSample {
+            step: 0,
+            id,
+            alive: true,
+            eta: [0.0; 6],
+            nu: [0.0; 6],
+            eta_dot: [0.0; 6],
+            disturbance: [0.0; 6],
+        };
+        rest += record::encoded_len(&sample)? as u64 - step_len(0)?;
     }
-    Ok(n / per_sample)
+    let (mut k, mut left) = (0, bytes);
+    while k < steps {
+        let len = step_len(k)?;
+        let sample_len = rest + vehicles.len() as u64 * len;
+        // The steps k..end encode their step in `len` bytes.
+        let (mut lo, mut end) = (k, steps);
+        while end - lo > 1 {
+            let mid = lo + (end - lo) / 2;
+            if step_len(mid)? == len { lo = mid } else { end = mid }
+        }
+        let fit = left / sample_len;
+        if fit < end - k {
+            return Ok(k + fit);
+        }
+        left -= (end - k) * sample_len;
+        k = end;
+    }
+    Ok(k)
 }
 
 /// The transmissions `events.bin` holds per follower; `None` when it holds none (a monitor that
@@ -121,6 +162,39 @@ pub fn recorded_events(dir: &RunDir) -> Result<Option<BTreeMap<u32, u64>>, Recor
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_header_count_says_how_many_whole_samples_a_recording_holds() {
+        // Steps across the varint boundary at 251, ids of one and three bytes.
+        let vehicles = [0u32, 3, 300];
+        let mut lens = Vec::new();
+        for step in 0..300u64 {
+            let len: usize = vehicles
+                .iter()
+                .map(|&id| {
+                    let s = StateSample {
+                        step,
+                        id,
+                        alive: step % 2 == 0,
+                        eta: [1.5; 6],
+                        nu: [-2.0; 6],
+                        eta_dot: [0.25; 6],
+                        disturbance: [3.0; 6],
+                    };
+                    record::encoded_len(&s).unwrap()
+                })
+                .sum();
+            lens.push(len as u64);
+        }
+        let mut total = 0;
+        for (k, len) in lens.iter().enumerate() {
+            assert_eq!(samples_in(total, &vehicles, 300).unwrap(), k as u64);
+            assert_eq!(samples_in(total + len - 1, &vehicles, 300).unwrap(), k as u64);
+            total += len;
+        }
+        assert_eq!(samples_in(total, &vehicles, 300).unwrap(), 300);
+        assert_eq!(samples_in(total * 2, &vehicles, 300).unwrap(), 300);
+    }
 
     fn sample(step: u64, event: bool, seq: u64) -> FollowerSample {
         FollowerSample {

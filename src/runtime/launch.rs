@@ -8,11 +8,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::error::Error;
-use crate::fleet::engine::StateSample;
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
-use crate::output::record;
 use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunFacts, RunInfo, RunMode};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
@@ -343,7 +341,10 @@ impl<'a> Launcher<'a> {
             interrupt(&self.children.physics);
         }
         if self.monitor_ended_at.is_none() && matches!(self.children.monitor.try_wait(), Ok(Some(_))) {
-            self.monitor_ended_at = Some(recorded_samples(&self.dir, &self.scenario)? as f64 * self.scenario.dt());
+            self.monitor_ended_at = Some(
+                crate::output::gather::whole_samples(&RunDir::new(&self.dir), &self.scenario)? as f64
+                    * self.scenario.dt(),
+            );
         }
         match self.children.physics.try_wait() {
             Ok(Some(status)) => Ok(Flow::Done(Some(status))),
@@ -743,58 +744,6 @@ pub fn warnings(report: &Report) -> Vec<String> {
     out
 }
 
-/// The whole samples `states.bin` holds now (the physics may be writing it), from the count
-/// of record bytes in its header: the file itself is not read. None before the physics has
-/// created it.
-fn recorded_samples(dir: &Path, scenario: &Scenario) -> Result<u64, Error> {
-    let Some(bytes) = record::recorded_bytes(&RunDir::new(dir).states_bin())? else {
-        return Ok(0);
-    };
-    let vehicles: Vec<u32> = std::iter::once(0).chain(scenario.follower_ids()).collect();
-    Ok(whole_samples(bytes as u64, &vehicles, scenario.steps())?)
-}
-
-/// How many whole samples of at most `steps` fill `bytes` record bytes of `states.bin`, a
-/// sample being one record per vehicle of `vehicles` (ids, the leader's 0 first).
-///
-/// A record's length depends on the sample only through the encoding of its step (a varint:
-/// the same over long runs of steps), so the samples are counted run by run, each run's end
-/// found by bisection.
-fn whole_samples(bytes: u64, vehicles: &[u32], steps: u64) -> Result<u64, crate::output::record::RecordError> {
-    let step_len = |k: u64| record::encoded_len(&k).map(|l| l as u64);
-    let mut rest = 0;
-    for &id in vehicles {
-        let sample = StateSample {
-            step: 0,
-            id,
-            alive: true,
-            eta: [0.0; 6],
-            nu: [0.0; 6],
-            eta_dot: [0.0; 6],
-            disturbance: [0.0; 6],
-        };
-        rest += record::encoded_len(&sample)? as u64 - step_len(0)?;
-    }
-    let (mut k, mut left) = (0, bytes);
-    while k < steps {
-        let len = step_len(k)?;
-        let sample_len = rest + vehicles.len() as u64 * len;
-        // The steps k..end encode their step in `len` bytes.
-        let (mut lo, mut end) = (k, steps);
-        while end - lo > 1 {
-            let mid = lo + (end - lo) / 2;
-            if step_len(mid)? == len { lo = mid } else { end = mid }
-        }
-        let fit = left / sample_len;
-        if fit < end - k {
-            return Ok(k + fit);
-        }
-        left -= (end - k) * sample_len;
-        k = end;
-    }
-    Ok(k)
-}
-
 /// Says what the start of a run removed of runs killed earlier (nothing when nothing was).
 fn report_cleanup(cleaned: &[stale::Cleaned], quiet: bool) {
     for c in cleaned {
@@ -848,42 +797,4 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());
     RunDir::new(dir).remove_temporaries()?;
     gather(dir, &scenario, &cfg, wall_s, false, None, Vec::new())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_header_count_says_how_many_whole_samples_a_recording_holds() {
-        // Steps across the varint boundary at 251, ids of one and three bytes.
-        let vehicles = [0u32, 3, 300];
-        let mut lens = Vec::new();
-        for step in 0..300u64 {
-            let len: usize = vehicles
-                .iter()
-                .map(|&id| {
-                    let s = StateSample {
-                        step,
-                        id,
-                        alive: step % 2 == 0,
-                        eta: [1.5; 6],
-                        nu: [-2.0; 6],
-                        eta_dot: [0.25; 6],
-                        disturbance: [3.0; 6],
-                    };
-                    record::encoded_len(&s).unwrap()
-                })
-                .sum();
-            lens.push(len as u64);
-        }
-        let mut total = 0;
-        for (k, len) in lens.iter().enumerate() {
-            assert_eq!(whole_samples(total, &vehicles, 300).unwrap(), k as u64);
-            assert_eq!(whole_samples(total + len - 1, &vehicles, 300).unwrap(), k as u64);
-            total += len;
-        }
-        assert_eq!(whole_samples(total, &vehicles, 300).unwrap(), 300);
-        assert_eq!(whole_samples(total * 2, &vehicles, 300).unwrap(), 300);
-    }
 }
