@@ -261,9 +261,8 @@ fn pass(
             false => Ok(()),
         });
         let pass = follower_pass(dir, scenario, info, derive_events, views);
-        let other = other.join().unwrap_or_else(|_| {
-            Err(RecordError::Format { path: dir.states_csv().display().to_string(), reason: "writer panicked".into() })
-        });
+        // A panic of the writer is a bug of muv: it stays a panic, not a file's format error.
+        let other = other.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
         other.and(pass)
     })
 }

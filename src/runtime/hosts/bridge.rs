@@ -606,13 +606,18 @@ impl Bridge {
             eprintln!("muv: warning: {n}");
         }
         self.quit.store(true, Ordering::SeqCst);
-        let mut failed = None;
+        let (mut failed, mut panicked) = (None, None);
         for t in self.threads {
             match t.join() {
                 Ok(Err(e)) => failed = failed.or(Some(e)),
                 Ok(Ok(())) => {}
-                Err(_) => failed = failed.or(Some(Error::Usage("a bridge thread panicked".into()))),
+                Err(panic) => panicked = panicked.or(Some(panic)),
             }
+        }
+        // A thread's panic is a bug of muv: it stays a panic (once every thread is joined),
+        // never an error the user would look for in their input.
+        if let Some(panic) = panicked {
+            std::panic::resume_unwind(panic);
         }
         if let Some(e) = failed {
             return Err(e);
