@@ -29,6 +29,9 @@ pub enum Error {
     /// A flag or an argument is wrong.
     #[error("{0}")]
     Usage(String),
+    /// The followers' placement on agents cannot run.
+    #[error(transparent)]
+    Place(#[from] PlaceError),
     /// A directory given as a run's holds no report muv can read (none, or of another schema).
     #[error("{path}: {why}")]
     NotAReport {
@@ -336,6 +339,7 @@ impl Error {
             Error::Scenario(_)
             | Error::Usage(_)
             | Error::NotAReport { .. }
+            | Error::Place(_)
             | Error::Fault(_)
             | Error::ExternalFollower { .. }
             | Error::ReplayWindow { .. }
@@ -408,4 +412,49 @@ mod tests {
         let odd: Vec<u32> = (1..=40).filter(|i| i % 2 == 1).collect();
         assert!(super::id_ranges(&odd).ends_with(", … (20 followers)"), "{}", super::id_ranges(&odd));
     }
+}
+
+/// A placement (`--connect`, `--place`) that cannot run; input the user can fix.
+#[derive(Debug, thiserror::Error)]
+pub enum PlaceError {
+    /// Agents named, no follower placed on one.
+    #[error("--connect without --place: no follower is placed on an agent")]
+    ConnectWithoutPlace,
+    /// Followers placed on agents by a muv that cannot reach agents.
+    #[error(
+        "--place: this muv was built without the `hosts` feature (Zenoh); build it with `cargo build --release --features hosts`"
+    )]
+    NoHostsFeature,
+    /// Followers placed, no agent to reach.
+    #[error("--place needs --connect ENDPOINT (where the agents listen)")]
+    PlaceWithoutConnect,
+    /// A placed id that is no follower of the scenario.
+    #[error("--place {place}: the scenario has no follower {id}")]
+    NoSuchFollower {
+        /// The placement as given.
+        place: String,
+        /// The id.
+        id: u32,
+    },
+    /// A follower placed on two agents (or twice on one).
+    #[error("--place {place}: follower {id} is placed twice")]
+    PlacedTwice {
+        /// The second placement naming it.
+        place: String,
+        /// The id.
+        id: u32,
+    },
+    /// A planned kill or restart of a follower on an agent: the physics injects faults by pid.
+    #[error(
+        "--kill/--restart of follower {id}: it runs on agent {agent}; faults are injected by pid on the physics' host only (kill its process on its host instead)"
+    )]
+    RemoteFault {
+        /// The follower.
+        id: u32,
+        /// Its agent.
+        agent: String,
+    },
+    /// Remote followers with socket wake-ups, which the bridge does not relay.
+    #[error("--place: remote followers are bridged with --wakeup futex only")]
+    SocketsWakeup,
 }

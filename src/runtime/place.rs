@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
 
-use crate::error::Error;
+use crate::error::{Error, PlaceError};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::Scenario;
 
@@ -116,43 +116,35 @@ impl Placement {
     pub fn validate(&self, scenario: &Scenario, faults: &FaultPlan, wakeup: crate::ipc::Wakeup) -> Result<(), Error> {
         if self.is_local() {
             if !self.connect.is_empty() {
-                return Err(Error::Usage("--connect without --place: no follower is placed on an agent".into()));
+                return Err(PlaceError::ConnectWithoutPlace.into());
             }
             return Ok(());
         }
         if !cfg!(feature = "hosts") {
-            return Err(Error::Usage(
-                "--place: this muv was built without the `hosts` feature (Zenoh); build it with \
-                 `cargo build --release --features hosts`"
-                    .into(),
-            ));
+            return Err(PlaceError::NoHostsFeature.into());
         }
         if self.connect.is_empty() {
-            return Err(Error::Usage("--place needs --connect ENDPOINT (where the agents listen)".into()));
+            return Err(PlaceError::PlaceWithoutConnect.into());
         }
         let ids = scenario.follower_ids();
         let mut seen = std::collections::BTreeSet::new();
         for p in &self.places {
             for id in &p.followers {
                 if !ids.contains(id) {
-                    return Err(Error::Usage(format!("--place {p}: the scenario has no follower {id}")));
+                    return Err(PlaceError::NoSuchFollower { place: p.to_string(), id: *id }.into());
                 }
                 if !seen.insert(*id) {
-                    return Err(Error::Usage(format!("--place {p}: follower {id} is placed twice")));
+                    return Err(PlaceError::PlacedTwice { place: p.to_string(), id: *id }.into());
                 }
             }
         }
         for id in seen {
             if faults.kills.iter().any(|k| k.id == id) || faults.restarts.iter().any(|r| r.id == id) {
-                return Err(Error::Usage(format!(
-                    "--kill/--restart of follower {id}: it runs on agent {}; faults are injected by pid on the \
-                     physics' host only (kill its process on its host instead)",
-                    self.agent_of(id).unwrap_or("?")
-                )));
+                return Err(PlaceError::RemoteFault { id, agent: self.agent_of(id).unwrap_or("?").to_string() }.into());
             }
         }
         if wakeup != crate::ipc::Wakeup::Futex {
-            return Err(Error::Usage("--place: remote followers are bridged with --wakeup futex only".into()));
+            return Err(PlaceError::SocketsWakeup.into());
         }
         Ok(())
     }
