@@ -171,7 +171,7 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     };
     journal.end()?;
     if !cfg.quiet {
-        eprint!("{}", run_dir::summary_table(&report));
+        eprint!("{}", crate::output::table::summary_table(&report));
         eprintln!("run directory: {}", out.path().display());
     }
     if let Some(e) = Error::no_space(out.path(), &report) {

@@ -332,7 +332,8 @@ pub fn run_with(cfg: &SweepConfig, force: bool, stop: &AtomicBool) -> Result<Swe
         crate::sim::refuse_external(s, "muv sweep")?;
         cfg.faults.validate(s)?;
         cfg.faults.into_scenario(s);
-        crate::output::run_dir::check_room(None, s, crate::output::digest::CsvViews::None, threads)?;
+        crate::output::room::check_room(None, s, crate::output::digest::CsvViews::None, threads)
+            .map_err(crate::output::run_dir::RunDirError::from)?;
     }
     let mut follower_ids: Vec<u32> = Vec::new();
     for id in scenarios.iter().flat_map(|s| s.follower_ids()) {

@@ -22,7 +22,7 @@ use muv_fleet::engine::{Divergence, Plant, Recorder, StateSample};
 use muv_fleet::link::LinkSample;
 use muv_fleet::scenario::Scenario;
 // The `--csv` choice, which [`finish`] takes.
-pub use crate::run_dir::{AUTO_CSV_BYTES, CsvViews};
+pub use crate::room::{AUTO_CSV_BYTES, CsvViews};
 use muv_paper::control::FollowerSample;
 
 /// The recordings of a one-process run, written as it goes: `states.bin`, `follower-<i>.bin`,

@@ -29,5 +29,6 @@ pub mod plot;
 pub mod progress;
 pub mod record;
 pub mod report;
+pub mod room;
 pub mod run_dir;
 pub mod table;

@@ -137,7 +137,7 @@ pub const HEADER: usize = 16;
 // The most bytes one record of each recording takes, from bincode's standard encoding: an f64 is
 // 8 bytes, a bool 1, an integer a varint of at most 9 bytes (u64) or 5 (u32). A writer reserves
 // this much per record before a sample, and the free-space check counts it
-// (`run_dir::disk_size`): one number for both (the tests check each against `encoded_len`).
+// (`room::disk_size`): one number for both (the tests check each against `encoded_len`).
 const VARINT_U64: usize = 9;
 const VARINT_U32: usize = 5;
 /// Bytes of a [`StateSample`] record at most: step, id, alive, η, ν, η̇, f.
@@ -226,7 +226,7 @@ pub fn encoded_len<T: Serialize>(item: &T) -> Result<usize, RecordError> {
 /// The file grows by doubling (sparse); [`BinWriter::finish`] (or dropping the writer) cuts it
 /// to its records, and [`trim`] does it for the file of a killed process. A store into a page of
 /// a sparse file that the file system cannot back is SIGBUS, so the writer stores only into
-/// bytes whose blocks it has allocated ([`allocate`]): it allocates [`POPULATE_BYTES`] ahead at
+/// bytes whose blocks it has allocated ([`allocate`](crate::atomic::allocate)): it allocates [`POPULATE_BYTES`] ahead at
 /// a time, and a full file system is a [`RecordError::NoSpace`] of the push or of
 /// [`BinWriter::reserve`], before any byte of the record is stored.
 pub struct BinWriter<T> {
@@ -611,7 +611,7 @@ impl Line {
 
 // The bytes of a row of each CSV view, upper estimates from real runs (a row's numbers are as
 // long as their shortest round-trip text): the free-space check counts them
-// (`run_dir::disk_size`), `--csv auto` weighs the first two (`run_dir::csv_size`).
+// (`room::disk_size`), `--csv auto` weighs the first two (`room::csv_size`).
 /// Bytes of a vehicle state's row of states.csv (helix: 321 B).
 pub const CSV_STATE_ROW: u64 = 330;
 /// Bytes of a follower's row of `follower-<id>.csv`, without age columns (helix: 780 B).

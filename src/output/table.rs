@@ -192,6 +192,32 @@ pub fn faults(runs: &[(String, &Report)]) -> String {
     s
 }
 
+/// The short table printed after a run.
+pub fn summary_table(report: &Report) -> String {
+    let mut s = format!(
+        "{} / {} / {}: {} samples in {:.3} s wall ({:.0}x real time)\n",
+        report.scenario, report.controller, report.mode, report.steps, report.wall_s, report.realtime_factor
+    );
+    if let Some(d) = &report.diverged {
+        s += &format!("diverged: {d}; the numbers below cover the samples before\n");
+    }
+    s += "follower  events  savings%  max interval s  RMS err >20s  settling s  final err\n";
+    let opt = |x: Option<f64>, prec: usize| x.map_or("-".to_string(), |v| format!("{v:.prec$}"));
+    for f in &report.followers {
+        s += &format!(
+            "{:>8}  {:>6}  {:>8.2}  {:>14}  {:>12}  {:>10}  {:>9}\n",
+            f.id,
+            f.events,
+            f.savings_pct,
+            opt(f.inter_event_s.max, 2),
+            opt(f.rms_formation_error_after_20s, 4),
+            opt(f.settling_time_s, 2),
+            opt(f.final_formation_error, 5),
+        );
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::exponent;

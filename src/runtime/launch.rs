@@ -422,7 +422,7 @@ impl<'a> Launcher<'a> {
         // The disk filled: the physics stopped the run at the sample it could not record.
         if let Some(e) = Error::no_space(&dir, &report) {
             if !self.cfg.quiet {
-                eprint!("{}", run_dir::summary_table(&report));
+                eprint!("{}", crate::output::table::summary_table(&report));
                 eprintln!("run directory: {}", dir.display());
             }
             return Err(e);
@@ -441,7 +441,7 @@ impl<'a> Launcher<'a> {
             return Err(Error::PhysicsFailed { why, dir: dir.display().to_string() });
         }
         if !self.cfg.quiet {
-            eprint!("{}", run_dir::summary_table(&report));
+            eprint!("{}", crate::output::table::summary_table(&report));
             eprintln!("run directory: {}", dir.display());
         }
         Ok(RunOutcome { dir, report })

@@ -21,7 +21,7 @@ use crate::ipc::{
 use crate::output::atomic;
 use crate::output::record::{BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST_RECORD_MAX, ThrustRow};
 use crate::output::report::{Fault, FaultKind, NoSpace};
-use crate::output::run_dir::{self, RunDir};
+use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
 use crate::runtime::process::{self, ProcessRole};
 use crate::runtime::{self, Flow, PhysicsSummary};
@@ -530,8 +530,10 @@ impl<'a> PhysicsProcess<'a> {
         let log_bytes = params.steps as usize * (n + 1) * STATE_RECORD_MAX;
         let log = BinWriter::<StateSample>::create(&RunDir::new(&cfg.dir).states_bin(), log_bytes)?;
         // The summary's room, taken now: a disk that fills during the run still takes it.
-        let summary_room =
-            atomic::reserve(&runtime::physics_summary_path(&cfg.dir), run_dir::physics_summary_size(&scenario))?;
+        let summary_room = atomic::reserve(
+            &runtime::physics_summary_path(&cfg.dir),
+            crate::output::room::physics_summary_size(&scenario),
+        )?;
         let plant = Plant::new(&scenario);
         let thrusters = if plant.has_thruster_faults() {
             let bytes = params.steps as usize * n * THRUST_RECORD_MAX;

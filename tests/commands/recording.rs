@@ -9,7 +9,7 @@ use std::process::Command;
 use muv::fleet::generate::{GenRequest, GraphKind, write_fleet};
 use muv::fleet::scenario::Scenario;
 use muv::output::digest::{AUTO_CSV_BYTES, CsvViews};
-use muv::output::run_dir::csv_size as csv_bytes;
+use muv::output::room::csv_size as csv_bytes;
 
 use crate::common::{MUV, Tmpfs, muv, muv_into, muv_into_ok, scenario};
 

@@ -280,7 +280,7 @@ pub fn run_on_a_filling_disk(command: &str) -> Option<FilledRun> {
     for duration in [150u64, 600, 2400] {
         let set = format!("scenario.duration={duration}");
         let s = muv::fleet::scenario::Scenario::load(&scenario("helix"), &[set.parse().unwrap()]).unwrap();
-        let (estimate, _) = muv::output::run_dir::run_size(&s, CsvViews::None).unwrap();
+        let (estimate, _) = muv::output::room::run_size(&s, CsvViews::None).unwrap();
         let fs = Tmpfs::mount(&(estimate + (1 << 20)).to_string())?;
         let dir = fs.path().join("run");
         let child = Command::new(MUV)
