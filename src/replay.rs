@@ -27,7 +27,8 @@ use crate::fleet::link::Network;
 use crate::fleet::scenario::neighbour_slots;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::output::plot::replay::{self as replay_figure, ReplayFigure};
-use crate::output::report::FaultKind;
+use crate::output::record::RunRecord;
+use crate::output::report::{FaultKind, Report};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::{Follower, FollowerSample, NeighbourState};
 use crate::paper::math::{Num, Vector6};
@@ -129,67 +130,11 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     let run = RunDir::new(&cfg.dir);
     let (report, record) = run.read_record()?;
     let scenario = Scenario::load(&run.scenario(), &cfg.overrides)?;
-    // Another program's controller is not muv's to run again (the other followers' are).
-    if let Some(command) = scenario.command_of(cfg.follower) {
-        return Err(Error::ExternalFollower {
-            follower: cfg.follower,
-            command: crate::fleet::scenario::shown(command),
-            what: "muv replay --follower",
-        });
-    }
-    let ids = scenario.follower_ids();
-    let Some(i) = ids.iter().position(|id| *id == cfg.follower) else {
-        return Err(Error::Usage(format!(
-            "{}: --follower {}: the run has followers {ids:?}",
-            cfg.dir.display(),
-            cfg.follower
-        )));
-    };
+    let i = replayed_index(cfg, &scenario)?;
     let params = FleetParams::new(&scenario, report.controller);
     let dt = params.control.dt;
-    let slots = neighbour_slots(&scenario);
-    let mut network: Network = scenario.network();
-    // The states of each sample in the order of Plant::states: leader, then scenario order.
-    let slot_of: BTreeMap<u32, usize> = std::iter::once(0).chain(ids.iter().copied()).zip(0..).collect();
-    let mut by_step: BTreeMap<u64, Vec<Option<StateSample>>> = BTreeMap::new();
-    for s in &record.states {
-        let Some(slot) = slot_of.get(&s.id) else { continue };
-        by_step.entry(s.step).or_insert_with(|| vec![None; ids.len() + 1])[*slot] = Some(*s);
-    }
-    let recorded: BTreeMap<u64, FollowerSample> = record
-        .followers
-        .iter()
-        .find(|(id, _)| *id == cfg.follower)
-        .map(|(_, s)| s.iter().map(|x| (x.step, *x)).collect())
-        .unwrap_or_default();
-    let restarts: Vec<u64> = report
-        .faults
-        .iter()
-        .filter(|f| f.kind == FaultKind::Restart && f.follower == cfg.follower)
-        .map(|f| (f.at_s / dt).round() as u64)
-        .collect();
-    let window = |why: String| Error::ReplayWindow { from_s: cfg.from_s, to_s: cfg.to_s, why };
-    if let Some(t) = cfg.from_s.into_iter().chain(cfg.to_s).find(|t| !(t.is_finite() && *t >= 0.0)) {
-        return Err(window(format!("{} s: a time of the run is a finite number ≥ 0 s", Num(t))));
-    }
-    let from = cfg.from_s.map_or(0, |t| (t / dt).round() as u64);
-    let to = cfg.to_s.map_or(u64::MAX, |t| (t / dt).round() as u64);
-    if from > to {
-        return Err(window(format!("an empty window: sample {from} is after sample {to}")));
-    }
-
-    // A fault-aware follower is told of its thruster faults as in the run (the fault plan is
-    // part of the resolved scenario.toml).
-    let thruster_faults = &scenario.file.thruster_faults;
-    let aware = params.control.controller.fault_aware && !thruster_faults.is_empty();
-    let diagnosis_delay = (scenario.file.controller.diagnosis_delay_s / dt).round() as u64;
-
-    let own0 = scenario.file.followers[i].nu0;
-    let edges = scenario.edges(&scenario.file.followers[i]);
-    let mut follower = Follower::new(cfg.follower, edges.clone(), &params.control, &Vector6::from(own0));
-    let mut states: Vec<StateSample> = Vec::with_capacity(ids.len() + 1);
-    let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(slots[i].len());
-    let mut last_run: Option<(u64, Vector6)> = None;
+    let recorded = Recorded::of(&record, &report, &scenario, cfg.follower, dt);
+    let (from, to) = window(cfg, dt)?;
     let changes: Vec<String> = cfg.overrides.iter().map(|o| format!("{}={}", o.key, o.value)).collect();
     let mut out = ReplayOutcome {
         dt,
@@ -202,7 +147,113 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
         ),
         ..Default::default()
     };
-    for (&step, sample_states) in &by_step {
+    replay_window(&scenario, &params, i, &recorded, (from, to), &mut out)?;
+    if out.samples == 0 {
+        let ran = match (recorded.samples.keys().next(), recorded.samples.keys().next_back()) {
+            (Some(a), Some(b)) => {
+                format!("it ran samples {a}…{b} (t = {}…{} s)", Num::sample_time(*a, dt), Num::sample_time(*b, dt))
+            }
+            _ => "it recorded no sample".into(),
+        };
+        let why = format!("follower {} has no sample in this window: {ran}", cfg.follower);
+        return Err(Error::ReplayWindow { from_s: cfg.from_s, to_s: cfg.to_s, why });
+    }
+    Ok(out)
+}
+
+/// Where the replayed follower stands among the scenario's followers; refused for a follower
+/// that is a program of the user's (not muv's to run again) or that the run did not have.
+fn replayed_index(cfg: &ReplayConfig, scenario: &Scenario) -> Result<usize, Error> {
+    if let Some(command) = scenario.command_of(cfg.follower) {
+        return Err(Error::ExternalFollower {
+            follower: cfg.follower,
+            command: crate::fleet::scenario::shown(command),
+            what: "muv replay --follower",
+        });
+    }
+    let ids = scenario.follower_ids();
+    ids.iter().position(|id| *id == cfg.follower).ok_or_else(|| {
+        Error::Usage(format!("{}: --follower {}: the run has followers {ids:?}", cfg.dir.display(), cfg.follower))
+    })
+}
+
+/// The samples `--from`/`--to` compare, first and last (both included).
+fn window(cfg: &ReplayConfig, dt: f64) -> Result<(u64, u64), Error> {
+    let window = |why: String| Error::ReplayWindow { from_s: cfg.from_s, to_s: cfg.to_s, why };
+    if let Some(t) = cfg.from_s.into_iter().chain(cfg.to_s).find(|t| !(t.is_finite() && *t >= 0.0)) {
+        return Err(window(format!("{} s: a time of the run is a finite number ≥ 0 s", Num(t))));
+    }
+    let from = cfg.from_s.map_or(0, |t| (t / dt).round() as u64);
+    let to = cfg.to_s.map_or(u64::MAX, |t| (t / dt).round() as u64);
+    if from > to {
+        return Err(window(format!("an empty window: sample {from} is after sample {to}")));
+    }
+    Ok((from, to))
+}
+
+/// What the run recorded that a replay reads: every sample's states in the order of
+/// `Plant::states` (leader, then scenario order), the replayed follower's outputs and the samples
+/// it was restarted at.
+struct Recorded {
+    follower: u32,
+    states: BTreeMap<u64, Vec<Option<StateSample>>>,
+    samples: BTreeMap<u64, FollowerSample>,
+    restarts: Vec<u64>,
+}
+
+impl Recorded {
+    fn of(record: &RunRecord, report: &Report, scenario: &Scenario, follower: u32, dt: f64) -> Recorded {
+        let ids = scenario.follower_ids();
+        let slot_of: BTreeMap<u32, usize> = std::iter::once(0).chain(ids.iter().copied()).zip(0..).collect();
+        let mut states: BTreeMap<u64, Vec<Option<StateSample>>> = BTreeMap::new();
+        for s in &record.states {
+            let Some(slot) = slot_of.get(&s.id) else { continue };
+            states.entry(s.step).or_insert_with(|| vec![None; ids.len() + 1])[*slot] = Some(*s);
+        }
+        let samples = record
+            .followers
+            .iter()
+            .find(|(id, _)| *id == follower)
+            .map(|(_, s)| s.iter().map(|x| (x.step, *x)).collect())
+            .unwrap_or_default();
+        let restarts = report
+            .faults
+            .iter()
+            .filter(|f| f.kind == FaultKind::Restart && f.follower == follower)
+            .map(|f| (f.at_s / dt).round() as u64)
+            .collect();
+        Recorded { follower, states, samples, restarts }
+    }
+}
+
+/// Runs follower `i`'s controller on the recorded inputs up to sample `to` (restarted and
+/// resumed as in the run, told of its thruster faults as in the run) and compares its outputs
+/// from sample `from` on, into `out`.
+fn replay_window(
+    scenario: &Scenario,
+    params: &FleetParams,
+    i: usize,
+    recorded: &Recorded,
+    (from, to): (u64, u64),
+    out: &mut ReplayOutcome,
+) -> Result<(), Error> {
+    let dt = params.control.dt;
+    let slots = neighbour_slots(scenario);
+    let mut network: Network = scenario.network();
+    // A fault-aware follower is told of its thruster faults as in the run (the fault plan is
+    // part of the resolved scenario.toml).
+    let thruster_faults = &scenario.file.thruster_faults;
+    let aware = params.control.controller.fault_aware && !thruster_faults.is_empty();
+    let diagnosis_delay = (scenario.file.controller.diagnosis_delay_s / dt).round() as u64;
+
+    let own0 = scenario.file.followers[i].nu0;
+    let edges = scenario.edges(&scenario.file.followers[i]);
+    let id = recorded.follower;
+    let mut follower = Follower::new(id, edges.clone(), &params.control, &Vector6::from(own0));
+    let mut states: Vec<StateSample> = Vec::with_capacity(scenario.file.followers.len() + 1);
+    let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(slots[i].len());
+    let mut last_run: Option<(u64, Vector6)> = None;
+    for (&step, sample_states) in &recorded.states {
         if step > to {
             break;
         }
@@ -215,17 +266,17 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
         network.step(step, &states);
         let own = states[1 + i];
         let nu = Vector6::from(own.nu);
-        if restarts.contains(&step) {
-            follower = Follower::new(cfg.follower, edges.clone(), &params.control, &nu);
+        if recorded.restarts.contains(&step) {
+            follower = Follower::new(id, edges.clone(), &params.control, &nu);
             network.restart(i, &slots[i], &states);
         } else if let Some((k, nu_before)) = last_run
             && k + 1 != step
-            && recorded.contains_key(&step)
+            && recorded.samples.contains_key(&step)
         {
             // A gap that no restart ends: the process stalled and resumed.
             follower.resume(&params.control, &nu_before, &nu);
         }
-        let Some(rec) = recorded.get(&step) else { continue };
+        let Some(rec) = recorded.samples.get(&step) else { continue };
         if aware {
             tell_diagnosis(&mut follower, &params.control, thruster_faults, step, diagnosis_delay);
         }
@@ -257,16 +308,7 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
         out.replayed.push(sample);
         out.recorded.push(*rec);
     }
-    if out.samples == 0 {
-        let ran = match (recorded.keys().next(), recorded.keys().next_back()) {
-            (Some(a), Some(b)) => {
-                format!("it ran samples {a}…{b} (t = {}…{} s)", Num::sample_time(*a, dt), Num::sample_time(*b, dt))
-            }
-            _ => "it recorded no sample".into(),
-        };
-        return Err(window(format!("follower {} has no sample in this window: {ran}", cfg.follower)));
-    }
-    Ok(out)
+    Ok(())
 }
 
 /// Bit equality of two samples (a NaN equals the same NaN: the recording is what is compared).
