@@ -210,6 +210,9 @@ pub enum FaultKind {
     MonitorDeath,
     /// `launcher-death`: the launcher died before the end.
     LauncherDeath,
+    /// `hang`: a follower alive but silent past the hang limit in lockstep, which ended the
+    /// run at that sample (`report.stopped` says it in words).
+    Hang,
     /// `thruster`: a `[[thruster_fault]]` (`detected_at_s`: when a fault-aware follower was
     /// told; `duration_s`: until its recovery).
     Thruster,
@@ -226,6 +229,7 @@ impl FaultKind {
             FaultKind::PhysicsDeath => "physics-death",
             FaultKind::MonitorDeath => "monitor-death",
             FaultKind::LauncherDeath => "launcher-death",
+            FaultKind::Hang => "hang",
             FaultKind::Thruster => "thruster",
         }
     }

@@ -783,6 +783,18 @@ impl<'a> PhysicsProcess<'a> {
             }
             other => other,
         };
+        // A hung follower ended the run: a fault of its own, at the sample it did not answer.
+        if let Err(Error::Hung { followers, step, .. }) = &result {
+            let at_s = *step as f64 * self.params.control.dt;
+            self.faults.log.extend(followers.iter().map(|id| Fault {
+                kind: FaultKind::Hang,
+                follower: *id,
+                at_s,
+                detected_at_s: Some(at_s),
+                policy: None,
+                duration_s: None,
+            }));
+        }
         let summary = &mut self.summary;
         summary.wall_s = self.started.elapsed().as_secs_f64();
         self.bar.finish_and_clear();

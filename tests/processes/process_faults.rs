@@ -656,6 +656,23 @@ fn a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang(wakeup: 
     assert!(err.contains("followers [2] are alive but sent no step-done"), "{err}");
     assert!(waited >= Duration::from_millis(1500), "ended after {waited:?}, before the hang limit");
     assert!(waited < Duration::from_secs(10), "ended only after {waited:?}");
+    // How it ended is in its report: a fault of the hung follower at the sample it did not
+    // answer, the physics' error in words, and not an interruption.
+    let r = report(&dir);
+    let steps = r["steps"].as_u64().unwrap();
+    let hangs: Vec<&serde_json::Value> =
+        r["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "hang").collect();
+    assert_eq!(hangs.len(), 1, "{}", r["faults"]);
+    assert_eq!(hangs[0]["follower"], 2);
+    let at = hangs[0]["at_s"].as_f64().unwrap();
+    assert!((at - steps as f64 * r["dt"].as_f64().unwrap()).abs() < 1e-9, "hang at {at} s, {steps} samples run");
+    assert!(
+        r["stopped"].as_str().unwrap().contains("followers [2] are alive but sent no step-done"),
+        "{}",
+        r["stopped"]
+    );
+    assert_eq!(r["interrupted"], false);
+    assert_eq!(r["followers"][1]["alive_at_end"], true, "a hung follower is not a dead one");
     // The stopped process is killed by the launcher's reaping (SIGKILL ends a stopped process).
     assert!(all_gone(&all_pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
