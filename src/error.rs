@@ -201,6 +201,13 @@ pub enum Error {
         /// The run directory.
         dir: String,
     },
+    /// The run was stopped by a signal during its start-up, before its first sample; its report
+    /// says so (`interrupted: true`, `steps` 0).
+    #[error("interrupted during start-up, before its first sample; its report is in {dir} (report.json says interrupted)")]
+    InterruptedStarting {
+        /// The run directory.
+        dir: String,
+    },
     /// A sweep was stopped by a signal before every point ran; its CSV and figures hold the
     /// points that did.
     #[error("interrupted after {done} of {total} points; their results are in {dir}")]
@@ -340,7 +347,9 @@ impl Error {
             #[cfg(feature = "hosts")]
             Error::Hosts(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
-            Error::Interrupted { .. } | Error::SweepInterrupted { .. } => EXIT_INTERRUPTED,
+            Error::Interrupted { .. } | Error::InterruptedStarting { .. } | Error::SweepInterrupted { .. } => {
+                EXIT_INTERRUPTED
+            }
             // A full disk is no input the user got wrong: the run failed, its report is written.
             Error::NoSpace { .. } => EXIT_FAILURE,
             _ => EXIT_FAILURE,

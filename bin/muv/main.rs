@@ -521,7 +521,11 @@ fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome, stop: &AtomicBool) 
         figures(args, &outcome.dir)?;
         return outcome.verdict();
     }
-    Err(Error::Interrupted { t_s: outcome.report.duration_s, dir: outcome.dir.display().to_string() })
+    let dir = outcome.dir.display().to_string();
+    if outcome.report.steps == 0 {
+        return Err(Error::InterruptedStarting { dir });
+    }
+    Err(Error::Interrupted { t_s: outcome.report.duration_s, dir })
 }
 
 fn run(cli: Cli) -> Result<(), Error> {

@@ -316,7 +316,7 @@ fn pass(
         // Formatting text dominates: the states (half of the bytes) and the events go on a second
         // thread, which reads its own copy of states.bin.
         let other = scope.spawn(|| match views.vehicles() {
-            true => states_and_events(dir, scenario, info.dt, derive_events),
+            true => states_and_events(dir, scenario, info, derive_events),
             false => Ok(()),
         });
         let pass = follower_pass(dir, scenario, info, derive_events, views);
@@ -363,11 +363,23 @@ pub fn write_views(dir: &RunDir, views: CsvViews) -> Result<(), RunDirError> {
 }
 
 /// states.csv (whole samples only) and, unless they are derived, events.csv.
-fn states_and_events(dir: &RunDir, scenario: &Scenario, dt: f64, derive_events: bool) -> Result<(), RecordError> {
+fn states_and_events(
+    dir: &RunDir,
+    scenario: &Scenario,
+    info: &RunInfo,
+    derive_events: bool,
+) -> Result<(), RecordError> {
+    let dt = info.dt;
     let per_sample = scenario.file.followers.len() + 1;
     let mut csv = StatesCsv::create(&dir.states_csv(), dt)?;
     let mut group: Vec<StateSample> = Vec::with_capacity(per_sample);
-    for s in Records::<StateSample>::open(&dir.states_bin())? {
+    // A run stopped before its first sample (interrupted during start-up) has no states.bin:
+    // its views are empty. Any other run without it is a broken directory.
+    let states = match info.steps {
+        0 => open::<StateSample>(&dir.states_bin())?,
+        _ => Some(Records::<StateSample>::open(&dir.states_bin())?.peekable()),
+    };
+    for s in states.into_iter().flatten() {
         let s = s?;
         if group.first().is_some_and(|g| g.step != s.step) {
             group.iter().try_for_each(|g| csv.push(g))?;

@@ -623,6 +623,9 @@ fn gather(
     // The monitor's events when it recorded any; else the followers' flags.
     let recorded_events = if monitor_died { crate::output::gather::recorded_events(&run_dir)? } else { None };
     let derive_events = monitor_died && recorded_events.is_none();
+    // Stopped before its first sample: the monitor, which the launcher ended, had nothing to
+    // count, and no follower anything to record.
+    let never_started = (interrupted || physics.interrupted) && physics.steps == 0;
     if monitor_died {
         // Each follower's log has the event flag of every sample it ran, and it sent a command
         // on exactly those: the counts, and events.csv, come from there.
@@ -636,7 +639,9 @@ fn gather(
             .collect();
         monitor.followers = crate::sim::logical_messages(&counts).0;
         let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
-        faults.push(Fault::of_process(FaultKind::MonitorDeath, at, Some(at)));
+        if !never_started {
+            faults.push(Fault::of_process(FaultKind::MonitorDeath, at, Some(at)));
+        }
     }
     if physics.launcher_gone {
         faults.push(Fault::of_process(

@@ -414,8 +414,8 @@ pub struct PhysicsProcess<'a> {
 impl<'a> PhysicsProcess<'a> {
     /// Opens the run's services, waits for every follower's hello and for the monitor, and
     /// tells everyone to start. A failure here leaves no recording and no summary (the
-    /// launcher counts the physics as dead); `stop` raised meanwhile is [`Error::Interrupted`]
-    /// at t = 0.
+    /// launcher counts the physics as dead); `stop` raised meanwhile is
+    /// [`Error::InterruptedStarting`].
     ///
     /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
     /// cleanly at the next sample and every process is told.
@@ -507,7 +507,7 @@ impl<'a> PhysicsProcess<'a> {
         };
         match await_hellos(&lockstep, ids.clone(), monitor_ready, stop, &joining)? {
             Hellos::All => {}
-            Hellos::Stopped => return Err(Error::Interrupted { t_s: 0.0, dir: cfg.dir.display().to_string() }),
+            Hellos::Stopped => return Err(Error::InterruptedStarting { dir: cfg.dir.display().to_string() }),
             Hellos::TimedOut(pending) => {
                 return Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT });
             }
@@ -844,7 +844,9 @@ pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Err
             // The run never started: its summary says why, so that the launcher says so too
             // (rather than that the physics died).
             let summary = match &e {
-                Error::Interrupted { .. } => PhysicsSummary { interrupted: true, ..Default::default() },
+                Error::Interrupted { .. } | Error::InterruptedStarting { .. } => {
+                    PhysicsSummary { interrupted: true, ..Default::default() }
+                }
                 _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
             };
             let _ = runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary);

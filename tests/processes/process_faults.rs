@@ -495,6 +495,41 @@ fn sigterm_and_sighup_to_the_launcher_stop_the_run_cleanly() {
     }
 }
 
+/// SIGINT to `muv run` during its start-up, while the physics waits for a follower program that
+/// never joins (before states.bin exists): an interrupted run like any other — exit 130, saying
+/// it was interrupted during start-up, its report (`interrupted`, 0 samples, no fault: the
+/// monitor the launcher ended had nothing to count), no process and no file of the run left.
+#[test]
+fn muv_run_interrupted_during_start_up_ends_as_an_interrupted_run() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("starting");
+    let before = shm_files();
+    let child = Command::new(MUV)
+        .arg("run")
+        .arg(scenario("helix"))
+        .args(["--follower-cmd", "2=sleep 60", "--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let p = processes(&dir);
+    // Every process is up and the physics waits for follower 2's hello (10 s by default).
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(!dir.join("states.bin").exists(), "the run started: nothing of its start-up is tested");
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted during start-up") && !err.contains("No such file"), "{err}");
+    let r = report(&dir);
+    assert_eq!(r["interrupted"], true);
+    assert_eq!(r["steps"], 0);
+    assert_eq!(r["faults"], serde_json::json!([]), "{}", r["faults"]);
+    assert!(all_gone(&all_pids(&p)), "a process of the run outlived it");
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
+
 /// `kill -9` of the launcher. Its fleet stops (the physics sees its parent
 /// go, and every child gets SIGTERM), each process finishing its recording; `muv report DIR`
 /// rebuilds the report from them; `muv clean` and the next `muv run` remove what the run left
