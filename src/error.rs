@@ -203,10 +203,23 @@ pub enum Error {
     },
     /// The run was stopped by a signal during its start-up, before its first sample; its report
     /// says so (`interrupted: true`, `steps` 0).
-    #[error("interrupted during start-up, before its first sample; its report is in {dir} (report.json says interrupted)")]
+    #[error(
+        "interrupted during start-up, before its first sample; its report is in {dir} (report.json says interrupted)"
+    )]
     InterruptedStarting {
         /// The run directory.
         dir: String,
+    },
+    /// `muv replay --follower I` of a follower whose recording the run directory does not have
+    /// (report.json's `recording_missing` says why).
+    #[error("{dir}: follower {follower} has no recording to replay: {why}")]
+    NoRecording {
+        /// The follower.
+        follower: u32,
+        /// The run directory.
+        dir: String,
+        /// Why, as report.json says it.
+        why: String,
     },
     /// A sweep was stopped by a signal before every point ran; its CSV and figures hold the
     /// points that did.
@@ -337,6 +350,7 @@ impl Error {
             | Error::Fault(_)
             | Error::ExternalFollower { .. }
             | Error::ReplayWindow { .. }
+            | Error::NoRecording { .. }
             | Error::OutOfRange { .. } => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,

@@ -103,6 +103,11 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
             what: "muv replay --follower",
         });
     }
+    if let Some(why) = report.followers.iter().find(|f| f.id == cfg.follower).and_then(|f| f.recording_missing.clone())
+        && !record.followers.iter().any(|(id, _)| *id == cfg.follower)
+    {
+        return Err(Error::NoRecording { follower: cfg.follower, dir: cfg.dir.display().to_string(), why });
+    }
     let ids = scenario.follower_ids();
     let Some(i) = ids.iter().position(|id| *id == cfg.follower) else {
         return Err(Error::Usage(format!(

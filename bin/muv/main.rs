@@ -481,6 +481,18 @@ fn figures(args: &RunArgs, dir: &std::path::Path) -> Result<(), Error> {
     Ok(())
 }
 
+/// Says which followers of the run in `dir` have no recording (report.json's
+/// `recording_missing`), and `then` what that means for the command.
+fn note_missing(dir: &std::path::Path, then: &str) {
+    let missing = RunDir::new(dir).read_report().map(|r| r.missing_recordings()).unwrap_or_default();
+    if !missing.is_empty() {
+        eprintln!(
+            "muv: note: {}: followers {missing:?} have no recording (report.json's recording_missing says why); {then}",
+            dir.display()
+        );
+    }
+}
+
 /// Writes to standard output; a closed pipe (`muv gen … | head`) is not an error.
 fn emit(text: &str) -> Result<(), Error> {
     use std::io::Write;
@@ -668,6 +680,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 let summary = muv::output::mcap::export(&args.dir, mcap)?;
                 eprintln!("{}: {} channels, {} messages", mcap.display(), summary.channels, summary.messages);
             }
+            note_missing(&args.dir, "the rest of the fleet is exported");
             Ok(())
         }
         Some(Command::Replay(args)) if args.live => {
@@ -677,6 +690,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 prefix: args.prefix.clone(),
             };
             let run = muv::runtime::live::prefix_of(&cfg)?;
+            note_missing(&args.dir, "the rest of the fleet is published");
             let stop = stop_on_signals()?;
             let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
                 eprintln!(
@@ -707,6 +721,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 to_s: args.to,
             };
             let o = muv::replay::replay(&cfg)?;
+            note_missing(&args.dir, "a replay reads the neighbours' states from states.bin, which has every vehicle's");
             match o.first_divergent {
                 None => {
                     println!("follower {}: {} samples replayed, identical to the recording", follower, o.samples)

@@ -62,16 +62,22 @@ pub fn table(reports: &[Report]) -> String {
         let mark = if monitor_died(r) { "*" } else { "" };
         caveat |= !mark.is_empty();
         for row in rows(r) {
+            // Without its recording a follower's samples are unknown: no savings to show.
+            let (time_triggered, savings) =
+                match r.followers.iter().any(|f| f.id == row.id && f.recording_missing.is_some()) {
+                    true => ("-".to_string(), "-".to_string()),
+                    false => (row.time_triggered.to_string(), format!("{:.2}", row.savings_pct)),
+                };
             let _ = writeln!(
                 s,
-                "| {} | {} | {}{mark} | F{} | {} | {} | {:.2} | {} / {} / {} | {} |",
+                "| {} | {} | {}{mark} | F{} | {} | {} | {} | {} / {} / {} | {} |",
                 row.scenario,
                 row.controller,
                 r.mode,
                 row.id,
                 row.messages,
-                row.time_triggered,
-                row.savings_pct,
+                time_triggered,
+                savings,
                 opt(row.intervals_s[0]),
                 opt(row.intervals_s[1]),
                 opt(row.intervals_s[2]),
@@ -90,6 +96,7 @@ pub fn table(reports: &[Report]) -> String {
             );
         }
     }
+    s += &crate::output::table::missing_recordings(reports);
     if caveat {
         s += "\n\\* the monitor process died during this run: its messages are each follower's own count of the \
               commands it sent (the event flags of follower-<i>.bin), not counts of what crossed shared memory.\n";

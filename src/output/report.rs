@@ -100,6 +100,13 @@ pub struct FollowerReport {
     /// (absent: muv's own law, the report's `controller`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub program: Option<String>,
+    /// Why the run directory has no recording of this follower (`follower-<id>.bin`), in words
+    /// (absent when it has one: an agent that did not hand it back says where it is). Its entry
+    /// then holds what others counted of it — `events` is the monitor's (events.bin),
+    /// `messages_sent` and `bytes_sent` too — and nothing of its recording: `steps_run` 0 and
+    /// the numbers computed from it 0 or null.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording_missing: Option<String>,
 }
 
 /// How a follower allocated its thrust after a thruster fault; in `report.json` by its name.
@@ -356,6 +363,14 @@ pub struct Report {
     /// that overflowed — the physics' error, in words. The metrics cover the samples run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stopped: Option<String>,
+}
+
+impl Report {
+    /// The followers whose recording the run directory does not have
+    /// ([`FollowerReport::recording_missing`]), in scenario order.
+    pub fn missing_recordings(&self) -> Vec<u32> {
+        self.followers.iter().filter(|f| f.recording_missing.is_some()).map(|f| f.id).collect()
+    }
 }
 
 /// What the shared-memory transport did in a `muv run`.
@@ -829,6 +844,7 @@ impl FollowerMetrics {
             thruster_faults: Vec::new(),
             after_restart: None,
             program: None,
+            recording_missing: None,
         }
     }
 }

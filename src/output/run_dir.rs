@@ -449,7 +449,8 @@ impl RunDir {
     /// Reads the whole record of a finished run: `report.json` (which names the followers),
     /// `states.bin`, every `follower-<id>.bin`, `thrusters.bin` (when the run has one) and
     /// `events.bin` (derived from the followers' event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
-    /// [`RunDirError::Format`], naming the file: the user's to fix.
+    /// [`RunDirError::Format`], naming the file: the user's to fix. A follower whose recording
+    /// the report says is missing ([`Report::missing_recordings`]) is left out of the record.
     pub fn read_record(&self) -> Result<(Report, RunRecord), RunDirError> {
         let report = self.read_report()?;
         let read = |path: PathBuf| {
@@ -467,6 +468,9 @@ impl RunDir {
         let states = record::read_bin(&states_path).map_err(|e| decode(e, &states_path))?;
         let mut followers = Vec::with_capacity(report.followers.len());
         for f in &report.followers {
+            if f.recording_missing.is_some() && !self.follower_bin(f.id).is_file() {
+                continue;
+            }
             let path = read(self.follower_bin(f.id))?;
             followers.push((f.id, record::read_bin(&path).map_err(|e| decode(e, &path))?));
         }

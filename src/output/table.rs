@@ -19,14 +19,19 @@ pub fn results(reports: &[Report]) -> String {
     let fixed = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
     for r in reports {
         for f in &r.followers {
+            // Without its recording a follower's savings are unknown (its events are the monitor's).
+            let savings = match f.recording_missing {
+                Some(_) => "–".to_string(),
+                None => format!("{:.1}", f.savings_pct),
+            };
             let _ = writeln!(
                 s,
-                "| {} | {} | F{} | {} | {:.1} | {} | {} | {} | {} |",
+                "| {} | {} | F{} | {} | {} | {} | {} | {} | {} |",
                 r.scenario,
                 f.program.as_deref().map_or_else(|| r.controller.to_string(), |p| format!("`{p}`")),
                 f.id,
                 f.events,
-                f.savings_pct,
+                savings,
                 fixed(f.inter_event_s.max, 2),
                 fixed(f.rms_formation_error_after_20s, 4),
                 fixed(f.settling_time_s, 2),
@@ -40,6 +45,28 @@ pub fn results(reports: &[Report]) -> String {
                 s,
                 "\n**Diverged:** {} {} ({}): {d}; its numbers cover the samples before.",
                 r.scenario, r.controller, r.mode
+            );
+        }
+    }
+    s + &missing_recordings(reports)
+}
+
+/// The followers of `reports` whose recordings their run directories do not have, a line per
+/// run under a table (nothing when every recording is there).
+pub fn missing_recordings(reports: &[Report]) -> String {
+    let mut s = String::new();
+    for r in reports {
+        let missing = r.missing_recordings();
+        if !missing.is_empty() {
+            let ids: Vec<String> = missing.iter().map(|id| format!("F{id}")).collect();
+            let _ = writeln!(
+                s,
+                "\n**No recording:** {} {} ({}): {} (report.json's `recording_missing` says why); their messages \
+                 are the monitor's counts, the numbers of their recordings unknown.",
+                r.scenario,
+                r.controller,
+                r.mode,
+                ids.join(", ")
             );
         }
     }

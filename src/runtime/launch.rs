@@ -2,6 +2,7 @@
 //! per follower (real OS processes, visible in `ps`), waits, gathers the run directory and
 //! removes every file the run put in shared memory.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -374,10 +375,11 @@ impl<'a> Launcher<'a> {
         #[cfg(feature = "hosts")]
         let hosts = match self.bridge.take() {
             Some(b) => b.finish(&self.dir),
-            None => Ok(Vec::new()),
+            None => Ok(Default::default()),
         };
         #[cfg(not(feature = "hosts"))]
-        let hosts: Result<Vec<crate::output::report::HostReport>, Error> = Ok(Vec::new());
+        let hosts: Result<(Vec<crate::output::report::HostReport>, BTreeMap<String, String>), Error> =
+            Ok(Default::default());
         let wall_s = self.started.elapsed().as_secs_f64();
         // Every process of the run is gone: remove what iceoryx2 left (dead nodes' files included).
         let _ = ipc::cleanup_dead_nodes(&self.run.config()?);
@@ -393,8 +395,8 @@ impl<'a> Launcher<'a> {
         });
         let dir = self.dir;
         let (hosts, hosts_failed) = match hosts {
-            Ok(h) => (h, None),
-            Err(e) => (Vec::new(), Some(e)),
+            Ok((hosts, unanswered)) => (HostsEnd { hosts, unanswered }, None),
+            Err(e) => (HostsEnd::default(), Some(e)),
         };
         let outcome = gather(&dir, &self.scenario, self.cfg, wall_s, self.interrupted, self.monitor_ended_at, hosts);
         leftovers?;
@@ -584,13 +586,24 @@ pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     launcher.stop(physics_status)
 }
 
+/// What the launcher knows at the end of a run with followers on agents: what crossed to and
+/// from each agent, and the agents that handed back no recordings, with why (agent name →
+/// reason).
+#[derive(Debug, Default)]
+struct HostsEnd {
+    hosts: Vec<crate::output::report::HostReport>,
+    unanswered: BTreeMap<String, String>,
+}
+
 /// Reads every process's recording and writes the CSV files and report.json, as `muv sim` does.
 ///
 /// What a dead process did not leave is made up from what the others recorded: without the
 /// physics' summary, the samples are those of `states.bin` in whole and the physics' death is
 /// a fault; without the monitor's, the message counts are the followers' own (the event flags
 /// of their logs, which is what each sent) and its death is a fault (`monitor_ended_at`: when
-/// its process was seen gone, if anyone watched). Stalls come from the followers' logs.
+/// its process was seen gone, if anyone watched). Stalls come from the followers' logs. A
+/// follower without a recording is said to have none ([`missing_recordings`]), with the
+/// monitor's count of its events.
 fn gather(
     dir: &Path,
     scenario: &Scenario,
@@ -598,7 +611,7 @@ fn gather(
     wall_s: f64,
     interrupted: bool,
     monitor_ended_at: Option<f64>,
-    hosts: Vec<crate::output::report::HostReport>,
+    hosts: HostsEnd,
 ) -> Result<crate::output::report::Report, Error> {
     let run_dir = RunDir::new(dir);
     run_dir.trim_recordings(scenario)?;
@@ -688,6 +701,17 @@ fn gather(
     // On a full disk the report goes in its reserved room; the views wait for `muv export`.
     let views = if info.no_space.is_some() { crate::sim::no_views(views, dir) } else { views };
     let mut report = crate::output::digest::finish(&run_dir, scenario, &info, derive_events, views)?;
+    let missing = missing_recordings(&run_dir, scenario, &hosts.unanswered);
+    if !missing.is_empty() && !never_started {
+        let recorded = crate::output::gather::recorded_events(&run_dir)?.unwrap_or_default();
+        for f in &mut report.followers {
+            if let Some(why) = missing.get(&f.id) {
+                // Not 0: what the monitor recorded of its commands is what it sent.
+                f.events = recorded.get(&f.id).copied().unwrap_or(f.messages_sent);
+                f.recording_missing = Some(why.clone());
+            }
+        }
+    }
     report.runtime = Some(crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
         jitter_us: physics.jitter_us,
@@ -701,10 +725,42 @@ fn gather(
         } else {
             link_mismatches(&physics, &monitor)
         },
-        hosts,
+        hosts: hosts.hosts,
     });
     run_dir.write_report(&report)?;
     Ok(report)
+}
+
+/// The followers whose `follower-<id>.bin` is not in the run directory, each with why in words:
+/// a follower on an agent (processes.json's `remote_followers`) whose agent handed back nothing
+/// (`unanswered`: agent name → why) is there, with where the agent keeps it; a local one's
+/// process never wrote it.
+fn missing_recordings(
+    run_dir: &RunDir,
+    scenario: &Scenario,
+    unanswered: &BTreeMap<String, String>,
+) -> BTreeMap<u32, String> {
+    let processes: serde_json::Value = runtime::read_json(&run_dir.processes()).unwrap_or_default();
+    let run = processes["prefix"].as_str().unwrap_or_default().trim_end_matches('_');
+    let mut out = BTreeMap::new();
+    for id in scenario.follower_ids().into_iter().filter(|id| !run_dir.follower_bin(*id).is_file()) {
+        let remote = &processes["remote_followers"][id.to_string()];
+        let why = match (remote["agent"].as_str(), remote["host"].as_str()) {
+            (Some(agent), host) => {
+                let host = host.unwrap_or("?");
+                match unanswered.get(agent) {
+                    Some(why) => format!(
+                        "agent {agent} (host {host}) did not hand it back: {why}; an agent keeps the recordings it \
+                         could not hand back in its work directory (muv agent --work), under {run}/"
+                    ),
+                    None => format!("agent {agent} (host {host}) had no recording of it to hand back"),
+                }
+            }
+            (None, _) => "its process left none in the run directory".to_owned(),
+        };
+        out.insert(id, why);
+    }
+    out
 }
 
 /// The edges on which the monitor counted other deliveries than the physics' links made, one
@@ -758,6 +814,13 @@ pub fn warnings(report: &Report) -> Vec<String> {
             )),
             _ => {}
         }
+    }
+    for f in report.followers.iter().filter(|f| f.recording_missing.is_some()) {
+        out.push(format!(
+            "follower {} has no recording in the run directory: {}; its entry counts only the monitor's messages",
+            f.id,
+            f.recording_missing.as_deref().unwrap_or_default()
+        ));
     }
     out
 }
@@ -866,7 +929,14 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());
     RunDir::new(dir).remove_temporaries()?;
-    gather(dir, &scenario, &cfg, wall_s, false, None, Vec::new())
+    // Nobody fetched the recordings of the followers on agents.
+    let unanswered = processes["remote_followers"]
+        .as_object()
+        .into_iter()
+        .flat_map(|r| r.values().filter_map(|f| f["agent"].as_str()))
+        .map(|agent| (agent.to_owned(), "the launcher died before it asked for it".to_owned()))
+        .collect();
+    gather(dir, &scenario, &cfg, wall_s, false, None, HostsEnd { hosts: Vec::new(), unanswered })
 }
 
 #[cfg(test)]

@@ -84,12 +84,14 @@ pub fn play(
         return Err(range(format!("the playback would take {} s: at most {} s", Num(wall), Num(most))));
     }
     let ids: Vec<u32> = record.followers.iter().map(|(id, _)| *id).collect();
-    let n = ids.len();
+    // The fleet's size, a follower without a recording counted: the services are the run's.
+    let n = report.followers.len();
 
     let result = (|| {
         let node = ipc::create_node(&run.config()?, Role::Physics)?;
         let mut states = Vec::with_capacity(n + 1);
-        for id in std::iter::once(0).chain(ids.iter().copied()) {
+        // Every vehicle's states are in states.bin, those of a follower without a recording too.
+        for id in std::iter::once(0).chain(report.followers.iter().map(|f| f.id)) {
             let service = ipc::open_state(&node, id, n)?;
             states.push((id, ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT)?, service));
         }

@@ -20,7 +20,7 @@ struct Agent {
     child: Child,
     endpoint: String,
     // Its work directory, removed with the test.
-    _work: tempfile::TempDir,
+    work: tempfile::TempDir,
 }
 
 impl Agent {
@@ -38,7 +38,7 @@ impl Agent {
         let mut line = String::new();
         BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
         assert!(line.contains("listening on"), "agent said {line:?}");
-        Agent { child, endpoint, _work: work }
+        Agent { child, endpoint, work }
     }
 
     fn pid(&self) -> u32 {
@@ -234,6 +234,14 @@ fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
     for (id, pid) in &remote {
         assert!(!alive(*pid), "follower {id} (pid {pid}) outlived its agent");
     }
+    // Their recordings did not come back: the report says so, where they are, and counts
+    // their commands as the monitor saw them, not as 0.
+    for f in &r["followers"].as_array().unwrap()[2..] {
+        let why = f["recording_missing"].as_str().unwrap_or_else(|| panic!("follower {}: {f}", f["id"]));
+        assert!(why.contains("agent hosts-b2") && why.contains("work directory"), "{why}");
+        assert!(f["events"].as_u64().unwrap() > 0 && f["events"] == f["messages_sent"], "{f}");
+    }
+    assert!(r["followers"][0].get("recording_missing").is_none());
     // The killed agent's domain is removed as any dead run's: by `muv clean` (or the agent's
     // next start).
     let clean = Command::new(MUV).arg("clean").output().unwrap();
@@ -363,4 +371,78 @@ fn ctrl_c_ends_an_agent_and_every_follower_it_started() {
     assert_eq!(dead, vec![2, 4], "{}", r["faults"]);
     // The agent removed its run's domain before it went; the launcher its own.
     assert_eq!(files_of(Some(&run), agent_pid), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
+}
+
+/// `kill -9` of a launcher whose followers 3 and 4 run on an agent: nobody fetches their
+/// recordings, which the agent keeps in its work directory. `muv report DIR` rebuilds the report
+/// saying so of each (`recording_missing`, with the monitor's count of its commands, not 0);
+/// `muv export` and `muv replay` work on the rest of the fleet, naming the followers left out,
+/// and a replay of follower 3 is refused saying why.
+#[test]
+fn a_launcher_killed_with_followers_on_an_agent_is_rebuilt_saying_their_recordings_are_missing() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let agent = Agent::start("hosts-b7");
+    let args = run_args(&agent, &run, &["--place", "3,4@hosts-b7", "--set", "scenario.duration=20", "--realtime", "2"]);
+    let mut launcher = Command::new(MUV).args(args).spawn().unwrap();
+    let remote = remote_pids(&run);
+    std::thread::sleep(Duration::from_millis(2500));
+    unsafe { libc::kill(launcher.id() as i32, libc::SIGKILL) };
+    launcher.wait().unwrap();
+    // The agent ends the run whose launcher it lost, after Zenoh's lease.
+    let until = Instant::now() + Duration::from_secs(10);
+    while remote.iter().any(|(_, p)| alive(*p)) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let local = processes(&run);
+    let pids = ["physics", "monitor"].iter().map(|k| local[k].as_u64().unwrap() as u32);
+    let pids: Vec<u32> =
+        pids.chain(local["followers"].as_object().unwrap().values().map(|v| v.as_u64().unwrap() as u32)).collect();
+    while pids.iter().any(|p| alive(*p)) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let name = local["prefix"].as_str().unwrap().trim_end_matches('_').to_owned();
+    assert!(
+        agent.work.path().join(&name).join("follower-3.bin").is_file(),
+        "the agent did not keep follower 3's recording"
+    );
+
+    let out = Command::new(MUV).arg("report").arg(&run).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success() && stderr.contains("rebuilt"), "{stderr}");
+    assert!(
+        stderr.contains("follower 3 has no recording") && stderr.contains("follower 4 has no recording"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("**No recording:**") && stdout.contains("F3, F4"), "{stdout}");
+    let r = report(&run);
+    for f in &r["followers"].as_array().unwrap()[2..] {
+        let why = f["recording_missing"].as_str().unwrap_or_else(|| panic!("follower {}: {f}", f["id"]));
+        assert!(why.contains("agent hosts-b7") && why.contains("launcher died") && why.contains(&name), "{why}");
+        assert!(f["events"].as_u64().unwrap() > 0 && f["events"] == f["messages_sent"], "{f}");
+    }
+    for f in &r["followers"].as_array().unwrap()[..2] {
+        assert!(f.get("recording_missing").is_none() && f["steps_run"].as_u64().unwrap() > 0, "{f}");
+    }
+
+    let mcap = tmp.path().join("run.mcap");
+    let out = Command::new(MUV).arg("export").arg(&run).arg("--mcap").arg(&mcap).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && mcap.is_file(), "{stderr}");
+    assert!(stderr.contains("followers [3, 4] have no recording"), "{stderr}");
+    let out = Command::new(MUV).arg("replay").arg(&run).args(["--follower", "1"]).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success() && stdout.contains("identical to the recording"), "{stdout}{stderr}");
+    assert!(stderr.contains("followers [3, 4] have no recording"), "{stderr}");
+    let out = Command::new(MUV).arg("replay").arg(&run).args(["--follower", "3"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("follower 3 has no recording to replay") && stderr.contains("hosts-b7"), "{stderr}");
+
+    // The killed launcher's own files are a dead run's (`muv clean`); the agent's domain is gone.
+    let clean = Command::new(MUV).arg("clean").output().unwrap();
+    assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
+    assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
+    assert!(agent.interrupt().success());
 }

@@ -172,7 +172,13 @@ impl Run {
         let derive_events = !events_path.is_file();
         let mut events = Vec::new();
         self.followers.clear();
-        for f in &self.report.followers {
+        // A follower without a recording (report.json says why) has no series to draw.
+        for f in self
+            .report
+            .followers
+            .iter()
+            .filter(|f| f.recording_missing.is_none() || run_dir.follower_bin(f.id).is_file())
+        {
             let reducers = |k: usize| Reducer::new(dt, x, errors[k % errors.len()]);
             let mut eta: [Reducer; 6] = std::array::from_fn(reducers);
             let mut nu: [Reducer; 6] = std::array::from_fn(reducers);

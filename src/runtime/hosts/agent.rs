@@ -125,6 +125,12 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
         }
     }
     for r in runs {
+        eprintln!(
+            "muv agent {}: run {}: stopped; its followers' recordings stay in {}",
+            cfg.name,
+            r.name,
+            r.dir.display()
+        );
         r.finish(Ending::Stopped);
     }
     Ok(())
@@ -137,8 +143,11 @@ enum Ending {
     Asked,
     /// The launcher is gone: nobody will ask; the recordings are kept on this host.
     Orphaned,
-    /// The agent itself stops (Ctrl-C): its followers end now.
+    /// The agent itself stops (Ctrl-C): its followers end now; their recordings, which the
+    /// launcher can no longer fetch, are kept on this host.
     Stopped,
+    /// The run did not start (a follower could not be spawned): nothing of it stays.
+    Refused,
 }
 
 /// One run this agent serves.
@@ -243,7 +252,7 @@ impl AgentRun {
             match me.spawn(session, id, req, &wakeup) {
                 Ok(()) => {}
                 Err(e) => {
-                    me.finish(Ending::Stopped);
+                    me.finish(Ending::Refused);
                     return Err(e);
                 }
             }
@@ -287,8 +296,8 @@ impl AgentRun {
 
     /// Ends the run here: the followers get [`GRACE`] to end (they stop on the run's stop, or
     /// when the stand-in physics closes, at once unless the launcher asked), then are killed;
-    /// the recordings are read, and the run's shared memory removed, and its directory unless
-    /// nobody will fetch them. Returns the recordings.
+    /// the recordings are read, and the run's shared memory removed, and its directory once
+    /// they are handed back (or the run never started). Returns the recordings.
     fn finish(mut self, ending: Ending) -> Vec<(u32, Vec<u8>)> {
         if ending != Ending::Asked {
             // No stop will come: closing the lockstep tells the followers the physics is gone.
@@ -314,7 +323,7 @@ impl AgentRun {
             })
             .collect();
         remove_domain(&self.run);
-        if ending != Ending::Orphaned {
+        if matches!(ending, Ending::Asked | Ending::Refused) {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
         files

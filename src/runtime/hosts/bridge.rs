@@ -580,15 +580,16 @@ impl Bridge {
     }
 
     /// Ends the bridge after the physics ended: fetches every agent's recordings into the run
-    /// directory (an agent that is gone leaves none: its followers' deaths are in the report),
-    /// stops the threads and says what crossed hosts.
-    pub fn finish(self, dir: &Path) -> Result<Vec<HostReport>, Error> {
+    /// directory, stops the threads and says what crossed hosts, and which agents handed back
+    /// nothing and why (agent name → reason: an agent that is gone leaves no recording here,
+    /// and the report says so of each of its followers).
+    pub fn finish(self, dir: &Path) -> Result<(Vec<HostReport>, BTreeMap<String, String>), Error> {
         let run_dir = RunDir::new(dir);
-        let mut notes = Vec::new();
+        let mut unanswered = BTreeMap::new();
         for a in &self.agents {
             let answer =
                 ask::<Finished>(&self.session, &key::finish(&self.run, &a.name), Vec::new(), FINISH_TIMEOUT, "finish");
-            match answer {
+            let why = match answer {
                 Ok(Some(Finished::Files(files))) => {
                     for (id, bytes) in files {
                         if a.pids.iter().any(|(f, _)| *f == id) {
@@ -596,14 +597,13 @@ impl Bridge {
                             crate::output::atomic::write(&run_dir.follower_bin(id), &bytes)?;
                         }
                     }
+                    continue;
                 }
-                Ok(Some(Finished::Unknown(why))) => notes.push(format!("agent {}: {why}", a.name)),
-                Ok(None) => notes.push(format!("agent {} did not hand back its recordings", a.name)),
-                Err(e) => notes.push(format!("agent {}: {e}", a.name)),
-            }
-        }
-        for n in notes {
-            eprintln!("muv: warning: {n}");
+                Ok(Some(Finished::Unknown(why))) => why,
+                Ok(None) => "it did not answer at the end of the run (gone?)".to_owned(),
+                Err(e) => e.to_string(),
+            };
+            unanswered.insert(a.name.clone(), why);
         }
         self.quit.store(true, Ordering::SeqCst);
         let mut failed = None;
@@ -618,7 +618,7 @@ impl Bridge {
             return Err(e);
         }
         let mut traffic = lock(&self.traffic);
-        Ok(self
+        let hosts = self
             .agents
             .iter()
             .zip(traffic.iter_mut())
@@ -633,6 +633,7 @@ impl Bridge {
                 round_trip_us: crate::runtime::percentiles(&mut t.round_trips_us),
                 deadline_misses: t.late,
             })
-            .collect())
+            .collect();
+        Ok((hosts, unanswered))
     }
 }
