@@ -82,6 +82,10 @@ pub struct FollowerArgs {
     /// (STEP or later).
     #[arg(long, value_name = "STEP")]
     restart_at: Option<u64>,
+    /// Started by `muv agent`: should the agent die, the last of its followers to end removes
+    /// the run's shared memory on this host, which nobody else would.
+    #[arg(long)]
+    of_agent: bool,
     #[command(flatten)]
     wakeup: WakeupArgs,
 }
@@ -144,6 +148,8 @@ impl RoleCommand {
                 physics::run(&cfg, stop).map(drop)
             }
             RoleCommand::Follower(a) => {
+                // Dropped once the followers have ended, their nodes gone, however they ended.
+                let _orphaned = a.of_agent.then(muv::runtime::stale::OrphanedRun::of_this_process);
                 let cfgs: Vec<FollowerConfig> =
                     a.id.iter()
                         .map(|&id| FollowerConfig {

@@ -25,6 +25,7 @@
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{CallbackProgression, NodeState};
 
@@ -252,6 +253,56 @@ pub fn clean(dry_run: bool) -> Vec<Cleaned> {
         });
     }
     out
+}
+
+/// How long the last follower of a dead agent's run waits for the others to end before it
+/// leaves the run's files to `muv clean` (they end within a second of their agent).
+pub const ORPHAN_WAIT: Duration = Duration::from_secs(2);
+
+/// The shared memory of a run on an agent's host (`muv agent`), removed by the last of the
+/// run's followers to end should the agent die outright: nobody else on that host would, and a
+/// finished run leaves nothing. Each follower an agent starts (`muv-follower --of-agent`) holds
+/// one for its life; while its agent lives it does nothing (the agent removes the run's files).
+#[derive(Debug)]
+pub struct OrphanedRun {
+    run: Option<RunId>,
+}
+
+impl OrphanedRun {
+    /// The run of this process (from its environment).
+    pub fn of_this_process() -> Self {
+        OrphanedRun { run: RunId::from_env().ok().flatten() }
+    }
+}
+
+impl Drop for OrphanedRun {
+    fn drop(&mut self) {
+        if let Some(run) = &self.run
+            && crate::runtime::process::parent_gone()
+        {
+            remove_when_dead(run.prefix(), ORPHAN_WAIT);
+        }
+    }
+}
+
+/// Removes the files of run `prefix` once it is dead (by [`liveness`]), asking again for up to
+/// `wait` while its other processes end; returns whether it is gone. Of several processes of
+/// the run calling this as they end, the last one finds every other node gone.
+pub fn remove_when_dead(prefix: &str, wait: Duration) -> bool {
+    let Some((prefix, pid, stamp)) = parse_prefix(prefix) else { return false };
+    let until = Instant::now() + wait;
+    loop {
+        // Alive: another process of the run, or another cleaner holding the lock for a moment.
+        if let Ok(Liveness::Dead(lock)) = liveness(prefix, pid, stamp) {
+            let removed = ipc::remove_run_files(prefix).is_ok();
+            drop(lock);
+            return removed;
+        }
+        if Instant::now() >= until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 #[cfg(test)]

@@ -25,9 +25,14 @@ struct Agent {
 
 impl Agent {
     fn start(name: &str) -> Agent {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        Agent::start_with(name, Command::new(MUV), format!("tcp/127.0.0.1:{}", free_port()))
+    }
+
+    /// An agent started by `muv` (a command that runs it, as `ip netns exec NS muv`) listening
+    /// on `endpoint`.
+    fn start_with(name: &str, mut muv: Command, endpoint: String) -> Agent {
         let work = tempfile::tempdir().unwrap();
-        let mut child = Command::new(MUV)
+        let mut child = muv
             .args(["agent", "--quiet", "--name", name, "--listen", &endpoint, "--work"])
             .arg(work.path())
             .stdout(Stdio::piped())
@@ -242,10 +247,7 @@ fn an_agent_killed_in_a_realtime_run_is_the_death_of_its_followers() {
         assert!(f["events"].as_u64().unwrap() > 0 && f["events"] == f["messages_sent"], "{f}");
     }
     assert!(r["followers"][0].get("recording_missing").is_none());
-    // The killed agent's domain is removed as any dead run's: by `muv clean` (or the agent's
-    // next start).
-    let clean = Command::new(MUV).arg("clean").output().unwrap();
-    assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
+    // The last of the killed agent's followers removed its domain: nothing is left to clean.
     assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
 }
 
@@ -445,4 +447,89 @@ fn a_launcher_killed_with_followers_on_an_agent_is_rebuilt_saying_their_recordin
     assert!(clean.status.success(), "{}", String::from_utf8_lossy(&clean.stderr));
     assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
     assert!(agent.interrupt().success());
+}
+
+/// Two network namespaces joined by a veth pair, as scripts/netns.sh makes them: two "hosts"
+/// with network stacks of their own (the machine's shared memory is still one). Removed when
+/// dropped. `None`, said on stderr, where they cannot be made (not root, no `ip`).
+struct Netns {
+    a: String,
+    b: String,
+}
+
+impl Netns {
+    const ADDR_A: &str = "10.232.0.1";
+    const ADDR_B: &str = "10.232.0.2";
+
+    fn up() -> Option<Netns> {
+        let tag = std::process::id();
+        let ip = |args: &[&str]| Command::new("ip").args(args).output().is_ok_and(|o| o.status.success());
+        let (a, b) = (format!("muv-ta-{tag}"), format!("muv-tb-{tag}"));
+        if !ip(&["netns", "add", &a]) {
+            eprintln!("skipped: cannot create a network namespace (root and ip needed)");
+            return None;
+        }
+        let ns = Netns { a, b };
+        let (va, vb) = (format!("mta{tag}"), format!("mtb{tag}"));
+        let (cidr_a, cidr_b) = (format!("{}/24", Netns::ADDR_A), format!("{}/24", Netns::ADDR_B));
+        let steps: [&[&str]; 10] = [
+            &["netns", "add", &ns.b],
+            &["link", "add", &va, "type", "veth", "peer", "name", &vb],
+            &["link", "set", &va, "netns", &ns.a],
+            &["link", "set", &vb, "netns", &ns.b],
+            &["-n", &ns.a, "addr", "add", &cidr_a, "dev", &va],
+            &["-n", &ns.b, "addr", "add", &cidr_b, "dev", &vb],
+            &["-n", &ns.a, "link", "set", "lo", "up"],
+            &["-n", &ns.b, "link", "set", "lo", "up"],
+            &["-n", &ns.a, "link", "set", &va, "up"],
+            &["-n", &ns.b, "link", "set", &vb, "up"],
+        ];
+        for args in steps {
+            assert!(ip(args), "ip {}", args.join(" "));
+        }
+        Some(ns)
+    }
+
+    /// `muv` in namespace `ns`: `ip netns exec` execs it, so the child's pid is muv's.
+    fn muv(ns: &str) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns, MUV]);
+        c
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        // The veth pair goes with its namespaces.
+        for ns in [&self.a, &self.b] {
+            let _ = Command::new("ip").args(["netns", "del", ns]).output();
+        }
+    }
+}
+
+/// An agent `kill -9`ed in the middle of a run, each "host" in a network namespace of its own:
+/// the run finishes (exit 0, the deaths in its report), and what it had in shared memory is
+/// gone when it has — the launcher's domain and the agent's, whose last follower to end removed
+/// it — without `muv clean`.
+#[test]
+fn an_agent_killed_outright_leaves_nothing_of_the_finished_run_in_shared_memory() {
+    let _s = serial();
+    let Some(ns) = Netns::up() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let agent = Agent::start_with("hosts-b8", Netns::muv(&ns.b), format!("tcp/{}:7447", Netns::ADDR_B));
+    let args = run_args(&agent, &run, &["--place", "3,4@hosts-b8", "--set", "scenario.duration=10", "--realtime", "2"]);
+    let mut launcher = Netns::muv(&ns.a).args(args).spawn().unwrap();
+    let remote = remote_pids(&run);
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(agent.pid() as i32, libc::SIGKILL) };
+    assert!(wait_for(&mut launcher, Duration::from_secs(60)).success(), "the run must finish");
+    let r = report(&run);
+    let mut dead = deaths(&r);
+    dead.sort_unstable();
+    assert_eq!(dead, vec![3, 4], "{}", r["faults"]);
+    for (id, pid) in &remote {
+        assert!(!alive(*pid), "follower {id} (pid {pid}) outlived the run");
+    }
+    assert_eq!(files_of(Some(&run), agent.pid()), Vec::<String>::new(), "files left in /dev/shm or /tmp/iceoryx2");
 }

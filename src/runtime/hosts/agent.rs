@@ -270,7 +270,7 @@ impl AgentRun {
         let child = ProcessRole::Follower
             .command(&self.run)
             .map_err(|e| e.to_string())?
-            .args(["--dir", &self.dir.display().to_string(), "--id", &id.to_string()])
+            .args(["--dir", &self.dir.display().to_string(), "--id", &id.to_string(), "--of-agent"])
             .args(["--controller", req.controller.name()])
             .args(crate::runtime::process::wakeup_args(wakeup))
             .spawn()
