@@ -50,7 +50,8 @@ pub fn rows(report: &Report) -> Vec<CommRow> {
 }
 
 /// A Markdown table of the savings of several runs, plus their per-service totals; a run that
-/// diverged is named under the table, with where and what.
+/// diverged is named under the table, with where and what, and so are followers without a
+/// recording (`-` for what only it would say).
 pub fn table(reports: &[Report]) -> String {
     let mut s = String::new();
     s += "| scenario | controller | mode | follower | messages | time-triggered | savings % | interval min / mean / max s | bytes |\n";

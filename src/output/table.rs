@@ -10,7 +10,7 @@ use crate::output::report::Report;
 /// longest inter-event interval, RMS ‖η̃_i‖ after 20 s, settling time (‖η̃_i‖ < 0.1 from then on)
 /// and the final ‖η̃_i‖ (the table of the paper's scenarios in docs/results.md); `–` where a run
 /// has no value. A run that diverged is named under the table: its numbers cover the samples
-/// before.
+/// before; so are followers without a recording ([`missing_recordings`]).
 pub fn results(reports: &[Report]) -> String {
     let mut s = String::from(
         "| scenario | controller | follower | events | savings % | max inter-event s | RMS ‖η̃‖ after 20 s \
