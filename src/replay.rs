@@ -98,6 +98,10 @@ impl ReplayOutcome {
 pub fn run(cfg: &ReplayConfig, figure: Option<&Path>, check: bool, out: &mut impl std::io::Write) -> Result<(), Error> {
     let follower = cfg.follower;
     let o = replay(cfg)?;
+    let then = "a replay reads the neighbours' states from states.bin, which has every vehicle's";
+    if let Some(note) = crate::output::run_dir::missing_note(&cfg.dir, then) {
+        eprintln!("{note}");
+    }
     let stdout = |e| Error::Io { path: "stdout".into(), source: e };
     let Some(first) = o.first_divergent else {
         return writeln!(out, "follower {follower}: {} samples replayed, identical to the recording", o.samples)
@@ -131,6 +135,11 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
     let (report, record) = run.read_record()?;
     let scenario = Scenario::load(&run.scenario(), &cfg.overrides)?;
     let i = replayed_index(cfg, &scenario)?;
+    if let Some(why) = report.followers.iter().find(|f| f.id == cfg.follower).and_then(|f| f.recording_missing.clone())
+        && !record.followers.iter().any(|(id, _)| *id == cfg.follower)
+    {
+        return Err(Error::NoRecording { follower: cfg.follower, dir: cfg.dir.display().to_string(), why });
+    }
     let params = FleetParams::new(&scenario, report.controller);
     let dt = params.control.dt;
     let recorded = Recorded::of(&record, &report, &scenario, cfg.follower, dt);

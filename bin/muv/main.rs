@@ -482,6 +482,14 @@ fn figures(args: &RunArgs, dir: &std::path::Path) -> Result<(), Error> {
     Ok(())
 }
 
+/// Says which followers of the run in `dir` have no recording, and `then` what that means for
+/// the command.
+fn note_missing(dir: &std::path::Path, then: &str) {
+    if let Some(note) = muv::output::run_dir::missing_note(dir, then) {
+        eprintln!("{note}");
+    }
+}
+
 /// Writes to standard output; a closed pipe (`muv gen … | head`) is not an error.
 fn emit(text: &str) -> Result<(), Error> {
     use std::io::Write;
@@ -508,7 +516,11 @@ fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome, stop: &AtomicBool) 
         figures(args, &outcome.dir)?;
         return outcome.verdict();
     }
-    Err(Error::Interrupted { t_s: outcome.report.duration_s, dir: outcome.dir.display().to_string() })
+    let dir = outcome.dir.display().to_string();
+    if outcome.report.steps == 0 {
+        return Err(Error::InterruptedStarting { dir });
+    }
+    Err(Error::Interrupted { t_s: outcome.report.duration_s, dir })
 }
 
 fn run(cli: Cli) -> Result<(), Error> {
@@ -589,6 +601,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 let summary = muv::output::mcap::export(&args.dir, mcap)?;
                 eprintln!("{}: {} channels, {} messages", mcap.display(), summary.channels, summary.messages);
             }
+            note_missing(&args.dir, "the rest of the fleet is exported");
             Ok(())
         }
         Some(Command::Replay(args)) if args.live => {
@@ -598,6 +611,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 prefix: args.prefix.clone(),
             };
             let run = muv::runtime::live::prefix_of(&cfg)?;
+            note_missing(&args.dir, "the rest of the fleet is published");
             let stop = stop_on_signals()?;
             let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
                 eprintln!(

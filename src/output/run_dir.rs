@@ -438,7 +438,8 @@ impl RunDir {
     /// Reads the whole record of a finished run: `report.json` (which names the followers),
     /// `states.bin`, every `follower-<id>.bin`, `thrusters.bin` (when the run has one) and
     /// `events.bin` (derived from the followers' event flags when absent). A missing or cut recording is [`RunDirError::NotARun`] or
-    /// [`RunDirError::Format`], naming the file: the user's to fix.
+    /// [`RunDirError::Format`], naming the file: the user's to fix. A follower whose recording
+    /// the report says is missing ([`Report::missing_recordings`]) is left out of the record.
     pub fn read_record(&self) -> Result<(Report, RunRecord), RunDirError> {
         let report = self.read_report()?;
         let read = |path: PathBuf| {
@@ -456,6 +457,9 @@ impl RunDir {
         let states = record::read_bin(&states_path).map_err(|e| decode(e, &states_path))?;
         let mut followers = Vec::with_capacity(report.followers.len());
         for f in &report.followers {
+            if f.recording_missing.is_some() && !self.follower_bin(f.id).is_file() {
+                continue;
+            }
             let path = read(self.follower_bin(f.id))?;
             followers.push((f.id, record::read_bin(&path).map_err(|e| decode(e, &path))?));
         }
@@ -611,6 +615,19 @@ pub fn try_lock(file: &std::fs::File) -> std::io::Result<bool> {
 
 /// ω of Lemma 2 for the bounds in the report (any value in (0, 1) gives a residual set).
 pub const REPORT_OMEGA: f64 = 0.5;
+
+/// The note a command that reads the run in `dir` gives when followers of it have no recording
+/// (report.json's `recording_missing`), `then` saying what that means for the command; `None`
+/// when every recording is there.
+pub fn missing_note(dir: &Path, then: &str) -> Option<String> {
+    let missing = RunDir::new(dir).read_report().map(|r| r.missing_recordings()).unwrap_or_default();
+    (!missing.is_empty()).then(|| {
+        format!(
+            "muv: note: {}: followers {missing:?} have no recording (report.json's recording_missing says why); {then}",
+            dir.display()
+        )
+    })
+}
 
 #[cfg(test)]
 mod tests {

@@ -474,6 +474,41 @@ fn sigterm_and_sighup_to_the_launcher_stop_the_run_cleanly() {
     }
 }
 
+/// SIGINT to `muv run` during its start-up, while the physics waits for a follower program that
+/// never joins (before states.bin exists): an interrupted run like any other — exit 130, saying
+/// it was interrupted during start-up, its report (`interrupted`, 0 samples, no fault: the
+/// monitor the launcher ended had nothing to count), no process and no file of the run left.
+#[test]
+fn muv_run_interrupted_during_start_up_ends_as_an_interrupted_run() {
+    let _s = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("starting");
+    let before = shm_files();
+    let child = Command::new(MUV)
+        .arg("run")
+        .arg(scenario("helix"))
+        .args(["--follower-cmd", "2=sleep 60", "--quiet", "--no-plot", "--out"])
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let p = processes(&dir);
+    // Every process is up and the physics waits for follower 2's hello (10 s by default).
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(!dir.join("states.bin").exists(), "the run started: nothing of its start-up is tested");
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted during start-up") && !err.contains("No such file"), "{err}");
+    let r = report(&dir);
+    assert_eq!(r["interrupted"], true);
+    assert_eq!(r["steps"], 0);
+    assert_eq!(r["faults"], serde_json::json!([]), "{}", r["faults"]);
+    assert!(all_gone(&all_pids(&p)), "a process of the run outlived it");
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
+}
+
 /// `kill -9` of the launcher. Its fleet stops (the physics sees its parent
 /// go, and every child gets SIGTERM), each process finishing its recording; `muv report DIR`
 /// rebuilds the report from them; `muv clean` and the next `muv run` remove what the run left
@@ -637,6 +672,23 @@ fn a_follower_stopped_in_lockstep_ends_the_run_with_an_error_not_a_hang(wakeup: 
     assert!(err.contains("followers [2] are alive but sent no step-done"), "{err}");
     assert!(waited >= Duration::from_millis(1500), "ended after {waited:?}, before the hang limit");
     assert!(waited < Duration::from_secs(10), "ended only after {waited:?}");
+    // How it ended is in its report: a fault of the hung follower at the sample it did not
+    // answer, the physics' error in words, and not an interruption.
+    let r = report(&dir);
+    let steps = r["steps"].as_u64().unwrap();
+    let hangs: Vec<&serde_json::Value> =
+        r["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "hang").collect();
+    assert_eq!(hangs.len(), 1, "{}", r["faults"]);
+    assert_eq!(hangs[0]["follower"], 2);
+    let at = hangs[0]["at_s"].as_f64().unwrap();
+    assert!((at - steps as f64 * r["dt"].as_f64().unwrap()).abs() < 1e-9, "hang at {at} s, {steps} samples run");
+    assert!(
+        r["stopped"].as_str().unwrap().contains("followers [2] are alive but sent no step-done"),
+        "{}",
+        r["stopped"]
+    );
+    assert_eq!(r["interrupted"], false);
+    assert_eq!(r["followers"][1]["alive_at_end"], true, "a hung follower is not a dead one");
     // The stopped process is killed by the launcher's reaping (SIGKILL ends a stopped process).
     assert!(all_gone(&pids(&p)));
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
