@@ -505,7 +505,7 @@ fn muv_run_interrupted_during_start_up_ends_as_an_interrupted_run() {
     assert_eq!(r["interrupted"], true);
     assert_eq!(r["steps"], 0);
     assert_eq!(r["faults"], serde_json::json!([]), "{}", r["faults"]);
-    assert!(all_gone(&all_pids(&p)), "a process of the run outlived it");
+    assert!(all_gone(&pids(&p)), "a process of the run outlived it");
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 }
 
