@@ -310,6 +310,47 @@ pub fn run_with(cfg: &SweepConfig, force: bool, stop: &AtomicBool) -> Result<Swe
     check_grid(&cfg.grid)?;
     let params = grid_points(&cfg.grid);
     // Validate everything before anything runs or is written.
+    let scenarios = point_scenarios(cfg, &params)?;
+    let mut follower_ids: Vec<u32> = Vec::new();
+    for id in scenarios.iter().flat_map(|s| s.follower_ids()) {
+        if !follower_ids.contains(&id) {
+            follower_ids.push(id);
+        }
+    }
+    // Held to the end: no other sweep or run replaces the directory while this one writes it.
+    let _dir_lock = prepare(&cfg.out, force)?;
+
+    let points = run_points(&scenarios, &params, cfg.controller, &cfg.faults, cfg.jobs, cfg.quiet, stop);
+    let interrupted = points.len() < scenarios.len();
+
+    let csv = cfg.out.join(CSV_FILE);
+    let keys: Vec<String> = cfg.grid.iter().map(|a| a.key.clone()).collect();
+    std::fs::write(&csv, csv_text(&keys, cfg.controller, &follower_ids, &points)).map_err(Error::io(&csv))?;
+    let name = scenarios.first().map_or("scenario", |s| s.file.scenario.name.as_str());
+    let (png, svg, loss_figure) = figures(cfg, name, &keys, &points)?;
+    let outcome = SweepOutcome {
+        dir: cfg.out.clone(),
+        csv,
+        png,
+        svg,
+        loss_figure,
+        keys,
+        follower_ids,
+        points,
+        total: scenarios.len(),
+        interrupted,
+        wall_s: start.elapsed().as_secs_f64(),
+    };
+    if !cfg.quiet {
+        eprint!("{}", summary_table(&outcome));
+        eprintln!("sweep directory: {}", outcome.dir.display());
+    }
+    Ok(outcome)
+}
+
+/// The scenario of every grid point (`--set`s, then the point's values), each validated with
+/// the sweep's faults and against the memory its threads hold; an error names the grid point.
+fn point_scenarios(cfg: &SweepConfig, params: &[Vec<(String, toml::Value)>]) -> Result<Vec<Scenario>, Error> {
     let mut scenarios = params
         .iter()
         .map(|p| {
@@ -335,28 +376,21 @@ pub fn run_with(cfg: &SweepConfig, force: bool, stop: &AtomicBool) -> Result<Swe
         crate::output::room::check_room(None, s, crate::output::digest::CsvViews::None, threads)
             .map_err(crate::output::run_dir::RunDirError::from)?;
     }
-    let mut follower_ids: Vec<u32> = Vec::new();
-    for id in scenarios.iter().flat_map(|s| s.follower_ids()) {
-        if !follower_ids.contains(&id) {
-            follower_ids.push(id);
-        }
-    }
-    // Held to the end: no other sweep or run replaces the directory while this one writes it.
-    let _dir_lock = prepare(&cfg.out, force)?;
+    Ok(scenarios)
+}
 
-    let points = run_points(&scenarios, &params, cfg.controller, &cfg.faults, cfg.jobs, cfg.quiet, stop);
-    let interrupted = points.len() < scenarios.len();
-
-    let csv = cfg.out.join(CSV_FILE);
-    let keys: Vec<String> = cfg.grid.iter().map(|a| a.key.clone()).collect();
-    std::fs::write(&csv, csv_text(&keys, cfg.controller, &follower_ids, &points)).map_err(Error::io(&csv))?;
+/// The sweep's figures in its directory: savings against formation error (PNG, SVG) and, when
+/// an axis is a loss key, formation error against packets lost.
+#[allow(clippy::type_complexity, reason = "the paths of two figures, one of them optional")]
+fn figures(
+    cfg: &SweepConfig,
+    scenario: &str,
+    keys: &[String],
+    points: &[SweepPoint],
+) -> Result<(PathBuf, PathBuf, Option<(PathBuf, PathBuf)>), Error> {
     let png = cfg.out.join(format!("{FIGURE_STEM}.png"));
     let svg = cfg.out.join(format!("{FIGURE_STEM}.svg"));
-    let title = format!(
-        "{} / {}: transmission savings vs formation error",
-        scenarios.first().map_or("scenario", |s| s.file.scenario.name.as_str()),
-        cfg.controller.name()
-    );
+    let title = format!("{scenario} / {}: transmission savings vs formation error", cfg.controller.name());
     let dots: Vec<TradeoffPoint> = points
         .iter()
         .map(|p| TradeoffPoint {
@@ -367,49 +401,24 @@ pub fn run_with(cfg: &SweepConfig, force: bool, stop: &AtomicBool) -> Result<Swe
             diverged: p.diverged.is_some(),
         })
         .collect();
-    tradeoff::draw(&title, &keys, &dots, &png, &svg)?;
-    let loss_figure = match keys.iter().position(|k| loss::is_loss_key(k)) {
-        Some(axis) => {
-            let files =
-                (cfg.out.join(format!("{LOSS_FIGURE_STEM}.png")), cfg.out.join(format!("{LOSS_FIGURE_STEM}.svg")));
-            let title = format!(
-                "{} / {}: formation error vs state packets lost",
-                scenarios.first().map_or("scenario", |s| s.file.scenario.name.as_str()),
-                cfg.controller.name()
-            );
-            let dots: Vec<LossPoint> = points
-                .iter()
-                .map(|p| LossPoint {
-                    index: p.index,
-                    values: p.params.iter().map(|(_, v)| value_text(v)).collect(),
-                    lost_pct: p.lost_pct(),
-                    rms: p.rms_mean(),
-                    diverged: p.diverged.is_some(),
-                })
-                .collect();
-            loss::draw(&title, &keys, axis, &dots, &files.0, &files.1)?;
-            Some(files)
-        }
-        None => None,
+    tradeoff::draw(&title, keys, &dots, &png, &svg)?;
+    let Some(axis) = keys.iter().position(|k| loss::is_loss_key(k)) else {
+        return Ok((png, svg, None));
     };
-    let outcome = SweepOutcome {
-        dir: cfg.out.clone(),
-        csv,
-        png,
-        svg,
-        loss_figure,
-        keys,
-        follower_ids,
-        points,
-        total: scenarios.len(),
-        interrupted,
-        wall_s: start.elapsed().as_secs_f64(),
-    };
-    if !cfg.quiet {
-        eprint!("{}", summary_table(&outcome));
-        eprintln!("sweep directory: {}", outcome.dir.display());
-    }
-    Ok(outcome)
+    let files = (cfg.out.join(format!("{LOSS_FIGURE_STEM}.png")), cfg.out.join(format!("{LOSS_FIGURE_STEM}.svg")));
+    let title = format!("{scenario} / {}: formation error vs state packets lost", cfg.controller.name());
+    let dots: Vec<LossPoint> = points
+        .iter()
+        .map(|p| LossPoint {
+            index: p.index,
+            values: p.params.iter().map(|(_, v)| value_text(v)).collect(),
+            lost_pct: p.lost_pct(),
+            rms: p.rms_mean(),
+            diverged: p.diverged.is_some(),
+        })
+        .collect();
+    loss::draw(&title, keys, axis, &dots, &files.0, &files.1)?;
+    Ok((png, svg, Some(files)))
 }
 
 /// The short table printed after a sweep: one line per point with the fleet means.

@@ -26,6 +26,8 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde_json::json;
 
+use crate::record::RunRecord;
+use crate::report::Report;
 use crate::run_dir::{RunDir, RunDirError};
 use muv_fleet::engine::StateSample;
 use muv_paper::control::FollowerSample;
@@ -247,7 +249,6 @@ fn follower_messages(s: &FollowerSample, f: &[f64; 6], stamp: u64) -> [serde_jso
 pub fn export(dir: &Path, file: &Path) -> Result<ExportSummary, ExportError> {
     let run = RunDir::new(dir);
     let (report, record) = run.read_record()?;
-    let dt = report.dt;
     let output = |reason: String| ExportError::Output { path: file.to_path_buf(), reason };
     if file.is_dir() {
         return Err(output("is a directory".into()));
@@ -265,68 +266,98 @@ pub fn export(dir: &Path, file: &Path) -> Result<ExportSummary, ExportError> {
         .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
         .tempfile_in(parent)
         .map_err(|e| output(format!("cannot write in {}: {e}", parent.display())))?;
-    let fail = |e: ::mcap::McapError| output(e.to_string());
-    let mut summary = ExportSummary::default();
-    {
-        let mut w = ::mcap::Writer::new(BufWriter::new(tmp.as_file_mut())).map_err(fail)?;
-        let none = BTreeMap::new();
-        let mut write = |w: &mut ::mcap::Writer<_>, channel: u16, seq: &mut u32, stamp: u64, data: &[u8]| {
-            *seq += 1;
-            summary.messages += 1;
-            let header = ::mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: *seq,
-                log_time: stamp,
-                publish_time: stamp,
-            };
-            w.write_to_known_channel(&header, data)
+    let summary = {
+        let writer = ::mcap::Writer::new(BufWriter::new(tmp.as_file_mut())).map_err(|e| output(e.to_string()))?;
+        let mut out = Out { w: writer, summary: ExportSummary::default(), buf: Vec::with_capacity(512) };
+        // The channels in this order: the frame, the vehicles' poses, the followers', the faults.
+        out.transform().map_err(output)?;
+        out.poses(&record, report.dt).map_err(output)?;
+        out.followers(&record, report.dt).map_err(output)?;
+        out.faults(&report).map_err(output)?;
+        out.w.finish().map_err(|e| output(e.to_string()))?;
+        out.summary
+    };
+    tmp.persist(file).map_err(|e| output(e.error.to_string()))?;
+    Ok(summary)
+}
+
+/// An MCAP file being written: its writer, what it holds so far, a buffer for one message.
+struct Out<W: std::io::Write + std::io::Seek> {
+    w: ::mcap::Writer<W>,
+    summary: ExportSummary,
+    buf: Vec<u8>,
+}
+
+impl<W: std::io::Write + std::io::Seek> Out<W> {
+    /// A new channel of `schema` on `topic` (JSON messages).
+    fn channel(&mut self, schema: u16, topic: &str) -> Result<u16, String> {
+        let c = self.w.add_channel(schema, topic, "json", &BTreeMap::new()).map_err(|e| e.to_string())?;
+        self.summary.channels += 1;
+        Ok(c)
+    }
+
+    /// `msg` as the next message (`seq`) of `channel` at `stamp`, ns.
+    fn message(&mut self, channel: u16, seq: &mut u32, stamp: u64, msg: &impl Serialize) -> Result<(), String> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).map_err(|e| e.to_string())?;
+        *seq += 1;
+        self.summary.messages += 1;
+        let header = ::mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time: stamp,
+            publish_time: stamp,
         };
-        let tf_schema = w.add_schema(TRANSFORM_SCHEMA, "jsonschema", &transform_schema()).map_err(fail)?;
-        let tf = w.add_channel(tf_schema, "/tf", "json", &none).map_err(fail)?;
-        let tf_msg = json!({
+        self.w.write_to_known_channel(&header, &self.buf).map_err(|e| e.to_string())
+    }
+
+    /// `/tf`: world → ned, once at t = 0.
+    fn transform(&mut self) -> Result<(), String> {
+        let schema =
+            self.w.add_schema(TRANSFORM_SCHEMA, "jsonschema", &transform_schema()).map_err(|e| e.to_string())?;
+        let tf = self.channel(schema, "/tf")?;
+        let msg = json!({
             "timestamp": Stamp::of(0),
             "parent_frame_id": WORLD_FRAME,
             "child_frame_id": NED_FRAME,
             "translation": Vec3 { x: 0.0, y: 0.0, z: 0.0 },
             "rotation": world_to_ned(),
         });
-        let mut tf_seq = 0;
-        write(&mut w, tf, &mut tf_seq, 0, &serde_json::to_vec(&tf_msg).unwrap_or_default()).map_err(fail)?;
-        summary.channels += 1;
+        self.message(tf, &mut 0, 0, &msg)
+    }
 
-        // Vehicles in order of first appearance in states.bin (leader first in both runtimes).
-        let pose_schema = w.add_schema(POSE_SCHEMA, "jsonschema", &pose_schema()).map_err(fail)?;
+    /// Every vehicle's pose, a channel per vehicle in order of first appearance in states.bin
+    /// (leader first in both runtimes).
+    fn poses(&mut self, record: &RunRecord, dt: f64) -> Result<(), String> {
+        let schema = self.w.add_schema(POSE_SCHEMA, "jsonschema", &pose_schema()).map_err(|e| e.to_string())?;
         let mut poses: BTreeMap<u32, (u16, u32)> = BTreeMap::new();
-        let mut buf = Vec::with_capacity(512);
         for s in &record.states {
-            let entry = match poses.get_mut(&s.id) {
-                Some(e) => e,
-                None => {
-                    let c = w.add_channel(pose_schema, &pose_topic(s.id), "json", &none).map_err(fail)?;
-                    summary.channels += 1;
-                    poses.entry(s.id).or_insert((c, 0))
-                }
+            let (channel, mut seq) = match poses.get(&s.id) {
+                Some(e) => *e,
+                None => (self.channel(schema, &pose_topic(s.id))?, 0),
             };
-            buf.clear();
             let stamp = ns(s.step, dt);
-            serde_json::to_writer(&mut buf, &pose_message(s, stamp)).map_err(|e| output(e.to_string()))?;
-            write(&mut w, entry.0, &mut entry.1, stamp, &buf).map_err(fail)?;
+            self.message(channel, &mut seq, stamp, &pose_message(s, stamp))?;
+            poses.insert(s.id, (channel, seq));
         }
+        Ok(())
+    }
 
+    /// Each follower's channels (`follower_channels`) with its samples, then its events.
+    fn followers(&mut self, record: &RunRecord, dt: f64) -> Result<(), String> {
         // The true disturbance of a follower's sample is in its state of the same sample.
         let truth: BTreeMap<(u32, u64), [f64; 6]> =
             record.states.iter().filter(|s| s.id != 0).map(|s| ((s.id, s.step), s.disturbance)).collect();
         let kinds = follower_channels();
         let mut schema_ids = Vec::with_capacity(kinds.len());
         for (_, name, schema) in &kinds {
-            schema_ids.push(w.add_schema(name, "jsonschema", schema).map_err(fail)?);
+            schema_ids.push(self.w.add_schema(name, "jsonschema", schema).map_err(|e| e.to_string())?);
         }
         let mut event_channels = BTreeMap::new();
         for (id, samples) in &record.followers {
             let mut channels = Vec::with_capacity(kinds.len());
             for ((suffix, _, _), schema) in kinds.iter().zip(&schema_ids) {
-                channels.push(w.add_channel(*schema, &format!("/vehicle/{id}/{suffix}"), "json", &none).map_err(fail)?);
-                summary.channels += 1;
+                channels.push(self.channel(*schema, &format!("/vehicle/{id}/{suffix}"))?);
             }
             event_channels.insert(*id, channels[5]);
             let mut seqs = [0u32; 5];
@@ -334,9 +365,7 @@ pub fn export(dir: &Path, file: &Path) -> Result<ExportSummary, ExportError> {
                 let stamp = ns(s.step, dt);
                 let f = truth.get(&(*id, s.step)).copied().unwrap_or([0.0; 6]);
                 for (m, msg) in follower_messages(s, &f, stamp).iter().enumerate() {
-                    buf.clear();
-                    serde_json::to_writer(&mut buf, msg).map_err(|e| output(e.to_string()))?;
-                    write(&mut w, channels[m], &mut seqs[m], stamp, &buf).map_err(fail)?;
+                    self.message(channels[m], &mut seqs[m], stamp, msg)?;
                 }
             }
         }
@@ -345,27 +374,26 @@ pub fn export(dir: &Path, file: &Path) -> Result<ExportSummary, ExportError> {
             let Some(channel) = event_channels.get(&e.follower) else { continue };
             let stamp = ns(e.step, dt);
             let msg = json!({"timestamp": Stamp::of(stamp), "seq": e.seq});
-            let seq = event_seq.entry(e.follower).or_default();
-            write(&mut w, *channel, seq, stamp, &serde_json::to_vec(&msg).unwrap_or_default()).map_err(fail)?;
+            self.message(*channel, event_seq.entry(e.follower).or_default(), stamp, &msg)?;
         }
+        Ok(())
+    }
 
-        let fault_schema = w.add_schema("muv.Fault", "jsonschema", &fault_schema()).map_err(fail)?;
-        let faults = w.add_channel(fault_schema, "/faults", "json", &none).map_err(fail)?;
-        summary.channels += 1;
-        let mut fault_seq = 0;
+    /// `/faults`: every fault of the report at its time.
+    fn faults(&mut self, report: &Report) -> Result<(), String> {
+        let schema = self.w.add_schema("muv.Fault", "jsonschema", &fault_schema()).map_err(|e| e.to_string())?;
+        let channel = self.channel(schema, "/faults")?;
+        let mut seq = 0;
         for f in &report.faults {
             let stamp = seconds_ns(f.at_s);
-            let mut msg = serde_json::to_value(f).map_err(|e| output(e.to_string()))?;
+            let mut msg = serde_json::to_value(f).map_err(|e| e.to_string())?;
             if let Some(o) = msg.as_object_mut() {
                 o.insert("timestamp".into(), json!(Stamp::of(stamp)));
             }
-            write(&mut w, faults, &mut fault_seq, stamp, &serde_json::to_vec(&msg).unwrap_or_default())
-                .map_err(fail)?;
+            self.message(channel, &mut seq, stamp, &msg)?;
         }
-        w.finish().map_err(fail)?;
+        Ok(())
     }
-    tmp.persist(file).map_err(|e| output(e.error.to_string()))?;
-    Ok(summary)
 }
 
 fn fault_schema() -> Vec<u8> {
