@@ -53,7 +53,7 @@
 //!   directory it gives every process of the run; [`ROOT_BASE`], [`SHM_DIR`], [`RUN_ENV`].
 //! - `node.rs`: [`Role`] and [`create_node`], one node per process, named by its role.
 //! - `service.rs`: the service names (`muv/<run>/…`) and one `open_*` per service with its
-//!   settings; the event ids of [`wake`].
+//!   settings; the event ids of [`wake`]; [`Services`], what a process holds open.
 //! - `port.rs`: ports whose creation takes over a dead predecessor's slot (`create_*`),
 //!   [`publish`], [`receive_latest`].
 //! - `lockstep.rs`: [`Wakeup`], [`WakeupConfig`], [`Wake`], [`PhysicsLockstep`],
@@ -94,7 +94,7 @@ pub use port::{
 };
 pub use run_id::{MAX_PREFIX_LEN, ROOT_BASE, RUN_ENV, RunId, SHM_DIR, config_for};
 pub use service::{
-    DELIVERY_BUFFER_PER_EDGE, DIAGNOSIS_BUFFER, EventService, PubSubService, THRUST_BUFFER, control_service,
+    DELIVERY_BUFFER_PER_EDGE, DIAGNOSIS_BUFFER, EventService, PubSubService, Services, THRUST_BUFFER, control_service,
     delivery_buffer, delivery_service, diagnosis_service, open_control, open_delivery, open_diagnosis, open_state,
     open_step_done, open_step_done_event, open_step_ready_event, open_thrust, state_service, step_done_service,
     step_ready_service, thrust_service, wake,

@@ -16,6 +16,23 @@ pub type PubSubService<T> = publish_subscribe::PortFactory<IpcService, T, ()>;
 /// An Event service of a run.
 pub type EventService = event_factory::PortFactory<IpcService>;
 
+/// The publish-subscribe services a process holds open for a run, named by what they carry: a
+/// port factory that goes closes its service for the process, so a process keeps these as long
+/// as the ports made from them (and drops them before its node).
+#[derive(Default)]
+pub struct Services {
+    /// Vehicle states (`vehicle/<id>/state`), in the order opened.
+    pub states: Vec<PubSubService<StateMsg>>,
+    /// Thrust commands (`vehicle/<id>/thrust`), in the order opened.
+    pub thrust: Vec<PubSubService<ThrustMsg>>,
+    /// Link deliveries (`link/to/<id>`), in the order opened.
+    pub deliveries: Vec<PubSubService<DeliveryMsg>>,
+    /// Diagnoses (`vehicle/<id>/diagnosis`), in the order opened.
+    pub diagnoses: Vec<PubSubService<DiagnosisMsg>>,
+    /// The run's control service.
+    pub control: Option<PubSubService<ControlMsg>>,
+}
+
 /// `muv/<run>/vehicle/<id>/state`: the state of vehicle `id` (0 = leader).
 pub fn state_service(run: &RunId, id: u32) -> String {
     format!("muv/{}/vehicle/{id}/state", run.name())

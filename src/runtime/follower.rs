@@ -267,7 +267,7 @@ pub struct FollowerProcess<C: Controller = PaperController> {
     last_nu: Option<[f64; 6]>,
     last_heard: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
-    _services: Vec<Box<dyn std::any::Any>>,
+    _services: ipc::Services,
     // Last: the ports above go before their node.
     _node: ipc::IpcNode,
 }
@@ -301,19 +301,19 @@ impl<C: Controller> FollowerProcess<C> {
         let node = ipc::create_node(&icfg, Role::Follower(cfg.id))?;
         let hash = runtime::config_hash(&cfg.dir)?;
 
-        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut services = ipc::Services::default();
         let mut subs = Vec::new();
         for id in std::iter::once(cfg.id).chain(spec.neighbours.iter().map(|nb| nb.id)) {
             let service = ipc::open_state(&node, id, n)?;
             subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            services.push(Box::new(service));
+            services.states.push(service);
         }
         let thrust_service = ipc::open_thrust(&node, cfg.id, n)?;
         let thrust = ipc::create_publisher(&node, &thrust_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(thrust_service));
+        services.thrust.push(thrust_service);
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(control_service));
+        services.control = Some(control_service);
         let lockstep = FollowerLockstep::new(&node, cfg.id, n, cfg.wakeup)?;
         // With ideal links a neighbour's packet of k is its state of k: the state services
         // carry it, as they always did. Otherwise the physics delivers what arrived.
@@ -323,7 +323,7 @@ impl<C: Controller> FollowerProcess<C> {
             let neighbours = spec.neighbours.len();
             let service = ipc::open_delivery(&node, cfg.id, n, neighbours)?;
             let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
-            services.push(Box::new(service));
+            services.deliveries.push(service);
             let buffer = ipc::delivery_buffer(neighbours);
             Some(Received {
                 sub,
@@ -341,7 +341,7 @@ impl<C: Controller> FollowerProcess<C> {
         let told = if scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty() {
             let service = ipc::open_diagnosis(&node, cfg.id, n)?;
             let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
-            services.push(Box::new(service));
+            services.diagnoses.push(service);
             Some(Told { sub, due: None, ahead: None })
         } else {
             None

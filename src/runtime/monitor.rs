@@ -122,7 +122,7 @@ pub struct MonitorProcess {
     started: bool,
     last_check: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
-    _services: Vec<Box<dyn std::any::Any>>,
+    _services: ipc::Services,
     // Last: the ports above go before their node.
     _node: ipc::IpcNode,
 }
@@ -137,7 +137,7 @@ impl MonitorProcess {
         let run = runtime::run_from_env()?;
         let icfg = run.config()?;
         let node = ipc::create_node(&icfg, Role::Monitor)?;
-        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut services = ipc::Services::default();
         let mut subs = Vec::new();
         let mut counter = Counter { summary: MonitorSummary::default(), last_seq: BTreeMap::new(), events: Vec::new() };
         // Before the thrust services: the physics starts once the monitor is on those, and by
@@ -147,7 +147,7 @@ impl MonitorProcess {
             for f in &scenario.file.followers {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
                 let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
-                services.push(Box::new(service));
+                services.deliveries.push(service);
                 let from = f.neighbours.iter().map(|nb| (nb.id, 0)).collect();
                 deliveries.push(Deliveries { to: f.id, sub, from, last_seq: 0 });
             }
@@ -155,16 +155,16 @@ impl MonitorProcess {
         for id in scenario.follower_ids() {
             let service = ipc::open_thrust(&node, id, n)?;
             subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            services.push(Box::new(service));
+            services.thrust.push(service);
             counter.summary.followers.insert(id, MessageCount::default());
         }
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(control_service));
+        services.control = Some(control_service);
         // The leader's state tells the live table which sample the run is at.
         let clock_service = ipc::open_state(&node, 0, n)?;
         let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(clock_service));
+        services.states.push(clock_service);
         Ok(MonitorProcess {
             live: cfg.live,
             dir: cfg.dir.clone(),

@@ -405,7 +405,7 @@ pub struct PhysicsProcess<'a> {
     bar: indicatif::ProgressBar,
     started: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
-    _services: Vec<Box<dyn std::any::Any>>,
+    _services: ipc::Services,
     // Last: the ports above go before their node.
     _node: ipc::IpcNode,
 }
@@ -430,23 +430,22 @@ impl<'a> PhysicsProcess<'a> {
         let params = FleetParams::new(&scenario, ControllerKind::AfxdoEt);
         let hash = runtime::config_hash(&cfg.dir)?;
 
-        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut services = ipc::Services::default();
         let mut states = Vec::with_capacity(n + 1);
         for id in std::iter::once(0).chain(ids.iter().copied()) {
             let service = ipc::open_state(&node, id, n)?;
             states.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-            services.push(Box::new(service));
+            services.states.push(service);
         }
         let mut thrust = Vec::with_capacity(n);
-        let mut thrust_services = Vec::with_capacity(n);
         for id in &ids {
             let service = ipc::open_thrust(&node, *id, n)?;
             thrust.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            thrust_services.push(service);
+            services.thrust.push(service);
         }
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(control_service));
+        services.control = Some(control_service);
         let lockstep = PhysicsLockstep::new(&node, n, cfg.wakeup)?;
         let network = scenario.network();
         let mut links = Links {
@@ -459,7 +458,6 @@ impl<'a> PhysicsProcess<'a> {
             samples: Vec::with_capacity(network.edges()),
             network,
         };
-        let mut delivery_services = Vec::new();
         if !links.network.is_ideal() {
             // Room for the whole run up front (sparse: allocated a sample at a time).
             let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
@@ -468,7 +466,7 @@ impl<'a> PhysicsProcess<'a> {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
                 links.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
                 links.buffer.push(ipc::delivery_buffer(f.neighbours.len()));
-                delivery_services.push(service);
+                services.deliveries.push(service);
             }
         }
 
@@ -484,7 +482,7 @@ impl<'a> PhysicsProcess<'a> {
             for id in &ids {
                 let service = ipc::open_diagnosis(&node, *id, n)?;
                 diagnoses.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-                services.push(Box::new(service));
+                services.diagnoses.push(service);
             }
         }
 
@@ -492,8 +490,8 @@ impl<'a> PhysicsProcess<'a> {
         // subscribed to every thrust service, before the first state goes out.
         // (and to every delivery service: it counts the packets that really arrived)
         let monitor_ready = || {
-            thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
-                && delivery_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+            services.thrust.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+                && services.deliveries.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
         };
         let commands: std::collections::BTreeMap<u32, Vec<String>> =
             scenario.external_followers().into_iter().map(|(id, c)| (id, c.to_vec())).collect();
@@ -511,8 +509,6 @@ impl<'a> PhysicsProcess<'a> {
                 return Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT });
             }
         }
-        services.extend(thrust_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
-        services.extend(delivery_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
         ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
 
         let faults = Faults {

@@ -368,12 +368,12 @@ fn down_loop(
     let icfg = run.config()?;
     let node = ipc::create_node(&icfg, Role::Physics)?;
     let n = scenario.file.followers.len();
-    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut services = ipc::Services::default();
     let mut states: Vec<(u32, Pub<StateMsg>)> = Vec::new();
     for id in needed_states(scenario, followers) {
         let service = ipc::open_state(&node, id, n)?;
         states.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-        services.push(Box::new(service));
+        services.states.push(service);
     }
     let mut deliveries: Vec<(u32, Pub<DeliveryMsg>)> = Vec::new();
     if !scenario.network().is_ideal() {
@@ -381,7 +381,7 @@ fn down_loop(
             let neighbours = scenario.follower(id).map_or(0, |s| s.neighbours.len());
             let service = ipc::open_delivery(&node, id, n, neighbours)?;
             deliveries.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-            services.push(Box::new(service));
+            services.deliveries.push(service);
         }
     }
     let mut diagnoses: Vec<(u32, Pub<DiagnosisMsg>)> = Vec::new();
@@ -389,7 +389,7 @@ fn down_loop(
         for &id in followers {
             let service = ipc::open_diagnosis(&node, id, n)?;
             diagnoses.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-            services.push(Box::new(service));
+            services.diagnoses.push(service);
         }
     }
     let control_service = ipc::open_control(&node, n)?;
@@ -449,12 +449,12 @@ fn up_loop(
     let node = ipc::create_node(&icfg, Role::Bridge)?;
     let done_service = ipc::open_step_done(&node, n)?;
     let done: Sub<StepDoneMsg> = ipc::create_subscriber(&node, &done_service, RECLAIM_TIMEOUT)?;
-    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut services = ipc::Services::default();
     let mut thrusts: Vec<(u32, Sub<ThrustMsg>)> = Vec::new();
     for &id in followers {
         let service = ipc::open_thrust(&node, id, n)?;
         thrusts.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
-        services.push(Box::new(service));
+        services.thrust.push(service);
     }
     let page = FutexPage::open(run)?;
     loop {

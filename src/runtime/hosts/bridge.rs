@@ -460,13 +460,13 @@ fn down_loop(
     let icfg = run.config()?;
     let node = ipc::create_node(&icfg, Role::Bridge)?;
     let n = scenario.file.followers.len();
-    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut services = ipc::Services::default();
     let vehicles: BTreeSet<u32> = feeds.iter().flat_map(|f| f.states.iter().copied()).collect();
     let mut states: BTreeMap<u32, (Sub<StateMsg>, Option<StateMsg>)> = BTreeMap::new();
     for id in vehicles {
         let service = ipc::open_state(&node, id, n)?;
         states.insert(id, (ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?, None));
-        services.push(Box::new(service));
+        services.states.push(service);
     }
     let remote: Vec<u32> = feeds.iter().flat_map(|f| f.followers.iter().copied()).collect();
     let mut deliveries: Vec<(u32, Sub<DeliveryMsg>)> = Vec::new();
@@ -475,7 +475,7 @@ fn down_loop(
             let neighbours = scenario.follower(id).map_or(0, |s| s.neighbours.len());
             let service = ipc::open_delivery(&node, id, n, neighbours)?;
             deliveries.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
-            services.push(Box::new(service));
+            services.deliveries.push(service);
         }
     }
     let mut diagnoses: Vec<(u32, Sub<DiagnosisMsg>)> = Vec::new();
@@ -483,7 +483,7 @@ fn down_loop(
         for &id in &remote {
             let service = ipc::open_diagnosis(&node, id, n)?;
             diagnoses.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
-            services.push(Box::new(service));
+            services.diagnoses.push(service);
         }
     }
     let control_service = ipc::open_control(&node, n)?;
