@@ -10,9 +10,10 @@ use std::time::Duration;
 use crate::choices::{FaultArgs, WakeupArgs, choice};
 use muv::error::Error;
 use muv::paper::control::ControllerKind;
-use muv::runtime::follower::{Ending, FollowerConfig};
-use muv::runtime::monitor::MonitorConfig;
-use muv::runtime::physics::{self, Pacing, PhysicsConfig};
+use muv::runtime::follower::{self, Ending, FollowerConfig, FollowerProcess, Pack};
+use muv::runtime::lifecycle;
+use muv::runtime::monitor::{MonitorConfig, MonitorProcess};
+use muv::runtime::physics::{self, Pacing, PhysicsConfig, PhysicsProcess};
 use muv::runtime::process::{ProcessRole, name_this_process};
 
 /// A role process, started by `muv run` (which sets MUV_RUN).
@@ -141,7 +142,7 @@ impl RoleCommand {
                     wakeup: a.wakeup.config(),
                     join_timeout: a.join_timeout_ms.map_or(physics::JOIN_TIMEOUT, Duration::from_millis),
                 };
-                physics::run(&cfg, stop).map(drop)
+                lifecycle::run::<PhysicsProcess>(cfg, stop).map(drop)
             }
             RoleCommand::Follower(a) => {
                 let cfgs: Vec<FollowerConfig> =
@@ -155,19 +156,20 @@ impl RoleCommand {
                         })
                         .collect();
                 if let [cfg] = &cfgs[..] {
-                    return match muv::runtime::follower::run(cfg)? {
+                    let (id, controller) = (cfg.id, follower::paper_controller(cfg)?);
+                    return match lifecycle::run::<FollowerProcess>((cfg.clone(), controller), stop)? {
                         (Ending::Stopped, _) => Ok(()),
-                        (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),
+                        (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: id }),
                     };
                 }
-                let ended = muv::runtime::follower::run_pack(&cfgs)?;
+                let ended = lifecycle::run::<Pack>(cfgs, stop)?;
                 match ended.iter().find(|(_, e, _)| *e == Ending::PhysicsGone) {
                     Some((id, _, _)) => Err(Error::PhysicsGone { follower: *id }),
                     None => Ok(()),
                 }
             }
             RoleCommand::Monitor(a) => {
-                muv::runtime::monitor::run(&MonitorConfig { dir: a.dir, live: a.live }).map(drop)
+                lifecycle::run::<MonitorProcess>(MonitorConfig { dir: a.dir, live: a.live }, stop).map(drop)
             }
         }
     }

@@ -166,8 +166,11 @@ impl Controller for PaperController {
 /// ends. A process started by hand, outside a run, is refused with what is missing.
 pub fn run<C: Controller>(controller: C) -> Result<(), Error> {
     let cfg = super::follower::FollowerConfig::from_env()?;
-    match super::follower::run_with(&cfg, controller)? {
+    let id = cfg.id;
+    // A follower ends when the physics says so, never on a signal: nothing raises this flag.
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    match super::lifecycle::run::<super::follower::FollowerProcess<C>>((cfg, controller), &stop)? {
         (super::follower::Ending::Stopped, _) => Ok(()),
-        (super::follower::Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: cfg.id }),
+        (super::follower::Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: id }),
     }
 }

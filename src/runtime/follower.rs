@@ -4,6 +4,7 @@
 //! muv's own ([`PaperController`]); [`controller::run`](super::controller::run) runs a user's.
 
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::error::Error;
@@ -18,6 +19,7 @@ use crate::output::run_dir::RunDir;
 use crate::paper::control::{ControllerKind, Edge, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
 use crate::runtime::controller::{Command, Controller, Input, PaperController};
+use crate::runtime::lifecycle::Process;
 use crate::runtime::{self, Flow};
 
 /// A validated `muv-follower` request.
@@ -225,8 +227,8 @@ fn packet_of(s: &StateMsg) -> StateSample {
     }
 }
 
-/// One follower's process: [`FollowerProcess::start`] opens its services and its log,
-/// [`FollowerProcess::step`] is one wake-up (at most one sample), [`FollowerProcess::stop`]
+/// One follower's process, as a [`Process`]: [`Process::start`] opens its services and its log,
+/// [`Process::step`] is one wake-up (at most one sample), [`Process::stop`] lingers and
 /// finishes the log.
 ///
 /// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
@@ -272,23 +274,54 @@ pub struct FollowerProcess<C: Controller = PaperController> {
     _node: ipc::IpcNode,
 }
 
-impl FollowerProcess<PaperController> {
-    /// Joins the run as follower `cfg.id` running muv's own law `cfg.controller`.
-    pub fn start(cfg: &FollowerConfig) -> Result<Self, Error> {
-        let scenario = runtime::load_run_scenario(&cfg.dir)?;
-        let spec = scenario
-            .follower(cfg.id)
-            .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
-        let controller = PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec));
-        FollowerProcess::start_with(cfg, controller)
+/// muv's own law `cfg.controller` for follower `cfg.id`, from the run's scenario.
+pub fn paper_controller(cfg: &FollowerConfig) -> Result<PaperController, Error> {
+    let scenario = runtime::load_run_scenario(&cfg.dir)?;
+    let spec = scenario
+        .follower(cfg.id)
+        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
+    Ok(PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec)))
+}
+
+/// A follower runs until the physics says the run is over, or is gone: a stop does not end it.
+impl<C: Controller> Process for FollowerProcess<C> {
+    /// The follower, and its law.
+    type Config = (FollowerConfig, C);
+    type Ending = Ending;
+    /// How it ended, and its number of events.
+    type Summary = (Ending, u64);
+    type Error = Error;
+
+    /// Joins the run as follower `cfg.id` with `controller`: its own and its neighbours' state
+    /// services, its thrust service, the control service, the lockstep, and its log (appended
+    /// to after a restart).
+    fn start((cfg, controller): (FollowerConfig, C), _stop: &AtomicBool) -> Result<Self, Error> {
+        FollowerProcess::join(&cfg, controller)
+    }
+
+    /// One wake-up: the hello until the first sample, a wait for the physics, the control
+    /// service read, and the sample run if its states are all in (its number read from the
+    /// own state's message, never inferred from the wake-up). [`Flow::Done`]: the run is over.
+    fn step(&mut self, _stop: &AtomicBool) -> Result<Flow<Ending>, Error> {
+        self.wake()
+    }
+
+    /// Lingers ([`LINGER`]) and finishes the log, once the run is over.
+    fn stop(self, ended: Result<Ending, Error>) -> Result<(Ending, u64), Error> {
+        let ending = ended?;
+        // The monitor is not in the lockstep: it drains the thrust queues every
+        // `monitor::POLL`. A run shorter than that (a few dozen samples) can end before its first
+        // drain, and a publisher that goes takes the samples it still holds with it: linger
+        // [`LINGER`] so that every command sent is counted, a monitor descheduled for a while on
+        // a busy machine included.
+        std::thread::sleep(LINGER);
+        Ok((ending, self.close()?))
     }
 }
 
 impl<C: Controller> FollowerProcess<C> {
-    /// Joins the run as follower `cfg.id` with `controller`: its own and its neighbours' state
-    /// services, its thrust service, the control service, the lockstep, and its log (appended
-    /// to after a restart).
-    pub fn start_with(cfg: &FollowerConfig, controller: C) -> Result<Self, Error> {
+    /// [`Process::start`].
+    fn join(cfg: &FollowerConfig, controller: C) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let spec = scenario
@@ -385,10 +418,8 @@ impl<C: Controller> FollowerProcess<C> {
         })
     }
 
-    /// One wake-up: the hello until the first sample, a wait for the physics, the control
-    /// service read, and the sample run if its states are all in (its number read from the
-    /// own state's message, never inferred from the wake-up). [`Flow::Done`]: the run is over.
-    pub fn step(&mut self) -> Result<Flow<Ending>, Error> {
+    /// [`Process::step`].
+    fn wake(&mut self) -> Result<Flow<Ending>, Error> {
         // Until the first state arrives, keep saying hello: a hello sent before the physics
         // subscribed is lost, the next one is not.
         if !self.started {
@@ -536,17 +567,6 @@ impl<C: Controller> FollowerProcess<C> {
         Ok(())
     }
 
-    /// Lingers ([`LINGER`]) and finishes the log; returns the follower's number of events.
-    pub fn stop(self) -> Result<u64, Error> {
-        // The monitor is not in the lockstep: it drains the thrust queues every
-        // `monitor::POLL`. A run shorter than that (a few dozen samples) can end before its first
-        // drain, and a publisher that goes takes the samples it still holds with it: linger
-        // [`LINGER`] so that every command sent is counted, a monitor descheduled for a while on
-        // a busy machine included.
-        std::thread::sleep(LINGER);
-        self.close()
-    }
-
     /// Finishes the log, at once; returns the follower's number of events.
     fn close(self) -> Result<u64, Error> {
         self.log.finish()?;
@@ -554,54 +574,57 @@ impl<C: Controller> FollowerProcess<C> {
     }
 }
 
-/// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events:
-/// [`FollowerProcess::start`], [`FollowerProcess::step`] until done, [`FollowerProcess::stop`].
-pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
-    let scenario = runtime::load_run_scenario(&cfg.dir)?;
-    let spec = scenario
-        .follower(cfg.id)
-        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
-    run_with(cfg, PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec)))
+/// Several followers in one process (`muv run --pack K`), each with its own node, ports and log
+/// exactly as in a process of its own, woken in turn: the first of them blocks on the
+/// physics' announcement and the others find it already made, so a sample wakes this process
+/// once instead of once per follower.
+pub struct Pack {
+    live: Vec<FollowerProcess>,
+    // In the order they ended.
+    ended: Vec<(Ending, FollowerProcess)>,
 }
 
-/// Runs follower `cfg.id` with `controller` until the run ends; returns how it ended and its
-/// number of events.
-pub fn run_with<C: Controller>(cfg: &FollowerConfig, controller: C) -> Result<(Ending, u64), Error> {
-    let mut process = FollowerProcess::start_with(cfg, controller)?;
-    let ending = loop {
-        if let Flow::Done(ending) = process.step()? {
-            break ending;
+/// A pack runs until each of its followers' runs is over: a stop does not end it.
+impl Process for Pack {
+    /// The followers.
+    type Config = Vec<FollowerConfig>;
+    type Ending = ();
+    /// How each ended and its events, in the order they ended.
+    type Summary = Vec<(u32, Ending, u64)>;
+    type Error = Error;
+
+    /// Joins the run as each follower in turn, running muv's own law.
+    fn start(cfgs: Vec<FollowerConfig>, stop: &AtomicBool) -> Result<Self, Error> {
+        // Each says hello as soon as it is up: the physics sees a large pack joining, not silence.
+        let mut live = Vec::with_capacity(cfgs.len());
+        for cfg in cfgs {
+            let controller = paper_controller(&cfg)?;
+            let process = FollowerProcess::start((cfg, controller), stop)?;
+            process.lockstep.hello(0)?;
+            live.push(process);
         }
-    };
-    Ok((ending, process.stop()?))
-}
-
-/// Runs several followers in one process (`muv run --pack K`), each with its own node, ports
-/// and log exactly as in a process of its own, stepped in turn: the first of them blocks on
-/// the physics' announcement and the others find it already made, so a sample wakes this
-/// process once instead of once per follower. Returns how each ended and its events, in the
-/// order they ended.
-pub fn run_pack(cfgs: &[FollowerConfig]) -> Result<Vec<(u32, Ending, u64)>, Error> {
-    // Each says hello as soon as it is up: the physics sees a large pack joining, not silence.
-    let mut live = Vec::with_capacity(cfgs.len());
-    for cfg in cfgs {
-        let process = FollowerProcess::start(cfg)?;
-        process.lockstep.hello(0)?;
-        live.push(process);
+        Ok(Pack { ended: Vec::with_capacity(live.len()), live })
     }
-    let mut ended = Vec::with_capacity(live.len());
-    while !live.is_empty() {
+
+    /// One wake-up of every follower still running; [`Flow::Done`] once none is.
+    fn step(&mut self, stop: &AtomicBool) -> Result<Flow, Error> {
         let mut i = 0;
-        while i < live.len() {
-            match live[i].step()? {
+        while i < self.live.len() {
+            match self.live[i].step(stop)? {
                 Flow::Continue => i += 1,
-                Flow::Done(ending) => ended.push((ending, live.remove(i))),
+                Flow::Done(ending) => self.ended.push((ending, self.live.remove(i))),
             }
         }
+        Ok(if self.live.is_empty() { Flow::Done(()) } else { Flow::Continue })
     }
-    // One linger for the pack, every follower's ports still open, rather than one each.
-    std::thread::sleep(LINGER);
-    ended.into_iter().map(|(ending, process)| Ok((process.id, ending, process.close()?))).collect()
+
+    /// One linger for the pack, every follower's ports still open, rather than one each; then
+    /// every log finished.
+    fn stop(self, ended: Result<(), Error>) -> Result<Vec<(u32, Ending, u64)>, Error> {
+        ended?;
+        std::thread::sleep(LINGER);
+        self.ended.into_iter().map(|(ending, process)| Ok((process.id, ending, process.close()?))).collect()
+    }
 }
 
 /// Whether the physics node of the run is dead or gone.

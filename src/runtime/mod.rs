@@ -12,6 +12,7 @@ pub mod follower;
 #[cfg(feature = "hosts")]
 pub mod hosts;
 pub mod launch;
+pub mod lifecycle;
 pub mod live;
 pub mod monitor;
 pub mod physics;

@@ -5,6 +5,7 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::error::Error;
@@ -12,6 +13,7 @@ use crate::ipc::{self, ControlKind, ControlMsg, DeliveryMsg, RECLAIM_TIMEOUT, Ro
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
 use crate::output::run_dir::RunDir;
+use crate::runtime::lifecycle::Process;
 use crate::runtime::{self, DeliveredCount, Flow, MonitorSummary};
 
 /// How often the monitor drains the thrust queues.
@@ -96,9 +98,9 @@ impl Deliveries {
     }
 }
 
-/// The monitor process of a run: [`MonitorProcess::start`] subscribes to every thrust
-/// service, [`MonitorProcess::step`] is one poll, [`MonitorProcess::stop`] writes `events.bin`
-/// and `monitor.json`.
+/// The monitor process of a run, as a [`Process`]: [`Process::start`] subscribes to every
+/// thrust service, [`Process::step`] is one poll, [`Process::stop`] writes `events.bin` and
+/// `monitor.json`.
 ///
 /// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
 /// the physics decides when the run stops and says so, so that no log is cut short. The binary
@@ -127,10 +129,37 @@ pub struct MonitorProcess {
     _node: ipc::IpcNode,
 }
 
-impl MonitorProcess {
+/// The monitor counts until the physics says the run is over, or is gone: a stop does not end it.
+impl Process for MonitorProcess {
+    type Config = MonitorConfig;
+    type Ending = ();
+    type Summary = MonitorSummary;
+    type Error = Error;
+
     /// Joins the run: a subscriber on every follower's thrust service, the control service and
     /// the leader's state (the live table's clock).
-    pub fn start(cfg: &MonitorConfig) -> Result<Self, Error> {
+    fn start(cfg: MonitorConfig, _stop: &AtomicBool) -> Result<Self, Error> {
+        MonitorProcess::join(&cfg)
+    }
+
+    /// One poll: sleeps [`POLL`], drains the thrust queues, reads the control service, redraws
+    /// the live table when due and now and then asks whether the physics is alive.
+    /// [`Flow::Done`]: the physics said stop, or is gone.
+    fn step(&mut self, _stop: &AtomicBool) -> Result<Flow, Error> {
+        self.poll()
+    }
+
+    /// Once the run is over: drains what is still queued, then writes `events.bin` and
+    /// `monitor.json`.
+    fn stop(self, ended: Result<(), Error>) -> Result<MonitorSummary, Error> {
+        ended?;
+        self.finish()
+    }
+}
+
+impl MonitorProcess {
+    /// [`Process::start`].
+    fn join(cfg: &MonitorConfig) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let n = scenario.file.followers.len();
@@ -186,13 +215,11 @@ impl MonitorProcess {
         })
     }
 
-    /// One poll: sleeps [`POLL`], drains the thrust queues, reads the control service, redraws
-    /// the live table when due and now and then asks whether the physics is alive.
-    /// [`Flow::Done`]: the physics said stop, or is gone.
+    /// [`Process::step`].
     ///
     /// The monitor is not part of the lockstep: it drains its queues (1024 commands deep) every
     /// POLL, which costs the run nothing, where waking it on every sample cost ~9 µs a sample.
-    pub fn step(&mut self) -> Result<Flow, Error> {
+    fn poll(&mut self) -> Result<Flow, Error> {
         std::thread::sleep(POLL);
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
@@ -246,7 +273,7 @@ impl MonitorProcess {
     }
 
     /// Drains what is still queued, then writes `events.bin` and `monitor.json`.
-    pub fn stop(mut self) -> Result<MonitorSummary, Error> {
+    fn finish(mut self) -> Result<MonitorSummary, Error> {
         // Commands sent just before the stop are still queued.
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
@@ -260,12 +287,4 @@ impl MonitorProcess {
         runtime::write_json(&runtime::monitor_summary_path(&self.dir), &self.counter.summary)?;
         Ok(std::mem::take(&mut self.counter.summary))
     }
-}
-
-/// Counts until the run ends, then writes `events.bin` and `monitor.json`:
-/// [`MonitorProcess::start`], [`MonitorProcess::step`] until done, [`MonitorProcess::stop`].
-pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
-    let mut monitor = MonitorProcess::start(cfg)?;
-    while monitor.step()? == Flow::Continue {}
-    monitor.stop()
 }

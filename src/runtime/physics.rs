@@ -4,7 +4,7 @@
 
 use std::cell::Cell;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
@@ -23,6 +23,7 @@ use crate::output::record::{BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST
 use crate::output::report::{Fault, FaultKind, NoSpace};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
+use crate::runtime::lifecycle::{Process, stopping};
 use crate::runtime::process::{self, ProcessRole};
 use crate::runtime::{self, Flow, PhysicsSummary};
 
@@ -374,12 +375,11 @@ impl Diagnoses {
 }
 
 /// The physics process of a run: its ports, the plant, the faults it injects, its recording
-/// and its summary. [`PhysicsProcess::start`] joins the run and waits for everyone,
-/// [`PhysicsProcess::step`] runs one sample, [`PhysicsProcess::stop`] ends the run for everyone
-/// and writes what the launcher gathers.
-pub struct PhysicsProcess<'a> {
-    cfg: &'a PhysicsConfig,
-    stop: &'a AtomicBool,
+/// and its summary. As a [`Process`]: [`Process::start`] joins the run and waits for everyone,
+/// [`Process::step`] runs one sample, [`Process::stop`] ends the run for everyone and writes
+/// what the launcher gathers.
+pub struct PhysicsProcess {
+    cfg: PhysicsConfig,
     run: ipc::RunId,
     hash: u64,
     params: FleetParams,
@@ -410,15 +410,55 @@ pub struct PhysicsProcess<'a> {
     _node: ipc::IpcNode,
 }
 
-impl<'a> PhysicsProcess<'a> {
+impl Process for PhysicsProcess {
+    type Config = PhysicsConfig;
+    type Ending = ();
+    type Summary = PhysicsSummary;
+    type Error = Error;
+
+    // A stop ends the run cleanly at the next sample, and every process is told.
+    const ON_STOP: Option<fn(&mut Self)> = Some(|physics| physics.summary.interrupted = true);
+
     /// Opens the run's services, waits for every follower's hello and for the monitor, and
-    /// tells everyone to start. A failure here leaves no recording and no summary (the
-    /// launcher counts the physics as dead); `stop` raised meanwhile is [`Error::Interrupted`]
-    /// at t = 0.
-    ///
-    /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
-    /// cleanly at the next sample and every process is told.
-    pub fn start(cfg: &'a PhysicsConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
+    /// tells everyone to start. A failure here leaves no recording, and a summary that says why
+    /// (so that the launcher says so too, rather than that the physics died); `stop` raised
+    /// meanwhile is [`Error::Interrupted`] at t = 0.
+    fn start(cfg: PhysicsConfig, stop: &AtomicBool) -> Result<Self, Error> {
+        let summary = runtime::physics_summary_path(&cfg.dir);
+        PhysicsProcess::join(cfg, stop).inspect_err(|e| {
+            let summary_of = match e {
+                Error::Interrupted { .. } => PhysicsSummary { interrupted: true, ..Default::default() },
+                _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
+            };
+            let _ = runtime::write_json(&summary, &summary_of);
+        })
+    }
+
+    /// Runs the next sample (docs/model.md §5): faults, states out, step-dones in (deaths
+    /// detected), commands applied, the plant advanced. [`Flow::Done`]: the last sample, or
+    /// stopped by a signal or the launcher's death on the way; an [`Error::Diverged`] is the
+    /// run's end, not a failure (see [`Process::stop`]).
+    fn step(&mut self, stop: &AtomicBool) -> Result<Flow, Error> {
+        // The samples run so far: the next one's number.
+        let k = self.summary.steps;
+        if k >= self.params.steps {
+            return Ok(Flow::Done(()));
+        }
+        self.sample(k, stop)
+    }
+
+    /// Ends the run, whatever the samples `ended` with: tells everyone it is over, reaps the
+    /// followers it restarted, finishes the recording and writes physics.json (the error, if
+    /// any, in it). A divergence is the run's result, not the physics' failure: the run ends
+    /// cleanly and the launcher states it.
+    fn stop(self, ended: Result<(), Error>) -> Result<PhysicsSummary, Error> {
+        self.finish(ended)
+    }
+}
+
+impl PhysicsProcess {
+    /// [`Process::start`] but for the summary of a failure.
+    fn join(cfg: PhysicsConfig, stop: &AtomicBool) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let run = runtime::run_from_env()?;
@@ -551,8 +591,8 @@ impl<'a> PhysicsProcess<'a> {
             answers: Answers::default(),
         };
         Ok(PhysicsProcess {
+            bar: crate::progress::bar(params.steps, cfg.quiet),
             cfg,
-            stop,
             run,
             hash,
             plant,
@@ -571,7 +611,6 @@ impl<'a> PhysicsProcess<'a> {
             jitter: Vec::new(),
             snapshot: Vec::with_capacity(n + 1),
             restarted_at: Vec::with_capacity(n),
-            bar: crate::progress::bar(params.steps, cfg.quiet),
             started: Instant::now(),
             params,
             _services: services,
@@ -579,29 +618,18 @@ impl<'a> PhysicsProcess<'a> {
         })
     }
 
-    /// The samples of the run.
-    pub fn steps(&self) -> u64 {
-        self.params.steps
-    }
-
-    /// Runs sample `k` (docs/model.md §5): faults, states out, step-dones in (deaths detected),
-    /// commands applied, the plant advanced. [`Flow::Done`]: stopped by a signal or the
-    /// launcher's death; an [`Error::Diverged`] is the run's end, not a failure (see `stop`).
-    pub fn step(&mut self, k: u64) -> Result<Flow, Error> {
-        if stopping(self.stop) {
-            self.summary.interrupted = true;
-            return Ok(Flow::Done(()));
-        }
+    /// Sample `k` of [`Process::step`].
+    fn sample(&mut self, k: u64, stop: &AtomicBool) -> Result<Flow, Error> {
         let dt = self.params.control.dt;
         // Before anything of the sample happens: a disk that filled stops the run here, with
         // every file holding the samples before whole.
         self.reserve_sample()?;
-        let Some(sample_start) = self.pace(k) else {
+        let Some(sample_start) = self.pace(k, stop) else {
             self.summary.interrupted = true;
             return Ok(Flow::Done(()));
         };
         let ids = &self.done.roster.ids;
-        let restarted = inject(self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
+        let restarted = inject(&self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
         if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
             // Lockstep does not let simulated time run while a new process starts: it joins
             // at exactly its restart sample, as in `muv sim` (real time cannot wait).
@@ -612,7 +640,7 @@ impl<'a> PhysicsProcess<'a> {
                 timeout: self.cfg.join_timeout,
                 restarted: &self.faults.restarted,
             };
-            match await_hellos(&self.done.lockstep, restarted.clone(), || true, self.stop, &joining)? {
+            match await_hellos(&self.done.lockstep, restarted.clone(), || true, stop, &joining)? {
                 Hellos::All => {}
                 Hellos::Stopped => {
                     self.summary.interrupted = true;
@@ -655,7 +683,7 @@ impl<'a> PhysicsProcess<'a> {
             plant.set_alive(i, false, faults.plan.on_death);
             record_death(faults, id, params.time(k));
         };
-        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead, self.stop)?;
+        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead, stop)?;
         if answers.missed_deadline && matches!(self.cfg.pacing, Pacing::Realtime { .. }) {
             self.summary.deadline_misses += 1;
         }
@@ -673,7 +701,7 @@ impl<'a> PhysicsProcess<'a> {
         if k.is_multiple_of(256) {
             self.bar.set_position(k);
         }
-        Ok(Flow::Continue)
+        Ok(if k + 1 == self.params.steps { Flow::Done(()) } else { Flow::Continue })
     }
 
     /// Allocates the room of one sample in every recording of the physics: its states, its
@@ -693,7 +721,7 @@ impl<'a> PhysicsProcess<'a> {
     /// Sleeps until sample `k` is due (real time) and returns when the sample started; `None`
     /// when a stop or the launcher's death came meanwhile (the sleep is cut in slices of
     /// [`WAKE_SLICE`], so that even hours a sample stop at once).
-    fn pace(&mut self, k: u64) -> Option<Instant> {
+    fn pace(&mut self, k: u64, stop: &AtomicBool) -> Option<Instant> {
         match self.cfg.pacing {
             Pacing::Realtime { factor, .. } => {
                 let due = due_at(self.started, k, self.params.control.dt, factor);
@@ -702,7 +730,7 @@ impl<'a> PhysicsProcess<'a> {
                     if now >= due {
                         break;
                     }
-                    if stopping(self.stop) {
+                    if stopping(stop) {
                         return None;
                     }
                     std::thread::sleep((due - now).min(WAKE_SLICE));
@@ -758,11 +786,8 @@ impl<'a> PhysicsProcess<'a> {
         }
     }
 
-    /// Ends the run, whatever `result` the samples ended with: tells everyone it is over,
-    /// reaps the followers it restarted, finishes the recording and writes physics.json (the
-    /// error, if any, in it). A divergence is the run's result, not the physics' failure: the
-    /// run ends cleanly and the launcher states it.
-    pub fn stop(mut self, result: Result<(), Error>) -> Result<PhysicsSummary, Error> {
+    /// [`Process::stop`].
+    fn finish(mut self, result: Result<(), Error>) -> Result<PhysicsSummary, Error> {
         let result = match result {
             Err(Error::Diverged(d)) => {
                 self.summary.diverged = Some(d);
@@ -813,46 +838,6 @@ impl<'a> PhysicsProcess<'a> {
         drop(summary_room);
         result.map(|()| summary)
     }
-}
-
-/// Runs the physics of a run to its end (or to a stop signal): [`PhysicsProcess::start`], a
-/// [`PhysicsProcess::step`] per sample, [`PhysicsProcess::stop`].
-///
-/// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
-/// cleanly at the next sample and every process is told.
-pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Error> {
-    let mut physics = match PhysicsProcess::start(cfg, stop) {
-        Ok(p) => p,
-        Err(e) => {
-            // The run never started: its summary says why, so that the launcher says so too
-            // (rather than that the physics died).
-            let summary = match &e {
-                Error::Interrupted { .. } => PhysicsSummary { interrupted: true, ..Default::default() },
-                _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
-            };
-            let _ = runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary);
-            return Err(e);
-        }
-    };
-    let mut result = Ok(());
-    for k in 0..physics.steps() {
-        match physics.step(k) {
-            Ok(Flow::Continue) => {}
-            Ok(Flow::Done(())) => break,
-            Err(e) => {
-                result = Err(e);
-                break;
-            }
-        }
-    }
-    physics.stop(result)
-}
-
-/// Whether the run must stop now: a signal raised `stop`, or the launcher is dead. Its death
-/// also arrives as SIGTERM (`PR_SET_PDEATHSIG`), but asking the kernel at every sample means
-/// that not even a lost signal can leave the fleet flying with nobody to gather it.
-fn stopping(stop: &AtomicBool) -> bool {
-    stop.load(Ordering::SeqCst) || crate::runtime::process::parent_gone()
 }
 
 /// Kills and restarts planned for sample `k`; returns the followers restarted.
