@@ -149,6 +149,15 @@ pub enum Error {
         /// What serde_json said.
         source: serde_json::Error,
     },
+    /// A role's process was started on a configuration file it cannot run (missing, unreadable,
+    /// or not its role's): whoever starts a role writes it (`runtime::process::RoleConfig`).
+    #[error("{path}: {why}")]
+    RoleConfig {
+        /// The file given to `--config`.
+        path: String,
+        /// What is wrong with it.
+        why: String,
+    },
     /// The signal handler (SIGINT, SIGTERM, SIGHUP) could not be installed.
     #[error("cannot install the signal handler: {0}")]
     SignalHandler(String),
@@ -330,6 +339,7 @@ impl Error {
             | Error::Fault(_)
             | Error::ExternalFollower { .. }
             | Error::ReplayWindow { .. }
+            | Error::RoleConfig { .. }
             | Error::OutOfRange { .. } => EXIT_USAGE,
             Error::Gen(e) if e.is_usage() => EXIT_USAGE,
             Error::RunDir(e) if e.is_usage() => EXIT_USAGE,

@@ -19,7 +19,7 @@ pub fn choice<T: Copy + Send + Sync + 'static>(
     })
 }
 
-/// The fault flags of `muv run`, `muv sim` and `muv-physics` (one definition for all).
+/// The fault flags of `muv run` and `muv sim` (one definition for both).
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct FaultArgs {
     /// Kill a follower at a simulated time, e.g. --kill 2@40 (repeatable): `muv run` sends
@@ -53,7 +53,7 @@ impl FaultArgs {
     }
 }
 
-/// The wake-up flags of `muv run` and of its roles (one definition for all).
+/// The wake-up flags of `muv run` (its roles get the settings in their configuration).
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct WakeupArgs {
     /// How the processes of a run wake each other up every sample: `futex`, a futex word in a

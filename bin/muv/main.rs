@@ -815,7 +815,7 @@ fn run(cli: Cli) -> Result<(), Error> {
 }
 
 fn main() -> ExitCode {
-    // Started under a role's name (`muv-physics --dir …`, as `muv run` starts its processes):
+    // Started under a role's name (`muv-physics --config …`, as `muv run` starts its processes):
     // that role's hidden subcommand.
     let mut args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     let role = args.first().and_then(|a0| muv::runtime::process::ProcessRole::from_argv0(a0));

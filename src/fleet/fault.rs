@@ -22,7 +22,7 @@ pub enum DeathPolicy {
 }
 
 /// `<follower>@<sim-seconds>` of `--kill` and `--restart`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FaultAt {
     /// The follower.
     pub id: u32,
@@ -304,7 +304,7 @@ pub fn overlapping(faults: &[ThrusterFault], dt: f64) -> Option<(usize, usize)> 
 }
 
 /// Faults to inject, at simulated times.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FaultPlan {
     /// Kill follower `id` at simulated time `t` s (before the states of that sample go out,
     /// so it never answers that sample).

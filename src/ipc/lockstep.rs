@@ -24,7 +24,8 @@ pub const HELLO_RESEND: Duration = Duration::from_millis(20);
 
 /// How the processes of a lockstep run wake each other up. Every process of a run must use the
 /// same one (the launcher passes it to every role).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Wakeup {
     /// iceoryx2 0.10's events: a Unix datagram socket per listener, 7 system calls per blocking
     /// wait (the mechanism before the futex page; kept to measure against).
@@ -51,7 +52,7 @@ impl Wakeup {
 
 /// The wake-up settings of a run: the mechanism, how long to spin before blocking, and the
 /// scheduling class the woken processes run in.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct WakeupConfig {
     /// The mechanism.
     pub mechanism: Wakeup,

@@ -200,6 +200,9 @@ impl RunDir {
     pub const PHYSICS_SUMMARY: &str = "physics.json";
     /// What the monitor process leaves for the launcher.
     pub const MONITOR_SUMMARY: &str = "monitor.json";
+    /// The configuration of each process of a `muv run` (JSON, one file per process), written by
+    /// whoever starts it: the launcher, the physics for a restarted follower, an agent.
+    pub const ROLES: &str = "roles";
     /// The figures.
     pub const FIGURES: &str = "figures";
 
@@ -341,6 +344,26 @@ impl RunDir {
     /// `monitor.json`.
     pub fn monitor_summary(&self) -> PathBuf {
         self.path.join(Self::MONITOR_SUMMARY)
+    }
+    /// `roles/physics.json`, the physics' configuration.
+    pub fn physics_config(&self) -> PathBuf {
+        self.path.join(Self::ROLES).join("physics.json")
+    }
+    /// `roles/monitor.json`, the monitor's configuration.
+    pub fn monitor_config(&self) -> PathBuf {
+        self.path.join(Self::ROLES).join("monitor.json")
+    }
+    /// The configuration of the follower process that runs the followers `ids` (restarted at
+    /// sample `restart_at`): `roles/follower-<id>.json` for one, `roles/follower-<id>-restart-<k>.json`
+    /// for one restarted at k, `roles/followers-<first>-<last>.json` for several (`--pack`).
+    pub fn follower_config(&self, ids: &[u32], restart_at: Option<u64>) -> PathBuf {
+        let restart = restart_at.map(|k| format!("-restart-{k}")).unwrap_or_default();
+        let name = match ids {
+            [id] => format!("follower-{id}{restart}.json"),
+            [first, .., last] => format!("followers-{first}-{last}{restart}.json"),
+            [] => format!("followers{restart}.json"),
+        };
+        self.path.join(Self::ROLES).join(name)
     }
     /// `figures/`.
     pub fn figures(&self) -> PathBuf {

@@ -1,10 +1,13 @@
 //! The follower side of the protocol (docs/protocol.md): one follower's process reads only its
 //! own and its neighbours' state services (or its link deliveries), runs its [`Controller`]
-//! each sample and publishes a thrust command only on an event. `muv-follower --id <i>` runs
-//! muv's own ([`PaperController`]); [`controller::run`](super::controller::run) runs a user's.
+//! each sample and publishes a thrust command only on an event. `muv-follower` runs muv's own
+//! ([`PaperController`]) for the followers of its [`PackConfig`];
+//! [`controller::run`](super::controller::run) runs a user's.
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
+
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 use crate::error::Error;
@@ -20,6 +23,7 @@ use crate::paper::control::{ControllerKind, Edge, FollowerSample, NeighbourState
 use crate::paper::math::Vector6;
 use crate::runtime::controller::{Command, Controller, Input, PaperController};
 use crate::runtime::lifecycle::Process;
+use crate::runtime::process::{ProcessRole, RoleConfig};
 use crate::runtime::{self, Flow};
 
 /// A validated `muv-follower` request.
@@ -37,6 +41,51 @@ pub struct FollowerConfig {
     pub restart_at: Option<u64>,
     /// How the processes of the run wake each other up.
     pub wakeup: ipc::WakeupConfig,
+}
+
+/// What one `muv-follower` process runs, its role's configuration (`roles/follower-<id>.json`):
+/// one follower, or several (`muv run --pack K`), of one run, all with muv's own law
+/// `controller`. The launcher writes it for the processes it starts, the physics for a process
+/// it restarts (`--restart`), an agent for the followers it runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PackConfig {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// The followers, in scenario order (at least one).
+    pub ids: Vec<u32>,
+    /// The law of every one.
+    pub controller: ControllerKind,
+    /// A restarted process (one follower), started at this sample ([`FollowerConfig::restart_at`]).
+    pub restart_at: Option<u64>,
+    /// How the processes of the run wake each other up.
+    pub wakeup: ipc::WakeupConfig,
+}
+
+impl PackConfig {
+    /// Each follower it runs, in its order.
+    pub fn followers(&self) -> Vec<FollowerConfig> {
+        let one = |&id| FollowerConfig {
+            dir: self.dir.clone(),
+            id,
+            controller: self.controller,
+            restart_at: self.restart_at,
+            wakeup: self.wakeup,
+        };
+        self.ids.iter().map(one).collect()
+    }
+}
+
+impl RoleConfig for PackConfig {
+    const ROLE: ProcessRole = ProcessRole::Follower;
+
+    fn file(&self) -> PathBuf {
+        RunDir::new(&self.dir).follower_config(&self.ids, self.restart_at)
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if self.ids.is_empty() { Err("it names no follower".into()) } else { Ok(()) }
+    }
 }
 
 impl FollowerConfig {
@@ -586,18 +635,17 @@ pub struct Pack {
 
 /// A pack runs until each of its followers' runs is over: a stop does not end it.
 impl Process for Pack {
-    /// The followers.
-    type Config = Vec<FollowerConfig>;
+    type Config = PackConfig;
     type Ending = ();
     /// How each ended and its events, in the order they ended.
     type Summary = Vec<(u32, Ending, u64)>;
     type Error = Error;
 
     /// Joins the run as each follower in turn, running muv's own law.
-    fn start(cfgs: Vec<FollowerConfig>, stop: &AtomicBool) -> Result<Self, Error> {
+    fn start(pack: PackConfig, stop: &AtomicBool) -> Result<Self, Error> {
         // Each says hello as soon as it is up: the physics sees a large pack joining, not silence.
-        let mut live = Vec::with_capacity(cfgs.len());
-        for cfg in cfgs {
+        let mut live = Vec::with_capacity(pack.ids.len());
+        for cfg in pack.followers() {
             let controller = paper_controller(&cfg)?;
             let process = FollowerProcess::start((cfg, controller), stop)?;
             process.lockstep.hello(0)?;

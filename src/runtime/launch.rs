@@ -17,7 +17,10 @@ use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunFacts, R
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 use crate::paper::math::Num;
-use crate::runtime::process::ProcessRole;
+use crate::runtime::follower::PackConfig;
+use crate::runtime::monitor::MonitorConfig;
+use crate::runtime::physics::{Pacing, PhysicsConfig};
+use crate::runtime::process::RoleConfig;
 use crate::runtime::{self, Flow, MonitorSummary, PhysicsSummary, stale};
 use crate::sim::RunOutcome;
 
@@ -90,8 +93,10 @@ impl Children {
     }
 }
 
-fn spawn(role: ProcessRole, run: &RunId, args: &[String]) -> Result<Child, Error> {
-    role.command(run)?.args(args).spawn().map_err(|source| Error::Spawn { role: role.process_name().into(), source })
+/// Writes a role's configuration into the run directory and starts its process on it.
+fn spawn<C: RoleConfig>(cfg: &C, run: &RunId) -> Result<Child, Error> {
+    let role = C::ROLE.process_name();
+    cfg.command(run)?.spawn().map_err(|source| Error::Spawn { role: role.into(), source })
 }
 
 /// Sends SIGINT to a child (the physics stops the run at the next sample and tells the others).
@@ -107,38 +112,19 @@ fn interrupt(child: &Child) {
 /// How often the launcher looks at its children.
 pub const POLL: Duration = Duration::from_millis(10);
 
-/// The flags of `muv-physics` for this run.
-fn physics_args(cfg: &RunConfig, dir: &str, live: bool) -> Vec<String> {
-    let mut args = vec!["--dir".to_string(), dir.to_string()];
-    if let Some(ms) = cfg.deadline_ms {
-        args.extend(["--deadline-ms".into(), ms.to_string()]);
+/// The configuration of `muv-physics` for this run (`live`: the monitor draws the live table,
+/// so the physics draws no progress bar).
+fn physics_config(cfg: &RunConfig, dir: &Path, live: bool) -> PhysicsConfig {
+    PhysicsConfig {
+        dir: dir.to_path_buf(),
+        pacing: Pacing::from_flags(cfg.realtime, cfg.deadline_ms, cfg.hang_limit_ms),
+        quiet: cfg.quiet || live,
+        // The thruster faults travel in the resolved scenario.toml, which the physics reads.
+        faults: FaultPlan { thrusters: Vec::new(), ..cfg.faults.clone() },
+        controller: cfg.controller,
+        wakeup: cfg.wakeup,
+        join_timeout: runtime::physics::join_timeout(cfg.join_timeout_ms),
     }
-    if let Some(f) = cfg.realtime {
-        args.extend(["--realtime".into(), f.to_string()]);
-    }
-    if let Some(ms) = cfg.hang_limit_ms {
-        args.extend(["--hang-limit-ms".into(), ms.to_string()]);
-    }
-    if let Some(ms) = cfg.join_timeout_ms {
-        args.extend(["--join-timeout-ms".into(), ms.to_string()]);
-    }
-    if cfg.quiet || live {
-        args.push("--quiet".into());
-    }
-    for f in &cfg.faults.kills {
-        args.extend(["--kill".into(), f.to_string()]);
-    }
-    for f in &cfg.faults.restarts {
-        args.extend(["--restart".into(), f.to_string()]);
-    }
-    args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
-    args.extend([
-        "--on-death".into(),
-        cfg.faults.policy_name().into(),
-        "--controller".into(),
-        cfg.controller.name().into(),
-    ]);
-    args
 }
 
 /// The longest `--deadline-ms` and `--hang-limit-ms`: a day of waiting for one follower.
@@ -450,16 +436,11 @@ impl<'a> Launcher<'a> {
 /// Starts the physics, the monitor and one process per follower. Should a follower not
 /// start, the others are stopped and reaped and the run's shared memory removed.
 fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId) -> Result<Children, Error> {
-    let d = dir.display().to_string();
     // In real time on a terminal the monitor's live table replaces the progress bar.
     let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let physics = spawn(ProcessRole::Physics, run, &physics_args(cfg, &d, live))?;
-    let mut monitor_args = vec!["--dir".to_string(), d.clone()];
-    if live {
-        monitor_args.push("--live".into());
-    }
-    let mut children =
-        Children { physics, monitor: spawn(ProcessRole::Monitor, run, &monitor_args)?, followers: vec![] };
+    let physics = spawn(&physics_config(cfg, dir, live), run)?;
+    let monitor = spawn(&MonitorConfig { dir: dir.to_path_buf(), live }, run)?;
+    let mut children = Children { physics, monitor, followers: vec![] };
     // Followers placed on agents are started there, by their agents.
     let here: Vec<u32> =
         scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()).collect();
@@ -492,13 +473,14 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
         }
     }
     for ids in builtin.chunks(cfg.pack.max(1)) {
-        let mut args = vec!["--dir".into(), d.clone()];
-        for id in ids {
-            args.extend(["--id".into(), id.to_string()]);
-        }
-        args.extend(["--controller".into(), cfg.controller.name().into()]);
-        args.extend(crate::runtime::process::wakeup_args(&cfg.wakeup));
-        match spawn(ProcessRole::Follower, run, &args) {
+        let pack = PackConfig {
+            dir: dir.to_path_buf(),
+            ids: ids.to_vec(),
+            controller: cfg.controller,
+            restart_at: None,
+            wakeup: cfg.wakeup,
+        };
+        match spawn(&pack, run) {
             Ok(c) => children.followers.push((ids.to_vec(), c)),
             Err(e) => {
                 interrupt(&children.physics);

@@ -8,24 +8,36 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, DeliveryMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
 use crate::output::run_dir::RunDir;
 use crate::runtime::lifecycle::Process;
+use crate::runtime::process::{ProcessRole, RoleConfig};
 use crate::runtime::{self, DeliveredCount, Flow, MonitorSummary};
 
 /// How often the monitor drains the thrust queues.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
 
-/// A validated `muv-monitor` request.
-#[derive(Debug, Clone)]
+/// A validated `muv-monitor` request: its role's configuration (`roles/monitor.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MonitorConfig {
     /// The run directory (receives events.bin and monitor.json).
     pub dir: PathBuf,
     /// Print a live table of the counts about once a second (real-time runs on a terminal).
     pub live: bool,
+}
+
+impl RoleConfig for MonitorConfig {
+    const ROLE: ProcessRole = ProcessRole::Monitor;
+
+    fn file(&self) -> PathBuf {
+        RunDir::new(&self.dir).monitor_config()
+    }
 }
 
 /// How often the live table is redrawn.

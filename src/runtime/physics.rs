@@ -8,6 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
+use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights};
@@ -23,12 +24,14 @@ use crate::output::record::{BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST
 use crate::output::report::{Fault, FaultKind, NoSpace};
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
+use crate::runtime::follower::PackConfig;
 use crate::runtime::lifecycle::{Process, stopping};
-use crate::runtime::process::{self, ProcessRole};
+use crate::runtime::process::{self, ProcessRole, RoleConfig};
 use crate::runtime::{self, Flow, PhysicsSummary};
 
 /// How the physics paces the samples.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Pacing {
     /// Wait for every live follower's step-done (deterministic).
     Lockstep {
@@ -48,8 +51,27 @@ pub enum Pacing {
     },
 }
 
-/// A validated `muv-physics` request.
-#[derive(Debug, Clone)]
+impl Pacing {
+    /// The pacing `muv run`'s flags ask for: real time at `realtime` simulated seconds per
+    /// second, or lockstep; a silence of `deadline_ms` (`--deadline-ms`; default
+    /// [`REALTIME_SILENCE`] in real time, [`LOCKSTEP_DEADLINE`] in lockstep) and, in lockstep,
+    /// a hang limit of `hang_limit_ms` (`--hang-limit-ms`; default [`HANG_LIMIT`]).
+    pub fn from_flags(realtime: Option<f64>, deadline_ms: Option<u64>, hang_limit_ms: Option<u64>) -> Pacing {
+        match realtime {
+            Some(factor) => {
+                Pacing::Realtime { factor, silence: deadline_ms.map_or(REALTIME_SILENCE, Duration::from_millis) }
+            }
+            None => Pacing::Lockstep {
+                deadline: deadline_ms.map_or(LOCKSTEP_DEADLINE, Duration::from_millis),
+                hang_limit: hang_limit_ms.map_or(HANG_LIMIT, Duration::from_millis),
+            },
+        }
+    }
+}
+
+/// A validated `muv-physics` request: its role's configuration (`roles/physics.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PhysicsConfig {
     /// The run directory (holds scenario.toml; receives states.bin and physics.json).
     pub dir: PathBuf,
@@ -67,10 +89,23 @@ pub struct PhysicsConfig {
     pub join_timeout: Duration,
 }
 
+impl RoleConfig for PhysicsConfig {
+    const ROLE: ProcessRole = ProcessRole::Physics;
+
+    fn file(&self) -> PathBuf {
+        RunDir::new(&self.dir).physics_config()
+    }
+}
+
 /// How long a follower program of the user's gets to join a run by default: an interpreter and
 /// its packages start in well under a second here; a program still silent after this is
 /// taken as one that will never join.
 pub const JOIN_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The join timeout `--join-timeout-ms` asks for, [`JOIN_TIMEOUT`] when not given.
+pub fn join_timeout(ms: Option<u64>) -> Duration {
+    ms.map_or(JOIN_TIMEOUT, Duration::from_millis)
+}
 
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
 /// run with an error instead of a hang.
@@ -889,13 +924,8 @@ fn inject(
                 };
                 program.command(run, dir, Some(k))?
             }
-            None => {
-                let mut c = ProcessRole::Follower.command(run)?;
-                c.args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
-                    .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
-                    .args(process::wakeup_args(&cfg.wakeup));
-                c
-            }
+            None => PackConfig { dir: dir.clone(), ids: vec![id], controller, restart_at: Some(k), wakeup: cfg.wakeup }
+                .command(run)?,
         };
         let child = command
             .spawn()

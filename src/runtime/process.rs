@@ -4,17 +4,29 @@
 //! `cargo run` builds one binary, `cargo install` installs one, and a copied `muv` carries
 //! every role with it: there is no sibling program that could be missing. Each process is still
 //! named by its role — `argv[0]` is `muv-physics`, `muv-follower` or `muv-monitor`, and
-//! [`name_this_process`] sets the kernel's name (`/proc/<pid>/comm`) to the same — so `ps`,
-//! `pgrep muv-follower` and `pkill -9 -f 'muv-follower --dir … --id 2'` find the process of
-//! one vehicle.
+//! [`name_this_process`] sets the kernel's name (`/proc/<pid>/comm`) to the same.
+//!
+//! A role is handed its configuration as data, not as flags: whoever starts it writes its
+//! [`RoleConfig`] into the run directory (`roles/`, named by
+//! [`RunDir`](crate::output::run_dir::RunDir)), and the process's one argument says where
+//! (`muv-follower --config <dir>/roles/follower-2.json`), so `ps`, `pgrep muv-follower` and
+//! `pkill -9 -f 'roles/follower-2.json'` find the process of one vehicle.
 
 use std::ffi::OsStr;
 use std::os::unix::process::CommandExt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 
 use crate::error::Error;
 use crate::ipc::{RUN_ENV, RunId};
+use crate::runtime::follower::{Ending, FollowerProcess, Pack, PackConfig};
+use crate::runtime::lifecycle;
+use crate::runtime::monitor::{MonitorConfig, MonitorProcess};
+use crate::runtime::physics::{PhysicsConfig, PhysicsProcess};
 
 /// A process of a run besides the launcher.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,6 +87,87 @@ impl ProcessRole {
         cmd.arg0(self.process_name());
         of_run(&mut cmd, run);
         Ok(cmd)
+    }
+
+    /// Runs this role's process on the configuration at `config` until its run ends: names
+    /// the process, reads its [`RoleConfig`], enters `SCHED_FIFO` if its wake-ups ask
+    /// (`--rt-priority`; the physics and the followers are what a sample waits for, the monitor
+    /// only counts) and runs it ([`lifecycle::run`]). A follower process runs one follower, or
+    /// a pack of them.
+    ///
+    /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP); only the
+    /// physics acts on it (it ends the run and tells the others).
+    pub fn run(self, config: &Path, stop: &AtomicBool) -> Result<(), Error> {
+        name_this_process(self);
+        match self {
+            ProcessRole::Physics => {
+                let cfg = PhysicsConfig::read(config)?;
+                enter_rt_priority_of(&cfg.wakeup)?;
+                lifecycle::run::<PhysicsProcess>(cfg, stop).map(drop)
+            }
+            ProcessRole::Follower => {
+                let pack = PackConfig::read(config)?;
+                enter_rt_priority_of(&pack.wakeup)?;
+                if let [cfg] = &pack.followers()[..] {
+                    let (id, controller) = (cfg.id, crate::runtime::follower::paper_controller(cfg)?);
+                    return match lifecycle::run::<FollowerProcess>((cfg.clone(), controller), stop)? {
+                        (Ending::Stopped, _) => Ok(()),
+                        (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: id }),
+                    };
+                }
+                let ended = lifecycle::run::<Pack>(pack, stop)?;
+                match ended.iter().find(|(_, e, _)| *e == Ending::PhysicsGone) {
+                    Some((id, _, _)) => Err(Error::PhysicsGone { follower: *id }),
+                    None => Ok(()),
+                }
+            }
+            ProcessRole::Monitor => lifecycle::run::<MonitorProcess>(MonitorConfig::read(config)?, stop).map(drop),
+        }
+    }
+}
+
+/// The flag that tells a role's process where its configuration is.
+pub const CONFIG_FLAG: &str = "--config";
+
+/// The configuration of a role's process, handed over as data: whoever starts the process
+/// writes it as JSON into the run directory ([`RoleConfig::command`]), the process reads it
+/// back with one typed call ([`RoleConfig::read`]). The launcher, the physics (a restarted
+/// follower) and an agent (its followers) write the same types.
+pub trait RoleConfig: Serialize + DeserializeOwned {
+    /// The role whose process it configures.
+    const ROLE: ProcessRole;
+
+    /// Its file in its run directory ([`RunDir`](crate::output::run_dir::RunDir) names it).
+    fn file(&self) -> PathBuf;
+
+    /// What a configuration must hold besides its fields' types, as the sentence of an error.
+    fn check(&self) -> Result<(), String> {
+        Ok(())
+    }
+
+    /// Writes it into its file (whole or not at all) and returns the command that starts its
+    /// process in `run` on it ([`ProcessRole::command`], with [`CONFIG_FLAG`] and the file).
+    fn command(&self, run: &RunId) -> Result<Command, Error> {
+        let path = self.file();
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(Error::io(dir))?;
+        }
+        crate::runtime::write_json(&path, self)?;
+        let mut cmd = Self::ROLE.command(run)?;
+        cmd.arg(CONFIG_FLAG).arg(&path);
+        Ok(cmd)
+    }
+
+    /// Reads the configuration at `path`: a file that is missing, unreadable or not this
+    /// role's is [`Error::RoleConfig`] naming it.
+    fn read(path: &Path) -> Result<Self, Error> {
+        let name = Self::ROLE.process_name();
+        let fail = |why: String| Error::RoleConfig { path: path.display().to_string(), why };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| fail(format!("cannot read this configuration of {name}: {e}")))?;
+        let cfg: Self = serde_json::from_str(&text).map_err(|e| fail(format!("not a configuration of {name}: {e}")))?;
+        cfg.check().map_err(|why| fail(format!("not a configuration of {name}: {why}")))?;
+        Ok(cfg)
     }
 }
 
@@ -219,17 +312,6 @@ pub fn reap_by(child: &mut std::process::Child, until: std::time::Instant) {
     }
 }
 
-/// The role flags that carry a run's wake-up settings (`--wakeup`, `--spin-us`): every process
-/// of a run gets the same ones, restarted followers included.
-pub fn wakeup_args(w: &crate::ipc::WakeupConfig) -> Vec<String> {
-    let mut args =
-        vec!["--wakeup".into(), w.mechanism.name().into(), "--spin-us".into(), w.spin.as_micros().to_string()];
-    if let Some(p) = w.rt_priority {
-        args.extend(["--rt-priority".into(), p.to_string()]);
-    }
-    args
-}
-
 /// Checks `--rt-priority P` before anything starts: 1–99, never with a spin (a spinning
 /// `SCHED_FIFO` process can take a CPU from everything below it), and allowed to this user
 /// (root, or an `RLIMIT_RTPRIO` of at least P).
@@ -255,6 +337,11 @@ pub fn check_rt_priority(w: &crate::ipc::WakeupConfig) -> Result<(), Error> {
         )));
     }
     Ok(())
+}
+
+/// [`enter_rt_priority`] at the priority of `w`, if it has one.
+fn enter_rt_priority_of(w: &crate::ipc::WakeupConfig) -> Result<(), Error> {
+    w.rt_priority.map_or(Ok(()), enter_rt_priority)
 }
 
 /// Puts the calling process under `SCHED_FIFO` at priority `p` (a role of a run started with
@@ -283,5 +370,76 @@ mod tests {
         }
         assert_eq!(ProcessRole::from_argv0(OsStr::new("muv")), None);
         assert_eq!(ProcessRole::from_argv0(OsStr::new("target/release/muv")), None);
+    }
+    /// What the launcher, the physics and an agent write is what the role reads, field for
+    /// field, at the file the command names; a file that is missing, of another role, or of no
+    /// follower is refused naming the file.
+    #[test]
+    fn a_role_configuration_reads_back_as_written() {
+        use crate::fleet::fault::{DeathPolicy, FaultPlan};
+        use crate::ipc::{Wakeup, WakeupConfig};
+        use crate::paper::control::ControllerKind;
+        use crate::runtime::physics::{Pacing, join_timeout};
+        use std::time::Duration;
+
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        let run = RunId::generate();
+        let wakeup = WakeupConfig { mechanism: Wakeup::Sockets, spin: Duration::from_micros(7), rt_priority: Some(3) };
+        // The file a command starts its process on, and what it holds.
+        fn written<C: RoleConfig + PartialEq + std::fmt::Debug>(cfg: &C, run: &RunId) -> PathBuf {
+            let cmd = cfg.command(run).unwrap();
+            let args: Vec<&OsStr> = cmd.get_args().collect();
+            assert_eq!(args, [OsStr::new(CONFIG_FLAG), cfg.file().as_os_str()]);
+            assert_eq!(&C::read(&cfg.file()).unwrap(), cfg);
+            cfg.file()
+        }
+        let physics = PhysicsConfig {
+            dir: dir.clone(),
+            pacing: Pacing::from_flags(Some(0.1 + 0.2), Some(7), None),
+            quiet: true,
+            faults: FaultPlan {
+                kills: vec!["2@40.125".parse().unwrap()],
+                restarts: vec!["2@1e-5".parse().unwrap()],
+                on_death: DeathPolicy::Hold,
+                thrusters: Vec::new(),
+            },
+            controller: ControllerKind::NdoDsc,
+            wakeup,
+            join_timeout: join_timeout(Some(1234)),
+        };
+        assert_eq!(written(&physics, &run), dir.join("roles/physics.json"));
+        let lockstep = PhysicsConfig { pacing: Pacing::from_flags(None, None, Some(9)), ..physics.clone() };
+        written(&lockstep, &run);
+        let monitor = MonitorConfig { dir: dir.clone(), live: true };
+        assert_eq!(written(&monitor, &run), dir.join("roles/monitor.json"));
+        let pack = PackConfig {
+            dir: dir.clone(),
+            ids: vec![3, 1, 4],
+            controller: ControllerKind::AfxdoTt,
+            restart_at: None,
+            wakeup,
+        };
+        assert_eq!(written(&pack, &run), dir.join("roles/followers-3-4.json"));
+        let restart = PackConfig { ids: vec![2], restart_at: Some(700), ..pack.clone() };
+        assert_eq!(written(&restart, &run), dir.join("roles/follower-2-restart-700.json"));
+        assert_eq!(restart.followers()[0].restart_at, Some(700));
+
+        let refused = |e: Error, says: &str| {
+            let text = e.to_string();
+            assert!(matches!(e, Error::RoleConfig { .. }) && e.exit_code() == crate::error::EXIT_USAGE, "{text}");
+            assert!(text.contains(says), "{text}");
+        };
+        refused(
+            MonitorConfig::read(&physics.file()).unwrap_err(),
+            "roles/physics.json: not a configuration of muv-monitor",
+        );
+        refused(
+            PhysicsConfig::read(&dir.join("none.json")).unwrap_err(),
+            "none.json: cannot read this configuration of muv-physics",
+        );
+        let none = PackConfig { ids: Vec::new(), ..pack };
+        crate::runtime::write_json(&none.file(), &none).unwrap();
+        refused(PackConfig::read(&none.file()).unwrap_err(), "it names no follower");
     }
 }

@@ -14,6 +14,7 @@ mod parquet;
 mod plot;
 mod recording;
 mod replay;
+mod roles;
 mod streaming;
 mod sweep;
 mod thruster_faults;

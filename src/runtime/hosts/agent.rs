@@ -32,7 +32,8 @@ use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
 use crate::net::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
 use crate::net::{ASK_TIMEOUT, HostError, zerr};
 use crate::output::run_dir::RunDir;
-use crate::runtime::process::ProcessRole;
+use crate::runtime::follower::PackConfig;
+use crate::runtime::process::RoleConfig;
 use crate::runtime::{place, stale};
 
 pub use crate::runtime::place::AgentConfig;
@@ -258,12 +259,16 @@ impl AgentRun {
         req: &StartRequest,
         wakeup: &WakeupConfig,
     ) -> Result<(), String> {
-        let child = ProcessRole::Follower
+        let cfg = PackConfig {
+            dir: self.dir.clone(),
+            ids: vec![id],
+            controller: req.controller,
+            restart_at: None,
+            wakeup: *wakeup,
+        };
+        let child = cfg
             .command(&self.run)
             .map_err(|e| e.to_string())?
-            .args(["--dir", &self.dir.display().to_string(), "--id", &id.to_string()])
-            .args(["--controller", req.controller.name()])
-            .args(crate::runtime::process::wakeup_args(wakeup))
             .spawn()
             .map_err(|e| format!("cannot start follower {id}: {e}"))?;
         let token = session.liveliness().declare_token(key::follower(&req.run, id)).wait().ok();
