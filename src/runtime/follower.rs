@@ -6,9 +6,9 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
+use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 use crate::error::Error;
 use crate::fleet::engine::StateSample;

@@ -459,13 +459,13 @@ impl Process for PhysicsProcess {
     /// (so that the launcher says so too, rather than that the physics died); `stop` raised
     /// meanwhile is [`Error::Interrupted`] at t = 0.
     fn start(cfg: PhysicsConfig, stop: &AtomicBool) -> Result<Self, Error> {
-        let summary = runtime::physics_summary_path(&cfg.dir);
+        let path = runtime::physics_summary_path(&cfg.dir);
         PhysicsProcess::join(cfg, stop).inspect_err(|e| {
-            let summary_of = match e {
+            let summary = match e {
                 Error::Interrupted { .. } => PhysicsSummary { interrupted: true, ..Default::default() },
                 _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
             };
-            let _ = runtime::write_json(&summary, &summary_of);
+            let _ = runtime::write_json(&path, &summary);
         })
     }
 

@@ -23,7 +23,7 @@ use serde::de::DeserializeOwned;
 
 use crate::error::Error;
 use crate::ipc::{RUN_ENV, RunId};
-use crate::runtime::follower::{Ending, FollowerProcess, Pack, PackConfig};
+use crate::runtime::follower::{Ending, FollowerProcess, Pack, PackConfig, paper_controller};
 use crate::runtime::lifecycle;
 use crate::runtime::monitor::{MonitorConfig, MonitorProcess};
 use crate::runtime::physics::{PhysicsConfig, PhysicsProcess};
@@ -109,7 +109,7 @@ impl ProcessRole {
                 let pack = PackConfig::read(config)?;
                 enter_rt_priority_of(&pack.wakeup)?;
                 if let [cfg] = &pack.followers()[..] {
-                    let (id, controller) = (cfg.id, crate::runtime::follower::paper_controller(cfg)?);
+                    let (id, controller) = (cfg.id, paper_controller(cfg)?);
                     return match lifecycle::run::<FollowerProcess>((cfg.clone(), controller), stop)? {
                         (Ending::Stopped, _) => Ok(()),
                         (Ending::PhysicsGone, _) => Err(Error::PhysicsGone { follower: id }),
