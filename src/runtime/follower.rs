@@ -1,10 +1,14 @@
 //! The follower side of the protocol (docs/protocol.md): one follower's process reads only its
 //! own and its neighbours' state services (or its link deliveries), runs its [`Controller`]
-//! each sample and publishes a thrust command only on an event. `muv-follower --id <i>` runs
-//! muv's own ([`PaperController`]); [`controller::run`](super::controller::run) runs a user's.
+//! each sample and publishes a thrust command only on an event. `muv-follower` runs muv's own
+//! ([`PaperController`]) for the followers of its [`PackConfig`];
+//! [`controller::run`](super::controller::run) runs a user's.
 
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 use crate::fleet::engine::StateSample;
@@ -18,6 +22,8 @@ use crate::output::run_dir::RunDir;
 use crate::paper::control::{ControllerKind, Edge, FollowerSample, NeighbourState};
 use crate::paper::math::Vector6;
 use crate::runtime::controller::{Command, Controller, Input, PaperController};
+use crate::runtime::lifecycle::Process;
+use crate::runtime::process::{ProcessRole, RoleConfig};
 use crate::runtime::{self, Flow};
 
 /// A validated `muv-follower` request.
@@ -35,6 +41,55 @@ pub struct FollowerConfig {
     pub restart_at: Option<u64>,
     /// How the processes of the run wake each other up.
     pub wakeup: ipc::WakeupConfig,
+}
+
+/// What one `muv-follower` process runs, its role's configuration (`roles/follower-<id>.json`):
+/// one follower, or several (`muv run --pack K`), of one run, all with muv's own law
+/// `controller`. The launcher writes it for the processes it starts, the physics for a process
+/// it restarts (`--restart`), an agent for the followers it runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PackConfig {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// The followers, in scenario order (at least one).
+    pub ids: Vec<u32>,
+    /// The law of every one.
+    pub controller: ControllerKind,
+    /// A restarted process (one follower), started at this sample ([`FollowerConfig::restart_at`]).
+    pub restart_at: Option<u64>,
+    /// How the processes of the run wake each other up.
+    pub wakeup: ipc::WakeupConfig,
+    /// Started by `muv agent`: should the agent die, the last of its followers to end removes
+    /// the run's shared memory on this host, which nobody else would.
+    #[serde(default)]
+    pub of_agent: bool,
+}
+
+impl PackConfig {
+    /// Each follower it runs, in its order.
+    pub fn followers(&self) -> Vec<FollowerConfig> {
+        let one = |&id| FollowerConfig {
+            dir: self.dir.clone(),
+            id,
+            controller: self.controller,
+            restart_at: self.restart_at,
+            wakeup: self.wakeup,
+        };
+        self.ids.iter().map(one).collect()
+    }
+}
+
+impl RoleConfig for PackConfig {
+    const ROLE: ProcessRole = ProcessRole::Follower;
+
+    fn file(&self) -> PathBuf {
+        RunDir::new(&self.dir).follower_config(&self.ids, self.restart_at)
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if self.ids.is_empty() { Err("it names no follower".into()) } else { Ok(()) }
+    }
 }
 
 impl FollowerConfig {
@@ -225,8 +280,8 @@ fn packet_of(s: &StateMsg) -> StateSample {
     }
 }
 
-/// One follower's process: [`FollowerProcess::start`] opens its services and its log,
-/// [`FollowerProcess::step`] is one wake-up (at most one sample), [`FollowerProcess::stop`]
+/// One follower's process, as a [`Process`]: [`Process::start`] opens its services and its log,
+/// [`Process::step`] is one wake-up (at most one sample), [`Process::stop`] lingers and
 /// finishes the log.
 ///
 /// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
@@ -267,28 +322,59 @@ pub struct FollowerProcess<C: Controller = PaperController> {
     last_nu: Option<[f64; 6]>,
     last_heard: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
-    _services: Vec<Box<dyn std::any::Any>>,
+    _services: ipc::Services,
     // Last: the ports above go before their node.
     _node: ipc::IpcNode,
 }
 
-impl FollowerProcess<PaperController> {
-    /// Joins the run as follower `cfg.id` running muv's own law `cfg.controller`.
-    pub fn start(cfg: &FollowerConfig) -> Result<Self, Error> {
-        let scenario = runtime::load_run_scenario(&cfg.dir)?;
-        let spec = scenario
-            .follower(cfg.id)
-            .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
-        let controller = PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec));
-        FollowerProcess::start_with(cfg, controller)
+/// muv's own law `cfg.controller` for follower `cfg.id`, from the run's scenario.
+pub fn paper_controller(cfg: &FollowerConfig) -> Result<PaperController, Error> {
+    let scenario = runtime::load_run_scenario(&cfg.dir)?;
+    let spec = scenario
+        .follower(cfg.id)
+        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
+    Ok(PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec)))
+}
+
+/// A follower runs until the physics says the run is over, or is gone: a stop does not end it.
+impl<C: Controller> Process for FollowerProcess<C> {
+    /// The follower, and its law.
+    type Config = (FollowerConfig, C);
+    type Ending = Ending;
+    /// How it ended, and its number of events.
+    type Summary = (Ending, u64);
+    type Error = Error;
+
+    /// Joins the run as follower `cfg.id` with `controller`: its own and its neighbours' state
+    /// services, its thrust service, the control service, the lockstep, and its log (appended
+    /// to after a restart).
+    fn start((cfg, controller): (FollowerConfig, C), _stop: &AtomicBool) -> Result<Self, Error> {
+        FollowerProcess::join(&cfg, controller)
+    }
+
+    /// One wake-up: the hello until the first sample, a wait for the physics, the control
+    /// service read, and the sample run if its states are all in (its number read from the
+    /// own state's message, never inferred from the wake-up). [`Flow::Done`]: the run is over.
+    fn step(&mut self, _stop: &AtomicBool) -> Result<Flow<Ending>, Error> {
+        self.wake()
+    }
+
+    /// Lingers ([`LINGER`]) and finishes the log, once the run is over.
+    fn stop(self, ended: Result<Ending, Error>) -> Result<(Ending, u64), Error> {
+        let ending = ended?;
+        // The monitor is not in the lockstep: it drains the thrust queues every
+        // `monitor::POLL`. A run shorter than that (a few dozen samples) can end before its first
+        // drain, and a publisher that goes takes the samples it still holds with it: linger
+        // [`LINGER`] so that every command sent is counted, a monitor descheduled for a while on
+        // a busy machine included.
+        std::thread::sleep(LINGER);
+        Ok((ending, self.close()?))
     }
 }
 
 impl<C: Controller> FollowerProcess<C> {
-    /// Joins the run as follower `cfg.id` with `controller`: its own and its neighbours' state
-    /// services, its thrust service, the control service, the lockstep, and its log (appended
-    /// to after a restart).
-    pub fn start_with(cfg: &FollowerConfig, controller: C) -> Result<Self, Error> {
+    /// [`Process::start`].
+    fn join(cfg: &FollowerConfig, controller: C) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let spec = scenario
@@ -301,19 +387,19 @@ impl<C: Controller> FollowerProcess<C> {
         let node = ipc::create_node(&icfg, Role::Follower(cfg.id))?;
         let hash = runtime::config_hash(&cfg.dir)?;
 
-        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut services = ipc::Services::default();
         let mut subs = Vec::new();
         for id in std::iter::once(cfg.id).chain(spec.neighbours.iter().map(|nb| nb.id)) {
             let service = ipc::open_state(&node, id, n)?;
             subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            services.push(Box::new(service));
+            services.states.push(service);
         }
         let thrust_service = ipc::open_thrust(&node, cfg.id, n)?;
         let thrust = ipc::create_publisher(&node, &thrust_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(thrust_service));
+        services.thrust.push(thrust_service);
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(control_service));
+        services.control = Some(control_service);
         let lockstep = FollowerLockstep::new(&node, cfg.id, n, cfg.wakeup)?;
         // With ideal links a neighbour's packet of k is its state of k: the state services
         // carry it, as they always did. Otherwise the physics delivers what arrived.
@@ -323,7 +409,7 @@ impl<C: Controller> FollowerProcess<C> {
             let neighbours = spec.neighbours.len();
             let service = ipc::open_delivery(&node, cfg.id, n, neighbours)?;
             let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
-            services.push(Box::new(service));
+            services.deliveries.push(service);
             let buffer = ipc::delivery_buffer(neighbours);
             Some(Received {
                 sub,
@@ -341,7 +427,7 @@ impl<C: Controller> FollowerProcess<C> {
         let told = if scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty() {
             let service = ipc::open_diagnosis(&node, cfg.id, n)?;
             let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
-            services.push(Box::new(service));
+            services.diagnoses.push(service);
             Some(Told { sub, due: None, ahead: None })
         } else {
             None
@@ -385,10 +471,8 @@ impl<C: Controller> FollowerProcess<C> {
         })
     }
 
-    /// One wake-up: the hello until the first sample, a wait for the physics, the control
-    /// service read, and the sample run if its states are all in (its number read from the
-    /// own state's message, never inferred from the wake-up). [`Flow::Done`]: the run is over.
-    pub fn step(&mut self) -> Result<Flow<Ending>, Error> {
+    /// [`Process::step`].
+    fn wake(&mut self) -> Result<Flow<Ending>, Error> {
         // Until the first state arrives, keep saying hello: a hello sent before the physics
         // subscribed is lost, the next one is not.
         if !self.started {
@@ -536,17 +620,6 @@ impl<C: Controller> FollowerProcess<C> {
         Ok(())
     }
 
-    /// Lingers ([`LINGER`]) and finishes the log; returns the follower's number of events.
-    pub fn stop(self) -> Result<u64, Error> {
-        // The monitor is not in the lockstep: it drains the thrust queues every
-        // `monitor::POLL`. A run shorter than that (a few dozen samples) can end before its first
-        // drain, and a publisher that goes takes the samples it still holds with it: linger
-        // [`LINGER`] so that every command sent is counted, a monitor descheduled for a while on
-        // a busy machine included.
-        std::thread::sleep(LINGER);
-        self.close()
-    }
-
     /// Finishes the log, at once; returns the follower's number of events.
     fn close(self) -> Result<u64, Error> {
         self.log.finish()?;
@@ -554,54 +627,56 @@ impl<C: Controller> FollowerProcess<C> {
     }
 }
 
-/// Runs follower `cfg.id` until the run ends; returns how it ended and its number of events:
-/// [`FollowerProcess::start`], [`FollowerProcess::step`] until done, [`FollowerProcess::stop`].
-pub fn run(cfg: &FollowerConfig) -> Result<(Ending, u64), Error> {
-    let scenario = runtime::load_run_scenario(&cfg.dir)?;
-    let spec = scenario
-        .follower(cfg.id)
-        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
-    run_with(cfg, PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec)))
+/// Several followers in one process (`muv run --pack K`), each with its own node, ports and log
+/// exactly as in a process of its own, woken in turn: the first of them blocks on the
+/// physics' announcement and the others find it already made, so a sample wakes this process
+/// once instead of once per follower.
+pub struct Pack {
+    live: Vec<FollowerProcess>,
+    // In the order they ended.
+    ended: Vec<(Ending, FollowerProcess)>,
 }
 
-/// Runs follower `cfg.id` with `controller` until the run ends; returns how it ended and its
-/// number of events.
-pub fn run_with<C: Controller>(cfg: &FollowerConfig, controller: C) -> Result<(Ending, u64), Error> {
-    let mut process = FollowerProcess::start_with(cfg, controller)?;
-    let ending = loop {
-        if let Flow::Done(ending) = process.step()? {
-            break ending;
+/// A pack runs until each of its followers' runs is over: a stop does not end it.
+impl Process for Pack {
+    type Config = PackConfig;
+    type Ending = ();
+    /// How each ended and its events, in the order they ended.
+    type Summary = Vec<(u32, Ending, u64)>;
+    type Error = Error;
+
+    /// Joins the run as each follower in turn, running muv's own law.
+    fn start(pack: PackConfig, stop: &AtomicBool) -> Result<Self, Error> {
+        // Each says hello as soon as it is up: the physics sees a large pack joining, not silence.
+        let mut live = Vec::with_capacity(pack.ids.len());
+        for cfg in pack.followers() {
+            let controller = paper_controller(&cfg)?;
+            let process = FollowerProcess::start((cfg, controller), stop)?;
+            process.lockstep.hello(0)?;
+            live.push(process);
         }
-    };
-    Ok((ending, process.stop()?))
-}
-
-/// Runs several followers in one process (`muv run --pack K`), each with its own node, ports
-/// and log exactly as in a process of its own, stepped in turn: the first of them blocks on
-/// the physics' announcement and the others find it already made, so a sample wakes this
-/// process once instead of once per follower. Returns how each ended and its events, in the
-/// order they ended.
-pub fn run_pack(cfgs: &[FollowerConfig]) -> Result<Vec<(u32, Ending, u64)>, Error> {
-    // Each says hello as soon as it is up: the physics sees a large pack joining, not silence.
-    let mut live = Vec::with_capacity(cfgs.len());
-    for cfg in cfgs {
-        let process = FollowerProcess::start(cfg)?;
-        process.lockstep.hello(0)?;
-        live.push(process);
+        Ok(Pack { ended: Vec::with_capacity(live.len()), live })
     }
-    let mut ended = Vec::with_capacity(live.len());
-    while !live.is_empty() {
+
+    /// One wake-up of every follower still running; [`Flow::Done`] once none is.
+    fn step(&mut self, stop: &AtomicBool) -> Result<Flow, Error> {
         let mut i = 0;
-        while i < live.len() {
-            match live[i].step()? {
+        while i < self.live.len() {
+            match self.live[i].step(stop)? {
                 Flow::Continue => i += 1,
-                Flow::Done(ending) => ended.push((ending, live.remove(i))),
+                Flow::Done(ending) => self.ended.push((ending, self.live.remove(i))),
             }
         }
+        Ok(if self.live.is_empty() { Flow::Done(()) } else { Flow::Continue })
     }
-    // One linger for the pack, every follower's ports still open, rather than one each.
-    std::thread::sleep(LINGER);
-    ended.into_iter().map(|(ending, process)| Ok((process.id, ending, process.close()?))).collect()
+
+    /// One linger for the pack, every follower's ports still open, rather than one each; then
+    /// every log finished.
+    fn stop(self, ended: Result<(), Error>) -> Result<Vec<(u32, Ending, u64)>, Error> {
+        ended?;
+        std::thread::sleep(LINGER);
+        self.ended.into_iter().map(|(ending, process)| Ok((process.id, ending, process.close()?))).collect()
+    }
 }
 
 /// Whether the physics node of the run is dead or gone.

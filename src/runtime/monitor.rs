@@ -5,25 +5,39 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 use crate::ipc::{self, ControlKind, ControlMsg, DeliveryMsg, RECLAIM_TIMEOUT, Role, Sub, ThrustMsg};
 use crate::output::record::{EventRow, write_bin};
 use crate::output::report::MessageCount;
 use crate::output::run_dir::RunDir;
+use crate::runtime::lifecycle::Process;
+use crate::runtime::process::{ProcessRole, RoleConfig};
 use crate::runtime::{self, DeliveredCount, Flow, MonitorSummary};
 
 /// How often the monitor drains the thrust queues.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
 
-/// A validated `muv-monitor` request.
-#[derive(Debug, Clone)]
+/// A validated `muv-monitor` request: its role's configuration (`roles/monitor.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MonitorConfig {
     /// The run directory (receives events.bin and monitor.json).
     pub dir: PathBuf,
     /// Print a live table of the counts about once a second (real-time runs on a terminal).
     pub live: bool,
+}
+
+impl RoleConfig for MonitorConfig {
+    const ROLE: ProcessRole = ProcessRole::Monitor;
+
+    fn file(&self) -> PathBuf {
+        RunDir::new(&self.dir).monitor_config()
+    }
 }
 
 /// How often the live table is redrawn.
@@ -96,9 +110,9 @@ impl Deliveries {
     }
 }
 
-/// The monitor process of a run: [`MonitorProcess::start`] subscribes to every thrust
-/// service, [`MonitorProcess::step`] is one poll, [`MonitorProcess::stop`] writes `events.bin`
-/// and `monitor.json`.
+/// The monitor process of a run, as a [`Process`]: [`Process::start`] subscribes to every
+/// thrust service, [`Process::step`] is one poll, [`Process::stop`] writes `events.bin` and
+/// `monitor.json`.
 ///
 /// A signal (Ctrl-C reaches every process of the terminal's group) does not stop this process:
 /// the physics decides when the run stops and says so, so that no log is cut short. The binary
@@ -122,22 +136,49 @@ pub struct MonitorProcess {
     started: bool,
     last_check: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
-    _services: Vec<Box<dyn std::any::Any>>,
+    _services: ipc::Services,
     // Last: the ports above go before their node.
     _node: ipc::IpcNode,
 }
 
-impl MonitorProcess {
+/// The monitor counts until the physics says the run is over, or is gone: a stop does not end it.
+impl Process for MonitorProcess {
+    type Config = MonitorConfig;
+    type Ending = ();
+    type Summary = MonitorSummary;
+    type Error = Error;
+
     /// Joins the run: a subscriber on every follower's thrust service, the control service and
     /// the leader's state (the live table's clock).
-    pub fn start(cfg: &MonitorConfig) -> Result<Self, Error> {
+    fn start(cfg: MonitorConfig, _stop: &AtomicBool) -> Result<Self, Error> {
+        MonitorProcess::join(&cfg)
+    }
+
+    /// One poll: sleeps [`POLL`], drains the thrust queues, reads the control service, redraws
+    /// the live table when due and now and then asks whether the physics is alive.
+    /// [`Flow::Done`]: the physics said stop, or is gone.
+    fn step(&mut self, _stop: &AtomicBool) -> Result<Flow, Error> {
+        self.poll()
+    }
+
+    /// Once the run is over: drains what is still queued, then writes `events.bin` and
+    /// `monitor.json`.
+    fn stop(self, ended: Result<(), Error>) -> Result<MonitorSummary, Error> {
+        ended?;
+        self.finish()
+    }
+}
+
+impl MonitorProcess {
+    /// [`Process::start`].
+    fn join(cfg: &MonitorConfig) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let n = scenario.file.followers.len();
         let run = runtime::run_from_env()?;
         let icfg = run.config()?;
         let node = ipc::create_node(&icfg, Role::Monitor)?;
-        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut services = ipc::Services::default();
         let mut subs = Vec::new();
         let mut counter = Counter { summary: MonitorSummary::default(), last_seq: BTreeMap::new(), events: Vec::new() };
         // Before the thrust services: the physics starts once the monitor is on those, and by
@@ -147,7 +188,7 @@ impl MonitorProcess {
             for f in &scenario.file.followers {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
                 let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
-                services.push(Box::new(service));
+                services.deliveries.push(service);
                 let from = f.neighbours.iter().map(|nb| (nb.id, 0)).collect();
                 deliveries.push(Deliveries { to: f.id, sub, from, last_seq: 0 });
             }
@@ -155,16 +196,16 @@ impl MonitorProcess {
         for id in scenario.follower_ids() {
             let service = ipc::open_thrust(&node, id, n)?;
             subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            services.push(Box::new(service));
+            services.thrust.push(service);
             counter.summary.followers.insert(id, MessageCount::default());
         }
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(control_service));
+        services.control = Some(control_service);
         // The leader's state tells the live table which sample the run is at.
         let clock_service = ipc::open_state(&node, 0, n)?;
         let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(clock_service));
+        services.states.push(clock_service);
         Ok(MonitorProcess {
             live: cfg.live,
             dir: cfg.dir.clone(),
@@ -186,13 +227,11 @@ impl MonitorProcess {
         })
     }
 
-    /// One poll: sleeps [`POLL`], drains the thrust queues, reads the control service, redraws
-    /// the live table when due and now and then asks whether the physics is alive.
-    /// [`Flow::Done`]: the physics said stop, or is gone.
+    /// [`Process::step`].
     ///
     /// The monitor is not part of the lockstep: it drains its queues (1024 commands deep) every
     /// POLL, which costs the run nothing, where waking it on every sample cost ~9 µs a sample.
-    pub fn step(&mut self) -> Result<Flow, Error> {
+    fn poll(&mut self) -> Result<Flow, Error> {
         std::thread::sleep(POLL);
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
@@ -246,7 +285,7 @@ impl MonitorProcess {
     }
 
     /// Drains what is still queued, then writes `events.bin` and `monitor.json`.
-    pub fn stop(mut self) -> Result<MonitorSummary, Error> {
+    fn finish(mut self) -> Result<MonitorSummary, Error> {
         // Commands sent just before the stop are still queued.
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
@@ -260,12 +299,4 @@ impl MonitorProcess {
         runtime::write_json(&runtime::monitor_summary_path(&self.dir), &self.counter.summary)?;
         Ok(std::mem::take(&mut self.counter.summary))
     }
-}
-
-/// Counts until the run ends, then writes `events.bin` and `monitor.json`:
-/// [`MonitorProcess::start`], [`MonitorProcess::step`] until done, [`MonitorProcess::stop`].
-pub fn run(cfg: &MonitorConfig) -> Result<MonitorSummary, Error> {
-    let mut monitor = MonitorProcess::start(cfg)?;
-    while monitor.step()? == Flow::Continue {}
-    monitor.stop()
 }

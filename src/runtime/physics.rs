@@ -4,10 +4,11 @@
 
 use std::cell::Cell;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
+use serde::{Deserialize, Serialize};
 
 use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights};
@@ -23,11 +24,14 @@ use crate::output::record::{BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST
 use crate::output::report::{Fault, FaultKind, NoSpace};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
-use crate::runtime::process::{self, ProcessRole};
+use crate::runtime::follower::PackConfig;
+use crate::runtime::lifecycle::{Process, stopping};
+use crate::runtime::process::{self, ProcessRole, RoleConfig};
 use crate::runtime::{self, Flow, PhysicsSummary};
 
 /// How the physics paces the samples.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Pacing {
     /// Wait for every live follower's step-done (deterministic).
     Lockstep {
@@ -47,8 +51,27 @@ pub enum Pacing {
     },
 }
 
-/// A validated `muv-physics` request.
-#[derive(Debug, Clone)]
+impl Pacing {
+    /// The pacing `muv run`'s flags ask for: real time at `realtime` simulated seconds per
+    /// second, or lockstep; a silence of `deadline_ms` (`--deadline-ms`; default
+    /// [`REALTIME_SILENCE`] in real time, [`LOCKSTEP_DEADLINE`] in lockstep) and, in lockstep,
+    /// a hang limit of `hang_limit_ms` (`--hang-limit-ms`; default [`HANG_LIMIT`]).
+    pub fn from_flags(realtime: Option<f64>, deadline_ms: Option<u64>, hang_limit_ms: Option<u64>) -> Pacing {
+        match realtime {
+            Some(factor) => {
+                Pacing::Realtime { factor, silence: deadline_ms.map_or(REALTIME_SILENCE, Duration::from_millis) }
+            }
+            None => Pacing::Lockstep {
+                deadline: deadline_ms.map_or(LOCKSTEP_DEADLINE, Duration::from_millis),
+                hang_limit: hang_limit_ms.map_or(HANG_LIMIT, Duration::from_millis),
+            },
+        }
+    }
+}
+
+/// A validated `muv-physics` request: its role's configuration (`roles/physics.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PhysicsConfig {
     /// The run directory (holds scenario.toml; receives states.bin and physics.json).
     pub dir: PathBuf,
@@ -66,10 +89,23 @@ pub struct PhysicsConfig {
     pub join_timeout: Duration,
 }
 
+impl RoleConfig for PhysicsConfig {
+    const ROLE: ProcessRole = ProcessRole::Physics;
+
+    fn file(&self) -> PathBuf {
+        RunDir::new(&self.dir).physics_config()
+    }
+}
+
 /// How long a follower program of the user's gets to join a run by default: an interpreter and
 /// its packages start in well under a second here; a program still silent after this is
 /// taken as one that will never join.
 pub const JOIN_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The join timeout `--join-timeout-ms` asks for, [`JOIN_TIMEOUT`] when not given.
+pub fn join_timeout(ms: Option<u64>) -> Duration {
+    ms.map_or(JOIN_TIMEOUT, Duration::from_millis)
+}
 
 /// A follower that stays silent but alive this long (hung, e.g. SIGSTOPped) ends a lockstep
 /// run with an error instead of a hang.
@@ -374,12 +410,11 @@ impl Diagnoses {
 }
 
 /// The physics process of a run: its ports, the plant, the faults it injects, its recording
-/// and its summary. [`PhysicsProcess::start`] joins the run and waits for everyone,
-/// [`PhysicsProcess::step`] runs one sample, [`PhysicsProcess::stop`] ends the run for everyone
-/// and writes what the launcher gathers.
-pub struct PhysicsProcess<'a> {
-    cfg: &'a PhysicsConfig,
-    stop: &'a AtomicBool,
+/// and its summary. As a [`Process`]: [`Process::start`] joins the run and waits for everyone,
+/// [`Process::step`] runs one sample, [`Process::stop`] ends the run for everyone and writes
+/// what the launcher gathers.
+pub struct PhysicsProcess {
+    cfg: PhysicsConfig,
     run: ipc::RunId,
     hash: u64,
     params: FleetParams,
@@ -405,20 +440,62 @@ pub struct PhysicsProcess<'a> {
     bar: indicatif::ProgressBar,
     started: Instant,
     // Kept alive for the run: dropping a port factory closes the service.
-    _services: Vec<Box<dyn std::any::Any>>,
+    _services: ipc::Services,
     // Last: the ports above go before their node.
     _node: ipc::IpcNode,
 }
 
-impl<'a> PhysicsProcess<'a> {
+impl Process for PhysicsProcess {
+    type Config = PhysicsConfig;
+    type Ending = ();
+    type Summary = PhysicsSummary;
+    type Error = Error;
+
+    // A stop ends the run cleanly at the next sample, and every process is told.
+    const ON_STOP: Option<fn(&mut Self)> = Some(|physics| physics.summary.interrupted = true);
+
     /// Opens the run's services, waits for every follower's hello and for the monitor, and
-    /// tells everyone to start. A failure here leaves no recording and no summary (the
-    /// launcher counts the physics as dead); `stop` raised meanwhile is
-    /// [`Error::InterruptedStarting`].
-    ///
-    /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
-    /// cleanly at the next sample and every process is told.
-    pub fn start(cfg: &'a PhysicsConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
+    /// tells everyone to start. A failure here leaves no recording, and a summary that says why
+    /// (so that the launcher says so too, rather than that the physics died); `stop` raised
+    /// meanwhile is [`Error::InterruptedStarting`].
+    fn start(cfg: PhysicsConfig, stop: &AtomicBool) -> Result<Self, Error> {
+        let path = runtime::physics_summary_path(&cfg.dir);
+        PhysicsProcess::join(cfg, stop).inspect_err(|e| {
+            let summary = match e {
+                Error::Interrupted { .. } | Error::InterruptedStarting { .. } => {
+                    PhysicsSummary { interrupted: true, ..Default::default() }
+                }
+                _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
+            };
+            let _ = runtime::write_json(&path, &summary);
+        })
+    }
+
+    /// Runs the next sample (docs/model.md §5): faults, states out, step-dones in (deaths
+    /// detected), commands applied, the plant advanced. [`Flow::Done`]: the last sample, or
+    /// stopped by a signal or the launcher's death on the way; an [`Error::Diverged`] is the
+    /// run's end, not a failure (see [`Process::stop`]).
+    fn step(&mut self, stop: &AtomicBool) -> Result<Flow, Error> {
+        // The samples run so far: the next one's number.
+        let k = self.summary.steps;
+        if k >= self.params.steps {
+            return Ok(Flow::Done(()));
+        }
+        self.sample(k, stop)
+    }
+
+    /// Ends the run, whatever the samples `ended` with: tells everyone it is over, reaps the
+    /// followers it restarted, finishes the recording and writes physics.json (the error, if
+    /// any, in it). A divergence is the run's result, not the physics' failure: the run ends
+    /// cleanly and the launcher states it.
+    fn stop(self, ended: Result<(), Error>) -> Result<PhysicsSummary, Error> {
+        self.finish(ended)
+    }
+}
+
+impl PhysicsProcess {
+    /// [`Process::start`] but for the summary of a failure.
+    fn join(cfg: PhysicsConfig, stop: &AtomicBool) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
         let run = runtime::run_from_env()?;
@@ -430,23 +507,22 @@ impl<'a> PhysicsProcess<'a> {
         let params = FleetParams::new(&scenario, ControllerKind::AfxdoEt);
         let hash = runtime::config_hash(&cfg.dir)?;
 
-        let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let mut services = ipc::Services::default();
         let mut states = Vec::with_capacity(n + 1);
         for id in std::iter::once(0).chain(ids.iter().copied()) {
             let service = ipc::open_state(&node, id, n)?;
             states.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-            services.push(Box::new(service));
+            services.states.push(service);
         }
         let mut thrust = Vec::with_capacity(n);
-        let mut thrust_services = Vec::with_capacity(n);
         for id in &ids {
             let service = ipc::open_thrust(&node, *id, n)?;
             thrust.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            thrust_services.push(service);
+            services.thrust.push(service);
         }
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.push(Box::new(control_service));
+        services.control = Some(control_service);
         let lockstep = PhysicsLockstep::new(&node, n, cfg.wakeup)?;
         let network = scenario.network();
         let mut links = Links {
@@ -459,7 +535,6 @@ impl<'a> PhysicsProcess<'a> {
             samples: Vec::with_capacity(network.edges()),
             network,
         };
-        let mut delivery_services = Vec::new();
         if !links.network.is_ideal() {
             // Room for the whole run up front (sparse: allocated a sample at a time).
             let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
@@ -468,7 +543,7 @@ impl<'a> PhysicsProcess<'a> {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
                 links.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
                 links.buffer.push(ipc::delivery_buffer(f.neighbours.len()));
-                delivery_services.push(service);
+                services.deliveries.push(service);
             }
         }
 
@@ -484,7 +559,7 @@ impl<'a> PhysicsProcess<'a> {
             for id in &ids {
                 let service = ipc::open_diagnosis(&node, *id, n)?;
                 diagnoses.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-                services.push(Box::new(service));
+                services.diagnoses.push(service);
             }
         }
 
@@ -492,8 +567,8 @@ impl<'a> PhysicsProcess<'a> {
         // subscribed to every thrust service, before the first state goes out.
         // (and to every delivery service: it counts the packets that really arrived)
         let monitor_ready = || {
-            thrust_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
-                && delivery_services.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+            services.thrust.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+                && services.deliveries.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
         };
         let commands: std::collections::BTreeMap<u32, Vec<String>> =
             scenario.external_followers().into_iter().map(|(id, c)| (id, c.to_vec())).collect();
@@ -511,8 +586,6 @@ impl<'a> PhysicsProcess<'a> {
                 return Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT });
             }
         }
-        services.extend(thrust_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
-        services.extend(delivery_services.into_iter().map(|s| Box::new(s) as Box<dyn std::any::Any>));
         ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
 
         let faults = Faults {
@@ -557,8 +630,8 @@ impl<'a> PhysicsProcess<'a> {
             answers: Answers::default(),
         };
         Ok(PhysicsProcess {
+            bar: crate::progress::bar(params.steps, cfg.quiet),
             cfg,
-            stop,
             run,
             hash,
             plant,
@@ -577,7 +650,6 @@ impl<'a> PhysicsProcess<'a> {
             jitter: Vec::new(),
             snapshot: Vec::with_capacity(n + 1),
             restarted_at: Vec::with_capacity(n),
-            bar: crate::progress::bar(params.steps, cfg.quiet),
             started: Instant::now(),
             params,
             _services: services,
@@ -585,29 +657,18 @@ impl<'a> PhysicsProcess<'a> {
         })
     }
 
-    /// The samples of the run.
-    pub fn steps(&self) -> u64 {
-        self.params.steps
-    }
-
-    /// Runs sample `k` (docs/model.md §5): faults, states out, step-dones in (deaths detected),
-    /// commands applied, the plant advanced. [`Flow::Done`]: stopped by a signal or the
-    /// launcher's death; an [`Error::Diverged`] is the run's end, not a failure (see `stop`).
-    pub fn step(&mut self, k: u64) -> Result<Flow, Error> {
-        if stopping(self.stop) {
-            self.summary.interrupted = true;
-            return Ok(Flow::Done(()));
-        }
+    /// Sample `k` of [`Process::step`].
+    fn sample(&mut self, k: u64, stop: &AtomicBool) -> Result<Flow, Error> {
         let dt = self.params.control.dt;
         // Before anything of the sample happens: a disk that filled stops the run here, with
         // every file holding the samples before whole.
         self.reserve_sample()?;
-        let Some(sample_start) = self.pace(k) else {
+        let Some(sample_start) = self.pace(k, stop) else {
             self.summary.interrupted = true;
             return Ok(Flow::Done(()));
         };
         let ids = &self.done.roster.ids;
-        let restarted = inject(self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
+        let restarted = inject(&self.cfg, &self.run, k, dt, ids, &mut self.faults)?;
         if matches!(self.cfg.pacing, Pacing::Lockstep { .. }) && !restarted.is_empty() {
             // Lockstep does not let simulated time run while a new process starts: it joins
             // at exactly its restart sample, as in `muv sim` (real time cannot wait).
@@ -618,7 +679,7 @@ impl<'a> PhysicsProcess<'a> {
                 timeout: self.cfg.join_timeout,
                 restarted: &self.faults.restarted,
             };
-            match await_hellos(&self.done.lockstep, restarted.clone(), || true, self.stop, &joining)? {
+            match await_hellos(&self.done.lockstep, restarted.clone(), || true, stop, &joining)? {
                 Hellos::All => {}
                 Hellos::Stopped => {
                     self.summary.interrupted = true;
@@ -661,7 +722,7 @@ impl<'a> PhysicsProcess<'a> {
             plant.set_alive(i, false, faults.plan.on_death);
             record_death(faults, id, params.time(k));
         };
-        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead, self.stop)?;
+        let answers = self.done.collect(k, sample_start, deadline, &awaiting, &mut on_dead, stop)?;
         if answers.missed_deadline && matches!(self.cfg.pacing, Pacing::Realtime { .. }) {
             self.summary.deadline_misses += 1;
         }
@@ -679,7 +740,7 @@ impl<'a> PhysicsProcess<'a> {
         if k.is_multiple_of(256) {
             self.bar.set_position(k);
         }
-        Ok(Flow::Continue)
+        Ok(if k + 1 == self.params.steps { Flow::Done(()) } else { Flow::Continue })
     }
 
     /// Allocates the room of one sample in every recording of the physics: its states, its
@@ -699,7 +760,7 @@ impl<'a> PhysicsProcess<'a> {
     /// Sleeps until sample `k` is due (real time) and returns when the sample started; `None`
     /// when a stop or the launcher's death came meanwhile (the sleep is cut in slices of
     /// [`WAKE_SLICE`], so that even hours a sample stop at once).
-    fn pace(&mut self, k: u64) -> Option<Instant> {
+    fn pace(&mut self, k: u64, stop: &AtomicBool) -> Option<Instant> {
         match self.cfg.pacing {
             Pacing::Realtime { factor, .. } => {
                 let due = due_at(self.started, k, self.params.control.dt, factor);
@@ -708,7 +769,7 @@ impl<'a> PhysicsProcess<'a> {
                     if now >= due {
                         break;
                     }
-                    if stopping(self.stop) {
+                    if stopping(stop) {
                         return None;
                     }
                     std::thread::sleep((due - now).min(WAKE_SLICE));
@@ -764,11 +825,8 @@ impl<'a> PhysicsProcess<'a> {
         }
     }
 
-    /// Ends the run, whatever `result` the samples ended with: tells everyone it is over,
-    /// reaps the followers it restarted, finishes the recording and writes physics.json (the
-    /// error, if any, in it). A divergence is the run's result, not the physics' failure: the
-    /// run ends cleanly and the launcher states it.
-    pub fn stop(mut self, result: Result<(), Error>) -> Result<PhysicsSummary, Error> {
+    /// [`Process::stop`].
+    fn finish(mut self, result: Result<(), Error>) -> Result<PhysicsSummary, Error> {
         let result = match result {
             Err(Error::Diverged(d)) => {
                 self.summary.diverged = Some(d);
@@ -833,48 +891,6 @@ impl<'a> PhysicsProcess<'a> {
     }
 }
 
-/// Runs the physics of a run to its end (or to a stop signal): [`PhysicsProcess::start`], a
-/// [`PhysicsProcess::step`] per sample, [`PhysicsProcess::stop`].
-///
-/// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the run ends
-/// cleanly at the next sample and every process is told.
-pub fn run(cfg: &PhysicsConfig, stop: &AtomicBool) -> Result<PhysicsSummary, Error> {
-    let mut physics = match PhysicsProcess::start(cfg, stop) {
-        Ok(p) => p,
-        Err(e) => {
-            // The run never started: its summary says why, so that the launcher says so too
-            // (rather than that the physics died).
-            let summary = match &e {
-                Error::Interrupted { .. } | Error::InterruptedStarting { .. } => {
-                    PhysicsSummary { interrupted: true, ..Default::default() }
-                }
-                _ => PhysicsSummary { error: Some(e.to_string()), ..Default::default() },
-            };
-            let _ = runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary);
-            return Err(e);
-        }
-    };
-    let mut result = Ok(());
-    for k in 0..physics.steps() {
-        match physics.step(k) {
-            Ok(Flow::Continue) => {}
-            Ok(Flow::Done(())) => break,
-            Err(e) => {
-                result = Err(e);
-                break;
-            }
-        }
-    }
-    physics.stop(result)
-}
-
-/// Whether the run must stop now: a signal raised `stop`, or the launcher is dead. Its death
-/// also arrives as SIGTERM (`PR_SET_PDEATHSIG`), but asking the kernel at every sample means
-/// that not even a lost signal can leave the fleet flying with nobody to gather it.
-fn stopping(stop: &AtomicBool) -> bool {
-    stop.load(Ordering::SeqCst) || crate::runtime::process::parent_gone()
-}
-
 /// Kills and restarts planned for sample `k`; returns the followers restarted.
 fn inject(
     cfg: &PhysicsConfig,
@@ -924,13 +940,15 @@ fn inject(
                 };
                 program.command(run, dir, Some(k))?
             }
-            None => {
-                let mut c = ProcessRole::Follower.command(run)?;
-                c.args(["--dir", &dir.display().to_string(), "--id", &id.to_string()])
-                    .args(["--controller", controller.name(), "--restart-at", &k.to_string()])
-                    .args(process::wakeup_args(&cfg.wakeup));
-                c
+            None => PackConfig {
+                dir: dir.clone(),
+                ids: vec![id],
+                controller,
+                restart_at: Some(k),
+                wakeup: cfg.wakeup,
+                of_agent: false,
             }
+            .command(run)?,
         };
         let child = command
             .spawn()

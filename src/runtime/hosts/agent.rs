@@ -32,7 +32,8 @@ use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
 use crate::net::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
 use crate::net::{ASK_TIMEOUT, HostError, zerr};
 use crate::output::run_dir::RunDir;
-use crate::runtime::process::ProcessRole;
+use crate::runtime::follower::PackConfig;
+use crate::runtime::process::RoleConfig;
 use crate::runtime::{place, stale};
 
 pub use crate::runtime::place::AgentConfig;
@@ -267,12 +268,17 @@ impl AgentRun {
         req: &StartRequest,
         wakeup: &WakeupConfig,
     ) -> Result<(), String> {
-        let child = ProcessRole::Follower
+        let cfg = PackConfig {
+            dir: self.dir.clone(),
+            ids: vec![id],
+            controller: req.controller,
+            restart_at: None,
+            wakeup: *wakeup,
+            of_agent: true,
+        };
+        let child = cfg
             .command(&self.run)
             .map_err(|e| e.to_string())?
-            .args(["--dir", &self.dir.display().to_string(), "--id", &id.to_string(), "--of-agent"])
-            .args(["--controller", req.controller.name()])
-            .args(crate::runtime::process::wakeup_args(wakeup))
             .spawn()
             .map_err(|e| format!("cannot start follower {id}: {e}"))?;
         let token = session.liveliness().declare_token(key::follower(&req.run, id)).wait().ok();
@@ -377,12 +383,12 @@ fn down_loop(
     let icfg = run.config()?;
     let node = ipc::create_node(&icfg, Role::Physics)?;
     let n = scenario.file.followers.len();
-    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut services = ipc::Services::default();
     let mut states: Vec<(u32, Pub<StateMsg>)> = Vec::new();
     for id in needed_states(scenario, followers) {
         let service = ipc::open_state(&node, id, n)?;
         states.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-        services.push(Box::new(service));
+        services.states.push(service);
     }
     let mut deliveries: Vec<(u32, Pub<DeliveryMsg>)> = Vec::new();
     if !scenario.network().is_ideal() {
@@ -390,7 +396,7 @@ fn down_loop(
             let neighbours = scenario.follower(id).map_or(0, |s| s.neighbours.len());
             let service = ipc::open_delivery(&node, id, n, neighbours)?;
             deliveries.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-            services.push(Box::new(service));
+            services.deliveries.push(service);
         }
     }
     let mut diagnoses: Vec<(u32, Pub<DiagnosisMsg>)> = Vec::new();
@@ -398,7 +404,7 @@ fn down_loop(
         for &id in followers {
             let service = ipc::open_diagnosis(&node, id, n)?;
             diagnoses.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-            services.push(Box::new(service));
+            services.diagnoses.push(service);
         }
     }
     let control_service = ipc::open_control(&node, n)?;
@@ -458,12 +464,12 @@ fn up_loop(
     let node = ipc::create_node(&icfg, Role::Bridge)?;
     let done_service = ipc::open_step_done(&node, n)?;
     let done: Sub<StepDoneMsg> = ipc::create_subscriber(&node, &done_service, RECLAIM_TIMEOUT)?;
-    let mut services: Vec<Box<dyn std::any::Any>> = Vec::new();
+    let mut services = ipc::Services::default();
     let mut thrusts: Vec<(u32, Sub<ThrustMsg>)> = Vec::new();
     for &id in followers {
         let service = ipc::open_thrust(&node, id, n)?;
         thrusts.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
-        services.push(Box::new(service));
+        services.thrust.push(service);
     }
     let page = FutexPage::open(run)?;
     loop {
