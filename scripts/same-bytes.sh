@@ -3,7 +3,8 @@
 # kills and restarts, lossy links, thruster faults, --pack) with executable A and executable B
 # and compares the run directories byte for byte, leaving out only what a clock decides
 # (report.json's wall times and runtime statistics, processes.json's pids, the summaries of the
-# processes) and the figures (drawn from the same recordings).
+# processes), the figures (drawn from the same recordings) and the processes' configurations
+# (roles/, which a build before them did not write).
 #
 #   scripts/same-bytes.sh OLD_MUV NEW_MUV
 #
@@ -48,11 +49,11 @@ for c in "${cases[@]}"; do
     exe=$A; [ "$side" = b ] && exe=$B
     "$exe" "${args[@]}" --quiet --no-plot --out "$tmp/$side-$n" >/dev/null
   done
-  cmp -s <(ls "$tmp/a-$n") <(ls "$tmp/b-$n") || { echo "same-bytes: $c: not the same files"; exit 1; }
+  cmp -s <(ls "$tmp/a-$n" | grep -vx roles) <(ls "$tmp/b-$n" | grep -vx roles) || { echo "same-bytes: $c: not the same files"; exit 1; }
   for f in "$tmp/a-$n"/*; do
     name=$(basename "$f")
     case "$name" in
-      processes.json | physics.json | monitor.json | figures) continue ;;
+      processes.json | physics.json | monitor.json | figures | roles) continue ;;
       report.json)
         cmp -s <(strip "$f") <(strip "$tmp/b-$n/$name") || { echo "same-bytes: $c: report.json differs"; exit 1; } ;;
       *)
