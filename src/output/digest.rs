@@ -221,6 +221,20 @@ pub fn finish(
     derive_events: bool,
     views: CsvViews,
 ) -> Result<Report, RunDirError> {
+    finish_with(dir, scenario, info, derive_events, views, |_| {})
+}
+
+/// [`finish`], with `complete` adding to the report what only its runtime knows (the launcher
+/// of `muv run`: its processes' statistics) before it is written: report.json is written once,
+/// into the room the run reserved for it, which a second write on a full disk would not have.
+pub fn finish_with(
+    dir: &RunDir,
+    scenario: &Scenario,
+    info: &RunInfo,
+    derive_events: bool,
+    views: CsvViews,
+    complete: impl FnOnce(&mut Report),
+) -> Result<Report, RunDirError> {
     let (followers, constants, views_failed) = match pass(dir, scenario, info, derive_events, views) {
         // The views had no room: the report has its own (reserved by the run), and the views
         // wait for `muv export DIR --csv`.
@@ -237,6 +251,7 @@ pub fn finish(
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".
     report.bounds = Some(bounds::fixed_time_bounds_with(scenario, REPORT_OMEGA, &constants)).filter(|b| b.is_finite());
+    complete(&mut report);
     dir.write_report(&report)?;
     match views_failed {
         Some(source) => Err(RunDirError::ViewsNoRoom { source, dir: dir.path().to_path_buf() }),

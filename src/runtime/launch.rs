@@ -670,19 +670,12 @@ fn gather(
     }
     // On a full disk the report goes in its reserved room; the views wait for `muv export`.
     let views = if info.no_space.is_some() { crate::sim::no_views(views, dir) } else { views };
-    let mut report = crate::output::digest::finish(&run_dir, scenario, &info, derive_events, views)?;
     let missing = missing_recordings(&run_dir, scenario, &hosts.unanswered);
-    if !missing.is_empty() && !never_started {
-        let recorded = crate::output::gather::recorded_events(&run_dir)?.unwrap_or_default();
-        for f in &mut report.followers {
-            if let Some(why) = missing.get(&f.id) {
-                // Not 0: what the monitor recorded of its commands is what it sent.
-                f.events = recorded.get(&f.id).copied().unwrap_or(f.messages_sent);
-                f.recording_missing = Some(why.clone());
-            }
-        }
-    }
-    report.runtime = Some(crate::output::report::RuntimeStats {
+    let recorded = match !missing.is_empty() && !never_started {
+        true => crate::output::gather::recorded_events(&run_dir)?.unwrap_or_default(),
+        false => Default::default(),
+    };
+    let runtime = crate::output::report::RuntimeStats {
         round_trip_us: physics.round_trip_us,
         jitter_us: physics.jitter_us,
         late_commands: physics.late_commands,
@@ -696,8 +689,20 @@ fn gather(
             link_mismatches(&physics, &monitor)
         },
         hosts: hosts.hosts,
-    });
-    run_dir.write_report(&report)?;
+    };
+    let complete = |report: &mut crate::output::report::Report| {
+        if !never_started {
+            for f in &mut report.followers {
+                if let Some(why) = missing.get(&f.id) {
+                    // Not 0: what the monitor recorded of its commands is what it sent.
+                    f.events = recorded.get(&f.id).copied().unwrap_or(f.messages_sent);
+                    f.recording_missing = Some(why.clone());
+                }
+            }
+        }
+        report.runtime = Some(runtime);
+    };
+    let report = crate::output::digest::finish_with(&run_dir, scenario, &info, derive_events, views, complete)?;
     Ok(report)
 }
 
