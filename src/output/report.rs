@@ -1244,9 +1244,8 @@ pub fn fault_log(plan: &muv_fleet::fault::FaultPlan, dt: f64, steps_run: u64) ->
     };
     let kills = plan.kills.iter().filter(ran).map(|f| fault(FaultKind::Kill, Some(plan.on_death), f));
     let restarts = plan.restarts.iter().filter(ran).map(|f| fault(FaultKind::Restart, None, f));
-    let mut log: Vec<Fault> = kills.chain(restarts).collect();
-    log.sort();
-    log
+    // In no order: `RunInfo::assemble` puts a run's faults in theirs.
+    kills.chain(restarts).collect()
 }
 
 /// The scenario's thruster faults (kind `thruster`) that start within the `steps_run` samples a
