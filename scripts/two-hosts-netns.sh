@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Two "hosts" on one machine: network namespaces joined by a veth pair, each with its own
 # address, the run's host in one (physics, monitor, followers 1 and 2, the bridge) and an agent
-# in the other (followers 3 and 4). Checks that
+# in the other (followers 3 and 4), every link mutual TLS with certificates of `muv certs`.
+# Checks that
+#   0. an agent on the namespace's address without credentials refuses to start (and starts
+#      with --insecure, saying so), and a launcher without credentials is refused by a TLS agent;
 #   1. the lockstep helix across the two equals `muv sim` byte for byte, and
 #   2. a connection lost in the middle of a real-time run (the veth pair taken down) is the
 #      death of the remote followers, the run finishing with exit 0.
@@ -19,7 +22,7 @@ if [ "$(id -u)" != 0 ] || ! command -v ip >/dev/null 2>&1; then
   exit 0
 fi
 [ -x "$MUV" ] || { echo "two-hosts-netns: no $MUV (cargo build --features hosts)"; exit 1; }
-if "$MUV" agent --name probe 2>&1 | grep -q 'without the `hosts` feature'; then
+if "$MUV" agent --name probe --listen tcp/0.0.0.0:1 2>&1 | grep -q 'without the `hosts` feature'; then
   echo "two-hosts-netns: $MUV was built without the hosts feature (cargo build --features hosts)"
   exit 1
 fi
@@ -36,8 +39,11 @@ trap cleanup EXIT
 netns_up || { echo "two-hosts-netns: skipped (cannot create a network namespace here)"; exit 0; }
 PORT=7447
 
+"$MUV" certs "$tmp/pki" --name launcher --name b > /dev/null
+
 start_agent() {
-  ip netns exec "$B" "$MUV" agent --quiet --name b --listen "tcp/$ADDR_B:$PORT" --work "$tmp/agent" > "$tmp/agent.out" &
+  ip netns exec "$B" "$MUV" agent --quiet --name b --tls "$tmp/pki/b" --listen "tls/$ADDR_B:$PORT" \
+    --work "$tmp/agent" > "$tmp/agent.out" &
   agent_pid=$!
   for _ in $(seq 100); do grep -q 'listening on' "$tmp/agent.out" 2>/dev/null && return 0; sleep 0.05; done
   echo "two-hosts-netns: the agent did not start"; exit 1
@@ -46,10 +52,25 @@ start_agent() {
 shm() { ls /dev/shm /tmp/iceoryx2 2>/dev/null | grep '^muv' | sort || true; }
 before=$(shm)
 
+# 0. Plain TCP off loopback: refused without --insecure; a TLS agent refuses a peer without
+#    credentials (exit 2, nothing started).
+if ip netns exec "$B" "$MUV" agent --name plain --listen "tcp/$ADDR_B:$PORT" > "$tmp/plain.out" 2>&1; then
+  echo "two-hosts-netns: an agent without credentials started on $ADDR_B"; exit 1
+fi
+grep -q 'not a loopback address' "$tmp/plain.out" || { echo "two-hosts-netns: unclear refusal:"; cat "$tmp/plain.out"; exit 1; }
+echo "two-hosts-netns: an agent without credentials on $ADDR_B refuses to start"
+start_agent
+set +e
+ip netns exec "$A" "$MUV" run topology/helix.toml --connect "tcp/$ADDR_B:$PORT" --place 3,4@b --insecure \
+  --out "$tmp/forged" --quiet --no-plot 2> "$tmp/forged.err"
+code=$?
+set -e
+[ "$code" = 2 ] && [ ! -e "$tmp/forged" ] || { echo "two-hosts-netns: a peer without credentials got in:"; cat "$tmp/forged.err"; exit 1; }
+echo "two-hosts-netns: a launcher without credentials is refused (exit 2, no run directory)"
+
 # 1. Lockstep across the namespaces equals muv sim.
-start_agent; if [ -n "${SKIP1:-}" ]; then :; fi
 set_ops=(--set "scenario.duration=$DURATION")
-ip netns exec "$A" "$MUV" run topology/helix.toml --connect "tcp/$ADDR_B:$PORT" --place 3,4@b \
+ip netns exec "$A" "$MUV" run topology/helix.toml --tls "$tmp/pki/launcher" --connect "tls/$ADDR_B:$PORT" --place 3,4@b \
   "${set_ops[@]}" --out "$tmp/run" --quiet --no-plot
 "$MUV" sim topology/helix.toml "${set_ops[@]}" --out "$tmp/sim" --quiet --no-plot
 for f in states.csv events.csv follower-1.csv follower-2.csv follower-3.csv follower-4.csv; do
@@ -60,7 +81,7 @@ echo "two-hosts-netns: lockstep across two namespaces equals muv sim ($DURATION 
 "$MUV" report "$tmp/run"
 
 # 2. The connection lost in the middle of a real-time run.
-ip netns exec "$A" "$MUV" run topology/helix.toml --connect "tcp/$ADDR_B:$PORT" --place 3,4@b \
+ip netns exec "$A" "$MUV" run topology/helix.toml --tls "$tmp/pki/launcher" --connect "tls/$ADDR_B:$PORT" --place 3,4@b \
   --set scenario.duration=10 --realtime 2 --out "$tmp/cut" --quiet --no-plot &
 run_pid=$!
 sleep 2

@@ -490,4 +490,35 @@ pub enum PlaceError {
     /// Remote followers with socket wake-ups, which the bridge does not relay.
     #[error("--place: remote followers are bridged with --wakeup futex only")]
     SocketsWakeup,
+    /// `--tls` or `--insecure` with no follower on an agent.
+    #[error("{flag} without --place: it secures the links to agents, and no follower is placed on one")]
+    HostFlagWithoutPlace {
+        /// The flag.
+        flag: &'static str,
+    },
+    /// A follower with a command placed on an agent: an agent never runs a command it was sent.
+    #[error(
+        "--place {id}@{agent}: follower {id} runs a program of its own (`{command}`), and an agent never runs a \
+         command sent over the network: run it on this host, or have the agent's operator allow it (`muv agent \
+         --allow-follower NAME=COMMAND`) and name it in the follower's table (`program = \"NAME\"`)"
+    )]
+    CommandOnAgent {
+        /// The follower.
+        id: u32,
+        /// The agent it is placed on.
+        agent: String,
+        /// Its command, as a shell shows it.
+        command: String,
+    },
+    /// A follower naming an agent's program that runs on this host: only an agent runs it.
+    #[error(
+        "follower {id} names the program {name:?} of an agent's operator (`program` in its table): place it on that \
+         agent (`--place {id}@AGENT`), or give it a `command` to run here"
+    )]
+    ProgramHere {
+        /// The follower.
+        id: u32,
+        /// The program's name.
+        name: String,
+    },
 }

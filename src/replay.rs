@@ -173,12 +173,14 @@ pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
 /// Where the replayed follower stands among the scenario's followers; refused for a follower
 /// that is a program of the user's (not muv's to run again) or that the run did not have.
 fn replayed_index(cfg: &ReplayConfig, scenario: &Scenario) -> Result<usize, Error> {
-    if let Some(command) = scenario.command_of(cfg.follower) {
-        return Err(Error::ExternalFollower {
-            follower: cfg.follower,
-            command: crate::fleet::scenario::shown(command),
-            what: "muv replay --follower",
-        });
+    let program = scenario.follower(cfg.follower).and_then(|f| f.program.as_deref());
+    let command = match (scenario.command_of(cfg.follower), program) {
+        (Some(command), _) => Some(crate::fleet::scenario::shown(command)),
+        (None, Some(name)) => Some(format!("an agent's program {name}")),
+        (None, None) => None,
+    };
+    if let Some(command) = command {
+        return Err(Error::ExternalFollower { follower: cfg.follower, command, what: "muv replay --follower" });
     }
     let ids = scenario.follower_ids();
     ids.iter().position(|id| *id == cfg.follower).ok_or_else(|| {

@@ -94,9 +94,13 @@ pub fn run_info(
 /// Refuses a scenario with a follower that is a program of the user's: `what` (a command
 /// without a process per follower) never executes it.
 pub fn refuse_external(scenario: &Scenario, what: &'static str) -> Result<(), Error> {
-    match scenario.external_followers().first() {
-        Some((follower, command)) => {
-            Err(Error::ExternalFollower { follower: *follower, command: crate::fleet::scenario::shown(command), what })
+    if let Some((follower, command)) = scenario.external_followers().first() {
+        let command = crate::fleet::scenario::shown(command);
+        return Err(Error::ExternalFollower { follower: *follower, command, what });
+    }
+    match scenario.agent_programs().first() {
+        Some((follower, name)) => {
+            Err(Error::ExternalFollower { follower: *follower, command: format!("an agent's program {name}"), what })
         }
         None => Ok(()),
     }

@@ -111,6 +111,33 @@ impl std::str::FromStr for FollowerCmd {
     }
 }
 
+/// `muv agent --allow-follower NAME=COMMAND`: a program the agent's operator allows a run to
+/// ask for by name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AllowedProgram {
+    /// The name a scenario's `program` gives.
+    pub name: String,
+    /// The program and its arguments.
+    pub argv: Vec<String>,
+}
+
+impl std::str::FromStr for AllowedProgram {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, command) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}`: expected NAME=COMMAND, e.g. ctrl='python3 /opt/ctrl.py'"))?;
+        if !muv::fleet::scenario::is_program_name(name) {
+            return Err(format!("`{name}`: a name is 1 to 32 ASCII letters, digits, '_', '-' or '.'"));
+        }
+        let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
+        if argv.first().is_none_or(|p| p.trim().is_empty()) {
+            return Err(format!("{name}: an empty command"));
+        }
+        Ok(AllowedProgram { name: name.to_owned(), argv })
+    }
+}
+
 impl FollowerCmd {
     /// The scenario override it stands for (`follower.ID.command`).
     pub fn as_override(&self) -> muv::fleet::scenario::Override {

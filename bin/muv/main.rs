@@ -119,6 +119,15 @@ enum Command {
     /// they had in shared memory. Needs a muv built with `--features hosts`. Exit codes: 0
     /// ended by a signal, 1 failed, 2 bad input (a bad name, an endpoint it cannot listen on).
     Agent(AgentArgs),
+    /// Make the certificates for mutual TLS between hosts: the fleet's authority (DIR/ca.pem,
+    /// DIR/ca.key) and, for each --name, the credentials DIR/NAME/ that `--tls DIR/NAME` of
+    /// `muv agent` and `muv run` takes.
+    ///
+    /// A DIR that has an authority already keeps it, so a host can join later. Copy each
+    /// DIR/NAME/ to its host (its key.pem is its own: readable by its owner only); keep
+    /// DIR/ca.key on the operator's machine. Needs a muv built with `--features hosts`. Exit
+    /// codes: 0 made, 1 failed, 2 bad input (a name, an identity that exists).
+    Certs(CertsArgs),
     /// The processes `muv run` starts (hidden: physics, follower, monitor).
     #[command(flatten)]
     Role(roles::RoleCommand),
@@ -153,6 +162,15 @@ struct MultiArgs {
     /// `--place 3,4@b`; repeat for several agents. The rest run here.
     #[arg(long, value_name = "IDS@NAME")]
     place: Vec<muv::runtime::place::Place>,
+    /// Authenticate and encrypt the links to the agents with the credentials in DIR (ca.pem,
+    /// cert.pem, key.pem, as `muv certs` makes them); the endpoints are then tls/…. Without it,
+    /// plain TCP, which only loopback accepts unless --insecure.
+    #[arg(long, value_name = "DIR")]
+    tls: Option<PathBuf>,
+    /// Reach agents over plain TCP on a network: nobody authenticated, nothing encrypted (the
+    /// report says so).
+    #[arg(long)]
+    insecure: bool,
     /// Run K followers per process (in scenario order) instead of one: a sample then wakes
     /// each process once, which is what large fleets on few cores need (BENCHMARKS.md §4.6).
     /// Each follower keeps its own node, ports and log; `--kill`/`--restart` need K = 1.
@@ -177,8 +195,9 @@ struct AgentArgs {
     /// The agent's name, which `muv run --place IDS@NAME` names (letters, digits, '_', '-').
     #[arg(long)]
     name: String,
-    /// A Zenoh endpoint to listen on, e.g. `tcp/0.0.0.0:7447` (port 0: any free port; the
-    /// agent prints where it listens); repeat for several.
+    /// A Zenoh endpoint to listen on, e.g. `tls/0.0.0.0:7447` (port 0: any free port; the
+    /// agent prints where it listens); repeat for several [default: 127.0.0.1:7447, this
+    /// host's loopback]. Off loopback it needs --tls (or --insecure).
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
     /// A Zenoh endpoint to connect to (a router, or the run's host); repeat for several.
@@ -191,6 +210,46 @@ struct AgentArgs {
     /// Print nothing but errors and the line saying where it listens.
     #[arg(long)]
     quiet: bool,
+    /// Accept only peers holding a certificate of the authority in DIR/ca.pem, and encrypt
+    /// every link (DIR: ca.pem, cert.pem, key.pem, as `muv certs` makes them).
+    #[arg(long, value_name = "DIR")]
+    tls: Option<PathBuf>,
+    /// Serve over plain TCP off loopback: whoever reaches the port can start runs here and
+    /// forge their messages. The agent says so at start and in every run's report.
+    #[arg(long)]
+    insecure: bool,
+    /// A program a run may ask for by name (`program = "NAME"` in a follower's table) to run
+    /// that follower's controller, e.g. --allow-follower ctrl='python3 /opt/ctrl.py' (split as
+    /// a shell splits words, without expansion); repeatable. The agent runs nothing else: a
+    /// command sent over the network never.
+    #[arg(long, value_name = "NAME=COMMAND")]
+    allow_follower: Vec<crate::choices::AllowedProgram>,
+    /// Followers of one run at most.
+    #[arg(long, value_name = "N", default_value_t = muv::runtime::AgentLimits::default().followers_per_run)]
+    max_followers_per_run: u64,
+    /// Runs served at once at most.
+    #[arg(long, value_name = "N", default_value_t = muv::runtime::AgentLimits::default().runs)]
+    max_runs: u64,
+    /// Followers of all runs together at most.
+    #[arg(long, value_name = "N", default_value_t = muv::runtime::AgentLimits::default().followers)]
+    max_followers: u64,
+    /// The followers' recordings of all runs together on this host's disk at most, bytes (as
+    /// each run's length bounds them).
+    #[arg(long, value_name = "BYTES", default_value_t = muv::runtime::AgentLimits::default().recording_bytes)]
+    max_recording_bytes: u64,
+}
+
+/// `muv certs`.
+#[derive(Args, Debug, Clone)]
+struct CertsArgs {
+    /// Where the authority and the credentials go (created, 0700).
+    dir: PathBuf,
+    /// An identity to issue (an agent's name, `launcher`, …): DIR/NAME/; repeat for several.
+    #[arg(long, value_name = "NAME", required = true)]
+    name: Vec<String>,
+    /// How long the certificates are valid, days.
+    #[arg(long, value_name = "DAYS", default_value_t = 365)]
+    days: u32,
 }
 
 impl MultiArgs {
@@ -210,7 +269,12 @@ impl MultiArgs {
                 faults: self.faults.plan(),
                 wakeup: self.wakeup.config(),
                 csv: sim.csv,
-                placement: muv::runtime::place::Placement { connect: self.connect.clone(), places: self.place.clone() },
+                placement: muv::runtime::place::Placement {
+                    connect: self.connect.clone(),
+                    places: self.place.clone(),
+                    tls: self.tls.clone(),
+                    insecure: self.insecure,
+                },
                 pack: self.pack,
                 join_timeout_ms: self.join_timeout_ms,
             },
@@ -534,15 +598,31 @@ fn run(cli: Cli) -> Result<(), Error> {
             after_run(&args.common, &outcome, &stop)
         }
         Some(Command::Agent(args)) => {
+            let limits = muv::runtime::AgentLimits {
+                followers_per_run: args.max_followers_per_run,
+                runs: args.max_runs,
+                followers: args.max_followers,
+                recording_bytes: args.max_recording_bytes,
+            };
             let cfg = muv::runtime::AgentConfig {
                 name: args.name,
                 listen: args.listen,
                 connect: args.connect,
                 work: args.work,
                 quiet: args.quiet,
+                tls: args.tls,
+                insecure: args.insecure,
+                allow: args.allow_follower.into_iter().map(|p| (p.name, p.argv)).collect(),
+                limits,
             };
             let stop = stop_on_signals()?;
             muv::runtime::serve_agent(&cfg, &stop)
+        }
+        Some(Command::Certs(args)) => {
+            for dir in muv::runtime::make_certs(&args.dir, &args.name, args.days)? {
+                println!("{}", dir.display());
+            }
+            Ok(())
         }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;

@@ -370,7 +370,7 @@ fn build(req: &GenRequest, mut file: ScenarioFile, vehicle: PathBuf) -> Scenario
                     NeighbourSpec { id: j, offset, link: None }
                 })
                 .collect();
-            FollowerSpec { id: k as u32 + 1, eta0, nu0: [0.0; 6], neighbours, command: None }
+            FollowerSpec { id: k as u32 + 1, eta0, nu0: [0.0; 6], neighbours, command: None, program: None }
         })
         .collect();
     file.scenario.name = format!("fleet-{}-{n}", req.graph);

@@ -105,6 +105,12 @@ pub struct FollowerSpec {
     /// program. Absent: muv's built-in follower.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<Vec<String>>,
+    /// On an agent of another host (`muv run --place`): the program its operator allowed under
+    /// this name (`muv agent --allow-follower NAME=COMMAND`) runs this follower's controller.
+    /// A name, never a command: an agent runs only what its operator listed. Absent: muv's
+    /// built-in follower (or `command`, on the run's host).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub program: Option<String>,
 }
 
 /// One neighbour j of a follower i.
@@ -290,6 +296,12 @@ impl Scenario {
     /// order.
     pub fn external_followers(&self) -> Vec<(u32, &[String])> {
         self.file.followers.iter().filter_map(|f| f.command.as_deref().map(|c| (f.id, c))).collect()
+    }
+
+    /// The followers whose controller is a program an agent's operator allowed (`program`),
+    /// with its name, in file order.
+    pub fn agent_programs(&self) -> Vec<(u32, &str)> {
+        self.file.followers.iter().filter_map(|f| f.program.as_deref().map(|p| (f.id, p))).collect()
     }
 
     /// The command of follower `id`, if it runs a program of the user's.
@@ -480,8 +492,11 @@ fn apply_override<'o>(table: &mut toml::Table, o: &'o Override) -> Result<(Strin
                 let in_link = parts[n - 1] == "link" && n >= 2 && parts[..n - 1].contains(&"neighbours");
                 let is_link =
                     *part == "link" && parts[n - 1].parse::<usize>().is_ok() && parts[..n].contains(&"neighbours");
-                // So may a follower's `command` (absent: muv's own follower).
-                let is_command = *part == "command" && n == parts.len() - 1 && n >= 2 && parts[n - 2] == "follower";
+                // So may a follower's `command` or `program` (absent: muv's own follower).
+                let is_command = (*part == "command" || *part == "program")
+                    && n == parts.len() - 1
+                    && n >= 2
+                    && parts[n - 2] == "follower";
                 if !t.contains_key(*part) && (is_link || in_link || is_command) {
                     let empty = if is_link { toml::Value::Table(toml::Table::new()) } else { o.value.clone() };
                     t.insert(part.to_string(), empty);
@@ -650,6 +665,15 @@ pub fn shown(command: &[String]) -> String {
 /// bytes (which no `execve` argument can hold).
 fn validate_commands(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     for (i, follower) in f.followers.iter().enumerate() {
+        if let Some(name) = &follower.program {
+            let bad = |reason: &str| ScenarioError::new(path, format!("follower[{i}].program"), reason.to_string());
+            if follower.command.is_some() {
+                return Err(bad("a follower runs either a `command` (on this host) or an agent's `program`, not both"));
+            }
+            if !is_program_name(name) {
+                return Err(bad("a program's name is 1 to 32 ASCII letters, digits, '_', '-' or '.'"));
+            }
+        }
         let Some(command) = &follower.command else { continue };
         let bad = |reason: &str| Err(ScenarioError::new(path, format!("follower[{i}].command"), reason.to_string()));
         match command.first() {
@@ -660,6 +684,14 @@ fn validate_commands(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError>
         }
     }
     Ok(())
+}
+
+/// A name an agent's operator gives a program (`--allow-follower NAME=COMMAND`), which a
+/// scenario's `program` names.
+pub fn is_program_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 32
+        && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.')
 }
 
 fn validate_links(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {

@@ -5,11 +5,19 @@
 
 #![warn(missing_docs)]
 
+pub mod certs;
+pub mod refusals;
+pub mod security;
 pub mod wire;
 
 use std::time::Duration;
 
 use zenoh::Wait;
+
+pub use security::Security;
+/// The Zenoh this crate is built on, for a program that speaks to agents itself (a test
+/// that floods one, a tool of the operator's) without a second copy of it.
+pub use zenoh;
 
 /// Zenoh's lease of a link, ms: a peer silent this long is gone (its tokens with it). Zenoh
 /// sends keep-alives four times per lease; a process that dies closes its sockets and is seen
@@ -70,6 +78,22 @@ pub enum HostError {
         /// Its reason.
         reason: String,
     },
+    /// Credentials that cannot be used (`--tls DIR`, `muv certs`): a file missing, unreadable,
+    /// or a private key others can read.
+    #[error("{}: {reason}", path.display())]
+    Credentials {
+        /// The file or directory.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A link that would carry a run unauthenticated where that was not allowed (plain TCP off
+    /// loopback without `--insecure`, a `tcp/` endpoint beside `--tls`).
+    #[error("{reason}")]
+    Insecure {
+        /// Which endpoint, and what to do.
+        reason: String,
+    },
     /// A flag of `muv agent` that cannot work.
     #[error("{0}")]
     Usage(String),
@@ -96,6 +120,8 @@ impl HostError {
                 | HostError::BadEndpoint { .. }
                 | HostError::UnknownAgent { .. }
                 | HostError::Refused { .. }
+                | HostError::Credentials { .. }
+                | HostError::Insecure { .. }
                 | HostError::Usage(_)
         )
     }
@@ -137,13 +163,16 @@ pub fn reason(message: &str) -> String {
 }
 
 /// Opens a Zenoh session: a peer listening on `listen` and connecting to `connect`, with no
-/// multicast scouting (traffic only to the endpoints given) and a short lease. With `connect`
-/// given, every endpoint must answer within `connect_timeout` or the open fails
-/// ([`HostError::Unreachable`]).
+/// scouting (traffic only to the endpoints given: no multicast discovery, and no gossip that
+/// would connect it to the peers its peers know) and a short lease. With `connect` given,
+/// every endpoint must answer within `connect_timeout` or the open fails
+/// ([`HostError::Unreachable`], with the TLS handshake's reason when that is what failed).
+/// The endpoints are checked against `security` first ([`Security::check`]).
 pub fn open_session(
     listen: &[String],
     connect: &[String],
     connect_timeout: Duration,
+    security: &security::Security,
 ) -> Result<zenoh::Session, HostError> {
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     // Each endpoint checked with Zenoh's own parser first, so that a bad one is named with its
@@ -156,6 +185,9 @@ pub fn open_session(
             }
         }
     }
+    security.check("--listen", listen)?;
+    security.check("--connect", connect)?;
+    refusals::record();
     let mut cfg = zenoh::Config::default();
     let set = |cfg: &mut zenoh::Config, key: &str, value: String| {
         cfg.insert_json5(key, &value)
@@ -163,6 +195,10 @@ pub fn open_session(
     };
     set(&mut cfg, "mode", "\"peer\"".into())?;
     set(&mut cfg, "scouting/multicast/enabled", "false".into())?;
+    set(&mut cfg, "scouting/gossip/enabled", "false".into())?;
+    for (key, value) in security.zenoh_keys() {
+        set(&mut cfg, key, value)?;
+    }
     set(&mut cfg, "transport/link/tx/lease", LEASE_MS.to_string())?;
     // A reliable message waiting for room in a dead link's queue would hold the session open
     // for Zenoh's default 5 s: a lost connection is then seen after the lease, not after that.
@@ -181,6 +217,11 @@ pub fn open_session(
         if listening {
             HostError::CannotListen { endpoints: listen.join(", "), reason: why }
         } else {
+            // A refused handshake is the reason worth saying; Zenoh's own is "unable to connect".
+            let why = match (security.authenticated(), refusals::last()) {
+                (true, Some(tls)) => format!("the TLS handshake failed: {tls}"),
+                _ => why,
+            };
             HostError::Unreachable { endpoints: connect.join(", "), reason: why }
         }
     })

@@ -10,7 +10,7 @@ use muv_ipc::{ControlMsg, DeliveryMsg, DiagnosisMsg, StateMsg, StepDoneMsg, Thru
 use muv_paper::control::ControllerKind;
 
 /// The version of these messages: an agent answers only a launcher that speaks its own.
-pub const PROTOCOL: u32 = 1;
+pub const PROTOCOL: u32 = 2;
 
 /// Key expressions. Every one starts with `muv/`; a run's carry the launcher's run name, so two
 /// runs over the same Zenoh network never see each other's traffic.
@@ -107,9 +107,56 @@ pub enum StartReply {
         host: String,
         /// (follower id, pid on the agent's host).
         pids: Vec<(u32, u32)>,
+        /// The agent serves without authentication on a network (`muv agent --insecure`): the
+        /// run's report says so.
+        insecure: bool,
     },
     /// The agent refused the run, and why.
-    Refused(String),
+    Refused(Refusal),
+}
+
+/// Why an agent refused a run: what its operator decided (the programs it runs, its limits) or
+/// what does not fit (another muv, another scenario).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, thiserror::Error)]
+pub enum Refusal {
+    /// The request breaks a limit the agent's operator set (`muv agent --max-…`).
+    #[error("{what} {asked} exceeds this agent's limit of {max} (`muv agent {flag}`)")]
+    Limit {
+        /// What is limited, in words ("followers in one run", …).
+        what: String,
+        /// The flag that sets it.
+        flag: String,
+        /// What the request would make it.
+        asked: u64,
+        /// The limit.
+        max: u64,
+    },
+    /// A follower names a program the agent's operator did not allow.
+    #[error(
+        "follower {follower} asks for the program {name:?}, which this agent does not run (its operator allows: \
+         {allowed}; `muv agent --allow-follower NAME=COMMAND`)"
+    )]
+    NotAllowed {
+        /// The follower.
+        follower: u32,
+        /// The program's name it asks for.
+        name: String,
+        /// The names the agent allows, comma-separated ("none" for none).
+        allowed: String,
+    },
+    /// A follower carries a command: an agent never runs a command sent over the network.
+    #[error(
+        "follower {follower} carries a command, and an agent never runs a command sent over the network: name a \
+         program its operator allowed (`program = \"NAME\"` in the follower's table)"
+    )]
+    Command {
+        /// The follower.
+        follower: u32,
+    },
+    /// Anything else: another protocol, another scenario hash or resolution, a follower the
+    /// scenario does not have, a process that would not start.
+    #[error("{0}")]
+    Other(String),
 }
 
 /// The run's host → an agent.
@@ -143,8 +190,14 @@ pub struct Up {
 /// An agent's answer to the launcher's finish query: the recordings of its followers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Finished {
-    /// (follower id, the bytes of its `follower-<id>.bin`), for each follower that left one.
-    Files(Vec<(u32, Vec<u8>)>),
+    /// What its followers left.
+    Files {
+        /// (follower id, the bytes of its `follower-<id>.bin`), for each follower that left one.
+        recordings: Vec<(u32, Vec<u8>)>,
+        /// (follower id, its `follower-<id>.log`) of each follower that is a program (muv's own
+        /// log nothing there).
+        logs: Vec<(u32, Vec<u8>)>,
+    },
     /// The agent knows no such run (it ended it already, or never started it).
     Unknown(String),
 }

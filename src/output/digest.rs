@@ -246,7 +246,8 @@ pub fn finish_with(
     };
     let mut report = report::build_with(info, followers);
     for f in &mut report.followers {
-        f.program = scenario.command_of(f.id).map(muv_fleet::scenario::shown);
+        let allowed = scenario.follower(f.id).and_then(|s| s.program.as_ref()).map(|name| format!("program {name}"));
+        f.program = scenario.command_of(f.id).map(muv_fleet::scenario::shown).or(allowed);
     }
     // JSON has no NaN or ∞: bounds that are not all finite numbers (gains at the edge of f64)
     // are left out rather than written as nulls that would read as "no bound".

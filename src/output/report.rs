@@ -96,8 +96,9 @@ pub struct FollowerReport {
     /// What followed its last restart (absent if it was never restarted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub after_restart: Option<AfterFault>,
-    /// The program of the user's that ran this follower's controller, as a shell shows it
-    /// (absent: muv's own law, the report's `controller`).
+    /// The program of the user's that ran this follower's controller, as a shell shows it, or
+    /// `program NAME` for the one an agent's operator allowed under NAME (absent: muv's own
+    /// law, the report's `controller`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub program: Option<String>,
     /// Why the run directory has no recording of this follower (`follower-<id>.bin`), in words
@@ -460,6 +461,16 @@ pub struct HostReport {
     pub round_trip_us: [f64; 3],
     /// Real time: samples whose answers from this agent took longer than a sample period.
     pub deadline_misses: u64,
+    /// Each side's certificate was checked against the fleet's authority (mutual TLS, `--tls`).
+    /// `false`: plain TCP, nobody authenticated.
+    #[serde(default)]
+    pub authenticated: bool,
+    /// What crossed was encrypted (TLS). `false`: plain TCP, readable on the network.
+    #[serde(default)]
+    pub encrypted: bool,
+    /// The agent served without authentication on a network (`muv agent --insecure`).
+    #[serde(default)]
+    pub agent_insecure: bool,
 }
 
 /// The run-level facts a report needs besides the record.

@@ -134,15 +134,20 @@ pub fn hosts(reports: &[Report]) -> String {
     for r in reports {
         for h in r.runtime.iter().flat_map(|rt| &rt.hosts) {
             if s.is_empty() {
-                s += "| scenario | controller | agent (host) | followers | messages to / from | kB to / from \
+                s += "| scenario | controller | agent (host) | link | followers | messages to / from | kB to / from \
                       | round trip p50 / p99 / max µs | deadline misses |\n\
-                      |---|---|---|---|---:|---:|---:|---:|\n";
+                      |---|---|---|---|---|---:|---:|---:|---:|\n";
             }
             let ids: Vec<String> = h.followers.iter().map(u32::to_string).collect();
             let [p50, p99, max] = h.round_trip_us;
+            let link = match (h.authenticated && h.encrypted, h.agent_insecure) {
+                (true, _) => "mutual TLS",
+                (false, true) => "TCP, insecure",
+                (false, false) => "TCP, loopback",
+            };
             let _ = writeln!(
                 s,
-                "| {} | {} | {} ({}) | {} | {} / {} | {:.1} / {:.1} | {p50:.0} / {p99:.0} / {max:.0} | {} |",
+                "| {} | {} | {} ({}) | {link} | {} | {} / {} | {:.1} / {:.1} | {p50:.0} / {p99:.0} / {max:.0} | {} |",
                 r.scenario,
                 r.controller,
                 h.agent,

@@ -186,21 +186,6 @@ fn check_pack(cfg: &RunConfig) -> Result<(), Error> {
     Ok(())
 }
 
-/// Follower programs of the user's run on this host only: an agent of another host never runs
-/// a command it was sent.
-fn check_external(cfg: &RunConfig, scenario: &Scenario) -> Result<(), Error> {
-    for (id, command) in scenario.external_followers() {
-        if let Some(agent) = cfg.placement.agent_of(id) {
-            return Err(Error::Usage(format!(
-                "--place {id}@{agent}: follower {id} runs a program of its own (`{}`), and an agent never runs a \
-                 command sent over the network; run it on this host",
-                crate::runtime::process::shown(command)
-            )));
-        }
-    }
-    Ok(())
-}
-
 /// The launcher of a `muv run`: [`Launcher::start`] validates, prepares the run directory and
 /// spawns every process, [`Launcher::step`] is one poll of the children (forwarding a stop to
 /// the physics), [`Launcher::stop`] reaps them, removes the run's shared memory and gathers
@@ -243,7 +228,6 @@ impl<'a> Launcher<'a> {
             return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
         }
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
-        check_external(cfg, &scenario)?;
         check_pack(cfg)?;
         crate::runtime::process::check_rt_priority(&cfg.wakeup)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s

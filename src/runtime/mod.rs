@@ -31,7 +31,7 @@ use crate::ipc::{IpcError, RunId};
 use crate::output::report::{Fault, MessageCount};
 use crate::output::run_dir::RunDir;
 
-pub use place::AgentConfig;
+pub use place::{AgentConfig, AgentLimits};
 
 /// `muv agent`: serves runs of other hosts until `stop` ([`hosts::agent::run`]).
 #[cfg(feature = "hosts")]
@@ -46,6 +46,23 @@ pub fn serve_agent(cfg: &AgentConfig, _stop: &std::sync::atomic::AtomicBool) -> 
         "muv agent --name {}: this muv was built without the `hosts` feature (Zenoh); build it with \
          `cargo build --release --features hosts`",
         cfg.name
+    )))
+}
+
+/// `muv certs`: the fleet's authority in `dir` (made, or reused) and credentials for each of
+/// `names`, valid for `days` ([`crate::net::certs::make`]); returns their directories.
+#[cfg(feature = "hosts")]
+pub fn make_certs(dir: &std::path::Path, names: &[String], days: u32) -> Result<Vec<std::path::PathBuf>, Error> {
+    Ok(crate::net::certs::make(dir, names, crate::net::certs::Validity::days(days))?)
+}
+
+/// `muv certs` in a build without the `hosts` feature: says how to get one.
+#[cfg(not(feature = "hosts"))]
+pub fn make_certs(dir: &std::path::Path, _: &[String], _: u32) -> Result<Vec<std::path::PathBuf>, Error> {
+    Err(Error::Usage(format!(
+        "muv certs {}: this muv was built without the `hosts` feature (Zenoh); build it with \
+         `cargo build --release --features hosts`",
+        dir.display()
     )))
 }
 

@@ -41,6 +41,37 @@ pub struct AgentConfig {
     pub work: Option<std::path::PathBuf>,
     /// Say nothing but errors.
     pub quiet: bool,
+    /// `--tls DIR`: the agent's credentials (`muv certs`); every peer must hold a certificate of
+    /// the same authority.
+    pub tls: Option<std::path::PathBuf>,
+    /// `--insecure`: serve over plain TCP off loopback, authenticating nobody.
+    pub insecure: bool,
+    /// `--allow-follower NAME=COMMAND`: the programs a run may ask for by name (a scenario's
+    /// `program = "NAME"`), name → argument vector. Nothing else is ever executed.
+    pub allow: BTreeMap<String, Vec<String>>,
+    /// What one agent takes on at most.
+    pub limits: AgentLimits,
+}
+
+/// What an agent takes on at most (`muv agent --max-…`): a request beyond one is refused,
+/// naming it. The defaults suit a vehicle's computer or a workstation beside other work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AgentLimits {
+    /// Followers of one run (`--max-followers-per-run`).
+    pub followers_per_run: u64,
+    /// Runs served at once (`--max-runs`).
+    pub runs: u64,
+    /// Followers of all its runs together (`--max-followers`).
+    pub followers: u64,
+    /// The followers' recordings of all its runs together, bytes at most as the run's length
+    /// bounds them (`--max-recording-bytes`).
+    pub recording_bytes: u64,
+}
+
+impl Default for AgentLimits {
+    fn default() -> Self {
+        AgentLimits { followers_per_run: 64, runs: 4, followers: 128, recording_bytes: 4 << 30 }
+    }
 }
 
 /// This host's name (the kernel's), for processes.json and the report.
@@ -87,6 +118,10 @@ pub struct Placement {
     pub connect: Vec<String>,
     /// The `--place` flags, in order.
     pub places: Vec<Place>,
+    /// `--tls DIR`: this launcher's credentials (`muv certs`), for mutual TLS with the agents.
+    pub tls: Option<std::path::PathBuf>,
+    /// `--insecure`: plain TCP to agents off loopback, nobody authenticated.
+    pub insecure: bool,
 }
 
 impl Placement {
@@ -118,7 +153,13 @@ impl Placement {
             if !self.connect.is_empty() {
                 return Err(PlaceError::ConnectWithoutPlace.into());
             }
-            return Ok(());
+            if self.tls.is_some() {
+                return Err(PlaceError::HostFlagWithoutPlace { flag: "--tls" }.into());
+            }
+            if self.insecure {
+                return Err(PlaceError::HostFlagWithoutPlace { flag: "--insecure" }.into());
+            }
+            return self.check_programs(scenario);
         }
         if !cfg!(feature = "hosts") {
             return Err(PlaceError::NoHostsFeature.into());
@@ -146,6 +187,23 @@ impl Placement {
         if wakeup != crate::ipc::Wakeup::Futex {
             return Err(PlaceError::SocketsWakeup.into());
         }
+        self.check_programs(scenario)
+    }
+
+    /// A follower's `command` runs on this host only (an agent never runs a command it was
+    /// sent); its `program`, an agent's operator's, on an agent only.
+    fn check_programs(&self, scenario: &Scenario) -> Result<(), Error> {
+        for (id, command) in scenario.external_followers() {
+            if let Some(agent) = self.agent_of(id) {
+                let command = crate::fleet::scenario::shown(command);
+                return Err(PlaceError::CommandOnAgent { id, agent: agent.to_owned(), command }.into());
+            }
+        }
+        for (id, name) in scenario.agent_programs() {
+            if self.agent_of(id).is_none() {
+                return Err(PlaceError::ProgramHere { id, name: name.to_owned() }.into());
+            }
+        }
         Ok(())
     }
 }
@@ -169,6 +227,7 @@ mod tests {
         let placement = Placement {
             connect: vec!["tcp/127.0.0.1:7447".into()],
             places: vec!["3@b".parse().unwrap(), "1@c".parse().unwrap(), "4@b".parse().unwrap()],
+            ..Placement::default()
         };
         let by = placement.by_agent();
         assert_eq!(by["b"], vec![3, 4]);

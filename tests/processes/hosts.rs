@@ -6,50 +6,63 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{MUV, alive, deaths, muv, muv_into_ok, processes, report, scenario, serial, shm_files};
+use crate::common::{MUV, alive, deaths, muv, muv_into_ok, muv_ok, processes, report, scenario, serial, shm_files};
 
 /// A free TCP port on loopback (bound, read, released: the agent binds it right after).
-fn free_port() -> u16 {
+pub(crate) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 /// A `muv agent` process, killed with the test should the test fail.
-struct Agent {
+pub(crate) struct Agent {
     child: Child,
-    endpoint: String,
-    // Its work directory, removed with the test.
+    pub(crate) endpoint: String,
+    // Its work directory (and its standard error, agent.err), removed with the test.
     work: tempfile::TempDir,
 }
 
 impl Agent {
-    fn start(name: &str) -> Agent {
+    pub(crate) fn start(name: &str) -> Agent {
         Agent::start_with(name, Command::new(MUV), format!("tcp/127.0.0.1:{}", free_port()))
     }
 
     /// An agent started by `muv` (a command that runs it, as `ip netns exec NS muv`) listening
     /// on `endpoint`.
-    fn start_with(name: &str, mut muv: Command, endpoint: String) -> Agent {
+    pub(crate) fn start_with(name: &str, muv: Command, endpoint: String) -> Agent {
+        Agent::start_args(name, muv, endpoint, &[])
+    }
+
+    /// The same with more flags of `muv agent` (`--tls DIR`, `--allow-follower …`, limits).
+    pub(crate) fn start_args(name: &str, mut muv: Command, endpoint: String, extra: &[&str]) -> Agent {
         let work = tempfile::tempdir().unwrap();
+        let err = std::fs::File::create(work.path().join("agent.err")).unwrap();
         let mut child = muv
             .args(["agent", "--quiet", "--name", name, "--listen", &endpoint, "--work"])
-            .arg(work.path())
+            .arg(work.path().join("runs"))
+            .args(extra)
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(err)
             .spawn()
             .unwrap();
         // It says where it listens once it serves.
         let mut line = String::new();
         BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-        assert!(line.contains("listening on"), "agent said {line:?}");
+        let said = std::fs::read_to_string(work.path().join("agent.err")).unwrap_or_default();
+        assert!(line.contains("listening on"), "agent said {line:?}, {said}");
         Agent { child, endpoint, work }
     }
 
-    fn pid(&self) -> u32 {
+    /// What it said on standard error so far.
+    pub(crate) fn stderr(&self) -> String {
+        std::fs::read_to_string(self.work.path().join("agent.err")).unwrap_or_default()
+    }
+
+    pub(crate) fn pid(&self) -> u32 {
         self.child.id()
     }
 
     /// Ctrl-C, and its exit status.
-    fn interrupt(mut self) -> std::process::ExitStatus {
+    pub(crate) fn interrupt(mut self) -> std::process::ExitStatus {
         unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
         let until = Instant::now() + Duration::from_secs(10);
         loop {
@@ -72,7 +85,7 @@ impl Drop for Agent {
 /// The shared-memory files of the run in `dir` (its prefix is in processes.json) and of every
 /// domain `agent` made (a prefix starts with `muv` and its creator's pid in base 36): other
 /// tests' runs on the machine do not count.
-fn files_of(dir: Option<&Path>, agent: u32) -> Vec<String> {
+pub(crate) fn files_of(dir: Option<&Path>, agent: u32) -> Vec<String> {
     let mut prefixes = vec![format!("muv{}_", base36(agent))];
     if let Some(dir) = dir {
         prefixes.push(processes(dir)["prefix"].as_str().unwrap().to_owned());
@@ -93,7 +106,7 @@ fn base36(mut v: u32) -> String {
     String::from_utf8(out).unwrap()
 }
 
-fn run_args<'a>(agent: &'a Agent, out: &'a Path, extra: &[&'a str]) -> Vec<String> {
+pub(crate) fn run_args<'a>(agent: &'a Agent, out: &'a Path, extra: &[&'a str]) -> Vec<String> {
     let mut v: Vec<String> = vec!["run".into(), scenario("helix").to_str().unwrap().into()];
     v.extend(["--connect".into(), agent.endpoint.clone(), "--out".into(), out.display().to_string()]);
     v.extend(["--quiet".into(), "--no-plot".into()]);
@@ -102,7 +115,7 @@ fn run_args<'a>(agent: &'a Agent, out: &'a Path, extra: &[&'a str]) -> Vec<Strin
 }
 
 /// Waits until processes.json names the remote followers; returns (id, pid) of each.
-fn remote_pids(dir: &Path) -> Vec<(u32, u32)> {
+pub(crate) fn remote_pids(dir: &Path) -> Vec<(u32, u32)> {
     let until = Instant::now() + Duration::from_secs(20);
     loop {
         if let Ok(text) = std::fs::read_to_string(dir.join("processes.json"))
@@ -121,7 +134,7 @@ fn parent_of(pid: u32) -> Option<u32> {
     stat.rsplit_once(") ")?.1.split(' ').nth(1)?.parse().ok()
 }
 
-fn wait_for(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+pub(crate) fn wait_for(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
     let until = Instant::now() + limit;
     loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -132,7 +145,7 @@ fn wait_for(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
     }
 }
 
-fn sim(out: &Path, set: &str) -> Output {
+pub(crate) fn sim(out: &Path, set: &str) -> Output {
     muv_into_ok(["sim", scenario("helix").to_str().unwrap(), "--set", set], out)
 }
 
@@ -257,7 +270,7 @@ fn a_remote_follower_killed_mid_run_is_detected_and_the_run_finishes() {
     assert!(agent.interrupt().success());
 }
 
-fn refused(args: &[String], what: &str) -> String {
+pub(crate) fn refused(args: &[String], what: &str) -> String {
     let out = muv(args);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(2), "{what}: {stderr}");
@@ -304,7 +317,9 @@ fn an_agent_refuses_a_scenario_whose_hash_differs() {
     use muv::net::wire::{PROTOCOL, StartReply, StartRequest};
     let _s = serial();
     let agent = Agent::start("hosts-b5");
-    let session = muv::net::open_session(&[], std::slice::from_ref(&agent.endpoint), Duration::from_secs(5)).unwrap();
+    let plain = muv::net::Security::Plain { insecure: false };
+    let session =
+        muv::net::open_session(&[], std::slice::from_ref(&agent.endpoint), Duration::from_secs(5), &plain).unwrap();
     let text = std::fs::read_to_string(scenario("helix")).unwrap();
     let request = StartRequest {
         protocol: PROTOCOL,
@@ -326,7 +341,7 @@ fn an_agent_refuses_a_scenario_whose_hash_differs() {
         }
     };
     match reply {
-        StartReply::Refused(why) => assert!(why.contains("hash"), "{why}"),
+        StartReply::Refused(why) => assert!(why.to_string().contains("hash"), "{why}"),
         other => panic!("a wrong hash was accepted: {other:?}"),
     }
     drop(session);
@@ -390,7 +405,7 @@ fn a_launcher_killed_with_followers_on_an_agent_is_rebuilt_saying_their_recordin
     }
     let name = local["prefix"].as_str().unwrap().trim_end_matches('_').to_owned();
     assert!(
-        agent.work.path().join(&name).join("follower-3.bin").is_file(),
+        agent.work.path().join("runs").join(&name).join("follower-3.bin").is_file(),
         "the agent did not keep follower 3's recording"
     );
 
@@ -501,8 +516,15 @@ fn an_agent_killed_outright_leaves_nothing_of_the_finished_run_in_shared_memory(
     let Some(ns) = Netns::up() else { return };
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    let agent = Agent::start_with("hosts-b8", Netns::muv(&ns.b), format!("tcp/{}:7447", Netns::ADDR_B));
-    let args = run_args(&agent, &run, &["--place", "3,4@hosts-b8", "--set", "scenario.duration=10", "--realtime", "2"]);
+    // Off loopback, every link is mutual TLS.
+    let pki = tmp.path().join("pki");
+    muv_ok(["certs", pki.to_str().unwrap(), "--name", "launcher", "--name", "hosts-b8"]);
+    let (mine, its) = (pki.join("launcher"), pki.join("hosts-b8"));
+    let endpoint = format!("tls/{}:7447", Netns::ADDR_B);
+    let agent = Agent::start_args("hosts-b8", Netns::muv(&ns.b), endpoint, &["--tls", its.to_str().unwrap()]);
+    let extra = ["--place", "3,4@hosts-b8", "--set", "scenario.duration=10", "--realtime", "2", "--tls"];
+    let mut args = run_args(&agent, &run, &extra);
+    args.push(mine.display().to_string());
     let mut launcher = Netns::muv(&ns.a).args(args).spawn().unwrap();
     let remote = remote_pids(&run);
     std::thread::sleep(Duration::from_millis(1500));

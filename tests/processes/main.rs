@@ -7,6 +7,8 @@ mod common;
 mod external;
 #[cfg(feature = "hosts")]
 mod hosts;
+#[cfg(feature = "hosts")]
+mod hosts_trust;
 mod ipc;
 mod links;
 mod pack;

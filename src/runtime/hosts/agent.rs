@@ -13,6 +13,7 @@
 //! Its followers die with it (`PR_SET_PDEATHSIG`, and a follower whose physics node is gone
 //! stops), and a run whose launcher is gone (its liveliness token lost) is ended here too.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use std::process::Child;
@@ -22,6 +23,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
+use zenoh::handlers::RingChannel;
 use zenoh::sample::SampleKind;
 
 use super::bridge::needed_states;
@@ -29,14 +31,14 @@ use crate::error::Error;
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{self, ControlMsg, DeliveryMsg, DiagnosisMsg, FutexPage, Pub, RECLAIM_TIMEOUT, Role, RunId, StateMsg};
 use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
-use crate::net::wire::{self, Down, Finished, StartReply, StartRequest, Up, key};
-use crate::net::{ASK_TIMEOUT, HostError, zerr};
+use crate::net::wire::{self, Down, Finished, Refusal, StartReply, StartRequest, Up, key};
+use crate::net::{ASK_TIMEOUT, HostError, Security, zerr};
 use crate::output::run_dir::RunDir;
 use crate::runtime::follower::PackConfig;
 use crate::runtime::process::RoleConfig;
 use crate::runtime::{place, stale};
 
-pub use crate::runtime::place::AgentConfig;
+pub use crate::runtime::place::{AgentConfig, AgentLimits};
 
 /// How long the agent waits between looks at its queries and children.
 const POLL: Duration = Duration::from_millis(20);
@@ -45,13 +47,26 @@ const IDLE: Duration = Duration::from_millis(50);
 /// How long a run's followers get to end after their run did, before they are killed.
 const GRACE: Duration = Duration::from_secs(5);
 
+/// How many start (and finish) requests wait for the agent at most: a flood of them drops the
+/// oldest (their launchers time out) rather than growing without bound.
+const QUEUE: usize = 16;
+
+/// Where an agent listens when told nothing: this host's loopback only.
+pub const DEFAULT_PORT: u16 = 7447;
+
 /// Serves runs until `stop` (Ctrl-C, SIGTERM): then ends every run it serves, its followers
 /// included, and removes what they had in shared memory.
 pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
     place::check_agent_name(&cfg.name).map_err(HostError::Usage)?;
-    if cfg.listen.is_empty() && cfg.connect.is_empty() {
-        return Err(HostError::Usage("muv agent: give --listen ENDPOINT (or --connect ENDPOINT)".into()).into());
-    }
+    check_allowed(&cfg.allow)?;
+    let security = Security::from_flags(cfg.tls.as_deref(), cfg.insecure)?;
+    let listen = match cfg.listen.is_empty() && cfg.connect.is_empty() {
+        true => vec![format!("{}/127.0.0.1:{DEFAULT_PORT}", if security.authenticated() { "tls" } else { "tcp" })],
+        false => cfg.listen.clone(),
+    };
+    // The endpoints are checked before anything else is done (the session checks them again).
+    security.check("--listen", &listen)?;
+    security.check("--connect", &cfg.connect)?;
     crate::runtime::quiet_iceoryx2_logs();
     // What an agent killed outright left on this host (its runs' domains) goes first.
     for c in stale::clean(false) {
@@ -65,25 +80,47 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
     }
     let work = cfg.work.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("muv-agent-{}", cfg.name)));
     std::fs::create_dir_all(&work).map_err(Error::io(&work))?;
-    let session = crate::net::open_session(&cfg.listen, &cfg.connect, ASK_TIMEOUT)?;
+    if cfg.insecure {
+        eprintln!(
+            "muv agent {}: --insecure: no authentication, no encryption; whoever reaches {} can start runs here \
+             and read or forge their messages (every run's report says so)",
+            cfg.name,
+            listen.join(", ")
+        );
+    }
+    {
+        let name = cfg.name.clone();
+        crate::net::refusals::listen(move |why| eprintln!("muv agent {name}: refused a connection: {why}"));
+    }
+    let session = crate::net::open_session(&listen, &cfg.connect, ASK_TIMEOUT, &security)?;
     // On standard output, one line, once it serves: scripts and tests wait for it.
     let ready = |what: &str, v: &[String]| (!v.is_empty()).then(|| format!("{what} {}", v.join(" ")));
     let said: Vec<String> =
-        [ready("listening on", &cfg.listen), ready("connected to", &cfg.connect)].into_iter().flatten().collect();
-    println!("muv agent {}: {}", cfg.name, said.join(", "));
+        [ready("listening on", &listen), ready("connected to", &cfg.connect)].into_iter().flatten().collect();
+    let link = if security.authenticated() { "mutual TLS" } else { "plain TCP" };
+    println!("muv agent {}: {} ({link})", cfg.name, said.join(", "));
     let _token = session.liveliness().declare_token(key::agent(&cfg.name)).wait().map_err(zerr("declare the agent"))?;
-    let starts = session.declare_queryable(key::start(&cfg.name)).wait().map_err(zerr("serve start requests"))?;
+    let starts = session
+        .declare_queryable(key::start(&cfg.name))
+        .with(RingChannel::new(QUEUE))
+        .wait()
+        .map_err(zerr("serve start requests"))?;
     let finishes = session
         .declare_queryable(format!("muv/run/*/finish/{}", cfg.name))
+        .with(RingChannel::new(QUEUE))
         .wait()
         .map_err(zerr("serve finish requests"))?;
     let mut runs: Vec<AgentRun> = Vec::new();
     while !stop.load(Ordering::SeqCst) {
         if let Ok(Some(query)) = starts.recv_timeout(POLL) {
             let reply = match query.payload().map(|p| wire::decode::<StartRequest>(&p.to_bytes(), "start request")) {
-                Some(Ok(req)) => match AgentRun::start(&session, cfg, &work, &req) {
+                Some(Ok(req)) => match AgentRun::start(&session, cfg, &work, &req, &runs) {
                     Ok(run) => {
-                        let reply = StartReply::Started { host: crate::runtime::place::host_name(), pids: run.pids() };
+                        let reply = StartReply::Started {
+                            host: crate::runtime::place::host_name(),
+                            pids: run.pids(),
+                            insecure: cfg.insecure,
+                        };
                         if !cfg.quiet {
                             eprintln!("muv agent {}: run {}: followers {:?} started", cfg.name, req.run, req.followers);
                         }
@@ -97,15 +134,15 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
                         StartReply::Refused(why)
                     }
                 },
-                Some(Err(e)) => StartReply::Refused(e.to_string()),
-                None => StartReply::Refused("an empty start request".into()),
+                Some(Err(e)) => StartReply::Refused(Refusal::Other(e.to_string())),
+                None => StartReply::Refused(Refusal::Other("an empty start request".into())),
             };
             let _ = query.reply(query.key_expr().clone(), wire::encode(&reply)?).wait();
         }
         while let Ok(Some(query)) = finishes.try_recv() {
             let name = key::finish_run(query.key_expr().as_str()).unwrap_or("").to_owned();
             let answer = match runs.iter().position(|r| r.name == name) {
-                Some(i) => Finished::Files(runs.swap_remove(i).finish(Ending::Asked)),
+                Some(i) => runs.swap_remove(i).finish(Ending::Asked),
                 None => Finished::Unknown(format!("no run {name} here")),
             };
             let _ = query.reply(query.key_expr().clone(), wire::encode(&answer)?).wait();
@@ -113,8 +150,8 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
         for r in &mut runs {
             r.poll();
         }
-        // A run whose launcher is gone: nobody will ask for its end.
-        while let Some(i) = runs.iter().position(|r| r.orphaned.load(Ordering::SeqCst)) {
+        // A run whose launcher is gone, or never showed itself: nobody will ask for its end.
+        while let Some(i) = runs.iter().position(AgentRun::is_orphaned) {
             let r = runs.swap_remove(i);
             eprintln!(
                 "muv agent {}: run {}: its launcher is gone; ending its followers (their recordings stay in {})",
@@ -135,6 +172,40 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
         r.finish(Ending::Stopped);
     }
     Ok(())
+}
+
+/// The operator's programs: each name one a scenario can give (`program = "NAME"`), each
+/// command a program to run.
+fn check_allowed(allow: &BTreeMap<String, Vec<String>>) -> Result<(), HostError> {
+    for (name, command) in allow {
+        if !crate::fleet::scenario::is_program_name(name) {
+            return Err(HostError::Usage(format!(
+                "--allow-follower {name}=…: a name is 1 to 32 ASCII letters, digits, '_', '-' or '.'"
+            )));
+        }
+        if command.first().is_none_or(|p| p.trim().is_empty()) {
+            return Err(HostError::Usage(format!("--allow-follower {name}=: name the program to run")));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a request beyond the operator's limits, given the runs the agent serves; `recording`:
+/// the bytes its followers' recordings take at most (`None`: not yet known).
+fn admit(limits: &AgentLimits, runs: &[AgentRun], followers: u64, recording: Option<u64>) -> Result<(), Refusal> {
+    let over = |what: &str, flag: &str, asked: u64, max: u64| {
+        (asked > max).then(|| Refusal::Limit { what: what.into(), flag: flag.into(), asked, max })
+    };
+    let busy: u64 = runs.iter().map(|r| r.children.len() as u64).sum();
+    let held: u64 = runs.iter().map(|r| r.recording_bytes).sum();
+    let refusal = over("followers in one run:", "--max-followers-per-run", followers, limits.followers_per_run)
+        .or_else(|| over("runs at once:", "--max-runs", runs.len() as u64 + 1, limits.runs))
+        .or_else(|| over("followers of all runs:", "--max-followers", busy + followers, limits.followers))
+        .or_else(|| {
+            let asked = held.saturating_add(recording?);
+            over("recording bytes of all runs:", "--max-recording-bytes", asked, limits.recording_bytes)
+        });
+    refusal.map_or(Ok(()), Err)
 }
 
 /// Why a run ends on the agent.
@@ -160,31 +231,79 @@ struct AgentRun {
     quit: Arc<AtomicBool>,
     threads: Vec<JoinHandle<Result<(), Error>>>,
     orphaned: Arc<AtomicBool>,
+    // The launcher's token was seen (a run whose launcher never shows is a forged request).
+    launcher_seen: Arc<AtomicBool>,
+    started: Instant,
+    // Its followers' recordings at most, bytes (what `--max-recording-bytes` counts).
+    recording_bytes: u64,
+    // The followers that are the operator's programs (their logs go back with the recordings).
+    programs: Vec<u32>,
     _launcher_watch: zenoh::pubsub::Subscriber<()>,
     // Last: held until the run's files are gone.
     _lock: stale::RunLock,
 }
 
 impl AgentRun {
-    /// Checks the request and starts its followers; `Err` is the reason of a refusal.
-    fn start(session: &zenoh::Session, cfg: &AgentConfig, work: &Path, req: &StartRequest) -> Result<Self, String> {
+    /// Checks the request against what this agent runs and holds (`runs`: the runs it serves)
+    /// and starts its followers; `Err` is the reason of a refusal.
+    fn start(
+        session: &zenoh::Session,
+        cfg: &AgentConfig,
+        work: &Path,
+        req: &StartRequest,
+        runs: &[AgentRun],
+    ) -> Result<Self, Refusal> {
+        let other = Refusal::Other;
         if req.protocol != wire::PROTOCOL {
-            return Err(format!("protocol {} asked, this agent speaks {}", req.protocol, wire::PROTOCOL));
+            return Err(other(format!("protocol {} asked, this agent speaks {}", req.protocol, wire::PROTOCOL)));
         }
+        admit(&cfg.limits, runs, req.followers.len() as u64, None)?;
         let hash = crate::runtime::scenario_hash(req.scenario_toml.as_bytes());
         if hash != req.hash {
-            return Err(format!("scenario hash {:016x} differs from the hash of its text here, {hash:016x}", req.hash));
+            return Err(other(format!(
+                "scenario hash {:016x} differs from the hash of its text here, {hash:016x}",
+                req.hash
+            )));
         }
-        place::check_agent_name(&req.run).map_err(|_| format!("run name {:?} is not one muv makes", req.run))?;
+        place::check_agent_name(&req.run).map_err(|_| other(format!("run name {:?} is not one muv makes", req.run)))?;
+        if runs.iter().any(|r| r.name == req.run) {
+            return Err(other(format!("run {} is served here already", req.run)));
+        }
         let dir = work.join(&req.run);
-        let scenario = write_scenario(&dir, req).inspect_err(|_| {
+        let refuse = |why: Refusal| {
             let _ = std::fs::remove_dir_all(&dir);
-        })?;
+            Err(why)
+        };
+        let scenario = match write_scenario(&dir, req) {
+            Ok(s) => s,
+            Err(why) => return refuse(other(why)),
+        };
         if let Some(id) = req.followers.iter().find(|id| scenario.follower(**id).is_none()) {
-            let _ = std::fs::remove_dir_all(&dir);
-            return Err(format!("the scenario has no follower {id}"));
+            return refuse(other(format!("the scenario has no follower {id}")));
         }
-        Self::launch(session, cfg, req, dir, scenario)
+        let mut programs = Vec::new();
+        for &id in &req.followers {
+            if scenario.command_of(id).is_some() {
+                return refuse(Refusal::Command { follower: id });
+            }
+            if let Some(name) = scenario.follower(id).and_then(|f| f.program.as_deref()) {
+                if !cfg.allow.contains_key(name) {
+                    let names: Vec<&str> = cfg.allow.keys().map(String::as_str).collect();
+                    let allowed = if names.is_empty() { "none".into() } else { names.join(", ") };
+                    return refuse(Refusal::NotAllowed { follower: id, name: name.to_owned(), allowed });
+                }
+                programs.push(id);
+            }
+        }
+        let n = scenario.file.followers.len().max(1) as u64;
+        let bins = crate::output::room::disk_size(&scenario, crate::output::room::CsvViews::None)
+            .map(|d| d.of("follower-<id>.bin") / n * req.followers.len() as u64)
+            .unwrap_or(u64::MAX);
+        if let Err(why) = admit(&cfg.limits, runs, req.followers.len() as u64, Some(bins)) {
+            return refuse(why);
+        }
+        let placed = Placed { bins, programs };
+        Self::launch(session, cfg, req, dir, scenario, placed).map_err(other)
     }
 
     /// The domain, the threads, the followers (in that order: their hellos find the threads).
@@ -194,6 +313,7 @@ impl AgentRun {
         req: &StartRequest,
         dir: PathBuf,
         scenario: Scenario,
+        placed: Placed,
     ) -> Result<Self, String> {
         let s = |e: Error| e.to_string();
         let z = |e: HostError| e.to_string();
@@ -225,15 +345,15 @@ impl AgentRun {
             );
         }
         let orphaned = Arc::new(AtomicBool::new(false));
-        let flag = orphaned.clone();
+        let launcher_seen = Arc::new(AtomicBool::new(false));
+        let (gone, seen) = (orphaned.clone(), launcher_seen.clone());
         let watch = session
             .liveliness()
             .declare_subscriber(key::launcher(&req.run))
             .history(true)
-            .callback(move |s| {
-                if s.kind() == SampleKind::Delete {
-                    flag.store(true, Ordering::SeqCst);
-                }
+            .callback(move |s| match s.kind() {
+                SampleKind::Delete => gone.store(true, Ordering::SeqCst),
+                SampleKind::Put => seen.store(true, Ordering::SeqCst),
             })
             .wait()
             .map_err(|e| z(zerr("watch the launcher")(e)))?;
@@ -245,12 +365,16 @@ impl AgentRun {
             quit,
             threads,
             orphaned,
+            launcher_seen,
+            started: Instant::now(),
+            recording_bytes: placed.bins,
+            programs: placed.programs,
             _launcher_watch: watch,
             _lock: lock,
         };
         let wakeup = WakeupConfig { mechanism: Wakeup::Futex, spin, rt_priority: None };
         for &id in &req.followers {
-            match me.spawn(session, id, req, &wakeup) {
+            match me.spawn(session, cfg, &scenario, id, req, &wakeup) {
                 Ok(()) => {}
                 Err(e) => {
                     me.finish(Ending::Refused);
@@ -261,29 +385,51 @@ impl AgentRun {
         Ok(me)
     }
 
+    /// Starts follower `id`: muv's own follower, or the program the operator allowed under
+    /// the name its table gives (`program`), with the environment of the follower protocol.
     fn spawn(
         &mut self,
         session: &zenoh::Session,
+        agent: &AgentConfig,
+        scenario: &Scenario,
         id: u32,
         req: &StartRequest,
         wakeup: &WakeupConfig,
     ) -> Result<(), String> {
-        let cfg = PackConfig {
-            dir: self.dir.clone(),
-            ids: vec![id],
-            controller: req.controller,
-            restart_at: None,
-            wakeup: *wakeup,
-            of_agent: true,
+        let program = scenario.follower(id).and_then(|f| f.program.as_deref());
+        let command = match program.map(|name| (name, agent.allow.get(name))) {
+            Some((_, Some(command))) => crate::runtime::process::FollowerProgram {
+                id,
+                command,
+                controller: req.controller,
+                wakeup: *wakeup,
+                delivered: !scenario.network().is_ideal(),
+            }
+            .command(&self.run, &self.dir, None),
+            // Checked when the request came: never reached.
+            Some((name, None)) => return Err(format!("follower {id}: no program {name:?} here")),
+            None => PackConfig {
+                dir: self.dir.clone(),
+                ids: vec![id],
+                controller: req.controller,
+                restart_at: None,
+                wakeup: *wakeup,
+                of_agent: true,
+            }
+            .command(&self.run),
         };
-        let child = cfg
-            .command(&self.run)
-            .map_err(|e| e.to_string())?
-            .spawn()
-            .map_err(|e| format!("cannot start follower {id}: {e}"))?;
+        let child =
+            command.map_err(|e| e.to_string())?.spawn().map_err(|e| format!("cannot start follower {id}: {e}"))?;
         let token = session.liveliness().declare_token(key::follower(&req.run, id)).wait().ok();
         self.children.push((id, child, token));
         Ok(())
+    }
+
+    /// Whether nobody will ask for the run's end: its launcher's token went, or never came
+    /// within [`ASK_TIMEOUT`] of the request (a request no launcher stands behind).
+    fn is_orphaned(&self) -> bool {
+        self.orphaned.load(Ordering::SeqCst)
+            || (!self.launcher_seen.load(Ordering::SeqCst) && self.started.elapsed() > ASK_TIMEOUT)
     }
 
     /// (follower id, pid).
@@ -303,8 +449,9 @@ impl AgentRun {
     /// Ends the run here: the followers get [`GRACE`] to end (they stop on the run's stop, or
     /// when the stand-in physics closes, at once unless the launcher asked), then are killed;
     /// the recordings are read, and the run's shared memory removed, and its directory once
-    /// they are handed back (or the run never started). Returns the recordings.
-    fn finish(mut self, ending: Ending) -> Vec<(u32, Vec<u8>)> {
+    /// they are handed back (or the run never started). Returns the recordings, and the logs
+    /// of the followers that are programs.
+    fn finish(mut self, ending: Ending) -> Finished {
         if ending != Ending::Asked {
             // No stop will come: closing the lockstep tells the followers the physics is gone.
             self.quit.store(true, Ordering::SeqCst);
@@ -319,7 +466,7 @@ impl AgentRun {
             let _ = t.join();
         }
         let run_dir = RunDir::new(&self.dir);
-        let files = self
+        let recordings = self
             .children
             .iter()
             .filter_map(|(id, _, _)| {
@@ -328,12 +475,24 @@ impl AgentRun {
                 std::fs::read(&path).ok().map(|bytes| (*id, bytes))
             })
             .collect();
+        let logs = self
+            .programs
+            .iter()
+            .filter_map(|id| std::fs::read(run_dir.follower_log(*id)).ok().map(|bytes| (*id, bytes)))
+            .collect();
         remove_domain(&self.run);
         if matches!(ending, Ending::Asked | Ending::Refused) {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
-        files
+        Finished::Files { recordings, logs }
     }
+}
+
+/// What a request places on this agent, once checked: its recordings' bytes at most and the
+/// followers that are the operator's programs.
+struct Placed {
+    bins: u64,
+    programs: Vec<u32>,
 }
 
 /// Removes a run's domain once its processes are gone. A follower's node can outlive the

@@ -47,11 +47,13 @@ const IDLE: Duration = Duration::from_millis(50);
 pub struct Connected {
     session: zenoh::Session,
     placement: Placement,
+    authenticated: bool,
 }
 
 /// Opens the session and checks that every agent `placement` names is there.
 pub fn connect(placement: &Placement) -> Result<Connected, HostError> {
-    let session = crate::net::open_session(&[], &placement.connect, CONNECT_TIMEOUT)?;
+    let security = crate::net::Security::from_flags(placement.tls.as_deref(), placement.insecure)?;
+    let session = crate::net::open_session(&[], &placement.connect, CONNECT_TIMEOUT, &security)?;
     let wanted: BTreeSet<&str> = placement.by_agent().into_keys().collect();
     let mut seen = BTreeSet::new();
     let until = Instant::now() + ASK_TIMEOUT;
@@ -82,7 +84,7 @@ pub fn connect(placement: &Placement) -> Result<Connected, HostError> {
             after: ASK_TIMEOUT,
         });
     }
-    Ok(Connected { session, placement: placement.clone() })
+    Ok(Connected { session, placement: placement.clone(), authenticated: security.authenticated() })
 }
 
 /// An agent of the run, as it answered.
@@ -94,6 +96,8 @@ pub struct RemoteAgent {
     pub host: String,
     /// (follower id, pid on its host).
     pub pids: Vec<(u32, u32)>,
+    /// It serves without authentication (`muv agent --insecure`).
+    pub insecure: bool,
 }
 
 /// What the bridge measured of one agent (shared by its two threads).
@@ -123,6 +127,8 @@ pub struct Bridge {
     traffic: Arc<Mutex<Vec<Traffic>>>,
     quit: Arc<AtomicBool>,
     threads: Vec<JoinHandle<Result<(), Error>>>,
+    // The links to the agents are mutual TLS.
+    authenticated: bool,
     // Held for the run: their loss tells the agents the launcher is gone.
     _token: zenoh::liveliness::LivelinessToken,
     _listeners: Vec<zenoh::pubsub::Subscriber<()>>,
@@ -149,7 +155,7 @@ impl Connected {
     /// scenario hash, an unknown follower) is [`HostError::Refused`]; the agents that did start
     /// end their followers when this session goes.
     pub fn start(self, req: &RunRequest) -> Result<Bridge, Error> {
-        let Connected { session, placement } = self;
+        let Connected { session, placement, authenticated } = self;
         let run = req.run.name().to_owned();
         let token = session.liveliness().declare_token(key::launcher(&run)).wait().map_err(zerr("declare the run"))?;
         let run_dir = RunDir::new(req.dir);
@@ -170,11 +176,11 @@ impl Connected {
                 spin_us: req.spin.as_micros() as u64,
             };
             match request_start(&session, name, &request)? {
-                Some(StartReply::Started { host, pids }) => {
-                    agents.push(RemoteAgent { name: (*name).to_owned(), host, pids });
+                Some(StartReply::Started { host, pids, insecure }) => {
+                    agents.push(RemoteAgent { name: (*name).to_owned(), host, pids, insecure });
                 }
                 Some(StartReply::Refused(reason)) => {
-                    return Err(HostError::Refused { agent: (*name).to_owned(), reason }.into());
+                    return Err(HostError::Refused { agent: (*name).to_owned(), reason: reason.to_string() }.into());
                 }
                 None => {
                     let reason = format!("no answer to the start request within {ASK_TIMEOUT:?}");
@@ -218,6 +224,7 @@ impl Connected {
             traffic,
             quit,
             threads: vec![up, down],
+            authenticated,
             _token: token,
             _listeners: listeners,
         })
@@ -590,12 +597,14 @@ impl Bridge {
             let answer =
                 ask::<Finished>(&self.session, &key::finish(&self.run, &a.name), Vec::new(), FINISH_TIMEOUT, "finish");
             let why = match answer {
-                Ok(Some(Finished::Files(files))) => {
-                    for (id, bytes) in files {
-                        if a.pids.iter().any(|(f, _)| *f == id) {
-                            // Whole or not at all: a temporary renamed over it.
-                            crate::output::atomic::write(&run_dir.follower_bin(id), &bytes)?;
-                        }
+                Ok(Some(Finished::Files { recordings, logs })) => {
+                    let ours = |id: u32| a.pids.iter().any(|(f, _)| *f == id);
+                    for (id, bytes) in recordings.into_iter().filter(|(id, _)| ours(*id)) {
+                        // Whole or not at all: a temporary renamed over it.
+                        crate::output::atomic::write(&run_dir.follower_bin(id), &bytes)?;
+                    }
+                    for (id, bytes) in logs.into_iter().filter(|(id, _)| ours(*id)) {
+                        crate::output::atomic::write(&run_dir.follower_log(id), &bytes)?;
                     }
                     continue;
                 }
@@ -637,6 +646,9 @@ impl Bridge {
                 bytes_from: t.from.1,
                 round_trip_us: crate::runtime::percentiles(&mut t.round_trips_us),
                 deadline_misses: t.late,
+                authenticated: self.authenticated,
+                encrypted: self.authenticated,
+                agent_insecure: a.insecure,
             })
             .collect();
         Ok((hosts, unanswered))
