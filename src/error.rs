@@ -26,9 +26,52 @@ pub enum Error {
     /// The scenario (or an override) is invalid; nothing was run or written.
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
-    /// A flag or an argument is wrong.
-    #[error("{0}")]
-    Usage(String),
+    /// The environment `muv run` gives its processes is missing or malformed.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// A follower process started for an id the run's scenario does not have.
+    #[error("the scenario has no follower with id {follower}")]
+    NotInScenario {
+        /// The id it was started for.
+        follower: u32,
+    },
+    /// A follower program given as an empty command.
+    #[error("follower {follower}: an empty command")]
+    EmptyCommand {
+        /// The follower.
+        follower: u32,
+    },
+    /// Followers per process (`--pack`) that the run cannot have.
+    #[error(transparent)]
+    Pack(#[from] PackError),
+    /// Wake-ups (`--wakeup`, `--spin-us`, `--rt-priority`) that the run cannot have.
+    #[error(transparent)]
+    Wakeup(#[from] WakeupError),
+    /// A sweep's grid (`--grid`) that is no grid.
+    #[error(transparent)]
+    Grid(#[from] GridError),
+    /// A run directory whose report cannot be rebuilt (`muv report DIR`).
+    #[error(transparent)]
+    Rebuild(#[from] RebuildError),
+    /// `muv agent` cannot serve as asked.
+    #[error(transparent)]
+    Agent(#[from] AgentError),
+    /// A live replay's prefix (`muv replay --live --prefix`) that iceoryx2 cannot take.
+    #[error("--prefix: {source}")]
+    Prefix {
+        /// Why (`RunId::parse`).
+        source: crate::ipc::IpcError,
+    },
+    /// `muv replay --follower I` of a follower the run did not have.
+    #[error("{dir}: --follower {follower}: the run has followers {ids:?}")]
+    NotInRun {
+        /// The run directory.
+        dir: String,
+        /// The follower asked for.
+        follower: u32,
+        /// The run's followers.
+        ids: Vec<u32>,
+    },
     /// The followers' placement on agents cannot run.
     #[error(transparent)]
     Place(#[from] PlaceError),
@@ -366,7 +409,16 @@ impl Error {
     pub fn exit_code(&self) -> u8 {
         match self {
             Error::Scenario(_)
-            | Error::Usage(_)
+            | Error::Env(_)
+            | Error::NotInScenario { .. }
+            | Error::EmptyCommand { .. }
+            | Error::Pack(_)
+            | Error::Wakeup(_)
+            | Error::Grid(_)
+            | Error::Rebuild(_)
+            | Error::Agent(_)
+            | Error::Prefix { .. }
+            | Error::NotInRun { .. }
             | Error::NotAReport { .. }
             | Error::Place(_)
             | Error::Fault(_)
@@ -445,6 +497,134 @@ mod tests {
         let odd: Vec<u32> = (1..=40).filter(|i| i % 2 == 1).collect();
         assert!(super::id_ranges(&odd).ends_with(", … (20 followers)"), "{}", super::id_ranges(&odd));
     }
+
+    /// The usage errors say what they said as free messages, word for word; scripts and the
+    /// tests of the commands match on them.
+    #[test]
+    fn usage_errors_keep_their_words() {
+        use super::*;
+        let io = || std::io::Error::from_raw_os_error(libc::EPERM);
+        let json = || serde_json::from_str::<u32>("x").unwrap_err();
+        let rebuild = |why| Error::from(RebuildError { dir: "runs/a".into(), why });
+        let cases: Vec<(Error, String)> = vec![
+            (EnvError::RunUnset { var: "MUV_RUN" }.into(), "MUV_RUN is not set: start this through `muv run`".into()),
+            (
+                EnvError::FollowerUnset { var: "MUV_FOLLOWER" }.into(),
+                "MUV_FOLLOWER is not set: a follower program is started by `muv run --follower-cmd`".into(),
+            ),
+            (
+                EnvError::NotANumber { var: "MUV_PROTOCOL", value: "x".into() }.into(),
+                "MUV_PROTOCOL=x: not a whole number".into(),
+            ),
+            (EnvError::NotAnId { var: "MUV_FOLLOWER" }.into(), "MUV_FOLLOWER: not a follower id".into()),
+            (
+                EnvError::Wakeup { var: "MUV_WAKEUP", value: "poll".into() }.into(),
+                "MUV_WAKEUP=poll: futex or sockets".into(),
+            ),
+            (
+                EnvError::Controller { var: "MUV_CONTROLLER", value: "pid".into() }.into(),
+                "MUV_CONTROLLER=pid: not a law of this muv".into(),
+            ),
+            (Error::NotInScenario { follower: 7 }, "the scenario has no follower with id 7".into()),
+            (Error::EmptyCommand { follower: 2 }, "follower 2: an empty command".into()),
+            (PackError::Zero.into(), "--pack 0: at least one follower per process".into()),
+            (
+                PackError::WithFaults { pack: 3 }.into(),
+                "--kill/--restart with --pack 3: a kill ends a process, and with it every follower it runs; use \
+                 --pack 1 (the default) for follower faults"
+                    .into(),
+            ),
+            (
+                PlaceError::ProgramOnAgent { id: 2, agent: "b".into(), command: "python3 c.py".into() }.into(),
+                "--place 2@b: follower 2 runs a program of its own (`python3 c.py`), and an agent never runs a \
+                 command sent over the network; run it on this host"
+                    .into(),
+            ),
+            (WakeupError::SpinWithSockets.into(), "--spin-us: only --wakeup futex spins before it blocks".into()),
+            (
+                WakeupError::PriorityRange { priority: 0 }.into(),
+                "--rt-priority 0: SCHED_FIFO priorities are 1 to 99".into(),
+            ),
+            (
+                WakeupError::PriorityWithSpin.into(),
+                "--rt-priority with --spin-us: a spinning real-time process can starve the machine".into(),
+            ),
+            (
+                WakeupError::PriorityNotAllowed { priority: 5 }.into(),
+                "--rt-priority 5: not allowed to this user (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at \
+                 least 5)"
+                    .into(),
+            ),
+            (
+                WakeupError::EnterFifo { priority: 5, source: io() }.into(),
+                format!("--rt-priority 5: cannot enter SCHED_FIFO: {}", io()),
+            ),
+            (GridError::EmptyKey.into(), "--grid: empty key (expected key=v1,v2,…)".into()),
+            (GridError::NoValues { key: "a.x".into() }.into(), "--grid a.x: no values (expected key=v1,v2,…)".into()),
+            (GridError::KeyTwice { key: "a.x".into() }.into(), "--grid a.x: the key is given twice".into()),
+            (
+                rebuild(Unrebuildable::NoProcesses),
+                "runs/a: cannot rebuild its report: no processes.json (not a muv run)".into(),
+            ),
+            (
+                rebuild(Unrebuildable::RunGoing { why: "nodes alive: physics".into() }),
+                "runs/a: cannot rebuild its report: the run is still going (nodes alive: physics); its launcher \
+                 writes the report at its end"
+                    .into(),
+            ),
+            (
+                rebuild(Unrebuildable::NoController),
+                "runs/a: cannot rebuild its report: processes.json does not name the controller (a run of an \
+                 older muv)"
+                    .into(),
+            ),
+            (
+                rebuild(Unrebuildable::NoJournal { file: "sim.json", source: io() }),
+                format!("runs/a: cannot rebuild its report: no sim.json ({}): not a muv sim", io()),
+            ),
+            (
+                rebuild(Unrebuildable::BadJournal { path: "runs/a/sim.json".into(), source: json() }),
+                format!("runs/a: cannot rebuild its report: runs/a/sim.json: {} (written by another muv?)", json()),
+            ),
+            (
+                rebuild(Unrebuildable::SimGoing { pid: 42 }),
+                "runs/a: cannot rebuild its report: the run is still going (muv sim, pid 42); it writes its \
+                 report at its end"
+                    .into(),
+            ),
+            (
+                rebuild(Unrebuildable::BadPlan { path: "runs/a/sim.json".into(), why: "bad".into() }),
+                "runs/a: cannot rebuild its report: runs/a/sim.json: bad".into(),
+            ),
+            (
+                AgentError::from(AgentNameError::Length { name: String::new(), max: 32 }).into(),
+                "agent name \"\": 1 to 32 characters".into(),
+            ),
+            (
+                AgentError::from(AgentNameError::Characters { name: "a b".into() }).into(),
+                "agent name \"a b\": only ASCII letters, digits, '_' and '-'".into(),
+            ),
+            (AgentError::NoEndpoint.into(), "muv agent: give --listen ENDPOINT (or --connect ENDPOINT)".into()),
+            (
+                AgentError::NoHostsFeature { name: "b".into() }.into(),
+                "muv agent --name b: this muv was built without the `hosts` feature (Zenoh); build it with \
+                 `cargo build --release --features hosts`"
+                    .into(),
+            ),
+            (
+                Error::NotInRun { dir: "runs/a".into(), follower: 9, ids: vec![1, 2, 3] },
+                "runs/a: --follower 9: the run has followers [1, 2, 3]".into(),
+            ),
+        ];
+        for (e, said) in cases {
+            assert_eq!(e.to_string(), said);
+            assert_eq!(e.exit_code(), EXIT_USAGE, "{said}");
+        }
+        let prefix = crate::ipc::RunId::parse("a b").unwrap_err();
+        let said = format!("--prefix: {prefix}");
+        let e = Error::Prefix { source: prefix };
+        assert_eq!((e.to_string(), e.exit_code()), (said, EXIT_USAGE));
+    }
 }
 
 /// A placement (`--connect`, `--place`) that cannot run; input the user can fix.
@@ -490,4 +670,233 @@ pub enum PlaceError {
     /// Remote followers with socket wake-ups, which the bridge does not relay.
     #[error("--place: remote followers are bridged with --wakeup futex only")]
     SocketsWakeup,
+    /// A follower program of the user's placed on an agent, which never runs a command it was
+    /// sent.
+    #[error(
+        "--place {id}@{agent}: follower {id} runs a program of its own (`{command}`), and an agent never runs a \
+         command sent over the network; run it on this host"
+    )]
+    ProgramOnAgent {
+        /// The follower.
+        id: u32,
+        /// The agent it is placed on.
+        agent: String,
+        /// Its command, as a shell would show it.
+        command: String,
+    },
+}
+
+/// The environment `muv run` gives the processes it starts (docs/protocol.md lists a follower
+/// program's), missing or malformed: the process was started some other way.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// A variable every process of a run gets (the run's prefix).
+    #[error("{var} is not set: start this through `muv run`")]
+    RunUnset {
+        /// The variable.
+        var: &'static str,
+    },
+    /// A variable a follower program gets.
+    #[error("{var} is not set: a follower program is started by `muv run --follower-cmd`")]
+    FollowerUnset {
+        /// The variable.
+        var: &'static str,
+    },
+    /// A variable that holds a count or a sample number.
+    #[error("{var}={value}: not a whole number")]
+    NotANumber {
+        /// The variable.
+        var: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// A follower id past `u32`.
+    #[error("{var}: not a follower id")]
+    NotAnId {
+        /// The variable.
+        var: &'static str,
+    },
+    /// A wake-up mechanism muv does not have.
+    #[error("{var}={value}: futex or sockets")]
+    Wakeup {
+        /// The variable.
+        var: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// A control law muv does not have.
+    #[error("{var}={value}: not a law of this muv")]
+    Controller {
+        /// The variable.
+        var: &'static str,
+        /// Its value.
+        value: String,
+    },
+}
+
+/// `--pack K` that the run cannot have.
+#[derive(Debug, thiserror::Error)]
+pub enum PackError {
+    /// No follower per process.
+    #[error("--pack 0: at least one follower per process")]
+    Zero,
+    /// Follower faults with several followers per process: a kill would end the whole pack.
+    #[error(
+        "--kill/--restart with --pack {pack}: a kill ends a process, and with it every follower it runs; \
+         use --pack 1 (the default) for follower faults"
+    )]
+    WithFaults {
+        /// Followers per process.
+        pack: usize,
+    },
+}
+
+/// Wake-ups (`--wakeup`, `--spin-us`, `--rt-priority P`) that the run cannot have, or a process
+/// that could not take its real-time priority.
+#[derive(Debug, thiserror::Error)]
+pub enum WakeupError {
+    /// A spin before blocking with socket wake-ups, which only block.
+    #[error("--spin-us: only --wakeup futex spins before it blocks")]
+    SpinWithSockets,
+    /// A priority outside `SCHED_FIFO`'s.
+    #[error("--rt-priority {priority}: SCHED_FIFO priorities are 1 to 99")]
+    PriorityRange {
+        /// The priority.
+        priority: u8,
+    },
+    /// A real-time priority with a spin.
+    #[error("--rt-priority with --spin-us: a spinning real-time process can starve the machine")]
+    PriorityWithSpin,
+    /// A priority this user may not take.
+    #[error(
+        "--rt-priority {priority}: not allowed to this user (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {priority})"
+    )]
+    PriorityNotAllowed {
+        /// The priority.
+        priority: u8,
+    },
+    /// `sched_setscheduler(2)` refused.
+    #[error("--rt-priority {priority}: cannot enter SCHED_FIFO: {source}")]
+    EnterFifo {
+        /// The priority.
+        priority: u8,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+}
+
+/// `--grid key=v1,v2,…` axes that make no grid.
+#[derive(Debug, thiserror::Error)]
+pub enum GridError {
+    /// An axis with no key.
+    #[error("--grid: empty key (expected key=v1,v2,…)")]
+    EmptyKey,
+    /// An axis with no value.
+    #[error("--grid {key}: no values (expected key=v1,v2,…)")]
+    NoValues {
+        /// The key.
+        key: String,
+    },
+    /// Two axes of one key.
+    #[error("--grid {key}: the key is given twice")]
+    KeyTwice {
+        /// The key.
+        key: String,
+    },
+}
+
+/// A run directory whose report `muv report DIR` cannot rebuild.
+#[derive(Debug, thiserror::Error)]
+#[error("{dir}: cannot rebuild its report: {why}")]
+pub struct RebuildError {
+    /// The run directory.
+    pub dir: String,
+    /// Why not.
+    pub why: Unrebuildable,
+}
+
+/// Why a run directory's report cannot be rebuilt ([`RebuildError`]).
+#[derive(Debug, thiserror::Error)]
+pub enum Unrebuildable {
+    /// A `muv run` directory has processes.json from its start.
+    #[error("no processes.json (not a muv run)")]
+    NoProcesses,
+    /// A process of the `muv run` lives: it would read recordings still being written.
+    #[error("the run is still going ({why}); its launcher writes the report at its end")]
+    RunGoing {
+        /// What shows it alive.
+        why: String,
+    },
+    /// processes.json of a muv from before it named the controller.
+    #[error("processes.json does not name the controller (a run of an older muv)")]
+    NoController,
+    /// A `muv sim` directory has its journal from its start.
+    #[error("no {file} ({source}): not a muv sim")]
+    NoJournal {
+        /// The journal's file name.
+        file: &'static str,
+        /// Why it cannot be opened.
+        source: std::io::Error,
+    },
+    /// A journal that does not decode.
+    #[error("{path}: {source} (written by another muv?)")]
+    BadJournal {
+        /// The journal.
+        path: String,
+        /// What serde_json said.
+        source: serde_json::Error,
+    },
+    /// The `muv sim` process lives (it holds its journal's lock).
+    #[error("the run is still going (muv sim, pid {pid}); it writes its report at its end")]
+    SimGoing {
+        /// Its pid.
+        pid: u32,
+    },
+    /// A journal whose fault plan does not parse.
+    #[error("{path}: {why}")]
+    BadPlan {
+        /// The journal.
+        path: String,
+        /// What is wrong with the plan.
+        why: String,
+    },
+}
+
+/// `muv agent` cannot serve as asked.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// A name that is not one.
+    #[error(transparent)]
+    Name(#[from] AgentNameError),
+    /// Nowhere to listen or connect.
+    #[error("muv agent: give --listen ENDPOINT (or --connect ENDPOINT)")]
+    NoEndpoint,
+    /// A muv built without Zenoh.
+    #[error(
+        "muv agent --name {name}: this muv was built without the `hosts` feature (Zenoh); build it with \
+         `cargo build --release --features hosts`"
+    )]
+    NoHostsFeature {
+        /// The agent's name.
+        name: String,
+    },
+}
+
+/// An agent name that cannot be one: it is a Zenoh key-expression chunk and a directory name.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentNameError {
+    /// Empty, or too long.
+    #[error("agent name {name:?}: 1 to {max} characters")]
+    Length {
+        /// The name.
+        name: String,
+        /// The longest allowed.
+        max: usize,
+    },
+    /// A character other than an ASCII letter, a digit, `_` or `-`.
+    #[error("agent name {name:?}: only ASCII letters, digits, '_' and '-'")]
+    Characters {
+        /// The name.
+        name: String,
+    },
 }

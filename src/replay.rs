@@ -181,8 +181,10 @@ fn replayed_index(cfg: &ReplayConfig, scenario: &Scenario) -> Result<usize, Erro
         });
     }
     let ids = scenario.follower_ids();
-    ids.iter().position(|id| *id == cfg.follower).ok_or_else(|| {
-        Error::Usage(format!("{}: --follower {}: the run has followers {ids:?}", cfg.dir.display(), cfg.follower))
+    ids.iter().position(|id| *id == cfg.follower).ok_or_else(|| Error::NotInRun {
+        dir: cfg.dir.display().to_string(),
+        follower: cfg.follower,
+        ids: ids.clone(),
     })
 }
 

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::Error;
+use crate::error::{Error, RebuildError, Unrebuildable};
 use crate::fleet::engine::Engine;
 use crate::fleet::fault::{DeathPolicy, FaultAt, FaultPlan};
 use crate::fleet::scenario::{Override, Scenario};
@@ -275,16 +275,17 @@ impl Journal {
 /// while the run's process lives (it holds the journal's lock).
 pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     let run_dir = RunDir::new(dir);
-    let cannot = |why: String| Error::Usage(format!("{}: cannot rebuild its report: {why}", dir.display()));
+    let cannot = |why| RebuildError { dir: dir.display().to_string(), why };
     let path = run_dir.sim_journal();
-    let file = File::open(&path).map_err(|e| cannot(format!("no {} ({e}): not a muv sim", RunDir::SIM_JOURNAL)))?;
+    let shown = path.display().to_string();
+    let file =
+        File::open(&path).map_err(|source| cannot(Unrebuildable::NoJournal { file: RunDir::SIM_JOURNAL, source }))?;
     let journal: SimJournal = serde_json::from_reader(&file)
-        .map_err(|e| cannot(format!("{}: {e} (written by another muv?)", path.display())))?;
+        .map_err(|source| cannot(Unrebuildable::BadJournal { path: shown.clone(), source }))?;
     if !run_dir::try_lock(&file).map_err(Error::io(&path))? {
-        let pid = journal.pid;
-        return Err(cannot(format!("the run is still going (muv sim, pid {pid}); it writes its report at its end")));
+        return Err(cannot(Unrebuildable::SimGoing { pid: journal.pid }).into());
     }
-    let plan = journal.plan().map_err(|e| cannot(format!("{}: {e}", path.display())))?;
+    let plan = journal.plan().map_err(|why| cannot(Unrebuildable::BadPlan { path: shown, why }))?;
     let scenario = run_dir.load_scenario()?;
     let dt = scenario.dt();
     // The process's own wall time died with it: from its journal to its last recorded state

@@ -28,7 +28,7 @@ use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use crate::error::Error;
+use crate::error::{Error, GridError};
 use crate::fleet::engine::{Divergence, Engine, Recorder, StateSample};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
@@ -496,16 +496,16 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
     s
 }
 
-fn check_grid(grid: &[GridAxis]) -> Result<(), Error> {
+fn check_grid(grid: &[GridAxis]) -> Result<(), GridError> {
     for (i, axis) in grid.iter().enumerate() {
         if axis.key.trim().is_empty() {
-            return Err(Error::Usage("--grid: empty key (expected key=v1,v2,…)".into()));
+            return Err(GridError::EmptyKey);
         }
         if axis.values.is_empty() {
-            return Err(Error::Usage(format!("--grid {}: no values (expected key=v1,v2,…)", axis.key)));
+            return Err(GridError::NoValues { key: axis.key.clone() });
         }
         if grid[..i].iter().any(|a| a.key == axis.key) {
-            return Err(Error::Usage(format!("--grid {}: the key is given twice", axis.key)));
+            return Err(GridError::KeyTwice { key: axis.key.clone() });
         }
     }
     Ok(())
@@ -730,9 +730,9 @@ mod tests {
     #[test]
     fn duplicate_keys_are_usage_errors() {
         let g: Vec<GridAxis> = vec!["a.x=1".parse().unwrap(), "a.x=2".parse().unwrap()];
-        let e = check_grid(&g).unwrap_err();
+        let e = Error::from(check_grid(&g).unwrap_err());
         assert_eq!(e.exit_code(), crate::error::EXIT_USAGE);
-        assert!(e.to_string().contains("a.x"));
+        assert_eq!(e.to_string(), "--grid a.x: the key is given twice");
     }
 
     #[test]

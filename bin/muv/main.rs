@@ -194,7 +194,7 @@ struct AgentArgs {
 }
 
 impl MultiArgs {
-    fn config(&self) -> Result<(RunConfig, Option<tempfile::TempDir>), Error> {
+    fn config(&self) -> Result<(RunConfig, Option<tempfile::TempDir>), Failure> {
         let (sim, guard) = self.common.sim_config()?;
         Ok((
             RunConfig {
@@ -428,7 +428,7 @@ struct RunArgs {
 impl RunArgs {
     /// The scenario file to run: the given one, or a generated fleet in a temporary directory
     /// (removed when the returned guard drops; the run directory keeps the resolved copy).
-    fn scenario_path(&self) -> Result<(PathBuf, Option<tempfile::TempDir>), Error> {
+    fn scenario_path(&self) -> Result<(PathBuf, Option<tempfile::TempDir>), Failure> {
         match (self.followers, &self.scenario) {
             (Some(n), base) => {
                 let mut req = GenRequest::new(n, GraphKind::Chain);
@@ -442,11 +442,11 @@ impl RunArgs {
                 Ok((path, Some(dir)))
             }
             (None, Some(path)) => Ok((path.clone(), None)),
-            (None, None) => Err(Error::Usage("give a scenario file or --followers N".into())),
+            (None, None) => Err(FlagError::NoScenario.into()),
         }
     }
 
-    fn sim_config(&self) -> Result<(SimConfig, Option<tempfile::TempDir>), Error> {
+    fn sim_config(&self) -> Result<(SimConfig, Option<tempfile::TempDir>), Failure> {
         let (scenario, guard) = self.scenario_path()?;
         Ok((
             SimConfig {
@@ -523,15 +523,15 @@ fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome, stop: &AtomicBool) 
     Err(Error::Interrupted { t_s: outcome.report.duration_s, dir })
 }
 
-fn run(cli: Cli) -> Result<(), Error> {
+fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        Some(Command::Role(role)) => role.run(&*stop_on_signals()?),
+        Some(Command::Role(role)) => Ok(role.run(&*stop_on_signals()?)?),
         Some(Command::Sim(args)) => {
             let (mut cfg, _fleet) = args.common.sim_config()?;
             cfg.faults = args.faults.plan();
             let stop = stop_on_signals()?;
             let outcome = muv::sim::run(&cfg, &stop)?;
-            after_run(&args.common, &outcome, &stop)
+            Ok(after_run(&args.common, &outcome, &stop)?)
         }
         Some(Command::Agent(args)) => {
             let cfg = muv::runtime::AgentConfig {
@@ -542,13 +542,13 @@ fn run(cli: Cli) -> Result<(), Error> {
                 quiet: args.quiet,
             };
             let stop = stop_on_signals()?;
-            muv::runtime::serve_agent(&cfg, &stop)
+            Ok(muv::runtime::serve_agent(&cfg, &stop)?)
         }
         Some(Command::Run(args)) => {
             let (cfg, _fleet) = args.config()?;
             let stop = stop_on_signals()?;
             let outcome = muv::runtime::launch::run(&cfg, &stop)?;
-            after_run(&args.common, &outcome, &stop)
+            Ok(after_run(&args.common, &outcome, &stop)?)
         }
         Some(Command::Sweep(args)) => {
             let cfg = muv::sweep::SweepConfig {
@@ -568,17 +568,17 @@ fn run(cli: Cli) -> Result<(), Error> {
             }
             if outcome.interrupted {
                 let (done, total) = (outcome.points.len(), outcome.total);
-                return Err(Error::SweepInterrupted { done, total, dir: outcome.dir.display().to_string() });
+                return Err(Error::SweepInterrupted { done, total, dir: outcome.dir.display().to_string() }.into());
             }
             if !cfg.quiet {
                 eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());
             }
             match outcome.points.iter().find_map(|p| p.error.as_ref()) {
-                Some(e) => Err(Error::SweepPoint(e.clone())),
+                Some(e) => Err(Error::SweepPoint(e.clone()).into()),
                 None => Ok(()),
             }
         }
-        Some(Command::Report(args)) => emit(&muv::reports::tables(&args.dirs, args.markdown)?),
+        Some(Command::Report(args)) => Ok(emit(&muv::reports::tables(&args.dirs, args.markdown)?)?),
         Some(Command::Plot(args)) => {
             let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;
             eprintln!("{} files in {}", files.len(), RunDir::new(&args.dir).figures().display());
@@ -626,13 +626,13 @@ fn run(cli: Cli) -> Result<(), Error> {
                 summary.steps, summary.states, summary.commands
             );
             if summary.interrupted {
-                return Err(Error::Interrupted { t_s: summary.t_s, dir: args.dir.display().to_string() });
+                return Err(Error::Interrupted { t_s: summary.t_s, dir: args.dir.display().to_string() }.into());
             }
             Ok(())
         }
         Some(Command::Replay(args)) => {
             let Some(follower) = args.follower else {
-                return Err(Error::Usage("muv replay: --follower I (or --live) is required".into()));
+                return Err(FlagError::NoReplayedFollower.into());
             };
             let cfg = muv::replay::ReplayConfig {
                 dir: args.dir.clone(),
@@ -641,7 +641,7 @@ fn run(cli: Cli) -> Result<(), Error> {
                 from_s: args.from,
                 to_s: args.to,
             };
-            muv::replay::run(&cfg, args.figure.as_deref(), args.check, &mut std::io::stdout().lock())
+            Ok(muv::replay::run(&cfg, args.figure.as_deref(), args.check, &mut std::io::stdout().lock())?)
         }
         Some(Command::Gen(args)) => {
             let req = GenRequest {
@@ -653,17 +653,18 @@ fn run(cli: Cli) -> Result<(), Error> {
                 vehicle: args.vehicle,
             };
             let file = muv::fleet::generate::generate(&req)?;
-            emit(&muv::fleet::generate::to_toml(&file, &req)?)
+            Ok(emit(&muv::fleet::generate::to_toml(&file, &req)?)?)
         }
         Some(Command::Bounds(args)) => {
             if !(args.omega > 0.0 && args.omega <= 1.0) {
-                return Err(Error::Usage(format!("--omega {}: must lie in (0, 1]", muv::paper::math::Num(args.omega))));
+                let value = muv::paper::math::Num(args.omega).to_string();
+                return Err(Error::OutOfRange { flag: "--omega", value, why: "must lie in (0, 1]".into() }.into());
             }
             let scenario = Scenario::load(&args.scenario, &args.overrides)?;
             let bounds = muv::fleet::bounds::fixed_time_bounds(&scenario, args.omega, None);
             let json = serde_json::to_string_pretty(&bounds)
                 .map_err(|source| Error::Json { what: "the bounds".into(), source })?;
-            emit(&(json + "\n"))
+            Ok(emit(&(json + "\n"))?)
         }
         // No command: `muv run` of the default scenario, every flag at its default.
         None => run(Cli::parse_from([OsString::from("muv"), "run".into(), default_scenario().into()])),
@@ -689,8 +690,51 @@ fn run(cli: Cli) -> Result<(), Error> {
             }
             match failed {
                 0 => Ok(()),
-                runs => Err(Error::Clean { runs }),
+                runs => Err(Error::Clean { runs }.into()),
             }
+        }
+    }
+}
+
+/// Flags clap takes one by one that make no command together: the binary's own, as no library
+/// function parses them. Input the user can fix (exit 2).
+#[derive(Debug, thiserror::Error)]
+enum FlagError {
+    /// `muv run`/`muv sim` with neither a scenario file nor `--followers`.
+    #[error("give a scenario file or --followers N")]
+    NoScenario,
+    /// `muv replay` without `--follower` or `--live`: clap refuses it first
+    /// (`required_unless_present`), this is what an `Option` left empty would say.
+    #[error("muv replay: --follower I (or --live) is required")]
+    NoReplayedFollower,
+}
+
+/// How a command ended short: the library's error, or the binary's flags.
+#[derive(Debug, thiserror::Error)]
+enum Failure {
+    #[error(transparent)]
+    Muv(Error),
+    #[error(transparent)]
+    Flags(#[from] FlagError),
+}
+
+/// Whatever becomes the library's error (a layer's, through [`Error`]'s `From`s) becomes a
+/// failure, so that `?` takes a layer's error in one step.
+impl<E> From<E> for Failure
+where
+    Error: From<E>,
+{
+    fn from(e: E) -> Self {
+        Failure::Muv(e.into())
+    }
+}
+
+impl Failure {
+    /// The process exit code (`muv::error` decides the library's).
+    fn exit_code(&self) -> u8 {
+        match self {
+            Failure::Muv(e) => e.exit_code(),
+            Failure::Flags(_) => muv::error::EXIT_USAGE,
         }
     }
 }

@@ -20,7 +20,7 @@ pub const LEASE_MS: u64 = 800;
 /// How long a launcher waits for agents to answer (discovery, a start request).
 pub const ASK_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// What can go wrong between hosts. The first four are the user's to fix (exit 2).
+/// What can go wrong between hosts; [`HostError::is_usage`] says which are the user's to fix (exit 2).
 #[derive(Debug, thiserror::Error)]
 pub enum HostError {
     /// Zenoh could not reach the endpoints given to `--connect`.
@@ -70,9 +70,16 @@ pub enum HostError {
         /// Its reason.
         reason: String,
     },
-    /// A flag of `muv agent` that cannot work.
-    #[error("{0}")]
-    Usage(String),
+    /// A setting Zenoh's configuration refused.
+    #[error("zenoh configuration {key} = {value}: {reason}")]
+    Config {
+        /// The configuration key.
+        key: String,
+        /// The value, as JSON5.
+        value: String,
+        /// Zenoh's reason.
+        reason: String,
+    },
     /// A Zenoh operation failed.
     #[error("zenoh: {what}: {reason}")]
     Zenoh {
@@ -96,7 +103,7 @@ impl HostError {
                 | HostError::BadEndpoint { .. }
                 | HostError::UnknownAgent { .. }
                 | HostError::Refused { .. }
-                | HostError::Usage(_)
+                | HostError::Config { .. }
         )
     }
 }
@@ -158,8 +165,11 @@ pub fn open_session(
     }
     let mut cfg = zenoh::Config::default();
     let set = |cfg: &mut zenoh::Config, key: &str, value: String| {
-        cfg.insert_json5(key, &value)
-            .map_err(|e| HostError::Usage(format!("zenoh configuration {key} = {value}: {}", reason(&e.to_string()))))
+        cfg.insert_json5(key, &value).map_err(|e| HostError::Config {
+            key: key.to_owned(),
+            reason: reason(&e.to_string()),
+            value,
+        })
     };
     set(&mut cfg, "mode", "\"peer\"".into())?;
     set(&mut cfg, "scouting/multicast/enabled", "false".into())?;

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::Error;
+use crate::error::{EnvError, Error};
 use crate::fleet::engine::StateSample;
 use crate::fleet::link::{self, Inbox, Predict};
 use crate::ipc::{
@@ -97,16 +97,11 @@ impl FollowerConfig {
     /// ([`crate::runtime::process::env`]); a missing or malformed variable is an error naming it.
     pub fn from_env() -> Result<Self, Error> {
         use crate::runtime::process::env;
-        let var = |name: &str| {
-            std::env::var(name).map_err(|_| {
-                Error::Usage(format!("{name} is not set: a follower program is started by `muv run --follower-cmd`"))
-            })
-        };
-        let number = |name: &str, text: String| {
-            text.parse::<u64>().map_err(|_| Error::Usage(format!("{name}={text}: not a whole number")))
-        };
+        let var = |var: &'static str| std::env::var(var).map_err(|_| EnvError::FollowerUnset { var });
+        let number =
+            |var: &'static str, value: String| value.parse::<u64>().map_err(|_| EnvError::NotANumber { var, value });
         let id = u32::try_from(number(env::FOLLOWER, var(env::FOLLOWER)?)?)
-            .map_err(|_| Error::Usage(format!("{}: not a follower id", env::FOLLOWER)))?;
+            .map_err(|_| EnvError::NotAnId { var: env::FOLLOWER })?;
         // This program speaks this library's version; the run, the version in its environment.
         let protocol = number(env::PROTOCOL, var(env::PROTOCOL)?)?;
         if protocol != u64::from(ipc::PROTOCOL_VERSION) {
@@ -123,13 +118,13 @@ impl FollowerConfig {
         let mechanism = match var(env::WAKEUP)?.as_str() {
             "futex" => ipc::Wakeup::Futex,
             "sockets" => ipc::Wakeup::Sockets,
-            other => return Err(Error::Usage(format!("{}={other}: futex or sockets", env::WAKEUP))),
+            other => return Err(EnvError::Wakeup { var: env::WAKEUP, value: other.to_owned() }.into()),
         };
         let controller = var(env::CONTROLLER)?;
         let controller = ControllerKind::ALL
             .into_iter()
             .find(|k| k.name() == controller)
-            .ok_or_else(|| Error::Usage(format!("{}={controller}: not a law of this muv", env::CONTROLLER)))?;
+            .ok_or(EnvError::Controller { var: env::CONTROLLER, value: controller })?;
         Ok(FollowerConfig {
             dir: PathBuf::from(var(env::RUN_DIR)?),
             id,
@@ -330,9 +325,7 @@ pub struct FollowerProcess<C: Controller = PaperController> {
 /// muv's own law `cfg.controller` for follower `cfg.id`, from the run's scenario.
 pub fn paper_controller(cfg: &FollowerConfig) -> Result<PaperController, Error> {
     let scenario = runtime::load_run_scenario(&cfg.dir)?;
-    let spec = scenario
-        .follower(cfg.id)
-        .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?;
+    let spec = scenario.follower(cfg.id).ok_or(Error::NotInScenario { follower: cfg.id })?;
     Ok(PaperController::new(cfg.id, scenario.control_params(cfg.controller), scenario.edges(spec)))
 }
 
@@ -377,10 +370,7 @@ impl<C: Controller> FollowerProcess<C> {
     fn join(cfg: &FollowerConfig, controller: C) -> Result<Self, Error> {
         runtime::quiet_iceoryx2_logs();
         let scenario = runtime::load_run_scenario(&cfg.dir)?;
-        let spec = scenario
-            .follower(cfg.id)
-            .ok_or_else(|| Error::Usage(format!("the scenario has no follower with id {}", cfg.id)))?
-            .clone();
+        let spec = scenario.follower(cfg.id).ok_or(Error::NotInScenario { follower: cfg.id })?.clone();
         let n = scenario.file.followers.len();
         let run = runtime::run_from_env()?;
         let icfg = run.config()?;

@@ -8,7 +8,7 @@ use std::process::{Child, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::error::Error;
+use crate::error::{Error, PackError, PlaceError, RebuildError, Unrebuildable, WakeupError};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::{Override, Scenario};
 use crate::ipc::{self, RunId};
@@ -172,30 +172,23 @@ fn check_pacing(cfg: &RunConfig, scenario: &Scenario) -> Result<(), Error> {
 
 /// `--pack K`: at least 1; with more than one follower per process, no planned kill or
 /// restart (a kill ends a process, so it would take the other followers of its pack along).
-fn check_pack(cfg: &RunConfig) -> Result<(), Error> {
+fn check_pack(cfg: &RunConfig) -> Result<(), PackError> {
     if cfg.pack == 0 {
-        return Err(Error::Usage("--pack 0: at least one follower per process".into()));
+        return Err(PackError::Zero);
     }
     if cfg.pack > 1 && !(cfg.faults.kills.is_empty() && cfg.faults.restarts.is_empty()) {
-        return Err(Error::Usage(format!(
-            "--kill/--restart with --pack {}: a kill ends a process, and with it every follower it runs; \
-             use --pack 1 (the default) for follower faults",
-            cfg.pack
-        )));
+        return Err(PackError::WithFaults { pack: cfg.pack });
     }
     Ok(())
 }
 
 /// Follower programs of the user's run on this host only: an agent of another host never runs
 /// a command it was sent.
-fn check_external(cfg: &RunConfig, scenario: &Scenario) -> Result<(), Error> {
+fn check_external(cfg: &RunConfig, scenario: &Scenario) -> Result<(), PlaceError> {
     for (id, command) in scenario.external_followers() {
         if let Some(agent) = cfg.placement.agent_of(id) {
-            return Err(Error::Usage(format!(
-                "--place {id}@{agent}: follower {id} runs a program of its own (`{}`), and an agent never runs a \
-                 command sent over the network; run it on this host",
-                crate::runtime::process::shown(command)
-            )));
+            let command = crate::runtime::process::shown(command);
+            return Err(PlaceError::ProgramOnAgent { id, agent: agent.to_owned(), command });
         }
     }
     Ok(())
@@ -240,7 +233,7 @@ impl<'a> Launcher<'a> {
         check_pacing(cfg, &scenario)?;
         cfg.faults.validate(&scenario)?;
         if cfg.wakeup.mechanism == ipc::Wakeup::Sockets && !cfg.wakeup.spin.is_zero() {
-            return Err(Error::Usage("--spin-us: only --wakeup futex spins before it blocks".into()));
+            return Err(WakeupError::SpinWithSockets.into());
         }
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
         check_external(cfg, &scenario)?;
@@ -820,16 +813,16 @@ fn report_cleanup(cleaned: &[stale::Cleaned], quiet: bool) {
 /// Refused while a process of the run is still alive (it would read recordings still being
 /// written).
 pub fn rebuild(dir: &Path) -> Result<Report, Error> {
-    let not_a_run = |why: &str| Error::Usage(format!("{}: cannot rebuild its report: {why}", dir.display()));
-    let processes: serde_json::Value = runtime::read_json(&RunDir::new(dir).processes())
-        .map_err(|_| not_a_run("no processes.json (not a muv run)"))?;
+    let not_a_run = |why| RebuildError { dir: dir.display().to_string(), why };
+    let processes: serde_json::Value =
+        runtime::read_json(&RunDir::new(dir).processes()).map_err(|_| not_a_run(Unrebuildable::NoProcesses))?;
     if let Some((prefix, pid, stamp)) = processes["prefix"].as_str().and_then(stale::parse_prefix)
         && let stale::Liveness::Alive(why) = stale::liveness(prefix, pid, stamp)?
     {
-        return Err(not_a_run(&format!("the run is still going ({why}); its launcher writes the report at its end")));
+        return Err(not_a_run(Unrebuildable::RunGoing { why }).into());
     }
-    let controller: ControllerKind = serde_json::from_value(processes["controller"].clone())
-        .map_err(|_| not_a_run("processes.json does not name the controller (a run of an older muv)"))?;
+    let controller: ControllerKind =
+        serde_json::from_value(processes["controller"].clone()).map_err(|_| not_a_run(Unrebuildable::NoController))?;
     let scenario = runtime::load_run_scenario(dir)?;
     let cfg = RunConfig {
         scenario: RunDir::new(dir).scenario(),

@@ -54,7 +54,7 @@ pub struct LiveSummary {
 /// The prefix a live replay will publish under (checked, before anything starts).
 pub fn prefix_of(cfg: &LiveConfig) -> Result<RunId, Error> {
     match &cfg.prefix {
-        Some(p) => RunId::parse(p).map_err(|e| Error::Usage(format!("--prefix: {e}"))),
+        Some(p) => RunId::parse(p).map_err(|source| Error::Prefix { source }),
         None => Ok(RunId::generate()),
     }
 }

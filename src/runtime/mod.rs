@@ -42,11 +42,7 @@ pub fn serve_agent(cfg: &AgentConfig, stop: &std::sync::atomic::AtomicBool) -> R
 /// `muv agent` in a build without the `hosts` feature: says how to get one.
 #[cfg(not(feature = "hosts"))]
 pub fn serve_agent(cfg: &AgentConfig, _stop: &std::sync::atomic::AtomicBool) -> Result<(), Error> {
-    Err(Error::Usage(format!(
-        "muv agent --name {}: this muv was built without the `hosts` feature (Zenoh); build it with \
-         `cargo build --release --features hosts`",
-        cfg.name
-    )))
+    Err(crate::error::AgentError::NoHostsFeature { name: cfg.name.clone() }.into())
 }
 
 /// How long a follower or the monitor waits for the physics before asking whether it is alive.
@@ -134,8 +130,7 @@ pub fn load_run_scenario(dir: &Path) -> Result<Scenario, Error> {
 
 /// The run of a child process: from `MUV_RUN` set by the launcher.
 pub fn run_from_env() -> Result<RunId, Error> {
-    RunId::from_env()?
-        .ok_or_else(|| Error::Usage(format!("{} is not set: start this through `muv run`", crate::ipc::RUN_ENV)))
+    Ok(RunId::from_env()?.ok_or(crate::error::EnvError::RunUnset { var: crate::ipc::RUN_ENV })?)
 }
 
 /// How one step of a process's loop ended: go on, or the process is done (with why).

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
 
-use crate::error::{Error, PlaceError};
+use crate::error::{AgentNameError, Error, PlaceError};
 use crate::fleet::fault::FaultPlan;
 use crate::fleet::scenario::Scenario;
 
@@ -17,12 +17,12 @@ pub const MAX_AGENT_NAME: usize = 32;
 
 /// Checks an agent's name: 1–32 ASCII letters, digits, `_` or `-` (it is a key-expression chunk
 /// and a directory name on the agent's host).
-pub fn check_agent_name(name: &str) -> Result<(), String> {
+pub fn check_agent_name(name: &str) -> Result<(), AgentNameError> {
     if name.is_empty() || name.len() > MAX_AGENT_NAME {
-        return Err(format!("agent name {name:?}: 1 to {MAX_AGENT_NAME} characters"));
+        return Err(AgentNameError::Length { name: name.to_owned(), max: MAX_AGENT_NAME });
     }
     if !name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-') {
-        return Err(format!("agent name {name:?}: only ASCII letters, digits, '_' and '-'"));
+        return Err(AgentNameError::Characters { name: name.to_owned() });
     }
     Ok(())
 }
@@ -63,7 +63,7 @@ impl FromStr for Place {
     /// `3,4@b`: followers 3 and 4 on agent `b`.
     fn from_str(s: &str) -> Result<Self, String> {
         let (ids, agent) = s.split_once('@').ok_or_else(|| format!("{s:?}: expected IDS@AGENT, e.g. 3,4@b"))?;
-        check_agent_name(agent)?;
+        check_agent_name(agent).map_err(|e| e.to_string())?;
         let followers = ids
             .split(',')
             .map(|id| id.trim().parse::<u32>().map_err(|_| format!("{s:?}: {id:?} is not a follower id")))

@@ -21,7 +21,7 @@ use std::sync::atomic::AtomicBool;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::error::Error;
+use crate::error::{Error, WakeupError};
 use crate::ipc::{RUN_ENV, RunId};
 use crate::runtime::follower::{Ending, FollowerProcess, Pack, PackConfig, paper_controller};
 use crate::runtime::lifecycle;
@@ -239,8 +239,7 @@ impl FollowerProgram<'_> {
     /// parent's death as SIGTERM).
     pub fn command(&self, run: &RunId, dir: &Path, restart_at: Option<u64>) -> Result<Command, Error> {
         let id = self.id;
-        let (program, args) =
-            self.command.split_first().ok_or_else(|| Error::Usage(format!("follower {id}: an empty command")))?;
+        let (program, args) = self.command.split_first().ok_or(Error::EmptyCommand { follower: id })?;
         let run_dir = crate::output::run_dir::RunDir::new(dir);
         let log_path = run_dir.follower_log(id);
         let log =
@@ -317,43 +316,38 @@ pub fn reap_by(child: &mut std::process::Child, until: std::time::Instant) {
 /// Checks `--rt-priority P` before anything starts: 1–99, never with a spin (a spinning
 /// `SCHED_FIFO` process can take a CPU from everything below it), and allowed to this user
 /// (root, or an `RLIMIT_RTPRIO` of at least P).
-pub fn check_rt_priority(w: &crate::ipc::WakeupConfig) -> Result<(), Error> {
-    let Some(p) = w.rt_priority else { return Ok(()) };
-    if !(1..=99).contains(&p) {
-        return Err(Error::Usage(format!("--rt-priority {p}: SCHED_FIFO priorities are 1 to 99")));
+pub fn check_rt_priority(w: &crate::ipc::WakeupConfig) -> Result<(), WakeupError> {
+    let Some(priority) = w.rt_priority else { return Ok(()) };
+    if !(1..=99).contains(&priority) {
+        return Err(WakeupError::PriorityRange { priority });
     }
     if !w.spin.is_zero() {
-        return Err(Error::Usage(
-            "--rt-priority with --spin-us: a spinning real-time process can starve the machine".into(),
-        ));
+        return Err(WakeupError::PriorityWithSpin);
     }
     let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
     // SAFETY: geteuid(2) cannot fail; getrlimit(2) writes only into `limit`, which lives across the call.
     let allowed = unsafe {
         libc::geteuid() == 0
-            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut limit) == 0 && limit.rlim_cur >= u64::from(p))
+            || (libc::getrlimit(libc::RLIMIT_RTPRIO, &mut limit) == 0 && limit.rlim_cur >= u64::from(priority))
     };
     if !allowed {
-        return Err(Error::Usage(format!(
-            "--rt-priority {p}: not allowed to this user (needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {p})"
-        )));
+        return Err(WakeupError::PriorityNotAllowed { priority });
     }
     Ok(())
 }
 
 /// [`enter_rt_priority`] at the priority of `w`, if it has one.
-fn enter_rt_priority_of(w: &crate::ipc::WakeupConfig) -> Result<(), Error> {
+fn enter_rt_priority_of(w: &crate::ipc::WakeupConfig) -> Result<(), WakeupError> {
     w.rt_priority.map_or(Ok(()), enter_rt_priority)
 }
 
 /// Puts the calling process under `SCHED_FIFO` at priority `p` (a role of a run started with
 /// `--rt-priority`): it then runs as soon as it is woken, ahead of every ordinary process.
-pub fn enter_rt_priority(p: u8) -> Result<(), Error> {
-    let param = libc::sched_param { sched_priority: i32::from(p) };
+pub fn enter_rt_priority(priority: u8) -> Result<(), WakeupError> {
+    let param = libc::sched_param { sched_priority: i32::from(priority) };
     // SAFETY: sched_setscheduler(2) on this process (pid 0) reads only `param`.
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-        let e = std::io::Error::last_os_error();
-        return Err(Error::Usage(format!("--rt-priority {p}: cannot enter SCHED_FIFO: {e}")));
+        return Err(WakeupError::EnterFifo { priority, source: std::io::Error::last_os_error() });
     }
     Ok(())
 }

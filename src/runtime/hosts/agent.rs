@@ -25,7 +25,7 @@ use zenoh::Wait;
 use zenoh::sample::SampleKind;
 
 use super::bridge::needed_states;
-use crate::error::Error;
+use crate::error::{AgentError, Error};
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{self, ControlMsg, DeliveryMsg, DiagnosisMsg, FutexPage, Pub, RECLAIM_TIMEOUT, Role, RunId, StateMsg};
 use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
@@ -48,9 +48,9 @@ const GRACE: Duration = Duration::from_secs(5);
 /// Serves runs until `stop` (Ctrl-C, SIGTERM): then ends every run it serves, its followers
 /// included, and removes what they had in shared memory.
 pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
-    place::check_agent_name(&cfg.name).map_err(HostError::Usage)?;
+    place::check_agent_name(&cfg.name).map_err(AgentError::Name)?;
     if cfg.listen.is_empty() && cfg.connect.is_empty() {
-        return Err(HostError::Usage("muv agent: give --listen ENDPOINT (or --connect ENDPOINT)".into()).into());
+        return Err(AgentError::NoEndpoint.into());
     }
     crate::runtime::quiet_iceoryx2_logs();
     // What an agent killed outright left on this host (its runs' domains) goes first.
