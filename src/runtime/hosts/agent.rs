@@ -27,7 +27,7 @@ use zenoh::handlers::RingChannel;
 use zenoh::sample::SampleKind;
 
 use super::bridge::needed_states;
-use crate::error::Error;
+use crate::error::{AgentError, Error};
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{self, ControlMsg, DeliveryMsg, DiagnosisMsg, FutexPage, Pub, RECLAIM_TIMEOUT, Role, RunId, StateMsg};
 use crate::ipc::{StepDoneMsg, Sub, ThrustMsg, Wakeup, WakeupConfig};
@@ -57,7 +57,7 @@ pub const DEFAULT_PORT: u16 = 7447;
 /// Serves runs until `stop` (Ctrl-C, SIGTERM): then ends every run it serves, its followers
 /// included, and removes what they had in shared memory.
 pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
-    place::check_agent_name(&cfg.name).map_err(HostError::Usage)?;
+    place::check_agent_name(&cfg.name).map_err(AgentError::Name)?;
     check_allowed(&cfg.allow)?;
     let security = Security::from_flags(cfg.tls.as_deref(), cfg.insecure)?;
     let listen = match cfg.listen.is_empty() && cfg.connect.is_empty() {
@@ -176,15 +176,10 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
 
 /// The operator's programs: each name one a scenario can give (`program = "NAME"`), each
 /// command a program to run.
-fn check_allowed(allow: &BTreeMap<String, Vec<String>>) -> Result<(), HostError> {
+fn check_allowed(allow: &BTreeMap<String, Vec<String>>) -> Result<(), AgentError> {
     for (name, command) in allow {
-        if !crate::fleet::scenario::is_program_name(name) {
-            return Err(HostError::Usage(format!(
-                "--allow-follower {name}=…: a name is 1 to 32 ASCII letters, digits, '_', '-' or '.'"
-            )));
-        }
-        if command.first().is_none_or(|p| p.trim().is_empty()) {
-            return Err(HostError::Usage(format!("--allow-follower {name}=: name the program to run")));
+        if !crate::fleet::scenario::is_program_name(name) || command.first().is_none_or(|p| p.trim().is_empty()) {
+            return Err(AgentError::Allowed { name: name.clone() });
         }
     }
     Ok(())
