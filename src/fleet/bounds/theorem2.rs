@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use super::lemma2::{lemma2_residual, lemma2_settling_time};
 use super::{GainMinima, Noted, ProofConstants};
-use crate::scenario::Scenario;
+use crate::scenario::{FollowerSpec, Scenario};
+use muv_paper::control::ControllerParams;
 use muv_paper::math::Vector6;
 
 /// ι of Lemma 5: `|x| − x tanh(x/ϱ) ≤ ι ϱ`, ι = 0.2785 (the paper's value), dimensionless.
@@ -139,93 +140,21 @@ pub fn controller_bound(
     delta_a_priori: Option<f64>,
 ) -> ControllerBound {
     let ctl = &scenario.file.controller;
-    let m_max = gains.mass_max_eigenvalue;
     let (a1_, b1_) = (ctl.alpha1, ctl.beta1);
-    let (k11, k21, k12, k22) = (gains.k11, gains.k21, gains.k12, gains.k22);
     let j_bar = j_bar(scenario, constants);
-    let followers: Vec<FollowerBound> = scenario
-        .file
-        .followers
-        .iter()
-        .map(|f| {
-            let h = f.neighbours.len() as f64;
-            let half = 0.5 * (1.0 + h * j_bar.value);
-            let a_terms = [k11 - h * j_bar.value, 1.0 / ctl.kappa - half, (k12 - half) / m_max.powf(a1_)];
-            let b_terms = [k21 - h * j_bar.value, 1.0 / ctl.kappa - half, (k22 - half) / m_max.powf(b1_)];
-            let a1_bar = a_terms.iter().copied().fold(f64::INFINITY, f64::min);
-            let b1_bar = b_terms.iter().copied().fold(f64::INFINITY, f64::min);
-            let a1 = 2f64.powf(a1_) * a1_bar;
-            let b1 = 18f64.powf(1.0 - b1_) * b1_bar;
-            FollowerBound {
-                follower: f.id,
-                in_degree: h,
-                a1_bar_terms: a_terms,
-                a1_bar,
-                a1,
-                b1_bar_terms: b_terms,
-                b1_bar,
-                b1,
-                b1_tight: 2f64.powf(b1_) * b1,
-                conditions_hold: a1_bar > 0.0 && b1_bar > 0.0,
-                t_max_s: lemma2_settling_time(a1, b1, a1_, b1_, 1.0),
-                t_max_omega_s: lemma2_settling_time(a1, b1, a1_, b1_, omega),
-                residual_v1: None,
-                residual_formation_error: None,
-            }
-        })
-        .collect();
+    let followers: Vec<FollowerBound> =
+        scenario.file.followers.iter().map(|f| follower_bound(f, ctl, gains, j_bar.value, omega)).collect();
     let a1 = followers.iter().map(|c| c.a1).fold(f64::INFINITY, f64::min);
     let b1 = followers.iter().map(|c| c.b1).fold(f64::INFINITY, f64::min);
     let without: Vec<u32> = followers.iter().filter(|c| !c.conditions_hold).map(|c| c.follower).collect();
-    let mut notes = Vec::new();
-    if !without.is_empty() {
-        let worst = followers.iter().filter(|c| !c.conditions_hold).map(|c| c.in_degree).fold(0.0, f64::max);
-        notes.push(format!(
-            "Theorem 2 does not close for followers {without:?}: Ā1 needs σmin(K11) > h_i J̄ (and B̄1 \
-             σmin(K21) > h_i J̄), here {k11} vs {worst}·{:.4} = {:.4}. Since J̄ ≥ 1, the paper's \
-             K11 = K21 = 1.5·I6 cannot satisfy it for h_i = 2 at any attitude. A weighted Young inequality in \
-             eq. 35 (h η̃ᵀJχ̃ ≤ hJ̄(c‖η̃‖²/2 + ‖χ̃‖²/(2c))) would move the burden onto 1/κ and K12, which are \
-             large, and close the proof; that is not the paper's proof and is not computed here.",
-            j_bar.value,
-            worst * j_bar.value
-        ));
-    }
-    notes.push(
-        "Theorem 2, eq. 40: the quadratic terms h_iJ̄η̃ᵀη̃ + ½(1+h_iJ̄)(χ̃ᵀχ̃ + ν̃ᵀν̃) are subtracted from both the \
-         α1- and the β1-power coefficients; the paper does not say why. It is valid because \
-         x² ≤ |x|^(2α1) + |x|^(2β1) for every x. The paper's (40) writes η̃ᵀMη̃ where ν̃ᵀMν̃ is meant."
-            .to_string(),
-    );
-    notes.push(format!(
-        "Theorem 2, eq. 41: B1 = 18^(1−β1)B̄1 as printed. Rewriting (η̃ᵀη̃)^β1 = 2^β1(½η̃ᵀη̃)^β1, as the paper \
-         does for A1 = 2^α1 Ā1, would give the larger 2^β1·18^(1−β1)B̄1 (b1_tight, {:.4}× B1); T_max uses the \
-         paper's B1.",
-        2f64.powf(b1_)
-    ));
-    notes.push(
-        "Theorem 2 mixes units in V1 (m², (m/s)², kg·m²/s² and rad terms are added), so A1, B1, Ω1 and the \
-         residual sets are SI magnitudes, not physical quantities; the same holds for V0 (kg·m/s and N·s). \
-         Theorem 2 also counts from the observer's t0 (f̃ ≤ δ after it): t_max_total adds the two."
-            .to_string(),
-    );
+    let notes = notes(&followers, &without, gains.k11, j_bar.value, b1_);
 
     let varsigma = varsigma(constants);
     let delta = delta(constants, delta_a_priori, omega);
-    let omega1_known_part = 6.0 * LEMMA5_IOTA * ctl.mu2 * ctl.rho + 0.5 * ctl.mu1 * ctl.mu1;
-    let omega1 = match (varsigma.value, delta.value) {
-        (Some(s), Some(d)) => Some(omega1_known_part + 0.5 * d * d + 0.5 * s * s),
-        _ => None,
-    };
+    let (omega1_known_part, omega1) = omega1(ctl, varsigma.value, delta.value);
     // The residual sets need Ω1, which needs δ and ς: the followers' bounds are completed last.
-    let followers: Vec<FollowerBound> = followers
-        .into_iter()
-        .map(|mut c| {
-            c.residual_v1 = omega1
-                .and_then(|o| if c.conditions_hold { lemma2_residual(c.a1, c.b1, a1_, b1_, o, omega) } else { None });
-            c.residual_formation_error = c.residual_v1.map(|v| (2.0 * v).sqrt());
-            c
-        })
-        .collect();
+    let followers: Vec<FollowerBound> =
+        followers.into_iter().map(|c| with_residual(c, omega1, a1_, b1_, omega)).collect();
     // The fleet's T_max is the largest follower's, and none if any follower has none.
     let fleet = |f: fn(&FollowerBound) -> Option<f64>| -> Option<f64> {
         followers.iter().map(f).try_fold(0.0f64, |m, t| t.map(|t| m.max(t)))
@@ -246,6 +175,100 @@ pub fn controller_bound(
         followers,
         notes,
     }
+}
+
+/// Follower `f`'s Ā1, B̄1, A1, B1 and T_max (eq. 41) for its in-degree, J̄ = `j_bar`; the
+/// residual set is left to [`with_residual`], once Ω1 is known.
+fn follower_bound(
+    f: &FollowerSpec,
+    ctl: &ControllerParams,
+    gains: &GainMinima,
+    j_bar: f64,
+    omega: f64,
+) -> FollowerBound {
+    let m_max = gains.mass_max_eigenvalue;
+    let (a1_, b1_) = (ctl.alpha1, ctl.beta1);
+    let (k11, k21, k12, k22) = (gains.k11, gains.k21, gains.k12, gains.k22);
+    let h = f.neighbours.len() as f64;
+    let half = 0.5 * (1.0 + h * j_bar);
+    let a_terms = [k11 - h * j_bar, 1.0 / ctl.kappa - half, (k12 - half) / m_max.powf(a1_)];
+    let b_terms = [k21 - h * j_bar, 1.0 / ctl.kappa - half, (k22 - half) / m_max.powf(b1_)];
+    let a1_bar = a_terms.iter().copied().fold(f64::INFINITY, f64::min);
+    let b1_bar = b_terms.iter().copied().fold(f64::INFINITY, f64::min);
+    let a1 = 2f64.powf(a1_) * a1_bar;
+    let b1 = 18f64.powf(1.0 - b1_) * b1_bar;
+    FollowerBound {
+        follower: f.id,
+        in_degree: h,
+        a1_bar_terms: a_terms,
+        a1_bar,
+        a1,
+        b1_bar_terms: b_terms,
+        b1_bar,
+        b1,
+        b1_tight: 2f64.powf(b1_) * b1,
+        conditions_hold: a1_bar > 0.0 && b1_bar > 0.0,
+        t_max_s: lemma2_settling_time(a1, b1, a1_, b1_, 1.0),
+        t_max_omega_s: lemma2_settling_time(a1, b1, a1_, b1_, omega),
+        residual_v1: None,
+        residual_formation_error: None,
+    }
+}
+
+/// The notes of the bound: the followers it does not close for (`without`, with σmin(K11) =
+/// `k11` against the worst h_i J̄), then how eq. 40–41 were read (β1 = `b1_`).
+fn notes(followers: &[FollowerBound], without: &[u32], k11: f64, j_bar: f64, b1_: f64) -> Vec<String> {
+    let mut notes = Vec::new();
+    if !without.is_empty() {
+        let worst = followers.iter().filter(|c| !c.conditions_hold).map(|c| c.in_degree).fold(0.0, f64::max);
+        notes.push(format!(
+            "Theorem 2 does not close for followers {without:?}: Ā1 needs σmin(K11) > h_i J̄ (and B̄1 \
+             σmin(K21) > h_i J̄), here {k11} vs {worst}·{:.4} = {:.4}. Since J̄ ≥ 1, the paper's \
+             K11 = K21 = 1.5·I6 cannot satisfy it for h_i = 2 at any attitude. A weighted Young inequality in \
+             eq. 35 (h η̃ᵀJχ̃ ≤ hJ̄(c‖η̃‖²/2 + ‖χ̃‖²/(2c))) would move the burden onto 1/κ and K12, which are \
+             large, and close the proof; that is not the paper's proof and is not computed here.",
+            j_bar,
+            worst * j_bar
+        ));
+    }
+    notes.push(
+        "Theorem 2, eq. 40: the quadratic terms h_iJ̄η̃ᵀη̃ + ½(1+h_iJ̄)(χ̃ᵀχ̃ + ν̃ᵀν̃) are subtracted from both the \
+         α1- and the β1-power coefficients; the paper does not say why. It is valid because \
+         x² ≤ |x|^(2α1) + |x|^(2β1) for every x. The paper's (40) writes η̃ᵀMη̃ where ν̃ᵀMν̃ is meant."
+            .to_string(),
+    );
+    notes.push(format!(
+        "Theorem 2, eq. 41: B1 = 18^(1−β1)B̄1 as printed. Rewriting (η̃ᵀη̃)^β1 = 2^β1(½η̃ᵀη̃)^β1, as the paper \
+         does for A1 = 2^α1 Ā1, would give the larger 2^β1·18^(1−β1)B̄1 (b1_tight, {:.4}× B1); T_max uses the \
+         paper's B1.",
+        2f64.powf(b1_)
+    ));
+    notes.push(
+        "Theorem 2 mixes units in V1 (m², (m/s)², kg·m²/s² and rad terms are added), so A1, B1, Ω1 and the \
+         residual sets are SI magnitudes, not physical quantities; the same holds for V0 (kg·m/s and N·s). \
+         Theorem 2 also counts from the observer's t0 (f̃ ≤ δ after it): t_max_total adds the two."
+            .to_string(),
+    );
+    notes
+}
+
+/// Ω1's part the gains fix, 1.671 μ2 ϱ + μ1²/2, and Ω1 itself (eq. 41) when ς and δ are known.
+fn omega1(ctl: &ControllerParams, varsigma: Option<f64>, delta: Option<f64>) -> (f64, Option<f64>) {
+    let omega1_known_part = 6.0 * LEMMA5_IOTA * ctl.mu2 * ctl.rho + 0.5 * ctl.mu1 * ctl.mu1;
+    let omega1 = match (varsigma, delta) {
+        (Some(s), Some(d)) => Some(omega1_known_part + 0.5 * d * d + 0.5 * s * s),
+        _ => None,
+    };
+    (omega1_known_part, omega1)
+}
+
+/// `c` with Lemma 2's residual set for Ω1 = `omega1` and the chosen ω (none when the
+/// conditions do not hold).
+fn with_residual(mut c: FollowerBound, omega1: Option<f64>, a1_: f64, b1_: f64, omega: f64) -> FollowerBound {
+    c.residual_v1 =
+        omega1.and_then(|o| if c.conditions_hold { lemma2_residual(c.a1, c.b1, a1_, b1_, o, omega) } else { None });
+    c.residual_formation_error = c.residual_v1.map(|v| (2.0 * v).sqrt());
+    c
 }
 
 /// J̄ of Assumption A1: the given one, else sup ‖J‖ over the envelope of the followers'
