@@ -348,108 +348,226 @@ fn follower_pass(
     derive_events: bool,
     views: CsvViews,
 ) -> Result<(Vec<report::FollowerReport>, bounds::ProofConstants), RecordError> {
-    let dt = info.dt;
-    let end = info.end();
-    let ids = scenario.follower_ids();
-    let per_sample = ids.len() + 1;
-    let with_ages = !scenario.network().is_ideal();
-    let neighbours: Vec<Vec<u32>> =
-        scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| n.id).collect()).collect();
-
-    let mut states = open::<StateSample>(&dir.states_bin())?;
-    let mut samples: Vec<Option<Stream<FollowerSample>>> =
-        ids.iter().map(|id| open(&dir.follower_bin(*id))).collect::<Result<_, _>>()?;
-    let mut links = if with_ages { open::<LinkSample>(&dir.links_bin())? } else { None };
-    let mut thrusters = open::<ThrustRow>(&dir.thrusters_bin())?;
-
-    let mut csvs: Vec<Option<FollowerCsv>> = ids
-        .iter()
-        .zip(&neighbours)
-        .map(|(id, n)| {
-            views
-                .followers()
-                .then(|| FollowerCsv::create(&dir.follower_csv(*id), dt, with_ages.then_some(&n[..])))
-                .transpose()
-        })
-        .collect::<Result<_, _>>()?;
-    let mut thrusters_csv = match thrusters.is_some() && views.vehicles() {
-        true => Some(ThrustersCsv::create(&dir.thrusters_csv(), dt)?),
-        false => None,
+    let fleet = PassFleet {
+        ids: scenario.follower_ids(),
+        neighbours: scenario.file.followers.iter().map(|f| f.neighbours.iter().map(|n| n.id).collect()).collect(),
+        with_ages: !scenario.network().is_ideal(),
     };
-    let mut events_csv = match derive_events && views.vehicles() {
-        true => Some(EventsCsv::create(&dir.events_csv(), dt)?),
-        false => None,
+    let per_sample = fleet.ids.len() + 1;
+    let inputs = PassInputs::open(dir, &fleet)?;
+    let applied = inputs.thrusters.is_some();
+    let views = PassViews::create(dir, info.dt, &fleet, views, applied, derive_events)?;
+    let mut pass = FollowerPass {
+        end: info.end(),
+        per_sample,
+        derive_events,
+        meters: fleet.ids.iter().map(|id| FollowerMeters::new(*id, info, applied)).collect(),
+        constants: ConstantsMeter::new(scenario, report::RMS_FROM_S),
+        index: fleet.ids.iter().copied().zip(0..).collect(),
+        fleet,
+        inputs,
+        views,
+        group: Vec::with_capacity(per_sample),
+        ages: HashMap::new(),
+        row: Vec::new(),
+        step_events: Vec::new(),
     };
-    let applied = thrusters.is_some();
-    let mut meters: Vec<FollowerMeters> = ids.iter().map(|id| FollowerMeters::new(*id, info, applied)).collect();
-    let mut constants = ConstantsMeter::new(scenario, report::RMS_FROM_S);
-    let index: HashMap<u32, usize> = ids.iter().copied().zip(0..).collect();
+    while let Some(k) = pass.inputs.next_step() {
+        pass.sample(k)?;
+    }
+    let FollowerPass { views, meters, constants, .. } = pass;
+    views.finish()?;
+    Ok((meters.into_iter().map(|m| m.finish(info)).collect(), constants.finish()))
+}
 
-    let mut group: Vec<StateSample> = Vec::with_capacity(per_sample);
-    let mut ages: HashMap<(u32, u32), u64> = HashMap::new();
-    let mut row: Vec<Option<u64>> = Vec::new();
-    let mut step_events: Vec<EventRow> = Vec::new();
-    loop {
-        // The next sample any recording has.
-        let next = [
-            peek_step(&mut states, |s: &StateSample| s.step),
-            peek_step(&mut links, |l: &LinkSample| l.step),
-            peek_step(&mut thrusters, |r: &ThrustRow| r.step),
+/// The followers as [`follower_pass`] walks them, in scenario order: their ids, their
+/// neighbours' ids, and whether the packets they got have ages (links that are not ideal).
+struct PassFleet {
+    ids: Vec<u32>,
+    neighbours: Vec<Vec<u32>>,
+    with_ages: bool,
+}
+
+/// The recordings [`follower_pass`] reads, each walked sample by sample (`None`: the run has no
+/// such file).
+struct PassInputs {
+    states: Option<Stream<StateSample>>,
+    // Per follower, in scenario order.
+    samples: Vec<Option<Stream<FollowerSample>>>,
+    links: Option<Stream<LinkSample>>,
+    thrusters: Option<Stream<ThrustRow>>,
+}
+
+impl PassInputs {
+    /// Opens the recordings of `fleet`'s run; links.bin only for the ages.
+    fn open(dir: &RunDir, fleet: &PassFleet) -> Result<Self, RecordError> {
+        let states = open::<StateSample>(&dir.states_bin())?;
+        let samples = fleet.ids.iter().map(|id| open(&dir.follower_bin(*id))).collect::<Result<_, _>>()?;
+        let links = if fleet.with_ages { open::<LinkSample>(&dir.links_bin())? } else { None };
+        let thrusters = open::<ThrustRow>(&dir.thrusters_bin())?;
+        Ok(PassInputs { states, samples, links, thrusters })
+    }
+
+    /// The next sample any recording has.
+    fn next_step(&mut self) -> Option<u64> {
+        [
+            peek_step(&mut self.states, |s: &StateSample| s.step),
+            peek_step(&mut self.links, |l: &LinkSample| l.step),
+            peek_step(&mut self.thrusters, |r: &ThrustRow| r.step),
         ]
         .into_iter()
-        .chain(samples.iter_mut().map(|s| peek_step(s, |x: &FollowerSample| x.step)))
+        .chain(self.samples.iter_mut().map(|s| peek_step(s, |x: &FollowerSample| x.step)))
         .flatten()
-        .min();
-        let Some(k) = next else { break };
+        .min()
+    }
+}
 
-        group.clear();
-        while let Some(s) = next_at(&mut states, k, |s: &StateSample| s.step)? {
-            group.push(s);
+/// The views [`follower_pass`] writes, each `None` when not asked for.
+struct PassViews {
+    // Per follower, in scenario order.
+    followers: Vec<Option<FollowerCsv>>,
+    thrusters: Option<ThrustersCsv>,
+    events: Option<EventsCsv>,
+}
+
+impl PassViews {
+    /// The follower CSVs (with the ages of their neighbours' packets, if any), thrusters.csv
+    /// when thrust was `applied` (recorded) and events.csv when `derive_events`, as `views` asks.
+    fn create(
+        dir: &RunDir,
+        dt: f64,
+        fleet: &PassFleet,
+        views: CsvViews,
+        applied: bool,
+        derive_events: bool,
+    ) -> Result<Self, RecordError> {
+        let followers = fleet
+            .ids
+            .iter()
+            .zip(&fleet.neighbours)
+            .map(|(id, n)| {
+                views
+                    .followers()
+                    .then(|| FollowerCsv::create(&dir.follower_csv(*id), dt, fleet.with_ages.then_some(&n[..])))
+                    .transpose()
+            })
+            .collect::<Result<_, _>>()?;
+        let thrusters = match applied && views.vehicles() {
+            true => Some(ThrustersCsv::create(&dir.thrusters_csv(), dt)?),
+            false => None,
+        };
+        let events = match derive_events && views.vehicles() {
+            true => Some(EventsCsv::create(&dir.events_csv(), dt)?),
+            false => None,
+        };
+        Ok(PassViews { followers, thrusters, events })
+    }
+
+    fn finish(self) -> Result<(), RecordError> {
+        self.followers.into_iter().flatten().try_for_each(FollowerCsv::finish)?;
+        self.thrusters.map(ThrustersCsv::finish).transpose()?;
+        self.events.map(EventsCsv::finish).transpose()?;
+        Ok(())
+    }
+}
+
+/// [`follower_pass`] between two samples: the run's shape, its recordings and views, what is
+/// measured so far, and the buffers every sample reuses.
+struct FollowerPass {
+    fleet: PassFleet,
+    // The metrics count the samples before it.
+    end: u64,
+    per_sample: usize,
+    derive_events: bool,
+    inputs: PassInputs,
+    views: PassViews,
+    meters: Vec<FollowerMeters>,
+    constants: ConstantsMeter,
+    // Follower id → its place in scenario order.
+    index: HashMap<u32, usize>,
+    // This sample's states, the ages of its packets (from, to), a follower's row of ages and
+    // the events it derived.
+    group: Vec<StateSample>,
+    ages: HashMap<(u32, u32), u64>,
+    row: Vec<Option<u64>>,
+    step_events: Vec<EventRow>,
+}
+
+impl FollowerPass {
+    /// Sample `k` of every recording: the states, the links' ages, the followers, the thrust,
+    /// then the sample's derived events.
+    fn sample(&mut self, k: u64) -> Result<(), RecordError> {
+        self.states(k)?;
+        self.links(k)?;
+        self.followers(k)?;
+        self.thrusters(k)?;
+        self.events()
+    }
+
+    fn states(&mut self, k: u64) -> Result<(), RecordError> {
+        self.group.clear();
+        while let Some(s) = next_at(&mut self.inputs.states, k, |s: &StateSample| s.step)? {
+            self.group.push(s);
         }
         // A partial sample (the last one of a killed physics) is no sample.
-        if group.len() == per_sample && k < end {
-            group.iter().for_each(|s| constants.state(s));
+        if self.group.len() == self.per_sample && k < self.end {
+            self.group.iter().for_each(|s| self.constants.state(s));
         }
-        ages.clear();
-        while let Some(l) = next_at(&mut links, k, |l: &LinkSample| l.step)? {
-            ages.insert((l.from, l.to), l.age);
+        Ok(())
+    }
+
+    fn links(&mut self, k: u64) -> Result<(), RecordError> {
+        self.ages.clear();
+        while let Some(l) = next_at(&mut self.inputs.links, k, |l: &LinkSample| l.step)? {
+            self.ages.insert((l.from, l.to), l.age);
         }
-        for (f, id) in ids.iter().enumerate() {
-            while let Some(s) = next_at(&mut samples[f], k, |x: &FollowerSample| x.step)? {
-                if let Some(csv) = csvs[f].as_mut() {
-                    row.clear();
-                    if with_ages {
-                        row.extend(neighbours[f].iter().map(|j| ages.get(&(*j, *id)).copied()));
+        Ok(())
+    }
+
+    fn followers(&mut self, k: u64) -> Result<(), RecordError> {
+        let fleet = &self.fleet;
+        for (f, id) in fleet.ids.iter().enumerate() {
+            while let Some(s) = next_at(&mut self.inputs.samples[f], k, |x: &FollowerSample| x.step)? {
+                if let Some(csv) = self.views.followers[f].as_mut() {
+                    self.row.clear();
+                    if fleet.with_ages {
+                        self.row.extend(fleet.neighbours[f].iter().map(|j| self.ages.get(&(*j, *id)).copied()));
                     }
-                    csv.push(&s, &row)?;
+                    csv.push(&s, &self.row)?;
                 }
-                if k < end {
-                    meters[f].push(&s);
-                    constants.follower(f, *id, &s);
+                if k < self.end {
+                    self.meters[f].push(&s);
+                    self.constants.follower(f, *id, &s);
                 }
-                if derive_events && s.event {
-                    step_events.push(EventRow::of(*id, &s));
+                if self.derive_events && s.event {
+                    self.step_events.push(EventRow::of(*id, &s));
                 }
             }
         }
-        while let Some(r) = next_at(&mut thrusters, k, |r: &ThrustRow| r.step)? {
-            if let Some(csv) = thrusters_csv.as_mut() {
+        Ok(())
+    }
+
+    fn thrusters(&mut self, k: u64) -> Result<(), RecordError> {
+        while let Some(r) = next_at(&mut self.inputs.thrusters, k, |r: &ThrustRow| r.step)? {
+            if let Some(csv) = self.views.thrusters.as_mut() {
                 csv.push(&r)?;
             }
-            if r.step < end
-                && let Some(f) = index.get(&r.follower)
+            if r.step < self.end
+                && let Some(f) = self.index.get(&r.follower)
             {
-                meters[*f].applied(&r);
+                self.meters[*f].applied(&r);
             }
         }
-        if let Some(csv) = events_csv.as_mut() {
-            step_events.sort();
-            step_events.iter().try_for_each(|e| csv.push(e))?;
-            step_events.clear();
-        }
+        Ok(())
     }
-    csvs.into_iter().flatten().try_for_each(FollowerCsv::finish)?;
-    thrusters_csv.map(ThrustersCsv::finish).transpose()?;
-    events_csv.map(EventsCsv::finish).transpose()?;
-    Ok((meters.into_iter().map(|m| m.finish(info)).collect(), constants.finish()))
+
+    /// The events the followers' flags gave this sample, in (step, follower) order.
+    fn events(&mut self) -> Result<(), RecordError> {
+        if let Some(csv) = self.views.events.as_mut() {
+            self.step_events.sort();
+            self.step_events.iter().try_for_each(|e| csv.push(e))?;
+            self.step_events.clear();
+        }
+        Ok(())
+    }
 }
