@@ -14,7 +14,7 @@ use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights};
 use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
 use crate::fleet::link::{LinkSample, Network};
-use crate::fleet::scenario::neighbour_slots;
+use crate::fleet::scenario::{Scenario, neighbour_slots};
 use crate::ipc::{
     self, ControlKind, ControlMsg, DeliveryMsg, DiagnosisMsg, HELLO_STEP, PhysicsLockstep, Pub, RECLAIM_TIMEOUT, Role,
     StateMsg, StepDoneMsg, Sub, ThrustMsg,
@@ -155,6 +155,21 @@ struct Faults {
 }
 
 impl Faults {
+    /// Nothing injected yet of `plan`; `commands`: the external followers' commands;
+    /// `delivered`: whether they read link deliveries.
+    fn new(plan: FaultPlan, commands: std::collections::BTreeMap<u32, Vec<String>>, delivered: bool) -> Self {
+        Faults {
+            plan,
+            commands,
+            delivered,
+            log: Vec::new(),
+            killed_at: Default::default(),
+            restarted: Vec::new(),
+            awaiting_return: Vec::new(),
+            detection_ms: Vec::new(),
+        }
+    }
+
     fn policy(&self) -> Option<DeathPolicy> {
         Some(self.plan.on_death)
     }
@@ -339,6 +354,40 @@ struct Links {
 }
 
 impl Links {
+    /// The links of `scenario`; when they are not ideal, links.bin (room for the whole run up
+    /// front, sparse: allocated a sample at a time) in `dir` and a delivery publisher per
+    /// follower, their services into `services`.
+    fn open(
+        node: &ipc::IpcNode,
+        scenario: &Scenario,
+        dir: &std::path::Path,
+        services: &mut ipc::Services,
+    ) -> Result<Self, Error> {
+        let n = scenario.file.followers.len();
+        let network = scenario.network();
+        let mut links = Links {
+            slots: neighbour_slots(scenario),
+            publishers: Vec::new(),
+            seq: vec![0; n],
+            buffer: Vec::with_capacity(n),
+            count: vec![0; n],
+            log: None,
+            samples: Vec::with_capacity(network.edges()),
+            network,
+        };
+        if !links.network.is_ideal() {
+            let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
+            links.log = Some(BinWriter::create(&RunDir::new(dir).links_bin(), bytes)?);
+            for f in &scenario.file.followers {
+                let service = ipc::open_delivery(node, f.id, n, f.neighbours.len())?;
+                links.publishers.push(ipc::create_publisher(node, &service, RECLAIM_TIMEOUT)?);
+                links.buffer.push(ipc::delivery_buffer(f.neighbours.len()));
+                services.deliveries.push(service);
+            }
+        }
+        Ok(links)
+    }
+
     /// Sample `k` on the links, from its `states`: who sent, what was lost, what arrives; the
     /// followers `restarted` at `k` boot with their neighbours' states of `k` (as in
     /// [`crate::fleet::engine::Engine::step`]). Every arrival is published to its receiver.
@@ -395,6 +444,34 @@ struct Diagnoses {
 }
 
 impl Diagnoses {
+    /// The diagnoses of `scenario`'s followers `ids`: a publisher per follower (services into
+    /// `services`) when the fleet is fault-aware and has thruster faults, else none.
+    fn open(
+        node: &ipc::IpcNode,
+        scenario: &Scenario,
+        params: &FleetParams,
+        ids: &[u32],
+        services: &mut ipc::Services,
+    ) -> Result<Self, Error> {
+        let n = ids.len();
+        let aware = scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty();
+        let mut diagnoses = Diagnoses {
+            faults: scenario.file.thruster_faults.clone(),
+            delay: (scenario.file.controller.diagnosis_delay_s / params.control.dt).round() as u64,
+            dt: params.control.dt,
+            publishers: Vec::new(),
+            told: vec![None; n],
+        };
+        if aware {
+            for id in ids {
+                let service = ipc::open_diagnosis(node, *id, n)?;
+                diagnoses.publishers.push(ipc::create_publisher(node, &service, RECLAIM_TIMEOUT)?);
+                services.diagnoses.push(service);
+            }
+        }
+        Ok(diagnoses)
+    }
+
     /// Sample `k`'s diagnoses: a follower whose known weights changed at `k`, and the
     /// `restarted` followers not yet taken back (a new process knows nothing yet), get a message.
     fn step(&mut self, k: u64, ids: &[u32], restarted: &[usize]) -> Result<(), Error> {
@@ -508,112 +585,19 @@ impl PhysicsProcess {
         let hash = runtime::config_hash(&cfg.dir)?;
 
         let mut services = ipc::Services::default();
-        let mut states = Vec::with_capacity(n + 1);
-        for id in std::iter::once(0).chain(ids.iter().copied()) {
-            let service = ipc::open_state(&node, id, n)?;
-            states.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-            services.states.push(service);
-        }
-        let mut thrust = Vec::with_capacity(n);
-        for id in &ids {
-            let service = ipc::open_thrust(&node, *id, n)?;
-            thrust.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            services.thrust.push(service);
-        }
-        let control_service = ipc::open_control(&node, n)?;
-        let control = ipc::create_publisher(&node, &control_service, RECLAIM_TIMEOUT)?;
-        services.control = Some(control_service);
+        let Ports { states, thrust, control } = Ports::open(&node, &ids, &mut services)?;
         let lockstep = PhysicsLockstep::new(&node, n, cfg.wakeup)?;
-        let network = scenario.network();
-        let mut links = Links {
-            slots: neighbour_slots(&scenario),
-            publishers: Vec::new(),
-            seq: vec![0; n],
-            buffer: Vec::with_capacity(n),
-            count: vec![0; n],
-            log: None,
-            samples: Vec::with_capacity(network.edges()),
-            network,
-        };
-        if !links.network.is_ideal() {
-            // Room for the whole run up front (sparse: allocated a sample at a time).
-            let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
-            links.log = Some(BinWriter::create(&RunDir::new(&cfg.dir).links_bin(), bytes)?);
-            for f in &scenario.file.followers {
-                let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
-                links.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-                links.buffer.push(ipc::delivery_buffer(f.neighbours.len()));
-                services.deliveries.push(service);
-            }
-        }
+        let links = Links::open(&node, &scenario, &cfg.dir, &mut services)?;
+        let diagnoses = Diagnoses::open(&node, &scenario, &params, &ids, &mut services)?;
 
-        let aware = scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty();
-        let mut diagnoses = Diagnoses {
-            faults: scenario.file.thruster_faults.clone(),
-            delay: (scenario.file.controller.diagnosis_delay_s / params.control.dt).round() as u64,
-            dt: params.control.dt,
-            publishers: Vec::new(),
-            told: vec![None; n],
-        };
-        if aware {
-            for id in &ids {
-                let service = ipc::open_diagnosis(&node, *id, n)?;
-                diagnoses.publishers.push(ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?);
-                services.diagnoses.push(service);
-            }
-        }
-
-        // Start-up: every follower says hello (repeatedly, so none is lost), and the monitor has
-        // subscribed to every thrust service, before the first state goes out.
-        // (and to every delivery service: it counts the packets that really arrived)
-        let monitor_ready = || {
-            services.thrust.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
-                && services.deliveries.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
-        };
         let commands: std::collections::BTreeMap<u32, Vec<String>> =
             scenario.external_followers().into_iter().map(|(id, c)| (id, c.to_vec())).collect();
-        let joining = Joining {
-            startup: runtime::STARTUP_TIMEOUT,
-            dir: &cfg.dir,
-            commands: &commands,
-            timeout: cfg.join_timeout,
-            restarted: &[],
-        };
-        match await_hellos(&lockstep, ids.clone(), monitor_ready, stop, &joining)? {
-            Hellos::All => {}
-            Hellos::Stopped => return Err(Error::InterruptedStarting { dir: cfg.dir.display().to_string() }),
-            Hellos::TimedOut(pending) => {
-                return Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT });
-            }
-        }
+        await_start(&lockstep, &ids, &services, &commands, &cfg, stop)?;
         ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
 
-        let faults = Faults {
-            plan: cfg.faults.clone(),
-            commands,
-            delivered: !links.network.is_ideal(),
-            log: Vec::new(),
-            killed_at: Default::default(),
-            restarted: Vec::new(),
-            awaiting_return: Vec::new(),
-            detection_ms: Vec::new(),
-        };
-        // Room for the whole run up front (sparse: allocated a sample at a time, see `step`); a
-        // killed physics loses nothing.
-        let log_bytes = params.steps as usize * (n + 1) * STATE_RECORD_MAX;
-        let log = BinWriter::<StateSample>::create(&RunDir::new(&cfg.dir).states_bin(), log_bytes)?;
-        // The summary's room, taken now: a disk that fills during the run still takes it.
-        let summary_room = atomic::reserve(
-            &runtime::physics_summary_path(&cfg.dir),
-            crate::output::room::physics_summary_size(&scenario),
-        )?;
+        let faults = Faults::new(cfg.faults.clone(), commands, !links.network.is_ideal());
         let plant = Plant::new(&scenario);
-        let thrusters = if plant.has_thruster_faults() {
-            let bytes = params.steps as usize * n * THRUST_RECORD_MAX;
-            Some(BinWriter::<ThrustRow>::create(&RunDir::new(&cfg.dir).thrusters_bin(), bytes)?)
-        } else {
-            None
-        };
+        let Recordings { log, summary_room, thrusters } = Recordings::create(&cfg.dir, &scenario, &params, &plant)?;
         if matches!(cfg.pacing, Pacing::Realtime { .. }) {
             // The default 50 µs timer slack of a normal thread is added to every paced sleep.
             // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
@@ -888,6 +872,97 @@ impl PhysicsProcess {
         runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
         drop(summary_room);
         result.map(|()| summary)
+    }
+}
+
+/// The physics' own ports: a state publisher per vehicle (the leader first, then the followers
+/// `ids`), a thrust subscriber per follower and the control publisher; their services go into
+/// `services`.
+struct Ports {
+    states: Vec<Pub<StateMsg>>,
+    thrust: Vec<Sub<ThrustMsg>>,
+    control: Pub<ControlMsg>,
+}
+
+impl Ports {
+    fn open(node: &ipc::IpcNode, ids: &[u32], services: &mut ipc::Services) -> Result<Self, Error> {
+        let n = ids.len();
+        let mut states = Vec::with_capacity(n + 1);
+        for id in std::iter::once(0).chain(ids.iter().copied()) {
+            let service = ipc::open_state(node, id, n)?;
+            states.push(ipc::create_publisher(node, &service, RECLAIM_TIMEOUT)?);
+            services.states.push(service);
+        }
+        let mut thrust = Vec::with_capacity(n);
+        for id in ids {
+            let service = ipc::open_thrust(node, *id, n)?;
+            thrust.push(ipc::create_subscriber(node, &service, RECLAIM_TIMEOUT)?);
+            services.thrust.push(service);
+        }
+        let control_service = ipc::open_control(node, n)?;
+        let control = ipc::create_publisher(node, &control_service, RECLAIM_TIMEOUT)?;
+        services.control = Some(control_service);
+        Ok(Ports { states, thrust, control })
+    }
+}
+
+/// What the physics records besides its ports: states.bin, the room of physics.json and, with
+/// thruster faults, thrusters.bin.
+struct Recordings {
+    log: BinWriter<StateSample>,
+    summary_room: atomic::Reservation,
+    thrusters: Option<BinWriter<ThrustRow>>,
+}
+
+impl Recordings {
+    /// Creates the recordings of `scenario`'s run in `dir`, with room for the whole run up
+    /// front (sparse: allocated a sample at a time, see `reserve_sample`); a killed
+    /// physics loses nothing.
+    fn create(dir: &std::path::Path, scenario: &Scenario, params: &FleetParams, plant: &Plant) -> Result<Self, Error> {
+        let n = scenario.file.followers.len();
+        let log_bytes = params.steps as usize * (n + 1) * STATE_RECORD_MAX;
+        let log = BinWriter::<StateSample>::create(&RunDir::new(dir).states_bin(), log_bytes)?;
+        // The summary's room, taken now: a disk that fills during the run still takes it.
+        let summary_room =
+            atomic::reserve(&runtime::physics_summary_path(dir), crate::output::room::physics_summary_size(scenario))?;
+        let thrusters = if plant.has_thruster_faults() {
+            let bytes = params.steps as usize * n * THRUST_RECORD_MAX;
+            Some(BinWriter::<ThrustRow>::create(&RunDir::new(dir).thrusters_bin(), bytes)?)
+        } else {
+            None
+        };
+        Ok(Recordings { log, summary_room, thrusters })
+    }
+}
+
+/// Start-up: every follower `ids` says hello (repeatedly, so none is lost), and the monitor has
+/// subscribed to every thrust service, before the first state goes out; an external follower
+/// (`commands`) that does not join in time is named. `stop` meanwhile is
+/// [`Error::InterruptedStarting`].
+fn await_start(
+    lockstep: &PhysicsLockstep,
+    ids: &[u32],
+    services: &ipc::Services,
+    commands: &std::collections::BTreeMap<u32, Vec<String>>,
+    cfg: &PhysicsConfig,
+    stop: &AtomicBool,
+) -> Result<(), Error> {
+    // (and to every delivery service: it counts the packets that really arrived)
+    let monitor_ready = || {
+        services.thrust.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+            && services.deliveries.iter().all(|s| s.dynamic_config().number_of_subscribers() >= 2)
+    };
+    let joining = Joining {
+        startup: runtime::STARTUP_TIMEOUT,
+        dir: &cfg.dir,
+        commands,
+        timeout: cfg.join_timeout,
+        restarted: &[],
+    };
+    match await_hellos(lockstep, ids.to_vec(), monitor_ready, stop, &joining)? {
+        Hellos::All => Ok(()),
+        Hellos::Stopped => Err(Error::InterruptedStarting { dir: cfg.dir.display().to_string() }),
+        Hellos::TimedOut(pending) => Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT }),
     }
 }
 
