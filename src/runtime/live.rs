@@ -17,7 +17,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::error::Error;
-use crate::ipc::{self, ControlKind, ControlMsg, Role, RunId, ThrustMsg};
+use crate::ipc::{self, ControlKind, ControlMsg, IpcNode, Pub, PubSubService, Role, RunId, StateMsg, ThrustMsg};
+use crate::output::record::RunRecord;
+use crate::output::report::Report;
 use crate::output::run_dir::RunDir;
 use crate::paper::math::Num;
 use crate::runtime::config_hash;
@@ -87,7 +89,37 @@ pub fn play(
     // The fleet's size, a follower without a recording counted: the services are the run's.
     let n = report.followers.len();
 
+    let playback = Playback { record: &record, dt, speed: cfg.speed, hash, n, stop };
     let result = (|| {
+        let ports = LivePorts::open(run, &report, &ids, n)?;
+        started(run);
+        playback.publish(run, &ports)
+    })();
+    // Ports, services and node are gone here; a watcher still attached keeps the files, and
+    // removes them when it leaves.
+    match ipc::remove_run_files(run.prefix()) {
+        Ok(_) | Err(ipc::IpcError::RunStillAlive { .. }) => {}
+        Err(e) => return Err(e.into()),
+    }
+    result
+}
+
+/// The replay's ports, on a node of the physics' role: a state publisher per vehicle, a thrust
+/// publisher per follower with a recording, and the control publisher.
+struct LivePorts {
+    control: Pub<ControlMsg>,
+    _control_service: PubSubService<ControlMsg>,
+    // (publisher, service), in the order of the recorded followers.
+    thrusts: Vec<(Pub<ThrustMsg>, PubSubService<ThrustMsg>)>,
+    states: Vec<(u32, Pub<StateMsg>, PubSubService<StateMsg>)>,
+    // Last: the ports above go before their node.
+    _node: IpcNode,
+}
+
+impl LivePorts {
+    /// Opens the services of a fleet of `n` followers under `run`: the states of the leader
+    /// and of `report`'s followers, the thrust of the recorded followers `ids`, the control.
+    fn open(run: &RunId, report: &Report, ids: &[u32], n: usize) -> Result<Self, Error> {
         let node = ipc::create_node(&run.config()?, Role::Physics)?;
         let mut states = Vec::with_capacity(n + 1);
         // Every vehicle's states are in states.bin, those of a follower without a recording too.
@@ -96,15 +128,32 @@ pub fn play(
             states.push((id, ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT)?, service));
         }
         let mut thrusts = Vec::with_capacity(n);
-        for id in &ids {
+        for id in ids {
             let service = ipc::open_thrust(&node, *id, n)?;
             thrusts.push((ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT)?, service));
         }
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_publisher(&node, &control_service, ipc::RECLAIM_TIMEOUT)?;
-        started(run);
-        ipc::publish(&control, ControlMsg::new(ControlKind::Start, 0, hash))?;
+        Ok(LivePorts { control, _control_service: control_service, thrusts, states, _node: node })
+    }
+}
 
+/// A recorded run played back: what was recorded, its sample period `dt` (s), the pace
+/// (`speed` × real time), its configuration's hash, its fleet's size and the stop flag.
+struct Playback<'a> {
+    record: &'a RunRecord,
+    dt: f64,
+    speed: f64,
+    hash: u64,
+    n: usize,
+    stop: &'a AtomicBool,
+}
+
+impl Playback<'_> {
+    /// Publishes the start, every sample at its time (until a stop), then the stop.
+    fn publish(&self, run: &RunId, ports: &LivePorts) -> Result<LiveSummary, Error> {
+        let (record, dt) = (self.record, self.dt);
+        ipc::publish(&ports.control, ControlMsg::new(ControlKind::Start, 0, self.hash))?;
         let mut out = LiveSummary {
             prefix: run.prefix().to_owned(),
             steps: 0,
@@ -114,57 +163,77 @@ pub fn play(
             interrupted: false,
         };
         // Each follower's samples in step order, walked with a cursor.
-        let mut cursors = vec![0usize; n];
+        let mut cursors = vec![0usize; self.n];
         let begin = Instant::now();
         let mut k = 0;
         while k < record.states.len() {
-            if stop.load(Ordering::SeqCst) {
+            if self.stop.load(Ordering::SeqCst) {
                 out.interrupted = true;
                 break;
             }
             let step = record.states[k].step;
-            // Sample `step` goes out at step·dt/speed after the start, never early; the sleep is
-            // cut in slices so that a stop ends even a slow playback at once.
-            let due = begin + Duration::try_from_secs_f64(step as f64 * dt / cfg.speed).unwrap_or_default();
-            while let Some(wait) = due.checked_duration_since(Instant::now()).filter(|w| !w.is_zero()) {
-                if stop.load(Ordering::SeqCst) {
-                    break;
-                }
-                std::thread::sleep(wait.min(crate::runtime::physics::WAKE_SLICE));
-            }
-            if stop.load(Ordering::SeqCst) {
+            if !self.wait_until_due(begin, step) {
                 out.interrupted = true;
                 break;
             }
-            while k < record.states.len() && record.states[k].step == step {
-                let s = &record.states[k];
-                if let Some((_, publisher, _)) = states.iter().find(|(id, _, _)| *id == s.id) {
-                    ipc::publish(publisher, state_msg(s, dt))?;
-                    out.states += 1;
-                }
-                k += 1;
-            }
-            for (f, (id, samples)) in record.followers.iter().enumerate() {
-                while cursors[f] < samples.len() && samples[cursors[f]].step < step {
-                    cursors[f] += 1;
-                }
-                if let Some(x) = samples.get(cursors[f]).filter(|x| x.step == step && x.event) {
-                    let msg = ThrustMsg::new(step, step as f64 * dt, *id, x.seq, x.tau, x.thrust);
-                    ipc::publish(&thrusts[f].0, msg)?;
-                    out.commands += 1;
-                }
-            }
+            k = self.publish_states(ports, k, &mut out)?;
+            self.publish_commands(ports, step, &mut cursors, &mut out)?;
             out.steps += 1;
             out.t_s = step as f64 * dt;
         }
-        ipc::publish(&control, ControlMsg::new(ControlKind::Stop, out.steps, hash))?;
-        Ok::<_, Error>(out)
-    })();
-    // Ports, services and node are gone here; a watcher still attached keeps the files, and
-    // removes them when it leaves.
-    match ipc::remove_run_files(run.prefix()) {
-        Ok(_) | Err(ipc::IpcError::RunStillAlive { .. }) => {}
-        Err(e) => return Err(e.into()),
+        ipc::publish(&ports.control, ControlMsg::new(ControlKind::Stop, out.steps, self.hash))?;
+        Ok(out)
     }
-    result
+
+    /// Sleeps until sample `step` is due, step·dt/speed after `begin` (never early); false when
+    /// a stop came. The sleep is cut in slices so that a stop ends even a slow playback at once.
+    fn wait_until_due(&self, begin: Instant, step: u64) -> bool {
+        let due = begin + Duration::try_from_secs_f64(step as f64 * self.dt / self.speed).unwrap_or_default();
+        while let Some(wait) = due.checked_duration_since(Instant::now()).filter(|w| !w.is_zero()) {
+            if self.stop.load(Ordering::SeqCst) {
+                break;
+            }
+            std::thread::sleep(wait.min(crate::runtime::physics::WAKE_SLICE));
+        }
+        !self.stop.load(Ordering::SeqCst)
+    }
+
+    /// Publishes the states of the sample that starts at `record.states[k]`; returns the index
+    /// of the next sample's first.
+    fn publish_states(&self, ports: &LivePorts, mut k: usize, out: &mut LiveSummary) -> Result<usize, Error> {
+        let states = &self.record.states;
+        let step = states[k].step;
+        while k < states.len() && states[k].step == step {
+            let s = &states[k];
+            if let Some((_, publisher, _)) = ports.states.iter().find(|(id, _, _)| *id == s.id) {
+                ipc::publish(publisher, state_msg(s, self.dt))?;
+                out.states += 1;
+            }
+            k += 1;
+        }
+        Ok(k)
+    }
+
+    /// Publishes the command of every follower whose trigger fired at `step`, moving each
+    /// follower's cursor up to it.
+    fn publish_commands(
+        &self,
+        ports: &LivePorts,
+        step: u64,
+        cursors: &mut [usize],
+        out: &mut LiveSummary,
+    ) -> Result<(), Error> {
+        let dt = self.dt;
+        for (f, (id, samples)) in self.record.followers.iter().enumerate() {
+            while cursors[f] < samples.len() && samples[cursors[f]].step < step {
+                cursors[f] += 1;
+            }
+            if let Some(x) = samples.get(cursors[f]).filter(|x| x.step == step && x.event) {
+                let msg = ThrustMsg::new(step, step as f64 * dt, *id, x.seq, x.tau, x.thrust);
+                ipc::publish(&ports.thrusts[f].0, msg)?;
+                out.commands += 1;
+            }
+        }
+        Ok(())
+    }
 }
