@@ -450,6 +450,8 @@ pub fn needed_states(scenario: &Scenario, ids: &[u32]) -> Vec<u32> {
     out.into_iter().collect()
 }
 
+/// The down thread: forwards the run's control messages and, once all of a sample's states are
+/// in, the sample to every agent, until `quit` or the physics' page is gone.
 fn down_loop(
     run: &RunId,
     scenario: &Scenario,
@@ -457,101 +459,160 @@ fn down_loop(
     traffic: &Mutex<Vec<Traffic>>,
     quit: &AtomicBool,
 ) -> Result<(), Error> {
-    let icfg = run.config()?;
-    let node = ipc::create_node(&icfg, Role::Bridge)?;
-    let n = scenario.file.followers.len();
-    let mut services = ipc::Services::default();
-    let vehicles: BTreeSet<u32> = feeds.iter().flat_map(|f| f.states.iter().copied()).collect();
-    let mut states: BTreeMap<u32, (Sub<StateMsg>, Option<StateMsg>)> = BTreeMap::new();
-    for id in vehicles {
-        let service = ipc::open_state(&node, id, n)?;
-        states.insert(id, (ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?, None));
-        services.states.push(service);
-    }
-    let remote: Vec<u32> = feeds.iter().flat_map(|f| f.followers.iter().copied()).collect();
-    let mut deliveries: Vec<(u32, Sub<DeliveryMsg>)> = Vec::new();
-    if !scenario.network().is_ideal() {
-        for &id in &remote {
-            let neighbours = scenario.follower(id).map_or(0, |s| s.neighbours.len());
-            let service = ipc::open_delivery(&node, id, n, neighbours)?;
-            deliveries.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
-            services.deliveries.push(service);
-        }
-    }
-    let mut diagnoses: Vec<(u32, Sub<DiagnosisMsg>)> = Vec::new();
-    if scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty() {
-        for &id in &remote {
-            let service = ipc::open_diagnosis(&node, id, n)?;
-            diagnoses.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
-            services.diagnoses.push(service);
-        }
-    }
-    let control_service = ipc::open_control(&node, n)?;
-    let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
-    let page = FutexPage::open(run)?;
-    let mut seen = page.seen();
-    let mut last_step: Option<u64> = None;
-    let mut last_control: Option<ControlMsg> = None;
-    let mut got_deliveries: Vec<(u32, DeliveryMsg)> = Vec::new();
-    let mut got_diagnoses: Vec<DiagnosisMsg> = Vec::new();
+    let mut ports = DownPorts::open(run, scenario, &feeds)?;
+    let mut seen = ports.page.seen();
+    let mut got = DownState::default();
     // Looked at before the first wait and after every wait, announced or not: the physics may
     // have announced a sample before this thread took `seen` (it starts once every hello is
     // in, and the hellos of remote followers come through the other thread), and a sample
     // missed here would never be answered.
     let mut woke = ipc::Announced::default();
     while !quit.load(Ordering::SeqCst) {
-        if let Some(msg) = ipc::receive_latest::<ControlMsg>(&control)?
-            && last_control != Some(msg)
-        {
-            last_control = Some(msg);
-            for (i, f) in feeds.iter().enumerate() {
-                send(f, i, &Down::Control(msg), traffic, None)?;
-            }
-        }
-        for (sub, latest) in states.values_mut() {
-            while let Some(s) = sub.receive().map_err(crate::runtime::receive_err("state"))? {
-                *latest = Some(*s);
-            }
-        }
-        for (id, sub) in &deliveries {
-            while let Some(d) = sub.receive().map_err(crate::runtime::receive_err("delivery"))? {
-                got_deliveries.push((*id, *d));
-            }
-        }
-        for (_, sub) in &diagnoses {
-            while let Some(d) = sub.receive().map_err(crate::runtime::receive_err("diagnosis"))? {
-                got_diagnoses.push(*d);
-            }
-        }
-        // A sample goes out once all of its states are in (real time may be a sample ahead).
-        let mut steps = states.values().map(|(_, l)| l.map(|s| s.step));
-        if let Some(Some(step)) = steps.next()
-            && steps.all(|s| s == Some(step))
-            && last_step.is_none_or(|l| l < step)
-        {
-            last_step = Some(step);
-            for (i, f) in feeds.iter().enumerate() {
-                let msg = Down::Sample {
-                    step,
-                    states: f.states.iter().filter_map(|id| states.get(id).and_then(|(_, l)| *l)).collect(),
-                    deliveries: got_deliveries.iter().filter(|(id, _)| f.followers.contains(id)).copied().collect(),
-                    diagnoses: got_diagnoses.iter().filter(|d| f.followers.contains(&d.id)).copied().collect(),
-                };
-                send(f, i, &msg, traffic, Some(step))?;
-            }
-            got_deliveries.clear();
-            got_diagnoses.clear();
-        }
+        ports.forward_control(&feeds, traffic, &mut got)?;
+        ports.receive(&mut got)?;
+        ports.send_sample(&feeds, traffic, &mut got)?;
         if woke.gone {
             break;
         }
-        woke = match page.wait_announced(&mut seen, IDLE, Duration::ZERO) {
+        woke = match ports.page.wait_announced(&mut seen, IDLE, Duration::ZERO) {
             Err(ipc::IpcError::Interrupted) => ipc::Announced::default(),
             other => other?,
         };
     }
-    drop(services);
     Ok(())
+}
+
+/// The down thread's side of the run's domain, on a node of the bridge's role: the subscribers
+/// of the states the agents' followers read (each with the last state it got), of the remote
+/// followers' deliveries and diagnoses, of the control service, and the futex page. Dropped in
+/// this order: the services first, the node last.
+struct DownPorts {
+    _services: ipc::Services,
+    page: FutexPage,
+    control: Sub<ControlMsg>,
+    _control_service: ipc::PubSubService<ControlMsg>,
+    diagnoses: Vec<(u32, Sub<DiagnosisMsg>)>,
+    deliveries: Vec<(u32, Sub<DeliveryMsg>)>,
+    states: BTreeMap<u32, (Sub<StateMsg>, Option<StateMsg>)>,
+    _node: ipc::IpcNode,
+}
+
+/// What the down thread has forwarded (the last control message and sample) and received for
+/// the next sample (the remote followers' deliveries and diagnoses).
+#[derive(Default)]
+struct DownState {
+    last_step: Option<u64>,
+    last_control: Option<ControlMsg>,
+    deliveries: Vec<(u32, DeliveryMsg)>,
+    diagnoses: Vec<DiagnosisMsg>,
+}
+
+impl DownPorts {
+    /// Opens the subscriptions `feeds` need: the deliveries only on links that are not ideal,
+    /// the diagnoses only for fault-aware followers with thruster faults to be told of.
+    fn open(run: &RunId, scenario: &Scenario, feeds: &[Feed]) -> Result<Self, Error> {
+        let icfg = run.config()?;
+        let node = ipc::create_node(&icfg, Role::Bridge)?;
+        let n = scenario.file.followers.len();
+        let mut services = ipc::Services::default();
+        let vehicles: BTreeSet<u32> = feeds.iter().flat_map(|f| f.states.iter().copied()).collect();
+        let mut states: BTreeMap<u32, (Sub<StateMsg>, Option<StateMsg>)> = BTreeMap::new();
+        for id in vehicles {
+            let service = ipc::open_state(&node, id, n)?;
+            states.insert(id, (ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?, None));
+            services.states.push(service);
+        }
+        let remote: Vec<u32> = feeds.iter().flat_map(|f| f.followers.iter().copied()).collect();
+        let mut deliveries: Vec<(u32, Sub<DeliveryMsg>)> = Vec::new();
+        if !scenario.network().is_ideal() {
+            for &id in &remote {
+                let neighbours = scenario.follower(id).map_or(0, |s| s.neighbours.len());
+                let service = ipc::open_delivery(&node, id, n, neighbours)?;
+                deliveries.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
+                services.deliveries.push(service);
+            }
+        }
+        let mut diagnoses: Vec<(u32, Sub<DiagnosisMsg>)> = Vec::new();
+        if scenario.file.controller.fault_aware && !scenario.file.thruster_faults.is_empty() {
+            for &id in &remote {
+                let service = ipc::open_diagnosis(&node, id, n)?;
+                diagnoses.push((id, ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?));
+                services.diagnoses.push(service);
+            }
+        }
+        let control_service = ipc::open_control(&node, n)?;
+        let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
+        let page = FutexPage::open(run)?;
+        Ok(DownPorts {
+            _services: services,
+            page,
+            control,
+            _control_service: control_service,
+            diagnoses,
+            deliveries,
+            states,
+            _node: node,
+        })
+    }
+
+    /// Sends every agent the run's latest control message, if it is a new one.
+    fn forward_control(&self, feeds: &[Feed], traffic: &Mutex<Vec<Traffic>>, got: &mut DownState) -> Result<(), Error> {
+        if let Some(msg) = ipc::receive_latest::<ControlMsg>(&self.control)?
+            && got.last_control != Some(msg)
+        {
+            got.last_control = Some(msg);
+            for (i, f) in feeds.iter().enumerate() {
+                send(f, i, &Down::Control(msg), traffic, None)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes in what came: the latest state of every vehicle, every delivery and diagnosis.
+    fn receive(&mut self, got: &mut DownState) -> Result<(), Error> {
+        for (sub, latest) in self.states.values_mut() {
+            while let Some(s) = sub.receive().map_err(crate::runtime::receive_err("state"))? {
+                *latest = Some(*s);
+            }
+        }
+        for (id, sub) in &self.deliveries {
+            while let Some(d) = sub.receive().map_err(crate::runtime::receive_err("delivery"))? {
+                got.deliveries.push((*id, *d));
+            }
+        }
+        for (_, sub) in &self.diagnoses {
+            while let Some(d) = sub.receive().map_err(crate::runtime::receive_err("diagnosis"))? {
+                got.diagnoses.push(*d);
+            }
+        }
+        Ok(())
+    }
+
+    /// Sends every agent the sample its followers need, with the deliveries and diagnoses
+    /// received for them, once all of the sample's states are in (real time may be a sample
+    /// ahead) and if it was not sent already.
+    fn send_sample(&self, feeds: &[Feed], traffic: &Mutex<Vec<Traffic>>, got: &mut DownState) -> Result<(), Error> {
+        let states = &self.states;
+        let mut steps = states.values().map(|(_, l)| l.map(|s| s.step));
+        if let Some(Some(step)) = steps.next()
+            && steps.all(|s| s == Some(step))
+            && got.last_step.is_none_or(|l| l < step)
+        {
+            got.last_step = Some(step);
+            for (i, f) in feeds.iter().enumerate() {
+                let msg = Down::Sample {
+                    step,
+                    states: f.states.iter().filter_map(|id| states.get(id).and_then(|(_, l)| *l)).collect(),
+                    deliveries: got.deliveries.iter().filter(|(id, _)| f.followers.contains(id)).copied().collect(),
+                    diagnoses: got.diagnoses.iter().filter(|d| f.followers.contains(&d.id)).copied().collect(),
+                };
+                send(f, i, &msg, traffic, Some(step))?;
+            }
+            got.deliveries.clear();
+            got.diagnoses.clear();
+        }
+        Ok(())
+    }
 }
 
 fn send(f: &Feed, agent: usize, msg: &Down, traffic: &Mutex<Vec<Traffic>>, step: Option<u64>) -> Result<(), Error> {
