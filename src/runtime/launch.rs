@@ -599,71 +599,15 @@ fn gather(
 ) -> Result<crate::output::report::Report, Error> {
     let run_dir = RunDir::new(dir);
     run_dir.trim_recordings(scenario)?;
-    let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
-    let physics_died = physics_summary.is_err();
-    let mut physics = physics_summary.unwrap_or_default();
-    let monitor_summary = runtime::read_json::<MonitorSummary>(&runtime::monitor_summary_path(dir));
-    let monitor_died = monitor_summary.is_err();
-    let mut monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
+    let mut ended = Ended::read(dir);
     let dt = scenario.dt();
     // What the recordings say, streamed (output::gather): the followers' counts and stalls.
     let logs = crate::output::gather::follower_logs(&run_dir, scenario, dt, stall_samples(cfg, dt))?;
-    let mut faults = physics.faults.clone();
-    if physics_died {
-        // Killed before it could say how far it got: as far as its recording goes in whole.
-        physics.steps = crate::output::gather::whole_samples(&run_dir, scenario)?;
-        // (Stopped by the launcher's stop during start-up, it ends without a summary too.)
-        if !interrupted {
-            faults.push(Fault::of_process(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
-        }
-    }
-    // The monitor's events when it recorded any; else the followers' flags.
-    let recorded_events = if monitor_died { crate::output::gather::recorded_events(&run_dir)? } else { None };
-    let derive_events = monitor_died && recorded_events.is_none();
-    // Stopped before its first sample: the monitor, which the launcher ended, had nothing to
-    // count, and no follower anything to record.
-    let never_started = (interrupted || physics.interrupted) && physics.steps == 0;
-    if monitor_died {
-        // Each follower's log has the event flag of every sample it ran, and it sent a command
-        // on exactly those: the counts, and events.csv, come from there.
-        let counts: Vec<FollowerCount> = logs
-            .counts
-            .iter()
-            .map(|c| FollowerCount {
-                events: recorded_events.as_ref().map_or(c.events, |per| per.get(&c.id).copied().unwrap_or(0)),
-                ..*c
-            })
-            .collect();
-        monitor.followers = crate::output::report::logical_messages(&counts).0;
-        let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
-        if !never_started {
-            faults.push(Fault::of_process(FaultKind::MonitorDeath, at, Some(at)));
-        }
-    }
-    if physics.launcher_gone {
-        faults.push(Fault::of_process(
-            FaultKind::LauncherDeath,
-            physics.steps as f64 * dt,
-            Some(physics.steps as f64 * dt),
-        ));
-    }
+    let derive_events = ended.make_up(&run_dir, scenario, &logs.counts)?;
+    let never_started = ended.never_started(interrupted);
+    let mut faults = ended.faults(dt, interrupted, monitor_ended_at);
     faults.extend(logs.stalls);
-    let mode = if cfg.realtime.is_some() { RunMode::Realtime } else { RunMode::Lockstep };
-    let info = RunInfo::assemble(RunFacts {
-        wall_s: if physics.wall_s > 0.0 { physics.wall_s } else { wall_s },
-        // Thrust: what the monitor counted; states: what the physics published.
-        counted: Some(monitor.followers.clone()),
-        // What the physics' links decided, as `muv sim` reports its engine's.
-        links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
-        faults,
-        interrupted: interrupted || physics.interrupted,
-        deadline_misses: physics.deadline_misses,
-        diverged: physics.diverged.clone(),
-        no_space: physics.no_space.clone(),
-        // The physics' own error, when no other key says how the run ended.
-        stopped: physics.error.clone().filter(|_| physics.no_space.is_none() && physics.diverged.is_none()),
-        ..RunFacts::new(scenario, cfg.controller, mode, physics.steps, &logs.counts)
-    });
+    let info = ended.run_info(scenario, cfg, faults, &logs.counts, wall_s, interrupted);
     let (views, skipped) = cfg.csv.resolve(scenario);
     if let Some(why) = skipped {
         eprintln!("muv: {why}");
@@ -675,21 +619,7 @@ fn gather(
         true => crate::output::gather::recorded_events(&run_dir)?.unwrap_or_default(),
         false => Default::default(),
     };
-    let runtime = crate::output::report::RuntimeStats {
-        round_trip_us: physics.round_trip_us,
-        jitter_us: physics.jitter_us,
-        late_commands: physics.late_commands,
-        sequence_gaps: monitor.sequence_gaps,
-        monitor_incomplete: monitor.incomplete,
-        launcher_wall_s: wall_s,
-        detection_ms: physics.detection_ms.clone(),
-        link_mismatches: if monitor_died || scenario.network().is_ideal() {
-            Vec::new()
-        } else {
-            link_mismatches(&physics, &monitor)
-        },
-        hosts: hosts.hosts,
-    };
+    let runtime = ended.runtime_stats(scenario, wall_s, hosts.hosts);
     let complete = |report: &mut crate::output::report::Report| {
         if !never_started {
             for f in &mut report.followers {
@@ -704,6 +634,140 @@ fn gather(
     };
     let report = crate::output::digest::finish_with(&run_dir, scenario, &info, derive_events, views, complete)?;
     Ok(report)
+}
+
+/// What the physics and the monitor said at their end (physics.json, monitor.json), and which
+/// of them died without saying it.
+struct Ended {
+    physics: PhysicsSummary,
+    physics_died: bool,
+    monitor: MonitorSummary,
+    monitor_died: bool,
+}
+
+impl Ended {
+    fn read(dir: &Path) -> Ended {
+        let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
+        let physics_died = physics_summary.is_err();
+        let physics = physics_summary.unwrap_or_default();
+        let monitor_summary = runtime::read_json::<MonitorSummary>(&runtime::monitor_summary_path(dir));
+        let monitor_died = monitor_summary.is_err();
+        let monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
+        Ended { physics, physics_died, monitor, monitor_died }
+    }
+
+    /// Makes up what a dead process did not say from the recordings: the physics' samples, the
+    /// monitor's counts from the followers' `counts`. Returns whether events.csv comes from the
+    /// followers' flags (the monitor died before recording any event).
+    fn make_up(&mut self, run_dir: &RunDir, scenario: &Scenario, counts: &[FollowerCount]) -> Result<bool, Error> {
+        if self.physics_died {
+            // Killed before it could say how far it got: as far as its recording goes in whole.
+            self.physics.steps = crate::output::gather::whole_samples(run_dir, scenario)?;
+        }
+        // The monitor's events when it recorded any; else the followers' flags.
+        let recorded_events = if self.monitor_died { crate::output::gather::recorded_events(run_dir)? } else { None };
+        let derive_events = self.monitor_died && recorded_events.is_none();
+        if self.monitor_died {
+            // Each follower's log has the event flag of every sample it ran, and it sent a command
+            // on exactly those: the counts, and events.csv, come from there.
+            let counts: Vec<FollowerCount> = counts
+                .iter()
+                .map(|c| FollowerCount {
+                    events: recorded_events.as_ref().map_or(c.events, |per| per.get(&c.id).copied().unwrap_or(0)),
+                    ..*c
+                })
+                .collect();
+            self.monitor.followers = crate::output::report::logical_messages(&counts).0;
+        }
+        Ok(derive_events)
+    }
+
+    /// Stopped before its first sample: the monitor, which the launcher ended, had nothing to
+    /// count, and no follower anything to record.
+    fn never_started(&self, interrupted: bool) -> bool {
+        (interrupted || self.physics.interrupted) && self.physics.steps == 0
+    }
+
+    /// The physics' faults, then the deaths of the physics, the monitor (`monitor_ended_at`:
+    /// when its process was seen gone) and the launcher.
+    fn faults(&self, dt: f64, interrupted: bool, monitor_ended_at: Option<f64>) -> Vec<Fault> {
+        let physics = &self.physics;
+        let mut faults = physics.faults.clone();
+        // (Stopped by the launcher's stop during start-up, the physics ends without a summary too.)
+        if self.physics_died && !interrupted {
+            faults.push(Fault::of_process(FaultKind::PhysicsDeath, physics.steps as f64 * dt, None));
+        }
+        if self.monitor_died {
+            let at = monitor_ended_at.unwrap_or(physics.steps as f64 * dt);
+            if !self.never_started(interrupted) {
+                faults.push(Fault::of_process(FaultKind::MonitorDeath, at, Some(at)));
+            }
+        }
+        if physics.launcher_gone {
+            faults.push(Fault::of_process(
+                FaultKind::LauncherDeath,
+                physics.steps as f64 * dt,
+                Some(physics.steps as f64 * dt),
+            ));
+        }
+        faults
+    }
+
+    /// The run's facts for the report, from the processes' summaries, every fault and the
+    /// followers' `counts`.
+    fn run_info(
+        &self,
+        scenario: &Scenario,
+        cfg: &RunConfig,
+        faults: Vec<Fault>,
+        counts: &[FollowerCount],
+        wall_s: f64,
+        interrupted: bool,
+    ) -> RunInfo {
+        let (physics, monitor, dt) = (&self.physics, &self.monitor, scenario.dt());
+        let mode = if cfg.realtime.is_some() { RunMode::Realtime } else { RunMode::Lockstep };
+        RunInfo::assemble(RunFacts {
+            wall_s: if physics.wall_s > 0.0 { physics.wall_s } else { wall_s },
+            // Thrust: what the monitor counted; states: what the physics published.
+            counted: Some(monitor.followers.clone()),
+            // What the physics' links decided, as `muv sim` reports its engine's.
+            links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
+            faults,
+            interrupted: interrupted || physics.interrupted,
+            deadline_misses: physics.deadline_misses,
+            diverged: physics.diverged.clone(),
+            no_space: physics.no_space.clone(),
+            // The physics' own error, when no other key says how the run ended.
+            stopped: physics.error.clone().filter(|_| physics.no_space.is_none() && physics.diverged.is_none()),
+            ..RunFacts::new(scenario, cfg.controller, mode, physics.steps, counts)
+        })
+    }
+
+    /// report.json's runtime statistics: the physics' and the monitor's, the launcher's wall
+    /// time and what crossed `hosts`.
+    fn runtime_stats(
+        self,
+        scenario: &Scenario,
+        wall_s: f64,
+        hosts: Vec<crate::output::report::HostReport>,
+    ) -> crate::output::report::RuntimeStats {
+        let Ended { physics, monitor, monitor_died, .. } = self;
+        crate::output::report::RuntimeStats {
+            round_trip_us: physics.round_trip_us,
+            jitter_us: physics.jitter_us,
+            late_commands: physics.late_commands,
+            sequence_gaps: monitor.sequence_gaps,
+            monitor_incomplete: monitor.incomplete,
+            launcher_wall_s: wall_s,
+            detection_ms: physics.detection_ms.clone(),
+            link_mismatches: if monitor_died || scenario.network().is_ideal() {
+                Vec::new()
+            } else {
+                link_mismatches(&physics, &monitor)
+            },
+            hosts,
+        }
+    }
 }
 
 /// The followers whose `follower-<id>.bin` is not in the run directory, each with why in words:
