@@ -550,86 +550,15 @@ fn run(cli: Cli) -> Result<(), Error> {
             let outcome = muv::runtime::launch::run(&cfg, &stop)?;
             after_run(&args.common, &outcome, &stop)
         }
-        Some(Command::Sweep(args)) => {
-            let cfg = muv::sweep::SweepConfig {
-                out: args.out.unwrap_or_else(|| muv::sweep::default_out(&args.scenario)),
-                scenario: args.scenario,
-                grid: args.grid,
-                overrides: args.overrides,
-                controller: args.controller,
-                jobs: args.jobs,
-                quiet: args.quiet,
-                faults: args.faults.plan(),
-            };
-            let stop = stop_on_signals()?;
-            let outcome = muv::sweep::run_with(&cfg, args.force, &stop)?;
-            if args.markdown {
-                emit(&muv::sweep::markdown_table(&outcome))?;
-            }
-            if outcome.interrupted {
-                let (done, total) = (outcome.points.len(), outcome.total);
-                return Err(Error::SweepInterrupted { done, total, dir: outcome.dir.display().to_string() });
-            }
-            if !cfg.quiet {
-                eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());
-            }
-            match outcome.points.iter().find_map(|p| p.error.as_ref()) {
-                Some(e) => Err(Error::SweepPoint(e.clone())),
-                None => Ok(()),
-            }
-        }
+        Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Report(args)) => emit(&muv::reports::tables(&args.dirs, args.markdown)?),
         Some(Command::Plot(args)) => {
             let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;
             eprintln!("{} files in {}", files.len(), RunDir::new(&args.dir).figures().display());
             Ok(())
         }
-        Some(Command::Export(args)) => {
-            if let Some(views) = args.csv {
-                muv::output::digest::write_views(&RunDir::new(&args.dir), views)?;
-                eprintln!("{}: CSV views written ({})", args.dir.display(), views.name());
-            }
-            if let Some(out) = &args.parquet {
-                // `--parquet` alone: into the run directory.
-                let out = out.as_deref();
-                let summary = muv::output::parquet::export(&args.dir, out)?;
-                let rows: u64 = summary.files.iter().map(|f| f.1).sum();
-                let into = out.unwrap_or(&args.dir);
-                eprintln!("{}: {} Parquet files, {rows} rows", into.display(), summary.files.len());
-            }
-            if let Some(mcap) = &args.mcap {
-                let summary = muv::output::mcap::export(&args.dir, mcap)?;
-                eprintln!("{}: {} channels, {} messages", mcap.display(), summary.channels, summary.messages);
-            }
-            note_missing(&args.dir, "the rest of the fleet is exported");
-            Ok(())
-        }
-        Some(Command::Replay(args)) if args.live => {
-            let cfg = muv::runtime::live::LiveConfig {
-                dir: args.dir.clone(),
-                speed: args.speed,
-                prefix: args.prefix.clone(),
-            };
-            let run = muv::runtime::live::prefix_of(&cfg)?;
-            note_missing(&args.dir, "the rest of the fleet is published");
-            let stop = stop_on_signals()?;
-            let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
-                eprintln!(
-                    "live: {} at {}× real time under prefix {run} (services muv/{}/…); Ctrl-C stops",
-                    args.dir.display(),
-                    args.speed,
-                    run.name()
-                );
-            })?;
-            eprintln!(
-                "live: {} samples, {} states, {} commands published",
-                summary.steps, summary.states, summary.commands
-            );
-            if summary.interrupted {
-                return Err(Error::Interrupted { t_s: summary.t_s, dir: args.dir.display().to_string() });
-            }
-            Ok(())
-        }
+        Some(Command::Export(args)) => export(args),
+        Some(Command::Replay(args)) if args.live => replay_live(&args),
         Some(Command::Replay(args)) => {
             let Some(follower) = args.follower else {
                 return Err(Error::Usage("muv replay: --follower I (or --live) is required".into()));
@@ -667,31 +596,109 @@ fn run(cli: Cli) -> Result<(), Error> {
         }
         // No command: `muv run` of the default scenario, every flag at its default.
         None => run(Cli::parse_from([OsString::from("muv"), "run".into(), default_scenario().into()])),
-        Some(Command::Clean(args)) => {
-            let mut failed = 0;
-            for c in muv::runtime::stale::clean(args.dry_run) {
-                use muv::runtime::stale::Cleaned;
-                let line = match c {
-                    Cleaned::Removed { prefix, files } if args.dry_run => {
-                        format!("would remove {prefix}: {files} files (its processes are all gone)\n")
-                    }
-                    Cleaned::Removed { prefix, files } => {
-                        format!("removed {prefix}: {files} files (its processes are all gone)\n")
-                    }
-                    Cleaned::Kept { prefix, why } => format!("kept {prefix}: alive ({why})\n"),
-                    Cleaned::Failed { prefix, error } => {
-                        failed += 1;
-                        eprintln!("muv: cannot remove the files of dead run {prefix}: {error}");
-                        continue;
-                    }
-                };
-                emit(&line)?;
+        Some(Command::Clean(args)) => clean(&args),
+    }
+}
+
+/// `muv sweep`: the grid run, its table on standard output with `--markdown`; an interrupted
+/// sweep, or a point that failed, is an error.
+fn sweep(args: SweepArgs) -> Result<(), Error> {
+    let cfg = muv::sweep::SweepConfig {
+        out: args.out.unwrap_or_else(|| muv::sweep::default_out(&args.scenario)),
+        scenario: args.scenario,
+        grid: args.grid,
+        overrides: args.overrides,
+        controller: args.controller,
+        jobs: args.jobs,
+        quiet: args.quiet,
+        faults: args.faults.plan(),
+    };
+    let stop = stop_on_signals()?;
+    let outcome = muv::sweep::run_with(&cfg, args.force, &stop)?;
+    if args.markdown {
+        emit(&muv::sweep::markdown_table(&outcome))?;
+    }
+    if outcome.interrupted {
+        let (done, total) = (outcome.points.len(), outcome.total);
+        return Err(Error::SweepInterrupted { done, total, dir: outcome.dir.display().to_string() });
+    }
+    if !cfg.quiet {
+        eprintln!("sweep: {} points in {}", outcome.points.len(), outcome.dir.display());
+    }
+    match outcome.points.iter().find_map(|p| p.error.as_ref()) {
+        Some(e) => Err(Error::SweepPoint(e.clone())),
+        None => Ok(()),
+    }
+}
+
+/// `muv export`: the CSV views, the Parquet files and the MCAP file asked for, in that order.
+fn export(args: ExportArgs) -> Result<(), Error> {
+    if let Some(views) = args.csv {
+        muv::output::digest::write_views(&RunDir::new(&args.dir), views)?;
+        eprintln!("{}: CSV views written ({})", args.dir.display(), views.name());
+    }
+    if let Some(out) = &args.parquet {
+        // `--parquet` alone: into the run directory.
+        let out = out.as_deref();
+        let summary = muv::output::parquet::export(&args.dir, out)?;
+        let rows: u64 = summary.files.iter().map(|f| f.1).sum();
+        let into = out.unwrap_or(&args.dir);
+        eprintln!("{}: {} Parquet files, {rows} rows", into.display(), summary.files.len());
+    }
+    if let Some(mcap) = &args.mcap {
+        let summary = muv::output::mcap::export(&args.dir, mcap)?;
+        eprintln!("{}: {} channels, {} messages", mcap.display(), summary.channels, summary.messages);
+    }
+    note_missing(&args.dir, "the rest of the fleet is exported");
+    Ok(())
+}
+
+/// `muv replay --live`: the run played back on iceoryx2 under its own prefix, until a stop.
+fn replay_live(args: &ReplayArgs) -> Result<(), Error> {
+    let cfg = muv::runtime::live::LiveConfig { dir: args.dir.clone(), speed: args.speed, prefix: args.prefix.clone() };
+    let run = muv::runtime::live::prefix_of(&cfg)?;
+    note_missing(&args.dir, "the rest of the fleet is published");
+    let stop = stop_on_signals()?;
+    let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
+        eprintln!(
+            "live: {} at {}× real time under prefix {run} (services muv/{}/…); Ctrl-C stops",
+            args.dir.display(),
+            args.speed,
+            run.name()
+        );
+    })?;
+    eprintln!("live: {} samples, {} states, {} commands published", summary.steps, summary.states, summary.commands);
+    if summary.interrupted {
+        return Err(Error::Interrupted { t_s: summary.t_s, dir: args.dir.display().to_string() });
+    }
+    Ok(())
+}
+
+/// `muv clean`: removes the files of the runs whose processes are all gone, one line per run
+/// on standard output; a run whose files could not be removed is an error.
+fn clean(args: &CleanArgs) -> Result<(), Error> {
+    let mut failed = 0;
+    for c in muv::runtime::stale::clean(args.dry_run) {
+        use muv::runtime::stale::Cleaned;
+        let line = match c {
+            Cleaned::Removed { prefix, files } if args.dry_run => {
+                format!("would remove {prefix}: {files} files (its processes are all gone)\n")
             }
-            match failed {
-                0 => Ok(()),
-                runs => Err(Error::Clean { runs }),
+            Cleaned::Removed { prefix, files } => {
+                format!("removed {prefix}: {files} files (its processes are all gone)\n")
             }
-        }
+            Cleaned::Kept { prefix, why } => format!("kept {prefix}: alive ({why})\n"),
+            Cleaned::Failed { prefix, error } => {
+                failed += 1;
+                eprintln!("muv: cannot remove the files of dead run {prefix}: {error}");
+                continue;
+            }
+        };
+        emit(&line)?;
+    }
+    match failed {
+        0 => Ok(()),
+        runs => Err(Error::Clean { runs }),
     }
 }
 
