@@ -26,9 +26,10 @@ cleanup() {
 }
 trap cleanup EXIT
 
-start_agent() { # ns-prefix-command endpoint
-  local out="$tmp/agent-$RANDOM.out"
-  $1 "$MUV" agent --quiet --name bench --listen "$2" --work "$tmp/agent-$RANDOM" > "$out" &
+start_agent() { # ns-prefix-command endpoint [flags…]
+  local out="$tmp/agent-$RANDOM.out" prefix=$1 endpoint=$2
+  shift 2
+  $prefix "$MUV" agent --quiet --name bench --listen "$endpoint" --work "$tmp/agent-$RANDOM" "$@" > "$out" &
   agents+=($!)
   for _ in $(seq 100); do grep -q 'listening on' "$out" 2>/dev/null && return 0; sleep 0.05; done
   echo "bench-hosts: the agent did not start"; exit 1
@@ -41,7 +42,8 @@ if [ "$(id -u)" = 0 ] && command -v ip >/dev/null 2>&1; then
   . scripts/netns.sh
   if netns_up; then
     use_netns=1
-    start_agent "ip netns exec $B" "tcp/$ADDR_B:7447"
+    # Plain TCP off loopback, as the loopback case (the cost of TLS: scripts/bench-host-auth.sh).
+    start_agent "ip netns exec $B" "tcp/$ADDR_B:7447" --insecure
     links+=("veth|tcp/$ADDR_B:7447|ip netns exec $A")
   fi
 fi
@@ -56,6 +58,7 @@ for entry in "${links[@]}"; do
       out="$tmp/$name-${p:-none}-$rep"
       args=(run topology/helix.toml --set "scenario.duration=$DURATION" --out "$out" --quiet --no-plot --csv none)
       [ -n "$p" ] && args+=(--connect "$endpoint" --place "$p@bench")
+      [ -n "$p" ] && [ "$name" = veth ] && args+=(--insecure)
       $prefix "$MUV" "${args[@]}"
     done
   done

@@ -111,7 +111,7 @@ impl Security {
                         reason: format!("{flag} {e}: a tls/ endpoint needs credentials: give --tls DIR (`muv certs`)"),
                     });
                 }
-                Security::Plain { insecure: false } if !is_loopback(address) => {
+                Security::Plain { insecure: false } if is_loopback(address) == Some(false) => {
                     return Err(HostError::Insecure {
                         reason: format!(
                             "{flag} {e}: not a loopback address, and plain TCP authenticates nobody: anyone who \
@@ -147,24 +147,21 @@ impl Security {
 }
 
 /// Whether an endpoint's address (`127.0.0.1:7447`, `localhost:0`, `[::1]:7447`) is on this
-/// host's loopback only: every address it resolves to is. An address that does not resolve is
-/// not (Zenoh will say why it cannot use it).
+/// host's loopback only: every address it resolves to is. `None` for one that does not
+/// resolve (a bad port, an unknown name): Zenoh, with the same resolver, will say why it cannot
+/// use it, and nothing can be reached through it meanwhile.
 ///
 /// ```
 /// use muv_net::security::is_loopback;
-/// assert!(is_loopback("127.0.0.1:7447"));
-/// assert!(is_loopback("[::1]:0"));
-/// assert!(!is_loopback("0.0.0.0:7447"));
-/// assert!(!is_loopback("10.0.0.2:7447"));
+/// assert_eq!(is_loopback("127.0.0.1:7447"), Some(true));
+/// assert_eq!(is_loopback("[::1]:0"), Some(true));
+/// assert_eq!(is_loopback("0.0.0.0:7447"), Some(false));
+/// assert_eq!(is_loopback("10.0.0.2:7447"), Some(false));
+/// assert_eq!(is_loopback("localhost:x"), None);
 /// ```
-pub fn is_loopback(address: &str) -> bool {
+pub fn is_loopback(address: &str) -> Option<bool> {
     // Zenoh's endpoint may carry `?metadata` or `#config` after the address.
     let address = address.split(['?', '#']).next().unwrap_or(address);
-    match address.to_socket_addrs() {
-        Ok(addrs) => {
-            let addrs: Vec<_> = addrs.collect();
-            !addrs.is_empty() && addrs.iter().all(|a| a.ip().is_loopback())
-        }
-        Err(_) => false,
-    }
+    let addrs: Vec<_> = address.to_socket_addrs().ok()?.collect();
+    (!addrs.is_empty()).then(|| addrs.iter().all(|a| a.ip().is_loopback()))
 }

@@ -940,7 +940,12 @@ fn messages_speak_the_users_words() {
     // Zenoh: an address given to --listen cannot be "reached"; no build path in any message.
     #[cfg(feature = "hosts")]
     for (args, expect) in [
-        (&["agent", "--name", "a", "--listen", "tcp/10.255.255.1:7447"][..], "cannot listen on tcp/10.255.255.1:7447"),
+        (
+            &["agent", "--name", "a", "--insecure", "--listen", "tcp/10.255.255.1:7447"][..],
+            "cannot listen on tcp/10.255.255.1:7447",
+        ),
+        // Plain TCP off loopback is refused before Zenoh is asked.
+        (&["agent", "--name", "a", "--listen", "tcp/10.255.255.1:7447"], "not a loopback address"),
         (&["agent", "--name", "a", "--listen", "tcp/localhost:x"], "cannot listen on tcp/localhost:x"),
         (&["agent", "--name", "a", "--listen", "nowhere"], "--listen nowhere:"),
         (&["run", h, "--connect", "bogus", "--place", "2@b", "--out", r], "--connect bogus:"),

@@ -185,19 +185,35 @@ fn check_allowed(allow: &BTreeMap<String, Vec<String>>) -> Result<(), AgentError
     Ok(())
 }
 
-/// Refuses a request beyond the operator's limits, given the runs the agent serves; `recording`:
-/// the bytes its followers' recordings take at most (`None`: not yet known).
-fn admit(limits: &AgentLimits, runs: &[AgentRun], followers: u64, recording: Option<u64>) -> Result<(), Refusal> {
+/// What an agent's runs hold: what its limits are weighed against.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Held {
+    runs: u64,
+    followers: u64,
+    recording_bytes: u64,
+}
+
+impl Held {
+    fn of(runs: &[AgentRun]) -> Self {
+        Held {
+            runs: runs.len() as u64,
+            followers: runs.iter().map(|r| r.children.len() as u64).sum(),
+            recording_bytes: runs.iter().map(|r| r.recording_bytes).sum(),
+        }
+    }
+}
+
+/// Refuses a request for `followers` more beyond the operator's limits, given what the agent
+/// holds; `recording`: the bytes their recordings take at most (`None`: not yet known).
+fn admit(limits: &AgentLimits, held: Held, followers: u64, recording: Option<u64>) -> Result<(), Refusal> {
     let over = |what: &str, flag: &str, asked: u64, max: u64| {
         (asked > max).then(|| Refusal::Limit { what: what.into(), flag: flag.into(), asked, max })
     };
-    let busy: u64 = runs.iter().map(|r| r.children.len() as u64).sum();
-    let held: u64 = runs.iter().map(|r| r.recording_bytes).sum();
     let refusal = over("followers in one run:", "--max-followers-per-run", followers, limits.followers_per_run)
-        .or_else(|| over("runs at once:", "--max-runs", runs.len() as u64 + 1, limits.runs))
-        .or_else(|| over("followers of all runs:", "--max-followers", busy + followers, limits.followers))
+        .or_else(|| over("runs at once:", "--max-runs", held.runs + 1, limits.runs))
+        .or_else(|| over("followers of all runs:", "--max-followers", held.followers + followers, limits.followers))
         .or_else(|| {
-            let asked = held.saturating_add(recording?);
+            let asked = held.recording_bytes.saturating_add(recording?);
             over("recording bytes of all runs:", "--max-recording-bytes", asked, limits.recording_bytes)
         });
     refusal.map_or(Ok(()), Err)
@@ -252,7 +268,7 @@ impl AgentRun {
         if req.protocol != wire::PROTOCOL {
             return Err(other(format!("protocol {} asked, this agent speaks {}", req.protocol, wire::PROTOCOL)));
         }
-        admit(&cfg.limits, runs, req.followers.len() as u64, None)?;
+        admit(&cfg.limits, Held::of(runs), req.followers.len() as u64, None)?;
         let hash = crate::runtime::scenario_hash(req.scenario_toml.as_bytes());
         if hash != req.hash {
             return Err(other(format!(
@@ -294,7 +310,7 @@ impl AgentRun {
         let bins = crate::output::room::disk_size(&scenario, crate::output::room::CsvViews::None)
             .map(|d| d.of("follower-<id>.bin") / n * req.followers.len() as u64)
             .unwrap_or(u64::MAX);
-        if let Err(why) = admit(&cfg.limits, runs, req.followers.len() as u64, Some(bins)) {
+        if let Err(why) = admit(&cfg.limits, Held::of(runs), req.followers.len() as u64, Some(bins)) {
             return refuse(why);
         }
         let placed = Placed { bins, programs };
@@ -648,4 +664,26 @@ fn up_loop(
     }
     drop(services);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_limit_is_named_when_a_request_breaks_it() {
+        let limits = AgentLimits { followers_per_run: 4, runs: 2, followers: 6, recording_bytes: 1000 };
+        let held = Held { runs: 1, followers: 3, recording_bytes: 400 };
+        assert_eq!(admit(&limits, held, 3, Some(600)), Ok(()));
+        let flag = |r: Result<(), Refusal>| match r {
+            Err(Refusal::Limit { flag, .. }) => flag,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(flag(admit(&limits, held, 5, None)), "--max-followers-per-run");
+        assert_eq!(flag(admit(&limits, Held { runs: 2, ..held }, 1, None)), "--max-runs");
+        assert_eq!(flag(admit(&limits, held, 4, None)), "--max-followers");
+        assert_eq!(flag(admit(&limits, held, 1, Some(601))), "--max-recording-bytes");
+        let said = admit(&limits, held, 4, None).unwrap_err().to_string();
+        assert_eq!(said, "followers of all runs: 7 exceeds this agent's limit of 6 (`muv agent --max-followers`)");
+    }
 }
