@@ -10,9 +10,10 @@
 # trip (report.json's `runtime.hosts`). Uses $MUV (default target/release/muv, built with
 # `--features hosts`).
 #
-# build: a scratch crate depending on zenoh 1.10 with each set of features, its packages
-# (`cargo tree`) and, with CLEAN=1, a clean dev build of each into a target directory of its own
-# (minutes each; the CPU time is the comparable number on a shared machine).
+# build: a scratch crate depending on zenoh 1.10 with each set of features (SETS, default
+# "tcp tls usrpwd pubkey"), its packages (`cargo tree`) and, with CLEAN=1, a clean dev build of
+# each into a target directory of its own (minutes each; the CPU time is the comparable number
+# on a shared machine).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MUV=${MUV:-target/release/muv}
@@ -76,8 +77,10 @@ EOF
 build() {
   echo "| zenoh 1.10 features | packages | clean dev build CPU s | wall s |"
   echo "| --- | ---: | ---: | ---: |"
-  for features in '"transport_tcp"' '"transport_tcp", "transport_tls"' '"transport_tcp", "auth_usrpwd"' \
-                  '"transport_tcp", "auth_pubkey"'; do
+  declare -A sets=([tcp]='"transport_tcp"' [tls]='"transport_tcp", "transport_tls"'
+                   [usrpwd]='"transport_tcp", "auth_usrpwd"' [pubkey]='"transport_tcp", "auth_pubkey"')
+  for set in ${SETS:-tcp tls usrpwd pubkey}; do
+    local features=${sets[$set]}
     local dir="$tmp/scratch-$RANDOM"
     mkdir -p "$dir/src"
     printf '[package]\nname = "scratch"\nversion = "0.0.0"\nedition = "2024"\n\n[dependencies]\nzenoh = { version = "1.10", default-features = false, features = [%s] }\n' \

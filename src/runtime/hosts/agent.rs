@@ -11,7 +11,13 @@
 //! followers' recordings and removes everything the run had on this host.
 //!
 //! Its followers die with it (`PR_SET_PDEATHSIG`, and a follower whose physics node is gone
-//! stops), and a run whose launcher is gone (its liveliness token lost) is ended here too.
+//! stops), and a run whose launcher is gone (its liveliness token lost, or never shown) is ended
+//! here too.
+//!
+//! What it serves is its operator's to decide: only peers with the fleet's certificates
+//! (`--tls`; plain TCP on loopback, or off it with `--insecure`), only muv's own follower or a
+//! program the operator listed by name (`--allow-follower`; never a command sent to it), and no
+//! more than its limits (`--max-…`, [`AgentLimits`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
