@@ -83,6 +83,17 @@ pub enum Error {
         /// What is wrong with it.
         why: String,
     },
+    /// A label of `muv report --runtime` (`--baseline`) that none of the runs given has (or
+    /// whose runs ran no sample).
+    #[error("{flag} {label}: no run of that label ran a sample (the labels: {labels})")]
+    NoSuchLabel {
+        /// The flag.
+        flag: &'static str,
+        /// The label given.
+        label: String,
+        /// The runs' labels, comma-separated.
+        labels: String,
+    },
     /// A number of a flag outside what it can mean: a duration no wait can hold, or past the
     /// flag's bounds.
     #[error("{flag} {value}: {why}")]
@@ -420,6 +431,7 @@ impl Error {
             | Error::Prefix { .. }
             | Error::NotInRun { .. }
             | Error::NotAReport { .. }
+            | Error::NoSuchLabel { .. }
             | Error::Place(_)
             | Error::Fault(_)
             | Error::ExternalFollower { .. }

@@ -1,11 +1,13 @@
 //! `muv report DIR…`: the reports of run directories as tables, each read from its report.json
-//! or, for a run that was killed before writing one, rebuilt from its recordings.
+//! or, for a run that was killed before writing one, rebuilt from its recordings; with
+//! `--runtime`, what the runs cost and the medians of their repetitions.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::Error;
 use crate::output::report::{FaultKind, Report, SCHEMA};
 use crate::output::run_dir::{RunDir, Runner};
+use crate::output::table::runtime::RuntimeTable;
 use crate::output::{comm, table};
 
 /// The report of the run in `dir`: read, or rebuilt (said on stderr) when its `muv run`
@@ -76,15 +78,39 @@ pub fn tables(dirs: &[PathBuf], markdown: bool) -> Result<String, Error> {
         text += &format!("\nhosts (docs/runtime.md §7):\n{hosts}");
     }
     if markdown {
-        let named: Vec<(String, &Report)> = dirs
-            .iter()
-            .map(|d| d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into_owned()))
-            .zip(&reports)
-            .collect();
+        let named: Vec<(String, &Report)> = dirs.iter().map(|d| name(d)).zip(&reports).collect();
         let faults = table::faults(&named);
         if !faults.is_empty() {
             text += &format!("\nfaults:\n{faults}");
         }
     }
     Ok(text)
+}
+
+/// The name of a run directory as the tables show it: its last component.
+fn name(dir: &Path) -> String {
+    dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// What `muv report --runtime` prints for the runs in `dirs`: a line per run (the loop's wall
+/// time, µs per sample, the round trips, the real-time numbers) and, per label of several runs
+/// (a directory's name without its trailing `-<digits>`), their median; then the agents' lines
+/// where some run had followers on agents ([`RuntimeTable`]). `baseline` (`--baseline`): a
+/// label whose median µs per sample a column divides each line's by; one no run has is an
+/// error.
+pub fn runtime_table(dirs: &[PathBuf], markdown: bool, baseline: Option<&str>) -> Result<String, Error> {
+    let reports = dirs.iter().map(|d| read_or_rebuild(d)).collect::<Result<Vec<_>, _>>()?;
+    let named: Vec<(String, &Report)> = dirs.iter().map(|d| name(d)).zip(&reports).collect();
+    let table = RuntimeTable::new(&named);
+    let base = match baseline {
+        Some(l) => match table.baseline_us(l) {
+            Some(us) => Some((l, us)),
+            None => {
+                let labels = table.labels().join(", ");
+                return Err(Error::NoSuchLabel { flag: "--baseline", label: l.to_string(), labels });
+            }
+        },
+        None => None,
+    };
+    Ok(table.render(markdown, base))
 }

@@ -85,13 +85,15 @@ enum Command {
     /// 130 interrupted.
     Sweep(SweepArgs),
     /// Print the communication load of runs (savings against time-triggered, per follower and
-    /// per service, from the monitor's counts) as a Markdown table.
+    /// per service, from the monitor's counts) as a Markdown table; or, with --runtime, what
+    /// each run cost and the median of repetitions.
     ///
     /// A `muv run` directory without report.json (its launcher was killed), or a `muv sim` one
     /// (its process was killed), gets its report rebuilt first, from its recordings:
     /// report.json and the CSV files.
     ///
-    /// Exit codes: 0 printed, 1 failed, 2 not a run directory (or its report does not decode).
+    /// Exit codes: 0 printed, 1 failed, 2 not a run directory (or its report does not decode),
+    /// or a --baseline label no run has.
     Report(ReportArgs),
     /// Remove what runs killed outright (`kill -9` of `muv run`) left in /dev/shm and
     /// /tmp/iceoryx2, and only that.
@@ -427,9 +429,27 @@ struct ReportArgs {
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
     /// Print the runs' per-follower results as one Markdown table (the table of the paper's
-    /// scenarios in docs/results.md) instead of the communication tables.
+    /// scenarios in docs/results.md) instead of the communication tables; with --runtime, the
+    /// runtime table as Markdown instead of aligned text.
     #[arg(long)]
     markdown: bool,
+    /// Print what each run cost instead: a line per directory (scenario, controller, mode,
+    /// followers, steps, the loop's wall s and µs per sample, × real time; for `muv run` the
+    /// whole command's s, the round trip p50/p99/max µs, sequence gaps, kill detection ms; in
+    /// real time the jitter p50/p99/max µs, deadline misses and late commands), then a line per
+    /// agent of runs with followers on other hosts (round trip, messages/s, kB/s).
+    ///
+    /// A run's label is its directory's name without a trailing -<digits>, the repetition
+    /// (sim-1, sim-2 → sim): the runs of a label are listed together, followed by a median line
+    /// (the label in the run column, the number of runs under "median of"; the mean of the
+    /// middle two of an even count) when there are several. Without --markdown, a cell holds no
+    /// space and `-` stands for no value, so that `read` splits a line.
+    #[arg(long)]
+    runtime: bool,
+    /// With --runtime: add a column of each line's µs per sample over the median of LABEL's
+    /// runs (e.g. `sim` for runs against the one-process loop).
+    #[arg(long, value_name = "LABEL", requires = "runtime")]
+    baseline: Option<String>,
 }
 
 /// `muv clean`.
@@ -631,6 +651,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             Ok(after_run(&args.common, &outcome, &stop)?)
         }
         Some(Command::Sweep(args)) => Ok(sweep(args)?),
+        Some(Command::Report(args)) if args.runtime => {
+            Ok(emit(&muv::reports::runtime_table(&args.dirs, args.markdown, args.baseline.as_deref())?)?)
+        }
         Some(Command::Report(args)) => Ok(emit(&muv::reports::tables(&args.dirs, args.markdown)?)?),
         Some(Command::Plot(args)) => {
             let files = muv::output::plot::plot_run(&args.dir, args.compare.as_deref())?;

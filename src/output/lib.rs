@@ -11,7 +11,8 @@
 //! - [`mcap`]: the run as one MCAP file for Foxglove (`muv export --mcap`).
 //! - [`parquet`]: the views as Parquet files (`muv export --parquet`).
 //! - [`plot`]: the figures (of a run, and the trade-off figure of a sweep).
-//! - [`table`]: the Markdown tables docs/results.md and the README publish.
+//! - [`table`]: the Markdown tables docs/results.md and the README publish, and what runs cost
+//!   (`muv report --runtime`).
 //!
 //! This layer reads the fleet's types and never a process's: both runtimes hand it a
 //! [`record::RunRecord`] and get the same files.

@@ -1,8 +1,11 @@
 //! The Markdown tables docs/results.md and the README publish, printed by the program (`muv report
 //! --markdown`) rather than assembled by scripts, so that a published number is always one a run
-//! wrote.
+//! wrote. [`runtime`]: what runs cost, one line per run and the median of repetitions (`muv
+//! report --runtime`).
 
 use std::fmt::Write as _;
+
+pub mod runtime;
 
 use crate::report::Report;
 
