@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Recording at fleet scale (BENCHMARKS.md §5): peak memory (max RSS, GNU time's %M) and wall time
 # of `muv sim` (and of one `muv run`) at fleet scale, and the whole command against its simulation
-# loop (report.json's wall_s; for `muv run`, the physics' loop; the peak memory then is the
-# launcher's alone). Prints Markdown.
+# loop (`wall_s` as `muv report --runtime` prints it; for `muv run`, the physics' loop; the peak
+# memory then is the launcher's alone). Prints Markdown. The peak memory, the whole command's time
+# and the disk use are the shell's (GNU time, du): no muv command can know them.
 #
 #   scripts/bench-memory.sh                 # builds release, runs every case once
 #   REF=/path/to/an/older/muv scripts/bench-memory.sh   # the same cases with REF beside, alternating
@@ -11,7 +12,6 @@
 # Every run writes into a temporary directory, removed after it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-command -v jq >/dev/null || { echo "jq is needed to read report.json" >&2; exit 1; }
 [ -x /usr/bin/time ] || { echo "/usr/bin/time (GNU time) is needed for the peak memory" >&2; exit 1; }
 if [ -z "${MUV:-}" ]; then
   cargo build --release --quiet --bin muv
@@ -21,6 +21,13 @@ BINS=("$MUV")
 [ -n "${REF:-}" ] && BINS+=("$REF")
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
+# loop_s DIR: the loop's wall_s of the run in DIR, the cell of that column in the text form of
+# `muv report --runtime` (a header line, then the run's line). $MUV reads REF's runs too.
+loop_s() {
+  local head vals i
+  { read -r -a head && read -r -a vals; } < <("$MUV" report --runtime "$1")
+  for i in "${!head[@]}"; do if [ "${head[i]}" = wall_s ]; then echo "${vals[i]}"; fi; done
+}
 
 echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'); load at start: $(cut -d' ' -f1-3 /proc/loadavg)"
 echo
@@ -36,7 +43,7 @@ run() { # label, muv subcommand (sim | run), args…
     read -r kib wall <"$TMP/time"
     disk=$(du -sm "$TMP/run" | cut -f1)
     printf '| %s | %s | %d | %.1f | %.1f | %s |\n' "$b" "$label" $(((kib + 512) / 1024)) "$wall" \
-      "$(jq -r .wall_s "$TMP/run/report.json")" "$disk"
+      "$(loop_s "$TMP/run")" "$disk"
   done
 }
 run "helix, 4 followers, 150 s" sim topology/helix.toml

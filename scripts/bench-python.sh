@@ -27,7 +27,8 @@ for r in $(seq "$rounds"); do
   done
 done
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
-# Where follower 2's time goes: its process under cProfile, one more run.
+# Where follower 2's time goes: its process under cProfile, one more run. The profile is Python's
+# own (pstats), nothing a muv command knows, read by the venv's Python.
 "$muv" run topology/helix.toml --quiet --no-plot --csv none --out "$tmp/profile" \
   --follower-cmd "2=$py -m cProfile -o $tmp/follower-2.prof examples/python/afxdo_et.py"
 "$py" - "$tmp/follower-2.prof" <<'PY'
@@ -42,12 +43,11 @@ for (file, line, name), (cc, nc, tt, ct, callers) in rows:
     if name in ("step", "_sample", "wait_ready", "arrive", "_step_done", "push", "receive", "send_copy", "_neighbours", "run"):
         print(f"| {name} ({file.rsplit('/', 1)[-1]}:{line}) | {ct:.2f} | {100 * ct / total:.0f} % |")
 PY
-python3 - "$tmp" "$rounds" "${kinds[@]}" <<'PY'
-import json, statistics, sys
-tmp, rounds, kinds = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
-print("| follower 2 | µs per sample (median of %d) | runs |" % rounds)
-print("|---|---|---|")
-for k in kinds:
-    us = [json.load(open(f"{tmp}/{k}-{r}/report.json"))["wall_s"] / 15000 * 1e6 for r in range(1, rounds + 1)]
-    print(f"| {k} | {statistics.median(us):.0f} | {', '.join(f'{u:.0f}' for u in us)} |")
-PY
+dirs=()
+for k in "${kinds[@]}"; do
+  for r in $(seq "$rounds"); do dirs+=("$tmp/$k-$r"); done
+done
+echo
+echo "follower 2: µs per sample (median of $rounds per kind)"
+echo
+"$muv" report --runtime --markdown --baseline rust "${dirs[@]}"

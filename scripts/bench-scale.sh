@@ -8,21 +8,22 @@
 #   CSV=docs/bench-scale.csv FIG=docs/figures/bench-scale.png scripts/bench-scale.sh
 #
 # Builds the release binary once (or takes MUV, a muv executable), then per N and mode runs
-# REPS (sim: SIM_REPS) times with `--quiet --no-plot --out <tmp>` and records from report.json
-# the wall time of the run (`wall_s`: the simulation loop, start-up and output excluded), µs
-# per sample, µs per sample per follower, the real-time factor and (run) the round trip
-# p50/p99; from /usr/bin/time (or perf stat, if GNU time is missing) the context switches of
-# the whole process tree (the command and every child it waited for) and its total time.
-# Context switches per sample are given raw (start-up included) and marginal: each (mode, N)
-# also runs once with a 0.1 s scenario, and (cs - cs_0.1s) / (steps - steps_0.1s) is the cost
-# of one more sample. Writes CSV (default docs/bench-scale.csv), then draws FIG with
+# REPS (sim: SIM_REPS) times with `--quiet --no-plot --out <tmp>` and records what `muv report
+# --runtime` prints of each run: the wall time of the run (`wall_s`: the simulation loop,
+# start-up and output excluded), µs per sample, the real-time factor and (run) the round trip
+# p50/p99 and the whole command's time; from /usr/bin/time (or perf stat, if GNU time is missing)
+# the context switches of the whole process tree (the command and every child it waited for) and
+# its total time. Context switches per sample are given raw (start-up included) and marginal:
+# each (mode, N) also runs once with a 0.1 s scenario, and (cs - cs_0.1s) / (steps - steps_0.1s)
+# is the cost of one more sample. Writes CSV (default docs/bench-scale.csv), prints `muv report
+# --runtime --markdown` of the runs (the median of each mode and N), then draws FIG with
 # examples/plot_scale.rs, which also prints the least-squares fit of cost per sample vs N. Ends
 # by itself: every command runs under `timeout`; the run directories live in a temporary
 # directory removed at the end.
 #
-# Needs, installed beforehand (the script installs nothing): cargo, jq (reads report.json), awk,
-# coreutils `timeout`; for the context-switch columns GNU time at /usr/bin/time (Debian/Ubuntu
-# package `time`) or `perf`, without either they are NA.
+# Needs, installed beforehand (the script installs nothing): cargo, coreutils `timeout`; for the
+# context-switch columns GNU time at /usr/bin/time (Debian/Ubuntu package `time`) or `perf`,
+# without either they are NA.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -46,8 +47,6 @@ reps_for() { if [[ $1 == sim ]]; then echo "$SIM_REPS"; else echo "$REPS"; fi; }
 
 echo "== machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), kernel $(uname -r)"
 echo "== load at start: $(cut -d' ' -f1-3 /proc/loadavg)"
-
-command -v jq >/dev/null || { echo "jq is needed to read report.json (install it first)" >&2; exit 1; }
 
 if [[ -z "${MUV:-}" ]]; then
     echo "== building release once"
@@ -82,7 +81,12 @@ measure() {
         ;;
     perf)
         timeout "$TIMEOUT" perf stat -x, -o "$meas" -e context-switches "$@"
-        M_CS=$(awk -F, '/context-switches/ {print $1}' "$meas")
+        # perf stat -x,: "count,unit,event,…"; the count of the context-switches line.
+        local line
+        M_CS=NA
+        while IFS=, read -r -a line; do
+            if [[ ${line[2]:-} == context-switches ]]; then M_CS=${line[0]}; fi
+        done <"$meas"
         ;;
     *)
         timeout "$TIMEOUT" "$@"
@@ -90,19 +94,33 @@ measure() {
         ;;
     esac
     ns=$(($(date +%s%N) - t0))
-    printf -v M_CMD_S '%d.%09d' $((ns / 1000000000)) $((ns % 1000000000))
+    printf -v M_CMD_S '%d.%03d' $((ns / 1000000000)) $((ns % 1000000000 / 1000000))
 }
 
-jqr() { jq -r "$1" "$2"; }
-# calc EXPR: floating-point arithmetic (awk is everywhere, bc is not).
-calc() { awk "BEGIN { printf \"%.9g\", $1 }"; }
-# f VALUE DIGITS: a number with DIGITS decimals, NA stays NA.
-f() { if [[ $1 == NA ]]; then echo NA; else printf "%.${2}f" "$1"; fi; }
+# cells DIR: sets C[column] to each cell of what `muv report --runtime` prints of the run in DIR
+# (its text form: a header line and the run's line, `-` for no value).
+declare -A C
+cells() {
+    local head vals i
+    { read -r -a head && read -r -a vals; } < <("$MUV" report --runtime "$1")
+    C=()
+    for i in "${!head[@]}"; do C[${head[i]}]=${vals[i]}; done
+}
+# na VALUE: muv's `-` (no value) as the CSV's NA.
+na() { if [[ $1 == - ]]; then echo NA; else echo "$1"; fi; }
+# ratio A B: A / B with two decimals, for the context switches (the shell's counts, no number of
+# muv's) per sample, in the shell's integer arithmetic; NA when A is.
+ratio() {
+    [[ $1 == NA ]] && echo NA && return
+    local n=$(($1 * 100 / $2)) s=
+    ((n < 0)) && s=- && n=$((-n))
+    printf '%s%d.%02d' "$s" $((n / 100)) $((n % 100))
+}
 
-echo "mode,followers,rep,duration_s,steps,wall_s,cmd_s,us_per_sample,us_per_sample_per_follower,ctx_switches,ctx_per_sample,ctx_per_sample_marginal,realtime_factor,rt_p50_us,rt_p99_us,launcher_wall_s,load1" >"$CSV"
+echo "mode,followers,rep,duration_s,steps,wall_s,cmd_s,us_per_sample,ctx_switches,ctx_per_sample,ctx_per_sample_marginal,realtime_factor,rt_p50_us,rt_p99_us,launcher_wall_s,load1" >"$CSV"
 
-printf '%-4s %4s %3s %6s %6s %8s %8s %10s %12s %9s %9s %9s %9s\n' \
-    mode N rep D steps wall_s cmd_s us/sample us/sample/N cs/sample cs_marg RTF rt_p99
+printf '%-4s %4s %3s %6s %6s %9s %9s\n' mode N rep D steps cs/sample cs_marg
+runs=()
 for n in $NS; do
     fleet=$WORK/fleet-$n.toml
     "$MUV" gen --followers "$n" >"$fleet"
@@ -112,35 +130,29 @@ for n in $NS; do
         out=$WORK/$mode-$n-base
         measure "$MUV" "$mode" "$fleet" --set scenario.duration=0.1 --quiet --no-plot --out "$out"
         base_cs=$M_CS
-        base_steps=$(jqr .steps "$out/report.json")
+        cells "$out"
+        base_steps=${C[steps]}
         rm -rf "$out"
         for rep in $(seq 1 "$(reps_for "$mode")"); do
             out=$WORK/$mode-$n-$rep
             load1=$(cut -d' ' -f1 /proc/loadavg)
             measure "$MUV" "$mode" "$fleet" --set scenario.duration="$d" --quiet --no-plot --out "$out"
-            r=$out/report.json
-            steps=$(jqr .steps "$r")
-            wall=$(jqr .wall_s "$r")
-            rtf=$(jqr .realtime_factor "$r")
-            p50=$(jqr '.runtime.round_trip_us[0] // "NA"' "$r")
-            p99=$(jqr '.runtime.round_trip_us[1] // "NA"' "$r")
-            lw=$(jqr '.runtime.launcher_wall_s // "NA"' "$r")
-            us=$(calc "$wall * 1000000 / $steps")
-            usn=$(calc "$us / $n")
-            if [[ $M_CS == NA ]]; then
-                csps=NA
-                csm=NA
-            else
-                csps=$(calc "$M_CS / $steps")
-                csm=$(calc "($M_CS - $base_cs) / ($steps - $base_steps)")
-            fi
-            echo "$mode,$n,$rep,$d,$steps,$(f "$wall" 4),$(f "$M_CMD_S" 3),$(f "$us" 2),$(f "$usn" 3),$M_CS,$(f "$csps" 2),$(f "$csm" 2),$(f "$rtf" 2),$(f "$p50" 1),$(f "$p99" 1),$(f "$lw" 3),$load1" >>"$CSV"
-            printf '%-4s %4s %3s %6s %6s %8.3f %8.2f %10.1f %12.2f %9s %9s %9.1f %9s\n' \
-                "$mode" "$n" "$rep" "$d" "$steps" "$wall" "$M_CMD_S" "$us" "$usn" "$(f "$csps" 1)" "$(f "$csm" 1)" "$rtf" "$(f "$p99" 1)"
-            rm -rf "$out"
+            # Only report.json is kept, for the table at the end.
+            find "$out" -mindepth 1 ! -name report.json -delete
+            runs+=("$out")
+            cells "$out"
+            steps=${C[steps]}
+            csps=$(ratio "$M_CS" "$steps")
+            csm=NA
+            [[ $M_CS == NA ]] || csm=$(ratio $((M_CS - base_cs)) $((steps - base_steps)))
+            echo "$mode,$n,$rep,$d,$steps,${C[wall_s]},$M_CMD_S,${C[us_per_sample]},$M_CS,$csps,$csm,${C[x_realtime]},$(na "${C[rt_p50_us]}"),$(na "${C[rt_p99_us]}"),$(na "${C[launcher_s]}"),$load1" >>"$CSV"
+            printf '%-4s %4s %3s %6s %6s %9s %9s\n' "$mode" "$n" "$rep" "$d" "$steps" "$csps" "$csm"
         done
     done
 done
+echo
+"$MUV" report --runtime --markdown "${runs[@]}"
+echo
 echo "== load at end: $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "== wrote $CSV"
 

@@ -2,7 +2,8 @@
 # The wake-up mechanisms (BENCHMARKS.md §4), measured side by side: every `muv run` below runs once
 # with each wake-up mechanism (--wakeup sockets, then futex), alternating within a repetition, so
 # that a drift of the machine's speed (20 % on the shared 2-vCPU VM) hits both alike. Prints
-# Markdown.
+# Markdown: the tables of parts 1 and 3–5 are `muv report --runtime --markdown` of the runs (part
+# 1: a line per run, the median per mechanism, µs per sample over the sims' median).
 #
 #   scripts/bench-wakeups.sh
 #   REPS=5 RT_SECONDS=60 scripts/bench-wakeups.sh
@@ -32,8 +33,6 @@ MECHANISMS=${MECHANISMS:-"sockets futex"}
 SPIN_US=${SPIN_US:-0}
 SCENARIO=topology/helix.toml
 
-command -v jq >/dev/null || { echo "jq is needed to read report.json" >&2; exit 1; }
-
 echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), kernel $(uname -r)"
 echo "load at start: $(cut -d' ' -f1-3 /proc/loadavg); mechanisms: $MECHANISMS; --spin-us $SPIN_US (futex)"
 cargo build --release --quiet --bin muv
@@ -42,50 +41,37 @@ MUV=$PWD/target/release/muv
 WORK=$(mktemp -d /tmp/muv-bench-wakeups.XXXXXX)
 trap 'rm -rf "$WORK"' EXIT
 
-calc() { awk "BEGIN { printf \"%.9g\", $1 }"; }
-j() { jq -r "$1" "$2"; }
-median() { printf '%s\n' "$@" | sort -g | awk '{ v[NR] = $1 } END { if (NR % 2) print v[(NR + 1) / 2]; else print (v[NR / 2] + v[NR / 2 + 1]) / 2 }'; }
-# run MECH OUT ARGS...: one `muv run` with mechanism MECH into OUT.
+# run MECH OUT ARGS...: one `muv run` with mechanism MECH into OUT, of which only report.json
+# (what `muv report` reads) is kept.
 run() {
     local mech=$1 out=$2
     shift 2
     local spin=()
     [ "$mech" = futex ] && spin=(--spin-us "$SPIN_US")
     timeout "$TIMEOUT" "$MUV" run "$@" --wakeup "$mech" "${spin[@]}" --quiet --no-plot --out "$out" >/dev/null
+    find "$out" -mindepth 1 ! -name report.json -delete
 }
 
 echo
 echo "### 1. helix, 4 followers, lockstep, 150 s (15 000 samples); $REPS repetitions, alternating"
 echo
-declare -A PER RT50 RT99
-SIM=()
+SIMS=()
+declare -A RUNS
 LOADS=()
 for rep in $(seq 1 "$REPS"); do
     LOADS+=("$(cut -d' ' -f1 /proc/loadavg)")
     out=$WORK/sim-$rep
     timeout "$TIMEOUT" "$MUV" sim "$SCENARIO" --quiet --no-plot --out "$out" >/dev/null
-    SIM+=("$(calc "$(j .wall_s "$out/report.json") / $(j .steps "$out/report.json") * 1e6")")
-    rm -rf "$out"
+    find "$out" -mindepth 1 ! -name report.json -delete
+    SIMS+=("$out")
     for m in $MECHANISMS; do
-        out=$WORK/run-$m-$rep
-        run "$m" "$out" "$SCENARIO"
-        PER[$m]+="$(calc "$(j .wall_s "$out/report.json") / $(j .steps "$out/report.json") * 1e6") "
-        RT50[$m]+="$(j '.runtime.round_trip_us[0]' "$out/report.json") "
-        RT99[$m]+="$(j '.runtime.round_trip_us[1]' "$out/report.json") "
-        rm -rf "$out"
+        run "$m" "$WORK/$m-$rep" "$SCENARIO"
+        RUNS[$m]+="$WORK/$m-$rep "
     done
 done
-sim=$(median "${SIM[@]}")
-echo "| runtime | µs per sample (median) | × muv sim | round trip p50 µs | p99 µs | per rep |"
-echo "| --- | ---: | ---: | ---: | ---: | --- |"
-printf '| muv sim | %.1f | 1 | – | – | %s |\n' "$sim" "${SIM[*]}"
-for m in $MECHANISMS; do
-    # shellcheck disable=SC2086
-    p=$(median ${PER[$m]})
-    # shellcheck disable=SC2086
-    printf '| muv run --wakeup %s | %.1f | %.1f | %.1f | %.1f | %s |\n' "$m" "$p" "$(calc "$p / $sim")" \
-        "$(median ${RT50[$m]})" "$(median ${RT99[$m]})" "${PER[$m]}"
-done
+# A line per run and the median of each mechanism's (its label), µs per sample over the sims'.
+# shellcheck disable=SC2046
+"$MUV" report --runtime --markdown --baseline sim "${SIMS[@]}" $(for m in $MECHANISMS; do echo "${RUNS[$m]}"; done)
 echo
 echo "load average (1 min) at each repetition: ${LOADS[*]}"
 
@@ -93,27 +79,42 @@ echo
 echo "### 2. system calls per sample, helix, 4 followers, lockstep"
 echo
 if command -v strace >/dev/null; then
+    # strace's counts are no number of muv's: the shell reads them. calls FILE NAME: the calls of
+    # NAME (or `total`) in an `strace -c` summary ("% time  seconds  usecs/call  calls  [errors]
+    # syscall": calls is field 4, the name the last).
+    calls() {
+        local f
+        while read -r -a f; do
+            if ((${#f[@]} >= 5)) && [[ ${f[-1]} == "$2" ]]; then echo "${f[3]}" && return; fi
+        done <"$1"
+        echo 0
+    }
+    # hundredths N: N / 100 with two decimals, in the shell's integer arithmetic.
+    hundredths() { local n=$1 s=; ((n < 0)) && s=- && n=$((-n)); printf '%s%d.%02d' "$s" $((n / 100)) $((n % 100)); }
     echo "| mechanism | calls at 10 s | calls at 20 s | per sample (difference / 1000) | futex | sendto | recvfrom | fcntl | setsockopt | other |"
     echo "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
     for m in $MECHANISMS; do
-        declare -A TOTAL=()
         for d in 10 20; do
             out=$WORK/strace-$m-$d
             spin=()
             [ "$m" = futex ] && spin=(--spin-us "$SPIN_US")
             timeout "$TIMEOUT" strace -f -c -o "$WORK/strace-$m-$d.txt" "$MUV" run "$SCENARIO" --set "scenario.duration=$d" \
                 --wakeup "$m" "${spin[@]}" --quiet --no-plot --out "$out" >/dev/null 2>&1
-            # strace -c: "% time  seconds  usecs/call  calls  [errors]  syscall"; calls is field 4
-            TOTAL[$d]=$(awk '$NF == "total" { print $4 }' "$WORK/strace-$m-$d.txt")
             rm -rf "$out"
         done
-        # calls of one syscall in the 20 s run minus the 10 s run, per sample
-        per() { awk -v c="$1" 'FNR == 1 { f++ } $NF == c { n[f] = $4 } END { printf "%.2f", (n[2] - n[1]) / 1000 }' \
-            "$WORK/strace-$m-10.txt" "$WORK/strace-$m-20.txt"; }
-        total=$(calc "(${TOTAL[20]} - ${TOTAL[10]}) / 1000")
-        known=$(calc "$(per futex) + $(per sendto) + $(per recvfrom) + $(per fcntl) + $(per setsockopt)")
-        printf '| %s | %s | %s | **%.1f** | %s | %s | %s | %s | %s | %.2f |\n' "$m" "${TOTAL[10]}" "${TOTAL[20]}" "$total" \
-            "$(per futex)" "$(per sendto)" "$(per recvfrom)" "$(per fcntl)" "$(per setsockopt)" "$(calc "$total - $known")"
+        # calls of one syscall (or the total) in the 20 s run minus the 10 s run, in hundredths per
+        # sample (1000 more samples)
+        per() { echo $((($(calls "$WORK/strace-$m-20.txt" "$1") - $(calls "$WORK/strace-$m-10.txt" "$1")) / 10)); }
+        total=$(per total)
+        other=$total
+        row=()
+        for c in futex sendto recvfrom fcntl setsockopt; do
+            n=$(per "$c")
+            other=$((other - n))
+            row+=("$(hundredths "$n")")
+        done
+        printf '| %s | %s | %s | **%s** | %s | %s | %s | %s | %s | %s |\n' "$m" "$(calls "$WORK/strace-$m-10.txt" total)" \
+            "$(calls "$WORK/strace-$m-20.txt" total)" "$(hundredths "$total")" "${row[@]}" "$(hundredths "$other")"
         echo
         echo "<details><summary>strace -c -f, $m, 20 s run: the ten most frequent calls</summary>"
         echo
@@ -129,34 +130,24 @@ else
 fi
 
 echo
-echo "### 3.–5. many followers"
+echo "### 3.–5. many followers (lockstep 60 s; real time ×2 and ×1, $RT_SECONDS s)"
 echo
 "$MUV" gen --followers 64 >"$WORK/fleet-64.toml"
 "$MUV" gen --followers 16 >"$WORK/fleet-16.toml"
-echo "| fleet, pacing | mechanism | real-time factor | deadline misses | jitter p50 / p99 / max µs | round trip p50 / p99 µs |"
-echo "| --- | --- | ---: | ---: | --- | --- |"
-row() {
-    local label=$1 m=$2 r=$3/report.json
-    printf '| %s | %s | %.2f | %s | %s | %s |\n' "$label" "$m" "$(j .realtime_factor "$r")" "$(j .deadline_misses "$r")" \
-        "$(j '.runtime.jitter_us | map(floor) | join(" / ")' "$r")" "$(j '.runtime.round_trip_us[0:2] | map(floor) | join(" / ")' "$r")"
-}
+# The runs' names say the fleet, the pacing and the mechanism; a line each.
+many=()
 for m in $MECHANISMS; do
-    out=$WORK/l64-$m
-    run "$m" "$out" "$WORK/fleet-64.toml" --set scenario.duration=60
-    row "64 followers, lockstep, 60 s" "$m" "$out"
-    rm -rf "$out"
+    run "$m" "$WORK/64-lockstep-$m" "$WORK/fleet-64.toml" --set scenario.duration=60
+    many+=("$WORK/64-lockstep-$m")
 done
 for m in $MECHANISMS; do
-    out=$WORK/r64-$m
-    run "$m" "$out" "$WORK/fleet-64.toml" --set "scenario.duration=$RT_SECONDS" --realtime 2
-    row "64 followers, real time ×2, $RT_SECONDS s" "$m" "$out"
-    rm -rf "$out"
+    run "$m" "$WORK/64-realtime2-$m" "$WORK/fleet-64.toml" --set "scenario.duration=$RT_SECONDS" --realtime 2
+    many+=("$WORK/64-realtime2-$m")
 done
 for m in $MECHANISMS; do
-    out=$WORK/r16-$m
-    run "$m" "$out" "$WORK/fleet-16.toml" --set "scenario.duration=$RT_SECONDS" --realtime 1
-    row "16 followers, real time ×1, $RT_SECONDS s" "$m" "$out"
-    rm -rf "$out"
+    run "$m" "$WORK/16-realtime1-$m" "$WORK/fleet-16.toml" --set "scenario.duration=$RT_SECONDS" --realtime 1
+    many+=("$WORK/16-realtime1-$m")
 done
+"$MUV" report --runtime --markdown "${many[@]}"
 echo
 echo "load at end: $(cut -d' ' -f1-3 /proc/loadavg)"

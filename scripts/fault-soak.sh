@@ -15,6 +15,15 @@ if [[ -z "${MUV:-}" ]]; then
 fi
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
+# cells DIR: sets C[column] to each cell of what `muv report --runtime` prints of the run in DIR
+# (its text form: a header line and the run's line; `-` for no value, detections comma-separated).
+declare -A C
+cells() {
+  local head vals i
+  { read -r -a head && read -r -a vals; } < <("$MUV" report --runtime "$1")
+  C=()
+  for i in "${!head[@]}"; do C[${head[i]}]=${vals[i]}; done
+}
 finished=0; hangs=0; gaps_total=0; leftovers_total=0; differ=0
 printf '%-4s %-14s %-9s %-14s %-5s %-9s %-8s\n' run fault finished detection_ms gaps leftovers same_as_sim
 for i in $(seq 1 "$n"); do
@@ -36,11 +45,8 @@ for i in $(seq 1 "$n"); do
   left=$(( after - before ))
   if [ "$status" = ok ] && [ -f "$dir/report.json" ]; then
     finished=$(( finished + 1 ))
-    read -r detection gaps < <(python3 -c "
-import json, sys
-r = json.load(open(sys.argv[1]))
-d = r['runtime']['detection_ms']
-print(round(d[0], 1) if d else '-', r['runtime']['sequence_gaps'])" "$dir/report.json")
+    cells "$dir"
+    detection=${C[detection_ms]%%,*} gaps=${C[sequence_gaps]}
     same=yes
     "$MUV" sim topology/helix.toml --set scenario.duration=20 "${args[@]}" \
       --out "$dir-sim" --quiet --no-plot >/dev/null 2>&1 || same=no

@@ -5,6 +5,9 @@
 # Stalls it sees are the machine's (the hypervisor's, the kernel's) and bound what any run can
 # reach; the steal time the kernel accounts over the same seconds is printed beside it.
 #   SECONDS_=60 PERIOD_MS=5 scripts/jitter-floor.sh      (root, for SCHED_FIFO)
+# It runs no muv and reads no report: the sleeper is the measurement, and a shell cannot sleep to
+# a 5 ms schedule under SCHED_FIFO and time its wake-ups without its own forks drowning them, so
+# it stays a Python program (a real-time run's own jitter is `muv report --runtime`'s).
 set -euo pipefail
 command -v python3 >/dev/null || { echo "jitter-floor: needs python3"; exit 1; }
 exec python3 - "${SECONDS_:-60}" "${PERIOD_MS:-5}" <<'EOF'
