@@ -6,9 +6,9 @@
 #
 # rtt: a lockstep helix (DURATION s) with followers 3 and 4 on an agent over loopback, once
 # against an agent on plain TCP and once against one on mutual TLS (`muv certs`), alternating
-# REPS times so the machine's drift hits both alike; prints µs per sample and the bridge's round
-# trip (report.json's `runtime.hosts`). Uses $MUV (default target/release/muv, built with
-# `--features hosts`).
+# REPS times so the machine's drift hits both alike; `muv report --runtime` prints µs per sample
+# and the bridge's round trip of each run and their medians. Uses $MUV (default
+# target/release/muv, built with `--features hosts`).
 #
 # build: a scratch crate depending on zenoh 1.10 with each set of features (SETS, default
 # "tcp tls usrpwd pubkey"), its packages (`cargo tree`) and, with CLEAN=1, a clean dev build of
@@ -29,7 +29,6 @@ cleanup() {
 trap cleanup EXIT
 
 rtt() {
-  command -v python3 >/dev/null || { echo "bench-host-auth: needs python3 (to read report.json)"; exit 1; }
   [ -x "$MUV" ] || { echo "bench-host-auth: no $MUV (cargo build --release --features hosts)"; exit 1; }
   "$MUV" certs "$tmp/pki" --name launcher --name plain --name tls > /dev/null
   start_agent() { # name endpoint extra…
@@ -54,28 +53,15 @@ rtt() {
       "$MUV" "${args[@]}"
     done
   done
-  echo "| link | µs per sample (median of $REPS) | agent round trip p50 / p99 µs (medians) | kB/s |"
-  echo "| --- | ---: | ---: | ---: |"
-  for link in plain tls; do
-    python3 - "$tmp" "$link" "$REPS" <<'EOF'
-import json, statistics, sys
-tmp, link, reps = sys.argv[1], sys.argv[2], int(sys.argv[3])
-per, rt50, rt99, kbps = [], [], [], []
-for rep in range(1, reps + 1):
-    r = json.load(open(f"{tmp}/{link}-{rep}/report.json"))
-    per.append(r["wall_s"] / r["steps"] * 1e6)
-    h = r["runtime"]["hosts"][0]
-    rt50.append(h["round_trip_us"][0]); rt99.append(h["round_trip_us"][1])
-    kbps.append((h["bytes_to"] + h["bytes_from"]) / r["wall_s"] / 1e3)
-m = statistics.median
-name = "plain TCP" if link == "plain" else "mutual TLS"
-print(f"| {name} | {m(per):.0f} | {m(rt50):.0f} / {m(rt99):.0f} | {m(kbps):.0f} |")
-EOF
-  done
+  # One line per run and the median of each link's repetitions (labels `plain`, `tls`), then
+  # the agents' round trips: muv prints both.
+  local dirs=()
+  for link in plain tls; do for rep in $(seq "$REPS"); do dirs+=("$tmp/$link-$rep"); done; done
+  "$MUV" report --runtime --markdown "${dirs[@]}"
 }
 
 build() {
-  echo "| zenoh 1.10 features | packages | clean dev build CPU s | wall s |"
+  echo "| zenoh 1.10 features | packages | clean dev build CPU user / sys s | wall s |"
   echo "| --- | ---: | ---: | ---: |"
   declare -A sets=([tcp]='"transport_tcp"' [tls]='"transport_tcp", "transport_tls"'
                    [usrpwd]='"transport_tcp", "auth_usrpwd"' [pubkey]='"transport_tcp", "auth_pubkey"')
@@ -93,8 +79,8 @@ build() {
       local TIMEFORMAT='%R %U %S' t
       t=$( { time (cd "$dir" && cargo build -q -j 2 >&2); } 2>&1 | tail -1)
       read -r wall user sys <<< "$t"
-      cpu=$(python3 -c "print(round($user + $sys))")
-      wall=${wall%.*}
+      cpu="$(printf '%.0f / %.0f' "$user" "$sys")"
+      wall=$(printf '%.0f' "$wall")
     fi
     echo "| ${features//\"/} | $packages | $cpu | $wall |"
   done
