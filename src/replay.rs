@@ -19,7 +19,7 @@
 //! always runs from the first sample; `--from`/`--to` only narrow the comparison.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::error::Error;
 use crate::fleet::engine::{FleetParams, StateSample, tell_diagnosis};
@@ -37,7 +37,7 @@ use crate::paper::math::{Num, Vector6};
 #[derive(Debug, Clone)]
 pub struct ReplayConfig {
     /// The run directory.
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// The follower whose controller is replayed.
     pub follower: u32,
     /// `--set` overrides applied to the run's resolved scenario.
@@ -116,9 +116,8 @@ pub fn run(cfg: &ReplayConfig, figure: Option<&Path>, check: bool, out: &mut imp
     let png = match figure {
         Some(path) => path.to_path_buf(),
         None => {
-            let run = RunDir::new(&cfg.dir);
-            std::fs::create_dir_all(run.figures()).map_err(Error::io(&run.figures()))?;
-            run.replay_figure(follower)
+            std::fs::create_dir_all(cfg.dir.figures()).map_err(Error::io(&cfg.dir.figures()))?;
+            cfg.dir.replay_figure(follower)
         }
     };
     o.draw(follower, &png)?;
@@ -131,14 +130,13 @@ pub fn run(cfg: &ReplayConfig, figure: Option<&Path>, check: bool, out: &mut imp
 
 /// Runs follower `cfg.follower`'s controller on its recorded inputs and compares.
 pub fn replay(cfg: &ReplayConfig) -> Result<ReplayOutcome, Error> {
-    let run = RunDir::new(&cfg.dir);
-    let (report, record) = run.read_record()?;
-    let scenario = Scenario::load(&run.scenario(), &cfg.overrides)?;
+    let (report, record) = cfg.dir.read_record()?;
+    let scenario = Scenario::load(&cfg.dir.scenario(), &cfg.overrides)?;
     let i = replayed_index(cfg, &scenario)?;
     if let Some(why) = report.followers.iter().find(|f| f.id == cfg.follower).and_then(|f| f.recording_missing.clone())
         && !record.followers.iter().any(|(id, _)| *id == cfg.follower)
     {
-        return Err(Error::NoRecording { follower: cfg.follower, dir: cfg.dir.display().to_string(), why });
+        return Err(Error::NoRecording { follower: cfg.follower, dir: cfg.dir.path().display().to_string(), why });
     }
     let params = FleetParams::new(&scenario, report.controller);
     let dt = params.control.dt;
@@ -184,7 +182,7 @@ fn replayed_index(cfg: &ReplayConfig, scenario: &Scenario) -> Result<usize, Erro
     }
     let ids = scenario.follower_ids();
     ids.iter().position(|id| *id == cfg.follower).ok_or_else(|| Error::NotInRun {
-        dir: cfg.dir.display().to_string(),
+        dir: cfg.dir.path().display().to_string(),
         follower: cfg.follower,
         ids: ids.clone(),
     })

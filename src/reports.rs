@@ -14,7 +14,7 @@ pub fn read_or_rebuild(dir: &Path) -> Result<Report, Error> {
     let run_dir = RunDir::new(dir);
     match run_dir.unfinished() {
         Some(Runner::Run) => {
-            let report = crate::runtime::launch::rebuild(dir)?;
+            let report = crate::runtime::launch::rebuild(&run_dir)?;
             eprintln!(
                 "{}: no report.json (its launcher did not finish); rebuilt it from the recordings",
                 dir.display()
@@ -25,7 +25,7 @@ pub fn read_or_rebuild(dir: &Path) -> Result<Report, Error> {
             Ok(report)
         }
         Some(Runner::Sim) => {
-            let report = crate::sim::rebuild(dir)?;
+            let report = crate::sim::rebuild(&run_dir)?;
             let death = report.faults.iter().find(|f| f.kind == FaultKind::PhysicsDeath);
             let when = death.map_or("after its last sample".into(), |f| format!("at t = {} s", f.at_s));
             eprintln!(

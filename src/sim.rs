@@ -60,7 +60,7 @@ impl SimConfig {
 #[derive(Debug, Clone)]
 pub struct RunOutcome {
     /// The run directory.
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// `report.json`, parsed.
     pub report: Report,
 }
@@ -181,7 +181,7 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     if let Some(e) = Error::no_space(out.path(), &report) {
         return Err(e);
     }
-    Ok(RunOutcome { dir: out.path().to_path_buf(), report })
+    Ok(RunOutcome { dir: out, report })
 }
 
 /// The views of a run whose disk filled: none, said on stderr if `views` were to be written.
@@ -277,9 +277,8 @@ impl Journal {
 /// `physics-death` at the first sample not recorded (the one process of a `muv sim` is its
 /// physics), as `muv report` does for a `muv run` whose physics died. The links' statistics lived in the killed process: the report has none. Refused
 /// while the run's process lives (it holds the journal's lock).
-pub fn rebuild(dir: &Path) -> Result<Report, Error> {
-    let run_dir = RunDir::new(dir);
-    let cannot = |why| RebuildError { dir: dir.display().to_string(), why };
+pub fn rebuild(run_dir: &RunDir) -> Result<Report, Error> {
+    let cannot = |why| RebuildError { dir: run_dir.path().display().to_string(), why };
     let path = run_dir.sim_journal();
     let shown = path.display().to_string();
     let file =
@@ -297,9 +296,9 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     let wall_s = run_dir::seconds_between(&path, &run_dir.states_bin());
     run_dir.trim_recordings(&scenario)?;
     run_dir.remove_temporaries()?;
-    let steps = crate::output::gather::whole_samples(&run_dir, &scenario)?;
+    let steps = crate::output::gather::whole_samples(run_dir, &scenario)?;
     // No stalls in one process: a follower's log has gaps only for its planned kills.
-    let logs = crate::output::gather::follower_logs(&run_dir, &scenario, dt, scenario.steps() + 1)?;
+    let logs = crate::output::gather::follower_logs(run_dir, &scenario, dt, scenario.steps() + 1)?;
     let mut info = run_info(&scenario, journal.controller, &logs.counts, steps, &plan, wall_s);
     // Killed after its last sample (while it derived its views), the run itself is whole.
     if steps < scenario.steps() {
@@ -308,7 +307,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
     info.faults.sort();
     // events.bin misses the events of the last sample (written at the next one): the followers'
     // flags hold them all, and they are what `muv sim` transmits.
-    let report = digest::finish(&run_dir, &scenario, &info, true, journal.csv)?;
+    let report = digest::finish(run_dir, &scenario, &info, true, journal.csv)?;
     drop(file);
     std::fs::remove_file(&path).map_err(Error::io(&path))?;
     Ok(report)

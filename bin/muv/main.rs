@@ -535,20 +535,20 @@ fn default_scenario() -> PathBuf {
 }
 
 /// The figures of a finished run, unless `--no-plot`.
-fn figures(args: &RunArgs, dir: &std::path::Path) -> Result<(), Error> {
+fn figures(args: &RunArgs, dir: &RunDir) -> Result<(), Error> {
     if args.no_plot {
         return Ok(());
     }
-    let files = muv::output::plot::plot_run(dir, None)?;
+    let files = muv::output::plot::plot_run(dir.path(), None)?;
     if !args.quiet {
-        eprintln!("figures: {} files in {}", files.len(), RunDir::new(dir).figures().display());
+        eprintln!("figures: {} files in {}", files.len(), dir.figures().display());
     }
     Ok(())
 }
 
 /// Says which followers of the run in `dir` have no recording, and `then` what that means for
 /// the command.
-fn note_missing(dir: &std::path::Path, then: &str) {
+fn note_missing(dir: &RunDir, then: &str) {
     if let Some(note) = muv::output::run_dir::missing_note(dir, then) {
         eprintln!("{note}");
     }
@@ -580,7 +580,7 @@ fn after_run(args: &RunArgs, outcome: &muv::sim::RunOutcome, stop: &AtomicBool) 
         figures(args, &outcome.dir)?;
         return outcome.verdict();
     }
-    let dir = outcome.dir.display().to_string();
+    let dir = outcome.dir.path().display().to_string();
     if outcome.report.steps == 0 {
         return Err(Error::InterruptedStarting { dir });
     }
@@ -644,7 +644,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 return Err(FlagError::NoReplayedFollower.into());
             };
             let cfg = muv::replay::ReplayConfig {
-                dir: args.dir.clone(),
+                dir: RunDir::new(&args.dir),
                 follower,
                 overrides: args.overrides.clone(),
                 from_s: args.from,
@@ -714,31 +714,33 @@ fn sweep(args: SweepArgs) -> Result<(), Error> {
 
 /// `muv export`: the CSV views, the Parquet files and the MCAP file asked for, in that order.
 fn export(args: ExportArgs) -> Result<(), Error> {
+    let run = RunDir::new(&args.dir);
     if let Some(views) = args.csv {
-        muv::output::digest::write_views(&RunDir::new(&args.dir), views)?;
+        muv::output::digest::write_views(&run, views)?;
         eprintln!("{}: CSV views written ({})", args.dir.display(), views.name());
     }
     if let Some(out) = &args.parquet {
         // `--parquet` alone: into the run directory.
         let out = out.as_deref();
-        let summary = muv::output::parquet::export(&args.dir, out)?;
+        let summary = muv::output::parquet::export(&run, out)?;
         let rows: u64 = summary.files.iter().map(|f| f.1).sum();
         let into = out.unwrap_or(&args.dir);
         eprintln!("{}: {} Parquet files, {rows} rows", into.display(), summary.files.len());
     }
     if let Some(mcap) = &args.mcap {
-        let summary = muv::output::mcap::export(&args.dir, mcap)?;
+        let summary = muv::output::mcap::export(&run, mcap)?;
         eprintln!("{}: {} channels, {} messages", mcap.display(), summary.channels, summary.messages);
     }
-    note_missing(&args.dir, "the rest of the fleet is exported");
+    note_missing(&run, "the rest of the fleet is exported");
     Ok(())
 }
 
 /// `muv replay --live`: the run played back on iceoryx2 under its own prefix, until a stop.
 fn replay_live(args: &ReplayArgs) -> Result<(), Error> {
-    let cfg = muv::runtime::live::LiveConfig { dir: args.dir.clone(), speed: args.speed, prefix: args.prefix.clone() };
+    let cfg =
+        muv::runtime::live::LiveConfig { dir: RunDir::new(&args.dir), speed: args.speed, prefix: args.prefix.clone() };
     let run = muv::runtime::live::prefix_of(&cfg)?;
-    note_missing(&args.dir, "the rest of the fleet is published");
+    note_missing(&cfg.dir, "the rest of the fleet is published");
     let stop = stop_on_signals()?;
     let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
         eprintln!(

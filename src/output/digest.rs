@@ -87,7 +87,7 @@ impl RunWriter {
             thrust_expected: Plant::new(scenario).has_thruster_faults(),
             link_edges: (!network.is_ideal()).then(|| network.edges()),
             steps,
-            dir: RunDir::new(dir.path()),
+            dir: dir.clone(),
             counts: ids.iter().map(|id| FollowerCount { id: *id, samples: 0, events: 0 }).collect(),
         })
     }

@@ -245,9 +245,8 @@ fn follower_messages(s: &FollowerSample, f: &[f64; 6], stamp: u64) -> [serde_jso
     ]
 }
 
-/// Writes the MCAP file of run directory `dir` to `file` (see the module's table).
-pub fn export(dir: &Path, file: &Path) -> Result<ExportSummary, ExportError> {
-    let run = RunDir::new(dir);
+/// Writes the MCAP file of run directory `run` to `file` (see the module's table).
+pub fn export(run: &RunDir, file: &Path) -> Result<ExportSummary, ExportError> {
     let (report, record) = run.read_record()?;
     let output = |reason: String| ExportError::Output { path: file.to_path_buf(), reason };
     if file.is_dir() {

@@ -192,10 +192,10 @@ fn check_out(out: &Path) -> Result<(), RunDirError> {
     Ok(())
 }
 
-/// Writes the Parquet views of the run in `dir` into `out` (the run directory itself when
+/// Writes the Parquet views of the run in `run` into `out` (the run directory itself when
 /// `None`): what its CSV views hold, from its recordings.
-pub fn export(dir: &Path, out: Option<&Path>) -> Result<ParquetSummary, RunDirError> {
-    let run = RunDir::new(dir);
+pub fn export(run: &RunDir, out: Option<&Path>) -> Result<ParquetSummary, RunDirError> {
+    let dir = run.path();
     let report = run.read_report()?;
     let scenario = run.load_scenario()?;
     // Into the run directory (named or not) the views go beside its other files.
@@ -214,12 +214,12 @@ pub fn export(dir: &Path, out: Option<&Path>) -> Result<ParquetSummary, RunDirEr
     let path = out.parquet("states");
     summary.files.push((path.clone(), states(&run.states_bin(), &path, dt, per_sample)?));
     let path = out.parquet("events");
-    summary.files.push((path.clone(), events(&run, &scenario.follower_ids(), &path, dt)?));
+    summary.files.push((path.clone(), events(run, &scenario.follower_ids(), &path, dt)?));
     let ages = !scenario.network().is_ideal();
     for f in &scenario.file.followers {
         let neighbours: Vec<u32> = f.neighbours.iter().map(|n| n.id).collect();
         let path = out.parquet(&format!("follower-{}", f.id));
-        let rows = follower(&run, f.id, ages.then_some(&neighbours[..]), &path, dt)?;
+        let rows = follower(run, f.id, ages.then_some(&neighbours[..]), &path, dt)?;
         summary.files.push((path, rows));
     }
     if run.thrusters_bin().is_file() {

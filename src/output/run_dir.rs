@@ -152,7 +152,9 @@ impl std::fmt::Display for Runner {
 /// One run directory: where each of its files is, and how it is prepared, finished and read.
 ///
 /// A `RunDir` is only a path until one of its methods touches the disk; it holds no file open.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// It is written and read as its path (a role's configuration holds one).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(transparent)]
 pub struct RunDir {
     path: PathBuf,
 }
@@ -642,12 +644,12 @@ pub const REPORT_OMEGA: f64 = 0.5;
 /// The note a command that reads the run in `dir` gives when followers of it have no recording
 /// (report.json's `recording_missing`), `then` saying what that means for the command; `None`
 /// when every recording is there.
-pub fn missing_note(dir: &Path, then: &str) -> Option<String> {
-    let missing = RunDir::new(dir).read_report().map(|r| r.missing_recordings()).unwrap_or_default();
+pub fn missing_note(dir: &RunDir, then: &str) -> Option<String> {
+    let missing = dir.read_report().map(|r| r.missing_recordings()).unwrap_or_default();
     (!missing.is_empty()).then(|| {
         format!(
             "muv: note: {}: followers {missing:?} have no recording (report.json's recording_missing says why); {then}",
-            dir.display()
+            dir.path().display()
         )
     })
 }

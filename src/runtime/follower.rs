@@ -30,7 +30,7 @@ use crate::runtime::{self, Flow};
 #[derive(Debug, Clone)]
 pub struct FollowerConfig {
     /// The run directory.
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// Which follower.
     pub id: u32,
     /// The law.
@@ -51,7 +51,7 @@ pub struct FollowerConfig {
 #[serde(deny_unknown_fields)]
 pub struct PackConfig {
     /// The run directory.
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// The followers, in scenario order (at least one).
     pub ids: Vec<u32>,
     /// The law of every one.
@@ -84,7 +84,7 @@ impl RoleConfig for PackConfig {
     const ROLE: ProcessRole = ProcessRole::Follower;
 
     fn file(&self) -> PathBuf {
-        RunDir::new(&self.dir).follower_config(&self.ids, self.restart_at)
+        self.dir.follower_config(&self.ids, self.restart_at)
     }
 
     fn check(&self) -> Result<(), String> {
@@ -126,7 +126,7 @@ impl FollowerConfig {
             .find(|k| k.name() == controller)
             .ok_or(EnvError::Controller { var: env::CONTROLLER, value: controller })?;
         Ok(FollowerConfig {
-            dir: PathBuf::from(var(env::RUN_DIR)?),
+            dir: RunDir::new(var(env::RUN_DIR)?),
             id,
             controller,
             restart_at,
@@ -423,7 +423,7 @@ impl<C: Controller> FollowerProcess<C> {
             None
         };
 
-        let log_path = RunDir::new(&cfg.dir).follower_bin(cfg.id);
+        let log_path = cfg.dir.follower_bin(cfg.id);
         // Room for the whole run up front (sparse: allocated a sample at a time, see `sample`); a
         // killed follower loses nothing.
         let log_bytes = scenario.steps() as usize * FOLLOWER_RECORD_MAX;

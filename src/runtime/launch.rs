@@ -3,7 +3,7 @@
 //! removes every file the run put in shared memory.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -113,9 +113,9 @@ pub const POLL: Duration = Duration::from_millis(10);
 
 /// The configuration of `muv-physics` for this run (`live`: the monitor draws the live table,
 /// so the physics draws no progress bar).
-fn physics_config(cfg: &RunConfig, dir: &Path, live: bool) -> PhysicsConfig {
+fn physics_config(cfg: &RunConfig, dir: &RunDir, live: bool) -> PhysicsConfig {
     PhysicsConfig {
-        dir: dir.to_path_buf(),
+        dir: dir.clone(),
         pacing: Pacing::from_flags(cfg.realtime, cfg.deadline_ms, cfg.hang_limit_ms),
         quiet: cfg.quiet || live,
         // The thruster faults travel in the resolved scenario.toml, which the physics reads.
@@ -190,7 +190,7 @@ pub struct Launcher<'a> {
     cfg: &'a RunConfig,
     stop: &'a AtomicBool,
     scenario: Scenario,
-    dir: PathBuf,
+    dir: RunDir,
     run: RunId,
     children: Children,
     started: Instant,
@@ -239,7 +239,6 @@ impl<'a> Launcher<'a> {
         let created = !run_dir.path().exists();
         let dir_lock = run_dir.prepare(&scenario, cfg.force, cfg.csv)?;
         let report_room = run_dir.reserve_report(&scenario)?;
-        let dir = run_dir.path().to_path_buf();
         // What runs killed outright (their launcher SIGKILLed) left in shared memory goes first:
         // nobody else would ever remove it (runtime::stale says how a dead run is told apart).
         let removed = stale::clean(false);
@@ -253,7 +252,7 @@ impl<'a> Launcher<'a> {
             Some(c) => {
                 let request = crate::runtime::hosts::bridge::RunRequest {
                     run: &run,
-                    dir: &dir,
+                    dir: &run_dir,
                     scenario: &scenario,
                     controller: cfg.controller,
                     spin: cfg.wakeup.spin,
@@ -264,7 +263,7 @@ impl<'a> Launcher<'a> {
                 // A refusal leaves nothing: no process started, the new directory removed.
                 Some(c.start(&request).inspect_err(|_| {
                     if created {
-                        let _ = std::fs::remove_dir_all(&dir);
+                        let _ = std::fs::remove_dir_all(run_dir.path());
                     }
                     let _ = ipc::remove_run_files(run.prefix());
                 })?)
@@ -274,18 +273,18 @@ impl<'a> Launcher<'a> {
         let _ = created;
         // Every process of the run holds the directory's lock with the launcher: it is not
         // replaced while any of them writes, even once a killed launcher is gone.
-        dir_lock.share_with_children().map_err(Error::io(&dir))?;
-        let children = spawn_children(cfg, &scenario, &dir, &run)?;
+        dir_lock.share_with_children().map_err(Error::io(run_dir.path()))?;
+        let children = spawn_children(cfg, &scenario, &run_dir, &run)?;
         #[cfg(feature = "hosts")]
         let remote = bridge.as_ref().map(|b| remote_processes(b.agents())).unwrap_or_default();
         #[cfg(not(feature = "hosts"))]
         let remote = serde_json::Value::Null;
-        write_processes(cfg, &scenario, &dir, &run, &children, remote)?;
+        write_processes(cfg, &scenario, &run_dir, &run, &children, remote)?;
         Ok(Launcher {
             cfg,
             stop,
             scenario,
-            dir,
+            dir: run_dir,
             run,
             children,
             started,
@@ -308,10 +307,8 @@ impl<'a> Launcher<'a> {
             interrupt(&self.children.physics);
         }
         if self.monitor_ended_at.is_none() && matches!(self.children.monitor.try_wait(), Ok(Some(_))) {
-            self.monitor_ended_at = Some(
-                crate::output::gather::whole_samples(&RunDir::new(&self.dir), &self.scenario)? as f64
-                    * self.scenario.dt(),
-            );
+            self.monitor_ended_at =
+                Some(crate::output::gather::whole_samples(&self.dir, &self.scenario)? as f64 * self.scenario.dt());
         }
         match self.children.physics.try_wait() {
             Ok(Some(status)) => Ok(Flow::Done(Some(status))),
@@ -384,14 +381,14 @@ impl<'a> Launcher<'a> {
                 d.follower,
                 crate::runtime::process::shown(command),
                 pid.map(|p| format!(" (pid {p})")).unwrap_or_default(),
-                RunDir::new(&dir).follower_log(d.follower).display()
+                dir.follower_log(d.follower).display()
             );
         }
         // The disk filled: the physics stopped the run at the sample it could not record.
-        if let Some(e) = Error::no_space(&dir, &report) {
+        if let Some(e) = Error::no_space(dir.path(), &report) {
             if !self.cfg.quiet {
                 eprint!("{}", crate::output::table::summary_table(&report));
-                eprintln!("run directory: {}", dir.display());
+                eprintln!("run directory: {}", dir.path().display());
             }
             return Err(e);
         }
@@ -399,18 +396,18 @@ impl<'a> Launcher<'a> {
             use std::os::unix::process::ExitStatusExt;
             let signal = physics_status.and_then(|s| s.signal());
             let pid = self.children.physics.id();
-            let why = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(&dir))
+            let why = runtime::read_json::<PhysicsSummary>(&dir.physics_summary())
                 .ok()
                 .and_then(|s| s.error)
                 .unwrap_or_else(|| match signal {
                     Some(sig) => format!("the physics process (pid {pid}) was killed by signal {sig}"),
                     None => "the physics process died".into(),
                 });
-            return Err(Error::PhysicsFailed { why, dir: dir.display().to_string() });
+            return Err(Error::PhysicsFailed { why, dir: dir.path().display().to_string() });
         }
         if !self.cfg.quiet {
             eprint!("{}", crate::output::table::summary_table(&report));
-            eprintln!("run directory: {}", dir.display());
+            eprintln!("run directory: {}", dir.path().display());
         }
         Ok(RunOutcome { dir, report })
     }
@@ -418,11 +415,11 @@ impl<'a> Launcher<'a> {
 
 /// Starts the physics, the monitor and one process per follower. Should a follower not
 /// start, the others are stopped and reaped and the run's shared memory removed.
-fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId) -> Result<Children, Error> {
+fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunId) -> Result<Children, Error> {
     // In real time on a terminal the monitor's live table replaces the progress bar.
     let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let physics = spawn(&physics_config(cfg, dir, live), run)?;
-    let monitor = spawn(&MonitorConfig { dir: dir.to_path_buf(), live }, run)?;
+    let monitor = spawn(&MonitorConfig { dir: dir.clone(), live }, run)?;
     let mut children = Children { physics, monitor, followers: vec![] };
     // Followers placed on agents are started there, by their agents.
     let here: Vec<u32> =
@@ -457,7 +454,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     }
     for ids in builtin.chunks(cfg.pack.max(1)) {
         let pack = PackConfig {
-            dir: dir.to_path_buf(),
+            dir: dir.clone(),
             ids: ids.to_vec(),
             controller: cfg.controller,
             restart_at: None,
@@ -485,7 +482,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
 fn write_processes(
     cfg: &RunConfig,
     scenario: &Scenario,
-    dir: &Path,
+    dir: &RunDir,
     run: &RunId,
     children: &Children,
     remote: serde_json::Value,
@@ -515,7 +512,7 @@ fn write_processes(
     if !external.is_empty() {
         pids["commands"] = external.iter().map(|(id, c)| (id.to_string(), c.to_vec())).collect();
     }
-    runtime::write_json(&RunDir::new(dir).processes(), &pids)
+    runtime::write_json(&dir.processes(), &pids)
 }
 
 /// The remote followers for processes.json: id → agent, host, pid.
@@ -569,7 +566,7 @@ struct HostsEnd {
 /// follower without a recording is said to have none ([`missing_recordings`]), with the
 /// monitor's count of its events.
 fn gather(
-    dir: &Path,
+    run_dir: &RunDir,
     scenario: &Scenario,
     cfg: &RunConfig,
     wall_s: f64,
@@ -577,13 +574,12 @@ fn gather(
     monitor_ended_at: Option<f64>,
     hosts: HostsEnd,
 ) -> Result<crate::output::report::Report, Error> {
-    let run_dir = RunDir::new(dir);
     run_dir.trim_recordings(scenario)?;
-    let mut ended = Ended::read(dir);
+    let mut ended = Ended::read(run_dir);
     let dt = scenario.dt();
     // What the recordings say, streamed (output::gather): the followers' counts and stalls.
-    let logs = crate::output::gather::follower_logs(&run_dir, scenario, dt, stall_samples(cfg, dt))?;
-    let derive_events = ended.make_up(&run_dir, scenario, &logs.counts)?;
+    let logs = crate::output::gather::follower_logs(run_dir, scenario, dt, stall_samples(cfg, dt))?;
+    let derive_events = ended.make_up(run_dir, scenario, &logs.counts)?;
     let never_started = ended.never_started(interrupted);
     let mut faults = ended.faults(dt, interrupted, monitor_ended_at);
     faults.extend(logs.stalls);
@@ -593,10 +589,10 @@ fn gather(
         eprintln!("muv: {why}");
     }
     // On a full disk the report goes in its reserved room; the views wait for `muv export`.
-    let views = if info.no_space.is_some() { crate::sim::no_views(views, dir) } else { views };
-    let missing = missing_recordings(&run_dir, scenario, &hosts.unanswered);
+    let views = if info.no_space.is_some() { crate::sim::no_views(views, run_dir.path()) } else { views };
+    let missing = missing_recordings(run_dir, scenario, &hosts.unanswered);
     let recorded = match !missing.is_empty() && !never_started {
-        true => crate::output::gather::recorded_events(&run_dir)?.unwrap_or_default(),
+        true => crate::output::gather::recorded_events(run_dir)?.unwrap_or_default(),
         false => Default::default(),
     };
     let runtime = ended.runtime_stats(scenario, wall_s, hosts.hosts);
@@ -612,7 +608,7 @@ fn gather(
         }
         report.runtime = Some(runtime);
     };
-    let report = crate::output::digest::finish_with(&run_dir, scenario, &info, derive_events, views, complete)?;
+    let report = crate::output::digest::finish_with(run_dir, scenario, &info, derive_events, views, complete)?;
     Ok(report)
 }
 
@@ -626,11 +622,11 @@ struct Ended {
 }
 
 impl Ended {
-    fn read(dir: &Path) -> Ended {
-        let physics_summary = runtime::read_json::<PhysicsSummary>(&runtime::physics_summary_path(dir));
+    fn read(dir: &RunDir) -> Ended {
+        let physics_summary = runtime::read_json::<PhysicsSummary>(&dir.physics_summary());
         let physics_died = physics_summary.is_err();
         let physics = physics_summary.unwrap_or_default();
-        let monitor_summary = runtime::read_json::<MonitorSummary>(&runtime::monitor_summary_path(dir));
+        let monitor_summary = runtime::read_json::<MonitorSummary>(&dir.monitor_summary());
         let monitor_died = monitor_summary.is_err();
         let monitor = monitor_summary.unwrap_or_else(|_| MonitorSummary { incomplete: true, ..Default::default() });
         Ended { physics, physics_died, monitor, monitor_died }
@@ -863,10 +859,10 @@ fn report_cleanup(cleaned: &[stale::Cleaned], quiet: bool) {
 /// died before writing it, from the recordings, by the same `gather` the launcher runs.
 /// Refused while a process of the run is still alive (it would read recordings still being
 /// written).
-pub fn rebuild(dir: &Path) -> Result<Report, Error> {
-    let not_a_run = |why| RebuildError { dir: dir.display().to_string(), why };
+pub fn rebuild(dir: &RunDir) -> Result<Report, Error> {
+    let not_a_run = |why| RebuildError { dir: dir.path().display().to_string(), why };
     let processes: serde_json::Value =
-        runtime::read_json(&RunDir::new(dir).processes()).map_err(|_| not_a_run(Unrebuildable::NoProcesses))?;
+        runtime::read_json(&dir.processes()).map_err(|_| not_a_run(Unrebuildable::NoProcesses))?;
     if let Some((prefix, pid, stamp)) = processes["prefix"].as_str().and_then(stale::parse_prefix)
         && let stale::Liveness::Alive(why) = stale::liveness(prefix, pid, stamp)?
     {
@@ -876,10 +872,10 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         serde_json::from_value(processes["controller"].clone()).map_err(|_| not_a_run(Unrebuildable::NoController))?;
     let scenario = runtime::load_run_scenario(dir)?;
     let cfg = RunConfig {
-        scenario: RunDir::new(dir).scenario(),
+        scenario: dir.scenario(),
         overrides: Vec::new(),
         controller,
-        out: Some(dir.to_path_buf()),
+        out: Some(dir.path().to_path_buf()),
         quiet: true,
         force: false,
         realtime: processes["realtime"].as_f64(),
@@ -894,8 +890,8 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         join_timeout_ms: None,
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
-    let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());
-    RunDir::new(dir).remove_temporaries()?;
+    let wall_s = run_dir::seconds_between(&dir.processes(), &dir.states_bin());
+    dir.remove_temporaries()?;
     // Nobody fetched the recordings of the followers on agents.
     let unanswered = processes["remote_followers"]
         .as_object()

@@ -12,7 +12,6 @@
 //! removed unless a watcher's node still holds them (that watcher then removes them when it
 //! leaves, as examples/live_replay.rs does).
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -29,7 +28,7 @@ use crate::runtime::physics::state_msg;
 #[derive(Debug, Clone)]
 pub struct LiveConfig {
     /// The run directory to play back.
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// Pace, multiples of real time (> 0; 1 = as the run went in real time).
     pub speed: f64,
     /// The iceoryx2 prefix to publish under; `None`: a fresh one.
@@ -73,8 +72,7 @@ pub fn play(
     if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
         return Err(range("must be a finite number > 0".into()));
     }
-    let dir = RunDir::new(&cfg.dir);
-    let (report, record) = dir.read_record()?;
+    let (report, record) = cfg.dir.read_record()?;
     let hash = config_hash(&cfg.dir)?;
     let dt = report.dt;
     // The whole playback's wall time must be one an instant can reach (no panic, no wrap).

@@ -20,7 +20,7 @@ pub mod place;
 pub mod process;
 pub mod stale;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -137,8 +137,8 @@ pub struct DeliveredCount {
 }
 
 /// Reads the resolved scenario of a run directory.
-pub fn load_run_scenario(dir: &Path) -> Result<Scenario, Error> {
-    Ok(RunDir::new(dir).load_scenario()?)
+pub fn load_run_scenario(dir: &RunDir) -> Result<Scenario, Error> {
+    Ok(dir.load_scenario()?)
 }
 
 /// The run of a child process: from `MUV_RUN` set by the launcher.
@@ -192,20 +192,10 @@ pub fn percentiles(values: &mut [f64]) -> [f64; 3] {
     [at(0.5), at(0.99), values[values.len() - 1]]
 }
 
-/// The physics' summary in the run directory `dir` ([`RunDir::physics_summary`]).
-pub fn physics_summary_path(dir: &Path) -> PathBuf {
-    RunDir::new(dir).physics_summary()
-}
-
-/// The monitor's summary in the run directory `dir` ([`RunDir::monitor_summary`]).
-pub fn monitor_summary_path(dir: &Path) -> PathBuf {
-    RunDir::new(dir).monitor_summary()
-}
-
 /// A stable hash of the resolved scenario, so that a process started with another file refuses
 /// to join the run.
-pub fn config_hash(dir: &Path) -> Result<u64, Error> {
-    let path = RunDir::new(dir).scenario();
+pub fn config_hash(dir: &RunDir) -> Result<u64, Error> {
+    let path = dir.scenario();
     let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
     Ok(scenario_hash(&bytes))
 }

@@ -27,7 +27,7 @@ pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
 #[serde(deny_unknown_fields)]
 pub struct MonitorConfig {
     /// The run directory (receives events.bin and monitor.json).
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// Print a live table of the counts about once a second (real-time runs on a terminal).
     pub live: bool,
 }
@@ -36,7 +36,7 @@ impl RoleConfig for MonitorConfig {
     const ROLE: ProcessRole = ProcessRole::Monitor;
 
     fn file(&self) -> PathBuf {
-        RunDir::new(&self.dir).monitor_config()
+        self.dir.monitor_config()
     }
 }
 
@@ -119,7 +119,7 @@ impl Deliveries {
 /// installs a handler that only records it.
 pub struct MonitorProcess {
     live: bool,
-    dir: PathBuf,
+    dir: RunDir,
     dt: f64,
     icfg: iceoryx2::config::Config,
     counter: Counter,
@@ -295,8 +295,8 @@ impl MonitorProcess {
             .flat_map(|d| d.from.iter().map(|(from, n)| DeliveredCount { from: *from, to: d.to, delivered: *n }))
             .collect();
         self.counter.events.sort();
-        write_bin(&RunDir::new(&self.dir).events_bin(), &self.counter.events)?;
-        runtime::write_json(&runtime::monitor_summary_path(&self.dir), &self.counter.summary)?;
+        write_bin(&self.dir.events_bin(), &self.counter.events)?;
+        runtime::write_json(&self.dir.monitor_summary(), &self.counter.summary)?;
         Ok(std::mem::take(&mut self.counter.summary))
     }
 }

@@ -74,7 +74,7 @@ impl Pacing {
 #[serde(deny_unknown_fields)]
 pub struct PhysicsConfig {
     /// The run directory (holds scenario.toml; receives states.bin and physics.json).
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// Pacing.
     pub pacing: Pacing,
     /// No progress bar.
@@ -93,7 +93,7 @@ impl RoleConfig for PhysicsConfig {
     const ROLE: ProcessRole = ProcessRole::Physics;
 
     fn file(&self) -> PathBuf {
-        RunDir::new(&self.dir).physics_config()
+        self.dir.physics_config()
     }
 }
 
@@ -135,8 +135,8 @@ fn due_at(started: Instant, k: u64, dt: f64, factor: f64) -> Instant {
 }
 
 /// The pid of follower `id` from the launcher's `processes.json`.
-fn follower_pid(dir: &std::path::Path, id: u32) -> Option<i32> {
-    let v: serde_json::Value = runtime::read_json(&RunDir::new(dir).processes()).ok()?;
+fn follower_pid(dir: &RunDir, id: u32) -> Option<i32> {
+    let v: serde_json::Value = runtime::read_json(&dir.processes()).ok()?;
     v["followers"][id.to_string()].as_i64().and_then(|p| i32::try_from(p).ok())
 }
 
@@ -360,7 +360,7 @@ impl Links {
     fn open(
         node: &ipc::IpcNode,
         scenario: &Scenario,
-        dir: &std::path::Path,
+        dir: &RunDir,
         services: &mut ipc::Services,
     ) -> Result<Self, Error> {
         let n = scenario.file.followers.len();
@@ -377,7 +377,7 @@ impl Links {
         };
         if !links.network.is_ideal() {
             let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
-            links.log = Some(BinWriter::create(&RunDir::new(dir).links_bin(), bytes)?);
+            links.log = Some(BinWriter::create(&dir.links_bin(), bytes)?);
             for f in &scenario.file.followers {
                 let service = ipc::open_delivery(node, f.id, n, f.neighbours.len())?;
                 links.publishers.push(ipc::create_publisher(node, &service, RECLAIM_TIMEOUT)?);
@@ -536,7 +536,7 @@ impl Process for PhysicsProcess {
     /// (so that the launcher says so too, rather than that the physics died); `stop` raised
     /// meanwhile is [`Error::InterruptedStarting`].
     fn start(cfg: PhysicsConfig, stop: &AtomicBool) -> Result<Self, Error> {
-        let path = runtime::physics_summary_path(&cfg.dir);
+        let path = cfg.dir.physics_summary();
         PhysicsProcess::join(cfg, stop).inspect_err(|e| {
             let summary = match e {
                 Error::Interrupted { .. } | Error::InterruptedStarting { .. } => {
@@ -869,7 +869,7 @@ impl PhysicsProcess {
         if let Some(t) = thrusters {
             t.finish()?;
         }
-        runtime::write_json(&runtime::physics_summary_path(&cfg.dir), &summary)?;
+        runtime::write_json(&cfg.dir.physics_summary(), &summary)?;
         drop(summary_room);
         result.map(|()| summary)
     }
@@ -918,16 +918,16 @@ impl Recordings {
     /// Creates the recordings of `scenario`'s run in `dir`, with room for the whole run up
     /// front (sparse: allocated a sample at a time, see `reserve_sample`); a killed
     /// physics loses nothing.
-    fn create(dir: &std::path::Path, scenario: &Scenario, params: &FleetParams, plant: &Plant) -> Result<Self, Error> {
+    fn create(dir: &RunDir, scenario: &Scenario, params: &FleetParams, plant: &Plant) -> Result<Self, Error> {
         let n = scenario.file.followers.len();
         let log_bytes = params.steps as usize * (n + 1) * STATE_RECORD_MAX;
-        let log = BinWriter::<StateSample>::create(&RunDir::new(dir).states_bin(), log_bytes)?;
+        let log = BinWriter::<StateSample>::create(&dir.states_bin(), log_bytes)?;
         // The summary's room, taken now: a disk that fills during the run still takes it.
         let summary_room =
-            atomic::reserve(&runtime::physics_summary_path(dir), crate::output::room::physics_summary_size(scenario))?;
+            atomic::reserve(&dir.physics_summary(), crate::output::room::physics_summary_size(scenario))?;
         let thrusters = if plant.has_thruster_faults() {
             let bytes = params.steps as usize * n * THRUST_RECORD_MAX;
-            Some(BinWriter::<ThrustRow>::create(&RunDir::new(dir).thrusters_bin(), bytes)?)
+            Some(BinWriter::<ThrustRow>::create(&dir.thrusters_bin(), bytes)?)
         } else {
             None
         };
@@ -961,7 +961,7 @@ fn await_start(
     };
     match await_hellos(lockstep, ids.to_vec(), monitor_ready, stop, &joining)? {
         Hellos::All => Ok(()),
-        Hellos::Stopped => Err(Error::InterruptedStarting { dir: cfg.dir.display().to_string() }),
+        Hellos::Stopped => Err(Error::InterruptedStarting { dir: cfg.dir.path().display().to_string() }),
         Hellos::TimedOut(pending) => Err(Error::StartupTimeout { pending, after: runtime::STARTUP_TIMEOUT }),
     }
 }
@@ -1077,7 +1077,7 @@ enum Hellos {
 struct Joining<'j> {
     // How long the hellos may go without one more follower joining.
     startup: Duration,
-    dir: &'j std::path::Path,
+    dir: &'j RunDir,
     commands: &'j std::collections::BTreeMap<u32, Vec<String>>,
     timeout: Duration,
     restarted: &'j [(u32, std::process::Child)],
@@ -1112,7 +1112,7 @@ impl Joining<'_> {
     fn check(&self, pending: &[u32], since: Instant) -> Result<(), Error> {
         for &id in pending {
             let Some(command) = self.command(id) else { continue };
-            let log = RunDir::new(self.dir).follower_log(id);
+            let log = self.dir.follower_log(id);
             if let Some(status) = self.ended(id) {
                 let tail = log_tail(&log, 5);
                 return Err(Error::FollowerExited {

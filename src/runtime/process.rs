@@ -8,7 +8,7 @@
 //!
 //! A role is handed its configuration as data, not as flags: whoever starts it writes its
 //! [`RoleConfig`] into the run directory (`roles/`, named by
-//! [`RunDir`](crate::output::run_dir::RunDir)), and the process's one argument says where
+//! [`RunDir`]), and the process's one argument says where
 //! (`muv-follower --config <dir>/roles/follower-2.json`), so `ps`, `pgrep muv-follower` and
 //! `pkill -9 -f 'roles/follower-2.json'` find the process of one vehicle.
 
@@ -23,6 +23,7 @@ use serde::de::DeserializeOwned;
 
 use crate::error::{Error, WakeupError};
 use crate::ipc::{RUN_ENV, RunId};
+use crate::output::run_dir::RunDir;
 use crate::runtime::follower::{Ending, FollowerProcess, Pack, PackConfig, paper_controller};
 use crate::runtime::lifecycle;
 use crate::runtime::monitor::{MonitorConfig, MonitorProcess};
@@ -139,7 +140,7 @@ pub trait RoleConfig: Serialize + DeserializeOwned {
     /// The role whose process it configures.
     const ROLE: ProcessRole;
 
-    /// Its file in its run directory ([`RunDir`](crate::output::run_dir::RunDir) names it).
+    /// Its file in its run directory ([`RunDir`] names it).
     fn file(&self) -> PathBuf;
 
     /// What a configuration must hold besides its fields' types, as the sentence of an error.
@@ -237,19 +238,18 @@ impl FollowerProgram<'_> {
     /// the environment of [`mod@env`], standard output and error appended to `follower-<id>.log`
     /// of the run directory, and what every process of a run gets (the run's prefix, the
     /// parent's death as SIGTERM).
-    pub fn command(&self, run: &RunId, dir: &Path, restart_at: Option<u64>) -> Result<Command, Error> {
+    pub fn command(&self, run: &RunId, dir: &RunDir, restart_at: Option<u64>) -> Result<Command, Error> {
         let id = self.id;
         let (program, args) = self.command.split_first().ok_or(Error::EmptyCommand { follower: id })?;
-        let run_dir = crate::output::run_dir::RunDir::new(dir);
-        let log_path = run_dir.follower_log(id);
+        let log_path = dir.follower_log(id);
         let log =
             std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(Error::io(&log_path))?;
         let err = log.try_clone().map_err(Error::io(&log_path))?;
         let mut cmd = Command::new(program);
         cmd.args(args)
-            .env(env::RUN_DIR, dir)
+            .env(env::RUN_DIR, dir.path())
             .env(env::FOLLOWER, id.to_string())
-            .env(env::SCENARIO, run_dir.scenario())
+            .env(env::SCENARIO, dir.scenario())
             .env(env::WAKEUP, self.wakeup.mechanism.name())
             .env(env::PROTOCOL, crate::ipc::PROTOCOL_VERSION.to_string())
             .env(env::CONTROLLER, self.controller.name())
@@ -380,6 +380,7 @@ mod tests {
 
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("run");
+        let run_dir = RunDir::new(&dir);
         let run = RunId::generate();
         let wakeup = WakeupConfig { mechanism: Wakeup::Sockets, spin: Duration::from_micros(7), rt_priority: Some(3) };
         // The file a command starts its process on, and what it holds.
@@ -391,7 +392,7 @@ mod tests {
             cfg.file()
         }
         let physics = PhysicsConfig {
-            dir: dir.clone(),
+            dir: run_dir.clone(),
             pacing: Pacing::from_flags(Some(0.1 + 0.2), Some(7), None),
             quiet: true,
             faults: FaultPlan {
@@ -407,10 +408,10 @@ mod tests {
         assert_eq!(written(&physics, &run), dir.join("roles/physics.json"));
         let lockstep = PhysicsConfig { pacing: Pacing::from_flags(None, None, Some(9)), ..physics.clone() };
         written(&lockstep, &run);
-        let monitor = MonitorConfig { dir: dir.clone(), live: true };
+        let monitor = MonitorConfig { dir: run_dir.clone(), live: true };
         assert_eq!(written(&monitor, &run), dir.join("roles/monitor.json"));
         let pack = PackConfig {
-            dir: dir.clone(),
+            dir: run_dir,
             ids: vec![3, 1, 4],
             controller: ControllerKind::AfxdoTt,
             restart_at: None,

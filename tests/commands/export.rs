@@ -34,7 +34,8 @@ fn export_reads_back_with_the_poses_of_states_csv() {
     let run_dir = scratch.0.join("run");
     sim(&run_dir);
     let file = scratch.0.join("run.mcap");
-    let summary = export(&run_dir, &file).expect("export");
+    let dir = muv::output::run_dir::RunDir::new(&run_dir);
+    let summary = export(&dir, &file).expect("export");
     let bytes = std::fs::read(&file).expect("mcap file");
 
     // states.csv: per vehicle, its rows in sample order (x, y, z, φ, θ, ψ).
@@ -48,7 +49,7 @@ fn export_reads_back_with_the_poses_of_states_csv() {
         texts.entry(f[1].parse().expect("id")).or_default().push(f[3..6].iter().map(|x| x.to_string()).collect());
     }
     let samples = rows[&0].len();
-    let dt = muv::output::run_dir::RunDir::new(&run_dir).read_report().expect("report").dt;
+    let dt = dir.read_report().expect("report").dt;
     assert_eq!(samples as f64, (5.0 / dt).round(), "5 s of samples");
 
     let mut poses: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();

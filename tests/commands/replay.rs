@@ -28,7 +28,7 @@ fn sim(name: &str, scenario: &str, faults: FaultPlan) -> Scratch {
 
 fn cfg(dir: &Path, follower: u32, overrides: &[&str]) -> ReplayConfig {
     ReplayConfig {
-        dir: dir.to_path_buf(),
+        dir: muv::output::run_dir::RunDir::new(dir),
         follower,
         overrides: overrides.iter().map(|o| o.parse().expect("override")).collect(),
         from_s: None,

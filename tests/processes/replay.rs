@@ -16,7 +16,8 @@ fn replays_bit_for_bit(name: &str, args: &[&str]) {
     let scen = scenario(name);
     muv_into_ok([&["run", scen.to_str().unwrap(), "--set", "scenario.duration=8"], args].concat(), &dir);
     for id in 1..=4 {
-        let cfg = ReplayConfig { dir: dir.clone(), follower: id, overrides: Vec::new(), from_s: None, to_s: None };
+        let run = muv::output::run_dir::RunDir::new(&dir);
+        let cfg = ReplayConfig { dir: run, follower: id, overrides: Vec::new(), from_s: None, to_s: None };
         let o = replay(&cfg).unwrap();
         assert!(o.samples > 0, "{name} F{id}: nothing replayed");
         assert!(o.identical(), "{name} {args:?} F{id}: {} samples differ from {:?}", o.differing, o.first_divergent);

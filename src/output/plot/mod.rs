@@ -52,7 +52,7 @@ use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
 use crate::record::RecordError;
-use crate::run_dir::{RunDir, RunDirError};
+use crate::run_dir::RunDirError;
 use figures::{errors, events, links, thrusters, trajectory};
 pub use figures::{loss, replay, tradeoff};
 pub use run::{Run, Track};
@@ -256,7 +256,7 @@ pub fn plot_run(dir: &Path, compare: Option<&Path>) -> Result<Vec<PathBuf>, Plot
     init_font()?;
     let run = Run::load(dir)?;
     let other = compare.map(Run::load).transpose()?;
-    let out = RunDir::new(dir).figures();
+    let out = run.dir.figures();
     std::fs::create_dir_all(&out).map_err(|source| PlotError::Io { path: out.clone(), source })?;
     let ids = run.ids();
     let mut figs = vec![Fig::Traj3d, Fig::TrajXy, Fig::TrajXz, Fig::TrajYz, Fig::EtaErrors, Fig::NuErrors];

@@ -5,7 +5,7 @@
 //! (the trajectories) streams the recordings again when it is drawn.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 
 use super::series::{Reducer, Seg};
@@ -56,7 +56,7 @@ pub struct FollowerSeries {
 #[derive(Debug)]
 pub struct Run {
     /// The directory.
-    pub dir: PathBuf,
+    pub dir: RunDir,
     /// `report.json`.
     pub report: Report,
     /// Per vehicle, leader first, then in order of appearance in `states.bin`.
@@ -133,7 +133,7 @@ impl Run {
             Vec::new()
         };
         let mut run = Run {
-            dir: dir.into(),
+            dir: run_dir,
             report,
             tracks: Vec::new(),
             followers: Vec::new(),
@@ -150,8 +150,8 @@ impl Run {
         // not of this run): then the series are read again on the axis they need.
         let mut x = time_axis(run.report.duration_s, None, run.dt());
         for _ in 0..2 {
-            run.read_followers(&run_dir, x)?;
-            run.read_states(&run_dir, x)?;
+            run.read_followers(x)?;
+            run.read_states(x)?;
             if run.t_range() == x {
                 break;
             }
@@ -162,7 +162,8 @@ impl Run {
 
     /// Every follower's series, in one pass over each `follower-<id>.bin`; the events too when
     /// the run has no `events.bin` (a monitor that died): from the followers' flags.
-    fn read_followers(&mut self, run_dir: &RunDir, x: (f64, f64)) -> Result<(), PlotError> {
+    fn read_followers(&mut self, x: (f64, f64)) -> Result<(), PlotError> {
+        let run_dir = &self.dir;
         let dt = self.dt();
         let errors = Fig::EtaErrors.panel_columns(0, 0);
         let gamma = Fig::GammaHat.first_panel_columns();
@@ -217,7 +218,7 @@ impl Run {
 
     /// The vehicles of `states.bin`, the trajectories' ranges, whether the followers feel one
     /// disturbance, and each follower's ‖f‖, in one pass.
-    fn read_states(&mut self, run_dir: &RunDir, x: (f64, f64)) -> Result<(), PlotError> {
+    fn read_states(&mut self, x: (f64, f64)) -> Result<(), PlotError> {
         let gamma = Fig::GammaHat.first_panel_columns();
         let follower: BTreeMap<u32, usize> = self.followers.iter().enumerate().map(|(i, f)| (f.id, i)).collect();
         let mut norms: Vec<Reducer> = self.followers.iter().map(|_| Reducer::new(self.dt(), x, gamma)).collect();
@@ -229,7 +230,7 @@ impl Run {
         let mut same = true;
         let mut positions = Some(Vec::new());
         let room = POSITIONS_BYTES / std::mem::size_of::<Position>();
-        self.for_each_state_of(run_dir, |s| {
+        self.for_each_state_of(|s| {
             if let Some(p) = positions.as_mut() {
                 if p.len() < room {
                     p.push(Position { step: s.step, id: s.id, eta: [s.eta[0], s.eta[1], s.eta[2]] });
@@ -270,8 +271,8 @@ impl Run {
         Ok(())
     }
 
-    fn for_each_state_of(&self, run_dir: &RunDir, mut f: impl FnMut(&StateSample)) -> Result<(), PlotError> {
-        let path = run_dir.states_bin();
+    fn for_each_state_of(&self, mut f: impl FnMut(&StateSample)) -> Result<(), PlotError> {
+        let path = self.dir.states_bin();
         for s in Records::<StateSample>::open(&path).map_err(|e| record_err(&path, e))? {
             f(&s.map_err(|e| record_err(&path, e))?);
         }
@@ -282,7 +283,7 @@ impl Run {
     /// cannot return a [`PlotError`]: a failure is kept for [`Run::take_failure`] and `false`
     /// returned.
     pub(super) fn stream_states(&self, f: impl FnMut(&StateSample)) -> bool {
-        self.keep_failure(self.for_each_state_of(&RunDir::new(&self.dir), f))
+        self.keep_failure(self.for_each_state_of(f))
     }
 
     /// Every state's step, vehicle and position (η₁…η₃; its other fields 0), in file order,
@@ -309,7 +310,7 @@ impl Run {
     /// Every sample of `follower-<id>.bin`, in file order, given to `f` (failures as
     /// [`Run::stream_states`]).
     pub(super) fn stream_follower(&self, id: u32, mut f: impl FnMut(&FollowerSample)) -> Result<(), PlotError> {
-        let path = RunDir::new(&self.dir).follower_bin(id);
+        let path = self.dir.follower_bin(id);
         for s in Records::<FollowerSample>::open(&path).map_err(|e| record_err(&path, e))? {
             f(&s.map_err(|e| record_err(&path, e))?);
         }

@@ -14,7 +14,7 @@
 //! stops), and a run whose launcher is gone (its liveliness token lost) is ended here too.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use std::process::Child;
 use std::sync::Arc;
@@ -157,7 +157,7 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
                 "muv agent {}: run {}: its launcher is gone; ending its followers (their recordings stay in {})",
                 cfg.name,
                 r.name,
-                r.dir.display()
+                r.dir.path().display()
             );
             r.finish(Ending::Orphaned);
         }
@@ -167,7 +167,7 @@ pub fn run(cfg: &AgentConfig, stop: &AtomicBool) -> Result<(), Error> {
             "muv agent {}: run {}: stopped; its followers' recordings stay in {}",
             cfg.name,
             r.name,
-            r.dir.display()
+            r.dir.path().display()
         );
         r.finish(Ending::Stopped);
     }
@@ -221,7 +221,7 @@ enum Ending {
 struct AgentRun {
     name: String,
     run: RunId,
-    dir: PathBuf,
+    dir: RunDir,
     children: Vec<(u32, Child, Option<zenoh::liveliness::LivelinessToken>)>,
     quit: Arc<AtomicBool>,
     threads: Vec<JoinHandle<Result<(), Error>>>,
@@ -264,9 +264,9 @@ impl AgentRun {
         if runs.iter().any(|r| r.name == req.run) {
             return Err(other(format!("run {} is served here already", req.run)));
         }
-        let dir = work.join(&req.run);
+        let dir = RunDir::new(work.join(&req.run));
         let refuse = |why: Refusal| {
-            let _ = std::fs::remove_dir_all(&dir);
+            let _ = std::fs::remove_dir_all(dir.path());
             Err(why)
         };
         let scenario = match write_scenario(&dir, req) {
@@ -306,7 +306,7 @@ impl AgentRun {
         session: &zenoh::Session,
         cfg: &AgentConfig,
         req: &StartRequest,
-        dir: PathBuf,
+        dir: RunDir,
         scenario: Scenario,
         placed: Placed,
     ) -> Result<Self, String> {
@@ -460,12 +460,11 @@ impl AgentRun {
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
-        let run_dir = RunDir::new(&self.dir);
         let recordings = self
             .children
             .iter()
             .filter_map(|(id, _, _)| {
-                let path = run_dir.follower_bin(*id);
+                let path = self.dir.follower_bin(*id);
                 crate::output::record::trim(&path).ok()?;
                 std::fs::read(&path).ok().map(|bytes| (*id, bytes))
             })
@@ -473,11 +472,11 @@ impl AgentRun {
         let logs = self
             .programs
             .iter()
-            .filter_map(|id| std::fs::read(run_dir.follower_log(*id)).ok().map(|bytes| (*id, bytes)))
+            .filter_map(|id| std::fs::read(self.dir.follower_log(*id)).ok().map(|bytes| (*id, bytes)))
             .collect();
         remove_domain(&self.run);
         if matches!(ending, Ending::Asked | Ending::Refused) {
-            let _ = std::fs::remove_dir_all(&self.dir);
+            let _ = std::fs::remove_dir_all(self.dir.path());
         }
         Finished::Files { recordings, logs }
     }
@@ -512,9 +511,9 @@ fn remove_domain(run: &RunId) {
 
 /// Writes the run's scenario and vehicle files into `dir` and loads them as a follower will;
 /// refuses a scenario this muv resolves to another text (another version).
-fn write_scenario(dir: &Path, req: &StartRequest) -> Result<Scenario, String> {
+fn write_scenario(run_dir: &RunDir, req: &StartRequest) -> Result<Scenario, String> {
+    let dir = run_dir.path();
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-    let run_dir = RunDir::new(dir);
     for (path, text) in [(run_dir.scenario(), &req.scenario_toml), (run_dir.vehicle(), &req.vehicle_toml)] {
         crate::output::atomic::write(&path, text.as_bytes()).map_err(|e| format!("cannot write it: {e}"))?;
     }

@@ -10,7 +10,6 @@
 //!   death (the node goes when the follower's liveliness token does) exactly as for a local one.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
@@ -139,7 +138,7 @@ pub struct RunRequest<'a> {
     /// The run's prefix on this host.
     pub run: &'a RunId,
     /// The run directory (its scenario.toml and vehicle.toml are sent).
-    pub dir: &'a Path,
+    pub dir: &'a RunDir,
     /// The resolved scenario.
     pub scenario: &'a Scenario,
     /// The law of every follower.
@@ -158,9 +157,8 @@ impl Connected {
         let Connected { session, placement, authenticated } = self;
         let run = req.run.name().to_owned();
         let token = session.liveliness().declare_token(key::launcher(&run)).wait().map_err(zerr("declare the run"))?;
-        let run_dir = RunDir::new(req.dir);
         let read = |p: std::path::PathBuf| std::fs::read_to_string(&p).map_err(Error::io(&p));
-        let (scenario_toml, vehicle_toml) = (read(run_dir.scenario())?, read(run_dir.vehicle())?);
+        let (scenario_toml, vehicle_toml) = (read(req.dir.scenario())?, read(req.dir.vehicle())?);
         let hash = crate::runtime::config_hash(req.dir)?;
         let by_agent = placement.by_agent();
         let mut agents = Vec::new();
@@ -651,8 +649,7 @@ impl Bridge {
     /// directory, stops the threads and says what crossed hosts, and which agents handed back
     /// nothing and why (agent name → reason: an agent that is gone leaves no recording here,
     /// and the report says so of each of its followers).
-    pub fn finish(self, dir: &Path) -> Result<(Vec<HostReport>, BTreeMap<String, String>), Error> {
-        let run_dir = RunDir::new(dir);
+    pub fn finish(self, run_dir: &RunDir) -> Result<(Vec<HostReport>, BTreeMap<String, String>), Error> {
         let mut unanswered = BTreeMap::new();
         for a in &self.agents {
             let answer =

@@ -162,7 +162,7 @@ pub(in crate::plot) fn compare<DB: DrawingBackend>(
     divergence_mark(&other.report, &mut faults, &mut fault_legend);
     let name = |r: &Run| {
         if run.report.controller == other.report.controller {
-            let dir = r.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let dir = r.dir.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             format!("{} ({dir})", r.report.controller)
         } else {
             r.report.controller.to_string()
