@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 
 use crate::error::Error;
 use crate::output::report::{FaultKind, Report, SCHEMA};
-use crate::output::run_dir::{RunDir, Runner};
+use crate::output::run_dir::{RunDir, RunDirError, Runner};
 use crate::output::{comm, table};
 
-/// The report of the run in `dir`: read, or rebuilt (said on stderr) when its `muv run`
-/// launcher or its `muv sim` died before writing it.
+/// The report of the run in `dir`: read as [`RunDir::read_report`] reads it, or rebuilt (said on
+/// stderr) when its `muv run` launcher or its `muv sim` died before writing it.
 pub fn read_or_rebuild(dir: &Path) -> Result<Report, Error> {
     let run_dir = RunDir::new(dir);
     match run_dir.unfinished() {
@@ -35,27 +35,30 @@ pub fn read_or_rebuild(dir: &Path) -> Result<Report, Error> {
             Ok(report)
         }
         None => {
-            let path = run_dir.report();
-            let bytes = std::fs::read(&path).map_err(|_| Error::NotAReport {
+            // Missing (the directory too) or unreadable: `muv report` says it in its own words.
+            let bytes = run_dir.report_bytes().map_err(|_| Error::NotAReport {
                 path: dir.display().to_string(),
                 why: "not a run directory (no report.json)".into(),
             })?;
-            // A file cut inside a character is still a broken report, not a missing one.
+            // Read as text, bytes that are not UTF-8 replaced: a file cut inside a character is
+            // still a broken report, not a missing one, and one with a stray byte in a name prints.
             let text = String::from_utf8_lossy(&bytes);
-            serde_json::from_str(&text).map_err(|e| not_a_report(&path, &text, e))
+            run_dir.decode_report(text.as_bytes()).map_err(|e| match e {
+                RunDirError::BadReport { path, reason, schema } => not_a_report(&path, schema, reason),
+                other => other.into(),
+            })
         }
     }
 }
 
-/// The error of a `report.json` that does not parse: one of another schema (an older muv's)
-/// says so and where the changes are listed, rather than which field is missing.
-fn not_a_report(path: &Path, text: &str, e: serde_json::Error) -> Error {
-    let value: Option<serde_json::Value> = serde_json::from_str(text).ok();
-    let why = match value.as_ref().and_then(|v| v.get("schema")).and_then(|s| s.as_str()) {
+/// The error of a `report.json` that does not decode (`reason`): one of another schema (an
+/// older muv's) says so and where the changes are listed, rather than which field is missing.
+fn not_a_report(path: &Path, schema: Option<String>, reason: String) -> Error {
+    let why = match schema {
         Some(schema) if schema != SCHEMA => {
             format!("schema {schema}; this muv reads {SCHEMA} (docs/report.md lists the changes)")
         }
-        _ => format!("not a {SCHEMA} file: {e}"),
+        _ => format!("not a {SCHEMA} file: {reason}"),
     };
     Error::NotAReport { path: path.display().to_string(), why }
 }

@@ -72,6 +72,17 @@ pub enum RunDirError {
         /// What ran it.
         runner: Runner,
     },
+    /// `report.json` does not decode (cut, foreign, or another muv's): said as [`Self::Format`]
+    /// is, with the schema the file names kept for a command that explains schemas.
+    #[error("{}: {reason}", .path.display())]
+    BadReport {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+        /// The `schema` it names, if it parses as JSON with one.
+        schema: Option<String>,
+    },
     /// A file of the run could not be decoded.
     #[error("{}: {reason}", .path.display())]
     Format {
@@ -120,6 +131,7 @@ impl RunDirError {
                 | RunDirError::NoRoom(_)
                 | RunDirError::NotARun { .. }
                 | RunDirError::Unfinished { .. }
+                | RunDirError::BadReport { .. }
                 | RunDirError::Format { .. }
                 | RunDirError::Scenario(_)
         )
@@ -438,8 +450,15 @@ impl RunDir {
 
     /// Reads `report.json`: [`RunDirError::NotARun`] when the directory or the file is missing
     /// ([`RunDirError::Unfinished`] when the directory is a run killed before its end),
-    /// [`RunDirError::Format`] when it does not decode.
+    /// [`RunDirError::BadReport`] when it does not decode.
     pub fn read_report(&self) -> Result<Report, RunDirError> {
+        // A cut or foreign file is the user's to fix, whether it breaks UTF-8 or only JSON.
+        self.decode_report(&self.report_bytes()?)
+    }
+
+    /// The bytes of `report.json`, read as [`Self::read_report`] reads them (and failing as it
+    /// does but for the decoding).
+    pub fn report_bytes(&self) -> Result<Vec<u8>, RunDirError> {
         let not_a_run = |reason: &str| RunDirError::NotARun { path: self.path.clone(), reason: reason.into() };
         if !self.path.is_dir() {
             return Err(not_a_run("no such directory"));
@@ -451,11 +470,17 @@ impl RunDir {
                 None => not_a_run("no report.json"),
             });
         }
-        let bytes = std::fs::read(&path).map_err(RunDirError::io(&path))?;
-        // A cut or foreign file is the user's to fix, whether it breaks UTF-8 or only JSON.
-        let report: Report = serde_json::from_slice(&bytes)
-            .map_err(|e| RunDirError::Format { path: path.clone(), reason: e.to_string() })?;
-        Ok(report)
+        std::fs::read(&path).map_err(RunDirError::io(&path))
+    }
+
+    /// Decodes `bytes` as this directory's `report.json`: [`RunDirError::BadReport`], with the
+    /// schema they name, when they are no report this muv reads.
+    pub fn decode_report(&self, bytes: &[u8]) -> Result<Report, RunDirError> {
+        serde_json::from_slice(bytes).map_err(|e| {
+            let value: Option<serde_json::Value> = serde_json::from_slice(bytes).ok();
+            let schema = value.as_ref().and_then(|v| v.get("schema")).and_then(|s| s.as_str()).map(str::to_owned);
+            RunDirError::BadReport { path: self.report(), reason: e.to_string(), schema }
+        })
     }
 }
 
@@ -662,5 +687,24 @@ mod tests {
     fn a_run_that_does_not_fit_is_the_users_to_fix() {
         let e = crate::room::NoRoom { scenario: "helix.toml".into(), samples: 1, vehicles: 2, what: "need".into() };
         assert!(RunDirError::from(e).is_usage());
+    }
+
+    /// A report.json that does not decode keeps the schema it names, for `muv report` to say
+    /// that it is another muv's; a cut one names none.
+    #[test]
+    fn a_report_that_does_not_decode_keeps_the_schema_it_names() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = RunDir::new(tmp.path());
+        let schema = |text: &str| {
+            std::fs::write(run.report(), text).unwrap();
+            let e = run.read_report().unwrap_err();
+            assert!(e.is_usage() && e.to_string().contains("report.json"), "{e}");
+            match e {
+                RunDirError::BadReport { schema, .. } => schema,
+                other => panic!("{other:?}"),
+            }
+        };
+        assert_eq!(schema(r#"{"schema": "muv-report/1"}"#), Some("muv-report/1".into()));
+        assert_eq!(schema(r#"{"schema": "muv-report/1""#), None);
     }
 }

@@ -120,7 +120,9 @@ impl From<RunDirError> for PlotError {
     fn from(e: RunDirError) -> Self {
         match e {
             RunDirError::NotARun { path, reason } => PlotError::NotARun { path, reason },
-            RunDirError::Format { path, reason } => PlotError::Format { path, reason },
+            RunDirError::Format { path, reason } | RunDirError::BadReport { path, reason, .. } => {
+                PlotError::Format { path, reason }
+            }
             RunDirError::Io { path, source } => PlotError::Io { path, source },
             other => PlotError::RunDir(other),
         }
