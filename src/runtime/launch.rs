@@ -17,6 +17,7 @@ use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 use crate::paper::math::Num;
 use crate::runtime::follower::PackConfig;
+use crate::runtime::lifecycle::{self, Process};
 use crate::runtime::monitor::MonitorConfig;
 use crate::runtime::physics::{Pacing, PhysicsConfig};
 use crate::runtime::process::RoleConfig;
@@ -182,13 +183,13 @@ fn check_pack(cfg: &RunConfig) -> Result<(), PackError> {
     Ok(())
 }
 
-/// The launcher of a `muv run`: [`Launcher::start`] validates, prepares the run directory and
-/// spawns every process, [`Launcher::step`] is one poll of the children (forwarding a stop to
-/// the physics), [`Launcher::stop`] reaps them, removes the run's shared memory and gathers
-/// the run directory.
+/// The launcher of a `muv run`, a [`Process`] run by the loop every role runs by
+/// ([`lifecycle::run`]): [`Process::start`] validates, prepares the run directory and spawns
+/// every process, [`Process::step`] is one poll of the children (forwarding a stop to the
+/// physics), [`Process::stop`] reaps them, removes the run's shared memory and gathers the run
+/// directory, or, after a step that failed, aborts the run.
 pub struct Launcher<'a> {
     cfg: &'a RunConfig,
-    stop: &'a AtomicBool,
     scenario: Scenario,
     dir: RunDir,
     run: RunId,
@@ -209,14 +210,19 @@ pub struct Launcher<'a> {
     _lock: stale::RunLock,
 }
 
-impl<'a> Launcher<'a> {
+/// The launcher heeds a stop in its step (it passes it to the physics, which ends the run), so
+/// the loop's own check of one stays off ([`Process::ON_STOP`] is `None`).
+impl<'a> Process for Launcher<'a> {
+    type Config = &'a RunConfig;
+    /// How the physics' process ended (`None` if that cannot be known).
+    type Ending = Option<ExitStatus>;
+    type Summary = RunOutcome;
+    type Error = Error;
+
     /// Validates the request (bad input stops here, before any process or file exists),
     /// prepares the run directory, removes what runs killed earlier left, and starts the
     /// physics, the monitor and every follower; `processes.json` says which pid is which.
-    ///
-    /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
-    /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
-    pub fn start(cfg: &'a RunConfig, stop: &'a AtomicBool) -> Result<Self, Error> {
+    fn start(cfg: &'a RunConfig, _stop: &AtomicBool) -> Result<Self, Error> {
         let mut scenario = Scenario::load(&cfg.scenario, &cfg.overrides)?;
         check_pacing(cfg, &scenario)?;
         cfg.faults.validate(&scenario)?;
@@ -282,7 +288,6 @@ impl<'a> Launcher<'a> {
         write_processes(cfg, &scenario, &run_dir, &run, &children, remote)?;
         Ok(Launcher {
             cfg,
-            stop,
             scenario,
             dir: run_dir,
             run,
@@ -298,11 +303,12 @@ impl<'a> Launcher<'a> {
         })
     }
 
-    /// One poll of the children: a stop raised is forwarded to the physics (once), the
+    /// One poll of the children: a `stop` raised (by the binary's signal handler: SIGINT,
+    /// SIGTERM, SIGHUP) is forwarded to the physics (once), which ends the run cleanly; the
     /// monitor's end is noted, and the physics' end ends the run ([`Flow::Done`] with its exit
     /// status, `None` if it cannot be known).
-    pub fn step(&mut self) -> Result<Flow<Option<ExitStatus>>, Error> {
-        if self.stop.load(Ordering::SeqCst) && !self.interrupted {
+    fn step(&mut self, stop: &AtomicBool) -> Result<Flow<Option<ExitStatus>>, Error> {
+        if stop.load(Ordering::SeqCst) && !self.interrupted {
             self.interrupted = true;
             interrupt(&self.children.physics);
         }
@@ -320,9 +326,23 @@ impl<'a> Launcher<'a> {
         }
     }
 
+    /// Ends the run: gathered once the physics ended (`finish`), aborted after a step that
+    /// failed (`abort`: the error is the run's).
+    fn stop(self, ended: Result<Option<ExitStatus>, Error>) -> Result<RunOutcome, Error> {
+        match ended {
+            Ok(physics_status) => self.finish(physics_status),
+            Err(e) => {
+                self.abort();
+                Err(e)
+            }
+        }
+    }
+}
+
+impl Launcher<'_> {
     /// Ends a run that cannot go on (the launcher failed): stops the physics, reaps every
     /// child and removes the run's shared memory. No report is gathered.
-    pub fn abort(mut self) {
+    fn abort(mut self) {
         interrupt(&self.children.physics);
         self.children.reap(SHUTDOWN_GRACE);
         let _ = ipc::remove_run_files(self.run.prefix());
@@ -332,7 +352,7 @@ impl<'a> Launcher<'a> {
     /// what the run left in shared memory, gathers the run directory (report.json and the CSV
     /// files) and says how it went. A physics that failed or died is an error
     /// ([`Error::PhysicsFailed`]) once the run is gathered, unless the run was interrupted.
-    pub fn stop(mut self, physics_status: Option<ExitStatus>) -> Result<RunOutcome, Error> {
+    fn finish(mut self, physics_status: Option<ExitStatus>) -> Result<RunOutcome, Error> {
         self.children.reap(SHUTDOWN_GRACE);
         // The remote followers' recordings come back before anything is read; the bridge's
         // nodes go before the run's files do.
@@ -527,24 +547,13 @@ fn remote_processes(agents: &[crate::runtime::hosts::bridge::RemoteAgent]) -> se
     serde_json::Value::Object(out)
 }
 
-/// Runs a scenario as separate processes and writes its run directory: [`Launcher::start`],
-/// [`Launcher::step`] until the physics ends, [`Launcher::stop`].
+/// Runs a scenario as separate processes and writes its run directory: the [`Launcher`] from
+/// its start, through its steps until the physics ends, to its stop.
 ///
 /// `stop` is raised by the binary's signal handler (SIGINT, SIGTERM, SIGHUP): the launcher
 /// passes the stop to the physics, which ends the run cleanly, and still gathers the report.
 pub fn run(cfg: &RunConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
-    let mut launcher = Launcher::start(cfg, stop)?;
-    let physics_status = loop {
-        match launcher.step() {
-            Ok(Flow::Continue) => {}
-            Ok(Flow::Done(status)) => break status,
-            Err(e) => {
-                launcher.abort();
-                return Err(e);
-            }
-        }
-    };
-    launcher.stop(physics_status)
+    lifecycle::run::<Launcher>(cfg, stop)
 }
 
 /// What the launcher knows at the end of a run with followers on agents: what crossed to and

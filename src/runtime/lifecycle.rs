@@ -3,10 +3,11 @@
 //! steps, for the process that heeds one), then [`Process::stop`], which is handed how the
 //! steps ended, an error included, and says what the process leaves.
 //!
-//! The physics, a follower, a pack of followers and the monitor are processes
+//! The physics, a follower, a pack of followers, the monitor and the launcher are processes
 //! ([`PhysicsProcess`](super::physics::PhysicsProcess),
 //! [`FollowerProcess`](super::follower::FollowerProcess), [`Pack`](super::follower::Pack),
-//! [`MonitorProcess`](super::monitor::MonitorProcess)); [`run`] is the loop of each.
+//! [`MonitorProcess`](super::monitor::MonitorProcess),
+//! [`Launcher`](super::launch::Launcher)); [`run`] is the loop of each.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
