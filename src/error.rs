@@ -232,6 +232,9 @@ pub enum Error {
     #[cfg(feature = "hosts")]
     #[error(transparent)]
     Hosts(#[from] crate::net::HostError),
+    /// The live view (`--foxglove`) cannot serve as asked.
+    #[error(transparent)]
+    Foxglove(#[from] FoxgloveError),
     /// A run directory could not be prepared, written or read.
     #[error(transparent)]
     RunDir(#[from] RunDirError),
@@ -433,6 +436,7 @@ impl Error {
             // `muv report`.
             Error::Plot(e) if e.is_usage() => EXIT_USAGE,
             Error::Export(e) if e.is_usage() => EXIT_USAGE,
+            Error::Foxglove(e) if e.is_usage() => EXIT_USAGE,
             #[cfg(feature = "hosts")]
             Error::Hosts(e) if e.is_usage() => EXIT_USAGE,
             Error::Diverged(_) => EXIT_DIVERGED,
@@ -937,4 +941,44 @@ pub enum AgentNameError {
         /// The name.
         name: String,
     },
+}
+
+/// Why the live view (`muv run --foxglove`, `muv replay --live --foxglove`) cannot serve.
+#[derive(Debug, thiserror::Error)]
+pub enum FoxgloveError {
+    /// `--foxglove` in a muv built without the feature.
+    #[error(
+        "--foxglove: this muv was built without the `foxglove` feature; build it with \
+         `cargo build --release --features foxglove`"
+    )]
+    NoFeature,
+    /// An address that is no HOST:PORT.
+    #[error("--foxglove {given}: {why}")]
+    BadAddress {
+        /// What was given.
+        given: String,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// The address cannot be bound (a port in use, a host not of this machine).
+    #[error("--foxglove: cannot listen on {address}: {reason}")]
+    Bind {
+        /// HOST:PORT.
+        address: String,
+        /// The system's reason.
+        reason: String,
+    },
+    /// The server failed while serving.
+    #[error("the foxglove server: {reason}")]
+    Serve {
+        /// Why.
+        reason: String,
+    },
+}
+
+impl FoxgloveError {
+    /// Whether the user can fix it (exit code 2): all but a failure while serving.
+    pub fn is_usage(&self) -> bool {
+        !matches!(self, FoxgloveError::Serve { .. })
+    }
 }

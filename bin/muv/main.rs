@@ -187,6 +187,11 @@ struct MultiArgs {
     /// refused (naming it), ms [default: 10000].
     #[arg(long, value_name = "MS")]
     join_timeout_ms: Option<u64>,
+    /// Serve the run live to Foxglove (open `ws://HOST:PORT` in the app; layout
+    /// docs/foxglove-layout.json) [default: 127.0.0.1:8765; port 0: any free one, printed on
+    /// stderr]. A viewer only watches: it cannot slow the run. Needs `--features foxglove`.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = muv::runtime::foxglove::DEFAULT_ADDRESS)]
+    foxglove: Option<String>,
 }
 
 /// `muv agent`.
@@ -277,6 +282,7 @@ impl MultiArgs {
                 },
                 pack: self.pack,
                 join_timeout_ms: self.join_timeout_ms,
+                foxglove: self.foxglove.clone(),
             },
             guard,
         ))

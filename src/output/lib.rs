@@ -19,6 +19,7 @@
 #![warn(missing_docs)]
 
 pub mod atomic;
+pub mod channels;
 pub mod comm;
 pub mod digest;
 pub mod error;

@@ -66,6 +66,8 @@ pub struct RunConfig {
     /// How long a follower program of the user's may take to join the run (its first hello),
     /// ms (`None`: [`JOIN_TIMEOUT`](crate::runtime::physics::JOIN_TIMEOUT)).
     pub join_timeout_ms: Option<u64>,
+    /// Serve the run to Foxglove on this HOST:PORT (`--foxglove`; port 0: any free one).
+    pub foxglove: Option<String>,
 }
 
 /// The children of a run.
@@ -124,6 +126,17 @@ fn physics_config(cfg: &RunConfig, dir: &Path, live: bool) -> PhysicsConfig {
         wakeup: cfg.wakeup,
         join_timeout: runtime::physics::join_timeout(cfg.join_timeout_ms),
     }
+}
+
+/// `--foxglove`: a muv with the feature, an address, one that binds now (a port in use stops
+/// the run before anything exists; the monitor binds it again a moment later).
+fn check_foxglove(cfg: &RunConfig) -> Result<(), Error> {
+    let Some(address) = &cfg.foxglove else { return Ok(()) };
+    if !cfg!(feature = "foxglove") {
+        return Err(crate::error::FoxgloveError::NoFeature.into());
+    }
+    let (host, port) = crate::runtime::foxglove::parse_address(address)?;
+    Ok(crate::runtime::foxglove::check_address(&host, port)?)
 }
 
 /// The longest `--deadline-ms` and `--hang-limit-ms`: a day of waiting for one follower.
@@ -226,6 +239,7 @@ impl<'a> Launcher<'a> {
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
         check_pack(cfg)?;
         crate::runtime::process::check_rt_priority(&cfg.wakeup)?;
+        check_foxglove(cfg)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
         // engine finds them in its scenario.
         cfg.faults.into_scenario(&mut scenario);
@@ -422,7 +436,20 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &Path, run: &RunId)
     // In real time on a terminal the monitor's live table replaces the progress bar.
     let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let physics = spawn(&physics_config(cfg, dir, live), run)?;
-    let monitor = spawn(&MonitorConfig { dir: dir.to_path_buf(), live }, run)?;
+    let foxglove = match &cfg.foxglove {
+        Some(address) => {
+            let (host, port) = crate::runtime::foxglove::parse_address(address)?;
+            Some(crate::runtime::foxglove::FoxgloveConfig {
+                host,
+                port,
+                controller: cfg.controller,
+                kills: cfg.faults.kills.clone(),
+                restarts: cfg.faults.restarts.clone(),
+            })
+        }
+        None => None,
+    };
+    let monitor = spawn(&MonitorConfig { dir: dir.to_path_buf(), live, foxglove }, run)?;
     let mut children = Children { physics, monitor, followers: vec![] };
     // Followers placed on agents are started there, by their agents.
     let here: Vec<u32> =
@@ -892,6 +919,7 @@ pub fn rebuild(dir: &Path) -> Result<Report, Error> {
         placement: crate::runtime::place::Placement::default(),
         pack: processes["pack"].as_u64().map_or(1, |p| p as usize),
         join_timeout_ms: None,
+        foxglove: None,
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let wall_s = run_dir::seconds_between(&RunDir::new(dir).processes(), &RunDir::new(dir).states_bin());

@@ -9,6 +9,7 @@
 
 pub mod controller;
 pub mod follower;
+pub mod foxglove;
 #[cfg(feature = "hosts")]
 pub mod hosts;
 pub mod launch;

@@ -30,6 +30,9 @@ pub struct MonitorConfig {
     pub dir: PathBuf,
     /// Print a live table of the counts about once a second (real-time runs on a terminal).
     pub live: bool,
+    /// Serve the run to Foxglove (`--foxglove`; the `foxglove` feature).
+    #[serde(default)]
+    pub foxglove: Option<crate::runtime::foxglove::FoxgloveConfig>,
 }
 
 impl RoleConfig for MonitorConfig {
@@ -126,7 +129,10 @@ pub struct MonitorProcess {
     subs: Vec<Sub<ThrustMsg>>,
     deliveries: Vec<Deliveries>,
     control: Sub<ControlMsg>,
-    clock: Sub<ipc::StateMsg>,
+    // The leader's state, for the live table; the live view reads it instead when it runs.
+    clock: Option<Sub<ipc::StateMsg>>,
+    #[cfg(feature = "foxglove")]
+    view: Option<crate::runtime::foxglove::LiveView>,
     // The live table: the sample shown, the lines drawn, when, and the counts then.
     step: u64,
     drawn_lines: usize,
@@ -184,6 +190,16 @@ impl MonitorProcess {
         // Before the thrust services: the physics starts once the monitor is on those, and by
         // then it is on these too.
         let mut deliveries = Vec::new();
+        #[cfg(not(feature = "foxglove"))]
+        if cfg.foxglove.is_some() {
+            return Err(crate::error::FoxgloveError::NoFeature.into());
+        }
+        // Also before the thrust services, for the same reason: the live view's states.
+        #[cfg(feature = "foxglove")]
+        let view = match &cfg.foxglove {
+            Some(f) => Some(crate::runtime::foxglove::LiveView::start(f, &scenario, &node, &mut services)?),
+            None => None,
+        };
         if !scenario.network().is_ideal() {
             for f in &scenario.file.followers {
                 let service = ipc::open_delivery(&node, f.id, n, f.neighbours.len())?;
@@ -203,9 +219,16 @@ impl MonitorProcess {
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.control = Some(control_service);
         // The leader's state tells the live table which sample the run is at.
-        let clock_service = ipc::open_state(&node, 0, n)?;
-        let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT)?;
-        services.states.push(clock_service);
+        // (The live view subscribes to every state: a second subscriber here would take a slot
+        // of the leader's service that a restarted follower may need.)
+        let clock = if cfg.foxglove.is_none() {
+            let clock_service = ipc::open_state(&node, 0, n)?;
+            let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT)?;
+            services.states.push(clock_service);
+            Some(clock)
+        } else {
+            None
+        };
         Ok(MonitorProcess {
             live: cfg.live,
             dir: cfg.dir.clone(),
@@ -216,6 +239,8 @@ impl MonitorProcess {
             deliveries,
             control,
             clock,
+            #[cfg(feature = "foxglove")]
+            view,
             step: 0,
             drawn_lines: 0,
             last_draw: Instant::now(),
@@ -233,8 +258,14 @@ impl MonitorProcess {
     /// POLL, which costs the run nothing, where waking it on every sample cost ~9 µs a sample.
     fn poll(&mut self) -> Result<Flow, Error> {
         std::thread::sleep(POLL);
+        // The states before the commands: a sample's commands are all queued once a later
+        // sample's states are out (LiveView::publish).
+        #[cfg(feature = "foxglove")]
+        self.view_do(|v, _| v.receive());
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
+        #[cfg(feature = "foxglove")]
+        self.view_do(|v, events| v.publish(events));
         match ipc::receive_latest::<ControlMsg>(&self.control)? {
             Some(msg) if msg.kind() == Some(ControlKind::Stop) => {
                 // Commands sent between the drain above and the stop are still queued: the
@@ -261,10 +292,28 @@ impl MonitorProcess {
         Ok(Flow::Continue)
     }
 
+    /// One step of the live view; a view that fails is dropped with a word on stderr, and the
+    /// monitor goes on counting: the view is no part of the run.
+    #[cfg(feature = "foxglove")]
+    fn view_do(&mut self, f: impl FnOnce(&mut crate::runtime::foxglove::LiveView, &[EventRow]) -> Result<(), Error>) {
+        if let Some(v) = &mut self.view
+            && let Err(e) = f(v, &self.counter.events)
+        {
+            eprintln!("muv-monitor: the foxglove view stops: {e}");
+            self.view = None;
+        }
+    }
+
     /// Redraws the live table in place.
     fn draw(&mut self) -> Result<(), Error> {
-        if let Some(state) = ipc::receive_latest::<ipc::StateMsg>(&self.clock)? {
+        if let Some(clock) = &self.clock
+            && let Some(state) = ipc::receive_latest::<ipc::StateMsg>(clock)?
+        {
             self.step = state.step;
+        }
+        #[cfg(feature = "foxglove")]
+        if let Some(step) = self.view.as_ref().and_then(|v| v.step()) {
+            self.step = step;
         }
         let table =
             live_table(&self.counter, &self.previous, self.step, self.dt, self.last_draw.elapsed().as_secs_f64());
@@ -287,8 +336,12 @@ impl MonitorProcess {
     /// Drains what is still queued, then writes `events.bin` and `monitor.json`.
     fn finish(mut self) -> Result<MonitorSummary, Error> {
         // Commands sent just before the stop are still queued.
+        #[cfg(feature = "foxglove")]
+        self.view_do(|v, _| v.receive());
         self.counter.drain(&self.subs)?;
         self.drain_deliveries()?;
+        #[cfg(feature = "foxglove")]
+        self.view_do(|v, events| v.publish(events));
         self.counter.summary.delivered = self
             .deliveries
             .iter()

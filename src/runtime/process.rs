@@ -407,7 +407,7 @@ mod tests {
         assert_eq!(written(&physics, &run), dir.join("roles/physics.json"));
         let lockstep = PhysicsConfig { pacing: Pacing::from_flags(None, None, Some(9)), ..physics.clone() };
         written(&lockstep, &run);
-        let monitor = MonitorConfig { dir: dir.clone(), live: true };
+        let monitor = MonitorConfig { dir: dir.clone(), live: true, foxglove: None };
         assert_eq!(written(&monitor, &run), dir.join("roles/monitor.json"));
         let pack = PackConfig {
             dir: dir.clone(),

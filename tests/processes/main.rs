@@ -5,6 +5,8 @@
 #[path = "../common/mod.rs"]
 mod common;
 mod external;
+#[cfg(feature = "foxglove")]
+mod foxglove;
 #[cfg(feature = "hosts")]
 mod hosts;
 #[cfg(feature = "hosts")]

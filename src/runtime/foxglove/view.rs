@@ -1,0 +1,285 @@
+//! The live view itself: the server, the monitor's subscriptions to the states, and what it
+//! makes of them.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use super::FoxgloveConfig;
+use crate::error::{Error, FoxgloveError};
+use crate::fleet::scenario::Scenario;
+use crate::ipc::{self, IpcNode, RECLAIM_TIMEOUT, StateMsg, Sub};
+use crate::output::channels::{self, FaultLine, FollowerStats, Out, Scene, Schema, Sink, Trail, step_ns};
+use crate::output::record::EventRow;
+use crate::paper::control::{Edge, NeighbourState, consensus};
+
+/// The live server as a [`Sink`]: a raw JSON channel per topic on the server's context.
+struct LiveSink {
+    context: Arc<foxglove::Context>,
+    channels: Vec<Arc<foxglove::RawChannel>>,
+}
+
+impl Sink for LiveSink {
+    type Channel = usize;
+
+    fn channel(&mut self, topic: &str, schema: &Schema) -> Result<usize, String> {
+        let channel = self
+            .context
+            .channel_builder(topic)
+            .message_encoding("json")
+            .schema(foxglove::Schema::new(schema.name, "jsonschema", schema.data.clone()))
+            .build_raw()
+            .map_err(|e| e.to_string())?;
+        self.channels.push(channel);
+        Ok(self.channels.len() - 1)
+    }
+
+    fn message(&mut self, channel: usize, stamp: u64, msg: &[u8]) -> Result<(), String> {
+        if let Some(c) = self.channels.get(channel) {
+            // Never blocks: each client's queue drops what it cannot take.
+            c.log_with_meta(msg, foxglove::PartialMetadata { log_time: Some(stamp) });
+        }
+        Ok(())
+    }
+}
+
+/// How often the transform is sent again (a viewer that connects late still gets it) and the
+/// scene drawn at most, wall time.
+const TF_EVERY: Duration = Duration::from_secs(1);
+const SCENE_EVERY: Duration = Duration::from_millis(100);
+/// Samples kept while waiting for a follower's neighbours' states of the same sample.
+const WINDOW: usize = 8;
+
+/// The live view of a run, inside the monitor process.
+pub struct LiveView {
+    out: Out<LiveSink>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    states: Vec<Sub<StateMsg>>,
+    dt: f64,
+    wrap: bool,
+    edges: Vec<(u32, u32)>,
+    follower_edges: BTreeMap<u32, Vec<Edge>>,
+    // Each follower's transmissions so far (samples, ascending), and how many of the monitor's
+    // events are already in them.
+    events: BTreeMap<u32, Vec<u64>>,
+    seen_events: usize,
+    // The last samples' states, per sample and vehicle.
+    window: BTreeMap<u64, BTreeMap<u32, StateMsg>>,
+    latest: BTreeMap<u32, StateMsg>,
+    // Planned faults (sample, line), in order, and how many are logged.
+    planned: Vec<(u64, FaultLine)>,
+    logged: usize,
+    killed: BTreeSet<u32>,
+    trail: Trail,
+    fired: BTreeSet<u32>,
+    last_tf: Option<Instant>,
+    last_scene: Instant,
+}
+
+impl LiveView {
+    /// Starts the server on `cfg`'s address and subscribes to every vehicle's state.
+    pub fn start(
+        cfg: &FoxgloveConfig,
+        scenario: &Scenario,
+        node: &IpcNode,
+        services: &mut ipc::Services,
+    ) -> Result<Self, Error> {
+        let n = scenario.file.followers.len();
+        let mut states = Vec::with_capacity(n + 1);
+        for id in std::iter::once(0).chain(scenario.follower_ids()) {
+            let service = ipc::open_state(node, id, n)?;
+            states.push(ipc::create_subscriber(node, &service, RECLAIM_TIMEOUT)?);
+            services.states.push(service);
+        }
+        let dt = scenario.dt();
+        let context = foxglove::Context::new();
+        let info: std::collections::HashMap<String, String> =
+            channels::metadata(&scenario.file.scenario.name, cfg.controller.name(), dt).into_iter().collect();
+        let address = format!("{}:{}", cfg.host, cfg.port);
+        let server = foxglove::WebSocketServer::new()
+            .name("muv")
+            .bind(cfg.host.clone(), cfg.port)
+            .server_info(info)
+            .context(&context)
+            .start_blocking()
+            .map_err(|e| FoxgloveError::Bind { address, reason: e.to_string() })?;
+        eprintln!("foxglove: ws://{}:{} (subprotocol foxglove.sdk.v1)", cfg.host, server.port());
+        let mut planned: Vec<(u64, FaultLine)> = Vec::new();
+        for (kind, list) in [("kill", &cfg.kills), ("restart", &cfg.restarts)] {
+            for f in list {
+                planned.push((f.step(dt), FaultLine::new(kind, f.id, f.step(dt) as f64 * dt)));
+            }
+        }
+        for f in &scenario.file.thruster_faults {
+            let step = (f.at_s / dt).round() as u64;
+            planned.push((step, FaultLine::new("thruster", f.follower, step as f64 * dt)));
+        }
+        planned.sort_by(|a, b| a.0.cmp(&b.0).then_with(|| a.1.text.cmp(&b.1.text)));
+        let mut out = Out::new(LiveSink { context, channels: Vec::new() });
+        out.open_all(&scenario.follower_ids()).map_err(server_err)?;
+        let follower_edges = scenario.file.followers.iter().map(|f| (f.id, scenario.edges(f))).collect();
+        Ok(LiveView {
+            out,
+            server: Some(server),
+            states,
+            dt,
+            wrap: scenario.control_params(cfg.controller).controller.wrap_angles,
+            edges: channels::edges(scenario),
+            follower_edges,
+            events: BTreeMap::new(),
+            seen_events: 0,
+            window: BTreeMap::new(),
+            latest: BTreeMap::new(),
+            planned,
+            logged: 0,
+            killed: BTreeSet::new(),
+            trail: Trail::default(),
+            fired: BTreeSet::new(),
+            last_tf: None,
+            last_scene: Instant::now(),
+        })
+    }
+
+    /// Reads the states queued since the last poll and serves their poses; call before the
+    /// monitor drains the thrust queues, then [`LiveView::publish`].
+    pub fn receive(&mut self) -> Result<(), Error> {
+        if self.last_tf.is_none_or(|t| t.elapsed() >= TF_EVERY) {
+            let stamp = self.latest.get(&0).map_or(0, |s| step_ns(s.step, self.dt));
+            self.out.transform(stamp).map_err(server_err)?;
+            self.last_tf = Some(Instant::now());
+        }
+        let mut received = Vec::new();
+        for sub in &self.states {
+            while let Some(sample) = sub.receive().map_err(crate::runtime::receive_err("state"))? {
+                received.push(*sample);
+            }
+        }
+        for s in received {
+            {
+                self.out.pose(s.id, &s.eta, step_ns(s.step, self.dt)).map_err(server_err)?;
+                self.alive_changed(&s)?;
+                if s.id == 0 {
+                    self.trail.push(s.t, [s.eta[0], s.eta[1], s.eta[2]]);
+                }
+                self.latest.insert(s.id, s);
+                self.window.entry(s.step).or_default().insert(s.id, s);
+            }
+        }
+        Ok(())
+    }
+
+    /// After the thrust queues are drained (`events`: every command the monitor has seen): the
+    /// plot topics of the samples now complete, the faults due, the scene when due.
+    pub fn publish(&mut self, events: &[EventRow]) -> Result<(), Error> {
+        for e in events.get(self.seen_events..).unwrap_or_default() {
+            self.events.entry(e.follower).or_default().push(e.step);
+            self.fired.insert(e.follower);
+        }
+        self.seen_events = events.len();
+        let Some(&newest) = self.window.keys().next_back() else { return Ok(()) };
+        // A sample's commands are all queued once a later sample's states are out.
+        let done: Vec<u64> = self.window.range(..newest).map(|(k, _)| *k).collect();
+        for step in done {
+            if let Some(states) = self.window.remove(&step) {
+                self.stats(step, &states)?;
+            }
+        }
+        while self.window.len() > WINDOW {
+            self.window.pop_first();
+        }
+        while let Some((step, line)) = self.planned.get(self.logged).filter(|(s, _)| *s <= newest) {
+            if line.text.starts_with("kill") || line.text.starts_with("restart") {
+                let id = self.planned[self.logged].1.text.split_whitespace().nth(2).and_then(|x| x.parse().ok());
+                if let Some(id) = id {
+                    if line.text.starts_with("kill") {
+                        self.killed.insert(id);
+                    } else {
+                        self.killed.remove(&id);
+                    }
+                }
+            }
+            let (stamp, line) = (step_ns(*step, self.dt), line.clone());
+            self.out.log(&line, stamp).map_err(server_err)?;
+            self.logged += 1;
+        }
+        if self.last_scene.elapsed() >= SCENE_EVERY {
+            self.scene()?;
+        }
+        Ok(())
+    }
+
+    /// A follower found dead that no planned kill explains is a death.
+    fn alive_changed(&mut self, s: &StateMsg) -> Result<(), Error> {
+        let was = self.latest.get(&s.id).is_none_or(|p| p.is_alive());
+        if s.id != 0 && was && !s.is_alive() {
+            let planned = self
+                .planned
+                .iter()
+                .any(|(k, l)| *k <= s.step && l.text == FaultLine::new("kill", s.id, *k as f64 * self.dt).text);
+            if !planned && !self.killed.contains(&s.id) {
+                self.out.log(&FaultLine::new("death", s.id, s.t), step_ns(s.step, self.dt)).map_err(server_err)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The plot topic of each live follower whose neighbours' states of `step` are all here.
+    fn stats(&mut self, step: u64, states: &BTreeMap<u32, StateMsg>) -> Result<(), Error> {
+        for (id, edges) in &self.follower_edges {
+            let Some(me) = states.get(id).filter(|s| s.is_alive()) else { continue };
+            let neighbours: Option<Vec<NeighbourState>> = edges
+                .iter()
+                .map(|e| {
+                    states.get(&e.neighbour).map(|s| NeighbourState {
+                        eta: s.eta.into(),
+                        eta_dot: s.eta_dot.into(),
+                        alive: s.is_alive(),
+                    })
+                })
+                .collect();
+            let Some(neighbours) = neighbours else { continue };
+            let Some(c) = consensus(&me.eta.into(), edges, &neighbours, self.wrap) else { continue };
+            let eta_tilde: [f64; 6] = c.eta_tilde.into();
+            let steps = self.events.get(id).map_or(&[][..], Vec::as_slice);
+            let stats = FollowerStats::at(step, self.dt, &eta_tilde, steps);
+            self.out.stats(*id, &stats, step_ns(step, self.dt)).map_err(server_err)?;
+        }
+        Ok(())
+    }
+
+    /// The fleet as it is now, with a pulse on the followers that transmitted since the last.
+    fn scene(&mut self) -> Result<(), Error> {
+        let Some(step) = self.latest.get(&0).map(|s| s.step) else { return Ok(()) };
+        let scene = Scene {
+            vehicles: self.latest.values().map(|s| (s.id, s.eta, s.is_alive())).collect(),
+            edges: &self.edges,
+            path: self.trail.points(),
+            fired: std::mem::take(&mut self.fired).into_iter().collect(),
+        };
+        self.out.scene(&scene, step_ns(step, self.dt)).map_err(server_err)?;
+        self.last_scene = Instant::now();
+        Ok(())
+    }
+
+    /// The newest sample whose leader state the view has read.
+    pub fn step(&self) -> Option<u64> {
+        self.latest.get(&0).map(|s| s.step)
+    }
+
+    /// Stops the server (its clients are told the connection closes).
+    pub fn stop(&mut self) {
+        if let Some(server) = self.server.take() {
+            server.stop().wait_blocking();
+        }
+    }
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn server_err(reason: String) -> Error {
+    FoxgloveError::Serve { reason }.into()
+}
