@@ -372,6 +372,10 @@ struct ReplayArgs {
     /// default a fresh one.
     #[arg(long, value_name = "PREFIX", requires = "live")]
     prefix: Option<String>,
+    /// With `--live`: serve the playback to Foxglove too, as `muv run --foxglove` does
+    /// [default: 127.0.0.1:8765]. Needs `--features foxglove`.
+    #[arg(long, value_name = "HOST:PORT", requires = "live", num_args = 0..=1, default_missing_value = muv::runtime::foxglove::DEFAULT_ADDRESS)]
+    foxglove: Option<String>,
     /// Change the run's scenario for the replay, e.g. `controller.mu1=40` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE", conflicts_with = "live")]
     overrides: Vec<Override>,
@@ -746,14 +750,18 @@ fn replay_live(args: &ReplayArgs) -> Result<(), Error> {
     let run = muv::runtime::live::prefix_of(&cfg)?;
     note_missing(&args.dir, "the rest of the fleet is published");
     let stop = stop_on_signals()?;
-    let summary = muv::runtime::live::play(&cfg, &run, &stop, |run| {
+    let started = |run: &muv::ipc::RunId| {
         eprintln!(
             "live: {} at {}× real time under prefix {run} (services muv/{}/…); Ctrl-C stops",
             args.dir.display(),
             args.speed,
             run.name()
         );
-    })?;
+    };
+    let summary = match &args.foxglove {
+        Some(address) => muv::runtime::foxglove::play_served(&cfg, address, &run, &stop, started)?,
+        None => muv::runtime::live::play(&cfg, &run, &stop, started)?,
+    };
     eprintln!("live: {} samples, {} states, {} commands published", summary.steps, summary.states, summary.commands);
     if summary.interrupted {
         return Err(Error::Interrupted { t_s: summary.t_s, dir: args.dir.display().to_string() });

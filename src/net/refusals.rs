@@ -10,10 +10,13 @@ use tracing::field::{Field, Visit};
 use tracing_subscriber::layer::{Context, SubscriberExt as _};
 use tracing_subscriber::{Layer, filter::Targets};
 
+/// Who wants to hear of each refusal (its text).
+type OnRefusal = Arc<dyn Fn(&str) + Send + Sync>;
+
 /// The last refusal seen by this process's sessions, and who wants to hear of each.
 struct Watch {
     last: Mutex<Option<String>>,
-    on_refusal: Mutex<Option<Arc<dyn Fn(&str) + Send + Sync>>>,
+    on_refusal: Mutex<Option<OnRefusal>>,
 }
 
 static WATCH: OnceLock<Watch> = OnceLock::new();

@@ -220,7 +220,7 @@ fn scene(out: &mut File<'_>, record: &RunRecord, edges: &[(u32, u32)], dt: f64) 
         if let Some(leader) = sample.iter().find(|s| s.id == 0) {
             trail.push(step as f64 * dt, [leader.eta[0], leader.eta[1], leader.eta[2]]);
         }
-        if step % every != 0 {
+        if !step.is_multiple_of(every) {
             continue;
         }
         let from = step.saturating_sub(every - 1);

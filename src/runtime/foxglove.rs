@@ -57,3 +57,50 @@ pub fn check_address(host: &str, port: u16) -> Result<(), FoxgloveError> {
         .map(drop)
         .map_err(|e| FoxgloveError::Bind { address: format!("{host}:{port}"), reason: e.to_string() })
 }
+
+/// `muv replay --live --foxglove ADDRESS`: the playback of [`live::play`](crate::runtime::live::play),
+/// served to Foxglove by a watcher of its own (a thread with a node of its own, subscribed to
+/// the playback's services like any program that watches it). The address is checked before
+/// anything is published; the log gets the recorded kills and restarts at their times.
+pub fn play_served(
+    cfg: &crate::runtime::live::LiveConfig,
+    address: &str,
+    run: &crate::ipc::RunId,
+    stop: &std::sync::atomic::AtomicBool,
+    started: impl FnOnce(&crate::ipc::RunId),
+) -> Result<crate::runtime::live::LiveSummary, crate::error::Error> {
+    if !cfg!(feature = "foxglove") {
+        return Err(FoxgloveError::NoFeature.into());
+    }
+    let (host, port) = parse_address(address)?;
+    check_address(&host, port)?;
+    let dir = crate::output::run_dir::RunDir::new(&cfg.dir);
+    let report = dir.read_report()?;
+    let scenario = dir.load_scenario()?;
+    let planned = |kind: crate::output::report::FaultKind| -> Vec<FaultAt> {
+        report.faults.iter().filter(|f| f.kind == kind).map(|f| FaultAt { id: f.follower, t: f.at_s }).collect()
+    };
+    let fox = FoxgloveConfig {
+        host,
+        port,
+        controller: report.controller,
+        kills: planned(crate::output::report::FaultKind::Kill),
+        restarts: planned(crate::output::report::FaultKind::Restart),
+    };
+    let done = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        #[cfg(feature = "foxglove")]
+        let viewer = s.spawn(|| view::watch(&fox, &scenario, run, &done));
+        #[cfg(not(feature = "foxglove"))]
+        let _ = (s, &fox, &scenario);
+        let played = crate::runtime::live::play(cfg, run, stop, started);
+        done.store(true, std::sync::atomic::Ordering::SeqCst);
+        #[cfg(feature = "foxglove")]
+        match viewer.join() {
+            Ok(Err(e)) => eprintln!("live: the foxglove view stopped: {e}"),
+            Err(_) => eprintln!("live: the foxglove view stopped"),
+            Ok(Ok(())) => {}
+        }
+        played
+    })
+}

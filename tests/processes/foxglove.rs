@@ -109,6 +109,68 @@ fn states_csv(dir: &Path) -> BTreeMap<(u32, u64), [String; 3]> {
         .collect()
 }
 
+/// What a viewer received: poses (vehicle, log time ns, JSON text), log lines (time, JSON),
+/// counts of plot-topic messages and scenes.
+struct Seen {
+    poses: Vec<(u32, u64, String)>,
+    logs: Vec<(u64, serde_json::Value)>,
+    stats: usize,
+    scenes: usize,
+}
+
+/// Reads until the server closes (the run's end), checking each message's form.
+fn read_all(ws: &mut Socket, by_topic: &BTreeMap<String, (u64, String)>) -> Seen {
+    let topic_of: BTreeMap<u64, String> = by_topic.iter().map(|(t, (id, _))| (*id, t.clone())).collect();
+    let mut poses: Vec<(u32, u64, String)> = Vec::new();
+    let mut logs: Vec<(u64, serde_json::Value)> = Vec::new();
+    let mut stats = 0;
+    let mut scenes = 0;
+    ws.get_mut().set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    while let Ok(m) = ws.read() {
+        let Message::Binary(b) = m else { continue };
+        let Some((sub, t, body)) = frame(&b) else { continue };
+        let topic = &topic_of[&sub];
+        let v: serde_json::Value = serde_json::from_slice(body).unwrap();
+        let stamp =
+            v["timestamp"]["sec"].as_u64().unwrap_or(0) * 1_000_000_000 + v["timestamp"]["nsec"].as_u64().unwrap_or(0);
+        if let Some(id) = topic.strip_prefix("/vehicle/").and_then(|r| r.strip_suffix("/pose")) {
+            assert_eq!(stamp, t, "log time = the message's time");
+            poses.push((id.parse().unwrap(), t, String::from_utf8(body.to_vec()).unwrap()));
+        } else if topic == "/log" {
+            logs.push((t, v));
+        } else if topic.ends_with("/stats") {
+            assert!(v["eta_norm"].as_f64().unwrap() >= 0.0);
+            assert!((0.0..=100.0).contains(&v["savings_pct"].as_f64().unwrap()));
+            stats += 1;
+        } else if topic == "/scene" {
+            assert!(!v["entities"].as_array().unwrap().is_empty());
+            scenes += 1;
+        }
+    }
+    Seen { poses, logs, stats, scenes }
+}
+
+impl Seen {
+    /// Every pose is states.csv's row of its time, to the digit; the kill and the restart of
+    /// follower 2 are logged at 3 s and 5 s, and no death.
+    fn check(&self, dir: &Path) {
+        let rows = states_csv(dir);
+        let dt = 0.01;
+        assert!(self.poses.len() > 50, "{} poses", self.poses.len());
+        for (id, t, text) in &self.poses {
+            let step = (*t as f64 * 1e-9 / dt).round() as u64;
+            let [x, y, z] = &rows[&(*id, step)];
+            let want = format!("\"position\":{{\"x\":{x},\"y\":{y},\"z\":{z}}}");
+            assert!(text.contains(&want), "vehicle {id} at {t} ns: {text} lacks {want}");
+        }
+        assert!(self.stats > 0 && self.scenes > 0, "{} stats, {} scenes", self.stats, self.scenes);
+        let lines: Vec<(u64, &str)> = self.logs.iter().map(|(t, v)| (*t, v["message"].as_str().unwrap())).collect();
+        assert!(lines.contains(&(3_000_000_000, "kill: follower 2 at 3.000 s")), "{lines:?}");
+        assert!(lines.contains(&(5_000_000_000, "restart: follower 2 at 5.000 s")), "{lines:?}");
+        assert!(!lines.iter().any(|(_, l)| l.starts_with("death")), "a planned kill is no death: {lines:?}");
+    }
+}
+
 #[test]
 fn a_viewer_sees_the_poses_of_states_csv_and_the_faults_at_their_times() {
     let _serial = serial();
@@ -148,53 +210,12 @@ fn a_viewer_sees_the_poses_of_states_csv_and_the_faults_at_their_times() {
     assert_eq!(by_topic["/log"].1, "foxglove.Log");
     subscribe_all(&mut ws, &channels);
 
-    let topic_of: BTreeMap<u64, String> = by_topic.iter().map(|(t, (id, _))| (*id, t.clone())).collect();
-    let mut poses: Vec<(u32, u64, String)> = Vec::new();
-    let mut logs: Vec<(u64, serde_json::Value)> = Vec::new();
-    let mut stats = 0;
-    let mut scenes = 0;
-    ws.get_mut().set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-    while let Ok(m) = ws.read() {
-        let Message::Binary(b) = m else { continue };
-        let Some((sub, t, body)) = frame(&b) else { continue };
-        let topic = &topic_of[&sub];
-        let v: serde_json::Value = serde_json::from_slice(body).unwrap();
-        let stamp =
-            v["timestamp"]["sec"].as_u64().unwrap_or(0) * 1_000_000_000 + v["timestamp"]["nsec"].as_u64().unwrap_or(0);
-        if let Some(id) = topic.strip_prefix("/vehicle/").and_then(|r| r.strip_suffix("/pose")) {
-            assert_eq!(stamp, t, "log time = the message's time");
-            poses.push((id.parse().unwrap(), t, String::from_utf8(body.to_vec()).unwrap()));
-        } else if topic == "/log" {
-            logs.push((t, v));
-        } else if topic.ends_with("/stats") {
-            assert!(v["eta_norm"].as_f64().unwrap() >= 0.0);
-            assert!((0.0..=100.0).contains(&v["savings_pct"].as_f64().unwrap()));
-            stats += 1;
-        } else if topic == "/scene" {
-            assert!(!v["entities"].as_array().unwrap().is_empty());
-            scenes += 1;
-        }
-    }
+    let seen = read_all(&mut ws, &by_topic);
     let (ok, err) = wait(&mut run);
     assert!(ok, "{err}");
     assert!(err.contains(&format!("foxglove: ws://127.0.0.1:{port}")), "{err}");
 
-    // Every pose received is states.csv's row of its time, to the digit.
-    let rows = states_csv(&dir);
-    let dt = 0.01;
-    assert!(poses.len() > 50, "{} poses", poses.len());
-    for (id, t, text) in &poses {
-        let step = (*t as f64 * 1e-9 / dt).round() as u64;
-        let [x, y, z] = &rows[&(*id, step)];
-        let want = format!("\"position\":{{\"x\":{x},\"y\":{y},\"z\":{z}}}");
-        assert!(text.contains(&want), "vehicle {id} at {t} ns: {text} lacks {want}");
-    }
-    assert!(stats > 0 && scenes > 0, "{stats} stats, {scenes} scenes");
-    // The kill and the restart, at their simulated times.
-    let lines: Vec<(u64, &str)> = logs.iter().map(|(t, v)| (*t, v["message"].as_str().unwrap())).collect();
-    assert!(lines.contains(&(3_000_000_000, "kill: follower 2 at 3.000 s")), "{lines:?}");
-    assert!(lines.contains(&(5_000_000_000, "restart: follower 2 at 5.000 s")), "{lines:?}");
-    assert!(!lines.iter().any(|(_, l)| l.starts_with("death")), "a planned kill is no death: {lines:?}");
+    seen.check(&dir);
     assert_eq!(leftovers(&before, &dir), Vec::<String>::new());
 }
 
@@ -243,4 +264,39 @@ fn a_port_in_use_is_refused_before_anything_starts() {
     let o = muv_into(["run", scenario("helix").to_str().unwrap(), "--foxglove", "nowhere"], &dir);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("HOST:PORT"));
+}
+
+#[test]
+fn a_live_replay_is_served_as_the_run_was() {
+    let _serial = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("sim");
+    let before = shm_files();
+    let args = ["--set", "scenario.duration=10", "--kill", "2@3", "--restart", "2@5"];
+    muv_into_ok([&["sim", scenario("helix").to_str().unwrap()][..], &args[..]].concat(), &dir);
+    let port = free_port();
+    let address = format!("127.0.0.1:{port}");
+    // A prefix of the test's own: what the playback and its watcher leave is found by it.
+    let run = muv::ipc::RunId::generate();
+    let child = Command::new(MUV)
+        .args(["replay", dir.to_str().unwrap(), "--live", "--speed", "4", "--foxglove", &address])
+        .args(["--prefix", run.prefix()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start muv replay");
+    let mut replay = Reaped(child);
+    let mut ws = connect(port, Duration::from_secs(30)).expect("the server accepts a client");
+    let (info, channels) = handshake(&mut ws, 12);
+    assert_eq!(info["metadata"]["scenario"], "helix", "{info}");
+    subscribe_all(&mut ws, &channels);
+    let by_topic = channels
+        .values()
+        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
+        .collect();
+    let seen = read_all(&mut ws, &by_topic);
+    let (ok, err) = wait(&mut replay);
+    assert!(ok, "{err}");
+    seen.check(&dir);
+    let left: Vec<_> = shm_files().into_iter().filter(|f| !before.contains(f) && f.starts_with(run.prefix())).collect();
+    assert_eq!(left, Vec::<String>::new(), "the playback or its watcher left files");
 }

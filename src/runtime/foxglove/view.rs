@@ -283,3 +283,52 @@ impl Drop for LiveView {
 fn server_err(reason: String) -> Error {
     FoxgloveError::Serve { reason }.into()
 }
+
+/// `muv replay --live --foxglove`: watches the playback under `run` on a node of its own, as
+/// the monitor watches a run (the states, every follower's commands), and serves it until the
+/// playback's stop or `done`; then removes the playback's files if nobody else holds them.
+pub fn watch(
+    cfg: &FoxgloveConfig,
+    scenario: &Scenario,
+    run: &ipc::RunId,
+    done: &std::sync::atomic::AtomicBool,
+) -> Result<(), Error> {
+    let served = (|| {
+        let node = ipc::create_node(&run.config()?, ipc::Role::Monitor)?;
+        let n = scenario.file.followers.len();
+        let mut services = ipc::Services::default();
+        let mut view = LiveView::start(cfg, scenario, &node, &mut services)?;
+        let mut thrust = Vec::with_capacity(n);
+        for id in scenario.follower_ids() {
+            let service = ipc::open_thrust(&node, id, n)?;
+            thrust.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
+            services.thrust.push(service);
+        }
+        let control_service = ipc::open_control(&node, n)?;
+        let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
+        let mut events: Vec<EventRow> = Vec::new();
+        loop {
+            std::thread::sleep(crate::runtime::monitor::POLL);
+            view.receive()?;
+            for sub in &thrust {
+                while let Some(m) = sub.receive().map_err(crate::runtime::receive_err("thrust"))? {
+                    events.push(EventRow { step: m.step, follower: m.id, seq: m.seq });
+                }
+            }
+            view.publish(&events)?;
+            let stopped = matches!(ipc::receive_latest(&control)?, Some(m) if m.kind() == Some(ipc::ControlKind::Stop));
+            if stopped || done.load(std::sync::atomic::Ordering::SeqCst) {
+                break;
+            }
+        }
+        // The ports before their services and node.
+        drop((view, thrust, control));
+        drop((services, control_service, node));
+        Ok::<(), Error>(())
+    })();
+    match ipc::remove_run_files(run.prefix()) {
+        Ok(_) | Err(ipc::IpcError::RunStillAlive { .. }) => {}
+        Err(e) => return Err(e.into()),
+    }
+    served
+}
