@@ -15,8 +15,8 @@ DURATION=${DURATION:-150}
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
-us_per_sample() { python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(f"{1e6*r["wall_s"]/r["steps"]:.2f}")' "$1/report.json"; }
-echo "case,round,us_per_sample"
+us_per_sample() { python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print("%.2f" % (1e6 * r["wall_s"] / r["steps"]))' "$1/report.json"; }
+echo "case,round,us_per_sample,frames_read"
 for round in $(seq 1 "$ROUNDS"); do
   for case in none read stall; do
     dir="$out/$case-$round"
@@ -24,13 +24,14 @@ for round in $(seq 1 "$ROUNDS"); do
       "$MUV" run topology/helix.toml --set scenario.duration="$DURATION" --quiet --no-plot --out "$dir"
     else
       port=$(free_port)
-      "$VIEWER" "$port" "$case" 2>/dev/null &
+      "$VIEWER" "$port" "$case" 2>"$out/viewer-$case-$round" &
       viewer=$!
       "$MUV" run topology/helix.toml --set scenario.duration="$DURATION" --quiet --no-plot --out "$dir" \
         --foxglove "127.0.0.1:$port" 2>/dev/null
       kill "$viewer" 2>/dev/null || true
       wait "$viewer" 2>/dev/null || true
     fi
-    echo "$case,$round,$(us_per_sample "$dir")"
+    frames=$(grep -o '[0-9]* frames' "$out/viewer-$case-$round" 2>/dev/null | cut -d' ' -f1 || true)
+    echo "$case,$round,$(us_per_sample "$dir"),${frames:-}"
   done
 done
