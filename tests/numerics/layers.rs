@@ -18,12 +18,13 @@ const CRATES: &[(&str, &str, &[&str])] = &[
 ];
 
 /// What a lower crate must never reach for, even through a manifest edit: the command line, and
-/// (below the runtime) processes' shared memory or the network.
+/// (below the runtime) processes' shared memory, the network or the live view's server (the
+/// Foxglove channels are defined in muv-output as JSON; only the `muv` crate serves them).
 const FORBIDDEN: &[(&str, &[&str])] = &[
-    ("fleet", &["clap", "iceoryx2", "zenoh", "memmap2", "plotters"]),
-    ("output", &["clap", "iceoryx2", "zenoh"]),
-    ("ipc", &["clap", "zenoh", "plotters"]),
-    ("net", &["clap", "plotters"]),
+    ("fleet", &["clap", "iceoryx2", "zenoh", "memmap2", "plotters", "foxglove"]),
+    ("output", &["clap", "iceoryx2", "zenoh", "foxglove"]),
+    ("ipc", &["clap", "zenoh", "plotters", "foxglove"]),
+    ("net", &["clap", "plotters", "foxglove"]),
 ];
 
 /// The modules of the top crate (`muv`, the commands and the processes) bottom to top; a module
