@@ -69,7 +69,9 @@ pub struct LiveView {
     // Planned faults (sample, line), in order, and how many are logged.
     planned: Vec<(u64, FaultLine)>,
     logged: usize,
-    killed: BTreeSet<u32>,
+    // Planned kills and restarts (sample, follower, killed): a follower found dead while the
+    // last of its own before that sample is a kill is no death.
+    plan: Vec<(u64, u32, bool)>,
     trail: Trail,
     fired: BTreeSet<u32>,
     last_tf: Option<Instant>,
@@ -105,11 +107,14 @@ impl LiveView {
             .map_err(|e| FoxgloveError::Bind { address, reason: e.to_string() })?;
         eprintln!("foxglove: ws://{}:{} (subprotocol foxglove.sdk.v1)", cfg.host, server.port());
         let mut planned: Vec<(u64, FaultLine)> = Vec::new();
+        let mut plan = Vec::new();
         for (kind, list) in [("kill", &cfg.kills), ("restart", &cfg.restarts)] {
             for f in list {
                 planned.push((f.step(dt), FaultLine::new(kind, f.id, f.step(dt) as f64 * dt)));
+                plan.push((f.step(dt), f.id, kind == "kill"));
             }
         }
+        plan.sort_unstable();
         for f in &scenario.file.thruster_faults {
             let step = (f.at_s / dt).round() as u64;
             planned.push((step, FaultLine::new("thruster", f.follower, step as f64 * dt)));
@@ -132,7 +137,7 @@ impl LiveView {
             latest: BTreeMap::new(),
             planned,
             logged: 0,
-            killed: BTreeSet::new(),
+            plan,
             trail: Trail::default(),
             fired: BTreeSet::new(),
             last_tf: None,
@@ -188,16 +193,6 @@ impl LiveView {
             self.window.pop_first();
         }
         while let Some((step, line)) = self.planned.get(self.logged).filter(|(s, _)| *s <= newest) {
-            if line.text.starts_with("kill") || line.text.starts_with("restart") {
-                let id = self.planned[self.logged].1.text.split_whitespace().nth(2).and_then(|x| x.parse().ok());
-                if let Some(id) = id {
-                    if line.text.starts_with("kill") {
-                        self.killed.insert(id);
-                    } else {
-                        self.killed.remove(&id);
-                    }
-                }
-            }
             let (stamp, line) = (step_ns(*step, self.dt), line.clone());
             self.out.log(&line, stamp).map_err(server_err)?;
             self.logged += 1;
@@ -212,11 +207,8 @@ impl LiveView {
     fn alive_changed(&mut self, s: &StateMsg) -> Result<(), Error> {
         let was = self.latest.get(&s.id).is_none_or(|p| p.is_alive());
         if s.id != 0 && was && !s.is_alive() {
-            let planned = self
-                .planned
-                .iter()
-                .any(|(k, l)| *k <= s.step && l.text == FaultLine::new("kill", s.id, *k as f64 * self.dt).text);
-            if !planned && !self.killed.contains(&s.id) {
+            let killed = self.plan.iter().rfind(|(k, id, _)| *id == s.id && *k <= s.step).is_some_and(|p| p.2);
+            if !killed {
                 self.out.log(&FaultLine::new("death", s.id, s.t), step_ns(s.step, self.dt)).map_err(server_err)?;
             }
         }
