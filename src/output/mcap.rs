@@ -20,7 +20,7 @@
 //! | `/log` | `foxglove.Log` | the same faults, as lines of Foxglove's log panel |
 //!
 //! The channels that `muv run --foxglove` serves live are written by the same
-//! [`Out`](crate::channels::Out) ([`crate::channels`]); metadata `muv` holds the scenario, the
+//! [`Out`] ([`crate::channels`]); metadata `muv` holds the scenario, the
 //! controller and dt.
 //!
 //! The file is written to a temporary file beside FILE and renamed over it once complete, so a
