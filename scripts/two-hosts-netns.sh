@@ -30,8 +30,10 @@ fi
 . scripts/netns.sh
 tmp=$(mktemp -d)
 agent_pid=
+plain_pid=
 cleanup() {
   [ -n "$agent_pid" ] && kill -INT "$agent_pid" 2>/dev/null && wait "$agent_pid" 2>/dev/null || true
+  [ -n "$plain_pid" ] && kill -INT "$plain_pid" 2>/dev/null && wait "$plain_pid" 2>/dev/null || true
   netns_down
   rm -rf "$tmp"
 }
@@ -80,8 +82,18 @@ echo "two-hosts-netns: lockstep across two namespaces equals muv sim ($DURATION 
 # What crossed between the two: the hosts' table of `muv report`, after the communication's.
 "$MUV" report "$tmp/run"
 
-# 2. The connection lost in the middle of a real-time run.
-ip netns exec "$A" "$MUV" run topology/helix.toml --tls "$tmp/pki/launcher" --connect "tls/$ADDR_B:$PORT" --place 3,4@b \
+# 2. The connection lost in the middle of a real-time run, over plain TCP (--insecure, between
+#    two namespaces of this machine): Zenoh 1.10's TLS link closes only once its pending write
+#    ends, which on a cut cable can take until TCP gives up (docs/runtime.md §7, Deaths).
+start_plain_agent() {
+  ip netns exec "$B" "$MUV" agent --quiet --name p --insecure --listen "tcp/$ADDR_B:$((PORT + 1))" \
+    --work "$tmp/agent-p" > "$tmp/agent-p.out" 2> "$tmp/agent-p.err" &
+  plain_pid=$!
+  for _ in $(seq 100); do grep -q 'listening on' "$tmp/agent-p.out" 2>/dev/null && return 0; sleep 0.05; done
+  echo "two-hosts-netns: the plain agent did not start"; exit 1
+}
+start_plain_agent
+ip netns exec "$A" "$MUV" run topology/helix.toml --insecure --connect "tcp/$ADDR_B:$((PORT + 1))" --place 3,4@p \
   --set scenario.duration=10 --realtime 2 --out "$tmp/cut" --quiet --no-plot &
 run_pid=$!
 sleep 2
