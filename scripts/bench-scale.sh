@@ -97,15 +97,8 @@ measure() {
     printf -v M_CMD_S '%d.%03d' $((ns / 1000000000)) $((ns % 1000000000 / 1000000))
 }
 
-# cells DIR: sets C[column] to each cell of what `muv report --runtime` prints of the run in DIR
-# (its text form: a header line and the run's line, `-` for no value).
-declare -A C
-cells() {
-    local head vals i
-    { read -r -a head && read -r -a vals; } < <("$MUV" report --runtime "$1")
-    C=()
-    for i in "${!head[@]}"; do C[${head[i]}]=${vals[i]}; done
-}
+# cells DIR: the run's `muv report --runtime` line, column by column, in C.
+. scripts/report-cells.sh
 # na VALUE: muv's `-` (no value) as the CSV's NA.
 na() { if [[ $1 == - ]]; then echo NA; else echo "$1"; fi; }
 # ratio A B: A / B with two decimals, for the context switches (the shell's counts, no number of

@@ -15,15 +15,8 @@ if [[ -z "${MUV:-}" ]]; then
 fi
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-# cells DIR: sets C[column] to each cell of what `muv report --runtime` prints of the run in DIR
-# (its text form: a header line and the run's line; `-` for no value, detections comma-separated).
-declare -A C
-cells() {
-  local head vals i
-  { read -r -a head && read -r -a vals; } < <("$MUV" report --runtime "$1")
-  C=()
-  for i in "${!head[@]}"; do C[${head[i]}]=${vals[i]}; done
-}
+# cells DIR: the run's `muv report --runtime` line, column by column, in C.
+. scripts/report-cells.sh
 finished=0; hangs=0; gaps_total=0; leftovers_total=0; differ=0
 printf '%-4s %-14s %-9s %-14s %-5s %-9s %-8s\n' run fault finished detection_ms gaps leftovers same_as_sim
 for i in $(seq 1 "$n"); do
