@@ -173,6 +173,17 @@ impl FaultLine {
         let who = if follower == 0 { "the runtime".to_string() } else { format!("follower {follower}") };
         FaultLine { level, text: format!("{kind}: {who} at {at_s:.3} s") }
     }
+
+    /// The line of a fault of report.json.
+    pub fn of(f: &crate::report::Fault) -> FaultLine {
+        FaultLine::new(f.kind.name(), f.follower, f.at_s)
+    }
+
+    /// The line of the run's divergence (`divergence: follower 2: ν not finite at t = 4.81 s`):
+    /// it ended the run there.
+    pub fn divergence(d: &crate::report::Diverged) -> FaultLine {
+        FaultLine { level: Level::Error, text: format!("divergence: {d}") }
+    }
 }
 
 /// What the scene shows at one sample.
@@ -186,6 +197,21 @@ pub struct Scene<'a> {
     pub path: &'a [[f64; 3]],
     /// Followers whose trigger fired at this sample (drawn with a pulse).
     pub fired: Vec<u32>,
+    /// With links that are not ideal: per edge of `edges`, the age of the state the receiver
+    /// holds of the sender, s (the edge is drawn from green, fresh, to red, [`AGE_RED_S`] old or
+    /// more); `None`: every edge in one colour (the ideal link: every state is fresh).
+    pub ages: Option<Vec<f64>>,
+}
+
+/// The age of a held state, s, at which an edge is drawn all red (half of it: yellow).
+pub const AGE_RED_S: f64 = 2.0;
+
+/// An edge's colour by the age of the state its receiver holds: green at 0, yellow at
+/// [`AGE_RED_S`]/2, red from [`AGE_RED_S`] on.
+pub fn age_colour(age_s: f64) -> serde_json::Value {
+    let x = (age_s / AGE_RED_S).clamp(0.0, 1.0);
+    let (r, g) = if x < 0.5 { (2.0 * x, 1.0) } else { (1.0, 2.0 * (1.0 - x)) };
+    json!({"r": r, "g": g, "b": 0.1, "a": 0.9})
 }
 
 /// The channels of a run going into a [`Sink`]: one method per kind of channel; the channel of
@@ -499,19 +525,29 @@ fn scene_message(scene: &Scene<'_>, stamp: u64) -> serde_json::Value {
         }));
     }
     let mut points = Vec::with_capacity(2 * scene.edges.len());
-    for (i, j) in scene.edges {
+    // With ages, one colour per point (both ends of an edge alike).
+    let mut colours = Vec::new();
+    for (e, (i, j)) in scene.edges.iter().enumerate() {
         if let (Some(a), Some(b)) = (position.get(i), position.get(j)) {
             points.push(p(a));
             points.push(p(b));
+            if let Some(age) = scene.ages.as_ref().and_then(|ages| ages.get(e)) {
+                let c = age_colour(*age);
+                colours.extend([c.clone(), c]);
+            }
         }
     }
     let line = |kind: u8, points: Vec<serde_json::Value>, colour: serde_json::Value| {
         json!({"type": kind, "pose": identity, "thickness": 0.1, "scale_invariant": false,
                "points": points, "color": colour, "colors": [], "indices": []})
     };
+    let mut graph = line(2, points, json!({"r": 0.6, "g": 0.8, "b": 1.0, "a": 0.6}));
+    if !colours.is_empty() {
+        graph["colors"] = json!(colours);
+    }
     // Type 2: a line list (pairs); type 0: a line strip.
     entities.push(json!({"timestamp": ts, "frame_id": NED_FRAME, "id": "graph", "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": false, "lines": [line(2, points, json!({"r": 0.6, "g": 0.8, "b": 1.0, "a": 0.6}))]}));
+        "frame_locked": false, "lines": [graph]}));
     let path: Vec<_> = scene.path.iter().map(p).collect();
     entities
         .push(json!({"timestamp": ts, "frame_id": NED_FRAME, "id": "leader/path", "lifetime": {"sec": 0, "nsec": 0},

@@ -51,6 +51,11 @@ impl StallMeter {
         self.last = Some(next.step);
     }
 
+    /// The stalls found so far, in log order (a live view logs each once it is found).
+    pub fn found(&self) -> &[Fault] {
+        &self.stalls
+    }
+
     /// The stalls found, in log order.
     pub fn finish(self) -> Vec<Fault> {
         self.stalls

@@ -38,6 +38,7 @@ use crate::channels::{
 use crate::record::RunRecord;
 use crate::report::Report;
 use crate::run_dir::{RunDir, RunDirError};
+use muv_fleet::link::LinkSample;
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
@@ -229,10 +230,24 @@ fn scene(out: &mut File<'_>, record: &RunRecord, edges: &[(u32, u32)], dt: f64) 
             edges,
             path: trail.points(),
             fired: fired.collect(),
+            ages: ages(&record.links, step, edges, dt),
         };
         out.scene(&scene, step_ns(step, dt))?;
     }
     Ok(())
+}
+
+/// With links that are not ideal (`links.bin`): per edge (i, j) of `edges`, the age of the state
+/// i held of j at `step`, s.
+fn ages(links: &[LinkSample], step: u64, edges: &[(u32, u32)], dt: f64) -> Option<Vec<f64>> {
+    if links.is_empty() {
+        return None;
+    }
+    // Sample-major: this sample's records are one run of the list.
+    let from = links.partition_point(|l| l.step < step);
+    let to = links.partition_point(|l| l.step <= step);
+    let held: BTreeMap<(u32, u32), u64> = links[from..to].iter().map(|l| ((l.to, l.from), l.age)).collect();
+    Some(edges.iter().map(|e| held.get(e).map_or(0.0, |age| *age as f64 * dt)).collect())
 }
 
 /// `/faults` (report.json's faults as they are) and `/log` (each as a line), at their times.
@@ -246,7 +261,10 @@ fn faults(out: &mut File<'_>, report: &Report) -> Result<(), String> {
         out.send("/faults", "muv.Fault", fault_schema, stamp, &msg)?;
     }
     for f in &report.faults {
-        out.log(&FaultLine::new(f.kind.name(), f.follower, f.at_s), seconds_ns(f.at_s))?;
+        out.log(&FaultLine::of(f), seconds_ns(f.at_s))?;
+    }
+    if let Some(d) = &report.diverged {
+        out.log(&FaultLine::divergence(d), seconds_ns(d.at_s))?;
     }
     Ok(())
 }

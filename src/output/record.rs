@@ -491,6 +491,53 @@ pub struct Records<T> {
     _kind: std::marker::PhantomData<T>,
 }
 
+/// The records a recording file gains while its writer goes on, read from where the last look
+/// stopped: what a live observer of a run reads (the header counts whole records only, so the
+/// bytes up to its count always decode). A file not there yet, or without its header yet, has
+/// nothing new; a restarted writer appends, so the count only grows.
+#[derive(Debug)]
+pub struct Tail<T> {
+    path: std::path::PathBuf,
+    /// Record bytes already decoded.
+    read: u64,
+    _kind: std::marker::PhantomData<T>,
+}
+
+impl<T: DeserializeOwned> Tail<T> {
+    /// The tail of `path`, from its first record.
+    pub fn new(path: &Path) -> Self {
+        Tail { path: path.into(), read: 0, _kind: Default::default() }
+    }
+
+    /// The records written since the last call, in order.
+    pub fn poll(&mut self) -> Result<Vec<T>, RecordError> {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut file = match File::open(&self.path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(io_err(&self.path)(e)),
+        };
+        let Some(len) = recorded_len(&mut file).map_err(io_err(&self.path))? else { return Ok(Vec::new()) };
+        let len = len as u64;
+        if len <= self.read {
+            return Ok(Vec::new());
+        }
+        let mut bytes = Vec::with_capacity((len - self.read) as usize);
+        file.seek(SeekFrom::Start(HEADER as u64 + self.read)).map_err(io_err(&self.path))?;
+        file.take(len - self.read).read_to_end(&mut bytes).map_err(io_err(&self.path))?;
+        let mut out = Vec::new();
+        let mut at = 0;
+        while at < bytes.len() {
+            let (item, used) = bincode::serde::decode_from_slice::<T, _>(&bytes[at..], BINCODE)
+                .map_err(|e| RecordError::Format { path: self.path.display().to_string(), reason: e.to_string() })?;
+            out.push(item);
+            at += used;
+        }
+        self.read += at as u64;
+        Ok(out)
+    }
+}
+
 /// Bytes a [`Records`] reads at a time (it grows for a record longer than that).
 const READ_BUFFER: usize = 1 << 16;
 

@@ -36,6 +36,17 @@ pub struct FoxgloveConfig {
     pub kills: Vec<FaultAt>,
     /// The planned restarts (follower, simulated time s).
     pub restarts: Vec<FaultAt>,
+    /// The fewest missed samples that make a stall (as the report counts them); 0: stalls
+    /// are not looked for.
+    #[serde(default)]
+    pub stall_samples: u64,
+    /// Faults known before the view starts, logged at their times (a replay's recorded stalls,
+    /// hangs, deaths of the runtime's processes).
+    #[serde(default)]
+    pub recorded: Vec<crate::output::report::Fault>,
+    /// A replay's recorded divergence, logged at its time.
+    #[serde(default)]
+    pub diverged: Option<crate::output::report::Diverged>,
 }
 
 /// `HOST:PORT` as `--foxglove` takes it (an IPv6 host in brackets).
@@ -80,12 +91,22 @@ pub fn play_served(
     let planned = |kind: crate::output::report::FaultKind| -> Vec<FaultAt> {
         report.faults.iter().filter(|f| f.kind == kind).map(|f| FaultAt { id: f.follower, t: f.at_s }).collect()
     };
+    // Kills, restarts, deaths and thruster faults the view finds itself, as it does live.
+    use crate::output::report::FaultKind::{Death, Kill, Restart, Thruster};
     let fox = FoxgloveConfig {
         host,
         port,
         controller: report.controller,
-        kills: planned(crate::output::report::FaultKind::Kill),
-        restarts: planned(crate::output::report::FaultKind::Restart),
+        kills: planned(Kill),
+        restarts: planned(Restart),
+        stall_samples: 0,
+        recorded: report
+            .faults
+            .iter()
+            .filter(|f| !matches!(f.kind, Kill | Restart | Death | Thruster))
+            .cloned()
+            .collect(),
+        diverged: report.diverged.clone(),
     };
     let done = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| {

@@ -212,6 +212,9 @@ pub struct Launcher<'a> {
     interrupted: bool,
     // When the monitor's process ended (simulated time): if it left no summary, it died there.
     monitor_ended_at: Option<f64>,
+    // The run directory is this run's own (it did not exist): a run refused before its first
+    // sample removes it.
+    created: bool,
     // Followers on other hosts: the bridge to their agents.
     #[cfg(feature = "hosts")]
     bridge: Option<crate::runtime::hosts::bridge::Bridge>,
@@ -289,8 +292,6 @@ impl<'a> Process for Launcher<'a> {
                 })?)
             }
         };
-        #[cfg(not(feature = "hosts"))]
-        let _ = created;
         // Every process of the run holds the directory's lock with the launcher: it is not
         // replaced while any of them writes, even once a killed launcher is gone.
         dir_lock.share_with_children().map_err(Error::io(run_dir.path()))?;
@@ -309,6 +310,7 @@ impl<'a> Process for Launcher<'a> {
             started,
             interrupted: false,
             monitor_ended_at: None,
+            created,
             #[cfg(feature = "hosts")]
             bridge,
             _report_room: report_room,
@@ -326,6 +328,7 @@ impl<'a> Process for Launcher<'a> {
             self.interrupted = true;
             interrupt(&self.children.physics);
         }
+        self.check_monitor_bound()?;
         if self.monitor_ended_at.is_none() && matches!(self.children.monitor.try_wait(), Ok(Some(_))) {
             self.monitor_ended_at =
                 Some(crate::output::gather::whole_samples(&self.dir, &self.scenario)? as f64 * self.scenario.dt());
@@ -354,6 +357,31 @@ impl<'a> Process for Launcher<'a> {
 }
 
 impl Launcher<'_> {
+    /// `--foxglove`'s address is checked before anything starts, and the monitor binds it a
+    /// moment later: should another program take it in between, the monitor ends at once with a
+    /// usage error, before the first sample. The run then ends as if the check had failed:
+    /// every process stopped, its shared memory and a directory it created removed, exit 2.
+    fn check_monitor_bound(&mut self) -> Result<(), Error> {
+        let Some(address) = &self.cfg.foxglove else { return Ok(()) };
+        if self.monitor_ended_at.is_some()
+            || !matches!(self.children.monitor.try_wait(), Ok(Some(s)) if s.code() == Some(i32::from(crate::error::EXIT_USAGE)))
+            || crate::output::gather::whole_samples(&self.dir, &self.scenario)? > 0
+        {
+            return Ok(());
+        }
+        interrupt(&self.children.physics);
+        self.children.reap(SHUTDOWN_GRACE);
+        let _ = ipc::remove_run_files(self.run.prefix());
+        if self.created {
+            let _ = std::fs::remove_dir_all(self.dir.path());
+        }
+        Err(crate::error::FoxgloveError::Bind {
+            address: address.clone(),
+            reason: "taken by another program after muv checked it (the monitor could not listen there)".into(),
+        }
+        .into())
+    }
+
     /// Ends a run that cannot go on (the launcher failed): stops the physics, reaps every
     /// child and removes the run's shared memory. No report is gathered.
     fn abort(mut self) {
@@ -462,6 +490,9 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunI
                 controller: cfg.controller,
                 kills: cfg.faults.kills.clone(),
                 restarts: cfg.faults.restarts.clone(),
+                stall_samples: stall_samples(cfg, scenario.dt()),
+                recorded: Vec::new(),
+                diverged: None,
             })
         }
         None => None,

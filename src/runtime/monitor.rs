@@ -99,6 +99,8 @@ struct Deliveries {
     // Per sender id: packets seen.
     from: BTreeMap<u32, u64>,
     last_seq: u64,
+    // Per sender id: the send sample of the newest packet seen (the live view's edge ages).
+    newest: BTreeMap<u32, u64>,
 }
 
 impl Deliveries {
@@ -106,6 +108,8 @@ impl Deliveries {
     fn drain(&mut self, gaps: &mut u64) -> Result<(), Error> {
         while let Some(sample) = self.sub.receive().map_err(runtime::receive_err("delivery"))? {
             *self.from.entry(sample.id).or_insert(0) += 1;
+            let newest = self.newest.entry(sample.id).or_insert(0);
+            *newest = (*newest).max(sample.sent);
             *gaps += sample.seq.saturating_sub(self.last_seq + 1);
             self.last_seq = self.last_seq.max(sample.seq);
         }
@@ -197,7 +201,9 @@ impl MonitorProcess {
         // Also before the thrust services, for the same reason: the live view's states.
         #[cfg(feature = "foxglove")]
         let view = match &cfg.foxglove {
-            Some(f) => Some(crate::runtime::foxglove::LiveView::start(f, &scenario, &node, &mut services)?),
+            Some(f) => {
+                Some(crate::runtime::foxglove::LiveView::start(f, &scenario, &node, &mut services, Some(&cfg.dir))?)
+            }
             None => None,
         };
         if !scenario.network().is_ideal() {
@@ -206,7 +212,7 @@ impl MonitorProcess {
                 let sub = ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?;
                 services.deliveries.push(service);
                 let from = f.neighbours.iter().map(|nb| (nb.id, 0)).collect();
-                deliveries.push(Deliveries { to: f.id, sub, from, last_seq: 0 });
+                deliveries.push(Deliveries { to: f.id, sub, from, last_seq: 0, newest: BTreeMap::new() });
             }
         }
         for id in scenario.follower_ids() {
@@ -330,7 +336,33 @@ impl MonitorProcess {
 
     fn drain_deliveries(&mut self) -> Result<(), Error> {
         let gaps = &mut self.counter.summary.delivery_gaps;
-        self.deliveries.iter_mut().try_for_each(|d| d.drain(gaps))
+        self.deliveries.iter_mut().try_for_each(|d| d.drain(gaps))?;
+        #[cfg(feature = "foxglove")]
+        if let Some(v) = &mut self.view {
+            for d in &self.deliveries {
+                d.newest.iter().for_each(|(from, sent)| v.delivered(d.to, *from, *sent));
+            }
+        }
+        Ok(())
+    }
+
+    /// What the physics says of the run's end (physics.json), for the live view: it writes it
+    /// a moment after its stop, so the monitor waits for it while the physics lives, 2 s at most.
+    #[cfg(feature = "foxglove")]
+    fn physics_summary(&self) -> Option<crate::runtime::PhysicsSummary> {
+        let path = self.dir.physics_summary();
+        let until = Instant::now() + std::time::Duration::from_secs(2);
+        loop {
+            if path.is_file() {
+                return runtime::read_json(&path).ok();
+            }
+            let alive = matches!(ipc::node_alive(&self.icfg, &Role::Physics.node_name()), Ok(Some(true)));
+            if !alive || Instant::now() >= until {
+                // Written just before the physics went?
+                return runtime::read_json(&path).ok();
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
     }
 
     /// Drains what is still queued, then writes `events.bin` and `monitor.json`.
@@ -342,6 +374,11 @@ impl MonitorProcess {
         self.drain_deliveries()?;
         #[cfg(feature = "foxglove")]
         self.view_do(|v, events| v.publish(events));
+        #[cfg(feature = "foxglove")]
+        if self.view.is_some() {
+            let physics = self.physics_summary();
+            self.view_do(|v, _| v.ended(physics.as_ref()));
+        }
         self.counter.summary.delivered = self
             .deliveries
             .iter()

@@ -142,3 +142,45 @@ fn export_refuses_bad_input_with_exit_2_and_leaves_nothing() {
     let left: Vec<_> = std::fs::read_dir(&scratch.0).unwrap().flatten().map(|e| e.file_name()).collect();
     assert_eq!(left.len(), 1, "only the run directory: {left:?}");
 }
+
+/// The exported scene colours each edge by the age of the state its receiver holds (links.bin),
+/// and the log has the run's divergence at its time, as the live view draws and says them.
+#[test]
+fn export_draws_the_links_ages_and_logs_the_divergence() {
+    let scratch = Scratch::new("ages");
+    let run_dir = scratch.0.join("run");
+    let sets = ["scenario.dt=0.1", "scenario.duration=10", "links.latency_s=0.3"];
+    let mut args =
+        vec!["sim".to_string(), scenario("helix").display().to_string(), "--quiet".into(), "--no-plot".into()];
+    args.extend(sets.iter().flat_map(|s| ["--set".to_string(), s.to_string()]));
+    args.extend(["--out".to_string(), run_dir.display().to_string()]);
+    let o = muv(&args);
+    assert_eq!(o.status.code(), Some(3), "the run diverges: {}", String::from_utf8_lossy(&o.stderr));
+    let file = scratch.0.join("run.mcap");
+    let dir = muv::output::run_dir::RunDir::new(&run_dir);
+    export(&dir, &file).expect("export");
+    let report = dir.read_report().expect("report");
+    let d = report.diverged.expect("diverged");
+    let bytes = std::fs::read(&file).expect("mcap file");
+    let (mut divergence, mut graphs, mut stale) = (false, 0, false);
+    for m in mcap::MessageStream::new(&bytes).expect("mcap") {
+        let m = m.expect("message");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).expect("json");
+        if m.channel.topic == "/log" && v["message"] == format!("divergence: {d}") {
+            assert_eq!(m.log_time, muv::output::channels::seconds_ns(d.at_s));
+            assert_eq!(v["level"], 4);
+            divergence = true;
+        }
+        if m.channel.topic == "/scene" {
+            let g = v["entities"].as_array().unwrap().iter().find(|e| e["id"] == "graph").expect("graph")["lines"][0]
+                .clone();
+            let (points, colours) = (g["points"].as_array().unwrap(), g["colors"].as_array().unwrap());
+            assert_eq!(colours.len(), points.len(), "one colour per end of each edge");
+            // 0.3 s of latency: after the first packets, every edge holds a state ≥ 0.3 s old.
+            stale |= colours.iter().all(|c| c["r"].as_f64().unwrap() > 0.1);
+            graphs += 1;
+        }
+    }
+    assert!(divergence, "the divergence {d} is logged");
+    assert!(graphs > 0 && stale, "{graphs} scenes");
+}

@@ -116,6 +116,8 @@ struct Seen {
     logs: Vec<(u64, serde_json::Value)>,
     stats: usize,
     scenes: usize,
+    /// Each scene's line list of the formation graph.
+    graphs: Vec<serde_json::Value>,
 }
 
 /// Reads until the server closes (the run's end), checking each message's form.
@@ -125,6 +127,7 @@ fn read_all(ws: &mut Socket, by_topic: &BTreeMap<String, (u64, String)>) -> Seen
     let mut logs: Vec<(u64, serde_json::Value)> = Vec::new();
     let mut stats = 0;
     let mut scenes = 0;
+    let mut graphs = Vec::new();
     ws.get_mut().set_read_timeout(Some(Duration::from_secs(60))).unwrap();
     while let Ok(m) = ws.read() {
         let Message::Binary(b) = m else { continue };
@@ -145,9 +148,12 @@ fn read_all(ws: &mut Socket, by_topic: &BTreeMap<String, (u64, String)>) -> Seen
         } else if topic == "/scene" {
             assert!(!v["entities"].as_array().unwrap().is_empty());
             scenes += 1;
+            if let Some(g) = v["entities"].as_array().unwrap().iter().find(|e| e["id"] == "graph") {
+                graphs.push(g["lines"][0].clone());
+            }
         }
     }
-    Seen { poses, logs, stats, scenes }
+    Seen { poses, logs, stats, scenes, graphs }
 }
 
 impl Seen {
@@ -299,4 +305,87 @@ fn a_live_replay_is_served_as_the_run_was() {
     seen.check(&dir);
     let left: Vec<_> = shm_files().into_iter().filter(|f| !before.contains(f) && f.starts_with(run.prefix())).collect();
     assert_eq!(left, Vec::<String>::new(), "the playback or its watcher left files");
+}
+
+/// Links that delay every state 0.3 s colour the graph's edges by the age of the state each
+/// receiver holds; a run that diverges has its divergence logged at its time, as the report
+/// says it. Real time ×5, so that the viewer is there before the end.
+#[test]
+fn a_viewer_sees_the_links_ages_and_the_divergence() {
+    let _serial = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let before = shm_files();
+    let port = free_port();
+    let address = format!("127.0.0.1:{port}");
+    let args = ["--realtime", "5", "--set", "scenario.dt=0.1", "--set", "scenario.duration=10"];
+    let mut run = start_run(&dir, &[&args[..], &["--set", "links.latency_s=0.3", "--foxglove", &address]].concat());
+    let mut ws = connect(port, Duration::from_secs(30)).expect("the server accepts a client");
+    let (_, channels) = handshake(&mut ws, 12);
+    subscribe_all(&mut ws, &channels);
+    let by_topic = channels
+        .values()
+        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
+        .collect();
+    let seen = read_all(&mut ws, &by_topic);
+    let status = run.0.wait().unwrap();
+    assert_eq!(status.code(), Some(3), "the run diverges");
+    let r = report(&dir);
+    let d = &r["diverged"];
+    let at_ns = (d["at_s"].as_f64().unwrap() * 1e9).round() as u64;
+    let name = if d["follower"] == 0 { "the leader".to_string() } else { format!("follower {}", d["follower"]) };
+    let line = |(t, v): &(u64, serde_json::Value)| (*t, v["message"].as_str().unwrap().to_string(), v["level"].clone());
+    let lines: Vec<_> = seen.logs.iter().map(line).collect();
+    assert!(
+        lines.iter().any(|(t, l, level)| *t == at_ns && l.starts_with(&format!("divergence: {name}: ")) && level == 4),
+        "{d} not in {lines:?}"
+    );
+    assert!(!seen.graphs.is_empty());
+    let mut stale = false;
+    for g in &seen.graphs {
+        let (points, colours) = (g["points"].as_array().unwrap(), g["colors"].as_array().unwrap());
+        assert_eq!(colours.len(), points.len(), "one colour per end of each edge: {g}");
+        // Fresh is green; a state held 0.3 s or more has some red.
+        stale |= colours.iter().any(|c| c["r"].as_f64().unwrap() > 0.1);
+    }
+    assert!(stale, "an edge drawn with the age of a delayed state: {:?}", seen.graphs.last());
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new());
+}
+
+/// A follower stopped (SIGSTOP) for 1.5 s of a real-time run stalls; the viewer is told so at
+/// the stall's start, as the report has it.
+#[test]
+fn a_viewer_is_told_of_a_stall() {
+    let _serial = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let before = shm_files();
+    let port = free_port();
+    let address = format!("127.0.0.1:{port}");
+    let mut run = start_run(&dir, &["--realtime", "1", "--set", "scenario.duration=6", "--foxglove", &address]);
+    let mut ws = connect(port, Duration::from_secs(30)).expect("the server accepts a client");
+    let (_, channels) = handshake(&mut ws, 12);
+    subscribe_all(&mut ws, &channels);
+    let by_topic = channels
+        .values()
+        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
+        .collect();
+    let reader = std::thread::spawn(move || read_all(&mut ws, &by_topic));
+    std::thread::sleep(Duration::from_secs(2));
+    let pid = processes(&dir)["followers"]["2"].as_i64().unwrap() as i32;
+    // SAFETY: signals to the run's follower process, which this test started.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let (ok, err) = wait(&mut run);
+    assert!(ok, "{err}");
+    let seen = reader.join().unwrap();
+    let r = report(&dir);
+    let stall = r["faults"].as_array().unwrap().iter().find(|f| f["kind"] == "stall").expect("a stall").clone();
+    let at_s = stall["at_s"].as_f64().unwrap();
+    let want = (muv::output::channels::seconds_ns(at_s), format!("stall: follower 2 at {at_s:.3} s"));
+    let lines: Vec<(u64, String)> =
+        seen.logs.iter().map(|(t, v)| (*t, v["message"].as_str().unwrap().to_string())).collect();
+    assert!(lines.contains(&want), "{want:?} not in {lines:?}");
+    assert_eq!(leftovers(&before, &dir), Vec::<String>::new());
 }

@@ -10,7 +10,10 @@ use crate::error::{Error, FoxgloveError};
 use crate::fleet::scenario::Scenario;
 use crate::ipc::{self, IpcNode, RECLAIM_TIMEOUT, StateMsg, Sub};
 use crate::output::channels::{self, FaultLine, FollowerStats, Out, Scene, Schema, Sink, Trail, step_ns};
-use crate::output::record::EventRow;
+use crate::output::gather::StallMeter;
+use crate::output::record::{EventRow, Tail};
+use crate::output::run_dir::RunDir;
+use crate::paper::control::FollowerSample;
 use crate::paper::control::{Edge, NeighbourState, consensus};
 
 /// The live server as a [`Sink`]: a raw JSON channel per topic on the server's context.
@@ -76,15 +79,24 @@ pub struct LiveView {
     fired: BTreeSet<u32>,
     last_tf: Option<Instant>,
     last_scene: Instant,
+    // The followers' logs as they are written (this host's), each with its stall meter and the
+    // stalls of it already logged.
+    logs: Vec<(Tail<FollowerSample>, StallMeter, usize)>,
+    // With links that are not ideal: per edge (i, j), the send sample of the newest state
+    // delivered to i from j (none yet: the state of t = 0 the receiver starts with).
+    held: Option<BTreeMap<(u32, u32), u64>>,
 }
 
 impl LiveView {
-    /// Starts the server on `cfg`'s address and subscribes to every vehicle's state.
+    /// Starts the server on `cfg`'s address and subscribes to every vehicle's state. `dir`: the
+    /// run's directory when the view is its monitor's (it then reads the followers' logs as
+    /// they grow, for stalls, and is told the links' deliveries); `None` for a replay.
     pub fn start(
         cfg: &FoxgloveConfig,
         scenario: &Scenario,
         node: &IpcNode,
         services: &mut ipc::Services,
+        dir: Option<&RunDir>,
     ) -> Result<Self, Error> {
         let n = scenario.file.followers.len();
         let mut states = Vec::with_capacity(n + 1);
@@ -119,6 +131,12 @@ impl LiveView {
             let step = (f.at_s / dt).round() as u64;
             planned.push((step, FaultLine::new("thruster", f.follower, step as f64 * dt)));
         }
+        for f in &cfg.recorded {
+            planned.push(((f.at_s / dt).round() as u64, FaultLine::of(f)));
+        }
+        if let Some(d) = &cfg.diverged {
+            planned.push((d.step, FaultLine::divergence(d)));
+        }
         planned.sort_by(|a, b| a.0.cmp(&b.0).then_with(|| a.1.text.cmp(&b.1.text)));
         let mut out = Out::new(LiveSink { context, channels: Vec::new() });
         out.open_all(&scenario.follower_ids()).map_err(server_err)?;
@@ -142,7 +160,56 @@ impl LiveView {
             fired: BTreeSet::new(),
             last_tf: None,
             last_scene: Instant::now(),
+            logs: match dir.filter(|_| cfg.stall_samples > 0) {
+                Some(dir) => scenario
+                    .follower_ids()
+                    .into_iter()
+                    .map(|id| (Tail::new(&dir.follower_bin(id)), StallMeter::new(id, dt, cfg.stall_samples), 0))
+                    .collect(),
+                None => Vec::new(),
+            },
+            // The monitor of a run reads its deliveries; a replay has none to read.
+            held: (dir.is_some() && !scenario.network().is_ideal()).then(BTreeMap::new),
         })
+    }
+
+    /// A packet delivered to follower `to` from `from`, sent at sample `sent` (the monitor
+    /// reads every delivery): the age its edge is drawn with.
+    pub fn delivered(&mut self, to: u32, from: u32, sent: u64) {
+        if let Some(held) = &mut self.held {
+            let newest = held.entry((to, from)).or_insert(0);
+            *newest = (*newest).max(sent);
+        }
+    }
+
+    /// The stalls the followers' logs show since the last look, each logged at its start.
+    fn stalls(&mut self) -> Result<(), Error> {
+        let mut found = Vec::new();
+        for (tail, meter, logged) in &mut self.logs {
+            for s in tail.poll()? {
+                meter.push(&s);
+            }
+            found.extend(meter.found()[*logged..].iter().cloned());
+            *logged = meter.found().len();
+        }
+        for f in found {
+            self.out.log(&FaultLine::of(&f), channels::seconds_ns(f.at_s)).map_err(server_err)?;
+        }
+        Ok(())
+    }
+
+    /// The run is over: what the physics said of its end (`physics.json`) — a divergence, a
+    /// follower that hung — logged at its time, and the stalls found last.
+    pub fn ended(&mut self, physics: Option<&crate::runtime::PhysicsSummary>) -> Result<(), Error> {
+        self.stalls()?;
+        let Some(p) = physics else { return Ok(()) };
+        for f in p.faults.iter().filter(|f| f.kind == crate::output::report::FaultKind::Hang) {
+            self.out.log(&FaultLine::of(f), channels::seconds_ns(f.at_s)).map_err(server_err)?;
+        }
+        if let Some(d) = &p.diverged {
+            self.out.log(&FaultLine::divergence(d), channels::seconds_ns(d.at_s)).map_err(server_err)?;
+        }
+        Ok(())
     }
 
     /// Reads the states queued since the last poll and serves their poses; call before the
@@ -198,6 +265,7 @@ impl LiveView {
             self.logged += 1;
         }
         if self.last_scene.elapsed() >= SCENE_EVERY {
+            self.stalls()?;
             self.scene()?;
         }
         Ok(())
@@ -247,6 +315,10 @@ impl LiveView {
             edges: &self.edges,
             path: self.trail.points(),
             fired: std::mem::take(&mut self.fired).into_iter().collect(),
+            ages: self.held.as_ref().map(|held| {
+                let age = |e: &(u32, u32)| step.saturating_sub(held.get(e).copied().unwrap_or(0)) as f64 * self.dt;
+                self.edges.iter().map(age).collect()
+            }),
         };
         self.out.scene(&scene, step_ns(step, self.dt)).map_err(server_err)?;
         self.last_scene = Instant::now();
@@ -289,7 +361,7 @@ pub fn watch(
         let node = ipc::create_node(&run.config()?, ipc::Role::Monitor)?;
         let n = scenario.file.followers.len();
         let mut services = ipc::Services::default();
-        let mut view = LiveView::start(cfg, scenario, &node, &mut services)?;
+        let mut view = LiveView::start(cfg, scenario, &node, &mut services, None)?;
         let mut thrust = Vec::with_capacity(n);
         for id in scenario.follower_ids() {
             let service = ipc::open_thrust(&node, id, n)?;
