@@ -97,16 +97,23 @@ pub struct FollowerCmd {
     pub argv: Vec<String>,
 }
 
+/// `KEY=COMMAND` (`form`: what the flag expects, with an example; `what`: what a key names, in
+/// the error): the key, and the command split into words as a POSIX shell would, refused if it
+/// names no program.
+fn key_and_command<'a>(s: &'a str, form: &str, what: &str) -> Result<(&'a str, Vec<String>), String> {
+    let (key, command) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected {form}"))?;
+    let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
+    if argv.first().is_none_or(|p| p.trim().is_empty()) {
+        return Err(format!("{what}{}: an empty command", key.trim()));
+    }
+    Ok((key, argv))
+}
+
 impl std::str::FromStr for FollowerCmd {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (id, command) =
-            s.split_once('=').ok_or_else(|| format!("`{s}`: expected ID=COMMAND, e.g. 2='python3 ctrl.py'"))?;
+        let (id, argv) = key_and_command(s, "ID=COMMAND, e.g. 2='python3 ctrl.py'", "follower ")?;
         let id = id.trim().parse().map_err(|_| format!("`{id}`: a follower id is a whole number"))?;
-        let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
-        if argv.is_empty() {
-            return Err(format!("follower {id}: an empty command"));
-        }
         Ok(FollowerCmd { id, argv })
     }
 }
@@ -124,15 +131,9 @@ pub struct AllowedProgram {
 impl std::str::FromStr for AllowedProgram {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (name, command) = s
-            .split_once('=')
-            .ok_or_else(|| format!("`{s}`: expected NAME=COMMAND, e.g. ctrl='python3 /opt/ctrl.py'"))?;
+        let (name, argv) = key_and_command(s, "NAME=COMMAND, e.g. ctrl='python3 /opt/ctrl.py'", "")?;
         if !muv::fleet::scenario::is_program_name(name) {
             return Err(format!("`{name}`: a name is 1 to 32 ASCII letters, digits, '_', '-' or '.'"));
-        }
-        let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
-        if argv.first().is_none_or(|p| p.trim().is_empty()) {
-            return Err(format!("{name}: an empty command"));
         }
         Ok(AllowedProgram { name: name.to_owned(), argv })
     }
