@@ -8,10 +8,10 @@
 //!   `/dev/shm` and under `/tmp/iceoryx2/<prefix>/`. The launcher writes it to
 //!   `<run-dir>/processes.json` (key `prefix`) and hands it to its children in the environment
 //!   variable [`ipc::RUN_ENV`]; [`RunId::config`] is the iceoryx2 configuration of the run.
-//! * The physics publishes a [`StateMsg`](ipc::StateMsg) (168 B, `#[repr(C)]`) per vehicle and
-//!   sample on `muv/<run>/vehicle/<id>/state`; [`ipc::open_state`] opens it with the settings
-//!   every process uses. A subscriber reads the samples in place (zero-copy), and history 1
-//!   hands a late subscriber the newest one at once.
+//! * The physics publishes one sample per step on `muv/<run>/fleet/state`: a slice of
+//!   [`StateMsg`](ipc::StateMsg) (168 B each, `#[repr(C)]`), the leader's then every follower's;
+//!   [`ipc::open_fleet_state`] opens it with the settings every process uses. A subscriber reads
+//!   the samples in place (zero-copy), and history 1 hands a late subscriber the newest at once.
 //! * After each sample's states the physics wakes the followers up: with `--wakeup futex` (the
 //!   default) through the run's page of futex words ([`ipc::FutexPage`],
 //!   `/dev/shm/<prefix>lockstep.futex`), with `--wakeup sockets` through the Event
@@ -70,8 +70,8 @@ fn main() -> Result<()> {
 fn watch(run: &RunId, id: u32, n: usize, wakeup: Wakeup, stop: &AtomicBool) -> Result<()> {
     // One more node of the run (`ipc::Role` has no watcher: it is named like the monitor).
     let node = ipc::create_node(&run.config()?, Role::Monitor)?;
-    let state_service = ipc::open_state(&node, id, n)?;
-    let states = ipc::create_subscriber(&node, &state_service, ipc::RECLAIM_TIMEOUT)?;
+    let fleet_service = ipc::open_fleet_state(&node, n)?;
+    let fleet = ipc::create_subscriber(&node, &fleet_service, ipc::RECLAIM_TIMEOUT)?;
     let control_service = ipc::open_control(&node, n)?;
     let control = ipc::create_subscriber(&node, &control_service, ipc::RECLAIM_TIMEOUT)?;
     // The wake-ups of the run's mechanism (opening the other would wait for nothing).
@@ -104,7 +104,11 @@ fn watch(run: &RunId, id: u32, n: usize, wakeup: Wakeup, stop: &AtomicBool) -> R
             return Err(e.into());
         }
         // A few lines a second, whatever the pace of the run.
-        if let Some(s) = ipc::receive_latest(&states)?
+        let mut newest = None;
+        while let Some(sample) = fleet.receive()? {
+            newest = sample.iter().find(|s| s.id == id).copied();
+        }
+        if let Some(s) = newest
             && printed.is_none_or(|p| p.elapsed() >= Duration::from_millis(250))
         {
             let (e, v) = (s.eta, s.nu);

@@ -42,13 +42,10 @@ pub(super) fn run(t: Transport, o: &Options, n: usize, steps: u64) -> Result<Sta
     let total = WARMUP + steps;
     let cfg = run.config()?;
     let node = ipc::create_node(&cfg, Role::Physics)?;
-    let mut state_services = Vec::new();
-    let mut state_pubs = Vec::new();
-    for v in 0..=n as u32 {
-        let s = ipc::open_state(&node, v, n)?;
-        state_pubs.push(ipc::create_publisher(&node, &s, ipc::RECLAIM_TIMEOUT)?);
-        state_services.push(s);
-    }
+    // The fleet's states of a step in one sample, as the physics publishes them.
+    let _fleet_service = ipc::open_fleet_state(&node, n)?;
+    let fleet = ipc::create_slice_publisher(&node, &_fleet_service, ipc::fleet_len(n), ipc::RECLAIM_TIMEOUT)?;
+    let mut fleet_out = Vec::with_capacity(ipc::fleet_len(n));
     let mut thrust_services = Vec::new();
     let mut thrust_subs = Vec::new();
     for v in 1..=n as u32 {
@@ -100,9 +97,9 @@ pub(super) fn run(t: Transport, o: &Options, n: usize, steps: u64) -> Result<Sta
             window = Window::start();
         }
         let t0 = Instant::now();
-        for (v, p) in state_pubs.iter().enumerate() {
-            ipc::publish(p, state(step, v as u32))?;
-        }
+        fleet_out.clear();
+        fleet_out.extend((0..=n as u32).map(|v| state(step, v)));
+        ipc::publish_slice(&fleet, &fleet_out)?;
         wake.announce()?;
         pending.clear();
         pending.extend(1..=n as u32);
@@ -140,10 +137,9 @@ pub(super) fn peer(env: &PeerEnv) -> Result<(u64, u64)> {
     let cfg = run.config()?;
     let node = ipc::create_node(&cfg, Role::Follower(id))?;
     let neighbour = id % n as u32 + 1;
-    let own_service = ipc::open_state(&node, id, n)?;
-    let other_service = ipc::open_state(&node, neighbour, n)?;
-    let own_sub = ipc::create_subscriber(&node, &own_service, ipc::RECLAIM_TIMEOUT)?;
-    let other_sub = ipc::create_subscriber(&node, &other_service, ipc::RECLAIM_TIMEOUT)?;
+    let fleet_service = ipc::open_fleet_state(&node, n)?;
+    let fleet = ipc::create_subscriber(&node, &fleet_service, ipc::RECLAIM_TIMEOUT)?;
+    let mut fleet_in = vec![ipc::StateMsg::default(); ipc::fleet_len(n)];
     let thrust_service = ipc::open_thrust(&node, id, n)?;
     let thrust = ipc::create_publisher(&node, &thrust_service, ipc::RECLAIM_TIMEOUT)?;
     let t = env.transport;
@@ -168,7 +164,8 @@ pub(super) fn peer(env: &PeerEnv) -> Result<(u64, u64)> {
         if wake.wait(ipc::HELLO_RESEND)?.physics_gone {
             bail!("peer {id}: physics gone");
         }
-        let Some(own) = ipc::receive_latest(&own_sub)?.filter(|s| Some(s.step) != last) else {
+        let got = ipc::receive_latest_slice(&fleet, &mut fleet_in)?;
+        let Some(own) = Some(fleet_in[id as usize]).filter(|s| got && Some(s.step) != last) else {
             if heard.elapsed() > PEER_SILENCE {
                 bail!("peer {id}: physics silent");
             }
@@ -179,8 +176,8 @@ pub(super) fn peer(env: &PeerEnv) -> Result<(u64, u64)> {
         if k == WARMUP {
             usage0 = usage();
         }
-        // The neighbour's sample of step k is published before the wake-up, like our own.
-        let other = ipc::receive_latest(&other_sub)?.unwrap_or(own);
+        // The neighbour's state of step k is in the same sample as our own.
+        let other = fleet_in[neighbour as usize];
         let cmd = command(k, id, seq + 1, &own, &other, env.work.ns);
         if k % env.work.command_every == 0 {
             seq += 1;

@@ -16,6 +16,15 @@ pub enum IpcError {
         /// Why it was rejected.
         reason: &'static str,
     },
+    /// A fleet sample of another number of states than the run's vehicles (another run's
+    /// publisher, or one of another protocol).
+    #[error("a fleet sample of {got} states where the run has {expected} vehicles")]
+    SliceLength {
+        /// The run's vehicles, leader included.
+        expected: usize,
+        /// The states the sample held.
+        got: usize,
+    },
     /// A service, node or path name was refused by iceoryx2.
     #[error("invalid iceoryx2 name {name:?}: {reason}")]
     InvalidName {

@@ -90,12 +90,12 @@ pub use payload::{
 };
 pub use port::{
     IpcListener, IpcNotifier, Pub, RECLAIM_TIMEOUT, Sub, create_listener, create_notifier, create_publisher,
-    create_subscriber, publish, receive_latest,
+    create_slice_publisher, create_subscriber, publish, publish_slice, receive_latest, receive_latest_slice,
 };
 pub use run_id::{MAX_PREFIX_LEN, ROOT_BASE, RUN_ENV, RunId, SHM_DIR, config_for};
 pub use service::{
     DELIVERY_BUFFER_PER_EDGE, DIAGNOSIS_BUFFER, EventService, PubSubService, Services, THRUST_BUFFER, control_service,
-    delivery_buffer, delivery_service, diagnosis_service, open_control, open_delivery, open_diagnosis, open_state,
-    open_step_done, open_step_done_event, open_step_ready_event, open_thrust, state_service, step_done_service,
-    step_ready_service, thrust_service, wake,
+    delivery_buffer, delivery_service, diagnosis_service, fleet_len, fleet_state_service, open_control, open_delivery,
+    open_diagnosis, open_fleet_state, open_step_done, open_step_done_event, open_step_ready_event, open_thrust,
+    step_done_service, step_ready_service, thrust_service, wake,
 };

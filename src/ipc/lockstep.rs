@@ -257,7 +257,7 @@ impl FollowerLockstep {
             Wakeup::Futex => {
                 let page = FutexPage::open(&RunId::of_config(node.config())?)?;
                 // Only announcements from now on wake it: what came before is in the history of
-                // the state services, which the follower reads at its first wake-up anyway.
+                // the fleet's states, which the follower reads at its first wake-up anyway.
                 let seen = Cell::new(page.seen());
                 FollowerWake::Futex { page, seen }
             }

@@ -8,7 +8,7 @@ use iceoryx2::port::listener::{Listener, ListenerCreateError};
 use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
-use iceoryx2::prelude::{EventId, PortFactory, ZeroCopySend};
+use iceoryx2::prelude::{EventId, IceoryxSend, PortFactory, ZeroCopySend};
 
 use super::error::{Result, ice};
 use super::node::{IpcNode, IpcService};
@@ -71,8 +71,25 @@ pub fn create_publisher<T: fmt::Debug + ZeroCopySend>(
     )
 }
 
+/// Creates a publisher of slices of up to `max_len` elements, taking over the slot of a dead
+/// predecessor if need be.
+pub fn create_slice_publisher<T: fmt::Debug + ZeroCopySend>(
+    node: &IpcNode,
+    service: &PubSubService<[T]>,
+    max_len: usize,
+    timeout: Duration,
+) -> Result<Pub<[T]>> {
+    create_reclaiming(
+        node,
+        &format!("create publisher of {}", service.name()),
+        timeout,
+        |e| *e == PublisherCreateError::ExceedsMaxSupportedPublishers,
+        || service.publisher_builder().initial_max_slice_len(max_len).create(),
+    )
+}
+
 /// Creates a subscriber, taking over the slot of a dead predecessor if need be.
-pub fn create_subscriber<T: fmt::Debug + ZeroCopySend>(
+pub fn create_subscriber<T: fmt::Debug + IceoryxSend + ?Sized>(
     node: &IpcNode,
     service: &PubSubService<T>,
     timeout: Duration,
@@ -118,6 +135,32 @@ pub fn create_listener(node: &IpcNode, service: &EventService, timeout: Duration
 pub fn publish<T: fmt::Debug + ZeroCopySend>(publisher: &Pub<T>, value: T) -> Result<usize> {
     let sample = publisher.loan_uninit().map_err(ice("loan a sample"))?;
     sample.write_payload(value).send().map_err(ice("send a sample"))
+}
+
+/// Publishes `values` as one slice sample, each written in place in shared memory. Returns the
+/// number of subscribers it reached.
+pub fn publish_slice<T: fmt::Debug + ZeroCopySend + Copy>(publisher: &Pub<[T]>, values: &[T]) -> Result<usize> {
+    let sample = publisher.loan_slice_uninit(values.len()).map_err(ice("loan a sample"))?;
+    sample.write_from_slice(values).send().map_err(ice("send a sample"))
+}
+
+/// The states of the newest fleet sample in `subscriber`'s buffer (older ones discarded) into
+/// `latest`, by position; `false` if none was queued. A sample of another length than
+/// `latest`'s is a foreign one and is an error.
+pub fn receive_latest_slice<T: fmt::Debug + ZeroCopySend + Copy>(
+    subscriber: &Sub<[T]>,
+    latest: &mut [T],
+) -> Result<bool> {
+    let mut got = false;
+    while let Some(sample) = subscriber.receive().map_err(ice("receive a sample"))? {
+        let values: &[T] = &sample;
+        if values.len() != latest.len() {
+            return Err(super::error::IpcError::SliceLength { expected: latest.len(), got: values.len() });
+        }
+        latest.copy_from_slice(values);
+        got = true;
+    }
+    Ok(got)
 }
 
 /// The newest sample in `subscriber`'s buffer, older ones discarded: a reader of states only

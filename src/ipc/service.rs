@@ -21,8 +21,8 @@ pub type EventService = event_factory::PortFactory<IpcService>;
 /// as the ports made from them (and drops them before its node).
 #[derive(Default)]
 pub struct Services {
-    /// Vehicle states (`vehicle/<id>/state`), in the order opened.
-    pub states: Vec<PubSubService<StateMsg>>,
+    /// The fleet's states (`fleet/state`), once opened.
+    pub fleet: Option<PubSubService<[StateMsg]>>,
     /// Thrust commands (`vehicle/<id>/thrust`), in the order opened.
     pub thrust: Vec<PubSubService<ThrustMsg>>,
     /// Link deliveries (`link/to/<id>`), in the order opened.
@@ -33,9 +33,9 @@ pub struct Services {
     pub control: Option<PubSubService<ControlMsg>>,
 }
 
-/// `muv/<run>/vehicle/<id>/state`: the state of vehicle `id` (0 = leader).
-pub fn state_service(run: &RunId, id: u32) -> String {
-    format!("muv/{}/vehicle/{id}/state", run.name())
+/// `muv/<run>/fleet/state`: every vehicle's state of a sample, in one sample.
+pub fn fleet_state_service(run: &RunId) -> String {
+    format!("muv/{}/fleet/state", run.name())
 }
 
 /// `muv/<run>/vehicle/<id>/thrust`: the event-triggered commands of follower `id`.
@@ -101,17 +101,27 @@ fn max_nodes(n: usize) -> usize {
 /// controller at dt = 0.01 s) before its `seq` check reports a loss. Costs ~0.4 MB per follower.
 pub const THRUST_BUFFER: usize = 1024;
 
-/// `muv/<run>/vehicle/<id>/state`. One publisher (the physics); up to n+2 subscribers (the
-/// follower itself, followers that have it as neighbour, the monitor, one restarted follower);
-/// history 1 so a restarted follower reads the current state as soon as it subscribes; safe
-/// overflow so a stalled reader never blocks the physics, and only the latest state matters.
-pub fn open_state(node: &IpcNode, id: u32, n: usize) -> Result<PubSubService<StateMsg>> {
+/// The states of a sample in the [`open_fleet_state`] sample: the leader's, then each
+/// follower's in the scenario's order (`n + 1` of them).
+pub fn fleet_len(n: usize) -> usize {
+    n + 1
+}
+
+/// `muv/<run>/fleet/state`: one sample per step holding every vehicle's [`StateMsg`] (a slice
+/// of [`fleet_len`]: the leader first, then the followers in the scenario's order), written once
+/// by the physics and read in place by every process that needs any of them, so that a
+/// follower takes one sample a step whatever its number of neighbours. One publisher (the
+/// physics; on an agent, the agent); up to n+3 subscribers (each follower process, the
+/// monitor, the bridge, one restarted follower); history 1 so a restarted follower reads the
+/// current states as soon as it subscribes; safe overflow so a stalled reader never blocks the
+/// physics, and only the latest sample matters.
+pub fn open_fleet_state(node: &IpcNode, n: usize) -> Result<PubSubService<[StateMsg]>> {
     let run = RunId::of_config(node.config())?;
-    let name = state_service(&run, id);
+    let name = fleet_state_service(&run);
     node.service_builder(&service_name(&name)?)
-        .publish_subscribe::<StateMsg>()
+        .publish_subscribe::<[StateMsg]>()
         .max_publishers(1)
-        .max_subscribers(n + 2)
+        .max_subscribers(n + 3)
         .max_nodes(max_nodes(n))
         .subscriber_max_buffer_size(4)
         .subscriber_max_borrowed_samples(2)
@@ -297,7 +307,7 @@ mod tests {
     #[test]
     fn service_names() {
         let run = RunId::parse("muvtest_1_").expect("valid prefix");
-        assert_eq!(state_service(&run, 0), "muv/muvtest_1/vehicle/0/state");
+        assert_eq!(fleet_state_service(&run), "muv/muvtest_1/fleet/state");
         assert_eq!(thrust_service(&run, 3), "muv/muvtest_1/vehicle/3/thrust");
         assert_eq!(step_done_service(&run), "muv/muvtest_1/step-done");
         assert_eq!(control_service(&run), "muv/muvtest_1/control");

@@ -1075,7 +1075,8 @@ pub fn thrust_messages(per_follower: &BTreeMap<u32, MessageCount>) -> BTreeMap<S
     per_follower.iter().map(|(id, c)| (format!("vehicle/{id}/thrust"), *c)).collect()
 }
 
-/// The state services' load: one sample per vehicle per step.
+/// The states' logical load: one broadcast per vehicle per step (over iceoryx2 they travel
+/// together, one fleet sample a step).
 pub fn state_messages(
     scenario: &muv_fleet::scenario::Scenario,
     steps: u64,

@@ -1,5 +1,5 @@
 //! The follower side of the protocol (docs/protocol.md): one follower's process reads only its
-//! own and its neighbours' state services (or its link deliveries), runs its [`Controller`]
+//! own and its neighbours' states from the fleet's sample (or its link deliveries), runs its [`Controller`]
 //! each sample and publishes a thrust command only on an event. `muv-follower` runs muv's own
 //! ([`PaperController`]) for the followers of its [`PackConfig`];
 //! [`controller::run`](super::controller::run) runs a user's.
@@ -37,7 +37,7 @@ pub struct FollowerConfig {
     pub controller: ControllerKind,
     /// A restarted process, started at this sample: it appends to the log of its predecessor
     /// and runs no sample before this one (a state left over from before, the history of the
-    /// state services, is not its to answer).
+    /// fleet's states, is not its to answer).
     pub restart_at: Option<u64>,
     /// How the processes of the run wake each other up.
     pub wakeup: ipc::WakeupConfig,
@@ -149,11 +149,10 @@ pub enum Ending {
     PhysicsGone,
 }
 
-fn drain(sub: &Sub<StateMsg>, latest: &mut Option<StateMsg>) -> Result<(), Error> {
-    while let Some(sample) = sub.receive().map_err(runtime::receive_err("state"))? {
-        *latest = Some(*sample);
-    }
-    Ok(())
+/// Where vehicle `id` is in a fleet sample ([`ipc::open_fleet_state`]): the leader first, then
+/// the followers `ids` (the scenario's order).
+pub fn fleet_index(ids: &[u32], id: u32) -> Option<usize> {
+    if id == 0 { Some(0) } else { ids.iter().position(|i| *i == id).map(|i| i + 1) }
 }
 
 /// What a follower knows of its neighbours when the links are not ideal: only the packets the
@@ -291,13 +290,16 @@ pub struct FollowerProcess<C: Controller = PaperController> {
     wrap: bool,
     hash: u64,
     icfg: iceoryx2::config::Config,
-    // Own state first, then the neighbours in edge order: nothing else is read.
-    subs: Vec<Sub<StateMsg>>,
+    // The fleet's states, the newest sample of them, and where in it the own state and the
+    // neighbours' (in edge order) are: nothing else is read.
+    fleet: Sub<[StateMsg]>,
+    fleet_in: Vec<StateMsg>,
+    picks: Vec<usize>,
     thrust: Pub<ThrustMsg>,
     control: Sub<ControlMsg>,
     lockstep: FollowerLockstep,
     latest: Vec<Option<StateMsg>>,
-    // Non-ideal links: the deliveries, in place of the neighbours' state services.
+    // Non-ideal links: the deliveries, in place of the neighbours' states of the fleet sample.
     links: Option<Received>,
     // Fault-aware with thruster faults: the physics' diagnoses.
     told: Option<Told>,
@@ -378,12 +380,14 @@ impl<C: Controller> FollowerProcess<C> {
         let hash = runtime::config_hash(&cfg.dir)?;
 
         let mut services = ipc::Services::default();
-        let mut subs = Vec::new();
-        for id in std::iter::once(cfg.id).chain(spec.neighbours.iter().map(|nb| nb.id)) {
-            let service = ipc::open_state(&node, id, n)?;
-            subs.push(ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?);
-            services.states.push(service);
-        }
+        let ids = scenario.follower_ids();
+        let picks = std::iter::once(cfg.id)
+            .chain(spec.neighbours.iter().map(|nb| nb.id))
+            .map(|id| fleet_index(&ids, id).ok_or(Error::NotInScenario { follower: id }))
+            .collect::<Result<Vec<usize>, Error>>()?;
+        let fleet_service = ipc::open_fleet_state(&node, n)?;
+        let fleet = ipc::create_subscriber(&node, &fleet_service, RECLAIM_TIMEOUT)?;
+        services.fleet = Some(fleet_service);
         let thrust_service = ipc::open_thrust(&node, cfg.id, n)?;
         let thrust = ipc::create_publisher(&node, &thrust_service, RECLAIM_TIMEOUT)?;
         services.thrust.push(thrust_service);
@@ -391,8 +395,8 @@ impl<C: Controller> FollowerProcess<C> {
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.control = Some(control_service);
         let lockstep = FollowerLockstep::new(&node, cfg.id, n, cfg.wakeup)?;
-        // With ideal links a neighbour's packet of k is its state of k: the state services
-        // carry it, as they always did. Otherwise the physics delivers what arrived.
+        // With ideal links a neighbour's packet of k is its state of k: the fleet's states
+        // carry it. Otherwise the physics delivers what arrived.
         let links = if scenario.network().is_ideal() {
             None
         } else {
@@ -439,8 +443,10 @@ impl<C: Controller> FollowerProcess<C> {
             wrap: scenario.file.controller.wrap_angles,
             hash,
             icfg,
-            latest: vec![None; subs.len()],
-            subs,
+            latest: vec![None; picks.len()],
+            fleet,
+            fleet_in: vec![StateMsg::default(); ipc::fleet_len(n)],
+            picks,
             links,
             told,
             restart: cfg.restart_at.is_some(),
@@ -486,8 +492,10 @@ impl<C: Controller> FollowerProcess<C> {
         if wake.physics_gone {
             return Ok(Flow::Done(Ending::PhysicsGone));
         }
-        for (sub, l) in self.subs.iter().zip(self.latest.iter_mut()) {
-            drain(sub, l)?;
+        if ipc::receive_latest_slice(&self.fleet, &mut self.fleet_in)? {
+            for (l, i) in self.latest.iter_mut().zip(&self.picks) {
+                *l = Some(self.fleet_in[*i]);
+            }
         }
         let Some(own) = self.latest[0] else {
             if self.last_heard.elapsed() > runtime::STARTUP_TIMEOUT && physics_gone(&self.icfg)? {

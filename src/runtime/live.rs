@@ -3,8 +3,8 @@
 //!
 //! The replay takes a prefix of its own ([`RunId`]: a fresh one, or `--prefix`) and publishes
 //! what the run's processes published, on the same services with the same settings
-//! ([`ipc::open_state`], [`ipc::open_thrust`], [`ipc::open_control`]): each vehicle's state of
-//! each sample as the physics sent it ([`state_msg`]), each follower's commands at the samples
+//! ([`ipc::open_fleet_state`], [`ipc::open_thrust`], [`ipc::open_control`]): the fleet's states of
+//! each sample as the physics sent them ([`state_msg`]), each follower's commands at the samples
 //! its trigger fired, as its process sent them, and a stop at the end. The step-ready wake-ups of
 //! the lockstep are not replayed: a watcher polls, or waits on its own clock.
 //!
@@ -102,14 +102,15 @@ pub fn play(
     result
 }
 
-/// The replay's ports, on a node of the physics' role: a state publisher per vehicle, a thrust
+/// The replay's ports, on a node of the physics' role: the fleet's state publisher, a thrust
 /// publisher per follower with a recording, and the control publisher.
 struct LivePorts {
     control: Pub<ControlMsg>,
     _control_service: PubSubService<ControlMsg>,
     // (publisher, service), in the order of the recorded followers.
     thrusts: Vec<(Pub<ThrustMsg>, PubSubService<ThrustMsg>)>,
-    states: Vec<(u32, Pub<StateMsg>, PubSubService<StateMsg>)>,
+    fleet: Pub<[StateMsg]>,
+    _fleet_service: PubSubService<[StateMsg]>,
     // Last: the ports above go before their node.
     _node: IpcNode,
 }
@@ -119,12 +120,10 @@ impl LivePorts {
     /// and of `report`'s followers, the thrust of the recorded followers `ids`, the control.
     fn open(run: &RunId, report: &Report, ids: &[u32], n: usize) -> Result<Self, Error> {
         let node = ipc::create_node(&run.config()?, Role::Physics)?;
-        let mut states = Vec::with_capacity(n + 1);
         // Every vehicle's states are in states.bin, those of a follower without a recording too.
-        for id in std::iter::once(0).chain(report.followers.iter().map(|f| f.id)) {
-            let service = ipc::open_state(&node, id, n)?;
-            states.push((id, ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT)?, service));
-        }
+        debug_assert_eq!(report.followers.len(), n);
+        let fleet_service = ipc::open_fleet_state(&node, n)?;
+        let fleet = ipc::create_slice_publisher(&node, &fleet_service, ipc::fleet_len(n), ipc::RECLAIM_TIMEOUT)?;
         let mut thrusts = Vec::with_capacity(n);
         for id in ids {
             let service = ipc::open_thrust(&node, *id, n)?;
@@ -132,7 +131,14 @@ impl LivePorts {
         }
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_publisher(&node, &control_service, ipc::RECLAIM_TIMEOUT)?;
-        Ok(LivePorts { control, _control_service: control_service, thrusts, states, _node: node })
+        Ok(LivePorts {
+            control,
+            _control_service: control_service,
+            thrusts,
+            fleet,
+            _fleet_service: fleet_service,
+            _node: node,
+        })
     }
 }
 
@@ -201,14 +207,14 @@ impl Playback<'_> {
     fn publish_states(&self, ports: &LivePorts, mut k: usize, out: &mut LiveSummary) -> Result<usize, Error> {
         let states = &self.record.states;
         let step = states[k].step;
+        let start = k;
         while k < states.len() && states[k].step == step {
-            let s = &states[k];
-            if let Some((_, publisher, _)) = ports.states.iter().find(|(id, _, _)| *id == s.id) {
-                ipc::publish(publisher, state_msg(s, self.dt))?;
-                out.states += 1;
-            }
             k += 1;
         }
+        // The sample as the physics published it: every vehicle, the leader first.
+        let sample: Vec<StateMsg> = states[start..k].iter().map(|s| state_msg(s, self.dt)).collect();
+        ipc::publish_slice(&ports.fleet, &sample)?;
+        out.states += sample.len() as u64;
         Ok(k)
     }
 

@@ -134,7 +134,7 @@ pub struct MonitorProcess {
     deliveries: Vec<Deliveries>,
     control: Sub<ControlMsg>,
     // The leader's state, for the live table; the live view reads it instead when it runs.
-    clock: Option<Sub<ipc::StateMsg>>,
+    clock: Option<Sub<[ipc::StateMsg]>>,
     #[cfg(feature = "foxglove")]
     view: Option<crate::runtime::foxglove::LiveView>,
     // The live table: the sample shown, the lines drawn, when, and the counts then.
@@ -224,13 +224,13 @@ impl MonitorProcess {
         let control_service = ipc::open_control(&node, n)?;
         let control = ipc::create_subscriber(&node, &control_service, RECLAIM_TIMEOUT)?;
         services.control = Some(control_service);
-        // The leader's state tells the live table which sample the run is at.
-        // (The live view subscribes to every state: a second subscriber here would take a slot
-        // of the leader's service that a restarted follower may need.)
+        // The fleet's states tell the live table which sample the run is at.
+        // (The live view subscribes to them itself: a second subscriber here would take a slot
+        // that a restarted follower may need.)
         let clock = if cfg.foxglove.is_none() {
-            let clock_service = ipc::open_state(&node, 0, n)?;
+            let clock_service = ipc::open_fleet_state(&node, n)?;
             let clock = ipc::create_subscriber(&node, &clock_service, RECLAIM_TIMEOUT)?;
-            services.states.push(clock_service);
+            services.fleet = Some(clock_service);
             Some(clock)
         } else {
             None
@@ -312,10 +312,12 @@ impl MonitorProcess {
 
     /// Redraws the live table in place.
     fn draw(&mut self) -> Result<(), Error> {
-        if let Some(clock) = &self.clock
-            && let Some(state) = ipc::receive_latest::<ipc::StateMsg>(clock)?
-        {
-            self.step = state.step;
+        if let Some(clock) = &self.clock {
+            while let Some(sample) = clock.receive().map_err(runtime::receive_err("state"))? {
+                if let Some(leader) = sample.first() {
+                    self.step = leader.step;
+                }
+            }
         }
         #[cfg(feature = "foxglove")]
         if let Some(step) = self.view.as_ref().and_then(|v| v.step()) {

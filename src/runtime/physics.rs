@@ -495,7 +495,9 @@ pub struct PhysicsProcess {
     run: ipc::RunId,
     hash: u64,
     params: FleetParams,
-    states: Vec<Pub<StateMsg>>,
+    // The fleet's states of a sample, and the room they are put together in.
+    fleet: Pub<[StateMsg]>,
+    fleet_out: Vec<StateMsg>,
     thrust: Vec<Sub<ThrustMsg>>,
     control: Pub<ControlMsg>,
     done: DoneWait,
@@ -585,7 +587,7 @@ impl PhysicsProcess {
         let hash = runtime::config_hash(&cfg.dir)?;
 
         let mut services = ipc::Services::default();
-        let Ports { states, thrust, control } = Ports::open(&node, &ids, &mut services)?;
+        let Ports { fleet, thrust, control } = Ports::open(&node, &ids, &mut services)?;
         let lockstep = PhysicsLockstep::new(&node, n, cfg.wakeup)?;
         let links = Links::open(&node, &scenario, &cfg.dir, &mut services)?;
         let diagnoses = Diagnoses::open(&node, &scenario, &params, &ids, &mut services)?;
@@ -622,7 +624,8 @@ impl PhysicsProcess {
             links,
             diagnoses,
             thrusters,
-            states,
+            fleet,
+            fleet_out: Vec::with_capacity(ipc::fleet_len(n)),
             thrust,
             control,
             done,
@@ -688,9 +691,10 @@ impl PhysicsProcess {
             self.restarted_at.extend(self.faults.awaiting_return.iter().map(|id| roster.index(*id)));
             self.diagnoses.step(k, &roster.ids, &self.restarted_at)?;
         }
-        for (publisher, s) in self.states.iter().zip(&self.snapshot) {
-            ipc::publish(publisher, state_msg(s, dt))?;
-        }
+        // One sample for the whole fleet, read in place by every follower.
+        self.fleet_out.clear();
+        self.fleet_out.extend(self.snapshot.iter().map(|s| state_msg(s, dt)));
+        ipc::publish_slice(&self.fleet, &self.fleet_out)?;
         self.done.lockstep.announce()?;
         self.snapshot.iter().try_for_each(|s| self.log.push(s))?;
 
@@ -875,11 +879,11 @@ impl PhysicsProcess {
     }
 }
 
-/// The physics' own ports: a state publisher per vehicle (the leader first, then the followers
+/// The physics' own ports: the fleet's state publisher (the leader first, then the followers
 /// `ids`), a thrust subscriber per follower and the control publisher; their services go into
 /// `services`.
 struct Ports {
-    states: Vec<Pub<StateMsg>>,
+    fleet: Pub<[StateMsg]>,
     thrust: Vec<Sub<ThrustMsg>>,
     control: Pub<ControlMsg>,
 }
@@ -887,12 +891,9 @@ struct Ports {
 impl Ports {
     fn open(node: &ipc::IpcNode, ids: &[u32], services: &mut ipc::Services) -> Result<Self, Error> {
         let n = ids.len();
-        let mut states = Vec::with_capacity(n + 1);
-        for id in std::iter::once(0).chain(ids.iter().copied()) {
-            let service = ipc::open_state(node, id, n)?;
-            states.push(ipc::create_publisher(node, &service, RECLAIM_TIMEOUT)?);
-            services.states.push(service);
-        }
+        let service = ipc::open_fleet_state(node, n)?;
+        let fleet = ipc::create_slice_publisher(node, &service, ipc::fleet_len(n), RECLAIM_TIMEOUT)?;
+        services.fleet = Some(service);
         let mut thrust = Vec::with_capacity(n);
         for id in ids {
             let service = ipc::open_thrust(node, *id, n)?;
@@ -902,7 +903,7 @@ impl Ports {
         let control_service = ipc::open_control(node, n)?;
         let control = ipc::create_publisher(node, &control_service, RECLAIM_TIMEOUT)?;
         services.control = Some(control_service);
-        Ok(Ports { states, thrust, control })
+        Ok(Ports { fleet, thrust, control })
     }
 }
 

@@ -212,7 +212,7 @@ pub mod env {
     pub const CONTROLLER: &str = "MUV_CONTROLLER";
     /// A restarted process: the sample it joins at (absent for a process of the start).
     pub const RESTART_AT: &str = "MUV_RESTART_AT";
-    /// `ideal`: the follower reads its neighbours' state services; `delivered`: the links are
+    /// `ideal`: the follower reads its neighbours' states in the fleet sample; `delivered`: the links are
     /// not ideal, and it reads what they delivered to it (`link/to/<id>`).
     pub const LINKS: &str = "MUV_LINKS";
 }

@@ -218,7 +218,7 @@ fn a_misbehaving_python_follower_is_a_result_never_a_hang() {
     let out = muv_into([&["run", h, "--follower-cmd", &py(2, &old)][..], &short].concat(), &dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("protocol 1") && err.contains("speaks 0"), "{err}");
+    assert!(err.contains("protocol 2") && err.contains("speaks 0"), "{err}");
 
     // Hung in lockstep: the hang limit ends the run, naming it.
     let hung = script(tmp.path(), "hung.py", &format!("{base}        if t > 1: time.sleep(60)\nmuv_follower.run(C())"));
@@ -287,7 +287,7 @@ fn a_viewer_still_attached_at_the_end_leaves_nothing_behind() {
         .unwrap();
     let p = processes(&run);
     let prefix = p["prefix"].as_str().unwrap().to_string();
-    // A program of another kind: its own node, subscribed to the leader's state, that never leaves.
+    // A program of another kind: its own node, subscribed to the fleet's states, that never leaves.
     let viewer = script(
         tmp.path(),
         "viewer.py",
@@ -295,7 +295,7 @@ fn a_viewer_still_attached_at_the_end_leaves_nothing_behind() {
             "import iceoryx2 as iox2\nprefix = {prefix:?}\ncfg = iox2.config.default()\n\
              cfg.global_cfg.prefix = iox2.FileName.new(prefix)\ncfg.global_cfg.root_path = iox2.Path.new('/tmp/iceoryx2/' + prefix + '/')\n\
              node = iox2.NodeBuilder.new().name(iox2.NodeName.new('viewer')).config(cfg).create(iox2.ServiceType.Ipc)\n\
-             s = node.service_builder(iox2.ServiceName.new('muv/' + prefix.rstrip('_') + '/vehicle/0/state')).publish_subscribe(muv_follower.payload.StateMsg).open()\n\
+             s = node.service_builder(iox2.ServiceName.new('muv/' + prefix.rstrip('_') + '/fleet/state')).publish_subscribe(iox2.Slice[muv_follower.payload.StateMsg]).open()\n\
              sub = s.subscriber_builder().create()\nprint('attached', flush=True)\ntime.sleep(60)"
         ),
     );

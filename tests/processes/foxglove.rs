@@ -285,7 +285,7 @@ fn a_live_replay_is_served_as_the_run_was() {
     // A prefix of the test's own: what the playback and its watcher leave is found by it.
     let run = muv::ipc::RunId::generate();
     let child = Command::new(MUV)
-        .args(["replay", dir.to_str().unwrap(), "--live", "--speed", "4", "--foxglove", &address])
+        .args(["replay", dir.to_str().unwrap(), "--live", "--speed", "2", "--foxglove", &address])
         .args(["--prefix", run.prefix()])
         .stderr(Stdio::piped())
         .spawn()

@@ -84,31 +84,39 @@ fn state_round_trip_is_zero_copy_and_intact() {
     let guard = RunGuard::new();
     let cfg = guard.run.config().expect("config");
     let node = ipc::create_node(&cfg, Role::Physics).expect("node");
-    let service = ipc::open_state(&node, 0, 4).expect("state service");
+    let service = ipc::open_fleet_state(&node, 4).expect("fleet state service");
     // A second open from "another process" with the same settings must succeed.
     let reader_node = ipc::create_node(&cfg, Role::Follower(1)).expect("node");
-    let reader_service = ipc::open_state(&reader_node, 0, 4).expect("reopen");
-    let publisher = ipc::create_publisher(&node, &service, ipc::RECLAIM_TIMEOUT).expect("pub");
+    let reader_service = ipc::open_fleet_state(&reader_node, 4).expect("reopen");
+    let publisher = ipc::create_slice_publisher(&node, &service, ipc::fleet_len(4), ipc::RECLAIM_TIMEOUT).expect("pub");
     let subscriber = ipc::create_subscriber(&reader_node, &reader_service, ipc::RECLAIM_TIMEOUT).expect("sub");
 
-    let sent = sample_state(42, 0);
-    let sample = publisher.loan_uninit().expect("loan");
-    let reached = sample.write_payload(sent).send().expect("send");
+    let sent: Vec<StateMsg> = (0..5).map(|id| sample_state(42, id)).collect();
+    let sample = publisher.loan_slice_uninit(5).expect("loan");
+    let reached = sample.write_from_slice(&sent).send().expect("send");
     assert_eq!(reached, 1);
 
     let got = subscriber.receive().expect("receive").expect("a sample");
-    assert_eq!(*got, sent);
-    assert_eq!(got.eta_dot[1].to_bits(), 1e300f64.to_bits());
-    assert!(got.eta_dot[2].is_sign_negative());
+    assert_eq!(&*got, &sent[..]);
+    assert_eq!(got[3].eta_dot[1].to_bits(), 1e300f64.to_bits());
+    assert!(got[4].eta_dot[2].is_sign_negative());
     drop(got);
     assert!(subscriber.receive().expect("receive").is_none());
 
-    // The helpers do the same; only the latest state counts.
+    // The helpers do the same; only the latest sample counts, and a sample of another length
+    // is refused.
     for k in 0..3 {
-        ipc::publish(&publisher, sample_state(k, 0)).expect("publish");
+        let states: Vec<StateMsg> = (0..5).map(|id| sample_state(k, id)).collect();
+        ipc::publish_slice(&publisher, &states).expect("publish");
     }
-    let latest = ipc::receive_latest(&subscriber).expect("receive");
-    assert_eq!(latest.map(|s| s.step), Some(2));
+    let mut latest = vec![StateMsg::default(); 5];
+    assert!(ipc::receive_latest_slice(&subscriber, &mut latest).expect("receive"));
+    assert!(latest.iter().enumerate().all(|(id, s)| s.step == 2 && s.id == id as u32));
+    ipc::publish_slice(&publisher, &latest[..3]).expect("publish");
+    assert!(matches!(
+        ipc::receive_latest_slice(&subscriber, &mut latest),
+        Err(IpcError::SliceLength { expected: 5, got: 3 })
+    ));
 }
 
 #[test]
@@ -128,17 +136,17 @@ fn clean_shutdown_leaves_nothing_after_remove_run_files(wakeup: Wakeup) {
     assert!(leftovers(&run).is_empty(), "fresh run has files");
     {
         let node = ipc::create_node(&cfg, Role::Physics).expect("node");
-        let state = ipc::open_state(&node, 1, 2).expect("state");
+        let state = ipc::open_fleet_state(&node, 2).expect("state");
         let thrust = ipc::open_thrust(&node, 1, 2).expect("thrust");
         let control = ipc::open_control(&node, 2).expect("control");
         let lockstep = ipc::PhysicsLockstep::new(&node, 2, WakeupConfig::blocking(wakeup)).expect("lockstep");
         let follower_node = ipc::create_node(&cfg, Role::Follower(1)).expect("node");
         let follower =
             ipc::FollowerLockstep::new(&follower_node, 1, 2, WakeupConfig::blocking(wakeup)).expect("lockstep");
-        let p = ipc::create_publisher(&node, &state, ipc::RECLAIM_TIMEOUT).expect("pub");
+        let p = ipc::create_slice_publisher(&node, &state, ipc::fleet_len(2), ipc::RECLAIM_TIMEOUT).expect("pub");
         let t = ipc::create_publisher(&follower_node, &thrust, ipc::RECLAIM_TIMEOUT).expect("pub");
         let c = ipc::create_publisher(&node, &control, ipc::RECLAIM_TIMEOUT).expect("pub");
-        ipc::publish(&p, sample_state(0, 1)).expect("publish");
+        ipc::publish_slice(&p, &[sample_state(0, 0), sample_state(0, 1), sample_state(0, 2)]).expect("publish");
         ipc::publish(&t, ThrustMsg::new(0, 0.0, 1, 1, [0.0; 6], [0.0; 8])).expect("publish");
         ipc::publish(&c, ipc::ControlMsg::new(ipc::ControlKind::Start, 0, 0xfeed)).expect("publish");
         lockstep.announce().expect("announce");
@@ -317,8 +325,9 @@ fn lockstep_survives_early_hellos_and_a_missing_follower(wakeup: Wakeup) {
             let cfg = cfg.clone();
             thread::spawn(move || -> Result<u64, IpcError> {
                 let node = ipc::create_node(&cfg, Role::Follower(id))?;
-                let state = ipc::open_state(&node, id, N)?;
+                let state = ipc::open_fleet_state(&node, N)?;
                 let sub = ipc::create_subscriber(&node, &state, ipc::RECLAIM_TIMEOUT)?;
+                let mut fleet = vec![StateMsg::default(); ipc::fleet_len(N)];
                 let lockstep = ipc::FollowerLockstep::new(&node, id, N, WakeupConfig::blocking(wakeup))?;
                 let mut last = None;
                 let mut hellos = 0;
@@ -332,7 +341,8 @@ fn lockstep_survives_early_hellos_and_a_missing_follower(wakeup: Wakeup) {
                     if wake.physics_gone {
                         break;
                     }
-                    if let Some(s) = ipc::receive_latest(&sub)?
+                    if ipc::receive_latest_slice(&sub, &mut fleet)?
+                        && let s = fleet[id as usize]
                         && Some(s.step) != last
                     {
                         assert_eq!(s.id, id);
@@ -354,12 +364,9 @@ fn lockstep_survives_early_hellos_and_a_missing_follower(wakeup: Wakeup) {
     thread::sleep(ipc::HELLO_RESEND * 3);
     let node = ipc::create_node(&cfg, Role::Physics).expect("node");
     let lockstep = ipc::PhysicsLockstep::new(&node, N, WakeupConfig::blocking(wakeup)).expect("lockstep");
-    let publishers: Vec<_> = (1..=N as u32)
-        .map(|id| {
-            let s = ipc::open_state(&node, id, N).expect("state");
-            ipc::create_publisher(&node, &s, ipc::RECLAIM_TIMEOUT).expect("pub")
-        })
-        .collect();
+    let fleet_service = ipc::open_fleet_state(&node, N).expect("state");
+    let fleet =
+        ipc::create_slice_publisher(&node, &fleet_service, ipc::fleet_len(N), ipc::RECLAIM_TIMEOUT).expect("pub");
 
     let mut pending: Vec<u32> = (1..=N as u32).collect();
     let mut hellos = 0;
@@ -372,9 +379,8 @@ fn lockstep_survives_early_hellos_and_a_missing_follower(wakeup: Wakeup) {
     assert!(hellos >= N as u32);
 
     for step in 0..=STEPS {
-        for (i, p) in publishers.iter().enumerate() {
-            ipc::publish(p, sample_state(step, i as u32 + 1)).expect("publish");
-        }
+        let states: Vec<StateMsg> = (0..=N as u32).map(|id| sample_state(step, id)).collect();
+        ipc::publish_slice(&fleet, &states).expect("publish");
         lockstep.announce().expect("announce");
         pending.clear();
         pending.extend(1..=N as u32);

@@ -64,7 +64,8 @@ fn a_live_replay_publishes_the_recording_at_its_pace() {
 
     let run = RunId::generate();
     let node = ipc::create_node(&run.config().unwrap(), Role::Monitor).unwrap();
-    let states = ipc::create_subscriber(&node, &ipc::open_state(&node, 1, 4).unwrap(), ipc::RECLAIM_TIMEOUT).unwrap();
+    let states =
+        ipc::create_subscriber(&node, &ipc::open_fleet_state(&node, 4).unwrap(), ipc::RECLAIM_TIMEOUT).unwrap();
     let thrust = ipc::create_subscriber(&node, &ipc::open_thrust(&node, 1, 4).unwrap(), ipc::RECLAIM_TIMEOUT).unwrap();
     let control = ipc::create_subscriber(&node, &ipc::open_control(&node, 4).unwrap(), ipc::RECLAIM_TIMEOUT).unwrap();
     let began = Instant::now();
@@ -77,7 +78,7 @@ fn a_live_replay_publishes_the_recording_at_its_pace() {
     let (mut seen, mut commands, mut stopped) = (Vec::new(), Vec::new(), false);
     while !stopped && began.elapsed() < Duration::from_secs(30) {
         while let Some(s) = states.receive().unwrap() {
-            seen.push(*s);
+            seen.extend(s.iter().filter(|s| s.id == 1).copied());
         }
         while let Some(t) = thrust.receive().unwrap() {
             commands.push(*t);

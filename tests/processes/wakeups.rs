@@ -121,9 +121,8 @@ fn torture(wakeup: Wakeup) {
     let started = Instant::now();
     {
         let node = ipc::create_node(&cfg, Role::Physics).expect("node");
-        let services: Vec<_> = (1..=PEERS).map(|id| ipc::open_state(&node, id, n).expect("state")).collect();
-        let states: Vec<_> =
-            services.iter().map(|s| ipc::create_publisher(&node, s, ipc::RECLAIM_TIMEOUT).expect("pub")).collect();
+        let service = ipc::open_fleet_state(&node, n).expect("state");
+        let fleet = ipc::create_slice_publisher(&node, &service, ipc::fleet_len(n), ipc::RECLAIM_TIMEOUT).expect("pub");
         let lockstep = ipc::PhysicsLockstep::new(&node, n, WakeupConfig::blocking(wakeup)).expect("lockstep");
 
         // The noise: wake-ups with nothing behind them, both directions, every 0–255 µs.
@@ -181,9 +180,8 @@ fn torture(wakeup: Wakeup) {
                 signal(p, libc::SIGSTOP);
                 await_state(p, 'T');
             }
-            for (i, p) in states.iter().enumerate() {
-                ipc::publish(p, state(k, i as u32 + 1)).expect("publish");
-            }
+            let states: Vec<ipc::StateMsg> = (0..=PEERS).map(|id| state(k, id)).collect();
+            ipc::publish_slice(&fleet, &states).expect("publish");
             lockstep.announce().expect("announce");
             pending.clear();
             pending.extend((1..=PEERS).filter(|id| alive[*id as usize - 1]));
@@ -276,8 +274,9 @@ fn torture_peer() {
     let wakeup = Wakeup::ALL.into_iter().find(|w| w.name() == parts[2]).expect("mechanism");
     let restart_at: Option<u64> = parts.get(3).map(|k| k.parse().expect("restart step"));
     let node = ipc::create_node(&cfg, Role::Follower(id)).expect("node");
-    let service = ipc::open_state(&node, id, PEERS as usize).expect("state");
+    let service = ipc::open_fleet_state(&node, PEERS as usize).expect("state");
     let sub = ipc::create_subscriber(&node, &service, ipc::RECLAIM_TIMEOUT).expect("sub");
+    let mut fleet = vec![ipc::StateMsg::default(); ipc::fleet_len(PEERS as usize)];
     let lockstep =
         ipc::FollowerLockstep::new(&node, id, PEERS as usize, WakeupConfig::blocking(wakeup)).expect("lockstep");
     println!("{PEER_READY}");
@@ -302,7 +301,10 @@ fn torture_peer() {
             }
             return;
         }
-        let Some(s) = ipc::receive_latest(&sub).expect("receive") else { continue };
+        if !ipc::receive_latest_slice(&sub, &mut fleet).expect("receive") {
+            continue;
+        }
+        let s = fleet[id as usize];
         if restart_at.is_some_and(|k| s.step < k) || Some(s.step) == last {
             // History from before the restart, or nothing new (a spurious wake-up).
             assert!(heard.elapsed() < PEER_SILENCE, "peer {id}: silence");

@@ -33,7 +33,7 @@ from . import payload
 from .log import Log
 from .wakeup import FutexWakeup, SocketWakeup
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """The follower protocol this package speaks (docs/protocol.md)."""
 
 # How often the hello is repeated until the first state arrives, and how long the follower waits
@@ -215,12 +215,16 @@ class _Follower:
             self.ports.append(p)
             return p
 
-        state = dict(
-            max_publishers=1, max_subscribers=n + 2, max_nodes=nodes, subscriber_max_buffer_size=4,
-            subscriber_max_borrowed_samples=2, history_size=1, enable_safe_overflow=True,
+        # One sample a step holds every vehicle's state: the leader's, then the followers' in the
+        # scenario's order. Where the own state and the neighbours' (in edge order) are in it:
+        fleet_ids = [0] + [int(f["id"]) for f in ctx.scenario["follower"]]
+        self.picks = [fleet_ids.index(i) for i in [self.id] + [int(e["id"]) for e in ctx.edges]]
+        self.fleet_len = n + 1
+        self.fleet = sub(
+            f"muv/{run_name}/fleet/state", iox2.Slice[payload.StateMsg], max_publishers=1, max_subscribers=n + 3,
+            max_nodes=nodes, subscriber_max_buffer_size=4, subscriber_max_borrowed_samples=2, history_size=1,
+            enable_safe_overflow=True,
         )
-        ids = [self.id] + [int(e["id"]) for e in ctx.edges]
-        self.subs = [sub(f"muv/{run_name}/vehicle/{i}/state", payload.StateMsg, **state) for i in ids]
         self.thrust = pub(
             f"muv/{run_name}/vehicle/{self.id}/thrust", payload.ThrustMsg, max_publishers=1, max_subscribers=2,
             max_nodes=nodes, subscriber_max_buffer_size=1024, subscriber_max_borrowed_samples=2, history_size=1,
@@ -262,7 +266,7 @@ class _Follower:
         else:
             raise ProtocolError(f"MUV_WAKEUP={mechanism}: futex or sockets")
         self.log = Log(os.path.join(ctx.run_dir, f"follower-{self.id}.bin"), append=self.restart_at is not None)
-        self.latest = [None] * len(self.subs)
+        self.latest = [None] * len(self.picks)
         self.started = False
         self.events = 0
         self.held = Command((0.0,) * 8)
@@ -308,13 +312,15 @@ class _Follower:
                     return True
             if wake.physics_gone:
                 return False
-            for i, sub in enumerate(self.subs):
-                while True:
-                    s = sub.receive()
-                    if s is None:
-                        break
-                    self.latest[i] = payload.StateMsg.from_buffer_copy(s.payload().contents)
-                    s.delete()
+            while True:
+                s = self.fleet.receive()
+                if s is None:
+                    break
+                # The slice's length as iceoryx2 0.10's wheel reports it is in bytes (its issue
+                # 1533): the run's fleet is the length, and the elements are read by position.
+                states = s.payload()
+                self.latest = [payload.StateMsg.from_buffer_copy(states[i]) for i in self.picks]
+                s.delete()
             own = self.latest[0]
             if own is None or (self.next_step is not None and own.step < self.next_step) or any(
                 m is None or m.step != own.step for m in self.latest
@@ -446,7 +452,7 @@ class _Follower:
         for p in reversed(self.ports):
             p.delete()
         # The node goes last, with the last reference to it (its files with it).
-        self.ports, self.services, self.subs, self.thrust, self.control, self.done = [], [], [], None, None, None
+        self.ports, self.services, self.fleet, self.thrust, self.control, self.done = [], [], None, None, None, None
         self.deliveries = self.diagnosis = self.wakeup = None
         self.node = None
         import gc

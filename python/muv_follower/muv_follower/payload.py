@@ -16,7 +16,7 @@ HELLO_STEP = 2**64 - 1
 
 
 class StateMsg(ctypes.Structure):
-    """The state of one vehicle at one sample, physics -> everyone (`vehicle/<id>/state`)."""
+    """The state of one vehicle at one sample, physics -> everyone (an element of `fleet/state`)."""
 
     _fields_ = [
         ("step", ctypes.c_uint64),  # sample k (t = k dt)

@@ -6,7 +6,7 @@ use muv_fleet::wire;
 
 /// The state of one vehicle at one step, published by the physics for every vehicle (the
 /// leader included) once per step. Units SI; angles in radians.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("muv::State/v1")]
 pub struct StateMsg {

@@ -45,7 +45,7 @@ const _: () = assert!(StepDoneMsg::SIZE == 24);
 /// The version of the follower protocol (docs/protocol.md): the services, their payloads and
 /// the lockstep handshake a follower process must keep. Every follower sends it in every
 /// step-done; a change a follower of the previous version could not keep raises it.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// The `step` of a start-up hello: larger than any real step, so it is never mistaken for one.
 pub const HELLO_STEP: u64 = u64::MAX;

@@ -50,6 +50,8 @@ impl Sink for LiveSink {
 /// scene drawn at most, wall time.
 const TF_EVERY: Duration = Duration::from_secs(1);
 const SCENE_EVERY: Duration = Duration::from_millis(100);
+/// How long the server stays up after the run's last message, wall time.
+const LAST_WORDS: Duration = Duration::from_millis(200);
 /// Samples kept while waiting for a follower's neighbours' states of the same sample.
 const WINDOW: usize = 8;
 
@@ -57,7 +59,7 @@ const WINDOW: usize = 8;
 pub struct LiveView {
     out: Out<LiveSink>,
     server: Option<foxglove::WebSocketServerHandle>,
-    states: Vec<Sub<StateMsg>>,
+    fleet: Sub<[StateMsg]>,
     dt: f64,
     wrap: bool,
     edges: Vec<(u32, u32)>,
@@ -99,12 +101,9 @@ impl LiveView {
         dir: Option<&RunDir>,
     ) -> Result<Self, Error> {
         let n = scenario.file.followers.len();
-        let mut states = Vec::with_capacity(n + 1);
-        for id in std::iter::once(0).chain(scenario.follower_ids()) {
-            let service = ipc::open_state(node, id, n)?;
-            states.push(ipc::create_subscriber(node, &service, RECLAIM_TIMEOUT)?);
-            services.states.push(service);
-        }
+        let service = ipc::open_fleet_state(node, n)?;
+        let fleet = ipc::create_subscriber(node, &service, RECLAIM_TIMEOUT)?;
+        services.fleet = Some(service);
         let dt = scenario.dt();
         let context = foxglove::Context::new();
         let info: std::collections::HashMap<String, String> =
@@ -144,7 +143,7 @@ impl LiveView {
         Ok(LiveView {
             out,
             server: Some(server),
-            states,
+            fleet,
             dt,
             wrap: scenario.control_params(cfg.controller).controller.wrap_angles,
             edges: channels::edges(scenario),
@@ -221,10 +220,8 @@ impl LiveView {
             self.last_tf = Some(Instant::now());
         }
         let mut received = Vec::new();
-        for sub in &self.states {
-            while let Some(sample) = sub.receive().map_err(crate::runtime::receive_err("state"))? {
-                received.push(*sample);
-            }
+        while let Some(sample) = self.fleet.receive().map_err(crate::runtime::receive_err("state"))? {
+            received.extend_from_slice(&sample);
         }
         for s in received {
             {
@@ -330,9 +327,12 @@ impl LiveView {
         self.latest.get(&0).map(|s| s.step)
     }
 
-    /// Stops the server (its clients are told the connection closes).
+    /// Stops the server (its clients are told the connection closes), after [`LAST_WORDS`]: the
+    /// SDK sends from a queue per client and has no flush, and the run's last lines (its
+    /// divergence, the stalls found last) are logged just before.
     pub fn stop(&mut self) {
         if let Some(server) = self.server.take() {
+            std::thread::sleep(LAST_WORDS);
             server.stop().wait_blocking();
         }
     }

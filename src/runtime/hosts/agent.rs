@@ -559,12 +559,16 @@ fn down_loop(
     let node = ipc::create_node(&icfg, Role::Physics)?;
     let n = scenario.file.followers.len();
     let mut services = ipc::Services::default();
-    let mut states: Vec<(u32, Pub<StateMsg>)> = Vec::new();
-    for id in needed_states(scenario, followers) {
-        let service = ipc::open_state(&node, id, n)?;
-        states.push((id, ipc::create_publisher(&node, &service, RECLAIM_TIMEOUT)?));
-        services.states.push(service);
-    }
+    // The fleet sample the physics would publish, of the states this agent's followers need
+    // (the bridge sends only those; the others stay zero, with their ids).
+    let ids = scenario.follower_ids();
+    let fleet_service = ipc::open_fleet_state(&node, n)?;
+    let fleet: Pub<[StateMsg]> =
+        ipc::create_slice_publisher(&node, &fleet_service, ipc::fleet_len(n), RECLAIM_TIMEOUT)?;
+    services.fleet = Some(fleet_service);
+    let mut fleet_out: Vec<StateMsg> =
+        std::iter::once(0).chain(ids.iter().copied()).map(|id| StateMsg { id, ..Default::default() }).collect();
+    let needed = needed_states(scenario, followers);
     let mut deliveries: Vec<(u32, Pub<DeliveryMsg>)> = Vec::new();
     if !scenario.network().is_ideal() {
         for &id in followers {
@@ -606,10 +610,13 @@ fn down_loop(
                     }
                 }
                 for msg in s {
-                    if let Some(i) = states.iter().position(|(id, _)| *id == msg.id) {
-                        ipc::publish(&states[i].1, msg)?;
+                    if let Some(i) =
+                        crate::runtime::follower::fleet_index(&ids, msg.id).filter(|_| needed.contains(&msg.id))
+                    {
+                        fleet_out[i] = msg;
                     }
                 }
+                ipc::publish_slice(&fleet, &fleet_out)?;
                 page.announce()?;
             }
             Down::Control(msg) => {

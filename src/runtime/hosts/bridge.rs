@@ -498,7 +498,10 @@ struct DownPorts {
     _control_service: ipc::PubSubService<ControlMsg>,
     diagnoses: Vec<(u32, Sub<DiagnosisMsg>)>,
     deliveries: Vec<(u32, Sub<DeliveryMsg>)>,
-    states: BTreeMap<u32, (Sub<StateMsg>, Option<StateMsg>)>,
+    // The fleet's states, the newest sample of them, and the followers' ids (where each is in it).
+    fleet: Sub<[StateMsg]>,
+    latest: Option<Vec<StateMsg>>,
+    ids: Vec<u32>,
     _node: ipc::IpcNode,
 }
 
@@ -520,13 +523,9 @@ impl DownPorts {
         let node = ipc::create_node(&icfg, Role::Bridge)?;
         let n = scenario.file.followers.len();
         let mut services = ipc::Services::default();
-        let vehicles: BTreeSet<u32> = feeds.iter().flat_map(|f| f.states.iter().copied()).collect();
-        let mut states: BTreeMap<u32, (Sub<StateMsg>, Option<StateMsg>)> = BTreeMap::new();
-        for id in vehicles {
-            let service = ipc::open_state(&node, id, n)?;
-            states.insert(id, (ipc::create_subscriber(&node, &service, RECLAIM_TIMEOUT)?, None));
-            services.states.push(service);
-        }
+        let fleet_service = ipc::open_fleet_state(&node, n)?;
+        let fleet = ipc::create_subscriber(&node, &fleet_service, RECLAIM_TIMEOUT)?;
+        services.fleet = Some(fleet_service);
         let remote: Vec<u32> = feeds.iter().flat_map(|f| f.followers.iter().copied()).collect();
         let mut deliveries: Vec<(u32, Sub<DeliveryMsg>)> = Vec::new();
         if !scenario.network().is_ideal() {
@@ -555,7 +554,9 @@ impl DownPorts {
             _control_service: control_service,
             diagnoses,
             deliveries,
-            states,
+            fleet,
+            latest: None,
+            ids: scenario.follower_ids(),
             _node: node,
         })
     }
@@ -575,10 +576,8 @@ impl DownPorts {
 
     /// Takes in what came: the latest state of every vehicle, every delivery and diagnosis.
     fn receive(&mut self, got: &mut DownState) -> Result<(), Error> {
-        for (sub, latest) in self.states.values_mut() {
-            while let Some(s) = sub.receive().map_err(crate::runtime::receive_err("state"))? {
-                *latest = Some(*s);
-            }
+        while let Some(s) = self.fleet.receive().map_err(crate::runtime::receive_err("state"))? {
+            self.latest = Some(s.to_vec());
         }
         for (id, sub) in &self.deliveries {
             while let Some(d) = sub.receive().map_err(crate::runtime::receive_err("delivery"))? {
@@ -594,20 +593,19 @@ impl DownPorts {
     }
 
     /// Sends every agent the sample its followers need, with the deliveries and diagnoses
-    /// received for them, once all of the sample's states are in (real time may be a sample
-    /// ahead) and if it was not sent already.
+    /// received for them, if it was not sent already (a fleet sample holds all of a sample's
+    /// states at once).
     fn send_sample(&self, feeds: &[Feed], traffic: &Mutex<Vec<Traffic>>, got: &mut DownState) -> Result<(), Error> {
-        let states = &self.states;
-        let mut steps = states.values().map(|(_, l)| l.map(|s| s.step));
-        if let Some(Some(step)) = steps.next()
-            && steps.all(|s| s == Some(step))
-            && got.last_step.is_none_or(|l| l < step)
-        {
+        let Some(states) = &self.latest else { return Ok(()) };
+        let Some(step) = states.first().map(|s| s.step) else { return Ok(()) };
+        if got.last_step.is_none_or(|l| l < step) {
             got.last_step = Some(step);
+            let of =
+                |id: &u32| crate::runtime::follower::fleet_index(&self.ids, *id).and_then(|i| states.get(i)).copied();
             for (i, f) in feeds.iter().enumerate() {
                 let msg = Down::Sample {
                     step,
-                    states: f.states.iter().filter_map(|id| states.get(id).and_then(|(_, l)| *l)).collect(),
+                    states: f.states.iter().filter_map(of).collect(),
                     deliveries: got.deliveries.iter().filter(|(id, _)| f.followers.contains(id)).copied().collect(),
                     diagnoses: got.diagnoses.iter().filter(|d| f.followers.contains(&d.id)).copied().collect(),
                 };
