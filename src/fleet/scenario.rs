@@ -12,7 +12,8 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 
 use crate::fault::{FaultAction, FaultAt, FaultError, FaultPlan, THRUSTERS, ThrusterFault, ThrusterMode, overlapping};
-use crate::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, Network, ReceiverParams};
+use crate::link::mac::{MacParams, MacScheme};
+use crate::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, MediumKind, Network, ReceiverParams};
 use muv_paper::allocation::Allocation;
 use muv_paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
 use muv_paper::disturbance::Disturbance;
@@ -152,6 +153,9 @@ pub struct ScenarioFile {
     /// `[receiver]`: what a follower makes of the states it received (default: hold).
     #[serde(default, skip_serializing_if = "is_default")]
     pub receiver: ReceiverParams,
+    /// `[mac]`: who may start a transmission when on a shared channel (default: none).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub mac: MacParams,
     /// `[[follower]]`, in file order.
     #[serde(rename = "follower")]
     pub followers: Vec<FollowerSpec>,
@@ -280,7 +284,7 @@ impl Scenario {
     pub fn network(&self) -> Network {
         let ids = self.follower_ids();
         let links: Vec<EdgeLinks> = self.file.followers.iter().map(|f| self.edge_links(f)).collect();
-        Network::new(
+        let network = Network::new(
             self.file.links.seed,
             self.file.broadcast,
             self.file.receiver,
@@ -289,7 +293,11 @@ impl Scenario {
             &neighbour_slots(self),
             &links,
         )
-        .until(self.steps())
+        .until(self.steps());
+        match self.file.links.medium {
+            MediumKind::Edges => network,
+            MediumKind::Shared => network.shared(self.file.links.seed, &self.file.links.link(), &self.file.mac),
+        }
     }
 
     /// The followers whose controller is a program of the user's (`command`), with it, in file
@@ -354,6 +362,7 @@ fn fill_defaults(table: &mut toml::Table) {
         ("links", toml::Table::try_from(LinksSection::default())),
         ("broadcast", toml::Table::try_from(BroadcastParams::default())),
         ("receiver", toml::Table::try_from(ReceiverParams::default())),
+        ("mac", toml::Table::try_from(MacParams::default())),
     ];
     for (name, defaults) in tables {
         let Ok(defaults) = defaults else { continue };
@@ -362,6 +371,10 @@ fn fill_defaults(table: &mut toml::Table) {
                 t.entry(k).or_insert(v);
             }
         }
+    }
+    // Not written back when it is the default (`edges`), so not in the defaults' table above.
+    if let Some(toml::Value::Table(l)) = table.get_mut("links") {
+        l.entry("medium").or_insert(toml::Value::String("edges".into()));
     }
     if let Some(toml::Value::Table(c)) = table.get_mut("controller") {
         c.entry("wrap_angles").or_insert(toml::Value::Boolean(false));
@@ -400,8 +413,8 @@ fn deserialize<T: serde::de::DeserializeOwned>(path: &Path, table: toml::Table) 
 /// The tables of a scenario file (`[links]`) and its arrays of tables (`[[follower]]`): a file
 /// that writes one as the other is told so in these words, before serde would say
 /// `links[0]: invalid type: map, expected u64`.
-const TABLES: [&str; 9] =
-    ["scenario", "leader", "disturbance", "observer", "controller", "ndo_dsc", "links", "broadcast", "receiver"];
+const TABLES: [&str; 10] =
+    ["scenario", "leader", "disturbance", "observer", "controller", "ndo_dsc", "links", "broadcast", "receiver", "mac"];
 const ARRAYS_OF_TABLES: [&str; 2] = ["follower", "thruster_fault"];
 
 fn check_shape(path: &Path, table: &toml::Table) -> Result<(), ScenarioError> {
@@ -706,6 +719,58 @@ fn validate_links(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
         for (m, n) in follower.neighbours.iter().enumerate() {
             if let Some((k, reason)) = n.link.and_then(|o| o.over(&base).invalid()) {
                 return Err(ScenarioError::new(path, format!("follower[{i}].neighbours[{m}].link.{k}"), reason));
+            }
+        }
+    }
+    validate_medium(path, f)
+}
+
+/// The shared channel's keys: a transmission takes time, is one for all its receivers, and a
+/// MAC needs a channel to share.
+fn validate_medium(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
+    let bad = |field: String, reason: &str| Err(ScenarioError::new(path, field, reason.to_string()));
+    let ids: Vec<u32> = std::iter::once(0).chain(f.followers.iter().map(|f| f.id)).collect();
+    if let Some((k, reason)) = f.mac.invalid(&ids) {
+        return Err(ScenarioError::new(path, format!("mac.{k}"), reason));
+    }
+    let links = &f.links;
+    if links.medium == MediumKind::Edges {
+        if f.mac.scheme != MacScheme::None {
+            return bad(
+                "mac.scheme".into(),
+                "a MAC shares one channel: it needs links.medium = \"shared\" (independent edges never collide)",
+            );
+        }
+        return Ok(());
+    }
+    if links.bitrate_bps <= 0.0 {
+        return bad(
+            "links.bitrate_bps".into(),
+            "0: a shared channel needs a bit rate > 0 (a transmission occupies it for packet_bytes·8 / bitrate_bps)",
+        );
+    }
+    if f.mac.scheme == MacScheme::Tdma && links.sound_speed_mps > 0.0 && links.max_range_m == 0.0 {
+        return bad(
+            "links.max_range_m".into(),
+            "0 (unlimited): a TDMA slot covers the largest propagation delay in range, so with sound_speed_mps > 0 it needs a range > 0",
+        );
+    }
+    for (i, follower) in f.followers.iter().enumerate() {
+        for (m, n) in follower.neighbours.iter().enumerate() {
+            let Some(o) = &n.link else { continue };
+            let channel_keys = [
+                ("latency_s", o.latency_s.is_some()),
+                ("sound_speed_mps", o.sound_speed_mps.is_some()),
+                ("bitrate_bps", o.bitrate_bps.is_some()),
+                ("packet_bytes", o.packet_bytes.is_some()),
+                ("queue", o.queue.is_some()),
+                ("max_range_m", o.max_range_m.is_some()),
+            ];
+            if let Some((k, _)) = channel_keys.iter().find(|(_, set)| *set) {
+                return bad(
+                    format!("follower[{i}].neighbours[{m}].link.{k}"),
+                    "on a shared channel a transmission is one for all its receivers: an edge may set only the loss keys (loss, loss_p, ge_*)",
+                );
             }
         }
     }

@@ -956,3 +956,36 @@ fn messages_speak_the_users_words() {
         assert!(!e.contains(".rs:") && !e.contains(".cargo"), "{args:?}: a source location in {e}");
     }
 }
+
+/// The shared medium and the MAC: every new key's bad value, in the file and by `--set`.
+#[test]
+fn bad_values_of_the_shared_medium_and_the_mac() {
+    let with =
+        |tables: &'static str| move |s: String| s.replacen("[[follower]]", &format!("{tables}\n[[follower]]"), 1);
+    let shared = "[links]\nmedium = \"shared\"\nbitrate_bps = 2400.0\n";
+    rejects(with("[links]\nmedium = \"air\"\n"), &[], &["bad.toml", "links.medium", "unknown variant `air`"]);
+    rejects(with("[links]\nmedium = \"shared\"\n"), &[], &["bad.toml", "links.bitrate_bps", "needs a bit rate"]);
+    rejects(with("[mac]\nscheme = \"tdma\"\n"), &[], &["bad.toml", "mac.scheme", "links.medium = \"shared\""]);
+    let cases: [(&'static str, &[&str]); 4] = [
+        ("[mac]\nscheme = \"csma\"\n", &["mac.scheme", "unknown variant `csma`"]),
+        ("[mac]\nguard_s = -0.5\n", &["mac.guard_s", "must be ≥ 0"]),
+        ("[mac]\nscheme = \"aloha\"\np_transmit = 0.0\n", &["mac.p_transmit", "(0, 1]"]),
+        ("[mac]\nscheme = \"tdma\"\norder = [0, 1, 2, 3]\n", &["mac.order", "vehicle 4 has no slot"]),
+    ];
+    for (mac, expect) in cases {
+        let text: &'static str = Box::leak(format!("{shared}\n{mac}").into_boxed_str());
+        rejects(with(text), &[], &[&["bad.toml"][..], expect].concat());
+    }
+    // By `--set`: the override is blamed.
+    let sets = ["--set", "links.medium=\"shared\"", "--set", "links.bitrate_bps=2400", "--set", "mac.scheme=\"tdma\""];
+    rejects(
+        |s| s.replace("duration = 150.0", "duration = 15.0"),
+        &[&sets[..], &["--set", "links.sound_speed_mps=1500"]].concat(),
+        &["links.max_range_m", "largest propagation delay"],
+    );
+    rejects(
+        |s| s.replace("duration = 150.0", "duration = 15.0"),
+        &[&sets[..4], &["--set", "follower.2.neighbours.0.link.packet_bytes=16"]].concat(),
+        &["--set", "follower[1].neighbours[0].link.packet_bytes", "only the loss keys"],
+    );
+}

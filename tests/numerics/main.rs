@@ -8,6 +8,7 @@ mod common;
 mod golden;
 mod layers;
 mod links;
+mod medium;
 mod model;
 mod record;
 mod scenarios;

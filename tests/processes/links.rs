@@ -94,3 +94,43 @@ fn lockstep_equals_sim_with_links_and_a_kill_and_restart() {
     let args = [link_settings(&["links.queue=\"fifo\""]), vec!["--kill", "2@10", "--restart", "2@20"]].concat();
     assert_links_same_as_sim("helix", &args);
 }
+
+/// A shared 9600 bit/s channel (sound at 1500 m/s, 200 m range, bursts of loss per reception)
+/// for 30 s, with the MAC settings `extra`.
+fn shared_settings(extra: &[&'static str]) -> Vec<&'static str> {
+    let mut sets = vec![
+        "scenario.duration=30",
+        "links.medium=\"shared\"",
+        "links.bitrate_bps=9600",
+        "links.sound_speed_mps=1500",
+        "links.max_range_m=200",
+        "links.loss=\"gilbert_elliott\"",
+        "links.ge_p_good_bad=0.05",
+        "links.ge_p_bad_good=0.3",
+        "links.ge_loss_bad=0.8",
+    ];
+    sets.extend(extra);
+    sets.into_iter().flat_map(|s| ["--set", s]).collect()
+}
+
+#[test]
+fn lockstep_equals_sim_on_a_shared_channel_without_a_mac() {
+    // Event-triggered broadcasts, so that the modems do not all start at once.
+    let extra = ["broadcast.policy=\"event\"", "broadcast.threshold_m=0.05", "receiver.predict=\"constant_velocity\""];
+    assert_links_same_as_sim("helix", &shared_settings(&extra));
+}
+
+#[test]
+fn lockstep_equals_sim_on_a_shared_channel_with_tdma() {
+    assert_links_same_as_sim("helix", &shared_settings(&["mac.scheme=\"tdma\"", "links.queue=\"fifo\""]));
+}
+
+#[test]
+fn lockstep_equals_sim_on_a_shared_channel_with_aloha_and_a_kill_and_restart() {
+    let args = [
+        shared_settings(&["mac.scheme=\"aloha\"", "mac.p_transmit=0.02"]),
+        vec!["--kill", "2@10", "--restart", "2@20"],
+    ]
+    .concat();
+    assert_links_same_as_sim("helix", &args);
+}

@@ -16,6 +16,14 @@
 //! The defaults are the ideal link muv had before: every vehicle sends every sample, every
 //! packet arrives in the sample it was sent, the receiver holds it. Then a receiver's view of j
 //! is j's state of this sample, bit for bit.
+//!
+//! With `[links] medium = "shared"` the edges are no longer channels of their own: the water is
+//! one channel ([`medium`]), on which a broadcast is one transmission heard by all in range,
+//! modems are half-duplex, overlapping receptions collide, and a MAC ([`mac`]) decides who may
+//! start when. The deliveries keep their shape, so both runtimes run it as they run the edges.
+
+pub mod mac;
+pub mod medium;
 
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap, VecDeque};
@@ -35,7 +43,7 @@ pub const STATE_PACKET_BYTES: u32 = wire::STATE_BYTES as u32;
 
 /// Slack when a delay in seconds is turned into samples: 0.05 s at dt = 0.01 s is 5 samples,
 /// not 6 because 0.05 / 0.01 = 5.000000000000001.
-const SAMPLE_SLACK: f64 = 1e-9;
+pub(crate) const SAMPLE_SLACK: f64 = 1e-9;
 
 /// What a busy link does with a packet that cannot be sent yet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -46,6 +54,24 @@ pub enum QueuePolicy {
     Latest,
     /// Every packet waits its turn: nothing is dropped by the queue, the age grows.
     Fifo,
+}
+
+/// How the vehicles share the water.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MediumKind {
+    /// Every directed edge is a channel of its own, with its own transmitter and queue.
+    #[default]
+    Edges,
+    /// One channel for all: a broadcast is one transmission heard by every follower in range,
+    /// modems are half-duplex, overlapping receptions collide ([`medium`]).
+    Shared,
+}
+
+impl MediumKind {
+    fn is_edges(&self) -> bool {
+        *self == MediumKind::Edges
+    }
 }
 
 /// How packets are lost on a link.
@@ -254,6 +280,11 @@ impl LinkOverride {
 pub struct LinksSection {
     /// Seed of the random streams; edge j → i draws from the stream derived from (seed, j, i).
     pub seed: u64,
+    /// `edges` (default): a channel per directed edge; `shared`: one channel for all, with
+    /// collisions and half-duplex modems (then `bitrate_bps` > 0, and a per-edge `link` may set
+    /// the loss keys only). Written back only when `shared`.
+    #[serde(skip_serializing_if = "MediumKind::is_edges")]
+    pub medium: MediumKind,
     /// See [`LinkParams::latency_s`].
     pub latency_s: f64,
     /// See [`LinkParams::sound_speed_mps`].
@@ -285,6 +316,7 @@ impl Default for LinksSection {
         let l = LinkParams::default();
         LinksSection {
             seed: 1,
+            medium: MediumKind::Edges,
             latency_s: l.latency_s,
             sound_speed_mps: l.sound_speed_mps,
             bitrate_bps: l.bitrate_bps,
@@ -462,6 +494,12 @@ pub struct EdgeStats {
     pub max_consecutive_dropped: u64,
     /// Packets still waiting or in flight when the run ended.
     pub in_flight: u64,
+    /// Shared medium: receptions lost because another overlapped them at the receiver.
+    #[serde(default)]
+    pub collisions: u64,
+    /// Shared medium: receptions lost because the receiver was transmitting.
+    #[serde(default)]
+    pub half_duplex: u64,
     /// How many samples the receiver used a state of each age (in samples).
     pub ages: BTreeMap<u64, u64>,
     consecutive: u64,
@@ -708,6 +746,11 @@ pub struct Network {
     /// The run's last sample: what would arrive after it is counted in flight, not kept
     /// (`u64::MAX` unless [`Network::until`] says).
     last: u64,
+    /// Per vehicle slot of the state list, its id (0 = the leader).
+    ids: Vec<u32>,
+    /// The shared channel, when the water is one ([`Network::shared`]); else every edge is a
+    /// channel of its own.
+    medium: Option<medium::Medium>,
 }
 
 /// The links of one follower's edges as the scenario sets them: (neighbour id, parameters).
@@ -750,7 +793,40 @@ impl Network {
             deliveries: Vec::new(),
             sending: Vec::with_capacity(ids.len() + 1),
             last: u64::MAX,
+            ids: std::iter::once(0).chain(ids.iter().copied()).collect(),
+            medium: None,
         }
+    }
+
+    /// The same fleet over one shared channel: `link`'s channel keys (latency, sound speed,
+    /// bit rate, packet size, queue, range) are the channel's, each edge keeps its loss model
+    /// and stream, and `mac` decides who may start a transmission when. Never ideal: a
+    /// transmission takes time (`bitrate_bps` > 0, which the scenario checks).
+    pub fn shared(mut self, seed: u64, link: &LinkParams, mac: &mac::MacParams) -> Self {
+        self.medium = Some(medium::Medium::new(seed, link, mac, self.dt, &self.ids, &self.edges));
+        self.ideal = false;
+        self
+    }
+
+    /// Whether the vehicles share one channel.
+    pub fn is_shared(&self) -> bool {
+        self.medium.is_some()
+    }
+
+    /// Shared channel: the transmissions started in the last [`Network::step`] (none with
+    /// independent edges).
+    pub fn transmissions(&self) -> &[medium::Transmission] {
+        self.medium.as_ref().map_or(&[], |m| m.started())
+    }
+
+    /// Shared channel with TDMA: its frame.
+    pub fn tdma_frame(&self) -> Option<mac::TdmaFrame> {
+        self.medium.as_ref().and_then(medium::Medium::frame)
+    }
+
+    /// Shared channel: what it did so far (airtime per vehicle, busy time).
+    pub fn medium_stats(&self) -> Option<medium::MediumStats> {
+        self.medium.as_ref().map(|m| m.stats(self.dt))
     }
 
     /// The network of a run of `steps` samples: a packet that would arrive after the last one
@@ -765,7 +841,8 @@ impl Network {
     /// Packets the network holds in memory (waiting or under way, every edge): at most what
     /// arrives within the run, and with `latest` queues one waiting per edge.
     pub fn held(&self) -> usize {
-        self.channels.iter().map(|c| c.waiting.len() + c.flying.len()).sum()
+        self.channels.iter().map(|c| c.waiting.len() + c.flying.len()).sum::<usize>()
+            + self.medium.as_ref().map_or(0, medium::Medium::held)
     }
 
     /// Whether every link is ideal and every vehicle sends every sample: then every receiver
@@ -793,6 +870,10 @@ impl Network {
                 sender.last = Some(*s);
             }
             sending.push(sends);
+        }
+        if self.medium.is_some() {
+            self.step_shared(step, states);
+            return;
         }
         for (i, edges) in self.edges.iter().enumerate() {
             for (m, &(slot, c)) in edges.iter().enumerate() {
@@ -905,13 +986,23 @@ impl Network {
 
     /// (from, to, counts) of every edge, packets still under way counted as in flight.
     pub fn stats(&self) -> Vec<(u32, u32, LinkParams, EdgeStats)> {
-        self.channels
+        let mut out: Vec<_> = self
+            .channels
             .iter()
             .map(|c| {
                 let mut s = c.stats.clone();
                 s.in_flight = c.in_flight();
                 (c.from, c.to, c.params, s)
             })
-            .collect()
+            .collect();
+        if let Some(medium) = &self.medium {
+            // What waits at the sender's modem or is on its way in is in flight on the edge.
+            for (i, edges) in self.edges.iter().enumerate() {
+                for (m, &(slot, c)) in edges.iter().enumerate() {
+                    out[c].3.in_flight += medium.undecided(i, m, slot);
+                }
+            }
+        }
+        out
     }
 }
