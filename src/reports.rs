@@ -76,6 +76,10 @@ pub fn tables(dirs: &[PathBuf], markdown: bool) -> Result<String, Error> {
     if !links.is_empty() {
         text += &format!("\nlinks (docs/model.md §10):\n{links}");
     }
+    let medium = table::medium(&reports);
+    if !medium.is_empty() {
+        text += &format!("\nshared channel (docs/model.md §10):\n{medium}");
+    }
     let hosts = table::hosts(&reports);
     if !hosts.is_empty() {
         text += &format!("\nhosts (docs/runtime.md §7):\n{hosts}");

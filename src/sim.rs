@@ -153,6 +153,10 @@ pub fn run(cfg: &SimConfig, stop: &AtomicBool) -> Result<RunOutcome, Error> {
     let mut info = run_info(&scenario, cfg.controller, &counts, steps_run, &cfg.faults, wall_s);
     info.links =
         crate::output::report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
+    info.medium = engine
+        .network
+        .medium_stats()
+        .map(|m| crate::output::report::medium_report(&m, &info.links, steps_run as f64 * scenario.dt()));
     info.diverged = diverged;
     info.interrupted = interrupted;
     if let Some(why) = skipped {

@@ -161,6 +161,9 @@ pub struct SweepPoint {
     pub links: Vec<crate::output::report::LinkReport>,
     /// Whether every link of the point was ideal: then the link columns are left out.
     pub ideal_links: bool,
+    /// What the shared channel did, when the point's vehicles shared one: then the channel's
+    /// columns are added.
+    pub medium: Option<crate::output::report::MediumReport>,
 }
 
 impl SweepPoint {
@@ -190,12 +193,27 @@ impl SweepPoint {
     }
 
     /// The share of the packets sent that were lost, over every edge, %: by the loss model,
-    /// out of range, or replaced while waiting on a busy `latest` link (packets still under
-    /// way at the end are neither).
+    /// out of range, replaced while waiting on a busy `latest` link, or on a shared channel
+    /// to a collision or to the receiver's own transmission (packets still under way at the
+    /// end are neither).
     pub fn lost_pct(&self) -> Option<f64> {
         let sent: u64 = self.links.iter().map(|l| l.sent).sum();
-        let lost: u64 = self.links.iter().map(|l| l.dropped + l.dropped_out_of_range).sum();
+        let lost: u64 =
+            self.links.iter().map(|l| l.dropped + l.dropped_out_of_range + l.collisions + l.half_duplex).sum();
         (sent > 0).then(|| 100.0 * lost as f64 / sent as f64)
+    }
+
+    /// Shared channel: the share of the packets sent that were lost to collisions and to the
+    /// receivers' own transmissions, over every edge, %.
+    pub fn collided_pct(&self) -> Option<f64> {
+        let sent: u64 = self.links.iter().map(|l| l.sent).sum();
+        let lost: u64 = self.links.iter().map(|l| l.collisions + l.half_duplex).sum();
+        (sent > 0 && self.medium.is_some()).then(|| 100.0 * lost as f64 / sent as f64)
+    }
+
+    /// Shared channel: the share of the run some transmission was on the air, %.
+    pub fn busy_pct(&self) -> Option<f64> {
+        self.medium.as_ref().map(|m| 100.0 * m.busy_share)
     }
 
     /// The largest 99th percentile of the age of information over the edges, s.
@@ -458,9 +476,13 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
     // The link columns only when some point's links are not ideal: the tables of before stay.
     let links = outcome.points.iter().any(|p| !p.ideal_links);
     s += " events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |";
-    s += if links { " state packets per edge | delivered % | age p99 (s, worst edge) |\n" } else { "\n" };
+    // And the shared channel's when some point's vehicles share one.
+    let shared = outcome.points.iter().any(|p| p.medium.is_some());
+    s += if links { " state packets per edge | delivered % | age p99 (s, worst edge) |" } else { "" };
+    s += if shared { " collided or deaf % | channel busy % |\n" } else { "\n" };
     s += &rule;
-    s += if links { " ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n" } else { " ---: | ---: | ---: | ---: |\n" };
+    s += if links { " ---: | ---: | ---: | ---: | ---: | ---: | ---: |" } else { " ---: | ---: | ---: | ---: |" };
+    s += if shared { " ---: | ---: |\n" } else { "\n" };
     let cell = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
     for p in &outcome.points {
         s += "|";
@@ -490,6 +512,9 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
                 cell(p.delivered_pct(), 1),
                 cell(p.age_p99_max(), 2)
             );
+        }
+        if shared {
+            let _ = write!(s, " {} | {} |", cell(p.collided_pct(), 1), cell(p.busy_pct(), 1));
         }
         s += "\n";
     }
@@ -558,6 +583,8 @@ fn run_point(
     info.diverged = result.err().map(Into::into);
     let report = report::build(&info, &rec);
     let links = report::link_reports(&engine.network.stats(), scenario.dt(), steps_run as f64 * scenario.dt());
+    let medium =
+        engine.network.medium_stats().map(|m| report::medium_report(&m, &links, steps_run as f64 * scenario.dt()));
     SweepPoint {
         index,
         params: params.to_vec(),
@@ -568,6 +595,7 @@ fn run_point(
         diverged: info.diverged,
         links,
         ideal_links: engine.network.is_ideal(),
+        medium,
     }
 }
 

@@ -376,6 +376,10 @@ pub struct Report {
     /// Per directed edge j → i, what its link did: packets, losses, age of information.
     #[serde(default)]
     pub links: Vec<LinkReport>,
+    /// The shared channel, when the vehicles share one (`links.medium = "shared"`; absent
+    /// otherwise): airtime per vehicle, losses per receiver, the channel's busy share.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub medium: Option<MediumReport>,
     /// Faults, in time order.
     pub faults: Vec<Fault>,
     /// The run was stopped (Ctrl-C) before its end.
@@ -498,6 +502,8 @@ pub struct RunInfo {
     pub edges: Vec<EdgeLoad>,
     /// Per directed edge, what its link did (see [`link_reports`]).
     pub links: Vec<LinkReport>,
+    /// The shared channel, if the vehicles share one (see [`medium_report`]).
+    pub medium: Option<MediumReport>,
     /// Faults.
     pub faults: Vec<Fault>,
     /// Stopped early.
@@ -536,6 +542,8 @@ pub struct RunFacts<'a> {
     pub counted: Option<BTreeMap<u32, MessageCount>>,
     /// What the links did, per directed edge.
     pub links: Vec<LinkReport>,
+    /// What the shared channel did, if the vehicles share one.
+    pub medium: Option<MediumReport>,
     /// The kills, restarts, deaths and stalls of the run; the scenario's thruster faults that
     /// started within the run are added, and all put in their order.
     pub faults: Vec<Fault>,
@@ -570,6 +578,7 @@ impl<'a> RunFacts<'a> {
             counts,
             counted: None,
             links: Vec::new(),
+            medium: None,
             faults: Vec::new(),
             interrupted: false,
             deadline_misses: 0,
@@ -607,6 +616,7 @@ impl RunInfo {
             messages,
             edges: edge_loads(scenario, facts.counts, state_bytes),
             links: facts.links,
+            medium: facts.medium,
             faults,
             interrupted: facts.interrupted,
             deadline_misses: facts.deadline_misses,
@@ -632,6 +642,7 @@ impl RunInfo {
             messages: BTreeMap::new(),
             edges: Vec::new(),
             links: Vec::new(),
+            medium: report.medium.clone(),
             faults: report.faults.clone(),
             interrupted: report.interrupted,
             deadline_misses: report.deadline_misses,
@@ -846,6 +857,7 @@ pub fn build_with(info: &RunInfo, followers: Vec<FollowerReport>) -> Report {
         messages: info.messages.clone(),
         edges: info.edges.clone(),
         links: info.links.clone(),
+        medium: info.medium.clone(),
         faults: info.faults.clone(),
         interrupted: info.interrupted,
         deadline_misses: info.deadline_misses,
@@ -1164,6 +1176,13 @@ pub struct LinkReport {
     pub max_consecutive_dropped: u64,
     /// Packets still queued or travelling when the run ended.
     pub in_flight: u64,
+    /// Shared channel: packets lost at i because another reception overlapped them (absent
+    /// when 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub collisions: u64,
+    /// Shared channel: packets lost because i was transmitting as they arrived (absent when 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub half_duplex: u64,
     /// Age of the state of j that i used, per sample.
     pub age_s: AgeStats,
     /// What j offered: sent × packet bits / duration, bit/s.
@@ -1216,6 +1235,8 @@ pub fn link_reports(
                 dropped_out_of_range: s.dropped_out_of_range,
                 max_consecutive_dropped: s.max_consecutive_dropped,
                 in_flight: s.in_flight,
+                collisions: s.collisions,
+                half_duplex: s.half_duplex,
                 age_s: AgeStats { mean, p99, max },
                 offered_bps,
                 bitrate_bps: params.bitrate_bps,
@@ -1224,6 +1245,93 @@ pub fn link_reports(
             }
         })
         .collect()
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
+
+/// What the shared channel did over a run (report.json's `medium`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct MediumReport {
+    /// The MAC scheme (`none`, `tdma`, `aloha`).
+    pub scheme: muv_fleet::link::mac::MacScheme,
+    /// `tdma`: a slot's length, s (0 otherwise).
+    pub slot_s: f64,
+    /// One packet's time on the air, s.
+    pub packet_airtime_s: f64,
+    /// Share of the run some transmission was on the air, in [0, 1].
+    pub busy_share: f64,
+    /// Share of the run the channel was silent: 1 − `busy_share`.
+    pub idle_share: f64,
+    /// Per vehicle, the leader first.
+    pub vehicles: Vec<VehicleAirtime>,
+    /// Per follower, what it lost to the shared channel, summed over its edges.
+    pub receivers: Vec<ReceiverLosses>,
+}
+
+/// One vehicle's use of the shared channel.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct VehicleAirtime {
+    /// The vehicle (0 = leader).
+    pub id: u32,
+    /// Transmissions it started.
+    pub transmissions: u64,
+    /// Its time on the air, s (a transmission counted whole when it starts).
+    pub airtime_s: f64,
+    /// `airtime_s` / the run's duration.
+    pub utilisation: f64,
+}
+
+/// What one receiver lost to the shared channel.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ReceiverLosses {
+    /// The follower.
+    pub id: u32,
+    /// Its neighbours' packets lost to an overlapping reception.
+    pub collisions: u64,
+    /// Its neighbours' packets lost while it transmitted.
+    pub half_duplex: u64,
+}
+
+/// The report's `medium` from the channel's counts and the edges' reports; `duration_s` is
+/// the simulated time run.
+pub fn medium_report(
+    stats: &muv_fleet::link::medium::MediumStats,
+    links: &[LinkReport],
+    duration_s: f64,
+) -> MediumReport {
+    let share = |s: f64| if duration_s > 0.0 { (s / duration_s).clamp(0.0, 1.0) } else { 0.0 };
+    // What of the last transmissions lies past the run's end is not the run's.
+    let busy = share(stats.busy_s - (stats.busy_until_s - duration_s).max(0.0));
+    let mut receivers: Vec<ReceiverLosses> = Vec::new();
+    for l in links {
+        match receivers.iter_mut().find(|r| r.id == l.to) {
+            Some(r) => {
+                r.collisions += l.collisions;
+                r.half_duplex += l.half_duplex;
+            }
+            None => receivers.push(ReceiverLosses { id: l.to, collisions: l.collisions, half_duplex: l.half_duplex }),
+        }
+    }
+    MediumReport {
+        scheme: stats.scheme,
+        slot_s: stats.slot_s,
+        packet_airtime_s: stats.airtime_s,
+        busy_share: busy,
+        idle_share: 1.0 - busy,
+        vehicles: stats
+            .modems
+            .iter()
+            .map(|m| VehicleAirtime {
+                id: m.id,
+                transmissions: m.transmissions,
+                airtime_s: m.airtime_s,
+                utilisation: if duration_s > 0.0 { m.airtime_s / duration_s } else { 0.0 },
+            })
+            .collect(),
+        receivers,
+    }
 }
 
 /// The thrust messages of a run in which each follower sends one command per event: per

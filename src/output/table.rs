@@ -129,6 +129,39 @@ pub fn links(reports: &[Report]) -> String {
     s
 }
 
+/// One line per vehicle of every run whose vehicles shared one channel (`links.medium =
+/// "shared"`): its transmissions and airtime, and as a receiver what it lost to collisions
+/// and to its own transmissions; the channel's busy share on every line of its run. Empty when
+/// no run shared one.
+pub fn medium(reports: &[Report]) -> String {
+    let mut s = String::new();
+    for r in reports {
+        let Some(m) = &r.medium else { continue };
+        if s.is_empty() {
+            s += "| scenario | controller | mac | vehicle | transmissions | airtime s | utilisation \
+                  | collisions | half-duplex lost | channel busy |\n\
+                  |---|---|---|---|---:|---:|---:|---:|---:|---:|\n";
+        }
+        for v in &m.vehicles {
+            let lost = m.receivers.iter().find(|l| l.id == v.id);
+            let (collisions, deaf) = lost.map_or(("–".to_string(), "–".to_string()), |l| {
+                (l.collisions.to_string(), l.half_duplex.to_string())
+            });
+            let mac = match m.scheme {
+                muv_fleet::link::mac::MacScheme::None => "none".to_string(),
+                muv_fleet::link::mac::MacScheme::Aloha => "aloha".to_string(),
+                muv_fleet::link::mac::MacScheme::Tdma => format!("tdma ({:.2} s slots)", m.slot_s),
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {mac} | {} | {} | {:.2} | {:.3} | {collisions} | {deaf} | {:.3} |",
+                r.scenario, r.controller, v.id, v.transmissions, v.airtime_s, v.utilisation, m.busy_share,
+            );
+        }
+    }
+    s
+}
+
 /// One line per agent of every run that had followers on other hosts (`muv run --place`,
 /// `runtime.hosts`): what crossed each way, the round trip per sample, the real-time misses.
 /// Empty when no run had any.

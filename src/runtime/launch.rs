@@ -738,12 +738,16 @@ impl Ended {
     ) -> RunInfo {
         let (physics, monitor, dt) = (&self.physics, &self.monitor, scenario.dt());
         let mode = if cfg.realtime.is_some() { RunMode::Realtime } else { RunMode::Lockstep };
+        let links = crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt);
+        let medium =
+            physics.medium.as_ref().map(|m| crate::output::report::medium_report(m, &links, physics.steps as f64 * dt));
         RunInfo::assemble(RunFacts {
             wall_s: if physics.wall_s > 0.0 { physics.wall_s } else { wall_s },
             // Thrust: what the monitor counted; states: what the physics published.
             counted: Some(monitor.followers.clone()),
             // What the physics' links decided, as `muv sim` reports its engine's.
-            links: crate::output::report::link_reports(&physics.links, dt, physics.steps as f64 * dt),
+            links,
+            medium,
             faults,
             interrupted: interrupted || physics.interrupted,
             deadline_misses: physics.deadline_misses,

@@ -106,6 +106,9 @@ pub struct PhysicsSummary {
     /// [`Network`]: crate::fleet::link::Network
     #[serde(default)]
     pub links: Vec<(u32, u32, crate::fleet::link::LinkParams, crate::fleet::link::EdgeStats)>,
+    /// What the shared channel did, when the vehicles share one: report.json's `medium`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub medium: Option<crate::fleet::link::medium::MediumStats>,
 }
 
 /// What the monitor leaves for the launcher besides `events.bin`.

@@ -850,6 +850,7 @@ impl PhysicsProcess {
         summary.faults = self.faults.log.clone();
         summary.detection_ms = self.faults.detection_ms.clone();
         summary.links = self.links.network.stats();
+        summary.medium = self.links.network.medium_stats();
         // Whatever happened, tell everyone the run is over and keep what was recorded.
         let _ = ipc::publish(&self.control, ControlMsg::new(ControlKind::Stop, summary.steps, self.hash));
         let _ = self.done.lockstep.announce_control();

@@ -165,3 +165,93 @@ fn a_sweep_over_a_loss_parameter_draws_the_error_against_the_loss() {
     assert!(other.loss_figure.is_none());
     assert!(!dir.path().join("other/error-vs-loss.png").exists());
 }
+
+/// A 9600 bit/s shared channel under TDMA, sound at 1500 m/s within 100 m, for 20 s.
+const SHARED_TDMA: [&str; 6] = [
+    "scenario.duration=20",
+    "links.medium=\"shared\"",
+    "links.bitrate_bps=9600",
+    "links.sound_speed_mps=1500",
+    "links.max_range_m=100",
+    "mac.scheme=\"tdma\"",
+];
+
+#[test]
+fn a_shared_channel_reports_airtime_per_vehicle_and_losses_per_receiver() {
+    let dir = tempfile::tempdir().unwrap();
+    let aloha = ["mac.scheme=\"aloha\"", "mac.p_transmit=0.01"];
+    sim(dir.path(), &[&SHARED_TDMA[..5], &aloha].concat());
+    let report = crate::common::report(dir.path());
+    let medium = &report["medium"];
+    assert_eq!(medium["scheme"], "aloha");
+    // 168 B at 9600 bit/s.
+    assert!((medium["packet_airtime_s"].as_f64().unwrap() - 0.14).abs() < 1e-12);
+    let vehicles = medium["vehicles"].as_array().unwrap();
+    assert_eq!(vehicles.iter().map(|v| v["id"].as_u64().unwrap()).collect::<Vec<_>>(), [0, 1, 2, 3, 4]);
+    let mut airtime = 0.0;
+    for v in vehicles {
+        let n = v["transmissions"].as_f64().unwrap();
+        assert!((v["airtime_s"].as_f64().unwrap() - n * 0.14).abs() < 1e-9, "{v}");
+        assert!((v["utilisation"].as_f64().unwrap() - n * 0.14 / 20.0).abs() < 1e-9, "{v}");
+        airtime += n * 0.14;
+    }
+    // The channel is busy at most the sum of the airtimes (less where they overlap).
+    let busy = medium["busy_share"].as_f64().unwrap();
+    assert!(busy > 0.0 && busy * 20.0 <= airtime + 1e-9, "busy {busy}, airtime {airtime}");
+    assert!((medium["idle_share"].as_f64().unwrap() + busy - 1.0).abs() < 1e-12);
+    // Each receiver's losses are those of its edges.
+    let links = report["links"].as_array().unwrap();
+    let count = |l: &serde_json::Value, k: &str| l.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let mut collided = 0;
+    for r in medium["receivers"].as_array().unwrap() {
+        let mine: Vec<_> = links.iter().filter(|l| l["to"] == r["id"]).collect();
+        assert_eq!(r["collisions"].as_u64(), Some(mine.iter().map(|l| count(l, "collisions")).sum()), "{r}");
+        assert_eq!(r["half_duplex"].as_u64(), Some(mine.iter().map(|l| count(l, "half_duplex")).sum()), "{r}");
+        collided += r["collisions"].as_u64().unwrap();
+    }
+    assert!(collided > 0, "random access never collided");
+    // `muv report` prints the channel's table, a line per vehicle.
+    let out = crate::common::muv_ok(["report", dir.path().to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let table = text.split("shared channel (docs/model.md §10):").nth(1).expect("the shared channel's table");
+    assert_eq!(table.lines().filter(|l| l.starts_with("| helix")).count(), 5, "{text}");
+    // Independent edges report none of it: their report.json is that of before.
+    let edges = tempfile::tempdir().unwrap();
+    sim(edges.path(), &LOSSY);
+    let text = std::fs::read_to_string(edges.path().join("report.json")).unwrap();
+    assert!(!text.contains("\"medium\"") && !text.contains("collisions") && !text.contains("half_duplex"));
+    let out = crate::common::muv_ok(["report", edges.path().to_str().unwrap()]);
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("shared channel"));
+}
+
+#[test]
+fn a_sweep_over_shared_channels_adds_the_channels_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = SweepConfig {
+        scenario: scenario("helix"),
+        grid: ["mac.scheme=tdma,aloha"].iter().map(|g| g.parse::<GridAxis>().unwrap()).collect(),
+        overrides: SHARED_TDMA[..5].iter().map(|s| s.parse().unwrap()).collect(),
+        controller: ControllerKind::AfxdoEt,
+        out: dir.path().join("sweep"),
+        jobs: 2,
+        quiet: true,
+        faults: Default::default(),
+    };
+    let outcome = sweep::run(&cfg, &Default::default()).unwrap();
+    let table = sweep::markdown_table(&outcome);
+    let header = table.lines().next().unwrap();
+    assert!(header.ends_with("| collided or deaf % | channel busy % |"), "{header}");
+    assert!(table.lines().all(|l| l.matches('|').count() == header.matches('|').count()), "{table}");
+    let tdma = &outcome.points[0];
+    assert_eq!(tdma.collided_pct(), Some(0.0), "TDMA in range never collides");
+    assert!(tdma.busy_pct().is_some_and(|b| b > 0.0 && b < 100.0));
+    // A sweep over independent edges keeps the table of before.
+    let edges = SweepConfig {
+        grid: ["links.loss_p=0,0.1"].iter().map(|g| g.parse::<GridAxis>().unwrap()).collect(),
+        overrides: ["scenario.duration=5", "links.loss=\"bernoulli\""].iter().map(|s| s.parse().unwrap()).collect(),
+        out: dir.path().join("edges"),
+        ..cfg
+    };
+    let table = sweep::markdown_table(&sweep::run(&edges, &Default::default()).unwrap());
+    assert!(table.lines().next().unwrap().ends_with("| age p99 (s, worst edge) |"), "{table}");
+}

@@ -1,4 +1,4 @@
-//! The links between vehicles (src/fleet/link.rs): loss statistics against theory, delays in
+//! The links between vehicles (src/fleet/link/mod.rs): loss statistics against theory, delays in
 //! samples, bit rate and queues, the broadcast policies, and that the defaults are the ideal
 //! link of before, bit for bit.
 

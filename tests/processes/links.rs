@@ -56,6 +56,9 @@ fn assert_links_same_as_sim(name: &str, args: &[&str]) {
     }
     let (rr, rs) = (report(&run), report(&sim));
     assert_eq!(rr["links"], rs["links"], "{name}: report.json links");
+    assert_eq!(rr["medium"], rs["medium"], "{name}: report.json medium (the shared channel)");
+    let shared = args.iter().any(|a| a.contains("medium=\"shared\""));
+    assert_eq!(rr["medium"].is_object(), shared, "{name}: medium {}", rr["medium"]);
     assert_eq!(rr["followers"], rs["followers"], "{name}: per-follower numbers");
     let links = rr["links"].as_array().unwrap();
     assert!(links.iter().any(|l| l["dropped"].as_u64().unwrap() > 0), "{name}: the links lost nothing");
