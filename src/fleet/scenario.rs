@@ -12,8 +12,11 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 
 use crate::fault::{FaultAction, FaultAt, FaultError, FaultPlan, THRUSTERS, ThrusterFault, ThrusterMode, overlapping};
+use crate::link::encoding::Encoding;
 use crate::link::mac::{MacParams, MacScheme};
-use crate::link::{BroadcastParams, EdgeLinks, LinkOverride, LinksSection, MediumKind, Network, ReceiverParams};
+use crate::link::{
+    BroadcastParams, EdgeLinks, LinkOverride, LinkParams, LinksSection, MediumKind, Network, ReceiverParams,
+};
 use muv_paper::allocation::Allocation;
 use muv_paper::control::{ControlParams, ControllerKind, ControllerParams, Edge, NdoDscParams};
 use muv_paper::disturbance::Disturbance;
@@ -277,7 +280,17 @@ impl Scenario {
     /// each edge's `link = { … }` over it.
     pub fn edge_links(&self, spec: &FollowerSpec) -> EdgeLinks {
         let base = self.file.links.link();
-        spec.neighbours.iter().map(|n| (n.id, n.link.map_or(base, |o| o.over(&base)))).collect()
+        spec.neighbours.iter().map(|n| (n.id, self.sized(n.link.map_or(base, |o| o.over(&base))))).collect()
+    }
+
+    /// `link` with a packet of the encoding's size where it leaves the size to muv
+    /// (`packet_bytes` = 0 with an encoding other than `f64`, whose size is that of before).
+    fn sized(&self, mut link: LinkParams) -> LinkParams {
+        let encoding = self.file.broadcast.encoding;
+        if link.packet_bytes == 0 && encoding != Encoding::F64 {
+            link.packet_bytes = encoding.packet_bytes();
+        }
+        link
     }
 
     /// Every link of the fleet, ready to run.
@@ -296,7 +309,9 @@ impl Scenario {
         .until(self.steps());
         match self.file.links.medium {
             MediumKind::Edges => network,
-            MediumKind::Shared => network.shared(self.file.links.seed, &self.file.links.link(), &self.file.mac),
+            MediumKind::Shared => {
+                network.shared(self.file.links.seed, &self.sized(self.file.links.link()), &self.file.mac)
+            }
         }
     }
 
@@ -372,9 +387,17 @@ fn fill_defaults(table: &mut toml::Table) {
             }
         }
     }
-    // Not written back when it is the default (`edges`), so not in the defaults' table above.
+    // Not written back when they are their defaults, so not in the defaults' tables above.
     if let Some(toml::Value::Table(l)) = table.get_mut("links") {
         l.entry("medium").or_insert(toml::Value::String("edges".into()));
+    }
+    if let Some(toml::Value::Table(b)) = table.get_mut("broadcast") {
+        let d = BroadcastParams::default();
+        b.entry("encoding").or_insert(toml::Value::String("f64".into()));
+        b.entry("q16_position_m").or_insert(toml::Value::Float(d.q16_position_m));
+        b.entry("q16_angle_rad").or_insert(toml::Value::Float(d.q16_angle_rad));
+        b.entry("q16_speed_mps").or_insert(toml::Value::Float(d.q16_speed_mps));
+        b.entry("q16_turn_rate_radps").or_insert(toml::Value::Float(d.q16_turn_rate_radps));
     }
     if let Some(toml::Value::Table(c)) = table.get_mut("controller") {
         c.entry("wrap_angles").or_insert(toml::Value::Boolean(false));

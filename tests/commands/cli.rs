@@ -957,9 +957,10 @@ fn messages_speak_the_users_words() {
     }
 }
 
-/// The shared medium and the MAC: every new key's bad value, in the file and by `--set`.
+/// The shared medium, the MAC and the encodings: every new key's bad value, in the file and by
+/// `--set`.
 #[test]
-fn bad_values_of_the_shared_medium_and_the_mac() {
+fn bad_values_of_the_shared_medium_the_mac_and_the_encoding() {
     let with =
         |tables: &'static str| move |s: String| s.replacen("[[follower]]", &format!("{tables}\n[[follower]]"), 1);
     let shared = "[links]\nmedium = \"shared\"\nbitrate_bps = 2400.0\n";
@@ -976,6 +977,16 @@ fn bad_values_of_the_shared_medium_and_the_mac() {
         let text: &'static str = Box::leak(format!("{shared}\n{mac}").into_boxed_str());
         rejects(with(text), &[], &[&["bad.toml"][..], expect].concat());
     }
+    rejects(
+        with("[broadcast]\nencoding = \"f16\"\n"),
+        &[],
+        &["bad.toml", "broadcast.encoding", "unknown variant `f16`"],
+    );
+    rejects(
+        with("[broadcast]\nencoding = \"q16\"\nq16_angle_rad = 0.0\n"),
+        &[],
+        &["bad.toml", "broadcast.q16_angle_rad", "a range must be > 0"],
+    );
     // By `--set`: the override is blamed.
     let sets = ["--set", "links.medium=\"shared\"", "--set", "links.bitrate_bps=2400", "--set", "mac.scheme=\"tdma\""];
     rejects(

@@ -379,3 +379,74 @@ fn delays_past_the_run_are_counted_not_kept_and_never_arrive_at_once() {
         assert!(net.deliveries().is_empty(), "a packet arrived at k = {k}");
     }
 }
+
+#[test]
+fn encodings_round_each_value_to_their_resolution_and_size_the_packet() {
+    use muv::fleet::link::encoding::{Encoding, encode};
+    let q16 = BroadcastParams::default().q16();
+    assert_eq!(
+        [Encoding::F64, Encoding::F32, Encoding::Q16].map(Encoding::packet_bytes),
+        [muv::fleet::wire::STATE_BYTES as u32, 96, 60]
+    );
+    let state = StateSample {
+        step: 7,
+        id: 3,
+        alive: true,
+        eta: [123.456789, -0.001, 999.99, 0.1234567, -3.0, -40.0],
+        nu: [0.3, -7.0, 1e-9, 0.02, -0.5, 2.5],
+        eta_dot: [0.314159, 0.0, -0.3, 0.0, 1.0, -0.06283],
+        disturbance: [1.0 / 3.0; 6],
+    };
+    assert_eq!(encode(&state, Encoding::F64, &q16), state);
+    let f32 = encode(&state, Encoding::F32, &q16);
+    for (a, b) in state.eta.iter().chain(&state.nu).zip(f32.eta.iter().chain(&f32.nu)) {
+        assert_eq!(*b, f64::from(*a as f32));
+    }
+    let q = encode(&state, Encoding::Q16, &q16);
+    assert_eq!((q.step, q.id, q.alive, q.disturbance), (state.step, state.id, state.alive, state.disturbance));
+    // Within range: off by at most half a step of R / 32767; beyond it: clamped to ±R.
+    let ranges = [[q16.position_m; 3], [q16.angle_rad; 3]].concat();
+    for (n, &r) in ranges.iter().enumerate() {
+        let v = state.eta[n];
+        let want = v.clamp(-r, r);
+        assert!((q.eta[n] - want).abs() <= r / 32767.0 / 2.0 + 1e-12, "η[{n}]: {v} sent as {}", q.eta[n]);
+    }
+    assert_eq!(q.eta[5], -q16.angle_rad, "a yaw of −40 rad is clamped to the range");
+    assert_eq!(q.nu[3..], [0.02f64, -0.5, 2.0].map(|v| (v / 2.0 * 32767.0f64).round() * 2.0 / 32767.0));
+    assert_eq!(q.eta_dot[1], 0.0, "0 is sent exactly");
+}
+
+#[test]
+fn a_quantised_packet_is_what_the_receivers_see_and_its_size_is_the_encodings() {
+    let s = helix(&["scenario.duration=5.0", "broadcast.encoding=\"q16\"", "broadcast.q16_position_m=100.0"]);
+    let q16 = s.file.broadcast.q16();
+    let mut engine = Engine::new(&s, ControllerKind::AfxdoEt);
+    // Every sample sent and arriving at once, yet not the ideal link: the values are rounded.
+    assert!(!engine.network.is_ideal());
+    let mut rec = RunRecord::new(&s.follower_ids(), s.steps());
+    for k in 0..s.steps() {
+        engine.step(k, &mut rec).unwrap();
+        let leader = rec.states.iter().rev().find(|st| st.id == 0 && st.step == k).unwrap();
+        let seen = engine.network.neighbour(0, 0, k).unwrap();
+        let sent = muv::fleet::link::encoding::encode(leader, muv::fleet::link::encoding::Encoding::Q16, &q16);
+        assert_eq!(seen.eta, sent.as_neighbour().eta, "k = {k}");
+        assert!((0..3).all(|n| (seen.eta[n] - leader.eta[n]).abs() <= 100.0 / 32767.0 / 2.0 + 1e-12));
+    }
+    // A 60 B packet every sample on every edge: 48 kbit/s offered.
+    let reports = muv::output::report::link_reports(&engine.network.stats(), DT, 5.0);
+    assert!(reports.iter().all(|r| (r.offered_bps - 48_000.0).abs() < 1e-9), "{reports:?}");
+    // Written out as f64, the encoding is the default, bit for bit.
+    let (a, _) = record(&helix(&["scenario.duration=5.0"]));
+    let (b, eb) = record(&helix(&["scenario.duration=5.0", "broadcast.encoding=\"f64\""]));
+    assert!(a == b && eb.network.is_ideal());
+    for (set, field) in [
+        ("broadcast.encoding=\"f16\"", "broadcast.encoding"),
+        ("broadcast.q16_position_m=0.0", "broadcast.q16_position_m"),
+        ("broadcast.q16_angle_rad=-1.0", "broadcast.q16_angle_rad"),
+        ("broadcast.q16_speed_mps=0.0", "broadcast.q16_speed_mps"),
+        ("broadcast.q16_turn_rate_radps=0.0", "broadcast.q16_turn_rate_radps"),
+    ] {
+        let e = Scenario::load(&scenario("helix"), &[set.parse().unwrap()]).unwrap_err();
+        assert_eq!(e.field, field, "{set}: {e}");
+    }
+}

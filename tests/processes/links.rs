@@ -124,8 +124,10 @@ fn lockstep_equals_sim_on_a_shared_channel_without_a_mac() {
 }
 
 #[test]
-fn lockstep_equals_sim_on_a_shared_channel_with_tdma() {
-    assert_links_same_as_sim("helix", &shared_settings(&["mac.scheme=\"tdma\"", "links.queue=\"fifo\""]));
+fn lockstep_equals_sim_on_a_shared_channel_with_tdma_and_quantised_packets() {
+    // And quantised packets: the followers see what the physics rounded, in both runtimes.
+    let extra = ["mac.scheme=\"tdma\"", "links.queue=\"fifo\"", "broadcast.encoding=\"q16\""];
+    assert_links_same_as_sim("helix", &shared_settings(&extra));
 }
 
 #[test]

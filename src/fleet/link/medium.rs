@@ -206,7 +206,7 @@ impl Network {
         let dt = self.dt;
         let now_s = step as f64 * dt;
         let last_s = self.last as f64 * dt + SAMPLE_SLACK * dt;
-        let Network { medium, edges, channels, inboxes, deliveries, sending, .. } = self;
+        let Network { medium, edges, channels, inboxes, deliveries, sending, outgoing, .. } = self;
         let Some(medium) = medium.as_mut() else { return };
         for mine in edges.iter() {
             for &(slot, c) in mine {
@@ -230,7 +230,7 @@ impl Network {
                     channels[c].stats.lost();
                 }
             }
-            modem.waiting.push_back(states[slot]);
+            modem.waiting.push_back(outgoing[slot]);
         }
         // Free modems start what waits, as their MAC lets them, at this sample's instant.
         medium.started.clear();

@@ -22,6 +22,7 @@
 //! modems are half-duplex, overlapping receptions collide, and a MAC ([`mac`]) decides who may
 //! start when. The deliveries keep their shape, so both runtimes run it as they run the edges.
 
+pub mod encoding;
 pub mod mac;
 pub mod medium;
 
@@ -34,6 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::sample::StateSample;
 use crate::wire;
+use encoding::{Encoding, Q16Ranges, encode};
 use muv_paper::control::NeighbourState;
 use muv_paper::math::Num;
 
@@ -368,6 +370,42 @@ pub struct BroadcastParams {
     pub threshold_rad: f64,
     /// `event`: send at least this often (a heartbeat), s (> 0).
     pub max_silence_s: f64,
+    /// How η, ν, η̇ are written into a packet: `f64` (default, as they are), `f32`, or `q16`
+    /// over the ranges below; the receivers see the rounded values, and with `packet_bytes` =
+    /// 0 a packet is [`Encoding::packet_bytes`] long (168, 96, 60 B). Written back only when
+    /// not `f64`, as are the ranges when not their defaults.
+    #[serde(skip_serializing_if = "is_f64")]
+    pub encoding: Encoding,
+    /// `q16`: positions are sent within ± this, m (> 0; resolution range / 32767: 3 cm for
+    /// 1000 m).
+    #[serde(skip_serializing_if = "is_default_position")]
+    pub q16_position_m: f64,
+    /// `q16`: Euler angles within ± this, rad (> 0; not wrapped, so a turning yaw grows: 32 rad
+    /// is five turns either way, at 1 mrad).
+    #[serde(skip_serializing_if = "is_default_angle")]
+    pub q16_angle_rad: f64,
+    /// `q16`: linear velocities (ν and η̇) within ± this, m/s (> 0).
+    #[serde(skip_serializing_if = "is_default_speed")]
+    pub q16_speed_mps: f64,
+    /// `q16`: angular rates (ν and η̇) within ± this, rad/s (> 0).
+    #[serde(skip_serializing_if = "is_default_turn_rate")]
+    pub q16_turn_rate_radps: f64,
+}
+
+fn is_f64(e: &Encoding) -> bool {
+    *e == Encoding::F64
+}
+fn is_default_position(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_position_m
+}
+fn is_default_angle(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_angle_rad
+}
+fn is_default_speed(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_speed_mps
+}
+fn is_default_turn_rate(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_turn_rate_radps
 }
 
 impl Default for BroadcastParams {
@@ -378,6 +416,11 @@ impl Default for BroadcastParams {
             threshold_m: 0.1,
             threshold_rad: 0.05,
             max_silence_s: 1.0,
+            encoding: Encoding::F64,
+            q16_position_m: 1000.0,
+            q16_angle_rad: 32.0,
+            q16_speed_mps: 5.0,
+            q16_turn_rate_radps: 2.0,
         }
     }
 }
@@ -408,7 +451,17 @@ impl BroadcastParams {
         if self.max_silence_s.is_nan() || self.max_silence_s <= 0.0 {
             return Some(("max_silence_s", format!("{}: must be > 0", Num(self.max_silence_s))));
         }
-        None
+        self.q16().invalid()
+    }
+
+    /// The ranges of the `q16` encoding.
+    pub fn q16(&self) -> Q16Ranges {
+        Q16Ranges {
+            position_m: self.q16_position_m,
+            angle_rad: self.q16_angle_rad,
+            speed_mps: self.q16_speed_mps,
+            turn_rate_radps: self.q16_turn_rate_radps,
+        }
     }
 }
 
@@ -743,6 +796,8 @@ pub struct Network {
     deliveries: Vec<Delivery>,
     /// Whether each vehicle sends in this sample (reused: the loop allocates nothing).
     sending: Vec<bool>,
+    /// What each vehicle sends in this sample: its state as the encoding writes it (reused).
+    outgoing: Vec<Packet>,
     /// The run's last sample: what would arrive after it is counted in flight, not kept
     /// (`u64::MAX` unless [`Network::until`] says).
     last: u64,
@@ -780,7 +835,10 @@ impl Network {
         }
         // Every packet of every sample arrives in its sample: the receivers see this sample's
         // states, bit for bit, as without links.
-        let ideal = broadcast.sends_every_sample(dt) && channels.iter().all(|c| c.params.is_ideal());
+        // A packet that rounds the state is not the state: its receivers need the deliveries.
+        let ideal = broadcast.sends_every_sample(dt)
+            && broadcast.encoding == Encoding::F64
+            && channels.iter().all(|c| c.params.is_ideal());
         Network {
             broadcast,
             predict: receiver.predict,
@@ -792,6 +850,7 @@ impl Network {
             ideal,
             deliveries: Vec::new(),
             sending: Vec::with_capacity(ids.len() + 1),
+            outgoing: Vec::with_capacity(ids.len() + 1),
             last: u64::MAX,
             ids: std::iter::once(0).chain(ids.iter().copied()).collect(),
             medium: None,
@@ -864,12 +923,17 @@ impl Network {
         let never_free_s = last as f64 * dt + SAMPLE_SLACK * dt;
         let sending = &mut self.sending;
         sending.clear();
+        self.outgoing.clear();
+        let q16 = self.broadcast.q16();
         for (s, sender) in states.iter().zip(&mut self.senders) {
             let sends = sender.sends(s, &self.broadcast, self.predict, dt);
+            // What goes out is what the receivers will see (an event policy measures against it).
+            let packet = encode(s, self.broadcast.encoding, &q16);
             if sends {
-                sender.last = Some(*s);
+                sender.last = Some(packet);
             }
             sending.push(sends);
+            self.outgoing.push(packet);
         }
         if self.medium.is_some() {
             self.step_shared(step, states);
@@ -890,7 +954,7 @@ impl Network {
                     channel.transmit(packet, start, distance(&packet, receiver), dt, step, last);
                 }
                 if self.sending[slot] {
-                    let packet = states[slot];
+                    let packet = self.outgoing[slot];
                     channel.stats.sent += 1;
                     if channel.free_at_s <= now_s + SAMPLE_SLACK * dt && channel.waiting.is_empty() {
                         channel.transmit(packet, now_s, distance(&packet, receiver), dt, step, last);
