@@ -17,6 +17,7 @@ pub use crate::sample::StateSample;
 use crate::scenario::neighbour_slots;
 
 use crate::fault::{DeathPolicy, FaultPlan, ThrusterFault};
+use crate::link::medium::Transmission;
 use crate::link::{LinkSample, Network};
 use crate::scenario::Scenario;
 use muv_paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
@@ -305,6 +306,11 @@ pub trait Recorder {
     fn links(&mut self, _samples: &[LinkSample]) -> Result<(), Self::Error> {
         Ok(())
     }
+    /// The transmissions started on the shared channel in one sample (who was on the air
+    /// when); told only in runs whose vehicles share one channel.
+    fn transmissions(&mut self, _started: &[Transmission]) -> Result<(), Self::Error> {
+        Ok(())
+    }
 }
 
 /// The whole fleet in one process: the reference for the multi-process runtime.
@@ -393,6 +399,9 @@ impl Engine {
         if !self.network.is_ideal() {
             self.network.samples(step, &mut self.link_samples);
             recorder.links(&self.link_samples)?;
+        }
+        if self.network.is_shared() {
+            recorder.transmissions(self.network.transmissions())?;
         }
         for (i, follower) in self.followers.iter_mut().enumerate() {
             let id = follower.id;

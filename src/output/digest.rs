@@ -13,13 +13,14 @@ use std::iter::Peekable;
 
 use crate::record::{
     BinWriter, EVENT_RECORD_MAX, EventRow, EventsCsv, FOLLOWER_RECORD_MAX, FollowerCsv, LINK_RECORD_MAX, RecordError,
-    Records, STATE_RECORD_MAX, StatesCsv, THRUST_RECORD_MAX, ThrustRow, ThrustersCsv,
+    Records, STATE_RECORD_MAX, StatesCsv, THRUST_RECORD_MAX, TRANSMISSION_RECORD_MAX, ThrustRow, ThrustersCsv,
 };
 use crate::report::{self, FollowerCount, FollowerMeters, Report, RunInfo};
 use crate::run_dir::{REPORT_OMEGA, RunDir, RunDirError};
 use muv_fleet::bounds::{self, measured::ConstantsMeter};
 use muv_fleet::engine::{Divergence, Plant, Recorder, StateSample};
 use muv_fleet::link::LinkSample;
+use muv_fleet::link::medium::Transmission;
 use muv_fleet::scenario::Scenario;
 // The `--csv` choice, which [`finish`] takes.
 pub use crate::room::{AUTO_CSV_BYTES, CsvViews};
@@ -41,6 +42,10 @@ pub struct RunWriter {
     pending: Vec<EventRow>,
     thrusters: Option<BinWriter<ThrustRow>>,
     links: Option<BinWriter<LinkSample>>,
+    /// The shared channel's transmissions (`medium.bin`), with the vehicles' count when they
+    /// share one: created with the first sample's states.
+    medium: Option<BinWriter<Transmission>>,
+    medium_vehicles: Option<usize>,
     /// Whether the engine will report applied thrust (a scenario with thruster faults), and the
     /// link samples of how many edges (links that are not ideal): their files are created with
     /// the first sample's states.
@@ -84,6 +89,8 @@ impl RunWriter {
             pending: Vec::with_capacity(ids.len()),
             thrusters: None,
             links: None,
+            medium: None,
+            medium_vehicles: network.is_shared().then_some(ids.len() + 1),
             thrust_expected: Plant::new(scenario).has_thruster_faults(),
             link_edges: (!network.is_ideal()).then(|| network.edges()),
             steps,
@@ -122,6 +129,15 @@ impl RunWriter {
         if let (Some(w), Some(edges)) = (self.links.as_mut(), self.link_edges) {
             w.reserve(edges * LINK_RECORD_MAX)?;
         }
+        if let Some(vehicles) = self.medium_vehicles {
+            if self.medium.is_none() {
+                let bytes = self.steps * vehicles * TRANSMISSION_RECORD_MAX;
+                self.medium = Some(BinWriter::create(&self.dir.medium_bin(), bytes)?);
+            }
+            if let Some(w) = self.medium.as_mut() {
+                w.reserve(vehicles * TRANSMISSION_RECORD_MAX)?;
+            }
+        }
         Ok(())
     }
 
@@ -137,6 +153,9 @@ impl RunWriter {
             w.finish()?;
         }
         if let Some(w) = self.links {
+            w.finish()?;
+        }
+        if let Some(w) = self.medium {
             w.finish()?;
         }
         Ok(())
@@ -173,6 +192,12 @@ impl Recorder for RunWriter {
     fn links(&mut self, samples: &[LinkSample]) -> Result<(), Halt> {
         match self.links.as_mut() {
             Some(w) => Ok(samples.iter().try_for_each(|s| w.push(s))?),
+            None => Ok(()),
+        }
+    }
+    fn transmissions(&mut self, started: &[Transmission]) -> Result<(), Halt> {
+        match self.medium.as_mut() {
+            Some(w) => Ok(started.iter().try_for_each(|t| w.push(t))?),
             None => Ok(()),
         }
     }

@@ -150,6 +150,9 @@ pub const EVENT_RECORD_MAX: usize = VARINT_U64 + VARINT_U32 + VARINT_U64;
 pub const THRUST_RECORD_MAX: usize = VARINT_U64 + VARINT_U32 + 8 * 8;
 /// Bytes of a [`LinkSample`] record at most: step, from, to, sent, delivered, age.
 pub const LINK_RECORD_MAX: usize = VARINT_U64 + 2 * VARINT_U32 + 1 + VARINT_U32 + VARINT_U64;
+/// Bytes of a [`muv_fleet::link::medium::Transmission`] record at most: from, the packet's
+/// sample, start and end.
+pub const TRANSMISSION_RECORD_MAX: usize = VARINT_U32 + VARINT_U64 + 2 * 8;
 
 fn header(len: usize) -> [u8; HEADER] {
     let mut h = [0u8; HEADER];

@@ -108,6 +108,10 @@ pub fn disk_size(scenario: &Scenario, views: CsvViews) -> Option<DiskSize> {
     if !ideal {
         files.push(("links.bin", bin(edges, record::LINK_RECORD_MAX)?));
     }
+    if scenario.file.links.medium == muv_fleet::link::MediumKind::Shared {
+        // At most one transmission per vehicle and sample.
+        files.push(("medium.bin", bin(n + 1, record::TRANSMISSION_RECORD_MAX)?));
+    }
     let views = views.resolve(scenario).0;
     if views != CsvViews::None {
         files.push(("states.csv", rows(n + 1, CSV_STATE_ROW)?));

@@ -7,6 +7,7 @@
 //! | `vehicle.toml` | [`RunDir::prepare`] | the vehicle file the resolved scenario names |
 //! | `states.bin`, `follower-<id>.bin`, `events.bin` | `muv sim`; the processes of `muv run` | the recordings ([`record`]) |
 //! | `links.bin` | `muv sim`; the physics of `muv run` | what every edge did at every sample (runs whose links are not ideal) |
+//! | `medium.bin` | `muv sim`; the physics of `muv run` | every transmission on the shared channel (runs whose vehicles share one) |
 //! | `thrusters.bin` (runs with thruster faults) | `muv sim`; the physics of `muv run` | the applied thrust per thruster |
 //! | `states.csv`, `follower-<id>.csv`, `events.csv`, `thrusters.csv` | [`digest::finish`](crate::digest::finish) | the CSV views of the recordings |
 //! | `report.json` | [`digest::finish`](crate::digest::finish) | the report ([`report`](crate::report)) |
@@ -195,6 +196,9 @@ impl RunDir {
     /// written only when the links are not ideal (the files of every other run stay as they
     /// were).
     pub const LINKS_BIN: &str = "links.bin";
+    /// Every transmission on the shared channel ([`muv_fleet::link::medium::Transmission`]):
+    /// written only when the vehicles share one (`links.medium = "shared"`).
+    pub const MEDIUM_BIN: &str = "medium.bin";
     /// The launcher's list of the processes of a `muv run` (and how it was started).
     pub const PROCESSES: &str = "processes.json";
     /// What a `muv sim` in progress is (controller, fault plan, pid), locked by its process and
@@ -282,6 +286,10 @@ impl RunDir {
     pub fn links_bin(&self) -> PathBuf {
         self.path.join(Self::LINKS_BIN)
     }
+    /// `medium.bin`.
+    pub fn medium_bin(&self) -> PathBuf {
+        self.path.join(Self::MEDIUM_BIN)
+    }
     /// `follower-<id>.bin`, follower `id`'s samples.
     pub fn follower_bin(&self, id: u32) -> PathBuf {
         self.path.join(format!("follower-{id}.bin"))
@@ -303,7 +311,7 @@ impl RunDir {
             .collect()
     }
     /// Cuts every recording a run of `scenario` left (the vehicles', events.bin, links.bin,
-    /// thrusters.bin) to its header and whole records ([`record::repair`]): a killed writer
+    /// medium.bin, thrusters.bin) to its header and whole records ([`record::repair`]): a killed writer
     /// leaves its mapped file at the size it had room for, a file cut short (its last record)
     /// loses that record, an empty one (a process that died creating it) reads as no records. A
     /// file written whole is left as it is.
@@ -318,6 +326,7 @@ impl RunDir {
         }
         repair::<record::EventRow>(self.events_bin())?;
         repair::<muv_fleet::link::LinkSample>(self.links_bin())?;
+        repair::<muv_fleet::link::medium::Transmission>(self.medium_bin())?;
         repair::<record::ThrustRow>(self.thrusters_bin())
     }
 

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::Error;
 use crate::fleet::engine::{Departure, Divergence, FleetParams, Plant, Quantity, StateSample, known_weights};
 use crate::fleet::fault::{DeathPolicy, FaultPlan, ThrusterFault};
+use crate::fleet::link::medium::Transmission;
 use crate::fleet::link::{LinkSample, Network};
 use crate::fleet::scenario::{Scenario, neighbour_slots};
 use crate::ipc::{
@@ -20,7 +21,9 @@ use crate::ipc::{
     StateMsg, StepDoneMsg, Sub, ThrustMsg,
 };
 use crate::output::atomic;
-use crate::output::record::{BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST_RECORD_MAX, ThrustRow};
+use crate::output::record::{
+    BinWriter, LINK_RECORD_MAX, STATE_RECORD_MAX, THRUST_RECORD_MAX, TRANSMISSION_RECORD_MAX, ThrustRow,
+};
 use crate::output::report::{Fault, FaultKind, NoSpace};
 use crate::output::run_dir::RunDir;
 use crate::paper::control::ControllerKind;
@@ -351,6 +354,10 @@ struct Links {
     // `muv sim`'s engine records it), and its sample's records (reused).
     log: Option<BinWriter<LinkSample>>,
     samples: Vec<LinkSample>,
+    // A shared channel: `medium.bin`, its transmissions (as `muv sim` records them), and the
+    // vehicles' count (at most one transmission each per sample).
+    air: Option<BinWriter<Transmission>>,
+    vehicles: usize,
 }
 
 impl Links {
@@ -373,8 +380,14 @@ impl Links {
             count: vec![0; n],
             log: None,
             samples: Vec::with_capacity(network.edges()),
+            air: None,
+            vehicles: n + 1,
             network,
         };
+        if links.network.is_shared() {
+            let bytes = scenario.steps() as usize * links.vehicles * TRANSMISSION_RECORD_MAX;
+            links.air = Some(BinWriter::create(&dir.medium_bin(), bytes)?);
+        }
         if !links.network.is_ideal() {
             let bytes = scenario.steps() as usize * links.network.edges() * LINK_RECORD_MAX;
             links.log = Some(BinWriter::create(&dir.links_bin(), bytes)?);
@@ -400,6 +413,9 @@ impl Links {
             // Before the sample goes out: a follower that ran it finds its ages recorded.
             self.network.samples(k, &mut self.samples);
             self.samples.iter().try_for_each(|s| log.push(s))?;
+        }
+        if let Some(air) = self.air.as_mut() {
+            self.network.transmissions().iter().try_for_each(|t| air.push(t))?;
         }
         if self.publishers.is_empty() {
             return Ok(());
@@ -735,6 +751,9 @@ impl PhysicsProcess {
         if let Some(log) = self.links.log.as_mut() {
             log.reserve(self.links.network.edges() * LINK_RECORD_MAX)?;
         }
+        if let Some(air) = self.links.air.as_mut() {
+            air.reserve(self.links.vehicles * TRANSMISSION_RECORD_MAX)?;
+        }
         if let Some(log) = self.thrusters.as_mut() {
             log.reserve(n * THRUST_RECORD_MAX)?;
         }
@@ -866,6 +885,9 @@ impl PhysicsProcess {
         log.finish()?;
         if let Some(log) = links.log {
             log.finish()?;
+        }
+        if let Some(air) = links.air {
+            air.finish()?;
         }
         if let Some(t) = thrusters {
             t.finish()?;

@@ -63,6 +63,8 @@ fn ideal_links_leave_no_age_columns_no_links_bin_and_no_link_figures() {
     assert!(!dir.path().join("links.bin").exists());
     assert!(!dir.path().join("figures/link-age.png").exists());
     assert!(!dir.path().join("figures/link-messages.png").exists());
+    assert!(!dir.path().join("medium.bin").exists());
+    assert!(!dir.path().join("figures/channel-occupancy.png").exists());
 }
 
 #[test]
@@ -215,9 +217,33 @@ fn a_shared_channel_reports_airtime_per_vehicle_and_losses_per_receiver() {
     let text = String::from_utf8_lossy(&out.stdout);
     let table = text.split("shared channel (docs/model.md §10):").nth(1).expect("the shared channel's table");
     assert_eq!(table.lines().filter(|l| l.starts_with("| helix")).count(), 5, "{text}");
+    // medium.bin holds every transmission, and the figure draws a bar for each.
+    let sent: Vec<muv::fleet::link::medium::Transmission> =
+        muv::output::record::read_bin(&dir.path().join("medium.bin")).unwrap();
+    for v in vehicles {
+        let mine = sent.iter().filter(|t| u64::from(t.from) == v["id"].as_u64().unwrap()).count();
+        assert_eq!(Some(mine as u64), v["transmissions"].as_u64(), "{v}");
+    }
+    assert!(sent.windows(2).all(|w| w[0].start_s <= w[1].start_s), "in the order they started");
+    assert!(sent.iter().all(|t| (t.end_s - t.start_s - 0.14).abs() < 1e-9));
+    let written = plot_run(dir.path(), None).unwrap();
+    let png = dir.path().join("figures/channel-occupancy.png");
+    assert!(written.contains(&png), "channel-occupancy not drawn");
+    assert_eq!(png_size(&png), (1800, 860));
+    let svg = std::fs::read_to_string(png.with_extension("svg")).unwrap();
+    assert!(
+        svg.contains("who transmits when") && svg.contains(&format!("{} in all", sent.len())),
+        "the figure's title"
+    );
+    let loaded = Run::load(dir.path()).unwrap();
+    let busy = loaded.busy_bins();
+    assert_eq!(busy.len(), 20, "a bin per second (the last transmission may end past 20 s: {busy:?})");
+    let mean = busy.iter().map(|b| b.1).sum::<f64>() / 20.0;
+    assert!((mean - medium["busy_share"].as_f64().unwrap()).abs() < 1e-9, "busy {mean} vs the report's");
     // Independent edges report none of it: their report.json is that of before.
     let edges = tempfile::tempdir().unwrap();
     sim(edges.path(), &LOSSY);
+    assert!(!edges.path().join("medium.bin").exists());
     let text = std::fs::read_to_string(edges.path().join("report.json")).unwrap();
     assert!(!text.contains("\"medium\"") && !text.contains("collisions") && !text.contains("half_duplex"));
     let out = crate::common::muv_ok(["report", edges.path().to_str().unwrap()]);

@@ -54,6 +54,11 @@ fn assert_links_same_as_sim(name: &str, args: &[&str]) {
         assert!(old > 0, "{name}: follower {id} never used an old state");
         assert!(csv.lines().all(|l| l.split(',').count() == fields), "{name}: follower-{id}.csv rows");
     }
+    if args.iter().any(|a| a.contains("medium=\"shared\"")) {
+        // medium.bin: every transmission on the shared channel, the physics' against the engine's.
+        let (a, b) = (std::fs::read(run.join("medium.bin")).unwrap(), std::fs::read(sim.join("medium.bin")).unwrap());
+        assert!(a == b && a.len() > 100, "{name} {args:?}: medium.bin differs between muv run and muv sim");
+    }
     let (rr, rs) = (report(&run), report(&sim));
     assert_eq!(rr["links"], rs["links"], "{name}: report.json links");
     assert_eq!(rr["medium"], rs["medium"], "{name}: report.json medium (the shared channel)");

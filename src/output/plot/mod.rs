@@ -53,7 +53,7 @@ use plotters::style::{FontStyle, register_font};
 
 use crate::record::RecordError;
 use crate::run_dir::RunDirError;
-use figures::{errors, events, links, thrusters, trajectory};
+use figures::{errors, events, links, medium, thrusters, trajectory};
 pub use figures::{loss, replay, tradeoff};
 pub use run::{Run, Track};
 pub use style::PALETTE;
@@ -167,6 +167,7 @@ fn record_err(path: &Path, e: RecordError) -> PlotError {
 /// | `Compare`, `CompareLog` | `compare-formation-error`, `-log` | Fig. 12/21 | `figures/errors.rs` |
 /// | `LinkAge` | `link-age` (links not ideal only) | — | `figures/links.rs` |
 /// | `LinkMessages` | `link-messages` (links not ideal only) | — | `figures/links.rs` |
+/// | `ChannelOccupancy` | `channel-occupancy` (a shared channel only) | — | `figures/medium.rs` |
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Fig {
     Traj3d,
@@ -185,6 +186,7 @@ enum Fig {
     CompareLog,
     LinkAge,
     LinkMessages,
+    ChannelOccupancy,
 }
 
 impl Fig {
@@ -206,6 +208,7 @@ impl Fig {
             Fig::CompareLog => "compare-formation-error-log".into(),
             Fig::LinkAge => "link-age".into(),
             Fig::LinkMessages => "link-messages".into(),
+            Fig::ChannelOccupancy => "channel-occupancy".into(),
         }
     }
 
@@ -214,6 +217,7 @@ impl Fig {
         let (followers, receivers) = (followers.min(PANEL_FOLLOWERS), receivers.min(PANEL_FOLLOWERS));
         match self {
             Fig::LinkAge | Fig::LinkMessages => (1800, 260 + 300 * receivers.max(1) as u32),
+            Fig::ChannelOccupancy => (1800, 260 + 2 * 300),
             Fig::Traj3d => (1400, 1200),
             Fig::TrajXy | Fig::TrajXz | Fig::TrajYz => (1400, 1050),
             Fig::EtaErrors | Fig::NuErrors | Fig::Disturbance(_) => (1800, 1050),
@@ -239,6 +243,7 @@ impl Fig {
             Fig::Thrusters(_) => (4, 2),
             Fig::Compare | Fig::CompareLog => (followers.clamp(1, PANEL_FOLLOWERS).div_ceil(2), 2),
             Fig::LinkAge | Fig::LinkMessages => (receivers.clamp(1, PANEL_FOLLOWERS), 1),
+            Fig::ChannelOccupancy => (2, 1),
             _ => (1, 1),
         };
         panel::panel_columns(self.size(followers, receivers), grid)
@@ -272,6 +277,9 @@ pub fn plot_run(dir: &Path, compare: Option<&Path>) -> Result<Vec<PathBuf>, Plot
     }
     if !run.links.is_empty() {
         figs.extend([Fig::LinkAge, Fig::LinkMessages]);
+    }
+    if !run.transmissions.is_empty() {
+        figs.push(Fig::ChannelOccupancy);
     }
     let ctx = Ctx { run: &run, other: other.as_ref() };
     // One job per figure: its PNG, then its SVG, from what it read once.
@@ -427,5 +435,6 @@ fn render<DB: DrawingBackend>(
         },
         Fig::LinkAge => links::age(ctx.run, root, st),
         Fig::LinkMessages => links::messages(ctx.run, root, st),
+        Fig::ChannelOccupancy => medium::occupancy(ctx.run, root, st),
     }
 }

@@ -15,6 +15,7 @@ use crate::report::{Report, formation_error};
 use crate::run_dir::{RunDir, RunDirError};
 use muv_fleet::engine::StateSample;
 use muv_fleet::link::LinkSample;
+use muv_fleet::link::medium::Transmission;
 use muv_paper::control::FollowerSample;
 
 /// One vehicle of `states.bin`: how much of it there is (its samples themselves are streamed
@@ -72,6 +73,9 @@ pub struct Run {
     /// What every directed edge did at every sample (`links.bin`); empty when the run's links
     /// are ideal (no file).
     pub links: Vec<LinkSample>,
+    /// Every transmission on the shared channel (`medium.bin`), in the order they started;
+    /// empty when the vehicles did not share one (no file).
+    pub transmissions: Vec<Transmission>,
     /// Every follower feels the same true disturbance at every sample (one ‖f‖ line stands
     /// for all in `gamma-hat`).
     pub same_disturbance: bool,
@@ -132,6 +136,12 @@ impl Run {
         } else {
             Vec::new()
         };
+        let medium_path = run_dir.medium_bin();
+        let transmissions = if medium_path.is_file() {
+            read_bin(&medium_path).map_err(|e| record_err(&medium_path, e))?
+        } else {
+            Vec::new()
+        };
         let mut run = Run {
             dir: run_dir,
             report,
@@ -141,6 +151,7 @@ impl Run {
             thrust_limit,
             edges,
             links,
+            transmissions,
             same_disturbance: true,
             eta_range: [None; 3],
             positions: None,
@@ -332,6 +343,29 @@ impl Run {
     /// The failure to read a recording while a figure was drawn, if any ([`Run::stream_states`]).
     pub(super) fn take_failure(&self) -> Option<PlotError> {
         self.failure.lock().ok().and_then(|mut slot| slot.take())
+    }
+
+    /// Per second of the run (from 0 to the end of the last transmission), the share of it
+    /// some vehicle was on the air: the union of the transmissions, cut at the seconds.
+    pub fn busy_bins(&self) -> Vec<(u64, f64)> {
+        let Some(end) = self.transmissions.iter().map(|t| t.end_s).reduce(f64::max) else { return Vec::new() };
+        let mut bins = vec![0.0; end.ceil().max(1.0) as usize];
+        // They start in time order: the union so far ends at `until`.
+        let mut until = f64::NEG_INFINITY;
+        for t in &self.transmissions {
+            let (from, to) = (t.start_s.max(until), t.end_s);
+            until = until.max(to);
+            let mut a = from;
+            while a < to {
+                let second = a.floor();
+                let b = to.min(second + 1.0);
+                if let Some(bin) = bins.get_mut(second as usize) {
+                    *bin += b - a;
+                }
+                a = b;
+            }
+        }
+        bins.into_iter().enumerate().map(|(s, busy)| (s as u64, busy.min(1.0))).collect()
     }
 
     /// The directed edges (from, to) of `links.bin`, in its order (that of the report's

@@ -16,7 +16,7 @@ use crate::plot::style::*;
 use crate::plot::{DResult, PANEL_FOLLOWERS};
 
 /// The colour of sender `id` (0 = the leader), as in the other figures.
-fn sender_colour(run: &Run, id: u32) -> RGBColor {
+pub(super) fn sender_colour(run: &Run, id: u32) -> RGBColor {
     if id == 0 {
         return LEADER;
     }

@@ -5,6 +5,7 @@ pub(super) mod errors;
 pub(super) mod events;
 pub(super) mod links;
 pub mod loss;
+pub(super) mod medium;
 pub mod replay;
 pub(super) mod thrusters;
 pub mod tradeoff;
