@@ -164,6 +164,10 @@ pub struct SweepPoint {
     /// What the shared channel did, when the point's vehicles shared one: then the channel's
     /// columns are added.
     pub medium: Option<crate::output::report::MediumReport>,
+    /// Per follower, in scenario order: (RMS ‖η̃‖ after 20 s, settling time s) of the formation
+    /// error computed from the true states ([`TrueFormation`]), where the followers' own are
+    /// computed from the states they received.
+    pub true_formation: Vec<(Option<f64>, Option<f64>)>,
 }
 
 impl SweepPoint {
@@ -253,6 +257,18 @@ impl SweepPoint {
     /// a diverged point.
     pub fn settling_mean(&self) -> Option<f64> {
         mean(self.ranked().iter().map(|f| f.settling_time_s))
+    }
+
+    /// Mean over the followers of the RMS of the true formation error after 20 s (from the
+    /// true states, not the received ones), m; `None` for a diverged point.
+    pub fn true_rms_mean(&self) -> Option<f64> {
+        if self.diverged.is_some() { None } else { mean(self.true_formation.iter().map(|t| t.0)) }
+    }
+
+    /// Mean over the followers of the settling time of the true formation error, s; `None` if
+    /// any follower's never settles and for a diverged point.
+    pub fn true_settling_mean(&self) -> Option<f64> {
+        if self.diverged.is_some() { None } else { mean(self.true_formation.iter().map(|t| t.1)) }
     }
 }
 
@@ -478,10 +494,21 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
     s += " events (mean) | savings % (mean) | RMS ‖η̃‖ after 20 s (mean) | settling s (mean) |";
     // And the shared channel's when some point's vehicles share one.
     let shared = outcome.points.iter().any(|p| p.medium.is_some());
-    s += if links { " state packets per edge | delivered % | age p99 (s, worst edge) |" } else { "" };
+    // With links that are not ideal the followers' own η̃ is of what they received: the true
+    // formation error beside it.
+    s += if links {
+        " state packets per edge | delivered % | age p99 (s, worst edge) | true RMS ‖η̃‖ after 20 s (mean) \
+         | true settling s (mean) |"
+    } else {
+        ""
+    };
     s += if shared { " collided or deaf % | channel busy % |\n" } else { "\n" };
     s += &rule;
-    s += if links { " ---: | ---: | ---: | ---: | ---: | ---: | ---: |" } else { " ---: | ---: | ---: | ---: |" };
+    s += if links {
+        " ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+    } else {
+        " ---: | ---: | ---: | ---: |"
+    };
     s += if shared { " ---: | ---: |\n" } else { "\n" };
     let cell = |x: Option<f64>, prec: usize| x.map_or("–".to_string(), |v| format!("{v:.prec$}"));
     for p in &outcome.points {
@@ -512,6 +539,7 @@ pub fn markdown_table(outcome: &SweepOutcome) -> String {
                 cell(p.delivered_pct(), 1),
                 cell(p.age_p99_max(), 2)
             );
+            let _ = write!(s, " {} | {} |", cell(p.true_rms_mean(), 4), cell(p.true_settling_mean(), 2));
         }
         if shared {
             let _ = write!(s, " {} | {} |", cell(p.collided_pct(), 1), cell(p.busy_pct(), 1));
@@ -537,12 +565,92 @@ fn check_grid(grid: &[GridAxis]) -> Result<(), GridError> {
 }
 
 /// A recorder that keeps the followers' samples only: the report needs nothing else, and a
-/// point then holds about 60 % of a full record.
-struct FollowersOnly(RunRecord);
+/// point then holds about 60 % of a full record. It measures the true formation error of
+/// every sample's states as they go by.
+struct FollowersOnly(RunRecord, TrueFormation);
+
+/// The formation error of each follower from the true states of every sample: η̃_i of
+/// eq. (25) with its live neighbours' true η_j. Over links that are not ideal it differs from
+/// the η̃ a follower computes (and records) from the states it received, which is what the
+/// report's RMS and settling measure: a follower that never hears its leader again can track
+/// its own prediction of it perfectly while the fleet falls apart.
+struct TrueFormation {
+    edges: Vec<Vec<crate::paper::control::Edge>>,
+    slots: Vec<Vec<usize>>,
+    wrap: bool,
+    dt: f64,
+    /// Per follower: Σ‖η̃‖² and samples after [`report::RMS_FROM_S`], the first sample measured,
+    /// the last at or above [`report::SETTLING_THRESHOLD`], and whether the latest was.
+    late: Vec<(f64, u64)>,
+    first: Vec<Option<u64>>,
+    last_above: Vec<Option<u64>>,
+    above_now: Vec<bool>,
+    neighbours: Vec<crate::paper::control::NeighbourState>,
+}
+
+impl TrueFormation {
+    fn new(scenario: &Scenario) -> Self {
+        let n = scenario.file.followers.len();
+        TrueFormation {
+            edges: scenario.file.followers.iter().map(|f| scenario.edges(f)).collect(),
+            slots: crate::fleet::scenario::neighbour_slots(scenario),
+            wrap: scenario.file.controller.wrap_angles,
+            dt: scenario.dt(),
+            late: vec![(0.0, 0); n],
+            first: vec![None; n],
+            last_above: vec![None; n],
+            above_now: vec![false; n],
+            neighbours: Vec::new(),
+        }
+    }
+
+    /// One sample's states (leader first): every live follower with a live neighbour measured.
+    fn push(&mut self, states: &[StateSample]) {
+        for i in 0..self.edges.len() {
+            let own = &states[1 + i];
+            if !own.alive {
+                continue;
+            }
+            self.neighbours.clear();
+            self.neighbours.extend(self.slots[i].iter().map(|s| states[*s].as_neighbour()));
+            let eta = nalgebra::Vector6::from(own.eta);
+            let Some(c) = crate::paper::control::consensus(&eta, &self.edges[i], &self.neighbours, self.wrap) else {
+                continue;
+            };
+            let e = c.eta_tilde.norm();
+            if own.step as f64 * self.dt >= report::RMS_FROM_S {
+                self.late[i].0 += e * e;
+                self.late[i].1 += 1;
+            }
+            self.first[i].get_or_insert(own.step);
+            self.above_now[i] = e >= report::SETTLING_THRESHOLD;
+            if self.above_now[i] {
+                self.last_above[i] = Some(own.step);
+            }
+        }
+    }
+
+    /// Per follower: (RMS ‖η̃‖ after 20 s, settling time s), as the report defines them.
+    fn finish(&self) -> Vec<(Option<f64>, Option<f64>)> {
+        (0..self.edges.len())
+            .map(|i| {
+                let (sum, n) = self.late[i];
+                let rms = (n > 0).then(|| (sum / n as f64).sqrt());
+                let settling = match (self.first[i], self.above_now[i], self.last_above[i]) {
+                    (None, _, _) | (_, true, _) => None,
+                    (Some(k), false, None) => Some(k as f64 * self.dt),
+                    (_, false, Some(k)) => Some((k + 1) as f64 * self.dt),
+                };
+                (rms, settling)
+            })
+            .collect()
+    }
+}
 
 impl Recorder for FollowersOnly {
     type Error = Divergence;
-    fn states(&mut self, _states: &[StateSample]) -> Result<(), Divergence> {
+    fn states(&mut self, states: &[StateSample]) -> Result<(), Divergence> {
+        self.1.push(states);
         Ok(())
     }
     fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Divergence> {
@@ -566,16 +674,20 @@ fn run_point(
     let steps = scenario.steps();
     let mut engine = Engine::new(scenario, kind).with_faults(faults.clone());
     let ids = scenario.follower_ids();
-    let mut rec = FollowersOnly(RunRecord {
-        states: Vec::new(),
-        followers: ids.iter().map(|id| (*id, Vec::with_capacity(steps as usize))).collect(),
-        events: Vec::new(),
-        thrusters: Vec::new(),
-        links: Vec::new(),
-    });
+    let mut rec = FollowersOnly(
+        RunRecord {
+            states: Vec::new(),
+            followers: ids.iter().map(|id| (*id, Vec::with_capacity(steps as usize))).collect(),
+            events: Vec::new(),
+            thrusters: Vec::new(),
+            links: Vec::new(),
+        },
+        TrueFormation::new(scenario),
+    );
     let start = Instant::now();
     let (steps_run, result) = engine.run_while(&mut rec, |_| true);
     let wall_s = start.elapsed().as_secs_f64();
+    let true_formation = rec.1.finish();
     let mut rec = rec.0;
     rec.derive_events();
     let mut info = crate::sim::run_info(scenario, kind, &report::follower_counts(&rec), steps_run, faults, wall_s);
@@ -596,6 +708,7 @@ fn run_point(
         links,
         ideal_links: engine.network.is_ideal(),
         medium,
+        true_formation,
     }
 }
 

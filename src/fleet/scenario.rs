@@ -753,7 +753,10 @@ fn validate_links(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
 fn validate_medium(path: &Path, f: &ScenarioFile) -> Result<(), ScenarioError> {
     let bad = |field: String, reason: &str| Err(ScenarioError::new(path, field, reason.to_string()));
     let ids: Vec<u32> = std::iter::once(0).chain(f.followers.iter().map(|f| f.id)).collect();
-    if let Some((k, reason)) = f.mac.invalid(&ids) {
+    let mut read: Vec<u32> = f.followers.iter().flat_map(|f| f.neighbours.iter().map(|n| n.id)).collect();
+    read.sort_unstable();
+    read.dedup();
+    if let Some((k, reason)) = f.mac.invalid(&ids, &read) {
         return Err(ScenarioError::new(path, format!("mac.{k}"), reason));
     }
     let links = &f.links;

@@ -971,7 +971,10 @@ fn bad_values_of_the_shared_medium_the_mac_and_the_encoding() {
         ("[mac]\nscheme = \"csma\"\n", &["mac.scheme", "unknown variant `csma`"]),
         ("[mac]\nguard_s = -0.5\n", &["mac.guard_s", "must be ≥ 0"]),
         ("[mac]\nscheme = \"aloha\"\np_transmit = 0.0\n", &["mac.p_transmit", "(0, 1]"]),
-        ("[mac]\nscheme = \"tdma\"\norder = [0, 1, 2, 3]\n", &["mac.order", "vehicle 4 has no slot"]),
+        (
+            "[mac]\nscheme = \"tdma\"\norder = [0, 1, 2, 4]\n",
+            &["mac.order", "vehicle 3 has no slot, yet a follower reads it"],
+        ),
     ];
     for (mac, expect) in cases {
         let text: &'static str = Box::leak(format!("{shared}\n{mac}").into_boxed_str());

@@ -279,5 +279,41 @@ fn a_sweep_over_shared_channels_adds_the_channels_columns() {
         ..cfg
     };
     let table = sweep::markdown_table(&sweep::run(&edges, &Default::default()).unwrap());
-    assert!(table.lines().next().unwrap().ends_with("| age p99 (s, worst edge) |"), "{table}");
+    assert!(
+        table
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with("| age p99 (s, worst edge) | true RMS ‖η̃‖ after 20 s (mean) | true settling s (mean) |"),
+        "{table}"
+    );
+}
+
+#[test]
+fn the_true_formation_error_is_the_followers_own_over_ideal_links_and_apart_over_lost_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = SweepConfig {
+        scenario: scenario("helix"),
+        grid: ["links.loss_p=0,1"].iter().map(|g| g.parse::<GridAxis>().unwrap()).collect(),
+        overrides: ["scenario.duration=40", "links.loss=\"bernoulli\""].iter().map(|s| s.parse().unwrap()).collect(),
+        controller: ControllerKind::AfxdoEt,
+        out: dir.path().join("sweep"),
+        jobs: 2,
+        quiet: true,
+        faults: Default::default(),
+    };
+    let outcome = sweep::run(&cfg, &Default::default()).unwrap();
+    let (ideal, lost) = (&outcome.points[0], &outcome.points[1]);
+    // Every packet arrives: what a follower computes is the truth.
+    for (f, t) in ideal.followers.iter().zip(&ideal.true_formation) {
+        let (own, truth) = (f.rms_formation_error_after_20s.unwrap(), t.0.unwrap());
+        assert!((own - truth).abs() < 1e-12, "F{}: own {own}, true {truth}", f.id);
+        assert_eq!(f.settling_time_s, t.1, "F{}", f.id);
+    }
+    // Nothing arrives: each follower holds its neighbours' states of t = 0 and tracks them,
+    // while the leader goes on.
+    assert!(lost.true_rms_mean().unwrap() > 10.0 * lost.rms_mean().unwrap(), "{:?}", lost.true_formation);
+    assert_eq!(lost.true_settling_mean(), None);
+    let table = sweep::markdown_table(&outcome);
+    assert!(table.lines().next().unwrap().contains("| true RMS ‖η̃‖ after 20 s (mean) | true settling s (mean) |"));
 }

@@ -218,7 +218,7 @@ fn bad_values_of_the_medium_and_the_mac_name_the_field() {
         (&[shared[0], shared[1], "mac.p_transmit=1.5"][..], "mac.p_transmit"),
         (&[shared[0], shared[1], "mac.order=[0, 1, 2, 3, 9]"][..], "mac.order"),
         (&[shared[0], shared[1], "mac.order=[0, 1, 2, 3, 3]"][..], "mac.order"),
-        (&[shared[0], shared[1], "mac.order=[0, 1, 2, 3]"][..], "mac.order"),
+        (&[shared[0], shared[1], "mac.order=[0, 1, 2, 4]"][..], "mac.order"),
         (&[shared[0], shared[1], "mac.scheme=\"tdma\"", "links.sound_speed_mps=1500"][..], "links.max_range_m"),
         (
             &[shared[0], shared[1], "follower.2.neighbours.0.link.bitrate_bps=9600"][..],
@@ -256,4 +256,24 @@ fn with_no_mac_every_sample_broadcasts_start_together_and_always_collide() {
     }
     let m = MacParams::default();
     assert_eq!(m.scheme, MacScheme::None);
+}
+
+#[test]
+fn tdma_gives_no_slot_to_a_vehicle_left_out_of_its_order() {
+    // Nobody reads F2 or F4: a frame of three slots, theirs silent.
+    let s = helix(&[&SHARED[..], &["mac.scheme=\"tdma\"", "mac.order=[0, 1, 3]"]].concat());
+    let mut engine = Engine::new(&s, ControllerKind::AfxdoEt);
+    let mut rec = RunRecord::new(&s.follower_ids(), s.steps());
+    let frame = engine.network.tdma_frame().unwrap();
+    assert_eq!(frame.slots, 3);
+    for k in 0..s.steps() {
+        engine.step(k, &mut rec).unwrap();
+        for t in engine.network.transmissions() {
+            assert_eq!([0, 1, 3][(frame.slot_of(k) % 3) as usize], t.from, "k = {k}");
+        }
+    }
+    let medium = engine.network.medium_stats().unwrap();
+    let sent: Vec<u64> = medium.modems.iter().map(|m| m.transmissions).collect();
+    assert!(sent[0] > 0 && sent[1] > 0 && sent[3] > 0 && sent[2] == 0 && sent[4] == 0, "{sent:?}");
+    assert!(engine.network.stats().iter().all(|(_, _, _, e)| e.collisions + e.half_duplex == 0));
 }

@@ -35,8 +35,10 @@ pub struct MacParams {
     /// `tdma`: the guard time added to a slot beyond the packet's airtime and the largest
     /// propagation delay in range, s (≥ 0).
     pub guard_s: f64,
-    /// `tdma`: the vehicles' ids in slot order, every vehicle once (the leader is 0); empty:
-    /// the leader, then the followers in file order.
+    /// `tdma`: the vehicles' ids in slot order, each at most once (the leader is 0), every
+    /// vehicle some follower reads among them; a vehicle left out has no slot and never
+    /// transmits (nobody reads it: its airtime would be the others' loss). Empty: the leader,
+    /// then the followers in file order.
     pub order: Vec<u32>,
     /// `aloha`: probability that a free modem with a packet starts it at a sample, in (0, 1].
     pub p_transmit: f64,
@@ -50,8 +52,8 @@ impl Default for MacParams {
 
 impl MacParams {
     /// The first field out of its domain, with the reason; `ids` are the vehicles' ids (0 the
-    /// leader).
-    pub fn invalid(&self, ids: &[u32]) -> Option<(&'static str, String)> {
+    /// leader), `read` those some follower reads.
+    pub fn invalid(&self, ids: &[u32], read: &[u32]) -> Option<(&'static str, String)> {
         if self.guard_s.is_nan() || self.guard_s < 0.0 {
             return Some(("guard_s", format!("{}: must be ≥ 0", Num(self.guard_s))));
         }
@@ -65,8 +67,11 @@ impl MacParams {
             if let Some((n, id)) = self.order.iter().enumerate().find(|(n, id)| self.order[..*n].contains(id)) {
                 return Some(("order", format!("{id} is listed twice (at {n})")));
             }
-            if let Some(id) = ids.iter().find(|id| !self.order.contains(id)) {
-                return Some(("order", format!("vehicle {id} has no slot: list every vehicle once, the leader 0 too")));
+            if let Some(id) = read.iter().find(|id| !self.order.contains(id)) {
+                return Some((
+                    "order",
+                    format!("vehicle {id} has no slot, yet a follower reads it: list it (the leader is 0)"),
+                ));
             }
         }
         None
@@ -114,16 +119,27 @@ impl TdmaFrame {
 #[derive(Debug, Clone)]
 pub(super) enum Mac {
     None,
-    Tdma { frame: TdmaFrame, position: u64 },
-    Aloha { p: f64, rng: Box<ChaCha8Rng> },
+    Tdma {
+        frame: TdmaFrame,
+        position: u64,
+    },
+    /// TDMA, a vehicle without a slot: it never transmits.
+    Never,
+    Aloha {
+        p: f64,
+        rng: Box<ChaCha8Rng>,
+    },
 }
 
 impl Mac {
     /// The MAC of the vehicle `id` at slot-order `position`; ALOHA draws from the stream keyed
     /// by (`seed`, `id`, "mac"), apart from every edge's loss stream.
-    pub(super) fn new(params: &MacParams, frame: Option<TdmaFrame>, seed: u64, id: u32, position: u64) -> Self {
+    pub(super) fn new(params: &MacParams, frame: Option<TdmaFrame>, seed: u64, id: u32, position: Option<u64>) -> Self {
         match (params.scheme, frame) {
-            (MacScheme::Tdma, Some(frame)) => Mac::Tdma { frame, position },
+            (MacScheme::Tdma, Some(frame)) => match position {
+                Some(position) => Mac::Tdma { frame, position },
+                None => Mac::Never,
+            },
             (MacScheme::Aloha, _) => {
                 let mut key = [0u8; 32];
                 key[..8].copy_from_slice(&seed.to_le_bytes());
@@ -135,11 +151,17 @@ impl Mac {
         }
     }
 
+    /// Whether the vehicle ever transmits.
+    pub(super) fn transmits(&self) -> bool {
+        !matches!(self, Mac::Never)
+    }
+
     /// Whether a free modem with a packet may start it at sample `step`.
     pub(super) fn may_start(&mut self, step: u64) -> bool {
         match self {
             Mac::None => true,
             Mac::Tdma { frame, position } => frame.opens(*position, step),
+            Mac::Never => false,
             Mac::Aloha { p, rng } => *p >= 1.0 || unit(rng) < *p,
         }
     }

@@ -121,11 +121,15 @@ impl Medium {
     ) -> Self {
         let airtime_s = link.transmission_s();
         let propagation_s = if link.sound_speed_mps > 0.0 { link.max_range_m / link.sound_speed_mps } else { 0.0 };
-        let frame = (mac.scheme == MacScheme::Tdma)
-            .then(|| TdmaFrame::new(airtime_s, mac.guard_s, propagation_s, dt, ids.len()));
-        let position = |slot: usize| -> u64 {
-            let id = ids[slot];
-            mac.order.iter().position(|o| *o == id).unwrap_or(slot) as u64
+        let slots = if mac.order.is_empty() { ids.len() } else { mac.order.len() };
+        let frame =
+            (mac.scheme == MacScheme::Tdma).then(|| TdmaFrame::new(airtime_s, mac.guard_s, propagation_s, dt, slots));
+        // A vehicle's slot: its place in `order` (none if left out), or in the fleet.
+        let position = |slot: usize| -> Option<u64> {
+            if mac.order.is_empty() {
+                return Some(slot as u64);
+            }
+            mac.order.iter().position(|o| *o == ids[slot]).map(|p| p as u64)
         };
         let modems = ids
             .iter()
@@ -221,7 +225,8 @@ impl Network {
         // What is offered waits at the modem; a `latest` queue keeps the newest only, the one
         // it replaces is lost on every edge out of the sender.
         for (slot, modem) in medium.modems.iter_mut().enumerate() {
-            if !sending[slot] {
+            // A vehicle without a slot keeps nothing: nobody reads it.
+            if !sending[slot] || !modem.mac.transmits() {
                 continue;
             }
             if medium.queue == QueuePolicy::Latest && modem.waiting.pop_back().is_some() {
