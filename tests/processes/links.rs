@@ -54,8 +54,16 @@ fn assert_links_same_as_sim(name: &str, args: &[&str]) {
         assert!(old > 0, "{name}: follower {id} never used an old state");
         assert!(csv.lines().all(|l| l.split(',').count() == fields), "{name}: follower-{id}.csv rows");
     }
+    if args.iter().any(|a| a.contains("medium=\"shared\"")) {
+        // medium.bin: every transmission on the shared channel, the physics' against the engine's.
+        let (a, b) = (std::fs::read(run.join("medium.bin")).unwrap(), std::fs::read(sim.join("medium.bin")).unwrap());
+        assert!(a == b && a.len() > 100, "{name} {args:?}: medium.bin differs between muv run and muv sim");
+    }
     let (rr, rs) = (report(&run), report(&sim));
     assert_eq!(rr["links"], rs["links"], "{name}: report.json links");
+    assert_eq!(rr["medium"], rs["medium"], "{name}: report.json medium (the shared channel)");
+    let shared = args.iter().any(|a| a.contains("medium=\"shared\""));
+    assert_eq!(rr["medium"].is_object(), shared, "{name}: medium {}", rr["medium"]);
     assert_eq!(rr["followers"], rs["followers"], "{name}: per-follower numbers");
     let links = rr["links"].as_array().unwrap();
     assert!(links.iter().any(|l| l["dropped"].as_u64().unwrap() > 0), "{name}: the links lost nothing");
@@ -92,5 +100,47 @@ fn lockstep_equals_sim_with_links_and_a_kill_and_restart() {
     // The restarted process boots from its neighbours' states of sample 2000 (as
     // `Network::restart` does) and then reads only its deliveries.
     let args = [link_settings(&["links.queue=\"fifo\""]), vec!["--kill", "2@10", "--restart", "2@20"]].concat();
+    assert_links_same_as_sim("helix", &args);
+}
+
+/// A shared 9600 bit/s channel (sound at 1500 m/s, 200 m range, bursts of loss per reception)
+/// for 30 s, with the MAC settings `extra`.
+fn shared_settings(extra: &[&'static str]) -> Vec<&'static str> {
+    let mut sets = vec![
+        "scenario.duration=30",
+        "links.medium=\"shared\"",
+        "links.bitrate_bps=9600",
+        "links.sound_speed_mps=1500",
+        "links.max_range_m=200",
+        "links.loss=\"gilbert_elliott\"",
+        "links.ge_p_good_bad=0.05",
+        "links.ge_p_bad_good=0.3",
+        "links.ge_loss_bad=0.8",
+    ];
+    sets.extend(extra);
+    sets.into_iter().flat_map(|s| ["--set", s]).collect()
+}
+
+#[test]
+fn lockstep_equals_sim_on_a_shared_channel_without_a_mac() {
+    // Event-triggered broadcasts, so that the modems do not all start at once.
+    let extra = ["broadcast.policy=\"event\"", "broadcast.threshold_m=0.05", "receiver.predict=\"constant_velocity\""];
+    assert_links_same_as_sim("helix", &shared_settings(&extra));
+}
+
+#[test]
+fn lockstep_equals_sim_on_a_shared_channel_with_tdma_and_quantised_packets() {
+    // And quantised packets: the followers see what the physics rounded, in both runtimes.
+    let extra = ["mac.scheme=\"tdma\"", "links.queue=\"fifo\"", "broadcast.encoding=\"q16\""];
+    assert_links_same_as_sim("helix", &shared_settings(&extra));
+}
+
+#[test]
+fn lockstep_equals_sim_on_a_shared_channel_with_aloha_and_a_kill_and_restart() {
+    let args = [
+        shared_settings(&["mac.scheme=\"aloha\"", "mac.p_transmit=0.02"]),
+        vec!["--kill", "2@10", "--restart", "2@20"],
+    ]
+    .concat();
     assert_links_same_as_sim("helix", &args);
 }

@@ -16,6 +16,15 @@
 //! The defaults are the ideal link muv had before: every vehicle sends every sample, every
 //! packet arrives in the sample it was sent, the receiver holds it. Then a receiver's view of j
 //! is j's state of this sample, bit for bit.
+//!
+//! With `[links] medium = "shared"` the edges are no longer channels of their own: the water is
+//! one channel ([`medium`]), on which a broadcast is one transmission heard by all in range,
+//! modems are half-duplex, overlapping receptions collide, and a MAC ([`mac`]) decides who may
+//! start when. The deliveries keep their shape, so both runtimes run it as they run the edges.
+
+pub mod encoding;
+pub mod mac;
+pub mod medium;
 
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap, VecDeque};
@@ -26,6 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::sample::StateSample;
 use crate::wire;
+use encoding::{Encoding, Q16Ranges, encode};
 use muv_paper::control::NeighbourState;
 use muv_paper::math::Num;
 
@@ -35,7 +45,7 @@ pub const STATE_PACKET_BYTES: u32 = wire::STATE_BYTES as u32;
 
 /// Slack when a delay in seconds is turned into samples: 0.05 s at dt = 0.01 s is 5 samples,
 /// not 6 because 0.05 / 0.01 = 5.000000000000001.
-const SAMPLE_SLACK: f64 = 1e-9;
+pub(crate) const SAMPLE_SLACK: f64 = 1e-9;
 
 /// What a busy link does with a packet that cannot be sent yet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -46,6 +56,24 @@ pub enum QueuePolicy {
     Latest,
     /// Every packet waits its turn: nothing is dropped by the queue, the age grows.
     Fifo,
+}
+
+/// How the vehicles share the water.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MediumKind {
+    /// Every directed edge is a channel of its own, with its own transmitter and queue.
+    #[default]
+    Edges,
+    /// One channel for all: a broadcast is one transmission heard by every follower in range,
+    /// modems are half-duplex, overlapping receptions collide ([`medium`]).
+    Shared,
+}
+
+impl MediumKind {
+    fn is_edges(&self) -> bool {
+        *self == MediumKind::Edges
+    }
 }
 
 /// How packets are lost on a link.
@@ -254,6 +282,11 @@ impl LinkOverride {
 pub struct LinksSection {
     /// Seed of the random streams; edge j → i draws from the stream derived from (seed, j, i).
     pub seed: u64,
+    /// `edges` (default): a channel per directed edge; `shared`: one channel for all, with
+    /// collisions and half-duplex modems (then `bitrate_bps` > 0, and a per-edge `link` may set
+    /// the loss keys only). Written back only when `shared`.
+    #[serde(skip_serializing_if = "MediumKind::is_edges")]
+    pub medium: MediumKind,
     /// See [`LinkParams::latency_s`].
     pub latency_s: f64,
     /// See [`LinkParams::sound_speed_mps`].
@@ -285,6 +318,7 @@ impl Default for LinksSection {
         let l = LinkParams::default();
         LinksSection {
             seed: 1,
+            medium: MediumKind::Edges,
             latency_s: l.latency_s,
             sound_speed_mps: l.sound_speed_mps,
             bitrate_bps: l.bitrate_bps,
@@ -336,6 +370,42 @@ pub struct BroadcastParams {
     pub threshold_rad: f64,
     /// `event`: send at least this often (a heartbeat), s (> 0).
     pub max_silence_s: f64,
+    /// How η, ν, η̇ are written into a packet: `f64` (default, as they are), `f32`, or `q16`
+    /// over the ranges below; the receivers see the rounded values, and with `packet_bytes` =
+    /// 0 a packet is [`Encoding::packet_bytes`] long (168, 96, 60 B). Written back only when
+    /// not `f64`, as are the ranges when not their defaults.
+    #[serde(skip_serializing_if = "is_f64")]
+    pub encoding: Encoding,
+    /// `q16`: positions are sent within ± this, m (> 0; resolution range / 32767: 3 cm for
+    /// 1000 m).
+    #[serde(skip_serializing_if = "is_default_position")]
+    pub q16_position_m: f64,
+    /// `q16`: Euler angles within ± this, rad (> 0; not wrapped, so a turning yaw grows: 32 rad
+    /// is five turns either way, at 1 mrad).
+    #[serde(skip_serializing_if = "is_default_angle")]
+    pub q16_angle_rad: f64,
+    /// `q16`: linear velocities (ν and η̇) within ± this, m/s (> 0).
+    #[serde(skip_serializing_if = "is_default_speed")]
+    pub q16_speed_mps: f64,
+    /// `q16`: angular rates (ν and η̇) within ± this, rad/s (> 0).
+    #[serde(skip_serializing_if = "is_default_turn_rate")]
+    pub q16_turn_rate_radps: f64,
+}
+
+fn is_f64(e: &Encoding) -> bool {
+    *e == Encoding::F64
+}
+fn is_default_position(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_position_m
+}
+fn is_default_angle(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_angle_rad
+}
+fn is_default_speed(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_speed_mps
+}
+fn is_default_turn_rate(v: &f64) -> bool {
+    *v == BroadcastParams::default().q16_turn_rate_radps
 }
 
 impl Default for BroadcastParams {
@@ -346,6 +416,11 @@ impl Default for BroadcastParams {
             threshold_m: 0.1,
             threshold_rad: 0.05,
             max_silence_s: 1.0,
+            encoding: Encoding::F64,
+            q16_position_m: 1000.0,
+            q16_angle_rad: 32.0,
+            q16_speed_mps: 5.0,
+            q16_turn_rate_radps: 2.0,
         }
     }
 }
@@ -376,7 +451,17 @@ impl BroadcastParams {
         if self.max_silence_s.is_nan() || self.max_silence_s <= 0.0 {
             return Some(("max_silence_s", format!("{}: must be > 0", Num(self.max_silence_s))));
         }
-        None
+        self.q16().invalid()
+    }
+
+    /// The ranges of the `q16` encoding.
+    pub fn q16(&self) -> Q16Ranges {
+        Q16Ranges {
+            position_m: self.q16_position_m,
+            angle_rad: self.q16_angle_rad,
+            speed_mps: self.q16_speed_mps,
+            turn_rate_radps: self.q16_turn_rate_radps,
+        }
     }
 }
 
@@ -462,6 +547,12 @@ pub struct EdgeStats {
     pub max_consecutive_dropped: u64,
     /// Packets still waiting or in flight when the run ended.
     pub in_flight: u64,
+    /// Shared medium: receptions lost because another overlapped them at the receiver.
+    #[serde(default)]
+    pub collisions: u64,
+    /// Shared medium: receptions lost because the receiver was transmitting.
+    #[serde(default)]
+    pub half_duplex: u64,
     /// How many samples the receiver used a state of each age (in samples).
     pub ages: BTreeMap<u64, u64>,
     consecutive: u64,
@@ -705,9 +796,16 @@ pub struct Network {
     deliveries: Vec<Delivery>,
     /// Whether each vehicle sends in this sample (reused: the loop allocates nothing).
     sending: Vec<bool>,
+    /// What each vehicle sends in this sample: its state as the encoding writes it (reused).
+    outgoing: Vec<Packet>,
     /// The run's last sample: what would arrive after it is counted in flight, not kept
     /// (`u64::MAX` unless [`Network::until`] says).
     last: u64,
+    /// Per vehicle slot of the state list, its id (0 = the leader).
+    ids: Vec<u32>,
+    /// The shared channel, when the water is one ([`Network::shared`]); else every edge is a
+    /// channel of its own.
+    medium: Option<medium::Medium>,
 }
 
 /// The links of one follower's edges as the scenario sets them: (neighbour id, parameters).
@@ -737,7 +835,10 @@ impl Network {
         }
         // Every packet of every sample arrives in its sample: the receivers see this sample's
         // states, bit for bit, as without links.
-        let ideal = broadcast.sends_every_sample(dt) && channels.iter().all(|c| c.params.is_ideal());
+        // A packet that rounds the state is not the state: its receivers need the deliveries.
+        let ideal = broadcast.sends_every_sample(dt)
+            && broadcast.encoding == Encoding::F64
+            && channels.iter().all(|c| c.params.is_ideal());
         Network {
             broadcast,
             predict: receiver.predict,
@@ -749,8 +850,42 @@ impl Network {
             ideal,
             deliveries: Vec::new(),
             sending: Vec::with_capacity(ids.len() + 1),
+            outgoing: Vec::with_capacity(ids.len() + 1),
             last: u64::MAX,
+            ids: std::iter::once(0).chain(ids.iter().copied()).collect(),
+            medium: None,
         }
+    }
+
+    /// The same fleet over one shared channel: `link`'s channel keys (latency, sound speed,
+    /// bit rate, packet size, queue, range) are the channel's, each edge keeps its loss model
+    /// and stream, and `mac` decides who may start a transmission when. Never ideal: a
+    /// transmission takes time (`bitrate_bps` > 0, which the scenario checks).
+    pub fn shared(mut self, seed: u64, link: &LinkParams, mac: &mac::MacParams) -> Self {
+        self.medium = Some(medium::Medium::new(seed, link, mac, self.dt, &self.ids, &self.edges));
+        self.ideal = false;
+        self
+    }
+
+    /// Whether the vehicles share one channel.
+    pub fn is_shared(&self) -> bool {
+        self.medium.is_some()
+    }
+
+    /// Shared channel: the transmissions started in the last [`Network::step`] (none with
+    /// independent edges).
+    pub fn transmissions(&self) -> &[medium::Transmission] {
+        self.medium.as_ref().map_or(&[], |m| m.started())
+    }
+
+    /// Shared channel with TDMA: its frame.
+    pub fn tdma_frame(&self) -> Option<mac::TdmaFrame> {
+        self.medium.as_ref().and_then(medium::Medium::frame)
+    }
+
+    /// Shared channel: what it did so far (airtime per vehicle, busy time).
+    pub fn medium_stats(&self) -> Option<medium::MediumStats> {
+        self.medium.as_ref().map(|m| m.stats(self.dt))
     }
 
     /// The network of a run of `steps` samples: a packet that would arrive after the last one
@@ -765,7 +900,8 @@ impl Network {
     /// Packets the network holds in memory (waiting or under way, every edge): at most what
     /// arrives within the run, and with `latest` queues one waiting per edge.
     pub fn held(&self) -> usize {
-        self.channels.iter().map(|c| c.waiting.len() + c.flying.len()).sum()
+        self.channels.iter().map(|c| c.waiting.len() + c.flying.len()).sum::<usize>()
+            + self.medium.as_ref().map_or(0, medium::Medium::held)
     }
 
     /// Whether every link is ideal and every vehicle sends every sample: then every receiver
@@ -787,12 +923,21 @@ impl Network {
         let never_free_s = last as f64 * dt + SAMPLE_SLACK * dt;
         let sending = &mut self.sending;
         sending.clear();
+        self.outgoing.clear();
+        let q16 = self.broadcast.q16();
         for (s, sender) in states.iter().zip(&mut self.senders) {
             let sends = sender.sends(s, &self.broadcast, self.predict, dt);
+            // What goes out is what the receivers will see (an event policy measures against it).
+            let packet = encode(s, self.broadcast.encoding, &q16);
             if sends {
-                sender.last = Some(*s);
+                sender.last = Some(packet);
             }
             sending.push(sends);
+            self.outgoing.push(packet);
+        }
+        if self.medium.is_some() {
+            self.step_shared(step, states);
+            return;
         }
         for (i, edges) in self.edges.iter().enumerate() {
             for (m, &(slot, c)) in edges.iter().enumerate() {
@@ -809,7 +954,7 @@ impl Network {
                     channel.transmit(packet, start, distance(&packet, receiver), dt, step, last);
                 }
                 if self.sending[slot] {
-                    let packet = states[slot];
+                    let packet = self.outgoing[slot];
                     channel.stats.sent += 1;
                     if channel.free_at_s <= now_s + SAMPLE_SLACK * dt && channel.waiting.is_empty() {
                         channel.transmit(packet, now_s, distance(&packet, receiver), dt, step, last);
@@ -905,13 +1050,23 @@ impl Network {
 
     /// (from, to, counts) of every edge, packets still under way counted as in flight.
     pub fn stats(&self) -> Vec<(u32, u32, LinkParams, EdgeStats)> {
-        self.channels
+        let mut out: Vec<_> = self
+            .channels
             .iter()
             .map(|c| {
                 let mut s = c.stats.clone();
                 s.in_flight = c.in_flight();
                 (c.from, c.to, c.params, s)
             })
-            .collect()
+            .collect();
+        if let Some(medium) = &self.medium {
+            // What waits at the sender's modem or is on its way in is in flight on the edge.
+            for (i, edges) in self.edges.iter().enumerate() {
+                for (m, &(slot, c)) in edges.iter().enumerate() {
+                    out[c].3.in_flight += medium.undecided(i, m, slot);
+                }
+            }
+        }
+        out
     }
 }
