@@ -86,6 +86,9 @@ pub struct Plant {
     pub applied: Vec<Vector8>,
     /// The scenario's `[[thruster_fault]]`s, resolved to samples.
     thruster_faults: Vec<ActiveFault>,
+    /// The last two f(t) evaluated, by the bits of t: a sample's f(t_k) serves both its states
+    /// and its first RK4 stage, and f(t_k + dt) the next sample when t_{k+1} has the same bits.
+    recent_f: [Option<(u64, Vector6)>; 2],
 }
 
 /// A thruster fault as the plant applies it: whose, which, the samples it spans, and the force
@@ -114,7 +117,19 @@ impl Plant {
             pitch: vec![None; f.len()],
             applied: vec![Vector8::zeros(); f.len()],
             thruster_faults: resolve_thruster_faults(scenario),
+            recent_f: [None; 2],
         }
+    }
+
+    /// f(t) of `p`'s disturbance, evaluated once for each t (by its bits) of the last two.
+    fn disturbance_at(&mut self, p: &FleetParams, t: f64) -> Vector6 {
+        let bits = t.to_bits();
+        if let Some((_, f)) = self.recent_f.iter().flatten().find(|(b, _)| *b == bits) {
+            return *f;
+        }
+        let f = p.disturbance.at(t);
+        self.recent_f = [Some((bits, f)), self.recent_f[0]];
+        f
     }
 
     /// Whether any thruster of the fleet fails during the run.
@@ -159,7 +174,7 @@ impl Plant {
             return Err(diverged(0, what));
         }
         out.push(leader);
-        let f: [f64; 6] = p.disturbance.at(t).into();
+        let f: [f64; 6] = self.disturbance_at(p, t).into();
         for i in 0..self.ids.len() {
             let (eta, nu) = (self.eta[i].into(), self.nu[i].into());
             // Before J(η) is evaluated: a NaN or a pitch at ±π/2 never reaches it.
@@ -213,7 +228,7 @@ impl Plant {
         let t = p.time(step);
         let dt = p.control.dt;
         // f(t) is the same for every follower (docs/model.md §2): evaluated once per stage time.
-        let f = [p.disturbance.at(t), p.disturbance.at(t + 0.5 * dt), p.disturbance.at(t + dt)];
+        let f = [self.disturbance_at(p, t), self.disturbance_at(p, t + 0.5 * dt), self.disturbance_at(p, t + dt)];
         for i in 0..self.ids.len() {
             // The clamp passes a NaN through: the thrusters would apply it.
             if !self.commands[i].iter().all(|x| x.is_finite()) {

@@ -62,6 +62,10 @@ pub struct Disturbance {
     pub r: Vec<Wave>,
 }
 
+/// The distinct rates whose sine and cosine [`Disturbance::at`] keeps for its other waves; the
+/// waves of further rates are evaluated each on its own.
+const DISTINCT_RATES: usize = 8;
+
 const fn sin(amplitude: f64, rate: f64) -> Wave {
     Wave { wave: WaveShape::Sin, amplitude, rate }
 }
@@ -121,15 +125,31 @@ impl Disturbance {
     /// assert_eq!(f[0], 6.0); // 4 + 3 sin 0 + 2 cos 0
     /// ```
     pub fn at(&self, t: f64) -> Vector6 {
+        // The sine and cosine of each distinct argument rate·t, computed once (one sincos) and
+        // shared by every wave of that rate: the paper's twelve waves have three rates. The
+        // same argument gives the same bits, so the sum is the one of a sin or cos per wave.
+        let mut known = [(0u64, 0.0, 0.0); DISTINCT_RATES];
+        let mut count = 0;
+        let mut sin_cos = |x: f64| {
+            if let Some((_, s, c)) = known[..count].iter().find(|(bits, _, _)| *bits == x.to_bits()) {
+                return (*s, *c);
+            }
+            let (s, c) = x.sin_cos();
+            if count < DISTINCT_RATES {
+                known[count] = (x.to_bits(), s, c);
+                count += 1;
+            }
+            (s, c)
+        };
         let mut f = Vector6::from(self.bias);
         for (k, waves) in self.components().into_iter().enumerate() {
             // Added in file order, so that the paper's f₁ is evaluated as it is written.
             for wave in waves {
-                let x = wave.rate * t;
+                let (s, c) = sin_cos(wave.rate * t);
                 f[k] += wave.amplitude
                     * match wave.wave {
-                        WaveShape::Sin => x.sin(),
-                        WaveShape::Cos => x.cos(),
+                        WaveShape::Sin => s,
+                        WaveShape::Cos => c,
                     };
             }
         }
