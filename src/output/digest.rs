@@ -10,6 +10,10 @@
 
 use std::collections::HashMap;
 use std::iter::Peekable;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
 
 use crate::record::{
     BinWriter, EVENT_RECORD_MAX, EventRow, EventsCsv, FOLLOWER_RECORD_MAX, FollowerCsv, LINK_RECORD_MAX, RecordError,
@@ -27,30 +31,120 @@ use muv_paper::control::FollowerSample;
 
 /// The recordings of a one-process run, written as it goes: `states.bin`, `follower-<i>.bin`,
 /// `events.bin` (each sample's events in (step, follower) order), and `thrusters.bin` /
-/// `links.bin` when the engine reports applied thrust or link samples. A process killed at any
-/// sample leaves recordings that `muv report` reads (the writers are memory-mapped).
+/// `links.bin` when the engine reports applied thrust or link samples.
 ///
-/// Every file's room for a sample is allocated when the sample's states come in, before any of
-/// its records is written ([`BinWriter::reserve`]): a disk that fills stops the run there, with
-/// the recordings holding the samples before it whole ([`Halt::Record`]).
+/// The run's thread only copies each sample's records into a batch; a writer thread of its own
+/// encodes the batches into the memory-mapped files ([`BinWriter`]), so that the loop of
+/// `muv sim` pays for neither the encoding nor the page cache (BENCHMARKS.md §5.4). The queue
+/// between them is bounded (about [`BATCH_BYTES`] a batch, [`QUEUED_BATCHES`] of them): memory
+/// does not grow with the run, and a process killed at any sample leaves the samples written
+/// before the last few batches, each whole in every file up to the sample being written.
+///
+/// Every file's room for a sample is allocated before the sample's states come in (the writer
+/// allocates room for samples ahead of those it has written, counted at the most bytes a
+/// record takes, [`BinWriter::reserve`]): a disk that fills stops the run at the first sample
+/// without room, with the recordings holding the samples before it whole ([`Halt::Record`]).
 pub struct RunWriter {
-    states: BinWriter<StateSample>,
-    followers: Vec<(u32, BinWriter<FollowerSample>)>,
-    events: BinWriter<EventRow>,
-    /// This sample's events, sorted before they are written.
+    /// The samples gathered since the last batch went to the writer.
+    batch: Batch,
+    /// Samples a batch holds before it goes.
+    batch_samples: u64,
+    /// Full batches to the writer; `None` once the writer is told there are no more.
+    to_writer: Option<SyncSender<Batch>>,
+    /// Written batches, back from the writer to be filled again.
+    spare: Receiver<Batch>,
+    room: Arc<Room>,
+    writer: Option<JoinHandle<Result<(), RecordError>>>,
+    /// This sample's events, sorted before they go into the batch.
     pending: Vec<EventRow>,
-    thrusters: Option<BinWriter<ThrustRow>>,
-    links: Option<BinWriter<LinkSample>>,
-    /// Whether the engine will report applied thrust (a scenario with thruster faults), and the
-    /// link samples of how many edges (links that are not ideal): their files are created with
-    /// the first sample's states.
+    /// Whether applied thrust and link samples are recorded (the files exist for them).
     thrust_expected: bool,
-    link_edges: Option<usize>,
-    /// Samples of the run (the capacity of the files created later).
-    steps: usize,
-    dir: RunDir,
+    links_expected: bool,
+    /// Samples whose states came in.
+    samples: u64,
+    /// Follower ids, scenario order.
+    ids: Vec<u32>,
+    /// The run directory, as its errors name it.
+    dir: String,
     /// Per follower (scenario order): samples recorded, and of them events.
     pub counts: Vec<FollowerCount>,
+}
+
+/// A batch aims at this many bytes of records (at least one sample): the writer is woken once
+/// a batch, not once a sample.
+pub const BATCH_BYTES: usize = 128 << 10;
+
+/// Full batches that may wait for the writer; the run's thread waits beyond them.
+pub const QUEUED_BATCHES: usize = 2;
+
+/// Samples of records, in the order the engine gave them.
+#[derive(Default)]
+struct Batch {
+    states: Vec<StateSample>,
+    /// Follower index (scenario order) and its sample.
+    followers: Vec<(usize, FollowerSample)>,
+    events: Vec<EventRow>,
+    thrusters: Vec<ThrustRow>,
+    links: Vec<LinkSample>,
+    /// Where each sample's records end in the vectors above (states, followers, events,
+    /// thrusters, links): the writer writes the batch sample by sample, so that the files of a
+    /// killed run are at most a sample apart.
+    ends: Vec<[usize; 5]>,
+    /// Samples whose states are in the batch.
+    samples: u64,
+}
+
+impl Batch {
+    fn lens(&self) -> [usize; 5] {
+        [self.states.len(), self.followers.len(), self.events.len(), self.thrusters.len(), self.links.len()]
+    }
+
+    /// Ends the sample being gathered, if it has any record.
+    fn close(&mut self) {
+        let lens = self.lens();
+        if lens != self.ends.last().copied().unwrap_or_default() {
+            self.ends.push(lens);
+        }
+    }
+
+    fn clear(&mut self) {
+        self.states.clear();
+        self.followers.clear();
+        self.events.clear();
+        self.thrusters.clear();
+        self.links.clear();
+        self.ends.clear();
+        self.samples = 0;
+    }
+}
+
+/// The room the writer has allocated, as the run's thread reads it.
+struct Room {
+    /// Samples whose records have room in every file: sample k may be recorded once k < until.
+    until: AtomicU64,
+    /// The writer stopped on an error (its thread's result says which).
+    broken: AtomicBool,
+    state: Mutex<RoomState>,
+    changed: Condvar,
+}
+
+#[derive(Default)]
+struct RoomState {
+    /// Why there is no room past `until` (a full disk), for the run's thread to take.
+    failed: Option<RecordError>,
+    /// The run's thread waits for room.
+    waiting: bool,
+}
+
+impl Room {
+    /// Publishes a new `until`, or a failure, and wakes the run's thread if it waits.
+    fn tell(&self, change: impl FnOnce(&Room, &mut RoomState)) {
+        let mut state = self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        change(self, &mut state);
+        if std::mem::take(&mut state.waiting) {
+            self.changed.notify_one();
+        }
+    }
 }
 
 /// Why a `muv sim` stops before its last sample: the model diverged, or a recording could not be
@@ -67,41 +161,254 @@ pub enum Halt {
 
 impl RunWriter {
     /// Creates the recordings of a run of `scenario` in `dir`, with room for the whole run
-    /// reserved in the files (sparse: nothing is allocated until a sample is, see [`RunWriter`]).
+    /// reserved in the files (sparse: nothing is allocated until a sample is, see
+    /// [`RunWriter`]), and starts their writer thread.
     pub fn create(dir: &RunDir, scenario: &Scenario) -> Result<Self, RecordError> {
-        let steps = scenario.steps() as usize;
+        let steps = scenario.steps();
         let ids = scenario.follower_ids();
-        let states = BinWriter::create(&dir.states_bin(), steps * (ids.len() + 1) * STATE_RECORD_MAX)?;
+        let n = ids.len();
+        let states = BinWriter::create(&dir.states_bin(), steps as usize * (n + 1) * STATE_RECORD_MAX)?;
         let followers = ids
             .iter()
-            .map(|id| Ok((*id, BinWriter::create(&dir.follower_bin(*id), steps * FOLLOWER_RECORD_MAX)?)))
+            .map(|id| BinWriter::create(&dir.follower_bin(*id), steps as usize * FOLLOWER_RECORD_MAX))
             .collect::<Result<_, RecordError>>()?;
         let network = scenario.network();
-        Ok(RunWriter {
+        let thrust_expected = Plant::new(scenario).has_thruster_faults();
+        let files = Files {
             states,
             followers,
             events: BinWriter::create(&dir.events_bin(), 1 << 16)?,
-            pending: Vec::with_capacity(ids.len()),
             thrusters: None,
             links: None,
-            thrust_expected: Plant::new(scenario).has_thruster_faults(),
+            thrust_expected,
             link_edges: (!network.is_ideal()).then(|| network.edges()),
-            steps,
+            steps: steps as usize,
             dir: dir.clone(),
+        };
+        let per_sample = (n + 1) * std::mem::size_of::<StateSample>()
+            + n * std::mem::size_of::<(usize, FollowerSample)>()
+            + files.link_edges.unwrap_or(0) * std::mem::size_of::<LinkSample>();
+        let batch_samples = (BATCH_BYTES / per_sample.max(1)).max(1) as u64;
+        // Room ahead of the samples written for every batch that may be on its way, and one.
+        let ahead = batch_samples * (QUEUED_BATCHES as u64 + 3);
+        let (to_writer, batches) = std::sync::mpsc::sync_channel(QUEUED_BATCHES);
+        let (to_spare, spare) = std::sync::mpsc::sync_channel(QUEUED_BATCHES + 1);
+        let room = Arc::new(Room {
+            until: AtomicU64::new(0),
+            broken: AtomicBool::new(false),
+            state: Mutex::new(RoomState::default()),
+            changed: Condvar::new(),
+        });
+        let writer = std::thread::Builder::new()
+            .name("muv-recordings".into())
+            .spawn({
+                let room = room.clone();
+                move || files.serve(batches, to_spare, &room, ahead, steps)
+            })
+            .map_err(|e| RecordError::io(dir.path(), e))?;
+        Ok(RunWriter {
+            batch: Batch::default(),
+            batch_samples,
+            to_writer: Some(to_writer),
+            spare,
+            room,
+            writer: Some(writer),
+            pending: Vec::with_capacity(n),
+            thrust_expected,
+            links_expected: !network.is_ideal(),
+            samples: 0,
             counts: ids.iter().map(|id| FollowerCount { id: *id, samples: 0, events: 0 }).collect(),
+            ids,
+            dir: dir.path().display().to_string(),
         })
     }
 
-    fn flush_events(&mut self) -> Result<(), RecordError> {
+    /// The sample's events, sorted, into the batch.
+    fn flush_events(&mut self) {
         self.pending.sort();
-        let r = self.pending.iter().try_for_each(|e| self.events.push(e));
-        self.pending.clear();
-        r
+        self.batch.events.append(&mut self.pending);
     }
 
-    /// Allocates every file's room for one sample: its states, a record per follower, an event
-    /// per follower (written with the next sample), its link samples and applied thrust.
-    fn reserve_sample(&mut self) -> Result<(), RecordError> {
+    /// Hands the batch to the writer and takes an empty one.
+    fn send(&mut self) -> Result<(), RecordError> {
+        self.batch.close();
+        if self.batch.ends.is_empty() {
+            return Ok(());
+        }
+        let empty = self.spare.try_recv().unwrap_or_default();
+        let full = std::mem::replace(&mut self.batch, empty);
+        let sent = self.to_writer.as_ref().is_some_and(|w| w.send(full).is_ok());
+        if sent { Ok(()) } else { Err(self.writer_error()) }
+    }
+
+    /// The error the writer stopped on (joined: it has stopped).
+    fn writer_error(&mut self) -> RecordError {
+        self.to_writer = None;
+        let failed = match self.writer.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => Some(e),
+            // A panic of the writer is a bug of muv: it stays a panic.
+            Some(Err(panic)) => std::panic::resume_unwind(panic),
+            Some(Ok(Ok(()))) | None => None,
+        };
+        failed.unwrap_or_else(|| RecordError::Format {
+            path: self.dir.clone(),
+            reason: "the recordings' writer stopped before the run".into(),
+        })
+    }
+
+    /// Waits until sample `k` has room in every file, or returns why it has none.
+    fn wait_room(&mut self, k: u64) -> Result<(), RecordError> {
+        if k < self.room.until.load(Ordering::Acquire) {
+            return Ok(());
+        }
+        // The writer allocates ahead of what it has written: what is gathered goes first.
+        self.send()?;
+        let room = self.room.clone();
+        let mut state = room.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        loop {
+            if k < room.until.load(Ordering::Acquire) {
+                return Ok(());
+            }
+            if let Some(e) = state.failed.take() {
+                return Err(e);
+            }
+            if room.broken.load(Ordering::Acquire) {
+                drop(state);
+                return Err(self.writer_error());
+            }
+            state.waiting = true;
+            state = room.changed.wait(state).unwrap_or_else(|poisoned| poisoned.into_inner());
+        }
+    }
+
+    /// Writes the last events and cuts every file to its records, once the writer has written
+    /// every batch.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.flush_events();
+        self.send()?;
+        self.to_writer = None;
+        match self.writer.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(panic)) => std::panic::resume_unwind(panic),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for RunWriter {
+    /// A run that ends on an error: the writer writes what it was given and cuts the files.
+    fn drop(&mut self) {
+        self.to_writer = None;
+        if let Some(writer) = self.writer.take() {
+            let _ = writer.join();
+        }
+    }
+}
+
+impl Recorder for RunWriter {
+    type Error = Halt;
+    fn states(&mut self, states: &[StateSample]) -> Result<(), Halt> {
+        if self.room.broken.load(Ordering::Relaxed) {
+            return Err(self.writer_error().into());
+        }
+        // A new sample: the previous one's events are all in (their room was allocated with it).
+        self.batch.close();
+        if self.batch.samples >= self.batch_samples {
+            self.send()?;
+        }
+        self.flush_events();
+        self.wait_room(self.samples)?;
+        self.batch.states.extend_from_slice(states);
+        self.batch.samples += 1;
+        self.samples += 1;
+        Ok(())
+    }
+    fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Halt> {
+        self.batch.followers.push((index, *sample));
+        self.counts[index].samples += 1;
+        if sample.event {
+            self.counts[index].events += 1;
+            self.pending.push(EventRow::of(self.ids[index], sample));
+        }
+        Ok(())
+    }
+    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) -> Result<(), Halt> {
+        // Told without thruster faults in the scenario: not this engine's.
+        if self.thrust_expected {
+            self.batch.thrusters.push(ThrustRow { step, follower: self.ids[index], applied: *applied });
+        }
+        Ok(())
+    }
+    fn links(&mut self, samples: &[LinkSample]) -> Result<(), Halt> {
+        if self.links_expected {
+            self.batch.links.extend_from_slice(samples);
+        }
+        Ok(())
+    }
+}
+
+/// The files of a [`RunWriter`], on its writer thread.
+struct Files {
+    states: BinWriter<StateSample>,
+    followers: Vec<BinWriter<FollowerSample>>,
+    events: BinWriter<EventRow>,
+    thrusters: Option<BinWriter<ThrustRow>>,
+    links: Option<BinWriter<LinkSample>>,
+    /// Whether the engine will report applied thrust (a scenario with thruster faults), and the
+    /// link samples of how many edges (links that are not ideal): their files are created with
+    /// the first sample's room.
+    thrust_expected: bool,
+    link_edges: Option<usize>,
+    /// Samples of the run (the capacity of the files created later).
+    steps: usize,
+    dir: RunDir,
+}
+
+impl Files {
+    /// The writer thread: room for `ahead` samples past those written (up to the run's
+    /// `steps`), published in `room`, then each batch written, until the run's thread hangs up.
+    fn serve(
+        mut self,
+        batches: Receiver<Batch>,
+        spare: SyncSender<Batch>,
+        room: &Room,
+        ahead: u64,
+        steps: u64,
+    ) -> Result<(), RecordError> {
+        let (mut written, mut until, mut no_room) = (0u64, 0u64, false);
+        loop {
+            let target = (written + ahead).min(steps);
+            if !no_room && target > until {
+                match self.reserve(target - written) {
+                    Ok(()) => {
+                        until = target;
+                        room.tell(|room, _| room.until.store(until, Ordering::Release));
+                    }
+                    // The samples with room are still written; the run stops at the first without.
+                    Err(e) => {
+                        no_room = true;
+                        room.tell(|_, state| state.failed = Some(e));
+                    }
+                }
+            }
+            let Ok(mut batch) = batches.recv() else { break };
+            if let Err(e) = self.write(&batch) {
+                room.tell(|room, _| room.broken.store(true, Ordering::Release));
+                return Err(e);
+            }
+            written += batch.samples;
+            batch.clear();
+            let _ = spare.try_send(batch);
+        }
+        self.finish()
+    }
+
+    /// Allocates every file's room for `samples` samples past those written: their states, a
+    /// record per follower, an event per follower (and the events of the last sample written,
+    /// which come with the next), their link samples and applied thrust, each at the most
+    /// bytes its record takes.
+    fn reserve(&mut self, samples: u64) -> Result<(), RecordError> {
+        let samples = samples as usize;
         let n = self.followers.len();
         if self.thrust_expected && self.thrusters.is_none() {
             self.thrusters = Some(BinWriter::create(&self.dir.thrusters_bin(), self.steps * n * THRUST_RECORD_MAX)?);
@@ -111,25 +418,42 @@ impl RunWriter {
         {
             self.links = Some(BinWriter::create(&self.dir.links_bin(), self.steps * edges * LINK_RECORD_MAX)?);
         }
-        self.states.reserve((n + 1) * STATE_RECORD_MAX)?;
-        for (_, w) in &mut self.followers {
-            w.reserve(FOLLOWER_RECORD_MAX)?;
+        self.states.reserve(samples * (n + 1) * STATE_RECORD_MAX)?;
+        for w in &mut self.followers {
+            w.reserve(samples * FOLLOWER_RECORD_MAX)?;
         }
-        self.events.reserve(n * EVENT_RECORD_MAX)?;
+        self.events.reserve((samples + 1) * n * EVENT_RECORD_MAX)?;
         if let Some(w) = self.thrusters.as_mut() {
-            w.reserve(n * THRUST_RECORD_MAX)?;
+            w.reserve(samples * n * THRUST_RECORD_MAX)?;
         }
         if let (Some(w), Some(edges)) = (self.links.as_mut(), self.link_edges) {
-            w.reserve(edges * LINK_RECORD_MAX)?;
+            w.reserve(samples * edges * LINK_RECORD_MAX)?;
         }
         Ok(())
     }
 
-    /// Writes the last events and cuts every file to its records.
-    pub fn finish(mut self) -> Result<(), RecordError> {
-        self.flush_events()?;
+    /// Writes a batch, sample by sample.
+    fn write(&mut self, batch: &Batch) -> Result<(), RecordError> {
+        let mut from = [0usize; 5];
+        for end in &batch.ends {
+            batch.events[from[2]..end[2]].iter().try_for_each(|e| self.events.push(e))?;
+            batch.states[from[0]..end[0]].iter().try_for_each(|s| self.states.push(s))?;
+            batch.followers[from[1]..end[1]].iter().try_for_each(|(i, s)| self.followers[*i].push(s))?;
+            if let Some(w) = self.thrusters.as_mut() {
+                batch.thrusters[from[3]..end[3]].iter().try_for_each(|r| w.push(r))?;
+            }
+            if let Some(w) = self.links.as_mut() {
+                batch.links[from[4]..end[4]].iter().try_for_each(|s| w.push(s))?;
+            }
+            from = *end;
+        }
+        Ok(())
+    }
+
+    /// Cuts every file to its records.
+    fn finish(self) -> Result<(), RecordError> {
         self.states.finish()?;
-        for (_, w) in self.followers {
+        for w in self.followers {
             w.finish()?;
         }
         self.events.finish()?;
@@ -140,41 +464,6 @@ impl RunWriter {
             w.finish()?;
         }
         Ok(())
-    }
-}
-
-impl Recorder for RunWriter {
-    type Error = Halt;
-    fn states(&mut self, states: &[StateSample]) -> Result<(), Halt> {
-        // A new sample: the previous one's events are all in (their room was reserved with it).
-        self.flush_events()?;
-        self.reserve_sample()?;
-        Ok(states.iter().try_for_each(|s| self.states.push(s))?)
-    }
-    fn follower(&mut self, index: usize, sample: &FollowerSample) -> Result<(), Halt> {
-        let (id, w) = &mut self.followers[index];
-        let id = *id;
-        w.push(sample)?;
-        self.counts[index].samples += 1;
-        if sample.event {
-            self.counts[index].events += 1;
-            self.pending.push(EventRow::of(id, sample));
-        }
-        Ok(())
-    }
-    fn thrust(&mut self, step: u64, index: usize, applied: &[f64; 8]) -> Result<(), Halt> {
-        let row = ThrustRow { step, follower: self.followers[index].0, applied: *applied };
-        match self.thrusters.as_mut() {
-            Some(w) => Ok(w.push(&row)?),
-            // Told without thruster faults in the scenario: not this engine's.
-            None => Ok(()),
-        }
-    }
-    fn links(&mut self, samples: &[LinkSample]) -> Result<(), Halt> {
-        match self.links.as_mut() {
-            Some(w) => Ok(samples.iter().try_for_each(|s| w.push(s))?),
-            None => Ok(()),
-        }
     }
 }
 
