@@ -20,7 +20,7 @@ use crate::fault::{DeathPolicy, FaultPlan, ThrusterFault};
 use crate::link::{LinkSample, Network};
 use crate::scenario::Scenario;
 use muv_paper::control::{ControlParams, ControllerKind, Follower, FollowerSample, NeighbourState};
-use muv_paper::disturbance::Disturbance;
+use muv_paper::disturbance::{Disturbance, Waves};
 use muv_paper::math::{Vector6, Vector8};
 use muv_paper::model::{Attitude, kinematics_inverse, pose_rate_of};
 use muv_paper::trajectory::Trajectory;
@@ -32,6 +32,8 @@ pub struct FleetParams {
     pub control: ControlParams,
     /// f(t) applied by the physics.
     pub disturbance: Disturbance,
+    /// The same, ready to be evaluated every sample.
+    pub waves: Waves,
     /// The leader's path.
     pub leader: Trajectory,
     /// Number of samples.
@@ -46,6 +48,7 @@ impl FleetParams {
         FleetParams {
             control: scenario.control_params(kind),
             disturbance: scenario.disturbance(),
+            waves: Waves::of(&scenario.disturbance()),
             leader: scenario.file.leader.clone(),
             steps: scenario.steps(),
             envelope: Envelope {
@@ -121,13 +124,13 @@ impl Plant {
         }
     }
 
-    /// f(t) of `p`'s disturbance, evaluated once for each t (by its bits) of the last two.
+    /// f(t) of `p`'s waves, evaluated once for each t (by its bits) of the last two.
     fn disturbance_at(&mut self, p: &FleetParams, t: f64) -> Vector6 {
         let bits = t.to_bits();
         if let Some((_, f)) = self.recent_f.iter().flatten().find(|(b, _)| *b == bits) {
             return *f;
         }
-        let f = p.disturbance.at(t);
+        let f = p.waves.at(t);
         self.recent_f = [Some((bits, f)), self.recent_f[0]];
         f
     }

@@ -62,9 +62,8 @@ pub struct Disturbance {
     pub r: Vec<Wave>,
 }
 
-/// The distinct rates whose sine and cosine [`Disturbance::at`] keeps for its other waves; the
-/// waves of further rates are evaluated each on its own.
-const DISTINCT_RATES: usize = 8;
+/// Distinct rates whose sines and cosines [`Waves::at`] keeps on the stack.
+const STACK_RATES: usize = 8;
 
 const fn sin(amplitude: f64, rate: f64) -> Wave {
     Wave { wave: WaveShape::Sin, amplitude, rate }
@@ -125,34 +124,111 @@ impl Disturbance {
     /// assert_eq!(f[0], 6.0); // 4 + 3 sin 0 + 2 cos 0
     /// ```
     pub fn at(&self, t: f64) -> Vector6 {
-        // The sine and cosine of each distinct argument rate·t, computed once (one sincos) and
-        // shared by every wave of that rate: the paper's twelve waves have three rates. The
-        // same argument gives the same bits, so the sum is the one of a sin or cos per wave.
-        let mut known = [(0u64, 0.0, 0.0); DISTINCT_RATES];
-        let mut count = 0;
-        let mut sin_cos = |x: f64| {
-            if let Some((_, s, c)) = known[..count].iter().find(|(bits, _, _)| *bits == x.to_bits()) {
-                return (*s, *c);
+        Waves::of(self).at(t)
+    }
+}
+
+/// A [`Disturbance`] made ready to be evaluated at many times (the plant evaluates it three
+/// times a sample): the distinct rates found once, and at each time the sine and cosine of each
+/// rate·t computed once (one sincos) and shared by every wave of that rate — the paper's twelve
+/// waves have three rates. The same argument gives the same bits, so f(t) is, bit for bit, the
+/// sum of a sine or cosine evaluated per wave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Waves {
+    scale: f64,
+    bias: [f64; 6],
+    /// The distinct rates, rad/s, in the order they first appear.
+    rates: Vec<f64>,
+    /// Each component's waves in file order: amplitude, the index of its rate, sine or cosine.
+    terms: [Vec<(f64, usize, WaveShape)>; 6],
+}
+
+impl Waves {
+    /// The waves of `d`.
+    pub fn of(d: &Disturbance) -> Self {
+        let mut rates: Vec<f64> = Vec::new();
+        let terms = d.components().map(|waves| {
+            waves
+                .iter()
+                .map(|w| {
+                    let index = match rates.iter().position(|r| r.to_bits() == w.rate.to_bits()) {
+                        Some(i) => i,
+                        None => {
+                            rates.push(w.rate);
+                            rates.len() - 1
+                        }
+                    };
+                    (w.amplitude, index, w.wave)
+                })
+                .collect()
+        });
+        Waves { scale: d.scale, bias: d.bias, rates, terms }
+    }
+
+    /// f(t), as [`Disturbance::at`].
+    pub fn at(&self, t: f64) -> Vector6 {
+        // The paper's rates fit on the stack; a scenario with more takes a vector.
+        let mut stack = [(0.0, 0.0); STACK_RATES];
+        let mut heap = Vec::new();
+        let values: &mut [(f64, f64)] = match self.rates.len() <= STACK_RATES {
+            true => &mut stack[..self.rates.len()],
+            false => {
+                heap.resize(self.rates.len(), (0.0, 0.0));
+                &mut heap
             }
-            let (s, c) = x.sin_cos();
-            if count < DISTINCT_RATES {
-                known[count] = (x.to_bits(), s, c);
-                count += 1;
-            }
-            (s, c)
         };
+        for (v, rate) in values.iter_mut().zip(&self.rates) {
+            *v = (rate * t).sin_cos();
+        }
         let mut f = Vector6::from(self.bias);
-        for (k, waves) in self.components().into_iter().enumerate() {
+        for (k, terms) in self.terms.iter().enumerate() {
             // Added in file order, so that the paper's f₁ is evaluated as it is written.
-            for wave in waves {
-                let (s, c) = sin_cos(wave.rate * t);
-                f[k] += wave.amplitude
-                    * match wave.wave {
+            for (amplitude, index, shape) in terms {
+                let (s, c) = values[*index];
+                f[k] += amplitude
+                    * match shape {
                         WaveShape::Sin => s,
                         WaveShape::Cos => c,
                     };
             }
         }
         f * self.scale
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// f(t) as written: a sine or cosine evaluated per wave, summed in file order.
+    fn per_wave(d: &Disturbance, t: f64) -> Vector6 {
+        let mut f = Vector6::from(d.bias);
+        for (k, waves) in d.components().into_iter().enumerate() {
+            for w in waves {
+                let x = w.rate * t;
+                f[k] += w.amplitude
+                    * match w.wave {
+                        WaveShape::Sin => x.sin(),
+                        WaveShape::Cos => x.cos(),
+                    };
+            }
+        }
+        f * d.scale
+    }
+
+    /// The shared sines and cosines change no bit, for the paper's waves and for a disturbance
+    /// with more rates than fit on the stack.
+    #[test]
+    fn shared_sines_and_cosines_give_the_bits_of_one_per_wave() {
+        let mut many = Disturbance::paper(2.0);
+        many.u = (0..12).map(|i| if i % 2 == 0 { sin(0.5 + i as f64, 0.05 * i as f64) } else { cos(1.0, 0.7) }).collect();
+        for d in [Disturbance::paper(1.0), many] {
+            let waves = Waves::of(&d);
+            for k in 0..20_000u64 {
+                let t = k as f64 * 0.0137 - 3.0;
+                let (a, b) = (waves.at(t), per_wave(&d, t));
+                assert!(a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits()), "t = {t}: {a} {b}");
+            }
+        }
     }
 }
