@@ -44,6 +44,9 @@ pub enum Error {
     /// Followers per process (`--pack`) that the run cannot have.
     #[error(transparent)]
     Pack(#[from] PackError),
+    /// CPUs (`--cpus`) the run's processes cannot be confined to.
+    #[error(transparent)]
+    Cpus(#[from] CpusError),
     /// Wake-ups (`--wakeup`, `--spin-us`, `--rt-priority`) that the run cannot have.
     #[error(transparent)]
     Wakeup(#[from] WakeupError),
@@ -427,6 +430,7 @@ impl Error {
             | Error::NotInScenario { .. }
             | Error::EmptyCommand { .. }
             | Error::Pack(_)
+            | Error::Cpus(_)
             | Error::Wakeup(_)
             | Error::Grid(_)
             | Error::Rebuild(_)
@@ -549,6 +553,10 @@ mod tests {
                 "--kill/--restart with --pack 3: a kill ends a process, and with it every follower it runs; use \
                  --pack 1 (the default) for follower faults"
                     .into(),
+            ),
+            (
+                CpusError::NotAllowed { cpu: 5, allowed: "0-1".into() }.into(),
+                "--cpus: CPU 5 is not one this process may run on (it may run on 0-1)".into(),
             ),
             (
                 PlaceError::CommandOnAgent { id: 2, agent: "b".into(), command: "python3 c.py".into() }.into(),
@@ -787,6 +795,42 @@ pub enum PackError {
     WithFaults {
         /// Followers per process.
         pack: usize,
+    },
+}
+
+/// CPUs (`muv run --cpus LIST`) that the run's processes cannot be confined to.
+#[derive(Debug, thiserror::Error)]
+pub enum CpusError {
+    /// A list that is no list of CPUs.
+    #[error("--cpus {value}: {why}")]
+    Syntax {
+        /// As given.
+        value: String,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// A CPU beyond the largest an affinity mask holds.
+    #[error("--cpus: CPU {cpu} is beyond the largest an affinity can name ({max})")]
+    TooLarge {
+        /// The CPU.
+        cpu: usize,
+        /// The largest there is.
+        max: usize,
+    },
+    /// A CPU this process may not run on (it does not exist, is offline, or is outside the
+    /// affinity of a container or of `taskset`).
+    #[error("--cpus: CPU {cpu} is not one this process may run on (it may run on {allowed})")]
+    NotAllowed {
+        /// The CPU.
+        cpu: usize,
+        /// The CPUs it may run on, as a list of ranges.
+        allowed: String,
+    },
+    /// The kernel does not let this process set a CPU affinity.
+    #[error("--cpus: the CPU affinity cannot be read or set here: {source}")]
+    Unavailable {
+        /// What the kernel said.
+        source: std::io::Error,
     },
 }
 

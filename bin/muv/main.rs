@@ -178,6 +178,13 @@ struct MultiArgs {
     /// Each follower keeps its own node, ports and log; `--kill`/`--restart` need K = 1.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pack: usize,
+    /// Run the physics, the monitor and every follower process on these CPUs only, e.g. `0`,
+    /// `0,1` or `0-1` (followers restarted by `--restart` too; the launcher, which mostly
+    /// sleeps, stays where it was started). Refused if a CPU is not one muv may run on.
+    /// [default: no pinning, wherever the kernel puts them: measured best or even on this
+    /// project's 2-vCPU machine, BENCHMARKS.md §4.7]
+    #[arg(long, value_name = "LIST")]
+    cpus: Option<muv::runtime::cpus::CpuList>,
     /// Run follower ID's controller as your own program, e.g. --follower-cmd 2='python3
     /// examples/python/pd_consensus.py' (repeatable; the same as `command = [...]` in the
     /// follower's table). It is started as that follower's process, with the run in its
@@ -285,6 +292,7 @@ impl MultiArgs {
                 pack: self.pack,
                 join_timeout_ms: self.join_timeout_ms,
                 foxglove: self.foxglove.clone(),
+                cpus: self.cpus.clone(),
             },
             guard,
         ))

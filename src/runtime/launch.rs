@@ -16,6 +16,7 @@ use crate::output::report::{Fault, FaultKind, FollowerCount, Report, RunFacts, R
 use crate::output::run_dir::{self, RunDir};
 use crate::paper::control::ControllerKind;
 use crate::paper::math::Num;
+use crate::runtime::cpus::CpuList;
 use crate::runtime::follower::PackConfig;
 use crate::runtime::lifecycle::{self, Process};
 use crate::runtime::monitor::MonitorConfig;
@@ -69,6 +70,9 @@ pub struct RunConfig {
     pub join_timeout_ms: Option<u64>,
     /// Serve the run to Foxglove on this HOST:PORT (`--foxglove`; port 0: any free one).
     pub foxglove: Option<String>,
+    /// The CPUs the physics, the monitor and the followers run on (`--cpus`; `None`: wherever
+    /// the kernel puts them).
+    pub cpus: Option<CpuList>,
 }
 
 /// The children of a run.
@@ -95,10 +99,15 @@ impl Children {
     }
 }
 
-/// Writes a role's configuration into the run directory and starts its process on it.
-fn spawn<C: RoleConfig>(cfg: &C, run: &RunId) -> Result<Child, Error> {
+/// Writes a role's configuration into the run directory and starts its process on it, on
+/// `cpus` if given.
+fn spawn<C: RoleConfig>(cfg: &C, run: &RunId, cpus: Option<&CpuList>) -> Result<Child, Error> {
     let role = C::ROLE.process_name();
-    cfg.command(run)?.spawn().map_err(|source| Error::Spawn { role: role.into(), source })
+    let mut cmd = cfg.command(run)?;
+    if let Some(cpus) = cpus {
+        cpus.confine(&mut cmd);
+    }
+    cmd.spawn().map_err(|source| Error::Spawn { role: role.into(), source })
 }
 
 /// Sends SIGINT to a child (the physics stops the run at the next sample and tells the others).
@@ -244,6 +253,9 @@ impl<'a> Process for Launcher<'a> {
         }
         cfg.placement.validate(&scenario, &cfg.faults, cfg.wakeup.mechanism)?;
         check_pack(cfg)?;
+        if let Some(cpus) = &cfg.cpus {
+            cpus.check()?;
+        }
         crate::runtime::process::check_rt_priority(&cfg.wakeup)?;
         check_foxglove(cfg)?;
         // The physics finds the `--thruster-fault`s in the resolved scenario.toml, as `muv sim`'s
@@ -452,7 +464,8 @@ impl Launcher<'_> {
 fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunId) -> Result<Children, Error> {
     // In real time on a terminal the monitor's live table replaces the progress bar.
     let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let physics = spawn(&physics_config(cfg, dir, live), run)?;
+    let cpus = cfg.cpus.as_ref();
+    let physics = spawn(&physics_config(cfg, dir, live), run, cpus)?;
     let foxglove = match &cfg.foxglove {
         Some(address) => {
             let (host, port) = crate::runtime::foxglove::parse_address(address)?;
@@ -466,7 +479,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunI
         }
         None => None,
     };
-    let monitor = spawn(&MonitorConfig { dir: dir.clone(), live, foxglove }, run)?;
+    let monitor = spawn(&MonitorConfig { dir: dir.clone(), live, foxglove }, run, cpus)?;
     let mut children = Children { physics, monitor, followers: vec![] };
     // Followers placed on agents are started there, by their agents.
     let here: Vec<u32> =
@@ -484,6 +497,9 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunI
             delivered,
         };
         let started = program.command(run, dir, None).and_then(|mut c| {
+            if let Some(cpus) = cpus {
+                cpus.confine(&mut c);
+            }
             c.spawn().map_err(|source| Error::Spawn {
                 role: format!("follower {id} (`{}`)", crate::runtime::process::shown(command)),
                 source,
@@ -508,7 +524,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunI
             wakeup: cfg.wakeup,
             of_agent: false,
         };
-        match spawn(&pack, run) {
+        match spawn(&pack, run, cpus) {
             Ok(c) => children.followers.push((ids.to_vec(), c)),
             Err(e) => {
                 interrupt(&children.physics);
@@ -925,6 +941,7 @@ pub fn rebuild(dir: &RunDir) -> Result<Report, Error> {
         pack: processes["pack"].as_u64().map_or(1, |p| p as usize),
         join_timeout_ms: None,
         foxglove: None,
+        cpus: None,
     };
     // The launcher's own wall time is lost with it: from its first file to the last recording.
     let wall_s = run_dir::seconds_between(&dir.processes(), &dir.states_bin());

@@ -8,6 +8,7 @@
 //! functions `muv sim` uses, so that a lockstep run and `muv sim` agree byte for byte.
 
 pub mod controller;
+pub mod cpus;
 pub mod follower;
 pub mod foxglove;
 #[cfg(feature = "hosts")]

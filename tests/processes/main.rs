@@ -4,6 +4,7 @@
 
 #[path = "../common/mod.rs"]
 mod common;
+mod cpus;
 mod external;
 #[cfg(feature = "foxglove")]
 mod foxglove;
