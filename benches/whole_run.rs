@@ -22,17 +22,29 @@ use muv::paper::control::ControllerKind;
 mod common;
 use common::Discard;
 
-/// The loop's wall time, ms, of one run of `scenario` into `recorder`.
-fn timed<R: Recorder>(scenario: &Scenario, recorder: &mut R) -> f64
+/// CPU time of `clock` (`CLOCK_THREAD_CPUTIME_ID`: this thread; `CLOCK_PROCESS_CPUTIME_ID`:
+/// every thread of the process), ms.
+fn cpu_ms(clock: libc::clockid_t) -> f64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime(2) writes only into `t`, which lives across the call.
+    unsafe { libc::clock_gettime(clock, &mut t) };
+    t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 * 1e-6
+}
+
+/// One run of `scenario` into `recorder`: the loop's wall time, the CPU time of the loop's
+/// thread and of the whole process (a recorder's own threads included), ms.
+fn timed<R: Recorder>(scenario: &Scenario, recorder: &mut R) -> [f64; 3]
 where
     R::Error: std::fmt::Debug,
 {
     let mut engine = Engine::new(scenario, ControllerKind::AfxdoEt);
+    let (thread, process) = (cpu_ms(libc::CLOCK_THREAD_CPUTIME_ID), cpu_ms(libc::CLOCK_PROCESS_CPUTIME_ID));
     let start = Instant::now();
     let (_, result) = engine.run_while(recorder, |_| true);
-    let ms = start.elapsed().as_secs_f64() * 1e3;
+    let wall = start.elapsed().as_secs_f64() * 1e3;
+    let cpu = [cpu_ms(libc::CLOCK_THREAD_CPUTIME_ID) - thread, cpu_ms(libc::CLOCK_PROCESS_CPUTIME_ID) - process];
     result.expect("the helix runs");
-    ms
+    [wall, cpu[0], cpu[1]]
 }
 
 fn main() {
@@ -43,25 +55,32 @@ fn main() {
     let tmp = tempfile::tempdir().expect("a temporary directory");
     let dir = RunDir::new(tmp.path());
     let cases = ["no output", "in memory (RunRecord)", "streamed to files (RunWriter)"];
-    let mut ms: Vec<Vec<f64>> = vec![Vec::new(); cases.len()];
+    // Per case: wall, loop thread CPU, process CPU, one vector of each over the runs.
+    let mut ms: Vec<[Vec<f64>; 3]> = vec![Default::default(); cases.len()];
+    let mut push = |case: usize, m: [f64; 3]| (0..3).for_each(|i| ms[case][i].push(m[i]));
     for _ in 0..runs {
         let mut sink = Discard(0.0);
-        ms[0].push(timed(&scenario, &mut sink));
+        push(0, timed(&scenario, &mut sink));
         black_box(sink.0);
         let mut record = RunRecord::new(&scenario.follower_ids(), scenario.steps());
-        ms[1].push(timed(&scenario, &mut record));
+        push(1, timed(&scenario, &mut record));
         black_box(&record);
         drop(record);
         let mut writer = RunWriter::create(&dir, &scenario).expect("the recordings");
-        ms[2].push(timed(&scenario, &mut writer));
+        // The writer's thread finishes what it was given after the loop: its CPU counts too.
+        let process = cpu_ms(libc::CLOCK_PROCESS_CPUTIME_ID);
+        let mut m = timed(&scenario, &mut writer);
         writer.finish().expect("the recordings");
+        m[2] = cpu_ms(libc::CLOCK_PROCESS_CPUTIME_ID) - process;
+        push(2, m);
     }
     for (case, ms) in cases.iter().zip(&mut ms) {
-        ms.sort_by(f64::total_cmp);
+        ms.iter_mut().for_each(|v| v.sort_by(f64::total_cmp));
+        let [wall, thread, process] = &*ms;
+        let mid = wall.len() / 2;
         println!(
-            "helix 150 s afxdo-et, {case}, {runs} runs: min {:.1} ms, median {:.1} ms",
-            ms[0],
-            ms[ms.len() / 2]
+            "helix 150 s afxdo-et, {case}, {runs} runs: wall min {:.1} ms, median {:.1} ms; CPU of the loop's thread median {:.1} ms, of the process {:.1} ms",
+            wall[0], wall[mid], thread[mid], process[mid]
         );
     }
 }

@@ -43,7 +43,7 @@ enum Command {
     /// kills it; after a `kill -9`, `muv report DIR` writes the report and `muv clean` (or the
     /// next `muv run`) removes what it left in shared memory. Exit codes: 0 finished, 1 failed,
     /// 2 bad input, 3 diverged (its report and figures say where), 130 interrupted.
-    Run(MultiArgs),
+    Run(Box<MultiArgs>),
     /// Run a scenario in one process (the reference; fast, deterministic).
     ///
     /// SIGINT (Ctrl-C), SIGTERM and SIGHUP stop it at the next sample: the report of the
@@ -179,10 +179,11 @@ struct MultiArgs {
     #[arg(long, value_name = "K", default_value_t = 1)]
     pack: usize,
     /// Run the physics, the monitor and every follower process on these CPUs only, e.g. `0`,
-    /// `0,1` or `0-1` (followers restarted by `--restart` too; the launcher, which mostly
-    /// sleeps, stays where it was started). Refused if a CPU is not one muv may run on.
-    /// [default: no pinning, wherever the kernel puts them: measured best or even on this
-    /// project's 2-vCPU machine, BENCHMARKS.md §4.7]
+    /// `0,1` or `0-1`, or `all` for wherever the kernel puts them (followers restarted by
+    /// `--restart` too; the launcher, which mostly sleeps, stays where it was started). Refused
+    /// if a CPU is not one muv may run on. [default: a lockstep run of at most 4 follower
+    /// processes on one CPU, the highest-numbered one muv may run on, so that a hand-off never
+    /// wakes a halted vCPU; larger fleets and real time unpinned (BENCHMARKS.md §4.7)]
     #[arg(long, value_name = "LIST")]
     cpus: Option<muv::runtime::cpus::CpuList>,
     /// Run follower ID's controller as your own program, e.g. --follower-cmd 2='python3

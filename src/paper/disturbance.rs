@@ -221,7 +221,8 @@ mod tests {
     #[test]
     fn shared_sines_and_cosines_give_the_bits_of_one_per_wave() {
         let mut many = Disturbance::paper(2.0);
-        many.u = (0..12).map(|i| if i % 2 == 0 { sin(0.5 + i as f64, 0.05 * i as f64) } else { cos(1.0, 0.7) }).collect();
+        many.u =
+            (0..12).map(|i| if i % 2 == 0 { sin(0.5 + i as f64, 0.05 * i as f64) } else { cos(1.0, 0.7) }).collect();
         for d in [Disturbance::paper(1.0), many] {
             let waves = Waves::of(&d);
             for k in 0..20_000u64 {

@@ -1,9 +1,14 @@
-//! `muv run --cpus LIST`: the CPUs a run's processes may run on (docs/runtime.md §2.2).
+//! `muv run --cpus LIST`: the CPUs a run's processes may run on (docs/runtime.md §3, Placement).
 //!
 //! The physics, the monitor and every follower process (muv's and the user's programs) get the
 //! same affinity, set in the child before it executes, so that every thread it starts inherits
 //! it, and so do the followers the physics restarts. The launcher keeps its own: it sleeps
 //! between polls and gathers the run once the others have ended.
+//!
+//! Without `--cpus`, a lockstep run of at most [`ONE_CPU_UP_TO`] follower processes puts them
+//! all on one CPU ([`CpuList::default_for`]): a hand-off then never wakes a halted vCPU, which
+//! on a VM is an IPI and a VM exit per hop (BENCHMARKS.md §4.7 measured the helix 1.5–3× faster
+//! so, and 64 follower processes no faster or slower); `--cpus all` leaves every run unpinned.
 
 use std::process::Command;
 use std::str::FromStr;
@@ -12,14 +17,22 @@ use rustix::thread::{CpuSet, sched_getaffinity, sched_setaffinity};
 
 use crate::error::CpusError;
 
-/// A set of CPUs by number, as `--cpus` gives it: `0`, `0,1`, `0-3,6` (sorted, each once).
+/// A set of CPUs by number, as `--cpus` gives it: `0`, `0,1`, `0-3,6` (sorted, each once); or
+/// `all`, empty: wherever the kernel puts them.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CpuList(Vec<usize>);
+
+/// Follower processes (of this host) up to which a lockstep run without `--cpus` runs on one
+/// CPU: measured at 4 (faster on one CPU) and 64 (not); between them, unmeasured, unpinned.
+pub const ONE_CPU_UP_TO: usize = 4;
 
 impl FromStr for CpuList {
     type Err = CpusError;
 
     fn from_str(s: &str) -> Result<Self, CpusError> {
+        if s == "all" {
+            return Ok(CpuList(Vec::new()));
+        }
         let bad = |why: &str| CpusError::Syntax { value: s.into(), why: why.into() };
         let number = |n: &str| n.trim().parse::<usize>().map_err(|_| bad("CPUs are numbers, as in 0, 0,1 or 0-3"));
         let mut cpus = Vec::new();
@@ -49,7 +62,10 @@ impl FromStr for CpuList {
 
 impl std::fmt::Display for CpuList {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&shown(&self.0))
+        match self.is_all() {
+            true => f.write_str("all"),
+            false => f.write_str(&shown(&self.0)),
+        }
     }
 }
 
@@ -67,15 +83,37 @@ fn shown(cpus: &[usize]) -> String {
 }
 
 impl CpuList {
-    /// The CPUs, in order.
+    /// The CPUs, in order (none for `all`).
     pub fn cpus(&self) -> &[usize] {
         &self.0
+    }
+
+    /// `all`: no pinning.
+    pub fn is_all(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// Where a run without `--cpus` puts its processes: a lockstep run of at most
+    /// [`ONE_CPU_UP_TO`] follower processes on the highest-numbered CPU this process may run on
+    /// (on this project's VM, CPU 0 takes more of the machine's interrupts: BENCHMARKS.md §4.7);
+    /// other runs, and a machine that does not let affinity be set, unpinned (`None`).
+    pub fn default_for(follower_processes: usize, lockstep: bool) -> Option<CpuList> {
+        if !lockstep || follower_processes > ONE_CPU_UP_TO {
+            return None;
+        }
+        let allowed = sched_getaffinity(None).ok()?;
+        let last = (0..CpuSet::MAX_CPU).rev().find(|c| allowed.is_set(*c))?;
+        let one = CpuList(vec![last]);
+        one.check().is_ok().then_some(one)
     }
 
     /// Checks, before anything of the run exists, that its processes can be confined to these
     /// CPUs: each is one this process may run on (its own affinity, which a container or
     /// `taskset` narrows), and the kernel lets affinity be set here.
     pub fn check(&self) -> Result<(), CpusError> {
+        if self.is_all() {
+            return Ok(());
+        }
         let allowed = sched_getaffinity(None).map_err(|e| CpusError::Unavailable { source: e.into() })?;
         let mine: Vec<usize> = (0..CpuSet::MAX_CPU).filter(|c| allowed.is_set(*c)).collect();
         if let Some(cpu) = self.0.iter().find(|c| !allowed.is_set(**c)) {
@@ -111,10 +149,21 @@ mod tests {
         assert_eq!(parse("0-1").unwrap(), [0, 1]);
         assert_eq!(parse("0-3,6,2").unwrap(), [0, 1, 2, 3, 6]);
         assert_eq!("0-3,6".parse::<CpuList>().unwrap().to_string(), "0-3,6");
+        assert!("all".parse::<CpuList>().unwrap().is_all());
+        assert_eq!("all".parse::<CpuList>().unwrap().to_string(), "all");
         for bad in ["", "a", "1-", "3-1", "0,,1", "-1"] {
             assert!(matches!(parse(bad), Err(CpusError::Syntax { .. })), "{bad}");
         }
         assert!(matches!(parse("100000"), Err(CpusError::TooLarge { cpu: 100000, .. })));
+    }
+
+    #[test]
+    fn small_lockstep_fleets_default_to_one_cpu() {
+        assert_eq!(CpuList::default_for(ONE_CPU_UP_TO + 1, true), None);
+        assert_eq!(CpuList::default_for(1, false), None);
+        let one = CpuList::default_for(ONE_CPU_UP_TO, true).expect("affinity can be set here");
+        assert_eq!(one.cpus().len(), 1);
+        one.check().unwrap();
     }
 
     #[test]

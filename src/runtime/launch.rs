@@ -81,6 +81,8 @@ struct Children {
     monitor: Child,
     // The followers each process runs (one, or `--pack` of them).
     followers: Vec<(Vec<u32>, Child)>,
+    /// The CPUs they run on (`--cpus` or its default; `None`: not pinned).
+    cpus: Option<CpuList>,
 }
 
 impl Children {
@@ -464,7 +466,17 @@ impl Launcher<'_> {
 fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunId) -> Result<Children, Error> {
     // In real time on a terminal the monitor's live table replaces the progress bar.
     let live = cfg.realtime.is_some() && !cfg.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let cpus = cfg.cpus.as_ref();
+    // Followers placed on agents are started there, by their agents.
+    let here: Vec<u32> =
+        scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()).collect();
+    // The user's programs run one per process, whatever `--pack` packs of muv's own.
+    let (external, builtin): (Vec<u32>, Vec<u32>) = here.iter().partition(|id| scenario.command_of(**id).is_some());
+    let follower_processes = external.len() + builtin.len().div_ceil(cfg.pack.max(1));
+    let placed = match &cfg.cpus {
+        Some(asked) => Some(asked.clone()),
+        None => CpuList::default_for(follower_processes, cfg.realtime.is_none()),
+    };
+    let cpus = placed.as_ref().filter(|c| !c.is_all());
     let physics = spawn(&physics_config(cfg, dir, live), run, cpus)?;
     let foxglove = match &cfg.foxglove {
         Some(address) => {
@@ -480,12 +492,7 @@ fn spawn_children(cfg: &RunConfig, scenario: &Scenario, dir: &RunDir, run: &RunI
         None => None,
     };
     let monitor = spawn(&MonitorConfig { dir: dir.clone(), live, foxglove }, run, cpus)?;
-    let mut children = Children { physics, monitor, followers: vec![] };
-    // Followers placed on agents are started there, by their agents.
-    let here: Vec<u32> =
-        scenario.follower_ids().into_iter().filter(|id| cfg.placement.agent_of(*id).is_none()).collect();
-    // The user's programs run one per process, whatever `--pack` packs of muv's own.
-    let (external, builtin): (Vec<u32>, Vec<u32>) = here.iter().partition(|id| scenario.command_of(**id).is_some());
+    let mut children = Children { physics, monitor, followers: vec![], cpus: cpus.cloned() };
     let delivered = !scenario.network().is_ideal();
     for id in external {
         let command = scenario.command_of(id).unwrap_or_default();
@@ -561,6 +568,7 @@ fn write_processes(
         "physics": children.physics.id(),
         "monitor": children.monitor.id(),
         "pack": cfg.pack.max(1),
+        "cpus": children.cpus.as_ref().map(ToString::to_string),
         "followers": children
             .followers
             .iter()

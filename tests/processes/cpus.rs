@@ -63,7 +63,8 @@ fn allowed(pid: u32) -> Option<String> {
 }
 
 /// `--cpus 0`: lockstep on one CPU gives `muv sim`'s bytes, and every process of a run (the
-/// physics, the monitor, each follower) runs on CPU 0, while the launcher keeps its own CPUs.
+/// physics, the monitor, each follower) runs on CPU 0, while the launcher keeps its own CPUs;
+/// processes.json says where they run, `--cpus` or its default.
 #[test]
 fn a_run_on_cpu_0_equals_sim_and_its_processes_run_there() {
     let _s = serial();
@@ -78,6 +79,7 @@ fn a_run_on_cpu_0_equals_sim_and_its_processes_run_there() {
         assert!(std::fs::read(run.join(file)).unwrap() == std::fs::read(sim.join(file)).unwrap(), "{file} differs");
     }
     assert_eq!(report(&run)["followers"], report(&sim)["followers"]);
+    assert_eq!(processes(&run)["cpus"], "0");
     assert_eq!(leftovers(&before, &run), Vec::<String>::new(), "the run left files in /dev/shm or /tmp/iceoryx2");
 
     // In real time the processes live long enough to be looked at.
@@ -96,4 +98,17 @@ fn a_run_on_cpu_0_equals_sim_and_its_processes_run_there() {
     }
     assert_eq!(allowed(child.id()), allowed(std::process::id()), "the launcher keeps its CPUs");
     assert!(child.wait().unwrap().success());
+    // Real time without --cpus: unpinned, as are `--cpus all` and lockstep fleets of more than
+    // four follower processes; a lockstep helix without it runs on one CPU.
+    assert_eq!(processes(&paced)["cpus"], "0");
+    let unpinned = tmp.path().join("unpinned");
+    muv_into_ok(["run", h.to_str().unwrap(), "--cpus", "all", "--set", "scenario.duration=2"], &unpinned);
+    assert_eq!(processes(&unpinned)["cpus"], serde_json::Value::Null);
+    let default = tmp.path().join("default");
+    muv_into_ok(["run", h.to_str().unwrap(), "--set", "scenario.duration=2"], &default);
+    let one = processes(&default)["cpus"].as_str().map(str::to_owned).expect("one CPU");
+    assert!(one.parse::<usize>().is_ok(), "{one}");
+    let five = tmp.path().join("five");
+    muv_into_ok(["run", "--followers", "5", "--set", "scenario.duration=2"], &five);
+    assert_eq!(processes(&five)["cpus"], serde_json::Value::Null);
 }
