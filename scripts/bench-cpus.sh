@@ -61,7 +61,7 @@ for state in quiet loaded; do
   for rep in $(seq 1 "$ROUNDS"); do
     for case in helix n64; do
       run "$state" "$case" sim "$rep"
-      run "$state" "$case" unpinned "$rep"
+      run "$state" "$case" unpinned "$rep" --cpus all
       run "$state" "$case" cpus0 "$rep" --cpus 0
       run "$state" "$case" cpus1 "$rep" --cpus 1
     done
@@ -73,7 +73,7 @@ done
 for state in quiet loaded; do
   for case in helix n64; do
     echo
-    echo "#### $state, $case (unpinned: no --cpus; cpus0: --cpus 0; cpus1: --cpus 1)"
+    echo "#### $state, $case (unpinned: --cpus all; cpus0: --cpus 0; cpus1: --cpus 1)"
     echo
     "$MUV" report --runtime --markdown --baseline sim "$WORK/$state-$case"/*
   done

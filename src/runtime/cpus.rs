@@ -7,7 +7,7 @@
 //!
 //! Without `--cpus`, a lockstep run of at most [`ONE_CPU_UP_TO`] follower processes puts them
 //! all on one CPU ([`CpuList::default_for`]): a hand-off then never wakes a halted vCPU, which
-//! on a VM is an IPI and a VM exit per hop (BENCHMARKS.md §4.7 measured the helix 1.5–3× faster
+//! on a VM is an IPI and a VM exit per hop (BENCHMARKS.md §4.7 measured the helix 1.9–3.1× faster
 //! so, and 64 follower processes no faster or slower); `--cpus all` leaves every run unpinned.
 
 use std::process::Command;
