@@ -7,8 +7,8 @@
 //!
 //! Without `--cpus`, a lockstep run of at most [`ONE_CPU_UP_TO`] follower processes puts them
 //! all on one CPU ([`CpuList::default_for`]): a hand-off then never wakes a halted vCPU, which
-//! on a VM is an IPI and a VM exit per hop (BENCHMARKS.md §4.7 measured the helix 1.9–3.1× faster
-//! so, and 64 follower processes no faster or slower); `--cpus all` leaves every run unpinned.
+//! on a VM is an IPI and a VM exit per hop (BENCHMARKS.md §4.7 measured the helix 1.9–5.4× faster
+//! so, and 64 follower processes slower on a quiet machine); `--cpus all` leaves every run unpinned.
 
 use std::process::Command;
 use std::str::FromStr;
