@@ -43,7 +43,7 @@ enum Command {
     /// kills it; after a `kill -9`, `muv report DIR` writes the report and `muv clean` (or the
     /// next `muv run`) removes what it left in shared memory. Exit codes: 0 finished, 1 failed,
     /// 2 bad input, 3 diverged (its report and figures say where), 130 interrupted.
-    Run(MultiArgs),
+    Run(Box<MultiArgs>),
     /// Run a scenario in one process (the reference; fast, deterministic).
     ///
     /// SIGINT (Ctrl-C), SIGTERM and SIGHUP stop it at the next sample: the report of the
@@ -178,6 +178,14 @@ struct MultiArgs {
     /// Each follower keeps its own node, ports and log; `--kill`/`--restart` need K = 1.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pack: usize,
+    /// Run the physics, the monitor and every follower process on these CPUs only, e.g. `0`,
+    /// `0,1` or `0-1`, or `all` for wherever the kernel puts them (followers restarted by
+    /// `--restart` too; the launcher, which mostly sleeps, stays where it was started). Refused
+    /// if a CPU is not one muv may run on. [default: a lockstep run of at most 4 follower
+    /// processes on one CPU, the highest-numbered one muv may run on, so that a hand-off never
+    /// wakes a halted vCPU; larger fleets and real time unpinned (BENCHMARKS.md §4.7)]
+    #[arg(long, value_name = "LIST")]
+    cpus: Option<muv::runtime::cpus::CpuList>,
     /// Run follower ID's controller as your own program, e.g. --follower-cmd 2='python3
     /// examples/python/pd_consensus.py' (repeatable; the same as `command = [...]` in the
     /// follower's table). It is started as that follower's process, with the run in its
@@ -285,6 +293,7 @@ impl MultiArgs {
                 pack: self.pack,
                 join_timeout_ms: self.join_timeout_ms,
                 foxglove: self.foxglove.clone(),
+                cpus: self.cpus.clone(),
             },
             guard,
         ))
