@@ -165,7 +165,7 @@ pub struct SweepPoint {
     /// columns are added.
     pub medium: Option<crate::output::report::MediumReport>,
     /// Per follower, in scenario order: (RMS ‖η̃‖ after 20 s, settling time s) of the formation
-    /// error computed from the true states ([`TrueFormation`]), where the followers' own are
+    /// error computed from the true states (`TrueFormation`), where the followers' own are
     /// computed from the states they received.
     pub true_formation: Vec<(Option<f64>, Option<f64>)>,
 }

@@ -327,7 +327,7 @@ impl LiveView {
         self.latest.get(&0).map(|s| s.step)
     }
 
-    /// Stops the server (its clients are told the connection closes), after [`LAST_WORDS`]: the
+    /// Stops the server (its clients are told the connection closes), after `LAST_WORDS`: the
     /// SDK sends from a queue per client and has no flush, and the run's last lines (its
     /// divergence, the stalls found last) are logged just before.
     pub fn stop(&mut self) {
