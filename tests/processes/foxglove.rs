@@ -63,6 +63,14 @@ fn subscribe_all(ws: &mut Socket, channels: &BTreeMap<u64, serde_json::Value>) {
     ws.send(Message::Text(msg.to_string().into())).unwrap();
 }
 
+/// The advertised channels by topic: (channel id, schema name unread).
+fn topics(channels: &BTreeMap<u64, serde_json::Value>) -> BTreeMap<String, (u64, String)> {
+    channels
+        .values()
+        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
+        .collect()
+}
+
 /// One data frame: 0x01, u32 LE subscription, u64 LE log time ns, the message.
 fn frame(b: &[u8]) -> Option<(u64, u64, &[u8])> {
     if b.len() < 13 || b[0] != 1 {
@@ -295,10 +303,7 @@ fn a_live_replay_is_served_as_the_run_was() {
     let (info, channels) = handshake(&mut ws, 12);
     assert_eq!(info["metadata"]["scenario"], "helix", "{info}");
     subscribe_all(&mut ws, &channels);
-    let by_topic = channels
-        .values()
-        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
-        .collect();
+    let by_topic = topics(&channels);
     let seen = read_all(&mut ws, &by_topic);
     let (ok, err) = wait(&mut replay);
     assert!(ok, "{err}");
@@ -323,10 +328,7 @@ fn a_viewer_sees_the_links_ages_and_the_divergence() {
     let mut ws = connect(port, Duration::from_secs(30)).expect("the server accepts a client");
     let (_, channels) = handshake(&mut ws, 12);
     subscribe_all(&mut ws, &channels);
-    let by_topic = channels
-        .values()
-        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
-        .collect();
+    let by_topic = topics(&channels);
     let seen = read_all(&mut ws, &by_topic);
     let status = run.0.wait().unwrap();
     assert_eq!(status.code(), Some(3), "the run diverges");
@@ -366,10 +368,7 @@ fn a_viewer_is_told_of_a_stall() {
     let mut ws = connect(port, Duration::from_secs(30)).expect("the server accepts a client");
     let (_, channels) = handshake(&mut ws, 12);
     subscribe_all(&mut ws, &channels);
-    let by_topic = channels
-        .values()
-        .map(|c| (c["topic"].as_str().unwrap().to_string(), (c["id"].as_u64().unwrap(), String::new())))
-        .collect();
+    let by_topic = topics(&channels);
     let reader = std::thread::spawn(move || read_all(&mut ws, &by_topic));
     std::thread::sleep(Duration::from_secs(2));
     let pid = processes(&dir)["followers"]["2"].as_i64().unwrap() as i32;

@@ -316,8 +316,8 @@ class _Follower:
                 s = self.fleet.receive()
                 if s is None:
                     break
-                # The slice's length as iceoryx2 0.10's wheel reports it is in bytes (its issue
-                # 1533): the run's fleet is the length, and the elements are read by position.
+                # iceoryx2 0.10's wheel reports a slice's length in bytes, not elements: the run's
+                # fleet is the length, and the elements are read by position.
                 states = s.payload()
                 self.latest = [payload.StateMsg.from_buffer_copy(states[i]) for i in self.picks]
                 s.delete()
